@@ -1,0 +1,221 @@
+"""Pinhole camera with OpenCV lens distortion, planes, rays: the one geometry.
+
+Conventions (SPEC.md section 1): world points in mm, x perpendicular to the
+blade, y along it, z up; image points (u, v) in pixels, u along columns, v
+down rows, origin at the centre of the top-left pixel (OpenCV).  The camera
+pose is ``world_to_camera``: ``X_cam = R @ X_world + t`` with ``R`` the
+Rodrigues rotation of ``rvec``.
+
+All functions take and return plain arrays; nothing here reads files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "Camera",
+    "Plane",
+    "project_points",
+    "pixels_to_normalized",
+    "pixel_rays",
+    "intersect_rays_plane",
+    "pixels_to_world_on_plane",
+    "world_to_camera_points",
+    "rotation_matrix",
+    "look_at_pose",
+]
+
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+
+
+def rotation_matrix(rvec) -> np.ndarray:
+    """Rotation matrix of shape (3, 3) from a Rodrigues vector of shape (3,)."""
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+    return R
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A calibrated pinhole camera placed in the world frame.
+
+    Parameters
+    ----------
+    camera_matrix : ndarray of shape (3, 3)
+        Intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels.
+    dist_coeffs : ndarray of shape (5,)
+        OpenCV distortion ``(k1, k2, p1, p2, k3)``.
+    rvec, tvec : ndarray of shape (3,)
+        World-to-camera pose: ``X_cam = R(rvec) @ X_world + tvec`` (tvec in mm).
+    image_size : tuple of int
+        ``(width, height)`` in pixels.
+    """
+
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    rvec: np.ndarray
+    tvec: np.ndarray
+    image_size: tuple[int, int]
+    R: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        K = np.asarray(self.camera_matrix, dtype=np.float64).reshape(3, 3)
+        dist = np.zeros(5)
+        dc = np.asarray(self.dist_coeffs, dtype=np.float64).ravel()
+        dist[: min(5, dc.size)] = dc[:5]
+        object.__setattr__(self, "camera_matrix", K)
+        object.__setattr__(self, "dist_coeffs", dist)
+        object.__setattr__(self, "rvec", np.asarray(self.rvec, dtype=np.float64).reshape(3))
+        object.__setattr__(self, "tvec", np.asarray(self.tvec, dtype=np.float64).reshape(3))
+        object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
+        object.__setattr__(self, "R", rotation_matrix(self.rvec))
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Camera centre in world mm, shape (3,)."""
+        return -self.R.T @ self.tvec
+
+    @property
+    def width(self) -> int:
+        return self.image_size[0]
+
+    @property
+    def height(self) -> int:
+        return self.image_size[1]
+
+    def with_pose(self, rvec, tvec) -> "Camera":
+        """The same intrinsics at another world-to-camera pose."""
+        return Camera(self.camera_matrix, self.dist_coeffs, rvec, tvec, self.image_size)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """The plane ``normal . X = d`` (world mm), with ``|normal| = 1``."""
+
+    normal: np.ndarray
+    d: float
+
+    def __post_init__(self):
+        n = np.asarray(self.normal, dtype=np.float64).reshape(3)
+        norm = np.linalg.norm(n)
+        if not np.isfinite(norm) or norm == 0:
+            raise ValueError("normal: must be a non-zero finite 3-vector")
+        object.__setattr__(self, "normal", n / norm)
+        object.__setattr__(self, "d", float(self.d) / norm)
+
+    @classmethod
+    def from_point_normal(cls, point, normal) -> "Plane":
+        """Plane through ``point`` (3,) with normal ``normal`` (3,)."""
+        n = np.asarray(normal, dtype=np.float64)
+        n = n / np.linalg.norm(n)
+        return cls(n, float(n @ np.asarray(point, dtype=np.float64)))
+
+    def signed_distance(self, points) -> np.ndarray:
+        """Signed distance in mm of points of shape (N, 3) from the plane, shape (N,)."""
+        return np.asarray(points, dtype=np.float64) @ self.normal - self.d
+
+    def oriented(self, axis: int = 1) -> "Plane":
+        """The same plane with ``normal[axis] >= 0`` (SPEC: laser sheets have n_y > 0)."""
+        if self.normal[axis] < 0:
+            return Plane(-self.normal, -self.d)
+        return self
+
+
+def world_to_camera_points(camera: Camera, points) -> np.ndarray:
+    """World points (N, 3) in mm to camera-frame points (N, 3) in mm."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return P @ camera.R.T + camera.tvec
+
+
+def project_points(camera: Camera, points) -> np.ndarray:
+    """Project world points of shape (N, 3), mm, to pixels of shape (N, 2), distortion included.
+
+    Points behind the camera (z_cam <= 0) come back as NaN.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if P.shape[0] == 0:
+        return np.empty((0, 2))
+    uv, _ = cv2.projectPoints(P.reshape(-1, 1, 3), camera.rvec, camera.tvec, camera.camera_matrix, camera.dist_coeffs)
+    uv = uv.reshape(-1, 2)
+    behind = world_to_camera_points(camera, P)[:, 2] <= 0
+    uv[behind] = np.nan
+    return uv
+
+
+def pixels_to_normalized(camera: Camera, uv) -> np.ndarray:
+    """Undistort pixels (N, 2) into normalized image coordinates (N, 2) (x/z, y/z).
+
+    Uses OpenCV's iterative inversion with a tight tolerance (100 iterations,
+    1e-14), accurate to far below a micro-pixel for sound lenses.
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    out = np.full_like(uv, np.nan)
+    ok = np.all(np.isfinite(uv), axis=1)
+    if ok.any():
+        xy = cv2.undistortPoints(uv[ok].reshape(-1, 1, 2), camera.camera_matrix, camera.dist_coeffs, criteria=_UNDISTORT_CRITERIA)
+        out[ok] = xy.reshape(-1, 2)
+    return out
+
+
+def pixel_rays(camera: Camera, uv) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through pixels: origin (3,) = camera centre and unit directions (N, 3), world frame."""
+    xy = pixels_to_normalized(camera, uv)
+    d_cam = np.column_stack([xy, np.ones(len(xy))])
+    d_world = d_cam @ camera.R  # R.T @ d for each row
+    d_world /= np.linalg.norm(d_world, axis=1, keepdims=True)
+    return camera.centre, d_world
+
+
+def intersect_rays_plane(origin, directions, plane: Plane) -> np.ndarray:
+    """Intersect rays ``origin + s * directions`` with a plane.
+
+    Parameters
+    ----------
+    origin : ndarray of shape (3,)
+    directions : ndarray of shape (N, 3)
+    plane : Plane
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+        World points in mm; NaN where a ray is parallel to the plane or the
+        intersection lies behind the origin.
+    """
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    D = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    denom = D @ plane.normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (plane.d - o @ plane.normal) / denom
+    bad = ~np.isfinite(s) | (s <= 0) | (np.abs(denom) < 1e-12)
+    P = o + s[:, None] * D
+    P[bad] = np.nan
+    return P
+
+
+def pixels_to_world_on_plane(camera: Camera, uv, plane: Plane) -> np.ndarray:
+    """Back-project pixels (N, 2) onto a world plane: world points (N, 3) in mm (NaN if none)."""
+    o, D = pixel_rays(camera, uv)
+    return intersect_rays_plane(o, D, plane)
+
+
+def look_at_pose(centre, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera ``(rvec, tvec)`` of a camera at ``centre`` looking at ``target``.
+
+    The image's v axis (down) is the projection of ``-up``; u completes a
+    right-handed camera frame (x right, y down, z forward).  Points in mm.
+    """
+    c = np.asarray(centre, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - c
+    z /= np.linalg.norm(z)
+    upv = np.asarray(up, dtype=np.float64)
+    x = np.cross(z, upv)
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("up: parallel to the viewing direction")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.vstack([x, y, z])
+    rvec, _ = cv2.Rodrigues(R)
+    return rvec.ravel(), -R @ c

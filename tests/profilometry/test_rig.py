@@ -1,0 +1,49 @@
+import json
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from profilometry.errors import InputError
+from profilometry.geometry import Camera, Plane, look_at_pose
+from profilometry.rig import Board, Rig, load_rig, save_rig
+
+
+def _rig():
+    rvec, tvec = look_at_pose([100.0, -300.0, 400.0], [100.0, 200.0, 0.0])
+    cam = Camera([[1000.0, 0, 320.0], [0, 1000.0, 240.0], [0, 0, 1]], [0.1, 0, 0, 0, 0], rvec, tvec, (640, 480))
+    return Rig(cam, Plane([0.1, -1.0, 0.0], -200.0), "green", Board(9, 6, 20.0), {"intrinsics_rms_px": 0.05})
+
+
+def test_round_trip(tmp_path):
+    rig = _rig()
+    assert rig.laser_plane.normal[1] > 0  # SPEC: n_y > 0
+    p = save_rig(rig, tmp_path / "rig.json")
+    back = load_rig(p)
+    assert_allclose(back.camera.camera_matrix, rig.camera.camera_matrix)
+    assert_allclose(back.laser_plane.normal, rig.laser_plane.normal)
+    assert back.laser_colour == "green" and back.board == rig.board
+    d = json.loads(p.read_text())
+    assert d["format"] == "profilometry-rig/1" and abs(np.linalg.norm(d["laser_plane"]["normal"]) - 1) < 1e-12
+
+
+def test_missing_key_names_file_and_key(tmp_path):
+    p = tmp_path / "rig.json"
+    d = json.loads((save_rig(_rig(), p)).read_text())
+    del d["camera_matrix"]
+    p.write_text(json.dumps(d))
+    with pytest.raises(InputError, match="camera_matrix"):
+        load_rig(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        load_rig(tmp_path / "nope.json")
+
+
+def test_board_parse():
+    assert Board.parse("9x6", 25) == Board(9, 6, 25.0)
+    with pytest.raises(InputError, match="--board"):
+        Board.parse("9by6")
+    with pytest.raises(InputError, match="corner 0"):
+        Board.parse("9x7")
