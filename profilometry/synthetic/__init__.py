@@ -1,0 +1,11 @@
+"""The virtual rig: synthetic cameras, boards, laser sheets and dunes with known truth.
+
+Used by the tests, by ``sample_data/make_sample_data.py`` and by anyone who
+wants to plan a camera and laser set-up before building it.  Modules:
+
+- ``_sensor``: laser colours, sensor exposure (noise, saturation), compression,
+  supersampling helpers shared by the renderers;
+- ``boards``: chessboards at any pose, the table board, laser lines on boards;
+- ``laser``: laser-line frames on a dune surface (speckle, grain texture, video);
+- ``dune``: the dune model of synthetic experiments and its ground truth.
+"""
