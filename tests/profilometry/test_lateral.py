@@ -1,0 +1,117 @@
+import math
+
+import numpy as np
+import pytest
+
+from profilometry import lateral as L
+from profilometry.cli import main
+from profilometry.errors import InputError
+from profilometry.lateral_io import read_lateral
+from profilometry.profiles import write_profiles
+from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
+
+
+def traverse_experiment(seed, **kw):
+    m = DuneModel(**kw)
+    t, y = traverse_frames(12.0, y_start=60.0, y_end=700.0, speed_mm_s=250.0, fps=100.0, n_sweeps=6, pause_s=10.0)
+    ps = synthetic_profiles(m, t, y, noise_mm=0.3, dropout_fraction=0.2, rng=np.random.default_rng(seed))
+    return m, ps
+
+
+@pytest.fixture(scope="module")
+def ballotini():
+    return traverse_experiment(5)
+
+
+def _truth_edges(m, ps, lat, k, threshold):
+    """Truth edges at the times the sweep's frames crossed them."""
+    near = np.abs(ps.time - lat.time[k]) < 3.0
+    out = []
+    for side, ye in ((0, lat.y_minus[k]), (1, lat.y_plus[k])):
+        j = np.argmin(np.abs(ps.y[near] - ye))
+        out.append(m.edges(ps.time[near][j], threshold=threshold)[side])
+    return out
+
+
+@pytest.mark.parametrize("seed, kw", [(0, {}), (1, dict(material="sand", mass_g=750.0))])
+def test_edges_and_maximum_within_targets(seed, kw):
+    m, ps = traverse_experiment(seed, **kw)
+    lat = L.lateral_profiles(ps, edge_mm=1.0)
+    assert len(lat.time) == 6
+    for k in range(len(lat.time)):
+        ym, yp = _truth_edges(m, ps, lat, k, 1.0)
+        assert abs(lat.y_minus[k] - ym) < 2.0
+        assert abs(lat.y_plus[k] - yp) < 2.0
+        assert lat.H_max[k] == pytest.approx(m.max_depth(lat.time[k]), rel=0.01)
+        assert lat.y_max[k] == pytest.approx(m.y_max(lat.time[k]), abs=3.0)
+    # the dune spreads and drifts outward
+    assert lat.y_plus[-1] > lat.y_plus[0] and lat.H_max[-1] < lat.H_max[0]
+
+
+def test_scales_from_table_1(ballotini):
+    m, ps = ballotini
+    lat = L.lateral_profiles(ps)
+    assert lat.attrs["H0_mm"] == pytest.approx(m.H0_mm)
+    assert lat.attrs["t0_s"] == pytest.approx(m.t0_s)
+    assert lat.attrs["C"] == pytest.approx(m.C)
+    assert lat.attrs["y0_mm"] == 250.0 and lat.attrs["edge_mm"] == 1.0
+
+
+def test_paper_scales_formulae():
+    d = L.paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0)
+    H0 = math.sqrt(2 * 0.5 * 6.0e5 / 250.0)
+    assert d["H0_mm"] == pytest.approx(H0)
+    assert d["t0_s"] == pytest.approx(0.5 * 250.0 / (0.05 * H0))
+    assert d["C"] == pytest.approx(0.5 * 20.0 / H0)
+    assert set(L.paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)) == {"H0_mm"}
+    with pytest.raises(InputError, match="mu"):
+        L.paper_scales(mu=-1.0, volume_mm3=1.0, y0_mm=1.0)
+
+
+def test_split_sweeps():
+    y = np.r_[np.full(5, 10.0), np.linspace(10, 50, 9), np.full(3, 50.0), np.linspace(50, 0, 11), [0, 1, 2]]
+    sw = L.split_sweeps(y)
+    assert len(sw) == 2
+    assert y[sw[0]][0] == 10 and y[sw[0]][-1] == 50 and len(sw[0]) == 9
+    assert y[sw[1]][0] == 50 and y[sw[1]][-1] == 0
+    assert L.split_sweeps(np.full(10, 3.0)) == []
+
+
+def test_profile_edges_plain_and_flank():
+    y = np.arange(0.0, 101.0, 1.0)
+    H = np.clip(20.0 - 0.5 * np.abs(y - 50.0), 0.0, None)  # edges at H = 1 mm: 12 and 88
+    assert L.profile_edges(y, H, threshold=1.0, flank=None) == pytest.approx((12.0, 88.0))
+    assert L.profile_edges(y, H, threshold=1.0) == pytest.approx((12.0, 88.0))
+    ym, yp = L.profile_edges(y, np.where(y < 30, np.nan, H), threshold=1.0)
+    assert np.isnan(ym) and yp == pytest.approx(88.0)
+    assert L.profile_maximum(y, 30.0 - 0.01 * (y - 42.3) ** 2) == pytest.approx((42.3, 30.0))
+
+
+def test_no_sweep_is_an_input_error():
+    m = DuneModel()
+    t, y = fixed_frames(10.0, 20.0, fps=1.0, y=250.0)
+    ps = synthetic_profiles(m, t, y, rng=np.random.default_rng(0))
+    with pytest.raises(InputError, match="sweep"):
+        L.lateral_profiles(ps)
+
+
+def test_lateral_cli_end_to_end(ballotini, tmp_path, capsys):
+    xr = pytest.importorskip("xarray")
+    m, ps = ballotini
+    prof = write_profiles(tmp_path / "profiles.h5", ps)
+    out, png, tracks = tmp_path / "lateral.h5", tmp_path / "lateral.png", tmp_path / "tracks.png"
+    assert main(["lateral", str(prof), "--edge", "2.0", "--plot", str(png), "--tracks", str(tracks), "-o", str(out), "--quiet"]) == 0
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        assert {"H", "y_minus", "y_plus", "y_max", "H_max", "time"} <= set(ds.variables)
+        assert ds["H"].dims == ("sweep", "y")
+        assert ds.attrs["edge_mm"] == 2.0 and ds.attrs["H0_mm"] == pytest.approx(m.H0_mm)
+    lat = read_lateral(out)
+    k = len(lat.time) - 1
+    assert abs(lat.y_plus[k] - _truth_edges(m, ps, lat, k, 2.0)[1]) < 2.0
+    assert png.stat().st_size > 1000 and tracks.stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["lateral", str(tmp_path / "missing.h5"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "missing.h5" in err and len(err.strip().splitlines()) == 1
+    assert main(["lateral", str(prof), "--edge", "-1", "-o", str(out)]) == 2
+    assert "--edge" in capsys.readouterr().err
