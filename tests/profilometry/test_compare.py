@@ -1,0 +1,47 @@
+import numpy as np
+import pytest
+
+from profilometry.compare import curve_gap, lateral_gaps, master_gaps
+from profilometry.lateral_io import LateralSet
+
+
+def test_identical_curves_have_no_gap():
+    s = np.linspace(0, 2, 201)
+    f = np.clip(1 - 0.5 * s, 0, None)
+    assert curve_gap(s, f, s, f) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gap_of_offset_curves_is_the_offset():
+    s = np.linspace(0, 1, 101)
+    assert curve_gap(s, 1 - s + 0.05, s[::3], (1 - s)[::3]) == pytest.approx(0.05, rel=1e-6)
+
+
+def test_shorter_curve_counts_as_zero_beyond_its_tip():
+    s = np.linspace(0, 2, 201)
+    long = np.clip(1 - 0.5 * s, 0, None)
+    short_s = np.linspace(0, 1, 101)
+    short = 1 - short_s
+    g = curve_gap(s, long, short_s, short)
+    expected = np.sqrt(np.mean((long - np.interp(s, short_s, short, right=0.0)) ** 2))
+    assert g == pytest.approx(expected, rel=1e-9) and g > 0.1
+
+
+def test_no_overlap_is_nan():
+    assert np.isnan(curve_gap(np.array([0.0, 1.0]), np.array([np.nan, np.nan]), np.array([0.0, 1.0]), np.array([1.0, 0.0])))
+
+
+def test_master_gaps_names_each_curve():
+    s = np.linspace(0, 1, 11)
+    g = master_gaps(s, 1 - s, {"a": (s, 1 - s), "b": (s, 1 - s + 0.1)})
+    assert g["a"] == pytest.approx(0) and g["b"] == pytest.approx(0.1)
+
+
+def test_lateral_gaps_interpolates_model_in_time():
+    t = np.linspace(0, 10, 11)
+    y = np.linspace(0, 100, 5)
+    exp = LateralSet(y, t, np.ones((11, 5)), 10 - t, 20 + t, 15 + 0 * t, 5 + 0 * t)
+    tm = np.linspace(0, 10, 101)
+    mod = LateralSet(y, tm, np.ones((101, 5)), 10 - tm, 22 + tm, 15 + 0 * tm, 5 + 0 * tm)
+    g = lateral_gaps(exp, mod)
+    assert g["y_minus_rms_mm"] == pytest.approx(0, abs=1e-12)
+    assert g["y_plus_rms_mm"] == pytest.approx(2.0)
