@@ -363,7 +363,7 @@ def switch_time(t, H, *, min_points: int = 4) -> float:
     return best_t
 
 
-def shape_settled_time(t, hs, *, factor: float = 3.0) -> float:
+def shape_settled_time(t, hs, *, factor: float = 3.0, smooth: int = 5) -> float:
     """First time after which every scaled profile stays close to the late median curve.
 
     Parameters
@@ -374,6 +374,9 @@ def shape_settled_time(t, hs, *, factor: float = 3.0) -> float:
         Scaled profiles on a common s grid (NaN gaps).
     factor : float
         Tolerance as a multiple of the median RMS deviation of the later half.
+    smooth : int
+        Frames in the running median applied to the deviations first (odd;
+        1 = none), so that isolated outlying frames do not count.
 
     Returns
     -------
@@ -399,6 +402,11 @@ def shape_settled_time(t, hs, *, factor: float = 3.0) -> float:
     if not np.isfinite(dev[n // 2 :]).any():
         return math.nan
     tol = factor * float(np.nanmedian(dev[n // 2 :]))
+    # a running median over `smooth` frames: isolated bad frames (a burst of speckle, a
+    # dropout) late in the run must not push the settled time past them
+    half = max(int(smooth) // 2, 0)
+    if half:
+        dev = np.array([np.nanmedian(dev[max(0, k - half): k + half + 1]) if np.isfinite(dev[max(0, k - half): k + half + 1]).any() else np.nan for k in range(n)])
     bad = np.flatnonzero(~(dev <= tol))
     if len(bad) == 0:
         return float(t[0])
