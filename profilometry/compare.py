@@ -115,7 +115,9 @@ def plot_master_comparison(path: str | os.PathLike, s, mean, std, curves: dict, 
     ax.set_xlabel("x / H")
     ax.set_ylabel("h / H")
     ax.set_ylim(0, 1.15)
-    ax.set_xlim(left=0)
+    low = np.flatnonzero(np.isfinite(mean) & (mean < 0.02))
+    tip = s[low[0]] if len(low) else np.nanmax(s)
+    ax.set_xlim(0, 1.3 * tip if np.isfinite(tip) and tip > 0 else None)
     ax.legend(fontsize=7, frameon=False)
     if title:
         ax.set_title(title, fontsize=9)

@@ -115,7 +115,7 @@ def experiment_parameters(exp: Experiment) -> dict:
         H0 = math.sqrt(2 * p["mu"] * p["volume_mm3"] / p["y0_mm"])
         p["H0_mm"] = H0
         p["C"] = p["mu"] * (p["delta_mm"] or 0.0) / H0
-        p["t0_s"] = p["mu"] * p["y0_mm"] / (p["omega_rad_s"] * H0) if p["omega_rad_s"] else None
+        p["t0_scale_s"] = p["mu"] * p["y0_mm"] / (p["omega_rad_s"] * H0) if p["omega_rad_s"] else None
     return p
 
 
@@ -387,7 +387,7 @@ def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
     rows = [
         ("θ_M (deg)", "theta_M_deg"), ("s_tip = x_tip/H", "s_tip"), ("slope at the blade", "slope_blade"),
         ("slope at the front", "slope_front"), ("Froude number", "froude"), ("profiles in the master curve", "n_profiles"),
-        ("H0 (mm)", "H0_mm"), ("t0 (s)", "t0_s"), ("C = μδ/H0", "C"), ("fitted μ", "fit_mu"), ("fitted δ (mm)", "fit_delta_mm"),
+        ("H0 = √(2μV/y0) (mm)", "H0_mm"), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s"), ("C = μδ/H0", "C"), ("fitted μ", "fit_mu"), ("fitted δ (mm)", "fit_delta_mm"),
         ("intrinsics RMS (px)", "intrinsics_rms_px"), ("table RMS (px)", "table_rms_px"),
         ("laser-sheet RMS (mm)", "laser_plane_rms_mm"), ("laser points", "laser_points"),
         ("master curve vs μ(I) model, RMS of h/H", "gap_model"), ("master curve vs DEM (nearest Fr), RMS of h/H", "gap_dem"),
@@ -398,6 +398,9 @@ def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
     for label, key in rows:
         if key in numbers:
             v = numbers[key]
+            if key == "theta_M_deg":
+                lines.append(f"| {label} | {_fmt(v, '.2f')} |")
+                continue
             if key == "fit_mu" and "fit_mu_err" in numbers:
                 lines.append(f"| {label} | {_fmt(v)} ± {_fmt(numbers['fit_mu_err'], '.2g')} |")
             elif key == "fit_delta_mm" and "fit_delta_err_mm" in numbers:
@@ -445,7 +448,7 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     from .rig import load_rig
 
     numbers.update({k: v for k, v in load_rig(rig_path).quality.items() if isinstance(v, (int, float))})
-    numbers.update({k: v for k, v in experiment_parameters(exp).items() if k in ("H0_mm", "t0_s", "C") and v is not None})
+    numbers.update({k: v for k, v in experiment_parameters(exp).items() if k in ("H0_mm", "t0_scale_s", "C") and v is not None})
     master = lateral = None
     if "video" in exp.sections:
         profiles = _step_extract(run, "video", rig_path, out / "profiles.h5")
@@ -461,7 +464,7 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
         from .lateral_io import read_lateral
 
         la = read_lateral(lateral).attrs
-        numbers.update({k: la[k] for k in ("H0_mm", "t0_s", "C") if k in la and la[k] is not None})
+        numbers.update({("t0_scale_s" if k == "t0_s" else k): la[k] for k in ("H0_mm", "t0_s", "C") if k in la and la[k] is not None})
     models = _step_models(run, master, lateral)
     if "fit" in models:
         fit = json.loads(Path(models["fit"]).read_text())
