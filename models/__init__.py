@@ -1,0 +1,53 @@
+"""Continuum models of bulldozed granular dunes (Sauret et al., section 4.1-4.2).
+
+* :mod:`models.perpendicular` - the perpendicular mu(I) profile, eq. (B.10), by quadrature;
+* :mod:`models.lateral` - lateral spreading along the blade: grid, equation (planar
+  ``pb``, rotating ``advectiondiffusion`` / rescaled ``scal``), implicit solver,
+  diagnostics and physical-unit drivers returning a ``LateralSet``;
+* :mod:`models.similarity` - the similarity solutions (pbsim1-2, ssrot1-2);
+* :mod:`models.initial` - initial lateral profiles (Gaussian, parabola, triangle,
+  rearranged and slope-limited sandpiles);
+* :mod:`models.fit` - least-squares mu and delta from edge tracks and H_max(t);
+* :mod:`models.figures` - figures of the paper's figure 11-13 type;
+* :mod:`models.cli` - ``profilometry model``.
+
+The public names below are imported lazily (``import models`` stays cheap for the
+command-line dispatcher and for ``models.dem``).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_NAMES = {
+    "perpendicular": (
+        "G_MM_S2", "OverturningError", "PerpendicularProfile", "friction_coefficient", "inertia_number",
+        "inertial_bracket", "surface_slope", "perpendicular_profile", "perpendicular_profile_for",
+    ),
+    "lateral": (
+        "FILM", "EDGE", "Grid", "SpreadingEquation", "planar_equation", "rotating_equation", "LateralSolution",
+        "solve", "edge_positions", "maximum_position", "Rescaling", "rescaling", "rotating_model",
+        "rotating_model_for_experiment", "planar_model", "DomainTooSmallError",
+    ),
+    "similarity": (
+        "planar_extent", "planar_hmax", "planar_profile", "rotating_extent", "rotating_hmax", "rotating_ymax",
+        "rotating_profile",
+    ),
+    "initial": ("SHAPES", "gaussian", "parabola", "triangle", "rearranged_sandpile", "limited_sandpile", "initial_profile"),
+    "fit": ("FitResult", "fit_rotating"),
+}
+_WHERE = {name: mod for mod, names in _NAMES.items() for name in names}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

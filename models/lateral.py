@@ -1,0 +1,654 @@
+"""Lateral spreading of a bulldozed dune along the blade (paper, section 4.2).
+
+All the models of the paper are conservation laws for q = H^2 (the area
+H^2 / (2 mu) of each wedge-shaped cross-section, times 2 mu) of the form
+
+    q_t + d/dy [ a q + b H^3 - D(y) d(H^3)/dy ] = 0,                      (*)
+
+* planar bulldozer, eq. (pb), in time units mu/|U_b|:  a = b = 0, D = 1/3;
+* rotating bulldozer, eq. (advectiondiffusion), in time units mu/Omega:
+  a = mu delta, b = 1/3, D = y/3 on y > 0, no flux through y = 0;
+* its rescaled form, eq. (scal): the same with a = C = mu delta / H0 in the
+  variables y/y0, H/H0, t/t0.
+
+The pieces follow py-pde's layout: a :class:`Grid` (cell edges), a
+:class:`SpreadingEquation` (fluxes, evolution rate and its tridiagonal
+Jacobian), :func:`solve` (implicit BDF or Radau from SciPy with the sparse
+analytic Jacobian; snapshots are handed to a ``tracker`` callable, the solver
+never opens a file) and diagnostics (:func:`edge_positions`,
+:func:`maximum_position`).  The drivers :func:`rotating_model` and
+:func:`planar_model` take physical units (mm, s, rad/s) and return a
+:class:`profilometry.lateral_io.LateralSet`.
+
+Discretisation: finite volumes on cell averages of q, so int H^2 dy is
+conserved to rounding (the Jacobian is exact, hence the Newton iterations
+conserve it too).  The diffusive flux is -D(y_f) (H^3_{i+1} - H^3_i)/dy, the
+H^3 drift is centred (the cell Peclet number dy/y_f is at most 1), the
+a q advection is upwind.  The paper's pre-wetted film (H = 1e-4 in the
+solver's units) is added to the initial condition so that the diffusivity
+3 D H / 2 never vanishes; edges are where H falls to 2e-4.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.integrate import solve_ivp
+
+from profilometry.errors import InputError
+from profilometry.lateral_io import LateralSet
+
+from . import initial as _initial
+from . import similarity as _sim
+
+__all__ = [
+    "FILM",
+    "EDGE",
+    "Grid",
+    "SpreadingEquation",
+    "planar_equation",
+    "rotating_equation",
+    "LateralSolution",
+    "solve",
+    "edge_positions",
+    "maximum_position",
+    "Rescaling",
+    "rescaling",
+    "rotating_model",
+    "rotating_model_for_experiment",
+    "planar_model",
+    "DomainTooSmallError",
+]
+
+#: Depth of the pre-wetted film, in the solver's depth unit.
+FILM = 1e-4
+#: Depth that defines the edges of the dune, in the solver's depth unit.
+EDGE = 2e-4
+
+
+class DomainTooSmallError(RuntimeError):
+    """The dune reached the end of the computational domain."""
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A 1-D finite-volume grid given by its cell edges.
+
+    Attributes
+    ----------
+    edges : ndarray of shape (n + 1,)
+        Strictly increasing cell edges.
+    """
+
+    edges: np.ndarray
+
+    def __post_init__(self):
+        e = np.asarray(self.edges, dtype=float)
+        if e.ndim != 1 or e.size < 4 or not np.all(np.diff(e) > 0):
+            raise ValueError("edges must be a strictly increasing 1-D array of at least 4 values")
+        object.__setattr__(self, "edges", e)
+
+    @classmethod
+    def uniform(cls, lo: float, hi: float, n: int) -> "Grid":
+        """``n`` equal cells on [lo, hi]."""
+        return cls(np.linspace(lo, hi, int(n) + 1))
+
+    @functools.cached_property
+    def centers(self) -> np.ndarray:
+        """Cell centres, shape (n,)."""
+        return 0.5 * (self.edges[1:] + self.edges[:-1])
+
+    @functools.cached_property
+    def widths(self) -> np.ndarray:
+        """Cell widths, shape (n,)."""
+        return np.diff(self.edges)
+
+    @functools.cached_property
+    def gaps(self) -> np.ndarray:
+        """Distances between neighbouring centres, shape (n - 1,)."""
+        return np.diff(self.centers)
+
+    @property
+    def size(self) -> int:
+        """Number of cells."""
+        return self.edges.size - 1
+
+    def integrate(self, values) -> np.ndarray:
+        """Midpoint-rule integral over the grid of cell values (last axis)."""
+        return np.asarray(values) @ self.widths
+
+
+def _phi(q):
+    """H^3 as a smooth odd function of q = H^2 (q may dip below zero in the film)."""
+    return q * np.sqrt(np.abs(q))
+
+
+def _dphi(q):
+    return 1.5 * np.sqrt(np.abs(q))
+
+
+@dataclass(frozen=True)
+class SpreadingEquation:
+    """q_t + d/dy [a q + b H^3 - D(y) d(H^3)/dy] = 0 with q = H^2, zero flux at both ends.
+
+    Attributes
+    ----------
+    advection : float
+        a, the speed of the linear advection along the blade (>= 0 or < 0).
+    drift : float
+        b, the coefficient of the nonlinear drift H^3.
+    diffusion : float
+        D0: D(y) = D0 (``radial`` False) or D0 * y (``radial`` True).
+    radial : bool
+        Whether the diffusivity grows linearly with y (rotating table, y >= 0).
+    name : str
+        A label.
+    background : float
+        Depth of a uniform pre-wetted film that is exempt from the advection
+        and drift (their fluxes use q - film^2 and H^3 - film^3), so that the
+        film alone is a steady state and does not pile up at the walls.
+        :func:`solve` sets it to its ``film``.
+    """
+
+    advection: float = 0.0
+    drift: float = 0.0
+    diffusion: float = 1.0 / 3.0
+    radial: bool = False
+    name: str = "spreading"
+    background: float = 0.0
+
+    def _face_coeffs(self, grid: Grid):
+        yf = grid.edges[1:-1]
+        D = self.diffusion * (yf if self.radial else np.ones_like(yf))
+        return D / grid.gaps
+
+    def fluxes(self, q: np.ndarray, grid: Grid) -> np.ndarray:
+        """Fluxes through the n + 1 cell faces (zero at both ends), shape (n + 1,)."""
+        phi = _phi(q)
+        a = self.advection
+        upwind = q[:-1] if a >= 0 else q[1:]
+        F = np.zeros(q.size + 1)
+        f2 = self.background**2
+        F[1:-1] = (
+            a * (upwind - f2)
+            + self.drift * (0.5 * (phi[:-1] + phi[1:]) - f2 * self.background)
+            - self._face_coeffs(grid) * (phi[1:] - phi[:-1])
+        )
+        return F
+
+    def rate(self, q: np.ndarray, grid: Grid) -> np.ndarray:
+        """dq/dt, shape (n,)."""
+        return -np.diff(self.fluxes(q, grid)) / grid.widths
+
+    def jacobian(self, q: np.ndarray, grid: Grid) -> sp.csc_matrix:
+        """Exact Jacobian d(rate)/dq, a tridiagonal sparse matrix of shape (n, n)."""
+        n = q.size
+        dphi = _dphi(q)
+        k = self._face_coeffs(grid)
+        a = self.advection
+        L = np.zeros(n + 1)  # dF_f / dq_{f-1}
+        R = np.zeros(n + 1)  # dF_f / dq_f
+        L[1:-1] = max(a, 0.0) + (0.5 * self.drift + k) * dphi[:-1]
+        R[1:-1] = min(a, 0.0) + (0.5 * self.drift - k) * dphi[1:]
+        w = grid.widths
+        main = -(L[1:] - R[:-1]) / w
+        upper = -R[1:-1] / w[:-1]
+        lower = L[1:-1] / w[1:]
+        return sp.diags([lower, main, upper], [-1, 0, 1], shape=(n, n), format="csc")
+
+
+def planar_equation() -> SpreadingEquation:
+    """Eq. (pb): (H^2)_t = (1/3)(H^3)_yy, time in units of mu/|U_b|."""
+    return SpreadingEquation(advection=0.0, drift=0.0, diffusion=1.0 / 3.0, radial=False, name="planar")
+
+
+def rotating_equation(C: float = 0.0) -> SpreadingEquation:
+    """Eq. (advectiondiffusion) / (scal): (H^2)_t + C (H^2)_y = (1/3)[y^2 (H^3/y)_y]_y on y > 0.
+
+    In physical lengths with time in units of mu/Omega, ``C = mu * delta``;
+    in the rescaled variables of eq. (scal), ``C = mu delta / H0``.
+    """
+    return SpreadingEquation(advection=float(C), drift=1.0 / 3.0, diffusion=1.0 / 3.0, radial=True, name="rotating")
+
+
+def edge_positions(y: np.ndarray, H: np.ndarray, threshold: float = EDGE) -> tuple[np.ndarray, np.ndarray]:
+    """Inner and outer edges: where H falls to ``threshold`` on either side of its maximum.
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Cell centres (increasing).
+    H : ndarray of shape (ny,) or (nt, ny)
+        Profiles.
+    threshold : float
+        Edge depth.
+
+    Returns
+    -------
+    y_minus, y_plus : ndarray of shape () or (nt,)
+        Linearly interpolated crossings; where H stays above ``threshold`` up
+        to the end of the grid the end value of ``y`` is returned; NaN where
+        the maximum itself is below ``threshold``.
+    """
+    H2 = np.atleast_2d(np.asarray(H, dtype=float))
+    lo, hi = np.full(H2.shape[0], np.nan), np.full(H2.shape[0], np.nan)
+    for k, row in enumerate(H2):
+        j = int(np.nanargmax(row))
+        if not row[j] > threshold:
+            continue
+        below = np.nonzero(row[j:] <= threshold)[0]
+        if below.size:
+            i = j + below[0]
+            lo_i, hi_i = row[i - 1], row[i]
+            hi[k] = y[i - 1] + (lo_i - threshold) / (lo_i - hi_i) * (y[i] - y[i - 1])
+        else:
+            hi[k] = y[-1]
+        below = np.nonzero(row[: j + 1] <= threshold)[0]
+        if below.size:
+            i = below[-1]
+            a_, b_ = row[i], row[i + 1]
+            lo[k] = y[i] + (threshold - a_) / (b_ - a_) * (y[i + 1] - y[i])
+        else:
+            lo[k] = y[0]
+    if np.ndim(H) == 1:
+        return lo[0], hi[0]
+    return lo, hi
+
+
+def maximum_position(y: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position and value of the maximum of H, refined by a parabola through three cells.
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+    H : ndarray of shape (ny,) or (nt, ny)
+
+    Returns
+    -------
+    y_max, H_max : ndarray of shape () or (nt,)
+    """
+    H2 = np.atleast_2d(np.asarray(H, dtype=float))
+    ym, hm = np.empty(H2.shape[0]), np.empty(H2.shape[0])
+    for k, row in enumerate(H2):
+        j = int(np.nanargmax(row))
+        if 0 < j < row.size - 1:
+            x0, x1, x2 = y[j - 1 : j + 2]
+            f0, f1, f2 = row[j - 1 : j + 2]
+            # vertex of the parabola through the three points
+            d01, d12 = (f1 - f0) / (x1 - x0), (f2 - f1) / (x2 - x1)
+            c2 = (d12 - d01) / (x2 - x0)
+            if c2 < 0:
+                xv = 0.5 * (x0 + x1) - d01 / (2 * c2)
+                xv = min(max(xv, x0), x2)
+                ym[k] = xv
+                hm[k] = f0 + d01 * (xv - x0) + c2 * (xv - x0) * (xv - x1)
+                continue
+        ym[k], hm[k] = y[j], row[j]
+    if np.ndim(H) == 1:
+        return ym[0], hm[0]
+    return ym, hm
+
+
+@dataclass
+class LateralSolution:
+    """Snapshots of a lateral-spreading solution, in the solver's units.
+
+    Attributes
+    ----------
+    t : ndarray of shape (nt,)
+    grid : Grid
+    H : ndarray of shape (nt, ny)
+        Depth including the pre-wetted film.
+    film : float
+    equation : SpreadingEquation
+    stats : dict
+        Solver statistics (``nfev``, ``njev``, ``nlu``, ``message``).
+    """
+
+    t: np.ndarray
+    grid: Grid
+    H: np.ndarray
+    film: float
+    equation: SpreadingEquation
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def y(self) -> np.ndarray:
+        """Cell centres."""
+        return self.grid.centers
+
+    def mass(self) -> np.ndarray:
+        """int H^2 dy (the conserved quantity, film included), shape (nt,)."""
+        return self.grid.integrate(self.H**2)
+
+    def dune_mass(self) -> np.ndarray:
+        """int (H^2 - film^2) dy: 2 mu times the volume of the dune above the film, shape (nt,)."""
+        span = self.grid.edges[-1] - self.grid.edges[0]
+        return self.mass() - self.film**2 * span
+
+    def edges(self, threshold: float = EDGE) -> tuple[np.ndarray, np.ndarray]:
+        """Inner and outer edges, shape (nt,) each (see :func:`edge_positions`)."""
+        return edge_positions(self.y, self.H, threshold)
+
+    def maximum(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position and value of the maximum depth, shape (nt,) each."""
+        return maximum_position(self.y, self.H)
+
+
+def solve(
+    equation: SpreadingEquation,
+    grid: Grid,
+    H_initial: np.ndarray,
+    t_snapshots,
+    *,
+    film: float = FILM,
+    method: str = "BDF",
+    rtol: float = 1e-4,
+    atol: float | None = None,
+    tracker: Callable[[float, np.ndarray], None] | None = None,
+) -> LateralSolution:
+    """Integrate eq. (*) from H_initial (+ film) and return snapshots.
+
+    Parameters
+    ----------
+    equation : SpreadingEquation
+    grid : Grid
+        For a radial (rotating) equation the grid must start at y = 0 or above.
+    H_initial : ndarray of shape (n,)
+        Initial depth at the cell centres, without the film (>= 0).
+    t_snapshots : array_like of shape (nt,)
+        Increasing output times, the first one being the initial time.
+    film : float, optional
+        Pre-wetted film added to ``H_initial`` (>= 0).
+    method : {"BDF", "Radau"}, optional
+        Implicit SciPy integrator (sparse LU of the tridiagonal Jacobian).
+    rtol, atol : float, optional
+        Tolerances on q = H^2; ``atol`` defaults to 0.1 film^2 (1e-14 without film).
+    tracker : callable, optional
+        Called as ``tracker(t, H)`` at each snapshot.
+
+    Returns
+    -------
+    LateralSolution
+    """
+    H0 = np.asarray(H_initial, dtype=float)
+    t_snap = np.asarray(t_snapshots, dtype=float)
+    if H0.shape != (grid.size,):
+        raise ValueError(f"H_initial has shape {H0.shape}, expected ({grid.size},)")
+    if np.any(~np.isfinite(H0)) or np.any(H0 < 0):
+        raise ValueError("H_initial must be finite and >= 0")
+    if t_snap.ndim != 1 or t_snap.size < 1 or np.any(np.diff(t_snap) <= 0):
+        raise ValueError("t_snapshots must be a strictly increasing 1-D array")
+    if equation.radial and grid.edges[0] < 0:
+        raise ValueError("a radial equation needs a grid in y >= 0")
+    if method not in ("BDF", "Radau"):
+        raise ValueError(f"method must be 'BDF' or 'Radau', got {method!r}")
+    q0 = (H0 + film) ** 2
+    equation = replace(equation, background=film)
+    if atol is None:
+        atol = 0.1 * film**2 if film > 0 else 1e-14
+    if t_snap.size == 1:
+        H = np.sqrt(q0)[None, :]
+        if tracker is not None:
+            tracker(float(t_snap[0]), H[0])
+        return LateralSolution(t_snap, grid, H, film, equation, {"nfev": 0})
+    # Newton iterations that fail (and are retried with a smaller step) may overflow:
+    # that is SciPy's normal step control, not an error of the result checked below
+    with np.errstate(invalid="ignore", over="ignore"):
+        sol = _integrate(equation, grid, q0, t_snap, method=method, rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(f"lateral solver failed: {sol.message}")
+    if not np.all(np.isfinite(sol.y)):
+        raise RuntimeError("lateral solver produced non-finite values")
+    H = np.sqrt(np.clip(sol.y.T, 0.0, None))
+    if tracker is not None:
+        for t, row in zip(sol.t, H, strict=True):
+            tracker(float(t), row)
+    stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "message": sol.message}
+    return LateralSolution(sol.t, grid, H, film, equation, stats)
+
+
+def _integrate(equation, grid, q0, t_snap, *, method, rtol, atol):
+    return solve_ivp(
+        lambda t, q: equation.rate(q, grid),
+        (t_snap[0], t_snap[-1]),
+        q0,
+        method=method,
+        t_eval=t_snap,
+        jac=lambda t, q: equation.jacobian(q, grid),
+        rtol=rtol,
+        atol=atol,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# physical-unit drivers
+
+
+@dataclass(frozen=True)
+class Rescaling:
+    """Scales of eq. (scal): y = y0 * yhat, H = H0 * Hhat, t = t0 * that, and C."""
+
+    y0: float
+    H0: float
+    t0: float
+    C: float
+
+
+def rescaling(*, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: float, y0_mm: float) -> Rescaling:
+    """H0 = sqrt(2 mu V / y0), t0 = mu y0 / (Omega H0), C = mu delta / H0 (eq. scal)."""
+    H0 = math.sqrt(2.0 * mu * volume_mm3 / y0_mm)
+    return Rescaling(y0=y0_mm, H0=H0, t0=mu * y0_mm / (abs(omega_rad_s) * H0), C=mu * delta_mm / H0)
+
+
+def _check(**kw):
+    for name, (value, lo, strict) in kw.items():
+        ok = value is not None and np.isfinite(value) and (value > lo if strict else value >= lo)
+        if not ok:
+            raise InputError(f"{name} must be {'>' if strict else '>='} {lo:g}, got {value!r}")
+
+
+def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4):
+    """Solve on a domain that is doubled until the dune stays clear of its far end."""
+    scale = 1.0
+    for _ in range(max_tries):
+        grid = make_grid(scale)
+        sol = solve(equation, grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method)
+        far = grid.centers > grid.edges[0] + far_fraction * (grid.edges[-1] - grid.edges[0])
+        near = grid.centers < grid.edges[0] + (1 - far_fraction) * (grid.edges[-1] - grid.edges[0])
+        touches = np.any(sol.H[:, far] > EDGE)
+        if not equation.radial:
+            touches = touches or np.any(sol.H[:, near] > EDGE)
+        if not touches:
+            return sol
+        scale *= 2.0
+    raise DomainTooSmallError("the dune kept reaching the end of the domain; give a larger domain")
+
+
+def _snapshot_times(times_s, t_end_s, n_snapshots, t0):
+    """Solver times (from 0) in units of t0, and which of them to keep."""
+    if times_s is None:
+        return np.linspace(0.0, t_end_s / t0, int(n_snapshots)), slice(None)
+    t = np.asarray(times_s, dtype=float)
+    if t.ndim != 1 or t.size < 1 or np.any(~np.isfinite(t)) or np.any(t < 0) or np.any(np.diff(t) <= 0):
+        raise InputError("times_s must be increasing, finite and >= 0")
+    if t[0] == 0:
+        return t / t0, slice(None)
+    return np.r_[0.0, t] / t0, slice(1, None)
+
+
+def _lateral_set(sol: LateralSolution, *, y_scale: float, H_scale: float, t_scale: float, attrs: dict, keep=slice(None)):
+    y_minus, y_plus = sol.edges(EDGE)
+    y_max, H_max = sol.maximum()
+    attrs = dict(attrs)
+    attrs["edge_mm"] = EDGE * H_scale
+    attrs["film_mm"] = sol.film * H_scale
+    return LateralSet(
+        y=sol.y * y_scale, time=sol.t[keep] * t_scale, H=sol.H[keep] * H_scale,
+        y_minus=y_minus[keep] * y_scale, y_plus=y_plus[keep] * y_scale, y_max=y_max[keep] * y_scale,
+        H_max=H_max[keep] * H_scale, attrs=attrs,
+    )
+
+
+def rotating_model(
+    *,
+    mu: float,
+    omega_rad_s: float,
+    delta_mm: float,
+    volume_mm3: float,
+    y0_mm: float,
+    t_end_s: float | None = None,
+    n_snapshots: int = 21,
+    initial: str = "limited-sandpile",
+    width_mm: float | None = None,
+    mu_s: float | None = None,
+    cells_per_width: int = 40,
+    domain_mm: float | None = None,
+    cell_mm: float | None = None,
+    times_s=None,
+    rtol: float = 1e-4,
+    method: str = "BDF",
+) -> LateralSet:
+    """The rotating bulldozer, eq. (advectiondiffusion), in physical units.
+
+    Solved in the rescaled form (scal) with C = mu delta / H0, the film and
+    edge thresholds being 1e-4 H0 and 2e-4 H0.
+
+    Parameters
+    ----------
+    mu : float
+        Perpendicular slope (tan theta_M).
+    omega_rad_s : float
+        Rotation rate, rad/s (its magnitude is used).
+    delta_mm : float
+        Offset of the rotation axis in front of the blade, mm (>= 0).
+    volume_mm3 : float
+        Volume of grains V = m / rho, mm^3.
+    y0_mm : float
+        Centre of the initial dune along the blade, mm.
+    t_end_s : float, optional
+        Final time, s (required unless ``times_s`` is given).
+    n_snapshots : int
+        Number of snapshots, equally spaced in t from 0 to ``t_end_s``.
+    initial : str
+        One of :data:`models.initial.SHAPES`.
+    width_mm : float, optional
+        Half-width of a gaussian or parabola (default y0/4).
+    mu_s : float, optional
+        Slope of the sandpile cone (default ``mu``).
+    cells_per_width : int
+        Cells across the initial half-width (and at least 200 cells across
+        the domain).
+    domain_mm : float, optional
+        Outer end of the domain (default: estimated from the similarity
+        solution and the drift, doubled while the dune reaches it).
+    cell_mm : float, optional
+        Cell size (overrides ``cells_per_width``); with ``domain_mm`` it fixes
+        the grid, as a fit that compares runs needs.
+    times_s : array_like, optional
+        Snapshot times, s (increasing, >= 0; overrides ``n_snapshots`` and
+        ``t_end_s``); t = 0 is always computed and kept only if listed.
+
+    Returns
+    -------
+    profilometry.lateral_io.LateralSet
+        ``kind="model"``, ``geometry="rotating"``, with the scales as attributes.
+    """
+    _check(mu=(mu, 0, True), omega_rad_s=(abs(omega_rad_s) if omega_rad_s is not None else None, 0, True),
+           delta_mm=(delta_mm, 0, False), volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, 0, True))
+    if times_s is None:
+        _check(t_end_s=(t_end_s, 0, True), n_snapshots=(n_snapshots, 2, False))
+    sc = rescaling(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm)
+    width_mm = y0_mm / 4 if width_mm is None else width_mm
+    hw = _initial.half_width(initial, volume=volume_mm3, mu=mu, width=width_mm, mu_s=mu_s)
+    if initial != "gaussian" and y0_mm - hw < 0:
+        raise InputError(f"the initial {initial} (half-width {hw:.4g} mm) crosses y = 0: move y0 out or reduce the volume")
+    t_hat, keep = _snapshot_times(times_s, t_end_s, n_snapshots, sc.t0)
+    reach = 1.0 + hw / y0_mm + sc.C * t_hat[-1] + float(_sim.rotating_extent(t_hat[-1], volume=0.5, mu=1.0, omega=1.0))
+    L0 = 1.25 * reach if domain_mm is None else domain_mm / y0_mm
+    dy = min(hw / y0_mm / cells_per_width, L0 / 200) if cell_mm is None else cell_mm / y0_mm
+
+    def make_grid(scale):
+        L = L0 * scale
+        return Grid.uniform(0.0, L, max(int(math.ceil(L / dy)), 8))
+
+    def initial_on(yhat):
+        H = _initial.initial_profile(initial, yhat * y0_mm, volume=volume_mm3, mu=mu, y0=y0_mm, width=width_mm, mu_s=mu_s)
+        return H / sc.H0
+
+    sol = _run_growing(make_grid, rotating_equation(sc.C), initial_on, t_hat, rtol=rtol, method=method)
+    attrs = {
+        "kind": "model", "geometry": "rotating", "initial": initial, "mu": mu, "omega_rad_s": abs(omega_rad_s),
+        "delta_mm": delta_mm, "volume_mm3": volume_mm3, "y0_mm": y0_mm, "H0_mm": sc.H0, "t0_s": sc.t0, "C": sc.C,
+        "ub_mm_s": math.nan,
+    }
+    return _lateral_set(sol, y_scale=y0_mm, H_scale=sc.H0, t_scale=sc.t0, attrs=attrs, keep=keep)
+
+
+def rotating_model_for_experiment(
+    *, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: float, y0_mm: float, t_end_s: float,
+    n_snapshots: int, initial: str = "limited-sandpile", mu_s: float | None = None,
+) -> LateralSet:
+    """The rotating model for one experiment (the pipeline's entry point); see :func:`rotating_model`."""
+    return rotating_model(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm,
+                          t_end_s=t_end_s, n_snapshots=n_snapshots, initial=initial, mu_s=mu_s)
+
+
+def planar_model(
+    *,
+    mu: float,
+    ub_mm_s: float,
+    volume_mm3: float,
+    y0_mm: float,
+    t_end_s: float,
+    n_snapshots: int,
+    initial: str = "gaussian",
+    width_mm: float | None = None,
+    mu_s: float | None = None,
+    cells_per_width: int = 40,
+    rtol: float = 1e-4,
+    method: str = "BDF",
+) -> LateralSet:
+    """The planar bulldozer, eq. (pb), in physical units.
+
+    Solved in the units L0 = (2 mu V)^(1/3) (so that int H^2 dy = 1) and
+    t0 = mu L0 / |U_b|; film and edge thresholds 1e-4 L0 and 2e-4 L0.
+    Parameters as in :func:`rotating_model`, with ``ub_mm_s`` the blade speed
+    |U_b| in mm/s; ``width_mm`` defaults to L0.
+
+    Returns
+    -------
+    profilometry.lateral_io.LateralSet
+        ``kind="model"``, ``geometry="planar"``; ``H0_mm`` = L0, ``t0_s`` = t0.
+    """
+    _check(mu=(mu, 0, True), ub_mm_s=(abs(ub_mm_s) if ub_mm_s is not None else None, 0, True),
+           volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, -math.inf, True), t_end_s=(t_end_s, 0, True),
+           n_snapshots=(n_snapshots, 2, False))
+    L0 = (2.0 * mu * volume_mm3) ** (1.0 / 3.0)
+    t0 = mu * L0 / abs(ub_mm_s)
+    width_mm = L0 if width_mm is None else width_mm
+    hw = _initial.half_width(initial, volume=volume_mm3, mu=mu, width=width_mm, mu_s=mu_s) / L0
+    t_hat = np.linspace(0.0, t_end_s / t0, int(n_snapshots))
+    reach = 1.25 * (hw + float(_sim.planar_extent(t_hat[-1], volume=0.5, mu=1.0, speed=1.0)))
+    dy = min(hw / cells_per_width, reach / 200)
+    c = y0_mm / L0
+
+    def make_grid(scale):
+        L = reach * scale
+        return Grid.uniform(c - L, c + L, max(int(math.ceil(2 * L / dy)), 8))
+
+    def initial_on(yhat):
+        return _initial.initial_profile(initial, yhat * L0, volume=volume_mm3, mu=mu, y0=y0_mm, width=width_mm, mu_s=mu_s) / L0
+
+    sol = _run_growing(make_grid, planar_equation(), initial_on, t_hat, rtol=rtol, method=method)
+    attrs = {
+        "kind": "model", "geometry": "planar", "initial": initial, "mu": mu, "ub_mm_s": abs(ub_mm_s),
+        "omega_rad_s": math.nan, "delta_mm": math.nan, "volume_mm3": volume_mm3, "y0_mm": y0_mm,
+        "H0_mm": L0, "t0_s": t0, "C": math.nan,
+    }
+    return _lateral_set(sol, y_scale=L0, H_scale=L0, t_scale=t0, attrs=attrs)
