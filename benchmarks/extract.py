@@ -1,0 +1,169 @@
+"""Throughput and accuracy of ``profilometry extract`` against the plain baseline of issue 4.
+
+Renders a 1600x1200 colour MJPG video of a laser line on a speckled granular
+dune (a few distinct frames, repeated, so that the video is long without
+hours of rendering; decoding costs the same), then measures in one run:
+
+- decode only: ``cv2.VideoCapture.read`` in a loop;
+- the plain baseline: decode, full-frame red excess, per-column centre of mass
+  in +-6 px around the brightest pixel, the same triangulation, one thread;
+- ``profilometry.extract.extract`` (search band, local background, detector,
+  edge-preserving smoothing, HDF5 output), decoding included, two worker threads;
+
+and the height RMS error of both against the renderer's truth (distinct frames).
+
+Usage::
+
+    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from profilometry.extract import LineExtractor, extract, plain_baseline
+from profilometry.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.rig import Rig, save_rig
+from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_video
+
+X_GRID = np.arange(0.0, 300.01, 0.5)
+
+
+def bench_rig() -> Rig:
+    """Camera 1600x1200 about 750 mm from the line, ~0.67 mm of height per pixel of line shift."""
+    rvec, tvec = look_at_pose([150.0, -400.0, 450.0], [150.0, 200.0, 0.0])
+    cam = Camera([[1400.0, 0, 800.0], [0, 1400.0, 600.0], [0, 0, 1]], (-0.1, 0.05, 0.0, 0.0, 0.0), rvec, tvec, (1600, 1200))
+    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
+
+
+def render(rig: Rig, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    r = LaserRenderer(rig.camera, colour="red", stripe_fwhm_px=4.0, power=180.0)
+    tex = GrainTexture(rng, centre=(150.0, -300.0), contrast=0.3)
+    dune = wedge_height(60.0, 0.6, front_radius=3.0)
+    frames, truths = [], []
+    for i in range(n):
+        f, t = r.render(rig.laser_plane, dune, rng=rng, texture=tex, table_angle=0.01 * i, speckle_contrast=0.7, speckle_px=1.2,
+                        ambient=40.0, ambient_bgr=(0.9, 1.0, 1.15), read_noise=1.5, shot_noise=0.3, jpeg_quality=None,
+                        x_range=(0.0, 320.0), blade_height=80.0, dropouts=[(150.0, 170.0)])
+        frames.append(f)
+        truths.append(t.height_on_grid(X_GRID))
+    return frames, truths
+
+
+def rms(hs, truths, keep):
+    e = np.concatenate([(h - t)[np.isfinite(t) & keep] for h, t in zip(hs, truths)])
+    cov = np.mean([np.isfinite(h[np.isfinite(t) & keep]).mean() for h, t in zip(hs, truths)])
+    return float(np.sqrt(np.nanmean(e**2))), float(cov)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--distinct", type=int, default=8)
+    ap.add_argument("--out", default="/tmp/profilometry-bench")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rig = bench_rig()
+    rig_path = save_rig(rig, out / "rig.json")
+    t = time.perf_counter()
+    frames, truths = render(rig, args.distinct)
+    print(f"rendered {args.distinct} distinct 1600x1200 frames in {time.perf_counter() - t:.1f} s")
+    video = out / "bench.avi"
+    write_video(video, (frames[i % len(frames)] for i in range(args.frames)), fps=30.0)
+    print(f"video: {video} ({args.frames} frames, MJPG, {video.stat().st_size / 1e6:.1f} MB)")
+
+    # decode only
+    cap = cv2.VideoCapture(str(video))
+    t = time.perf_counter()
+    n = 0
+    decoded = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        if n < len(frames):
+            decoded.append(f)
+        n += 1
+    dt = time.perf_counter() - t
+    cap.release()
+    fps_decode = n / dt
+    print(f"decode only:        {fps_decode:7.1f} frames/s ({n} frames)")
+
+    # the plain baseline, decoding included
+    cap = cv2.VideoCapture(str(video))
+    t = time.perf_counter()
+    n = 0
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        plain_baseline(f, rig, X_GRID)
+        n += 1
+    fps_base = n / (time.perf_counter() - t)
+    cap.release()
+    print(f"plain baseline:     {fps_base:7.1f} frames/s (1 thread)")
+
+    # ours, decoding and HDF5 writing included
+    target = out / "profiles.h5"
+    t = time.perf_counter()
+    res = extract(video, rig_path, target, quiet=True, threads=args.threads, x_range=(0, 300), dx=0.5)
+    fps_ours = res.frames / (time.perf_counter() - t)
+    print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker threads + decoding thread)")
+    print(f"ratio extract / baseline: {fps_ours / fps_base:.2f}x; extract / decode-only: {fps_ours / fps_decode:.2f}")
+    band = LineExtractor(rig, X_GRID).band()
+    print(f"search band: rows {band.start}..{band.stop} of {rig.camera.height} ({100 * band.fraction(rig.camera.image_size):.0f} % of the frame)")
+
+    # CPU time per frame (independent of other load on the machine), one thread each
+    def cpu_ms(fn, n=30):
+        t = time.process_time()
+        for _ in range(n):
+            fn()
+        return (time.process_time() - t) / n * 1000
+
+    cap = cv2.VideoCapture(str(video))
+    dec = cpu_ms(lambda: cap.read())
+    cap.release()
+    cap = cv2.VideoCapture(str(video))
+    cap.set(cv2.CAP_PROP_FORMAT, -1)
+    ok, pkt = cap.read()
+    cap.release()
+    imdec = cpu_ms(lambda: cv2.imdecode(pkt, cv2.IMREAD_COLOR))
+    exq = LineExtractor(rig, X_GRID)
+    exq.prepare(decoded[0])
+    proc = cpu_ms(lambda: exq.process(decoded[0]))
+    base_proc = cpu_ms(lambda: plain_baseline(decoded[0], rig, X_GRID))
+    print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, decode (cv2.imdecode) {imdec:.1f}, extract processing {proc:.1f}, "
+          f"baseline processing {base_proc:.1f}")
+    cores = os.cpu_count() or 1
+    fb = 1000 / (dec + base_proc)
+    fo = 1000 / max(dec, proc) if cores >= 2 else 1000 / (dec + proc)
+    print(f"CPU-bound estimate on an otherwise idle machine: baseline {fb:.0f} frames/s, extract {fo:.0f} frames/s "
+          f"(decode thread + worker, 2 cores), ratio {fo / fb:.2f}x; decode limit {1000 / dec:.0f} frames/s")
+
+    # accuracy on the decoded (MJPG) distinct frames
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(decoded[0])
+    keep = ~((X_GRID > 145) & (X_GRID < 175))
+    ours = [ex.process(f)[0] for f in decoded]
+    base = [plain_baseline(f, rig, X_GRID)[0] for f in decoded]
+    for name, hs in (("extract", ours), ("baseline", base)):
+        r_all, c_all = rms(hs, truths, keep)
+        r_in, _ = rms(hs, truths, keep & (X_GRID >= 5))
+        print(f"{name:9s} height RMS error {r_all:.3f} mm over the visible line ({r_in:.3f} mm for x >= 5 mm), coverage {100 * c_all:.1f} %")
+    drop = (X_GRID > 152) & (X_GRID < 168)
+    print(f"dropout NaN fraction (extract): {np.mean([np.isnan(h[drop]).mean() for h in ours]):.3f}")
+    uv = project_points(rig.camera, [[150.0, 200.0, 0.0], [150.0, 200.0, 1.0]])
+    print(f"geometry: {1 / np.linalg.norm(uv[1] - uv[0]):.2f} mm of height per pixel of line shift; cores: {os.cpu_count()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,574 @@
+"""The ``extract`` driver: frames of a laser line -> heights h(time, x) in ``profiles.h5``.
+
+Scripts call :func:`extract`; the command line (``profilometry extract``) is a
+thin layer over it.  Per frame (:class:`LineExtractor`): the laser signal
+(colour excess, reference and local background removed) inside the search
+band predicted by the rig, the sub-pixel centre per column (or row), rays
+intersected with the laser sheet (shifted along y by the traverse), and the
+edge-preserving speckle smoothing onto the x grid.  Frames are decoded in the
+calling thread and processed in a small thread pool (OpenCV and NumPy release
+the GIL), a bounded number at a time, so memory stays at a few frames
+whatever the video's length; rows are written in chunks to a partial file
+that ``resume=True`` continues, renamed onto the output when complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import sys
+import time as _time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ._io import progress, require_file
+from .errors import InputError
+from .line import METHODS, band_mask, detect_line, estimate_sigma, subpixel_com
+from .profiles import ProfileWriter
+from .geometry import project_points
+from .rig import Rig, load_rig, rig_json
+from .signal import laser_signal, reference_background, remove_local_background
+from .sources import FrameSource, VideoSource, open_source
+from .triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
+
+__all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
+           "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM"]
+
+#: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see README)
+DEFAULT_METHOD = "com"
+#: default speckle-smoothing window along the line, mm (edge-preserving; see triangulate.smooth_resample)
+DEFAULT_SMOOTH_MM = 10.0
+
+
+class LineExtractor:
+    """Everything needed to turn one frame into one height profile.
+
+    Parameters
+    ----------
+    rig : Rig
+    x_grid : ndarray of shape (nx,)
+        Output x grid, mm.
+    z_range : (float, float)
+        Expected heights (mm) that set the search band.
+    method : {"com", "gauss", "steger"}
+        Sub-pixel detector.
+    smooth_mm : float
+        Speckle-smoothing window along the line (mm); 0 = none.
+    line_sigma_px : float, optional
+        Stripe sigma across the line (px); estimated from the first frame when None.
+    background : {"local", "none"}
+        Remove each profile's lower envelope (tinted ambient light, moving texture).
+    reference : ndarray, optional
+        Reference frame (the flat layer before the dune arrives).
+    margin_px : int
+        Extra pixels around the predicted band.
+    """
+
+    def __init__(self, rig: Rig, x_grid, *, z_range=(-5.0, 150.0), method: str = DEFAULT_METHOD, smooth_mm: float = DEFAULT_SMOOTH_MM,
+                 line_sigma_px: float | None = None, background: str = "local", reference: np.ndarray | None = None, margin_px: int = 10):
+        if method not in METHODS:
+            raise InputError(f"--method: must be one of {', '.join(METHODS)}, got {method!r}")
+        if background not in ("local", "none"):
+            raise InputError(f"--background: must be 'local' or 'none', got {background!r}")
+        if not smooth_mm >= 0:
+            raise InputError(f"--smooth-mm: must be >= 0, got {smooth_mm}")
+        if line_sigma_px is not None and not line_sigma_px > 0:
+            raise InputError(f"--line-sigma: must be positive, got {line_sigma_px}")
+        self.rig = rig
+        self.camera = rig.camera
+        self.x_grid = np.asarray(x_grid, dtype=np.float64)
+        self.x_range = (float(self.x_grid[0]), float(self.x_grid[-1]))
+        self.z_range = (float(z_range[0]), float(z_range[1]))
+        self.method = method
+        self.smooth_mm = float(smooth_mm)
+        self.background = background
+        self.margin_px = int(margin_px)
+        self.line_sigma_px = line_sigma_px
+        self._bands: dict[float, SearchBand] = {}
+        self._masks: dict = {}
+        self.weight_power = 0.0
+        self._ref = None
+        if reference is not None:
+            W, H = self.camera.image_size
+            if reference.shape[:2] != (H, W):
+                raise InputError(f"--reference: image is {reference.shape[1]}x{reference.shape[0]}, the rig's image_size is {W}x{H}")
+            self._ref = reference
+            self._ref_bg: dict[int, np.ndarray] = {}
+
+    # -- set-up -----------------------------------------------------------
+    def band(self, y_offset: float = 0.0) -> SearchBand:
+        """The search band for a traverse offset (cached)."""
+        key = round(float(y_offset), 3)
+        b = self._bands.get(key)
+        if b is None:
+            sheet = shifted_sheet(self.rig.laser_plane, key)
+            b = search_band(self.camera, sheet, x_range=self.x_range, z_range=self.z_range, margin_px=self.margin_px)
+            self._bands[key] = b
+        return b
+
+    @property
+    def smooth_px(self) -> float:
+        s = self.line_sigma_px if self.line_sigma_px is not None else 1.7
+        return float(np.clip(s, 1.0, 4.0))
+
+    def _stripe_length(self) -> int:
+        return int(2 * np.ceil(6 * self.smooth_px) + 1)
+
+    def prepare(self, frame: np.ndarray, y_offset: float = 0.0) -> None:
+        """Estimate the stripe's sigma from one frame (when not given)."""
+        if self.line_sigma_px is not None:
+            return
+        S, b = self._signal(frame, y_offset, 1.5)
+        S = S.astype(np.float32)
+        sm = cv2.GaussianBlur(S, (0, 0), sigmaX=1.5, borderType=cv2.BORDER_REPLICATE)
+        fit = detect_line(S, lo=b.lo - b.start, hi=b.hi - b.start, method="com", smooth_px=1.5, smoothed=sm)
+        ok = fit.peak >= 0
+        s = estimate_sigma(sm, fit.peak, ok, 1.5)
+        self.line_sigma_px = float(s) if s is not None else 1.7
+
+    def _reference_bg(self, axis: int, length: int) -> np.ndarray:
+        """The reference's signal with its own laser line (on the flat layer, z = 0) removed.
+
+        Near the predicted layer line the reference is replaced by its lower
+        envelope (:func:`~profilometry.signal.reference_background`); elsewhere it
+        is kept as it is, so that small fixed features (a reflection, hot pixels)
+        are subtracted from every frame.
+        """
+        bg = self._ref_bg.get(axis)
+        if bg is None:
+            raw = laser_signal(self._ref, self.rig.laser_colour)
+            env = reference_background(self._ref, self.rig.laser_colour, axis=axis, length=length)
+            W, H = self.camera.image_size
+            xs = np.linspace(self.x_range[0], self.x_range[1], 400)
+            n = self.rig.laser_plane.normal
+            pts = np.column_stack([xs, (self.rig.laser_plane.d - n[0] * xs) / n[1], np.zeros_like(xs)])
+            uv = project_points(self.camera, pts)
+            uv = uv[np.isfinite(uv).all(axis=1)]
+            near = np.zeros((H, W), np.uint8)
+            if len(uv) >= 2:
+                uv = np.clip(uv, -4 * max(W, H), 5 * max(W, H))
+                cv2.polylines(near, [np.rint(uv * 16).astype(np.int32).reshape(-1, 1, 2)], False, 1,
+                              thickness=int(2 * np.ceil(3 * self.smooth_px) + 1), lineType=cv2.LINE_8, shift=4)
+            bg = np.where(near > 0, env, raw).astype(np.float32)
+            self._ref_bg[axis] = bg
+        return bg
+
+    def _signal(self, frame: np.ndarray, y_offset: float, smooth_px: float):
+        b = self.band(y_offset)
+        roi = frame[b.start:b.stop] if b.axis == 0 else frame[:, b.start:b.stop]
+        u8 = roi.dtype == np.uint8
+        S = laser_signal(roi, self.rig.laser_colour, dtype=np.uint8 if u8 else np.float32)
+        length = int(2 * np.ceil(6 * smooth_px) + 1)
+        if self._ref is not None:
+            bg = self._reference_bg(b.axis, length)
+            bg = bg[b.start:b.stop] if b.axis == 0 else bg[:, b.start:b.stop]
+            if u8:
+                S = cv2.subtract(S, np.ascontiguousarray(np.clip(np.rint(bg), 0, 255).astype(np.uint8)))
+            else:
+                S = np.maximum(S - bg, 0.0, dtype=np.float32)
+        if self.background == "local":
+            S = remove_local_background(S, axis=b.axis, length=length)
+        if b.axis == 1:
+            S = np.ascontiguousarray(S.T)
+        return S, b
+
+    def _mask(self, b: SearchBand, shape) -> np.ndarray:
+        key = (id(b), shape)
+        m = self._masks.get(key)
+        if m is None:
+            m = (band_mask(shape, b.lo - b.start, b.hi - b.start).astype(np.uint8) * 255)
+            self._masks[key] = m
+        return m
+
+    # -- one frame ----------------------------------------------------------
+    def check_frame(self, frame: np.ndarray, where: str) -> None:
+        W, H = self.camera.image_size
+        if frame.shape[0] != H or frame.shape[1] != W:
+            raise InputError(f"{where}: frame is {frame.shape[1]}x{frame.shape[0]}, the rig's image_size is {W}x{H}")
+
+    def line_points(self, frame: np.ndarray, y_offset: float = 0.0):
+        """World points (n, 3) of the line (one per column or row; NaN where none) and their amplitudes (n,)."""
+        S, b = self._signal(frame, y_offset, self.smooth_px)
+        fit = detect_line(S, lo=b.lo - b.start, hi=b.hi - b.start, method=self.method, smooth_px=self.smooth_px,
+                          mask=self._mask(b, S.shape))
+        uv = line_pixels(fit.pos + b.start, b.axis)
+        sheet = shifted_sheet(self.rig.laser_plane, y_offset)
+        return pixels_to_sheet(self.camera, uv, sheet), fit.amplitude
+
+    def process(self, frame: np.ndarray, y_offset: float = 0.0):
+        """One frame -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
+        P, amp = self.line_points(frame, y_offset)
+        P = drop_blade_points(P)
+        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=self.smooth_mm, values=amp,
+                               weights=None if self.weight_power == 0 else amp**self.weight_power)
+        return h.astype(np.float32), a.astype(np.float32), sheet_y_at_origin(shifted_sheet(self.rig.laser_plane, y_offset))
+
+
+def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10.0, tolerance_mm: float = 1.0) -> np.ndarray:
+    """Set to NaN the points of the short line on the blade face (x ~ 0, above the dune's surface).
+
+    Columns (or rows) near the blade can catch the sheet's line on the blade
+    face instead of the dune.  Such points sit at x < ``near_mm`` and above
+    the straight line fitted to the dune points in ``[near_mm, fit_mm]``,
+    extrapolated, by more than ``tolerance_mm``.
+
+    Parameters
+    ----------
+    P : ndarray of shape (n, 3)
+        World points (mm); NaN rows are ignored.
+
+    Returns
+    -------
+    ndarray of shape (n, 3)
+        A copy with the blade points set to NaN.
+    """
+    P = np.array(P, dtype=np.float64, copy=True)
+    x, z = P[:, 0], P[:, 2]
+    ok = np.isfinite(x) & np.isfinite(z)
+    near = ok & (x < near_mm)
+    if not near.any():
+        return P
+    ref = ok & (x >= near_mm) & (x <= fit_mm)
+    if ref.sum() >= 3:
+        a, b = np.polyfit(x[ref], z[ref], 1)
+        expect = a * x[near] + b
+    else:
+        expect = np.full(near.sum(), np.nanmedian(z[near]))
+    bad = np.flatnonzero(near)[z[near] > expect + tolerance_mm]
+    P[bad] = np.nan
+    return P
+
+
+def plain_baseline(frame: np.ndarray, rig: Rig, x_grid, *, y_offset: float = 0.0, half: int = 6):
+    """The plain baseline of issue 4: full-frame colour excess, per-column centre of mass in
+    +-``half`` px around the brightest pixel, the same triangulation, linear interpolation.
+
+    Returns ``(h (nx,), amplitude (nx,))``.
+    """
+    S = laser_signal(frame, rig.laser_colour)
+    idx = np.argmax(S, axis=0)
+    amp = S[idx, np.arange(S.shape[1])]
+    pos = subpixel_com(S, idx, half=half)
+    pos = np.where(amp > 10, pos, np.nan)
+    sheet = shifted_sheet(rig.laser_plane, y_offset)
+    P = pixels_to_sheet(rig.camera, line_pixels(pos, 0), sheet)
+    h, a = smooth_resample(P[:, 0], P[:, 2], np.asarray(x_grid, dtype=np.float64), window_mm=0.0, outlier_mad=0.0, values=amp)
+    return h, a
+
+
+def read_traverse(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a traverse CSV with columns ``frame,y_offset_mm`` -> (frames (n,), offsets (n,) mm), sorted."""
+    p = require_file(path, "traverse file")
+    frames, offs = [], []
+    with open(p, newline="") as fh:
+        reader = csv.DictReader(fh)
+        cols = [c.strip() for c in (reader.fieldnames or [])]
+        if "frame" not in cols or "y_offset_mm" not in cols:
+            raise InputError(f"{p}: expected columns frame,y_offset_mm, got {','.join(cols) or 'none'}")
+        for k, row in enumerate(reader, start=2):
+            row = {(key or "").strip(): v for key, v in row.items()}
+            try:
+                frames.append(int(str(row["frame"]).strip()))
+                offs.append(float(str(row["y_offset_mm"]).strip()))
+            except (TypeError, ValueError):
+                raise InputError(f"{p}: line {k}: frame must be an integer and y_offset_mm a number") from None
+    if not frames:
+        raise InputError(f"{p}: no rows")
+    f = np.asarray(frames)
+    o = np.asarray(offs)
+    order = np.argsort(f, kind="stable")
+    if np.any(np.diff(f[order]) == 0):
+        raise InputError(f"{p}: a frame is listed twice")
+    if not np.all(np.isfinite(o)):
+        raise InputError(f"{p}: y_offset_mm must be finite")
+    return f[order], o[order]
+
+
+def traverse_offsets(indices, traverse: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """y offsets (mm) of frame indices: linear between listed frames, held constant beyond them; 0 without a traverse."""
+    idx = np.asarray(indices, dtype=np.float64)
+    if traverse is None:
+        return np.zeros_like(idx)
+    f, o = traverse
+    return np.interp(idx, f.astype(np.float64), o)
+
+
+def parse_meta(items) -> dict:
+    """``["material=sand", "mass_g=1000"]`` -> ``{"material": "sand", "mass_g": 1000}`` (numbers parsed)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise InputError(f"--meta: expected key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip()
+        if not k or not k.replace("_", "").isalnum():
+            raise InputError(f"--meta: bad key {k!r} (letters, digits, _)")
+        if k in ("format", "source", "rig", "software", "created"):
+            raise InputError(f"--meta: key {k!r} is reserved")
+        v = v.strip()
+        try:
+            out[k] = int(v)
+        except ValueError:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
+@dataclass
+class ExtractResult:
+    """What :func:`extract` did."""
+
+    path: Path
+    frames: int
+    failed: list = field(default_factory=list)
+    resumed_from: int = 0
+    seconds: float = 0.0
+    line_sigma_px: float = float("nan")
+
+
+def _rig_digest(rig: Rig) -> str:
+    """Digest of the rig's geometry (not of its creation time)."""
+    cam = rig.camera
+    parts = [cam.camera_matrix, cam.dist_coeffs, cam.rvec, cam.tvec, np.asarray(cam.image_size, float), rig.laser_plane.normal,
+             np.asarray([rig.laser_plane.d])]
+    h = hashlib.sha1(np.concatenate([np.ravel(p).astype(np.float64) for p in parts]).tobytes())
+    h.update(rig.laser_colour.encode())
+    return h.hexdigest()
+
+
+def _file_digest(p: Path) -> str:
+    h = hashlib.sha1()
+    with open(p, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def extract(
+    source,
+    rig,
+    output,
+    *,
+    reference=None,
+    fps: float | None = None,
+    t0: float = 0.0,
+    x_range=(0.0, 300.0),
+    dx: float = 0.5,
+    z_range=(-5.0, 150.0),
+    traverse=None,
+    meta: dict | None = None,
+    method: str = DEFAULT_METHOD,
+    smooth_mm: float = DEFAULT_SMOOTH_MM,
+    line_sigma_px: float | None = None,
+    background: str = "local",
+    resume: bool = False,
+    quiet: bool = False,
+    chunk: int = 32,
+    threads: int = 2,
+    max_frames: int | None = None,
+) -> ExtractResult:
+    """Extract height profiles from a video, image folder or glob into ``profiles.h5``.
+
+    Parameters
+    ----------
+    source : str or path or FrameSource
+        Video file, folder of images or glob pattern.
+    rig : Rig or path
+        The rig (or its ``rig.json``).
+    output : path
+        The profiles file (SPEC section 4).
+    reference : path or ndarray, optional
+        Reference frame: the flat layer before the dune arrives.
+    fps : float, optional
+        Frame rate (s^-1); the video's own rate when None (required for images).
+    t0 : float
+        Time (s into the source) of t = 0.
+    x_range : (float, float)
+        x grid limits (mm), inclusive.
+    dx : float
+        x grid step (mm).
+    z_range : (float, float)
+        Expected heights (mm): sets the search band.
+    traverse : path or (frames, offsets), optional
+        Traverse CSV ``frame,y_offset_mm`` (SPEC section 7).
+    meta : dict, optional
+        Experiment metadata stored as root attributes.
+    method, smooth_mm, line_sigma_px, background
+        See :class:`LineExtractor`.
+    resume : bool
+        Continue an interrupted run (its ``<output>.partial`` file).
+    quiet : bool
+        No progress bar.
+    chunk : int
+        Frames per write.
+    threads : int
+        Worker threads processing frames (decoding runs in the calling thread).
+    max_frames : int, optional
+        Stop after this many frames.
+
+    Returns
+    -------
+    ExtractResult
+    """
+    t_start = _time.perf_counter()
+    if not isinstance(rig, Rig):
+        rig = load_rig(rig)
+    src = source if isinstance(source, FrameSource) else open_source(source)
+    if isinstance(src, VideoSource) and int(threads) > 2 and (os.cpu_count() or 1) > 2:
+        # MJPG: hand the JPEG frames to the workers and decode them there, on all cores.  cv2.imdecode
+        # costs ~1.4x FFmpeg's decoder in CPU time, so on two cores the decoding thread plus one
+        # processing thread is faster, and that is what runs there.
+        src.encoded = True
+    try:
+        x0, x1 = float(x_range[0]), float(x_range[1])
+    except (TypeError, ValueError, IndexError):
+        raise InputError(f"--x-range: expected two numbers, got {x_range!r}") from None
+    if not (np.isfinite(x0) and np.isfinite(x1) and x1 > x0):
+        raise InputError(f"--x-range: need X0 < X1, got {x0},{x1}")
+    if not dx > 0 or dx > (x1 - x0):
+        raise InputError(f"--dx: must be positive and below the x range, got {dx}")
+    if not z_range[1] > z_range[0]:
+        raise InputError(f"--z-range: need Z0 < Z1, got {z_range}")
+    x_grid = x0 + dx * np.arange(int(np.floor((x1 - x0) / dx + 1e-9)) + 1)
+    rate = fps if fps is not None else src.fps
+    if rate is None:
+        raise InputError(f"{src.name}: an image folder or glob has no frame rate; give --fps")
+    if not rate > 0:
+        raise InputError(f"--fps: must be positive, got {rate}")
+    ref_img = None
+    ref_digest = ""
+    if reference is not None:
+        if isinstance(reference, np.ndarray):
+            ref_img = reference
+            ref_digest = hashlib.sha1(np.ascontiguousarray(reference).tobytes()).hexdigest()
+        else:
+            rp = require_file(reference, "reference image")
+            ref_img = cv2.imread(str(rp), cv2.IMREAD_COLOR)
+            if ref_img is None:
+                raise InputError(f"{rp}: reference image cannot be decoded")
+            ref_digest = _file_digest(rp)
+    trav = None
+    trav_digest = ""
+    if traverse is not None:
+        if isinstance(traverse, (str, os.PathLike)):
+            trav = read_traverse(traverse)
+        else:
+            trav = (np.asarray(traverse[0]), np.asarray(traverse[1], dtype=np.float64))
+        trav_digest = hashlib.sha1(np.concatenate([trav[0].astype(np.float64), trav[1]]).tobytes()).hexdigest()
+    ex = LineExtractor(rig, x_grid, z_range=z_range, method=method, smooth_mm=smooth_mm, line_sigma_px=line_sigma_px,
+                       background=background, reference=ref_img)
+    rj = rig_json(rig)
+    src_path = Path(src.name)
+    fingerprint = json.dumps({
+        "source": str(src_path.resolve()) if src_path.exists() else src.name, "count": src.count,
+        "rig": _rig_digest(rig), "x": [x0, x1, float(dx)], "z_range": list(map(float, z_range)),
+        "fps": float(rate), "t0": float(t0), "method": method, "smooth_mm": float(smooth_mm), "line_sigma_px": line_sigma_px,
+        "background": background, "reference": ref_digest, "traverse": trav_digest,
+    }, sort_keys=True)
+    # the stripe width from the first decodable frame (always the same frame, so a resumed run matches)
+    first = src.frames(0)
+    try:
+        for fr in first:
+            img = fr.decoded()
+            if img is not None:
+                ex.check_frame(img, f"{src.name} ({fr.name})")
+                ex.prepare(img, float(traverse_offsets([fr.index], trav)[0]))
+                break
+            if fr.index >= 50:
+                break
+    finally:
+        first.close()
+    src.failed.clear()
+    attrs = {"source": str(src.name), "rig": rj, "extract_method": method, "extract_smooth_mm": float(smooth_mm),
+             "extract_line_sigma_px": float(ex.line_sigma_px or np.nan), "fps": float(rate), "t0_s": float(t0)}
+    attrs.update(meta or {})
+    writer = ProfileWriter(output, x_grid, attrs, resume=resume, fingerprint=fingerprint)
+    start = writer.frames_done
+    total = src.count
+    if max_frames is not None:
+        total = min(total, int(max_frames)) if total is not None else int(max_frames)
+    if total is not None and start >= total:
+        return ExtractResult(writer.finish(), start, [], start, _time.perf_counter() - t_start, ex.line_sigma_px)
+    nx = len(x_grid)
+    failed: list[int] = []
+    buf_t, buf_h, buf_y, buf_a = [], [], [], []
+
+    def flush():
+        if buf_t:
+            writer.append(np.asarray(buf_t), np.asarray(buf_h), np.asarray(buf_y), np.asarray(buf_a))
+            buf_t.clear(), buf_h.clear(), buf_y.clear(), buf_a.clear()
+
+    def work(fr, off):
+        img = fr.decoded()
+        if img is None:
+            return None
+        ex.check_frame(img, f"{src.name} ({fr.name})")
+        return ex.process(img, off)
+
+    n_done = start
+    pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
+    pending: deque = deque()
+    ok = False
+    try:
+        frames = progress(src.frames(start), total=(None if total is None else total - start), desc="extract", quiet=quiet, unit="frame")
+        for fr in frames:
+            if max_frames is not None and fr.index >= max_frames:
+                break
+            off = float(traverse_offsets([fr.index], trav)[0])
+            pending.append((fr.index, off, pool.submit(work, fr, off)))
+            while len(pending) > 2 * max(1, int(threads)) + 1:
+                n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+                if len(buf_t) >= chunk:
+                    flush()
+        while pending:
+            n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+            if len(buf_t) >= chunk:
+                flush()
+        flush()
+        ok = True
+    finally:
+        if not ok:
+            # keep what was already processed for --resume: the frames in flight, in order, up to a failure
+            try:
+                while pending:
+                    item = pending.popleft()
+                    if item[2].cancelled() or item[2].exception() is not None:
+                        break
+                    _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+                flush()
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+                writer.close()
+        else:
+            pool.shutdown(wait=True)
+    for i in failed:
+        print(f"profilometry extract: frame {i} of {src.name} could not be decoded (stored as NaN)", file=sys.stderr)
+    n = writer.frames_done
+    path = writer.finish({"failed_frames": [int(i) for i in failed] if failed else "none"})
+    return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
+
+
+def _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig):
+    index, off, fut = item
+    res = fut.result()
+    buf_t.append(index / rate - t0)
+    if res is None:
+        failed.append(index)
+        buf_h.append(np.full(nx, np.nan, np.float32))
+        buf_a.append(np.full(nx, np.nan, np.float32))
+        buf_y.append(sheet_y_at_origin(shifted_sheet(rig.laser_plane, off)))
+    else:
+        h, a, y = res
+        buf_h.append(h)
+        buf_a.append(a)
+        buf_y.append(y)
+    return index + 1

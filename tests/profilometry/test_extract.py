@@ -1,0 +1,193 @@
+import numpy as np
+import pytest
+
+from profilometry.cli import main
+from profilometry.errors import InputError
+from profilometry.extract import LineExtractor, extract, parse_meta, plain_baseline, read_traverse
+from profilometry.geometry import Camera, Plane, look_at_pose
+from profilometry.profiles import read_profiles
+from profilometry.rig import Rig, save_rig
+from profilometry.sources import ImageSequence
+from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_frames, write_video
+
+X_GRID = np.arange(0.0, 120.01, 0.5)
+DUNE = wedge_height(35.0, 0.6, front_radius=1.5)  # toe near x = 58 mm
+
+
+def _rig_a():
+    """Red laser, vertical sheet, ~0.6 mm of height per pixel of line shift."""
+    rvec, tvec = look_at_pose([60.0, -400.0, 450.0], [60.0, 200.0, 0.0])
+    cam = Camera([[1400.0, 0, 320.0], [0, 1400.0, 240.0], [0, 0, 1]], (-0.12, 0.05, 0.0005, -0.0005, 0.0), rvec, tvec, (640, 480))
+    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
+
+
+def _rig_b():
+    """Green laser, tilted sheet, camera rolled by 90 degrees (the line runs down the image), other distortion."""
+    rvec, tvec = look_at_pose([30.0, -380.0, 420.0], [65.0, 190.0, 5.0], up=(1.0, 0.0, 0.3))
+    cam = Camera([[1350.0, 0, 330.0], [0, 1340.0, 250.0], [0, 0, 1]], (0.06, -0.02, -0.0006, 0.0004, 0.0), rvec, tvec, (640, 480))
+    return Rig(cam, Plane([0.06, 1.0, -0.1], 190.0), "green")
+
+
+GRANULAR = dict(speckle_contrast=0.7, speckle_px=1.2, ambient=40.0, ambient_bgr=(0.9, 1.0, 1.15), read_noise=1.5,
+                shot_noise=0.3, jpeg_quality=90, x_range=(0.0, 130.0))
+
+
+def _render(rig, n, seed, **kw):
+    rng = np.random.default_rng(seed)
+    r = LaserRenderer(rig.camera, colour=rig.laser_colour, stripe_fwhm_px=4.0, power=180.0)
+    tex = GrainTexture(rng, centre=(60.0, -300.0), contrast=0.3, extent_mm=650.0)
+    opts = dict(GRANULAR)
+    opts.update(kw)
+    out = [r.render(rig.laser_plane, DUNE, rng=rng, texture=tex, table_angle=0.01 * i, **opts) for i in range(n)]
+    return [f for f, _ in out], [t.height_on_grid(X_GRID) for _, t in out]
+
+
+@pytest.fixture(scope="module")
+def scene_a():
+    return _render(_rig_a(), 4, 11, dropouts=[(75.0, 95.0)], blade_height=60.0)
+
+
+def _rms(h, truth, margin_x=None):
+    ok = np.isfinite(truth)
+    if margin_x is not None:
+        ok &= margin_x
+    e = (h - truth)[ok]
+    return float(np.sqrt(np.nanmean(e**2))), float(np.isfinite(h[ok]).mean())
+
+
+def test_accuracy_against_plain_baseline(scene_a):
+    """Speckle like a granular surface at ~0.6 mm/px: smaller error than the plain baseline, full coverage."""
+    rig = _rig_a()
+    frames, truths = scene_a
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(frames[0])
+    keep = ~((X_GRID > 73) & (X_GRID < 97))  # dropout ends: the stripe's caps and JPEG's chroma blocks blur them
+    ours = [_rms(ex.process(f)[0], t, keep) for f, t in zip(frames, truths)]
+    base = [_rms(plain_baseline(f, rig, X_GRID)[0], t, keep) for f, t in zip(frames, truths)]
+    rms_ours = np.sqrt(np.mean([r**2 for r, _ in ours]))
+    rms_base = np.sqrt(np.mean([r**2 for r, _ in base]))
+    assert min(c for _, c in ours) >= 0.95
+    assert rms_ours < 0.3 and rms_ours < 0.7 * rms_base, (rms_ours, rms_base)
+    for f in frames:  # dropouts are NaN
+        h = ex.process(f)[0]
+        assert np.isnan(h[(X_GRID > 80) & (X_GRID < 90)]).all()
+
+
+def test_second_geometry_rows_green_tilted_sheet():
+    rig = _rig_b()
+    frames, truths = _render(rig, 2, 12)
+    ex = LineExtractor(rig, X_GRID)
+    assert ex.band().axis == 1  # searched per row
+    ex.prepare(frames[0])
+    for f, t in zip(frames, truths):
+        rms, cov = _rms(ex.process(f)[0], t)
+        assert cov >= 0.95 and rms < 0.3, (rms, cov)
+
+
+def test_cli_end_to_end_video(tmp_path, scene_a, capsys):
+    xr = pytest.importorskip("xarray")
+    rig = _rig_a()
+    frames, truths = scene_a
+    video = write_video(tmp_path / "run.avi", frames, fps=20.0)
+    rig_path = save_rig(rig, tmp_path / "rig.json")
+    out = tmp_path / "profiles.h5"
+    code = main(["extract", str(video), "--rig", str(rig_path), "-o", str(out), "--x-range", "0,120", "--dx", "0.5",
+                 "--t0", "0.1", "--meta", "material=sand", "mass_g=1000", "omega_rad_s=0.05", "--quiet"])
+    assert code == 0
+    assert not (tmp_path / "profiles.h5.partial").exists()
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    assert ds["h"].dims == ("time", "x") and ds["h"].dtype == np.float32
+    np.testing.assert_allclose(ds["time"].values, np.arange(4) / 20.0 - 0.1)
+    np.testing.assert_allclose(ds["y"].values, 200.0)
+    assert ds.attrs["format"] == "profilometry-profiles/1" and ds.attrs["material"] == "sand"
+    assert ds.attrs["mass_g"] == 1000 and ds.attrs["omega_rad_s"] == pytest.approx(0.05)
+    assert '"laser_colour": "red"' in ds.attrs["rig"] and ds.attrs["source"] == str(video)
+    ds.close()
+    p = read_profiles(out)
+    rms = np.sqrt(np.nanmean([(p.h[i] - truths[i])[np.isfinite(truths[i]) & ((X_GRID < 73) | (X_GRID > 97))] ** 2 for i in range(4)]))
+    assert rms < 0.35  # MJPG recompression on top of the frames' own JPEG
+    assert np.isnan(p.amplitude[:, (X_GRID > 80) & (X_GRID < 90)]).all()  # MJPG's chroma blocks blur the dropout's ends
+    assert np.nanmedian(p.amplitude) > 50
+
+
+def test_size_mismatch_and_bad_options(tmp_path, capsys):
+    rig = _rig_a()
+    rig_path = save_rig(rig, tmp_path / "rig.json")
+    write_frames(tmp_path / "small", [np.zeros((48, 64, 3), np.uint8)])
+    code = main(["extract", str(tmp_path / "small"), "--rig", str(rig_path), "-o", str(tmp_path / "o.h5"), "--fps", "10", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "small" in err and "64x48" in err and "640x480" in err
+    assert not (tmp_path / "o.h5").exists()
+    code = main(["extract", str(tmp_path / "small"), "--rig", str(rig_path), "-o", str(tmp_path / "o.h5"), "--quiet"])
+    assert code == 2 and "--fps" in capsys.readouterr().err
+    code = main(["extract", str(tmp_path / "small"), "--rig", str(rig_path), "-o", str(tmp_path / "o.h5"), "--fps", "1",
+                 "--x-range", "5", "--quiet"])
+    assert code == 2 and "--x-range" in capsys.readouterr().err
+    with pytest.raises(InputError, match="--meta"):
+        parse_meta(["novalue"])
+    assert parse_meta(["a=1", "b=2.5", "c=x"]) == {"a": 1, "b": 2.5, "c": "x"}
+
+
+class _Interrupting(ImageSequence):
+    def __init__(self, name, paths, stop_after):
+        super().__init__(name, paths)
+        self.stop_after = stop_after
+
+    def frames(self, start=0):
+        for fr in super().frames(start):
+            if fr.index >= self.stop_after:
+                raise KeyboardInterrupt
+            yield fr
+
+
+def test_resume_traverse_and_undecodable(tmp_path, scene_a, capsys):
+    rig = _rig_a()
+    frames, _ = scene_a
+    frames = frames + frames[:2]
+    paths = write_frames(tmp_path / "frames", frames)
+    paths[2].write_bytes(b"broken")  # an undecodable frame
+    (tmp_path / "trav.csv").write_text("frame,y_offset_mm\n0,0\n5,10\n")
+    trav = read_traverse(tmp_path / "trav.csv")
+    kw = dict(fps=10.0, x_range=(0, 120), traverse=tmp_path / "trav.csv", quiet=True, chunk=2)
+    full = extract(tmp_path / "frames", rig, tmp_path / "full.h5", **kw)
+    assert full.frames == 6 and full.failed == [2]
+    assert "frame 2" in capsys.readouterr().err
+    out = tmp_path / "part.h5"
+    with pytest.raises(KeyboardInterrupt):
+        extract(_Interrupting(str(tmp_path / "frames"), paths, 5), rig, out, **kw)
+    assert not out.exists() and (tmp_path / "part.h5.partial").exists()
+    res = extract(_Interrupting(str(tmp_path / "frames"), paths, 99), rig, out, resume=True, **kw)
+    assert res.resumed_from == 5 and res.frames == 6 and out.exists()
+    a, b = read_profiles(tmp_path / "full.h5"), read_profiles(out)
+    np.testing.assert_array_equal(a.h, b.h)
+    np.testing.assert_allclose(b.time, np.arange(6) / 10.0)
+    np.testing.assert_allclose(b.y, 200.0 + np.interp(np.arange(6), trav[0], trav[1]))
+    assert np.isnan(b.h[2]).all() and np.isfinite(b.h[3]).mean() > 0.5
+    # a partial file from other options is not resumed
+    with pytest.raises(KeyboardInterrupt):
+        extract(_Interrupting(str(tmp_path / "frames"), paths, 3), rig, out, **kw)
+    with pytest.raises(InputError, match="other inputs"):
+        extract(tmp_path / "frames", rig, out, resume=True, **dict(kw, dx=1.0))
+
+
+def test_reference_removes_a_fixed_reflection():
+    rig = _rig_a()
+    frames, truths = _render(rig, 2, 13, speckle_contrast=0.3, jpeg_quality=None)
+    ref, _ = _render(rig, 1, 14, speckle_contrast=0.3, jpeg_quality=None)
+    ref = ref[0]
+    # a small fixed red reflection just above the line on the flat layer (x ~ 100 mm), in every frame and the reference
+    from profilometry.geometry import project_points
+
+    u, v = project_points(rig.camera, [[100.0, 200.0, 0.0]])[0]
+    u, v = int(round(u)), int(round(v))
+    patch = (slice(v - 10, v - 7), slice(u - 25, u + 25))
+    for img in frames + [ref]:
+        img[patch] = (40, 40, 255)
+    near = np.abs(X_GRID - 100.0) < 2.5
+    ex_plain = LineExtractor(rig, X_GRID, line_sigma_px=1.7)
+    ex_ref = LineExtractor(rig, X_GRID, line_sigma_px=1.7, reference=ref)
+    for f, t in zip(frames, truths):
+        e_plain = np.nanmax(np.abs(ex_plain.process(f)[0] - t)[near])
+        h_ref = ex_ref.process(f)[0]
+        assert e_plain > 0.5  # without the reference the reflection pulls the line
+        assert np.isfinite(h_ref[near]).all() and np.max(np.abs(h_ref - t)[near]) < 0.4
