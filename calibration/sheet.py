@@ -1,0 +1,347 @@
+"""The laser sheet from boards crossed by the laser line.
+
+Per pose: the board's plane (from its corners), the laser pixels (by colour,
+laser-on minus laser-off when a pair is given), a sub-pixel centre across the
+line, only inside the board's paper (squares plus a conservative part of the
+white margin), back-projected onto the board plane.  Over all poses: RANSAC,
+then least squares.  Pure functions on arrays; world and camera points in mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from profilometry.errors import InputError
+from profilometry.geometry import Camera, Plane, pixels_to_normalized, rotation_matrix
+from profilometry.rig import Board
+from profilometry.synthetic._sensor import laser_bgr
+
+__all__ = ["laser_signal", "board_region_mask", "line_centres", "laser_points_on_board", "SheetFit", "fit_sheet"]
+
+
+def laser_signal(on: np.ndarray, off: np.ndarray | None = None, *, colour: str = "red", normalize: bool = True) -> np.ndarray:
+    """Laser strength (H, W) float32 from a BGR laser-on image and optionally its laser-off pair.
+
+    With ``off``: the colour-weighted difference ``on - off`` divided by the
+    laser-off brightness in the same channels, so that the line has the same
+    profile on black squares and white paper (the albedo cancels).  Without it:
+    the laser's channel minus the mean of the others (a top-hat of the grey
+    level for a white laser).
+    """
+    w = laser_bgr(colour)
+    on = np.asarray(on, dtype=np.float32)
+    if on.ndim == 2:
+        on = np.repeat(on[:, :, None], 3, axis=2)
+    wn = (w / (w @ w)).astype(np.float32)
+    if off is not None:
+        off = np.asarray(off, dtype=np.float32)
+        if off.ndim == 2:
+            off = np.repeat(off[:, :, None], 3, axis=2)
+        d = (on - off) @ wn
+        if not normalize:
+            return d.astype(np.float32)
+        base = off @ (w / w.sum()).astype(np.float32)
+        floor = max(4.0, 0.03 * float(np.percentile(base, 99)))
+        return (d / np.maximum(base, floor)).astype(np.float32)
+    if colour == "white":
+        grey = on.mean(axis=2)
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (21, 21))
+        return cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, k).astype(np.float32)
+    m = int(np.argmax(w))
+    others = [c for c in range(3) if c != m]
+    return (on[:, :, m] - on[:, :, others].mean(axis=2)).astype(np.float32)
+
+
+def _board_outline_px(camera: Camera, board: Board, rvec_bc, tvec_bc, margin_mm: float, n: int = 40) -> np.ndarray:
+    s = board.square_mm
+    x0, x1 = -s - margin_mm, board.cols * s + margin_mm
+    y0, y1 = -s - margin_mm, board.rows * s + margin_mm
+    t = np.linspace(0, 1, n, endpoint=False)
+    edges = [
+        np.column_stack([x0 + t * (x1 - x0), np.full(n, y0)]),
+        np.column_stack([np.full(n, x1), y0 + t * (y1 - y0)]),
+        np.column_stack([x1 - t * (x1 - x0), np.full(n, y1)]),
+        np.column_stack([np.full(n, x0), y1 - t * (y1 - y0)]),
+    ]
+    pts = np.vstack(edges)
+    P = np.column_stack([pts, np.zeros(len(pts))])
+    uv, _ = cv2.projectPoints(P, np.asarray(rvec_bc, float), np.asarray(tvec_bc, float), camera.camera_matrix, camera.dist_coeffs)
+    return uv.reshape(-1, 2)
+
+
+def board_region_mask(camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm: float) -> np.ndarray:
+    """Boolean mask (H, W) of the board's paper seen in the image: squares plus ``margin_mm``.
+
+    ``camera`` supplies intrinsics and image size; the pose is board-to-camera.
+    """
+    uv = _board_outline_px(camera, board, rvec_bc, tvec_bc, margin_mm)
+    mask = np.zeros((camera.height, camera.width), np.uint8)
+    cv2.fillPoly(mask, [np.round(uv * 16).astype(np.int32).reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
+    return mask.astype(bool)
+
+
+def line_centres(
+    signal: np.ndarray,
+    mask: np.ndarray,
+    *,
+    detect: np.ndarray | None = None,
+    albedo: np.ndarray | None = None,
+    max_albedo_change: float = 0.15,
+    edge_fallback: bool = False,
+    level: float = 0.3,
+    max_width: int = 25,
+    min_snr: float = 6.0,
+) -> np.ndarray:
+    """Sub-pixel centres (M, 2) ``(u, v)`` of a laser line crossing a masked region.
+
+    The line's path comes from the strongest pixels of ``detect`` (default
+    ``signal``, lightly smoothed), fitted by a robust quadratic; each column (for a
+    mostly horizontal line) or row is then scanned: the peak inside the mask,
+    the contiguous run above ``level * peak`` and its centroid weighted by
+    ``signal - level * peak``.  Runs that touch the mask's edge (the line
+    leaving the board) or are wider than ``max_width`` are rejected; so are
+    peaks below ``min_snr`` robust noise levels.  With ``albedo`` (the
+    laser-off image, grey), cross-sections where the surface brightness
+    changes by more than ``max_albedo_change`` (relative) across the run -- a
+    square's edge running through the stripe, which would pull the centroid --
+    are measured on the signal divided by the albedo instead
+    (``edge_fallback``) or rejected.
+    """
+    s = np.asarray(signal, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    vals = s[m]
+    if vals.size < 10:
+        return np.empty((0, 2))
+    med = np.median(vals)
+    noise = 1.4826 * np.median(np.abs(vals - med)) + 1e-6
+    top = np.percentile(vals, 99.9)
+    thr = max(med + min_snr * noise, med + 0.2 * (top - med))
+    det = cv2.GaussianBlur(np.asarray(signal if detect is None else detect, dtype=np.float32), (0, 0), 1.2)
+    dv = det[m]
+    dmed = float(np.median(dv))
+    dtop = float(np.percentile(dv, 99.9))
+    dnoise = 1.4826 * float(np.median(np.abs(dv - dmed))) + 1e-6
+    strong = max(dmed + 8 * dnoise, dmed + 0.3 * (dtop - dmed))
+    vv, uu = np.nonzero(m & (det > strong))
+    if len(uu) < 5:
+        return np.empty((0, 2))
+    pts = np.column_stack([uu, vv]).astype(np.float64)
+    ctr = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - ctr, full_matrices=False)
+    horizontal = abs(vt[0, 0]) >= abs(vt[0, 1])
+    S, M = (s, m) if horizontal else (s.T, m.T)
+    Al = None
+    if albedo is not None:
+        Al = np.asarray(albedo, dtype=np.float64)
+        Al = Al if horizontal else Al.T
+        albedo_floor = max(4.0, 0.03 * float(np.percentile(Al[M], 99)))
+    a_, b_ = (pts[:, 0], pts[:, 1]) if horizontal else (pts[:, 1], pts[:, 0])
+    # the line's path: a robust quadratic b(a) through the strongest pixels
+    ok = np.ones(len(a_), bool)
+    coef = None
+    for _ in range(4):
+        if ok.sum() < 5:
+            return np.empty((0, 2))
+        deg = 2 if np.ptp(a_[ok]) > 20 else 1
+        coef = np.polyfit(a_[ok] - ctr[0 if horizontal else 1], b_[ok], deg)
+        res = b_ - np.polyval(coef, a_ - ctr[0 if horizontal else 1])
+        sig = max(1.4826 * np.median(np.abs(res[ok])), 0.7)
+        ok = np.abs(res) < 3 * sig + 1.0
+    out, peaks = [], []
+    n_rows = S.shape[0]
+    half = max(4, max_width // 2)
+    for col in range(S.shape[1]):
+        mc = M[:, col]
+        if not mc.any():
+            continue
+        pred = float(np.polyval(coef, col - ctr[0 if horizontal else 1]))
+        lo, hi = int(np.floor(pred - half)), int(np.ceil(pred + half))
+        if lo < 1 or hi > n_rows - 2:
+            continue
+        seg = np.where(mc[lo : hi + 1], S[lo : hi + 1, col], -np.inf)
+        p = lo + int(np.argmax(seg))
+        peak = S[p, col]
+        if not mc[p] or not peak > thr:
+            continue
+        lev = med + level * (peak - med)
+        a = p
+        while a > 0 and mc[a - 1] and S[a - 1, col] > lev:
+            a -= 1
+        b = p
+        while b < n_rows - 1 and mc[b + 1] and S[b + 1, col] > lev:
+            b += 1
+        # the run must end inside the mask, on both sides (else the line leaves the paper)
+        if a == 0 or b == n_rows - 1 or not mc[a - 1] or not mc[b + 1]:
+            continue
+        if b - a + 1 > max_width or b - a + 1 < 2:
+            continue
+        idx = np.arange(a, b + 1)
+        wts = S[a : b + 1, col] - lev
+        if Al is not None:
+            lo2, hi2 = max(a - 2, 0), min(b + 3, n_rows)
+            seg_a = Al[lo2:hi2, col]
+            if seg_a.max() - seg_a.min() > max_albedo_change * max(seg_a.max(), 1.0):
+                if not edge_fallback:
+                    continue
+                # a square's edge runs through the stripe: divide the albedo out and
+                # take the centroid of the ratio over the same cross-section
+                ratio = S[lo2:hi2, col] / np.maximum(seg_a, albedo_floor)
+                rp = int(np.argmax(ratio))
+                rlev = level * ratio[rp]
+                idx = np.arange(lo2, hi2)
+                wts = np.clip(ratio - rlev, 0, None)
+                if rp == 0 or rp == len(ratio) - 1 or wts.sum() <= 0:
+                    continue
+        c = float((wts * idx).sum() / wts.sum())
+        out.append((col, c) if horizontal else (c, col))
+        peaks.append(peak)
+    if peaks:
+        peaks = np.asarray(peaks)
+        good = peaks > (0.1 if albedo is not None else 0.25) * np.median(peaks)
+        out = [o for o, g in zip(out, good) if g]
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Back-project line pixels (M, 2) onto the board's plane; keep those on the paper.
+
+    Returns
+    -------
+    X_cam : ndarray (K, 3)
+        Camera-frame points, mm.
+    keep : ndarray of bool (M,)
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    if len(uv) == 0:
+        return np.empty((0, 3)), np.zeros(0, bool)
+    R = rotation_matrix(rvec_bc)
+    t = np.asarray(tvec_bc, float).ravel()
+    nrm = R[:, 2]
+    xy = pixels_to_normalized(camera, uv)
+    d = np.column_stack([xy, np.ones(len(xy))])
+    s = (nrm @ t) / (d @ nrm)
+    X = s[:, None] * d
+    b = (X - t) @ R
+    sq = board.square_mm
+    keep = (
+        np.isfinite(s) & (s > 0)
+        & (b[:, 0] >= -sq - margin_mm) & (b[:, 0] <= board.cols * sq + margin_mm)
+        & (b[:, 1] >= -sq - margin_mm) & (b[:, 1] <= board.rows * sq + margin_mm)
+    )
+    return X[keep], keep
+
+
+@dataclass
+class SheetFit:
+    """The fitted laser sheet (world mm) and its quality.
+
+    Attributes
+    ----------
+    plane : Plane
+        ``n . X = d``, ``|n| = 1``, ``n_y > 0``.
+    rms_mm : float
+        RMS distance of the inliers from the plane.
+    n_points : int
+        Inliers used in the final least-squares fit.
+    n_total : int
+    inliers : ndarray of bool (n_total,)
+    max_board_angle_deg : float
+        Largest angle between two boards' normals (a degeneracy measure).
+    """
+
+    plane: Plane
+    rms_mm: float
+    n_points: int
+    n_total: int
+    inliers: np.ndarray
+    max_board_angle_deg: float
+
+
+def _lsq_plane(P: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    c = P.mean(axis=0)
+    _, sv, vt = np.linalg.svd(P - c, full_matrices=False)
+    n = vt[2]
+    return n, float(n @ c), sv
+
+
+def fit_sheet(
+    points: list[np.ndarray],
+    board_normals: list[np.ndarray],
+    *,
+    threshold_mm: float = 0.5,
+    min_points: int = 50,
+    min_board_angle_deg: float = 5.0,
+    iterations: int = 400,
+    rng: np.random.Generator | None = None,
+) -> SheetFit:
+    """Fit the laser sheet to line points of several board poses.
+
+    Parameters
+    ----------
+    points : list of ndarray (M_k, 3)
+        World points on the line, per pose, mm.
+    board_normals : list of ndarray (3,)
+        The board normals of those poses (world frame).
+    threshold_mm : float
+        RANSAC inlier distance.
+    min_points : int
+        Fewer inliers than this is an error.
+    min_board_angle_deg : float
+        If no two boards differ by this much in orientation the poses are
+        degenerate (parallel boards) and this is an error.
+    iterations : int
+    rng : numpy.random.Generator, optional
+        For the RANSAC samples (default seeded, so results are repeatable).
+
+    Returns
+    -------
+    SheetFit
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    N = [np.asarray(n, float) / np.linalg.norm(n) for n in board_normals]
+    ang = 0.0
+    for i in range(len(N)):
+        for j in range(i + 1, len(N)):
+            ang = max(ang, float(np.degrees(np.arccos(np.clip(abs(N[i] @ N[j]), -1, 1)))))
+    if len(N) < 2 or ang < min_board_angle_deg:
+        raise InputError(
+            f"--laser-on: the laser boards are all parallel (largest angle between them {ang:.1f} deg, need {min_board_angle_deg:g}); tilt the board differently between poses"
+        )
+    P = np.vstack([np.asarray(p, float).reshape(-1, 3) for p in points]) if points else np.empty((0, 3))
+    if len(P) < min_points:
+        raise InputError(f"--laser-on: only {len(P)} laser points found on the boards; need at least {min_points}")
+    best_inl, best_count = None, -1
+    n_all = len(P)
+    for _ in range(iterations):
+        idx = rng.choice(n_all, 3, replace=False)
+        a, b, c = P[idx]
+        n = np.cross(b - a, c - a)
+        nn = np.linalg.norm(n)
+        if nn < 1e-9:
+            continue
+        n /= nn
+        inl = np.abs(P @ n - n @ a) < threshold_mm
+        cnt = int(inl.sum())
+        if cnt > best_count:
+            best_inl, best_count = inl, cnt
+    inl = best_inl
+    for _ in range(5):
+        n, d, sv = _lsq_plane(P[inl])
+        r = P @ n - d
+        sig = 1.4826 * np.median(np.abs(r[inl]))
+        new = np.abs(r) < max(3.0 * sig, 1e-3)
+        if new.sum() < 3 or np.array_equal(new, inl):
+            inl = new if new.sum() >= 3 else inl
+            break
+        inl = new
+    n, d, sv = _lsq_plane(P[inl])
+    if inl.sum() < min_points:
+        raise InputError(f"--laser-on: only {int(inl.sum())} laser points agree on one plane; need at least {min_points}")
+    if sv[1] < 1e-3 * sv[0]:
+        raise InputError("--laser-on: the laser points lie on one line; use boards at different heights or tilts")
+    plane = Plane(n, d).oriented(1)
+    r = P[inl] @ plane.normal - plane.d
+    return SheetFit(plane, float(np.sqrt(np.mean(r**2))), int(inl.sum()), n_all, inl, ang)
