@@ -1,0 +1,93 @@
+"""Benchmark of the DEM slot on LAMMPS: atom-steps/s per core, analysis overhead, 1 vs 2 MPI ranks.
+
+Usage::
+
+    python benchmarks/dem.py [--restart RESTART] [--steps 4000] [--workdir /tmp/dem-bench]
+
+Without ``--restart`` a reduced slot (60 x 5 DELTA, 6 500 grains, the bundled set-up) is
+settled for ``--settle`` steps first, so that the timings are on a dense packing.  Timings:
+
+1. one rank, no dumps or series (LAMMPS' own ``Performance`` line);
+2. one rank with outputs (series and dumps every 1 000 steps, twice the bundled rate), and
+   the Python analysis of those outputs: overhead = (LAMMPS Output time + analysis time) /
+   loop time;
+3. two ranks (``comm_style tiled`` + ``fix balance rcb``): speed-up over (1).
+
+The machine is shared: numbers vary with the load; run it on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from models.dem import inputs as I  # noqa: E402
+from models.dem.analysis import analyse_slot  # noqa: E402
+from models.dem.params import SlotParams  # noqa: E402
+from models.dem.parse import parse_loop_time, parse_performance, parse_section_times  # noqa: E402
+from models.dem.run import run_lammps, run_slot  # noqa: E402
+
+
+def _timed(p, wd: Path, restart: Path, *, np_: int, dump: bool, sample_every: int) -> dict:
+    q = p.replace(sample_every=sample_every)
+    text = I.slot_input_text(q, restart_file=str(restart), reset_time=True, dump=dump, tiled=np_ > 1,
+                             balance_every=1000 if np_ > 1 else 0, dump_file="dump.0.slot", series_file="series.0.txt",
+                             restart_prefix="bench", restart_every=10 ** 9)
+    if not dump:
+        text = text.replace(f"fix series all ave/time 1 {sample_every} {sample_every}", "fix series all ave/time 1 1 1000000000")
+    wd.mkdir(parents=True, exist_ok=True)
+    for f in wd.glob("*"):
+        f.unlink()
+    t0 = time.perf_counter()
+    log = run_lammps(text, wd, np=np_, quiet=True)
+    wall = time.perf_counter() - t0
+    txt = log.read_text()
+    perf, loop = parse_performance(txt)[-1], parse_loop_time(txt)[-1]
+    return {"ranks": np_, "outputs": dump, "loop_s": loop["seconds"], "output_s": parse_section_times(txt).get("Output"), "wall_s": wall, "atoms": loop["atoms"],
+            "steps": loop["steps"], "atom_steps_per_s": perf.get("atom_steps_per_s"),
+            "atom_steps_per_s_per_core": perf.get("atom_steps_per_s", float("nan")) / np_}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--restart", help="restart file of an evolved slot (the bundled layer_U1 run, say)")
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--settle", type=int, default=20000)
+    ap.add_argument("--workdir", default="/tmp/dem-bench")
+    ap.add_argument("--no-mpi", action="store_true", help="skip the 2-rank run")
+    a = ap.parse_args(argv)
+    wd = Path(a.workdir)
+    p = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=a.steps)
+    if a.restart:
+        restart = Path(a.restart).resolve()
+    else:
+        run_slot(p.replace(steps=a.settle, sample_every=a.settle // 2), wd / "settle", quiet=True)
+        restart = (wd / "settle" / "restart.slot.final").resolve()
+    out = {"host_cpus": os.cpu_count(), "load_avg": os.getloadavg()}
+    out["one_rank"] = _timed(p, wd / "r1", restart, np_=1, dump=False, sample_every=2000)
+    prod = _timed(p, wd / "r1_out", restart, np_=1, dump=True, sample_every=1000)
+    t0 = time.perf_counter()
+    analyse_slot(wd / "r1_out", p.replace(sample_every=1000), steady_fraction=1.0)
+    prod["analysis_s"] = time.perf_counter() - t0
+    out["one_rank_with_outputs"] = prod
+    base = out["one_rank"]["loop_s"]
+    # LAMMPS' own Output time (dumps, series) plus the Python analysis, over the loop time; the raw
+    # difference of the two loop times is also given but is mostly noise on a shared machine
+    out["analysis_overhead"] = (prod["output_s"] + prod["analysis_s"]) / prod["loop_s"]
+    out["loop_time_ratio_with_outputs"] = prod["loop_s"] / base
+    if not a.no_mpi:
+        out["two_ranks"] = _timed(p, wd / "r2", restart, np_=2, dump=False, sample_every=2000)
+        out["speedup_2_ranks"] = base / out["two_ranks"]["loop_s"]
+    out["load_avg_after"] = os.getloadavg()
+    print(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

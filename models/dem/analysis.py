@@ -1,0 +1,557 @@
+"""Measurements on DEM outputs: pure functions on arrays, plus :func:`analyse_slot` (reads a run folder).
+
+Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
+
+- **Solid fraction** ``phi`` on an (x, z) grid: each sphere's volume is spread
+  over the bins by a quadrature of the unit ball (exact in the limit), divided by
+  the bin volume ``dx dz W`` (W the slot width); time-averaged over frames.
+- **Free surface** ``h(x)``: in each column, scanning up from the bottom, the
+  first height where ``phi`` (averaged over one diameter along z) falls below
+  ``fraction`` (1/2) of the bulk value (linear interpolation between bins).  The bulk value is the median of ``phi``
+  over bins denser than half the maximum unless given.
+- Without a layer, columns that never reach that threshold are the bare plane
+  (``h = 0``).
+- ``h_layer``: the level of the incoming layer (median of ``h`` over the last
+  ``far`` radii before the periodic end of the domain; 0 without a layer);
+  ``H = h(0) - h_layer``, the master curve ``(h - h_layer) / H`` against ``x / H``,
+  Froude number ``|U_b| / sqrt(H)``.
+- **Tip and angle**: ``s_tip`` where the master curve first falls below
+  ``tip_level`` (0.02); ``theta = atan(1 / s_tip)`` (the straight line from the
+  blade value 1 to the tip, as SPEC's ``theta_M``); ``slope_blade`` and
+  ``slope_front`` are least-squares slopes of ``h/H`` over the first and last
+  20 % of ``[0, s_tip]``.
+- **Wedge mass** ``M_w = sum_j (u_j - U_b) / |U_b|`` (paper, figure 17) with
+  ``U_b = -|U_b|`` the base velocity: 0 for grains moving with the base, 1 for
+  grains at rest with the blade; ``mu_x, mu_z = |F_x|, |F_z| / (g M_w)`` with F
+  the time-averaged force on the blade.
+- **Bagnold profile** (paper, equation B.5) in the blade frame with ``b`` the
+  gap (0 without a layer) and ``D = h(x)`` the depth above the plane:
+  ``u(z) = U_b - 5 (D - b) U_b / (3 D^{5/2}) [D^{3/2} - (D - z)^{3/2}]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
+    "layer_level", "master_curve", "tip_and_angle", "bagnold_profile", "u_profiles", "SlotResult", "analyse_slot",
+    "height_map_xy", "quadratic_extent", "power_law_fit", "spread_series",
+]
+
+
+def ball_quadrature(n: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Points and weights of a midpoint quadrature of the unit ball.
+
+    Returns
+    -------
+    points : ndarray of shape (k, 3)
+    weights : ndarray of shape (k,)
+        Equal weights summing to the ball's volume ``4 pi / 3``.
+    """
+    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    X, Y, Z = np.meshgrid(c, c, c, indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    pts = pts[(pts ** 2).sum(1) <= 1.0]
+    return pts, np.full(len(pts), 4.0 * math.pi / 3.0 / len(pts))
+
+
+def _bin_index(v: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Uniform-bin index, -1 outside."""
+    d = edges[1] - edges[0]
+    k = np.floor((v - edges[0]) / d).astype(np.int64)
+    k[(k < 0) | (k >= len(edges) - 1)] = -1
+    return k
+
+
+@dataclass
+class FieldAccumulator:
+    """Time average of solid fraction and velocity on an (x, z) grid.
+
+    Parameters
+    ----------
+    x_edges, z_edges : ndarray
+        Uniform bin edges (radii).  Positions are wrapped into
+        ``[x_edges[0], x_edges[-1])`` (periodic in x) when ``periodic``.
+    width : float
+        Slot width (radii).
+    """
+
+    x_edges: np.ndarray
+    z_edges: np.ndarray
+    width: float
+    periodic: bool = True
+    quad_n: int = 6
+    frames: int = 0
+    _vol: np.ndarray = field(init=False, repr=False)
+    _mu: np.ndarray = field(init=False, repr=False)
+    _mw: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self.x_edges = np.asarray(self.x_edges, float)
+        self.z_edges = np.asarray(self.z_edges, float)
+        shape = (len(self.x_edges) - 1, len(self.z_edges) - 1)
+        self._vol = np.zeros(shape)
+        self._mu = np.zeros(shape)
+        self._mw = np.zeros(shape)
+        self._pts, self._w = ball_quadrature(self.quad_n)
+
+    def add(self, x: np.ndarray, z: np.ndarray, vx: np.ndarray | None = None, vz: np.ndarray | None = None) -> None:
+        """Add one frame of particle centres (and velocities), arrays of shape (n,)."""
+        x = np.asarray(x, float)[:, None] + self._pts[None, :, 0]
+        z = np.asarray(z, float)[:, None] + self._pts[None, :, 2]
+        if self.periodic:
+            L = self.x_edges[-1] - self.x_edges[0]
+            x = self.x_edges[0] + np.mod(x - self.x_edges[0], L)
+        i = _bin_index(x.ravel(), self.x_edges)
+        j = _bin_index(z.ravel(), self.z_edges)
+        ok = (i >= 0) & (j >= 0)
+        flat = (i * self._vol.shape[1] + j)[ok]
+        w = np.broadcast_to(self._w, x.shape).ravel()[ok]
+        size = self._vol.size
+        self._vol += np.bincount(flat, weights=w, minlength=size).reshape(self._vol.shape)
+        if vx is not None:
+            wu = (w.reshape(-1) * np.broadcast_to(np.asarray(vx, float)[:, None], x.shape).ravel()[ok])
+            self._mu += np.bincount(flat, weights=wu, minlength=size).reshape(self._vol.shape)
+        if vz is not None:
+            ww = (w.reshape(-1) * np.broadcast_to(np.asarray(vz, float)[:, None], x.shape).ravel()[ok])
+            self._mw += np.bincount(flat, weights=ww, minlength=size).reshape(self._vol.shape)
+        self.frames += 1
+
+    @property
+    def x(self) -> np.ndarray:
+        return 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
+
+    @property
+    def z(self) -> np.ndarray:
+        return 0.5 * (self.z_edges[1:] + self.z_edges[:-1])
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``phi, u, w``, each of shape (nx, nz); velocities NaN where no grain passed."""
+        if self.frames == 0:
+            raise ValueError("no frames added")
+        dv = (self.x_edges[1] - self.x_edges[0]) * (self.z_edges[1] - self.z_edges[0]) * self.width
+        phi = self._vol / (dv * self.frames)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(self._vol > 0, self._mu / self._vol, np.nan)
+            w = np.where(self._vol > 0, self._mw / self._vol, np.nan)
+        return phi, u, w
+
+
+def solid_fraction_xz(x: np.ndarray, z: np.ndarray, *, x_edges: np.ndarray, z_edges: np.ndarray, width: float,
+                      periodic: bool = False) -> np.ndarray:
+    """Solid fraction of one frame of spheres (radius 1) on an (x, z) grid.
+
+    Parameters
+    ----------
+    x, z : ndarray of shape (n,)
+        Centres (radii).
+    x_edges, z_edges : ndarray of shape (nx + 1,), (nz + 1,)
+    width : float
+        Extent of the packing along y (radii).
+
+    Returns
+    -------
+    ndarray of shape (nx, nz)
+    """
+    acc = FieldAccumulator(x_edges, z_edges, width, periodic=periodic)
+    acc.add(x, z)
+    return acc.result()[0]
+
+
+def free_surface(phi: np.ndarray, z: np.ndarray, *, bulk: float | None = None, fraction: float = 0.5,
+                 smooth: float = 2.0) -> np.ndarray:
+    """Height where the solid fraction first falls below ``fraction * bulk``, scanning up.
+
+    ``phi`` is first averaged along z over a window of about ``smooth`` radii
+    (an odd number of bins; one diameter by default), which removes the
+    layering of ordered packings (without it a lattice's gaps between layers
+    would read as the surface).
+
+    Parameters
+    ----------
+    phi : ndarray of shape (nx, nz)
+    z : ndarray of shape (nz,)
+        Bin centres, increasing, uniform.
+    bulk : float, optional
+        Bulk solid fraction; default the median of the smoothed ``phi`` over
+        bins denser than half its maximum.
+    fraction : float
+        The surface is where ``phi`` falls to this fraction of ``bulk``.
+    smooth : float
+        Width of the z window (radii); 0 for none.
+
+    Returns
+    -------
+    ndarray of shape (nx,)
+        NaN for a column that never reaches the threshold.
+    """
+    phi = np.asarray(phi, float)
+    if smooth > 0 and len(z) > 1:
+        from scipy.ndimage import uniform_filter1d
+
+        size = max(1, int(round(smooth / (z[1] - z[0]))))
+        size += 1 - size % 2
+        if size > 1:
+            phi = uniform_filter1d(phi, size=size, axis=-1, mode="nearest")
+    if bulk is None:
+        top = np.nanmax(phi) if phi.size else 0.0
+        dense = phi[phi > 0.5 * top]
+        bulk = float(np.median(dense)) if dense.size else 0.0
+    thr = fraction * bulk
+    h = np.full(phi.shape[0], np.nan)
+    if not thr > 0:
+        return h
+    for i, col in enumerate(phi):
+        above = np.nonzero(col >= thr)[0]
+        if above.size == 0:
+            continue
+        j = above[0]
+        below = np.nonzero(col[j:] < thr)[0]
+        if below.size == 0:
+            h[i] = z[-1]
+            continue
+        k = j + below[0]  # first bin below threshold; k - 1 is at or above
+        a, b = col[k - 1], col[k]
+        h[i] = z[k - 1] + (a - thr) / (a - b) * (z[k] - z[k - 1])
+    return h
+
+
+def wedge_mass(vx_sum: np.ndarray, n_mobile: int, speed: float) -> np.ndarray:
+    """``M_w = sum_j (u_j - U_b) / |U_b|`` with ``U_b = -speed``, from ``sum_j u_j``."""
+    return (np.asarray(vx_sum, float) + n_mobile * speed) / speed
+
+
+def blade_friction(fx: float, fz: float, m_w: float) -> tuple[float, float]:
+    """``(mu_x, mu_z) = (|F_x|, |F_z|) / (g M_w)`` (g = 1, unit mass)."""
+    if not m_w > 0:
+        return math.nan, math.nan
+    return abs(fx) / m_w, abs(fz) / m_w
+
+
+def layer_level(x: np.ndarray, h: np.ndarray, *, x_end: float, far: float = 15.0, layer: bool = True) -> float:
+    """Level of the incoming layer: the median of ``h`` over ``x_end - far < x < x_end`` (0 without a layer)."""
+    if not layer:
+        return 0.0
+    m = (x > x_end - far) & (x < x_end) & np.isfinite(h)
+    return float(np.median(h[m])) if m.any() else math.nan
+
+
+def master_curve(x: np.ndarray, h: np.ndarray, *, h_layer: float, s_grid: np.ndarray | None = None):
+    """Master curve ``(h - h_layer) / H`` against ``s = x / H`` for x >= 0.
+
+    ``H = h(x_0) - h_layer`` with ``x_0`` the first x >= 0 (the first column,
+    which stands for the blade: on ``s_grid`` the curve is 1 for s < x_0 / H).
+
+    Returns
+    -------
+    H : float
+    s : ndarray of shape (m,)
+    hs : ndarray of shape (m,)
+        On ``s_grid`` if given (NaN outside the data), else at ``x / H``.
+    """
+    m = x >= 0
+    xs, hv = x[m], h[m]
+    if xs.size == 0 or not np.isfinite(hv[0]):
+        return math.nan, np.asarray(s_grid if s_grid is not None else []), np.full(len(s_grid) if s_grid is not None else 0, np.nan)
+    H = float(hv[0] - h_layer)
+    s = xs / H
+    hs = (hv - h_layer) / H
+    if s_grid is None:
+        return H, s, hs
+    ok = np.isfinite(hs)
+    # the first column (centre x_0 ~ 1 radius) stands for the blade: constant for 0 <= s < x_0 / H
+    out = np.interp(s_grid, s[ok], hs[ok], left=hs[ok][0], right=np.nan)
+    out[np.asarray(s_grid) < 0] = np.nan
+    return H, np.asarray(s_grid), out
+
+
+def tip_and_angle(s: np.ndarray, hs: np.ndarray, *, tip_level: float = 0.02) -> dict:
+    """Tip position, angle and end slopes of a master curve (see the module docstring)."""
+    ok = np.isfinite(hs)
+    s, hs = s[ok], hs[ok]
+    out = {"s_tip": math.nan, "theta_deg": math.nan, "slope_blade": math.nan, "slope_front": math.nan}
+    below = np.nonzero(hs < tip_level)[0]
+    if s.size < 3 or below.size == 0 or below[0] == 0:
+        return out
+    k = below[0]
+    s_tip = s[k - 1] + (hs[k - 1] - tip_level) / (hs[k - 1] - hs[k]) * (s[k] - s[k - 1])
+    out["s_tip"] = float(s_tip)
+    out["theta_deg"] = float(math.degrees(math.atan2(1.0, s_tip)))
+    for key, lo, hi in (("slope_blade", 0.0, 0.2), ("slope_front", 0.8, 1.0)):
+        m = (s >= lo * s_tip) & (s <= hi * s_tip)
+        if m.sum() >= 2:
+            out[key] = float(np.polyfit(s[m], hs[m], 1)[0])
+    return out
+
+
+def bagnold_profile(z: np.ndarray, depth: float, *, b: float, u_b: float) -> np.ndarray:
+    """Bagnold profile (paper, equation B.5), NaN above the surface.
+
+    Parameters
+    ----------
+    z : ndarray
+        Height above the plane (radii).
+    depth : float
+        Surface height above the plane ``D = h(x)``.
+    b : float
+        Thickness of the layer (the gap; 0 without a layer).
+    u_b : float
+        Signed base velocity (``-|U_b|``).
+    """
+    z = np.asarray(z, float)
+    D = float(depth)
+    u = u_b - 5.0 * (D - b) * u_b / (3.0 * D ** 2.5) * (D ** 1.5 - np.clip(D - z, 0, None) ** 1.5)
+    return np.where((z >= 0) & (z <= D), u, np.nan)
+
+
+def u_profiles(x: np.ndarray, z: np.ndarray, u: np.ndarray, h: np.ndarray, stations: np.ndarray, *, b: float,
+               u_b: float) -> tuple[np.ndarray, np.ndarray]:
+    """DEM and Bagnold u(z) at the x stations (nearest columns); NaN above the surface.
+
+    Returns
+    -------
+    dem, bagnold : ndarray of shape (len(stations), len(z))
+    """
+    dem = np.full((len(stations), len(z)), np.nan)
+    bag = np.full_like(dem, np.nan)
+    for k, xs in enumerate(stations):
+        i = int(np.argmin(np.abs(x - xs)))
+        if not np.isfinite(h[i]):
+            continue
+        dem[k] = np.where(z <= h[i], u[i], np.nan)
+        bag[k] = bagnold_profile(z, h[i], b=b, u_b=u_b)
+    return dem, bag
+
+
+@dataclass
+class SlotResult:
+    """What :func:`analyse_slot` measured (arrays plus scalar summaries in ``attrs``)."""
+
+    x: np.ndarray
+    z: np.ndarray
+    phi: np.ndarray
+    u: np.ndarray
+    w: np.ndarray
+    h: np.ndarray
+    s: np.ndarray
+    master: np.ndarray
+    time: np.ndarray
+    fx: np.ndarray
+    fz: np.ndarray
+    m_w: np.ndarray
+    stations: np.ndarray
+    u_dem: np.ndarray
+    u_bagnold: np.ndarray
+    attrs: dict
+
+
+def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float = 0.5, dx: float = 2.0, dz: float = 1.0,
+                 frame_every: int = 1) -> SlotResult:
+    """Analyse a finished slot run folder (series and dumps from :func:`models.dem.run.run_slot`).
+
+    The steady window is the last ``steady_fraction`` of the run (in steps).
+    """
+    from . import inputs as I
+    from .parse import iter_dump, parse_series_text
+
+    wd = Path(workdir)
+    p = params
+    nparts = len(list(wd.glob("series.*.txt")))
+    parts = [parse_series_text((wd / f"series.{k}.txt").read_text()) for k in range(nparts)]
+    firsts = [int(s[0, 0]) if s.size else None for s in parts]
+    # a resumed part supersedes the rows of earlier parts from its restart step on
+    keep = []
+    for k, s in enumerate(parts):
+        if not s.size:
+            continue
+        later = [f for f in firsts[k + 1:] if f is not None]
+        keep.append(s[s[:, 0] < min(later)] if later else s)
+    series = np.concatenate(keep) if keep else np.zeros((0, 5))
+    if series.size == 0:
+        raise ValueError(f"{wd}: no series data")
+    dt = p.contact.dt
+    step_end = series[-1, 0]
+    step0 = step_end * (1.0 - steady_fraction)
+    steady = series[:, 0] > step0
+    box = I.slot_box(p)
+    x_edges = np.arange(box[0], box[1] + 1e-9, dx)
+    if abs(x_edges[-1] - box[1]) > 1e-6:
+        x_edges = np.linspace(box[0], box[1], int(round((box[1] - box[0]) / dx)) + 1)
+    z_edges = np.arange(0.0, p.blade_height + dz / 2, dz)
+    acc = FieldAccumulator(x_edges, z_edges, p.width)
+    dumps = [wd / f"dump.{k}.slot" for k in range(nparts) if (wd / f"dump.{k}.slot").exists()]
+    dfirst = [next((fr.step for fr in iter_dump(f)), None) for f in dumps]
+    for k, f in enumerate(dumps):
+        later = [d for d in dfirst[k + 1:] if d is not None]
+        stop = min(later) if later else np.inf
+        for fr in iter_dump(f, every=frame_every, min_step=int(step0) + 1):
+            if fr.step >= stop:
+                break
+            acc.add(fr["x"], fr["z"], fr["vx"], fr["vz"])
+    phi, u, w = acc.result()
+    x, z = acc.x, acc.z
+    h = free_surface(phi, z)
+    if not p.layer:
+        # no layer: a column that never reaches half the bulk fraction is the bare plane, h = 0 (a measurement)
+        h[np.isnan(h)] = 0.0
+    hl = layer_level(x, h, x_end=box[1], layer=p.layer)
+    s_grid = np.round(np.arange(0.0, 6.0 + 1e-9, 0.05), 10)
+    H, s, hs = master_curve(x, h, h_layer=hl, s_grid=s_grid)
+    tip = tip_and_angle(s, hs)
+    m_w = wedge_mass(series[:, 4], p.particles, p.speed)
+    fx, fz = series[:, 1], series[:, 3]
+    mw_mean = float(np.mean(m_w[steady]))
+    mu_x, mu_z = blade_friction(float(np.mean(fx[steady])), float(np.mean(fz[steady])), mw_mean)
+    b = p.gap if p.layer else 0.0
+    stations = np.array([0.25, 0.5, 1.0, 1.5]) * (H if np.isfinite(H) else 10.0)
+    u_dem, u_bag = u_profiles(x, z, u, h, stations, b=b, u_b=-p.speed)
+    h0 = float(h[np.nonzero(x >= 0)[0][0]])
+    attrs = {
+        "speed": p.speed, "layer": p.layer, "particles": p.particles,
+        "H": H, "h_blade": h0, "h_layer": hl, "froude": p.speed / math.sqrt(H) if H > 0 else math.nan,
+        "M_w": mw_mean, "M_w_std": float(np.std(m_w[steady])),
+        "F_x": float(np.mean(fx[steady])), "F_z": float(np.mean(fz[steady])), "mu_x": mu_x, "mu_z": mu_z,
+        "steps_run": int(step_end), "time_run": float(step_end * dt), "passes_run": float(step_end * dt * p.speed / p.length),
+        "steady_from_time": float(step0 * dt), "frames_averaged": acc.frames,
+        "bulk_phi": float(np.median(phi[phi > 0.5 * np.nanmax(phi)])),
+        **tip,
+    }
+    # the step ranges of the output parts (a resumed part supersedes earlier ones from its restart step)
+    attrs["parts_steps"] = [[int(s_[0, 0]), int(s_[-1, 0])] for s_ in parts if s_.size]
+    attrs["params"] = p.as_dict()
+    attrs["lammps_inputs"] = {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))}
+    attrs["lammps_version"] = _log_version(wd / "log.0.lammps")
+    return SlotResult(x, z, phi, u, w, h, s, hs, series[:, 0] * dt, fx, fz, m_w, stations, u_dem, u_bag, attrs)
+
+
+def _log_version(log: Path) -> str:
+    """The ``LAMMPS (22 Jul 2025 ...)`` banner of a log file, or "unknown"."""
+    try:
+        with open(log) as f:
+            for line in f:
+                if line.startswith("LAMMPS ("):
+                    return line.strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+# ----------------------------------------------------------------- lateral spreading
+
+def height_map_xy(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, x_edges: np.ndarray, y_edges: np.ndarray,
+                  dz: float = 1.0, z_max: float = 200.0, bulk: float | None = None) -> np.ndarray:
+    """Free surface ``h(x, y)`` of one frame: per (x, y) column, as :func:`free_surface`.
+
+    Each sphere's volume is spread by the ball quadrature over (x, y, z) bins.
+
+    Returns
+    -------
+    ndarray of shape (nx, ny)
+    """
+    pts, wts = ball_quadrature(4)
+    z_edges = np.arange(0.0, z_max + dz, dz)
+    X = (np.asarray(x)[:, None] + pts[None, :, 0]).ravel()
+    Y = (np.asarray(y)[:, None] + pts[None, :, 1]).ravel()
+    Z = (np.asarray(z)[:, None] + pts[None, :, 2]).ravel()
+    i, j, k = _bin_index(X, x_edges), _bin_index(Y, y_edges), _bin_index(Z, z_edges)
+    ok = (i >= 0) & (j >= 0) & (k >= 0)
+    nx, ny, nz = len(x_edges) - 1, len(y_edges) - 1, len(z_edges) - 1
+    vol = np.bincount((i * ny + j)[ok] * nz + k[ok], weights=np.broadcast_to(wts, (len(x), len(wts))).ravel()[ok],
+                      minlength=nx * ny * nz).reshape(nx * ny, nz)
+    phi = vol / ((x_edges[1] - x_edges[0]) * (y_edges[1] - y_edges[0]) * dz)
+    zc = 0.5 * (z_edges[1:] + z_edges[:-1])
+    return free_surface(phi, zc, bulk=bulk).reshape(nx, ny)
+
+
+def quadratic_extent(x: np.ndarray, y: np.ndarray, eta: np.ndarray, *, min_height: float = 1.0) -> dict:
+    """Fit ``p(x, y) = a + b x + c x^2 + e y^2`` to the mound ``eta`` (height above the layer).
+
+    Uses the points with ``eta > min_height`` and ``x >= 0``; ``y`` is measured
+    from the mound's centre line.  Returns ``H0 = p(0, 0)``, the run-out
+    ``X`` (``p(X, 0) = 0``, X > 0) and the half-width ``Y`` (``p(0, Y) = 0``).
+    """
+    m = np.isfinite(eta) & (eta > min_height) & (x >= 0)
+    nan = {"H0": math.nan, "X": math.nan, "Y": math.nan}
+    if m.sum() < 6:
+        return nan
+    A = np.column_stack([np.ones(m.sum()), x[m], x[m] ** 2, y[m] ** 2])
+    a, b, c, e = np.linalg.lstsq(A, eta[m], rcond=None)[0]
+    out = {"H0": float(a), "X": math.nan, "Y": math.nan}
+    if e < 0 and a > 0:
+        out["Y"] = float(math.sqrt(-a / e))
+    roots = np.roots([c, b, a]) if abs(c) > 1e-15 else (np.array([-a / b]) if b != 0 else np.array([]))
+    roots = np.real(roots[np.isreal(roots)])
+    roots = roots[roots > 0]
+    if roots.size:
+        out["X"] = float(roots.min())
+    return out
+
+
+def power_law_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> tuple[float, float]:
+    """Least-squares fit of ``v = A t^p`` in log-log over ``t > t_min``; returns ``(A, p)``."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    m = (t > t_min) & (t > 0) & np.isfinite(v) & (v > 0)
+    if m.sum() < 2:
+        return math.nan, math.nan
+    p, logA = np.polyfit(np.log(t[m]), np.log(v[m]), 1)
+    return float(math.exp(logA)), float(p)
+
+
+def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarray, y_edges: np.ndarray,
+                  dt: float, blade_cols: int = 2) -> dict:
+    """H(0, t), Y(t), X(0, t) of a spreading run from frames (objects with ``step`` and x, y, z columns).
+
+    ``H(0, t)``: the mean mound height above ``h_layer`` over the first
+    ``blade_cols`` x columns at the centre line; ``X, Y`` from
+    :func:`quadratic_extent` fitted to the height map.
+    """
+    xc = 0.5 * (x_edges[1:] + x_edges[:-1])
+    yc = 0.5 * (y_edges[1:] + y_edges[:-1]) - y_centre
+    Xg, Yg = np.meshgrid(xc, yc, indexing="ij")
+    jc = int(np.argmin(np.abs(yc)))
+    out = {"time": [], "H": [], "X": [], "Y": [], "H_lateral": []}
+    for fr in frames:
+        hmap = height_map_xy(fr["x"], fr["y"], fr["z"], x_edges=x_edges, y_edges=y_edges) - h_layer
+        ext = quadratic_extent(Xg.ravel(), Yg.ravel(), hmap.ravel())
+        out["time"].append(fr.step * dt)
+        out["H"].append(float(np.nanmean(hmap[:blade_cols, jc])))
+        out["X"].append(ext["X"])
+        out["Y"].append(ext["Y"])
+        out["H_lateral"].append(np.nanmean(hmap[:blade_cols], axis=0))
+    return {k: np.asarray(v) for k, v in out.items()} | {"y": yc}
+
+
+def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_layer: float, cell: float = 4.0,
+                   t_min: float = 0.0) -> tuple[dict, dict]:
+    """H(0, t), Y(t), X(0, t) of a spreading run folder and their power-law fits.
+
+    Returns
+    -------
+    series : dict
+        As :func:`spread_series`, time measured from the start of the run.
+    fits : dict
+        ``p_H, A_H, p_X, A_X, p_Y, A_Y`` from :func:`power_law_fit` over t > ``t_min``.
+    """
+    from . import inputs as I
+    from .parse import iter_dump
+
+    wd = Path(workdir)
+    box = I.slot_box(params)
+    x_edges = np.arange(0.0, box[1] - 1e-9, cell)
+    y_edges = np.linspace(box[2], box[3], max(2, int(round((box[3] - box[2]) / cell))) + 1)
+    frames = []
+    for k in range(len(list(wd.glob("dump.*.slot")))):
+        frames.extend(iter_dump(wd / f"dump.{k}.slot"))
+    ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
+                        dt=params.contact.dt)
+    fits = {}
+    for key in ("H", "X", "Y"):
+        A, pw = power_law_fit(ser["time"], ser[key], t_min=t_min)
+        fits[f"A_{key}"], fits[f"p_{key}"] = A, pw
+    return ser, fits

@@ -1,0 +1,175 @@
+"""``profilometry dem``: the DEM of the planar bulldozer on LAMMPS.
+
+::
+
+    profilometry dem slot --speed 1 [--no-layer] [--particles N] [--passes P | --steps S] [--np 2]
+                          [--workdir DIR] [--resume] [--start-from RESTART] -o dem.h5
+    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N]
+                          [--workdir DIR] -o spread.h5
+    profilometry dem bundled [--plot DIR]
+
+Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from profilometry.errors import InputError
+
+__all__ = ["add_arguments", "run"]
+
+
+def _slot_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
+    p.add_argument("--no-layer", action="store_true", help="no underlying layer: the blade reaches the plane")
+    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without)")
+    p.add_argument("--nx", type=int, default=60, help="slot length in DELTA = 3(2+sqrt3)/5 radii (paper: 150)")
+    p.add_argument("--ny", type=int, default=5, help="slot width in DELTA (paper: 5)")
+    p.add_argument("--gap", type=float, default=20.0, help="height of the blade's base above the plane with a layer (20)")
+    p.add_argument("--blade-height", type=float, default=160.0, help="height of the blade's top (160 radii)")
+    p.add_argument("--np", type=int, default=1, help="MPI ranks (mpirun -np N lmp)")
+    p.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
+    p.add_argument("--sample-every", type=int, default=2000, help="steps between samples and dumps")
+    p.add_argument("--seed", type=int, default=1)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,bundled}")
+    sub.required = True
+    s = sub.add_parser("slot", help="narrow slot: steady wedge, master curve, blade force -> HDF5")
+    _slot_options(s)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--passes", type=float, help="passes of the base through the domain (default 3)")
+    g.add_argument("--steps", type=int, help="time steps")
+    s.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
+    s.add_argument("--start-from", help="restart file of an evolved run (another speed) to start from")
+    s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
+    s.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    r = sub.add_parser("spread", help="lateral spreading of a half-cone mound cut from an evolved slot run")
+    r.add_argument("--from", dest="from_dir", required=True, help="folder of an evolved slot run (its --workdir)")
+    r.add_argument("--speed", type=float, help="|U_b| (default: that of the slot run)")
+    r.add_argument("--copies", type=int, default=8, help="side-by-side copies of the slot (paper: ~1.2 M particles)")
+    r.add_argument("--steps", type=int, default=50_000)
+    r.add_argument("--sample-every", type=int, default=2500, help="steps between dumps")
+    r.add_argument("--np", type=int, default=1, help="MPI ranks")
+    r.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
+    r.add_argument("--t-min", type=float, default=0.0, help="fit power laws over t > T_MIN")
+    r.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    r.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    b = sub.add_parser("bundled", help="list the bundled predictions (no LAMMPS needed); --plot writes figures")
+    b.add_argument("--plot", help="folder for summary.png and profiles.png")
+    b.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    b.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
+def _params(args, **extra):
+    from .params import SlotParams
+
+    layer = not args.no_layer
+    n = args.particles if args.particles is not None else (6500 if layer else 2500)
+    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=args.nx, ny=args.ny, gap=args.gap,
+                   blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed, **extra)
+    try:
+        p.validate()
+    except ValueError as exc:
+        raise InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}") from None
+    return p
+
+
+def _run_slot(args) -> int:
+    from .analysis import analyse_slot
+    from .io import write_slot
+    from .run import run_slot
+
+    p = _params(args)
+    if args.steps is not None:
+        steps = args.steps
+    else:
+        passes = 3.0 if args.passes is None else args.passes
+        if not passes > 0:
+            raise InputError(f"--passes must be > 0, got {passes}")
+        steps = int(round(passes * p.length / (p.speed * p.contact.dt)))
+    if steps < 2 * p.sample_every:
+        raise InputError(f"--steps: at least 2 * --sample-every ({2 * p.sample_every}) steps needed, got {steps}")
+    p = p.replace(steps=steps)
+    wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
+    if args.start_from and args.resume:
+        raise InputError("--resume and --start-from exclude each other")
+    run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet)
+    res = analyse_slot(wd, p, steady_fraction=args.steady_fraction)
+    write_slot(args.output, res)
+    if not args.quiet:
+        a = res.attrs
+        print(f"H = {a['H']:.1f}, Fr = {a['froude']:.3f}, theta = {a['theta_deg']:.1f} deg, M_w = {a['M_w']:.0f}, "
+              f"mu_x = {a['mu_x']:.3f}, mu_z = {a['mu_z']:.3f} -> {args.output}", file=sys.stderr)
+    return 0
+
+
+def _run_spread(args) -> int:
+    from .analysis import analyse_spread
+    from .io import write_spread
+    from .run import load_run_params, run_spread
+
+    src = Path(args.from_dir)
+    if not src.is_dir():
+        raise InputError(f"--from: {src} is not a folder")
+    slot = load_run_params(src)
+    if args.copies < 2:
+        raise InputError(f"--copies must be >= 2, got {args.copies}")
+    if args.speed is not None and not args.speed > 0:
+        raise InputError(f"--speed must be > 0, got {args.speed}")
+    if args.steps < 1 or args.sample_every < 1:
+        raise InputError("--steps and --sample-every must be >= 1")
+    wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
+    run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
+                              speed=args.speed, np=args.np, quiet=args.quiet)
+    ser, fits = analyse_spread(wd, run.params, y_centre=yc, h_layer=res.attrs["h_layer"] if slot.layer else 0.0,
+                               t_min=args.t_min)
+    attrs = {"speed": run.params.speed, "layer": run.params.layer, "particles": run.params.particles,
+             "copies": args.copies, "params": run.params.as_dict(), "y_centre": yc, **fits,
+             "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
+             "lammps_version": run.lammps}
+    write_spread(args.output, ser, attrs)
+    if not args.quiet:
+        print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} -> {args.output}",
+              file=sys.stderr)
+    return 0
+
+
+def _run_bundled(args) -> int:
+    from .io import load_bundled
+
+    runs = load_bundled()
+    if not runs:
+        raise InputError("no bundled DEM predictions found in models/dem/data")
+    if args.json:
+        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run")
+        print(json.dumps([{k: r[k] for k in keys} for r in runs], indent=1))
+    else:
+        print(f"{'name':<12} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
+              f"{'N':>6} {'passes':>6}")
+        for r in runs:
+            print(f"{r['name']:<12} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
+                  f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
+                  f"{r['passes_run']:6.2f}")
+    if args.plot:
+        from .figures import profiles_figure, summary_figure
+
+        d = Path(args.plot)
+        summary_figure(runs, d / "summary.png")
+        profiles_figure(runs, d / "profiles.png")
+        if not args.quiet:
+            print(f"figures -> {d}/summary.png, {d}/profiles.png", file=sys.stderr)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch ``profilometry dem SUBCOMMAND``."""
+    if not hasattr(args, "quiet"):
+        args.quiet = False
+    return {"slot": _run_slot, "spread": _run_spread, "bundled": _run_bundled}[args.dem_command](args)

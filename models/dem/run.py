@@ -1,0 +1,348 @@
+"""Thin wrapper that runs LAMMPS: as a subprocess (``lmp`` or ``mpirun -np N lmp``) or in process.
+
+The same input runs on a cluster::
+
+    mpirun -np 64 lmp -in in.slot -log log.lammps
+
+(see :mod:`models.dem` for a job script).  Runs write restart files
+(``restart.slot.a``/``.b`` alternately and ``restart.slot.final``);
+``resume=True`` continues from the newest one into new output parts
+(``series.N.txt``, ``dump.N.slot``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.metadata
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from profilometry._io import progress
+from profilometry.errors import InputError
+
+from . import inputs as I
+from .params import SlotParams
+
+__all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
+           "newest_restart"]
+
+_THERMO_STEP = re.compile(r"^\s*(\d+)\s+\d+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s*$")
+
+
+def lammps_version() -> str:
+    """The installed LAMMPS version, e.g. ``"lammps 2025.7.22"`` (``"unknown"`` if not installed)."""
+    try:
+        return f"lammps {importlib.metadata.version('lammps')}"
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def lmp_executable() -> str:
+    """Path of the ``lmp`` executable: beside the running Python first, then on PATH.
+
+    Raises
+    ------
+    InputError
+        If there is none (install the ``dem`` extra: ``pip install 'lammps[mpi]'``).
+    """
+    here = Path(sys.executable).parent / "lmp"
+    if here.exists():
+        return str(here)
+    found = shutil.which("lmp")
+    if found:
+        return found
+    raise InputError("lmp: LAMMPS not found (install the dem extra: pip install 'profilometry[dem]')")
+
+
+def _mpirun() -> str:
+    here = Path(sys.executable).parent / "mpirun"
+    if here.exists():
+        return str(here)
+    found = shutil.which("mpirun")
+    if not found:
+        raise InputError("--np: mpirun not found")
+    return found
+
+
+def run_lammps(input_text: str, workdir: str | os.PathLike, *, files: dict[str, str] | None = None, np: int = 1,
+               input_name: str = "in.lammps", log_name: str = "log.lammps", total_steps: int | None = None,
+               quiet: bool = False, desc: str = "lammps", extra_env: dict | None = None) -> Path:
+    """Write ``files`` and the input into ``workdir`` and run LAMMPS there as a subprocess.
+
+    Parameters
+    ----------
+    input_text : str
+    workdir : path-like
+        Created if missing.
+    files : dict of str to str, optional
+        Extra files to write first (data files).
+    np : int
+        MPI ranks (``mpirun -np np lmp``; 1 runs ``lmp`` directly).
+    total_steps : int, optional
+        For the progress bar (thermo lines on LAMMPS' stdout give the step).
+
+    Returns
+    -------
+    pathlib.Path
+        The log file.
+
+    Raises
+    ------
+    RuntimeError
+        If LAMMPS fails (with the last lines of its output).
+    """
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    for name, text in (files or {}).items():
+        (wd / name).write_text(text)
+    (wd / input_name).write_text(input_text)
+    cmd = [lmp_executable(), "-in", input_name, "-log", log_name, "-nocite"]
+    if np > 1:
+        cmd = [_mpirun(), "-np", str(np)] + cmd
+    env = dict(os.environ, OMP_NUM_THREADS="1", **(extra_env or {}))
+    tail: list[str] = []
+    bar = None if quiet or not total_steps else progress(None, total=total_steps, desc=desc, unit="step")
+    last = 0
+    with subprocess.Popen(cmd, cwd=wd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) as proc:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            tail.append(line)
+            del tail[:-30]
+            if bar is not None:
+                m = _THERMO_STEP.match(line)
+                if m:
+                    step = int(m.group(1))
+                    if step > last:
+                        bar.update(min(step, total_steps) - min(last, total_steps))
+                        last = step
+        rc = proc.wait()
+    if bar is not None:
+        bar.close()
+    if rc != 0:
+        raise RuntimeError(f"LAMMPS failed (exit {rc}) in {wd}:\n" + "".join(tail[-15:]))
+    return wd / log_name
+
+
+def preload_mpi() -> None:
+    """Load MPICH's ``libmpi.so.12`` with RTLD_GLOBAL so that ``import lammps`` works in process."""
+    try:
+        files = importlib.metadata.files("mpich") or []
+    except importlib.metadata.PackageNotFoundError:
+        return
+    for f in files:
+        if str(f).endswith("libmpi.so.12"):
+            ctypes.CDLL(str(f.locate()), mode=ctypes.RTLD_GLOBAL)
+            return
+
+
+def run_in_process(input_text: str, workdir: str | os.PathLike, *, files: dict[str, str] | None = None) -> Path:
+    """Run an input with the ``lammps`` Python module in this process (one rank; tests).
+
+    Returns the log file.  The working directory is changed for the run and restored.
+    """
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    for name, text in (files or {}).items():
+        (wd / name).write_text(text)
+    preload_mpi()
+    import lammps
+
+    old = os.getcwd()
+    os.chdir(wd)
+    try:
+        lmp = lammps.lammps(cmdargs=["-log", "log.lammps", "-screen", "none", "-nocite"])
+        try:
+            for line in input_text.splitlines():
+                lmp.command(line)
+        finally:
+            lmp.close()
+    finally:
+        os.chdir(old)
+    return wd / "log.lammps"
+
+
+def newest_restart(workdir: str | os.PathLike, prefix: str = "restart.slot") -> Path | None:
+    """The newest of ``{prefix}.final``, ``.a``, ``.b`` in ``workdir`` (None if none)."""
+    wd = Path(workdir)
+    cands = [wd / f"{prefix}.{s}" for s in ("final", "a", "b")]
+    cands = [c for c in cands if c.exists()]
+    return max(cands, key=lambda c: c.stat().st_mtime_ns) if cands else None
+
+
+@dataclass
+class SlotRun:
+    """Where a slot run put its outputs (lists: one entry per part, oldest first)."""
+
+    workdir: Path
+    series: list
+    dumps: list
+    logs: list
+    params: SlotParams
+    lammps: str
+
+
+def _parts(wd: Path) -> int:
+    return len(sorted(wd.glob("series.*.txt")))
+
+
+def slot_data_text(p: SlotParams) -> str:
+    """The data file of a fresh slot run (initial mobile particles, base and blade grids)."""
+    box = I.slot_box(p)
+    return I.data_file_text(box, {
+        I.MOBILE: I.initial_positions(p),
+        I.BASE: I.base_grid(box),
+        I.BLADE: I.blade_grid(box, bottom=p.gap if p.layer else 0.0, top=p.blade_height),
+    })
+
+
+def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: bool = False,
+             start_from: str | os.PathLike | None = None, in_process: bool = False, quiet: bool = False,
+             tiled: bool | None = None) -> SlotRun:
+    """Run (or resume) a narrow-slot simulation in ``workdir``.
+
+    Parameters
+    ----------
+    p : SlotParams
+    workdir : path-like
+    np : int
+        MPI ranks (``comm_style tiled`` with ``fix balance`` when > 1).
+    resume : bool
+        Continue from the newest restart file in ``workdir`` up to ``p.steps``.
+    start_from : path-like, optional
+        A restart file of another run (e.g. another speed) to start from; its
+        clock is reset to 0 and the base starts moving from where it is.
+    in_process : bool
+        Run with the ``lammps`` module in this process (one rank).
+
+    Returns
+    -------
+    SlotRun
+    """
+    p.validate()
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    k = _parts(wd)
+    if not resume:
+        for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
+            old.unlink()
+        k = 0
+    restart = None
+    files = {}
+    if resume:
+        restart = newest_restart(wd)
+        if restart is None:
+            raise InputError(f"--resume: no restart file in {wd}")
+    elif start_from is not None:
+        restart = Path(start_from)
+        if not restart.exists():
+            raise InputError(f"{restart}: restart file not found")
+    else:
+        try:
+            files["slot.data"] = slot_data_text(p)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
+    (wd / "params.json").write_text(json.dumps(p.as_dict(), indent=1))
+    tiled = (np > 1) if tiled is None else tiled
+    text = I.slot_input_text(p, restart_file=str(restart.resolve()) if restart else None,
+                             reset_time=start_from is not None and not resume,
+                             dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt",
+                             tiled=tiled, balance_every=p.sample_every if tiled else 0)
+    log = f"log.{k}.lammps"
+    if in_process:
+        run_in_process(text, wd, files=files)
+        (wd / "log.lammps").replace(wd / log)
+    else:
+        run_lammps(text, wd, files=files, np=np, input_name=f"in.{k}.slot", log_name=log, total_steps=p.steps,
+                   quiet=quiet, desc=f"slot U={p.speed:g}")
+    n = _parts(wd)
+    return SlotRun(wd, [wd / f"series.{j}.txt" for j in range(n)], [wd / f"dump.{j}.slot" for j in range(n)],
+                   [wd / f"log.{j}.lammps" for j in range(n)], p, lammps_version())
+
+
+def load_run_params(workdir: str | os.PathLike) -> SlotParams:
+    """The :class:`SlotParams` of a run folder (its ``params.json``)."""
+    f = Path(workdir) / "params.json"
+    if not f.exists():
+        raise InputError(f"{f}: not found (not a slot run folder?)")
+    try:
+        return SlotParams.from_dict(json.loads(f.read_text()))
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"{f}: bad parameters ({exc})") from None
+
+
+def last_frame(workdir: str | os.PathLike):
+    """The last complete frame of the newest dump part in a slot run folder."""
+    from .parse import iter_dump
+
+    wd = Path(workdir)
+    dumps = sorted(wd.glob("dump.*.slot"), key=lambda f: int(f.name.split(".")[1]))
+    for f in reversed(dumps):
+        fr = None
+        for fr in iter_dump(f):
+            pass
+        if fr is not None:
+            return fr
+    raise InputError(f"{wd}: no dump frames (run the slot first)")
+
+
+def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
+                 speed: float | None = None):
+    """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
+
+    ``copies`` copies of the slot's last frame side by side along y; the
+    steady mid-line profile of the slot (from :func:`models.dem.analysis.analyse_slot`)
+    rotated about (0, y_centre) cuts a half-cone mound against the blade
+    (:func:`models.dem.inputs.half_cone_clip`); velocities are kept (v_y = 0).
+    """
+    from .analysis import analyse_slot
+
+    res = analyse_slot(slot_dir, slot)
+    fr = last_frame(slot_dir)
+    pos = np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])
+    W = slot.width
+    big = I.replicate_y(pos, W, copies)
+    yc = copies * W / 2.0
+    m = res.x >= 0
+    keep = I.half_cone_clip(big, res.x[m], res.h[m], res.attrs["h_layer"] if slot.layer else 0.0, y_centre=yc)
+    big = big[keep]
+    p = slot.replace(ny=slot.ny * copies, particles=int(len(big)), steps=steps, sample_every=sample_every,
+                     speed=speed if speed is not None else slot.speed)
+    box = I.slot_box(p)
+    vel = np.column_stack([big[:, 3], np.zeros(len(big)), big[:, 4]])
+    text = I.data_file_text(box, {
+        I.MOBILE: big[:, :3], I.BASE: I.base_grid(box),
+        I.BLADE: I.blade_grid(box, bottom=slot.gap if slot.layer else 0.0, top=slot.blade_height),
+    }, velocities={I.MOBILE: vel}, title="profilometry DEM lateral spreading")
+    return p, text, res, yc
+
+
+def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
+               steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
+               resume: bool = False):
+    """Set up (from ``slot_dir``) and run a lateral-spreading simulation in ``workdir``.
+
+    Returns ``(SlotRun, slot_result, y_centre)``.
+    """
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed)
+    if resume:
+        return run_slot(p, wd, np=np, resume=True, quiet=quiet), res, yc
+    for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
+        old.unlink()
+    tiled = np > 1
+    k = 0
+    (wd / "params.json").write_text(json.dumps(p.as_dict(), indent=1))
+    inp = I.slot_input_text(p, dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt", tiled=tiled,
+                            balance_every=p.sample_every if tiled else 0)
+    run_lammps(inp, wd, files={"slot.data": text}, np=np, input_name=f"in.{k}.slot", log_name=f"log.{k}.lammps",
+               total_steps=p.steps, quiet=quiet, desc="spread")
+    return SlotRun(wd, [wd / "series.0.txt"], [wd / "dump.0.slot"], [wd / "log.0.lammps"], p, lammps_version()), res, yc

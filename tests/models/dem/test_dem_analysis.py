@@ -1,0 +1,118 @@
+"""Measurements on synthetic data with known truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from models.dem import analysis as A
+
+
+def test_ball_quadrature_volume_and_centroid():
+    pts, w = A.ball_quadrature(6)
+    assert w.sum() == pytest.approx(4 * math.pi / 3)
+    np.testing.assert_allclose((pts * w[:, None]).sum(0), 0, atol=1e-12)
+    assert (np.linalg.norm(pts, axis=1) <= 1).all()
+
+
+def _lattice(top_of_column, *, a=2.0, width=10.0, x_max=60.0, rng=None, jitter=0.0):
+    """Simple cubic packing of touching spheres whose solid ends at ``top_of_column(x)``."""
+    xs = np.arange(1.0, x_max, a)
+    ys = np.arange(1.0, width, a)
+    pts = []
+    for x in xs:
+        top = top_of_column(x)
+        for z in np.arange(1.0, top - 1.0 + 1e-9, a):
+            for y in ys:
+                pts.append((x, y, z))
+    p = np.array(pts)
+    if rng is not None:
+        p += rng.uniform(-jitter, jitter, p.shape)
+    return p
+
+
+def test_free_surface_flat_known_packing():
+    # solid up to z = 20 (top sphere centres at 19): the surface is found within 0.3 radius
+    p = _lattice(lambda x: 20.0)
+    xe, ze = np.arange(0, 61, 4.0), np.arange(0, 40.5, 0.5)
+    phi = A.solid_fraction_xz(p[:, 0], p[:, 2], x_edges=xe, z_edges=ze, width=10.0)
+    bulk = np.median(phi[:, 4:30])
+    assert bulk == pytest.approx(math.pi / 6, rel=0.03)  # simple cubic packing fraction
+    h = A.free_surface(phi, 0.5 * (ze[1:] + ze[:-1]))
+    np.testing.assert_allclose(h[:-1], 20.0, atol=0.3)
+
+
+def test_free_surface_sloping_jittered_packing():
+    rng = np.random.default_rng(7)
+    truth = lambda x: 2.0 * np.floor((40.0 - 0.5 * x) / 2.0) + 0.0  # staircase of whole layers
+    p = _lattice(truth, rng=rng, jitter=0.05)
+    xe, ze = np.arange(0, 61, 2.0), np.arange(0, 50.5, 0.5)
+    phi = A.solid_fraction_xz(p[:, 0], p[:, 2], x_edges=xe, z_edges=ze, width=10.0)
+    h = A.free_surface(phi, 0.5 * (ze[1:] + ze[:-1]))
+    xc = 0.5 * (xe[1:] + xe[:-1])
+    np.testing.assert_allclose(h[:-1], truth(xc[:-1]), atol=0.4)
+    # a column with no grains is NaN, never 0
+    phi[3] = 0.0
+    assert np.isnan(A.free_surface(phi, 0.5 * (ze[1:] + ze[:-1]))[3])
+
+
+def test_field_accumulator_velocity_and_periodic_wrap():
+    acc = A.FieldAccumulator(np.arange(0, 21, 2.0), np.arange(0, 11, 1.0), 4.0)
+    x = np.array([21.0, 5.0])  # 21 wraps to 1
+    acc.add(x, np.array([5.0, 5.0]), np.array([-1.0, 2.0]), np.array([0.5, 0.0]))
+    phi, u, w = acc.result()
+    assert phi.sum() * 2 * 1 * 4 == pytest.approx(2 * 4 * math.pi / 3, rel=0.02)
+    assert np.nanmax(u[0]) == pytest.approx(-1.0) and np.nanmax(u[2]) == pytest.approx(2.0)
+    assert np.nanmax(w[0]) == pytest.approx(0.5)
+    assert np.isnan(u[7]).all()
+
+
+def test_wedge_mass_and_friction():
+    # 100 grains: 30 at rest against the blade, 70 moving with the base at -2
+    vx = np.r_[np.zeros(30), np.full(70, -2.0)]
+    assert A.wedge_mass(vx.sum(), 100, 2.0) == pytest.approx(30.0)
+    assert A.blade_friction(-15.0, 3.0, 30.0) == pytest.approx((0.5, 0.1))
+    assert all(math.isnan(v) for v in A.blade_friction(1.0, 1.0, 0.0))
+
+
+def test_master_curve_tip_and_angle_on_a_straight_wedge():
+    x = np.arange(0.5, 100, 1.0)
+    h = 5.0 + np.clip(30.0 - 0.5 * x, 0, None)  # layer 5, wedge 30 high at the blade, slope 1/2
+    hl = A.layer_level(x, h, x_end=100.0)
+    assert hl == pytest.approx(5.0)
+    H, s, hs = A.master_curve(x, h, h_layer=hl, s_grid=np.arange(0, 4, 0.01))
+    assert H == pytest.approx(29.75)
+    tip = A.tip_and_angle(s, hs, tip_level=0.02)
+    assert tip["s_tip"] == pytest.approx((60.0 - 0.02 * 2 * 29.75) / 29.75, rel=0.02)
+    assert tip["theta_deg"] == pytest.approx(math.degrees(math.atan(0.5)), abs=0.7)
+    assert tip["slope_blade"] == pytest.approx(-0.5, rel=0.02) and tip["slope_front"] == pytest.approx(-0.5, rel=0.05)
+    assert A.layer_level(x, h, x_end=100.0, layer=False) == 0.0
+
+
+@pytest.mark.parametrize("b", [0.0, 20.0])
+def test_bagnold_profile_carries_the_layer_flux(b):
+    # paper eq. (B.5): the flux through a column is b U_b (blade frame)
+    D, ub = 50.0, -1.5
+    z = np.linspace(0, D, 20001)
+    u = A.bagnold_profile(z, D, b=b, u_b=ub)
+    assert u[0] == pytest.approx(ub)
+    assert np.trapezoid(u, z) == pytest.approx(b * ub, abs=1e-3)
+    assert np.isnan(A.bagnold_profile(np.array([D + 1]), D, b=b, u_b=ub)).all()
+
+
+def test_quadratic_extent_and_power_law():
+    x, y = np.meshgrid(np.arange(0, 60, 2.0), np.arange(-40, 40, 2.0), indexing="ij")
+    eta = 20.0 * (1 - (x / 40.0) ** 2 - (y / 30.0) ** 2)
+    ext = A.quadratic_extent(x.ravel(), y.ravel(), eta.ravel(), min_height=0.5)
+    assert ext["H0"] == pytest.approx(20.0) and ext["X"] == pytest.approx(40.0) and ext["Y"] == pytest.approx(30.0)
+    t = np.linspace(1, 100, 50)
+    rng = np.random.default_rng(1)
+    v = 3.0 * t ** -0.2 * np.exp(rng.normal(0, 0.01, t.size))
+    a, p = A.power_law_fit(t, v, t_min=2.0)
+    assert p == pytest.approx(-0.2, abs=0.01) and a == pytest.approx(3.0, rel=0.05)
+
+
+def test_height_map_xy_of_a_flat_packing():
+    p = _lattice(lambda x: 12.0, width=20.0, x_max=20.0)
+    h = A.height_map_xy(p[:, 0], p[:, 1], p[:, 2], x_edges=np.arange(0, 21, 4.0), y_edges=np.arange(0, 21, 4.0))
+    np.testing.assert_allclose(h[:-1, :-1], 12.0, atol=0.4)

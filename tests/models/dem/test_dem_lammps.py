@@ -1,0 +1,132 @@
+"""Runs on LAMMPS itself (the dem/test extras install it): contact law and a tiny slot."""
+
+
+import numpy as np
+import pytest
+
+from models.dem import inputs as I
+from models.dem.analysis import analyse_slot
+from models.dem.params import ContactParams, SlotParams
+from models.dem.parse import iter_dump, parse_series_text
+from models.dem.run import run_in_process, run_lammps, run_slot
+
+C = ContactParams()
+
+
+def _collide(tmp_path, *, in_process=False, **kw):
+    text = I.collision_input_text(C, out_file="c.txt", **kw)
+    if in_process:
+        run_in_process(text, tmp_path)
+    else:
+        run_lammps(text, tmp_path, quiet=True)
+    return np.loadtxt(tmp_path / "c.txt")
+
+
+def test_head_on_collision_restitution_is_zero(tmp_path):
+    a = _collide(tmp_path, in_process=True, v_normal=1.0, steps=600)
+    v1, v2 = a[-1, 1], a[-1, 3]
+    e = (v1 - v2) / 1.0
+    assert abs(e) < 1e-6  # measured: ~1e-14
+    assert v1 + v2 == pytest.approx(1.0)  # momentum
+    assert v1 == pytest.approx(0.5, abs=1e-6)
+
+
+def test_collision_with_frozen_particle(tmp_path):
+    a = _collide(tmp_path, v_normal=2.0, frozen_target=True, steps=600)
+    assert abs(a[-1, 3]) < 1e-6  # the grain stops dead on an immobile one
+    assert np.allclose(a[:, 1:3], 0)  # the frozen one never moves
+
+
+def test_coulomb_friction_while_sliding(tmp_path):
+    # grazing a frozen grain, tangential speed 3 > normal speed 1: slides throughout
+    a = _collide(tmp_path, v_normal=1.0, v_tangential=3.0, start_x=-2.05, frozen_target=True, steps=300)
+    F = -a[:, 6:8]  # force on the mobile grain
+    r = a[:, 8:10]
+    n = r / np.linalg.norm(r, axis=1)[:, None]
+    fn = (F * n).sum(1)
+    ft = F[:, 1] * n[:, 0] - F[:, 0] * n[:, 1]
+    m = np.abs(fn) > 0.5
+    assert m.sum() > 10
+    np.testing.assert_allclose(np.abs(ft[m] / fn[m]), 0.3, rtol=1e-6)
+    assert (a[m, 5] != 0).any()  # friction spins the grain
+
+
+def test_max_overlap_below_one_percent(tmp_path):
+    # relative impact speed 5 (above the fastest base speed bundled): overlap < 1 % of a radius
+    a = _collide(tmp_path, v_normal=5.0, steps=400)
+    gap = 0.5 + np.cumsum(a[:, 1] - a[:, 3]) * C.dt  # surface separation (x2 starts at -2.5)
+    assert 0 < -gap.min() < 0.01
+
+
+@pytest.fixture(scope="module")
+def tiny_slot(tmp_path_factory):
+    wd = tmp_path_factory.mktemp("slot")
+    p = SlotParams(speed=2.0, layer=False, particles=500, nx=16, ny=3, behind=3, blade_height=40.0,
+                   steps=6000, sample_every=500, seed=4)
+    run_slot(p, wd, quiet=True)
+    return wd, p
+
+
+def test_tiny_slot_conserves_particles_and_builds_a_wedge(tiny_slot):
+    wd, p = tiny_slot
+    frames = list(iter_dump(wd / "dump.0.slot"))
+    assert frames[-1].step == 6000
+    assert all(len(f) == p.particles for f in frames)
+    assert len(np.unique(frames[-1]["id"])) == p.particles
+    res = analyse_slot(wd, p, steady_fraction=0.3)
+    a = res.attrs
+    assert a["M_w"] > 0.5 * p.particles  # most grains ride with the blade
+    x, h = res.x, res.h
+    near = np.nanmean(h[(x > 0) & (x < 6)])
+    far = np.nanmean(np.where(np.isfinite(h[(x > 25) & (x < 30)]), h[(x > 25) & (x < 30)], 0.0))
+    assert near > far + 5  # a wedge against the blade
+    assert a["F_x"] < 0 and a["mu_x"] > 0.1  # the dune pushes the blade back
+
+
+def test_tiny_slot_resume_continues(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    import shutil
+
+    wd2 = tmp_path / "copy"
+    shutil.copytree(wd, wd2)
+    p2 = p.replace(steps=7000)
+    run = run_slot(p2, wd2, resume=True, quiet=True)
+    assert len(run.series) == 2
+    s1 = parse_series_text(run.series[1].read_text())
+    assert s1[-1, 0] == 7000 and s1[0, 0] > 5000
+    fr = list(iter_dump(run.dumps[1]))
+    assert len(fr[-1]) == p.particles and fr[-1].step == 7000
+
+
+def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
+    from models.dem.analysis import analyse_spread
+    from models.dem.run import run_spread
+
+    wd, p = tiny_slot
+    run, res, yc = run_spread(wd, p, tmp_path / "spread", copies=4, steps=1000, sample_every=500, quiet=True)
+    q = run.params
+    assert q.ny == 4 * p.ny and yc == pytest.approx(q.width / 2)
+    assert 0.1 * 4 * p.particles < q.particles < 4 * p.particles  # the half-cone cut removed grains
+    frames = list(iter_dump(run.dumps[0]))
+    assert all(len(f) == q.particles for f in frames)
+    first = frames[0]
+    rho = np.hypot(np.maximum(first["x"], 0), first["y"] - yc)
+    near, far = rho < 4, rho > 20
+    assert np.percentile(first["z"][near], 90) > np.percentile(first["z"][far], 90) + 2  # a mound at the blade centre
+    ser, fits = analyse_spread(tmp_path / "spread", q, y_centre=yc, h_layer=0.0)
+    assert len(ser["time"]) == len(frames) and np.isfinite(ser["H"]).all() and (ser["H"] > 2).all()
+    assert set(fits) == {"A_H", "p_H", "A_X", "p_X", "A_Y", "p_Y"}
+
+
+def test_dem_spread_cli(tiny_slot, tmp_path):
+    from models.dem.io import read_slot
+    from profilometry.cli import main
+
+    wd, p = tiny_slot
+    out = tmp_path / "spread.h5"
+    assert main(["dem", "spread", "--from", str(wd), "--copies", "3", "--steps", "1000", "--sample-every", "500",
+                 "-q", "-o", str(out)]) == 0
+    ds = read_slot(out)
+    assert ds.attrs["kind"] == "spread" and ds.attrs["copies"] == 3
+    assert ds["H_lateral"].shape == (len(ds["time"]), len(ds["y"]))
+    assert main(["dem", "spread", "--from", str(tmp_path / "nothing"), "-o", str(out)]) == 2
