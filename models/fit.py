@@ -87,6 +87,7 @@ def fit_rotating(
     domain_factor: float = 1.5,
     cell_mm: float | None = None,
     domain_mm: float | None = None,
+    edge_mm: float | None = None,
 ) -> FitResult:
     """Fit mu (and delta) of the rotating model to measured edge tracks and H_max(t).
 
@@ -107,6 +108,9 @@ def fit_rotating(
         Ignore data before this time (the rapid initial adjustment).
     sigma_y_mm, sigma_H_mm : float
         Measurement uncertainties of the edge positions and of H_max.
+    edge_mm : float, optional
+        Edge threshold of the model's tracks, mm (default: the data's
+        ``edge_mm`` attribute, so model and data edges are measured alike).
     use : tuple of str
         Which tracks enter the fit.
     cells_per_width : int
@@ -135,7 +139,10 @@ def fit_rotating(
         raise InputError(f"data: only {n_pts} finite track values after t_min_s={t_min_s}, need more than {k_par}")
     if np.any(np.diff(t) <= 0):
         raise InputError("data: times must be strictly increasing")
-    common = dict(omega_rad_s=omega_rad_s, volume_mm3=volume_mm3, y0_mm=y0_mm, times_s=t, initial=initial, mu_s=mu_s)
+    if edge_mm is None:
+        edge_mm = data.attrs.get("edge_mm")
+    common = dict(omega_rad_s=omega_rad_s, volume_mm3=volume_mm3, y0_mm=y0_mm, times_s=t, initial=initial, mu_s=mu_s,
+                  edge_mm=None if edge_mm is None else float(edge_mm))
     # one grid for every trial (a grid that moved with the parameters would make the residuals jump)
     if cell_mm is None or domain_mm is None:
         first = rotating_model(mu=mu_start, delta_mm=delta_start_mm if fit_delta else delta_mm,

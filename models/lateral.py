@@ -482,11 +482,13 @@ def _snapshot_times(times_s, t_end_s, n_snapshots, t0):
     return np.r_[0.0, t] / t0, slice(1, None)
 
 
-def _lateral_set(sol: LateralSolution, *, y_scale: float, H_scale: float, t_scale: float, attrs: dict, keep=slice(None)):
-    y_minus, y_plus = sol.edges(EDGE)
+def _lateral_set(sol: LateralSolution, *, y_scale: float, H_scale: float, t_scale: float, attrs: dict, keep=slice(None),
+                 edge_mm: float | None = None):
+    edge = EDGE if edge_mm is None else max(edge_mm / H_scale, 2.0 * sol.film)
+    y_minus, y_plus = sol.edges(edge)
     y_max, H_max = sol.maximum()
     attrs = dict(attrs)
-    attrs["edge_mm"] = EDGE * H_scale
+    attrs["edge_mm"] = edge * H_scale
     attrs["film_mm"] = sol.film * H_scale
     return LateralSet(
         y=sol.y * y_scale, time=sol.t[keep] * t_scale, H=sol.H[keep] * H_scale,
@@ -513,6 +515,7 @@ def rotating_model(
     times_s=None,
     rtol: float = 1e-4,
     method: str = "BDF",
+    edge_mm: float | None = None,
 ) -> LateralSet:
     """The rotating bulldozer, eq. (advectiondiffusion), in physical units.
 
@@ -587,16 +590,20 @@ def rotating_model(
         "delta_mm": delta_mm, "volume_mm3": volume_mm3, "y0_mm": y0_mm, "H0_mm": sc.H0, "t0_s": sc.t0, "C": sc.C,
         "ub_mm_s": math.nan,
     }
-    return _lateral_set(sol, y_scale=y0_mm, H_scale=sc.H0, t_scale=sc.t0, attrs=attrs, keep=keep)
+    return _lateral_set(sol, y_scale=y0_mm, H_scale=sc.H0, t_scale=sc.t0, attrs=attrs, keep=keep, edge_mm=edge_mm)
 
 
 def rotating_model_for_experiment(
     *, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: float, y0_mm: float, t_end_s: float,
-    n_snapshots: int, initial: str = "limited-sandpile", mu_s: float | None = None,
+    n_snapshots: int, initial: str = "limited-sandpile", mu_s: float | None = None, edge_mm: float | None = None,
 ) -> LateralSet:
-    """The rotating model for one experiment (the pipeline's entry point); see :func:`rotating_model`."""
+    """The rotating model for one experiment (the pipeline's entry point); see :func:`rotating_model`.
+
+    ``edge_mm`` measures the model's edges at the experiment's edge threshold
+    (mm) instead of the paper's 2e-4 H0, so that the tracks compare.
+    """
     return rotating_model(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm,
-                          t_end_s=t_end_s, n_snapshots=n_snapshots, initial=initial, mu_s=mu_s)
+                          t_end_s=t_end_s, n_snapshots=n_snapshots, initial=initial, mu_s=mu_s, edge_mm=edge_mm)
 
 
 def planar_model(

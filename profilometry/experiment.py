@@ -37,6 +37,8 @@ Paths are relative to the TOML file.  Unknown keys and wrong types are
     source = "sweep.avi"
     traverse = "traverse.csv"       # frame,y_offset_mm
     reference = "flat_sweep.png"
+    t0_s = -2.0                     # this source's own t0 and fps override [experiment]'s
+    fps = 4.0
 
     [analysis]
     master_start_s = 20.0           # optional; automatic window if absent
@@ -73,11 +75,11 @@ SCHEMA: dict[str, dict[str, object]] = {
         "rig": _PATH, "board": str, "square_mm": _NUM, "intrinsics": _GLOB, "table": _PATH,
         "origin_mm": _PAIR, "yaw_deg": _NUM, "laser_on": _GLOB, "laser_off": _GLOB, "laser_colour": str,
     },
-    "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": _PAIR, "dx_mm": _NUM, "traverse": _PATH},
-    "sweep": {"source": _GLOB, "reference": _PATH, "traverse": _PATH, "x_range_mm": _PAIR, "dx_mm": _NUM},
+    "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": _PAIR, "dx_mm": _NUM, "traverse": _PATH, "t0_s": _NUM, "fps": _NUM},
+    "sweep": {"source": _GLOB, "reference": _PATH, "traverse": _PATH, "x_range_mm": _PAIR, "dx_mm": _NUM, "t0_s": _NUM, "fps": _NUM},
     "analysis": {
         "master_start_s": _NUM, "master_count": int, "master_every_s": _NUM, "edge_mm": _NUM, "smooth_mm": _NUM,
-        "method": str,
+        "method": str, "mu1_deg": _NUM, "mu2_deg": _NUM, "I0": _NUM,
     },
     "camera": None,  # free-form: what the camera reported during acquisition
     "acquisition": None,  # free-form: acquisition log summary

@@ -217,8 +217,29 @@ def scaled_statistics(hs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mean, np.sqrt(var), count.astype(np.int64)
 
 
+def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
+    """Level of the flat layer ahead of the front in a scaled curve (0 if it cannot be told).
+
+    A small error of the laser sheet's calibration lifts or lowers the whole
+    layer by a fraction of a millimetre; the tip is where the dune meets the
+    layer, not where the curve crosses an ideal zero.  The level is the median
+    of the curve beyond its first value below ``below``, used only when at
+    least ``min_points`` such values exist and it is itself within ``below`` of 0.
+    """
+    m = np.asarray(mean, dtype=np.float64)
+    low = np.flatnonzero(np.isfinite(m) & (m < below))
+    if len(low) == 0:
+        return 0.0
+    tail = m[low[0]:]
+    tail = tail[np.isfinite(tail)]
+    if len(tail) < min_points:
+        return 0.0
+    level = float(np.median(tail))
+    return level if abs(level) < below else 0.0
+
+
 def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
-    """Tip of the master curve: where the mean curve reaches 0.
+    """Tip of the master curve: where the mean curve reaches the layer (:func:`layer_level`, about 0).
 
     The mean is noisy and rounded where it meets 0 (noise, and the corner
     blurred by the x sampling), so the front between ``front[0]`` and
@@ -245,6 +266,7 @@ def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
     if fin.sum() < 2:
         return math.nan
     lo, hi = front
+    m = m - layer_level(m, below=lo)
     k0 = int(np.argmax(fin))
     kc, crossing = len(m), math.nan
     for k in range(k0 + 1, len(m)):

@@ -169,8 +169,8 @@ def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path
     meta = {k: v for k, v in e.items() if isinstance(v, (int, float, str))}
     kw = {
         "reference": sec.get("reference"),
-        "fps": e.get("fps"),
-        "t0": e.get("t0_s", 0.0),
+        "fps": sec.get("fps", e.get("fps")),
+        "t0": sec.get("t0_s", e.get("t0_s", 0.0)),
         "x_range": tuple(sec.get("x_range_mm", (0.0, 300.0))),
         "dx": sec.get("dx_mm", 0.5),
         "traverse": sec.get("traverse"),
@@ -294,6 +294,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             model = rotating_model_for_experiment(
                 mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
                 volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
+                edge_mm=float(lat.attrs.get("edge_mm", 1.0)),
             )
             write_lateral(lat_model, model)
             fit = {}

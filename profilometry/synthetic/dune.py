@@ -105,6 +105,16 @@ class DuneModel:
         Extra relative slope and extra bend of the shape at t = 0 (relaxing linearly to 0 at T_i).
     alpha : float
         Exponent of the lateral spreading ``Y ~ (1 + (t - T_i)/t_q)^alpha``.
+    lateral : str
+        ``"similarity"``: the parabolic profile above.  ``"model"``: the lateral
+        profile is the paper's rotating-bulldozer model (eq.
+        advectiondiffusion, :func:`models.lateral.rotating_model`) started at
+        t = 0 from the slope-limited rearranged sandpile of the pile's volume
+        (times the rising amplitude of the rapid adjustment before ``T_i``), so
+        that a fit of the model recovers ``mu`` and ``delta``.  (The model conserves the volume of a linear wedge,
+        ``V = integral H^2 dy / 2 mu``, not that of the bent shape.)
+    lateral_t_end_s : float
+        Last time the ``"model"`` profile is computed for (held constant after), s.
     """
 
     material: str = "ballotini_1mm"
@@ -119,7 +129,10 @@ class DuneModel:
     ra_slope: float = 0.5
     ra_bend: float = 0.25
     alpha: float = 0.4
+    lateral: str = "similarity"
+    lateral_t_end_s: float = 120.0
     _mat: object = field(init=False, repr=False)
+    _table: object = field(init=False, repr=False, default=None, compare=False)
 
     def __post_init__(self):
         self._mat = get_material(self.material)
@@ -139,6 +152,8 @@ class DuneModel:
             raise ValueError(f"a0: must lie in (0, 1], got {self.a0!r}")
         if self.bend + self.ra_bend > 0.7 or self.ra_slope < 0 or self.ra_bend < 0:
             raise ValueError("ra_slope, ra_bend: must be >= 0 with bend + ra_bend <= 0.7")
+        if self.lateral not in ("similarity", "model"):
+            raise ValueError(f"lateral: must be 'similarity' or 'model', got {self.lateral!r}")
 
     # ---- scalar truth -------------------------------------------------
     @property
@@ -240,8 +255,42 @@ class DuneModel:
         w = self._w(t)
         return self.mu * (1.0 + self.ra_slope * w), self.bend + self.ra_bend * w, self.s_bend
 
+    def _model_table(self):
+        """(times, y grid, H snapshots) of the rotating model from t = 0 (computed once)."""
+        if self._table is None:
+            from models.lateral import rotating_model
+
+            span = max(self.lateral_t_end_s, 1e-6)
+            times = np.linspace(0.0, span, 241)
+            lat = rotating_model(mu=self.mu, omega_rad_s=self.omega_rad_s, delta_mm=self.delta_mm,
+                                 volume_mm3=self.volume_mm3, y0_mm=self.y0_mm, times_s=times, initial="limited-sandpile")
+            self._table = (lat.time, lat.y, np.where(lat.H > 2.0 * lat.attrs.get("film_mm", 0.0), lat.H, 0.0))
+        return self._table
+
+    def _amplitude(self, t):
+        t = np.asarray(t, dtype=np.float64)
+        amp = np.where(t < self.T_i, self.a0 + (1.0 - self.a0) * np.clip(t / self.T_i, 0.0, 1.0), 1.0)
+        return np.where(t < 0.0, 0.0, amp)
+
+    def _model_depth(self, y, t):
+        from scipy.interpolate import RegularGridInterpolator
+
+        tt, yy, HH = self._model_table()
+        y, t = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(t, dtype=np.float64))
+        f = RegularGridInterpolator((tt, yy), HH, bounds_error=False, fill_value=0.0)
+        tau = np.clip(t, 0.0, tt[-1])
+        return self._amplitude(t) * f(np.stack([tau.ravel(), y.ravel()], axis=1)).reshape(y.shape)
+
+    def _model_profiles(self, t):
+        """y grid (ny,) and H(y, t) (nt, ny) at the times ``t`` (1-D)."""
+        _, yy, _ = self._model_table()
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        return yy, self._model_depth(yy[None, :], t[:, None])
+
     def depth_at_blade(self, y, t) -> np.ndarray:
         """``H(y, t) = h(0, y, t)``, mm; arrays broadcast; 0 outside the dune."""
+        if self.lateral == "model":
+            return self._model_depth(y, t)
         y = np.asarray(y, dtype=np.float64)
         yc, Y, Hmax = self._lateral_params(t)
         r = (y - yc) / Y
@@ -249,14 +298,30 @@ class DuneModel:
 
     def max_depth(self, t) -> np.ndarray:
         """``H_max(t)``, mm."""
+        if self.lateral == "model":
+            from models.lateral import maximum_position
+
+            yy, H = self._model_profiles(t)
+            return maximum_position(yy, H)[1].reshape(np.shape(t))
         return self._lateral_params(t)[2]
 
     def y_max(self, t) -> np.ndarray:
         """Position of the maximum depth along the blade, mm."""
+        if self.lateral == "model":
+            from models.lateral import maximum_position
+
+            yy, H = self._model_profiles(t)
+            return maximum_position(yy, H)[0].reshape(np.shape(t))
         return np.broadcast_to(self._lateral_params(t)[0], np.shape(t)).astype(np.float64)
 
     def edges(self, t, *, threshold: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Inner and outer edges ``(y_-, y_+)`` where H falls to ``threshold`` mm (NaN if H_max <= threshold)."""
+        if self.lateral == "model":
+            from models.lateral import edge_positions
+
+            yy, H = self._model_profiles(t)
+            lo, hi = edge_positions(yy, H, max(threshold, 1e-9))
+            return np.asarray(lo).reshape(np.shape(t)), np.asarray(hi).reshape(np.shape(t))
         yc, Y, Hmax = self._lateral_params(t)
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.where(Hmax > threshold, 1.0 - threshold / np.where(Hmax > 0, Hmax, 1.0), np.nan)
@@ -311,6 +376,7 @@ class DuneModel:
             "ra_slope": self.ra_slope,
             "ra_bend": self.ra_bend,
             "alpha": self.alpha,
+            "lateral": self.lateral,
             "volume_mm3": self.volume_mm3,
             "R0_mm": self.R0_mm,
             "T_i_s": self.T_i,

@@ -466,7 +466,8 @@ def render_laser_frame(camera: Camera, sheet: Plane, height: HeightFn, *, colour
     return r.render(sheet, height, **options)
 
 
-def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float, *, fourcc: str = "MJPG") -> Path:
+def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float, *, fourcc: str = "MJPG",
+                quality: int | None = None) -> Path:
     """Write BGR uint8 frames (all the same size) to a video file, atomically.
 
     Parameters
@@ -478,6 +479,9 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
         Frame rate stored in the file.
     fourcc : str
         Four-character codec code understood by ``cv2.VideoWriter``.
+    quality : int, optional
+        JPEG quality (0-100) of an MJPG file; uses OpenCV's own MJPEG encoder,
+        whose quality can be set (FFmpeg's default otherwise).
 
     Returns
     -------
@@ -501,9 +505,14 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
                     f = cv2.cvtColor(f, cv2.COLOR_GRAY2BGR)
                 if writer is None:
                     size = (f.shape[1], f.shape[0])
-                    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
+                    if quality is not None and fourcc == "MJPG":
+                        writer = cv2.VideoWriter(str(tmp), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
+                    else:
+                        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps), size)
                     if not writer.isOpened():
                         raise OSError(f"{path}: cv2.VideoWriter could not open the file with codec {fourcc!r}")
+                    if quality is not None and not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality)):
+                        raise ValueError(f"quality: codec {fourcc!r} does not take a quality setting")
                 elif (f.shape[1], f.shape[0]) != size:
                     raise ValueError(f"frames: frame {count} is {f.shape[1]}x{f.shape[0]}, expected {size[0]}x{size[1]}")
                 writer.write(np.ascontiguousarray(f, dtype=np.uint8))
