@@ -67,6 +67,34 @@ def _tracks(lat: LateralSet, t_min: float):
     return lat.time[keep], {k: getattr(lat, k)[keep] for k in ("y_minus", "y_plus", "H_max")}
 
 
+def _smallest_mu(initial: str, *, volume_mm3: float, y0_mm: float, mu_s: float | None) -> float:
+    """Smallest slope whose initial mound (of this volume at y0) stays clear of y = 0.
+
+    A gentler slope spreads the same volume wider; below this value the model
+    has no initial condition, so the fit must not try it.
+    """
+    from . import initial as _initial
+
+    if initial == "gaussian":
+        return 1e-3
+
+    def clear(mu):
+        try:
+            return _initial.half_width(initial, volume=volume_mm3, mu=mu, mu_s=mu_s) < 0.98 * y0_mm
+        except (InputError, ValueError):
+            return False
+
+    lo, hi = 1e-3, 10.0
+    if clear(lo):
+        return lo
+    if not clear(hi):
+        raise InputError(f"the initial {initial} of volume {volume_mm3:g} mm^3 crosses y = 0 for every mu: y0 = {y0_mm:g} mm is too small")
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if clear(mid) else (mid, hi)
+    return hi
+
+
 def fit_rotating(
     data: LateralSet,
     *,
@@ -161,8 +189,9 @@ def fit_rotating(
         model = model_for(p)
         return np.concatenate([(getattr(model, k)[masks[k]] - tracks[k][masks[k]]) / sig[k] for k in use])
 
-    p0 = [mu_start, delta_start_mm] if fit_delta else [mu_start]
-    lo = [1e-3, 0.0] if fit_delta else [1e-3]
+    mu_lo = _smallest_mu(initial, volume_mm3=volume_mm3, y0_mm=y0_mm, mu_s=mu_s)
+    p0 = [max(mu_start, 1.05 * mu_lo), delta_start_mm] if fit_delta else [max(mu_start, 1.05 * mu_lo)]
+    lo = [mu_lo, 0.0] if fit_delta else [mu_lo]
     hi = [10.0, 0.5 * y0_mm] if fit_delta else [10.0]
     res = least_squares(residuals, p0, bounds=(lo, hi), diff_step=1e-2, x_scale="jac", xtol=1e-4, ftol=1e-6)
     J = res.jac

@@ -51,6 +51,7 @@ __all__ = [
     "grid_profile",
     "profile_maximum",
     "profile_edges",
+    "despike",
     "paper_scales",
     "lateral_profiles",
 ]
@@ -233,6 +234,47 @@ def profile_edges(
     return walk(-1), walk(+1)
 
 
+def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: float = 0.2) -> np.ndarray:
+    """Replace isolated outliers along a sweep by NaN.
+
+    A frame whose laser line was misread (a reflection, the blade's own line)
+    gives one depth far from its neighbours'; a dune's profile along the blade
+    never jumps like that between neighbouring frames.  Each value is compared
+    with the mean of its nearest finite neighbours on either side; the worst
+    value beyond ``n_sigma`` robust standard deviations (1.4826 MAD of those
+    differences over the sweep, at least ``floor``) is removed, and the test
+    is repeated, at most for ``max_fraction`` of the values.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n,)
+        Depths in sweep order, mm (NaN allowed).
+    n_sigma : float
+        Threshold in robust standard deviations.
+    floor : float
+        Smallest scale, mm (so that smooth stretches do not flag noise).
+    max_fraction : float
+        Largest fraction of the values that may be removed.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    v = np.asarray(values, dtype=np.float64).copy()
+    for _ in range(int(max_fraction * len(v)) + 1):
+        idx = np.flatnonzero(np.isfinite(v))
+        if len(idx) < 5:
+            break
+        f = v[idx]
+        d2 = f[1:-1] - 0.5 * (f[:-2] + f[2:])
+        scale = max(1.4826 * float(np.median(np.abs(d2))), floor)
+        k = int(np.argmax(np.abs(d2)))
+        if abs(d2[k]) <= n_sigma * scale:
+            break
+        v[idx[k + 1]] = np.nan
+    return v
+
+
 def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: float | None = None, delta_mm: float | None = None) -> dict:
     """The paper's scales of lateral spreading (section 4.2.2).
 
@@ -331,10 +373,17 @@ def lateral_profiles(
     Hgrid = np.full((n, len(y_grid)), np.nan)
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
     for k, idx in enumerate(sweeps):
-        Hf = blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree)
+        Hf = despike(blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
         ym[k], hm[k] = profile_maximum(y_grid, Hgrid[k])
         yminus[k], yplus[k] = profile_edges(y_grid, Hgrid[k], threshold=edge_mm, y_max=ym[k])
+        # an edge extrapolated far beyond the swept range is not a measurement
+        seen = ps.y[idx][np.isfinite(Hf)]
+        if len(seen):
+            if not (yminus[k] >= seen.min() - 2 * dy):
+                yminus[k] = np.nan
+            if not (yplus[k] <= seen.max() + 2 * dy):
+                yplus[k] = np.nan
         ref = ym[k] if np.isfinite(ym[k]) else float(np.mean(ps.y[idx]))
         times[k] = ps.time[idx][int(np.argmin(np.abs(ps.y[idx] - ref)))]
     attrs = {
@@ -344,7 +393,7 @@ def lateral_profiles(
         "source": str(ps.attrs.get("source", "")),
         "edge_mm": float(edge_mm),
         "sweep_time": "time of the sweep's frame nearest to y_max",
-        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (window <= {window_mm:g} mm or 30% of the dune), evaluated at x = 0",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
     }
     for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm"):
         if key in ps.attrs:

@@ -11,8 +11,10 @@ Depth at the blade, H = h(0)
     least-squares polynomial (degree 2 by default: a straight line would
     overestimate H by a fraction of a percent on curves that flatten at the
     blade) fitted to the near-blade points and evaluated at x = 0.  The
-    window starts at the first valid point and spans 20 mm on a large dune,
-    30 % of its visible extent (at least 5 mm) on a small one, so the fit
+    window starts at the first valid point at least 3 mm from the blade (the
+    corner, where the blade's own laser line meets the dune's, is left out)
+    and spans 20 mm on a large dune, 50 % of its visible extent (at least
+    5 mm) on a small one, so the fit
     never reaches the front; short windows use a straight line, a profile
     with no dune above the noise a constant (see :func:`blade_depth`).
 Scaling and statistics
@@ -85,7 +87,7 @@ G_MM_S2 = 9810.0  #: gravity, mm/s^2
 
 # ----------------------------------------------------------------------------------------------
 # depth at the blade
-def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.3, degree: int = 2) -> float:
+def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = 3.0) -> float:
     """Depth at the blade ``H = h(x = 0)`` by extrapolating the near-blade points.
 
     The noise ``sigma`` of the line is estimated from second differences
@@ -110,6 +112,11 @@ def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.3, degre
         Largest fit window as a fraction of the dune's visible extent.
     degree : int
         Largest polynomial degree.
+    skip_mm : float
+        Points closer than this to the blade are left out of the fit: there
+        the blade's own laser line meets the dune's, the stripe is cut by the
+        corner and smoothing windows are one-sided (on rendered frames with
+        speckle, leaving out 3 mm halved the RMS error of H).
 
     Returns
     -------
@@ -118,7 +125,7 @@ def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.3, degre
     """
     x = np.asarray(x, dtype=np.float64)
     h = np.asarray(h, dtype=np.float64)
-    ok = np.isfinite(h) & (x >= 0)
+    ok = np.isfinite(h) & (x >= max(skip_mm, 0.0))
     if ok.sum() < 2:
         return math.nan
     xv, hv = x[ok], h[ok]
@@ -705,7 +712,7 @@ def master_curve(
         "window_start_s": float(t[0]),
         "window_end_s": float(t[-1]),
         "switch_time_s": t_switch,
-        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (window <= {window_mm:g} mm or 30% of the dune), evaluated at x = 0",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
     }
     if np.isfinite(t_settled):
         attrs["shape_settled_s"] = t_settled

@@ -115,3 +115,18 @@ def test_lateral_cli_end_to_end(ballotini, tmp_path, capsys):
     assert "missing.h5" in err and len(err.strip().splitlines()) == 1
     assert main(["lateral", str(prof), "--edge", "-1", "-o", str(out)]) == 2
     assert "--edge" in capsys.readouterr().err
+
+
+def test_despike_removes_an_isolated_misread_frame_only():
+    from profilometry.lateral import despike
+
+    rng = np.random.default_rng(7)
+    y = np.linspace(-1, 1, 21)
+    H = 25.0 * np.clip(1 - y**2, 0, None) + 0.3 * rng.standard_normal(21)
+    bad = H.copy()
+    bad[8] += 15.0
+    out = despike(bad)
+    assert np.isnan(out[8])
+    keep = np.arange(21) != 8
+    np.testing.assert_array_equal(out[keep], bad[keep])
+    assert np.isfinite(despike(H)).all()
