@@ -1,0 +1,107 @@
+"""End to end: the demo on the bundled sample data, re-runs, batches (issue 8)."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from profilometry.cli import main
+from profilometry.experiment import format_experiment_toml, load_experiment
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_demo_recovers_the_sample_truth(demo):
+    truth = json.loads((SAMPLE / "truth.json").read_text())["dune"]
+    numbers = json.loads((demo / "numbers.json").read_text())
+    assert abs(numbers["theta_M_deg"] - truth["theta_M_deg"]) < 0.3
+    assert abs(numbers["s_tip"] / truth["s_tip"] - 1) < 0.03
+    # the lateral fit of the rotating-bulldozer model finds the dune's slope within its error bars (3 sigma)
+    assert abs(numbers["fit_mu"] - truth["mu"]) < 3 * numbers["fit_mu_err"] + 0.02
+
+
+def test_demo_writes_every_file_and_figure(demo):
+    for name in ("rig.json", "profiles.h5", "master.h5", "sweep_profiles.h5", "lateral.h5", "lateral_model.h5",
+                 "perpendicular_model.csv", "compare.json", "summary.md"):
+        assert (demo / name).is_file(), name
+    summary = (demo / "summary.md").read_text()
+    for fig in ("master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"):
+        assert (demo / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
+        assert f"]({fig})" in summary
+    assert "θ_M (deg)" in summary and "fitted μ" in summary
+    with xr.open_dataset(demo / "profiles.h5", engine="h5netcdf") as ds:
+        assert ds["h"].dims == ("time", "x") and ds.attrs["format"] == "profilometry-profiles/1"
+        assert np.isfinite(ds["h"].values).mean() > 0.9
+    with xr.open_dataset(demo / "lateral.h5", engine="h5netcdf") as ds:
+        assert ds["H"].dims == ("sweep", "y")
+    cmp = json.loads((demo / "compare.json").read_text())
+    assert any(k.startswith("DEM") for k in cmp["master"]["rms_gap_h_over_H"])
+
+
+def test_rerun_skips_steps_whose_inputs_did_not_change(demo, capsys):
+    before = {p.name: p.stat().st_mtime_ns for p in demo.iterdir() if p.suffix == ".h5"}
+    assert main(["run", str(SAMPLE / "experiment.toml"), "--out", str(demo)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("up to date") >= 6, err
+    after = {p.name: p.stat().st_mtime_ns for p in demo.iterdir() if p.suffix == ".h5"}
+    assert before == after
+
+
+def _video_only(tmp_path: Path, demo: Path, name: str, *, source: str | None = None) -> Path:
+    """A quick experiment: the sample's fixed-laser video with the demo's rig."""
+    exp = load_experiment(SAMPLE / "experiment.toml")
+    sections = {
+        "experiment": {**exp.sections["experiment"], "name": name},
+        "calibration": {"rig": str(demo / "rig.json")},
+        "video": {**exp.sections["video"], **({"source": source} if source else {})},
+        "analysis": {"smooth_mm": 4.0},
+    }
+    p = tmp_path / f"{name}.toml"
+    p.write_text(format_experiment_toml(sections))
+    return p
+
+
+def test_batch_reports_a_failing_experiment_and_finishes_the_rest(demo, tmp_path, capsys):
+    good = _video_only(tmp_path, demo, "good")
+    bad = _video_only(tmp_path, demo, "bad", source=str(tmp_path / "missing.avi"))
+    code = main(["run", str(good), str(bad), "--jobs", "2", "--out", str(tmp_path / "campaign"), "--no-dem", "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "bad" in err and "missing.avi" in err
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "campaign" / "campaign.csv")
+    assert list(table["name"]) == ["good", "bad"]
+    assert list(table["status"]) == ["ok", "failed"]
+    truth = json.loads((SAMPLE / "truth.json").read_text())["dune"]["theta_M_deg"]
+    assert abs(table.loc[0, "theta_M_deg"] - truth) < 0.3
+    assert (tmp_path / "campaign" / "master_curves_ballotini_1mm.png").is_file()
+
+
+def test_batch_on_a_local_dask_cluster(demo, tmp_path):
+    from profilometry.pipeline import run_many
+
+    good = _video_only(tmp_path, demo, "dask_good")
+    results, csv = run_many([good], out_root=tmp_path / "c", scheduler="local", jobs=1, quiet=True, with_dem=False)
+    assert results[0].error is None, results[0].error
+    assert csv.is_file() and "dask_good" in csv.read_text()
+
+
+def test_bad_experiment_file_is_one_line_exit_2(tmp_path, capsys):
+    p = tmp_path / "e.toml"
+    shutil.copy(SAMPLE / "experiment.toml", p)
+    p.write_text(p.read_text().replace("mass_g", "mass_kg"))
+    assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "experiment.mass_kg" in err[0] and str(p) in err[0]
+    assert not (tmp_path / "o").exists()
