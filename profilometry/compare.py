@@ -1,7 +1,7 @@
 """Experiment against the continuum models and DEM: gaps as numbers, and figures.
 
 Pure functions on arrays; the figures are drawn by :func:`plot_master_comparison`
-and :func:`plot_lateral_comparison` (matplotlib, Agg backend).
+and :func:`plot_lateral_comparison` (matplotlib ``Figure`` objects, no pyplot state).
 """
 
 from __future__ import annotations
@@ -83,25 +83,18 @@ def lateral_gaps(exp, model) -> dict[str, float]:
     }
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_master_comparison(path: str | os.PathLike, s, mean, std, curves: dict, *, title: str = "", theta_M_deg: float | None = None):
     """Master curve with its grey std band against model and DEM curves; PNG at ``path``.
 
     ``curves`` maps a label to ``(s, h/H)`` or ``(s, h/H, style_dict)``.
     """
-    plt = _plt()
-    from ._io import atomic_path
+    from matplotlib.figure import Figure
+
+    from .plots import _save
 
     s, mean, std = (np.asarray(a, float) for a in (s, mean, std))
-    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=120)
+    fig = Figure(figsize=(6.0, 4.0))
+    ax = fig.subplots()
     ax.fill_between(s, mean - std, mean + std, color="0.8", label="experiment ± std")
     ax.plot(s, mean, "k-", lw=1.8, label="experiment (mean)")
     if theta_M_deg is not None and np.isfinite(theta_M_deg):
@@ -122,18 +115,17 @@ def plot_master_comparison(path: str | os.PathLike, s, mean, std, curves: dict, 
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_lateral_comparison(path: str | os.PathLike, exp, model=None, *, title: str = ""):
     """Edge tracks y-, y+, y_max and H_max of an experiment (markers) and a model (lines)."""
-    plt = _plt()
-    from ._io import atomic_path
+    from matplotlib.figure import Figure
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=120)
+    from .plots import _save
+
+    fig = Figure(figsize=(9.0, 3.6))
+    a1, a2 = fig.subplots(1, 2)
     for name, mk in (("y_minus", "o"), ("y_plus", "s"), ("y_max", "+")):
         a1.plot(exp.time, getattr(exp, name), mk, ms=4, mfc="none", label=f"{name} (exp.)")
     a2.plot(exp.time, exp.H_max, "o", ms=4, mfc="none", label="H_max (exp.)")
@@ -150,7 +142,4 @@ def plot_lateral_comparison(path: str | os.PathLike, exp, model=None, *, title: 
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)

@@ -349,7 +349,8 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         curves = {}
         if perpendicular_csv is not None and Path(perpendicular_csv).exists():
             xh = np.loadtxt(perpendicular_csv, delimiter=",", skiprows=1, ndmin=2)
-            curves["μ(I) model"] = (xh[:, 0] / H, xh[:, 1] / H)
+            Hm = float(xh[0, 1])  # the model's own depth at the blade
+            curves["μ(I) model"] = (xh[:, 0] / Hm, xh[:, 1] / Hm)
         dem = dem_curves() if with_dem else {}
         fr = float(mc.attrs.get("froude", np.nan))
         if dem:

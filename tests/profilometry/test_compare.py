@@ -45,3 +45,33 @@ def test_lateral_gaps_interpolates_model_in_time():
     g = lateral_gaps(exp, mod)
     assert g["y_minus_rms_mm"] == pytest.approx(0, abs=1e-12)
     assert g["y_plus_rms_mm"] == pytest.approx(2.0)
+
+
+def test_compare_cli_writes_gaps_and_figures(tmp_path):
+    from profilometry.cli import main
+    from profilometry.master_io import MasterCurve, write_master
+
+    s = np.linspace(0, 2.5, 251)
+    mean = np.clip(1 - s / 2.3, 0, None)
+    mc = MasterCurve(s, mean, 0.02 + 0 * s, np.full(251, 10), np.array([40.0]), np.array([20.0]), np.array([250.0]),
+                     np.array([0.03]), {"theta_M_deg": 23.5, "s_tip": 2.3, "froude": 0.03})
+    write_master(tmp_path / "master.h5", mc)
+    x = np.linspace(0, 92, 93)
+    np.savetxt(tmp_path / "perp.csv", np.column_stack([x, 40 * np.clip(1 - x / 92, 0, None)]), delimiter=",",
+               header="x_mm,h_mm", comments="")
+    out = tmp_path / "o" / "compare.json"
+    assert main(["compare", str(tmp_path / "master.h5"), "--perpendicular", str(tmp_path / "perp.csv"), "-o", str(out), "--quiet"]) == 0
+    import json
+
+    gaps = json.loads(out.read_text())["master"]["rms_gap_h_over_H"]
+    assert gaps["μ(I) model"] < 0.01  # the same straight wedge, scaled by its own H
+    assert any(k.startswith("DEM") for k in gaps)
+    assert (tmp_path / "o" / "compare_master.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_compare_cli_missing_file_is_exit_2(tmp_path, capsys):
+    from profilometry.cli import main
+
+    assert main(["compare", str(tmp_path / "nope.h5"), "-o", str(tmp_path / "c.json")]) == 2
+    assert "nope.h5" in capsys.readouterr().err
+    assert not (tmp_path / "c.json").exists()
