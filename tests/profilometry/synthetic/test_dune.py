@@ -124,3 +124,24 @@ def test_invalid_parameters():
         DuneModel(bend=0.9)
     with pytest.raises(ValueError, match="omega_rad_s"):
         DuneModel(omega_rad_s=0.0)
+
+
+def test_lateral_model_mode_follows_the_rotating_bulldozer():
+    from models.lateral import rotating_model
+
+    d = DuneModel(material="ballotini_1mm", mass_g=250.0, r0_mm=250.0, omega_rad_s=0.05, delta_mm=5.0,
+                  lateral="model", lateral_t_end_s=60.0)
+    t = np.array([10.0, 30.0, 50.0])
+    ref = rotating_model(mu=d.mu, omega_rad_s=0.05, delta_mm=5.0, volume_mm3=d.volume_mm3, y0_mm=250.0,
+                         times_s=t, initial="limited-sandpile", edge_mm=2.0)
+    np.testing.assert_allclose(d.max_depth(t), ref.H_max, rtol=0.02)
+    lo, hi = d.edges(t, threshold=2.0)
+    np.testing.assert_allclose(lo, ref.y_minus, atol=3.0)
+    np.testing.assert_allclose(hi, ref.y_plus, atol=3.0)
+    # the model conserves V = integral H^2 dy / 2 mu; the dune spreads outward and thins
+    y = np.linspace(0.0, 1500.0, 6001)
+    for tt in t:
+        V = np.trapezoid(d.depth_at_blade(y, tt) ** 2, y) / (2 * d.mu)
+        assert V == pytest.approx(d.volume_mm3, rel=0.02)
+    assert np.all(np.diff(hi) > 0) and np.all(np.diff(d.max_depth(t)) < 0)
+    assert float(d.depth_at_blade(250.0, -1.0)) == 0.0
