@@ -8,19 +8,24 @@ hours of rendering; decoding costs the same), then measures in one run:
 - the plain baseline: decode, full-frame red excess, per-column centre of mass
   in +-6 px around the brightest pixel, the same triangulation, one thread;
 - ``profilometry.extract.extract`` (search band, local background, detector,
-  edge-preserving smoothing, HDF5 output), decoding included, two worker threads;
+  edge-preserving smoothing, HDF5 output), decoding included, two worker threads
+  (which also decode the MJPG frames);
+- CPU time per frame of every stage, and from it the throughput on two idle
+  cores (wall-clock ratios are noisy on a shared machine, so both are given,
+  with the number of cores the run really got);
 
 and the height RMS error of both against the renderer's truth (distinct frames).
 
 Usage::
 
-    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench]
+    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench] [--table]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -29,7 +34,9 @@ import numpy as np
 
 from profilometry.extract import LineExtractor, extract, plain_baseline
 from profilometry.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.profiles import read_profiles
 from profilometry.rig import Rig, save_rig
+from profilometry.sources import _simplejpeg, decode_jpeg
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_video
 
 X_GRID = np.arange(0.0, 300.01, 0.5)
@@ -69,6 +76,7 @@ def main():
     ap.add_argument("--distinct", type=int, default=8)
     ap.add_argument("--out", default="/tmp/profilometry-bench")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--table", action="store_true", help="also the error table of every detector and smoothing")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,8 +130,13 @@ def main():
     band = LineExtractor(rig, X_GRID).band()
     print(f"search band: rows {band.start}..{band.stop} of {rig.camera.height} ({100 * band.fraction(rig.camera.image_size):.0f} % of the frame)")
 
-    # CPU time per frame (independent of other load on the machine), one thread each
+    # CPU time per frame (independent of other load on the machine), one thread each (OpenCV's own threads off,
+    # as in extract's workers)
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+
     def cpu_ms(fn, n=30):
+        fn()
         t = time.process_time()
         for _ in range(n):
             fn()
@@ -134,31 +147,61 @@ def main():
     cap.release()
     cap = cv2.VideoCapture(str(video))
     cap.set(cv2.CAP_PROP_FORMAT, -1)
+    raw = cpu_ms(lambda: cap.read())
     ok, pkt = cap.read()
     cap.release()
-    imdec = cpu_ms(lambda: cv2.imdecode(pkt, cv2.IMREAD_COLOR))
+    imdec_cv = cpu_ms(lambda: cv2.imdecode(pkt, cv2.IMREAD_COLOR))
+    imdec = cpu_ms(lambda: decode_jpeg(pkt))  # what extract's workers use
     exq = LineExtractor(rig, X_GRID)
     exq.prepare(decoded[0])
     proc = cpu_ms(lambda: exq.process(decoded[0]))
     base_proc = cpu_ms(lambda: plain_baseline(decoded[0], rig, X_GRID))
-    print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, decode (cv2.imdecode) {imdec:.1f}, extract processing {proc:.1f}, "
-          f"baseline processing {base_proc:.1f}")
-    cores = os.cpu_count() or 1
+    cv2.setNumThreads(cv_threads)
+    print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, packet read {raw:.2f} + decode in the workers {imdec:.1f} "
+          f"({'simplejpeg, fast' if _simplejpeg is not None else 'cv2.imdecode'}; cv2.imdecode {imdec_cv:.1f}), "
+          f"extract processing {proc:.1f}, baseline processing {base_proc:.1f}")
     fb = 1000 / (dec + base_proc)
-    fo = 1000 / max(dec, proc) if cores >= 2 else 1000 / (dec + proc)
-    print(f"CPU-bound estimate on an otherwise idle machine: baseline {fb:.0f} frames/s, extract {fo:.0f} frames/s "
-          f"(decode thread + worker, 2 cores), ratio {fo / fb:.2f}x; decode limit {1000 / dec:.0f} frames/s")
+    fo = 2000 / (raw + imdec + proc)  # both cores decode and process
+    ff = 1000 / max(dec, proc)  # one decoding thread, processing on the other core
+    print(f"CPU-bound estimate on 2 idle cores: baseline {fb:.0f} frames/s (1 thread); extract {fo:.0f} frames/s "
+          f"(decoding and processing on both cores; {ff:.0f} with one FFmpeg decoding thread), ratio {fo / fb:.2f}x; "
+          f"decode limit {1000 / dec:.0f} frames/s on one core, {2000 / (raw + imdec):.0f} on two")
+
+    # how many cores this process really got during the run (other jobs share the machine)
+    a = np.random.default_rng(0).random((1200, 1600)).astype(np.float32)
+    cv2.setNumThreads(1)
+    t = time.perf_counter()
+    for _ in range(10):
+        cv2.GaussianBlur(a, (0, 0), 5)
+    one = time.perf_counter() - t
+    ths = [threading.Thread(target=lambda: [cv2.GaussianBlur(a, (0, 0), 5) for _ in range(10)]) for _ in range(2)]
+    t = time.perf_counter()
+    [th.start() for th in ths]
+    [th.join() for th in ths]
+    two = time.perf_counter() - t
+    cv2.setNumThreads(cv_threads)
+    print(f"effective cores for two threads during the run: {2 * one / two:.2f} (of {os.cpu_count()})")
 
     # accuracy on the decoded (MJPG) distinct frames
+    keep = ~((X_GRID > 145) & (X_GRID < 175))
     ex = LineExtractor(rig, X_GRID)
     ex.prepare(decoded[0])
-    keep = ~((X_GRID > 145) & (X_GRID < 175))
-    ours = [ex.process(f)[0] for f in decoded]
+    ours = list(read_profiles(target).h[: len(decoded)])  # as extract ran (its own decoding), the distinct frames
     base = [plain_baseline(f, rig, X_GRID)[0] for f in decoded]
     for name, hs in (("extract", ours), ("baseline", base)):
         r_all, c_all = rms(hs, truths, keep)
         r_in, _ = rms(hs, truths, keep & (X_GRID >= 5))
         print(f"{name:9s} height RMS error {r_all:.3f} mm over the visible line ({r_in:.3f} mm for x >= 5 mm), coverage {100 * c_all:.1f} %")
+    if args.table:
+        print("height RMS error (mm) over the visible line by detector and smoothing (FFmpeg-decoded frames):")
+        settings = (("none", 0.0, 1), ("lines 10 mm", 10.0, 1), ("lines 14 mm", 14.0, 1), ("parabolas 32 mm", 32.0, 2))
+        print("  method  " + "".join(f"{s[0]:>17s}" for s in settings))
+        for method in ("com", "gauss", "steger"):
+            row = []
+            for _, w, deg in settings:
+                e = LineExtractor(rig, X_GRID, method=method, smooth_mm=w, smooth_degree=deg, line_sigma_px=ex.line_sigma_px)
+                row.append(rms([e.process(f)[0] for f in decoded], truths, keep)[0])
+            print(f"  {method:7s} " + "".join(f"{r:17.3f}" for r in row))
     drop = (X_GRID > 152) & (X_GRID < 168)
     print(f"dropout NaN fraction (extract): {np.mean([np.isnan(h[drop]).mean() for h in ours]):.3f}")
     uv = project_points(rig.camera, [[150.0, 200.0, 0.0], [150.0, 200.0, 1.0]])

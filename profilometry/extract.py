@@ -3,13 +3,18 @@
 Scripts call :func:`extract`; the command line (``profilometry extract``) is a
 thin layer over it.  Per frame (:class:`LineExtractor`): the laser signal
 (colour excess, reference and local background removed) inside the search
-band predicted by the rig, the sub-pixel centre per column (or row), rays
-intersected with the laser sheet (shifted along y by the traverse), and the
-edge-preserving speckle smoothing onto the x grid.  Frames are decoded in the
-calling thread and processed in a small thread pool (OpenCV and NumPy release
-the GIL), a bounded number at a time, so memory stays at a few frames
-whatever the video's length; rows are written in chunks to a partial file
-that ``resume=True`` continues, renamed onto the output when complete.
+band predicted by the rig (only its rows and columns are touched), the
+sub-pixel centre per column (or row), undistorted through a per-pixel table of
+the band and intersected with the laser sheet (shifted along y by the
+traverse), and the edge-preserving speckle smoothing onto the x grid.  Frames
+are read in the calling thread and processed in a small thread pool (OpenCV,
+NumPy and the JPEG decoder release the GIL); an MJPG video's frames are handed
+over still compressed and decoded in the pool, so that decoding, the largest
+cost, uses every core.  A bounded number of frames is in flight, so memory
+stays at a few frames whatever the video's length; rows are written in chunks
+to a partial file that ``resume=True`` continues, renamed onto the output
+when complete.  Frame times are ``index / fps - t0``, or a frames log's
+capture times (:mod:`profilometry.sources`).
 """
 
 from __future__ import annotations
@@ -32,19 +37,70 @@ from ._io import progress, require_file
 from .errors import InputError
 from .line import METHODS, band_mask, detect_line, estimate_sigma, subpixel_com
 from .profiles import ProfileWriter
-from .geometry import project_points
+from .geometry import intersect_rays_plane, pixels_to_normalized, project_points
 from .rig import Rig, load_rig, rig_json
 from .signal import laser_signal, reference_background, remove_local_background
 from .sources import FrameSource, VideoSource, open_source
 from .triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 
 __all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
-           "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM"]
+           "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM", "DEFAULT_SMOOTH_DEGREE", "auto_smooth_mm",
+           "smooth_degree_for"]
 
-#: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see README)
+#: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.line)
 DEFAULT_METHOD = "com"
-#: default speckle-smoothing window along the line, mm (edge-preserving; see triangulate.smooth_resample)
-DEFAULT_SMOOTH_MM = 10.0
+#: default speckle-smoothing window along the line: "auto" = 0.3 of the dune's visible extent in x,
+#: between AUTO_SMOOTH_MIN_MM and MAX_SMOOTH_MM (edge-preserving; see triangulate.smooth_resample)
+DEFAULT_SMOOTH_MM = "auto"
+#: the largest automatic window, mm: on the benchmark's large dune, parabolas over 32 mm gave the lowest error
+MAX_SMOOTH_MM = 32.0
+AUTO_SMOOTH_FRACTION = 0.3
+AUTO_SMOOTH_MIN_MM = 4.0
+#: degree of the local polynomials of the speckle smoothing: None = automatic, parabolas (2) for windows of at least
+#: PARABOLA_MIN_MM, straight lines (1) for shorter ones (a parabola over a few mm is only noisier)
+DEFAULT_SMOOTH_DEGREE = None
+PARABOLA_MIN_MM = 12.0
+
+
+def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
+                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0) -> float:
+    """The automatic smoothing window for one profile, mm.
+
+    A fixed window in mm is too wide for a small dune (it rounds the front
+    off and biases theta_M) and needlessly narrow for a large one, so the
+    window is ``fraction`` of the dune's visible extent (from the first point
+    to the last one above a tenth of the profile's height), clipped to
+    ``[lo, hi]``; a profile with nothing above ``flat_mm`` (the flat layer)
+    gets ``hi``.
+
+    Parameters
+    ----------
+    x, z : ndarray of shape (n,)
+        Raw line points in world mm (NaN where none).
+
+    Returns
+    -------
+    float
+        Window, mm.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(z)
+    if ok.sum() < 10:
+        return float(hi)
+    xx, zz = x[ok], z[ok]
+    top = float(np.percentile(zz, 99))
+    if top < flat_mm:
+        return float(hi)
+    extent = float(xx[zz > 0.1 * top].max() - max(xx.min(), 0.0))
+    return float(np.clip(fraction * extent, lo, hi))
+
+
+def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None) -> int:
+    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for ``smooth_mm >= PARABOLA_MIN_MM``, else 1."""
+    if smooth_degree is None:
+        return 2 if float(smooth_mm) >= PARABOLA_MIN_MM else 1
+    return int(smooth_degree)
 
 
 class LineExtractor:
@@ -59,8 +115,14 @@ class LineExtractor:
         Expected heights (mm) that set the search band.
     method : {"com", "gauss", "steger"}
         Sub-pixel detector.
-    smooth_mm : float
-        Speckle-smoothing window along the line (mm); 0 = none.
+    smooth_mm : float or "auto"
+        Speckle-smoothing window along the line (mm); 0 = none; "auto"
+        (default): per profile, see :func:`auto_smooth_mm`.
+    smooth_degree : {1, 2} or None
+        Degree of the local polynomials of the smoothing
+        (:func:`~profilometry.triangulate.smooth_resample`); with 1 a window
+        of about 10 mm gives the same noise as 32 mm with 2, but rounds curved
+        profiles off.  None (default): 2 for windows of at least 12 mm, else 1.
     line_sigma_px : float, optional
         Stripe sigma across the line (px); estimated from the first frame when None.
     background : {"local", "none"}
@@ -71,16 +133,26 @@ class LineExtractor:
         Extra pixels around the predicted band.
     """
 
-    def __init__(self, rig: Rig, x_grid, *, z_range=(-5.0, 150.0), method: str = DEFAULT_METHOD, smooth_mm: float = DEFAULT_SMOOTH_MM,
-                 line_sigma_px: float | None = None, background: str = "local", reference: np.ndarray | None = None, margin_px: int = 10):
+    def __init__(self, rig: Rig, x_grid, *, z_range=(-5.0, 150.0), method: str = DEFAULT_METHOD, smooth_mm: float | str = DEFAULT_SMOOTH_MM,
+                 line_sigma_px: float | None = None, background: str = "local", reference: np.ndarray | None = None, margin_px: int = 10,
+                 smooth_degree: int | None = DEFAULT_SMOOTH_DEGREE):
         if method not in METHODS:
             raise InputError(f"--method: must be one of {', '.join(METHODS)}, got {method!r}")
         if background not in ("local", "none"):
             raise InputError(f"--background: must be 'local' or 'none', got {background!r}")
+        self.smooth_auto = isinstance(smooth_mm, str)
+        if self.smooth_auto:
+            if smooth_mm != "auto":
+                raise InputError(f"--smooth-mm: must be 'auto' or a number of mm >= 0, got {smooth_mm!r}")
+            smooth_mm = MAX_SMOOTH_MM
         if not smooth_mm >= 0:
             raise InputError(f"--smooth-mm: must be >= 0, got {smooth_mm}")
+        self._user_degree = smooth_degree
         if line_sigma_px is not None and not line_sigma_px > 0:
             raise InputError(f"--line-sigma: must be positive, got {line_sigma_px}")
+        if smooth_degree not in (None, 1, 2):
+            raise InputError(f"--smooth-degree: must be 1 or 2, got {smooth_degree!r}")
+        self.smooth_degree = smooth_degree_for(smooth_mm, smooth_degree)
         self.rig = rig
         self.camera = rig.camera
         self.x_grid = np.asarray(x_grid, dtype=np.float64)
@@ -93,6 +165,7 @@ class LineExtractor:
         self.line_sigma_px = line_sigma_px
         self._bands: dict[float, SearchBand] = {}
         self._masks: dict = {}
+        self._tables: dict = {}
         self.weight_power = 0.0
         self._ref = None
         if reference is not None:
@@ -128,7 +201,8 @@ class LineExtractor:
         S, b = self._signal(frame, y_offset, 1.5)
         S = S.astype(np.float32)
         sm = cv2.GaussianBlur(S, (0, 0), sigmaX=1.5, borderType=cv2.BORDER_REPLICATE)
-        fit = detect_line(S, lo=b.lo - b.start, hi=b.hi - b.start, method="com", smooth_px=1.5, smoothed=sm)
+        c0, c1 = self._span(b)
+        fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method="com", smooth_px=1.5, smoothed=sm)
         ok = fit.peak >= 0
         s = estimate_sigma(sm, fit.peak, ok, 1.5)
         self.line_sigma_px = float(s) if s is not None else 1.7
@@ -160,15 +234,22 @@ class LineExtractor:
             self._ref_bg[axis] = bg
         return bg
 
+    @staticmethod
+    def _span(b: SearchBand) -> tuple[int, int]:
+        """The range of columns (axis 0) or rows (axis 1) that the band crosses: only those are processed."""
+        cov = np.flatnonzero(b.covered)
+        return (int(cov[0]), int(cov[-1]) + 1) if len(cov) else (0, 0)
+
     def _signal(self, frame: np.ndarray, y_offset: float, smooth_px: float):
         b = self.band(y_offset)
-        roi = frame[b.start:b.stop] if b.axis == 0 else frame[:, b.start:b.stop]
+        c0, c1 = self._span(b)
+        roi = frame[b.start:b.stop, c0:c1] if b.axis == 0 else frame[c0:c1, b.start:b.stop]
         u8 = roi.dtype == np.uint8
         S = laser_signal(roi, self.rig.laser_colour, dtype=np.uint8 if u8 else np.float32)
         length = int(2 * np.ceil(6 * smooth_px) + 1)
         if self._ref is not None:
             bg = self._reference_bg(b.axis, length)
-            bg = bg[b.start:b.stop] if b.axis == 0 else bg[:, b.start:b.stop]
+            bg = bg[b.start:b.stop, c0:c1] if b.axis == 0 else bg[c0:c1, b.start:b.stop]
             if u8:
                 S = cv2.subtract(S, np.ascontiguousarray(np.clip(np.rint(bg), 0, 255).astype(np.uint8)))
             else:
@@ -183,9 +264,65 @@ class LineExtractor:
         key = (id(b), shape)
         m = self._masks.get(key)
         if m is None:
-            m = (band_mask(shape, b.lo - b.start, b.hi - b.start).astype(np.uint8) * 255)
+            c0, c1 = self._span(b)
+            m = (band_mask(shape, (b.lo - b.start)[c0:c1], (b.hi - b.start)[c0:c1]).astype(np.uint8) * 255)
             self._masks[key] = m
         return m
+
+    _TABLE_BLOCK = 32
+
+    def _normalized_rows(self, axis: int, first: int, last: int) -> np.ndarray:
+        """Undistorted normalized coordinates (n_search, n_other, 2) of the frame's pixels, rows ``first..last`` filled.
+
+        Indexed by (position along the search axis, column or row across it).
+        Filled lazily in blocks of rows (so a traverse, whose band moves, fills
+        only the rows it needs, once) and bounded by the frame's size.
+        Sub-pixel line positions are undistorted by linear interpolation along
+        the search axis in this table (the distortion is smooth: the error is
+        below 1e-5 mm on the sheet), instead of OpenCV's iterative inversion
+        per point and frame.
+        """
+        W, H = self.camera.image_size
+        n_search, n_other = (H, W) if axis == 0 else (W, H)
+        entry = self._tables.get(axis)
+        if entry is None:
+            nb = -(-n_search // self._TABLE_BLOCK)
+            entry = (np.empty((n_search, n_other, 2)), np.zeros(nb, dtype=bool))
+            self._tables[axis] = entry
+        table, filled = entry
+        B = self._TABLE_BLOCK
+        for k in range(max(first, 0) // B, min(last, n_search - 1) // B + 1):
+            if filled[k]:
+                continue
+            s = np.arange(k * B, min((k + 1) * B, n_search), dtype=np.float64)
+            o = np.arange(n_other, dtype=np.float64)
+            ss, oo = np.meshgrid(s, o, indexing="ij")
+            uv = np.column_stack([oo.ravel(), ss.ravel()]) if axis == 0 else np.column_stack([ss.ravel(), oo.ravel()])
+            table[k * B:k * B + len(s)] = pixels_to_normalized(self.camera, uv).reshape(len(s), n_other, 2)
+            filled[k] = True
+        return table
+
+    def _to_sheet(self, pos: np.ndarray, b: SearchBand, sheet) -> np.ndarray:
+        """World points (n, 3) of per-column positions ``pos`` (band coordinates, NaN where none) of the span."""
+        c0, _ = self._span(b)
+        out = np.full((len(pos), 3), np.nan)
+        ok = np.isfinite(pos)
+        if not ok.any():
+            return out
+        W, H = self.camera.image_size
+        n_search = H if b.axis == 0 else W
+        T = self._normalized_rows(b.axis, b.start, min(b.stop, n_search - 1))
+        j = np.flatnonzero(ok) + c0
+        i = np.clip(pos[ok] + b.start, 0.0, n_search - 1.0)
+        i0 = np.minimum(np.floor(i).astype(np.int64), max(n_search - 2, 0))
+        f = (i - i0)[:, None]
+        i1 = np.minimum(i0 + 1, n_search - 1)
+        if i1.max() > min(b.stop, n_search - 1):  # a position past the band's last row (cannot happen; be safe)
+            T = self._normalized_rows(b.axis, b.start, int(i1.max()))
+        xy = T[i0, j] * (1.0 - f) + T[i1, j] * f
+        D = np.column_stack([xy, np.ones(len(xy))]) @ self.camera.R
+        out[ok] = intersect_rays_plane(self.camera.centre, D, sheet)
+        return out
 
     # -- one frame ----------------------------------------------------------
     def check_frame(self, frame: np.ndarray, where: str) -> None:
@@ -196,17 +333,28 @@ class LineExtractor:
     def line_points(self, frame: np.ndarray, y_offset: float = 0.0):
         """World points (n, 3) of the line (one per column or row; NaN where none) and their amplitudes (n,)."""
         S, b = self._signal(frame, y_offset, self.smooth_px)
-        fit = detect_line(S, lo=b.lo - b.start, hi=b.hi - b.start, method=self.method, smooth_px=self.smooth_px,
+        c0, c1 = self._span(b)
+        n = len(b.lo)
+        P = np.full((n, 3), np.nan)
+        amp = np.full(n, np.nan)
+        if c1 <= c0:
+            return P, amp
+        fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method, smooth_px=self.smooth_px,
                           mask=self._mask(b, S.shape))
-        uv = line_pixels(fit.pos + b.start, b.axis)
         sheet = shifted_sheet(self.rig.laser_plane, y_offset)
-        return pixels_to_sheet(self.camera, uv, sheet), fit.amplitude
+        P[c0:c1] = self._to_sheet(fit.pos, b, sheet)
+        amp[c0:c1] = fit.amplitude
+        return P, amp
 
     def process(self, frame: np.ndarray, y_offset: float = 0.0):
         """One frame -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
         P, amp = self.line_points(frame, y_offset)
         P = drop_blade_points(P)
-        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=self.smooth_mm, values=amp,
+        window, degree = self.smooth_mm, self.smooth_degree
+        if self.smooth_auto:
+            window = auto_smooth_mm(P[:, 0], P[:, 2])
+            degree = smooth_degree_for(window, self._user_degree)
+        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp,
                                weights=None if self.weight_power == 0 else amp**self.weight_power)
         return h.astype(np.float32), a.astype(np.float32), sheet_y_at_origin(shifted_sheet(self.rig.laser_plane, y_offset))
 
@@ -367,9 +515,10 @@ def extract(
     traverse=None,
     meta: dict | None = None,
     method: str = DEFAULT_METHOD,
-    smooth_mm: float = DEFAULT_SMOOTH_MM,
+    smooth_mm: float | str = DEFAULT_SMOOTH_MM,
     line_sigma_px: float | None = None,
     background: str = "local",
+    smooth_degree: int | None = DEFAULT_SMOOTH_DEGREE,
     resume: bool = False,
     quiet: bool = False,
     chunk: int = 32,
@@ -389,7 +538,10 @@ def extract(
     reference : path or ndarray, optional
         Reference frame: the flat layer before the dune arrives.
     fps : float, optional
-        Frame rate (s^-1); the video's own rate when None (required for images).
+        Frame rate (s^-1); the video's own rate when None (required for images,
+        except a folder with a frames log, ``frames.csv`` of ``profilometry
+        acquire``, whose ``t_capture_s`` then gives the frame times, with gaps
+        where frames were dropped).
     t0 : float
         Time (s into the source) of t = 0.
     x_range : (float, float)
@@ -402,7 +554,7 @@ def extract(
         Traverse CSV ``frame,y_offset_mm`` (SPEC section 7).
     meta : dict, optional
         Experiment metadata stored as root attributes.
-    method, smooth_mm, line_sigma_px, background
+    method, smooth_mm, smooth_degree, line_sigma_px, background
         See :class:`LineExtractor`.
     resume : bool
         Continue an interrupted run (its ``<output>.partial`` file).
@@ -411,7 +563,10 @@ def extract(
     chunk : int
         Frames per write.
     threads : int
-        Worker threads processing frames (decoding runs in the calling thread).
+        Worker threads processing frames.  With two or more (and as many
+        cores) an MJPG video's frames are decoded in the workers too; other
+        sources are decoded in the calling thread.  OpenCV's own threading is
+        turned off meanwhile.
     max_frames : int, optional
         Stop after this many frames.
 
@@ -423,10 +578,10 @@ def extract(
     if not isinstance(rig, Rig):
         rig = load_rig(rig)
     src = source if isinstance(source, FrameSource) else open_source(source)
-    if isinstance(src, VideoSource) and int(threads) > 2 and (os.cpu_count() or 1) > 2:
-        # MJPG: hand the JPEG frames to the workers and decode them there, on all cores.  cv2.imdecode
-        # costs ~1.4x FFmpeg's decoder in CPU time, so on two cores the decoding thread plus one
-        # processing thread is faster, and that is what runs there.
+    if isinstance(src, VideoSource) and int(threads) >= 2 and (os.cpu_count() or 1) >= 2:
+        # MJPG: the reading thread hands the compressed frames to the workers, which decode them
+        # (cv2.imdecode, about FFmpeg's CPU time per frame) and process them: decoding, the largest cost,
+        # then runs on all cores instead of one
         src.encoded = True
     try:
         x0, x1 = float(x_range[0]), float(x_range[1])
@@ -465,14 +620,15 @@ def extract(
             trav = (np.asarray(traverse[0]), np.asarray(traverse[1], dtype=np.float64))
         trav_digest = hashlib.sha1(np.concatenate([trav[0].astype(np.float64), trav[1]]).tobytes()).hexdigest()
     ex = LineExtractor(rig, x_grid, z_range=z_range, method=method, smooth_mm=smooth_mm, line_sigma_px=line_sigma_px,
-                       background=background, reference=ref_img)
+                       background=background, reference=ref_img, smooth_degree=smooth_degree)
     rj = rig_json(rig)
     src_path = Path(src.name)
     fingerprint = json.dumps({
         "source": str(src_path.resolve()) if src_path.exists() else src.name, "count": src.count,
         "rig": _rig_digest(rig), "x": [x0, x1, float(dx)], "z_range": list(map(float, z_range)),
-        "fps": float(rate), "t0": float(t0), "method": method, "smooth_mm": float(smooth_mm), "line_sigma_px": line_sigma_px,
+        "fps": float(rate), "t0": float(t0), "method": method, "smooth_mm": smooth_mm if isinstance(smooth_mm, str) else float(smooth_mm), "smooth_degree": ex.smooth_degree, "line_sigma_px": line_sigma_px,
         "background": background, "reference": ref_digest, "traverse": trav_digest,
+        "times": "" if src.times is None else hashlib.sha1(np.asarray(src.times, np.float64).tobytes()).hexdigest(),
     }, sort_keys=True)
     # the stripe width from the first decodable frame (always the same frame, so a resumed run matches)
     first = src.frames(0)
@@ -488,8 +644,10 @@ def extract(
     finally:
         first.close()
     src.failed.clear()
-    attrs = {"source": str(src.name), "rig": rj, "extract_method": method, "extract_smooth_mm": float(smooth_mm),
-             "extract_line_sigma_px": float(ex.line_sigma_px or np.nan), "fps": float(rate), "t0_s": float(t0)}
+    attrs = {"source": str(src.name), "rig": rj, "extract_method": method, "extract_smooth_mm": smooth_mm if isinstance(smooth_mm, str) else float(smooth_mm),
+             "extract_smooth_degree": "auto" if ex.smooth_auto and ex._user_degree is None else ex.smooth_degree,
+             "extract_line_sigma_px": float(ex.line_sigma_px or np.nan), "fps": float(rate), "t0_s": float(t0),
+             "frame_times": src.times_from or "index / fps"}
     attrs.update(meta or {})
     writer = ProfileWriter(output, x_grid, attrs, resume=resume, fingerprint=fingerprint)
     start = writer.frames_done
@@ -515,6 +673,10 @@ def extract(
         return ex.process(img, off)
 
     n_done = start
+    # our own threads run the frames in parallel: OpenCV's internal threads would only compete with them
+    cv_threads = cv2.getNumThreads()
+    if int(threads) >= 2:
+        cv2.setNumThreads(1)
     pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
     pending: deque = deque()
     ok = False
@@ -526,16 +688,17 @@ def extract(
             off = float(traverse_offsets([fr.index], trav)[0])
             pending.append((fr.index, off, pool.submit(work, fr, off)))
             while len(pending) > 2 * max(1, int(threads)) + 1:
-                n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+                n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
                 if len(buf_t) >= chunk:
                     flush()
         while pending:
-            n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+            n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
             if len(buf_t) >= chunk:
                 flush()
         flush()
         ok = True
     finally:
+        cv2.setNumThreads(cv_threads)
         if not ok:
             # keep what was already processed for --resume: the frames in flight, in order, up to a failure
             try:
@@ -543,7 +706,7 @@ def extract(
                     item = pending.popleft()
                     if item[2].cancelled() or item[2].exception() is not None:
                         break
-                    _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig)
+                    _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
                 flush()
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
@@ -557,10 +720,10 @@ def extract(
     return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
 
 
-def _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig):
+def _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, times=None):
     index, off, fut = item
     res = fut.result()
-    buf_t.append(index / rate - t0)
+    buf_t.append((times[index] if times is not None and index < len(times) else index / rate) - t0)
     if res is None:
         failed.append(index)
         buf_h.append(np.full(nx, np.nan, np.float32))

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .errors import InputError
-from .extract import DEFAULT_METHOD, DEFAULT_SMOOTH_MM, extract, parse_meta
+from .extract import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM, extract, parse_meta
 from .line import METHODS
 
 __all__ = ["add_arguments", "run"]
@@ -18,6 +18,15 @@ def _pair(text: str, option: str) -> tuple[float, float]:
     except ValueError:
         raise InputError(f"{option}: expected two numbers A,B, got {text!r}") from None
     return a, b
+
+
+def _smooth(text: str):
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a number of mm, got {text!r}") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,8 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--traverse", help="CSV with columns frame,y_offset_mm: the sheet shifted along y per frame")
     parser.add_argument("--meta", nargs="*", default=[], metavar="KEY=VALUE", help="experiment metadata stored in the file (numbers parsed)")
     parser.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"sub-pixel line detector (default {DEFAULT_METHOD})")
-    parser.add_argument("--smooth-mm", type=float, default=DEFAULT_SMOOTH_MM,
-                        help=f"speckle-smoothing window along the line in mm, edge-preserving; 0 = off (default {DEFAULT_SMOOTH_MM:g})")
+    parser.add_argument("--smooth-mm", type=_smooth, default=DEFAULT_SMOOTH_MM,
+                        help="speckle-smoothing window along the line in mm, edge-preserving; 0 = off; "
+                             "auto = 0.3 of the dune's visible extent, 4 to 32 mm (default auto)")
+    parser.add_argument("--smooth-degree", type=int, choices=(1, 2), default=DEFAULT_SMOOTH_DEGREE,
+                        help="degree of the smoothing's local polynomials: 2 parabolas (curved fronts kept; use about 32 mm), "
+                             "1 straight lines (about 10 mm) (default: 2 for windows of 12 mm or more, else 1)")
     parser.add_argument("--line-sigma", type=float, help="stripe sigma across the line in px (default: estimated from the first frame)")
     parser.add_argument("--background", choices=("local", "none"), default="local", help="remove each profile's lower envelope (default local)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run from OUTPUT.partial")
@@ -60,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         meta=parse_meta(args.meta),
         method=args.method,
         smooth_mm=args.smooth_mm,
+        smooth_degree=args.smooth_degree,
         line_sigma_px=args.line_sigma,
         background=args.background,
         resume=args.resume,

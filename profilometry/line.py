@@ -24,23 +24,31 @@ Detectors (``method``):
     tangent back onto the pixel's column.
 
 Choice of the default (``profilometry.extract.DEFAULT_METHOD = "com"``),
-measured with ``benchmarks/extract.py``'s scene (1600x1200, 0.67 mm of height
-per pixel, speckle contrast 0.7, grain texture, tinted ambient light, JPEG;
-4 frames, height RMS error over the visible line, x >= 5 mm):
+measured with ``benchmarks/extract.py --table`` (1600x1200 MJPG, 0.67 mm of
+height per pixel, speckle contrast 0.7, grain texture, tinted ambient light;
+4 frames, height RMS error over the visible line):
 
-=========  ==========  ==========  ==========
-method     no smoothing  5 mm       10 mm
-=========  ==========  ==========  ==========
-com        0.30 mm     0.25 mm     0.175 mm
-gauss      0.35 mm     0.30 mm     0.20 mm
-steger     0.25 mm     0.26 mm     0.21 mm
-=========  ==========  ==========  ==========
+=========  ============  ===============  ===============  =================
+method     no smoothing  lines, 10 mm     lines, 14 mm     parabolas, 32 mm
+=========  ============  ===============  ===============  =================
+com        0.32 mm       0.168 mm         0.165 mm         0.139 mm
+gauss      0.32 mm       0.171 mm         0.168 mm         0.143 mm
+steger     0.27 mm       0.227 mm         0.204 mm         0.167 mm
+=========  ============  ===============  ===============  =================
 
+(the smoothing along the line: :func:`profilometry.triangulate.smooth_resample`).
 Steger is best per column (its 2-D smoothing already averages speckle along
 the line) but that averaging makes its errors correlated along the line, so
-the speckle smoothing in mm that follows gains less; the centre of mass
-(recentred once on its own result) plus that smoothing is best overall.
-The plain baseline of issue 4 gets 0.31 mm there.
+the smoothing that follows gains less; the centre of mass (recentred once on
+its own result) plus that smoothing is best overall.  Also tried and dropped
+(worse per column on these frames, 0.35 to 0.43 mm against 0.30 mm): a
+least-squares log-parabola (Gaussian) fit over +-1.5 to +-3 sigma, free or
+with the stripe's width fixed, uniform or amplitude weighted; a
+Gaussian-weighted centroid; a centre of mass above a threshold of 10 to 30 %
+of the peak; windows of +-5 to +-11 px (+-7 is best).  Neither the stripe's
+amplitude, width nor skewness predicts a column's error, so weighting the
+smoothing by them gains nothing.  The plain baseline of issue 4 gets 0.35 mm
+there (x >= 5 mm; 0.70 mm with the blade corner).
 
 Peaks: the brightest pixel of the smoothed signal inside a search band per
 column; a column whose peak is far from the running median of its neighbours
@@ -93,7 +101,10 @@ def column_peaks(smoothed: np.ndarray, mask: np.ndarray | None = None) -> tuple[
         g = cv2.bitwise_and(smoothed, mask.view(np.uint8) * np.uint8(255) if mask.dtype == bool else mask)
     else:
         g = np.where(mask, smoothed, -np.inf)
-    idx = np.argmax(g, axis=0)
+    if g.dtype == np.uint8 or g.dtype == np.float32:
+        idx = cv2.reduceArgMax(np.ascontiguousarray(g), 0).ravel().astype(np.int64)  # first maximum, as np.argmax
+    else:
+        idx = np.argmax(g, axis=0)
     val = g[idx, np.arange(g.shape[1])].astype(np.float64)
     if mask is not None:
         val = np.where(mask[idx, np.arange(g.shape[1])] != 0, val, -np.inf)
@@ -151,8 +162,10 @@ def _window(signal, idx, half):
     H, W = signal.shape
     rows = idx[None, :] + np.arange(-half, half + 1)[:, None]
     inside = (rows >= 0) & (rows < H)
-    vals = signal[np.clip(rows, 0, H - 1), np.arange(W)[None, :]]
-    return rows, np.where(inside, vals, np.nan)
+    vals = np.take_along_axis(signal, np.clip(rows, 0, H - 1), axis=0).astype(np.float32)
+    if not inside.all():
+        vals = np.where(inside, vals, np.float32(np.nan))
+    return rows, vals
 
 
 def subpixel_com(signal: np.ndarray, idx: np.ndarray, *, half: int = 6, recentre: int = 0) -> np.ndarray:
@@ -169,10 +182,10 @@ def subpixel_com(signal: np.ndarray, idx: np.ndarray, *, half: int = 6, recentre
             idx = np.where(np.isfinite(pos), np.clip(np.rint(np.nan_to_num(pos)), 0, H - 1), idx).astype(np.int64)
         rows, vals = _window(signal, idx, half)
         w = vals - np.nanmin(vals, axis=0, keepdims=True)
-        w = np.where(np.isfinite(w), w, 0.0)
-        s = w.sum(axis=0)
+        w = np.where(np.isfinite(w), w, np.float32(0.0))
+        s = w.sum(axis=0, dtype=np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
-            pos = np.where(s > 0, (w * rows).sum(axis=0) / s, np.nan)
+            pos = np.where(s > 0, (w * rows).sum(axis=0, dtype=np.float64) / s, np.nan)
     return pos
 
 

@@ -291,10 +291,18 @@ def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
         roots = np.roots(c[::-1])
         roots = roots[np.isreal(roots)].real
         s_lo = s[sel][0]
-        roots = roots[roots >= s_lo]
+        roots = np.sort(roots[roots >= s_lo])
         if len(roots):
-            guess = crossing if np.isfinite(crossing) else s[sel][-1]
-            return float(roots[np.argmin(np.abs(roots - guess))])
+            # the first zero past the fitted points; the second root of a parabola that
+            # bends back up beyond the toe is not a tip (a long, slightly positive skirt
+            # must not push the tip out to the first noisy zero crossing)
+            return float(roots[0])
+        # a parabola that never reaches the layer: extrapolate the lower front linearly
+        lower = sel & (m <= 0.5 * (lo + hi))
+        if lower.sum() >= 3:
+            c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
+            if c1[1] < 0:
+                return float(-c1[0] / c1[1])
     return crossing
 
 

@@ -5,13 +5,19 @@ whose iteration yields :class:`Frame` objects ``(index, image, name)``; a frame
 that cannot be decoded comes as ``image=None`` (and is listed in
 :attr:`FrameSource.failed`) so that the caller can store a NaN row and go on.
 Times: ``t = index / fps - t0`` (SPEC section 1), with the video's own frame
-rate unless ``fps`` is given.
+rate unless ``fps`` is given.  A folder of frames recorded by ``profilometry
+acquire`` has a frames log, ``frames.csv`` (columns ``frame,t_capture_s,
+dropped,...``, one row per stored frame), in the folder or beside it; its
+``t_capture_s`` then gives the frame times (:attr:`FrameSource.times`), so that
+dropped frames leave gaps in time instead of shifting every later frame.
 """
 
 from __future__ import annotations
 
+import csv
 import glob
 import os
+import sys
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -22,7 +28,11 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times"]
+__all__ = ["Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
+           "FRAME_LOG", "decode_jpeg"]
+
+#: name of the frames log written by ``profilometry acquire``
+FRAME_LOG = "frames.csv"
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
 
@@ -44,7 +54,31 @@ class Frame:
     def decoded(self) -> np.ndarray | None:
         if self.image is not None or self.encoded is None:
             return self.image
-        return cv2.imdecode(self.encoded, cv2.IMREAD_COLOR)
+        return decode_jpeg(self.encoded)
+
+
+try:  # libjpeg-turbo with its fast options: 1.5x FFmpeg's and 2x cv2.imdecode's speed on MJPG frames
+    import simplejpeg as _simplejpeg
+except ImportError:  # pragma: no cover - optional
+    _simplejpeg = None
+
+
+def decode_jpeg(data: np.ndarray) -> np.ndarray | None:
+    """Decode one JPEG (an MJPG video's frame) into BGR uint8 (H, W, 3); None if it cannot be decoded.
+
+    With the optional package ``simplejpeg`` installed, libjpeg-turbo decodes
+    with its fast integer IDCT and plain chroma upsampling (grey levels differ
+    from OpenCV's by 0.35 on average; on ``benchmarks/extract.py``'s frames
+    the height error changes by less than 0.005 mm) in about 6 ms per
+    1600x1200 frame instead of 9 to 14 ms; otherwise ``cv2.imdecode``.
+    """
+    if _simplejpeg is not None:
+        try:
+            return _simplejpeg.decode_jpeg(np.ascontiguousarray(data).reshape(-1), colorspace="BGR", fastdct=True, fastupsample=True)
+        except (ValueError, TypeError, RuntimeError):
+            pass  # not a baseline JPEG simplejpeg reads: let OpenCV try
+    img = cv2.imdecode(np.ascontiguousarray(data).reshape(-1), cv2.IMREAD_COLOR)
+    return img if img is not None and img.size else None
 
 
 @dataclass
@@ -61,12 +95,19 @@ class FrameSource:
         The source's own frame rate (videos) or None.
     failed : list of int
         Indices of frames that could not be decoded so far.
+    times : ndarray of shape (count,) or None
+        Capture time (s) of every frame from a frames log, or None (times
+        then follow from the frame rate).
+    times_from : str or None
+        The frames log that gave ``times``.
     """
 
     name: str
     count: int | None = None
     fps: float | None = None
     failed: list = field(default_factory=list)
+    times: np.ndarray | None = None
+    times_from: str | None = None
 
     def frames(self, start: int = 0) -> Iterator[Frame]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -170,6 +211,69 @@ class VideoSource(FrameSource):
             cap.release()
 
 
+def read_frame_log(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a frames log (``frames.csv`` of ``profilometry acquire``) -> (frame numbers (n,), t_capture_s (n,)).
+
+    Raises
+    ------
+    InputError
+        If the file lacks the columns ``frame`` and ``t_capture_s`` or has a bad row.
+    """
+    p = Path(path)
+    frames, times = [], []
+    with open(p, newline="") as fh:
+        reader = csv.DictReader(fh)
+        cols = [c.strip() for c in (reader.fieldnames or [])]
+        if "frame" not in cols or "t_capture_s" not in cols:
+            raise InputError(f"{p}: a frames log needs the columns frame,t_capture_s, got {','.join(cols) or 'none'}")
+        for k, row in enumerate(reader, start=2):
+            row = {(key or "").strip(): v for key, v in row.items()}
+            try:
+                frames.append(int(str(row["frame"]).strip()))
+                times.append(float(str(row["t_capture_s"]).strip()))
+            except (TypeError, ValueError):
+                raise InputError(f"{p}: line {k}: frame must be an integer and t_capture_s a number") from None
+    f = np.asarray(frames, dtype=np.int64)
+    t = np.asarray(times, dtype=np.float64)
+    if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
+        raise InputError(f"{p}: a frame is listed twice or a time is not finite")
+    return f, t
+
+
+def _frame_number(path: Path, position: int) -> int:
+    stem = path.stem
+    digits = re.findall(r"\d+", stem)
+    return int(digits[-1]) if digits else position
+
+
+def _times_from_log(folder: Path, paths: list[Path]) -> tuple[np.ndarray | None, str | None]:
+    """Frame times of an image folder from its frames log (in the folder or beside it), or (None, None)."""
+    for log in (folder / FRAME_LOG, folder.parent / FRAME_LOG):
+        if log.is_file():
+            break
+    else:
+        return None, None
+    f, t = read_frame_log(log)
+    if len(f) < 2:
+        return None, None
+    numbers = np.array([_frame_number(p, i) for i, p in enumerate(paths)], dtype=np.int64)
+    order = np.argsort(f)
+    f, t = f[order], t[order]
+    pos = np.searchsorted(f, numbers)
+    listed = (pos < len(f)) & (f[np.minimum(pos, len(f) - 1)] == numbers)
+    times = np.empty(len(paths))
+    times[listed] = t[pos[listed]]
+    if not listed.all():
+        # an image without a row (e.g. written just before a crash): its time from the frame numbers, linearly
+        period = float(np.median(np.diff(t) / np.maximum(np.diff(f), 1)))
+        lo_f, hi_f = f[0], f[-1]
+        n = numbers[~listed].astype(np.float64)
+        times[~listed] = np.where(n < lo_f, t[0] + (n - lo_f) * period,
+                                  np.where(n > hi_f, t[-1] + (n - hi_f) * period, np.interp(n, f, t)))
+        print(f"profilometry: {log}: {int((~listed).sum())} frames are not listed; their times are interpolated", file=sys.stderr)
+    return times, str(log)
+
+
 def open_source(source: str | os.PathLike) -> FrameSource:
     """A video file, a folder of images or a glob pattern -> :class:`FrameSource`.
 
@@ -184,7 +288,14 @@ def open_source(source: str | os.PathLike) -> FrameSource:
         paths = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and q.is_file()), key=lambda q: _natural_key(q.name))
         if not paths:
             raise InputError(f"{s}: folder has no images ({', '.join(IMAGE_SUFFIXES)})")
-        return ImageSequence(s, paths)
+        seq = ImageSequence(s, paths)
+        seq.times, seq.times_from = _times_from_log(p, paths)
+        if seq.times is not None and len(seq.times) > 1:
+            dt = np.diff(seq.times)
+            dt = dt[dt > 0]
+            # the nominal rate (a lower quantile of the intervals: dropped frames only lengthen some)
+            seq.fps = float(1.0 / np.percentile(dt, 25)) if len(dt) else None
+        return seq
     if p.is_file():
         if p.suffix.lower() in IMAGE_SUFFIXES:
             return ImageSequence(s, [p])

@@ -9,31 +9,51 @@
 - :func:`shifted_sheet` and :func:`sheet_y_at_origin`: a traverse moves the
   sheet along world y; the frame's y is where the sheet meets z = 0 at x = 0.
 - :func:`smooth_resample`: speckle reduction along the line and resampling
-  onto the x grid in one step, by an edge-preserving robust local linear
+  onto the x grid in one step, by an edge-preserving robust local polynomial
   regression (below).
 
 Speckle smoothing
 -----------------
-Laser speckle on grains moves the apparent centre of the line by a large
-fraction of a pixel, independently every few pixels along it.  At every grid
-point ``x_g`` straight lines are fitted by least squares to the points in
-three windows of length ``window_mm``: centred on ``x_g``, ending at ``x_g``
-and starting at ``x_g``.  The estimate comes from the centred window, except
-where its residual mean square (averaged over a quarter window) exceeds
-``kink_factor`` = 2 times its median along the profile: there the window with
-the smallest residual mean square is used, a one-sided one only if it fits
-better by the factor ``side_penalty`` = 3.  (Choosing by residuals everywhere
-would let their noise pick the noisier one-sided windows in smooth parts.)  Near a kink (the dune's toe
-on the layer, the corner at the blade) or a steep front the centred window
-straddles the kink and fits badly, while the window on the kink's side does
-not, so kinks stay sharp instead of being rounded off over the window, as a
-plain running mean or a LOWESS would.  Outliers (a speckle spike, a stray
-peak) are removed first by a running median and MAD test.  The driver's
-default window is 10 mm (``profilometry.extract.DEFAULT_SMOOTH_MM``: about 15
-image columns at 0.67 mm/px, i.e. some five independent speckle grains, which
-halves the speckle error; the curvature bias of a straight-line fit over
-10 mm on a dune of H = 60 mm and length 100 mm is below 0.05 mm), settable
-with ``--smooth-mm``; 0 turns smoothing off (plain linear interpolation).
+Laser speckle and the grains' albedo move the apparent centre of the line by
+a large fraction of a pixel (0.33 mm rms per image column in the benchmark
+scene, correlated over about four columns), so heights are smoothed along the
+line, without rounding off kinks (the dune's toe on the layer, the corner at
+the blade) or fronts.  Two smoothers, by ``degree``:
+
+``degree=2`` (the driver's default, ``window_mm`` = 32 mm,
+``profilometry.extract.DEFAULT_SMOOTH_MM``): a least-squares parabola over the
+centred window at every grid point.  A symmetric window's parabola is
+unbiased for quadratic and cubic profiles, so the curved front near the toe
+is not rounded off (a straight line over a window ``w`` is off by about
+``curvature * w**2 / 24``: 0.25 mm over 14 mm at the benchmark's toe); its
+variance is 9/4 of a straight line's over the same window, which is why the
+window is long.  Kinks are found as the points where two straight lines
+meeting there (over half windows on either side) fit better than one parabola
+across, by more than ``kink_ratio`` = 32 times the median of that gain along
+the profile (the median scales like the noise, whatever its correlation; a
+smooth curve, however curved, is fitted better by the parabola), placed where
+the two lines fit best; the windows near a kink are cut there and extended on
+the other side, and within a quarter window of it a straight line over the
+kink's side is used.
+
+``degree=1`` (the earlier default, 10 mm): at every grid point straight lines
+are fitted to the points in three windows of length ``window_mm``: centred on
+``x_g``, ending at ``x_g`` and starting at ``x_g``.  The estimate comes from
+the centred window, except where its residual mean square (averaged over a
+quarter window) exceeds ``kink_factor`` = 2 times its median along the
+profile: there the window with the smallest residual mean square is used, a
+one-sided one only if it fits better by the factor ``side_penalty`` = 3.
+
+In both, outliers (a speckle spike, a stray peak) are removed first by a
+running median (over at most 10 mm) and MAD test, and all window sums come
+from cumulative sums of moments, so a profile costs about a millisecond.
+Measured on the benchmark scene (``benchmarks/extract.py``, 8 frames, height
+RMS error over the visible line): no smoothing 0.30 mm; straight lines over
+10 mm 0.151 mm, over 14 mm 0.145 mm (the toe 0.27 mm); parabolas over 32 mm
+0.126 mm (the toe 0.16 mm).  On a sharp kink with independent noise of
+0.3 mm (tests), parabolas over 32 mm give 0.070 mm rms against 0.093 mm for
+lines over 10 mm, with a bias at the kink of 0.1 to 0.2 mm for both.
+``--smooth-mm 0`` turns smoothing off (plain linear interpolation).
 """
 
 from __future__ import annotations
@@ -42,7 +62,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import median_filter, uniform_filter1d
+from scipy.ndimage import maximum_filter1d, median_filter, uniform_filter1d
 
 from .geometry import Camera, Plane, pixels_to_world_on_plane, project_points
 
@@ -189,12 +209,169 @@ def _window_sums(cs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return cs[b] - cs[a]
 
 
+_BINOM = np.array([[1, 0, 0, 0, 0], [1, 1, 0, 0, 0], [1, 2, 1, 0, 0], [1, 3, 3, 1, 0], [1, 4, 6, 4, 1]], dtype=np.float64)
+
+
+def _moment_sums(x, z, wt, degree, scale):
+    """Cumulative sums (with a leading 0) of the moments used by :func:`_local_fits` (x centred; z centred).
+
+    Returns ``(CX, CZ, CZZ)``: sums of ``w x^k`` (k < 2 degree + 1), of
+    ``w z x^k`` (k <= degree) and of ``w z^2``, of shapes (2 degree + 1, n + 1),
+    (degree + 1, n + 1) and (n + 1,).
+    """
+    xs = x / scale
+    p = degree + 1
+    pw = xs[None, :] ** np.arange(2 * p - 1)[:, None] * wt[None, :]
+    zero = np.zeros((2 * p - 1, 1))
+    CX = np.concatenate([zero, np.cumsum(pw, axis=1)], axis=1)
+    CZ = np.concatenate([zero[:p], np.cumsum(pw[:p] * z[None, :], axis=1)], axis=1)
+    CZZ = np.concatenate([[0.0], np.cumsum(wt * z * z)])
+    return CX, CZ, CZZ
+
+
+def _local_fits(x, sums, xg, lo, hi, degree, scale, return_rss=False):
+    """Least-squares polynomial of ``degree`` (1 or 2) over the points in ``[xg + lo, xg + hi]``, per grid point.
+
+    Window sums come from cumulative sums of the moments of the (globally
+    centred and scaled) abscissa (:func:`_moment_sums`); they are shifted to
+    each grid point with the binomial theorem and the small normal equations
+    are solved in closed form, so that a whole profile costs a few array
+    operations.
+
+    Returns ``est`` (value at ``xg``), ``rms`` (residual mean square per degree
+    of freedom) and ``n`` (points in the window), each of shape (m,).
+    """
+    CX, CZ, CZZ = sums
+    p = degree + 1
+    CX, CZ = CX[:2 * p - 1], CZ[:p]
+    a = np.searchsorted(x, xg + lo, side="left")
+    b = np.searchsorted(x, xg + hi, side="right")
+    n = (b - a).astype(np.float64)
+    Sx = CX[:, b] - CX[:, a]
+    Sz = CZ[:, b] - CZ[:, a]
+    Szz = CZZ[b] - CZZ[a]
+    # moments about the grid point: sum w (xs - g)^k = sum_j C(k, j) (-g)^(k - j) sum w xs^j
+    G = (-xg / scale)[None, :] ** np.arange(2 * p - 1)[:, None]
+    m = [sum(_BINOM[k, j] * G[k - j] * Sx[j] for j in range(k + 1)) for k in range(2 * p - 1)]
+    r = [sum(_BINOM[k, j] * G[k - j] * Sz[j] for j in range(k + 1)) for k in range(p)]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        if degree == 1:
+            det = m[0] * m[2] - m[1] * m[1]
+            scale_det = m[0] * m[2]
+            c0 = (m[2] * r[0] - m[1] * r[1]) / det
+            c1 = (m[0] * r[1] - m[1] * r[0]) / det
+            fit = c0 * r[0] + c1 * r[1]
+        else:
+            A, B, C, D, E = m
+            k00, k01, k02 = C * E - D * D, C * D - B * E, B * D - C * C
+            k11, k12, k22 = A * E - C * C, B * C - A * D, A * C - B * B
+            det = A * k00 + B * k01 + C * k02
+            scale_det = A * C * E
+            c0 = (k00 * r[0] + k01 * r[1] + k02 * r[2]) / det
+            c1 = (k01 * r[0] + k11 * r[1] + k12 * r[2]) / det
+            c2 = (k02 * r[0] + k12 * r[1] + k22 * r[2]) / det
+            fit = c0 * r[0] + c1 * r[1] + c2 * r[2]
+        # well-posed: det / prod(diagonal) is 1 for orthogonal moments and 0 for points all at one x
+        good = (n >= p + 1) & (m[0] > 0) & (det > 1e-9 * np.abs(scale_det)) & np.isfinite(c0)
+        rss = np.maximum(Szz - fit, 0.0)
+        rms = rss / m[0] * n / np.maximum(n - p, 1)
+    if return_rss:
+        return np.where(good, c0, np.nan), np.where(good, rms, np.inf), n, np.where(good, rss, np.nan)
+    return np.where(good, c0, np.nan), np.where(good, rms, np.inf), n
+
+
+def _edge_preserving(xc, z, wt, g, w, *, step, side_penalty, kink_factor, min_points, scales, small_penalty):
+    """Straight-line fits over a centred and two one-sided windows of length ``w``; see :func:`smooth_resample`.
+
+    Returns the estimate on the grid ``g`` (NaN where no window fits) and
+    where the centred window was kept (False: a kink or front was detected).
+    """
+    m = len(g)
+    scale = max(w / 2, 1e-6)
+    candidates = [(-w / 2, w / 2, 1.0), (-w, 0.0, side_penalty), (0.0, w, side_penalty)]
+    if scales > 1:
+        q = w / 2
+        candidates += [(-q / 2, q / 2, small_penalty), (-q, 0.0, small_penalty * side_penalty), (0.0, q, small_penalty * side_penalty)]
+    sums = _moment_sums(xc, z, wt, 1, scale)
+    ests, rmss = [], []
+    for a_off, b_off, pen in candidates:
+        est, rms, n = _local_fits(xc, sums, g, a_off, b_off, 1, scale)
+        good = (n >= max(min_points, 3)) & np.isfinite(est)
+        ests.append(np.where(good, est, np.nan))
+        rmss.append(np.where(good, rms * pen, np.inf))
+    E = np.array(ests)
+    R = np.array(rmss)
+    # the centred window unless it fits clearly worse than is usual along this profile (a kink, a front):
+    # choosing by residuals everywhere would let their noise pick one-sided windows, which are noisier
+    rc = R[0]
+    finite = np.isfinite(rc)
+    level = float(np.median(rc[finite])) if finite.any() else np.inf
+    # the centred residual, averaged over a quarter window: a kink raises it over a whole window, noise does not
+    span = max(int(round(w / 4 / max(step, 1e-9))), 1)
+    rc_s = uniform_filter1d(np.where(finite, rc, level), span, mode="nearest") if span > 1 else rc
+    k = np.argmin(R, axis=0)
+    best_z = E[k, np.arange(m)]
+    centred = finite & (rc_s <= kink_factor * level)
+    return np.where(centred, E[0], best_z), centred | ~finite
+
+
+def _parabolas_with_kinks(xc, z, wt, g, w, *, step, kink_ratio, min_points):
+    """Centred local parabolas over ``w``, with windows cut at kinks; see :func:`smooth_resample`."""
+    scale = max(w / 2, 1e-6)
+    s2 = _moment_sums(xc, z, wt, 2, scale)
+    s1 = (s2[0][:3], s2[1][:2], s2[2])  # the straight lines' sums are among the parabolas'
+    quad, _, n, rss_q = _local_fits(xc, s2, g, -w / 2, w / 2, 2, scale, return_rss=True)
+    # the straight lines over the half windows on either side, in one call
+    _, _, nlr, rss_lr = _local_fits(xc, s1, g, np.array([[-w / 2], [0.0]]), np.array([[0.0], [w / 2]]), 1, scale, return_rss=True)
+    nl, nr = nlr
+    rss_l, rss_r = rss_lr
+    # kink score: how much better two straight lines meeting at g fit than one parabola across g.  A smooth
+    # curve (even a strongly curved front) is fitted better by the parabola; a kink by the two lines.  It is
+    # compared with its median along the profile, which scales like the noise whatever its correlation.
+    gain = rss_q - rss_l - rss_r
+    ok = np.isfinite(gain) & (nl >= 4) & (nr >= 4)
+    kinks = np.empty(0)
+    if ok.sum() >= 5:
+        # (floor: a noise-free profile's gains are rounding errors, (1e-5 mm)^2 per point)
+        level = max(float(np.median(np.abs(gain[ok]))), 1e-10 * float(np.median(n[ok])))
+        score = np.where(ok, gain, -np.inf)
+        half = max(int(round(w / 4 / max(step, 1e-9))), 1)
+        peak = ok & (score >= maximum_filter1d(score, 2 * half + 1, mode="nearest")) & (score > kink_ratio * level)
+        # the kink itself: where the two lines fit best, near the peak of the gain
+        two = np.where(ok, rss_l + rss_r, np.inf)
+        at = [max(i - half, 0) + int(np.argmin(two[max(i - half, 0):i + half + 1])) for i in np.flatnonzero(peak)]
+        kinks = np.unique(g[at])
+    best = np.where(n >= max(min_points, 4), quad, np.nan)
+    if len(kinks):
+        # windows of length w that do not cross a kink: cut at the kink, extended on the other side
+        ib = np.searchsorted(kinks, g)
+        lo_b = np.where(ib > 0, kinks[np.clip(ib - 1, 0, len(kinks) - 1)], -np.inf)
+        hi_b = np.where(ib < len(kinks), kinks[np.clip(ib, 0, len(kinks) - 1)], np.inf)
+        lo = np.maximum(g - w / 2, lo_b)
+        hi = np.minimum(g + w / 2, hi_b)
+        cut = (lo > g - w / 2) | (hi < g + w / 2)
+        hi2 = np.minimum(np.where(lo > g - w / 2, lo + w, hi), hi_b)
+        lo2 = np.maximum(np.where(hi < g + w / 2, hi - w, lo), lo_b)
+        # near the kink the cut window's far end is w away: a parabola extrapolated to its end is noisy,
+        # so within w/4 of a kink a straight line over the cut window's nearer half is used
+        est_q, _, nq = _local_fits(xc, s2, g, lo2 - g, hi2 - g, 2, scale)
+        d = np.minimum(g - lo_b, hi_b - g)
+        lo3 = np.where(g - lo_b < hi_b - g, lo_b, np.maximum(hi_b - w / 2, lo_b))
+        hi3 = np.where(g - lo_b < hi_b - g, np.minimum(lo_b + w / 2, hi_b), hi_b)
+        est_l, _, nl3 = _local_fits(xc, s1, g, lo3 - g, hi3 - g, 1, scale)
+        alt = np.where((d < w / 4) & (nl3 >= max(min_points, 3)) & np.isfinite(est_l), est_l,
+                       np.where(nq >= max(min_points, 4), est_q, np.nan))
+        best = np.where(cut, alt, best)
+    return best
+
+
 def smooth_resample(
     x: np.ndarray,
     z: np.ndarray,
     x_grid: np.ndarray,
     *,
     window_mm: float = 10.0,
+    degree: int = 1,
     max_gap_mm: float | None = None,
     side_penalty: float = 3.0,
     kink_factor: float = 2.0,
@@ -205,8 +382,9 @@ def smooth_resample(
     weights: np.ndarray | None = None,
     scales: int = 1,
     small_penalty: float = 2.0,
+    kink_ratio: float = 32.0,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Edge-preserving robust local linear regression of scattered ``(x, z)`` onto ``x_grid``.
+    """Edge-preserving robust local polynomial regression of scattered ``(x, z)`` onto ``x_grid``.
 
     Parameters
     ----------
@@ -216,6 +394,13 @@ def smooth_resample(
         Uniform output grid (mm).
     window_mm : float
         Length of each regression window (mm); 0 for plain linear interpolation.
+    degree : {1, 2}
+        Degree of the local polynomial.  1 (straight lines) rounds a curved
+        profile by about ``curvature * window_mm**2 / 24``; 2 (parabolas) is
+        unbiased up to cubic terms at a window's centre, at 9/4 of the
+        variance of a straight line over the same window, so it needs a
+        window about 2.25 times as long for the same noise (the driver uses
+        32 mm with degree 2).
     max_gap_mm : float, optional
         Grid points farther than this from every data point are NaN; default
         ``max(1.5 * grid step, 3 * median point spacing)``.
@@ -236,14 +421,17 @@ def smooth_resample(
         Fewest points for a window's fit.
     values : ndarray of shape (n,), optional
         A second quantity (e.g. amplitude) linearly interpolated onto the grid.
+    weights : ndarray of shape (n,), optional
+        Weights of the points in the fits (e.g. inverse variances).
     scales : int
         2 adds windows of half the length as candidates (penalised by
         ``small_penalty``); 1 (default) uses the three windows only.
     small_penalty : float
         Penalty factor on the residual mean square of the half-length windows.
-    weights : ndarray of shape (n,), optional
-        Weights of the points in the fits (e.g. the stripe's amplitude: a
-        bright column's centre is less disturbed by speckle and noise).
+    kink_ratio : float
+        With ``degree=2``: a kink is where two straight lines meeting there
+        fit better than one parabola, by more than this factor times the
+        median of that gain along the profile (see the module docstring).
 
     Returns
     -------
@@ -251,6 +439,8 @@ def smooth_resample(
         NaN where there is no data.
     values_grid : ndarray of shape (m,) or None
     """
+    if degree not in (1, 2):
+        raise ValueError(f"degree: must be 1 or 2, got {degree!r}")
     x = np.asarray(x, dtype=np.float64).ravel()
     z = np.asarray(z, dtype=np.float64).ravel()
     xg = np.asarray(x_grid, dtype=np.float64).ravel()
@@ -275,7 +465,9 @@ def smooth_resample(
     step = float(np.median(np.diff(xg))) if m > 1 else 1.0
     gap = max_gap_mm if max_gap_mm is not None else max(1.5 * step, 3.0 * spacing)
     if outlier_mad > 0 and len(x) >= 7:
-        k = int(max(5, 2 * (round(max(window_mm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
+        # the running median over at most 10 mm (a longer one would cut across fronts)
+        wm = min(window_mm, 10.0) if window_mm > 0 else 0.0
+        k = int(max(5, 2 * (round(max(wm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
         med = median_filter(z, size=k, mode="nearest")
         r = z - med
         mad = 1.4826 * np.median(np.abs(r))
@@ -295,49 +487,19 @@ def smooth_resample(
     if window_mm <= 0:
         zg = np.interp(xg, x, z)
         return np.where(valid, zg, np.nan), vg
-    # cumulative sums, x centred on the data's mean for conditioning
+    # x centred on the data's mean, z on its mean (conditioning of the moment sums)
     x_ref = float(x.mean())
+    z_ref = float(np.mean(z))
     xc = x - x_ref
-    wt = wt / np.mean(wt)
-    cs = [np.concatenate([[0.0], np.cumsum(a)]) for a in (np.ones_like(xc), wt, wt * xc, wt * xc * xc, wt * z, wt * xc * z, wt * z * z)]
     g = xg - x_ref
+    wt = wt / np.mean(wt)
     w = float(window_mm)
-    candidates = [(-w / 2, w / 2, 1.0), (-w, 0.0, side_penalty), (0.0, w, side_penalty)]
-    if scales > 1:
-        q = w / 2
-        candidates += [(-q / 2, q / 2, small_penalty), (-q, 0.0, small_penalty * side_penalty), (0.0, q, small_penalty * side_penalty)]
-    ests, rmss = [], []
-    for a_off, b_off, pen in candidates:
-        a = np.searchsorted(x, xg + a_off, side="left")
-        b = np.searchsorted(x, xg + b_off, side="right")
-        n, sw, sx, sxx, sz, sxz, szz = (_window_sums(c, a, b) for c in cs)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mx = sx / sw
-            mz = sz / sw
-            vxx = sxx - sw * mx * mx
-            cxz = sxz - sw * mx * mz
-            vzz = szz - sw * mz * mz
-            slope = np.where(vxx > 1e-12, cxz / vxx, 0.0)
-            est = mz + slope * (g - mx)
-            rss = np.maximum(vzz - slope * cxz, 0.0)
-            rms = rss / sw * n / np.maximum(n - 2, 1) * pen
-        good = (n >= min_points) & (vxx > 1e-12) & np.isfinite(est)
-        ests.append(np.where(good, est, np.nan))
-        rmss.append(np.where(good, rms, np.inf))
-    E = np.array(ests)
-    R = np.array(rmss)
-    # the centred window unless it fits clearly worse than is usual along this profile (a kink, a front):
-    # choosing by residuals everywhere would let their noise pick one-sided windows, which are noisier
-    rc = R[0]
-    finite = np.isfinite(rc)
-    level = float(np.median(rc[finite])) if finite.any() else np.inf
-    # the centred residual, averaged over a quarter window: a kink raises it over a whole window, noise does not
-    span = max(int(round(w / 4 / max(step, 1e-9))), 1)
-    rc_s = uniform_filter1d(np.where(finite, rc, level), span, mode="nearest") if span > 1 else rc
-    k = np.argmin(R, axis=0)
-    best_z = E[k, np.arange(m)]
-    centred = finite & (rc_s <= kink_factor * level)
-    best_z = np.where(centred, E[0], best_z)
+    if degree == 1:
+        best_z, _ = _edge_preserving(xc, z - z_ref, wt, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
+                                     min_points=min_points, scales=scales, small_penalty=small_penalty)
+    else:
+        best_z = _parabolas_with_kinks(xc, z - z_ref, wt, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
+    best_z = best_z + z_ref
     # too few points for a fit (sparse data): interpolate
     fill = valid & ~np.isfinite(best_z)
     if fill.any():

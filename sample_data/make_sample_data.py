@@ -141,7 +141,7 @@ def main() -> None:
         "video": {"source": "dune.avi", "x_range_mm": [0.0, 150.0], "dx_mm": 0.5},
         "sweep": {"source": "sweep.avi", "traverse": "traverse.csv", "t0_s": -float(t_sweep[0]), "fps": FPS_SWEEP,
                   "x_range_mm": [0.0, 150.0], "dx_mm": 0.5},
-        "analysis": {"edge_mm": 2.0, "smooth_mm": 4.0},
+        "analysis": {"edge_mm": 2.0},
     }
     (HERE / "experiment.toml").write_text(format_experiment_toml(
         sections, header="A synthetic experiment made by sample_data/make_sample_data.py (seeded; see truth.json)."))

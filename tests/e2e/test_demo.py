@@ -64,7 +64,7 @@ def _video_only(tmp_path: Path, demo: Path, name: str, *, source: str | None = N
         "experiment": {**exp.sections["experiment"], "name": name},
         "calibration": {"rig": str(demo / "rig.json")},
         "video": {**exp.sections["video"], **({"source": source} if source else {})},
-        "analysis": {"smooth_mm": 4.0},
+        "analysis": {},
     }
     p = tmp_path / f"{name}.toml"
     p.write_text(format_experiment_toml(sections))

@@ -4,10 +4,10 @@ import pytest
 from profilometry.cli import main
 from profilometry.errors import InputError
 from profilometry.extract import LineExtractor, extract, parse_meta, plain_baseline, read_traverse
-from profilometry.geometry import Camera, Plane, look_at_pose
+from profilometry.geometry import Camera, Plane, look_at_pose, project_points
 from profilometry.profiles import read_profiles
 from profilometry.rig import Rig, save_rig
-from profilometry.sources import ImageSequence
+from profilometry.sources import ImageSequence, open_source
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_frames, write_video
 
 X_GRID = np.arange(0.0, 120.01, 0.5)
@@ -55,8 +55,50 @@ def _rms(h, truth, margin_x=None):
     return float(np.sqrt(np.nanmean(e**2))), float(np.isfinite(h[ok]).mean())
 
 
+def _rig_bench_crop():
+    """The benchmark's camera (benchmarks/extract.py, 1600x1200, 0.67 mm of height per px) cropped to the 660x300
+    pixels that see the line: the same geometry (principal point shifted), a CI-sized frame."""
+    rvec, tvec = look_at_pose([150.0, -400.0, 450.0], [150.0, 200.0, 0.0])
+    cam = Camera([[1400.0, 0, 800.0 - 470], [0, 1400.0, 600.0 - 330], [0, 0, 1]], (-0.1, 0.05, 0.0, 0.0, 0.0), rvec, tvec, (660, 300))
+    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
+
+
+def test_accuracy_target_on_the_benchmark_scene(tmp_path):
+    """Issue 4's target: <= 0.15 mm RMS over the visible line, >= 95 % covered, dropouts NaN, on rendered MJPG frames
+    with speckle (contrast 0.7), grain texture and tinted ambient light at ~0.6 mm of height per px of line shift."""
+    rig = _rig_bench_crop()
+    u, v = project_points(rig.camera, [[150.0, 200.0, 0.0], [150.0, 200.0, 1.0]]).T
+    assert 0.55 < 1 / np.hypot(u[1] - u[0], v[1] - v[0]) < 0.75  # mm of height per px
+    x = np.arange(0.0, 300.01, 0.5)
+    rng = np.random.default_rng(0)
+    r = LaserRenderer(rig.camera, colour="red", stripe_fwhm_px=4.0, power=180.0)
+    tex = GrainTexture(rng, centre=(150.0, -300.0), contrast=0.3)
+    dune = wedge_height(60.0, 0.6, front_radius=3.0)
+    frames, truths = [], []
+    for i in range(4):
+        f, t = r.render(rig.laser_plane, dune, rng=rng, texture=tex, table_angle=0.01 * i, speckle_contrast=0.7, speckle_px=1.2,
+                        ambient=40.0, ambient_bgr=(0.9, 1.0, 1.15), read_noise=1.5, shot_noise=0.3, x_range=(0.0, 320.0),
+                        blade_height=80.0, dropouts=[(150.0, 170.0)])
+        frames.append(f)
+        truths.append(t.height_on_grid(x))
+    video = write_video(tmp_path / "bench.avi", frames, fps=30.0)  # MJPG, as the benchmark
+    decoded = [fr.image for fr in open_source(video).frames()]
+    ex = LineExtractor(rig, x)
+    ex.prepare(decoded[0])
+    keep = ~((x > 145) & (x < 175))  # the dropout and its ends (the stripe's caps, JPEG's chroma blocks)
+    hs = [ex.process(f)[0] for f in decoded]
+    err = np.concatenate([(h - t)[np.isfinite(t) & keep] for h, t in zip(hs, truths)])
+    rms = float(np.sqrt(np.nanmean(err**2)))
+    base = np.concatenate([(plain_baseline(f, rig, x)[0] - t)[np.isfinite(t) & keep & (x >= 5)] for f, t in zip(decoded, truths)])
+    assert np.mean(np.isfinite(err)) >= 0.95
+    assert rms <= 0.15, rms
+    assert rms < 0.5 * float(np.sqrt(np.nanmean(base**2)))
+    for h in hs:
+        assert np.isnan(h[(x > 155) & (x < 165)]).all()
+
+
 def test_accuracy_against_plain_baseline(scene_a):
-    """Speckle like a granular surface at ~0.6 mm/px: smaller error than the plain baseline, full coverage."""
+    """A second scene (640x480, JPEG quality 90, a sharper toe, another rig): much better than the plain baseline."""
     rig = _rig_a()
     frames, truths = scene_a
     ex = LineExtractor(rig, X_GRID)
@@ -67,7 +109,7 @@ def test_accuracy_against_plain_baseline(scene_a):
     rms_ours = np.sqrt(np.mean([r**2 for r, _ in ours]))
     rms_base = np.sqrt(np.mean([r**2 for r, _ in base]))
     assert min(c for _, c in ours) >= 0.95
-    assert rms_ours < 0.3 and rms_ours < 0.7 * rms_base, (rms_ours, rms_base)
+    assert rms_ours < 0.2 and rms_ours < 0.3 * rms_base, (rms_ours, rms_base)
     for f in frames:  # dropouts are NaN
         h = ex.process(f)[0]
         assert np.isnan(h[(X_GRID > 80) & (X_GRID < 90)]).all()
@@ -191,3 +233,30 @@ def test_reference_removes_a_fixed_reflection():
         h_ref = ex_ref.process(f)[0]
         assert e_plain > 0.5  # without the reference the reflection pulls the line
         assert np.isfinite(h_ref[near]).all() and np.max(np.abs(h_ref - t)[near]) < 0.4
+
+
+def test_frame_times_from_an_acquire_log(tmp_path, scene_a):
+    """A folder recorded by ``profilometry acquire``: times from frames.csv (gaps where frames were dropped), no --fps."""
+    rig = _rig_a()
+    frames, _ = scene_a
+    run = tmp_path / "run"
+    write_frames(run / "frames", frames[:3], pattern="{:06d}.png")
+    (run / "frames.csv").write_text("frame,t_capture_s,dropped,t_host_s\n0,0.000,0,0.0\n1,0.050,0,0.05\n2,0.150,1,0.15\n")
+    res = extract(run / "frames", rig, tmp_path / "p.h5", x_range=(0, 120), quiet=True, t0=0.05, smooth_mm=10.0, smooth_degree=1)
+    p = read_profiles(res.path)
+    np.testing.assert_allclose(p.time, [-0.05, 0.0, 0.1])
+    assert p.attrs["frame_times"].endswith("frames.csv")
+
+
+def test_auto_smoothing_window_scales_with_the_dune():
+    from profilometry.extract import AUTO_SMOOTH_FRACTION, MAX_SMOOTH_MM, auto_smooth_mm
+
+    x = np.linspace(0.0, 300.0, 601)
+    small = np.clip(20.0 - 0.43 * x, 0.0, None)  # front at 46.5 mm
+    big = np.clip(60.0 - 0.43 * x, 0.0, None)  # front at 140 mm
+    w_small = auto_smooth_mm(x, small)
+    assert w_small == pytest.approx(AUTO_SMOOTH_FRACTION * 46.5, abs=1.0)
+    assert auto_smooth_mm(x, big) == MAX_SMOOTH_MM
+    assert auto_smooth_mm(x, 0.2 * np.sin(x)) == MAX_SMOOTH_MM  # the flat layer: smooth as much as allowed
+    assert auto_smooth_mm(x, np.clip(3.0 - 0.43 * x, 0, None)) == 4.0  # never below 4 mm
+    assert auto_smooth_mm(x[:5], small[:5]) == MAX_SMOOTH_MM  # too few points to tell

@@ -59,3 +59,66 @@ def test_video_frames_rate_and_seek(tmp_path):
     np.testing.assert_allclose(frame_times([0, 30, 60], fps=30.0, t0=1.0), [-1.0, 0.0, 1.0])
     with pytest.raises(InputError, match="--fps"):
         frame_times([0], fps=0)
+
+
+def _acquired_folder(tmp_path, rng, times, numbers):
+    """A recording like ``profilometry acquire``'s: RUN_DIR/frames/000000.png ... and RUN_DIR/frames.csv."""
+    run = tmp_path / "run"
+    (run / "frames").mkdir(parents=True)
+    rows = ["frame,t_capture_s,dropped,t_host_s"]
+    for k, (i, t) in enumerate(zip(numbers, times)):
+        cv2.imwrite(str(run / "frames" / f"{i:06d}.png"), _frames(1, rng)[0])
+        rows.append(f"{i},{t:.6f},{0 if k == 0 else 1},{t + 0.001:.6f}")
+    (run / "frames.csv").write_text("\n".join(rows) + "\n")
+    return run
+
+
+def test_frames_log_gives_the_times(tmp_path):
+    """Dropped frames leave gaps in time: the log's t_capture_s, not index / fps."""
+    rng = np.random.default_rng(1)
+    t = np.array([0.0, 0.1, 0.3, 0.4, 0.7])  # frames dropped before the 3rd and the 5th
+    run = _acquired_folder(tmp_path, rng, t, range(5))
+    src = open_source(run / "frames")
+    np.testing.assert_allclose(src.times, t)
+    assert src.fps == pytest.approx(10.0) and src.times_from.endswith("frames.csv")
+    # the log inside the folder works too, and a folder without a log has no times
+    (run / "frames.csv").rename(run / "frames" / "frames.csv")
+    np.testing.assert_allclose(open_source(run / "frames").times, t)
+    (run / "frames" / "frames.csv").unlink()
+    assert open_source(run / "frames").times is None
+
+
+def test_frames_log_unlisted_frame_and_bad_log(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    run = _acquired_folder(tmp_path, rng, [0.0, 0.1, 0.2], range(3))
+    cv2.imwrite(str(run / "frames" / "000003.png"), _frames(1, rng)[0])  # written just before a crash: no row
+    src = open_source(run / "frames")
+    np.testing.assert_allclose(src.times, [0.0, 0.1, 0.2, 0.3])
+    assert "not listed" in capsys.readouterr().err
+    (run / "frames.csv").write_text("frame,t_capture_s,dropped\n0,abc,0\n1,0.1,0\n")
+    with pytest.raises(InputError, match="frames.csv"):
+        open_source(run / "frames")
+
+
+@pytest.mark.parametrize("simplejpeg", [True, False])
+def test_video_frames_decoded_in_workers_match_opencv(tmp_path, monkeypatch, simplejpeg):
+    """encoded=True hands out the MJPG frames' JPEG bytes; decoding them (simplejpeg's fast mode when installed,
+    else cv2.imdecode) gives the frame that OpenCV's reader gives, to within the decoders' rounding."""
+    import profilometry.sources as sources
+    from profilometry.sources import decode_jpeg
+
+    if not simplejpeg:
+        monkeypatch.setattr(sources, "_simplejpeg", None)
+    rng = np.random.default_rng(3)
+    base = cv2.GaussianBlur(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8), (0, 0), 2.0)
+    video = write_video(tmp_path / "v.avi", [base, base[::-1].copy()], fps=5.0)
+    plain = [fr.image for fr in open_source(video).frames()]
+    src = open_source(video)
+    src.encoded = True
+    frames = list(src.frames())
+    assert all(fr.image is None and fr.encoded is not None for fr in frames)
+    for fr, ref in zip(frames, plain):
+        img = fr.decoded()
+        assert img.shape == ref.shape and img.dtype == np.uint8
+        assert np.abs(img.astype(int) - ref).mean() < 3.0  # decoders differ in chroma upsampling and rounding
+    assert decode_jpeg(np.frombuffer(b"not a jpeg", np.uint8)) is None

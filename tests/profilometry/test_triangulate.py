@@ -105,3 +105,37 @@ def test_gaps_outliers_and_ends():
     assert np.isnan(vg[(xg > 41.5) & (xg < 48.5)]).all() and np.all(vg[ok] == 1)
     empty, _ = smooth_resample([1.0], [1.0], xg)
     assert np.isnan(empty).all()
+
+
+def test_parabolas_follow_curvature_that_lines_round_off():
+    """degree=2: unbiased on a cubic profile away from the ends; straight lines over a window w are off by ~ curvature w^2 / 24."""
+    x = np.arange(0, 150, 0.5) + 0.05
+    xg = np.arange(0, 150, 0.5)
+    f = lambda t: 40.0 - 0.5 * t + 2e-3 * t**2 + 4e-6 * t**3  # noqa: E731
+    interior = (xg > 20) & (xg < 130)
+    zq, _ = smooth_resample(x, f(x), xg, window_mm=32.0, degree=2)
+    np.testing.assert_allclose(zq[interior], f(xg)[interior], atol=1e-3)  # (points not quite symmetric about the grid)
+    zl, _ = smooth_resample(x, f(x), xg, window_mm=32.0, degree=1)
+    curvature = 4e-3 + 24e-6 * xg
+    np.testing.assert_allclose((zl - f(xg))[interior], (curvature * 32.0**2 / 24)[interior], rtol=0.05)
+    with pytest.raises(ValueError, match="degree"):
+        smooth_resample(x, f(x), xg, degree=3)
+
+
+def test_parabolas_keep_the_kink_and_beat_lines_on_noise():
+    rng = np.random.default_rng(7)
+    x = np.arange(0, 200, 0.5) + rng.uniform(-0.1, 0.1, 400)
+    truth = wedge_height(40.0, 0.6)  # sharp kink at the toe, x = 66.7
+    z0 = truth(x, 0 * x)
+    xg = np.arange(0, 200, 0.5)
+    zt = truth(xg, 0 * xg)
+    zg, _ = smooth_resample(x, z0, xg, window_mm=32.0, degree=2)
+    off_kink = np.abs(xg - 40 / 0.6) > 0.6
+    assert np.nanmax(np.abs(zg - zt)[off_kink]) < 1e-6  # noise-free: the kink is found and not crossed
+    runs = [(smooth_resample(x, z0 + n, xg, window_mm=32.0, degree=2)[0], smooth_resample(x, z0 + n, xg, window_mm=10.0)[0])
+            for n in (0.3 * rng.standard_normal(len(x)) for _ in range(30))]
+    err_q = np.array([q - zt for q, _ in runs])
+    err_l = np.array([lin - zt for _, lin in runs])
+    assert np.sqrt(np.mean(err_q**2)) < 0.85 * np.sqrt(np.mean(err_l**2))
+    near_kink = np.abs(xg - 40 / 0.6) < 1.0
+    assert np.max(np.abs(err_q.mean(axis=0)[near_kink])) < 0.25  # not rounded off (a running mean: > 0.5)
