@@ -252,10 +252,10 @@ def test_auto_smoothing_window_scales_with_the_dune():
     from profilometry.extract import AUTO_SMOOTH_FRACTION, MAX_SMOOTH_MM, auto_smooth_mm
 
     x = np.linspace(0.0, 300.0, 601)
-    small = np.clip(20.0 - 0.43 * x, 0.0, None)  # front at 46.5 mm
+    small = np.clip(20.0 - 0.43 * x, 0.0, None)  # front at 46.5 mm, a tenth of its height at 41.9 mm
     big = np.clip(60.0 - 0.43 * x, 0.0, None)  # front at 140 mm
     w_small = auto_smooth_mm(x, small)
-    assert w_small == pytest.approx(AUTO_SMOOTH_FRACTION * 46.5, abs=1.0)
+    assert w_small == pytest.approx(AUTO_SMOOTH_FRACTION * 0.9 * 20.0 / 0.43, abs=0.6)
     assert auto_smooth_mm(x, big) == MAX_SMOOTH_MM
     assert auto_smooth_mm(x, 0.2 * np.sin(x)) == MAX_SMOOTH_MM  # the flat layer: smooth as much as allowed
     assert auto_smooth_mm(x, np.clip(3.0 - 0.43 * x, 0, None)) == 4.0  # never below 4 mm
