@@ -88,8 +88,11 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     ok = np.isfinite(x) & np.isfinite(z)
     if ok.sum() < 10:
         return float(hi)
-    xx, zz = x[ok], z[ok]
-    top = float(np.percentile(zz, 99))
+    order = np.argsort(x[ok])
+    xx, zz = x[ok][order], z[ok][order]
+    from scipy.ndimage import median_filter
+
+    top = float(np.max(median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
     if top < flat_mm:
         return float(hi)
     extent = float(xx[zz > 0.1 * top].max() - max(xx.min(), 0.0))
