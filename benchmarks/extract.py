@@ -125,7 +125,10 @@ def main():
     t = time.perf_counter()
     res = extract(video, rig_path, target, quiet=True, threads=args.threads, x_range=(0, 300), dx=0.5)
     fps_ours = res.frames / (time.perf_counter() - t)
-    print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker threads + decoding thread)")
+    from profilometry.extract import PROCESS_MIN_FRAMES
+
+    kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
+    print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")
     print(f"ratio extract / baseline: {fps_ours / fps_base:.2f}x; extract / decode-only: {fps_ours / fps_decode:.2f}")
     band = LineExtractor(rig, X_GRID).band()
     print(f"search band: rows {band.start}..{band.stop} of {rig.camera.height} ({100 * band.fraction(rig.camera.image_size):.0f} % of the frame)")

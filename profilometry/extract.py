@@ -26,7 +26,7 @@ import os
 import sys
 import time as _time
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +40,7 @@ from .profiles import ProfileWriter
 from .geometry import intersect_rays_plane, pixels_to_normalized, project_points
 from .rig import Rig, load_rig, rig_json
 from .signal import laser_signal, reference_background, remove_local_background
-from .sources import FrameSource, VideoSource, open_source
+from .sources import FrameSource, VideoSource, decode_jpeg, open_source
 from .triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 
 __all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
@@ -504,6 +504,28 @@ def _file_digest(p: Path) -> str:
     return h.hexdigest()
 
 
+#: sources with at least this many frames are processed in worker processes (true parallelism: the
+#: per-profile work holds Python's GIL, so threads gave about 1.2 of 2 cores); shorter ones in threads,
+#: which start at once
+PROCESS_MIN_FRAMES = 600
+_WORKER: dict = {}
+
+
+def _init_worker(kwargs: dict) -> None:
+    cv2.setNumThreads(1)
+    _WORKER["ex"] = LineExtractor(**kwargs)
+
+
+def _work_in_process(image, encoded, name: str, off: float, src_name: str):
+    """One frame in a worker process: decode (if compressed), check, extract; None if undecodable."""
+    img = image if image is not None else (decode_jpeg(encoded) if encoded is not None else None)
+    if img is None:
+        return None
+    ex = _WORKER["ex"]
+    ex.check_frame(img, f"{src_name} ({name})")
+    return ex.process(img, off)
+
+
 def extract(
     source,
     rig,
@@ -566,10 +588,11 @@ def extract(
     chunk : int
         Frames per write.
     threads : int
-        Worker threads processing frames.  With two or more (and as many
-        cores) an MJPG video's frames are decoded in the workers too; other
-        sources are decoded in the calling thread.  OpenCV's own threading is
-        turned off meanwhile.
+        Workers processing frames.  With two or more (and as many cores) an
+        MJPG video's frames are decoded in the workers too; other sources are
+        decoded in the calling thread.  Sources of ``PROCESS_MIN_FRAMES``
+        frames or more use worker processes, shorter ones threads.  OpenCV's
+        own threading is turned off meanwhile.
     max_frames : int, optional
         Stop after this many frames.
 
@@ -676,11 +699,27 @@ def extract(
         return ex.process(img, off)
 
     n_done = start
-    # our own threads run the frames in parallel: OpenCV's internal threads would only compete with them
+    # our own workers run the frames in parallel: OpenCV's internal threads would only compete with them
     cv_threads = cv2.getNumThreads()
     if int(threads) >= 2:
         cv2.setNumThreads(1)
-    pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
+    use_processes = int(threads) >= 2 and (os.cpu_count() or 1) >= 2 and (total or 0) - start >= PROCESS_MIN_FRAMES
+    if use_processes:
+        import multiprocessing as mp
+
+        kwargs = dict(rig=rig, x_grid=x_grid, z_range=z_range, method=method, smooth_mm=smooth_mm,
+                      line_sigma_px=ex.line_sigma_px, background=background, reference=ref_img, smooth_degree=smooth_degree)
+        pool = ProcessPoolExecutor(max_workers=int(threads), mp_context=mp.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(kwargs,))
+        src_name = str(src.name)
+
+        def submit(fr, off):
+            return pool.submit(_work_in_process, fr.image, fr.encoded, fr.name, off, src_name)
+    else:
+        pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
+
+        def submit(fr, off):
+            return pool.submit(work, fr, off)
     pending: deque = deque()
     ok = False
     try:
@@ -689,7 +728,7 @@ def extract(
             if max_frames is not None and fr.index >= max_frames:
                 break
             off = float(traverse_offsets([fr.index], trav)[0])
-            pending.append((fr.index, off, pool.submit(work, fr, off)))
+            pending.append((fr.index, off, submit(fr, off)))
             while len(pending) > 2 * max(1, int(threads)) + 1:
                 n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
                 if len(buf_t) >= chunk:

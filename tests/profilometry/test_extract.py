@@ -260,3 +260,19 @@ def test_auto_smoothing_window_scales_with_the_dune():
     assert auto_smooth_mm(x, 0.2 * np.sin(x)) == MAX_SMOOTH_MM  # the flat layer: smooth as much as allowed
     assert auto_smooth_mm(x, np.clip(3.0 - 0.43 * x, 0, None)) == 4.0  # never below 4 mm
     assert auto_smooth_mm(x[:5], small[:5]) == MAX_SMOOTH_MM  # too few points to tell
+
+
+def test_worker_processes_give_the_same_profiles_as_threads(tmp_path, scene_a, monkeypatch):
+    """Long sources run in worker processes (the per-profile work holds the GIL): same numbers, same order."""
+    import profilometry.extract as E
+
+    rig = _rig_a()
+    frames, _ = scene_a
+    video = write_video(tmp_path / "run.avi", frames * 3, fps=20.0)
+    out_t = E.extract(video, rig, tmp_path / "t.h5", x_range=(0, 120), quiet=True, threads=2).path
+    monkeypatch.setattr(E, "PROCESS_MIN_FRAMES", 1)
+    out_p = E.extract(video, rig, tmp_path / "p.h5", x_range=(0, 120), quiet=True, threads=2).path
+    a, b = read_profiles(out_t), read_profiles(out_p)
+    np.testing.assert_array_equal(a.time, b.time)
+    np.testing.assert_allclose(a.h, b.h, equal_nan=True)
+    np.testing.assert_allclose(a.amplitude, b.amplitude, equal_nan=True)
