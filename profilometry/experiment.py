@@ -45,7 +45,7 @@ Paths are relative to the TOML file.  Unknown keys and wrong types are
     master_count = 12
     master_every_s = 2.0
     edge_mm = 1.0
-    smooth_mm = 3.0                 # optional speckle-smoothing window for extraction
+    smooth_mm = 6.0                 # optional: speckle-smoothing window (mm); default automatic
 """
 
 from __future__ import annotations
