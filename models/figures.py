@@ -23,7 +23,7 @@ import matplotlib.ticker  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from profilometry._io import atomic_path  # noqa: E402
+from profilometry.plots import save_figure  # noqa: E402
 
 from . import initial as _initial  # noqa: E402
 from . import similarity as _sim  # noqa: E402
@@ -37,9 +37,7 @@ FIGURE11_OMEGAS = (0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5, 2.0)
 
 
 def _save(fig, path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
+    path = save_figure(fig, path, dpi=130)
     plt.close(fig)
     return path
 

@@ -90,7 +90,7 @@ def plot_master_comparison(path: str | os.PathLike, s, mean, std, curves: dict, 
     """
     from matplotlib.figure import Figure
 
-    from .plots import _save
+    from .plots import save_figure
 
     s, mean, std = (np.asarray(a, float) for a in (s, mean, std))
     fig = Figure(figsize=(6.0, 4.0))
@@ -115,14 +115,14 @@ def plot_master_comparison(path: str | os.PathLike, s, mean, std, curves: dict, 
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_lateral_comparison(path: str | os.PathLike, exp, model=None, *, title: str = ""):
     """Edge tracks y-, y+, y_max and H_max of an experiment (markers) and a model (lines)."""
     from matplotlib.figure import Figure
 
-    from .plots import _save
+    from .plots import save_figure
 
     fig = Figure(figsize=(9.0, 3.6))
     a1, a2 = fig.subplots(1, 2)
@@ -142,4 +142,4 @@ def plot_lateral_comparison(path: str | os.PathLike, exp, model=None, *, title: 
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

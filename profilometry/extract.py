@@ -40,7 +40,7 @@ from .profiles import ProfileWriter
 from .geometry import intersect_rays_plane, pixels_to_normalized, project_points
 from .rig import Rig, load_rig, rig_json
 from .signal import laser_signal, reference_background, remove_local_background
-from .sources import FrameSource, VideoSource, decode_jpeg, open_source
+from .sources import FrameSource, VideoSource, open_source
 from .triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 
 __all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
@@ -516,14 +516,18 @@ def _init_worker(kwargs: dict) -> None:
     _WORKER["ex"] = LineExtractor(**kwargs)
 
 
-def _work_in_process(image, encoded, name: str, off: float, src_name: str):
-    """One frame in a worker process: decode (if compressed), check, extract; None if undecodable."""
-    img = image if image is not None else (decode_jpeg(encoded) if encoded is not None else None)
+def _extract_frame(ex: "LineExtractor", fr, off: float, src_name: str):
+    """One frame: decode (if compressed), check its size, extract; None if undecodable."""
+    img = fr.decoded()
     if img is None:
         return None
-    ex = _WORKER["ex"]
-    ex.check_frame(img, f"{src_name} ({name})")
+    ex.check_frame(img, f"{src_name} ({fr.name})")
     return ex.process(img, off)
+
+
+def _work_in_process(fr, off: float, src_name: str):
+    """:func:`_extract_frame` in a worker process, with its own extractor."""
+    return _extract_frame(_WORKER["ex"], fr, off, src_name)
 
 
 def extract(
@@ -691,18 +695,12 @@ def extract(
             writer.append(np.asarray(buf_t), np.asarray(buf_h), np.asarray(buf_y), np.asarray(buf_a))
             buf_t.clear(), buf_h.clear(), buf_y.clear(), buf_a.clear()
 
-    def work(fr, off):
-        img = fr.decoded()
-        if img is None:
-            return None
-        ex.check_frame(img, f"{src.name} ({fr.name})")
-        return ex.process(img, off)
-
     n_done = start
     # our own workers run the frames in parallel: OpenCV's internal threads would only compete with them
     cv_threads = cv2.getNumThreads()
     if int(threads) >= 2:
         cv2.setNumThreads(1)
+    src_name = str(src.name)
     use_processes = int(threads) >= 2 and (os.cpu_count() or 1) >= 2 and (total or 0) - start >= PROCESS_MIN_FRAMES
     if use_processes:
         import multiprocessing as mp
@@ -711,15 +709,14 @@ def extract(
                       line_sigma_px=ex.line_sigma_px, background=background, reference=ref_img, smooth_degree=smooth_degree)
         pool = ProcessPoolExecutor(max_workers=int(threads), mp_context=mp.get_context("spawn"),
                                    initializer=_init_worker, initargs=(kwargs,))
-        src_name = str(src.name)
 
         def submit(fr, off):
-            return pool.submit(_work_in_process, fr.image, fr.encoded, fr.name, off, src_name)
+            return pool.submit(_work_in_process, fr, off, src_name)
     else:
         pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
 
         def submit(fr, off):
-            return pool.submit(work, fr, off)
+            return pool.submit(_extract_frame, ex, fr, off, src_name)
     pending: deque = deque()
     ok = False
     try:

@@ -318,16 +318,26 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
 
 
 def dem_curves(*, froude: float | None = None) -> dict:
-    """Bundled DEM master curves ``{label: (s, h/H)}`` (empty if none are bundled)."""
+    """Bundled DEM master curves to compare with, ``{label: (s, h/H)}`` (empty if none are bundled).
+
+    The run with the layer nearest in Froude number to ``froude`` (the
+    slowest one when it is unknown) and every run without the layer.
+    """
     try:
         from models.dem.io import load_bundled
     except ImportError:
         return {}
-    curves = {}
-    for r in load_bundled():
-        label = f"DEM |U_b|={r['speed']:g}" + ("" if r.get("layer", True) else " no layer") + (f", Fr={r['froude']:.2f}" if "froude" in r else "")
-        curves[label] = (np.asarray(r["s"]), np.asarray(r["h_over_H"]))
-    return curves
+    runs = load_bundled()
+    chosen = [r for r in runs if not r["layer"]]
+    with_layer = [r for r in runs if r["layer"]]
+    if with_layer:
+        target = froude if froude is not None and np.isfinite(froude) else 0.0
+        chosen.insert(0, min(with_layer, key=lambda r: abs(r["froude"] - target)))
+    return {
+        f"DEM |U_b|={r['speed']:g}" + ("" if r["layer"] else " no layer") + f", Fr={r['froude']:.2f}":
+            (np.asarray(r["s"]), np.asarray(r["h_over_H"]))
+        for r in chosen
+    }
 
 
 def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None, lateral: Path | None = None,
@@ -351,19 +361,9 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
             xh = np.loadtxt(perpendicular_csv, delimiter=",", skiprows=1, ndmin=2)
             Hm = float(xh[0, 1])  # the model's own depth at the blade
             curves["μ(I) model"] = (xh[:, 0] / Hm, xh[:, 1] / Hm)
-        dem = dem_curves() if with_dem else {}
         fr = float(mc.attrs.get("froude", np.nan))
-        if dem:
-            # the nearest-Froude DEM run with the layer, and the run without the layer
-            runs = [(label, c) for label, c in dem.items()]
-            with_layer = [r for r in runs if "no layer" not in r[0]]
-            if with_layer:
-                frs = [float(r[0].split("Fr=")[1]) if "Fr=" in r[0] else np.inf for r in with_layer]
-                best = int(np.argmin([abs(f - (fr if np.isfinite(fr) else 0.0)) for f in frs]))
-                curves[with_layer[best][0]] = with_layer[best][1]
-            for label, c in runs:
-                if "no layer" in label:
-                    curves[label] = c
+        if with_dem:
+            curves.update(dem_curves(froude=fr))
         gaps = master_gaps(mc.s, mc.mean, {k: (v[0], v[1]) for k, v in curves.items()})
         result["master"] = {"theta_M_deg": mc.theta_M_deg, "froude": fr, "H_median_mm": H, "rms_gap_h_over_H": gaps}
         plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,

@@ -27,14 +27,22 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from ._io import atomic_path  # noqa: E402
 
-__all__ = ["plot_master_curve", "plot_master_curves", "plot_depth_series", "plot_lateral", "plot_edge_tracks"]
+__all__ = ["plot_master_curve", "plot_master_curves", "plot_depth_series", "plot_lateral", "plot_edge_tracks", "save_figure"]
 
 
-def _save(fig: Figure, path) -> Path:
+def save_figure(fig, path, *, dpi: int = 120) -> Path:
+    """Write a matplotlib figure atomically (format from the suffix, PNG by default); returns the path.
+
+    Every figure of the package goes through here, so a failed run never
+    leaves a half-written image.  Figures made through the global state are closed by their caller.
+    """
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format=(path.suffix.lstrip(".") or "png"))
+        fig.savefig(tmp, dpi=dpi, format=(path.suffix.lstrip(".") or "png"))
     return path
+
+
+_save = save_figure
 
 
 def _theta_line(ax, s_tip: float, theta: float, **kw):

@@ -18,6 +18,15 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path) -> Path:
+    from profilometry.plots import save_figure
+
+    fig.tight_layout()
+    path = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _scale_note(runs: list[dict]) -> str:
     parts = sorted({(r["particles"], r["layer"]) for r in runs}, key=lambda t: not t[1])
     txt = ", ".join(f"{n} particles ({'layer' if lay else 'no layer'})" for n, lay in parts)
@@ -49,12 +58,7 @@ def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
         if a.lines:
             a.legend(fontsize=8)
     fig.suptitle("DEM narrow slot, steady state\n" + _scale_note(runs), fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
@@ -76,9 +80,4 @@ def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
             if a.lines:
                 a.legend(fontsize=7)
     fig.suptitle("DEM narrow slot, steady profiles\n" + _scale_note(runs), fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
