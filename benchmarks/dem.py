@@ -7,7 +7,8 @@ Usage::
 Without ``--restart`` a reduced slot (60 x 5 DELTA, 6 500 grains, the bundled set-up) is
 settled for ``--settle`` steps first, so that the timings are on a dense packing.  Timings:
 
-1. one rank, no dumps or series (LAMMPS' own ``Performance`` line);
+1. one rank, no dumps or series (LAMMPS' own ``Performance`` line), with the package's
+   contact kernel (``gran/hooke``) and, as the baseline, the same law in ``pair_style granular``;
 2. one rank with outputs (series and dumps every 1 000 steps, twice the bundled rate), and
    the Python analysis of those outputs: overhead = (LAMMPS Output time + analysis time) /
    loop time;
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from models.dem import inputs as I  # noqa: E402
 from models.dem.analysis import analyse_slot  # noqa: E402
-from models.dem.params import SlotParams  # noqa: E402
+from models.dem.params import ContactParams, SlotParams  # noqa: E402
 from models.dem.parse import parse_loop_time, parse_performance, parse_section_times  # noqa: E402
 from models.dem.run import run_lammps, run_slot  # noqa: E402
 
@@ -61,16 +62,25 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=int, default=20000)
     ap.add_argument("--workdir", default="/tmp/dem-bench")
     ap.add_argument("--no-mpi", action="store_true", help="skip the 2-rank run")
+    ap.add_argument("--pair-style", choices=("granular", "gran/hooke"), default="gran/hooke",
+                    help="kernel of the contact law timed (default gran/hooke, the package's); the other one is "
+                         "timed on one rank too, as the baseline (the same law: models.dem.params.ContactParams)")
     a = ap.parse_args(argv)
     wd = Path(a.workdir)
-    p = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=a.steps)
+    p = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=a.steps,
+                   contact=ContactParams(style=a.pair_style))
     if a.restart:
         restart = Path(a.restart).resolve()
     else:
         run_slot(p.replace(steps=a.settle, sample_every=a.settle // 2), wd / "settle", quiet=True)
         restart = (wd / "settle" / "restart.slot.final").resolve()
-    out = {"host_cpus": os.cpu_count(), "load_avg": os.getloadavg()}
+    out = {"host_cpus": os.cpu_count(), "load_avg": os.getloadavg(), "pair_style": a.pair_style}
     out["one_rank"] = _timed(p, wd / "r1", restart, np_=1, dump=False, sample_every=2000)
+    other = "granular" if a.pair_style == "gran/hooke" else "gran/hooke"
+    q = p.replace(contact=ContactParams(style=other))
+    out[f"one_rank_{other}"] = _timed(q, wd / "r1_other", restart, np_=1, dump=False, sample_every=2000)
+    out[f"speed_ratio_{a.pair_style}_over_{other}"] = (out["one_rank"]["atom_steps_per_s"]
+                                                       / out[f"one_rank_{other}"]["atom_steps_per_s"])
     prod = _timed(p, wd / "r1_out", restart, np_=1, dump=True, sample_every=1000)
     t0 = time.perf_counter()
     analyse_slot(wd / "r1_out", p.replace(sample_every=1000), steady_fraction=1.0)

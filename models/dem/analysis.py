@@ -41,7 +41,8 @@ import numpy as np
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
     "layer_level", "master_curve", "tip_and_angle", "bagnold_profile", "u_profiles", "SlotResult", "analyse_slot",
-    "height_map_xy", "quadratic_extent", "power_law_fit", "spread_series",
+    "height_map_xy", "quadratic_extent", "power_law_fit", "spread_series", "lateral_edges", "parabola_fit",
+    "power_law_origin_fit", "planar_similarity", "similarity_ratios",
 ]
 
 
@@ -503,40 +504,212 @@ def power_law_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> tuple[
     return float(math.exp(logA)), float(p)
 
 
-def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarray, y_edges: np.ndarray,
-                  dt: float, blade_cols: int = 2) -> dict:
-    """H(0, t), Y(t), X(0, t) of a spreading run from frames (objects with ``step`` and x, y, z columns).
+def lateral_edges(y: np.ndarray, H: np.ndarray, *, level: float) -> tuple[float, float]:
+    """Edges ``y-, y+`` of a lateral profile: where ``H`` falls below ``level``, walking out from its maximum.
 
-    ``H(0, t)``: the mean mound height above ``h_layer`` over the first
-    ``blade_cols`` x columns at the centre line; ``X, Y`` from
-    :func:`quadratic_extent` fitted to the height map.
+    Linear interpolation between the cells either side of each crossing; NaN
+    when the profile never rises above ``level`` or does not fall below it
+    before the end of the domain on that side.
+
+    Parameters
+    ----------
+    y, H : ndarray of shape (n,)
+        Cell centres (radii, increasing) and heights above the layer (radii; NaN allowed).
+    level : float
+        Edge threshold (radii).
+    """
+    y, H = np.asarray(y, float), np.asarray(H, float)
+    Hf = np.where(np.isfinite(H), H, -np.inf)
+    k = int(np.argmax(Hf))
+    if not Hf[k] > level:
+        return math.nan, math.nan
+    below = Hf < level
+    right = np.flatnonzero(below[k:])
+    left = np.flatnonzero(below[:k + 1][::-1])
+    yp = ym = math.nan
+    if right.size:
+        j = k + int(right[0])
+        yp = float(y[j - 1] + (Hf[j - 1] - level) / (Hf[j - 1] - max(Hf[j], 0.0)) * (y[j] - y[j - 1])) if np.isfinite(Hf[j]) else float(y[j - 1])
+    if left.size:
+        j = k - int(left[0])
+        ym = float(y[j + 1] - (Hf[j + 1] - level) / (Hf[j + 1] - max(Hf[j], 0.0)) * (y[j + 1] - y[j])) if np.isfinite(Hf[j]) else float(y[j + 1])
+    return ym, yp
+
+
+def parabola_fit(y: np.ndarray, H: np.ndarray, *, level: float) -> dict:
+    """Fit ``H = H_max (1 - (y - y_c)^2 / Y^2)`` (the planar similarity shape) to the cells above ``level``.
+
+    Returns ``H_max``, ``y_c`` and ``Y`` (radii; NaN when fewer than 4 cells
+    or the fit is not a cap).
+    """
+    y, H = np.asarray(y, float), np.asarray(H, float)
+    m = np.isfinite(H) & (H > level)
+    nan = {"H_max": math.nan, "y_c": math.nan, "Y": math.nan}
+    if m.sum() < 4:
+        return nan
+    c2, c1, c0 = np.polyfit(y[m], H[m], 2)
+    if not c2 < 0:
+        return nan
+    yc = -c1 / (2 * c2)
+    hm = c0 - c1**2 / (4 * c2)
+    return {"H_max": float(hm), "y_c": float(yc), "Y": float(math.sqrt(hm / -c2)) if hm > 0 else math.nan}
+
+
+def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> dict:
+    """Fit ``v = A (t - t_v)^p`` with a virtual origin ``t_v < min(t)`` (least squares on log v).
+
+    A similarity solution is reached only after a transient, from an initial
+    mound of finite size: the power law holds in ``t - t_v``, not ``t``.
+
+    Returns
+    -------
+    dict
+        ``A``, ``p``, ``t_v`` and ``rms_log`` (residual RMS of log v); NaN when
+        fewer than 4 usable points or the fit fails.
+    """
+    from scipy.optimize import least_squares
+
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    m = (t > t_min) & np.isfinite(v) & (v > 0) & np.isfinite(t)
+    out = {"A": math.nan, "p": math.nan, "t_v": math.nan, "rms_log": math.nan}
+    if m.sum() < 4:
+        return out
+    t, lv = t[m], np.log(v[m])
+    span = t.max() - t.min()
+    lo_tv = t.min() - 20.0 * span
+
+    def res(q):
+        return q[0] + q[1] * np.log(t - q[2]) - lv
+
+    best = None
+    for tv0 in (t.min() - 0.1 * span, t.min() - span, t.min() - 5 * span):
+        p0, a0 = np.polyfit(np.log(t - tv0), lv, 1)
+        try:
+            r = least_squares(res, [a0, p0, tv0], bounds=([-np.inf, -5.0, lo_tv], [np.inf, 5.0, t.min() - 1e-6 * span]))
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return out
+    a, p, tv = best.x
+    return {"A": float(math.exp(a)), "p": float(p), "t_v": float(tv), "rms_log": float(np.sqrt(np.mean(best.fun**2)))}
+
+
+def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarray, y_edges: np.ndarray,
+                  dt: float, blade_cols: int = 2, edge_level: float = 2.0) -> dict:
+    """H(0, t), Y(t), X(0, t) and the mound's volume of a spreading run, frame by frame.
+
+    Per frame (objects with ``step`` and x, y, z columns) the height map
+    ``h(x, y)`` above ``h_layer`` (:func:`height_map_xy`) gives:
+
+    - ``H_lateral``: the lateral profile along the blade (mean of the first
+      ``blade_cols`` x cells), and from it ``y_minus, y_plus`` where it falls
+      below ``edge_level`` (:func:`lateral_edges`), ``Y = (y_plus - y_minus)/2``,
+      and the parabola fit ``H`` (its maximum), ``Y_fit``, ``y_c`` (:func:`parabola_fit`);
+    - ``H0``: the lateral profile at the centre cell;
+    - ``X``: the run-out along the centre line (where the centre row of cells
+      falls below ``edge_level``), and ``h_centre``, that row;
+    - ``V``: the mound's volume ``sum h dx dy`` (radii^3, over h > 0) and
+      ``mu_eff = int H^2 dy / (2 V)``, the paper's volume relation (section 4)
+      read backwards.
+
+    Lengths in radii, ``time`` in the dimensionless unit (``step * dt``).
     """
     xc = 0.5 * (x_edges[1:] + x_edges[:-1])
     yc = 0.5 * (y_edges[1:] + y_edges[:-1]) - y_centre
-    Xg, Yg = np.meshgrid(xc, yc, indexing="ij")
+    dxc, dyc = float(x_edges[1] - x_edges[0]), float(y_edges[1] - y_edges[0])
     jc = int(np.argmin(np.abs(yc)))
-    out = {"time": [], "H": [], "X": [], "Y": [], "H_lateral": []}
+    keys = ("time", "H", "H0", "X", "Y", "Y_fit", "y_c", "y_minus", "y_plus", "V", "mu_eff", "H_lateral", "h_centre")
+    out = {k: [] for k in keys}
     for fr in frames:
         hmap = height_map_xy(fr["x"], fr["y"], fr["z"], x_edges=x_edges, y_edges=y_edges) - h_layer
-        ext = quadratic_extent(Xg.ravel(), Yg.ravel(), hmap.ravel())
+        lat = _nanmean(hmap[:blade_cols], axis=0)
+        ym, yp = lateral_edges(yc, lat, level=edge_level)
+        par = parabola_fit(yc, lat, level=max(edge_level, 0.2 * np.nanmax(lat)) if np.isfinite(lat).any() else edge_level)
+        row = _nanmean(hmap[:, max(jc - 1, 0):jc + 2], axis=1)
+        _, X = lateral_edges(xc, row, level=edge_level)
+        V = float(np.nansum(np.clip(hmap, 0.0, None)) * dxc * dyc)
+        I2 = float(np.nansum(np.clip(lat, 0.0, None) ** 2) * dyc)
         out["time"].append(fr.step * dt)
-        out["H"].append(float(np.nanmean(hmap[:blade_cols, jc])))
-        out["X"].append(ext["X"])
-        out["Y"].append(ext["Y"])
-        out["H_lateral"].append(np.nanmean(hmap[:blade_cols], axis=0))
-    return {k: np.asarray(v) for k, v in out.items()} | {"y": yc}
+        out["H"].append(par["H_max"])
+        out["H0"].append(float(lat[jc]))
+        out["X"].append(X)
+        out["Y"].append(0.5 * (yp - ym))
+        out["Y_fit"].append(par["Y"])
+        out["y_c"].append(par["y_c"])
+        out["y_minus"].append(ym)
+        out["y_plus"].append(yp)
+        out["V"].append(V)
+        out["mu_eff"].append(I2 / (2 * V) if V > 0 else math.nan)
+        out["H_lateral"].append(lat)
+        out["h_centre"].append(row)
+    return {k: np.asarray(v) for k, v in out.items()} | {"y": yc, "x": xc}
+
+
+def planar_similarity(t: np.ndarray, *, V: float, mu: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """The planar bulldozer's similarity solution (paper, equation 4.12): ``Y(t)``, ``H_max(t)``.
+
+    ``V = int H^2 dy / (2 mu)`` is the mound's volume (radii^3 here) and
+    ``t`` is measured from the solution's virtual origin; the formulas are
+    those of :mod:`models.similarity`.
+    """
+    from models.similarity import planar_extent, planar_hmax
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (planar_extent(t, volume=V, mu=mu, speed=speed), planar_hmax(t, volume=V, mu=mu, speed=speed))
+
+
+def _nanmean(a: np.ndarray, axis: int) -> np.ndarray:
+    """Mean over ``axis`` of the finite values, NaN (without a warning) where there are none."""
+    a = np.asarray(a, float)
+    ok = np.isfinite(a)
+    n = ok.sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.where(ok, a, 0.0).sum(axis=axis) / n, np.nan)
+
+
+def similarity_ratios(t: np.ndarray, Y: np.ndarray, H: np.ndarray, *, V: float, mu: float, speed: float,
+                      t_min: float = 0.0) -> dict:
+    """Measured over predicted prefactors of the planar similarity solution, exponents fixed at 2/5 and -1/5.
+
+    ``Y^(5/2)`` and ``H^-5`` are straight lines in ``t`` for the similarity
+    solution (:func:`planar_similarity`); each is fitted by least squares over
+    ``t > t_min``, giving its own virtual origin, and its slope is compared with
+    the predicted one: ``Y_ratio = (slope / slope_sim)^(2/5)`` and
+    ``H_ratio = (slope_sim / slope)^(1/5)`` (1 = the similarity solution).
+    ``r2_Y, r2_H``: how straight the lines are.
+    """
+    t, Y, H = (np.asarray(a, float) for a in (t, Y, H))
+    out = {}
+    for key, v, power, sim in (("Y", Y, 2.5, math.sqrt(375.0 * V * speed**2 / (8.0 * mu))),
+                               ("H", H, -5.0, 64.0 * abs(speed) / (45.0 * mu**3 * V**2))):
+        m = (t > t_min) & np.isfinite(v) & (v > 0)
+        if m.sum() < 3 or not (np.isfinite(sim) and sim > 0):
+            out.update({f"{key}_ratio": math.nan, f"t_v_{key}_sim": math.nan, f"r2_{key}": math.nan})
+            continue
+        w = v[m] ** power
+        slope, icpt = np.polyfit(t[m], w, 1)
+        r2 = 1.0 - np.sum((w - (slope * t[m] + icpt)) ** 2) / np.sum((w - w.mean()) ** 2)
+        ratio = (slope / sim) ** 0.4 if key == "Y" else (sim / slope) ** 0.2 if slope > 0 else math.nan
+        out.update({f"{key}_ratio": float(ratio) if slope > 0 else math.nan, f"t_v_{key}_sim": float(-icpt / slope),
+                    f"r2_{key}": float(r2)})
+    return out
 
 
 def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_layer: float, cell: float = 4.0,
-                   t_min: float = 0.0) -> tuple[dict, dict]:
-    """H(0, t), Y(t), X(0, t) of a spreading run folder and their power-law fits.
+                   t_min: float = 0.0, edge_level: float = 2.0) -> tuple[dict, dict]:
+    """H(0, t), Y(t), X(0, t) of a spreading run folder, their power laws and the similarity comparison.
 
     Returns
     -------
     series : dict
         As :func:`spread_series`, time measured from the start of the run.
     fits : dict
-        ``p_H, A_H, p_X, A_X, p_Y, A_Y`` from :func:`power_law_fit` over t > ``t_min``.
+        ``A_K, p_K, t_v_K`` for K in H, X, Y: ``K = A (t - t_v)^p`` fitted over
+        t > ``t_min`` (:func:`power_law_origin_fit`; the planar similarity
+        solution has p_Y = 2/5, p_H = -1/5); ``V`` and ``mu_eff`` (means over
+        t > ``t_min``) and the prefactor ratios of :func:`similarity_ratios`.
     """
     from . import inputs as I
     from .parse import iter_dump
@@ -549,9 +722,14 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
     for k in range(len(list(wd.glob("dump.*.slot")))):
         frames.extend(iter_dump(wd / f"dump.{k}.slot"))
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
-                        dt=params.contact.dt)
+                        dt=params.contact.dt, edge_level=edge_level)
     fits = {}
     for key in ("H", "X", "Y"):
-        A, pw = power_law_fit(ser["time"], ser[key], t_min=t_min)
-        fits[f"A_{key}"], fits[f"p_{key}"] = A, pw
+        f = power_law_origin_fit(ser["time"], ser[key], t_min=t_min)
+        fits[f"A_{key}"], fits[f"p_{key}"], fits[f"t_v_{key}"] = f["A"], f["p"], f["t_v"]
+    late = ser["time"] > t_min
+    V = float(np.nanmean(ser["V"][late])) if late.any() else math.nan
+    mu = float(np.nanmean(ser["mu_eff"][late])) if late.any() else math.nan
+    fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "t_min": t_min})
+    fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=params.speed, t_min=t_min))
     return ser, fits

@@ -2,14 +2,19 @@
 
 Run it as::
 
-    python -m models.dem.bundle run   WORKDIR     # the LAMMPS runs (one rank, ~30 min here)
-    python -m models.dem.bundle write WORKDIR     # analysis -> models/dem/data/slot_*.h5
+    python -m models.dem.bundle run   WORKDIR     # the LAMMPS runs (~30 min of slots on one rank, then
+                                                  # ~21 min of lateral spreading on two)
+    python -m models.dem.bundle write WORKDIR     # analysis -> models/dem/data/slot_*.h5, spread_*.h5
 
 The runs are reduced from the paper's (20 000 particles in 150 x 5 DELTA, hundreds of passes):
 a slot of 60 x 5 DELTA with 6 500 particles (layer; blade base 20 radii above the plane) or
 2 500 (no layer), a few passes each; each file records exactly what was run.  Run ``A``
 (|U_b| = 1 with the layer) starts from a loose wedge; the other speeds with the layer start
 from its final state (as in the paper, from an evolved solution at another speed).
+
+The lateral-spreading run is reduced too: 60 side-by-side copies of the evolved no-layer slot
+(a domain 672 radii wide), cut to a half-cone mound of 19 238 grains (the paper: 180 000
+without a layer, 1.2 million with one), run for t = 393 (250 000 steps) on two MPI ranks.
 """
 
 from __future__ import annotations
@@ -18,12 +23,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from .params import SlotParams
+from .params import ContactParams, SlotParams
 
-__all__ = ["RUNS", "run_all", "write_all"]
+__all__ = ["RUNS", "SPREADS", "run_all", "write_all"]
 
-_LAYER = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=210_000, sample_every=2000, seed=1)
-_NOLAYER = SlotParams(speed=1.0, layer=False, particles=2500, nx=60, ny=5, steps=100_000, sample_every=2000, seed=2)
+# the bundled runs were made with pair_style granular (the same law as the default gran/hooke kernel)
+_C = ContactParams(style="granular")
+_LAYER = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=210_000, sample_every=2000, seed=1,
+                    contact=_C)
+_NOLAYER = SlotParams(speed=1.0, layer=False, particles=2500, nx=60, ny=5, steps=100_000, sample_every=2000, seed=2,
+                      contact=_C)
 
 #: name -> (params, name of the run whose final state it starts from, or None); in run order
 RUNS: dict[str, tuple[SlotParams, str | None]] = {
@@ -33,6 +42,21 @@ RUNS: dict[str, tuple[SlotParams, str | None]] = {
     "layer_U3.5": (_LAYER.replace(speed=3.5, steps=50_000), "layer_U1"),
     "layer_U0.5": (_LAYER.replace(speed=0.5, steps=70_000), "layer_U1"),
 }
+
+
+#: name -> options of ``profilometry dem spread`` (``--from`` the named slot run)
+SPREADS: dict[str, dict] = {
+    "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 250_000, "sample_every": 5000, "blade_height": 70.0,
+                   "np": 2},
+}
+
+
+def _spread_args(wd: Path, name: str, out: Path, *, analyse_only: bool, quiet: bool) -> list[str]:
+    o = SPREADS[name]
+    args = ["dem", "spread", "--from", str(wd / o["from"]), "--workdir", str(wd / f"spread_{name}"),
+            "--copies", str(o["copies"]), "--steps", str(o["steps"]), "--sample-every", str(o["sample_every"]),
+            "--blade-height", str(o["blade_height"]), "--np", str(o["np"]), "-o", str(out)]
+    return args + (["--analyse-only"] if analyse_only else []) + (["-q"] if quiet else [])
 
 
 def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool = False) -> None:
@@ -52,6 +76,14 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
         resume = newest_restart(out) is not None
         run_slot(p, out, start_from=None if resume else start, resume=resume, quiet=quiet)
         print(f"{name}: done", file=sys.stderr)
+    from profilometry.cli import main as cli
+
+    for name in SPREADS:
+        if names and f"spread_{name}" not in names:
+            continue
+        if (wd / f"spread_{name}" / "restart.slot.final").exists():
+            continue
+        cli(_spread_args(wd, name, wd / f"spread_{name}.h5", analyse_only=False, quiet=quiet))
 
 
 def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: list[str] | None = None) -> list[Path]:
@@ -72,6 +104,16 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
         res.attrs["run_name"] = name
         res.attrs["started_from"] = parent or "loose wedge (initial_positions)"
         out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
+    from profilometry.cli import main as cli
+
+    for name in SPREADS:
+        if names and f"spread_{name}" not in names:
+            continue
+        if not (wd / f"spread_{name}" / "restart.slot.final").exists():
+            print(f"spread_{name}: not finished, skipped", file=sys.stderr)
+            continue
+        if cli(_spread_args(wd, name, dest / f"spread_{name}.h5", analyse_only=True, quiet=True)) == 0:
+            out.append(dest / f"spread_{name}.h5")
     return out
 
 

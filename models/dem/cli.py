@@ -35,6 +35,9 @@ def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
     p.add_argument("--sample-every", type=int, default=2000, help="steps between samples and dumps")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--pair-style", choices=("gran/hooke", "granular"), default="gran/hooke",
+                   help="LAMMPS kernel of the contact law: gran/hooke (default, 1.7x faster) or granular "
+                        "(the same law, as in the bundled runs)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,9 +59,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--copies", type=int, default=8, help="side-by-side copies of the slot (paper: ~1.2 M particles)")
     r.add_argument("--steps", type=int, default=50_000)
     r.add_argument("--sample-every", type=int, default=2500, help="steps between dumps")
+    r.add_argument("--blade-height", type=float, help="blade top above the plane, radii (default: the slot's)")
+    r.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
+    r.add_argument("--analyse-only", action="store_true", help="only analyse the finished run in --workdir")
     r.add_argument("--np", type=int, default=1, help="MPI ranks")
     r.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
     r.add_argument("--t-min", type=float, default=0.0, help="fit power laws over t > T_MIN")
+    r.add_argument("--edge-level", type=float, default=2.0, help="edges y-, y+ where H(0, y) falls below this (radii; 2)")
+    r.add_argument("--figure", help="also write the spreading figure (PNG) here")
     r.add_argument("-o", "--output", required=True, help="output HDF5 file")
     r.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     b = sub.add_parser("bundled", help="list the bundled predictions (no LAMMPS needed); --plot writes figures")
@@ -68,12 +76,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _params(args, **extra):
-    from .params import SlotParams
+    from .params import ContactParams, SlotParams
 
     layer = not args.no_layer
     n = args.particles if args.particles is not None else (6500 if layer else 2500)
     p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=args.nx, ny=args.ny, gap=args.gap,
-                   blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed, **extra)
+                   blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed,
+                   contact=ContactParams(style=args.pair_style), **extra)
     try:
         p.validate()
     except ValueError as exc:
@@ -111,9 +120,9 @@ def _run_slot(args) -> int:
 
 
 def _run_spread(args) -> int:
-    from .analysis import analyse_spread
+    from .analysis import analyse_slot, analyse_spread
     from .io import write_spread
-    from .run import load_run_params, run_spread
+    from .run import lammps_version, load_run_params, run_spread
 
     src = Path(args.from_dir)
     if not src.is_dir():
@@ -125,24 +134,43 @@ def _run_spread(args) -> int:
         raise InputError(f"--speed must be > 0, got {args.speed}")
     if args.steps < 1 or args.sample_every < 1:
         raise InputError("--steps and --sample-every must be >= 1")
+    if not args.edge_level > 0:
+        raise InputError(f"--edge-level must be > 0, got {args.edge_level}")
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
-    run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
-                              speed=args.speed, np=args.np, quiet=args.quiet)
-    ser, fits = analyse_spread(wd, run.params, y_centre=yc, h_layer=res.attrs["h_layer"] if slot.layer else 0.0,
-                               t_min=args.t_min)
-    attrs = {"speed": run.params.speed, "layer": run.params.layer, "particles": run.params.particles,
-             "copies": args.copies, "params": run.params.as_dict(), "y_centre": yc, **fits,
+    if args.blade_height is not None and not args.blade_height > (slot.gap if slot.layer else 0.0) + 4:
+        raise InputError(f"--blade-height must exceed the blade's base by 4 radii, got {args.blade_height}")
+    if args.analyse_only:
+        if not (wd / "params.json").is_file() or not list(wd.glob("dump.*.slot")):
+            raise InputError(f"--analyse-only: {wd} holds no spreading run (params.json and dumps)")
+        params = load_run_params(wd)
+        h_layer = analyse_slot(src, slot).attrs["h_layer"] if slot.layer else 0.0
+        yc, version = params.width / 2.0, lammps_version()
+        copies = params.ny // slot.ny
+    else:
+        run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
+                                  speed=args.speed, np=args.np, quiet=args.quiet, resume=args.resume,
+                                  blade_height=args.blade_height)
+        params, h_layer, version, copies = run.params, res.attrs["h_layer"] if slot.layer else 0.0, run.lammps, args.copies
+    ser, fits = analyse_spread(wd, params, y_centre=yc, h_layer=h_layer, t_min=args.t_min, edge_level=args.edge_level)
+    attrs = {"speed": params.speed, "layer": params.layer, "particles": params.particles,
+             "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
              "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
-             "lammps_version": run.lammps}
+             "lammps_version": version, "source_run": src.resolve().name}
     write_spread(args.output, ser, attrs)
+    if args.figure:
+        from .figures import spread_figure
+        from .io import read_slot
+
+        spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
-        print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} -> {args.output}",
+        print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} (similarity: -0.2, 0.4); "
+              f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
               file=sys.stderr)
     return 0
 
 
 def _run_bundled(args) -> int:
-    from .io import load_bundled
+    from .io import bundled_spread_paths, load_bundled, read_slot
 
     runs = load_bundled()
     if not runs:
@@ -157,14 +185,26 @@ def _run_bundled(args) -> int:
             print(f"{r['name']:<12} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
                   f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
                   f"{r['passes_run']:6.2f}")
+    spreads = [read_slot(p) for p in bundled_spread_paths()]
+    for ds in spreads:
+        a = ds.attrs
+        print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
+              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}; p_Y = {float(a['p_Y']):.3f}, "
+              f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
+              f"H / similarity {float(a['H_ratio']):.2f}", file=sys.stderr if args.json else sys.stdout)
     if args.plot:
-        from .figures import profiles_figure, summary_figure
+        from .figures import flow_figure, profiles_figure, spread_figure, summary_figure
 
         d = Path(args.plot)
-        summary_figure(runs, d / "summary.png")
-        profiles_figure(runs, d / "profiles.png")
+        written = [summary_figure(runs, d / "summary.png"), profiles_figure(runs, d / "profiles.png")]
+        at_one = [read_slot(r["path"]) for r in runs if r["speed"] == 1.0]
+        if at_one:
+            written.append(flow_figure(at_one, d / "flow.png"))
+        for ds in spreads:
+            name = f"spread_{'layer' if ds.attrs['layer'] else 'nolayer'}_U{float(ds.attrs['speed']):g}.png"
+            written.append(spread_figure(ds, d / name))
         if not args.quiet:
-            print(f"figures -> {d}/summary.png, {d}/profiles.png", file=sys.stderr)
+            print("figures -> " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0
 
 

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 
-__all__ = ["summary_figure", "profiles_figure"]
+__all__ = ["summary_figure", "profiles_figure", "flow_figure", "spread_figure"]
 
 
 def _plt():
@@ -80,4 +80,123 @@ def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
             if a.lines:
                 a.legend(fontsize=7)
     fig.suptitle("DEM narrow slot, steady profiles\n" + _scale_note(runs), fontsize=9)
+    return _save(plt, fig, path)
+
+
+def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
+    """Steady flow in the wedge (paper, figure 16) -> PNG: one row per slot run.
+
+    Left: the packing fraction on the (x, z) plane with the streamlines of
+    the mean velocity (blade frame) and the free surface; right: vertical
+    profiles of ``u`` at the file's x stations against the Bagnold profile.
+
+    Parameters
+    ----------
+    datasets : list of Dataset
+        Slot files read with :func:`models.dem.io.read_slot` (``phi``, ``u``,
+        ``w`` on (x, z); ``h``; ``u_dem``, ``u_bagnold`` on (station, z)).
+    """
+    import numpy as np
+
+    plt = _plt()
+    n = len(datasets)
+    fig, ax = plt.subplots(n, 2, figsize=(11, 3.6 * n), squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
+    for row, ds in zip(ax, datasets):
+        a = ds.attrs
+        x, z = np.asarray(ds["x"]), np.asarray(ds["z"])
+        phi = np.asarray(ds["phi"], float)
+        keep = x >= 0
+        im = row[0].pcolormesh(x[keep], z, phi[keep].T, shading="nearest", cmap="viridis", vmin=0, vmax=0.65)
+        fig.colorbar(im, ax=row[0], label="packing fraction", fraction=0.04)
+        U, W = (np.where(phi > 0.2, np.asarray(ds[k], float), np.nan)[keep].T for k in ("u", "w"))
+        if np.isfinite(U).sum() > 10:
+            row[0].streamplot(x[keep], z, np.nan_to_num(U), np.nan_to_num(W), color="w", linewidth=0.6, density=1.2,
+                              arrowsize=0.6)
+        row[0].plot(x[keep], np.asarray(ds["h"])[keep], "r-", lw=1, label="free surface (half bulk packing)")
+        top = np.nanmax(np.asarray(ds["h"])[keep]) if np.isfinite(ds["h"]).any() else z[-1]
+        row[0].set_ylim(0, top + 6)
+        row[0].set_xlim(0, x[keep][-1])
+        lay = "with layer" if a.get("layer") else "no layer"
+        row[0].set_title(f"{lay}, |U_b| = {float(a['speed']):g}, Fr = {float(a['froude']):.2f} "
+                         f"({int(a['particles'])} particles, {float(a['passes_run']):.1f} passes)", fontsize=9)
+        row[0].set_xlabel("x (radii)")
+        row[0].set_ylabel("z (radii)")
+        row[0].legend(fontsize=7, loc="upper right")
+        for k, xs in enumerate(np.asarray(ds["station"])):
+            c = f"C{k}"
+            row[1].plot(np.asarray(ds["u_dem"])[k], z, "-", color=c, label=f"DEM, x = {xs:.0f}")
+            row[1].plot(np.asarray(ds["u_bagnold"])[k], z, "--", color=c, label="Bagnold" if k == 0 else None)
+        row[1].set_xlabel("u (sqrt(g r))")
+        row[1].set_ylabel("z (radii)")
+        row[1].set_ylim(0, top + 6)
+        row[1].legend(fontsize=7)
+    fig.suptitle("DEM narrow slot: packing fraction, streamlines, u(z) against Bagnold (reduced runs)", fontsize=9)
+    return _save(plt, fig, path)
+
+
+def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
+    """Lateral spreading (paper, figures 20-21) -> PNG.
+
+    Panels: the lateral profile along the blade H(y) at several times; the
+    same scaled by its maximum and half-width against the parabola of the
+    planar similarity solution; Y(t) and H(t) against ``t - t_v`` with the
+    fitted power laws and the similarity exponents 2/5 and -1/5; the
+    centre-line profiles scaled by H.
+
+    Parameters
+    ----------
+    ds : Dataset
+        A spread file (:func:`models.dem.io.read_slot`).
+    """
+    import numpy as np
+
+    plt = _plt()
+    a = ds.attrs
+    t, y = np.asarray(ds["time"]), np.asarray(ds["y"])
+    lat = np.asarray(ds["H_lateral"], float)
+    H, Y = np.asarray(ds["H"], float), np.asarray(ds["Y"], float)
+    pick = np.unique(np.linspace(0, len(t) - 1, min(n_profiles, len(t))).round().astype(int))
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
+    cmap = plt.get_cmap("viridis")
+    for n, k in enumerate(pick):
+        c = cmap(n / max(len(pick) - 1, 1))
+        ax[0, 0].plot(y, lat[k], color=c, label=f"t = {t[k]:.0f}")
+        if np.isfinite(H[k]) and np.isfinite(Y[k]) and H[k] > 0:
+            yc = float(np.asarray(ds["y_c"])[k]) if "y_c" in ds and np.isfinite(ds["y_c"][k]) else 0.0
+            ax[0, 1].plot((y - yc) / Y[k], lat[k] / H[k], ".", ms=3, color=c)
+        if "h_centre" in ds:
+            ax[1, 1].plot(np.asarray(ds["x"]) / H[k], np.asarray(ds["h_centre"])[k] / H[k], color=c)
+    eta = np.linspace(-1, 1, 101)
+    ax[0, 1].plot(eta, 1 - eta**2, "k--", label="similarity: 1 - (y/Y)$^2$")
+    ax[0, 0].set_xlabel("y (radii)")
+    ax[0, 0].set_ylabel("H(0, y) (radii)")
+    ax[0, 0].legend(fontsize=7)
+    ax[0, 1].set_xlim(-1.6, 1.6)
+    ax[0, 1].set_ylim(-0.05, 1.3)
+    ax[0, 1].set_xlabel("y / Y(t)")
+    ax[0, 1].set_ylabel("H / H$_{max}$")
+    ax[0, 1].legend(fontsize=7)
+    for key, vals, p_sim, mk in (("Y", Y, 0.4, "o"), ("H", H, -0.2, "s")):
+        tv = float(a.get(f"t_v_{key}", np.nan))
+        tv = tv if np.isfinite(tv) else 0.0
+        ok = np.isfinite(vals) & (t - tv > 0)
+        ax[1, 0].loglog(t[ok] - tv, vals[ok], mk, ms=4, mfc="none", label=f"{key} (DEM)")
+        A, p = float(a.get(f"A_{key}", np.nan)), float(a.get(f"p_{key}", np.nan))
+        if ok.any() and np.isfinite(A) and np.isfinite(p):
+            tt = np.geomspace((t[ok] - tv).min(), (t[ok] - tv).max(), 50)
+            ax[1, 0].loglog(tt, A * tt**p, "-", lw=1, label=f"fit: p = {p:.3f} (similarity {p_sim:g})")
+    ax[1, 0].set_xlabel("t - t$_v$ (virtual origin of each fit)")
+    ax[1, 0].set_ylabel("radii")
+    ax[1, 0].legend(fontsize=7)
+    ax[1, 1].set_xlabel("x / H")
+    ax[1, 1].set_ylabel("h(x, 0) / H")
+    ax[1, 1].set_xlim(0, 4)
+    ax[1, 1].set_ylim(-0.05, 1.3)
+    lay = "with layer" if a.get("layer") else "no layer"
+    note = (f"DEM lateral spreading, {lay}, |U_b| = {float(a['speed']):g}: {int(a['particles'])} particles, "
+            f"{int(a['copies'])} copies of the slot (reduced; the paper: 1.2 M / 180 000)")
+    if np.isfinite(float(a.get("Y_ratio", np.nan))):
+        note += (f"\nY / similarity {float(a['Y_ratio']):.2f}, H / similarity {float(a['H_ratio']):.2f} "
+                 f"(V = {float(a['V']):.0f} r$^3$, mu_eff = {float(a['mu_eff']):.3f})")
+    fig.suptitle(note, fontsize=9)
     return _save(plt, fig, path)

@@ -168,6 +168,13 @@ def data_file_text(box: Box, positions: dict[int, np.ndarray], *, velocities: di
 
 
 def _contact_lines(c: ContactParams) -> list[str]:
+    if c.style == "gran/hooke":
+        g = c.gamma_n()
+        return [
+            f"pair_style gran/hooke {c.k_n:.10g} NULL {g:.10g} {c.x_gamma_t * g:.10g} {c.mu:.10g} 1",
+            "pair_coeff * *",
+            f"timestep {c.dt:.10g}",
+        ]
     return [
         "pair_style granular",
         f"pair_coeff * * hooke {c.k_n:.10g} {c.restitution:.10g} tangential linear_nohistory {c.x_gamma_t:.10g} {c.mu:.10g} damping coeff_restitution",

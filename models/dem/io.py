@@ -24,7 +24,7 @@ import numpy as np
 from profilometry._io import software_string, utc_now
 from profilometry.h5io import Dataset, read_dataset, write_dataset
 
-__all__ = ["FORMAT", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread", "bundled_paths",
+__all__ = ["FORMAT", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread", "bundled_paths", "bundled_spread_paths",
            "load_bundled"]
 
 FORMAT = "profilometry-dem/1"
@@ -82,15 +82,22 @@ def read_slot(path: str | os.PathLike) -> Dataset:
 
 
 def spread_dataset(series: dict, attrs: dict) -> Dataset:
-    """A Dataset of a spreading run: ``H``, ``X``, ``Y`` (time) and ``H_lateral`` (time, y)."""
+    """A Dataset of a spreading run: per time ``H``, ``X``, ``Y`` and the other series of
+    :func:`~models.dem.analysis.spread_series`; ``H_lateral`` (time, y) and, when
+    present, ``h_centre`` (time, x)."""
     a = {"format": FORMAT, "kind": "spread", "software": software_string(), "created": utc_now()}
     a.update(attrs)
-    return Dataset(
-        coords={"time": series["time"], "y": series["y"]},
-        data_vars={"H": (("time",), series["H"]), "X": (("time",), series["X"]), "Y": (("time",), series["Y"]),
-                   "H_lateral": (("time", "y"), np.asarray(series["H_lateral"]).reshape(len(series["time"]), -1))},
-        attrs=a,
-    )
+    nt = len(series["time"])
+    coords = {"time": series["time"], "y": series["y"]}
+    data = {"H_lateral": (("time", "y"), np.asarray(series["H_lateral"]).reshape(nt, -1))}
+    for k, v in series.items():
+        v = np.asarray(v)
+        if k not in ("time", "y", "x") and v.ndim == 1 and len(v) == nt:
+            data[k] = (("time",), v)
+    if "h_centre" in series and "x" in series:
+        coords["x"] = series["x"]
+        data["h_centre"] = (("time", "x"), np.asarray(series["h_centre"]).reshape(nt, -1))
+    return Dataset(coords=coords, data_vars=data, attrs=a)
 
 
 def write_spread(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
@@ -101,6 +108,11 @@ def write_spread(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
 def bundled_paths() -> list[Path]:
     """The bundled slot files, sorted by layer flag then speed."""
     return sorted(DATA_DIR.glob("slot_*.h5"))
+
+
+def bundled_spread_paths() -> list[Path]:
+    """The bundled lateral-spreading files."""
+    return sorted(DATA_DIR.glob("spread_*.h5"))
 
 
 def load_bundled() -> list[dict]:

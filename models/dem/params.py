@@ -24,7 +24,10 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["DELTA", "ContactParams", "SlotParams", "SpreadParams", "collision_time"]
+__all__ = ["PAIR_STYLES", "DELTA", "ContactParams", "SlotParams", "SpreadParams", "collision_time"]
+
+#: LAMMPS pair styles of the contact law (see ContactParams.style)
+PAIR_STYLES = ("gran/hooke", "granular")
 
 #: spacing of the immobile (blade and base) particles, in radii: 3 (2 + sqrt 3) / 5
 DELTA = 3.0 * (2.0 + math.sqrt(3.0)) / 5.0
@@ -53,6 +56,16 @@ class ContactParams:
         Tangential damping relative to the normal one (``linear_nohistory``).
     dt_fraction : float
         Time step as a fraction of :func:`collision_time`.
+    style : {"gran/hooke", "granular"}
+        LAMMPS pair style.  ``gran/hooke`` (default) is LAMMPS' classic
+        no-history kernel, 1.7x faster here (``benchmarks/dem.py``) than the
+        same law in ``granular`` (``hooke`` normal, ``linear_nohistory``
+        tangential, ``coeff_restitution`` damping), which the bundled runs
+        used: the normal dashpot ``m_eff gamma_n`` and the tangential
+        ``m_eff gamma_t`` equal ``granular``'s between two mobile grains
+        (:meth:`gamma_n`; trajectories of a sliding collision agree to 3e-4,
+        ``tests/models/dem``); against an immobile grain (``m_eff = 1``) its
+        dashpot is sqrt 2 stronger (already overdamped: restitution 0 either way).
     """
 
     k_n: float = 2.0e4
@@ -60,6 +73,18 @@ class ContactParams:
     mu: float = 0.3
     x_gamma_t: float = 1.0
     dt_fraction: float = 0.1
+    style: str = "gran/hooke"
+
+    def gamma_n(self, m_eff: float = 0.5) -> float:
+        """Normal damping rate (1/time) of ``gran/hooke`` equal to ``granular``'s dashpot for ``m_eff``.
+
+        ``granular``'s ``coeff_restitution`` damping is
+        ``eta_n = sqrt(4 m_eff k_n / (1 + (pi / ln e)^2))``; ``gran/hooke``'s is
+        ``m_eff gamma_n``.
+        """
+        ln_e = math.log(self.restitution)
+        eta = math.sqrt(4.0 * m_eff * self.k_n / (1.0 + (math.pi / ln_e) ** 2))
+        return eta / m_eff
 
     @property
     def dt(self) -> float:
@@ -78,6 +103,8 @@ class ContactParams:
             raise ValueError(f"x_gamma_t must be > 0, got {self.x_gamma_t}")
         if not 0 < self.dt_fraction <= 0.2:
             raise ValueError(f"dt_fraction must be in (0, 0.2], got {self.dt_fraction}")
+        if self.style not in PAIR_STYLES:
+            raise ValueError(f"style must be one of {', '.join(PAIR_STYLES)}, got {self.style!r}")
 
 
 @dataclass(frozen=True)
@@ -174,8 +201,9 @@ class SlotParams:
     def from_dict(cls, d: dict) -> "SlotParams":
         """Inverse of :meth:`as_dict` (unknown keys are an error)."""
         d = dict(d)
-        contact = ContactParams(**d.pop("contact", {}))
-        return cls(**d, contact=contact)
+        c = dict(d.pop("contact", {}))
+        c.setdefault("style", "granular")  # files written before the style was a parameter ran pair_style granular
+        return cls(**d, contact=ContactParams(**c))
 
 
 @dataclass(frozen=True)

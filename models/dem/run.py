@@ -294,13 +294,15 @@ def last_frame(workdir: str | os.PathLike):
 
 
 def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
-                 speed: float | None = None):
+                 speed: float | None = None, blade_height: float | None = None):
     """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
 
     ``copies`` copies of the slot's last frame side by side along y; the
     steady mid-line profile of the slot (from :func:`models.dem.analysis.analyse_slot`)
     rotated about (0, y_centre) cuts a half-cone mound against the blade
     (:func:`models.dem.inputs.half_cone_clip`); velocities are kept (v_y = 0).
+    ``blade_height`` (radii above the plane; default: the slot's) may be lowered
+    to save immobile particles: it must stay well above the mound.
     """
     from .analysis import analyse_slot
 
@@ -314,26 +316,28 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     keep = I.half_cone_clip(big, res.x[m], res.h[m], res.attrs["h_layer"] if slot.layer else 0.0, y_centre=yc)
     big = big[keep]
     p = slot.replace(ny=slot.ny * copies, particles=int(len(big)), steps=steps, sample_every=sample_every,
-                     speed=speed if speed is not None else slot.speed)
+                     speed=speed if speed is not None else slot.speed,
+                     blade_height=blade_height if blade_height is not None else slot.blade_height)
     box = I.slot_box(p)
     vel = np.column_stack([big[:, 3], np.zeros(len(big)), big[:, 4]])
     text = I.data_file_text(box, {
         I.MOBILE: big[:, :3], I.BASE: I.base_grid(box),
-        I.BLADE: I.blade_grid(box, bottom=slot.gap if slot.layer else 0.0, top=slot.blade_height),
+        I.BLADE: I.blade_grid(box, bottom=slot.gap if slot.layer else 0.0, top=p.blade_height),
     }, velocities={I.MOBILE: vel}, title="profilometry DEM lateral spreading")
     return p, text, res, yc
 
 
 def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
                steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
-               resume: bool = False):
+               resume: bool = False, blade_height: float | None = None):
     """Set up (from ``slot_dir``) and run a lateral-spreading simulation in ``workdir``.
 
     Returns ``(SlotRun, slot_result, y_centre)``.
     """
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
-    p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed)
+    p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed,
+                                    blade_height=blade_height)
     if resume:
         return run_slot(p, wd, np=np, resume=True, quiet=quiet), res, yc
     for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):

@@ -116,3 +116,82 @@ def test_height_map_xy_of_a_flat_packing():
     p = _lattice(lambda x: 12.0, width=20.0, x_max=20.0)
     h = A.height_map_xy(p[:, 0], p[:, 1], p[:, 2], x_edges=np.arange(0, 21, 4.0), y_edges=np.arange(0, 21, 4.0))
     np.testing.assert_allclose(h[:-1, :-1], 12.0, atol=0.4)
+
+
+# ------------------------------------------------------------------ lateral spreading
+
+def test_lateral_edges_of_a_parabola():
+    y = np.arange(-100.0, 100.0, 4.0) + 2.0
+    H = 10.0 * (1 - ((y - 6.0) / 50.0) ** 2)
+    ym, yp = A.lateral_edges(y, np.clip(H, 0, None), level=2.0)
+    half = 50.0 * math.sqrt(0.8)  # where H = 2
+    assert ym == pytest.approx(6.0 - half, abs=0.5) and yp == pytest.approx(6.0 + half, abs=0.5)
+    assert np.isnan(A.lateral_edges(y, np.full_like(y, 1.0), level=2.0)).all()  # nothing above the level
+    assert np.isnan(A.lateral_edges(y, np.full_like(y, 5.0), level=2.0)).all()  # no edge inside the domain
+
+
+def test_parabola_fit_recovers_the_cap():
+    rng = np.random.default_rng(3)
+    y = np.arange(-120.0, 120.0, 4.0)
+    H = np.clip(14.0 * (1 - ((y + 8.0) / 70.0) ** 2), 0, None) + rng.normal(0, 0.2, y.size)
+    f = A.parabola_fit(y, H, level=3.0)
+    assert f["H_max"] == pytest.approx(14.0, rel=0.02) and f["y_c"] == pytest.approx(-8.0, abs=1.0)
+    assert f["Y"] == pytest.approx(70.0, rel=0.02)
+    assert math.isnan(A.parabola_fit(y, y * 0 + 1.0, level=3.0)["Y"])
+
+
+def test_power_law_with_a_virtual_origin():
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 400.0, 50)
+    v = 6.0 * (t + 25.0) ** 0.4 * np.exp(rng.normal(0, 0.003, t.size))
+    f = A.power_law_origin_fit(t, v)
+    assert f["p"] == pytest.approx(0.4, abs=0.02) and f["t_v"] == pytest.approx(-25.0, abs=4.0)
+    assert f["rms_log"] < 0.01
+    plain = A.power_law_fit(t, v)[1]  # ignoring the origin biases the exponent
+    assert abs(plain - 0.4) > abs(f["p"] - 0.4)
+
+
+def test_planar_similarity_matches_the_continuum_module_and_conserves_volume():
+    from models import similarity as S
+
+    t = np.array([10.0, 100.0, 1000.0])
+    Y, Hm = A.planar_similarity(t, V=5e4, mu=0.4, speed=1.0)
+    np.testing.assert_allclose(Y, S.planar_extent(t, volume=5e4, mu=0.4, speed=1.0), rtol=1e-12)
+    np.testing.assert_allclose(Hm, S.planar_hmax(t, volume=5e4, mu=0.4, speed=1.0), rtol=1e-12)
+    # int H^2 dy of the parabola H_max (1 - y^2/Y^2) is (16/15) H_max^2 Y, and V = int H^2 dy / (2 mu)
+    np.testing.assert_allclose(16 / 15 * Hm**2 * Y / (2 * 0.4), 5e4, rtol=1e-12)
+
+
+def test_similarity_ratios_of_the_exact_solution_are_one():
+    t = np.linspace(50.0, 400.0, 30)
+    Y, H = A.planar_similarity(t + 30.0, V=2e4, mu=0.35, speed=1.0)
+    r = A.similarity_ratios(t, Y, H, V=2e4, mu=0.35, speed=1.0)
+    assert r["Y_ratio"] == pytest.approx(1.0, abs=1e-6) and r["H_ratio"] == pytest.approx(1.0, abs=1e-6)
+    assert r["t_v_Y_sim"] == pytest.approx(-30.0, abs=1e-4) and r["r2_Y"] > 0.999999
+    r2 = A.similarity_ratios(t, 1.1 * Y, H, V=2e4, mu=0.35, speed=1.0)
+    assert r2["Y_ratio"] == pytest.approx(1.1, rel=1e-6)
+
+
+class _Frame(dict):
+    step = 0
+
+
+def test_spread_series_of_a_packed_mound():
+    # a simple cubic packing cut to h(x, y) = 12 (1 - y^2 / 40^2)(1 - x / 36) against the blade
+    a = 2.0
+    pts = []
+    for x in np.arange(1.0, 60.0, a):
+        for y in np.arange(-79.0, 80.0, a):
+            top = 12.0 * max(0.0, 1 - (y / 40.0) ** 2) * max(0.0, 1 - x / 36.0)
+            for z in np.arange(1.0, top - 1.0 + 1e-9, a):
+                pts.append((x, y + 80.0, z))
+    p = np.array(pts)
+    fr = _Frame(x=p[:, 0], y=p[:, 1], z=p[:, 2])
+    ser = A.spread_series([fr], y_centre=80.0, h_layer=0.0, x_edges=np.arange(0.0, 64.1, 4.0),
+                          y_edges=np.arange(0.0, 160.1, 4.0), dt=1.0)
+    assert ser["H"][0] == pytest.approx(12.0 * (1 - 4 / 36), abs=1.5)  # the blade cells' mean over x in 0..8
+    assert ser["Y_fit"][0] == pytest.approx(40.0, rel=0.08)
+    assert -ser["y_minus"][0] == pytest.approx(ser["y_plus"][0], abs=2.0) and 30 < ser["Y"][0] < 40
+    assert 24 < ser["X"][0] < 36
+    assert ser["V"][0] == pytest.approx(len(p) * a**3, rel=0.1)  # each sphere fills a cube of side a
+    assert ser["H_lateral"].shape == (1, 40) and ser["h_centre"].shape == (1, 16)

@@ -16,7 +16,7 @@ def test_dem_slot_cli_tiny(tmp_path, capsys):
     ds = read_slot(out)
     assert ds.attrs["format"] == FORMAT and ds.attrs["layer"] == 0
     assert ds.attrs["params"]["particles"] == 450
-    assert "pair_style granular" in next(iter(ds.attrs["lammps_inputs"].values()))
+    assert "pair_style gran/hooke" in next(iter(ds.attrs["lammps_inputs"].values()))
     assert ds.attrs["lammps_version"].startswith("LAMMPS (")
     assert ds["phi"].shape == (len(ds["x"]), len(ds["z"]))
     assert np.nanmax(ds["phi"]) < 0.8 and ds.attrs["M_w"] > 100
@@ -44,4 +44,29 @@ def test_bundled_predictions(tmp_path, capsys):
         assert "pair_style granular" in "".join(r["attrs"]["lammps_inputs"].values())
     assert main(["dem", "bundled", "--plot", str(tmp_path), "-q"]) == 0
     assert (tmp_path / "summary.png").stat().st_size > 1000 and (tmp_path / "profiles.png").exists()
-    assert "layer_U1" in capsys.readouterr().out
+    assert (tmp_path / "flow.png").stat().st_size > 1000
+    assert (tmp_path / "spread_nolayer_U1.png").stat().st_size > 1000
+    out = capsys.readouterr().out
+    assert "layer_U1" in out and "spreading no layer" in out
+
+
+def test_bundled_spreading_run_is_self_similar():
+    """The bundled lateral-spreading run: what the README claims of it."""
+    from models.dem.io import bundled_spread_paths
+
+    (path,) = bundled_spread_paths()
+    ds = read_slot(path)
+    t, H, Y, V = (np.asarray(ds[k]) for k in ("time", "H", "Y", "V"))
+    assert ds.attrs["kind"] == "spread" and not ds.attrs["layer"] and ds.attrs["particles"] > 10_000
+    assert np.ptp(V) < 0.03 * V.mean()  # grains (and the mound's volume) conserved
+    assert (np.diff(Y) > -3).all() and Y[-1] > 2 * Y[0]  # spreads...
+    assert H[-1] < 0.75 * H[0]  # ...and flattens
+    assert np.nanmax(ds["y_plus"]) < 0.8 * ds.attrs["y_centre"]  # never reaches the periodic boundary
+    # the lateral profiles collapse onto a cap close to the similarity parabola 1 - (y/Y)^2
+    late = t > 0.25 * t[-1]
+    lat, y, yc = np.asarray(ds["H_lateral"])[late], np.asarray(ds["y"]), np.asarray(ds["y_c"])[late]
+    eta = (y[None, :] - yc[:, None]) / Y[late][:, None]
+    scaled = lat / H[late][:, None]
+    inside = np.abs(eta) < 0.9
+    assert np.sqrt(np.mean((scaled[inside] - (1 - eta[inside] ** 2)) ** 2)) < 0.1
+    assert -0.3 < ds.attrs["p_H"] < -0.1 and 0.2 < ds.attrs["p_Y"] < 0.45

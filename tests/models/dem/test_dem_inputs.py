@@ -90,7 +90,13 @@ def test_slot_input_text_contract():
     assert i_set < i_frz and "blade" in lines[i_set]
     move = next(ln for ln in lines if " move linear " in ln)
     assert move.endswith("units box") and "-2.5 0 0" in move
-    pc = next(ln for ln in lines if ln.startswith("pair_coeff"))
+    ps = next(ln for ln in lines if ln.startswith("pair_style"))
+    g = p.contact.gamma_n()
+    assert ps == f"pair_style gran/hooke 20000 NULL {g:.10g} {g:.10g} 0.3 1"  # the default kernel
+    assert 390 < g < 400  # 99.4 % of critical damping between two grains (m_eff = 1/2, k_n = 2e4)
+    lines_g = I.slot_input_text(p.replace(contact=ContactParams(style="granular"))).splitlines()
+    pc = next(ln for ln in lines_g if ln.startswith("pair_coeff"))
+    assert "pair_style granular" in lines_g
     assert "hooke 20000 1e-12" in pc and "linear_nohistory 1 0.3" in pc and "coeff_restitution" in pc
     assert f"run {p.steps} upto" in lines
     resumed = I.slot_input_text(p, restart_file="r.a", reset_time=True, tiled=True, balance_every=100)
@@ -113,3 +119,11 @@ def test_half_cone_and_replicate():
     rho = np.hypot(big[:, 0], big[:, 1] - 20)
     assert (big[keep, 2] <= np.maximum(30 - rho[keep], 5) - 1 + 1e-9).all()
     assert (big[~keep, 2] > np.maximum(30 - rho[~keep], 5) - 1).all()
+
+
+def test_params_round_trip_and_legacy_style():
+    p = SlotParams(speed=2.0, contact=ContactParams(style="gran/hooke"))
+    assert SlotParams.from_dict(p.as_dict()) == p
+    legacy = p.as_dict()
+    del legacy["contact"]["style"]  # a params.json written before the style was a parameter
+    assert SlotParams.from_dict(legacy).contact.style == "granular"

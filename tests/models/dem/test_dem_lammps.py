@@ -115,7 +115,10 @@ def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
     assert np.percentile(first["z"][near], 90) > np.percentile(first["z"][far], 90) + 2  # a mound at the blade centre
     ser, fits = analyse_spread(tmp_path / "spread", q, y_centre=yc, h_layer=0.0)
     assert len(ser["time"]) == len(frames) and np.isfinite(ser["H"]).all() and (ser["H"] > 2).all()
-    assert set(fits) == {"A_H", "p_H", "A_X", "p_X", "A_Y", "p_Y"}
+    assert {f"{a}_{k}" for a in ("A", "p", "t_v") for k in "HXY"} <= set(fits)
+    assert fits["V"] > 0 and np.isfinite(ser["V"]).all()
+    # grains are conserved, and the mound's volume with them (to the surface's resolution)
+    assert np.ptp(ser["V"]) < 0.2 * np.mean(ser["V"])
 
 
 def test_dem_spread_cli(tiny_slot, tmp_path):
@@ -127,6 +130,28 @@ def test_dem_spread_cli(tiny_slot, tmp_path):
     assert main(["dem", "spread", "--from", str(wd), "--copies", "3", "--steps", "1000", "--sample-every", "500",
                  "-q", "-o", str(out)]) == 0
     ds = read_slot(out)
-    assert ds.attrs["kind"] == "spread" and ds.attrs["copies"] == 3
+    assert ds.attrs["kind"] == "spread" and ds.attrs["copies"] == 3 and "Y_ratio" in ds.attrs
+    assert ds["h_centre"].shape == (len(ds["time"]), len(ds["x"])) and "y_plus" in ds
     assert ds["H_lateral"].shape == (len(ds["time"]), len(ds["y"]))
     assert main(["dem", "spread", "--from", str(tmp_path / "nothing"), "-o", str(out)]) == 2
+
+
+def test_gran_hooke_is_the_same_contact_law(tmp_path):
+    # two mobile grains, oblique impact (sliding, then rolling): the faster kernel gives the same trajectories
+    import dataclasses
+
+    runs = {}
+    for style in ("granular", "gran/hooke"):
+        c = dataclasses.replace(C, style=style)
+        wd = tmp_path / style.replace("/", "_")
+        wd.mkdir()
+        run_lammps(I.collision_input_text(c, out_file="c.txt", v_normal=1.0, v_tangential=0.8, start_x=-2.3, steps=500),
+                   wd, quiet=True)
+        runs[style] = np.loadtxt(wd / "c.txt")
+    a, b = runs["granular"], runs["gran/hooke"]
+    assert np.abs(a[:, 1:6]).max() > 0.1  # something happened
+    # measured: 2e-11 head on; 3e-4 of the speeds when sliding (the kernels differ in rounding and in the
+    # slip velocity's details), where the velocities change by ~0.1-0.3
+    np.testing.assert_allclose(b[:, 1:6], a[:, 1:6], rtol=0, atol=1e-3)
+    with pytest.raises(ValueError, match="style"):
+        dataclasses.replace(C, style="hertz").validate()
