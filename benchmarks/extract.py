@@ -64,6 +64,16 @@ def render(rig: Rig, n: int, seed: int = 0):
     return frames, truths
 
 
+def _machine_busy_s() -> float | None:
+    """CPU seconds the whole machine has been busy (Linux /proc/stat), or None."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (sum(v[:3]) + sum(v[5:8])) / os.sysconf("SC_CLK_TCK")
+
+
 def rms(hs, truths, keep):
     e = np.concatenate([(h - t)[np.isfinite(t) & keep] for h, t in zip(hs, truths)])
     cov = np.mean([np.isfinite(h[np.isfinite(t) & keep]).mean() for h, t in zip(hs, truths)])
@@ -122,14 +132,20 @@ def main():
 
     # ours, decoding and HDF5 writing included
     target = out / "profiles.h5"
+    busy0 = _machine_busy_s()
     t = time.perf_counter()
     res = extract(video, rig_path, target, quiet=True, threads=args.threads, x_range=(0, 300), dx=0.5)
-    fps_ours = res.frames / (time.perf_counter() - t)
+    wall = time.perf_counter() - t
+    fps_ours = res.frames / wall
+    busy1 = _machine_busy_s()
     from profilometry.extract import PROCESS_MIN_FRAMES
 
     kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
     print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")
     print(f"ratio extract / baseline: {fps_ours / fps_base:.2f}x; extract / decode-only: {fps_ours / fps_decode:.2f}")
+    if busy0 is not None and busy1 is not None:
+        print(f"extract: {busy1 - busy0:.1f} s of CPU on the whole machine over {wall:.2f} s of wall time, "
+              f"{1000 * (busy1 - busy0) / res.frames:.1f} ms per frame (all processes; other jobs included)")
     band = LineExtractor(rig, X_GRID).band()
     print(f"search band: rows {band.start}..{band.stop} of {rig.camera.height} ({100 * band.fraction(rig.camera.image_size):.0f} % of the frame)")
 
@@ -157,18 +173,21 @@ def main():
     imdec = cpu_ms(lambda: decode_jpeg(pkt))  # what extract's workers use
     exq = LineExtractor(rig, X_GRID)
     exq.prepare(decoded[0])
+    imdec_band = cpu_ms(lambda: exq.decode(pkt))  # down to the search band's last row, as the workers do
     proc = cpu_ms(lambda: exq.process(decoded[0]))
     base_proc = cpu_ms(lambda: plain_baseline(decoded[0], rig, X_GRID))
     cv2.setNumThreads(cv_threads)
-    print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, packet read {raw:.2f} + decode in the workers {imdec:.1f} "
-          f"({'simplejpeg, fast' if _simplejpeg is not None else 'cv2.imdecode'}; cv2.imdecode {imdec_cv:.1f}), "
+    print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, packet read {raw:.2f} + decode in the workers "
+          f"{imdec_band:.1f} down to the band's last row (row {exq.rows_needed()} of {rig.camera.height}; whole frame "
+          f"{imdec:.1f}, {'simplejpeg, fast' if _simplejpeg is not None else 'cv2.imdecode'}; cv2.imdecode {imdec_cv:.1f}), "
           f"extract processing {proc:.1f}, baseline processing {base_proc:.1f}")
     fb = 1000 / (dec + base_proc)
-    fo = 2000 / (raw + imdec + proc)  # both cores decode and process
+    fo = 2000 / (raw + imdec_band + proc)  # both cores decode and process
     ff = 1000 / max(dec, proc)  # one decoding thread, processing on the other core
     print(f"CPU-bound estimate on 2 idle cores: baseline {fb:.0f} frames/s (1 thread); extract {fo:.0f} frames/s "
           f"(decoding and processing on both cores; {ff:.0f} with one FFmpeg decoding thread), ratio {fo / fb:.2f}x; "
-          f"decode limit {1000 / dec:.0f} frames/s on one core, {2000 / (raw + imdec):.0f} on two")
+          f"decode limit {1000 / dec:.0f} frames/s on one core (FFmpeg, whole frames), {2000 / (raw + imdec_band):.0f} on two "
+          f"(band rows)")
 
     # how many cores this process really got during the run (other jobs share the machine)
     a = np.random.default_rng(0).random((1200, 1600)).astype(np.float32)

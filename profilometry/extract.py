@@ -8,9 +8,11 @@ sub-pixel centre per column (or row), undistorted through a per-pixel table of
 the band and intersected with the laser sheet (shifted along y by the
 traverse), and the edge-preserving speckle smoothing onto the x grid.  Frames
 are read in the calling thread and processed in a small thread pool (OpenCV,
-NumPy and the JPEG decoder release the GIL); an MJPG video's frames are handed
-over still compressed and decoded in the pool, so that decoding, the largest
-cost, uses every core.  A bounded number of frames is in flight, so memory
+NumPy and the JPEG decoder release the GIL), or, for long sources, in worker
+processes (forked from a server that imported this module once), a few frames
+per task; an MJPG video's frames are handed over still compressed and decoded
+in the workers, and only down to the search band's last row, so that decoding,
+the largest cost, uses every core and is done only where it is needed.  A bounded number of frames is in flight, so memory
 stays at a few frames whatever the video's length; rows are written in chunks
 to a partial file that ``resume=True`` continues, renamed onto the output
 when complete.  Frame times are ``index / fps - t0``, or a frames log's
@@ -272,38 +274,68 @@ class LineExtractor:
             self._masks[key] = m
         return m
 
-    _TABLE_BLOCK = 32
+    #: node spacing (px) of the undistortion table along the search axis, and node rows filled at a time
+    _GRID_STEP = 6
+    _GRID_BLOCK = 5
 
-    def _normalized_rows(self, axis: int, first: int, last: int) -> np.ndarray:
-        """Undistorted normalized coordinates (n_search, n_other, 2) of the frame's pixels, rows ``first..last`` filled.
+    def _grid(self, axis: int, first: float, last: float) -> np.ndarray:
+        """Undistorted normalized coordinates of every column (or row) at nodes every ``_GRID_STEP`` px along the search axis.
 
-        Indexed by (position along the search axis, column or row across it).
-        Filled lazily in blocks of rows (so a traverse, whose band moves, fills
-        only the rows it needs, once) and bounded by the frame's size.
-        Sub-pixel line positions are undistorted by linear interpolation along
-        the search axis in this table (the distortion is smooth: the error is
-        below 1e-5 mm on the sheet), instead of OpenCV's iterative inversion
-        per point and frame.
+        Shape (n_nodes, n_other, 2), indexed by (node along the search axis,
+        column or row across it): node ``q`` is at ``(q - 1) * _GRID_STEP`` px
+        (one node beyond each edge of the image, for the cubic interpolation
+        there).  Node rows around ``first..last`` (px) are filled, lazily in
+        blocks, so a frame touches only the rows its line visits and a
+        traverse, whose band moves, fills each once.  Sub-pixel line positions
+        are undistorted by cubic interpolation between the nodes along the
+        search axis (:meth:`_undistort`) instead of OpenCV's iterative
+        inversion per point and frame: the distortion is smooth, so the error
+        stays below 1e-3 px even for strong distortion (tested), and the table
+        costs 1/6 of a per-pixel one to build (each worker process builds its own).
         """
         W, H = self.camera.image_size
         n_search, n_other = (H, W) if axis == 0 else (W, H)
+        s = self._GRID_STEP
         entry = self._tables.get(axis)
         if entry is None:
-            nb = -(-n_search // self._TABLE_BLOCK)
-            entry = (np.empty((n_search, n_other, 2)), np.zeros(nb, dtype=bool))
+            ns = -(-(n_search - 1) // s) + 3
+            nb = -(-ns // self._GRID_BLOCK)
+            entry = (np.empty((ns, n_other, 2)), np.zeros(nb, dtype=bool))
             self._tables[axis] = entry
         table, filled = entry
-        B = self._TABLE_BLOCK
-        for k in range(max(first, 0) // B, min(last, n_search - 1) // B + 1):
+        B = self._GRID_BLOCK
+        ns = table.shape[0]
+        k0 = int(np.clip(np.floor(first / s), 0, ns - 1)) // B
+        k1 = int(np.clip(np.floor(last / s) + 3, 0, ns - 1)) // B
+        for k in range(k0, k1 + 1):
             if filled[k]:
                 continue
-            s = np.arange(k * B, min((k + 1) * B, n_search), dtype=np.float64)
-            o = np.arange(n_other, dtype=np.float64)
-            ss, oo = np.meshgrid(s, o, indexing="ij")
+            rows = (np.arange(k * B, min((k + 1) * B, ns), dtype=np.float64) - 1.0) * s
+            ss, oo = np.meshgrid(rows, np.arange(n_other, dtype=np.float64), indexing="ij")
             uv = np.column_stack([oo.ravel(), ss.ravel()]) if axis == 0 else np.column_stack([ss.ravel(), oo.ravel()])
-            table[k * B:k * B + len(s)] = pixels_to_normalized(self.camera, uv).reshape(len(s), n_other, 2)
+            table[k * B:k * B + len(rows)] = pixels_to_normalized(self.camera, uv).reshape(len(rows), n_other, 2)
             filled[k] = True
         return table
+
+    def _undistort(self, axis: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Normalized undistorted coordinates (n, 2) of pixels at ``i`` (along the search axis, sub-pixel) and integer ``j`` (across it).
+
+        ``i`` must lie inside the image (0 .. size - 1).  Catmull-Rom cubic
+        interpolation between the table's nodes along the search axis.
+        """
+        s = float(self._GRID_STEP)
+        i = np.asarray(i, float)
+        j = np.asarray(j, np.int64)
+        T = self._grid(axis, float(np.min(i)), float(np.max(i)))
+        ns, no = T.shape[:2]
+        a = i / s + 1.0
+        a0 = np.clip(np.floor(a).astype(np.int64), 1, ns - 3)
+        t = a - a0
+        t2, t3 = t * t, t * t * t
+        w = 0.5 * np.column_stack([-t3 + 2 * t2 - t, 3 * t3 - 5 * t2 + 2, -3 * t3 + 4 * t2 + t, t3 - t2])
+        flat = T.reshape(-1, 2)
+        idx = (a0[:, None] + np.arange(-1, 3)) * no + j[:, None]  # (n, 4) rows of the flat table
+        return np.column_stack([np.einsum("nk,nk->n", flat[idx, 0], w), np.einsum("nk,nk->n", flat[idx, 1], w)])
 
     def _to_sheet(self, pos: np.ndarray, b: SearchBand, sheet) -> np.ndarray:
         """World points (n, 3) of per-column positions ``pos`` (band coordinates, NaN where none) of the span."""
@@ -314,20 +346,36 @@ class LineExtractor:
             return out
         W, H = self.camera.image_size
         n_search = H if b.axis == 0 else W
-        T = self._normalized_rows(b.axis, b.start, min(b.stop, n_search - 1))
         j = np.flatnonzero(ok) + c0
         i = np.clip(pos[ok] + b.start, 0.0, n_search - 1.0)
-        i0 = np.minimum(np.floor(i).astype(np.int64), max(n_search - 2, 0))
-        f = (i - i0)[:, None]
-        i1 = np.minimum(i0 + 1, n_search - 1)
-        if i1.max() > min(b.stop, n_search - 1):  # a position past the band's last row (cannot happen; be safe)
-            T = self._normalized_rows(b.axis, b.start, int(i1.max()))
-        xy = T[i0, j] * (1.0 - f) + T[i1, j] * f
+        xy = self._undistort(b.axis, i, j)
         D = np.column_stack([xy, np.ones(len(xy))]) @ self.camera.R
         out[ok] = intersect_rays_plane(self.camera.centre, D, sheet)
         return out
 
     # -- one frame ----------------------------------------------------------
+    def rows_needed(self, y_offset: float = 0.0) -> int:
+        """How many rows from the top of a frame the extraction reads (the search band's last row + 1)."""
+        b = self.band(y_offset)
+        if b.axis == 0:
+            return int(b.stop)
+        return self._span(b)[1]
+
+    def decode(self, data: np.ndarray, y_offset: float = 0.0) -> np.ndarray | None:
+        """Decode a compressed frame (JPEG bytes) only as far down as the search band reaches.
+
+        The rows below the band are not decoded (they are 0;
+        :func:`~profilometry.sources.decode_jpeg_rows`): on the benchmark's
+        frames, whose band ends at 52 % of the height, decoding costs about
+        40 % less (a band at the bottom of the image saves nothing: JPEG is
+        coded from the top).  Falls back to decoding the whole frame; None
+        when it cannot be decoded.
+        """
+        from .sources import decode_jpeg, decode_jpeg_rows
+
+        img = decode_jpeg_rows(data, self.rows_needed(y_offset))
+        return img if img is not None else decode_jpeg(data)
+
     def check_frame(self, frame: np.ndarray, where: str) -> None:
         W, H = self.camera.image_size
         if frame.shape[0] != H or frame.shape[1] != W:
@@ -511,23 +559,48 @@ PROCESS_MIN_FRAMES = 600
 _WORKER: dict = {}
 
 
+def _worker_context():
+    """The multiprocessing context of the worker processes.
+
+    ``forkserver`` where the platform has it: its server imports this module
+    once (about 0.4 s of CPU) and forks every worker from itself, where
+    ``spawn`` would import it again in each worker; plain ``fork`` is avoided
+    (OpenCV's thread pool does not survive it).  ``spawn`` elsewhere.
+    """
+    import multiprocessing as mp
+
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+        return ctx
+    return mp.get_context("spawn")
+
+
 def _init_worker(kwargs: dict) -> None:
     cv2.setNumThreads(1)
     _WORKER["ex"] = LineExtractor(**kwargs)
 
 
 def _extract_frame(ex: "LineExtractor", fr, off: float, src_name: str):
-    """One frame: decode (if compressed), check its size, extract; None if undecodable."""
-    img = fr.decoded()
+    """One frame: decode (if compressed: only down to the search band), check its size, extract; None if undecodable."""
+    img = fr.image if fr.image is not None or fr.encoded is None else ex.decode(fr.encoded, off)
     if img is None:
         return None
     ex.check_frame(img, f"{src_name} ({fr.name})")
     return ex.process(img, off)
 
 
-def _work_in_process(fr, off: float, src_name: str):
-    """:func:`_extract_frame` in a worker process, with its own extractor."""
-    return _extract_frame(_WORKER["ex"], fr, off, src_name)
+def _work_in_process(batch, src_name: str):
+    """:func:`_extract_frame` on a batch of ``(frame, offset)`` in a worker process, with its own extractor."""
+    return [_extract_frame(_WORKER["ex"], fr, off, src_name) for fr, off in batch]
+
+
+def _work_in_thread(ex: "LineExtractor", batch, src_name: str):
+    return [_extract_frame(ex, fr, off, src_name) for fr, off in batch]
+
+
+#: frames per task handed to a worker process (fewer, larger messages between the processes)
+PROCESS_BATCH = 4
 
 
 def extract(
@@ -703,37 +776,48 @@ def extract(
     src_name = str(src.name)
     use_processes = int(threads) >= 2 and (os.cpu_count() or 1) >= 2 and (total or 0) - start >= PROCESS_MIN_FRAMES
     if use_processes:
-        import multiprocessing as mp
-
         kwargs = dict(rig=rig, x_grid=x_grid, z_range=z_range, method=method, smooth_mm=smooth_mm,
                       line_sigma_px=ex.line_sigma_px, background=background, reference=ref_img, smooth_degree=smooth_degree)
-        pool = ProcessPoolExecutor(max_workers=int(threads), mp_context=mp.get_context("spawn"),
+        pool = ProcessPoolExecutor(max_workers=int(threads), mp_context=_worker_context(),
                                    initializer=_init_worker, initargs=(kwargs,))
 
-        def submit(fr, off):
-            return pool.submit(_work_in_process, fr, off, src_name)
+        batch = PROCESS_BATCH
+
+        def submit(group):
+            return pool.submit(_work_in_process, group, src_name)
     else:
         pool = ThreadPoolExecutor(max_workers=max(1, int(threads)))
+        batch = 1
 
-        def submit(fr, off):
-            return pool.submit(_extract_frame, ex, fr, off, src_name)
+        def submit(group):
+            return pool.submit(_work_in_thread, ex, group, src_name)
     pending: deque = deque()
+    group: list = []
+    in_flight = 2 * max(1, int(threads)) + 1  # batches queued or being processed
     ok = False
+
+    def collect_one():
+        nonlocal n_done
+        n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
+        if len(buf_t) >= chunk:
+            flush()
+
     try:
         frames = progress(src.frames(start), total=(None if total is None else total - start), desc="extract", quiet=quiet, unit="frame")
         for fr in frames:
             if max_frames is not None and fr.index >= max_frames:
                 break
-            off = float(traverse_offsets([fr.index], trav)[0])
-            pending.append((fr.index, off, submit(fr, off)))
-            while len(pending) > 2 * max(1, int(threads)) + 1:
-                n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
-                if len(buf_t) >= chunk:
-                    flush()
+            group.append((fr, float(traverse_offsets([fr.index], trav)[0])))
+            if len(group) >= batch:
+                pending.append(([f.index for f, _ in group], [o for _, o in group], submit(group)))
+                group = []
+            while len(pending) > in_flight:
+                collect_one()
+        if group:
+            pending.append(([f.index for f, _ in group], [o for _, o in group], submit(group)))
+            group = []
         while pending:
-            n_done = _collect(pending.popleft(), rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, src.times)
-            if len(buf_t) >= chunk:
-                flush()
+            collect_one()
         flush()
         ok = True
     finally:
@@ -760,17 +844,18 @@ def extract(
 
 
 def _collect(item, rate, t0, trav, nx, failed, buf_t, buf_h, buf_y, buf_a, rig, times=None):
-    index, off, fut = item
-    res = fut.result()
-    buf_t.append((times[index] if times is not None and index < len(times) else index / rate) - t0)
-    if res is None:
-        failed.append(index)
-        buf_h.append(np.full(nx, np.nan, np.float32))
-        buf_a.append(np.full(nx, np.nan, np.float32))
-        buf_y.append(sheet_y_at_origin(shifted_sheet(rig.laser_plane, off)))
-    else:
-        h, a, y = res
-        buf_h.append(h)
-        buf_a.append(a)
-        buf_y.append(y)
-    return index + 1
+    """Append one finished batch ``(indices, offsets, future)`` to the buffers; returns the next frame index."""
+    indices, offs, fut = item
+    for index, off, res in zip(indices, offs, fut.result()):
+        buf_t.append((times[index] if times is not None and index < len(times) else index / rate) - t0)
+        if res is None:
+            failed.append(index)
+            buf_h.append(np.full(nx, np.nan, np.float32))
+            buf_a.append(np.full(nx, np.nan, np.float32))
+            buf_y.append(sheet_y_at_origin(shifted_sheet(rig.laser_plane, off)))
+        else:
+            h, a, y = res
+            buf_h.append(h)
+            buf_a.append(a)
+            buf_y.append(y)
+    return indices[-1] + 1

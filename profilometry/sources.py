@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
+__all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
            "FRAME_LOG", "decode_jpeg"]
 
 #: name of the frames log written by ``profilometry acquire``
@@ -79,6 +79,90 @@ def decode_jpeg(data: np.ndarray) -> np.ndarray | None:
             pass  # not a baseline JPEG simplejpeg reads: let OpenCV try
     img = cv2.imdecode(np.ascontiguousarray(data).reshape(-1), cv2.IMREAD_COLOR)
     return img if img is not None and img.size else None
+
+
+def _jpeg_frame_header(head: bytes) -> tuple[int, int, int, int] | None:
+    """``(offset of the height field, height, width, MCU height)`` of a sequential Huffman JPEG; None otherwise.
+
+    Walks the marker segments of ``head`` (the first bytes of the file) to the
+    start-of-frame segment (SOF0 baseline or SOF1 extended); progressive,
+    lossless and arithmetic-coded JPEGs give None.
+    """
+    n = len(head)
+    if n < 4 or head[0] != 0xFF or head[1] != 0xD8:
+        return None
+    i = 2
+    while i + 4 <= n:
+        if head[i] != 0xFF:
+            return None
+        m = head[i + 1]
+        if m == 0xFF:  # fill byte
+            i += 1
+            continue
+        if m == 0x01 or 0xD0 <= m <= 0xD8:  # markers without a length
+            i += 2
+            continue
+        if m in (0xC0, 0xC1):
+            p = i + 4
+            if p + 6 > n:
+                return None
+            nc = head[p + 5]
+            if nc < 1 or p + 6 + 3 * nc > n:
+                return None
+            vmax = max(head[p + 6 + 3 * k + 1] & 0x0F for k in range(nc))
+            return p + 1, (head[p + 1] << 8) | head[p + 2], (head[p + 3] << 8) | head[p + 4], 8 * max(vmax, 1)
+        if m == 0xDA or (0xC2 <= m <= 0xCF and m not in (0xC4, 0xC8, 0xCC)):
+            return None
+        i += 2 + ((head[i + 2] << 8) | head[i + 3])
+    return None
+
+
+def decode_jpeg_rows(data: np.ndarray, rows: int) -> np.ndarray | None:
+    """Decode only the top ``rows`` rows of a JPEG (an MJPG video's frame); None where it cannot.
+
+    A sequential JPEG is coded top to bottom in rows of MCUs (8 or 16 px
+    high), each decoded without the rows below: declaring a smaller height
+    in the frame header (a copy of the bytes with two bytes changed) makes
+    libjpeg-turbo (``simplejpeg``) decode the MCU rows that cover ``rows`` and
+    ignore the rest, at a cost about proportional to the rows decoded.  The
+    rows are the very pixels of a whole decode (plain chroma upsampling, as
+    :func:`decode_jpeg`; tested for 4:4:4, 4:2:2, 4:2:0 and 4:1:1).
+
+    Parameters
+    ----------
+    data : ndarray of uint8
+        The JPEG bytes.
+    rows : int
+        Number of rows needed from the top (px).
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W, 3), BGR, or None
+        The full-size image, decoded in the MCU rows covering ``rows`` and 0
+        below; None without ``simplejpeg``, for other JPEG kinds, or when the
+        data cannot be decoded so (the caller then decodes it whole).
+    """
+    if _simplejpeg is None:
+        return None
+    buf = np.ascontiguousarray(data).reshape(-1)
+    info = _jpeg_frame_header(bytes(buf[:65536]))
+    if info is None:
+        return None
+    pos, H, W, mcu = info
+    h = min(H, -(-max(int(rows), 1) // mcu) * mcu)
+    if h >= H or W < 1:
+        return None
+    patched = buf.copy()
+    patched[pos], patched[pos + 1] = h >> 8, h & 0xFF
+    out = np.zeros((H, W, 3), np.uint8)
+    try:  # not strict: the bytes of the rows below are left unread
+        top = _simplejpeg.decode_jpeg(patched, colorspace="BGR", fastdct=True, fastupsample=True, strict=False,
+                                      buffer=out)
+    except (ValueError, TypeError, RuntimeError):
+        return None
+    if top.shape != (h, W, 3):
+        return None
+    return out
 
 
 @dataclass

@@ -276,3 +276,42 @@ def test_worker_processes_give_the_same_profiles_as_threads(tmp_path, scene_a, m
     np.testing.assert_array_equal(a.time, b.time)
     np.testing.assert_allclose(a.h, b.h, equal_nan=True)
     np.testing.assert_allclose(a.amplitude, b.amplitude, equal_nan=True)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_undistortion_grid_matches_opencv(axis):
+    # strong barrel distortion: the interpolated table must stay within 1e-3 px of the exact inversion
+    from profilometry.geometry import Camera, Plane, look_at_pose, pixels_to_normalized
+    from profilometry.rig import Rig
+
+    rvec, tvec = look_at_pose([150.0, -400.0, 450.0], [150.0, 200.0, 0.0])
+    K = np.array([[900.0, 0, 650.0], [0, 900.0, 470.0], [0, 0, 1]])
+    cam = Camera(K, (-0.35, 0.15, 0.001, -0.001, -0.03), rvec, tvec, (1280, 960))
+    ex = LineExtractor(Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red"), np.arange(0.0, 300.0, 1.0))
+    rng = np.random.default_rng(11)
+    n_search, n_other = (960, 1280) if axis == 0 else (1280, 960)
+    i = rng.uniform(0, n_search - 1, 4000)
+    j = rng.integers(0, n_other, 4000)
+    got = ex._undistort(axis, i, j)
+    uv = np.column_stack([j, i]) if axis == 0 else np.column_stack([i, j])
+    exact = pixels_to_normalized(cam, uv)
+    err_px = np.abs(got - exact).max() * K[0, 0]
+    assert err_px < 1e-3
+
+
+def test_decoding_only_the_band_gives_the_same_profiles(tmp_path, scene_a, monkeypatch):
+    """MJPG frames are decoded only down to the search band's last row: the same heights as whole frames."""
+    import profilometry.sources as sources
+
+    rig = _rig_a()
+    frames, _ = scene_a
+    video = write_video(tmp_path / "run.avi", frames, fps=20.0)
+    ex = LineExtractor(rig, np.arange(0.0, 120.1, 0.5))
+    assert ex.rows_needed() < rig.camera.image_size[1]  # the band ends above the bottom: rows are saved
+    fast = extract(video, rig, tmp_path / "fast.h5", x_range=(0, 120), quiet=True, threads=2).path
+    monkeypatch.setattr(sources, "decode_jpeg_rows", lambda data, rows: None)  # whole frames only
+    whole = extract(video, rig, tmp_path / "whole.h5", x_range=(0, 120), quiet=True, threads=2).path
+    a, b = read_profiles(fast), read_profiles(whole)
+    assert np.isfinite(a.h).mean() > 0.5
+    np.testing.assert_array_equal(a.h, b.h)
+    np.testing.assert_array_equal(a.amplitude, b.amplitude)

@@ -122,3 +122,37 @@ def test_video_frames_decoded_in_workers_match_opencv(tmp_path, monkeypatch, sim
         assert img.shape == ref.shape and img.dtype == np.uint8
         assert np.abs(img.astype(int) - ref).mean() < 3.0  # decoders differ in chroma upsampling and rounding
     assert decode_jpeg(np.frombuffer(b"not a jpeg", np.uint8)) is None
+
+
+@pytest.mark.parametrize("subsampling", ["444", "422", "420", "411"])
+def test_decoding_only_the_top_rows_is_exact(subsampling):
+    """decode_jpeg_rows: the top rows are the very pixels of a whole decode, whatever the chroma subsampling."""
+    import simplejpeg
+
+    from profilometry.sources import decode_jpeg, decode_jpeg_rows
+
+    rng = np.random.default_rng(8)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
+    data = np.frombuffer(simplejpeg.encode_jpeg(img, quality=85, colorspace="BGR", colorsubsampling=subsampling),
+                         np.uint8)
+    whole = decode_jpeg(data)
+    for rows in (1, 7, 8, 9, 16, 17, 63, 100):
+        top = decode_jpeg_rows(data, rows)
+        assert top.shape == whole.shape and top.dtype == np.uint8
+        np.testing.assert_array_equal(top[:rows], whole[:rows])
+        mcu = 16 if subsampling == "420" else 8
+        covered = -(-rows // mcu) * mcu
+        assert not top[covered:].any()  # the rows below were not decoded
+    assert decode_jpeg_rows(data, 113) is None  # the last MCU row: nothing to save
+
+
+def test_decoding_the_top_rows_declines_what_it_cannot_do():
+    from profilometry.sources import decode_jpeg_rows
+
+    rng = np.random.default_rng(9)
+    img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    ok, prog = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
+    assert ok and decode_jpeg_rows(prog, 8) is None  # progressive: coded in passes over the whole image
+    assert decode_jpeg_rows(np.frombuffer(b"not a jpeg", np.uint8), 8) is None
+    ok, seq = cv2.imencode(".jpg", img)
+    assert decode_jpeg_rows(seq[:100], 8) is None  # cut inside the header
