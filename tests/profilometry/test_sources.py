@@ -146,6 +146,15 @@ def test_decoding_only_the_top_rows_is_exact(subsampling):
     assert decode_jpeg_rows(data, 113) is None  # the last MCU row: nothing to save
 
 
+def test_decoding_the_top_rows_with_restart_markers():
+    from profilometry.sources import decode_jpeg, decode_jpeg_rows
+
+    rng = np.random.default_rng(1)
+    img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
+    ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_RST_INTERVAL, 3])
+    np.testing.assert_array_equal(decode_jpeg_rows(data, 40)[:40], decode_jpeg(data)[:40])
+
+
 def test_decoding_the_top_rows_declines_what_it_cannot_do():
     from profilometry.sources import decode_jpeg_rows
 
