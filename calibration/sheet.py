@@ -276,6 +276,8 @@ def fit_sheet(
     min_board_angle_deg: float = 5.0,
     iterations: int = 400,
     rng: np.random.Generator | None = None,
+    min_pose_points: int = 10,
+    min_crossing_deg: float = 10.0,
 ) -> SheetFit:
     """Fit the laser sheet to line points of several board poses.
 
@@ -295,6 +297,12 @@ def fit_sheet(
     iterations : int
     rng : numpy.random.Generator, optional
         For the RANSAC samples (default seeded, so results are repeatable).
+    min_pose_points : int
+        A pose supports the plane with at least this many inliers; two
+        supporting poses are needed.
+    min_crossing_deg : float
+        The plane must cross every supporting board by at least this angle
+        (a plane along a board is the board's texture, not the sheet).
 
     Returns
     -------
@@ -311,6 +319,7 @@ def fit_sheet(
             f"--laser-on: the laser boards are all parallel (largest angle between them {ang:.1f} deg, need {min_board_angle_deg:g}); tilt the board differently between poses"
         )
     P = np.vstack([np.asarray(p, float).reshape(-1, 3) for p in points]) if points else np.empty((0, 3))
+    pose = np.concatenate([np.full(len(np.asarray(p).reshape(-1, 3)), k) for k, p in enumerate(points)]) if points else np.empty(0, int)
     if len(P) < min_points:
         raise InputError(f"--laser-on: only {len(P)} laser points found on the boards; need at least {min_points}")
     best_inl, best_count = None, -1
@@ -343,5 +352,21 @@ def fit_sheet(
     if sv[1] < 1e-3 * sv[0]:
         raise InputError("--laser-on: the laser points lie on one line; use boards at different heights or tilts")
     plane = Plane(n, d).oriented(1)
+    # the plane must be the sheet, not a board: its points must come from two or more poses, and it must
+    # cross each of those boards (a plane along a board is that board's own texture, e.g. a white laser's
+    # line lost on white squares)
+    counts = np.bincount(pose[inl].astype(int), minlength=len(points))
+    support = np.flatnonzero(counts >= min_pose_points)
+    if len(support) < 2:
+        raise InputError(
+            f"--laser-on: the points that agree on one plane come from only {len(support)} of {len(points)} board poses; "
+            "the laser line was not found on the others (with a white laser, give --laser-off images)"
+        )
+    along = [k for k in support if np.degrees(np.arccos(min(1.0, abs(float(N[k] @ plane.normal))))) < min_crossing_deg]
+    if along:
+        raise InputError(
+            f"--laser-on: the fitted plane lies along board pose {along[0] + 1} (within {min_crossing_deg:g} deg): "
+            "board texture, not the laser line, was found (with a white laser, give --laser-off images)"
+        )
     r = P[inl] @ plane.normal - plane.d
     return SheetFit(plane, float(np.sqrt(np.mean(r**2))), int(inl.sum()), n_all, inl, ang)

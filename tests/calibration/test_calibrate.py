@@ -181,3 +181,37 @@ def test_board_in_the_sheet(results, tmp_path):
     assert np.degrees(np.arccos(min(1.0, m @ sheet.normal))) < 0.1
     assert abs(rep.rig.laser_plane.d - sheet.d) < 0.3
     assert rep.rig.quality["laser_plane_method"] == "board in the sheet"
+
+
+def test_laser_on_images_alone(calsets):
+    """Without laser-off pairs the board is found in the laser-on images themselves (SPEC section 7)."""
+    folder, truth, cam, sheet = calsets("lab")
+    rep = calibrate(
+        board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
+        table=folder / "table.png", origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
+        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "--laser-on"), laser_colour="red",
+    )
+    n = rep.rig.laser_plane.normal
+    # measured: 0.027 deg, 0.12 mm RMS (with pairs: 0.012 deg, 0.08 mm)
+    assert np.degrees(np.arccos(min(1.0, n @ sheet.normal))) < 0.05
+    assert abs(rep.rig.laser_plane.d - sheet.d) < 0.1 and rep.sheet.rms_mm < 0.2
+
+
+def test_white_laser(calsets, tmp_path):
+    """A white laser: accurate with laser-off pairs; without them a clear error, not a wrong sheet."""
+    from profilometry.synthetic import boards as B
+
+    folder, truth, cam, sheet = calsets("lab")
+    B.render_calibration_set(tmp_path, cam, sheet, BOARD, origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
+                             laser_colour="white", n_intrinsics=0, n_laser=6, rng=np.random.default_rng(5),
+                             laser_kw=dict(height_range_mm=(5.0, 110.0)), supersample=4, read_noise=1.5, shot_noise=0.3)
+    common = dict(board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
+                  table=tmp_path / "table.png", origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
+                  laser_on=expand_paths([str(tmp_path / "laser" / "*_on.png")], "--laser-on"), laser_colour="white")
+    rep = calibrate(**common, laser_off=expand_paths([str(tmp_path / "laser" / "*_off.png")], "--laser-off"))
+    n = rep.rig.laser_plane.normal
+    # measured: 0.007 deg, 0.005 mm, 0.05 mm RMS
+    assert np.degrees(np.arccos(min(1.0, n @ sheet.normal))) < 0.015
+    assert abs(rep.rig.laser_plane.d - sheet.d) < 0.05 and rep.sheet.rms_mm < 0.1
+    with pytest.raises(InputError, match="laser-off"):
+        calibrate(**common)

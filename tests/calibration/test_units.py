@@ -92,6 +92,24 @@ def test_fit_sheet_degenerate_inputs():
         fit_sheet([np.zeros((5, 3)), np.ones((5, 3))], [[0, 0, 1], [0, 1, 1]])
 
 
+def test_fit_sheet_rejects_a_plane_found_on_one_board():
+    """Points of one board's own texture (a white line lost on white squares) are not a sheet: a clear error."""
+    rng = np.random.default_rng(5)
+    normals = [[0, 0.3, 1], [0.4, -0.2, 1], [-0.3, 0.1, 1]]
+    n0 = np.asarray(normals[0], float) / np.linalg.norm(normals[0])
+    e1 = np.cross(n0, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n0, e1)
+    board = [100.0, 150.0, 40.0] + rng.uniform(-60, 60, (300, 1)) * e1 + rng.uniform(-40, 40, (300, 1)) * e2
+    board += 0.02 * rng.normal(size=board.shape)
+    scattered = [rng.uniform([0, 100, 0], [300, 250, 100], (15, 3)) for _ in range(2)]
+    with pytest.raises(InputError, match="only 1 of 3 board poses"):
+        fit_sheet([board, *scattered], normals)
+    # a plane through points of two boards, lying along the first: board texture
+    with pytest.raises(InputError, match="lies along board pose 1"):
+        fit_sheet([board, board[:40] + 0.02 * rng.normal(size=(40, 3)), scattered[0]], normals)
+
+
 def test_line_centres_subpixel_and_mask_edges():
     H, W = 120, 200
     v = np.arange(H)[:, None]
