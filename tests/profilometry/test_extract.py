@@ -126,6 +126,20 @@ def test_second_geometry_rows_green_tilted_sheet():
         assert cov >= 0.95 and rms < 0.3, (rms, cov)
 
 
+@pytest.mark.parametrize("colour", ["blue", "white"])
+def test_other_laser_colours(colour):
+    """The rig's laser colour picks the signal: a blue line (its channel's excess) and a white one (grey level,
+    local background removed) on the same speckled granular scene; measured 0.18 and 0.17 mm RMS (red: 0.18)."""
+    r0 = _rig_a()
+    rig = Rig(r0.camera, r0.laser_plane, colour)
+    frames, truths = _render(rig, 2, 21)
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(frames[0])
+    for f, t in zip(frames, truths):
+        rms, cov = _rms(ex.process(f)[0], t)
+        assert cov >= 0.95 and rms < 0.25, (rms, cov)
+
+
 def test_cli_end_to_end_video(tmp_path, scene_a, capsys):
     xr = pytest.importorskip("xarray")
     rig = _rig_a()
