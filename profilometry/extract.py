@@ -559,6 +559,13 @@ PROCESS_MIN_FRAMES = 600
 _WORKER: dict = {}
 
 
+def _in_daemon_process() -> bool:
+    """True inside a daemonic process (e.g. a Dask worker), which may not start processes of its own."""
+    import multiprocessing as mp
+
+    return bool(mp.current_process().daemon)
+
+
 def _worker_context():
     """The multiprocessing context of the worker processes.
 
@@ -774,7 +781,8 @@ def extract(
     if int(threads) >= 2:
         cv2.setNumThreads(1)
     src_name = str(src.name)
-    use_processes = int(threads) >= 2 and (os.cpu_count() or 1) >= 2 and (total or 0) - start >= PROCESS_MIN_FRAMES
+    use_processes = (int(threads) >= 2 and (os.cpu_count() or 1) >= 2 and (total or 0) - start >= PROCESS_MIN_FRAMES
+                     and not _in_daemon_process())
     if use_processes:
         kwargs = dict(rig=rig, x_grid=x_grid, z_range=z_range, method=method, smooth_mm=smooth_mm,
                       line_sigma_px=ex.line_sigma_px, background=background, reference=ref_img, smooth_degree=smooth_degree)

@@ -329,3 +329,19 @@ def test_decoding_only_the_band_gives_the_same_profiles(tmp_path, scene_a, monke
     assert np.isfinite(a.h).mean() > 0.5
     np.testing.assert_array_equal(a.h, b.h)
     np.testing.assert_array_equal(a.amplitude, b.amplitude)
+
+
+def test_long_source_in_a_daemonic_process_uses_threads(tmp_path, scene_a, monkeypatch):
+    """A daemonic process (a Dask worker of a batch) may not start processes: extract falls back to threads."""
+    import profilometry.extract as E
+
+    video = write_video(tmp_path / "run.avi", scene_a[0], fps=20.0)
+    monkeypatch.setattr(E, "PROCESS_MIN_FRAMES", 1)
+    monkeypatch.setattr(E, "_in_daemon_process", lambda: True)
+
+    def no_processes(*a, **k):
+        raise AssertionError("a process pool was started")
+
+    monkeypatch.setattr(E, "ProcessPoolExecutor", no_processes)
+    res = E.extract(video, _rig_a(), tmp_path / "p.h5", x_range=(0, 120), quiet=True, threads=2)
+    assert res.frames == len(scene_a[0])
