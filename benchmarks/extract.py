@@ -8,8 +8,8 @@ hours of rendering; decoding costs the same), then measures in one run:
 - the plain baseline: decode, full-frame red excess, per-column centre of mass
   in +-6 px around the brightest pixel, the same triangulation, one thread;
 - ``profilometry.extract.extract`` (search band, local background, detector,
-  edge-preserving smoothing, HDF5 output), decoding included, two worker threads
-  (which also decode the MJPG frames);
+  edge-preserving smoothing, HDF5 output), decoding included, two worker processes
+  (which also decode the MJPG frames, down to the search band's last row);
 - CPU time per frame of every stage, and from it the throughput on two idle
   cores (wall-clock ratios are noisy on a shared machine, so both are given,
   with the number of cores the run really got);
