@@ -26,6 +26,7 @@ import hashlib
 import json
 import os
 import sys
+import threading
 import time as _time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
@@ -172,6 +173,7 @@ class LineExtractor:
         self._masks: dict = {}
         self._tables: dict = {}
         self.weight_power = 0.0
+        self._decode_buffers = threading.local()
         self._ref = None
         if reference is not None:
             W, H = self.camera.image_size
@@ -364,8 +366,10 @@ class LineExtractor:
     def decode(self, data: np.ndarray, y_offset: float = 0.0) -> np.ndarray | None:
         """Decode a compressed frame (JPEG bytes) only as far down as the search band reaches.
 
-        The rows below the band are not decoded (they are 0;
-        :func:`~profilometry.sources.decode_jpeg_rows`): on the benchmark's
+        The rows below the band are not decoded
+        (:func:`~profilometry.sources.decode_jpeg_rows`; the image is a buffer
+        of this thread's, decoded over by its next frame, and its rows below
+        the band are left from earlier frames: only the band is read): on the benchmark's
         frames, whose band ends at 52 % of the height, decoding costs about
         40 % less (a band at the bottom of the image saves nothing: JPEG is
         coded from the top).  Falls back to decoding the whole frame; None
@@ -373,7 +377,11 @@ class LineExtractor:
         """
         from .sources import decode_jpeg, decode_jpeg_rows
 
-        img = decode_jpeg_rows(data, self.rows_needed(y_offset))
+        W, H = self.camera.image_size
+        buf = getattr(self._decode_buffers, "frame", None)  # one per thread: a frame is used, then decoded over
+        if buf is None or buf.shape != (H, W, 3):
+            buf = self._decode_buffers.frame = np.empty((H, W, 3), np.uint8)
+        img = decode_jpeg_rows(data, self.rows_needed(y_offset), out=buf)
         return img if img is not None else decode_jpeg(data)
 
     def check_frame(self, frame: np.ndarray, where: str) -> None:

@@ -117,7 +117,7 @@ def _jpeg_frame_header(head: bytes) -> tuple[int, int, int, int] | None:
     return None
 
 
-def decode_jpeg_rows(data: np.ndarray, rows: int) -> np.ndarray | None:
+def decode_jpeg_rows(data: np.ndarray, rows: int, *, out: np.ndarray | None = None) -> np.ndarray | None:
     """Decode only the top ``rows`` rows of a JPEG (an MJPG video's frame); None where it cannot.
 
     A sequential JPEG is coded top to bottom in rows of MCUs (8 or 16 px
@@ -134,13 +134,18 @@ def decode_jpeg_rows(data: np.ndarray, rows: int) -> np.ndarray | None:
         The JPEG bytes.
     rows : int
         Number of rows needed from the top (px).
+    out : ndarray of uint8, shape (H, W, 3), C-contiguous, optional
+        A buffer to decode into (reused from frame to frame, it saves an
+        allocation and the zeroing of the frame); its rows below the decoded
+        ones are left as they were.
 
     Returns
     -------
     ndarray of uint8, shape (H, W, 3), BGR, or None
-        The full-size image, decoded in the MCU rows covering ``rows`` and 0
-        below; None without ``simplejpeg``, for other JPEG kinds, or when the
-        data cannot be decoded so (the caller then decodes it whole).
+        The full-size image (``out`` when given), decoded in the MCU rows
+        covering ``rows`` and 0 below (or left as they were in ``out``);
+        None without ``simplejpeg``, for other JPEG kinds, or when the data
+        cannot be decoded so (the caller then decodes it whole).
     """
     if _simplejpeg is None:
         return None
@@ -154,7 +159,10 @@ def decode_jpeg_rows(data: np.ndarray, rows: int) -> np.ndarray | None:
         return None
     patched = buf.copy()
     patched[pos], patched[pos + 1] = h >> 8, h & 0xFF
-    out = np.zeros((H, W, 3), np.uint8)
+    if out is None:
+        out = np.zeros((H, W, 3), np.uint8)
+    elif out.shape != (H, W, 3) or out.dtype != np.uint8 or not out.flags.c_contiguous:
+        return None
     try:  # not strict: the bytes of the rows below are left unread
         top = _simplejpeg.decode_jpeg(patched, colorspace="BGR", fastdct=True, fastupsample=True, strict=False,
                                       buffer=out)

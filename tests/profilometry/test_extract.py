@@ -323,7 +323,7 @@ def test_decoding_only_the_band_gives_the_same_profiles(tmp_path, scene_a, monke
     ex = LineExtractor(rig, np.arange(0.0, 120.1, 0.5))
     assert ex.rows_needed() < rig.camera.image_size[1]  # the band ends above the bottom: rows are saved
     fast = extract(video, rig, tmp_path / "fast.h5", x_range=(0, 120), quiet=True, threads=2).path
-    monkeypatch.setattr(sources, "decode_jpeg_rows", lambda data, rows: None)  # whole frames only
+    monkeypatch.setattr(sources, "decode_jpeg_rows", lambda data, rows, out=None: None)  # whole frames only
     whole = extract(video, rig, tmp_path / "whole.h5", x_range=(0, 120), quiet=True, threads=2).path
     a, b = read_profiles(fast), read_profiles(whole)
     assert np.isfinite(a.h).mean() > 0.5

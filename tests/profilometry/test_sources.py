@@ -144,6 +144,11 @@ def test_decoding_only_the_top_rows_is_exact(subsampling):
         covered = -(-rows // mcu) * mcu
         assert not top[covered:].any()  # the rows below were not decoded
     assert decode_jpeg_rows(data, 113) is None  # the last MCU row: nothing to save
+    buf = np.full(whole.shape, 7, np.uint8)  # a reused buffer: decoded into, the rows below left alone
+    assert decode_jpeg_rows(data, 40, out=buf) is buf
+    np.testing.assert_array_equal(buf[:40], whole[:40])
+    assert (buf[64:] == 7).all()
+    assert decode_jpeg_rows(data, 40, out=np.empty((10, 10, 3), np.uint8)) is None  # wrong size: declined
 
 
 def test_decoding_the_top_rows_with_restart_markers():
