@@ -18,13 +18,16 @@ and the height RMS error of both against the renderer's truth (distinct frames).
 
 Usage::
 
-    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench] [--table]
+    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench] [--table] [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -64,6 +67,33 @@ def render(rig: Rig, n: int, seed: int = 0):
     return frames, truths
 
 
+def _baseline_fps(video: Path, rig: Rig) -> float:
+    """Frames per second of the plain baseline over the whole video, decoding included (one thread)."""
+    cap = cv2.VideoCapture(str(video))
+    t = time.perf_counter()
+    n = 0
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        plain_baseline(f, rig, X_GRID)
+        n += 1
+    cap.release()
+    return n / (time.perf_counter() - t)
+
+
+def _extract_fps_fresh(video: Path, rig_path: Path, target: Path, threads: int) -> float:
+    """Frames per second of ``extract`` in a fresh Python process (its worker start-up included)."""
+    code = ("import json, time\n"
+            "from profilometry.extract import extract\n"
+            "t = time.perf_counter()\n"
+            f"r = extract({str(video)!r}, {str(rig_path)!r}, {str(target)!r}, quiet=True, threads={int(threads)}, "
+            "x_range=(0, 300), dx=0.5)\n"
+            "print(json.dumps({'fps': r.frames / (time.perf_counter() - t)}))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["fps"])
+
+
 def _machine_busy_s() -> float | None:
     """CPU seconds the whole machine has been busy (Linux /proc/stat), or None."""
     try:
@@ -87,6 +117,7 @@ def main():
     ap.add_argument("--out", default="/tmp/profilometry-bench")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--table", action="store_true", help="also the error table of every detector and smoothing")
+    ap.add_argument("--repeat", type=int, default=1, help="pairs of (baseline, extract) runs; the median ratio is printed")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -117,17 +148,7 @@ def main():
     print(f"decode only:        {fps_decode:7.1f} frames/s ({n} frames)")
 
     # the plain baseline, decoding included
-    cap = cv2.VideoCapture(str(video))
-    t = time.perf_counter()
-    n = 0
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        plain_baseline(f, rig, X_GRID)
-        n += 1
-    fps_base = n / (time.perf_counter() - t)
-    cap.release()
+    fps_base = _baseline_fps(video, rig)
     print(f"plain baseline:     {fps_base:7.1f} frames/s (1 thread)")
 
     # ours, decoding and HDF5 writing included
@@ -143,6 +164,16 @@ def main():
     kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
     print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")
     print(f"ratio extract / baseline: {fps_ours / fps_base:.2f}x; extract / decode-only: {fps_ours / fps_decode:.2f}")
+    if args.repeat > 1:
+        # more pairs (baseline here, extract in a fresh process, so that each pays its start-up like a command
+        # would): the machine's speed drifts, so the median ratio is the figure to quote
+        ratios = [fps_ours / fps_base]
+        for k in range(1, args.repeat):
+            fb = _baseline_fps(video, rig)
+            fo = _extract_fps_fresh(video, rig_path, out / f"profiles_{k}.h5", args.threads)
+            ratios.append(fo / fb)
+            print(f"repeat {k + 1}: baseline {fb:5.1f}, extract {fo:5.1f} frames/s, ratio {fo / fb:.2f}x")
+        print(f"ratio over {args.repeat} pairs: median {np.median(ratios):.2f}x, range {min(ratios):.2f}-{max(ratios):.2f}x")
     if busy0 is not None and busy1 is not None:
         print(f"extract: {busy1 - busy0:.1f} s of CPU on the whole machine over {wall:.2f} s of wall time, "
               f"{1000 * (busy1 - busy0) / res.frames:.1f} ms per frame (all processes; other jobs included)")
