@@ -75,6 +75,15 @@ def _corners_or_warn(img, board, path, skipped) -> np.ndarray | None:
     return c
 
 
+def _board_pose_in(path, what: str, size, board: Board, K, D):
+    """The pose (rvec, tvec, corner RMS px) of the whole board in one image; its absence is an error."""
+    path = Path(path)
+    corners = find_corners(read_image(path, size, what), board)
+    if corners is None:
+        raise InputError(f"{path}: no whole {board.cols}x{board.rows} board found in the {what}")
+    return board_pose(corners, board, K, D)
+
+
 def calibrate(
     *,
     board: Board,
@@ -157,12 +166,7 @@ def calibrate(
         warn(f"{used_files[i]}: reprojection error far above the median; view dropped from the intrinsics")
     K, D = intr.camera_matrix, intr.dist_coeffs
     # world frame
-    table = Path(table)
-    timg = read_image(table, size, "table image")
-    tc = find_corners(timg, board)
-    if tc is None:
-        raise InputError(f"{table}: no whole {board.cols}x{board.rows} board found in the table image")
-    r_bc, t_bc, table_rms = board_pose(tc, board, K, D)
+    r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D)
     rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
     cam = Camera(K, D, rvec, tvec, size)
     R_wc = cam.R
@@ -198,12 +202,7 @@ def calibrate(
         if fig_pose is None:
             fig_pose = (on, uv[keep], uv[~keep])
     if sheet_board is not None:
-        sb = Path(sheet_board)
-        simg = read_image(sb, size, "sheet-board image")
-        sc = find_corners(simg, board)
-        if sc is None:
-            raise InputError(f"{sb}: no whole {board.cols}x{board.rows} board found in the sheet-board image")
-        rb, tb, _ = board_pose(sc, board, K, D)
+        rb, tb, _ = _board_pose_in(sheet_board, "sheet-board image", size, board, K, D)
         Rb_w = R_wc.T @ rotation_matrix(rb)
         centre_w = R_wc.T @ (tb - tvec)
         plane = Plane.from_point_normal(centre_w, Rb_w[:, 2]).oriented(1)

@@ -21,7 +21,6 @@ capture times (:mod:`profilometry.sources`).
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import os
@@ -36,14 +35,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._io import progress, require_file
+from ._io import progress, read_frame_column, require_file
 from .errors import InputError
 from .line import METHODS, band_mask, detect_line, estimate_sigma, subpixel_com
 from .profiles import ProfileWriter
 from .geometry import intersect_rays_plane, pixels_to_normalized, project_points
 from .rig import Rig, load_rig, rig_json
 from .signal import laser_signal, reference_background, remove_local_background
-from .sources import FrameSource, VideoSource, open_source
+from .sources import FrameSource, VideoSource, decode_jpeg, decode_jpeg_rows, open_source
 from .triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 
 __all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
@@ -375,8 +374,6 @@ class LineExtractor:
         coded from the top).  Falls back to decoding the whole frame; None
         when it cannot be decoded.
         """
-        from .sources import decode_jpeg, decode_jpeg_rows
-
         W, H = self.camera.image_size
         buf = getattr(self._decode_buffers, "frame", None)  # one per thread: a frame is used, then decoded over
         if buf is None or buf.shape != (H, W, 3):
@@ -473,23 +470,9 @@ def plain_baseline(frame: np.ndarray, rig: Rig, x_grid, *, y_offset: float = 0.0
 def read_traverse(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a traverse CSV with columns ``frame,y_offset_mm`` -> (frames (n,), offsets (n,) mm), sorted."""
     p = require_file(path, "traverse file")
-    frames, offs = [], []
-    with open(p, newline="") as fh:
-        reader = csv.DictReader(fh)
-        cols = [c.strip() for c in (reader.fieldnames or [])]
-        if "frame" not in cols or "y_offset_mm" not in cols:
-            raise InputError(f"{p}: expected columns frame,y_offset_mm, got {','.join(cols) or 'none'}")
-        for k, row in enumerate(reader, start=2):
-            row = {(key or "").strip(): v for key, v in row.items()}
-            try:
-                frames.append(int(str(row["frame"]).strip()))
-                offs.append(float(str(row["y_offset_mm"]).strip()))
-            except (TypeError, ValueError):
-                raise InputError(f"{p}: line {k}: frame must be an integer and y_offset_mm a number") from None
-    if not frames:
+    f, o = read_frame_column(p, "y_offset_mm", what="a traverse file")
+    if not len(f):
         raise InputError(f"{p}: no rows")
-    f = np.asarray(frames)
-    o = np.asarray(offs)
     order = np.argsort(f, kind="stable")
     if np.any(np.diff(f[order]) == 0):
         raise InputError(f"{p}: a frame is listed twice")

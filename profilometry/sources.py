@@ -14,7 +14,6 @@ dropped frames leave gaps in time instead of shifting every later frame.
 
 from __future__ import annotations
 
-import csv
 import glob
 import os
 import sys
@@ -26,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ._io import read_frame_column
 from .errors import InputError
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
@@ -312,21 +312,7 @@ def read_frame_log(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         If the file lacks the columns ``frame`` and ``t_capture_s`` or has a bad row.
     """
     p = Path(path)
-    frames, times = [], []
-    with open(p, newline="") as fh:
-        reader = csv.DictReader(fh)
-        cols = [c.strip() for c in (reader.fieldnames or [])]
-        if "frame" not in cols or "t_capture_s" not in cols:
-            raise InputError(f"{p}: a frames log needs the columns frame,t_capture_s, got {','.join(cols) or 'none'}")
-        for k, row in enumerate(reader, start=2):
-            row = {(key or "").strip(): v for key, v in row.items()}
-            try:
-                frames.append(int(str(row["frame"]).strip()))
-                times.append(float(str(row["t_capture_s"]).strip()))
-            except (TypeError, ValueError):
-                raise InputError(f"{p}: line {k}: frame must be an integer and t_capture_s a number") from None
-    f = np.asarray(frames, dtype=np.int64)
-    t = np.asarray(times, dtype=np.float64)
+    f, t = read_frame_column(p, "t_capture_s", what="a frames log")
     if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
         raise InputError(f"{p}: a frame is listed twice or a time is not finite")
     return f, t

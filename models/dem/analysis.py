@@ -41,7 +41,7 @@ import numpy as np
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
     "layer_level", "master_curve", "tip_and_angle", "bagnold_profile", "u_profiles", "SlotResult", "analyse_slot",
-    "height_map_xy", "quadratic_extent", "power_law_fit", "spread_series", "lateral_edges", "parabola_fit",
+    "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios",
 ]
 
@@ -468,30 +468,6 @@ def height_map_xy(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, x_edges: np.nd
     phi = vol / ((x_edges[1] - x_edges[0]) * (y_edges[1] - y_edges[0]) * dz)
     zc = 0.5 * (z_edges[1:] + z_edges[:-1])
     return free_surface(phi, zc, bulk=bulk).reshape(nx, ny)
-
-
-def quadratic_extent(x: np.ndarray, y: np.ndarray, eta: np.ndarray, *, min_height: float = 1.0) -> dict:
-    """Fit ``p(x, y) = a + b x + c x^2 + e y^2`` to the mound ``eta`` (height above the layer).
-
-    Uses the points with ``eta > min_height`` and ``x >= 0``; ``y`` is measured
-    from the mound's centre line.  Returns ``H0 = p(0, 0)``, the run-out
-    ``X`` (``p(X, 0) = 0``, X > 0) and the half-width ``Y`` (``p(0, Y) = 0``).
-    """
-    m = np.isfinite(eta) & (eta > min_height) & (x >= 0)
-    nan = {"H0": math.nan, "X": math.nan, "Y": math.nan}
-    if m.sum() < 6:
-        return nan
-    A = np.column_stack([np.ones(m.sum()), x[m], x[m] ** 2, y[m] ** 2])
-    a, b, c, e = np.linalg.lstsq(A, eta[m], rcond=None)[0]
-    out = {"H0": float(a), "X": math.nan, "Y": math.nan}
-    if e < 0 and a > 0:
-        out["Y"] = float(math.sqrt(-a / e))
-    roots = np.roots([c, b, a]) if abs(c) > 1e-15 else (np.array([-a / b]) if b != 0 else np.array([]))
-    roots = np.real(roots[np.isreal(roots)])
-    roots = roots[roots > 0]
-    if roots.size:
-        out["X"] = float(roots.min())
-    return out
 
 
 def power_law_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> tuple[float, float]:

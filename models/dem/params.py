@@ -24,7 +24,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["PAIR_STYLES", "DELTA", "ContactParams", "SlotParams", "SpreadParams", "collision_time"]
+__all__ = ["PAIR_STYLES", "DELTA", "ContactParams", "SlotParams", "collision_time"]
 
 #: LAMMPS pair styles of the contact law (see ContactParams.style)
 PAIR_STYLES = ("gran/hooke", "granular")
@@ -204,42 +204,3 @@ class SlotParams:
         c = dict(d.pop("contact", {}))
         c.setdefault("style", "granular")  # files written before the style was a parameter ran pair_style granular
         return cls(**d, contact=ContactParams(**c))
-
-
-@dataclass(frozen=True)
-class SpreadParams:
-    """Lateral spreading: ``copies`` side-by-side copies of an evolved slot.
-
-    A half-cone mound is cut against the blade at y = 0 by rotating the slot's
-    mid-line profile about the origin and clipping the particles above it.
-
-    Attributes
-    ----------
-    speed : float
-        |U_b|.
-    copies : int
-        Number of copies of the slot along y (the domain width is
-        ``copies * slot.ny * DELTA``).
-    steps, sample_every : int
-        Run length and sampling (dumps of positions every ``sample_every``).
-    """
-
-    speed: float = 1.0
-    copies: int = 8
-    steps: int = 50_000
-    sample_every: int = 2500
-    contact: ContactParams = field(default_factory=ContactParams)
-
-    def validate(self) -> None:
-        """Raise ``ValueError`` naming the bad field."""
-        self.contact.validate()
-        if not self.speed > 0:
-            raise ValueError(f"speed must be > 0, got {self.speed}")
-        if self.copies < 2:
-            raise ValueError(f"copies must be >= 2, got {self.copies}")
-        if self.steps < 1 or self.sample_every < 1:
-            raise ValueError(f"steps and sample_every must be >= 1, got {self.steps}, {self.sample_every}")
-
-    def as_dict(self) -> dict:
-        """All fields as plain Python values."""
-        return dataclasses.asdict(self)

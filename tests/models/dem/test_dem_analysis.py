@@ -100,11 +100,7 @@ def test_bagnold_profile_carries_the_layer_flux(b):
     assert np.isnan(A.bagnold_profile(np.array([D + 1]), D, b=b, u_b=ub)).all()
 
 
-def test_quadratic_extent_and_power_law():
-    x, y = np.meshgrid(np.arange(0, 60, 2.0), np.arange(-40, 40, 2.0), indexing="ij")
-    eta = 20.0 * (1 - (x / 40.0) ** 2 - (y / 30.0) ** 2)
-    ext = A.quadratic_extent(x.ravel(), y.ravel(), eta.ravel(), min_height=0.5)
-    assert ext["H0"] == pytest.approx(20.0) and ext["X"] == pytest.approx(40.0) and ext["Y"] == pytest.approx(30.0)
+def test_power_law():
     t = np.linspace(1, 100, 50)
     rng = np.random.default_rng(1)
     v = 3.0 * t ** -0.2 * np.exp(rng.normal(0, 0.01, t.size))
