@@ -7,7 +7,7 @@ hours of rendering; decoding costs the same), then measures in one run:
 - decode only: ``cv2.VideoCapture.read`` in a loop;
 - the plain baseline: decode, full-frame red excess, per-column centre of mass
   in +-6 px around the brightest pixel, the same triangulation, one thread;
-- ``profilometry.extract.extract`` (search band, local background, detector,
+- ``profilometry.extract.driver.extract`` (search band, local background, detector,
   edge-preserving smoothing, HDF5 output), decoding included, two worker processes
   (which also decode the MJPG frames, down to the search band's last row);
 - CPU time per frame of every stage, and from it the throughput on two idle
@@ -35,11 +35,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.extract import LineExtractor, extract, plain_baseline
-from profilometry.geometry import Camera, Plane, look_at_pose, project_points
-from profilometry.profiles import read_profiles
-from profilometry.rig import Rig, save_rig
-from profilometry.sources import _simplejpeg, decode_jpeg
+from profilometry.extract.driver import LineExtractor, extract, plain_baseline
+from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.io.profiles import read_profiles
+from profilometry.core.rig import Rig, save_rig
+from profilometry.io.sources import _simplejpeg, decode_jpeg
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_video
 
 X_GRID = np.arange(0.0, 300.01, 0.5)
@@ -85,7 +85,7 @@ def _baseline_fps(video: Path, rig: Rig) -> float:
 def _extract_fps_fresh(video: Path, rig_path: Path, target: Path, threads: int) -> float:
     """Frames per second of ``extract`` in a fresh Python process (its worker start-up included)."""
     code = ("import json, time\n"
-            "from profilometry.extract import extract\n"
+            "from profilometry.extract.driver import extract\n"
             "t = time.perf_counter()\n"
             f"r = extract({str(video)!r}, {str(rig_path)!r}, {str(target)!r}, quiet=True, threads={int(threads)}, "
             "x_range=(0, 300), dx=0.5)\n"
@@ -159,7 +159,7 @@ def main():
     wall = time.perf_counter() - t
     fps_ours = res.frames / wall
     busy1 = _machine_busy_s()
-    from profilometry.extract import PROCESS_MIN_FRAMES
+    from profilometry.extract.driver import PROCESS_MIN_FRAMES
 
     kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
     print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")

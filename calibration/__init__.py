@@ -6,11 +6,11 @@ sheet fit), ``figures``, ``driver`` (``calibrate`` and ``check_rig`` on image
 files) and ``cli`` (the ``profilometry calibrate`` subcommand).
 """
 
-from .corners import canonical_order, find_corners, refine_corners_symmetric
-from .driver import CalibrationReport, calibrate, check_rig
-from .intrinsics import IntrinsicsResult, calibrate_intrinsics
-from .sheet import SheetFit, fit_sheet, laser_signal, line_centres
-from .world import board_pose, world_pose_from_table
+from calibration.corners import canonical_order, find_corners, refine_corners_symmetric
+from calibration.driver import CalibrationReport, calibrate, check_rig
+from calibration.intrinsics import IntrinsicsResult, calibrate_intrinsics
+from calibration.sheet import SheetFit, fit_sheet, laser_signal, line_centres
+from calibration.world import board_pose, world_pose_from_table
 
 __all__ = [
     "find_corners",

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from profilometry.rig import Board
+from profilometry.core.rig import Board
 
 __all__ = ["find_corners", "refine_corners_symmetric", "canonical_order", "detect_raw_corners"]
 

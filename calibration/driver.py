@@ -1,4 +1,4 @@
-"""``calibrate``: images in, a :class:`~profilometry.rig.Rig` out; and ``check_rig``.
+"""``calibrate``: images in, a :class:`~profilometry.core.rig.Rig` out; and ``check_rig``.
 
 The only module of the package that reads image files.
 """
@@ -13,16 +13,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry._io import progress, require_file
-from profilometry.errors import InputError
-from profilometry.geometry import Camera, Plane, project_points, rotation_matrix
-from profilometry.rig import LASER_COLOURS, Board, Rig, save_rig
+from profilometry.core.files import progress, require_file
+from profilometry.core.errors import InputError
+from profilometry.core.geometry import Camera, Plane, project_points, rotation_matrix
+from profilometry.core.rig import LASER_COLOURS, Board, Rig, save_rig
 
-from ._report import warn
-from .corners import find_corners
-from .intrinsics import MIN_VIEWS, calibrate_intrinsics
-from .sheet import SheetFit, board_region_mask, fit_sheet, laser_points_on_board, laser_signal, line_centres
-from .world import board_pose, world_pose_from_table
+from calibration._report import warn
+from calibration.corners import find_corners
+from calibration.intrinsics import MIN_VIEWS, calibrate_intrinsics
+from calibration.sheet import SheetFit, board_region_mask, fit_sheet, laser_points_on_board, laser_signal, line_centres
+from calibration.world import board_pose, world_pose_from_table
 
 __all__ = ["calibrate", "check_rig", "expand_paths", "read_image", "CalibrationReport"]
 
@@ -224,7 +224,7 @@ def calibrate(
     extra = {"world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg)}}
     rig = Rig(cam, sheet.plane, laser_colour, board, quality, extra)
     if figures is not None:
-        from .figures import plot_corner_residuals, plot_laser_points
+        from calibration.figures import plot_corner_residuals, plot_laser_points
 
         fdir = Path(figures)
         worst = int(np.argmax(intr.per_view_rms))

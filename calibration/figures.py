@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from profilometry._io import atomic_path
+from profilometry.core.files import atomic_path
 
 __all__ = ["plot_corner_residuals", "plot_laser_points"]
 

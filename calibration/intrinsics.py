@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from profilometry.errors import InputError
+from profilometry.core.errors import InputError
 
 __all__ = ["IntrinsicsResult", "calibrate_intrinsics", "MIN_VIEWS"]
 

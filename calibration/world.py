@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from profilometry.geometry import Plane, rotation_matrix
-from profilometry.rig import Board
+from profilometry.core.geometry import Plane, rotation_matrix
+from profilometry.core.rig import Board
 
 __all__ = ["board_pose", "world_pose_from_table", "board_plane_camera", "reprojection_rms"]
 

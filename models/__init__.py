@@ -9,7 +9,7 @@
   rearranged and slope-limited sandpiles);
 * :mod:`models.fit` - least-squares mu and delta from edge tracks and H_max(t);
 * :mod:`models.figures` - figures of the paper's figure 11-13 type;
-* :mod:`models.cli` - ``profilometry model``.
+* :mod:`profilometry.app.model_cli` - ``profilometry model``.
 
 The public names below are imported lazily (``import models`` stays cheap for the
 command-line dispatcher and for ``models.dem``).

@@ -23,12 +23,12 @@ import matplotlib.ticker  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from profilometry.plots import save_figure  # noqa: E402
+from profilometry.plots.figures import save_figure  # noqa: E402
 
-from . import initial as _initial  # noqa: E402
-from . import similarity as _sim  # noqa: E402
-from .lateral import Grid, LateralSolution, planar_equation, rotating_equation, solve  # noqa: E402
-from .perpendicular import G_MM_S2, perpendicular_profile  # noqa: E402
+from models import initial as _initial  # noqa: E402
+from models import similarity as _sim  # noqa: E402
+from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, solve  # noqa: E402
+from models.perpendicular import G_MM_S2, perpendicular_profile  # noqa: E402
 
 __all__ = ["FIGURE11_OMEGAS", "figure_perpendicular", "figure_planar", "figure_rotating", "planar_figure_run", "rotating_figure_run"]
 

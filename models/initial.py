@@ -26,7 +26,7 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from profilometry.errors import InputError
+from profilometry.core.errors import InputError
 
 __all__ = ["SHAPES", "gaussian", "parabola", "triangle", "rearranged_sandpile", "limited_sandpile", "initial_profile", "half_width"]
 

@@ -18,7 +18,7 @@ analytic Jacobian; snapshots are handed to a ``tracker`` callable, the solver
 never opens a file) and diagnostics (:func:`edge_positions`,
 :func:`maximum_position`).  The drivers :func:`rotating_model` and
 :func:`planar_model` take physical units (mm, s, rad/s) and return a
-:class:`profilometry.lateral_io.LateralSet`.
+:class:`profilometry.io.lateral.LateralSet`.
 
 Discretisation: finite volumes on cell averages of q, so int H^2 dy is
 conserved to rounding (the Jacobian is exact, hence the Newton iterations
@@ -40,11 +40,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from profilometry.errors import InputError
-from profilometry.lateral_io import LateralSet
+from profilometry.core.errors import InputError
+from profilometry.io.lateral import LateralSet
 
-from . import initial as _initial
-from . import similarity as _sim
+from models import initial as _initial
+from models import similarity as _sim
 
 __all__ = [
     "FILM",
@@ -559,7 +559,7 @@ def rotating_model(
 
     Returns
     -------
-    profilometry.lateral_io.LateralSet
+    profilometry.io.lateral.LateralSet
         ``kind="model"``, ``geometry="rotating"``, with the scales as attributes.
     """
     _check(mu=(mu, 0, True), omega_rad_s=(abs(omega_rad_s) if omega_rad_s is not None else None, 0, True),
@@ -630,7 +630,7 @@ def planar_model(
 
     Returns
     -------
-    profilometry.lateral_io.LateralSet
+    profilometry.io.lateral.LateralSet
         ``kind="model"``, ``geometry="planar"``; ``H0_mm`` = L0, ``t0_s`` = t0.
     """
     _check(mu=(mu, 0, True), ub_mm_s=(abs(ub_mm_s) if ub_mm_s is not None else None, 0, True),

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from profilometry.errors import InputError
+from profilometry.core.errors import InputError
 
 __all__ = [
     "G_MM_S2",

@@ -27,9 +27,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.experiment import format_experiment_toml
-from profilometry.geometry import Camera, Plane, look_at_pose
-from profilometry.rig import Board
+from profilometry.io.experiment import format_experiment_toml
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Board
 from profilometry.synthetic.boards import (
     Scene,
     camera_to_dict,
@@ -157,7 +157,7 @@ def main() -> None:
         "calibration_files": cal_files,
     }
     (HERE / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
-    shutil.copyfile(Path(__file__).resolve().parent.parent / "profilometry" / "data" / "materials.csv", HERE / "materials.csv")
+    shutil.copyfile(Path(__file__).resolve().parent.parent / "profilometry" / "core" / "data" / "materials.csv", HERE / "materials.csv")
     total = sum(p.stat().st_size for p in HERE.rglob("*") if p.is_file())
     print(f"sample data: {total / 1e6:.2f} MB in {HERE}")
 

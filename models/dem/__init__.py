@@ -3,9 +3,9 @@
 Modules: :mod:`.params` (dimensionless parameters), :mod:`.inputs` (pure
 LAMMPS input builders), :mod:`.run` (thin subprocess / in-process runner),
 :mod:`.parse` (dump and log parsing), :mod:`.analysis` (free surface, master
-curve, wedge mass, blade friction, fields, spreading fits), :mod:`.io` (HDF5,
-bundled predictions), :mod:`.figures`, :mod:`.cli` (``profilometry dem``),
-:mod:`.bundle` (the script that made ``data/*.h5``).
+curve, wedge mass, blade friction, fields, spreading fits), :mod:`.figures`; ``DATA_DIR`` the bundled predictions
+(``data/*.h5``, read and written by :mod:`profilometry.io.dem`, made by
+:mod:`profilometry.app.dem_bundle`; ``profilometry dem`` is :mod:`profilometry.app.dem_cli`).
 
 Cluster job script (SLURM; the same input as here, only more ranks)::
 
@@ -26,6 +26,9 @@ Cluster job script (SLURM; the same input as here, only more ranks)::
 or by hand: ``mpirun -np 64 lmp -in in.0.slot -log log.0.lammps`` in the run folder.
 """
 
-from .io import load_bundled
+from pathlib import Path
 
-__all__ = ["load_bundled"]
+__all__ = ["DATA_DIR"]
+
+#: Folder of the bundled reduced DEM predictions (``slot_*.h5``, ``spread_*.h5``).
+DATA_DIR = Path(__file__).parent / "data"

@@ -358,8 +358,8 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
 
     The steady window is the last ``steady_fraction`` of the run (in steps).
     """
-    from . import inputs as I
-    from .parse import iter_dump, parse_series_text
+    from models.dem import inputs as I
+    from models.dem.parse import iter_dump, parse_series_text
 
     wd = Path(workdir)
     p = params
@@ -687,8 +687,8 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
         solution has p_Y = 2/5, p_H = -1/5); ``V`` and ``mu_eff`` (means over
         t > ``t_min``) and the prefactor ratios of :func:`similarity_ratios`.
     """
-    from . import inputs as I
-    from .parse import iter_dump
+    from models.dem import inputs as I
+    from models.dem.parse import iter_dump
 
     wd = Path(workdir)
     box = I.slot_box(params)

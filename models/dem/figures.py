@@ -19,7 +19,7 @@ def _plt():
 
 
 def _save(plt, fig, path) -> Path:
-    from profilometry.plots import save_figure
+    from profilometry.plots.figures import save_figure
 
     fig.tight_layout()
     path = save_figure(fig, path, dpi=110)
@@ -37,7 +37,7 @@ def _scale_note(runs: list[dict]) -> str:
 def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
     """H, angle, M_w and (mu_x, mu_z) against |U_b| (paper, figure 17) -> PNG at ``path``.
 
-    ``runs`` are dicts as returned by :func:`models.dem.io.load_bundled`.
+    ``runs`` are dicts as returned by :func:`profilometry.io.dem.load_bundled`.
     """
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(9, 7))
@@ -93,7 +93,7 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
     Parameters
     ----------
     datasets : list of Dataset
-        Slot files read with :func:`models.dem.io.read_slot` (``phi``, ``u``,
+        Slot files read with :func:`profilometry.io.dem.read_slot` (``phi``, ``u``,
         ``w`` on (x, z); ``h``; ``u_dem``, ``u_bagnold`` on (station, z)).
     """
     import numpy as np
@@ -146,7 +146,7 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     Parameters
     ----------
     ds : Dataset
-        A spread file (:func:`models.dem.io.read_slot`).
+        A spread file (:func:`profilometry.io.dem.read_slot`).
     """
     import numpy as np
 

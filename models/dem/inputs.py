@@ -18,7 +18,7 @@ import re
 
 import numpy as np
 
-from .params import DELTA, ContactParams, SlotParams
+from models.dem.params import DELTA, ContactParams, SlotParams
 
 __all__ = [
     "MOBILE", "BASE", "BLADE", "Box", "slot_box", "base_grid", "blade_grid",

@@ -1,7 +1,7 @@
 """Chessboards, the table and laser lines rendered through a distorted pinhole camera.
 
 Every pixel is ray-cast: its sample positions are undistorted with the exact
-OpenCV inversion (:func:`profilometry.geometry.pixels_to_normalized`), the rays
+OpenCV inversion (:func:`profilometry.core.geometry.pixels_to_normalized`), the rays
 are intersected with the board plane and with the table plane z = 0 (nearest
 hit wins), and the radiance of the hit is evaluated there.  Pixels near an
 edge (square, paper margin, board outline, horizon) or on the laser stripe are
@@ -31,10 +31,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._io import atomic_path
-from ..geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points, rotation_matrix
-from ..rig import Board
-from ._sensor import expose, jpeg_roundtrip, laser_bgr
+from profilometry.core.files import atomic_path
+from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points, rotation_matrix
+from profilometry.core.rig import Board
+from profilometry.synthetic._sensor import expose, jpeg_roundtrip, laser_bgr
 
 __all__ = [
     "Scene",

@@ -39,7 +39,7 @@ maximum and the depth at the blade are all known in closed form.
 
 A laser traverse sweeps the sheet back and forth along y (:func:`traverse_frames`);
 :func:`synthetic_profiles` samples the model into a
-:class:`~profilometry.profiles.ProfileSet` with noise, a blind zone at the
+:class:`~profilometry.io.profiles.ProfileSet` with noise, a blind zone at the
 blade and dropouts, as the extraction would produce it.
 """
 
@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..materials import get_material
+from profilometry.core.materials import get_material
 
 __all__ = ["DuneModel", "master_shape", "traverse_frames", "fixed_frames", "synthetic_profiles"]
 
@@ -84,7 +84,7 @@ class DuneModel:
     Parameters
     ----------
     material : str
-        A table-1 material (see :func:`profilometry.materials.get_material`);
+        A table-1 material (see :func:`profilometry.core.materials.get_material`);
         gives the density (V = m / rho), theta_start (initial pile) and, by
         default, ``mu = tan(theta_M)``.
     mass_g : float
@@ -460,7 +460,7 @@ def synthetic_profiles(
     dropout_fraction: float = 0.0,
     rng: np.random.Generator,
 ):
-    """Sample the model into a :class:`~profilometry.profiles.ProfileSet` as extraction would.
+    """Sample the model into a :class:`~profilometry.io.profiles.ProfileSet` as extraction would.
 
     Parameters
     ----------
@@ -485,7 +485,7 @@ def synthetic_profiles(
     """
     import json
 
-    from ..profiles import ProfileSet
+    from profilometry.io.profiles import ProfileSet
 
     times = np.asarray(times, dtype=np.float64)
     ys = np.asarray(ys, dtype=np.float64)

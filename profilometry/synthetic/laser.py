@@ -1,10 +1,10 @@
 """Laser-line frames on a dune surface, with their ground truth.
 
-A laser sheet (a :class:`~profilometry.geometry.Plane`) cuts a surface
+A laser sheet (a :class:`~profilometry.core.geometry.Plane`) cuts a surface
 ``z = height(x, y)`` (world mm; z = 0 the layer; the dune in x > 0 against a
 vertical blade at x = 0).  The intersection curve is found by marching along x
 in the sheet (a bisection in z at every sample), projected with
-:func:`~profilometry.geometry.project_points` (distortion included), and the
+:func:`~profilometry.core.geometry.project_points` (distortion included), and the
 stripe is rendered as a Gaussian of the *image* distance to that polyline,
 supersampled with a box filter.  With noise, speckle and texture off, the
 intensity-weighted centre of every column lies on the projected curve to a few
@@ -45,9 +45,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .._io import atomic_path
-from ..geometry import Camera, Plane, pixel_rays, project_points
-from ._sensor import expose, jpeg_roundtrip, laser_bgr, supersample_offsets
+from profilometry.core.files import atomic_path
+from profilometry.core.geometry import Camera, Plane, pixel_rays, project_points
+from profilometry.synthetic._sensor import expose, jpeg_roundtrip, laser_bgr, supersample_offsets
 
 __all__ = [
     "LaserTruth",

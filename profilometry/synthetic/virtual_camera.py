@@ -39,7 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError
+from profilometry.core.errors import InputError
 
 __all__ = ["VirtualCamera", "DuneScene", "bars_pattern", "bars_index", "open_virtual", "DEFAULTS"]
 
@@ -329,7 +329,7 @@ def bars_pattern(width: int, height: int, *, colour: str = "red") -> Callable[[i
     callable
         ``render(k) -> ndarray`` of uint8, shape (height, width, 3).
     """
-    from ._sensor import laser_bgr
+    from profilometry.synthetic._sensor import laser_bgr
 
     bgr = (laser_bgr(colour) * 230).astype(np.uint8)
 
@@ -364,10 +364,10 @@ class DuneScene:
     """
 
     def __init__(self, config: dict):
-        from ..geometry import Camera, Plane, look_at_pose
-        from ..rig import Rig
-        from .dune import DuneModel
-        from .laser import GrainTexture, LaserRenderer
+        from profilometry.core.geometry import Camera, Plane, look_at_pose
+        from profilometry.core.rig import Rig
+        from profilometry.synthetic.dune import DuneModel
+        from profilometry.synthetic.laser import GrainTexture, LaserRenderer
 
         c = {**DEFAULTS, **config}
         c["dune"] = {**DEFAULTS["dune"], **dict(config.get("dune") or {})}
@@ -466,7 +466,7 @@ def _parse_value(text: str):
 
 
 def _dune_keys() -> set[str]:
-    from .dune import DuneModel
+    from profilometry.synthetic.dune import DuneModel
 
     return {f.name for f in fields(DuneModel) if not f.name.startswith("_")}
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from profilometry.geometry import Camera, Plane, look_at_pose
-from profilometry.rig import Board
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Board
 from profilometry.synthetic import boards as B
 
 BOARD = Board(9, 6, 25.0)

@@ -8,12 +8,12 @@ import pytest
 
 from calibration import calibrate, check_rig
 from calibration.driver import expand_paths
-from profilometry.cli import main
-from profilometry.errors import InputError
-from profilometry.geometry import Camera
-from profilometry.rig import Rig, load_rig
+from profilometry.app.cli import main
+from profilometry.core.errors import InputError
+from profilometry.core.geometry import Camera
+from profilometry.core.rig import Rig, load_rig
 
-from .conftest import BOARD, RIGS
+from tests.calibration.conftest import BOARD, RIGS
 
 # (focal rel, principal point px, reprojection RMS px, camera centre mm, sheet normal deg, sheet offset mm, sheet RMS mm)
 TOL = {

@@ -6,11 +6,11 @@ import pytest
 from calibration.corners import canonical_order, find_corners
 from calibration.sheet import fit_sheet, line_centres
 from calibration.world import world_pose_from_table
-from profilometry.errors import InputError
-from profilometry.geometry import Camera, Plane, project_points
+from profilometry.core.errors import InputError
+from profilometry.core.geometry import Camera, Plane, project_points
 from profilometry.synthetic import boards as B
 
-from .conftest import BOARD, webcam_rig
+from tests.calibration.conftest import BOARD, webcam_rig
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from profilometry.cli import main
-from profilometry.experiment import format_experiment_toml, load_experiment
+from profilometry.app.cli import main
+from profilometry.io.experiment import format_experiment_toml, load_experiment
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 
@@ -89,7 +89,7 @@ def test_batch_reports_a_failing_experiment_and_finishes_the_rest(demo, tmp_path
 
 
 def test_batch_on_a_local_dask_cluster(demo, tmp_path):
-    from profilometry.pipeline import run_many
+    from profilometry.app.pipeline import run_many
 
     good = _video_only(tmp_path, demo, "dask_good")
     results, csv = run_many([good], out_root=tmp_path / "c", scheduler="local", jobs=1, quiet=True, with_dem=False)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from models.perpendicular import perpendicular_profile_for
-from profilometry.cli import main
-from profilometry.lateral_io import read_lateral
+from profilometry.app.cli import main
+from profilometry.io.lateral import read_lateral
 
 
 def test_perpendicular_csv(tmp_path):

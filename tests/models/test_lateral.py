@@ -21,7 +21,7 @@ from models.lateral import (
     rotating_model,
     solve,
 )
-from profilometry.errors import InputError
+from profilometry.core.errors import InputError
 
 
 def _power_law_exponent(t, v, guess):

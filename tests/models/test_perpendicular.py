@@ -16,7 +16,7 @@ from models.perpendicular import (
     perpendicular_profile_for,
     surface_slope,
 )
-from profilometry.errors import InputError
+from profilometry.core.errors import InputError
 
 MU1, MU2 = math.tan(math.radians(21)), math.tan(math.radians(30))
 KW = dict(mu1=MU1, mu2=MU2, I0=0.3, d=1.0, g=G_MM_S2)

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from profilometry import acquire as acq
-from profilometry.acquire import (
+from profilometry.acquire import recorder as acq
+from profilometry.acquire.recorder import (
     FrameLog,
     LiveView,
     PngWriter,
@@ -22,12 +22,12 @@ from profilometry.acquire import (
     saturation_fraction,
     sparkline,
 )
-from profilometry.cli import main
-from profilometry.errors import ConfigError, InputError
-from profilometry.experiment import load_experiment
-from profilometry.geometry import Camera, Plane, look_at_pose
-from profilometry.rig import Rig, save_rig
-from profilometry.serial_traverse import SerialTraverse, open_serial_traverse, parse_position_line, parse_serial_spec
+from profilometry.app.cli import main
+from profilometry.core.errors import ConfigError, InputError
+from profilometry.io.experiment import load_experiment
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Rig, save_rig
+from profilometry.acquire.serial_traverse import SerialTraverse, open_serial_traverse, parse_position_line, parse_serial_spec
 from profilometry.synthetic.virtual_camera import bars_index, bars_pattern
 
 BARS = "virtual:pattern=bars,width=64,height=48"
@@ -450,7 +450,7 @@ def test_refuses_a_non_empty_run_dir_and_bad_cameras(tmp_path, capsys):
 def _start_recording(out):
     import subprocess
 
-    cmd = [sys.executable, "-m", "profilometry.cli", "acquire", "--camera", BARS, "--duration", "60", "--quiet", "-o", str(out)]
+    cmd = [sys.executable, "-m", "profilometry.app.cli", "acquire", "--camera", BARS, "--duration", "60", "--quiet", "-o", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
@@ -528,7 +528,7 @@ def test_profilometry_run_on_a_virtual_recording_recovers_theta_M(tmp_path, caps
 
 
 def test_serial_traverse_positions_are_joined_to_frames_by_time(tmp_path, monkeypatch):
-    import profilometry.serial_traverse as st_mod
+    import profilometry.acquire.serial_traverse as st_mod
 
     class MovingTraverse:
         """A controller reporting a traverse moving at 50 mm/s from 100 mm, every 10 ms."""

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from profilometry.campaign import COLUMNS, campaign_table, compare_with_table, material_summary
-from profilometry.master import master_curve
-from profilometry.master_io import write_master
+from profilometry.app.campaign import COLUMNS, campaign_table, compare_with_table, material_summary
+from profilometry.analysis.master import master_curve
+from profilometry.io.master import write_master
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles
 
 

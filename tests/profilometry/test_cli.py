@@ -1,7 +1,7 @@
 import subprocess
 import sys
 
-from profilometry.cli import main
+from profilometry.app.cli import main
 
 
 def test_unknown_command_is_exit_2(capsys):
@@ -18,5 +18,5 @@ def test_help_lists_every_command(capsys):
 
 
 def test_console_script_runs():
-    out = subprocess.run([sys.executable, "-m", "profilometry.cli", "--version"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "profilometry.app.cli", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("profilometry ")

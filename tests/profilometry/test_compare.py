@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from profilometry.compare import curve_gap, lateral_gaps, master_gaps
-from profilometry.lateral_io import LateralSet
+from profilometry.analysis.compare import curve_gap, lateral_gaps, master_gaps
+from profilometry.io.lateral import LateralSet
 
 
 def test_identical_curves_have_no_gap():
@@ -48,8 +48,8 @@ def test_lateral_gaps_interpolates_model_in_time():
 
 
 def test_compare_cli_writes_gaps_and_figures(tmp_path):
-    from profilometry.cli import main
-    from profilometry.master_io import MasterCurve, write_master
+    from profilometry.app.cli import main
+    from profilometry.io.master import MasterCurve, write_master
 
     s = np.linspace(0, 2.5, 251)
     mean = np.clip(1 - s / 2.3, 0, None)
@@ -70,7 +70,7 @@ def test_compare_cli_writes_gaps_and_figures(tmp_path):
 
 
 def test_compare_cli_missing_file_is_exit_2(tmp_path, capsys):
-    from profilometry.cli import main
+    from profilometry.app.cli import main
 
     assert main(["compare", str(tmp_path / "nope.h5"), "-o", str(tmp_path / "c.json")]) == 2
     assert "nope.h5" in capsys.readouterr().err

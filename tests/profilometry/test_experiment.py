@@ -1,7 +1,7 @@
 import pytest
 
-from profilometry.errors import ConfigError
-from profilometry.experiment import format_experiment_toml, load_experiment
+from profilometry.core.errors import ConfigError
+from profilometry.io.experiment import format_experiment_toml, load_experiment
 
 GOOD = {
     "experiment": {"name": "e1", "material": "aquarium_sand", "mass_g": 1000.0, "r0_mm": 250.0, "omega_rad_s": 0.05},

@@ -1,7 +1,7 @@
 import numpy as np
 from numpy.testing import assert_allclose
 
-from profilometry.geometry import Camera, Plane, look_at_pose, pixels_to_world_on_plane, project_points
+from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_world_on_plane, project_points
 
 
 def _camera(dist=(-0.25, 0.1, 0.001, -0.0005, -0.02)):

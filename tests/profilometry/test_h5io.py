@@ -3,8 +3,8 @@ import pytest
 import xarray as xr
 from numpy.testing import assert_array_equal
 
-from profilometry.errors import InputError
-from profilometry.h5io import Dataset, read_dataset, write_dataset
+from profilometry.core.errors import InputError
+from profilometry.io.h5 import Dataset, read_dataset, write_dataset
 
 
 def _ds():

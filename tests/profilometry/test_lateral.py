@@ -3,11 +3,11 @@ import math
 import numpy as np
 import pytest
 
-from profilometry import lateral as L
-from profilometry.cli import main
-from profilometry.errors import InputError
-from profilometry.lateral_io import read_lateral
-from profilometry.profiles import write_profiles
+from profilometry.analysis import lateral as L
+from profilometry.app.cli import main
+from profilometry.core.errors import InputError
+from profilometry.io.lateral import read_lateral
+from profilometry.io.profiles import write_profiles
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
 
 
@@ -118,7 +118,7 @@ def test_lateral_cli_end_to_end(ballotini, tmp_path, capsys):
 
 
 def test_despike_removes_an_isolated_misread_frame_only():
-    from profilometry.lateral import despike
+    from profilometry.analysis.lateral import despike
 
     rng = np.random.default_rng(7)
     y = np.linspace(-1, 1, 21)

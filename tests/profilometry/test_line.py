@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from profilometry.line import METHODS, detect_line, estimate_sigma
+from profilometry.extract.line import METHODS, detect_line, estimate_sigma
 
 
 def _stripe(centres, *, H=80, sigma=1.8, amp=150.0, rng=None, noise=0.0, clip=None):

@@ -4,11 +4,11 @@ import sys
 import numpy as np
 import pytest
 
-from profilometry import master as M
-from profilometry.cli import main
-from profilometry.errors import InputError
-from profilometry.master_io import read_master, write_master
-from profilometry.profiles import write_profiles
+from profilometry.analysis import master as M
+from profilometry.app.cli import main
+from profilometry.core.errors import InputError
+from profilometry.io.master import read_master, write_master
+from profilometry.io.profiles import write_profiles
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles
 
 CASES = {
@@ -159,5 +159,5 @@ def test_master_curve_cli_end_to_end(ballotini, tmp_path, capsys):
 
 
 def test_console_script_master_curve_help():
-    r = subprocess.run([sys.executable, "-m", "profilometry.cli", "master-curve", "--help"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "profilometry.app.cli", "master-curve", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--every" in r.stdout

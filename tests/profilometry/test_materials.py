@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from profilometry.errors import InputError
-from profilometry.materials import get_material, material_keys, materials, materials_table
+from profilometry.core.errors import InputError
+from profilometry.core.materials import get_material, material_keys, materials, materials_table
 
 
 def test_four_materials_of_table_1():

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from profilometry import plots
-from profilometry.lateral import lateral_profiles
-from profilometry.master import depth_series, master_curve
+from profilometry.plots import figures as plots
+from profilometry.analysis.lateral import lateral_profiles
+from profilometry.analysis.master import depth_series, master_curve
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from profilometry.errors import InputError
-from profilometry.geometry import Camera, Plane, look_at_pose
-from profilometry.rig import Board, Rig, load_rig, save_rig
+from profilometry.core.errors import InputError
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Board, Rig, load_rig, save_rig
 
 
 def _rig():

@@ -1,6 +1,6 @@
 import numpy as np
 
-from profilometry.signal import laser_signal, local_background, reference_background, remove_local_background
+from profilometry.extract.signal import laser_signal, local_background, reference_background, remove_local_background
 from profilometry.synthetic._sensor import laser_bgr
 
 

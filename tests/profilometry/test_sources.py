@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from profilometry.errors import InputError
-from profilometry.sources import frame_times, open_source
+from profilometry.core.errors import InputError
+from profilometry.io.sources import frame_times, open_source
 from profilometry.synthetic.laser import write_video
 
 
@@ -104,8 +104,8 @@ def test_frames_log_unlisted_frame_and_bad_log(tmp_path, capsys):
 def test_video_frames_decoded_in_workers_match_opencv(tmp_path, monkeypatch, simplejpeg):
     """encoded=True hands out the MJPG frames' JPEG bytes; decoding them (simplejpeg's fast mode when installed,
     else cv2.imdecode) gives the frame that OpenCV's reader gives, to within the decoders' rounding."""
-    import profilometry.sources as sources
-    from profilometry.sources import decode_jpeg
+    import profilometry.io.sources as sources
+    from profilometry.io.sources import decode_jpeg
 
     if not simplejpeg:
         monkeypatch.setattr(sources, "_simplejpeg", None)
@@ -129,7 +129,7 @@ def test_decoding_only_the_top_rows_is_exact(subsampling):
     """decode_jpeg_rows: the top rows are the very pixels of a whole decode, whatever the chroma subsampling."""
     import simplejpeg
 
-    from profilometry.sources import decode_jpeg, decode_jpeg_rows
+    from profilometry.io.sources import decode_jpeg, decode_jpeg_rows
 
     rng = np.random.default_rng(8)
     img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
@@ -152,7 +152,7 @@ def test_decoding_only_the_top_rows_is_exact(subsampling):
 
 
 def test_decoding_the_top_rows_with_restart_markers():
-    from profilometry.sources import decode_jpeg, decode_jpeg_rows
+    from profilometry.io.sources import decode_jpeg, decode_jpeg_rows
 
     rng = np.random.default_rng(1)
     img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
@@ -161,7 +161,7 @@ def test_decoding_the_top_rows_with_restart_markers():
 
 
 def test_decoding_the_top_rows_declines_what_it_cannot_do():
-    from profilometry.sources import decode_jpeg_rows
+    from profilometry.io.sources import decode_jpeg_rows
 
     rng = np.random.default_rng(9)
     img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)

@@ -1,6 +1,6 @@
 import os
 
-from profilometry._steps import StepCache, fingerprint
+from profilometry.app.steps import StepCache, fingerprint
 
 
 def test_fingerprint_changes_with_params_and_files(tmp_path):

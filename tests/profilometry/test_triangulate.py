@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from profilometry.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
 from profilometry.synthetic.laser import sheet_surface_curve, wedge_height
-from profilometry.triangulate import (line_axis, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet,
+from profilometry.extract.triangulate import (line_axis, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet,
                                       smooth_resample)
 
 

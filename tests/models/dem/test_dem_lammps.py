@@ -122,8 +122,8 @@ def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
 
 
 def test_dem_spread_cli(tiny_slot, tmp_path):
-    from models.dem.io import read_slot
-    from profilometry.cli import main
+    from profilometry.io.dem import read_slot
+    from profilometry.app.cli import main
 
     wd, p = tiny_slot
     out = tmp_path / "spread.h5"

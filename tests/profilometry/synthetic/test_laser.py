@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from profilometry.geometry import Camera, Plane, look_at_pose
+from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, sheet_surface_curve, wedge_height, write_frames, write_video
 
 

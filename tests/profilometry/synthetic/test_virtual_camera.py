@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from profilometry.errors import InputError
-from profilometry.geometry import project_points
+from profilometry.core.errors import InputError
+from profilometry.core.geometry import project_points
 from profilometry.synthetic.virtual_camera import (
     DuneScene,
     VirtualCamera,

@@ -1,0 +1,425 @@
+"""Lateral profiles H(y, t) along the blade and their edge tracks (the paper's section 3.3).
+
+Pure functions on arrays (mm, s) plus :func:`lateral_profiles`, the driver
+that turns a :class:`~profilometry.io.profiles.ProfileSet` whose frames move
+along y (a traverse) into a :class:`~profilometry.io.lateral.LateralSet`.
+
+Rules
+-----
+Sweeps
+    Consecutive frames whose y moves monotonically (steps larger than
+    ``still_mm`` in one direction) form a sweep; frames at rest (a fixed laser
+    position, a pause at the end of the traverse) belong to none.  Sweeps
+    with fewer than ``min_frames`` frames are dropped.
+H(y) per sweep
+    The depth at the blade of each frame, by the same near-blade
+    extrapolation as the master curves
+    (:func:`profilometry.analysis.master.blade_depth`), interpolated linearly onto a
+    uniform y grid (step: the median step of the traverse), NaN outside the
+    sweep.
+Sweep time
+    The time of the sweep's frame nearest to y_max (where H_max is measured).
+Maximum
+    ``y_max`` and ``H_max`` from the vertex of a quadratic fitted to the
+    contiguous points with H >= 0.9 of the largest value (at least five,
+    otherwise the largest value itself).
+Edges
+    Walking outward from y_max, the first grid points where H falls below the
+    threshold ``edge_mm``.  Because a dune thinner than ``mu x_1`` (x_1 the
+    first x the laser sees near the blade) is invisible, the crossing is
+    taken on a quadratic fitted to the flank between 3 times the threshold
+    and max(9 times the threshold, 0.4 H_max), extrapolated outward to the
+    threshold; the plain linear interpolation between the grid points when
+    the flank has fewer than three points.  NaN when
+    the sweep ends before H falls below the threshold.
+Scales (paper section 4.2.2)
+    ``H0 = sqrt(2 mu V / y0)``, ``t0 = mu y0 / (Omega H0)``, ``C = mu delta / H0``,
+    with ``V = m / rho`` (rho the mean of table 1's loose and compacted
+    densities) and ``mu = tan(theta_M)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from profilometry.core.errors import InputError
+
+__all__ = [
+    "split_sweeps",
+    "grid_profile",
+    "profile_maximum",
+    "profile_edges",
+    "despike",
+    "paper_scales",
+    "lateral_profiles",
+]
+
+
+def split_sweeps(y, *, still_mm: float = 1e-6, min_frames: int = 5) -> list[np.ndarray]:
+    """Group frames into sweeps: runs of consecutive frames moving monotonically in y.
+
+    Parameters
+    ----------
+    y : ndarray of shape (n,)
+        Lateral position of each frame, in frame order, mm.
+    still_mm : float
+        Steps of at most this size count as standing still.
+    min_frames : int
+        Smallest sweep kept.
+
+    Returns
+    -------
+    list of ndarray of int
+        Frame indices of each sweep, in order.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    if len(y) < 2:
+        return []
+    d = np.diff(y)
+    sign = np.where(d > still_mm, 1, np.where(d < -still_mm, -1, 0))
+    sweeps = []
+    k = 0
+    n = len(sign)
+    while k < n:
+        if sign[k] == 0:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and sign[j + 1] == sign[k]:
+            j += 1
+        idx = np.arange(k, j + 2)
+        if len(idx) >= min_frames:
+            sweeps.append(idx)
+        k = j + 1
+    return sweeps
+
+
+def grid_profile(y_frames, H_frames, y_grid) -> np.ndarray:
+    """H at the frames' positions, interpolated linearly onto ``y_grid`` (NaN outside them).
+
+    Parameters
+    ----------
+    y_frames, H_frames : ndarray of shape (n,)
+        Positions (mm) and depths (mm, NaN allowed: dropped).
+    y_grid : ndarray of shape (ny,)
+
+    Returns
+    -------
+    ndarray of shape (ny,)
+    """
+    yf = np.asarray(y_frames, dtype=np.float64)
+    Hf = np.asarray(H_frames, dtype=np.float64)
+    ok = np.isfinite(yf) & np.isfinite(Hf)
+    yf, Hf = yf[ok], Hf[ok]
+    if len(yf) < 2:
+        return np.full(len(y_grid), np.nan)
+    order = np.argsort(yf, kind="stable")
+    return np.interp(np.asarray(y_grid, dtype=np.float64), yf[order], Hf[order], left=np.nan, right=np.nan)
+
+
+def profile_maximum(y, H, *, top: float = 0.9) -> tuple[float, float]:
+    """Position and value of the maximum of a lateral profile.
+
+    The vertex of a quadratic fitted to the contiguous points around the
+    largest value with ``H >= top * max``; the largest value itself when
+    fewer than five such points or when the vertex falls outside them.
+
+    Returns
+    -------
+    y_max, H_max : float
+        mm; NaN for an all-NaN profile.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    H = np.asarray(H, dtype=np.float64)
+    fin = np.isfinite(H)
+    if not fin.any():
+        return math.nan, math.nan
+    k = int(np.nanargmax(H))
+    hmax = H[k]
+    if not hmax > 0:
+        return float(y[k]), float(hmax)
+    lo = k
+    while lo - 1 >= 0 and fin[lo - 1] and H[lo - 1] >= top * hmax:
+        lo -= 1
+    hi = k
+    while hi + 1 < len(H) and fin[hi + 1] and H[hi + 1] >= top * hmax:
+        hi += 1
+    if hi - lo + 1 >= 5:
+        ys, Hs = y[lo : hi + 1], H[lo : hi + 1]
+        yc = ys.mean()
+        c = np.polynomial.polynomial.polyfit(ys - yc, Hs, 2)
+        if c[2] < 0:
+            v = -c[1] / (2 * c[2])
+            if ys[0] - yc <= v <= ys[-1] - yc:
+                return float(yc + v), float(c[0] - c[1] ** 2 / (4 * c[2]))
+    return float(y[k]), float(hmax)
+
+
+def profile_edges(
+    y, H, *, threshold: float, y_max: float | None = None, flank: tuple[float, float] | None = (3.0, 9.0)
+) -> tuple[float, float]:
+    """Inner and outer edges, where H falls below ``threshold`` on either side of the maximum.
+
+    Walking outward from the maximum to the first grid point below the
+    threshold gives the crossing by linear interpolation.  A small dune hides
+    in the laser's blind zone at the blade (H < mu x_1 is not seen at all),
+    so by default the crossing is taken on a polynomial fitted to the
+    flank where ``flank[0] * threshold <= H <= max(flank[1] * threshold, 0.4 H_max)``,
+    which the laser sees well (a quadratic with six points or more, else a
+    straight line), extrapolated outward to the threshold; the plain
+    crossing is used when fewer than three flank points exist or ``flank`` is None.
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Ascending grid, mm.
+    H : ndarray of shape (ny,)
+        Profile, mm (NaN outside the sweep).
+    threshold : float
+        Edge threshold, mm.
+    y_max : float, optional
+        Where to start walking outward (default: the largest value).
+    flank : (float, float) or None
+        Range of H used for the flank fit, in units of the threshold.
+
+    Returns
+    -------
+    y_minus, y_plus : float
+        mm; NaN where H never falls below the threshold before the data end
+        (or the profile never exceeds it).
+    """
+    y = np.asarray(y, dtype=np.float64)
+    H = np.asarray(H, dtype=np.float64)
+    if not np.isfinite(H).any():
+        return math.nan, math.nan
+    k = int(np.nanargmax(H)) if y_max is None else int(np.clip(np.searchsorted(y, y_max), 0, len(y) - 1))
+    if not np.isfinite(H[k]) or H[k] < threshold:
+        k = int(np.nanargmax(H))
+        if H[k] < threshold:
+            return math.nan, math.nan
+    hmax = float(np.nanmax(H))
+
+    def walk(step):
+        j = k
+        while 0 <= j + step < len(H):
+            nxt = j + step
+            if not np.isfinite(H[nxt]):
+                return math.nan
+            if H[nxt] < threshold:
+                crossing = float(y[j] + (H[j] - threshold) / (H[j] - H[nxt]) * (y[nxt] - y[j]))
+                if flank is None:
+                    return crossing
+                lo, hi = flank[0] * threshold, max(flank[1] * threshold, 0.4 * hmax)
+                # the flank: points between k and the crossing with lo <= H <= hi
+                seg = np.arange(k, nxt + step, step)
+                pick = seg[(H[seg] >= lo) & (H[seg] <= hi)]
+                if hi > lo and len(pick) >= 3:
+                    deg = 2 if len(pick) >= 6 else 1
+                    yc = float(np.mean(y[pick]))
+                    c = np.polynomial.polynomial.polyfit(y[pick] - yc, H[pick], deg)
+                    c = c.copy()
+                    c[0] -= threshold
+                    roots = np.roots(c[::-1])
+                    roots = roots[np.isreal(roots)].real + yc
+                    # a root outward of the flank points, nearest to them
+                    edge_side = roots[(roots - y[pick][-1]) * step >= -1e-9]
+                    if len(edge_side):
+                        return float(edge_side[np.argmin(np.abs(edge_side - y[pick][-1]))])
+                return crossing
+            j = nxt
+        return math.nan
+
+    return walk(-1), walk(+1)
+
+
+def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: float = 0.2) -> np.ndarray:
+    """Replace isolated outliers along a sweep by NaN.
+
+    A frame whose laser line was misread (a reflection, the blade's own line)
+    gives one depth far from its neighbours'; a dune's profile along the blade
+    never jumps like that between neighbouring frames.  Each value is compared
+    with the mean of its nearest finite neighbours on either side; the worst
+    value beyond ``n_sigma`` robust standard deviations (1.4826 MAD of those
+    differences over the sweep, at least ``floor``) is removed, and the test
+    is repeated, at most for ``max_fraction`` of the values.
+
+    Parameters
+    ----------
+    values : ndarray of shape (n,)
+        Depths in sweep order, mm (NaN allowed).
+    n_sigma : float
+        Threshold in robust standard deviations.
+    floor : float
+        Smallest scale, mm (so that smooth stretches do not flag noise).
+    max_fraction : float
+        Largest fraction of the values that may be removed.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    v = np.asarray(values, dtype=np.float64).copy()
+    for _ in range(int(max_fraction * len(v)) + 1):
+        idx = np.flatnonzero(np.isfinite(v))
+        if len(idx) < 5:
+            break
+        f = v[idx]
+        d2 = f[1:-1] - 0.5 * (f[:-2] + f[2:])
+        scale = max(1.4826 * float(np.median(np.abs(d2))), floor)
+        k = int(np.argmax(np.abs(d2)))
+        if abs(d2[k]) <= n_sigma * scale:
+            break
+        v[idx[k + 1]] = np.nan
+    return v
+
+
+def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: float | None = None, delta_mm: float | None = None) -> dict:
+    """The paper's scales of lateral spreading (section 4.2.2).
+
+    Parameters
+    ----------
+    mu : float
+        Leading-order perpendicular slope tan(theta_M).
+    volume_mm3 : float
+        Volume of the pile V = m / rho, mm^3.
+    y0_mm : float
+        Lateral position where the pile hit the blade, mm.
+    omega_rad_s, delta_mm : float, optional
+        Rotation rate (rad/s) and blade offset (mm).
+
+    Returns
+    -------
+    dict
+        ``H0_mm = sqrt(2 mu V / y0)``; with Omega ``t0_s = mu y0 / (Omega H0)``;
+        with delta ``C = mu delta / H0``.
+    """
+    for name, v in (("mu", mu), ("volume_mm3", volume_mm3), ("y0_mm", y0_mm)):
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"{name}: must be positive, got {v!r}")
+    H0 = math.sqrt(2.0 * mu * volume_mm3 / y0_mm)
+    out = {"H0_mm": H0}
+    if omega_rad_s is not None and np.isfinite(omega_rad_s) and omega_rad_s > 0:
+        out["t0_s"] = mu * y0_mm / (omega_rad_s * H0)
+    if delta_mm is not None and np.isfinite(delta_mm):
+        out["C"] = mu * delta_mm / H0
+    return out
+
+
+def _float_attr(attrs, key):
+    v = attrs.get(key)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def lateral_profiles(
+    ps,
+    *,
+    edge_mm: float = 1.0,
+    dy: float | None = None,
+    mu: float | None = None,
+    y0: float | None = None,
+    min_frames: int = 5,
+    window_mm: float = 20.0,
+    degree: int = 2,
+):
+    """Lateral profiles and edge tracks from the traverse sweeps of a profile set.
+
+    Parameters
+    ----------
+    ps : ProfileSet
+        Profiles whose frames move along y (``ps.y``, mm).
+    edge_mm : float
+        Edge threshold, mm.
+    dy : float, optional
+        Step of the y grid, mm (default: the median step of the traverse).
+    mu : float, optional
+        Perpendicular slope for the scales (default tan(theta_M) of the
+        material in table 1, when the file names one).
+    y0 : float, optional
+        Lateral position of the initial pile, mm (default the file's
+        ``y0_mm``, else ``r0_mm``).
+    min_frames : int
+        Smallest sweep kept.
+    window_mm, degree : float, int
+        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`).
+
+    Returns
+    -------
+    LateralSet
+    """
+    from profilometry.core.files import software_string, utc_now
+    from profilometry.io.lateral import LateralSet
+    from profilometry.analysis.master import blade_depths
+
+    if not edge_mm > 0:
+        raise InputError(f"--edge: must be positive, got {edge_mm}")
+    sweeps = split_sweeps(ps.y, min_frames=min_frames)
+    if not sweeps:
+        raise InputError("profiles: no traverse sweep (consecutive frames moving along y) in the profiles")
+    steps = np.concatenate([np.abs(np.diff(ps.y[s])) for s in sweeps])
+    if dy is None:
+        dy = float(np.median(steps))
+    if not dy > 0:
+        raise InputError(f"--dy: must be positive, got {dy}")
+    allsw = np.concatenate(sweeps)
+    y_lo, y_hi = float(np.min(ps.y[allsw])), float(np.max(ps.y[allsw]))
+    y_grid = y_lo + dy * np.arange(int(math.floor((y_hi - y_lo) / dy + 1e-9)) + 1)
+    n = len(sweeps)
+    Hgrid = np.full((n, len(y_grid)), np.nan)
+    times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
+    for k, idx in enumerate(sweeps):
+        Hf = despike(blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
+        Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
+        ym[k], hm[k] = profile_maximum(y_grid, Hgrid[k])
+        yminus[k], yplus[k] = profile_edges(y_grid, Hgrid[k], threshold=edge_mm, y_max=ym[k])
+        # an edge extrapolated far beyond the swept range is not a measurement
+        seen = ps.y[idx][np.isfinite(Hf)]
+        if len(seen):
+            if not (yminus[k] >= seen.min() - 2 * dy):
+                yminus[k] = np.nan
+            if not (yplus[k] <= seen.max() + 2 * dy):
+                yplus[k] = np.nan
+        ref = ym[k] if np.isfinite(ym[k]) else float(np.mean(ps.y[idx]))
+        times[k] = ps.time[idx][int(np.argmin(np.abs(ps.y[idx] - ref)))]
+    attrs = {
+        "software": software_string(),
+        "created": utc_now(),
+        "kind": "experiment",
+        "source": str(ps.attrs.get("source", "")),
+        "edge_mm": float(edge_mm),
+        "sweep_time": "time of the sweep's frame nearest to y_max",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
+    }
+    for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm"):
+        if key in ps.attrs:
+            attrs[key] = ps.attrs[key]
+    if y0 is None:
+        y0 = _float_attr(ps.attrs, "y0_mm") or _float_attr(ps.attrs, "r0_mm")
+    if y0 is not None:
+        attrs["y0_mm"] = float(y0)
+    material = None
+    if "material" in ps.attrs:
+        from profilometry.core.materials import get_material
+
+        try:
+            material = get_material(str(ps.attrs["material"]))
+        except InputError:
+            material = None
+    if mu is None and material is not None:
+        mu = material.mu_M
+        attrs["mu_source"] = f"tan(theta_M) of {material.key} in table 1"
+    elif mu is not None:
+        attrs["mu_source"] = "given"
+    if mu is not None:
+        attrs["mu"] = float(mu)
+    mass = _float_attr(ps.attrs, "mass_g")
+    if mu is not None and y0 is not None and mass is not None and material is not None:
+        V = material.volume_mm3(mass)
+        attrs["volume_mm3"] = V
+        attrs.update(paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0), omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"), delta_mm=_float_attr(ps.attrs, "delta_mm")))
+    return LateralSet(y=y_grid, time=times, H=Hgrid, y_minus=yminus, y_plus=yplus, y_max=ym, H_max=hm, attrs=attrs)

@@ -1,0 +1,735 @@
+"""Master curves of the perpendicular profiles (the paper's section 3.2) and the H(y0, t) series.
+
+Pure functions on arrays (mm, s) plus :func:`master_curve`, the driver that
+turns a :class:`~profilometry.io.profiles.ProfileSet` into a
+:class:`~profilometry.io.master.MasterCurve`.
+
+Rules (all stated here once)
+----------------------------
+Depth at the blade, H = h(0)
+    The laser rarely reaches x = 0 cleanly (the blade shadows it), so H is a
+    least-squares polynomial (degree 2 by default: a straight line would
+    overestimate H by a fraction of a percent on curves that flatten at the
+    blade) fitted to the near-blade points and evaluated at x = 0.  The
+    window starts at the first valid point at least 3 mm from the blade (the
+    corner, where the blade's own laser line meets the dune's, is left out)
+    and spans 20 mm on a large dune, 50 % of its visible extent (at least
+    5 mm) on a small one, so the fit
+    never reaches the front; short windows use a straight line, a profile
+    with no dune above the noise a constant (see :func:`blade_depth`).
+Scaling and statistics
+    Each profile is scaled, ``s = x / H`` and ``h / H``, and interpolated
+    linearly onto a common s grid (NaN where the profile has no data: a gap
+    never becomes 0).  Mean, standard deviation (ddof = 1) and count are
+    taken over the profiles that have data at each s.
+theta_M (table 1)
+    The angle of the straight line from the curve's value at the blade (1, by
+    construction of H) to its tip, where the mean curve reaches 0: the zero of
+    a quadratic fitted to the front where 0.03 <= mean <= 0.3 (it
+    interpolates through the noise and the rounded corner at h = 0), or the
+    first zero crossing by linear interpolation when the front has too few
+    points.
+Local slopes
+    ``-d(h/H)/d(x/H)`` from quadratic fits over the first and the last
+    quarter of the curve (0 < s < s_tip / 4 with the point (0, 1) added, and
+    3 s_tip / 4 < s < s_tip), evaluated at s = 0 and at s = s_tip.
+Froude number
+    ``Fr = y Omega / sqrt(g H)`` (SI), per profile; the file's ``froude`` is
+    the mean over the profiles used.
+Automatic window
+    The switch time t_s from rapid adjustment to slow spreading is the
+    breakpoint of a continuous fit to H(y0, t): linear before t_s, quadratic
+    after (least squares over candidate breakpoints at the frame times),
+    using the series up to the last frame where H is at least half its
+    maximum.
+    The scaled shape must also have stopped changing: the first frame after
+    which every scaled profile lies within ``3 x`` the median RMS deviation
+    of the later frames from their median curve.  The window starts at the
+    later of the two plus a safety margin of 25 % of that time (the paper
+    starts 15 s after contact with T_i ~ 12 s), then takes ``count``
+    profiles (default 15) every ``every`` seconds (default ``0.2 / Omega``,
+    i.e. 4 s at 0.05 rad/s as the paper's figure 9; 4 s when Omega is
+    unknown) among the frames whose H is still at least half the series'
+    maximum (later the dune may have spread or drifted away from y0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from profilometry.core.errors import InputError
+
+__all__ = [
+    "G_MM_S2",
+    "blade_depth",
+    "blade_depths",
+    "resample_scaled",
+    "scaled_statistics",
+    "tip_position",
+    "theta_from_tip",
+    "local_slopes",
+    "froude_number",
+    "switch_time",
+    "shape_settled_time",
+    "select_profiles",
+    "fixed_position_frames",
+    "depth_series",
+    "DepthSeries",
+    "auto_window_start",
+    "master_curve",
+]
+
+G_MM_S2 = 9810.0  #: gravity, mm/s^2
+
+
+# ----------------------------------------------------------------------------------------------
+# depth at the blade
+def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = 3.0) -> float:
+    """Depth at the blade ``H = h(x = 0)`` by extrapolating the near-blade points.
+
+    The noise ``sigma`` of the line is estimated from second differences
+    (median absolute value, robust to slopes).  The fit window starts at the
+    first valid point ``x_1`` and spans ``min(window_mm, rel_window * (x_f - x_1))``
+    but at least 5 mm, where ``x_f`` is the first point where h falls below
+    ``max(0.1 h_1, 3 sigma)`` (``h_1`` the median of the first five points):
+    the fit never reaches the front.  The polynomial degree is lowered to 1
+    with fewer than 24 points in the window and to 0 when no dune rises
+    above the noise (``h_1 < 3 sigma``: H is then the mean height near the
+    blade, about 0).
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        Uniform x grid, mm (x > 0 in front of the blade).
+    h : ndarray of shape (nx,)
+        Heights, mm; NaN where the line was not seen.
+    window_mm : float
+        Largest fit window, mm.
+    rel_window : float
+        Largest fit window as a fraction of the dune's visible extent.
+    degree : int
+        Largest polynomial degree.
+    skip_mm : float
+        Points closer than this to the blade are left out of the fit: there
+        the blade's own laser line meets the dune's, the stripe is cut by the
+        corner and smoothing windows are one-sided (on rendered frames with
+        speckle, leaving out 3 mm halved the RMS error of H).
+
+    Returns
+    -------
+    float
+        H in mm; NaN when fewer than two valid points lie in the window.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    ok = np.isfinite(h) & (x >= max(skip_mm, 0.0))
+    if ok.sum() < 2:
+        return math.nan
+    xv, hv = x[ok], h[ok]
+    if len(hv) >= 5:
+        d2 = hv[2:] - 2.0 * hv[1:-1] + hv[:-2]
+        sigma = 1.4826 * float(np.median(np.abs(d2))) / math.sqrt(6.0)
+    else:
+        sigma = 0.0
+    x1 = xv[0]
+    h1 = float(np.median(hv[:5]))
+    visible = h1 > 3.0 * sigma
+    if visible:
+        low = np.flatnonzero(hv < max(0.1 * h1, 3.0 * sigma))
+        x_front = xv[low[0]] if len(low) else xv[-1]
+        width = min(window_mm, max(rel_window * (x_front - x1), 5.0))
+    else:
+        width = window_mm
+    sel = xv <= x1 + width + 1e-9
+    xs, hs = xv[sel], hv[sel]
+    if len(xs) < 2:
+        return math.nan
+    if not visible:
+        deg = 0
+    elif len(xs) < 24:
+        deg = min(degree, 1)
+    else:
+        deg = degree
+    deg = int(max(0, min(deg, len(xs) - 2)))
+    coef = np.polynomial.polynomial.polyfit(xs, hs, deg)
+    return float(coef[0])
+
+
+def blade_depths(x, h, **kw) -> np.ndarray:
+    """:func:`blade_depth` of each row of ``h`` (shape (n, nx)); returns shape (n,), mm."""
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    return np.array([blade_depth(x, row, **kw) for row in h])
+
+
+# ----------------------------------------------------------------------------------------------
+# scaling and statistics
+def resample_scaled(x, h, H, s_grid) -> np.ndarray:
+    """Scaled profiles ``h / H`` at ``s = x / H`` on a common grid.
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        x grid, mm.
+    h : ndarray of shape (n, nx)
+        Heights, mm (NaN gaps).
+    H : ndarray of shape (n,)
+        Depth at the blade of each profile, mm.
+    s_grid : ndarray of shape (ns,)
+        Common grid of x/H.
+
+    Returns
+    -------
+    ndarray of shape (n, ns)
+        ``h / H``; NaN outside a profile's data, in its gaps, and for H <= 0.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    H = np.asarray(H, dtype=np.float64).reshape(len(h))
+    s_grid = np.asarray(s_grid, dtype=np.float64)
+    out = np.full((len(h), len(s_grid)), np.nan)
+    for k in range(len(h)):
+        if not (np.isfinite(H[k]) and H[k] > 0):
+            continue
+        xq = s_grid * H[k]
+        # interpolating an array with NaNs gives NaN next to gaps; outside the grid NaN too
+        out[k] = np.interp(xq, x, h[k], left=np.nan, right=np.nan) / H[k]
+    return out
+
+
+def scaled_statistics(hs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, standard deviation (ddof = 1) and count over profiles, column by column.
+
+    Parameters
+    ----------
+    hs : ndarray of shape (n, ns)
+        Scaled profiles with NaN where a profile has no data.
+
+    Returns
+    -------
+    mean, std : ndarray of shape (ns,)
+        NaN where no profile (mean) or fewer than two (std) contribute.
+    count : ndarray of shape (ns,), int
+    """
+    hs = np.atleast_2d(np.asarray(hs, dtype=np.float64))
+    ok = np.isfinite(hs)
+    count = ok.sum(axis=0)
+    total = np.where(ok, hs, 0.0).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+        dev = np.where(ok, hs - mean, 0.0)
+        var = np.where(count > 1, (dev * dev).sum(axis=0) / np.maximum(count - 1, 1), np.nan)
+    return mean, np.sqrt(var), count.astype(np.int64)
+
+
+def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
+    """Level of the flat layer ahead of the front in a scaled curve (0 if it cannot be told).
+
+    A small error of the laser sheet's calibration lifts or lowers the whole
+    layer by a fraction of a millimetre; the tip is where the dune meets the
+    layer, not where the curve crosses an ideal zero.  The level is the median
+    of the curve beyond its first value below ``below``, used only when at
+    least ``min_points`` such values exist and it is itself within ``below`` of 0.
+    """
+    m = np.asarray(mean, dtype=np.float64)
+    low = np.flatnonzero(np.isfinite(m) & (m < below))
+    if len(low) == 0:
+        return 0.0
+    tail = m[low[0]:]
+    tail = tail[np.isfinite(tail)]
+    if len(tail) < min_points:
+        return 0.0
+    level = float(np.median(tail))
+    return level if abs(level) < below else 0.0
+
+
+def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
+    """Tip of the master curve: where the mean curve reaches the layer (:func:`layer_level`, about 0).
+
+    The mean is noisy and rounded where it meets 0 (noise, and the corner
+    blurred by the x sampling), so the front between ``front[0]`` and
+    ``front[1]`` (descending, before the first zero crossing) is fitted with
+    a quadratic whose zero, an interpolation through the noise, is the tip.
+    With fewer than five points there, the first zero crossing by linear
+    interpolation between grid points.
+
+    Parameters
+    ----------
+    s, mean : ndarray of shape (ns,)
+        The s grid and the mean curve (NaN where no data).
+    front : (float, float)
+        Range of the mean used for the front fit.
+
+    Returns
+    -------
+    float
+        s_tip; NaN if the curve has no descending front.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    m = np.asarray(mean, dtype=np.float64)
+    fin = np.isfinite(m)
+    if fin.sum() < 2:
+        return math.nan
+    lo, hi = front
+    m = m - layer_level(m, below=lo)
+    k0 = int(np.argmax(fin))
+    kc, crossing = len(m), math.nan
+    for k in range(k0 + 1, len(m)):
+        if fin[k] and fin[k - 1] and m[k - 1] > 0 >= m[k]:
+            kc = k
+            crossing = float(s[k - 1] + (s[k] - s[k - 1]) * m[k - 1] / (m[k - 1] - m[k]))
+            break
+    above = np.flatnonzero(fin[:kc] & (m[:kc] > hi))
+    k_hi = int(above[-1]) + 1 if len(above) else k0
+    sel = np.zeros(len(m), bool)
+    sel[k_hi:kc] = True
+    sel &= fin & (m >= lo) & (m <= hi)
+    if sel.sum() >= 5:
+        c = np.polynomial.polynomial.polyfit(s[sel], m[sel], 2)
+        roots = np.roots(c[::-1])
+        roots = roots[np.isreal(roots)].real
+        s_lo = s[sel][0]
+        roots = np.sort(roots[roots >= s_lo])
+        if len(roots):
+            # the first zero past the fitted points; the second root of a parabola that
+            # bends back up beyond the toe is not a tip (a long, slightly positive skirt
+            # must not push the tip out to the first noisy zero crossing)
+            return float(roots[0])
+        # a parabola that never reaches the layer: extrapolate the lower front linearly
+        lower = sel & (m <= 0.5 * (lo + hi))
+        if lower.sum() >= 3:
+            c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
+            if c1[1] < 0:
+                return float(-c1[0] / c1[1])
+    return crossing
+
+
+def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
+    """theta_M in degrees: the straight line from (0, value_at_blade) to (s_tip, 0)."""
+    if not (np.isfinite(s_tip) and s_tip > 0):
+        return math.nan
+    return math.degrees(math.atan2(value_at_blade, s_tip))
+
+
+def local_slopes(s, mean, s_tip: float, *, fraction: float = 0.25) -> tuple[float, float]:
+    """Local slopes ``-d(h/H)/d(x/H)`` of the master curve at the blade and at the front.
+
+    Quadratic least-squares fits over ``0 < s < fraction * s_tip`` (with the
+    point (0, 1) added) and ``(1 - fraction) s_tip < s < s_tip``, their
+    derivatives taken at s = 0 and s = s_tip.
+
+    Returns
+    -------
+    slope_blade, slope_front : float
+        Positive for a dune that falls away from the blade; NaN without data.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    m = np.asarray(mean, dtype=np.float64)
+    if not (np.isfinite(s_tip) and s_tip > 0):
+        return math.nan, math.nan
+    fin = np.isfinite(m)
+    out = []
+    for lo, hi, at, extra in ((0.0, fraction * s_tip, 0.0, True), ((1 - fraction) * s_tip, s_tip, s_tip, False)):
+        sel = fin & (s > lo) & (s <= hi)
+        xs, ys = s[sel], m[sel]
+        if extra:
+            xs, ys = np.r_[0.0, xs], np.r_[1.0, ys]
+        if len(xs) < 4:
+            out.append(math.nan)
+            continue
+        c = np.polynomial.polynomial.polyfit(xs, ys, 2)
+        out.append(float(-(c[1] + 2.0 * c[2] * at)))
+    return out[0], out[1]
+
+
+def froude_number(y_mm, H_mm, omega_rad_s: float) -> np.ndarray:
+    """Local Froude number ``Fr = y Omega / sqrt(g H)`` (y, H in mm; Omega in rad/s)."""
+    y = np.asarray(y_mm, dtype=np.float64)
+    H = np.asarray(H_mm, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(H > 0, np.abs(y) * omega_rad_s / np.sqrt(G_MM_S2 * np.where(H > 0, H, 1.0)), np.nan)
+
+
+# ----------------------------------------------------------------------------------------------
+# time series and the quasi-steady window
+def switch_time(t, H, *, min_points: int = 4) -> float:
+    """Switch from rapid adjustment to slow spreading in the series H(y0, t).
+
+    The breakpoint ``t_s`` of the continuous least-squares fit
+    ``H = a + b t + c (t - t_s)_+ + d (t - t_s)_+^2`` (linear before, quadratic
+    after), searched over the frame times with at least ``min_points``
+    frames on each side.
+
+    Only the series up to the last frame where H is at least half its
+    maximum is used (later the dune may have drifted past y0).
+
+    Parameters
+    ----------
+    t, H : ndarray of shape (n,)
+        Times (s) and depths at the blade (mm); NaN entries are ignored.
+
+    Returns
+    -------
+    float
+        t_s in s; NaN with too few points.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    H = np.asarray(H, dtype=np.float64)
+    ok = np.isfinite(t) & np.isfinite(H)
+    t, H = t[ok], H[ok]
+    order = np.argsort(t)
+    t, H = t[order], H[order]
+    if len(H):
+        # only up to the last frame where H is still at least half its maximum:
+        # later the dune may have drifted past y0 and the series says nothing on the switch
+        keep = np.flatnonzero(H >= 0.5 * np.max(H))
+        t, H = t[: keep[-1] + 1], H[: keep[-1] + 1]
+    if len(t) < 2 * min_points + 1:
+        return math.nan
+    best, best_t = np.inf, math.nan
+    for k in range(min_points, len(t) - min_points):
+        tb = t[k]
+        r = np.maximum(t - tb, 0.0)
+        A = np.column_stack([np.ones_like(t), t - t[0], r, r * r])
+        coef, *_ = np.linalg.lstsq(A, H, rcond=None)
+        sse = float(np.sum((A @ coef - H) ** 2))
+        if sse < best:
+            best, best_t = sse, float(tb)
+    return best_t
+
+
+def shape_settled_time(t, hs, *, factor: float = 3.0, smooth: int = 5) -> float:
+    """First time after which every scaled profile stays close to the late median curve.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Times, s (ascending).
+    hs : ndarray of shape (n, ns)
+        Scaled profiles on a common s grid (NaN gaps).
+    factor : float
+        Tolerance as a multiple of the median RMS deviation of the later half.
+    smooth : int
+        Frames in the running median applied to the deviations first (odd;
+        1 = none), so that isolated outlying frames do not count.
+
+    Returns
+    -------
+    float
+        The time, s; NaN with fewer than four profiles.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    hs = np.atleast_2d(np.asarray(hs, dtype=np.float64))
+    n = len(t)
+    if n < 4:
+        return math.nan
+    late = hs[n // 2 :]
+    with np.errstate(invalid="ignore"):
+        cols = np.isfinite(late).sum(axis=0) > 0
+        ref = np.full(hs.shape[1], np.nan)
+        ref[cols] = np.nanmedian(late[:, cols], axis=0)
+    dev = np.full(n, np.nan)
+    for k in range(n):
+        d = hs[k] - ref
+        d = d[np.isfinite(d)]
+        if len(d):
+            dev[k] = math.sqrt(float(np.mean(d * d)))
+    if not np.isfinite(dev[n // 2 :]).any():
+        return math.nan
+    tol = factor * float(np.nanmedian(dev[n // 2 :]))
+    # a running median over `smooth` frames: isolated bad frames (a burst of speckle, a
+    # dropout) late in the run must not push the settled time past them
+    half = max(int(smooth) // 2, 0)
+    if half:
+        dev = np.array([np.nanmedian(dev[max(0, k - half): k + half + 1]) if np.isfinite(dev[max(0, k - half): k + half + 1]).any() else np.nan for k in range(n)])
+    bad = np.flatnonzero(~(dev <= tol))
+    if len(bad) == 0:
+        return float(t[0])
+    if bad[-1] + 1 >= n:
+        return math.nan
+    return float(t[bad[-1] + 1])
+
+
+def select_profiles(time, *, start: float | None = None, count: int | None = None, every: float | None = None) -> np.ndarray:
+    """Indices of the profiles chosen by ``--start/--count/--every``.
+
+    Parameters
+    ----------
+    time : ndarray of shape (n,)
+        Profile times, s (ascending).
+    start : float, optional
+        First time, s (default the first profile).
+    count : int, optional
+        Number of profiles (default all that follow).
+    every : float, optional
+        Spacing, s: the first profile at or after ``start + k * every`` for k = 0, 1, ...
+        (default: every profile).
+
+    Raises
+    ------
+    InputError
+        If ``start`` lies beyond the last profile or ``count``/``every`` is not positive.
+    """
+    time = np.asarray(time, dtype=np.float64)
+    if len(time) == 0:
+        raise InputError("profiles: no profiles to choose from")
+    if count is not None and count < 1:
+        raise InputError(f"--count: must be at least 1, got {count}")
+    if every is not None and not every > 0:
+        raise InputError(f"--every: must be positive, got {every}")
+    t_start = float(time[0]) if start is None else float(start)
+    if t_start > time[-1]:
+        raise InputError(f"--start: {t_start:g} s is beyond the last profile (t = {time[-1]:g} s)")
+    if every is None:
+        idx = np.flatnonzero(time >= t_start - 1e-9)
+    else:
+        idx, k, last = [], 0, -1
+        while True:
+            target = t_start + k * every
+            if target > time[-1] + 1e-9:
+                break
+            j = int(np.searchsorted(time, target - 1e-9))
+            if j < len(time) and j > last:
+                idx.append(j)
+                last = j
+            k += 1
+            if count is not None and len(idx) >= count:
+                break
+        idx = np.asarray(idx, dtype=np.int64)
+    if count is not None:
+        idx = idx[:count]
+    return idx
+
+
+def fixed_position_frames(y, *, y0: float | None = None, tol_mm: float = 1.0, time=None) -> tuple[np.ndarray, float]:
+    """Frames taken with the laser at one lateral position.
+
+    Parameters
+    ----------
+    y : ndarray of shape (n,)
+        Lateral position of each frame in frame order, mm.
+    y0 : float, optional
+        The position wanted (default: the position where the laser was held
+        longest, summing the durations of the runs of consecutive frames at
+        rest there, to ``tol_mm``; frames of a traverse passing through y0
+        are included too).
+    time : ndarray of shape (n,), optional
+        Frame times, s (for the durations; default one unit per frame).
+    tol_mm : float
+        Tolerance, mm.
+
+    Returns
+    -------
+    idx : ndarray of int
+        Indices of the frames within ``tol_mm`` of ``y0``.
+    y0 : float
+        The position used, mm.
+    """
+    y = np.asarray(y, dtype=np.float64)
+    if y0 is None:
+        if not np.isfinite(y).any():
+            raise InputError("profiles: no finite y positions")
+        t = np.arange(len(y), dtype=np.float64) if time is None else np.asarray(time, dtype=np.float64)
+        # runs of consecutive frames at rest; the position held longest wins
+        held: dict[float, float] = {}
+        start = 0
+        for k in range(1, len(y) + 1):
+            if k == len(y) or not (abs(y[k] - y[start]) <= tol_mm):
+                if np.isfinite(y[start]):
+                    key = float(np.round(y[start] / tol_mm))
+                    held[key] = held.get(key, 0.0) + (t[k - 1] - t[start]) + (k - start) * 1e-9
+                start = k
+        best = max(held, key=held.get)
+        fin = np.isfinite(y)
+        y0 = float(np.median(y[fin & (np.round(np.where(fin, y, 0) / tol_mm) == best)]))
+    idx = np.flatnonzero(np.abs(y - y0) <= tol_mm)
+    return idx, float(y0)
+
+
+@dataclass
+class DepthSeries:
+    """The time series H(y0, t) of the depth at the blade (the paper's figure 6).
+
+    Attributes
+    ----------
+    time : ndarray of shape (n,)
+        s.
+    H : ndarray of shape (n,)
+        mm.
+    y0 : float
+        Lateral position, mm.
+    t_switch : float
+        Switch from rapid adjustment to slow lateral spreading, s.
+    index : ndarray of shape (n,)
+        Indices of these frames in the profile set.
+    """
+
+    time: np.ndarray
+    H: np.ndarray
+    y0: float
+    t_switch: float
+    index: np.ndarray
+
+
+def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw) -> DepthSeries:
+    """H(y0, t) from the frames of ``ps`` (a ProfileSet) taken at the fixed position y0."""
+    idx, y0 = fixed_position_frames(ps.y, y0=y0, tol_mm=tol_mm, time=ps.time)
+    if len(idx) == 0:
+        raise InputError(f"profiles: no frame at y = {y0:g} mm")
+    idx = idx[np.argsort(ps.time[idx], kind="stable")]
+    H = blade_depths(ps.x, ps.h[idx], **blade_kw)
+    return DepthSeries(ps.time[idx], H, y0, switch_time(ps.time[idx], H), idx)
+
+
+def auto_window_start(t, H, hs, *, margin: float = 0.25) -> tuple[float, float, float]:
+    """Start of the quasi-steady window (module docstring), with its two ingredients.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Times of the fixed-position frames, s (ascending).
+    H : ndarray of shape (n,)
+        Their depths at the blade, mm.
+    hs : ndarray of shape (n, ns)
+        Their scaled profiles on a common grid.
+    margin : float
+        Safety margin as a fraction of the detected time.
+
+    Returns
+    -------
+    start, t_switch, t_settled : float
+        s.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    H = np.asarray(H, dtype=np.float64)
+    ts = switch_time(t, H)
+    big = np.isfinite(H) & (H >= 0.5 * np.nanmax(H))
+    after = (t >= (ts if np.isfinite(ts) else t[0])) & (t <= t[big][-1])
+    tset = shape_settled_time(t[after], np.asarray(hs)[after]) if after.sum() >= 4 else math.nan
+    cands = [v for v in (ts, tset) if np.isfinite(v)]
+    if not cands:
+        raise InputError("profiles: too few profiles at the fixed position to find the quasi-steady window; give --start")
+    t_det = max(cands)
+    return t_det + margin * max(t_det, 0.0), ts, tset
+
+
+# ----------------------------------------------------------------------------------------------
+# the driver
+def _omega(attrs) -> float | None:
+    """Omega (rad/s) from file attributes, None if absent or not a positive number."""
+    v = attrs.get("omega_rad_s")
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) and v > 0 else None
+
+
+def master_curve(
+    ps,
+    *,
+    start: float | None = None,
+    count: int | None = None,
+    every: float | None = None,
+    y0: float | None = None,
+    tol_mm: float = 1.0,
+    ds: float = 0.005,
+    window_mm: float = 20.0,
+    degree: int = 2,
+):
+    """Master curve of the perpendicular profiles at the fixed laser position.
+
+    Parameters
+    ----------
+    ps : ProfileSet
+        Profiles h(time, x) in mm.
+    start, count, every : optional
+        Selection (see :func:`select_profiles`).  Without ``start`` the window
+        is chosen automatically (module docstring) with ``count = 15`` and
+        ``every = 0.2 / Omega`` (4 s when Omega is unknown) unless given.
+    y0 : float, optional
+        Lateral position of the profiles to use, mm (default: where the laser was held longest).
+    tol_mm : float
+        Tolerance on the lateral position, mm.
+    ds : float
+        Step of the common s grid.
+    window_mm, degree : float, int
+        Near-blade extrapolation (see :func:`blade_depth`).
+
+    Returns
+    -------
+    MasterCurve
+    """
+    from profilometry.core.files import software_string, utc_now
+    from profilometry.io.master import MasterCurve
+
+    if not ds > 0:
+        raise InputError(f"ds: must be positive, got {ds}")
+    series = depth_series(ps, y0=y0, tol_mm=tol_mm, window_mm=window_mm, degree=degree)
+    t_all, H_all, idx_all = series.time, series.H, series.index
+    good = np.isfinite(H_all) & (H_all > 0)
+    if good.sum() == 0:
+        raise InputError(f"profiles: no profile at y = {series.y0:g} mm has a measurable depth at the blade")
+    t_all, H_all, idx_all = t_all[good], H_all[good], idx_all[good]
+    # common grid: up to 1.5 x the largest extent of the data in s
+    s_max = float(np.nanmax((ps.x[-1]) / H_all))
+    s_max = min(s_max, 20.0)
+    s_grid = np.arange(0.0, s_max + ds / 2, ds)
+    selection = "manual"
+    t_switch, t_settled = series.t_switch, math.nan
+    if start is None:
+        selection = "auto"
+        hs_all = resample_scaled(ps.x, ps.h[idx_all], H_all, s_grid)
+        start, t_switch, t_settled = auto_window_start(t_all, H_all, hs_all)
+        count = 15 if count is None else count
+        if every is None:
+            omega_known = _omega(ps.attrs)
+            every = 4.0 if omega_known is None else 0.2 / omega_known
+        # the quasi-steady profiles: H still at least half its maximum
+        big = H_all >= 0.5 * np.max(H_all)
+        t_all, H_all, idx_all = t_all[big], H_all[big], idx_all[big]
+        if start > t_all[-1]:
+            raise InputError(
+                f"profiles: the quasi-steady phase (from t = {start:g} s) begins after the last profile (t = {t_all[-1]:g} s); give --start"
+            )
+    sel = select_profiles(t_all, start=start, count=count, every=every)
+    if len(sel) == 0:
+        raise InputError("profiles: the selection is empty")
+    t, H, idx = t_all[sel], H_all[sel], idx_all[sel]
+    hs = resample_scaled(ps.x, ps.h[idx], H, s_grid)
+    mean, std, cnt = scaled_statistics(hs)
+    last = np.flatnonzero(cnt > 0)
+    keep = slice(0, int(last[-1]) + 1 if len(last) else len(s_grid))
+    s_grid, mean, std, cnt = s_grid[keep], mean[keep], std[keep], cnt[keep]
+    s_tip = tip_position(s_grid, mean)
+    theta = theta_from_tip(s_tip, 1.0)
+    sb, sf = local_slopes(s_grid, mean, s_tip)
+    attrs = {
+        "software": software_string(),
+        "created": utc_now(),
+        "source": str(ps.attrs.get("source", "")),
+        "theta_M_deg": theta,
+        "s_tip": s_tip,
+        "slope_blade": sb,
+        "slope_front": sf,
+        "material": str(ps.attrs.get("material", "unknown")),
+        "y0_mm": series.y0,
+        "selection": selection,
+        "window_start_s": float(t[0]),
+        "window_end_s": float(t[-1]),
+        "switch_time_s": t_switch,
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
+    }
+    if np.isfinite(t_settled):
+        attrs["shape_settled_s"] = t_settled
+    for key in ("mass_g", "r0_mm", "omega_rad_s", "delta_mm", "fps"):
+        if key in ps.attrs:
+            attrs[key] = ps.attrs[key]
+    fr = np.full(len(H), np.nan)
+    omega = _omega(ps.attrs)
+    if omega is not None:
+        fr = froude_number(ps.y[idx], H, omega)
+        attrs["froude"] = float(np.nanmean(fr))
+    return MasterCurve(s=s_grid, mean=mean, std=std, count=cnt, H=H, time=t, y=ps.y[idx], froude=fr, attrs=attrs, scaled=hs[:, keep])

@@ -1,0 +1,115 @@
+"""``profilometry acquire``: record an experiment from a camera with timestamps and metadata."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+
+__all__ = ["add_arguments", "run"]
+
+EPILOG = """\
+examples:
+  profilometry acquire --camera 0 --fps 25 --duration 60 --rig rig.json \\
+      --meta name=sand_m1000 material=aquarium_sand mass_g=1000 r0_mm=250 omega_rad_s=0.05 -o runs/sand_m1000
+  profilometry acquire --camera virtual:fps=25 --duration 20 -o runs/virtual   # no hardware
+  profilometry acquire --camera cam.avi --format ffv1 -o runs/copy            # re-record a file losslessly
+
+RUN_DIR gets frames/ (or video.mkv), frames.csv (frame,t_capture_s,dropped,t_host_s),
+camera.json, rig.json, traverse.csv and experiment.toml (for 'profilometry run').
+Exit status: 0 complete; 2 bad input; 1 stopped early (disk full, camera lost), with
+everything recorded so far kept; 130 interrupted (Ctrl-C), the same.
+"""
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EPILOG
+    parser.add_argument("--camera", required=True, metavar="SRC", help="device index (0), video file, stream URL, or virtual:[key=value,...] for the virtual rig")
+    parser.add_argument("-o", "--out", required=True, metavar="RUN_DIR", help="new (or empty) folder for the recording; an older recording is never overwritten")
+    parser.add_argument("--duration", type=_float, metavar="S", help="seconds to record (default: until the source ends or Ctrl-C)")
+    parser.add_argument("--frames", type=_int, metavar="N", help="frames to record (instead of or with --duration)")
+    parser.add_argument("--fps", type=_float, metavar="F", help="frame rate to request and to judge drops against (default: the camera's)")
+    parser.add_argument("--width", type=_int, metavar="PX", help="frame width to request from the camera")
+    parser.add_argument("--height", type=_int, metavar="PX", help="frame height to request from the camera")
+    parser.add_argument("--format", choices=("png", "ffv1"), default="png", help="lossless PNG frames (default) or one FFV1 video (video.mkv)")
+    parser.add_argument("--rig", metavar="RIG_JSON", help="the rig to record with (copied into RUN_DIR; used by --live)")
+    parser.add_argument("--meta", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help="experiment metadata for experiment.toml: name, material, mass_g, r0_mm, omega_rad_s, delta_mm, t0_s, fps, ...")
+    parser.add_argument("--traverse", metavar="LOG", help="traverse position log (CSV with t_s,y_mm, read at the end) or serial:PORT[@BAUD][,poll=CMD]")
+    parser.add_argument("--traverse-clock", choices=("epoch", "run"), default="epoch", help="times in the traverse CSV: Unix seconds (default) or seconds since the first frame")
+    parser.add_argument("--traverse-zero", type=_float, default=0.0, metavar="MM", help="traverse position at which the rig's laser sheet was calibrated (default 0)")
+    parser.add_argument("--live", type=_int, metavar="N", help="live view: heights of every Nth frame on stderr with a line-quality indicator")
+    parser.add_argument("--timestamps", choices=("auto", "camera", "host"), default="auto", help="clock of t_capture_s (default: the camera's when it reports one)")
+    parser.add_argument("--virtual-config", metavar="JSON", help="options of the virtual camera (see profilometry.synthetic.virtual_camera.DEFAULTS)")
+    parser.add_argument("--buffer-mb", type=_float, default=512.0, metavar="MB", help="memory for frames waiting to be written (default 512)")
+    parser.add_argument("--min-free-mb", type=_float, default=100.0, metavar="MB", help="stop cleanly when less disk space is left (default 100)")
+
+
+def run(args: argparse.Namespace) -> int:
+    quiet = bool(getattr(args, "quiet", False))
+    with _sigterm_stops():
+        res = _acquire(args, quiet)
+    if res.record.complete:
+        return 0
+    n = len(res.record.frames)
+    print(f"profilometry acquire: stopped early ({res.record.stopped}); the {n} frames recorded so far are kept in {res.run_dir}", file=sys.stderr)
+    return 130 if res.record.interrupted else 1
+
+
+@contextlib.contextmanager
+def _sigterm_stops():
+    """While recording, SIGTERM (``kill PID``) stops cleanly like Ctrl-C."""
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _acquire(args: argparse.Namespace, quiet: bool):
+    from profilometry.acquire.recorder import acquire
+
+    return acquire(
+        args.camera,
+        args.out,
+        duration_s=args.duration,
+        max_frames=args.frames,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        fmt=args.format,
+        meta=args.meta,
+        rig=args.rig,
+        traverse=args.traverse,
+        traverse_clock=args.traverse_clock,
+        traverse_zero_mm=args.traverse_zero,
+        virtual_config=args.virtual_config,
+        live=args.live,
+        timestamps=args.timestamps,
+        buffer_mb=args.buffer_mb,
+        min_free_mb=args.min_free_mb,
+        quiet=quiet,
+    )

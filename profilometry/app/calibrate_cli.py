@@ -1,0 +1,106 @@
+"""``profilometry calibrate``: the thin command-line layer over :func:`calibration.driver.calibrate`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from profilometry.core.errors import InputError
+from profilometry.core.rig import LASER_COLOURS, Board, load_rig
+
+__all__ = ["add_arguments", "run"]
+
+
+def _pair(text: str, option: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"{option}: expected X,Y in mm such as 30,175, got {text!r}") from None
+    return a, b
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``profilometry calibrate`` (SPEC.md section 7)."""
+    parser.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")
+    parser.add_argument("--square", type=float, default=25.0, help="square size, mm (default 25)")
+    parser.add_argument("--intrinsics", nargs="+", metavar="GLOB", help="views of the board for the intrinsics (files or quoted globs)")
+    parser.add_argument("--table", metavar="IMAGE", help="the table board lying on z = 0 (world frame)")
+    parser.add_argument("--origin", default="0,0", metavar="X,Y", help="world x,y in mm of the table board's corner 0")
+    parser.add_argument("--yaw", type=float, default=0.0, metavar="DEG", help="table board x axis from world x, degrees")
+    parser.add_argument("--laser-on", nargs="+", metavar="GLOB", help="boards crossed by the laser line")
+    parser.add_argument("--laser-off", nargs="+", metavar="GLOB", help="the same poses with the laser off (paired in sorted order)")
+    parser.add_argument("--sheet-board", metavar="IMAGE", help="instead of --laser-on: a board placed in the laser sheet itself")
+    parser.add_argument("--laser-colour", "--laser-color", default="red", choices=LASER_COLOURS)
+    parser.add_argument("--margin", type=float, default=0.25, metavar="SQUARES", help="paper beyond the outer squares trusted as board plane, in squares (default 0.25)")
+    parser.add_argument("--figures", metavar="DIR", help="write corners_worst.png and laser_points.png here")
+    parser.add_argument("-o", "--output", metavar="RIG", help="rig.json to write")
+    parser.add_argument("--check", metavar="RIG", help="check an existing rig.json against fresh board images instead")
+    parser.add_argument("images", nargs="*", help="with --check: board images to check")
+
+
+def _setup_logging(quiet: bool) -> None:
+    log = logging.getLogger("calibration")
+    if not any(getattr(h, "_profilometry", False) for h in log.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("profilometry calibrate: warning: %(message)s"))
+        h._profilometry = True  # type: ignore[attr-defined]
+        log.addHandler(h)
+        log.propagate = False
+    log.setLevel(logging.ERROR if quiet else logging.WARNING)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``profilometry calibrate``; returns the exit status."""
+    from calibration.driver import calibrate, check_rig, expand_paths
+
+    _setup_logging(getattr(args, "quiet", False))
+    if args.check:
+        rig = load_rig(args.check)
+        images = expand_paths(args.images, "IMAGES") if args.images else []
+        table = expand_paths([args.table], "--table")[0] if args.table else None
+        if not images and table is None:
+            raise InputError("--check: give board images to check (and/or --table IMAGE)")
+        origin = _pair(args.origin, "--origin") if args.origin != "0,0" else None
+        rows = check_rig(rig, images, table=table, origin_xy=origin, yaw_deg=args.yaw if args.yaw else None)
+        for r in rows:
+            if not r["found"]:
+                print(f"{r['file']}: no board found")
+                continue
+            line = f"{r['file']}: pose reprojection RMS {r['pose_rms_px']:.3f} px"
+            if "world_rms_px" in r:
+                line += f"; against the rig's world frame {r['world_rms_px']:.3f} px"
+                if r["world_rms_px"] > 1.0:
+                    line += " (the camera or the board has moved: recalibrate the world frame)"
+            print(line)
+        return 0
+    if args.images:
+        raise InputError(f"unexpected argument {args.images[0]!r} (images go with --check)")
+    for opt, val in (("--intrinsics", args.intrinsics), ("--table", args.table), ("--laser-on", args.laser_on or args.sheet_board), ("-o", args.output)):
+        if not val:
+            raise InputError(f"{opt}: required")
+    board = Board.parse(args.board, args.square)
+    rep = calibrate(
+        board=board,
+        intrinsics=expand_paths(args.intrinsics, "--intrinsics"),
+        table=expand_paths([args.table], "--table")[0],
+        origin_xy=_pair(args.origin, "--origin"),
+        yaw_deg=args.yaw,
+        laser_on=expand_paths(args.laser_on, "--laser-on") if args.laser_on else None,
+        sheet_board=expand_paths([args.sheet_board], "--sheet-board")[0] if args.sheet_board else None,
+        laser_off=expand_paths(args.laser_off, "--laser-off") if args.laser_off else None,
+        laser_colour=args.laser_colour,
+        margin_fraction=args.margin,
+        output=args.output,
+        figures=args.figures,
+        quiet=args.quiet,
+    )
+    if not args.quiet:
+        q = rep.rig.quality
+        print(
+            f"{args.output}: intrinsics {q['intrinsics_rms_px']:.3f} px RMS over {q['intrinsics_views']} views; "
+            f"table {q['table_rms_px']:.3f} px; laser sheet "
+            + (f"{q['laser_plane_rms_mm']:.3f} mm RMS over {q['laser_points']} points" if q["laser_plane_rms_mm"] is not None else "from the board in the sheet"),
+            file=sys.stderr,
+        )
+    return 0

@@ -1,0 +1,44 @@
+"""``profilometry compare``: an experiment's master curve and edge tracks against models and DEM."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from profilometry.core.files import atomic_path, require_file
+from profilometry.core.errors import InputError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("master", help="master.h5 of the experiment")
+    parser.add_argument("--perpendicular", help="perpendicular model CSV (x_mm,h_mm) from 'profilometry model perpendicular'")
+    parser.add_argument("--lateral", help="lateral.h5 of the experiment")
+    parser.add_argument("--lateral-model", help="lateral_model.h5 from 'profilometry model lateral'")
+    parser.add_argument("--no-dem", action="store_true", help="leave out the bundled DEM master curves")
+    parser.add_argument("--plot-dir", default=None, help="folder for compare_master.png / compare_lateral.png (default: beside -o)")
+    parser.add_argument("-o", "--output", required=True, help="compare.json with the RMS gaps")
+
+
+def run(args: argparse.Namespace) -> int:
+    from profilometry.app.pipeline import compare_files
+
+    master = require_file(args.master, "master file")
+    for opt in ("perpendicular", "lateral", "lateral_model"):
+        if getattr(args, opt):
+            require_file(getattr(args, opt), f"--{opt.replace('_', '-')} file")
+    if bool(args.lateral) != bool(args.lateral_model):
+        raise InputError("--lateral and --lateral-model: give both or neither")
+    out = Path(args.output)
+    plot_dir = Path(args.plot_dir) if args.plot_dir else (out.parent if str(out.parent) else Path("."))
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    res = compare_files(master=master, perpendicular_csv=args.perpendicular, lateral=args.lateral,
+                        lateral_model=args.lateral_model, with_dem=not args.no_dem, out_dir=plot_dir, name=master.stem)
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(res, indent=1, default=float))
+    if not args.quiet:
+        for k, v in res.get("master", {}).get("rms_gap_h_over_H", {}).items():
+            print(f"master curve vs {k}: RMS gap of h/H = {v:.4f}")
+        for k, v in res.get("lateral", {}).items():
+            print(f"lateral {k} = {v:.3g}")
+    return 0

@@ -1,0 +1,139 @@
+"""The script that produced the bundled DEM predictions (``models/dem/data/*.h5``).
+
+Run it as::
+
+    python -m profilometry.app.dem_bundle run   WORKDIR     # the LAMMPS runs (~30 min of slots on one rank, then
+                                                  # ~21 min of lateral spreading on two)
+    python -m profilometry.app.dem_bundle write WORKDIR     # analysis -> models/dem/data/slot_*.h5, spread_*.h5
+
+The runs are reduced from the paper's (20 000 particles in 150 x 5 DELTA, hundreds of passes):
+a slot of 60 x 5 DELTA with 6 500 particles (layer; blade base 20 radii above the plane) or
+2 500 (no layer), a few passes each; each file records exactly what was run.  Run ``A``
+(|U_b| = 1 with the layer) starts from a loose wedge; the other speeds with the layer start
+from its final state (as in the paper, from an evolved solution at another speed).
+
+The lateral-spreading run is reduced too: 60 side-by-side copies of the evolved no-layer slot
+(a domain 672 radii wide), cut to a half-cone mound of 19 238 grains (the paper: 180 000
+without a layer, 1.2 million with one), run for t = 393 (250 000 steps) on two MPI ranks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from models.dem import DATA_DIR
+from models.dem.params import ContactParams, SlotParams
+
+__all__ = ["RUNS", "SPREADS", "run_all", "write_all"]
+
+# the bundled runs were made with pair_style granular (the same law as the default gran/hooke kernel)
+_C = ContactParams(style="granular")
+_LAYER = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=210_000, sample_every=2000, seed=1,
+                    contact=_C)
+_NOLAYER = SlotParams(speed=1.0, layer=False, particles=2500, nx=60, ny=5, steps=100_000, sample_every=2000, seed=2,
+                      contact=_C)
+
+#: name -> (params, name of the run whose final state it starts from, or None); in run order
+RUNS: dict[str, tuple[SlotParams, str | None]] = {
+    "layer_U1": (_LAYER, None),
+    "nolayer_U1": (_NOLAYER, None),
+    "layer_U2": (_LAYER.replace(speed=2.0, steps=60_000), "layer_U1"),
+    "layer_U3.5": (_LAYER.replace(speed=3.5, steps=50_000), "layer_U1"),
+    "layer_U0.5": (_LAYER.replace(speed=0.5, steps=70_000), "layer_U1"),
+}
+
+
+#: name -> options of ``profilometry dem spread`` (``--from`` the named slot run)
+SPREADS: dict[str, dict] = {
+    "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 250_000, "sample_every": 5000, "blade_height": 70.0,
+                   "np": 2},
+}
+
+
+def _spread_args(wd: Path, name: str, out: Path, *, analyse_only: bool, quiet: bool) -> list[str]:
+    o = SPREADS[name]
+    args = ["dem", "spread", "--from", str(wd / o["from"]), "--workdir", str(wd / f"spread_{name}"),
+            "--copies", str(o["copies"]), "--steps", str(o["steps"]), "--sample-every", str(o["sample_every"]),
+            "--blade-height", str(o["blade_height"]), "--np", str(o["np"]), "-o", str(out)]
+    return args + (["--analyse-only"] if analyse_only else []) + (["-q"] if quiet else [])
+
+
+def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool = False) -> None:
+    """Run the bundled simulations into ``workdir/NAME`` (skipping finished ones)."""
+    from models.dem.run import run_slot
+
+    wd = Path(workdir)
+    for name, (p, parent) in RUNS.items():
+        if names and name not in names:
+            continue
+        out = wd / name
+        if (out / "restart.slot.final").exists():
+            continue
+        from models.dem.run import newest_restart
+
+        start = wd / parent / "restart.slot.final" if parent else None
+        resume = newest_restart(out) is not None
+        run_slot(p, out, start_from=None if resume else start, resume=resume, quiet=quiet)
+        print(f"{name}: done", file=sys.stderr)
+    from profilometry.app.cli import main as cli
+
+    for name in SPREADS:
+        if names and f"spread_{name}" not in names:
+            continue
+        if (wd / f"spread_{name}" / "restart.slot.final").exists():
+            continue
+        cli(_spread_args(wd, name, wd / f"spread_{name}.h5", analyse_only=False, quiet=quiet))
+
+
+def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: list[str] | None = None) -> list[Path]:
+    """Analyse the finished runs and write ``dest/slot_NAME.h5`` (default: the package's data folder)."""
+    from models.dem.analysis import analyse_slot
+    from profilometry.io.dem import write_slot
+
+    wd = Path(workdir)
+    dest = Path(dest) if dest else DATA_DIR
+    out = []
+    for name, (p, parent) in RUNS.items():
+        if names and name not in names:
+            continue
+        if not (wd / name / "restart.slot.final").exists():
+            print(f"{name}: not finished, skipped", file=sys.stderr)
+            continue
+        res = analyse_slot(wd / name, p)
+        res.attrs["run_name"] = name
+        res.attrs["started_from"] = parent or "loose wedge (initial_positions)"
+        out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
+    from profilometry.app.cli import main as cli
+
+    for name in SPREADS:
+        if names and f"spread_{name}" not in names:
+            continue
+        if not (wd / f"spread_{name}" / "restart.slot.final").exists():
+            print(f"spread_{name}: not finished, skipped", file=sys.stderr)
+            continue
+        if cli(_spread_args(wd, name, dest / f"spread_{name}.h5", analyse_only=True, quiet=True)) == 0:
+            out.append(dest / f"spread_{name}.h5")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m profilometry.app.dem_bundle", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("stage", choices=["run", "write"])
+    ap.add_argument("workdir")
+    ap.add_argument("--only", nargs="*", help="run names")
+    ap.add_argument("--dest", help="output folder of 'write'")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    if a.stage == "run":
+        run_all(a.workdir, names=a.only, quiet=a.quiet)
+    else:
+        for path in write_all(a.workdir, dest=a.dest, names=a.only):
+            print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

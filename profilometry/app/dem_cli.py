@@ -1,0 +1,215 @@
+"""``profilometry dem``: the DEM of the planar bulldozer on LAMMPS.
+
+::
+
+    profilometry dem slot --speed 1 [--no-layer] [--particles N] [--passes P | --steps S] [--np 2]
+                          [--workdir DIR] [--resume] [--start-from RESTART] -o dem.h5
+    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N]
+                          [--workdir DIR] -o spread.h5
+    profilometry dem bundled [--plot DIR]
+
+Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from profilometry.core.errors import InputError
+
+__all__ = ["add_arguments", "run"]
+
+
+def _slot_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
+    p.add_argument("--no-layer", action="store_true", help="no underlying layer: the blade reaches the plane")
+    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without)")
+    p.add_argument("--nx", type=int, default=60, help="slot length in DELTA = 3(2+sqrt3)/5 radii (paper: 150)")
+    p.add_argument("--ny", type=int, default=5, help="slot width in DELTA (paper: 5)")
+    p.add_argument("--gap", type=float, default=20.0, help="height of the blade's base above the plane with a layer (20)")
+    p.add_argument("--blade-height", type=float, default=160.0, help="height of the blade's top (160 radii)")
+    p.add_argument("--np", type=int, default=1, help="MPI ranks (mpirun -np N lmp)")
+    p.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
+    p.add_argument("--sample-every", type=int, default=2000, help="steps between samples and dumps")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--pair-style", choices=("gran/hooke", "granular"), default="gran/hooke",
+                   help="LAMMPS kernel of the contact law: gran/hooke (default, 1.7x faster) or granular "
+                        "(the same law, as in the bundled runs)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,bundled}")
+    sub.required = True
+    s = sub.add_parser("slot", help="narrow slot: steady wedge, master curve, blade force -> HDF5")
+    _slot_options(s)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--passes", type=float, help="passes of the base through the domain (default 3)")
+    g.add_argument("--steps", type=int, help="time steps")
+    s.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
+    s.add_argument("--start-from", help="restart file of an evolved run (another speed) to start from")
+    s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
+    s.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    r = sub.add_parser("spread", help="lateral spreading of a half-cone mound cut from an evolved slot run")
+    r.add_argument("--from", dest="from_dir", required=True, help="folder of an evolved slot run (its --workdir)")
+    r.add_argument("--speed", type=float, help="|U_b| (default: that of the slot run)")
+    r.add_argument("--copies", type=int, default=8, help="side-by-side copies of the slot (paper: ~1.2 M particles)")
+    r.add_argument("--steps", type=int, default=50_000)
+    r.add_argument("--sample-every", type=int, default=2500, help="steps between dumps")
+    r.add_argument("--blade-height", type=float, help="blade top above the plane, radii (default: the slot's)")
+    r.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
+    r.add_argument("--analyse-only", action="store_true", help="only analyse the finished run in --workdir")
+    r.add_argument("--np", type=int, default=1, help="MPI ranks")
+    r.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
+    r.add_argument("--t-min", type=float, default=0.0, help="fit power laws over t > T_MIN")
+    r.add_argument("--edge-level", type=float, default=2.0, help="edges y-, y+ where H(0, y) falls below this (radii; 2)")
+    r.add_argument("--figure", help="also write the spreading figure (PNG) here")
+    r.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    r.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    b = sub.add_parser("bundled", help="list the bundled predictions (no LAMMPS needed); --plot writes figures")
+    b.add_argument("--plot", help="folder for summary.png and profiles.png")
+    b.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    b.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
+def _params(args, **extra):
+    from models.dem.params import ContactParams, SlotParams
+
+    layer = not args.no_layer
+    n = args.particles if args.particles is not None else (6500 if layer else 2500)
+    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=args.nx, ny=args.ny, gap=args.gap,
+                   blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed,
+                   contact=ContactParams(style=args.pair_style), **extra)
+    try:
+        p.validate()
+    except ValueError as exc:
+        raise InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}") from None
+    return p
+
+
+def _run_slot(args) -> int:
+    from models.dem.analysis import analyse_slot
+    from profilometry.io.dem import write_slot
+    from models.dem.run import run_slot
+
+    p = _params(args)
+    if args.steps is not None:
+        steps = args.steps
+    else:
+        passes = 3.0 if args.passes is None else args.passes
+        if not passes > 0:
+            raise InputError(f"--passes must be > 0, got {passes}")
+        steps = int(round(passes * p.length / (p.speed * p.contact.dt)))
+    if steps < 2 * p.sample_every:
+        raise InputError(f"--steps: at least 2 * --sample-every ({2 * p.sample_every}) steps needed, got {steps}")
+    p = p.replace(steps=steps)
+    wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
+    if args.start_from and args.resume:
+        raise InputError("--resume and --start-from exclude each other")
+    run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet)
+    res = analyse_slot(wd, p, steady_fraction=args.steady_fraction)
+    write_slot(args.output, res)
+    if not args.quiet:
+        a = res.attrs
+        print(f"H = {a['H']:.1f}, Fr = {a['froude']:.3f}, theta = {a['theta_deg']:.1f} deg, M_w = {a['M_w']:.0f}, "
+              f"mu_x = {a['mu_x']:.3f}, mu_z = {a['mu_z']:.3f} -> {args.output}", file=sys.stderr)
+    return 0
+
+
+def _run_spread(args) -> int:
+    from models.dem.analysis import analyse_slot, analyse_spread
+    from profilometry.io.dem import write_spread
+    from models.dem.run import lammps_version, load_run_params, run_spread
+
+    src = Path(args.from_dir)
+    if not src.is_dir():
+        raise InputError(f"--from: {src} is not a folder")
+    slot = load_run_params(src)
+    if args.copies < 2:
+        raise InputError(f"--copies must be >= 2, got {args.copies}")
+    if args.speed is not None and not args.speed > 0:
+        raise InputError(f"--speed must be > 0, got {args.speed}")
+    if args.steps < 1 or args.sample_every < 1:
+        raise InputError("--steps and --sample-every must be >= 1")
+    if not args.edge_level > 0:
+        raise InputError(f"--edge-level must be > 0, got {args.edge_level}")
+    wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
+    if args.blade_height is not None and not args.blade_height > (slot.gap if slot.layer else 0.0) + 4:
+        raise InputError(f"--blade-height must exceed the blade's base by 4 radii, got {args.blade_height}")
+    if args.analyse_only:
+        if not (wd / "params.json").is_file() or not list(wd.glob("dump.*.slot")):
+            raise InputError(f"--analyse-only: {wd} holds no spreading run (params.json and dumps)")
+        params = load_run_params(wd)
+        h_layer = analyse_slot(src, slot).attrs["h_layer"] if slot.layer else 0.0
+        yc, version = params.width / 2.0, lammps_version()
+        copies = params.ny // slot.ny
+    else:
+        run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
+                                  speed=args.speed, np=args.np, quiet=args.quiet, resume=args.resume,
+                                  blade_height=args.blade_height)
+        params, h_layer, version, copies = run.params, res.attrs["h_layer"] if slot.layer else 0.0, run.lammps, args.copies
+    ser, fits = analyse_spread(wd, params, y_centre=yc, h_layer=h_layer, t_min=args.t_min, edge_level=args.edge_level)
+    attrs = {"speed": params.speed, "layer": params.layer, "particles": params.particles,
+             "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
+             "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
+             "lammps_version": version, "source_run": src.resolve().name}
+    write_spread(args.output, ser, attrs)
+    if args.figure:
+        from models.dem.figures import spread_figure
+        from profilometry.io.dem import read_slot
+
+        spread_figure(read_slot(args.output), args.figure)
+    if not args.quiet:
+        print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} (similarity: -0.2, 0.4); "
+              f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
+              file=sys.stderr)
+    return 0
+
+
+def _run_bundled(args) -> int:
+    from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot
+
+    runs = load_bundled()
+    if not runs:
+        raise InputError("no bundled DEM predictions found in models/dem/data")
+    if args.json:
+        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run")
+        print(json.dumps([{k: r[k] for k in keys} for r in runs], indent=1))
+    else:
+        print(f"{'name':<12} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
+              f"{'N':>6} {'passes':>6}")
+        for r in runs:
+            print(f"{r['name']:<12} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
+                  f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
+                  f"{r['passes_run']:6.2f}")
+    spreads = [read_slot(p) for p in bundled_spread_paths()]
+    for ds in spreads:
+        a = ds.attrs
+        print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
+              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}; p_Y = {float(a['p_Y']):.3f}, "
+              f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
+              f"H / similarity {float(a['H_ratio']):.2f}", file=sys.stderr if args.json else sys.stdout)
+    if args.plot:
+        from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
+
+        d = Path(args.plot)
+        written = [summary_figure(runs, d / "summary.png"), profiles_figure(runs, d / "profiles.png")]
+        at_one = [read_slot(r["path"]) for r in runs if r["speed"] == 1.0]
+        if at_one:
+            written.append(flow_figure(at_one, d / "flow.png"))
+        for ds in spreads:
+            name = f"spread_{'layer' if ds.attrs['layer'] else 'nolayer'}_U{float(ds.attrs['speed']):g}.png"
+            written.append(spread_figure(ds, d / name))
+        if not args.quiet:
+            print("figures -> " + ", ".join(str(p) for p in written), file=sys.stderr)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch ``profilometry dem SUBCOMMAND``."""
+    if not hasattr(args, "quiet"):
+        args.quiet = False
+    return {"slot": _run_slot, "spread": _run_spread, "bundled": _run_bundled}[args.dem_command](args)

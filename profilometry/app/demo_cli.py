@@ -1,0 +1,43 @@
+"""``profilometry demo [--out DIR]``: the whole chain on the bundled sample data."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from profilometry.core.errors import InputError
+
+
+def sample_data_dir() -> Path:
+    """The ``sample_data/`` folder of the source tree (an editable install keeps it)."""
+    here = Path(__file__).resolve().parents[2] / "sample_data"
+    if not (here / "experiment.toml").is_file():
+        raise InputError(f"{here}: sample data not found (the demo needs the source tree: python -m pip install -e .)")
+    return here
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="demo_out", help="output folder (default ./demo_out)")
+    parser.add_argument("--force", action="store_true", help="re-run every step")
+
+
+def run(args: argparse.Namespace) -> int:
+    from profilometry.app.pipeline import run_experiment
+
+    t = time.perf_counter()
+    data = sample_data_dir()
+    res = run_experiment(data / "experiment.toml", out_dir=Path(args.out), quiet=args.quiet, force=args.force)
+    n = res.numbers
+    truth = None
+    tp = data / "truth.json"
+    if tp.is_file():
+        import json
+
+        truth = json.loads(tp.read_text()).get("dune", {}).get("theta_M_deg")
+    print(f"demo: {res.name} in {time.perf_counter() - t:.1f} s")
+    if "theta_M_deg" in n:
+        extra = f" (truth {truth:.2f}°)" if truth is not None else ""
+        print(f"  theta_M = {n['theta_M_deg']:.2f}°{extra}, s_tip = {n.get('s_tip', float('nan')):.3f}, Fr = {n.get('froude', float('nan')):.3g}")
+    print(f"  summary: {Path(res.files['summary']).resolve()}")
+    return 0

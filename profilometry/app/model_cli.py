@@ -1,0 +1,215 @@
+"""``profilometry model``: the depth-averaged continuum models of section 4.1-4.2.
+
+Sub-commands::
+
+    profilometry model perpendicular --H 50 --speed 12.5 [--b 0] [--d 1] [--mu1 21] [--mu2 30] [--I0 0.3] -o perp.csv
+    profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
+        --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
+        --t-end 100 --snapshots 21 -o lateral_model.h5
+    profilometry model figures --out DIR [--which 11,12,13]
+
+Physical units on the command line: mm, mm/s, s, rad/s, g, g/cm^3; angles in
+degrees; ``--mu`` is a slope (tan theta_M; or give ``--theta-m`` in degrees).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from profilometry.core.files import atomic_path
+from profilometry.core.errors import InputError
+
+__all__ = ["add_arguments", "run"]
+
+
+def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
+    sub = parser._model_subparsers.add_parser(name, help=help_text, description=help_text)  # type: ignore[attr-defined]
+    sub.set_defaults(model_command=name)
+    sub.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no chatter on stderr")
+    return sub
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``perpendicular``, ``lateral`` and ``figures`` sub-commands."""
+    # parser_class: one-line errors with exit status 2, as the dispatcher's own parser
+    subs = parser.add_subparsers(dest="model_command", metavar="MODEL", required=True, parser_class=type(parser))
+    parser._model_subparsers = subs  # type: ignore[attr-defined]
+
+    p = _sub(parser, "perpendicular", "the mu(I) perpendicular profile h(x), eq. (B.10) -> CSV x_mm,h_mm")
+    p.add_argument("--H", type=float, required=True, help="depth at the blade, mm")
+    speed = p.add_mutually_exclusive_group(required=True)
+    speed.add_argument("--speed", type=float, help="|U_b| = Omega y, mm/s")
+    speed.add_argument("--froude", type=float, help="Froude number |U_b| / sqrt(g H)")
+    p.add_argument("--b", type=float, default=0.0, help="depth of the incoming layer, mm (default 0)")
+    p.add_argument("--d", type=float, default=1.0, help="grain diameter, mm (default 1)")
+    p.add_argument("--mu1", type=float, default=21.0, help="friction angle at I = 0, degrees (default 21)")
+    p.add_argument("--mu2", type=float, default=30.0, help="friction angle at large I, degrees (default 30)")
+    p.add_argument("--I0", type=float, default=0.3, help="I0 of the mu(I) law (default 0.3)")
+    p.add_argument("--g", type=float, default=9810.0, help="gravity, mm/s^2 (default 9810)")
+    p.add_argument("--floor", type=float, default=None, help="b = 0: depth where the skirt is cut, mm (default min(d, H/10))")
+    p.add_argument("--points", type=int, default=400, help="profile points minus one (default 400)")
+    p.add_argument("--allow-overturn", action="store_true", help="write the profile down to where the front is vertical instead of failing")
+    p.add_argument("-o", "--output", required=True, help="output CSV (columns x_mm,h_mm)")
+
+    q = _sub(parser, "lateral", "lateral spreading H(y, t) along the blade, eqs. (pb)/(advectiondiffusion) -> lateral.h5")
+    q.add_argument("--geometry", choices=("planar", "rotating"), required=True)
+    mu = q.add_mutually_exclusive_group(required=True)
+    mu.add_argument("--mu", type=float, help="perpendicular slope of the dune, tan(theta_M)")
+    mu.add_argument("--theta-m", type=float, help="angle theta_M of the dune, degrees")
+    q.add_argument("--ub", type=float, help="planar: blade speed |U_b|, mm/s")
+    q.add_argument("--omega", type=float, help="rotating: rotation rate, rad/s")
+    q.add_argument("--delta", type=float, default=None, help="rotating: offset of the axis in front of the blade, mm (default 0)")
+    from models.initial import SHAPES
+
+    q.add_argument("--initial", choices=SHAPES, default="limited-sandpile", help="initial lateral profile (default limited-sandpile)")
+    vol = q.add_mutually_exclusive_group(required=True)
+    vol.add_argument("--volume", type=float, help="grain volume V, mm^3")
+    vol.add_argument("--mass", type=float, help="grain mass, g (with --density)")
+    q.add_argument("--density", type=float, help="apparent density, g/cm^3 (with --mass)")
+    q.add_argument("--y0", type=float, default=None, help="centre of the initial pile along the blade, mm (rotating: required; planar: default 0)")
+    q.add_argument("--width", type=float, default=None, help="gaussian/parabola half-width, mm")
+    q.add_argument("--mu-s", type=float, default=None, help="slope of the initial sandpile cone (default --mu)")
+    q.add_argument("--t-end", type=float, required=True, help="final time, s")
+    q.add_argument("--snapshots", type=int, default=21, help="number of snapshots from 0 to --t-end (default 21)")
+    q.add_argument("--cells-per-width", type=int, default=40, help="resolution: cells across the initial half-width (default 40)")
+    q.add_argument("-o", "--output", required=True, help="output lateral file (.h5)")
+
+    f = _sub(parser, "figures", "figures of the paper's figure 11, 12 and 13 type (PNG)")
+    f.add_argument("--out", default=".", help="output folder (default .)")
+    f.add_argument("--which", default="11,12,13", help="comma-separated figure numbers (default 11,12,13)")
+
+
+def _positive(name: str, value, *, allow_zero: bool = False):
+    if value is None or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise InputError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+def _run_perpendicular(args) -> int:
+    from models.perpendicular import perpendicular_profile_for
+
+    _positive("--H", args.H)
+    _positive("--d", args.d)
+    _positive("--b", args.b, allow_zero=True)
+    _positive("--I0", args.I0)
+    _positive("--g", args.g)
+    if args.speed is not None and not math.isfinite(args.speed):
+        raise InputError(f"--speed must be a finite number, got {args.speed}")
+    if args.froude is not None:
+        _positive("--froude", args.froude, allow_zero=True)
+    for opt in ("mu1", "mu2"):
+        v = getattr(args, opt)
+        if not (0 < v < 90):
+            raise InputError(f"--{opt} must be an angle in (0, 90) degrees, got {v}")
+    if args.mu2 < args.mu1:
+        raise InputError(f"--mu2 ({args.mu2}) must be >= --mu1 ({args.mu1})")
+    if args.points < 2:
+        raise InputError(f"--points must be >= 2, got {args.points}")
+    if args.floor is not None and not (0 < args.floor < args.H):
+        raise InputError(f"--floor must lie in (0, --H), got {args.floor}")
+    from models.perpendicular import OverturningError
+
+    try:
+        x, h = perpendicular_profile_for(
+            H_mm=args.H, speed_mm_s=args.speed, froude=args.froude, mu1_deg=args.mu1, mu2_deg=args.mu2, I0=args.I0,
+            d_mm=args.d, b_mm=args.b, g_mm_s2=args.g, h_floor_mm=args.floor, n=args.points, allow_overturn=args.allow_overturn,
+        )
+    except OverturningError as exc:
+        raise OverturningError(f"{exc} (use --allow-overturn to write the profile down to the vertical front)") from None
+    with atomic_path(args.output) as tmp:
+        np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.9g")
+    if not args.quiet:
+        print(f"perpendicular profile: {len(x)} points, front at x = {x[-1]:.4g} mm -> {args.output}", file=sys.stderr)
+    return 0
+
+
+def _run_lateral(args) -> int:
+    from profilometry.io.lateral import write_lateral
+
+    from models.lateral import planar_model, rotating_model
+
+    if args.mu is not None:
+        _positive("--mu", args.mu)
+        mu = args.mu
+    else:
+        if not (0 < args.theta_m < 90):
+            raise InputError(f"--theta-m must be an angle in (0, 90) degrees, got {args.theta_m}")
+        mu = math.tan(math.radians(args.theta_m))
+    if args.volume is not None:
+        _positive("--volume", args.volume)
+        if args.density is not None:
+            raise InputError("--density goes with --mass, not --volume")
+        volume = args.volume
+    else:
+        _positive("--mass", args.mass)
+        if args.density is None:
+            raise InputError("--mass needs --density (g/cm^3)")
+        _positive("--density", args.density)
+        volume = args.mass / args.density * 1000.0  # cm^3 -> mm^3
+    _positive("--t-end", args.t_end)
+    if args.snapshots < 2:
+        raise InputError(f"--snapshots must be >= 2, got {args.snapshots}")
+    if args.cells_per_width < 4:
+        raise InputError(f"--cells-per-width must be >= 4, got {args.cells_per_width}")
+    if args.width is not None:
+        _positive("--width", args.width)
+    if args.mu_s is not None:
+        _positive("--mu-s", args.mu_s)
+    if args.initial in ("gaussian", "parabola") and args.width is None and args.geometry == "planar":
+        raise InputError(f"--initial {args.initial} needs --width (mm)")
+    common = dict(volume_mm3=volume, t_end_s=args.t_end, n_snapshots=args.snapshots, initial=args.initial,
+                  width_mm=args.width, mu_s=args.mu_s, cells_per_width=args.cells_per_width)
+    if args.geometry == "planar":
+        if args.ub is None:
+            raise InputError("--geometry planar needs --ub (blade speed, mm/s)")
+        if args.omega is not None or args.delta is not None:
+            raise InputError("--omega and --delta belong to --geometry rotating")
+        _positive("--ub", abs(args.ub))
+        lat = planar_model(mu=mu, ub_mm_s=args.ub, y0_mm=0.0 if args.y0 is None else args.y0, **common)
+    else:
+        if args.omega is None:
+            raise InputError("--geometry rotating needs --omega (rad/s)")
+        if args.ub is not None:
+            raise InputError("--ub belongs to --geometry planar")
+        _positive("--omega", abs(args.omega))
+        delta = 0.0 if args.delta is None else args.delta
+        _positive("--delta", delta, allow_zero=True)
+        if args.y0 is None:
+            raise InputError("--geometry rotating needs --y0 (initial centre along the blade, mm)")
+        _positive("--y0", args.y0)
+        lat = rotating_model(mu=mu, omega_rad_s=args.omega, delta_mm=delta, y0_mm=args.y0, **common)
+    out = Path(args.output)
+    write_lateral(out, lat)
+    if not args.quiet:
+        print(f"lateral model ({args.geometry}): {len(lat.time)} snapshots, {len(lat.y)} cells -> {out}", file=sys.stderr)
+    return 0
+
+
+def _run_figures(args) -> int:
+    from models import figures
+
+    wanted = [w.strip() for w in args.which.split(",") if w.strip()]
+    table = {"11": ("figure11_perpendicular.png", figures.figure_perpendicular),
+             "12": ("figure12_planar.png", figures.figure_planar),
+             "13": ("figure13_rotating.png", figures.figure_rotating)}
+    bad = [w for w in wanted if w not in table]
+    if bad or not wanted:
+        raise InputError(f"--which: unknown figure {', '.join(bad) or '(none)'} (choose from 11, 12, 13)")
+    out = Path(args.out)
+    for w in wanted:
+        name, fn = table[w]
+        path = fn(out / name)
+        if not args.quiet:
+            print(f"figure {w} -> {path}", file=sys.stderr)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen model sub-command; returns the exit status."""
+    if not hasattr(args, "quiet"):
+        args.quiet = False
+    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "figures": _run_figures}[args.model_command](args)

@@ -1,0 +1,623 @@
+"""The whole chain for one experiment, and campaigns of many.
+
+:func:`run_experiment` takes an :class:`~profilometry.io.experiment.Experiment`
+and writes, in its output folder, every file of SPEC.md sections 3-6 plus
+figures and ``summary.md``::
+
+    rig.json                 calibration (or a copy of the given rig)
+    profiles.h5              heights at the fixed laser position          [video]
+    master.h5, master.png    master curve with std band and theta_M
+    depth_series.png         H(y0, t): rapid adjustment then slow spreading
+    sweep_profiles.h5        heights along the traverse sweeps            [sweep]
+    lateral.h5, lateral.png  lateral profiles H(y, t) and edge tracks
+    perpendicular_model.csv  the mu(I) perpendicular profile at the experiment's Froude number
+    lateral_model.h5         the rotating-bulldozer model with the experiment's parameters
+    compare.json, compare_master.png, compare_lateral.png
+    summary.md               the figures and a table of the key numbers
+
+Each step records a fingerprint of its inputs (:mod:`profilometry.app.steps`):
+re-running skips the steps whose inputs did not change.  :func:`run_many` runs
+several experiments in parallel processes (or on a Dask cluster) and writes a
+campaign table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from profilometry.app.steps import StepCache, fingerprint
+from profilometry.core.errors import InputError
+from profilometry.io.experiment import Experiment, load_experiment
+
+__all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths"]
+
+G_MM_S2 = 9810.0
+
+
+@dataclass
+class ExperimentResult:
+    """What one run produced: its folder, its key numbers, and an error if it failed."""
+
+    name: str
+    out_dir: Path
+    numbers: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
+    skipped: list = field(default_factory=list)
+    error: str | None = None
+
+
+def _say(quiet: bool, msg: str) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+class _Run:
+    """State shared by the steps of one experiment run."""
+
+    def __init__(self, exp: Experiment, out_dir: Path, *, quiet: bool, force: bool):
+        self.exp = exp
+        self.out = out_dir
+        self.quiet = quiet
+        self.force = force
+        self.cache = StepCache(out_dir)
+        self.result = ExperimentResult(exp.name, out_dir)
+
+    def step(self, name: str, params: dict, inputs: list, outputs: list, fn) -> bool:
+        """Run ``fn()`` unless its fingerprint is unchanged; returns True if it ran."""
+        fp = fingerprint(params, inputs)
+        if not self.force and self.cache.fresh(name, fp, outputs):
+            self.result.skipped.append(name)
+            _say(self.quiet, f"[{self.exp.name}] {name}: up to date")
+            return False
+        _say(self.quiet, f"[{self.exp.name}] {name} ...")
+        self.cache.forget(name)
+        fn()
+        self.cache.done(name, fp)
+        return True
+
+
+def _material(exp: Experiment):
+    from profilometry.core.materials import get_material
+
+    name = exp.get("experiment", "material")
+    return get_material(name) if name else None
+
+
+def experiment_parameters(exp: Experiment) -> dict:
+    """Physical parameters of an experiment: table-1 values overridden by the TOML."""
+    mat = _material(exp)
+    e = exp.sections.get("experiment", {})
+    p = {
+        "material": e.get("material", ""),
+        "mass_g": e.get("mass_g"),
+        "r0_mm": e.get("r0_mm"),
+        "omega_rad_s": e.get("omega_rad_s"),
+        "delta_mm": e.get("delta_mm", 0.0),
+        "y0_mm": e.get("y0_mm", e.get("r0_mm")),
+        "mu": e.get("mu", mat.mu_M if mat else None),
+        "rho_g_cm3": e.get("rho_g_cm3", mat.rho_g_cm3 if mat else None),
+        "d_mm": e.get("d_mm", getattr(mat, "d_mm", None) if mat else None),
+    }
+    if p["mass_g"] and p["rho_g_cm3"]:
+        p["volume_mm3"] = p["mass_g"] / p["rho_g_cm3"] * 1000.0
+    else:
+        p["volume_mm3"] = None
+    if p["volume_mm3"] and p["mu"] and p["y0_mm"]:
+        H0 = math.sqrt(2 * p["mu"] * p["volume_mm3"] / p["y0_mm"])
+        p["H0_mm"] = H0
+        p["C"] = p["mu"] * (p["delta_mm"] or 0.0) / H0
+        p["t0_scale_s"] = p["mu"] * p["y0_mm"] / (p["omega_rad_s"] * H0) if p["omega_rad_s"] else None
+    return p
+
+
+# ----------------------------------------------------------------------------------------------
+# steps
+def _step_rig(run: _Run) -> Path:
+    cal = run.exp.sections.get("calibration", {})
+    rig_path = run.out / "rig.json"
+    if "rig" in cal:
+        src = Path(cal["rig"])
+
+        def copy():
+            from profilometry.core.rig import load_rig, save_rig
+
+            save_rig(load_rig(src), rig_path)
+
+        run.step("rig", {"rig": str(src)}, [src], [rig_path], copy)
+        return rig_path
+    from calibration.driver import calibrate, expand_paths
+    from profilometry.core.rig import Board
+
+    board = Board.parse(cal.get("board", "9x6"), cal.get("square_mm", 25.0))
+    params = {k: cal.get(k) for k in ("board", "square_mm", "origin_mm", "yaw_deg", "laser_colour")}
+    inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + ([cal["laser_off"]] if "laser_off" in cal else [])
+
+    def do():
+        calibrate(
+            board=board,
+            intrinsics=expand_paths(cal["intrinsics"], "calibration.intrinsics"),
+            table=cal["table"],
+            origin_xy=tuple(cal["origin_mm"]),
+            yaw_deg=cal.get("yaw_deg", 0.0),
+            laser_on=expand_paths(cal["laser_on"], "calibration.laser_on"),
+            laser_off=expand_paths(cal["laser_off"], "calibration.laser_off") if "laser_off" in cal else None,
+            laser_colour=cal.get("laser_colour", "red"),
+            output=rig_path,
+            figures=run.out / "calibration",
+            quiet=run.quiet,
+        )
+
+    run.step("calibrate", params, inputs, [rig_path], do)
+    return rig_path
+
+
+def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path:
+    from profilometry.extract.driver import extract
+
+    sec = run.exp.sections[section]
+    e = run.exp.sections.get("experiment", {})
+    an = run.exp.sections.get("analysis", {})
+    meta = {k: v for k, v in e.items() if isinstance(v, (int, float, str))}
+    kw = {
+        "reference": sec.get("reference"),
+        "fps": sec.get("fps", e.get("fps")),
+        "t0": sec.get("t0_s", e.get("t0_s", 0.0)),
+        "x_range": tuple(sec.get("x_range_mm", (0.0, 300.0))),
+        "dx": sec.get("dx_mm", 0.5),
+        "traverse": sec.get("traverse"),
+    }
+    if "smooth_mm" in an:
+        kw["smooth_mm"] = an["smooth_mm"]
+    if "method" in an:
+        kw["method"] = an["method"]
+    inputs = [sec["source"], rig_path] + [p for p in (sec.get("reference"), sec.get("traverse")) if p]
+
+    def do():
+        extract(sec["source"], rig_path, output, meta=meta, quiet=run.quiet, **kw)
+
+    run.step(f"extract-{section}", {**kw, "meta": meta, "source": sec["source"]}, inputs, [output], do)
+    return output
+
+
+def _step_master(run: _Run, profiles: Path) -> Path:
+    from profilometry.analysis.master import depth_series, master_curve
+    from profilometry.io.master import write_master
+    from profilometry.plots.figures import plot_depth_series, plot_master_curve
+    from profilometry.io.profiles import read_profiles
+
+    an = run.exp.sections.get("analysis", {})
+    params = {k: an.get(k) for k in ("master_start_s", "master_count", "master_every_s")}
+    out = run.out / "master.h5"
+    figs = [run.out / "master.png", run.out / "depth_series.png"]
+
+    def do():
+        ps = read_profiles(profiles)
+        mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+        write_master(out, mc)
+        title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
+        plot_master_curve(mc, figs[0], title=title)
+        plot_depth_series(depth_series(ps), figs[1], title=f"{run.exp.name}: depth at the blade H(y0, t)")
+
+    run.step("master-curve", params, [profiles], [out] + figs, do)
+    return out
+
+
+def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
+    from profilometry.analysis.lateral import lateral_profiles
+    from profilometry.io.lateral import write_lateral
+    from profilometry.plots.figures import plot_edge_tracks, plot_lateral
+    from profilometry.io.profiles import read_profiles
+
+    an = run.exp.sections.get("analysis", {})
+    p = experiment_parameters(run.exp)
+    edge = an.get("edge_mm", 1.0)
+    out = run.out / "lateral.h5"
+    figs = [run.out / "lateral.png", run.out / "edge_tracks.png"]
+
+    def do():
+        mu = p.get("mu")
+        if master is not None and master.exists():
+            from profilometry.io.master import read_master
+
+            th = read_master(master).theta_M_deg
+            if np.isfinite(th):
+                mu = math.tan(math.radians(th))
+        lat = lateral_profiles(read_profiles(sweep_profiles), edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
+        write_lateral(out, lat)
+        plot_lateral(lat, figs[0], title=f"{run.exp.name}: lateral profiles H(y, t)")
+        plot_edge_tracks([lat], figs[1], labels=[run.exp.name])
+
+    run.step("lateral", {"edge_mm": edge, "p": p}, [sweep_profiles] + ([master] if master else []), [out] + figs, do)
+    return out
+
+
+def _model_defaults(run: _Run) -> dict:
+    """mu(I) parameters for the perpendicular model: table 1 angles unless the TOML gives them."""
+    an = run.exp.sections.get("analysis", {})
+    mat = _material(run.exp)
+    p = experiment_parameters(run.exp)
+    return {
+        "mu1_deg": an.get("mu1_deg", mat.theta_stop_deg if mat else 21.0),
+        "mu2_deg": an.get("mu2_deg", max(mat.theta_start_deg, mat.theta_stop_deg + 5.0) if mat else 30.0),
+        "I0": an.get("I0", 0.3),
+        "d_mm": p.get("d_mm") or 1.0,
+    }
+
+
+def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
+    """The perpendicular mu(I) profile at the experiment's H and speed; the rotating model."""
+    from profilometry.core.files import atomic_path
+
+    p = experiment_parameters(run.exp)
+    out = {}
+    if master is not None:
+        from profilometry.io.master import read_master
+
+        perp_csv = run.out / "perpendicular_model.csv"
+        md = _model_defaults(run)
+
+        def do_perp():
+            from models.perpendicular import perpendicular_profile_for
+
+            mc = read_master(master)
+            H = float(np.nanmedian(mc.H))
+            y = float(np.nanmedian(mc.y)) if np.isfinite(mc.y).any() else (p.get("y0_mm") or 0.0)
+            speed = (p.get("omega_rad_s") or 0.0) * y
+            x, h = perpendicular_profile_for(H_mm=H, speed_mm_s=speed, allow_overturn=True, **md)
+            with atomic_path(perp_csv) as tmp:
+                np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.6g")
+
+        run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv], do_perp)
+        out["perpendicular"] = perp_csv
+    if lateral is not None and p.get("volume_mm3") and p.get("omega_rad_s") and p.get("y0_mm"):
+        from profilometry.io.lateral import read_lateral, write_lateral
+
+        lat_model = run.out / "lateral_model.h5"
+        fit_json = run.out / "fit.json"
+
+        def do_lat():
+            from models.fit import fit_rotating
+            from models.lateral import rotating_model_for_experiment
+
+            lat = read_lateral(lateral)
+            mu = lat.attrs.get("mu", p["mu"])
+            t_end = float(np.nanmax(lat.time)) * 1.05 if np.isfinite(lat.time).any() else 60.0
+            model = rotating_model_for_experiment(
+                mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
+                volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
+                edge_mm=float(lat.attrs.get("edge_mm", 1.0)),
+            )
+            write_lateral(lat_model, model)
+            fit = {}
+            try:
+                # an edge is known to about half the traverse's step between frames
+                dy = float(np.median(np.diff(lat.y))) if len(lat.y) > 1 else 0.0
+                f = fit_rotating(lat, omega_rad_s=p["omega_rad_s"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"],
+                                 mu_start=float(mu), delta_start_mm=max(p.get("delta_mm") or 5.0, 1.0),
+                                 sigma_y_mm=max(2.0, 0.5 * dy))
+                fit = {"mu": f.mu, "mu_err": f.mu_err, "delta_mm": f.delta_mm, "delta_err_mm": f.delta_err_mm,
+                       "chi2_reduced": f.chi2_reduced, "n_points": f.n_points}
+            except (InputError, ValueError, RuntimeError) as exc:
+                fit = {"error": str(exc)}
+            with atomic_path(fit_json) as tmp:
+                tmp.write_text(json.dumps(fit, indent=1, default=float))
+
+        run.step("model-lateral", {"p": p}, [lateral], [lat_model, fit_json], do_lat)
+        out["lateral_model"] = lat_model
+        out["fit"] = fit_json
+    return out
+
+
+def dem_curves(*, froude: float | None = None) -> dict:
+    """Bundled DEM master curves to compare with, ``{label: (s, h/H)}`` (empty if none are bundled).
+
+    The run with the layer nearest in Froude number to ``froude`` (the
+    slowest one when it is unknown) and every run without the layer.
+    """
+    try:
+        from profilometry.io.dem import load_bundled
+    except ImportError:
+        return {}
+    runs = load_bundled()
+    chosen = [r for r in runs if not r["layer"]]
+    with_layer = [r for r in runs if r["layer"]]
+    if with_layer:
+        target = froude if froude is not None and np.isfinite(froude) else 0.0
+        chosen.insert(0, min(with_layer, key=lambda r: abs(r["froude"] - target)))
+    return {
+        f"DEM |U_b|={r['speed']:g}" + ("" if r["layer"] else " no layer") + f", Fr={r['froude']:.2f}":
+            (np.asarray(r["s"]), np.asarray(r["h_over_H"]))
+        for r in chosen
+    }
+
+
+def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None, lateral: Path | None = None,
+                  lateral_model: Path | None = None, with_dem: bool = True, out_dir: Path, name: str = "") -> dict:
+    """Compare an experiment's master curve and lateral tracks with models and DEM.
+
+    Writes ``compare_master.png`` (and ``compare_lateral.png``) in ``out_dir``
+    and returns the gaps: RMS differences of h/H on the common s range and of
+    the edge tracks and H_max in mm.
+    """
+    from profilometry.analysis.compare import lateral_gaps, master_gaps, plot_lateral_comparison, plot_master_comparison
+
+    result: dict = {}
+    if master is not None:
+        from profilometry.io.master import read_master
+
+        mc = read_master(master)
+        H = float(np.nanmedian(mc.H))
+        curves = {}
+        if perpendicular_csv is not None and Path(perpendicular_csv).exists():
+            xh = np.loadtxt(perpendicular_csv, delimiter=",", skiprows=1, ndmin=2)
+            Hm = float(xh[0, 1])  # the model's own depth at the blade
+            curves["μ(I) model"] = (xh[:, 0] / Hm, xh[:, 1] / Hm)
+        fr = float(mc.attrs.get("froude", np.nan))
+        if with_dem:
+            curves.update(dem_curves(froude=fr))
+        gaps = master_gaps(mc.s, mc.mean, {k: (v[0], v[1]) for k, v in curves.items()})
+        result["master"] = {"theta_M_deg": mc.theta_M_deg, "froude": fr, "H_median_mm": H, "rms_gap_h_over_H": gaps}
+        plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,
+                               title=f"{name}: master curve against the μ(I) model and DEM")
+    if lateral is not None and lateral_model is not None and Path(lateral_model).exists():
+        from profilometry.io.lateral import read_lateral
+
+        exp_l, mod_l = read_lateral(lateral), read_lateral(lateral_model)
+        result["lateral"] = lateral_gaps(exp_l, mod_l)
+        plot_lateral_comparison(out_dir / "compare_lateral.png", exp_l, mod_l, title=f"{name}: edge tracks against the rotating-bulldozer model")
+    return result
+
+
+def _fmt(v, spec=".3g") -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return "—" if not np.isfinite(v) else format(v, spec)
+    return str(v)
+
+
+def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
+    """``summary.md``: the key numbers and the figures of one experiment."""
+    from profilometry.core.files import atomic_path, software_string
+
+    rows = [
+        ("θ_M (deg)", "theta_M_deg"), ("s_tip = x_tip/H", "s_tip"), ("slope at the blade", "slope_blade"),
+        ("slope at the front", "slope_front"), ("Froude number", "froude"), ("profiles in the master curve", "n_profiles"),
+        ("H0 = √(2μV/y0) (mm)", "H0_mm"), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s"), ("C = μδ/H0", "C"), ("fitted μ", "fit_mu"), ("fitted δ (mm)", "fit_delta_mm"),
+        ("intrinsics RMS (px)", "intrinsics_rms_px"), ("table RMS (px)", "table_rms_px"),
+        ("laser-sheet RMS (mm)", "laser_plane_rms_mm"), ("laser points", "laser_points"),
+        ("master curve vs μ(I) model, RMS of h/H", "gap_model"), ("master curve vs DEM (nearest Fr), RMS of h/H", "gap_dem"),
+        ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm"), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm"),
+    ]
+    lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
+             "| quantity | value |", "|---|---|"]
+    for label, key in rows:
+        if key in numbers:
+            v = numbers[key]
+            if key == "theta_M_deg":
+                lines.append(f"| {label} | {_fmt(v, '.2f')} |")
+                continue
+            if key == "fit_mu" and "fit_mu_err" in numbers:
+                lines.append(f"| {label} | {_fmt(v)} ± {_fmt(numbers['fit_mu_err'], '.2g')} |")
+            elif key == "fit_delta_mm" and "fit_delta_err_mm" in numbers:
+                lines.append(f"| {label} | {_fmt(v)} ± {_fmt(numbers['fit_delta_err_mm'], '.2g')} |")
+            else:
+                lines.append(f"| {label} | {_fmt(v)} |")
+    lines.append("")
+    for f in figures:
+        if (run.out / f).exists():
+            lines += [f"![{f}]({f})", ""]
+    lines.append("Files: " + ", ".join(f"`{p.name}`" for p in sorted(run.out.iterdir()) if p.is_file() and not p.name.startswith(".")))
+    path = run.out / "summary.md"
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool = False, with_dem: bool = True) -> ExperimentResult:
+    """Run the whole chain for one experiment.
+
+    Parameters
+    ----------
+    experiment : Experiment or path
+        The experiment (or its ``experiment.toml``).
+    out_dir : path, optional
+        Output folder (default ``results/<name>`` beside the TOML file).
+    quiet : bool
+        No progress bars or step messages on stderr.
+    force : bool
+        Re-run every step even if its inputs did not change.
+    with_dem : bool
+        Compare with the bundled DEM predictions.
+
+    Returns
+    -------
+    ExperimentResult
+        The key numbers (also in ``summary.md`` and ``numbers.json``).
+    """
+    exp = experiment if isinstance(experiment, Experiment) else load_experiment(experiment)
+    out = Path(out_dir) if out_dir is not None else exp.path.parent / "results" / exp.name
+    out.mkdir(parents=True, exist_ok=True)
+    run = _Run(exp, out, quiet=quiet, force=force)
+    numbers: dict = {}
+    rig_path = _step_rig(run)
+    from profilometry.core.rig import load_rig
+
+    numbers.update({k: v for k, v in load_rig(rig_path).quality.items() if isinstance(v, (int, float))})
+    numbers.update({k: v for k, v in experiment_parameters(exp).items() if k in ("H0_mm", "t0_scale_s", "C") and v is not None})
+    master = lateral = None
+    if "video" in exp.sections:
+        profiles = _step_extract(run, "video", rig_path, out / "profiles.h5")
+        master = _step_master(run, profiles)
+        from profilometry.io.master import read_master
+
+        mc = read_master(master)
+        numbers.update({k: mc.attrs.get(k) for k in ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "froude") if k in mc.attrs})
+        numbers["n_profiles"] = len(mc.H)
+    if "sweep" in exp.sections:
+        sweep = _step_extract(run, "sweep", rig_path, out / "sweep_profiles.h5")
+        lateral = _step_lateral(run, sweep, master)
+        from profilometry.io.lateral import read_lateral
+
+        la = read_lateral(lateral).attrs
+        numbers.update({("t0_scale_s" if k == "t0_s" else k): la[k] for k in ("H0_mm", "t0_s", "C") if k in la and la[k] is not None})
+    models = _step_models(run, master, lateral)
+    if "fit" in models:
+        fit = json.loads(Path(models["fit"]).read_text())
+        if "mu" in fit:
+            numbers.update({"fit_mu": fit["mu"], "fit_mu_err": fit["mu_err"], "fit_delta_mm": fit["delta_mm"], "fit_delta_err_mm": fit["delta_err_mm"]})
+    cmp_json = out / "compare.json"
+
+    def do_compare():
+        from profilometry.core.files import atomic_path
+
+        res = compare_files(master=master, perpendicular_csv=models.get("perpendicular"), lateral=lateral,
+                            lateral_model=models.get("lateral_model"), with_dem=with_dem, out_dir=out, name=exp.name)
+        with atomic_path(cmp_json) as tmp:
+            tmp.write_text(json.dumps(res, indent=1, default=float))
+
+    inputs = [p for p in (master, lateral, models.get("perpendicular"), models.get("lateral_model")) if p is not None]
+    run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
+    cmp = json.loads(cmp_json.read_text())
+    gaps = cmp.get("master", {}).get("rms_gap_h_over_H", {})
+    for label, v in gaps.items():
+        if label.startswith("μ(I)"):
+            numbers["gap_model"] = v
+        elif label.startswith("DEM") and "no layer" not in label:
+            numbers["gap_dem"] = v
+    for key in ("y_plus_rms_mm", "H_max_rms_mm"):
+        if key in cmp.get("lateral", {}):
+            numbers["gap_" + key.replace("_rms_mm", "_mm")] = cmp["lateral"][key]
+    figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
+    from profilometry.core.files import atomic_path
+
+    with atomic_path(out / "numbers.json") as tmp:
+        tmp.write_text(json.dumps({"name": exp.name, **experiment_parameters(exp), **numbers}, indent=1, default=float))
+    summary = write_summary(run, numbers, figures)
+    run.result.numbers = numbers
+    run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models}
+    return run.result
+
+
+def expand_experiment_paths(items) -> list[Path]:
+    """TOML files and folders of them (``*.toml`` inside, sorted) -> a list of files."""
+    out: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(p.glob("*.toml")) or sorted(p.glob("*/experiment.toml"))
+            if not found:
+                raise InputError(f"{p}: folder holds no .toml experiment file")
+            out.extend(found)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise InputError(f"{p}: experiment file not found")
+    return out
+
+
+def _one(path: str, out_dir: str | None, quiet: bool, force: bool, with_dem: bool) -> ExperimentResult:
+    """Run one experiment, catching its failure (for pools and Dask workers)."""
+    try:
+        return run_experiment(path, out_dir=out_dir, quiet=quiet, force=force, with_dem=with_dem)
+    except InputError as exc:
+        return ExperimentResult(Path(path).stem, Path(out_dir or "."), error=str(exc))
+    except Exception as exc:  # noqa: BLE001 - one failing experiment must not stop the campaign
+        return ExperimentResult(Path(path).stem, Path(out_dir or "."), error=f"internal error: {exc!r}\n{traceback.format_exc()}")
+
+
+def run_many(paths, *, out_root=None, jobs: int = 1, scheduler: str | None = None, quiet: bool = False,
+             force: bool = False, with_dem: bool = True) -> tuple[list[ExperimentResult], Path | None]:
+    """Run several experiments (processes, or a Dask cluster) and write the campaign table.
+
+    Parameters
+    ----------
+    paths : list of path
+        Experiment files (see :func:`expand_experiment_paths`).
+    out_root : path, optional
+        Each experiment goes to ``out_root/<name>``; the campaign table and the
+        per-material master-curve figure to ``out_root``.  Default: each
+        experiment's own ``results/<name>``, no campaign files.
+    jobs : int
+        Parallel processes (ignored with ``scheduler``).
+    scheduler : str, optional
+        Address of a ``dask.distributed`` scheduler (e.g. ``tcp://host:8786``),
+        or ``"local"`` for a local cluster.
+
+    Returns
+    -------
+    results, campaign_csv
+        One result per experiment (``error`` set where it failed) and the
+        campaign table's path (None without ``out_root``).
+    """
+    files = expand_experiment_paths(paths)
+    exps = [load_experiment(f) for f in files]
+    names = [e.name for e in exps]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup and out_root is not None:
+        raise InputError(f"experiments share the name(s) {', '.join(sorted(dup))}: give each a distinct experiment.name")
+    outs = [str(Path(out_root) / e.name) if out_root is not None else None for e in exps]
+    args = [(str(f), o, quiet or len(files) > 1, force, with_dem) for f, o in zip(files, outs)]
+    if scheduler:
+        from distributed import Client, LocalCluster
+
+        cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True, dashboard_address=None) if scheduler == "local" else None
+        try:
+            with Client(cluster if cluster is not None else scheduler) as client:
+                futures = [client.submit(_one, *a, pure=False) for a in args]
+                results = client.gather(futures)
+        finally:
+            if cluster is not None:
+                cluster.close()
+    elif jobs > 1 and len(args) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            results = list(pool.map(_one, *zip(*args)))
+    else:
+        results = [_one(*a) for a in args]
+    csv = None
+    if out_root is not None:
+        csv = write_campaign(results, exps, Path(out_root))
+    return results, csv
+
+
+def write_campaign(results, exps, out_root: Path) -> Path:
+    """``campaign.csv`` (one row per experiment) and ``master_curves_by_material.png``."""
+    import pandas as pd
+
+    from profilometry.core.files import atomic_path
+
+    rows = []
+    for r, e in zip(results, exps):
+        row = {"name": r.name, "status": "ok" if r.error is None else "failed", "error": (r.error or "").splitlines()[0] if r.error else ""}
+        row.update({k: v for k, v in experiment_parameters(e).items() if k in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm")})
+        row.update(r.numbers)
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    out_root.mkdir(parents=True, exist_ok=True)
+    csv = out_root / "campaign.csv"
+    with atomic_path(csv) as tmp:
+        df.to_csv(tmp, index=False)
+    ok = [(r, e) for r, e in zip(results, exps) if r.error is None and r.files.get("master")]
+    if ok:
+        from profilometry.io.master import read_master
+        from profilometry.plots.figures import plot_master_curves
+
+        by_mat: dict = {}
+        for r, e in ok:
+            by_mat.setdefault(experiment_parameters(e)["material"] or "unknown", []).append((r.name, read_master(r.files["master"])))
+        for mat, items in by_mat.items():
+            plot_master_curves([m for _, m in items], out_root / f"master_curves_{mat or 'unknown'}.png",
+                               labels=[n for n, _ in items], title=f"master curves: {mat}")
+    return csv

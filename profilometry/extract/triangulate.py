@@ -1,0 +1,507 @@
+"""From line pixels to heights on a uniform x grid.
+
+- :func:`line_axis` and :func:`search_band`: from the rig (camera, sheet) and
+  an expected range of heights, where the line can appear in the image, and
+  whether to search per column (the line runs across the image) or per row.
+- :func:`line_pixels` and :func:`pixels_to_sheet`: per-column sub-pixel
+  positions to (u, v), undistorted rays intersected with the sheet
+  (:func:`~profilometry.core.geometry.pixels_to_world_on_plane`).
+- :func:`shifted_sheet` and :func:`sheet_y_at_origin`: a traverse moves the
+  sheet along world y; the frame's y is where the sheet meets z = 0 at x = 0.
+- :func:`smooth_resample`: speckle reduction along the line and resampling
+  onto the x grid in one step, by an edge-preserving robust local polynomial
+  regression (below).
+
+Speckle smoothing
+-----------------
+Laser speckle and the grains' albedo move the apparent centre of the line by
+a large fraction of a pixel (0.33 mm rms per image column in the benchmark
+scene, correlated over about four columns), so heights are smoothed along the
+line, without rounding off kinks (the dune's toe on the layer, the corner at
+the blade) or fronts.  Two smoothers, by ``degree``:
+
+``degree=2`` (the driver's default, ``window_mm`` = 32 mm,
+``profilometry.extract.driver.DEFAULT_SMOOTH_MM``): a least-squares parabola over the
+centred window at every grid point.  A symmetric window's parabola is
+unbiased for quadratic and cubic profiles, so the curved front near the toe
+is not rounded off (a straight line over a window ``w`` is off by about
+``curvature * w**2 / 24``: 0.25 mm over 14 mm at the benchmark's toe); its
+variance is 9/4 of a straight line's over the same window, which is why the
+window is long.  Kinks are found as the points where two straight lines
+meeting there (over half windows on either side) fit better than one parabola
+across, by more than ``kink_ratio`` = 32 times the median of that gain along
+the profile (the median scales like the noise, whatever its correlation; a
+smooth curve, however curved, is fitted better by the parabola), placed where
+the two lines fit best; the windows near a kink are cut there and extended on
+the other side, and within a quarter window of it a straight line over the
+kink's side is used.
+
+``degree=1`` (the earlier default, 10 mm): at every grid point straight lines
+are fitted to the points in three windows of length ``window_mm``: centred on
+``x_g``, ending at ``x_g`` and starting at ``x_g``.  The estimate comes from
+the centred window, except where its residual mean square (averaged over a
+quarter window) exceeds ``kink_factor`` = 2 times its median along the
+profile: there the window with the smallest residual mean square is used, a
+one-sided one only if it fits better by the factor ``side_penalty`` = 3.
+
+In both, outliers (a speckle spike, a stray peak) are removed first by a
+running median (over at most 10 mm) and MAD test, and all window sums come
+from cumulative sums of moments, so a profile costs about a millisecond.
+Measured on the benchmark scene (``benchmarks/extract.py``, 8 frames, height
+RMS error over the visible line): no smoothing 0.30 mm; straight lines over
+10 mm 0.151 mm, over 14 mm 0.145 mm (the toe 0.27 mm); parabolas over 32 mm
+0.126 mm (the toe 0.16 mm).  On a sharp kink with independent noise of
+0.3 mm (tests), parabolas over 32 mm give 0.070 mm rms against 0.093 mm for
+lines over 10 mm, with a bias at the kink of 0.1 to 0.2 mm for both.
+``--smooth-mm 0`` turns smoothing off (plain linear interpolation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.ndimage import maximum_filter1d, median_filter, uniform_filter1d
+
+from profilometry.core.geometry import Camera, Plane, pixels_to_world_on_plane, project_points
+
+__all__ = ["SearchBand", "line_axis", "search_band", "line_pixels", "pixels_to_sheet", "shifted_sheet",
+           "sheet_y_at_origin", "smooth_resample"]
+
+
+@dataclass(frozen=True)
+class SearchBand:
+    """Where the line can appear.
+
+    Attributes
+    ----------
+    axis : int
+        0: one search per image column (along v); 1: one search per image row (along u).
+    lo, hi : ndarray of int, shape (n,)
+        Inclusive band limits along the search axis for each column (axis 0) or
+        row (axis 1); ``hi < lo`` where the band misses that column/row.
+    start, stop : int
+        The band's bounding range along the search axis (the region to process).
+    """
+
+    axis: int
+    lo: np.ndarray
+    hi: np.ndarray
+    start: int
+    stop: int
+
+    @property
+    def covered(self) -> np.ndarray:
+        """Columns (or rows) that the band crosses."""
+        return self.hi >= self.lo
+
+    def fraction(self, image_size) -> float:
+        """Fraction of the image's pixels inside the processed region."""
+        W, H = image_size
+        n = H if self.axis == 0 else W
+        return (self.stop - self.start) / n
+
+
+def shifted_sheet(sheet: Plane, y_offset: float) -> Plane:
+    """The sheet translated by ``y_offset`` mm along world y (a traverse)."""
+    return Plane(sheet.normal, sheet.d + sheet.normal[1] * float(y_offset))
+
+
+def sheet_y_at_origin(sheet: Plane) -> float:
+    """World y (mm) where the sheet meets z = 0 at x = 0."""
+    return float(sheet.d / sheet.normal[1])
+
+
+def _sheet_points(sheet: Plane, x, z):
+    n = sheet.normal
+    x, z = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(z, dtype=np.float64))
+    y = (sheet.d - n[0] * x - n[2] * z) / n[1]
+    return np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+
+
+def line_axis(camera: Camera, sheet: Plane, x_range=(0.0, 300.0)) -> int:
+    """0 if the layer line (z = 0 on the sheet) runs more along u than v in the image, else 1."""
+    uv = project_points(camera, _sheet_points(sheet, np.linspace(x_range[0], x_range[1], 50), 0.0))
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    if len(uv) < 2:
+        raise ValueError("sheet: the line z = 0 over x_range is not in front of the camera")
+    d = np.abs(uv[-1] - uv[0])
+    return 0 if d[0] >= d[1] else 1
+
+
+def search_band(camera: Camera, sheet: Plane, *, x_range=(0.0, 300.0), z_range=(-5.0, 150.0), margin_px: int = 8,
+                axis: int | None = None, samples: int = 400) -> SearchBand:
+    """Image region where the sheet can show a surface with heights in ``z_range`` over ``x_range``.
+
+    The quadrilateral ``x in x_range, z in z_range`` on the sheet is projected
+    (its edges sampled densely, so distortion bends them correctly), filled,
+    and dilated by ``margin_px``.
+
+    Parameters
+    ----------
+    camera : Camera
+    sheet : Plane
+    x_range, z_range : (float, float)
+        World mm.
+    margin_px : int
+        Extra pixels on every side (stripe half width, calibration error).
+    axis : int, optional
+        Force the search axis (default: :func:`line_axis`).
+
+    Returns
+    -------
+    SearchBand
+    """
+    W, H = camera.image_size
+    if axis is None:
+        axis = line_axis(camera, sheet, x_range)
+    xa, xb = float(x_range[0]), float(x_range[1])
+    za, zb = float(z_range[0]), float(z_range[1])
+    t = np.linspace(0.0, 1.0, samples)
+    edges = np.concatenate([
+        _sheet_points(sheet, xa + t * (xb - xa), za),
+        _sheet_points(sheet, xb, za + t * (zb - za)),
+        _sheet_points(sheet, xb - t * (xb - xa), zb),
+        _sheet_points(sheet, xa, zb - t * (zb - za)),
+    ])
+    uv = project_points(camera, edges)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    mask = np.zeros((H, W), np.uint8)
+    if len(uv) >= 3:
+        # clip far-away points so that cv2's fixed-point arithmetic stays valid
+        uv = np.clip(uv, -4 * max(W, H), 5 * max(W, H))
+        cv2.fillPoly(mask, [np.rint(uv * 16).astype(np.int32).reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
+    if margin_px > 0:
+        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * margin_px + 1, 2 * margin_px + 1)))
+    m = mask.astype(bool)
+    if axis == 1:
+        m = m.T
+    n_search, n_other = m.shape
+    any_ = m.any(axis=0)
+    lo = np.where(any_, np.argmax(m, axis=0), 0)
+    hi = np.where(any_, n_search - 1 - np.argmax(m[::-1], axis=0), -1)
+    if any_.any():
+        start, stop = int(lo[any_].min()), int(hi[any_].max()) + 1
+    else:
+        start, stop = 0, 0
+    return SearchBand(int(axis), lo.astype(np.int64), hi.astype(np.int64), start, stop)
+
+
+def line_pixels(pos: np.ndarray, axis: int) -> np.ndarray:
+    """Per-column (axis 0) or per-row (axis 1) positions (n,) to pixel coordinates (n, 2) ``(u, v)``."""
+    pos = np.asarray(pos, dtype=np.float64)
+    k = np.arange(len(pos), dtype=np.float64)
+    return np.column_stack([k, pos]) if axis == 0 else np.column_stack([pos, k])
+
+
+def pixels_to_sheet(camera: Camera, uv: np.ndarray, sheet: Plane) -> np.ndarray:
+    """World points (n, 3) in mm of line pixels (n, 2) on the sheet; NaN rows stay NaN."""
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    out = np.full((len(uv), 3), np.nan)
+    ok = np.isfinite(uv).all(axis=1)
+    if ok.any():
+        out[ok] = pixels_to_world_on_plane(camera, uv[ok], sheet)
+    return out
+
+
+def _window_sums(cs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return cs[b] - cs[a]
+
+
+_BINOM = np.array([[1, 0, 0, 0, 0], [1, 1, 0, 0, 0], [1, 2, 1, 0, 0], [1, 3, 3, 1, 0], [1, 4, 6, 4, 1]], dtype=np.float64)
+
+
+def _moment_sums(x, z, wt, degree, scale):
+    """Cumulative sums (with a leading 0) of the moments used by :func:`_local_fits` (x centred; z centred).
+
+    Returns ``(CX, CZ, CZZ)``: sums of ``w x^k`` (k < 2 degree + 1), of
+    ``w z x^k`` (k <= degree) and of ``w z^2``, of shapes (2 degree + 1, n + 1),
+    (degree + 1, n + 1) and (n + 1,).
+    """
+    xs = x / scale
+    p = degree + 1
+    pw = xs[None, :] ** np.arange(2 * p - 1)[:, None] * wt[None, :]
+    zero = np.zeros((2 * p - 1, 1))
+    CX = np.concatenate([zero, np.cumsum(pw, axis=1)], axis=1)
+    CZ = np.concatenate([zero[:p], np.cumsum(pw[:p] * z[None, :], axis=1)], axis=1)
+    CZZ = np.concatenate([[0.0], np.cumsum(wt * z * z)])
+    return CX, CZ, CZZ
+
+
+def _local_fits(x, sums, xg, lo, hi, degree, scale, return_rss=False):
+    """Least-squares polynomial of ``degree`` (1 or 2) over the points in ``[xg + lo, xg + hi]``, per grid point.
+
+    Window sums come from cumulative sums of the moments of the (globally
+    centred and scaled) abscissa (:func:`_moment_sums`); they are shifted to
+    each grid point with the binomial theorem and the small normal equations
+    are solved in closed form, so that a whole profile costs a few array
+    operations.
+
+    Returns ``est`` (value at ``xg``), ``rms`` (residual mean square per degree
+    of freedom) and ``n`` (points in the window), each of shape (m,).
+    """
+    CX, CZ, CZZ = sums
+    p = degree + 1
+    CX, CZ = CX[:2 * p - 1], CZ[:p]
+    a = np.searchsorted(x, xg + lo, side="left")
+    b = np.searchsorted(x, xg + hi, side="right")
+    n = (b - a).astype(np.float64)
+    Sx = CX[:, b] - CX[:, a]
+    Sz = CZ[:, b] - CZ[:, a]
+    Szz = CZZ[b] - CZZ[a]
+    # moments about the grid point: sum w (xs - g)^k = sum_j C(k, j) (-g)^(k - j) sum w xs^j
+    G = (-xg / scale)[None, :] ** np.arange(2 * p - 1)[:, None]
+    m = [sum(_BINOM[k, j] * G[k - j] * Sx[j] for j in range(k + 1)) for k in range(2 * p - 1)]
+    r = [sum(_BINOM[k, j] * G[k - j] * Sz[j] for j in range(k + 1)) for k in range(p)]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        if degree == 1:
+            det = m[0] * m[2] - m[1] * m[1]
+            scale_det = m[0] * m[2]
+            c0 = (m[2] * r[0] - m[1] * r[1]) / det
+            c1 = (m[0] * r[1] - m[1] * r[0]) / det
+            fit = c0 * r[0] + c1 * r[1]
+        else:
+            A, B, C, D, E = m
+            k00, k01, k02 = C * E - D * D, C * D - B * E, B * D - C * C
+            k11, k12, k22 = A * E - C * C, B * C - A * D, A * C - B * B
+            det = A * k00 + B * k01 + C * k02
+            scale_det = A * C * E
+            c0 = (k00 * r[0] + k01 * r[1] + k02 * r[2]) / det
+            c1 = (k01 * r[0] + k11 * r[1] + k12 * r[2]) / det
+            c2 = (k02 * r[0] + k12 * r[1] + k22 * r[2]) / det
+            fit = c0 * r[0] + c1 * r[1] + c2 * r[2]
+        # well-posed: det / prod(diagonal) is 1 for orthogonal moments and 0 for points all at one x
+        good = (n >= p + 1) & (m[0] > 0) & (det > 1e-9 * np.abs(scale_det)) & np.isfinite(c0)
+        rss = np.maximum(Szz - fit, 0.0)
+        rms = rss / m[0] * n / np.maximum(n - p, 1)
+    if return_rss:
+        return np.where(good, c0, np.nan), np.where(good, rms, np.inf), n, np.where(good, rss, np.nan)
+    return np.where(good, c0, np.nan), np.where(good, rms, np.inf), n
+
+
+def _edge_preserving(xc, z, wt, g, w, *, step, side_penalty, kink_factor, min_points, scales, small_penalty):
+    """Straight-line fits over a centred and two one-sided windows of length ``w``; see :func:`smooth_resample`.
+
+    Returns the estimate on the grid ``g`` (NaN where no window fits) and
+    where the centred window was kept (False: a kink or front was detected).
+    """
+    m = len(g)
+    scale = max(w / 2, 1e-6)
+    candidates = [(-w / 2, w / 2, 1.0), (-w, 0.0, side_penalty), (0.0, w, side_penalty)]
+    if scales > 1:
+        q = w / 2
+        candidates += [(-q / 2, q / 2, small_penalty), (-q, 0.0, small_penalty * side_penalty), (0.0, q, small_penalty * side_penalty)]
+    sums = _moment_sums(xc, z, wt, 1, scale)
+    ests, rmss = [], []
+    for a_off, b_off, pen in candidates:
+        est, rms, n = _local_fits(xc, sums, g, a_off, b_off, 1, scale)
+        good = (n >= max(min_points, 3)) & np.isfinite(est)
+        ests.append(np.where(good, est, np.nan))
+        rmss.append(np.where(good, rms * pen, np.inf))
+    E = np.array(ests)
+    R = np.array(rmss)
+    # the centred window unless it fits clearly worse than is usual along this profile (a kink, a front):
+    # choosing by residuals everywhere would let their noise pick one-sided windows, which are noisier
+    rc = R[0]
+    finite = np.isfinite(rc)
+    level = float(np.median(rc[finite])) if finite.any() else np.inf
+    # the centred residual, averaged over a quarter window: a kink raises it over a whole window, noise does not
+    span = max(int(round(w / 4 / max(step, 1e-9))), 1)
+    rc_s = uniform_filter1d(np.where(finite, rc, level), span, mode="nearest") if span > 1 else rc
+    k = np.argmin(R, axis=0)
+    best_z = E[k, np.arange(m)]
+    centred = finite & (rc_s <= kink_factor * level)
+    return np.where(centred, E[0], best_z), centred | ~finite
+
+
+def _parabolas_with_kinks(xc, z, wt, g, w, *, step, kink_ratio, min_points):
+    """Centred local parabolas over ``w``, with windows cut at kinks; see :func:`smooth_resample`."""
+    scale = max(w / 2, 1e-6)
+    s2 = _moment_sums(xc, z, wt, 2, scale)
+    s1 = (s2[0][:3], s2[1][:2], s2[2])  # the straight lines' sums are among the parabolas'
+    quad, _, n, rss_q = _local_fits(xc, s2, g, -w / 2, w / 2, 2, scale, return_rss=True)
+    # the straight lines over the half windows on either side, in one call
+    _, _, nlr, rss_lr = _local_fits(xc, s1, g, np.array([[-w / 2], [0.0]]), np.array([[0.0], [w / 2]]), 1, scale, return_rss=True)
+    nl, nr = nlr
+    rss_l, rss_r = rss_lr
+    # kink score: how much better two straight lines meeting at g fit than one parabola across g.  A smooth
+    # curve (even a strongly curved front) is fitted better by the parabola; a kink by the two lines.  It is
+    # compared with its median along the profile, which scales like the noise whatever its correlation.
+    gain = rss_q - rss_l - rss_r
+    ok = np.isfinite(gain) & (nl >= 4) & (nr >= 4)
+    kinks = np.empty(0)
+    if ok.sum() >= 5:
+        # (floor: a noise-free profile's gains are rounding errors, (1e-5 mm)^2 per point)
+        level = max(float(np.median(np.abs(gain[ok]))), 1e-10 * float(np.median(n[ok])))
+        score = np.where(ok, gain, -np.inf)
+        half = max(int(round(w / 4 / max(step, 1e-9))), 1)
+        peak = ok & (score >= maximum_filter1d(score, 2 * half + 1, mode="nearest")) & (score > kink_ratio * level)
+        # the kink itself: where the two lines fit best, near the peak of the gain
+        two = np.where(ok, rss_l + rss_r, np.inf)
+        at = [max(i - half, 0) + int(np.argmin(two[max(i - half, 0):i + half + 1])) for i in np.flatnonzero(peak)]
+        kinks = np.unique(g[at])
+    best = np.where(n >= max(min_points, 4), quad, np.nan)
+    if len(kinks):
+        # windows of length w that do not cross a kink: cut at the kink, extended on the other side
+        ib = np.searchsorted(kinks, g)
+        lo_b = np.where(ib > 0, kinks[np.clip(ib - 1, 0, len(kinks) - 1)], -np.inf)
+        hi_b = np.where(ib < len(kinks), kinks[np.clip(ib, 0, len(kinks) - 1)], np.inf)
+        lo = np.maximum(g - w / 2, lo_b)
+        hi = np.minimum(g + w / 2, hi_b)
+        cut = (lo > g - w / 2) | (hi < g + w / 2)
+        hi2 = np.minimum(np.where(lo > g - w / 2, lo + w, hi), hi_b)
+        lo2 = np.maximum(np.where(hi < g + w / 2, hi - w, lo), lo_b)
+        # near the kink the cut window's far end is w away: a parabola extrapolated to its end is noisy,
+        # so within w/4 of a kink a straight line over the cut window's nearer half is used
+        est_q, _, nq = _local_fits(xc, s2, g, lo2 - g, hi2 - g, 2, scale)
+        d = np.minimum(g - lo_b, hi_b - g)
+        lo3 = np.where(g - lo_b < hi_b - g, lo_b, np.maximum(hi_b - w / 2, lo_b))
+        hi3 = np.where(g - lo_b < hi_b - g, np.minimum(lo_b + w / 2, hi_b), hi_b)
+        est_l, _, nl3 = _local_fits(xc, s1, g, lo3 - g, hi3 - g, 1, scale)
+        alt = np.where((d < w / 4) & (nl3 >= max(min_points, 3)) & np.isfinite(est_l), est_l,
+                       np.where(nq >= max(min_points, 4), est_q, np.nan))
+        best = np.where(cut, alt, best)
+    return best
+
+
+def smooth_resample(
+    x: np.ndarray,
+    z: np.ndarray,
+    x_grid: np.ndarray,
+    *,
+    window_mm: float = 10.0,
+    degree: int = 1,
+    max_gap_mm: float | None = None,
+    side_penalty: float = 3.0,
+    kink_factor: float = 2.0,
+    outlier_mad: float = 5.0,
+    outlier_floor_mm: float = 1.0,
+    min_points: int = 3,
+    values: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
+    scales: int = 1,
+    small_penalty: float = 2.0,
+    kink_ratio: float = 32.0,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Edge-preserving robust local polynomial regression of scattered ``(x, z)`` onto ``x_grid``.
+
+    Parameters
+    ----------
+    x, z : ndarray of shape (n,)
+        Points along the line (mm); NaN entries are ignored; any order.
+    x_grid : ndarray of shape (m,)
+        Uniform output grid (mm).
+    window_mm : float
+        Length of each regression window (mm); 0 for plain linear interpolation.
+    degree : {1, 2}
+        Degree of the local polynomial.  1 (straight lines) rounds a curved
+        profile by about ``curvature * window_mm**2 / 24``; 2 (parabolas) is
+        unbiased up to cubic terms at a window's centre, at 9/4 of the
+        variance of a straight line over the same window, so it needs a
+        window about 2.25 times as long for the same noise (the driver uses
+        32 mm with degree 2).
+    max_gap_mm : float, optional
+        Grid points farther than this from every data point are NaN; default
+        ``max(1.5 * grid step, 3 * median point spacing)``.
+    side_penalty : float
+        A one-sided window replaces the centred one only if its residual mean
+        square is smaller by this factor.
+    kink_factor : float
+        ... and only where the centred window's residual mean square exceeds
+        this factor times its median along the profile (a kink or a front).
+    outlier_mad : float
+        Points farther than this many robust standard deviations (MAD) from
+        the running median, and farther than ``outlier_floor_mm``, are
+        dropped first; 0 disables.
+    outlier_floor_mm : float
+        Smallest deviation (mm) that counts as an outlier (speckle errors are
+        correlated along the line, which makes the MAD of a running median small).
+    min_points : int
+        Fewest points for a window's fit.
+    values : ndarray of shape (n,), optional
+        A second quantity (e.g. amplitude) linearly interpolated onto the grid.
+    weights : ndarray of shape (n,), optional
+        Weights of the points in the fits (e.g. inverse variances).
+    scales : int
+        2 adds windows of half the length as candidates (penalised by
+        ``small_penalty``); 1 (default) uses the three windows only.
+    small_penalty : float
+        Penalty factor on the residual mean square of the half-length windows.
+    kink_ratio : float
+        With ``degree=2``: a kink is where two straight lines meeting there
+        fit better than one parabola, by more than this factor times the
+        median of that gain along the profile (see the module docstring).
+
+    Returns
+    -------
+    z_grid : ndarray of shape (m,)
+        NaN where there is no data.
+    values_grid : ndarray of shape (m,) or None
+    """
+    if degree not in (1, 2):
+        raise ValueError(f"degree: must be 1 or 2, got {degree!r}")
+    x = np.asarray(x, dtype=np.float64).ravel()
+    z = np.asarray(z, dtype=np.float64).ravel()
+    xg = np.asarray(x_grid, dtype=np.float64).ravel()
+    ok = np.isfinite(x) & np.isfinite(z)
+    v = None if values is None else np.asarray(values, dtype=np.float64).ravel()
+    if v is not None:
+        ok &= np.isfinite(v)
+    wt = None if weights is None else np.asarray(weights, dtype=np.float64).ravel()
+    if wt is not None:
+        ok &= np.isfinite(wt) & (wt > 0)
+        wt = wt[ok]
+    x, z = x[ok], z[ok]
+    v = None if v is None else v[ok]
+    m = len(xg)
+    if len(x) < 2:
+        return np.full(m, np.nan), (None if v is None else np.full(m, np.nan))
+    order = np.argsort(x, kind="stable")
+    x, z = x[order], z[order]
+    v = None if v is None else v[order]
+    wt = np.ones_like(x) if wt is None else wt[order]
+    spacing = float(np.median(np.diff(x))) if len(x) > 1 else 1.0
+    step = float(np.median(np.diff(xg))) if m > 1 else 1.0
+    gap = max_gap_mm if max_gap_mm is not None else max(1.5 * step, 3.0 * spacing)
+    if outlier_mad > 0 and len(x) >= 7:
+        # the running median over at most 10 mm (a longer one would cut across fronts)
+        wm = min(window_mm, 10.0) if window_mm > 0 else 0.0
+        k = int(max(5, 2 * (round(max(wm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
+        med = median_filter(z, size=k, mode="nearest")
+        r = z - med
+        mad = 1.4826 * np.median(np.abs(r))
+        keep = np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
+        x, z, wt = x[keep], z[keep], wt[keep]
+        v = None if v is None else v[keep]
+    # NaN where no data is near
+    j = np.clip(np.searchsorted(x, xg), 1, len(x) - 1)
+    near = np.minimum(np.abs(xg - x[j - 1]), np.abs(x[j] - xg))
+    inside = (xg >= x[0] - gap / 2) & (xg <= x[-1] + gap / 2)
+    # a grid point inside a hole in the data: farther than gap/2 from both neighbours
+    hole = (x[j] - x[j - 1] > gap) & (near > gap / 2)
+    valid = inside & ~hole & (near <= gap)
+    vg = None
+    if v is not None:
+        vg = np.where(valid, np.interp(xg, x, v), np.nan)
+    if window_mm <= 0:
+        zg = np.interp(xg, x, z)
+        return np.where(valid, zg, np.nan), vg
+    # x centred on the data's mean, z on its mean (conditioning of the moment sums)
+    x_ref = float(x.mean())
+    z_ref = float(np.mean(z))
+    xc = x - x_ref
+    g = xg - x_ref
+    wt = wt / np.mean(wt)
+    w = float(window_mm)
+    if degree == 1:
+        best_z, _ = _edge_preserving(xc, z - z_ref, wt, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
+                                     min_points=min_points, scales=scales, small_penalty=small_penalty)
+    else:
+        best_z = _parabolas_with_kinks(xc, z - z_ref, wt, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
+    best_z = best_z + z_ref
+    # too few points for a fit (sparse data): interpolate
+    fill = valid & ~np.isfinite(best_z)
+    if fill.any():
+        best_z[fill] = np.interp(xg[fill], x, z)
+    return np.where(valid, best_z, np.nan), vg

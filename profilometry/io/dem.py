@@ -1,0 +1,145 @@
+"""HDF5 files of DEM results (format ``profilometry-dem/1``) and the bundled predictions.
+
+A slot file holds, on coordinates ``x``, ``z`` (radii), ``s`` (x/H), ``time``
+(dimensionless) and ``station`` (x of the u profiles): ``h`` (x), the
+time-averaged free surface; ``phi``, ``u``, ``w`` (x, z), the solid fraction
+and velocity fields (blade frame; the base moves at ``-speed``); ``master``
+(s), ``(h - h_layer) / H``; ``fx``, ``fz``, ``m_w`` (time), block averages of
+the blade force and the wedge mass; ``u_dem``, ``u_bagnold`` (station, z).
+Attributes: the summaries of :func:`models.dem.analysis.analyse_slot` (``H``,
+``froude``, ``theta_deg``, ``M_w``, ``mu_x``, ``mu_z``...), ``params`` (JSON),
+``lammps_inputs`` (JSON: the exact input files), ``lammps_version``,
+``software``, ``created``.  Everything is dimensionless (module docstring of
+:mod:`models.dem.params`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from profilometry.core.files import software_string, utc_now
+from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+
+__all__ = ["FORMAT", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread", "bundled_paths", "bundled_spread_paths",
+           "load_bundled"]
+
+FORMAT = "profilometry-dem/1"
+#: The bundled predictions ship as package data of ``models.dem`` (a resource, not an import:
+#: the file formats sit below the models in the layers).
+DATA_DIR = Path(str(resources.files("models.dem").joinpath("data")))
+
+
+def slot_dataset(res, *, compact: bool = False) -> Dataset:
+    """A :class:`~profilometry.io.h5.Dataset` of a :class:`~models.dem.analysis.SlotResult`.
+
+    ``compact`` stores the fields as float32 and only up to 8 radii above the
+    highest surface point (for the bundled files).
+    """
+    z = res.z
+    zmask = np.ones(len(z), bool)
+    ftype = np.float64
+    if compact:
+        top = np.nanmax(res.h) if np.isfinite(res.h).any() else z[-1]
+        zmask = z <= top + 8.0
+        ftype = np.float32
+    attrs = {"format": FORMAT, "kind": "slot", "software": software_string(), "created": utc_now()}
+    attrs.update(res.attrs)
+    return Dataset(
+        coords={"x": res.x, "z": z[zmask], "s": res.s, "time": res.time, "station": res.stations},
+        data_vars={
+            "h": (("x",), res.h),
+            "phi": (("x", "z"), res.phi[:, zmask].astype(ftype)),
+            "u": (("x", "z"), res.u[:, zmask].astype(ftype)),
+            "w": (("x", "z"), res.w[:, zmask].astype(ftype)),
+            "master": (("s",), res.master),
+            "fx": (("time",), res.fx),
+            "fz": (("time",), res.fz),
+            "m_w": (("time",), res.m_w),
+            "u_dem": (("station", "z"), res.u_dem[:, zmask].astype(ftype)),
+            "u_bagnold": (("station", "z"), res.u_bagnold[:, zmask].astype(ftype)),
+        },
+        attrs=attrs,
+    )
+
+
+def write_slot(path: str | os.PathLike, res, *, compact: bool = False) -> Path:
+    """Write a slot result to ``path`` atomically."""
+    return write_dataset(path, slot_dataset(res, compact=compact))
+
+
+def read_slot(path: str | os.PathLike) -> Dataset:
+    """Read a slot (or spread) file; ``params`` and ``lammps_inputs`` are decoded from JSON."""
+    ds = read_dataset(path, expect_format=FORMAT, what="DEM file")
+    for key in ("params", "lammps_inputs"):
+        if isinstance(ds.attrs.get(key), str):
+            try:
+                ds.attrs[key] = json.loads(ds.attrs[key])
+            except json.JSONDecodeError:
+                pass
+    return ds
+
+
+def spread_dataset(series: dict, attrs: dict) -> Dataset:
+    """A Dataset of a spreading run: per time ``H``, ``X``, ``Y`` and the other series of
+    :func:`~models.dem.analysis.spread_series`; ``H_lateral`` (time, y) and, when
+    present, ``h_centre`` (time, x)."""
+    a = {"format": FORMAT, "kind": "spread", "software": software_string(), "created": utc_now()}
+    a.update(attrs)
+    nt = len(series["time"])
+    coords = {"time": series["time"], "y": series["y"]}
+    data = {"H_lateral": (("time", "y"), np.asarray(series["H_lateral"]).reshape(nt, -1))}
+    for k, v in series.items():
+        v = np.asarray(v)
+        if k not in ("time", "y", "x") and v.ndim == 1 and len(v) == nt:
+            data[k] = (("time",), v)
+    if "h_centre" in series and "x" in series:
+        coords["x"] = series["x"]
+        data["h_centre"] = (("time", "x"), np.asarray(series["h_centre"]).reshape(nt, -1))
+    return Dataset(coords=coords, data_vars=data, attrs=a)
+
+
+def write_spread(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
+    """Write a spreading result atomically."""
+    return write_dataset(path, spread_dataset(series, attrs))
+
+
+def bundled_paths() -> list[Path]:
+    """The bundled slot files, sorted by layer flag then speed."""
+    return sorted(DATA_DIR.glob("slot_*.h5"))
+
+
+def bundled_spread_paths() -> list[Path]:
+    """The bundled lateral-spreading files."""
+    return sorted(DATA_DIR.glob("spread_*.h5"))
+
+
+def load_bundled() -> list[dict]:
+    """The bundled steady DEM predictions (no LAMMPS needed).
+
+    Returns
+    -------
+    list of dict
+        One per run, sorted by (layer, speed), with keys ``name``, ``speed``
+        (|U_b|), ``froude``, ``layer`` (bool), ``s`` and ``h_over_H`` (the
+        steady master curve, NaN beyond the data), ``x``, ``h`` (radii),
+        ``H``, ``theta_deg``, ``M_w``, ``mu_x``, ``mu_z``, ``particles``,
+        ``passes_run``, ``path`` and ``attrs`` (all file attributes).
+    """
+    out = []
+    for path in bundled_paths():
+        ds = read_slot(path)
+        a = ds.attrs
+        out.append({
+            "name": a.get("run_name", path.stem), "speed": float(a["speed"]), "froude": float(a["froude"]),
+            "layer": bool(a["layer"]), "s": ds["s"], "h_over_H": ds["master"], "x": ds["x"], "h": ds["h"],
+            "H": float(a["H"]), "theta_deg": float(a["theta_deg"]), "M_w": float(a["M_w"]), "mu_x": float(a["mu_x"]),
+            "mu_z": float(a["mu_z"]), "particles": int(a["particles"]), "passes_run": float(a["passes_run"]),
+            "path": path, "attrs": a,
+        })
+    out.sort(key=lambda d: (not d["layer"], d["speed"]))
+    return out

@@ -1,0 +1,187 @@
+"""The profiles file (``profiles.h5``, SPEC.md section 4): h(time, x) with its coordinates."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from profilometry.core.files import software_string, utc_now
+from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+
+__all__ = ["PROFILES_FORMAT", "ProfileSet", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
+
+PROFILES_FORMAT = "profilometry-profiles/1"
+
+
+@dataclass
+class ProfileSet:
+    """Height profiles along the laser line, one per frame.
+
+    Attributes
+    ----------
+    x : ndarray of shape (nx,)
+        World x in mm, uniform grid.
+    time : ndarray of shape (nt,)
+        Seconds since t = 0 (the pile touching the blade).
+    h : ndarray of shape (nt, nx), float32
+        Height above the layer in mm; NaN where the line was not seen.
+    y : ndarray of shape (nt,)
+        World y in mm where the sheet meets z = 0 at x = 0, per frame.
+    amplitude : ndarray of shape (nt, nx), float32
+        Stripe peak above background in grey levels (NaN where no line).
+    attrs : dict
+        Root attributes: ``source``, ``rig`` (JSON text), experiment metadata.
+    """
+
+    x: np.ndarray
+    time: np.ndarray
+    h: np.ndarray
+    y: np.ndarray
+    amplitude: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x = np.asarray(self.x, dtype=np.float64)
+        self.time = np.asarray(self.time, dtype=np.float64)
+        self.h = np.asarray(self.h, dtype=np.float32).reshape(len(self.time), len(self.x))
+        self.y = np.asarray(self.y, dtype=np.float64).reshape(len(self.time))
+        self.amplitude = np.asarray(self.amplitude, dtype=np.float32).reshape(self.h.shape)
+
+
+def profiles_dataset(p: ProfileSet) -> Dataset:
+    """The :class:`~profilometry.io.h5.Dataset` layout of a profile set."""
+    attrs = {"software": software_string(), "created": utc_now(), "source": ""}
+    attrs.update(p.attrs)
+    attrs["format"] = PROFILES_FORMAT
+    return Dataset(
+        coords={"x": p.x, "time": p.time},
+        data_vars={"h": (("time", "x"), p.h), "y": (("time",), p.y), "amplitude": (("time", "x"), p.amplitude)},
+        attrs=attrs,
+    )
+
+
+def write_profiles(path: str | os.PathLike, p: ProfileSet) -> Path:
+    """Write ``profiles.h5`` atomically."""
+    return write_dataset(path, profiles_dataset(p))
+
+
+def read_profiles(path: str | os.PathLike) -> ProfileSet:
+    """Read ``profiles.h5``; :class:`~profilometry.core.errors.InputError` if missing or not a profiles file."""
+    ds = read_dataset(path, expect_format=PROFILES_FORMAT, what="profiles file")
+    return ProfileSet(ds["x"], ds["time"], ds["h"], ds["y"], ds["amplitude"], dict(ds.attrs))
+
+
+class ProfileWriter:
+    """Write ``profiles.h5`` in chunks of frames, resumable, renamed into place when complete.
+
+    Rows go to ``<path>.partial`` (a valid profiles layout with an extendable
+    ``time`` dimension); :meth:`finish` renames it onto ``path``, so the final
+    name never holds a half-written file and an older file survives a failed
+    run.  A later writer with ``resume=True`` and the same ``fingerprint``
+    continues after the rows already there.
+
+    Parameters
+    ----------
+    path : path-like
+        Final output path.
+    x : ndarray of shape (nx,)
+        The x grid (mm).
+    attrs : dict
+        Root attributes (``source``, ``rig``, metadata...).
+    resume : bool
+        Continue an existing partial file instead of starting afresh.
+    fingerprint : str
+        Text identifying the inputs and options; a partial file with another
+        fingerprint is not resumed (:class:`~profilometry.core.errors.InputError`).
+    """
+
+    def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = ""):
+        import h5py
+
+        from profilometry.core.errors import InputError
+        from profilometry.io.h5 import write_h5_layout
+
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.x = np.asarray(x, dtype=np.float64)
+        self.fingerprint = str(fingerprint)
+        self._f = None
+        if resume and self.partial.exists():
+            try:
+                f = h5py.File(self.partial, "a")
+            except OSError:
+                raise InputError(f"{self.partial}: partial file is not readable HDF5; delete it or run without --resume") from None
+            fp = f.attrs.get("extract_fingerprint", "")
+            fp = fp.decode() if isinstance(fp, bytes) else str(fp)
+            if fp != self.fingerprint or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
+                f.close()
+                raise InputError(f"{self.partial}: made from other inputs or options; delete it or run without --resume")
+            n = min(f[k].shape[0] for k in ("time", "h", "y", "amplitude"))
+            for k in ("time", "h", "y", "amplitude"):
+                f[k].resize(n, axis=0)
+            self._f = f
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            base = {"software": software_string(), "created": utc_now(), "source": ""}
+            base.update(attrs or {})
+            base["format"] = PROFILES_FORMAT
+            base["extract_fingerprint"] = self.fingerprint
+            nx = len(self.x)
+            ds = Dataset(
+                coords={"x": self.x, "time": np.zeros(0)},
+                data_vars={"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
+                           "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))},
+                attrs=base,
+            )
+            f = h5py.File(self.partial, "w")
+            write_h5_layout(f, ds, chunked={"time"})
+            f.flush()
+            self._f = f
+
+    @property
+    def frames_done(self) -> int:
+        """Rows already written."""
+        return int(self._f["time"].shape[0])
+
+    def append(self, time, h, y, amplitude) -> None:
+        """Append k rows: ``time`` (k,), ``h`` (k, nx), ``y`` (k,), ``amplitude`` (k, nx); flushed to disk."""
+        t = np.atleast_1d(np.asarray(time, dtype=np.float64))
+        k = len(t)
+        if k == 0:
+            return
+        h = np.asarray(h, dtype=np.float32).reshape(k, len(self.x))
+        a = np.asarray(amplitude, dtype=np.float32).reshape(k, len(self.x))
+        yy = np.atleast_1d(np.asarray(y, dtype=np.float64)).reshape(k)
+        f = self._f
+        n = f["time"].shape[0]
+        for name, arr in (("time", t), ("y", yy), ("h", h), ("amplitude", a)):
+            d = f[name]
+            d.resize(n + k, axis=0)
+            d[n:] = arr
+        f.flush()
+
+    def close(self) -> None:
+        """Close the partial file (kept for ``resume``)."""
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+    def finish(self, attrs: dict | None = None) -> Path:
+        """Add final attributes, close, and rename the partial file onto ``path``."""
+        from profilometry.io.h5 import _clean_attr
+
+        for k, v in (attrs or {}).items():
+            self._f.attrs[k] = _clean_attr(v)
+        self.close()
+        os.replace(self.partial, self.path)
+        return self.path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

@@ -1,0 +1,1 @@
+"""profilometry/plots."""
