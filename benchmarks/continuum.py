@@ -27,11 +27,13 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
+from dataclasses import replace
+
 import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from models import similarity as sim  # noqa: E402
-from models.lateral import FILM, Grid, planar_equation, solve  # noqa: E402
+from models.lateral import FILM, Grid, edge_positions, maximum_position, planar_equation, solve  # noqa: E402
 
 T_END = 1e3
 T_SNAP = np.sqrt(np.linspace(0.0, T_END**2, 11))
@@ -48,7 +50,6 @@ def run_sparse(grid):
 
 def run_dense(grid):
     eq = planar_equation()
-    from dataclasses import replace
 
     eq = replace(eq, background=FILM)
     q0 = (_initial(grid) + FILM) ** 2
@@ -74,7 +75,6 @@ def run_explicit(grid):
 def check(grid, q_end):
     H = np.sqrt(np.clip(q_end, 0, None))
     V = (grid.integrate(H**2) - FILM**2 * (grid.edges[-1] - grid.edges[0])) / 2
-    from models.lateral import edge_positions, maximum_position
 
     _, yp = edge_positions(grid.centers, H)
     _, hm = maximum_position(grid.centers, H)

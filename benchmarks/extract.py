@@ -35,10 +35,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.extract.driver import LineExtractor, extract, plain_baseline
 from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.core.rig import Rig
+from profilometry.extract.driver import PROCESS_MIN_FRAMES, LineExtractor, extract, plain_baseline
 from profilometry.io.profiles import read_profiles
-from profilometry.core.rig import Rig, save_rig
+from profilometry.io.rig import save_rig
 from profilometry.io.sources import _simplejpeg, decode_jpeg
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_video
 
@@ -159,7 +160,6 @@ def main():
     wall = time.perf_counter() - t
     fps_ours = res.frames / wall
     busy1 = _machine_busy_s()
-    from profilometry.extract.driver import PROCESS_MIN_FRAMES
 
     kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
     print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")

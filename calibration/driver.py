@@ -13,16 +13,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.core.files import progress, require_file
-from profilometry.core.errors import InputError
-from profilometry.core.geometry import Camera, Plane, project_points, rotation_matrix
-from profilometry.core.rig import LASER_COLOURS, Board, Rig, save_rig
-
 from calibration._report import warn
 from calibration.corners import find_corners
+from calibration.figures import plot_corner_residuals, plot_laser_points
 from calibration.intrinsics import MIN_VIEWS, calibrate_intrinsics
 from calibration.sheet import SheetFit, board_region_mask, fit_sheet, laser_points_on_board, laser_signal, line_centres
 from calibration.world import board_pose, world_pose_from_table
+from profilometry.core.colours import LASER_COLOURS
+from profilometry.core.errors import InputError
+from profilometry.core.files import progress, require_file
+from profilometry.core.geometry import Camera, Plane, project_points, rotation_matrix
+from profilometry.core.rig import Board, Rig
 
 __all__ = ["calibrate", "check_rig", "expand_paths", "read_image", "CalibrationReport"]
 
@@ -96,7 +97,6 @@ def calibrate(
     sheet_board=None,
     laser_colour: str = "red",
     margin_fraction: float = 0.25,
-    output: str | os.PathLike | None = None,
     figures: str | os.PathLike | None = None,
     quiet: bool = True,
 ) -> CalibrationReport:
@@ -125,8 +125,6 @@ def calibrate(
     margin_fraction : float
         Part of the paper beyond the outer squares, in squares, trusted to be
         on the board plane (keep it below the real margin).
-    output : path, optional
-        Where to write ``rig.json`` (atomically).
     figures : path, optional
         Folder for ``corners_worst.png`` and ``laser_points.png``.
     quiet : bool
@@ -151,7 +149,7 @@ def calibrate(
     first = read_image(intrinsics[0], what="intrinsics image")
     size = (first.shape[1], first.shape[0])
     skipped: list[str] = []
-    obj, img_pts, used_files, images = [], [], [], {}
+    obj, img_pts, used_files = [], [], []
     for p in progress(intrinsics, desc="corners", quiet=quiet, unit="view"):
         im = first if p == intrinsics[0] else read_image(p, size, "intrinsics image")
         c = _corners_or_warn(im, board, p, skipped)
@@ -224,7 +222,6 @@ def calibrate(
     extra = {"world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg)}}
     rig = Rig(cam, sheet.plane, laser_colour, board, quality, extra)
     if figures is not None:
-        from calibration.figures import plot_corner_residuals, plot_laser_points
 
         fdir = Path(figures)
         worst = int(np.argmax(intr.per_view_rms))
@@ -234,8 +231,6 @@ def calibrate(
         plot_corner_residuals(wimg, img_pts[wi], rep.reshape(-1, 2), fdir / "corners_worst.png", title=f"{used_files[wi].name}: {intr.per_view_rms[worst]:.3f} px RMS")
         if fig_pose is not None:
             plot_laser_points(fig_pose[0], fig_pose[1], fdir / "laser_points.png", uv_rejected=fig_pose[2], title=f"laser points, sheet RMS {sheet.rms_mm:.3f} mm")
-    if output is not None:
-        save_rig(rig, output)
     return CalibrationReport(rig, intr, [str(p) for p in used_files], skipped, table_rms, sheet, laser_uv, [str(p) for p in laser_used_files], pts_world)
 
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import InputError
 from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, rotation_matrix
 from profilometry.core.rig import Board
-from profilometry.synthetic._sensor import laser_bgr
 
 __all__ = ["laser_signal", "board_region_mask", "line_centres", "laser_points_on_board", "SheetFit", "fit_sheet"]
 

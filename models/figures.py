@@ -19,16 +19,15 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.ticker  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
-
-from profilometry.plots.figures import save_figure  # noqa: E402
 
 from models import initial as _initial  # noqa: E402
 from models import similarity as _sim  # noqa: E402
 from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, solve  # noqa: E402
 from models.perpendicular import G_MM_S2, perpendicular_profile  # noqa: E402
+from profilometry.core.files import save_figure  # noqa: E402
 
 __all__ = ["FIGURE11_OMEGAS", "figure_perpendicular", "figure_planar", "figure_rotating", "planar_figure_run", "rotating_figure_run"]
 
@@ -119,7 +118,7 @@ def figure_planar(path: str | os.PathLike, solution: LateralSolution | None = No
     ax.plot(sol.y, sol.H[0], "k:", lw=0.8)
     ax.set_xlabel("y")
     ax.set_ylabel("H")
-    ax.set_title("planar bulldozer, eq. (pb): Gaussian $e^{-y^2/10}$ + $10^{-4}$ to t = %g $\\mu/|U_b|$" % sol.t[-1], fontsize=9)
+    ax.set_title(f"planar bulldozer, eq. (pb): Gaussian $e^{{-y^2/10}}$ + $10^{{-4}}$ to t = {sol.t[-1]:g} $\\mu/|U_b|$", fontsize=9)
     t = sol.t[1:]
     _, yp = sol.edges()
     _, hm = sol.maximum()
@@ -143,7 +142,7 @@ def figure_rotating(path: str | os.PathLike, solution: LateralSolution | None = 
     ax.set_xlabel("y / y0")
     ax.set_ylabel("H / H0")
     ax.set_ylim(0, 1.1 * sol.H[1].max())
-    ax.set_title("rotating bulldozer, eq. (advectiondiffusion), $\\delta$ = 0, to t = %g $\\mu/\\Omega$" % sol.t[-1], fontsize=9)
+    ax.set_title(f"rotating bulldozer, eq. (advectiondiffusion), $\\delta$ = 0, to t = {sol.t[-1]:g} $\\mu/\\Omega$", fontsize=9)
     t = sol.t[1:]
     _, yp = sol.edges()
     ym, hm = sol.maximum()

@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from profilometry.core.errors import InputError
-from profilometry.io.lateral import LateralSet
-
+from models import initial as _initial
 from models.lateral import rotating_model
+from profilometry.core.errors import InputError
+from profilometry.core.types import LateralSet
 
 __all__ = ["FitResult", "fit_rotating"]
 
@@ -73,7 +73,6 @@ def _smallest_mu(initial: str, *, volume_mm3: float, y0_mm: float, mu_s: float |
     A gentler slope spreads the same volume wider; below this value the model
     has no initial condition, so the fit must not try it.
     """
-    from models import initial as _initial
 
     if initial == "gaussian":
         return 1e-3

@@ -40,11 +40,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from profilometry.core.errors import InputError
-from profilometry.io.lateral import LateralSet
-
 from models import initial as _initial
 from models import similarity as _sim
+from profilometry.core.errors import InputError
+from profilometry.core.types import LateralSet
 
 __all__ = [
     "FILM",
@@ -94,7 +93,7 @@ class Grid:
         object.__setattr__(self, "edges", e)
 
     @classmethod
-    def uniform(cls, lo: float, hi: float, n: int) -> "Grid":
+    def uniform(cls, lo: float, hi: float, n: int) -> Grid:
         """``n`` equal cells on [lo, hi]."""
         return cls(np.linspace(lo, hi, int(n) + 1))
 

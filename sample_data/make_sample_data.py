@@ -27,9 +27,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.io.experiment import format_experiment_toml
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Board
+from profilometry.io.experiment import format_experiment_toml
 from profilometry.synthetic.boards import (
     Scene,
     camera_to_dict,

@@ -37,6 +37,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
+from scipy.optimize import least_squares
+
+from models.dem import inputs as I
+from models.dem.parse import iter_dump, parse_series_text
+from models.similarity import planar_extent, planar_hmax
 
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
@@ -194,7 +200,6 @@ def free_surface(phi: np.ndarray, z: np.ndarray, *, bulk: float | None = None, f
     """
     phi = np.asarray(phi, float)
     if smooth > 0 and len(z) > 1:
-        from scipy.ndimage import uniform_filter1d
 
         size = max(1, int(round(smooth / (z[1] - z[0]))))
         size += 1 - size % 2
@@ -358,8 +363,6 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
 
     The steady window is the last ``steady_fraction`` of the run (in steps).
     """
-    from models.dem import inputs as I
-    from models.dem.parse import iter_dump, parse_series_text
 
     wd = Path(workdir)
     p = params
@@ -543,7 +546,6 @@ def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) ->
         ``A``, ``p``, ``t_v`` and ``rms_log`` (residual RMS of log v); NaN when
         fewer than 4 usable points or the fit fails.
     """
-    from scipy.optimize import least_squares
 
     t, v = np.asarray(t, float), np.asarray(v, float)
     m = (t > t_min) & np.isfinite(v) & (v > 0) & np.isfinite(t)
@@ -630,7 +632,6 @@ def planar_similarity(t: np.ndarray, *, V: float, mu: float, speed: float) -> tu
     ``t`` is measured from the solution's virtual origin; the formulas are
     those of :mod:`models.similarity`.
     """
-    from models.similarity import planar_extent, planar_hmax
 
     with np.errstate(invalid="ignore", divide="ignore"):
         return (planar_extent(t, volume=V, mu=mu, speed=speed), planar_hmax(t, volume=V, mu=mu, speed=speed))
@@ -687,8 +688,6 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
         solution has p_Y = 2/5, p_H = -1/5); ``V`` and ``mu_eff`` (means over
         t > ``t_min``) and the prefactor ratios of :func:`similarity_ratios`.
     """
-    from models.dem import inputs as I
-    from models.dem.parse import iter_dump
 
     wd = Path(workdir)
     box = I.slot_box(params)

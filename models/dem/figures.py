@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
+from profilometry.core.files import save_figure
 
 __all__ = ["summary_figure", "profiles_figure", "flow_figure", "spread_figure"]
 
@@ -19,7 +22,6 @@ def _plt():
 
 
 def _save(plt, fig, path) -> Path:
-    from profilometry.plots.figures import save_figure
 
     fig.tight_layout()
     path = save_figure(fig, path, dpi=110)
@@ -96,7 +98,6 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
         Slot files read with :func:`profilometry.io.dem.read_slot` (``phi``, ``u``,
         ``w`` on (x, z); ``h``; ``u_dem``, ``u_bagnold`` on (station, z)).
     """
-    import numpy as np
 
     plt = _plt()
     n = len(datasets)
@@ -148,7 +149,6 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     ds : Dataset
         A spread file (:func:`profilometry.io.dem.read_slot`).
     """
-    import numpy as np
 
     plt = _plt()
     a = ds.attrs

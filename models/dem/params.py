@@ -171,7 +171,7 @@ class SlotParams:
         """Number of passes of the base through the domain over ``steps``."""
         return self.steps * self.contact.dt * self.speed / self.length
 
-    def replace(self, **changes) -> "SlotParams":
+    def replace(self, **changes) -> SlotParams:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
@@ -198,7 +198,7 @@ class SlotParams:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SlotParams":
+    def from_dict(cls, d: dict) -> SlotParams:
         """Inverse of :meth:`as_dict` (unknown keys are an error)."""
         d = dict(d)
         c = dict(d.pop("contact", {}))

@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from profilometry.core.files import progress
-from profilometry.core.errors import InputError
-
 from models.dem import inputs as I
+from models.dem.analysis import analyse_slot
 from models.dem.params import SlotParams
+from models.dem.parse import iter_dump
+from profilometry.core.errors import InputError
+from profilometry.core.files import progress
 
 __all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
            "newest_restart"]
@@ -280,13 +281,12 @@ def load_run_params(workdir: str | os.PathLike) -> SlotParams:
 
 def last_frame(workdir: str | os.PathLike):
     """The last complete frame of the newest dump part in a slot run folder."""
-    from models.dem.parse import iter_dump
 
     wd = Path(workdir)
     dumps = sorted(wd.glob("dump.*.slot"), key=lambda f: int(f.name.split(".")[1]))
     for f in reversed(dumps):
         fr = None
-        for fr in iter_dump(f):
+        for fr in iter_dump(f):  # noqa: B007 - the last frame of the dump
             pass
         if fr is not None:
             return fr
@@ -304,7 +304,6 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     ``blade_height`` (radii above the plane; default: the slot's) may be lowered
     to save immobile particles: it must stay well above the mound.
     """
-    from models.dem.analysis import analyse_slot
 
     res = analyse_slot(slot_dir, slot)
     fr = last_frame(slot_dir)

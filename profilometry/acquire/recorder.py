@@ -42,6 +42,7 @@ import contextlib
 import csv
 import errno
 import io
+import itertools
 import json
 import math
 import os
@@ -51,15 +52,24 @@ import shutil
 import sys
 import threading
 import time
+import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm.auto import tqdm
 
-from profilometry.core.files import atomic_path, progress, software_string, utc_now
+from profilometry.acquire import serial_traverse
+from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path, progress, software_string, utc_now
+from profilometry.core.geometry import project_points
+from profilometry.extract.driver import LineExtractor
+from profilometry.io.experiment import SCHEMA, experiment_from_dict, format_experiment_toml
+from profilometry.io.rig import load_rig, save_rig
+from profilometry.synthetic.virtual_camera import DEFAULTS, load_virtual_config, open_virtual, parse_virtual_options
 
 __all__ = [
     "DROP_THRESHOLD",
@@ -351,7 +361,6 @@ def parse_meta(items: Iterable[str], *, toml_path: str | os.PathLike = "experime
     toml_path : path-like
         The experiment file the table goes to (named in error messages).
     """
-    from profilometry.io.experiment import SCHEMA, experiment_from_dict
 
     keys = SCHEMA["experiment"]
     out: dict = {}
@@ -661,7 +670,6 @@ def open_source(
     """
     kind = _source_kind(spec)
     if kind == "virtual":
-        from profilometry.synthetic.virtual_camera import open_virtual
 
         opts = spec.split(":", 1)[1] if ":" in spec else ""
         overrides = {}
@@ -672,7 +680,6 @@ def open_source(
         if height is not None:
             overrides["height"] = height
         if virtual_frames is not None and "frames=" not in opts:
-            from profilometry.synthetic.virtual_camera import load_virtual_config
 
             if virtual_config is None or load_virtual_config(virtual_config).get("frames") is None:
                 overrides["frames"] = int(virtual_frames)
@@ -793,7 +800,7 @@ def _describe_error(exc: BaseException) -> str:
 
 def record(
     source,
-    open_sink: Callable[[np.ndarray], "_Sink"],
+    open_sink: Callable[[np.ndarray], _Sink],
     *,
     fps: float,
     duration_s: float | None = None,
@@ -866,7 +873,6 @@ def record(
         first = next(it, None)
         if first is None:
             return iter(())
-        import itertools
 
         return progress(itertools.chain([first], it), total=total, desc="recording", quiet=quiet, unit="frame")
 
@@ -964,7 +970,6 @@ def saturation_fraction(frame: np.ndarray, laser_colour: str = "red", *, min_con
     saturated : float
         Fraction of those peaks at 255 (flat-topped, saturated line).
     """
-    from profilometry.synthetic._sensor import laser_bgr
 
     a = np.asarray(frame)
     chan = a if a.ndim == 2 else a[..., int(np.argmax(laser_bgr(laser_colour)))]
@@ -1019,7 +1024,6 @@ def live_line(index: int, t_s: float, x_mm, h_mm, *, found: float, saturated: fl
 
 def visible_x_grid(rig, *, x_range_mm=(0.0, 300.0), dx_mm: float = 1.0) -> np.ndarray:
     """The part of an x grid (mm) where the rig's sheet meets the layer z = 0 inside the image."""
-    from profilometry.core.geometry import project_points
 
     x = np.arange(float(x_range_mm[0]), float(x_range_mm[1]) + 0.5 * dx_mm, dx_mm)
     n = rig.laser_plane.normal
@@ -1072,7 +1076,6 @@ class LiveView:
         if self.rig is None:
             return None
         if self._lx is None:
-            from profilometry.extract.driver import LineExtractor  # the extraction of profilometry extract, one frame at a time
 
             lx = LineExtractor(self.rig, visible_x_grid(self.rig, x_range_mm=self.x_range, dx_mm=self.dx))
             lx.check_frame(frame, "live view")
@@ -1107,7 +1110,6 @@ class LiveView:
         self.lines.append(text)
         with contextlib.suppress(Exception):
             if self.stream is sys.stderr:
-                from tqdm.auto import tqdm
 
                 tqdm.write(text, file=self.stream)  # above the progress bar, not through it
             else:
@@ -1138,7 +1140,6 @@ class AcquireResult:
 
 def _virtual_fps(camera: str, virtual_config) -> float:
     """The frame rate a ``virtual:`` source will run at (for its stream length)."""
-    from profilometry.synthetic.virtual_camera import DEFAULTS, load_virtual_config, parse_virtual_options
 
     if _source_kind(camera) != "virtual":
         return 1.0
@@ -1161,10 +1162,8 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def _write_toml(path: Path, sections: dict) -> None:
-    from profilometry.io.experiment import experiment_from_dict, format_experiment_toml
 
     text = format_experiment_toml(sections, header=f"recorded by profilometry acquire ({software_string()})")
-    import tomllib
 
     parsed = tomllib.loads(text)
     if "calibration" not in parsed:  # to be added by the user (told so); everything else must load
@@ -1267,14 +1266,12 @@ def acquire(
     meta_table = parse_meta(meta, toml_path=run_dir / "experiment.toml")
     rig_obj = None
     if rig is not None:
-        from profilometry.core.rig import load_rig
 
         rig_obj = load_rig(rig)
     serial_source = None
     if traverse is not None and traverse.startswith("serial:"):
-        from profilometry.acquire.serial_traverse import open_serial_traverse
 
-        serial_source = open_serial_traverse(traverse[len("serial:"):])
+        serial_source = serial_traverse.open_serial_traverse(traverse[len("serial:"):])
 
     vframes = None
     if max_frames is not None:
@@ -1310,7 +1307,6 @@ def acquire(
                 with atomic_path(run_dir / "rig.json") as tmp:
                     shutil.copyfile(rig, tmp)
             else:
-                from profilometry.core.rig import save_rig
 
                 save_rig(rig_obj, run_dir / "rig.json")
             rig_rel = "rig.json"

@@ -44,7 +44,11 @@ import math
 
 import numpy as np
 
+from profilometry.analysis.master import blade_depths
 from profilometry.core.errors import InputError
+from profilometry.core.files import software_string, utc_now
+from profilometry.core.materials import get_material
+from profilometry.core.types import LateralSet
 
 __all__ = [
     "split_sweeps",
@@ -352,9 +356,6 @@ def lateral_profiles(
     -------
     LateralSet
     """
-    from profilometry.core.files import software_string, utc_now
-    from profilometry.io.lateral import LateralSet
-    from profilometry.analysis.master import blade_depths
 
     if not edge_mm > 0:
         raise InputError(f"--edge: must be positive, got {edge_mm}")
@@ -404,7 +405,6 @@ def lateral_profiles(
         attrs["y0_mm"] = float(y0)
     material = None
     if "material" in ps.attrs:
-        from profilometry.core.materials import get_material
 
         try:
             material = get_material(str(ps.attrs["material"]))

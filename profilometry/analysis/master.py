@@ -61,6 +61,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from profilometry.core.errors import InputError
+from profilometry.core.files import software_string, utc_now
+from profilometry.core.types import MasterCurve
 
 __all__ = [
     "G_MM_S2",
@@ -662,8 +664,6 @@ def master_curve(
     -------
     MasterCurve
     """
-    from profilometry.core.files import software_string, utc_now
-    from profilometry.io.master import MasterCurve
 
     if not ds > 0:
         raise InputError(f"ds: must be positive, got {ds}")

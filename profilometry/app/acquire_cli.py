@@ -7,6 +7,8 @@ import contextlib
 import signal
 import sys
 
+from profilometry.acquire.recorder import acquire
+
 __all__ = ["add_arguments", "run"]
 
 EPILOG = """\
@@ -90,7 +92,6 @@ def _sigterm_stops():
 
 
 def _acquire(args: argparse.Namespace, quiet: bool):
-    from profilometry.acquire.recorder import acquire
 
     return acquire(
         args.camera,

@@ -6,8 +6,11 @@ import argparse
 import logging
 import sys
 
+from calibration.driver import calibrate, check_rig, expand_paths
+from profilometry.core.colours import LASER_COLOURS
 from profilometry.core.errors import InputError
-from profilometry.core.rig import LASER_COLOURS, Board, load_rig
+from profilometry.core.rig import Board
+from profilometry.io.rig import load_rig, save_rig
 
 __all__ = ["add_arguments", "run"]
 
@@ -52,7 +55,6 @@ def _setup_logging(quiet: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``profilometry calibrate``; returns the exit status."""
-    from calibration.driver import calibrate, check_rig, expand_paths
 
     _setup_logging(getattr(args, "quiet", False))
     if args.check:
@@ -91,10 +93,10 @@ def run(args: argparse.Namespace) -> int:
         laser_off=expand_paths(args.laser_off, "--laser-off") if args.laser_off else None,
         laser_colour=args.laser_colour,
         margin_fraction=args.margin,
-        output=args.output,
         figures=args.figures,
         quiet=args.quiet,
     )
+    save_rig(rep.rig, args.output)
     if not args.quiet:
         q = rep.rig.quality
         print(

@@ -14,8 +14,11 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from profilometry.core.errors import InputError
+from profilometry.core.materials import get_material
+from profilometry.io.master import read_master
 
 __all__ = ["COLUMNS", "experiment_row", "campaign_table", "compare_with_table", "material_summary"]
 
@@ -49,7 +52,6 @@ def experiment_row(mc, *, name: str | None = None) -> dict:
     a = mc.attrs
     material = str(a.get("material", "unknown"))
     try:
-        from profilometry.core.materials import get_material
 
         material = get_material(material).key
     except InputError:
@@ -80,9 +82,7 @@ def campaign_table(masters: Iterable, *, names: Iterable[str] | None = None):
     names : iterable of str, optional
         Experiment names (default: the file name, or the curve's ``source``).
     """
-    import pandas as pd
 
-    from profilometry.io.master import read_master
 
     masters = list(masters)
     names = list(names) if names is not None else [None] * len(masters)
@@ -105,7 +105,6 @@ def compare_with_table(df):
     ``delta_theta_M_deg`` (measured minus table) and ``within_uncertainty``
     (``|delta| <= table uncertainty``); NaN / False for unknown materials.
     """
-    from profilometry.core.materials import get_material
 
     out = df.copy()
     cols = {"table_theta_M_deg": [], "table_theta_M_err_deg": [], "table_theta_c_deg": []}

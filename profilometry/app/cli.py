@@ -19,6 +19,7 @@ import importlib
 import sys
 import traceback
 
+from profilometry import __version__
 from profilometry.core.errors import InputError
 
 __all__ = ["main", "COMMANDS"]
@@ -46,7 +47,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _top_parser() -> argparse.ArgumentParser:
-    from profilometry import __version__
 
     lines = "\n".join(f"  {name:<13} {text}" for name, _, text in COMMANDS)
     p = _Parser(

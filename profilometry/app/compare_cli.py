@@ -6,8 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from profilometry.core.files import atomic_path, require_file
+from profilometry.app.pipeline import compare_files
 from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path, require_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +22,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from profilometry.app.pipeline import compare_files
 
     master = require_file(args.master, "master file")
     for opt in ("perpendicular", "lateral", "lateral_model"):

@@ -24,7 +24,11 @@ import sys
 from pathlib import Path
 
 from models.dem import DATA_DIR
+from models.dem.analysis import analyse_slot
 from models.dem.params import ContactParams, SlotParams
+from models.dem.run import newest_restart, run_slot
+from profilometry.app.cli import main as cli
+from profilometry.io.dem import write_slot
 
 __all__ = ["RUNS", "SPREADS", "run_all", "write_all"]
 
@@ -62,7 +66,6 @@ def _spread_args(wd: Path, name: str, out: Path, *, analyse_only: bool, quiet: b
 
 def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool = False) -> None:
     """Run the bundled simulations into ``workdir/NAME`` (skipping finished ones)."""
-    from models.dem.run import run_slot
 
     wd = Path(workdir)
     for name, (p, parent) in RUNS.items():
@@ -71,13 +74,11 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
         out = wd / name
         if (out / "restart.slot.final").exists():
             continue
-        from models.dem.run import newest_restart
 
         start = wd / parent / "restart.slot.final" if parent else None
         resume = newest_restart(out) is not None
         run_slot(p, out, start_from=None if resume else start, resume=resume, quiet=quiet)
         print(f"{name}: done", file=sys.stderr)
-    from profilometry.app.cli import main as cli
 
     for name in SPREADS:
         if names and f"spread_{name}" not in names:
@@ -89,8 +90,6 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
 
 def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: list[str] | None = None) -> list[Path]:
     """Analyse the finished runs and write ``dest/slot_NAME.h5`` (default: the package's data folder)."""
-    from models.dem.analysis import analyse_slot
-    from profilometry.io.dem import write_slot
 
     wd = Path(workdir)
     dest = Path(dest) if dest else DATA_DIR
@@ -105,7 +104,6 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
         res.attrs["run_name"] = name
         res.attrs["started_from"] = parent or "loose wedge (initial_positions)"
         out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
-    from profilometry.app.cli import main as cli
 
     for name in SPREADS:
         if names and f"spread_{name}" not in names:

@@ -18,7 +18,12 @@ import json
 import sys
 from pathlib import Path
 
+from models.dem.analysis import analyse_slot, analyse_spread
+from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
+from models.dem.params import ContactParams, SlotParams
+from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError
+from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_slot, write_spread
 
 __all__ = ["add_arguments", "run"]
 
@@ -76,7 +81,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _params(args, **extra):
-    from models.dem.params import ContactParams, SlotParams
 
     layer = not args.no_layer
     n = args.particles if args.particles is not None else (6500 if layer else 2500)
@@ -91,9 +95,6 @@ def _params(args, **extra):
 
 
 def _run_slot(args) -> int:
-    from models.dem.analysis import analyse_slot
-    from profilometry.io.dem import write_slot
-    from models.dem.run import run_slot
 
     p = _params(args)
     if args.steps is not None:
@@ -120,9 +121,6 @@ def _run_slot(args) -> int:
 
 
 def _run_spread(args) -> int:
-    from models.dem.analysis import analyse_slot, analyse_spread
-    from profilometry.io.dem import write_spread
-    from models.dem.run import lammps_version, load_run_params, run_spread
 
     src = Path(args.from_dir)
     if not src.is_dir():
@@ -158,8 +156,6 @@ def _run_spread(args) -> int:
              "lammps_version": version, "source_run": src.resolve().name}
     write_spread(args.output, ser, attrs)
     if args.figure:
-        from models.dem.figures import spread_figure
-        from profilometry.io.dem import read_slot
 
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
@@ -170,7 +166,6 @@ def _run_spread(args) -> int:
 
 
 def _run_bundled(args) -> int:
-    from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot
 
     runs = load_bundled()
     if not runs:
@@ -193,7 +188,6 @@ def _run_bundled(args) -> int:
               f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
               f"H / similarity {float(a['H_ratio']):.2f}", file=sys.stderr if args.json else sys.stdout)
     if args.plot:
-        from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
 
         d = Path(args.plot)
         written = [summary_figure(runs, d / "summary.png"), profiles_figure(runs, d / "profiles.png")]

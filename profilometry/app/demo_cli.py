@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
+from profilometry.app.pipeline import run_experiment
 from profilometry.core.errors import InputError
 
 
@@ -23,7 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from profilometry.app.pipeline import run_experiment
 
     t = time.perf_counter()
     data = sample_data_dir()
@@ -32,7 +33,6 @@ def run(args: argparse.Namespace) -> int:
     truth = None
     tp = data / "truth.json"
     if tp.is_file():
-        import json
 
         truth = json.loads(tp.read_text()).get("dune", {}).get("theta_M_deg")
     print(f"demo: {res.name} in {time.perf_counter() - t:.1f} s")

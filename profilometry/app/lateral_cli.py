@@ -6,6 +6,15 @@ import argparse
 import math
 import sys
 
+import numpy as np
+
+from profilometry.analysis.lateral import lateral_profiles
+from profilometry.core.errors import InputError
+from profilometry.io.lateral import write_lateral
+from profilometry.io.master import read_master
+from profilometry.io.profiles import read_profiles
+from profilometry.plots.figures import plot_edge_tracks, plot_lateral
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -24,10 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``lateral``; returns the exit status."""
-    from profilometry.core.errors import InputError
-    from profilometry.analysis.lateral import lateral_profiles
-    from profilometry.io.lateral import write_lateral
-    from profilometry.io.profiles import read_profiles
 
     if not (args.edge > 0):
         raise InputError(f"--edge: must be positive, got {args.edge:g}")
@@ -37,7 +42,6 @@ def run(args: argparse.Namespace) -> int:
     if args.master:
         if mu is not None:
             raise InputError("--mu and --master: give one of them")
-        from profilometry.io.master import read_master
 
         theta = float(read_master(args.master).attrs.get("theta_M_deg", math.nan))
         if not (theta == theta and 0 < theta < 90):
@@ -50,15 +54,12 @@ def run(args: argparse.Namespace) -> int:
         lat.attrs["mu_source"] = f"tan(theta_M) of {args.master}"
     write_lateral(args.output, lat)
     if args.plot:
-        from profilometry.plots.figures import plot_lateral
 
         plot_lateral(lat, args.plot)
     if args.tracks:
-        from profilometry.plots.figures import plot_edge_tracks
 
         plot_edge_tracks(lat, args.tracks)
     if not args.quiet:
-        import numpy as np
 
         fin = np.isfinite(lat.H_max)
         hm = f", H_max {np.min(lat.H_max[fin]):.1f}-{np.max(lat.H_max[fin]):.1f} mm" if fin.any() else ""

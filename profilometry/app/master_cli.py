@@ -5,6 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from profilometry.analysis.master import depth_series, master_curve
+from profilometry.core.errors import InputError
+from profilometry.io.master import write_master
+from profilometry.io.profiles import read_profiles
+from profilometry.plots.figures import plot_depth_series, plot_master_curve
+
 __all__ = ["add_arguments", "run"]
 
 
@@ -26,10 +32,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``master-curve``; returns the exit status."""
-    from profilometry.core.errors import InputError
-    from profilometry.analysis.master import depth_series, master_curve
-    from profilometry.io.master import write_master
-    from profilometry.io.profiles import read_profiles
 
     if args.start is not None and not (args.start == args.start):
         raise InputError("--start: not a number")
@@ -42,11 +44,9 @@ def run(args: argparse.Namespace) -> int:
     mc.attrs["source"] = str(args.profiles)
     write_master(args.output, mc)
     if args.plot:
-        from profilometry.plots.figures import plot_master_curve
 
         plot_master_curve(mc, args.plot)
     if args.series_plot:
-        from profilometry.plots.figures import plot_depth_series
 
         plot_depth_series(depth_series(ps, y0=args.y0), args.series_plot)
     if not args.quiet:

@@ -21,8 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from profilometry.core.files import atomic_path
+from models import figures
+from models.initial import SHAPES
+from models.lateral import planar_model, rotating_model
+from models.perpendicular import OverturningError, perpendicular_profile_for
 from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path
+from profilometry.io.lateral import write_lateral
 
 __all__ = ["add_arguments", "run"]
 
@@ -64,7 +69,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     q.add_argument("--ub", type=float, help="planar: blade speed |U_b|, mm/s")
     q.add_argument("--omega", type=float, help="rotating: rotation rate, rad/s")
     q.add_argument("--delta", type=float, default=None, help="rotating: offset of the axis in front of the blade, mm (default 0)")
-    from models.initial import SHAPES
 
     q.add_argument("--initial", choices=SHAPES, default="limited-sandpile", help="initial lateral profile (default limited-sandpile)")
     vol = q.add_mutually_exclusive_group(required=True)
@@ -90,7 +94,6 @@ def _positive(name: str, value, *, allow_zero: bool = False):
 
 
 def _run_perpendicular(args) -> int:
-    from models.perpendicular import perpendicular_profile_for
 
     _positive("--H", args.H)
     _positive("--d", args.d)
@@ -111,7 +114,6 @@ def _run_perpendicular(args) -> int:
         raise InputError(f"--points must be >= 2, got {args.points}")
     if args.floor is not None and not (0 < args.floor < args.H):
         raise InputError(f"--floor must lie in (0, --H), got {args.floor}")
-    from models.perpendicular import OverturningError
 
     try:
         x, h = perpendicular_profile_for(
@@ -128,9 +130,7 @@ def _run_perpendicular(args) -> int:
 
 
 def _run_lateral(args) -> int:
-    from profilometry.io.lateral import write_lateral
 
-    from models.lateral import planar_model, rotating_model
 
     if args.mu is not None:
         _positive("--mu", args.mu)
@@ -190,7 +190,6 @@ def _run_lateral(args) -> int:
 
 
 def _run_figures(args) -> int:
-    from models import figures
 
     wanted = [w.strip() for w in args.which.split(",") if w.strip()]
     table = {"11": ("figure11_perpendicular.png", figures.figure_perpendicular),

@@ -25,18 +25,37 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
+import multiprocessing as mp
 import sys
 import traceback
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from calibration.driver import calibrate, expand_paths
+from models.fit import fit_rotating
+from models.lateral import rotating_model_for_experiment
+from models.perpendicular import perpendicular_profile_for
+from profilometry.analysis.compare import lateral_gaps, master_gaps
+from profilometry.analysis.lateral import lateral_profiles
+from profilometry.analysis.master import depth_series, master_curve
 from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path, software_string
+from profilometry.core.materials import get_material
+from profilometry.core.rig import Board
+from profilometry.extract.driver import extract
+from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
+from profilometry.io.lateral import read_lateral, write_lateral
+from profilometry.io.master import read_master, write_master
+from profilometry.io.profiles import read_profiles
+from profilometry.io.rig import load_rig, save_rig
+from profilometry.plots.compare import plot_lateral_comparison, plot_master_comparison
+from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
 
 __all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths"]
 
@@ -86,7 +105,6 @@ class _Run:
 
 
 def _material(exp: Experiment):
-    from profilometry.core.materials import get_material
 
     name = exp.get("experiment", "material")
     return get_material(name) if name else None
@@ -128,21 +146,18 @@ def _step_rig(run: _Run) -> Path:
         src = Path(cal["rig"])
 
         def copy():
-            from profilometry.core.rig import load_rig, save_rig
 
             save_rig(load_rig(src), rig_path)
 
         run.step("rig", {"rig": str(src)}, [src], [rig_path], copy)
         return rig_path
-    from calibration.driver import calibrate, expand_paths
-    from profilometry.core.rig import Board
 
     board = Board.parse(cal.get("board", "9x6"), cal.get("square_mm", 25.0))
     params = {k: cal.get(k) for k in ("board", "square_mm", "origin_mm", "yaw_deg", "laser_colour")}
     inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + ([cal["laser_off"]] if "laser_off" in cal else [])
 
     def do():
-        calibrate(
+        rep = calibrate(
             board=board,
             intrinsics=expand_paths(cal["intrinsics"], "calibration.intrinsics"),
             table=cal["table"],
@@ -151,17 +166,16 @@ def _step_rig(run: _Run) -> Path:
             laser_on=expand_paths(cal["laser_on"], "calibration.laser_on"),
             laser_off=expand_paths(cal["laser_off"], "calibration.laser_off") if "laser_off" in cal else None,
             laser_colour=cal.get("laser_colour", "red"),
-            output=rig_path,
             figures=run.out / "calibration",
             quiet=run.quiet,
         )
+        save_rig(rep.rig, rig_path)
 
     run.step("calibrate", params, inputs, [rig_path], do)
     return rig_path
 
 
 def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path:
-    from profilometry.extract.driver import extract
 
     sec = run.exp.sections[section]
     e = run.exp.sections.get("experiment", {})
@@ -189,10 +203,6 @@ def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path
 
 
 def _step_master(run: _Run, profiles: Path) -> Path:
-    from profilometry.analysis.master import depth_series, master_curve
-    from profilometry.io.master import write_master
-    from profilometry.plots.figures import plot_depth_series, plot_master_curve
-    from profilometry.io.profiles import read_profiles
 
     an = run.exp.sections.get("analysis", {})
     params = {k: an.get(k) for k in ("master_start_s", "master_count", "master_every_s")}
@@ -212,10 +222,6 @@ def _step_master(run: _Run, profiles: Path) -> Path:
 
 
 def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
-    from profilometry.analysis.lateral import lateral_profiles
-    from profilometry.io.lateral import write_lateral
-    from profilometry.plots.figures import plot_edge_tracks, plot_lateral
-    from profilometry.io.profiles import read_profiles
 
     an = run.exp.sections.get("analysis", {})
     p = experiment_parameters(run.exp)
@@ -226,7 +232,6 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
     def do():
         mu = p.get("mu")
         if master is not None and master.exists():
-            from profilometry.io.master import read_master
 
             th = read_master(master).theta_M_deg
             if np.isfinite(th):
@@ -255,18 +260,15 @@ def _model_defaults(run: _Run) -> dict:
 
 def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
     """The perpendicular mu(I) profile at the experiment's H and speed; the rotating model."""
-    from profilometry.core.files import atomic_path
 
     p = experiment_parameters(run.exp)
     out = {}
     if master is not None:
-        from profilometry.io.master import read_master
 
         perp_csv = run.out / "perpendicular_model.csv"
         md = _model_defaults(run)
 
         def do_perp():
-            from models.perpendicular import perpendicular_profile_for
 
             mc = read_master(master)
             H = float(np.nanmedian(mc.H))
@@ -279,14 +281,11 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
         run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv], do_perp)
         out["perpendicular"] = perp_csv
     if lateral is not None and p.get("volume_mm3") and p.get("omega_rad_s") and p.get("y0_mm"):
-        from profilometry.io.lateral import read_lateral, write_lateral
 
         lat_model = run.out / "lateral_model.h5"
         fit_json = run.out / "fit.json"
 
         def do_lat():
-            from models.fit import fit_rotating
-            from models.lateral import rotating_model_for_experiment
 
             lat = read_lateral(lateral)
             mu = lat.attrs.get("mu", p["mu"])
@@ -323,10 +322,6 @@ def dem_curves(*, froude: float | None = None) -> dict:
     The run with the layer nearest in Froude number to ``froude`` (the
     slowest one when it is unknown) and every run without the layer.
     """
-    try:
-        from profilometry.io.dem import load_bundled
-    except ImportError:
-        return {}
     runs = load_bundled()
     chosen = [r for r in runs if not r["layer"]]
     with_layer = [r for r in runs if r["layer"]]
@@ -348,11 +343,9 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
     and returns the gaps: RMS differences of h/H on the common s range and of
     the edge tracks and H_max in mm.
     """
-    from profilometry.analysis.compare import lateral_gaps, master_gaps, plot_lateral_comparison, plot_master_comparison
 
     result: dict = {}
     if master is not None:
-        from profilometry.io.master import read_master
 
         mc = read_master(master)
         H = float(np.nanmedian(mc.H))
@@ -369,7 +362,6 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,
                                title=f"{name}: master curve against the μ(I) model and DEM")
     if lateral is not None and lateral_model is not None and Path(lateral_model).exists():
-        from profilometry.io.lateral import read_lateral
 
         exp_l, mod_l = read_lateral(lateral), read_lateral(lateral_model)
         result["lateral"] = lateral_gaps(exp_l, mod_l)
@@ -387,7 +379,6 @@ def _fmt(v, spec=".3g") -> str:
 
 def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
     """``summary.md``: the key numbers and the figures of one experiment."""
-    from profilometry.core.files import atomic_path, software_string
 
     rows = [
         ("θ_M (deg)", "theta_M_deg"), ("s_tip = x_tip/H", "s_tip"), ("slope at the blade", "slope_blade"),
@@ -450,7 +441,6 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     run = _Run(exp, out, quiet=quiet, force=force)
     numbers: dict = {}
     rig_path = _step_rig(run)
-    from profilometry.core.rig import load_rig
 
     numbers.update({k: v for k, v in load_rig(rig_path).quality.items() if isinstance(v, (int, float))})
     numbers.update({k: v for k, v in experiment_parameters(exp).items() if k in ("H0_mm", "t0_scale_s", "C") and v is not None})
@@ -458,7 +448,6 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     if "video" in exp.sections:
         profiles = _step_extract(run, "video", rig_path, out / "profiles.h5")
         master = _step_master(run, profiles)
-        from profilometry.io.master import read_master
 
         mc = read_master(master)
         numbers.update({k: mc.attrs.get(k) for k in ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "froude") if k in mc.attrs})
@@ -466,7 +455,6 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     if "sweep" in exp.sections:
         sweep = _step_extract(run, "sweep", rig_path, out / "sweep_profiles.h5")
         lateral = _step_lateral(run, sweep, master)
-        from profilometry.io.lateral import read_lateral
 
         la = read_lateral(lateral).attrs
         numbers.update({("t0_scale_s" if k == "t0_s" else k): la[k] for k in ("H0_mm", "t0_s", "C") if k in la and la[k] is not None})
@@ -478,7 +466,6 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     cmp_json = out / "compare.json"
 
     def do_compare():
-        from profilometry.core.files import atomic_path
 
         res = compare_files(master=master, perpendicular_csv=models.get("perpendicular"), lateral=lateral,
                             lateral_model=models.get("lateral_model"), with_dem=with_dem, out_dir=out, name=exp.name)
@@ -498,7 +485,6 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
         if key in cmp.get("lateral", {}):
             numbers["gap_" + key.replace("_rms_mm", "_mm")] = cmp["lateral"][key]
     figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
-    from profilometry.core.files import atomic_path
 
     with atomic_path(out / "numbers.json") as tmp:
         tmp.write_text(json.dumps({"name": exp.name, **experiment_parameters(exp), **numbers}, indent=1, default=float))
@@ -579,8 +565,6 @@ def run_many(paths, *, out_root=None, jobs: int = 1, scheduler: str | None = Non
             if cluster is not None:
                 cluster.close()
     elif jobs > 1 and len(args) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
             results = list(pool.map(_one, *zip(*args)))
@@ -594,9 +578,7 @@ def run_many(paths, *, out_root=None, jobs: int = 1, scheduler: str | None = Non
 
 def write_campaign(results, exps, out_root: Path) -> Path:
     """``campaign.csv`` (one row per experiment) and ``master_curves_by_material.png``."""
-    import pandas as pd
 
-    from profilometry.core.files import atomic_path
 
     rows = []
     for r, e in zip(results, exps):
@@ -611,8 +593,6 @@ def write_campaign(results, exps, out_root: Path) -> Path:
         df.to_csv(tmp, index=False)
     ok = [(r, e) for r, e in zip(results, exps) if r.error is None and r.files.get("master")]
     if ok:
-        from profilometry.io.master import read_master
-        from profilometry.plots.figures import plot_master_curves
 
         by_mat: dict = {}
         for r, e in ok:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from profilometry.app.pipeline import expand_experiment_paths, run_experiment, run_many
 from profilometry.core.errors import InputError
 
 
@@ -18,7 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from profilometry.app.pipeline import expand_experiment_paths, run_experiment, run_many
 
     if args.jobs < 1:
         raise InputError(f"--jobs: must be at least 1, got {args.jobs}")

@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
 import os
 import sys
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-import numpy as np
+from tqdm.auto import tqdm
 
+from profilometry import __version__
 from profilometry.core.errors import InputError
 
-__all__ = ["atomic_path", "progress", "require_file", "software_string", "utc_now"]
+__all__ = ["atomic_path", "progress", "require_file", "save_figure", "software_string", "utc_now"]
 
 
 @contextlib.contextmanager
@@ -61,7 +63,6 @@ def progress(iterable: Iterable, *, total: int | None = None, desc: str = "", qu
     """Wrap an iterable in a progress bar on stderr (none when ``quiet``)."""
     if quiet:
         return iterable
-    from tqdm.auto import tqdm
 
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
 
@@ -80,44 +81,23 @@ def require_file(path: str | os.PathLike, what: str = "file") -> Path:
 
 def software_string() -> str:
     """``"profilometry X.Y.Z"``, recorded in every output file."""
-    from profilometry import __version__
 
     return f"profilometry {__version__}"
 
 
 def utc_now() -> str:
     """The current time as an ISO-8601 string with time zone."""
-    import datetime as _dt
 
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def read_frame_column(path: str | os.PathLike, column: str, *, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Read the columns ``frame`` (int) and ``column`` (float) of a CSV file, in file order.
+def save_figure(fig, path, *, dpi: int = 120) -> Path:
+    """Write a matplotlib figure atomically (format from the suffix, PNG by default); returns the path.
 
-    Headers and cells may carry spaces.  A missing column or a bad cell is an
-    :class:`~profilometry.core.errors.InputError` naming the file (``what`` says
-    what it is, e.g. "a traverse file") and the line.
-
-    Returns
-    -------
-    frames : ndarray of int64, shape (n,)
-    values : ndarray of float64, shape (n,)
+    Every figure of the package goes through here, so a failed run never
+    leaves a half-written image.  Figures made through the global state are closed by their caller.
     """
-    import csv
-
-    p = Path(path)
-    frames, values = [], []
-    with open(p, newline="") as fh:
-        reader = csv.DictReader(fh)
-        cols = [c.strip() for c in (reader.fieldnames or [])]
-        if "frame" not in cols or column not in cols:
-            raise InputError(f"{p}: {what} needs the columns frame,{column}, got {','.join(cols) or 'none'}")
-        for k, row in enumerate(reader, start=2):
-            row = {(key or "").strip(): v for key, v in row.items()}
-            try:
-                frames.append(int(str(row["frame"]).strip()))
-                values.append(float(str(row[column]).strip()))
-            except (TypeError, ValueError):
-                raise InputError(f"{p}: line {k}: frame must be an integer and {column} a number") from None
-    return np.asarray(frames, dtype=np.int64), np.asarray(values, dtype=np.float64)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=(path.suffix.lstrip(".") or "png"))
+    return path

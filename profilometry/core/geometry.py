@@ -86,7 +86,7 @@ class Camera:
     def height(self) -> int:
         return self.image_size[1]
 
-    def with_pose(self, rvec, tvec) -> "Camera":
+    def with_pose(self, rvec, tvec) -> Camera:
         """The same intrinsics at another world-to-camera pose."""
         return Camera(self.camera_matrix, self.dist_coeffs, rvec, tvec, self.image_size)
 
@@ -107,7 +107,7 @@ class Plane:
         object.__setattr__(self, "d", float(self.d) / norm)
 
     @classmethod
-    def from_point_normal(cls, point, normal) -> "Plane":
+    def from_point_normal(cls, point, normal) -> Plane:
         """Plane through ``point`` (3,) with normal ``normal`` (3,)."""
         n = np.asarray(normal, dtype=np.float64)
         n = n / np.linalg.norm(n)
@@ -117,7 +117,7 @@ class Plane:
         """Signed distance in mm of points of shape (N, 3) from the plane, shape (N,)."""
         return np.asarray(points, dtype=np.float64) @ self.normal - self.d
 
-    def oriented(self, axis: int = 1) -> "Plane":
+    def oriented(self, axis: int = 1) -> Plane:
         """The same plane with ``normal[axis] >= 0`` (SPEC: laser sheets have n_y > 0)."""
         if self.normal[axis] < 0:
             return Plane(-self.normal, -self.d)

@@ -22,6 +22,8 @@ import math
 from dataclasses import asdict, dataclass
 from importlib import resources
 
+import pandas as pd
+
 from profilometry.core.errors import InputError
 
 __all__ = ["Material", "get_material", "materials", "material_keys", "materials_table", "normalise_name"]
@@ -141,7 +143,6 @@ def get_material(name: str | Material) -> Material:
 
 def materials_table():
     """Table 1 as a :class:`pandas.DataFrame` indexed by key (with ``rho_g_cm3`` and ``mu_M``)."""
-    import pandas as pd
 
     df = pd.DataFrame([m.to_dict() for m in _load()]).set_index("key")
     df["aliases"] = df["aliases"].map(lambda a: ";".join(a))

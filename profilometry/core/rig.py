@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from profilometry.core.files import atomic_path, require_file, software_string, utc_now
+from profilometry.core.colours import LASER_COLOURS
 from profilometry.core.errors import InputError
+from profilometry.core.files import software_string, utc_now
 from profilometry.core.geometry import Camera, Plane
 
-__all__ = ["Board", "Rig", "LASER_COLOURS", "RIG_FORMAT", "load_rig", "save_rig", "rig_json", "rig_to_dict", "rig_from_dict"]
+__all__ = ["Board", "Rig", "RIG_FORMAT", "rig_to_dict", "rig_from_dict"]
 
 RIG_FORMAT = "profilometry-rig/1"
-LASER_COLOURS = ("red", "green", "blue", "white")
 
 
 @dataclass(frozen=True)
@@ -33,7 +30,7 @@ class Board:
         return np.column_stack([i.ravel() * self.square_mm, j.ravel() * self.square_mm, np.zeros(i.size)])
 
     @classmethod
-    def parse(cls, text: str, square_mm: float = 25.0) -> "Board":
+    def parse(cls, text: str, square_mm: float = 25.0) -> Board:
         """Board from ``"COLSxROWS"`` (e.g. ``"9x6"``)."""
         try:
             c, r = (int(v) for v in str(text).lower().split("x"))
@@ -140,23 +137,3 @@ def rig_from_dict(d: dict, source: str = "rig") -> Rig:
     return Rig(Camera(K, dist, rvec, tvec, tuple(size)), plane, str(d.get("laser_colour", "red")), board, dict(d.get("quality", {}) or {}), extra)
 
 
-def load_rig(path: str | os.PathLike) -> Rig:
-    """Read and validate a ``rig.json``; :class:`InputError` names the file and the problem."""
-    p = require_file(path, "rig file")
-    try:
-        d = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: not valid JSON ({exc})") from None
-    return rig_from_dict(d, str(p))
-
-
-def rig_json(rig: Rig) -> str:
-    """The rig file's text."""
-    return json.dumps(rig_to_dict(rig), indent=2)
-
-
-def save_rig(rig: Rig, path: str | os.PathLike) -> Path:
-    """Write ``rig.json`` atomically (temporary name, then rename)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(rig_json(rig) + "\n")
-    return Path(path)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing as mp
 import os
 import sys
 import threading
@@ -34,16 +35,27 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.ndimage import median_filter
 
-from profilometry.core.files import progress, read_frame_column, require_file
 from profilometry.core.errors import InputError
-from profilometry.extract.line import METHODS, band_mask, detect_line, estimate_sigma, subpixel_com
-from profilometry.io.profiles import ProfileWriter
+from profilometry.core.files import progress, require_file
 from profilometry.core.geometry import intersect_rays_plane, pixels_to_normalized, project_points
-from profilometry.core.rig import Rig, load_rig, rig_json
+from profilometry.core.rig import Rig
+from profilometry.extract.line import METHODS, band_mask, detect_line, estimate_sigma, subpixel_com
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
+from profilometry.extract.triangulate import (
+    SearchBand,
+    line_pixels,
+    pixels_to_sheet,
+    search_band,
+    sheet_y_at_origin,
+    shifted_sheet,
+    smooth_resample,
+)
+from profilometry.io.frames import read_frame_column
+from profilometry.io.profiles import ProfileWriter
+from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import FrameSource, VideoSource, decode_jpeg, decode_jpeg_rows, open_source
-from profilometry.extract.triangulate import SearchBand, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 
 __all__ = ["LineExtractor", "ExtractResult", "extract", "plain_baseline", "drop_blade_points", "read_traverse", "traverse_offsets", "parse_meta",
            "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM", "DEFAULT_SMOOTH_DEGREE", "auto_smooth_mm",
@@ -92,7 +104,6 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
         return float(hi)
     order = np.argsort(x[ok])
     xx, zz = x[ok][order], z[ok][order]
-    from scipy.ndimage import median_filter
 
     top = float(np.max(median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
     if top < flat_mm:
@@ -552,7 +563,6 @@ _WORKER: dict = {}
 
 def _in_daemon_process() -> bool:
     """True inside a daemonic process (e.g. a Dask worker), which may not start processes of its own."""
-    import multiprocessing as mp
 
     return bool(mp.current_process().daemon)
 
@@ -565,7 +575,6 @@ def _worker_context():
     ``spawn`` would import it again in each worker; plain ``fork`` is avoided
     (OpenCV's thread pool does not survive it).  ``spawn`` elsewhere.
     """
-    import multiprocessing as mp
 
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
@@ -579,7 +588,7 @@ def _init_worker(kwargs: dict) -> None:
     _WORKER["ex"] = LineExtractor(**kwargs)
 
 
-def _extract_frame(ex: "LineExtractor", fr, off: float, src_name: str):
+def _extract_frame(ex: LineExtractor, fr, off: float, src_name: str):
     """One frame: decode (if compressed: only down to the search band), check its size, extract; None if undecodable."""
     img = fr.image if fr.image is not None or fr.encoded is None else ex.decode(fr.encoded, off)
     if img is None:
@@ -593,7 +602,7 @@ def _work_in_process(batch, src_name: str):
     return [_extract_frame(_WORKER["ex"], fr, off, src_name) for fr, off in batch]
 
 
-def _work_in_thread(ex: "LineExtractor", batch, src_name: str):
+def _work_in_thread(ex: LineExtractor, batch, src_name: str):
     return [_extract_frame(ex, fr, off, src_name) for fr, off in batch]
 
 

@@ -58,8 +58,8 @@ median and left NaN if nothing bright enough is there.
 
 from __future__ import annotations
 
-import numpy as np
 import cv2
+import numpy as np
 from scipy.ndimage import median_filter
 
 __all__ = ["METHODS", "LineFit", "band_mask", "column_peaks", "consistent_peaks", "subpixel_com", "subpixel_gauss",
@@ -177,7 +177,7 @@ def subpixel_com(signal: np.ndarray, idx: np.ndarray, *, half: int = 6, recentre
     """
     pos = None
     H = signal.shape[0]
-    for k in range(int(recentre) + 1):
+    for _ in range(int(recentre) + 1):
         if pos is not None:
             idx = np.where(np.isfinite(pos), np.clip(np.rint(np.nan_to_num(pos)), 0, H - 1), idx).astype(np.int64)
         rows, vals = _window(signal, idx, half)

@@ -50,6 +50,7 @@ Paths are relative to the TOML file.  Unknown keys and wrong types are
 
 from __future__ import annotations
 
+import difflib
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -148,7 +149,6 @@ def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
                 out[key] = value
                 continue
             if key not in keys:
-                import difflib
 
                 near = difflib.get_close_matches(key, list(keys), n=1)
                 hint = f" (did you mean {near[0]!r}?)" if near else ""

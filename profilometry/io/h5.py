@@ -19,8 +19,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from profilometry.core.files import atomic_path, require_file
 from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path, require_file
 
 __all__ = ["Dataset", "write_dataset", "read_dataset", "attr_value"]
 

@@ -3,64 +3,17 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from profilometry.core.files import software_string, utc_now
+from profilometry.core.types import MasterCurve
 from profilometry.io.h5 import Dataset, read_dataset, write_dataset
 
-__all__ = ["MASTER_FORMAT", "MasterCurve", "write_master", "read_master"]
+__all__ = ["MASTER_FORMAT", "write_master", "read_master"]
 
 MASTER_FORMAT = "profilometry-master/1"
-
-
-@dataclass
-class MasterCurve:
-    """A master curve h/H against s = x/H with the profiles it was built from.
-
-    Attributes
-    ----------
-    s : ndarray of shape (ns,)
-        The x/H grid.
-    mean, std : ndarray of shape (ns,)
-        Mean and standard deviation of h/H over the profiles (NaN where no data).
-    count : ndarray of shape (ns,), int
-        Profiles contributing at each s.
-    H : ndarray of shape (np,)
-        Depth at the blade of each profile used, mm.
-    time : ndarray of shape (np,)
-        Time of each profile, s.
-    y : ndarray of shape (np,)
-        Lateral position of each profile, mm.
-    froude : ndarray of shape (np,)
-        Local Froude number of each profile (NaN when Omega is unknown).
-    attrs : dict
-        ``theta_M_deg``, ``s_tip``, ``slope_blade``, ``slope_front``, ``froude``
-        (mean, when Omega is known), ``material`` and the selection used.
-    scaled : ndarray of shape (np, ns), optional
-        The scaled profiles on the s grid (kept in memory for figures; written as ``scaled``).
-    """
-
-    s: np.ndarray
-    mean: np.ndarray
-    std: np.ndarray
-    count: np.ndarray
-    H: np.ndarray
-    time: np.ndarray
-    y: np.ndarray
-    froude: np.ndarray
-    attrs: dict = field(default_factory=dict)
-    scaled: np.ndarray | None = None
-
-    @property
-    def theta_M_deg(self) -> float:
-        return float(self.attrs.get("theta_M_deg", np.nan))
-
-    @property
-    def s_tip(self) -> float:
-        return float(self.attrs.get("s_tip", np.nan))
 
 
 def write_master(path: str | os.PathLike, mc: MasterCurve) -> Path:

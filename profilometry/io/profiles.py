@@ -3,52 +3,19 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 
+import h5py
 import numpy as np
 
+from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+from profilometry.core.types import ProfileSet
+from profilometry.io.h5 import Dataset, _clean_attr, read_dataset, write_dataset, write_h5_layout
 
-__all__ = ["PROFILES_FORMAT", "ProfileSet", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
+__all__ = ["PROFILES_FORMAT", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
 PROFILES_FORMAT = "profilometry-profiles/1"
-
-
-@dataclass
-class ProfileSet:
-    """Height profiles along the laser line, one per frame.
-
-    Attributes
-    ----------
-    x : ndarray of shape (nx,)
-        World x in mm, uniform grid.
-    time : ndarray of shape (nt,)
-        Seconds since t = 0 (the pile touching the blade).
-    h : ndarray of shape (nt, nx), float32
-        Height above the layer in mm; NaN where the line was not seen.
-    y : ndarray of shape (nt,)
-        World y in mm where the sheet meets z = 0 at x = 0, per frame.
-    amplitude : ndarray of shape (nt, nx), float32
-        Stripe peak above background in grey levels (NaN where no line).
-    attrs : dict
-        Root attributes: ``source``, ``rig`` (JSON text), experiment metadata.
-    """
-
-    x: np.ndarray
-    time: np.ndarray
-    h: np.ndarray
-    y: np.ndarray
-    amplitude: np.ndarray
-    attrs: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        self.x = np.asarray(self.x, dtype=np.float64)
-        self.time = np.asarray(self.time, dtype=np.float64)
-        self.h = np.asarray(self.h, dtype=np.float32).reshape(len(self.time), len(self.x))
-        self.y = np.asarray(self.y, dtype=np.float64).reshape(len(self.time))
-        self.amplitude = np.asarray(self.amplitude, dtype=np.float32).reshape(self.h.shape)
 
 
 def profiles_dataset(p: ProfileSet) -> Dataset:
@@ -99,10 +66,7 @@ class ProfileWriter:
     """
 
     def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = ""):
-        import h5py
 
-        from profilometry.core.errors import InputError
-        from profilometry.io.h5 import write_h5_layout
 
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
@@ -171,7 +135,6 @@ class ProfileWriter:
 
     def finish(self, attrs: dict | None = None) -> Path:
         """Add final attributes, close, and rename the partial file onto ``path``."""
-        from profilometry.io.h5 import _clean_attr
 
         for k, v in (attrs or {}).items():
             self._f.attrs[k] = _clean_attr(v)

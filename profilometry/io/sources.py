@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import glob
 import os
-import sys
 import re
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from profilometry.core.files import read_frame_column
 from profilometry.core.errors import InputError
+from profilometry.io.frames import read_frame_column
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
            "FRAME_LOG", "decode_jpeg"]

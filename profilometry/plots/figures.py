@@ -25,24 +25,12 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from profilometry.core.files import atomic_path  # noqa: E402
+from profilometry.core.files import save_figure  # noqa: E402
 
-__all__ = ["plot_master_curve", "plot_master_curves", "plot_depth_series", "plot_lateral", "plot_edge_tracks", "save_figure"]
-
-
-def save_figure(fig, path, *, dpi: int = 120) -> Path:
-    """Write a matplotlib figure atomically (format from the suffix, PNG by default); returns the path.
-
-    Every figure of the package goes through here, so a failed run never
-    leaves a half-written image.  Figures made through the global state are closed by their caller.
-    """
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format=(path.suffix.lstrip(".") or "png"))
-    return path
+__all__ = ["plot_master_curve", "plot_master_curves", "plot_depth_series", "plot_lateral", "plot_edge_tracks"]
 
 
-_save = save_figure
+
 
 
 def _theta_line(ax, s_tip: float, theta: float, **kw):
@@ -79,7 +67,7 @@ def plot_master_curve(mc, path: str | os.PathLike, *, show_profiles: bool = True
     ax.legend(frameon=False, fontsize=8)
     ax.set_title(title or str(mc.attrs.get("material", "")), fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_master_curves(mcs, path: str | os.PathLike, *, labels=None, title: str | None = None) -> Path:
@@ -104,7 +92,7 @@ def plot_master_curves(mcs, path: str | os.PathLike, *, labels=None, title: str 
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_depth_series(series, path: str | os.PathLike, *, title: str | None = None) -> Path:
@@ -129,7 +117,7 @@ def plot_depth_series(series, path: str | os.PathLike, *, title: str | None = No
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_lateral(lat, path: str | os.PathLike, *, scaled: bool = False, title: str | None = None) -> Path:
@@ -168,7 +156,7 @@ def plot_lateral(lat, path: str | os.PathLike, *, scaled: bool = False, title: s
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_edge_tracks(lats, path: str | os.PathLike, *, labels=None, title: str | None = None) -> Path:
@@ -225,4 +213,4 @@ def plot_edge_tracks(lats, path: str | os.PathLike, *, labels=None, title: str |
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

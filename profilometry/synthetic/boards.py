@@ -31,10 +31,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from profilometry.core.colours import laser_bgr
 from profilometry.core.files import atomic_path
 from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points, rotation_matrix
 from profilometry.core.rig import Board
-from profilometry.synthetic._sensor import expose, jpeg_roundtrip, laser_bgr
+from profilometry.synthetic._sensor import expose, jpeg_roundtrip
 
 __all__ = [
     "Scene",

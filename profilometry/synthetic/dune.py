@@ -45,12 +45,16 @@ blade and dropouts, as the extraction would produce it.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import RegularGridInterpolator
 
+from models.lateral import edge_positions, maximum_position, rotating_model
 from profilometry.core.materials import get_material
+from profilometry.core.types import ProfileSet
 
 __all__ = ["DuneModel", "master_shape", "traverse_frames", "fixed_frames", "synthetic_profiles"]
 
@@ -241,7 +245,6 @@ class DuneModel:
         t = np.asarray(t, dtype=np.float64)
         Yi = self.R0_mm
         G = self._shape_integral
-        Hmax_i = math.sqrt(15.0 * self.mu * self.volume_mm3 / (16.0 * G * Yi))
         late = np.maximum(t - self.T_i, 0.0)
         Y = Yi * (1.0 + late / self.t0_s) ** self.alpha
         yc = self.y0_mm + self.omega_rad_s * self.delta_mm * late
@@ -258,7 +261,6 @@ class DuneModel:
     def _model_table(self):
         """(times, y grid, H snapshots) of the rotating model from t = 0 (computed once)."""
         if self._table is None:
-            from models.lateral import rotating_model
 
             span = max(self.lateral_t_end_s, 1e-6)
             times = np.linspace(0.0, span, 241)
@@ -273,7 +275,6 @@ class DuneModel:
         return np.where(t < 0.0, 0.0, amp)
 
     def _model_depth(self, y, t):
-        from scipy.interpolate import RegularGridInterpolator
 
         tt, yy, HH = self._model_table()
         y, t = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(t, dtype=np.float64))
@@ -299,7 +300,6 @@ class DuneModel:
     def max_depth(self, t) -> np.ndarray:
         """``H_max(t)``, mm."""
         if self.lateral == "model":
-            from models.lateral import maximum_position
 
             yy, H = self._model_profiles(t)
             return maximum_position(yy, H)[1].reshape(np.shape(t))
@@ -308,7 +308,6 @@ class DuneModel:
     def y_max(self, t) -> np.ndarray:
         """Position of the maximum depth along the blade, mm."""
         if self.lateral == "model":
-            from models.lateral import maximum_position
 
             yy, H = self._model_profiles(t)
             return maximum_position(yy, H)[0].reshape(np.shape(t))
@@ -317,7 +316,6 @@ class DuneModel:
     def edges(self, t, *, threshold: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Inner and outer edges ``(y_-, y_+)`` where H falls to ``threshold`` mm (NaN if H_max <= threshold)."""
         if self.lateral == "model":
-            from models.lateral import edge_positions
 
             yy, H = self._model_profiles(t)
             lo, hi = edge_positions(yy, H, max(threshold, 1e-9))
@@ -483,9 +481,7 @@ def synthetic_profiles(
     ProfileSet
         With the model's metadata and its truth (``to_dict``) as JSON in ``attrs["truth"]``.
     """
-    import json
 
-    from profilometry.io.profiles import ProfileSet
 
     times = np.asarray(times, dtype=np.float64)
     ys = np.asarray(ys, dtype=np.float64)

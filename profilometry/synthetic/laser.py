@@ -45,9 +45,10 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from profilometry.core.colours import laser_bgr
 from profilometry.core.files import atomic_path
 from profilometry.core.geometry import Camera, Plane, pixel_rays, project_points
-from profilometry.synthetic._sensor import expose, jpeg_roundtrip, laser_bgr, supersample_offsets
+from profilometry.synthetic._sensor import expose, jpeg_roundtrip, supersample_offsets
 
 __all__ = [
     "LaserTruth",

@@ -30,6 +30,7 @@ import collections
 import json
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -38,8 +39,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm.auto import tqdm
 
+from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import InputError
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Rig
+from profilometry.synthetic.dune import DuneModel
+from profilometry.synthetic.laser import GrainTexture, LaserRenderer
 
 __all__ = ["VirtualCamera", "DuneScene", "bars_pattern", "bars_index", "open_virtual", "DEFAULTS"]
 
@@ -329,7 +336,6 @@ def bars_pattern(width: int, height: int, *, colour: str = "red") -> Callable[[i
     callable
         ``render(k) -> ndarray`` of uint8, shape (height, width, 3).
     """
-    from profilometry.synthetic._sensor import laser_bgr
 
     bgr = (laser_bgr(colour) * 230).astype(np.uint8)
 
@@ -364,10 +370,6 @@ class DuneScene:
     """
 
     def __init__(self, config: dict):
-        from profilometry.core.geometry import Camera, Plane, look_at_pose
-        from profilometry.core.rig import Rig
-        from profilometry.synthetic.dune import DuneModel
-        from profilometry.synthetic.laser import GrainTexture, LaserRenderer
 
         c = {**DEFAULTS, **config}
         c["dune"] = {**DEFAULTS["dune"], **dict(config.get("dune") or {})}
@@ -466,7 +468,6 @@ def _parse_value(text: str):
 
 
 def _dune_keys() -> set[str]:
-    from profilometry.synthetic.dune import DuneModel
 
     return {f.name for f in fields(DuneModel) if not f.name.startswith("_")}
 
@@ -555,9 +556,7 @@ def open_virtual(options: str = "", *, config: str | os.PathLike | dict | None =
 
 
 def _prerender_reporter(total: int) -> Callable[[int, int], None]:
-    import sys
 
-    from tqdm.auto import tqdm
 
     bar = tqdm(total=total, desc="virtual camera: rendering", unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True)
     state = {"n": 0}

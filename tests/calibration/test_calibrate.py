@@ -3,6 +3,7 @@
 import json
 import logging
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,8 +12,10 @@ from calibration.driver import expand_paths
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
 from profilometry.core.geometry import Camera
-from profilometry.core.rig import Rig, load_rig
-
+from profilometry.core.rig import Rig
+from profilometry.io.rig import load_rig, save_rig
+from profilometry.synthetic import boards as B
+from profilometry.synthetic.boards import render_board_image
 from tests.calibration.conftest import BOARD, RIGS
 
 # (focal rel, principal point px, reprojection RMS px, camera centre mm, sheet normal deg, sheet offset mm, sheet RMS mm)
@@ -23,8 +26,8 @@ TOL = {
 }
 
 
-def _run(folder, truth, **kw):
-    return calibrate(
+def _run(folder, truth, *, output=None, **kw):
+    rep = calibrate(
         board=BOARD,
         intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
         table=folder / "table.png",
@@ -35,6 +38,9 @@ def _run(folder, truth, **kw):
         laser_colour=truth["laser_colour"],
         **kw,
     )
+    if output is not None:
+        save_rig(rep.rig, output)
+    return rep
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +118,7 @@ def test_cli_end_to_end(calsets, tmp_path, capsys):
 
 
 def test_cli_no_boards_is_exit_2(calsets, tmp_path, capsys):
-    import cv2
 
-    from profilometry.synthetic.boards import render_board_image
 
     _, _, cam, _ = calsets("lab")
     empty = tmp_path / "empty"
@@ -131,9 +135,7 @@ def test_cli_no_boards_is_exit_2(calsets, tmp_path, capsys):
 
 
 def test_skips_missing_view_and_size_mismatch(calsets, tmp_path, caplog):
-    import cv2
 
-    from profilometry.synthetic.boards import render_board_image
 
     folder, truth, cam, _ = calsets("lab")
     files = expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics")
@@ -161,9 +163,7 @@ def test_rigs_differ():
 
 def test_board_in_the_sheet(results, tmp_path):
     """The simpler method: a board placed in the sheet gives the sheet directly."""
-    import cv2
 
-    from profilometry.synthetic import boards as B
 
     rep0, cam, sheet, folder = results("lab")
     n = -sheet.normal  # the printed face looks at the camera (camera at negative y)
@@ -199,7 +199,6 @@ def test_laser_on_images_alone(calsets):
 
 def test_white_laser(calsets, tmp_path):
     """A white laser: accurate with laser-off pairs; without them a clear error, not a wrong sheet."""
-    from profilometry.synthetic import boards as B
 
     folder, truth, cam, sheet = calsets("lab")
     B.render_calibration_set(tmp_path, cam, sheet, BOARD, origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],

@@ -1,5 +1,6 @@
 """Fast unit tests of the calibration pieces on arrays."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -7,9 +8,8 @@ from calibration.corners import canonical_order, find_corners
 from calibration.sheet import fit_sheet, line_centres
 from calibration.world import world_pose_from_table
 from profilometry.core.errors import InputError
-from profilometry.core.geometry import Camera, Plane, project_points
+from profilometry.core.geometry import Plane
 from profilometry.synthetic import boards as B
-
 from tests.calibration.conftest import BOARD, webcam_rig
 
 
@@ -37,7 +37,6 @@ def test_canonical_order_all_rotations(table_images, yaw):
 def test_canonical_order_any_detector_order(table_images, flip):
     cam, imgs = table_images
     img, truth = imgs[0]
-    import cv2
 
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     g = truth.reshape(BOARD.rows, BOARD.cols, 2)
@@ -49,7 +48,6 @@ def test_canonical_order_any_detector_order(table_images, flip):
 def test_world_pose_from_table_round_trip():
     cam, _ = webcam_rig()
     rv, tv = B.table_board_pose(BOARD, (12.0, 34.0), 20.0)
-    import cv2
 
     R_b = cv2.Rodrigues(rv)[0]
     # board-to-camera = world-to-camera o board-to-world

@@ -5,10 +5,12 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import xarray as xr
 
 from profilometry.app.cli import main
+from profilometry.app.pipeline import run_many
 from profilometry.io.experiment import format_experiment_toml, load_experiment
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
@@ -78,7 +80,6 @@ def test_batch_reports_a_failing_experiment_and_finishes_the_rest(demo, tmp_path
     assert code == 2
     err = capsys.readouterr().err
     assert "bad" in err and "missing.avi" in err
-    import pandas as pd
 
     table = pd.read_csv(tmp_path / "campaign" / "campaign.csv")
     assert list(table["name"]) == ["good", "bad"]
@@ -89,7 +90,6 @@ def test_batch_reports_a_failing_experiment_and_finishes_the_rest(demo, tmp_path
 
 
 def test_batch_on_a_local_dask_cluster(demo, tmp_path):
-    from profilometry.app.pipeline import run_many
 
     good = _video_only(tmp_path, demo, "dask_good")
     results, csv = run_many([good], out_root=tmp_path / "c", scheduler="local", jobs=1, quiet=True, with_dem=False)

@@ -8,7 +8,7 @@ import pytest
 from models.fit import fit_rotating
 from models.lateral import rotating_model
 from profilometry.core.errors import InputError
-from profilometry.io.lateral import LateralSet
+from profilometry.core.types import LateralSet
 
 GRID = dict(cell_mm=5.0, domain_mm=1200.0)  # one grid for the synthetic data and the fit
 

@@ -7,7 +7,8 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.optimize import curve_fit
 
-from models import initial, similarity as sim
+from models import initial
+from models import similarity as sim
 from models.lateral import (
     EDGE,
     Grid,

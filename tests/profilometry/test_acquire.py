@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+import profilometry.acquire.serial_traverse as st_mod
 from profilometry.acquire import recorder as acq
 from profilometry.acquire.recorder import (
     FrameLog,
@@ -22,13 +23,14 @@ from profilometry.acquire.recorder import (
     saturation_fraction,
     sparkline,
 )
+from profilometry.acquire.serial_traverse import SerialTraverse, open_serial_traverse, parse_position_line, parse_serial_spec
 from profilometry.app.cli import main
 from profilometry.core.errors import ConfigError, InputError
-from profilometry.io.experiment import load_experiment
 from profilometry.core.geometry import Camera, Plane, look_at_pose
-from profilometry.core.rig import Rig, save_rig
-from profilometry.acquire.serial_traverse import SerialTraverse, open_serial_traverse, parse_position_line, parse_serial_spec
-from profilometry.synthetic.virtual_camera import bars_index, bars_pattern
+from profilometry.core.rig import Rig
+from profilometry.io.experiment import load_experiment
+from profilometry.io.rig import save_rig
+from profilometry.synthetic.virtual_camera import DuneScene, bars_index, bars_pattern
 
 BARS = "virtual:pattern=bars,width=64,height=48"
 
@@ -492,7 +494,6 @@ def test_a_stopped_or_killed_recording_keeps_every_logged_frame(tmp_path, how):
 def test_live_view_extracts_the_virtual_dune_with_its_rig():
     import io
 
-    from profilometry.synthetic.virtual_camera import DuneScene
 
     scene = DuneScene({"width": 320, "height": 240, "t_start_s": 12.0})
     out = io.StringIO()
@@ -528,7 +529,6 @@ def test_profilometry_run_on_a_virtual_recording_recovers_theta_M(tmp_path, caps
 
 
 def test_serial_traverse_positions_are_joined_to_frames_by_time(tmp_path, monkeypatch):
-    import profilometry.acquire.serial_traverse as st_mod
 
     class MovingTraverse:
         """A controller reporting a traverse moving at 50 mm/s from 100 mm, every 10 ms."""

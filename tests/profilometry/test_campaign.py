@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from profilometry.app.campaign import COLUMNS, campaign_table, compare_with_table, material_summary
 from profilometry.analysis.master import master_curve
+from profilometry.app.campaign import COLUMNS, campaign_table, compare_with_table, material_summary
 from profilometry.io.master import write_master
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles
 

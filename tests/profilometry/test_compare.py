@@ -1,8 +1,12 @@
+import json
+
 import numpy as np
 import pytest
 
 from profilometry.analysis.compare import curve_gap, lateral_gaps, master_gaps
-from profilometry.io.lateral import LateralSet
+from profilometry.app.cli import main
+from profilometry.core.types import LateralSet, MasterCurve
+from profilometry.io.master import write_master
 
 
 def test_identical_curves_have_no_gap():
@@ -48,8 +52,6 @@ def test_lateral_gaps_interpolates_model_in_time():
 
 
 def test_compare_cli_writes_gaps_and_figures(tmp_path):
-    from profilometry.app.cli import main
-    from profilometry.io.master import MasterCurve, write_master
 
     s = np.linspace(0, 2.5, 251)
     mean = np.clip(1 - s / 2.3, 0, None)
@@ -61,7 +63,6 @@ def test_compare_cli_writes_gaps_and_figures(tmp_path):
                header="x_mm,h_mm", comments="")
     out = tmp_path / "o" / "compare.json"
     assert main(["compare", str(tmp_path / "master.h5"), "--perpendicular", str(tmp_path / "perp.csv"), "-o", str(out), "--quiet"]) == 0
-    import json
 
     gaps = json.loads(out.read_text())["master"]["rms_gap_h_over_H"]
     assert gaps["μ(I) model"] < 0.01  # the same straight wedge, scaled by its own H
@@ -70,7 +71,6 @@ def test_compare_cli_writes_gaps_and_figures(tmp_path):
 
 
 def test_compare_cli_missing_file_is_exit_2(tmp_path, capsys):
-    from profilometry.app.cli import main
 
     assert main(["compare", str(tmp_path / "nope.h5"), "-o", str(tmp_path / "c.json")]) == 2
     assert "nope.h5" in capsys.readouterr().err

@@ -1,12 +1,24 @@
 import numpy as np
 import pytest
 
+import profilometry.extract.driver as E
+import profilometry.io.sources as sources
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
-from profilometry.extract.driver import LineExtractor, extract, parse_meta, plain_baseline, read_traverse
-from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points
+from profilometry.core.rig import Rig
+from profilometry.extract.driver import (
+    AUTO_SMOOTH_FRACTION,
+    MAX_SMOOTH_MM,
+    LineExtractor,
+    auto_smooth_mm,
+    extract,
+    parse_meta,
+    plain_baseline,
+    read_traverse,
+)
 from profilometry.io.profiles import read_profiles
-from profilometry.core.rig import Rig, save_rig
+from profilometry.io.rig import save_rig
 from profilometry.io.sources import ImageSequence, open_source
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_frames, write_video
 
@@ -232,7 +244,6 @@ def test_reference_removes_a_fixed_reflection():
     ref, _ = _render(rig, 1, 14, speckle_contrast=0.3, jpeg_quality=None)
     ref = ref[0]
     # a small fixed red reflection just above the line on the flat layer (x ~ 100 mm), in every frame and the reference
-    from profilometry.core.geometry import project_points
 
     u, v = project_points(rig.camera, [[100.0, 200.0, 0.0]])[0]
     u, v = int(round(u)), int(round(v))
@@ -263,7 +274,6 @@ def test_frame_times_from_an_acquire_log(tmp_path, scene_a):
 
 
 def test_auto_smoothing_window_scales_with_the_dune():
-    from profilometry.extract.driver import AUTO_SMOOTH_FRACTION, MAX_SMOOTH_MM, auto_smooth_mm
 
     x = np.linspace(0.0, 300.0, 601)
     small = np.clip(20.0 - 0.43 * x, 0.0, None)  # front at 46.5 mm, a tenth of its height at 41.9 mm
@@ -278,7 +288,6 @@ def test_auto_smoothing_window_scales_with_the_dune():
 
 def test_worker_processes_give_the_same_profiles_as_threads(tmp_path, scene_a, monkeypatch):
     """Long sources run in worker processes (the per-profile work holds the GIL): same numbers, same order."""
-    import profilometry.extract.driver as E
 
     rig = _rig_a()
     frames, _ = scene_a
@@ -295,8 +304,6 @@ def test_worker_processes_give_the_same_profiles_as_threads(tmp_path, scene_a, m
 @pytest.mark.parametrize("axis", [0, 1])
 def test_undistortion_grid_matches_opencv(axis):
     # strong barrel distortion: the interpolated table must stay within 1e-3 px of the exact inversion
-    from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized
-    from profilometry.core.rig import Rig
 
     rvec, tvec = look_at_pose([150.0, -400.0, 450.0], [150.0, 200.0, 0.0])
     K = np.array([[900.0, 0, 650.0], [0, 900.0, 470.0], [0, 0, 1]])
@@ -315,7 +322,6 @@ def test_undistortion_grid_matches_opencv(axis):
 
 def test_decoding_only_the_band_gives_the_same_profiles(tmp_path, scene_a, monkeypatch):
     """MJPG frames are decoded only down to the search band's last row: the same heights as whole frames."""
-    import profilometry.io.sources as sources
 
     rig = _rig_a()
     frames, _ = scene_a
@@ -333,7 +339,6 @@ def test_decoding_only_the_band_gives_the_same_profiles(tmp_path, scene_a, monke
 
 def test_long_source_in_a_daemonic_process_uses_threads(tmp_path, scene_a, monkeypatch):
     """A daemonic process (a Dask worker of a batch) may not start processes: extract falls back to threads."""
-    import profilometry.extract.driver as E
 
     video = write_video(tmp_path / "run.avi", scene_a[0], fps=20.0)
     monkeypatch.setattr(E, "PROCESS_MIN_FRAMES", 1)

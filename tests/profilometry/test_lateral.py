@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from profilometry.analysis import lateral as L
+from profilometry.analysis.lateral import despike
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
 from profilometry.io.lateral import read_lateral
@@ -118,7 +119,6 @@ def test_lateral_cli_end_to_end(ballotini, tmp_path, capsys):
 
 
 def test_despike_removes_an_isolated_misread_frame_only():
-    from profilometry.analysis.lateral import despike
 
     rng = np.random.default_rng(7)
     y = np.linspace(-1, 1, 21)

@@ -1,3 +1,4 @@
+import cv2
 import numpy as np
 import pytest
 
@@ -57,7 +58,6 @@ def test_search_band_limits_the_search():
 
 
 def test_estimate_sigma():
-    import cv2
 
     img = _stripe(_path(), sigma=2.0)
     sm = cv2.GaussianBlur(img, (0, 0), 1.5)

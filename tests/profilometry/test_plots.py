@@ -1,9 +1,11 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from profilometry.plots import figures as plots
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
+from profilometry.plots import figures as plots
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
 
 
@@ -34,7 +36,6 @@ def test_figures_are_written(experiment, tmp_path):
 
 
 def test_plots_use_agg_and_never_pyplot():
-    from pathlib import Path
 
     import matplotlib
 

@@ -6,7 +6,8 @@ from numpy.testing import assert_allclose
 
 from profilometry.core.errors import InputError
 from profilometry.core.geometry import Camera, Plane, look_at_pose
-from profilometry.core.rig import Board, Rig, load_rig, save_rig
+from profilometry.core.rig import Board, Rig
+from profilometry.io.rig import load_rig, save_rig
 
 
 def _rig():

@@ -1,7 +1,7 @@
 import numpy as np
 
+from profilometry.core.colours import laser_bgr
 from profilometry.extract.signal import laser_signal, local_background, reference_background, remove_local_background
-from profilometry.synthetic._sensor import laser_bgr
 
 
 def _scene(rng, colour="red", H=60, W=80, line_row=30.0):

@@ -1,9 +1,11 @@
 import cv2
 import numpy as np
 import pytest
+import simplejpeg
 
+import profilometry.io.sources as sources
 from profilometry.core.errors import InputError
-from profilometry.io.sources import frame_times, open_source
+from profilometry.io.sources import decode_jpeg, decode_jpeg_rows, frame_times, open_source
 from profilometry.synthetic.laser import write_video
 
 
@@ -46,7 +48,6 @@ def test_glob_and_errors(tmp_path):
 
 
 def test_video_frames_rate_and_seek(tmp_path):
-    rng = np.random.default_rng(2)
     frames = [np.full((32, 48, 3), 10 * i, np.uint8) for i in range(6)]
     p = write_video(tmp_path / "v.avi", frames, fps=30.0)
     src = open_source(p)
@@ -104,8 +105,6 @@ def test_frames_log_unlisted_frame_and_bad_log(tmp_path, capsys):
 def test_video_frames_decoded_in_workers_match_opencv(tmp_path, monkeypatch, simplejpeg):
     """encoded=True hands out the MJPG frames' JPEG bytes; decoding them (simplejpeg's fast mode when installed,
     else cv2.imdecode) gives the frame that OpenCV's reader gives, to within the decoders' rounding."""
-    import profilometry.io.sources as sources
-    from profilometry.io.sources import decode_jpeg
 
     if not simplejpeg:
         monkeypatch.setattr(sources, "_simplejpeg", None)
@@ -127,9 +126,7 @@ def test_video_frames_decoded_in_workers_match_opencv(tmp_path, monkeypatch, sim
 @pytest.mark.parametrize("subsampling", ["444", "422", "420", "411"])
 def test_decoding_only_the_top_rows_is_exact(subsampling):
     """decode_jpeg_rows: the top rows are the very pixels of a whole decode, whatever the chroma subsampling."""
-    import simplejpeg
 
-    from profilometry.io.sources import decode_jpeg, decode_jpeg_rows
 
     rng = np.random.default_rng(8)
     img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
@@ -152,7 +149,6 @@ def test_decoding_only_the_top_rows_is_exact(subsampling):
 
 
 def test_decoding_the_top_rows_with_restart_markers():
-    from profilometry.io.sources import decode_jpeg, decode_jpeg_rows
 
     rng = np.random.default_rng(1)
     img = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (0, 0), 1.5)
@@ -161,7 +157,6 @@ def test_decoding_the_top_rows_with_restart_markers():
 
 
 def test_decoding_the_top_rows_declines_what_it_cannot_do():
-    from profilometry.io.sources import decode_jpeg_rows
 
     rng = np.random.default_rng(9)
     img = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)

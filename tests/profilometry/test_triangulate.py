@@ -1,10 +1,18 @@
 import numpy as np
 import pytest
+from scipy.ndimage import uniform_filter1d
 
 from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
+from profilometry.extract.triangulate import (
+    line_axis,
+    line_pixels,
+    pixels_to_sheet,
+    search_band,
+    sheet_y_at_origin,
+    shifted_sheet,
+    smooth_resample,
+)
 from profilometry.synthetic.laser import sheet_surface_curve, wedge_height
-from profilometry.extract.triangulate import (line_axis, line_pixels, pixels_to_sheet, search_band, sheet_y_at_origin, shifted_sheet,
-                                      smooth_resample)
 
 
 def _camera(centre=(150.0, -400.0, 450.0), target=(150.0, 200.0, 0.0), up=(0, 0, 1)):
@@ -84,7 +92,6 @@ def test_smoothing_keeps_the_kink_and_reduces_speckle():
     bias = np.mean([smooth_resample(x, z0 + 0.3 * rng.standard_normal(len(x)), xg, window_mm=10.0)[0] - zt
                     for _ in range(40)], axis=0)
     assert np.max(np.abs(bias[near_kink])) < 0.12, bias[near_kink]
-    from scipy.ndimage import uniform_filter1d
 
     rm = uniform_filter1d(zt, 21)
     assert np.max(np.abs(rm - zt)[near_kink]) > 0.5

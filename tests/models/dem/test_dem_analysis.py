@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from models import similarity as S
 from models.dem import analysis as A
 
 
@@ -44,7 +45,9 @@ def test_free_surface_flat_known_packing():
 
 def test_free_surface_sloping_jittered_packing():
     rng = np.random.default_rng(7)
-    truth = lambda x: 2.0 * np.floor((40.0 - 0.5 * x) / 2.0) + 0.0  # staircase of whole layers
+    def truth(x):  # staircase of whole layers
+        return 2.0 * np.floor((40.0 - 0.5 * x) / 2.0) + 0.0
+
     p = _lattice(truth, rng=rng, jitter=0.05)
     xe, ze = np.arange(0, 61, 2.0), np.arange(0, 50.5, 0.5)
     phi = A.solid_fraction_xz(p[:, 0], p[:, 2], x_edges=xe, z_edges=ze, width=10.0)
@@ -148,7 +151,6 @@ def test_power_law_with_a_virtual_origin():
 
 
 def test_planar_similarity_matches_the_continuum_module_and_conserves_volume():
-    from models import similarity as S
 
     t = np.array([10.0, 100.0, 1000.0])
     Y, Hm = A.planar_similarity(t, V=5e4, mu=0.4, speed=1.0)

@@ -4,8 +4,8 @@
 import numpy as np
 import pytest
 
-from profilometry.io.dem import FORMAT, load_bundled, read_slot
 from profilometry.app.cli import main
+from profilometry.io.dem import FORMAT, bundled_spread_paths, load_bundled, read_slot
 
 
 def test_dem_slot_cli_tiny(tmp_path, capsys):
@@ -52,7 +52,6 @@ def test_bundled_predictions(tmp_path, capsys):
 
 def test_bundled_spreading_run_is_self_similar():
     """The bundled lateral-spreading run: what the README claims of it."""
-    from profilometry.io.dem import bundled_spread_paths
 
     (path,) = bundled_spread_paths()
     ds = read_slot(path)

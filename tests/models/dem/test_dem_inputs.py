@@ -55,7 +55,7 @@ def test_initial_positions_do_not_overlap(layer):
         assert (mob[:, 0] > 0).all()  # nothing behind a blade that reaches the plane
     # the wedge: more material near the blade than far from it
     near = ((mob[:, 0] > 0) & (mob[:, 0] < 10)).sum()
-    far = ((mob[:, 0] > box[1] - 10)).sum()
+    far = (mob[:, 0] > box[1] - 10).sum()
     assert near > far
 
 

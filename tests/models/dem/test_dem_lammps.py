@@ -1,14 +1,19 @@
 """Runs on LAMMPS itself (the dem/test extras install it): contact law and a tiny slot."""
 
 
+import dataclasses
+import shutil
+
 import numpy as np
 import pytest
 
 from models.dem import inputs as I
-from models.dem.analysis import analyse_slot
+from models.dem.analysis import analyse_slot, analyse_spread
 from models.dem.params import ContactParams, SlotParams
 from models.dem.parse import iter_dump, parse_series_text
-from models.dem.run import run_in_process, run_lammps, run_slot
+from models.dem.run import run_in_process, run_lammps, run_slot, run_spread
+from profilometry.app.cli import main
+from profilometry.io.dem import read_slot
 
 C = ContactParams()
 
@@ -85,7 +90,6 @@ def test_tiny_slot_conserves_particles_and_builds_a_wedge(tiny_slot):
 
 def test_tiny_slot_resume_continues(tiny_slot, tmp_path):
     wd, p = tiny_slot
-    import shutil
 
     wd2 = tmp_path / "copy"
     shutil.copytree(wd, wd2)
@@ -99,8 +103,6 @@ def test_tiny_slot_resume_continues(tiny_slot, tmp_path):
 
 
 def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
-    from models.dem.analysis import analyse_spread
-    from models.dem.run import run_spread
 
     wd, p = tiny_slot
     run, res, yc = run_spread(wd, p, tmp_path / "spread", copies=4, steps=1000, sample_every=500, quiet=True)
@@ -122,8 +124,6 @@ def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
 
 
 def test_dem_spread_cli(tiny_slot, tmp_path):
-    from profilometry.io.dem import read_slot
-    from profilometry.app.cli import main
 
     wd, p = tiny_slot
     out = tmp_path / "spread.h5"
@@ -138,7 +138,6 @@ def test_dem_spread_cli(tiny_slot, tmp_path):
 
 def test_gran_hooke_is_the_same_contact_law(tmp_path):
     # two mobile grains, oblique impact (sliding, then rolling): the faster kernel gives the same trajectories
-    import dataclasses
 
     runs = {}
     for style in ("granular", "gran/hooke"):

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from models.dem.parse import (iter_dump, parse_dump_text, parse_loop_time, parse_performance, parse_section_times,
-                              parse_series_text)
+from models.dem.parse import iter_dump, parse_dump_text, parse_loop_time, parse_performance, parse_section_times, parse_series_text
 
 
 def _frame(step, rows):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from calibration.corners import find_corners
-from profilometry.core.geometry import Plane, project_points
+from profilometry.core.geometry import Plane, project_points, rotation_matrix
 from profilometry.core.rig import Board
 from profilometry.synthetic import boards as B
 
@@ -42,7 +42,6 @@ def test_outer_square_diagonal_to_corner_0_is_black():
     rv, tv = B.table_board_pose(BOARD, (60.0, 150.0), 0.0)
     rad = B.render_scene(cam, BOARD, rv, tv, supersample=1)
     uv = B.project_board_corners(cam, BOARD, rv, tv)
-    from profilometry.core.geometry import rotation_matrix
 
     R = rotation_matrix(rv)
     probe = np.array([[-12.5, -12.5, 0], [-12.5, 12.5, 0], [12.5, 12.5, 0]]) @ R.T + tv

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from models.lateral import rotating_model
 from profilometry.synthetic.dune import DuneModel, fixed_frames, master_shape, synthetic_profiles, traverse_frames
 
 
@@ -127,7 +128,6 @@ def test_invalid_parameters():
 
 
 def test_lateral_model_mode_follows_the_rotating_bulldozer():
-    from models.lateral import rotating_model
 
     d = DuneModel(material="ballotini_1mm", mass_g=250.0, r0_mm=250.0, omega_rad_s=0.05, delta_mm=5.0,
                   lateral="model", lateral_t_end_s=60.0)
