@@ -86,10 +86,6 @@ class Camera:
     def height(self) -> int:
         return self.image_size[1]
 
-    def with_pose(self, rvec, tvec) -> Camera:
-        """The same intrinsics at another world-to-camera pose."""
-        return Camera(self.camera_matrix, self.dist_coeffs, rvec, tvec, self.image_size)
-
 
 @dataclass(frozen=True)
 class Plane:

@@ -1,4 +1,6 @@
 import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_world_on_plane, project_points
@@ -47,3 +49,26 @@ def test_plane_orientation_and_normalisation():
     p = Plane([0, -2.0, 0], -10.0).oriented(1)
     assert_allclose(p.normal, [0, 1, 0])
     assert_allclose(p.d, 5.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    tilt=st.floats(-0.4, 0.4),
+    yaw=st.floats(-0.3, 0.3),
+    offset=st.floats(120.0, 260.0),
+    k1=st.floats(-0.3, 0.1),
+    x=st.floats(0.0, 300.0),
+    z=st.floats(0.0, 80.0),
+)
+def test_back_projection_round_trip_on_any_sheet(tilt, yaw, offset, k1, x, z):
+    """Any sheet the rig can see and any point on it: pixels -> sheet -> pixels is the identity."""
+    cam = _camera(dist=(k1, 0.0, 0.0, 0.0, 0.0))
+    plane = Plane([yaw, 1.0, tilt], offset)
+    n = plane.normal
+    pt = np.array([[x, (plane.d - n[0] * x - n[2] * z) / n[1], z]])
+    uv = project_points(cam, pt)
+    inside = (0 <= uv[0, 0] < 1600) and (0 <= uv[0, 1] < 1200)
+    assume(inside)
+    back = pixels_to_world_on_plane(cam, uv, plane)
+    assert_allclose(back, pt, atol=1e-5)
+    assert_allclose(project_points(cam, back), uv, atol=1e-6)
