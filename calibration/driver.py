@@ -6,6 +6,7 @@ The only module of the package that reads image files.
 from __future__ import annotations
 
 import glob
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,23 +14,28 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration._report import warn
 from calibration.corners import find_corners
 from calibration.figures import plot_corner_residuals, plot_laser_points
 from calibration.intrinsics import MIN_VIEWS, calibrate_intrinsics
 from calibration.sheet import SheetFit, board_region_mask, fit_sheet, laser_points_on_board, laser_signal, line_centres
 from calibration.world import board_pose, world_pose_from_table
 from profilometry.core.colours import LASER_COLOURS
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import progress, require_file
 from profilometry.core.geometry import Camera, Plane, project_points, rotation_matrix
 from profilometry.core.rig import Board, Rig
 
 __all__ = ["calibrate", "check_rig", "expand_paths", "read_image", "CalibrationReport"]
 
+logger = logging.getLogger(__name__)
 
-def expand_paths(patterns, option: str) -> list[Path]:
-    """Expand files and quoted globs, sorted; InputError naming ``option`` if one matches nothing."""
+
+def expand_paths(patterns, param: str) -> list[Path]:
+    """Expand files and quoted globs, sorted.
+
+    ``param`` names the parameter the paths are for (``"intrinsics"``): a pattern
+    that matches nothing is a :class:`ParameterError` under that name.
+    """
     if isinstance(patterns, (str, os.PathLike)):
         patterns = [patterns]
     out: list[Path] = []
@@ -37,7 +43,7 @@ def expand_paths(patterns, option: str) -> list[Path]:
         pat = str(pat)
         hits = sorted(glob.glob(pat)) if any(ch in pat for ch in "*?[") else ([pat] if Path(pat).exists() else [])
         if not hits:
-            raise InputError(f"{option}: no file matches {pat!r}")
+            raise ParameterError(param, f"no file matches {pat!r}")
         out.extend(Path(h) for h in hits)
     return out
 
@@ -71,7 +77,7 @@ class CalibrationReport:
 def _corners_or_warn(img, board, path, skipped) -> np.ndarray | None:
     c = find_corners(img, board)
     if c is None:
-        warn(f"{path}: no whole {board.cols}x{board.rows} board found (missing or partly out of view); skipped")
+        logger.warning(f"{path}: no whole {board.cols}x{board.rows} board found (missing or partly out of view); skipped")
         skipped.append(str(path))
     return c
 
@@ -135,17 +141,17 @@ def calibrate(
     CalibrationReport
     """
     if laser_colour not in LASER_COLOURS:
-        raise InputError(f"--laser-colour: must be one of {', '.join(LASER_COLOURS)}, got {laser_colour!r}")
+        raise ParameterError("laser_colour", f"must be one of {', '.join(LASER_COLOURS)}, got {laser_colour!r}")
     intrinsics = [Path(p) for p in intrinsics]
     if not laser_on and sheet_board is None:
-        raise InputError("--laser-on: required (or --sheet-board)")
+        raise ParameterError("laser_on", "no laser images given (nor a board in the sheet)")
     laser_on = [Path(p) for p in (laser_on or [])]
     if laser_off is not None:
         laser_off = [Path(p) for p in laser_off]
         if len(laser_off) != len(laser_on):
-            raise InputError(f"--laser-off: {len(laser_off)} files but {len(laser_on)} --laser-on files; they pair in sorted order")
+            raise ParameterError("laser_off", f"{len(laser_off)} files but {len(laser_on)} laser-on files; they pair in sorted order")
     if not intrinsics:
-        raise InputError("--intrinsics: no images given")
+        raise ParameterError("intrinsics", "no images given")
     first = read_image(intrinsics[0], what="intrinsics image")
     size = (first.shape[1], first.shape[0])
     skipped: list[str] = []
@@ -158,10 +164,10 @@ def calibrate(
             img_pts.append(c)
             used_files.append(p)
     if len(img_pts) < MIN_VIEWS:
-        raise InputError(f"--intrinsics: found a usable {board.cols}x{board.rows} board in only {len(img_pts)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
+        raise ParameterError("intrinsics", f"found a usable {board.cols}x{board.rows} board in only {len(img_pts)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
     intr = calibrate_intrinsics(obj, img_pts, size)
     for i in intr.dropped:
-        warn(f"{used_files[i]}: reprojection error far above the median; view dropped from the intrinsics")
+        logger.warning(f"{used_files[i]}: reprojection error far above the median; view dropped from the intrinsics")
     K, D = intr.camera_matrix, intr.dist_coeffs
     # world frame
     r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D)
@@ -178,7 +184,7 @@ def calibrate(
         src = off if off is not None else on
         c = find_corners(src, board)
         if c is None:
-            warn(f"{laser_off[k] if off is not None else p_on}: no whole board found; laser pose skipped")
+            logger.warning(f"{laser_off[k] if off is not None else p_on}: no whole board found; laser pose skipped")
             skipped.append(str(p_on))
             continue
         rb, tb, _ = board_pose(c, board, K, D)
@@ -190,7 +196,7 @@ def calibrate(
         uv = line_centres(sig, mask, albedo=albedo)
         Xc, keep = laser_points_on_board(uv, cam, board, rb, tb, margin_mm=margin)
         if len(Xc) < 10:
-            warn(f"{p_on}: fewer than 10 usable laser-line points on the board (no line, or it runs along square edges); laser pose skipped")
+            logger.warning(f"{p_on}: fewer than 10 usable laser-line points on the board (no line, or it runs along square edges); laser pose skipped")
             skipped.append(str(p_on))
             continue
         pts_world.append((Xc - tvec) @ R_wc)
@@ -206,7 +212,10 @@ def calibrate(
         plane = Plane.from_point_normal(centre_w, Rb_w[:, 2]).oriented(1)
         sheet = SheetFit(plane, 0.0, 0, 0, np.zeros(0, bool), 0.0)
     else:
-        sheet = fit_sheet(pts_world, normals)
+        try:
+            sheet = fit_sheet(pts_world, normals)
+        except ParameterError as exc:  # the points came from the laser-on images
+            raise ParameterError("laser_on", exc.problem) from None
     quality = {
         "intrinsics_rms_px": intr.rms,
         "intrinsics_views": len(intr.used),
@@ -269,7 +278,7 @@ def check_rig(rig: Rig, images: list, *, table=None, origin_xy=None, yaw_deg=Non
                 uv = project_points(cam, Xw)
                 row["world_rms_px"] = float(np.sqrt(np.mean(np.sum((uv - c) ** 2, axis=1))))
         else:
-            warn(f"{p}: no whole board found")
+            logger.warning(f"{p}: no whole board found")
         out.append(row)
     return out
 

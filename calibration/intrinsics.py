@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import ParameterError
 
 __all__ = ["IntrinsicsResult", "calibrate_intrinsics", "MIN_VIEWS"]
 
@@ -85,7 +85,7 @@ def calibrate_intrinsics(object_points, image_points, image_size, *, outlier_fac
     """
     n = len(image_points)
     if n < min_views:
-        raise InputError(f"--intrinsics: found a usable board in only {n} view(s); need at least {min_views}")
+        raise ParameterError("image_points", f"corners of only {n} board view(s); need at least {min_views}")
     rms, K, dist, rvecs, tvecs, std, _ = _run(object_points, image_points, image_size)
     per = _per_view_rms(object_points, image_points, K, dist, rvecs, tvecs)
     used = list(range(n))

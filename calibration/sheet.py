@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from profilometry.core.colours import laser_bgr
-from profilometry.core.errors import InputError
+from profilometry.core.errors import ParameterError
 from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, rotation_matrix
 from profilometry.core.rig import Board
 
@@ -315,13 +315,14 @@ def fit_sheet(
         for j in range(i + 1, len(N)):
             ang = max(ang, float(np.degrees(np.arccos(np.clip(abs(N[i] @ N[j]), -1, 1)))))
     if len(N) < 2 or ang < min_board_angle_deg:
-        raise InputError(
-            f"--laser-on: the laser boards are all parallel (largest angle between them {ang:.1f} deg, need {min_board_angle_deg:g}); tilt the board differently between poses"
+        raise ParameterError(
+            "board_normals",
+            f"the laser boards are all parallel (largest angle between them {ang:.1f} deg, need {min_board_angle_deg:g}); tilt the board differently between poses"
         )
     P = np.vstack([np.asarray(p, float).reshape(-1, 3) for p in points]) if points else np.empty((0, 3))
     pose = np.concatenate([np.full(len(np.asarray(p).reshape(-1, 3)), k) for k, p in enumerate(points)]) if points else np.empty(0, int)
     if len(P) < min_points:
-        raise InputError(f"--laser-on: only {len(P)} laser points found on the boards; need at least {min_points}")
+        raise ParameterError("points", f"only {len(P)} laser points found on the boards; need at least {min_points}")
     best_inl, best_count = None, -1
     n_all = len(P)
     for _ in range(iterations):
@@ -348,9 +349,9 @@ def fit_sheet(
         inl = new
     n, d, sv = _lsq_plane(P[inl])
     if inl.sum() < min_points:
-        raise InputError(f"--laser-on: only {int(inl.sum())} laser points agree on one plane; need at least {min_points}")
+        raise ParameterError("points", f"only {int(inl.sum())} laser points agree on one plane; need at least {min_points}")
     if sv[1] < 1e-3 * sv[0]:
-        raise InputError("--laser-on: the laser points lie on one line; use boards at different heights or tilts")
+        raise ParameterError("points", "the laser points lie on one line; use boards at different heights or tilts")
     plane = Plane(n, d).oriented(1)
     # the plane must be the sheet, not a board: its points must come from two or more poses, and it must
     # cross each of those boards (a plane along a board is that board's own texture, e.g. a white laser's
@@ -358,15 +359,17 @@ def fit_sheet(
     counts = np.bincount(pose[inl].astype(int), minlength=len(points))
     support = np.flatnonzero(counts >= min_pose_points)
     if len(support) < 2:
-        raise InputError(
-            f"--laser-on: the points that agree on one plane come from only {len(support)} of {len(points)} board poses; "
-            "the laser line was not found on the others (with a white laser, give --laser-off images)"
+        raise ParameterError(
+            "points",
+            f"the points that agree on one plane come from only {len(support)} of {len(points)} board poses; "
+            "the laser line was not found on the others (with a white laser, give laser-off images)"
         )
     along = [k for k in support if np.degrees(np.arccos(min(1.0, abs(float(N[k] @ plane.normal))))) < min_crossing_deg]
     if along:
-        raise InputError(
-            f"--laser-on: the fitted plane lies along board pose {along[0] + 1} (within {min_crossing_deg:g} deg): "
-            "board texture, not the laser line, was found (with a white laser, give --laser-off images)"
+        raise ParameterError(
+            "points",
+            f"the fitted plane lies along board pose {along[0] + 1} (within {min_crossing_deg:g} deg): "
+            "board texture, not the laser line, was found (with a white laser, give laser-off images)"
         )
     r = P[inl] @ plane.normal - plane.d
     return SheetFit(plane, float(np.sqrt(np.mean(r**2))), int(inl.sum()), n_all, inl, ang)

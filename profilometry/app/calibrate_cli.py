@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 
 from calibration.driver import calibrate, check_rig, expand_paths
@@ -12,7 +11,10 @@ from profilometry.core.errors import InputError
 from profilometry.core.rig import Board
 from profilometry.io.rig import load_rig, save_rig
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "FLAGS"]
+
+#: Parameters of calibration.driver whose option has another name (the others: see profilometry.app.cli).
+FLAGS = {"origin_xy": "--origin", "margin_fraction": "--margin", "square_mm": "--square"}
 
 
 def _pair(text: str, option: str) -> tuple[float, float]:
@@ -42,25 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="*", help="with --check: board images to check")
 
 
-def _setup_logging(quiet: bool) -> None:
-    log = logging.getLogger("calibration")
-    if not any(getattr(h, "_profilometry", False) for h in log.handlers):
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter("profilometry calibrate: warning: %(message)s"))
-        h._profilometry = True  # type: ignore[attr-defined]
-        log.addHandler(h)
-        log.propagate = False
-    log.setLevel(logging.ERROR if quiet else logging.WARNING)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``profilometry calibrate``; returns the exit status."""
-
-    _setup_logging(getattr(args, "quiet", False))
     if args.check:
         rig = load_rig(args.check)
-        images = expand_paths(args.images, "IMAGES") if args.images else []
-        table = expand_paths([args.table], "--table")[0] if args.table else None
+        images = expand_paths(args.images, "images") if args.images else []
+        table = expand_paths([args.table], "table")[0] if args.table else None
         if not images and table is None:
             raise InputError("--check: give board images to check (and/or --table IMAGE)")
         origin = _pair(args.origin, "--origin") if args.origin != "0,0" else None
@@ -84,13 +73,13 @@ def run(args: argparse.Namespace) -> int:
     board = Board.parse(args.board, args.square)
     rep = calibrate(
         board=board,
-        intrinsics=expand_paths(args.intrinsics, "--intrinsics"),
-        table=expand_paths([args.table], "--table")[0],
+        intrinsics=expand_paths(args.intrinsics, "intrinsics"),
+        table=expand_paths([args.table], "table")[0],
         origin_xy=_pair(args.origin, "--origin"),
         yaw_deg=args.yaw,
-        laser_on=expand_paths(args.laser_on, "--laser-on") if args.laser_on else None,
-        sheet_board=expand_paths([args.sheet_board], "--sheet-board")[0] if args.sheet_board else None,
-        laser_off=expand_paths(args.laser_off, "--laser-off") if args.laser_off else None,
+        laser_on=expand_paths(args.laser_on, "laser_on") if args.laser_on else None,
+        sheet_board=expand_paths([args.sheet_board], "sheet_board")[0] if args.sheet_board else None,
+        laser_off=expand_paths(args.laser_off, "laser_off") if args.laser_off else None,
         laser_colour=args.laser_colour,
         margin_fraction=args.margin,
         figures=args.figures,

@@ -5,24 +5,49 @@ Each subcommand lives in its own module that defines two functions::
     def add_arguments(parser: argparse.ArgumentParser) -> None: ...
     def run(args: argparse.Namespace) -> int: ...
 
+and may declare ``FLAGS = {"python_parameter": "--flag", ...}`` (below).
+
 Only the module of the command being run is imported, so ``profilometry
 --help`` is fast and a broken optional part cannot break the others.  Every
-subparser gets ``--quiet`` (no progress bars).  Errors: :class:`InputError`
-(and missing files) print one line ``profilometry CMD: error: ...`` on stderr
-and exit with status 2; anything else is an internal error, status 1.
+subparser gets ``--quiet`` (no progress bars, no chatter).
+
+Errors: :class:`InputError` (and missing files) print one line ``profilometry
+CMD: error: ...`` on stderr and exit with status 2; anything else is an
+internal error, status 1.  A :class:`ParameterError` names the library
+function's parameter (``x_range: need X0 < X1``); here it is re-worded to the
+option the user typed (``--x-range: need X0 < X1``) by :func:`flag_namer`:
+the module's ``FLAGS`` first, then the option whose argparse ``dest`` is the
+parameter's name, then that name without a unit suffix (``dx_mm`` -> ``--dx``,
+``yaw_deg`` -> ``--yaw``).  An error already re-worded below (an
+``experiment.toml`` key named by the pipeline) keeps its words.
+
+Reporting: library code logs on module loggers (``logging.getLogger(__name__)``
+under ``profilometry``, ``calibration`` and ``models``); :func:`main` installs
+one stderr handler on those for the duration of the command: INFO and above as
+plain lines, warnings as ``profilometry CMD: warning: ...``; ``--quiet`` leaves
+the error line only (as ``calibrate --quiet`` always did: a failed command says one line).  Progress bars (:func:`profilometry.core.files.progress`) are
+not logging: ``quiet`` arguments turn them off.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 import traceback
+from collections.abc import Callable, Iterator, Mapping
 
 from profilometry import __version__
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError, reword
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "LOGGERS", "flag_namer"]
+
+#: Loggers of the library packages: the command line shows their records on stderr.
+LOGGERS = ("profilometry", "calibration", "models")
+
+#: Unit suffixes of parameter names that options leave out (``dx_mm`` is ``--dx``), longest first.
+UNIT_SUFFIXES = ("_mm_s2", "_mm_s", "_rad_s", "_g_cm3", "_mm3", "_mm", "_deg", "_px", "_s")
 
 #: (name, module, one-line help)
 COMMANDS: list[tuple[str, str, str]] = [
@@ -65,7 +90,7 @@ def build_parser(name: str) -> tuple[argparse.ArgumentParser, object | None]:
     entry = {n: (m, t) for n, m, t in COMMANDS}[name]
     modname, text = entry
     parser = _Parser(prog=f"profilometry {name}", description=text)
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars or chatter on stderr")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars, progress messages or warnings on stderr")
     try:
         module = importlib.import_module(modname)
     except ModuleNotFoundError as exc:
@@ -74,6 +99,102 @@ def build_parser(name: str) -> tuple[argparse.ArgumentParser, object | None]:
         raise
     module.add_arguments(parser)
     return parser, module
+
+
+def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace | None) -> Iterator[argparse.Action]:
+    """The parser's actions, and those of the sub-command chosen in ``args`` (all of them without ``args``)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            chosen = getattr(args, action.dest, None) if args is not None else None
+            subs = [action.choices[chosen]] if chosen in action.choices else list(action.choices.values())
+            for sub in subs:
+                yield from _actions(sub, args)
+        else:
+            yield action
+
+
+def flag_namer(parser: argparse.ArgumentParser, flags: Mapping[str, str] | None = None,
+               args: argparse.Namespace | None = None) -> Callable[[str], str | None]:
+    """Python parameter name -> the option of ``parser`` that sets it (None if none does).
+
+    ``flags`` (a module's ``FLAGS``) wins; then the option whose ``dest`` is the
+    name; then the name without a unit suffix (:data:`UNIT_SUFFIXES`).  An option
+    is shown by its first long form (``--laser-colour``), a positional argument
+    by its name.
+
+    Examples
+    --------
+    >>> p = argparse.ArgumentParser()
+    >>> _ = p.add_argument("--dx", type=float)
+    >>> _ = p.add_argument("--origin")
+    >>> name = flag_namer(p, {"origin_xy": "--origin"})
+    >>> name("dx_mm"), name("dx"), name("origin_xy"), name("threads")
+    ('--dx', '--dx', '--origin', None)
+    """
+    shown: dict[str, str] = {}
+    for a in _actions(parser, args):
+        if a.dest in (argparse.SUPPRESS, "help", "version"):
+            continue
+        longs = [o for o in a.option_strings if o.startswith("--")]
+        shown.setdefault(a.dest, longs[0] if longs else (a.option_strings[0] if a.option_strings else a.dest))
+    flags = dict(flags or {})
+
+    def name(param: str) -> str | None:
+        if param in flags:
+            return flags[param]
+        if param in shown:
+            return shown[param]
+        for suffix in UNIT_SUFFIXES:
+            if param.endswith(suffix) and param[: -len(suffix)] in shown:
+                return shown[param[: -len(suffix)]]
+        return None
+
+    return name
+
+
+class _Stderr(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is when a record comes (pytest's capture included)."""
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+class _OneLine(logging.Formatter):
+    """Plain lines for progress; ``profilometry CMD: warning: ...`` for warnings and errors."""
+
+    def __init__(self, prog: str):
+        super().__init__()
+        self.prog = prog
+
+    def format(self, record: logging.LogRecord) -> str:
+        msg = " ".join(record.getMessage().split("\n"))
+        if record.levelno >= logging.WARNING:
+            return f"{self.prog}: {record.levelname.lower()}: {msg}"
+        return msg
+
+
+def _start_logging(prog: str, quiet: bool) -> Callable[[], None]:
+    """Install the command's stderr handler on :data:`LOGGERS`; returns the function that removes it."""
+    handler = _Stderr()
+    handler.setFormatter(_OneLine(prog))
+    saved = []
+    for name in LOGGERS:
+        log = logging.getLogger(name)
+        saved.append((log, log.level))
+        log.addHandler(handler)
+        log.setLevel(logging.ERROR if quiet else logging.INFO)
+
+    def stop() -> None:
+        for log, level in saved:
+            log.removeHandler(handler)
+            log.setLevel(level)
+
+    return stop
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
         top.print_help()
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
+    parser = module = args = None
+    stop_logging = None
     try:
         parser, module = build_parser(name)
         if module is None:
@@ -98,9 +221,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"profilometry {name}: error: this command is not built yet", file=sys.stderr)
             return 2
         args = parser.parse_args(rest)
+        stop_logging = _start_logging(f"profilometry {name}", bool(getattr(args, "quiet", False)))
         status = module.run(args)
         return int(status or 0)
     except InputError as exc:
+        if isinstance(exc, ParameterError) and parser is not None:
+            exc = reword(exc, flag_namer(parser, getattr(module, "FLAGS", None), args))
         print(f"profilometry {name}: error: {exc}", file=sys.stderr)
         return 2
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
@@ -116,6 +242,9 @@ def main(argv: list[str] | None = None) -> int:
         traceback.print_exc()
         print(f"profilometry {name}: internal error (please report it with the traceback above)", file=sys.stderr)
         return 1
+    finally:
+        if stop_logging is not None:
+            stop_logging()
 
 
 if __name__ == "__main__":  # pragma: no cover

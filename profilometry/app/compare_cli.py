@@ -35,10 +35,11 @@ def run(args: argparse.Namespace) -> int:
     res = compare_files(master=master, perpendicular_csv=args.perpendicular, lateral=args.lateral,
                         lateral_model=args.lateral_model, with_dem=not args.no_dem, out_dir=plot_dir, name=master.stem)
     with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(res, indent=1, default=float))
+        tmp.write_text(json.dumps(res.to_json(), indent=1, default=float))
     if not args.quiet:
-        for k, v in res.get("master", {}).get("rms_gap_h_over_H", {}).items():
-            print(f"master curve vs {k}: RMS gap of h/H = {v:.4f}")
-        for k, v in res.get("lateral", {}).items():
-            print(f"lateral {k} = {v:.3g}")
+        for label, v in res.curve_gaps.items():
+            print(f"master curve vs {label}: RMS gap of h/H = {v:.4f}")
+        if res.has_lateral:
+            for track in ("y_minus", "y_plus", "y_max", "H_max"):
+                print(f"lateral {track}: RMS gap = {getattr(res, f'gap_{track}_mm'):.3g} mm")
     return 0

@@ -22,10 +22,13 @@ from models.dem.analysis import analyse_slot, analyse_spread
 from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_slot, write_spread
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "FLAGS"]
+
+#: Fields of models.dem.params whose option has another name (the others: see profilometry.app.cli).
+FLAGS = {"style": "--pair-style", "from_dir": "--from"}
 
 
 def _slot_options(p: argparse.ArgumentParser) -> None:
@@ -89,6 +92,8 @@ def _params(args, **extra):
                    contact=ContactParams(style=args.pair_style), **extra)
     try:
         p.validate()
+    except ParameterError:
+        raise  # the dispatcher names the option
     except ValueError as exc:
         raise InputError(f"--{str(exc).split()[0].replace('_', '-')}: {exc}") from None
     return p

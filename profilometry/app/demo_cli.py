@@ -29,15 +29,17 @@ def run(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     data = sample_data_dir()
     res = run_experiment(data / "experiment.toml", out_dir=Path(args.out), quiet=args.quiet, force=args.force)
-    n = res.numbers
+    m = res.numbers.master
     truth = None
     tp = data / "truth.json"
     if tp.is_file():
 
         truth = json.loads(tp.read_text()).get("dune", {}).get("theta_M_deg")
     print(f"demo: {res.name} in {time.perf_counter() - t:.1f} s")
-    if "theta_M_deg" in n:
+    if m is not None and m.theta_M_deg is not None:
+        nan = float("nan")
         extra = f" (truth {truth:.2f}°)" if truth is not None else ""
-        print(f"  theta_M = {n['theta_M_deg']:.2f}°{extra}, s_tip = {n.get('s_tip', float('nan')):.3f}, Fr = {n.get('froude', float('nan')):.3g}")
+        print(f"  theta_M = {m.theta_M_deg:.2f}°{extra}, s_tip = {m.s_tip if m.s_tip is not None else nan:.3f}, "
+              f"Fr = {m.froude if m.froude is not None else nan:.3g}")
     print(f"  summary: {Path(res.files['summary']).resolve()}")
     return 0

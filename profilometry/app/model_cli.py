@@ -29,7 +29,11 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path
 from profilometry.io.lateral import write_lateral
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "FLAGS"]
+
+#: Parameters of models.perpendicular / models.lateral whose option has another name
+#: (the others are found by profilometry.app.cli: ``H_mm`` -> ``--H``, ``omega_rad_s`` -> ``--omega``, ...).
+FLAGS = {"h_floor_mm": "--floor", "n": "--points", "n_snapshots": "--snapshots", "rho_g_cm3": "--density"}
 
 
 def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
@@ -121,7 +125,7 @@ def _run_perpendicular(args) -> int:
             d_mm=args.d, b_mm=args.b, g_mm_s2=args.g, h_floor_mm=args.floor, n=args.points, allow_overturn=args.allow_overturn,
         )
     except OverturningError as exc:
-        raise OverturningError(f"{exc} (use --allow-overturn to write the profile down to the vertical front)") from None
+        raise InputError(f"{exc} (use --allow-overturn to write the profile down to the vertical front)") from None
     with atomic_path(args.output) as tmp:
         np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.9g")
     if not args.quiet:

@@ -19,14 +19,22 @@ Each step records a fingerprint of its inputs (:mod:`profilometry.app.steps`):
 re-running skips the steps whose inputs did not change.  :func:`run_many` runs
 several experiments in parallel processes (or on a Dask cluster) and writes a
 campaign table.
+
+A library function that rejects a value from ``experiment.toml`` raises a
+:class:`~profilometry.core.errors.ParameterError` under its own parameter's
+name; each step calls it inside :meth:`Experiment.reworded
+<profilometry.io.experiment.Experiment.reworded>`, which names the file, the
+key and the value instead (``experiment.toml: [video] dx_mm = 400: ...``).
+Progress goes to this module's logger; the key numbers are typed
+(:mod:`profilometry.app.results`).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import multiprocessing as mp
-import sys
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -42,6 +50,15 @@ from models.perpendicular import perpendicular_profile_for
 from profilometry.analysis.compare import lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
+from profilometry.app.results import (
+    CalibrationNumbers,
+    ComparisonResult,
+    ExperimentNumbers,
+    FitNumbers,
+    MasterNumbers,
+    Scales,
+    json_ready,
+)
 from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, software_string
@@ -57,7 +74,10 @@ from profilometry.io.rig import load_rig, save_rig
 from profilometry.plots.compare import plot_lateral_comparison, plot_master_comparison
 from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
 
-__all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths"]
+__all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths", "compare_files", "dem_curves",
+           "DemCurve", "write_campaign"]
+
+logger = logging.getLogger(__name__)
 
 G_MM_S2 = 9810.0
 
@@ -68,15 +88,14 @@ class ExperimentResult:
 
     name: str
     out_dir: Path
-    numbers: dict = field(default_factory=dict)
+    numbers: ExperimentNumbers | None = None
     files: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     error: str | None = None
 
-
-def _say(quiet: bool, msg: str) -> None:
-    if not quiet:
-        print(msg, file=sys.stderr, flush=True)
+    def flat_numbers(self) -> dict:
+        """``{name: value}`` of the key numbers (empty for a failed run)."""
+        return self.numbers.as_dict() if self.numbers is not None else {}
 
 
 class _Run:
@@ -85,7 +104,7 @@ class _Run:
     def __init__(self, exp: Experiment, out_dir: Path, *, quiet: bool, force: bool):
         self.exp = exp
         self.out = out_dir
-        self.quiet = quiet
+        self.quiet = quiet  # progress bars off
         self.force = force
         self.cache = StepCache(out_dir)
         self.result = ExperimentResult(exp.name, out_dir)
@@ -95,9 +114,9 @@ class _Run:
         fp = fingerprint(params, inputs)
         if not self.force and self.cache.fresh(name, fp, outputs):
             self.result.skipped.append(name)
-            _say(self.quiet, f"[{self.exp.name}] {name}: up to date")
+            logger.info("[%s] %s: up to date", self.exp.name, name)
             return False
-        _say(self.quiet, f"[{self.exp.name}] {name} ...")
+        logger.info("[%s] %s ...", self.exp.name, name)
         self.cache.forget(name)
         fn()
         self.cache.done(name, fp)
@@ -152,23 +171,25 @@ def _step_rig(run: _Run) -> Path:
         run.step("rig", {"rig": str(src)}, [src], [rig_path], copy)
         return rig_path
 
-    board = Board.parse(cal.get("board", "9x6"), cal.get("square_mm", 25.0))
+    with run.exp.reworded("calibrate"):
+        board = Board.parse(cal.get("board", "9x6"), cal.get("square_mm", 25.0))
     params = {k: cal.get(k) for k in ("board", "square_mm", "origin_mm", "yaw_deg", "laser_colour")}
     inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + ([cal["laser_off"]] if "laser_off" in cal else [])
 
     def do():
-        rep = calibrate(
-            board=board,
-            intrinsics=expand_paths(cal["intrinsics"], "calibration.intrinsics"),
-            table=cal["table"],
-            origin_xy=tuple(cal["origin_mm"]),
-            yaw_deg=cal.get("yaw_deg", 0.0),
-            laser_on=expand_paths(cal["laser_on"], "calibration.laser_on"),
-            laser_off=expand_paths(cal["laser_off"], "calibration.laser_off") if "laser_off" in cal else None,
-            laser_colour=cal.get("laser_colour", "red"),
-            figures=run.out / "calibration",
-            quiet=run.quiet,
-        )
+        with run.exp.reworded("calibrate"):
+            rep = calibrate(
+                board=board,
+                intrinsics=expand_paths(cal["intrinsics"], "intrinsics"),
+                table=cal["table"],
+                origin_xy=tuple(cal["origin_mm"]),
+                yaw_deg=cal.get("yaw_deg", 0.0),
+                laser_on=expand_paths(cal["laser_on"], "laser_on"),
+                laser_off=expand_paths(cal["laser_off"], "laser_off") if "laser_off" in cal else None,
+                laser_colour=cal.get("laser_colour", "red"),
+                figures=run.out / "calibration",
+                quiet=run.quiet,
+            )
         save_rig(rep.rig, rig_path)
 
     run.step("calibrate", params, inputs, [rig_path], do)
@@ -179,24 +200,17 @@ def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path
 
     sec = run.exp.sections[section]
     e = run.exp.sections.get("experiment", {})
-    an = run.exp.sections.get("analysis", {})
     meta = {k: v for k, v in e.items() if isinstance(v, (int, float, str))}
-    kw = {
-        "reference": sec.get("reference"),
-        "fps": sec.get("fps", e.get("fps")),
-        "t0": sec.get("t0_s", e.get("t0_s", 0.0)),
-        "x_range": tuple(sec.get("x_range_mm", (0.0, 300.0))),
-        "dx": sec.get("dx_mm", 0.5),
-        "traverse": sec.get("traverse"),
-    }
-    if "smooth_mm" in an:
-        kw["smooth_mm"] = an["smooth_mm"]
-    if "method" in an:
-        kw["method"] = an["method"]
+    # the options this experiment gives (io.experiment.STEP_KEYS); extract's own defaults for the rest
+    kw = run.exp.step_values("extract", source=section)
+    kw.pop("source")
+    if "x_range" in kw:
+        kw["x_range"] = tuple(kw["x_range"])
     inputs = [sec["source"], rig_path] + [p for p in (sec.get("reference"), sec.get("traverse")) if p]
 
     def do():
-        extract(sec["source"], rig_path, output, meta=meta, quiet=run.quiet, **kw)
+        with run.exp.reworded("extract", source=section):
+            extract(sec["source"], rig_path, output, meta=meta, quiet=run.quiet, **kw)
 
     run.step(f"extract-{section}", {**kw, "meta": meta, "source": sec["source"]}, inputs, [output], do)
     return output
@@ -211,7 +225,8 @@ def _step_master(run: _Run, profiles: Path) -> Path:
 
     def do():
         ps = read_profiles(profiles)
-        mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+        with run.exp.reworded("master-curve"):
+            mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
         plot_master_curve(mc, figs[0], title=title)
@@ -236,7 +251,9 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
             th = read_master(master).theta_M_deg
             if np.isfinite(th):
                 mu = math.tan(math.radians(th))
-        lat = lateral_profiles(read_profiles(sweep_profiles), edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
+        sweeps = read_profiles(sweep_profiles)
+        with run.exp.reworded("lateral"):
+            lat = lateral_profiles(sweeps, edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
         write_lateral(out, lat)
         plot_lateral(lat, figs[0], title=f"{run.exp.name}: lateral profiles H(y, t)")
         plot_edge_tracks([lat], figs[1], labels=[run.exp.name])
@@ -274,7 +291,8 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             H = float(np.nanmedian(mc.H))
             y = float(np.nanmedian(mc.y)) if np.isfinite(mc.y).any() else (p.get("y0_mm") or 0.0)
             speed = (p.get("omega_rad_s") or 0.0) * y
-            x, h = perpendicular_profile_for(H_mm=H, speed_mm_s=speed, allow_overturn=True, **md)
+            with run.exp.reworded("model-perpendicular"):
+                x, h = perpendicular_profile_for(H_mm=H, speed_mm_s=speed, allow_overturn=True, **md)
             with atomic_path(perp_csv) as tmp:
                 np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.6g")
 
@@ -290,11 +308,12 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             lat = read_lateral(lateral)
             mu = lat.attrs.get("mu", p["mu"])
             t_end = float(np.nanmax(lat.time)) * 1.05 if np.isfinite(lat.time).any() else 60.0
-            model = rotating_model_for_experiment(
-                mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
-                volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
-                edge_mm=float(lat.attrs.get("edge_mm", 1.0)),
-            )
+            with run.exp.reworded("model-lateral"):
+                model = rotating_model_for_experiment(
+                    mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
+                    volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
+                    edge_mm=float(lat.attrs.get("edge_mm", 1.0)),
+                )
             write_lateral(lat_model, model)
             fit = {}
             try:
@@ -308,7 +327,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             except (InputError, ValueError, RuntimeError) as exc:
                 fit = {"error": str(exc)}
             with atomic_path(fit_json) as tmp:
-                tmp.write_text(json.dumps(fit, indent=1, default=float))
+                tmp.write_text(json.dumps(json_ready(fit), indent=1, default=float))
 
         run.step("model-lateral", {"p": p}, [lateral], [lat_model, fit_json], do_lat)
         out["lateral_model"] = lat_model
@@ -316,27 +335,60 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
     return out
 
 
-def dem_curves(*, froude: float | None = None) -> dict:
-    """Bundled DEM master curves to compare with, ``{label: (s, h/H)}`` (empty if none are bundled).
+@dataclass
+class DemCurve:
+    """A bundled DEM run's steady master curve, to compare with.
+
+    Attributes
+    ----------
+    label : str
+        Legend text (display only: numbers are picked by the fields below).
+    s, h_over_H : ndarray
+        The curve, x/H and h/H.
+    speed, froude : float
+        |U_b| (sqrt(g r)) and its Froude number.
+    layer : bool
+        Run with the underlying layer.
+    nearest : bool
+        The run with a layer nearest in Froude number to the experiment (the DEM gap of the summary).
+    """
+
+    label: str
+    s: np.ndarray
+    h_over_H: np.ndarray
+    speed: float
+    froude: float
+    layer: bool
+    nearest: bool = False
+
+
+def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
+    """Bundled DEM master curves to compare with (empty if none are bundled).
 
     The run with the layer nearest in Froude number to ``froude`` (the
-    slowest one when it is unknown) and every run without the layer.
+    slowest one when it is unknown; ``nearest`` set) and every run without the layer.
     """
     runs = load_bundled()
     chosen = [r for r in runs if not r["layer"]]
     with_layer = [r for r in runs if r["layer"]]
+    near = None
     if with_layer:
         target = froude if froude is not None and np.isfinite(froude) else 0.0
-        chosen.insert(0, min(with_layer, key=lambda r: abs(r["froude"] - target)))
-    return {
-        f"DEM |U_b|={r['speed']:g}" + ("" if r["layer"] else " no layer") + f", Fr={r['froude']:.2f}":
-            (np.asarray(r["s"]), np.asarray(r["h_over_H"]))
+        near = min(with_layer, key=lambda r: abs(r["froude"] - target))
+        chosen.insert(0, near)
+    return [
+        DemCurve(label=f"DEM |U_b|={r['speed']:g}" + ("" if r["layer"] else " no layer") + f", Fr={r['froude']:.2f}",
+                 s=np.asarray(r["s"]), h_over_H=np.asarray(r["h_over_H"]), speed=float(r["speed"]), froude=float(r["froude"]),
+                 layer=bool(r["layer"]), nearest=r is near)
         for r in chosen
-    }
+    ]
+
+
+MODEL_LABEL = "μ(I) model"
 
 
 def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None, lateral: Path | None = None,
-                  lateral_model: Path | None = None, with_dem: bool = True, out_dir: Path, name: str = "") -> dict:
+                  lateral_model: Path | None = None, with_dem: bool = True, out_dir: Path, name: str = "") -> ComparisonResult:
     """Compare an experiment's master curve and lateral tracks with models and DEM.
 
     Writes ``compare_master.png`` (and ``compare_lateral.png``) in ``out_dir``
@@ -344,27 +396,34 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
     the edge tracks and H_max in mm.
     """
 
-    result: dict = {}
+    result = ComparisonResult()
     if master is not None:
 
         mc = read_master(master)
         H = float(np.nanmedian(mc.H))
-        curves = {}
+        fr = float(mc.attrs.get("froude", np.nan))
+        model = None
         if perpendicular_csv is not None and Path(perpendicular_csv).exists():
             xh = np.loadtxt(perpendicular_csv, delimiter=",", skiprows=1, ndmin=2)
             Hm = float(xh[0, 1])  # the model's own depth at the blade
-            curves["μ(I) model"] = (xh[:, 0] / Hm, xh[:, 1] / Hm)
-        fr = float(mc.attrs.get("froude", np.nan))
-        if with_dem:
-            curves.update(dem_curves(froude=fr))
-        gaps = master_gaps(mc.s, mc.mean, {k: (v[0], v[1]) for k, v in curves.items()})
-        result["master"] = {"theta_M_deg": mc.theta_M_deg, "froude": fr, "H_median_mm": H, "rms_gap_h_over_H": gaps}
+            model = (xh[:, 0] / Hm, xh[:, 1] / Hm)
+        dem = dem_curves(froude=fr) if with_dem else []
+        curves = ({MODEL_LABEL: model} if model is not None else {}) | {c.label: (c.s, c.h_over_H) for c in dem}
+        gaps = master_gaps(mc.s, mc.mean, curves)
+        result.has_master = True
+        result.theta_M_deg, result.froude, result.H_median_mm = mc.theta_M_deg, fr, H
+        result.curve_gaps = gaps
+        result.gap_model = gaps[MODEL_LABEL] if model is not None else None
+        result.gap_dem = next((gaps[c.label] for c in dem if c.nearest), None)
         plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,
                                title=f"{name}: master curve against the μ(I) model and DEM")
     if lateral is not None and lateral_model is not None and Path(lateral_model).exists():
 
         exp_l, mod_l = read_lateral(lateral), read_lateral(lateral_model)
-        result["lateral"] = lateral_gaps(exp_l, mod_l)
+        gaps = lateral_gaps(exp_l, mod_l)
+        result.has_lateral = True
+        result.gap_y_minus_mm, result.gap_y_plus_mm = gaps.get("y_minus_rms_mm"), gaps.get("y_plus_rms_mm")
+        result.gap_y_max_mm, result.gap_H_max_mm = gaps.get("y_max_rms_mm"), gaps.get("H_max_rms_mm")
         plot_lateral_comparison(out_dir / "compare_lateral.png", exp_l, mod_l, title=f"{name}: edge tracks against the rotating-bulldozer model")
     return result
 
@@ -377,32 +436,34 @@ def _fmt(v, spec=".3g") -> str:
     return str(v)
 
 
-def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
+#: The rows of summary.md: (label, field of ExperimentNumbers.as_dict(), format, field of its uncertainty)
+SUMMARY_ROWS = [
+    ("θ_M (deg)", "theta_M_deg", ".2f", None), ("s_tip = x_tip/H", "s_tip", ".3g", None), ("slope at the blade", "slope_blade", ".3g", None),
+    ("slope at the front", "slope_front", ".3g", None), ("Froude number", "froude", ".3g", None),
+    ("profiles in the master curve", "n_profiles", ".3g", None),
+    ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", None), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", None), ("C = μδ/H0", "C", ".3g", None),
+    ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
+    ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
+    ("laser-sheet RMS (mm)", "laser_plane_rms_mm", ".3g", None), ("laser points", "laser_points", ".3g", None),
+    ("master curve vs μ(I) model, RMS of h/H", "gap_model", ".3g", None),
+    ("master curve vs DEM (nearest Fr), RMS of h/H", "gap_dem", ".3g", None),
+    ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm", ".3g", None), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm", ".3g", None),
+]
+
+
+def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> Path:
     """``summary.md``: the key numbers and the figures of one experiment."""
 
-    rows = [
-        ("θ_M (deg)", "theta_M_deg"), ("s_tip = x_tip/H", "s_tip"), ("slope at the blade", "slope_blade"),
-        ("slope at the front", "slope_front"), ("Froude number", "froude"), ("profiles in the master curve", "n_profiles"),
-        ("H0 = √(2μV/y0) (mm)", "H0_mm"), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s"), ("C = μδ/H0", "C"), ("fitted μ", "fit_mu"), ("fitted δ (mm)", "fit_delta_mm"),
-        ("intrinsics RMS (px)", "intrinsics_rms_px"), ("table RMS (px)", "table_rms_px"),
-        ("laser-sheet RMS (mm)", "laser_plane_rms_mm"), ("laser points", "laser_points"),
-        ("master curve vs μ(I) model, RMS of h/H", "gap_model"), ("master curve vs DEM (nearest Fr), RMS of h/H", "gap_dem"),
-        ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm"), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm"),
-    ]
+    flat = numbers.as_dict()
     lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
              "| quantity | value |", "|---|---|"]
-    for label, key in rows:
-        if key in numbers:
-            v = numbers[key]
-            if key == "theta_M_deg":
-                lines.append(f"| {label} | {_fmt(v, '.2f')} |")
-                continue
-            if key == "fit_mu" and "fit_mu_err" in numbers:
-                lines.append(f"| {label} | {_fmt(v)} ± {_fmt(numbers['fit_mu_err'], '.2g')} |")
-            elif key == "fit_delta_mm" and "fit_delta_err_mm" in numbers:
-                lines.append(f"| {label} | {_fmt(v)} ± {_fmt(numbers['fit_delta_err_mm'], '.2g')} |")
-            else:
-                lines.append(f"| {label} | {_fmt(v)} |")
+    for label, key, spec, err in SUMMARY_ROWS:
+        if key not in flat:
+            continue
+        value = _fmt(flat[key], spec)
+        if err is not None and err in flat:
+            value += f" ± {_fmt(flat[err], '.2g')}"
+        lines.append(f"| {label} | {value} |")
     lines.append("")
     for f in figures:
         if (run.out / f).exists():
@@ -412,6 +473,10 @@ def write_summary(run: _Run, numbers: dict, figures: list[str]) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _scales(p: dict) -> Scales:
+    return Scales(p.get("H0_mm"), p.get("t0_scale_s"), p.get("C"))
 
 
 def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool = False, with_dem: bool = True) -> ExperimentResult:
@@ -424,7 +489,7 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     out_dir : path, optional
         Output folder (default ``results/<name>`` beside the TOML file).
     quiet : bool
-        No progress bars or step messages on stderr.
+        No progress bars (the steps are logged on this module's logger).
     force : bool
         Re-run every step even if its inputs did not change.
     with_dem : bool
@@ -439,30 +504,25 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     out = Path(out_dir) if out_dir is not None else exp.path.parent / "results" / exp.name
     out.mkdir(parents=True, exist_ok=True)
     run = _Run(exp, out, quiet=quiet, force=force)
-    numbers: dict = {}
     rig_path = _step_rig(run)
 
-    numbers.update({k: v for k, v in load_rig(rig_path).quality.items() if isinstance(v, (int, float))})
-    numbers.update({k: v for k, v in experiment_parameters(exp).items() if k in ("H0_mm", "t0_scale_s", "C") and v is not None})
+    numbers = ExperimentNumbers(calibration=CalibrationNumbers.from_quality(load_rig(rig_path).quality),
+                                scales=_scales(experiment_parameters(exp)))
     master = lateral = None
     if "video" in exp.sections:
         profiles = _step_extract(run, "video", rig_path, out / "profiles.h5")
         master = _step_master(run, profiles)
 
-        mc = read_master(master)
-        numbers.update({k: mc.attrs.get(k) for k in ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "froude") if k in mc.attrs})
-        numbers["n_profiles"] = len(mc.H)
+        numbers.master = MasterNumbers.from_master(read_master(master))
     if "sweep" in exp.sections:
         sweep = _step_extract(run, "sweep", rig_path, out / "sweep_profiles.h5")
         lateral = _step_lateral(run, sweep, master)
 
         la = read_lateral(lateral).attrs
-        numbers.update({("t0_scale_s" if k == "t0_s" else k): la[k] for k in ("H0_mm", "t0_s", "C") if k in la and la[k] is not None})
+        numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"))
     models = _step_models(run, master, lateral)
     if "fit" in models:
-        fit = json.loads(Path(models["fit"]).read_text())
-        if "mu" in fit:
-            numbers.update({"fit_mu": fit["mu"], "fit_mu_err": fit["mu_err"], "fit_delta_mm": fit["delta_mm"], "fit_delta_err_mm": fit["delta_err_mm"]})
+        numbers.fit = FitNumbers.from_json(json.loads(Path(models["fit"]).read_text()))
     cmp_json = out / "compare.json"
 
     def do_compare():
@@ -470,24 +530,15 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
         res = compare_files(master=master, perpendicular_csv=models.get("perpendicular"), lateral=lateral,
                             lateral_model=models.get("lateral_model"), with_dem=with_dem, out_dir=out, name=exp.name)
         with atomic_path(cmp_json) as tmp:
-            tmp.write_text(json.dumps(res, indent=1, default=float))
+            tmp.write_text(json.dumps(res.to_json(), indent=1, default=float))
 
     inputs = [p for p in (master, lateral, models.get("perpendicular"), models.get("lateral_model")) if p is not None]
     run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
-    cmp = json.loads(cmp_json.read_text())
-    gaps = cmp.get("master", {}).get("rms_gap_h_over_H", {})
-    for label, v in gaps.items():
-        if label.startswith("μ(I)"):
-            numbers["gap_model"] = v
-        elif label.startswith("DEM") and "no layer" not in label:
-            numbers["gap_dem"] = v
-    for key in ("y_plus_rms_mm", "H_max_rms_mm"):
-        if key in cmp.get("lateral", {}):
-            numbers["gap_" + key.replace("_rms_mm", "_mm")] = cmp["lateral"][key]
+    numbers.comparison = ComparisonResult.from_json(json.loads(cmp_json.read_text()))
     figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
 
     with atomic_path(out / "numbers.json") as tmp:
-        tmp.write_text(json.dumps({"name": exp.name, **experiment_parameters(exp), **numbers}, indent=1, default=float))
+        tmp.write_text(json.dumps(json_ready({"name": exp.name, **experiment_parameters(exp), **numbers.as_dict()}), indent=1, default=float))
     summary = write_summary(run, numbers, figures)
     run.result.numbers = numbers
     run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models}
@@ -577,14 +628,30 @@ def run_many(paths, *, out_root=None, jobs: int = 1, scheduler: str | None = Non
 
 
 def write_campaign(results, exps, out_root: Path) -> Path:
-    """``campaign.csv`` (one row per experiment) and ``master_curves_by_material.png``."""
+    """The campaign table and figures of several experiments, in ``out_root``.
 
+    Parameters
+    ----------
+    results : list of ExperimentResult
+        One per experiment, failed ones included.
+    exps : list of Experiment
+        The same experiments, in the same order.
+    out_root : path
 
+    Returns
+    -------
+    pathlib.Path
+        ``campaign.csv``: one row per experiment, ``name``, ``status`` (ok or
+        failed), ``error`` (its first line), the experiment's material, mass_g,
+        r0_mm, omega_rad_s, delta_mm and its key numbers
+        (:meth:`~profilometry.app.results.ExperimentNumbers.as_dict`).  Beside it,
+        ``master_curves_<material>.png``: the master curves of each material.
+    """
     rows = []
     for r, e in zip(results, exps):
         row = {"name": r.name, "status": "ok" if r.error is None else "failed", "error": (r.error or "").splitlines()[0] if r.error else ""}
         row.update({k: v for k, v in experiment_parameters(e).items() if k in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm")})
-        row.update(r.numbers)
+        row.update(r.flat_numbers())
         rows.append(row)
     df = pd.DataFrame(rows)
     out_root.mkdir(parents=True, exist_ok=True)

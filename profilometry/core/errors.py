@@ -15,6 +15,7 @@ and the file (``experiment.toml: [video] dx_mm = 0: must be positive, got 0``).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping
 
 __all__ = ["InputError", "ConfigError", "BoardNotFoundError", "ParameterError", "reword"]
@@ -42,6 +43,13 @@ class ParameterError(InputError):
     problem : str
         What is wrong, one line without the name (``must be positive, got 0``).
 
+    Attributes
+    ----------
+    param, problem : str
+    where : str or None
+        What the user wrote instead of ``param`` (a flag, a TOML key and its
+        file), once :func:`reword` has named it; None until then.
+
     Examples
     --------
     >>> str(ParameterError("dx_mm", "must be positive, got 0"))
@@ -49,9 +57,14 @@ class ParameterError(InputError):
     """
 
     def __init__(self, param: str, problem: str):
+        # args are (param, problem): the error copies and pickles (process pools, Dask) as it is
+        super().__init__(param, problem)
         self.param = param
         self.problem = problem
-        super().__init__(f"{param}: {problem}")
+        self.where: str | None = None
+
+    def __str__(self) -> str:
+        return f"{self.where or self.param}: {self.problem}"
 
 
 def reword(exc: ParameterError, names: Mapping[str, str] | Callable[[str], str | None]) -> InputError:
@@ -67,16 +80,24 @@ def reword(exc: ParameterError, names: Mapping[str, str] | Callable[[str], str |
     Returns
     -------
     InputError
-        ``"WHERE: problem"``, or ``exc`` itself when the parameter is not in ``names``.
+        A copy of ``exc`` (same type) whose message is ``"WHERE: problem"``; ``exc``
+        itself when the parameter is not in ``names`` or when ``exc`` was already
+        reworded (the innermost layer that knows the user's words wins: a value from
+        ``experiment.toml`` keeps its key when the error passes the CLI).
 
     Examples
     --------
-    >>> str(reword(ParameterError("dx_mm", "must be positive, got 0"), {"dx_mm": "--dx"}))
+    >>> e = reword(ParameterError("dx_mm", "must be positive, got 0"), {"dx_mm": "--dx"})
+    >>> str(e), e.param
+    ('--dx: must be positive, got 0', 'dx_mm')
+    >>> str(reword(e, {"dx_mm": "somewhere else"}))
     '--dx: must be positive, got 0'
     """
+    if exc.where is not None:
+        return exc
     where = names(exc.param) if callable(names) else names.get(exc.param)
     if where is None:
         return exc
-    out = type(exc)(exc.param, exc.problem)
-    out.args = (f"{where}: {exc.problem}",)
+    out = copy.copy(exc)
+    out.where = where
     return out

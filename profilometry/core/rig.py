@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from profilometry.core.colours import LASER_COLOURS
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.geometry import Camera, Plane
 
@@ -30,18 +30,21 @@ class Board:
         return np.column_stack([i.ravel() * self.square_mm, j.ravel() * self.square_mm, np.zeros(i.size)])
 
     @classmethod
-    def parse(cls, text: str, square_mm: float = 25.0) -> Board:
-        """Board from ``"COLSxROWS"`` (e.g. ``"9x6"``)."""
+    def parse(cls, board: str, square_mm: float = 25.0) -> Board:
+        """Board from ``"COLSxROWS"`` (e.g. ``"9x6"``) and the square size in mm.
+
+        Raises :class:`ParameterError` naming ``board`` or ``square_mm``.
+        """
         try:
-            c, r = (int(v) for v in str(text).lower().split("x"))
+            c, r = (int(v) for v in str(board).lower().split("x"))
         except ValueError:
-            raise InputError(f"--board: expected COLSxROWS such as 9x6, got {text!r}") from None
+            raise ParameterError("board", f"expected COLSxROWS such as 9x6, got {board!r}") from None
         if c < 2 or r < 2:
-            raise InputError(f"--board: need at least 2x2 inner corners, got {text!r}")
+            raise ParameterError("board", f"need at least 2x2 inner corners, got {board!r}")
         if (c + r) % 2 == 0:
-            raise InputError(f"--board: {text} has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd")
+            raise ParameterError("board", f"{board} has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd")
         if not square_mm > 0:
-            raise InputError(f"--square: must be positive, got {square_mm}")
+            raise ParameterError("square_mm", f"must be positive, got {square_mm}")
         return cls(c, r, float(square_mm))
 
 
@@ -72,7 +75,7 @@ class Rig:
 
     def __post_init__(self):
         if self.laser_colour not in LASER_COLOURS:
-            raise InputError(f"laser_colour: must be one of {', '.join(LASER_COLOURS)}, got {self.laser_colour!r}")
+            raise ParameterError("laser_colour", f"must be one of {', '.join(LASER_COLOURS)}, got {self.laser_colour!r}")
         object.__setattr__(self, "laser_plane", self.laser_plane.oriented(1))
 
 
@@ -134,6 +137,9 @@ def rig_from_dict(d: dict, source: str = "rig") -> Rig:
         plane = Plane(normal, dval)
     except ValueError:
         raise InputError(f"{source}: laser_plane.normal must be non-zero") from None
-    return Rig(Camera(K, dist, rvec, tvec, tuple(size)), plane, str(d.get("laser_colour", "red")), board, dict(d.get("quality", {}) or {}), extra)
+    try:
+        return Rig(Camera(K, dist, rvec, tvec, tuple(size)), plane, str(d.get("laser_colour", "red")), board, dict(d.get("quality", {}) or {}), extra)
+    except ParameterError as exc:  # a key of the file, not a parameter of the caller
+        raise InputError(f"{source}: {exc}") from None
 
 

@@ -42,7 +42,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from profilometry.core.colours import laser_bgr
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Rig
 from profilometry.synthetic.dune import DuneModel
@@ -472,14 +472,17 @@ def _dune_keys() -> set[str]:
     return {f.name for f in fields(DuneModel) if not f.name.startswith("_")}
 
 
-def parse_virtual_options(text: str) -> dict:
-    """``"fps=25,frames=50,material=sand"`` -> config dict (dune keys go under ``"dune"``)."""
+def parse_virtual_options(options: str) -> dict:
+    """``"fps=25,frames=50,material=sand"`` -> config dict (dune keys go under ``"dune"``).
+
+    Raises :class:`ParameterError` naming ``options``.
+    """
     out: dict = {}
     dune: dict = {}
     dkeys = None
-    for part in filter(None, (p.strip() for p in text.split(","))):
+    for part in filter(None, (p.strip() for p in options.split(","))):
         if "=" not in part:
-            raise InputError(f"--camera virtual: expected key=value, got {part!r}")
+            raise ParameterError("options", f"expected key=value, got {part!r}")
         k, v = (s.strip() for s in part.split("=", 1))
         if k in DEFAULTS:
             out[k] = _parse_value(v)
@@ -489,33 +492,34 @@ def parse_virtual_options(text: str) -> dict:
         if k in dkeys:
             dune[k] = _parse_value(v) if k != "material" else v
             continue
-        raise InputError(f"--camera virtual: unknown option {k!r} (known: {', '.join(sorted(set(DEFAULTS) | dkeys))})")
+        raise ParameterError("options", f"unknown option {k!r} (known: {', '.join(sorted(set(DEFAULTS) | dkeys))})")
     if dune:
         out["dune"] = dune
     return out
 
 
 def load_virtual_config(path: str | os.PathLike) -> dict:
-    """Read a ``--virtual-config`` JSON file (keys of :data:`DEFAULTS`, ``dune`` a table)."""
+    """Read a virtual camera's JSON configuration (keys of :data:`DEFAULTS`, ``dune`` a table); errors name the file."""
     p = Path(path)
     if not p.is_file():
-        raise InputError(f"--virtual-config {p}: file not found")
+        raise InputError(f"{p}: virtual camera configuration not found")
     try:
         data = json.loads(p.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"--virtual-config {p}: not valid JSON ({exc})") from None
+        raise InputError(f"{p}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
-        raise InputError(f"--virtual-config {p}: expected a JSON object")
+        raise InputError(f"{p}: expected a JSON object (a virtual camera configuration)")
     unknown = sorted(set(data) - set(DEFAULTS))
     if unknown:
-        raise InputError(f"--virtual-config {p}: unknown key(s) {', '.join(unknown)} (known: {', '.join(DEFAULTS)})")
+        raise InputError(f"{p}: unknown key(s) {', '.join(unknown)} (known: {', '.join(DEFAULTS)})")
     return data
 
 
 def open_virtual(options: str = "", *, config: str | os.PathLike | dict | None = None, overrides: dict | None = None, quiet: bool = True) -> VirtualCamera:
     """Build a :class:`VirtualCamera` from ``virtual:`` options over an optional JSON config.
 
-    Precedence: ``overrides`` (e.g. ``--fps``) > ``options`` > ``config`` > :data:`DEFAULTS`.
+    Precedence: ``overrides`` (e.g. a frame rate given apart) > ``options`` > ``config`` > :data:`DEFAULTS`.
+    A bad value is a :class:`ParameterError` naming ``options`` (wherever it was set).
     """
     base = dict(config) if isinstance(config, dict) else (load_virtual_config(config) if config is not None else {})
     opts = parse_virtual_options(options)
@@ -527,20 +531,20 @@ def open_virtual(options: str = "", *, config: str | os.PathLike | dict | None =
         frames = None if c["frames"] is None else int(c["frames"])
         buffer = int(c["buffer"])
     except (TypeError, ValueError) as exc:
-        raise InputError(f"--camera virtual: bad option value ({exc})") from None
+        raise ParameterError("options", f"bad option value ({exc})") from None
     if not fps > 0 or W < 16 or H < 16 or (frames is not None and frames < 1) or buffer < 1:
-        raise InputError("--camera virtual: need fps > 0, width and height >= 16, frames >= 1, buffer >= 1")
+        raise ParameterError("options", "need fps > 0, width and height >= 16, frames >= 1, buffer >= 1")
     pre = c["prerender"]
     if pre == "auto" or pre is None:
         pre = frames if frames is not None else int(2 * fps)
     elif pre == "all":
         if frames is None:
-            raise InputError("--camera virtual: prerender=all needs frames=N (or --duration)")
+            raise ParameterError("options", "prerender=all needs frames=N (or a duration)")
         pre = frames
     try:
         pre = int(pre)
     except (TypeError, ValueError):
-        raise InputError(f"--camera virtual: prerender must be auto, all or a frame count, got {c['prerender']!r}") from None
+        raise ParameterError("options", f"prerender must be auto, all or a frame count, got {c['prerender']!r}") from None
     pattern = c["pattern"]
     on_pre = None
     if not quiet and pre > 0:
@@ -549,7 +553,7 @@ def open_virtual(options: str = "", *, config: str | os.PathLike | dict | None =
     if pattern == "bars":
         return VirtualCamera(bars_pattern(W, H, colour=str(c["laser_colour"])), settings={"pattern": "bars"}, **common)
     if pattern != "dune":
-        raise InputError(f"--camera virtual: pattern must be dune or bars, got {pattern!r}")
+        raise ParameterError("options", f"pattern must be dune or bars, got {pattern!r}")
     scene = DuneScene(c)
     settings = {"pattern": "dune", "t_start_s": scene.t_start, "seed": scene.seed, "laser_colour": str(c["laser_colour"])}
     return VirtualCamera(scene, settings=settings, rig=scene.rig, truth=scene.truth(), metadata=scene.metadata(), **common)

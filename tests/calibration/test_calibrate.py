@@ -29,12 +29,12 @@ TOL = {
 def _run(folder, truth, *, output=None, **kw):
     rep = calibrate(
         board=BOARD,
-        intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
+        intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
         table=folder / "table.png",
         origin_xy=truth["origin_xy"],
         yaw_deg=truth["yaw_deg"],
-        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "--laser-on"),
-        laser_off=expand_paths([str(folder / "laser" / "*_off.png")], "--laser-off"),
+        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "laser_on"),
+        laser_off=expand_paths([str(folder / "laser" / "*_off.png")], "laser_off"),
         laser_colour=truth["laser_colour"],
         **kw,
     )
@@ -138,7 +138,7 @@ def test_skips_missing_view_and_size_mismatch(calsets, tmp_path, caplog):
 
 
     folder, truth, cam, _ = calsets("lab")
-    files = expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics")
+    files = expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics")
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), render_board_image(cam, None))
     with caplog.at_level(logging.WARNING, logger="calibration"):
@@ -187,9 +187,9 @@ def test_laser_on_images_alone(calsets):
     """Without laser-off pairs the board is found in the laser-on images themselves (SPEC section 7)."""
     folder, truth, cam, sheet = calsets("lab")
     rep = calibrate(
-        board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
+        board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
         table=folder / "table.png", origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
-        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "--laser-on"), laser_colour="red",
+        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "laser_on"), laser_colour="red",
     )
     n = rep.rig.laser_plane.normal
     # measured: 0.027 deg, 0.12 mm RMS (with pairs: 0.012 deg, 0.08 mm)
@@ -204,10 +204,10 @@ def test_white_laser(calsets, tmp_path):
     B.render_calibration_set(tmp_path, cam, sheet, BOARD, origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
                              laser_colour="white", n_intrinsics=0, n_laser=6, rng=np.random.default_rng(5),
                              laser_kw=dict(height_range_mm=(5.0, 110.0)), supersample=4, read_noise=1.5, shot_noise=0.3)
-    common = dict(board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "--intrinsics"),
+    common = dict(board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
                   table=tmp_path / "table.png", origin_xy=truth["origin_xy"], yaw_deg=truth["yaw_deg"],
-                  laser_on=expand_paths([str(tmp_path / "laser" / "*_on.png")], "--laser-on"), laser_colour="white")
-    rep = calibrate(**common, laser_off=expand_paths([str(tmp_path / "laser" / "*_off.png")], "--laser-off"))
+                  laser_on=expand_paths([str(tmp_path / "laser" / "*_on.png")], "laser_on"), laser_colour="white")
+    rep = calibrate(**common, laser_off=expand_paths([str(tmp_path / "laser" / "*_off.png")], "laser_off"))
     n = rep.rig.laser_plane.normal
     # measured: 0.007 deg, 0.005 mm, 0.05 mm RMS
     assert np.degrees(np.arccos(min(1.0, n @ sheet.normal))) < 0.015

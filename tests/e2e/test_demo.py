@@ -103,5 +103,5 @@ def test_bad_experiment_file_is_one_line_exit_2(tmp_path, capsys):
     p.write_text(p.read_text().replace("mass_g", "mass_kg"))
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "experiment.mass_kg" in err[0] and str(p) in err[0]
+    assert err == [f"profilometry run: error: {p}: [experiment] mass_kg: unknown key (did you mean 'mass_g'?)"]
     assert not (tmp_path / "o").exists()

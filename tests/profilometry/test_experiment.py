@@ -1,6 +1,6 @@
 import pytest
 
-from profilometry.core.errors import ConfigError
+from profilometry.core.errors import ConfigError, ParameterError
 from profilometry.io.experiment import format_experiment_toml, load_experiment
 
 GOOD = {
@@ -26,13 +26,13 @@ def test_round_trip_and_relative_paths(tmp_path):
 
 def test_unknown_key_named_with_hint(tmp_path):
     bad = {**GOOD, "experiment": {**GOOD["experiment"], "omega_rads": 0.05}}
-    with pytest.raises(ConfigError, match=r"experiment\.omega_rads.*omega_rad_s"):
+    with pytest.raises(ConfigError, match=r"\[experiment\] omega_rads: unknown key \(did you mean 'omega_rad_s'\?\)"):
         load_experiment(_write(tmp_path, bad))
 
 
 def test_wrong_type_named(tmp_path):
     bad = {**GOOD, "experiment": {**GOOD["experiment"], "mass_g": "heavy"}}
-    with pytest.raises(ConfigError, match=r"experiment\.mass_g: must be a number"):
+    with pytest.raises(ConfigError, match=r"\[experiment\] mass_g = \"heavy\": must be a number$"):
         load_experiment(_write(tmp_path, bad))
 
 
@@ -47,3 +47,36 @@ def test_unknown_section(tmp_path):
     p.write_text('[experimnet]\nname = "x"\n')
     with pytest.raises(ConfigError, match="unknown section"):
         load_experiment(p)
+
+
+def test_values_that_must_be_positive_name_the_file_key_and_value(tmp_path):
+    bad = {**GOOD, "video": {**GOOD["video"], "dx_mm": 0}}
+    p = _write(tmp_path, bad)
+    with pytest.raises(ConfigError) as info:
+        load_experiment(p)
+    assert str(info.value) == f"{p}: [video] dx_mm = 0: must be positive"
+
+
+def test_step_values_and_where_follow_the_schema(tmp_path):
+    sections = {**GOOD, "experiment": {**GOOD["experiment"], "fps": 25.0}, "video": {**GOOD["video"], "dx_mm": 0.25}}
+    e = load_experiment(_write(tmp_path, sections))
+    kw = e.step_values("extract", source="video")
+    assert kw == {"source": e.get("video", "source"), "fps": 25.0, "x_range": [0.0, 300.0], "dx": 0.25}
+    # [video] fps would win over [experiment] fps; here only the latter is given
+    assert e.where("extract", "fps", source="video") == f"{e.path}: [experiment] fps = 25.0"
+    # paths as written, not as resolved
+    assert e.where("extract", "source", source="video") == f'{e.path}: [video] source = "frames/*.png"'
+    assert e.where("extract", "reference", source="video") is None and e.where("no-such-step", "dx") is None
+
+
+def test_reworded_names_the_key_and_leaves_other_errors(tmp_path):
+    e = load_experiment(_write(tmp_path, GOOD))
+    with pytest.raises(ParameterError) as info, e.reworded("extract", source="video"):
+        raise ParameterError("x_range", "need X0 < X1")
+    assert str(info.value) == f"{e.path}: [video] x_range_mm = [0.0, 300.0]: need X0 < X1"
+    # not from the file: the parameter's own name, kept as it is by the command line
+    with pytest.raises(ParameterError) as info, e.reworded("extract", source="video"):
+        raise ParameterError("z_range", "need Z0 < Z1")
+    assert str(info.value) == "z_range: need Z0 < Z1" and info.value.where == "z_range"
+    with pytest.raises(ConfigError, match="other"), e.reworded("extract", source="video"):
+        raise ConfigError("other")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Board, Rig
 from profilometry.io.rig import load_rig, save_rig
@@ -44,7 +44,10 @@ def test_missing_file(tmp_path):
 
 def test_board_parse():
     assert Board.parse("9x6", 25) == Board(9, 6, 25.0)
-    with pytest.raises(InputError, match="--board"):
+    with pytest.raises(ParameterError, match="^board: expected COLSxROWS") as info:
         Board.parse("9by6")
+    assert info.value.param == "board"
+    with pytest.raises(ParameterError, match="^square_mm: must be positive"):
+        Board.parse("9x6", 0)
     with pytest.raises(InputError, match="corner 0"):
         Board.parse("9x7")

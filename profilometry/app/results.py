@@ -1,0 +1,193 @@
+"""The key numbers of one experiment, by field.
+
+``numbers.json``, ``summary.md``, ``compare.json`` and the campaign table are
+written from these dataclasses, never from figure legends: a curve's label is
+display text (:attr:`ComparisonResult.curve_gaps`), the numbers have names.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+__all__ = ["CalibrationNumbers", "Scales", "MasterNumbers", "FitNumbers", "ComparisonResult", "ExperimentNumbers", "json_ready"]
+
+
+def json_ready(obj):
+    """``obj`` with every non-finite float replaced by None (SPEC section 8: JSON outputs are valid JSON)."""
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _number(v) -> float | None:
+    """A float from a number (numpy scalars included), None from anything else."""
+    if v is None or isinstance(v, (bool, str)):
+        return None
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def _present(obj) -> dict:
+    """The fields of a dataclass that are not None, in declaration order."""
+    return {f.name: getattr(obj, f.name) for f in fields(obj) if getattr(obj, f.name) is not None}
+
+
+@dataclass
+class CalibrationNumbers:
+    """Quality of the rig (``rig.json``'s ``quality``)."""
+
+    intrinsics_rms_px: float | None = None
+    intrinsics_views: int | None = None
+    table_rms_px: float | None = None
+    laser_plane_rms_mm: float | None = None
+    laser_points: int | None = None
+    laser_poses: int | None = None
+    laser_max_board_angle_deg: float | None = None
+
+    @classmethod
+    def from_quality(cls, quality: dict) -> CalibrationNumbers:
+        """The numeric quality figures of a rig (others, and those not given, are None)."""
+        out = {}
+        for f in fields(cls):
+            v = quality.get(f.name)
+            out[f.name] = v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+        return cls(**out)
+
+
+@dataclass
+class Scales:
+    """The rescaling of section 4.2.2 of the paper: H0 = sqrt(2 mu V / y0), t0 = mu y0 / (Omega H0), C = mu delta / H0."""
+
+    H0_mm: float | None = None
+    t0_scale_s: float | None = None
+    C: float | None = None
+
+    def updated(self, *, H0_mm=None, t0_scale_s=None, C=None) -> Scales:
+        """These scales with the given ones (not None) in their place."""
+        return Scales(H0_mm if H0_mm is not None else self.H0_mm, t0_scale_s if t0_scale_s is not None else self.t0_scale_s,
+                      C if C is not None else self.C)
+
+
+@dataclass
+class MasterNumbers:
+    """The master curve's key numbers (``master.h5`` attributes, SPEC section 5)."""
+
+    theta_M_deg: float | None = None
+    s_tip: float | None = None
+    slope_blade: float | None = None
+    slope_front: float | None = None
+    froude: float | None = None
+    n_profiles: int | None = None
+
+    @classmethod
+    def from_master(cls, mc) -> MasterNumbers:
+        a = mc.attrs
+        return cls(theta_M_deg=_number(a.get("theta_M_deg")), s_tip=_number(a.get("s_tip")), slope_blade=_number(a.get("slope_blade")),
+                   slope_front=_number(a.get("slope_front")), froude=_number(a.get("froude")), n_profiles=len(mc.H))
+
+
+@dataclass
+class FitNumbers:
+    """The rotating-bulldozer model fitted to the edge tracks (``fit.json``)."""
+
+    mu: float
+    mu_err: float
+    delta_mm: float
+    delta_err_mm: float
+
+    @classmethod
+    def from_json(cls, d: dict) -> FitNumbers | None:
+        """From ``fit.json``; None when the fit failed (``{"error": ...}``)."""
+        if "mu" not in d:
+            return None
+        return cls(d["mu"], d["mu_err"], d["delta_mm"], d["delta_err_mm"])
+
+
+@dataclass
+class ComparisonResult:
+    """An experiment against the continuum models and the DEM (``compare.json``).
+
+    Attributes
+    ----------
+    theta_M_deg, froude, H_median_mm : float or None
+        Of the experiment's master curve (None without one).
+    gap_model : float or None
+        RMS gap of h/H between the master curve and the μ(I) perpendicular model.
+    gap_dem : float or None
+        RMS gap of h/H to the bundled DEM run with a layer nearest in Froude number.
+    curve_gaps : dict
+        Every compared curve's gap under its figure label (display only).
+    gap_y_minus_mm, gap_y_plus_mm, gap_y_max_mm, gap_H_max_mm : float or None
+        RMS differences of the edge tracks and H_max against the rotating-bulldozer model, mm.
+    """
+
+    theta_M_deg: float | None = None
+    froude: float | None = None
+    H_median_mm: float | None = None
+    gap_model: float | None = None
+    gap_dem: float | None = None
+    curve_gaps: dict = field(default_factory=dict)
+    gap_y_minus_mm: float | None = None
+    gap_y_plus_mm: float | None = None
+    gap_y_max_mm: float | None = None
+    gap_H_max_mm: float | None = None
+    has_master: bool = False
+    has_lateral: bool = False
+
+    _TRACKS = ("y_minus", "y_plus", "y_max", "H_max")
+
+    def to_json(self) -> dict:
+        """The ``compare.json`` mapping (non-finite numbers as null)."""
+        out: dict = {}
+        if self.has_master:
+            out["master"] = {"theta_M_deg": self.theta_M_deg, "froude": self.froude, "H_median_mm": self.H_median_mm,
+                             "gap_model": self.gap_model, "gap_dem": self.gap_dem, "rms_gap_h_over_H": dict(self.curve_gaps)}
+        if self.has_lateral:
+            out["lateral"] = {f"{t}_rms_mm": getattr(self, f"gap_{t}_mm") for t in self._TRACKS}
+        return json_ready(out)
+
+    @classmethod
+    def from_json(cls, d: dict) -> ComparisonResult:
+        """Back from :meth:`to_json`'s mapping."""
+        m, lat = d.get("master"), d.get("lateral")
+        out = cls(has_master=m is not None, has_lateral=lat is not None)
+        if m is not None:
+            out.theta_M_deg, out.froude, out.H_median_mm = m.get("theta_M_deg"), m.get("froude"), m.get("H_median_mm")
+            out.gap_model, out.gap_dem = m.get("gap_model"), m.get("gap_dem")
+            out.curve_gaps = dict(m.get("rms_gap_h_over_H", {}))
+        for t in cls._TRACKS:
+            setattr(out, f"gap_{t}_mm", (lat or {}).get(f"{t}_rms_mm"))
+        return out
+
+
+@dataclass
+class ExperimentNumbers:
+    """Everything ``numbers.json`` and ``summary.md`` report about one experiment."""
+
+    calibration: CalibrationNumbers = field(default_factory=CalibrationNumbers)
+    scales: Scales = field(default_factory=Scales)
+    master: MasterNumbers | None = None
+    fit: FitNumbers | None = None
+    comparison: ComparisonResult | None = None
+
+    def as_dict(self) -> dict:
+        """Flat ``{name: value}`` (the keys of ``numbers.json`` and the campaign table); None left out."""
+        out = {**_present(self.calibration), **_present(self.scales)}
+        if self.master is not None:
+            out.update(_present(self.master))
+        if self.fit is not None:
+            out.update({"fit_mu": self.fit.mu, "fit_mu_err": self.fit.mu_err, "fit_delta_mm": self.fit.delta_mm,
+                        "fit_delta_err_mm": self.fit.delta_err_mm})
+        c = self.comparison
+        if c is not None:
+            for name in ("gap_model", "gap_dem", "gap_y_plus_mm", "gap_H_max_mm"):
+                if getattr(c, name) is not None:
+                    out[name] = getattr(c, name)
+        return out
