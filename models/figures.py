@@ -26,8 +26,9 @@ import numpy as np  # noqa: E402
 from models import initial as _initial  # noqa: E402
 from models import similarity as _sim  # noqa: E402
 from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, solve  # noqa: E402
-from models.perpendicular import G_MM_S2, perpendicular_profile  # noqa: E402
+from models.perpendicular import perpendicular_profile  # noqa: E402
 from profilometry.core.files import save_figure  # noqa: E402
+from profilometry.core.scales import G_MM_S2  # noqa: E402
 
 __all__ = ["FIGURE11_OMEGAS", "figure_perpendicular", "figure_planar", "figure_rotating", "planar_figure_run", "rotating_figure_run"]
 

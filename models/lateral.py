@@ -16,7 +16,8 @@ The pieces follow py-pde's layout: a :class:`Grid` (cell edges), a
 Jacobian), :func:`solve` (implicit BDF or Radau from SciPy with the sparse
 analytic Jacobian; snapshots are handed to a ``tracker`` callable, the solver
 never opens a file) and diagnostics (:func:`edge_positions`,
-:func:`maximum_position`).  The drivers :func:`rotating_model` and
+:func:`maximum_position`: the experiment's rules of
+:mod:`profilometry.core.measures` applied to each snapshot).  The drivers :func:`rotating_model` and
 :func:`planar_model` take physical units (mm, s, rad/s) and return a
 :class:`profilometry.io.lateral.LateralSet`.
 
@@ -43,6 +44,8 @@ from scipy.integrate import solve_ivp
 from models import initial as _initial
 from models import similarity as _sim
 from profilometry.core.errors import InputError
+from profilometry.core.measures import profile_edges, profile_maximum
+from profilometry.core.scales import advection_number, depth_scale, time_scale
 from profilometry.core.types import LateralSet
 
 __all__ = [
@@ -216,7 +219,13 @@ def rotating_equation(C: float = 0.0) -> SpreadingEquation:
 
 
 def edge_positions(y: np.ndarray, H: np.ndarray, threshold: float = EDGE) -> tuple[np.ndarray, np.ndarray]:
-    """Inner and outer edges: where H falls to ``threshold`` on either side of its maximum.
+    """Inner and outer edges of each profile: :func:`profilometry.core.measures.profile_edges`.
+
+    The experiment's rule (walking outward from the maximum to the first cell
+    below ``threshold``, the crossing interpolated linearly) without its flank
+    fit (a solution has no blind zone); where H stays above ``threshold`` up
+    to the end of the grid the edge is that end (``at_end="end"``: the
+    domain ends at a wall, or the dune has reached it).
 
     Parameters
     ----------
@@ -230,37 +239,21 @@ def edge_positions(y: np.ndarray, H: np.ndarray, threshold: float = EDGE) -> tup
     Returns
     -------
     y_minus, y_plus : ndarray of shape () or (nt,)
-        Linearly interpolated crossings; where H stays above ``threshold`` up
-        to the end of the grid the end value of ``y`` is returned; NaN where
-        the maximum itself is below ``threshold``.
+        NaN where the maximum itself is below ``threshold``.
     """
     H2 = np.atleast_2d(np.asarray(H, dtype=float))
-    lo, hi = np.full(H2.shape[0], np.nan), np.full(H2.shape[0], np.nan)
-    for k, row in enumerate(H2):
-        j = int(np.nanargmax(row))
-        if not row[j] > threshold:
-            continue
-        below = np.nonzero(row[j:] <= threshold)[0]
-        if below.size:
-            i = j + below[0]
-            lo_i, hi_i = row[i - 1], row[i]
-            hi[k] = y[i - 1] + (lo_i - threshold) / (lo_i - hi_i) * (y[i] - y[i - 1])
-        else:
-            hi[k] = y[-1]
-        below = np.nonzero(row[: j + 1] <= threshold)[0]
-        if below.size:
-            i = below[-1]
-            a_, b_ = row[i], row[i + 1]
-            lo[k] = y[i] + (threshold - a_) / (b_ - a_) * (y[i + 1] - y[i])
-        else:
-            lo[k] = y[0]
+    edges = np.array([profile_edges(y, row, threshold=threshold, flank=None, at_end="end") for row in H2]).reshape(-1, 2)
     if np.ndim(H) == 1:
-        return lo[0], hi[0]
-    return lo, hi
+        return edges[0, 0], edges[0, 1]
+    return edges[:, 0], edges[:, 1]
 
 
 def maximum_position(y: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position and value of the maximum of H, refined by a parabola through three cells.
+    """Position and value of the maximum of each profile: :func:`profilometry.core.measures.profile_maximum`.
+
+    A solution is exact and finely resolved: its maximum is refined by the
+    parabola through the largest cell and its two neighbours (``points=3``;
+    ``top=0`` takes them whatever their depth).
 
     Parameters
     ----------
@@ -272,25 +265,10 @@ def maximum_position(y: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarr
     y_max, H_max : ndarray of shape () or (nt,)
     """
     H2 = np.atleast_2d(np.asarray(H, dtype=float))
-    ym, hm = np.empty(H2.shape[0]), np.empty(H2.shape[0])
-    for k, row in enumerate(H2):
-        j = int(np.nanargmax(row))
-        if 0 < j < row.size - 1:
-            x0, x1, x2 = y[j - 1 : j + 2]
-            f0, f1, f2 = row[j - 1 : j + 2]
-            # vertex of the parabola through the three points
-            d01, d12 = (f1 - f0) / (x1 - x0), (f2 - f1) / (x2 - x1)
-            c2 = (d12 - d01) / (x2 - x0)
-            if c2 < 0:
-                xv = 0.5 * (x0 + x1) - d01 / (2 * c2)
-                xv = min(max(xv, x0), x2)
-                ym[k] = xv
-                hm[k] = f0 + d01 * (xv - x0) + c2 * (xv - x0) * (xv - x1)
-                continue
-        ym[k], hm[k] = y[j], row[j]
+    peaks = np.array([profile_maximum(y, row, top=0.0, min_points=3, points=3) for row in H2]).reshape(-1, 2)
     if np.ndim(H) == 1:
-        return ym[0], hm[0]
-    return ym, hm
+        return peaks[0, 0], peaks[0, 1]
+    return peaks[:, 0], peaks[:, 1]
 
 
 @dataclass
@@ -440,9 +418,10 @@ class Rescaling:
 
 
 def rescaling(*, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: float, y0_mm: float) -> Rescaling:
-    """H0 = sqrt(2 mu V / y0), t0 = mu y0 / (Omega H0), C = mu delta / H0 (eq. scal)."""
-    H0 = math.sqrt(2.0 * mu * volume_mm3 / y0_mm)
-    return Rescaling(y0=y0_mm, H0=H0, t0=mu * y0_mm / (abs(omega_rad_s) * H0), C=mu * delta_mm / H0)
+    """H0 = sqrt(2 mu V / y0), t0 = mu y0 / (|Omega| H0), C = mu delta / H0 (eq. scal; :mod:`profilometry.core.scales`)."""
+    H0 = depth_scale(mu=mu, volume_mm3=volume_mm3, y0_mm=y0_mm)
+    return Rescaling(y0=y0_mm, H0=H0, t0=time_scale(mu=mu, y0_mm=y0_mm, omega_rad_s=omega_rad_s, H0_mm=H0),
+                     C=advection_number(mu=mu, delta_mm=delta_mm, H0_mm=H0))
 
 
 def _check(**kw):

@@ -27,7 +27,7 @@ removes the 1/h singularity of the b = 0 integrand.
   (or :class:`OverturningError` is raised, the default).
 
 Units: any consistent set; the drivers take mm, mm/s and degrees and use
-g = 9810 mm/s^2.
+g = 9810 mm/s^2 (:data:`profilometry.core.scales.G_MM_S2`, re-exported here).
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from profilometry.core.errors import InputError
+from profilometry.core.scales import G_MM_S2, froude_number
 
 __all__ = [
     "G_MM_S2",
@@ -51,9 +52,6 @@ __all__ = [
     "perpendicular_profile",
     "perpendicular_profile_for",
 ]
-
-#: Gravity in mm/s^2 used by the physical-unit drivers.
-G_MM_S2 = 9810.0
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
@@ -135,7 +133,7 @@ class PerpendicularProfile:
     h_vertical : float
         Depth where the bracket of (B.10) vanishes (NaN when it does not).
     froude : float
-        |U_b| / sqrt(g H).
+        |U_b| / sqrt(g H) (:func:`profilometry.core.scales.froude_number`).
     floor : float
         The depth where the profile stops (``h_floor`` for b = 0, 0 for b > 0,
         ``h_vertical`` when overturned).
@@ -220,7 +218,7 @@ def perpendicular_profile(
     if int(n) < 2:
         raise InputError(f"n must be >= 2, got {n!r}")
     speed = abs(float(speed))
-    froude = speed / math.sqrt(g * H)
+    froude = froude_number(speed, H, g=g)
     h_vert = _vertical_depth(speed=speed, b=b, g=g, H=H)
     overturned = bool(np.isfinite(h_vert))
     if overturned and not allow_overturn:

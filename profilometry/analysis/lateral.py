@@ -19,23 +19,27 @@ H(y) per sweep
     sweep.
 Sweep time
     The time of the sweep's frame nearest to y_max (where H_max is measured).
-Maximum
-    ``y_max`` and ``H_max`` from the vertex of a quadratic fitted to the
-    contiguous points with H >= 0.9 of the largest value (at least five,
-    otherwise the largest value itself).
-Edges
-    Walking outward from y_max, the first grid points where H falls below the
-    threshold ``edge_mm``.  Because a dune thinner than ``mu x_1`` (x_1 the
-    first x the laser sees near the blade) is invisible, the crossing is
-    taken on a quadratic fitted to the flank between 3 times the threshold
-    and max(9 times the threshold, 0.4 H_max), extrapolated outward to the
-    threshold; the plain linear interpolation between the grid points when
-    the flank has fewer than three points.  NaN when
-    the sweep ends before H falls below the threshold.
+Maximum and edges
+    :func:`profilometry.core.measures.profile_maximum` (the vertex of a
+    quadratic fitted to the contiguous points with H >= 0.9 of the largest
+    value, at least five, otherwise the largest value itself) and
+    :func:`profilometry.core.measures.profile_edges` at the threshold
+    ``edge_mm``: walking outward from y_max, the first grid points where H
+    falls below it.  Because a dune thinner than ``mu x_1`` (x_1 the first x
+    the laser sees near the blade) is invisible, the crossing is taken on a
+    quadratic fitted to the flank between 3 times the threshold and max(9
+    times the threshold, 0.4 H_max), extrapolated outward to the threshold;
+    the plain linear interpolation between the grid points when the flank has
+    fewer than three points.  NaN when the sweep ends before H falls below
+    the threshold, or when the edge lies more than two traverse steps beyond
+    the frames that saw the dune.  The continuum models and the DEM measure
+    their edges with the same function (without the flank fit: they have no
+    blind zone).
 Scales (paper section 4.2.2)
-    ``H0 = sqrt(2 mu V / y0)``, ``t0 = mu y0 / (Omega H0)``, ``C = mu delta / H0``,
-    with ``V = m / rho`` (rho the mean of table 1's loose and compacted
-    densities) and ``mu = tan(theta_M)``.
+    :func:`profilometry.core.scales.paper_scales`: ``H0 = sqrt(2 mu V / y0)``,
+    ``t0 = mu y0 / (Omega H0)``, ``C = mu delta / H0``, with ``V = m / rho``
+    (rho the mean of table 1's loose and compacted densities) and
+    ``mu = tan(theta_M)``.
 """
 
 from __future__ import annotations
@@ -48,16 +52,20 @@ from profilometry.analysis.master import blade_depths
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.materials import get_material
+from profilometry.core.measures import profile_edges, profile_maximum
+from profilometry.core.scales import paper_scales
 from profilometry.core.types import LateralSet
 
 __all__ = [
     "split_sweeps",
     "grid_profile",
+    "despike",
+    "lateral_profiles",
+    # the rules shared with the models and the DEM (profilometry.core.measures and
+    # profilometry.core.scales), re-exported for this module's users
     "profile_maximum",
     "profile_edges",
-    "despike",
     "paper_scales",
-    "lateral_profiles",
 ]
 
 
@@ -123,121 +131,6 @@ def grid_profile(y_frames, H_frames, y_grid) -> np.ndarray:
     return np.interp(np.asarray(y_grid, dtype=np.float64), yf[order], Hf[order], left=np.nan, right=np.nan)
 
 
-def profile_maximum(y, H, *, top: float = 0.9) -> tuple[float, float]:
-    """Position and value of the maximum of a lateral profile.
-
-    The vertex of a quadratic fitted to the contiguous points around the
-    largest value with ``H >= top * max``; the largest value itself when
-    fewer than five such points or when the vertex falls outside them.
-
-    Returns
-    -------
-    y_max, H_max : float
-        mm; NaN for an all-NaN profile.
-    """
-    y = np.asarray(y, dtype=np.float64)
-    H = np.asarray(H, dtype=np.float64)
-    fin = np.isfinite(H)
-    if not fin.any():
-        return math.nan, math.nan
-    k = int(np.nanargmax(H))
-    hmax = H[k]
-    if not hmax > 0:
-        return float(y[k]), float(hmax)
-    lo = k
-    while lo - 1 >= 0 and fin[lo - 1] and H[lo - 1] >= top * hmax:
-        lo -= 1
-    hi = k
-    while hi + 1 < len(H) and fin[hi + 1] and H[hi + 1] >= top * hmax:
-        hi += 1
-    if hi - lo + 1 >= 5:
-        ys, Hs = y[lo : hi + 1], H[lo : hi + 1]
-        yc = ys.mean()
-        c = np.polynomial.polynomial.polyfit(ys - yc, Hs, 2)
-        if c[2] < 0:
-            v = -c[1] / (2 * c[2])
-            if ys[0] - yc <= v <= ys[-1] - yc:
-                return float(yc + v), float(c[0] - c[1] ** 2 / (4 * c[2]))
-    return float(y[k]), float(hmax)
-
-
-def profile_edges(
-    y, H, *, threshold: float, y_max: float | None = None, flank: tuple[float, float] | None = (3.0, 9.0)
-) -> tuple[float, float]:
-    """Inner and outer edges, where H falls below ``threshold`` on either side of the maximum.
-
-    Walking outward from the maximum to the first grid point below the
-    threshold gives the crossing by linear interpolation.  A small dune hides
-    in the laser's blind zone at the blade (H < mu x_1 is not seen at all),
-    so by default the crossing is taken on a polynomial fitted to the
-    flank where ``flank[0] * threshold <= H <= max(flank[1] * threshold, 0.4 H_max)``,
-    which the laser sees well (a quadratic with six points or more, else a
-    straight line), extrapolated outward to the threshold; the plain
-    crossing is used when fewer than three flank points exist or ``flank`` is None.
-
-    Parameters
-    ----------
-    y : ndarray of shape (ny,)
-        Ascending grid, mm.
-    H : ndarray of shape (ny,)
-        Profile, mm (NaN outside the sweep).
-    threshold : float
-        Edge threshold, mm.
-    y_max : float, optional
-        Where to start walking outward (default: the largest value).
-    flank : (float, float) or None
-        Range of H used for the flank fit, in units of the threshold.
-
-    Returns
-    -------
-    y_minus, y_plus : float
-        mm; NaN where H never falls below the threshold before the data end
-        (or the profile never exceeds it).
-    """
-    y = np.asarray(y, dtype=np.float64)
-    H = np.asarray(H, dtype=np.float64)
-    if not np.isfinite(H).any():
-        return math.nan, math.nan
-    k = int(np.nanargmax(H)) if y_max is None else int(np.clip(np.searchsorted(y, y_max), 0, len(y) - 1))
-    if not np.isfinite(H[k]) or H[k] < threshold:
-        k = int(np.nanargmax(H))
-        if H[k] < threshold:
-            return math.nan, math.nan
-    hmax = float(np.nanmax(H))
-
-    def walk(step):
-        j = k
-        while 0 <= j + step < len(H):
-            nxt = j + step
-            if not np.isfinite(H[nxt]):
-                return math.nan
-            if H[nxt] < threshold:
-                crossing = float(y[j] + (H[j] - threshold) / (H[j] - H[nxt]) * (y[nxt] - y[j]))
-                if flank is None:
-                    return crossing
-                lo, hi = flank[0] * threshold, max(flank[1] * threshold, 0.4 * hmax)
-                # the flank: points between k and the crossing with lo <= H <= hi
-                seg = np.arange(k, nxt + step, step)
-                pick = seg[(H[seg] >= lo) & (H[seg] <= hi)]
-                if hi > lo and len(pick) >= 3:
-                    deg = 2 if len(pick) >= 6 else 1
-                    yc = float(np.mean(y[pick]))
-                    c = np.polynomial.polynomial.polyfit(y[pick] - yc, H[pick], deg)
-                    c = c.copy()
-                    c[0] -= threshold
-                    roots = np.roots(c[::-1])
-                    roots = roots[np.isreal(roots)].real + yc
-                    # a root outward of the flank points, nearest to them
-                    edge_side = roots[(roots - y[pick][-1]) * step >= -1e-9]
-                    if len(edge_side):
-                        return float(edge_side[np.argmin(np.abs(edge_side - y[pick][-1]))])
-                return crossing
-            j = nxt
-        return math.nan
-
-    return walk(-1), walk(+1)
-
-
 def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: float = 0.2) -> np.ndarray:
     """Replace isolated outliers along a sweep by NaN.
 
@@ -277,38 +170,6 @@ def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: f
             break
         v[idx[k + 1]] = np.nan
     return v
-
-
-def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: float | None = None, delta_mm: float | None = None) -> dict:
-    """The paper's scales of lateral spreading (section 4.2.2).
-
-    Parameters
-    ----------
-    mu : float
-        Leading-order perpendicular slope tan(theta_M).
-    volume_mm3 : float
-        Volume of the pile V = m / rho, mm^3.
-    y0_mm : float
-        Lateral position where the pile hit the blade, mm.
-    omega_rad_s, delta_mm : float, optional
-        Rotation rate (rad/s) and blade offset (mm).
-
-    Returns
-    -------
-    dict
-        ``H0_mm = sqrt(2 mu V / y0)``; with Omega ``t0_s = mu y0 / (Omega H0)``;
-        with delta ``C = mu delta / H0``.
-    """
-    for name, v in (("mu", mu), ("volume_mm3", volume_mm3), ("y0_mm", y0_mm)):
-        if not (np.isfinite(v) and v > 0):
-            raise InputError(f"{name}: must be positive, got {v!r}")
-    H0 = math.sqrt(2.0 * mu * volume_mm3 / y0_mm)
-    out = {"H0_mm": H0}
-    if omega_rad_s is not None and np.isfinite(omega_rad_s) and omega_rad_s > 0:
-        out["t0_s"] = mu * y0_mm / (omega_rad_s * H0)
-    if delta_mm is not None and np.isfinite(delta_mm):
-        out["C"] = mu * delta_mm / H0
-    return out
 
 
 def _float_attr(attrs, key):

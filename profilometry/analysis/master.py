@@ -4,8 +4,8 @@ Pure functions on arrays (mm, s) plus :func:`master_curve`, the driver that
 turns a :class:`~profilometry.io.profiles.ProfileSet` into a
 :class:`~profilometry.io.master.MasterCurve`.
 
-Rules (all stated here once)
-----------------------------
+Rules
+-----
 Depth at the blade, H = h(0)
     The laser rarely reaches x = 0 cleanly (the blade shadows it), so H is a
     least-squares polynomial (degree 2 by default: a straight line would
@@ -17,25 +17,20 @@ Depth at the blade, H = h(0)
     5 mm) on a small one, so the fit
     never reaches the front; short windows use a straight line, a profile
     with no dune above the noise a constant (see :func:`blade_depth`).
-Scaling and statistics
-    Each profile is scaled, ``s = x / H`` and ``h / H``, and interpolated
-    linearly onto a common s grid (NaN where the profile has no data: a gap
-    never becomes 0).  Mean, standard deviation (ddof = 1) and count are
-    taken over the profiles that have data at each s.
-theta_M (table 1)
-    The angle of the straight line from the curve's value at the blade (1, by
-    construction of H) to its tip, where the mean curve reaches 0: the zero of
-    a quadratic fitted to the front where 0.03 <= mean <= 0.3 (it
-    interpolates through the noise and the rounded corner at h = 0), or the
-    first zero crossing by linear interpolation when the front has too few
-    points.
-Local slopes
-    ``-d(h/H)/d(x/H)`` from quadratic fits over the first and the last
-    quarter of the curve (0 < s < s_tip / 4 with the point (0, 1) added, and
-    3 s_tip / 4 < s < s_tip), evaluated at s = 0 and at s = s_tip.
+Scaling and statistics, layer level, tip, theta_M (table 1), local slopes
+    The rules shared with the continuum models and the DEM, in
+    :mod:`profilometry.core.measures` (:func:`resample_scaled`,
+    :func:`scaled_statistics`, :func:`master_measures`): each profile scaled
+    to ``h / H`` against ``s = x / H`` on a common grid (NaN where it has no
+    data), mean, standard deviation and count over the profiles; the tip
+    where the mean curve reaches the layer (the zero of a quadratic fitted to
+    the front where 0.03 <= mean <= 0.3), theta_M the angle of the straight
+    line from (0, 1) to the tip, and ``-d(h/H)/d(x/H)`` from quadratic fits
+    over the first and the last quarter of the curve.
 Froude number
-    ``Fr = y Omega / sqrt(g H)`` (SI), per profile; the file's ``froude`` is
-    the mean over the profiles used.
+    ``Fr = y Omega / sqrt(g H)`` (:func:`profilometry.core.scales.froude_number`
+    of the table's speed), per profile; the file's ``froude`` is the mean over
+    the profiles used.
 Automatic window
     The switch time t_s from rapid adjustment to slow spreading is the
     breakpoint of a continuous fit to H(y0, t): linear before t_s, quadratic
@@ -62,17 +57,32 @@ import numpy as np
 
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
+from profilometry.core.measures import (
+    layer_level,
+    local_slopes,
+    master_measures,
+    resample_scaled,
+    scaled_statistics,
+    theta_from_tip,
+    tip_position,
+)
+from profilometry.core.scales import G_MM_S2
+from profilometry.core.scales import froude_number as froude_number_of_speed
 from profilometry.core.types import MasterCurve
 
 __all__ = [
+    # the rules shared with the models and the DEM live in profilometry.core.measures and
+    # profilometry.core.scales; these names are theirs, re-exported for this module's users
     "G_MM_S2",
-    "blade_depth",
-    "blade_depths",
     "resample_scaled",
     "scaled_statistics",
+    "layer_level",
     "tip_position",
     "theta_from_tip",
     "local_slopes",
+    # the experiment's own rules
+    "blade_depth",
+    "blade_depths",
     "froude_number",
     "switch_time",
     "shape_settled_time",
@@ -83,9 +93,6 @@ __all__ = [
     "auto_window_start",
     "master_curve",
 ]
-
-G_MM_S2 = 9810.0  #: gravity, mm/s^2
-
 
 # ----------------------------------------------------------------------------------------------
 # depth at the blade
@@ -167,191 +174,25 @@ def blade_depths(x, h, **kw) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# scaling and statistics
-def resample_scaled(x, h, H, s_grid) -> np.ndarray:
-    """Scaled profiles ``h / H`` at ``s = x / H`` on a common grid.
-
-    Parameters
-    ----------
-    x : ndarray of shape (nx,)
-        x grid, mm.
-    h : ndarray of shape (n, nx)
-        Heights, mm (NaN gaps).
-    H : ndarray of shape (n,)
-        Depth at the blade of each profile, mm.
-    s_grid : ndarray of shape (ns,)
-        Common grid of x/H.
-
-    Returns
-    -------
-    ndarray of shape (n, ns)
-        ``h / H``; NaN outside a profile's data, in its gaps, and for H <= 0.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
-    H = np.asarray(H, dtype=np.float64).reshape(len(h))
-    s_grid = np.asarray(s_grid, dtype=np.float64)
-    out = np.full((len(h), len(s_grid)), np.nan)
-    for k in range(len(h)):
-        if not (np.isfinite(H[k]) and H[k] > 0):
-            continue
-        xq = s_grid * H[k]
-        # interpolating an array with NaNs gives NaN next to gaps; outside the grid NaN too
-        out[k] = np.interp(xq, x, h[k], left=np.nan, right=np.nan) / H[k]
-    return out
-
-
-def scaled_statistics(hs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean, standard deviation (ddof = 1) and count over profiles, column by column.
-
-    Parameters
-    ----------
-    hs : ndarray of shape (n, ns)
-        Scaled profiles with NaN where a profile has no data.
-
-    Returns
-    -------
-    mean, std : ndarray of shape (ns,)
-        NaN where no profile (mean) or fewer than two (std) contribute.
-    count : ndarray of shape (ns,), int
-    """
-    hs = np.atleast_2d(np.asarray(hs, dtype=np.float64))
-    ok = np.isfinite(hs)
-    count = ok.sum(axis=0)
-    total = np.where(ok, hs, 0.0).sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
-        dev = np.where(ok, hs - mean, 0.0)
-        var = np.where(count > 1, (dev * dev).sum(axis=0) / np.maximum(count - 1, 1), np.nan)
-    return mean, np.sqrt(var), count.astype(np.int64)
-
-
-def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
-    """Level of the flat layer ahead of the front in a scaled curve (0 if it cannot be told).
-
-    A small error of the laser sheet's calibration lifts or lowers the whole
-    layer by a fraction of a millimetre; the tip is where the dune meets the
-    layer, not where the curve crosses an ideal zero.  The level is the median
-    of the curve beyond its first value below ``below``, used only when at
-    least ``min_points`` such values exist and it is itself within ``below`` of 0.
-    """
-    m = np.asarray(mean, dtype=np.float64)
-    low = np.flatnonzero(np.isfinite(m) & (m < below))
-    if len(low) == 0:
-        return 0.0
-    tail = m[low[0]:]
-    tail = tail[np.isfinite(tail)]
-    if len(tail) < min_points:
-        return 0.0
-    level = float(np.median(tail))
-    return level if abs(level) < below else 0.0
-
-
-def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
-    """Tip of the master curve: where the mean curve reaches the layer (:func:`layer_level`, about 0).
-
-    The mean is noisy and rounded where it meets 0 (noise, and the corner
-    blurred by the x sampling), so the front between ``front[0]`` and
-    ``front[1]`` (descending, before the first zero crossing) is fitted with
-    a quadratic whose zero, an interpolation through the noise, is the tip.
-    With fewer than five points there, the first zero crossing by linear
-    interpolation between grid points.
-
-    Parameters
-    ----------
-    s, mean : ndarray of shape (ns,)
-        The s grid and the mean curve (NaN where no data).
-    front : (float, float)
-        Range of the mean used for the front fit.
-
-    Returns
-    -------
-    float
-        s_tip; NaN if the curve has no descending front.
-    """
-    s = np.asarray(s, dtype=np.float64)
-    m = np.asarray(mean, dtype=np.float64)
-    fin = np.isfinite(m)
-    if fin.sum() < 2:
-        return math.nan
-    lo, hi = front
-    m = m - layer_level(m, below=lo)
-    k0 = int(np.argmax(fin))
-    kc, crossing = len(m), math.nan
-    for k in range(k0 + 1, len(m)):
-        if fin[k] and fin[k - 1] and m[k - 1] > 0 >= m[k]:
-            kc = k
-            crossing = float(s[k - 1] + (s[k] - s[k - 1]) * m[k - 1] / (m[k - 1] - m[k]))
-            break
-    above = np.flatnonzero(fin[:kc] & (m[:kc] > hi))
-    k_hi = int(above[-1]) + 1 if len(above) else k0
-    sel = np.zeros(len(m), bool)
-    sel[k_hi:kc] = True
-    sel &= fin & (m >= lo) & (m <= hi)
-    if sel.sum() >= 5:
-        c = np.polynomial.polynomial.polyfit(s[sel], m[sel], 2)
-        roots = np.roots(c[::-1])
-        roots = roots[np.isreal(roots)].real
-        s_lo = s[sel][0]
-        roots = np.sort(roots[roots >= s_lo])
-        if len(roots):
-            # the first zero past the fitted points; the second root of a parabola that
-            # bends back up beyond the toe is not a tip (a long, slightly positive skirt
-            # must not push the tip out to the first noisy zero crossing)
-            return float(roots[0])
-        # a parabola that never reaches the layer: extrapolate the lower front linearly
-        lower = sel & (m <= 0.5 * (lo + hi))
-        if lower.sum() >= 3:
-            c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
-            if c1[1] < 0:
-                return float(-c1[0] / c1[1])
-    return crossing
-
-
-def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
-    """theta_M in degrees: the straight line from (0, value_at_blade) to (s_tip, 0)."""
-    if not (np.isfinite(s_tip) and s_tip > 0):
-        return math.nan
-    return math.degrees(math.atan2(value_at_blade, s_tip))
-
-
-def local_slopes(s, mean, s_tip: float, *, fraction: float = 0.25) -> tuple[float, float]:
-    """Local slopes ``-d(h/H)/d(x/H)`` of the master curve at the blade and at the front.
-
-    Quadratic least-squares fits over ``0 < s < fraction * s_tip`` (with the
-    point (0, 1) added) and ``(1 - fraction) s_tip < s < s_tip``, their
-    derivatives taken at s = 0 and s = s_tip.
-
-    Returns
-    -------
-    slope_blade, slope_front : float
-        Positive for a dune that falls away from the blade; NaN without data.
-    """
-    s = np.asarray(s, dtype=np.float64)
-    m = np.asarray(mean, dtype=np.float64)
-    if not (np.isfinite(s_tip) and s_tip > 0):
-        return math.nan, math.nan
-    fin = np.isfinite(m)
-    out = []
-    for lo, hi, at, extra in ((0.0, fraction * s_tip, 0.0, True), ((1 - fraction) * s_tip, s_tip, s_tip, False)):
-        sel = fin & (s > lo) & (s <= hi)
-        xs, ys = s[sel], m[sel]
-        if extra:
-            xs, ys = np.r_[0.0, xs], np.r_[1.0, ys]
-        if len(xs) < 4:
-            out.append(math.nan)
-            continue
-        c = np.polynomial.polynomial.polyfit(xs, ys, 2)
-        out.append(float(-(c[1] + 2.0 * c[2] * at)))
-    return out[0], out[1]
-
-
+# the Froude number on the rotating table
 def froude_number(y_mm, H_mm, omega_rad_s: float) -> np.ndarray:
-    """Local Froude number ``Fr = y Omega / sqrt(g H)`` (y, H in mm; Omega in rad/s)."""
-    y = np.asarray(y_mm, dtype=np.float64)
-    H = np.asarray(H_mm, dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(H > 0, np.abs(y) * omega_rad_s / np.sqrt(G_MM_S2 * np.where(H > 0, H, 1.0)), np.nan)
+    """Local Froude number on the rotating table: :func:`profilometry.core.scales.froude_number` of ``|U_b| = |y| Omega``.
+
+    Parameters
+    ----------
+    y_mm : float or ndarray of shape (n,)
+        Radial position of each profile, mm.
+    H_mm : float or ndarray of shape (n,)
+        Depth at the blade, mm.
+    omega_rad_s : float
+        Rotation rate, rad/s.
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        Dimensionless; NaN where H <= 0.
+    """
+    return np.asarray(froude_number_of_speed(np.abs(np.asarray(y_mm, dtype=np.float64)) * omega_rad_s, H_mm))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -703,9 +544,8 @@ def master_curve(
     last = np.flatnonzero(cnt > 0)
     keep = slice(0, int(last[-1]) + 1 if len(last) else len(s_grid))
     s_grid, mean, std, cnt = s_grid[keep], mean[keep], std[keep], cnt[keep]
-    s_tip = tip_position(s_grid, mean)
-    theta = theta_from_tip(s_tip, 1.0)
-    sb, sf = local_slopes(s_grid, mean, s_tip)
+    measures = master_measures(s_grid, mean)
+    s_tip, theta, sb, sf = (measures[k] for k in ("s_tip", "theta_M_deg", "slope_blade", "slope_front"))
     attrs = {
         "software": software_string(),
         "created": utc_now(),

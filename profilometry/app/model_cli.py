@@ -27,6 +27,7 @@ from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path
+from profilometry.core.scales import G_MM_S2
 from profilometry.io.lateral import write_lateral
 
 __all__ = ["add_arguments", "run"]
@@ -55,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--mu1", type=float, default=21.0, help="friction angle at I = 0, degrees (default 21)")
     p.add_argument("--mu2", type=float, default=30.0, help="friction angle at large I, degrees (default 30)")
     p.add_argument("--I0", type=float, default=0.3, help="I0 of the mu(I) law (default 0.3)")
-    p.add_argument("--g", type=float, default=9810.0, help="gravity, mm/s^2 (default 9810)")
+    p.add_argument("--g", type=float, default=G_MM_S2, help="gravity, mm/s^2 (default 9810)")
     p.add_argument("--floor", type=float, default=None, help="b = 0: depth where the skirt is cut, mm (default min(d, H/10))")
     p.add_argument("--points", type=int, default=400, help="profile points minus one (default 400)")
     p.add_argument("--allow-overturn", action="store_true", help="write the profile down to where the front is vertical instead of failing")

@@ -47,6 +47,7 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, software_string
 from profilometry.core.materials import get_material
 from profilometry.core.rig import Board
+from profilometry.core.scales import paper_scales
 from profilometry.extract.driver import extract
 from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
@@ -58,8 +59,6 @@ from profilometry.plots.compare import plot_lateral_comparison, plot_master_comp
 from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
 
 __all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths"]
-
-G_MM_S2 = 9810.0
 
 
 @dataclass
@@ -130,10 +129,9 @@ def experiment_parameters(exp: Experiment) -> dict:
     else:
         p["volume_mm3"] = None
     if p["volume_mm3"] and p["mu"] and p["y0_mm"]:
-        H0 = math.sqrt(2 * p["mu"] * p["volume_mm3"] / p["y0_mm"])
-        p["H0_mm"] = H0
-        p["C"] = p["mu"] * (p["delta_mm"] or 0.0) / H0
-        p["t0_scale_s"] = p["mu"] * p["y0_mm"] / (p["omega_rad_s"] * H0) if p["omega_rad_s"] else None
+        sc = paper_scales(mu=p["mu"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], omega_rad_s=p["omega_rad_s"],
+                          delta_mm=p["delta_mm"] or 0.0)
+        p["H0_mm"], p["C"], p["t0_scale_s"] = sc["H0_mm"], sc["C"], sc.get("t0_s")
     return p
 
 

@@ -54,6 +54,7 @@ from scipy.interpolate import RegularGridInterpolator
 
 from models.lateral import edge_positions, maximum_position, rotating_model
 from profilometry.core.materials import get_material
+from profilometry.core.scales import advection_number, depth_scale, time_scale
 from profilometry.core.types import ProfileSet
 
 __all__ = ["DuneModel", "master_shape", "traverse_frames", "fixed_frames", "synthetic_profiles"]
@@ -188,18 +189,18 @@ class DuneModel:
 
     @property
     def H0_mm(self) -> float:
-        """The paper's depth scale ``sqrt(2 mu V / y0)``, mm."""
-        return math.sqrt(2.0 * self.mu * self.volume_mm3 / self.y0_mm)
+        """The paper's depth scale ``sqrt(2 mu V / y0)``, mm (:func:`profilometry.core.scales.depth_scale`)."""
+        return depth_scale(mu=self.mu, volume_mm3=self.volume_mm3, y0_mm=self.y0_mm)
 
     @property
     def t0_s(self) -> float:
         """The paper's time scale ``mu y0 / (Omega H0)``, s (also the spreading time t_q)."""
-        return self.mu * self.y0_mm / (self.omega_rad_s * self.H0_mm)
+        return time_scale(mu=self.mu, y0_mm=self.y0_mm, omega_rad_s=self.omega_rad_s, H0_mm=self.H0_mm)
 
     @property
     def C(self) -> float:
         """The paper's advection parameter ``mu delta / H0``."""
-        return self.mu * self.delta_mm / self.H0_mm
+        return advection_number(mu=self.mu, delta_mm=self.delta_mm, H0_mm=self.H0_mm)
 
     @property
     def theta_M_deg(self) -> float:

@@ -11,6 +11,7 @@ from models import initial
 from models import similarity as sim
 from models.lateral import (
     EDGE,
+    FILM,
     Grid,
     SpreadingEquation,
     edge_positions,
@@ -22,6 +23,7 @@ from models.lateral import (
     rotating_model,
     solve,
 )
+from profilometry.analysis import lateral as L
 from profilometry.core.errors import InputError
 
 
@@ -191,3 +193,17 @@ def test_rotating_model_rejects_bad_values():
     with pytest.raises(InputError, match="crosses y = 0"):
         rotating_model(mu=0.7, omega_rad_s=0.1, delta_mm=0, volume_mm3=1e7, y0_mm=50, t_end_s=10, n_snapshots=3,
                        initial="triangle")
+
+
+def test_model_edges_and_maximum_are_the_experiments():
+    """The model's diagnostics are the experiment's functions (profilometry.core.measures) on each snapshot."""
+    y = np.linspace(0.0, 4.0, 801)
+    H = np.stack([np.clip(1 - ((y - c) / w) ** 2, 0, None) + FILM for c, w in ((1.5, 0.6), (2.2, 1.1), (0.3, 0.5))])
+    lo, hi = edge_positions(y, H, EDGE)
+    ym, hm = maximum_position(y, H)
+    for k, row in enumerate(H):
+        assert (lo[k], hi[k]) == L.profile_edges(y, row, threshold=EDGE, flank=None, at_end="end")
+        assert (ym[k], hm[k]) == L.profile_maximum(y, row, top=0.0, min_points=3, points=3)
+    # the last dune reaches the wall at y = 0: the model's inner edge is the wall, a measured one is unknown
+    assert lo[2] == y[0] and math.isnan(L.profile_edges(y, H[2], threshold=EDGE, flank=None)[0])
+    assert hi[0] == pytest.approx(2.1, abs=1e-3) and ym[1] == pytest.approx(2.2, abs=1e-9)

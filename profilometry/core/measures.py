@@ -1,0 +1,529 @@
+"""Measures of dune profiles: the one home of each rule (issue 13, point 3).
+
+The experiment (:mod:`profilometry.analysis`), the continuum models
+(:mod:`models.lateral`) and the DEM (:mod:`models.dem.analysis`) all measure
+their profiles with these functions, so that what they report compares.
+Pure functions on arrays; lengths in any one unit (mm for the experiment and
+the models, radii for the DEM), scaled quantities dimensionless.
+
+Rules
+-----
+Scaling and statistics (master curves, the paper's section 3.2)
+    Each profile is scaled, ``s = x / H`` and ``h / H``, and interpolated
+    linearly onto a common s grid, NaN where the profile has no data (a gap
+    never becomes 0): :func:`resample_scaled`.  Mean, standard deviation
+    (ddof = 1) and count are taken over the profiles that have data at each
+    s: :func:`scaled_statistics`.
+Layer level
+    The level of the flat layer ahead of the front in a scaled curve: the
+    median of the curve beyond its first value below 0.03, used when at least
+    ten such values exist and it is itself within 0.03 of 0 (else 0):
+    :func:`layer_level`.  It absorbs a small offset of the layer (a laser
+    sheet's calibration error; the DEM's granular layer surface).
+Tip and theta_M (table 1)
+    The tip is where the curve reaches the layer: the zero of a quadratic
+    fitted to the front where 0.03 <= curve - level <= 0.3 (it interpolates
+    through the noise and the rounded corner at h = 0), or the first zero
+    crossing by linear interpolation when the front has fewer than five
+    points (:func:`tip_position`).  theta_M is the angle of the straight line
+    from the curve's value at the blade (1, by construction of H) to the tip
+    (:func:`theta_from_tip`).
+Local slopes
+    ``-d(h/H)/d(x/H)`` (positive for a dune that falls away from the blade)
+    from quadratic fits over the first and the last quarter of the curve
+    (0 < s <= s_tip / 4 with the point (0, 1) added, and
+    3 s_tip / 4 < s <= s_tip), evaluated at s = 0 and at s = s_tip
+    (:func:`local_slopes`).  :func:`master_measures` gives the tip, theta_M and
+    both slopes of a curve at once.
+Maximum of a lateral profile
+    The vertex of a quadratic fitted to the contiguous points around the
+    largest value with ``H >= 0.9`` of it (at least five, otherwise the
+    largest value itself); on an exact, finely resolved profile (a model's)
+    the parabola through the largest value and its two neighbours
+    (``points=3``): :func:`profile_maximum`.
+Edges at a threshold
+    Walking outward from the maximum, the first points where H falls below
+    the threshold, the crossing interpolated linearly; optionally (the
+    experiment's measured profiles, whose thin edges hide in the laser's
+    blind zone) the crossing of a quadratic fitted to the flank
+    (:func:`profile_edges`).  Where H stays above the threshold to the end of
+    the data the edge is unknown (NaN), or, at the wall that ends a model's
+    domain, the end itself (``at_end="end"``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from profilometry.core.errors import ParameterError
+
+__all__ = [
+    "resample_scaled",
+    "scaled_statistics",
+    "layer_level",
+    "tip_position",
+    "theta_from_tip",
+    "local_slopes",
+    "master_measures",
+    "profile_maximum",
+    "profile_edges",
+]
+
+
+def _curve(name_s: str, s, name_v: str, v) -> tuple[np.ndarray, np.ndarray]:
+    """Two 1-D float arrays of the same length, or a ParameterError naming the offender."""
+    s = np.asarray(s, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    if s.ndim != 1:
+        raise ParameterError(name_s, f"must be 1-D, got shape {s.shape}")
+    if v.shape != s.shape:
+        raise ParameterError(name_v, f"must have the shape of {name_s} {s.shape}, got {v.shape}")
+    return s, v
+
+
+# ----------------------------------------------------------------------------------------------
+# master curves: scaling and statistics
+def resample_scaled(x, h, H, s_grid) -> np.ndarray:
+    """Scaled profiles ``h / H`` at ``s = x / H`` on a common grid.
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        x grid, increasing (mm, or radii for the DEM).
+    h : ndarray of shape (n, nx) or (nx,)
+        Heights above the layer, same unit as ``x`` (NaN gaps).
+    H : ndarray of shape (n,) or float
+        Depth at the blade of each profile, same unit.
+    s_grid : ndarray of shape (ns,)
+        Common grid of x/H.
+
+    Returns
+    -------
+    ndarray of shape (n, ns)
+        ``h / H``; NaN outside a profile's data, next to its gaps, and for H <= 0.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes of ``x``, ``h`` and ``H`` do not agree.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    if x.ndim != 1 or h.shape[1] != len(x):
+        raise ParameterError("h", f"must have {len(x)} columns (the length of x), got shape {h.shape}")
+    H = np.asarray(H, dtype=np.float64)
+    if H.size != len(h):
+        raise ParameterError("H", f"must have one value per profile ({len(h)}), got {H.size}")
+    H = H.reshape(len(h))
+    s_grid = np.asarray(s_grid, dtype=np.float64)
+    out = np.full((len(h), len(s_grid)), np.nan)
+    for k in range(len(h)):
+        if not (np.isfinite(H[k]) and H[k] > 0):
+            continue
+        xq = s_grid * H[k]
+        # interpolating an array with NaNs gives NaN next to gaps; outside the grid NaN too
+        out[k] = np.interp(xq, x, h[k], left=np.nan, right=np.nan) / H[k]
+    return out
+
+
+def scaled_statistics(hs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, standard deviation (ddof = 1) and count over profiles, column by column.
+
+    Parameters
+    ----------
+    hs : ndarray of shape (n, ns)
+        Scaled profiles with NaN where a profile has no data.
+
+    Returns
+    -------
+    mean, std : ndarray of shape (ns,)
+        NaN where no profile (mean) or fewer than two (std) contribute.
+    count : ndarray of shape (ns,), int
+    """
+    hs = np.atleast_2d(np.asarray(hs, dtype=np.float64))
+    ok = np.isfinite(hs)
+    count = ok.sum(axis=0)
+    total = np.where(ok, hs, 0.0).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+        dev = np.where(ok, hs - mean, 0.0)
+        var = np.where(count > 1, (dev * dev).sum(axis=0) / np.maximum(count - 1, 1), np.nan)
+    return mean, np.sqrt(var), count.astype(np.int64)
+
+
+# ----------------------------------------------------------------------------------------------
+# master curves: layer, tip, theta_M, slopes
+def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
+    """Level of the flat layer ahead of the front in a scaled curve (0 if it cannot be told).
+
+    A small error of the laser sheet's calibration lifts or lowers the whole
+    layer by a fraction of a millimetre; the tip is where the dune meets the
+    layer, not where the curve crosses an ideal zero.  The level is the median
+    of the curve beyond its first value below ``below``, used only when at
+    least ``min_points`` such values exist and it is itself within ``below`` of 0.
+
+    Parameters
+    ----------
+    mean : ndarray of shape (ns,)
+        Scaled curve h/H on an increasing s grid (NaN where no data).
+    below : float
+        Where the layer starts, and the largest level believed, in units of H.
+    min_points : int
+        Fewest values beyond the front for a level.
+
+    Returns
+    -------
+    float
+        The level, in units of H.
+    """
+    m = np.asarray(mean, dtype=np.float64)
+    low = np.flatnonzero(np.isfinite(m) & (m < below))
+    if len(low) == 0:
+        return 0.0
+    tail = m[low[0]:]
+    tail = tail[np.isfinite(tail)]
+    if len(tail) < min_points:
+        return 0.0
+    level = float(np.median(tail))
+    return level if abs(level) < below else 0.0
+
+
+def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
+    """Tip of a master curve: where the curve reaches the layer (:func:`layer_level`, about 0).
+
+    The mean is noisy and rounded where it meets 0 (noise, and the corner
+    blurred by the x sampling), so the front between ``front[0]`` and
+    ``front[1]`` (descending, before the first zero crossing) is fitted with
+    a quadratic whose zero, an interpolation through the noise, is the tip.
+    With fewer than five points there, the first zero crossing by linear
+    interpolation between grid points.
+
+    Parameters
+    ----------
+    s, mean : ndarray of shape (ns,)
+        The s grid (x/H, increasing) and the curve h/H (NaN where no data).
+    front : (float, float)
+        Range of the curve (above the layer) used for the front fit.
+
+    Returns
+    -------
+    float
+        s_tip; NaN if the curve has no descending front.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes differ or ``front`` is not an increasing pair.
+    """
+    s, m = _curve("s", s, "mean", mean)
+    lo, hi = (float(v) for v in front)
+    if not lo < hi:
+        raise ParameterError("front", f"must be an increasing pair of levels, got {front!r}")
+    fin = np.isfinite(m)
+    if fin.sum() < 2:
+        return math.nan
+    m = m - layer_level(m, below=lo)
+    k0 = int(np.argmax(fin))
+    kc, crossing = len(m), math.nan
+    for k in range(k0 + 1, len(m)):
+        if fin[k] and fin[k - 1] and m[k - 1] > 0 >= m[k]:
+            kc = k
+            crossing = float(s[k - 1] + (s[k] - s[k - 1]) * m[k - 1] / (m[k - 1] - m[k]))
+            break
+    above = np.flatnonzero(fin[:kc] & (m[:kc] > hi))
+    k_hi = int(above[-1]) + 1 if len(above) else k0
+    sel = np.zeros(len(m), bool)
+    sel[k_hi:kc] = True
+    sel &= fin & (m >= lo) & (m <= hi)
+    if sel.sum() >= 5:
+        c = np.polynomial.polynomial.polyfit(s[sel], m[sel], 2)
+        roots = np.roots(c[::-1])
+        roots = roots[np.isreal(roots)].real
+        s_lo = s[sel][0]
+        roots = np.sort(roots[roots >= s_lo])
+        if len(roots):
+            # the first zero past the fitted points; the second root of a parabola that
+            # bends back up beyond the toe is not a tip (a long, slightly positive skirt
+            # must not push the tip out to the first noisy zero crossing)
+            return float(roots[0])
+        # a parabola that never reaches the layer: extrapolate the lower front linearly
+        lower = sel & (m <= 0.5 * (lo + hi))
+        if lower.sum() >= 3:
+            c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
+            if c1[1] < 0:
+                return float(-c1[0] / c1[1])
+    return crossing
+
+
+def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
+    """theta_M in degrees: the straight line from (0, value_at_blade) to (s_tip, 0).
+
+    Parameters
+    ----------
+    s_tip : float
+        Tip of the master curve, x/H.
+    value_at_blade : float
+        The curve's value at s = 0 (1 by construction of H).
+
+    Returns
+    -------
+    float
+        Degrees; NaN unless ``s_tip`` is positive.
+    """
+    if not (np.isfinite(s_tip) and s_tip > 0):
+        return math.nan
+    return math.degrees(math.atan2(value_at_blade, s_tip))
+
+
+def local_slopes(s, mean, s_tip: float, *, fraction: float = 0.25) -> tuple[float, float]:
+    """Local slopes ``-d(h/H)/d(x/H)`` of a master curve at the blade and at the front.
+
+    Quadratic least-squares fits over ``0 < s <= fraction * s_tip`` (with the
+    point (0, 1) added) and ``(1 - fraction) s_tip < s <= s_tip``, their
+    derivatives taken at s = 0 and s = s_tip.
+
+    Parameters
+    ----------
+    s, mean : ndarray of shape (ns,)
+        The s grid and the curve h/H (NaN where no data).
+    s_tip : float
+        Tip (:func:`tip_position`).
+    fraction : float
+        Part of ``[0, s_tip]`` used at each end, in (0, 1).
+
+    Returns
+    -------
+    slope_blade, slope_front : float
+        Positive for a dune that falls away from the blade; NaN with fewer
+        than four points in a window.
+    """
+    s, m = _curve("s", s, "mean", mean)
+    if not 0 < fraction < 1:
+        raise ParameterError("fraction", f"must lie in (0, 1), got {fraction!r}")
+    if not (np.isfinite(s_tip) and s_tip > 0):
+        return math.nan, math.nan
+    fin = np.isfinite(m)
+    out = []
+    for lo, hi, at, extra in ((0.0, fraction * s_tip, 0.0, True), ((1 - fraction) * s_tip, s_tip, s_tip, False)):
+        sel = fin & (s > lo) & (s <= hi)
+        xs, ys = s[sel], m[sel]
+        if extra:
+            xs, ys = np.r_[0.0, xs], np.r_[1.0, ys]
+        if len(xs) < 4:
+            out.append(math.nan)
+            continue
+        c = np.polynomial.polynomial.polyfit(xs, ys, 2)
+        out.append(float(-(c[1] + 2.0 * c[2] * at)))
+    return out[0], out[1]
+
+
+def master_measures(s, mean) -> dict:
+    """The tip, theta_M and the local slopes of a master curve.
+
+    Parameters
+    ----------
+    s, mean : ndarray of shape (ns,)
+        The s grid (x/H) and the curve h/H (NaN where no data), 1 at the
+        blade by construction.
+
+    Returns
+    -------
+    dict
+        ``s_tip`` (:func:`tip_position`), ``theta_M_deg``
+        (:func:`theta_from_tip`), ``slope_blade`` and ``slope_front``
+        (:func:`local_slopes`); NaN where the curve does not give them.
+    """
+    s_tip = tip_position(s, mean)
+    blade, front = local_slopes(s, mean, s_tip)
+    return {"s_tip": s_tip, "theta_M_deg": theta_from_tip(s_tip, 1.0), "slope_blade": blade, "slope_front": front}
+
+
+# ----------------------------------------------------------------------------------------------
+# lateral profiles: maximum and edges
+def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int | None = None) -> tuple[float, float]:
+    """Position and value of the maximum of a profile.
+
+    The vertex of a quadratic fitted to the contiguous finite points around
+    the largest value with ``H >= top * max`` (the ``points`` nearest to it
+    when given); the largest value itself when fewer than ``min_points`` such
+    points or when the vertex falls outside them.
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Increasing grid (mm, or radii).
+    H : ndarray of shape (ny,)
+        Profile, same unit (NaN where no data).
+    top : float
+        Fraction of the largest value that a point of the fit must reach.
+    min_points : int
+        Fewest points for a fit (at least 3).
+    points : int, optional
+        At most this many points, centred on the largest value (odd).  A
+        measured profile is noisy and is fitted over its top (the default);
+        an exact, finely resolved profile (a model's) is refined by the
+        parabola through the largest value and its neighbours
+        (``points=3, min_points=3``).
+
+    Returns
+    -------
+    y_max, H_max : float
+        NaN for an all-NaN profile.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes differ or ``top``, ``min_points``, ``points`` are out of range.
+    """
+    y, H = _curve("y", y, "H", H)
+    if not 0 <= top <= 1:
+        raise ParameterError("top", f"must lie in [0, 1], got {top!r}")
+    if int(min_points) < 3:
+        raise ParameterError("min_points", f"must be at least 3, got {min_points!r}")
+    if points is not None and (int(points) < 3 or int(points) % 2 == 0):
+        raise ParameterError("points", f"must be an odd number of at least 3, got {points!r}")
+    fin = np.isfinite(H)
+    if not fin.any():
+        return math.nan, math.nan
+    k = int(np.nanargmax(H))
+    hmax = H[k]
+    if not hmax > 0:
+        return float(y[k]), float(hmax)
+    half = len(H) if points is None else (int(points) - 1) // 2
+    lo = k
+    while lo - 1 >= max(k - half, 0) and fin[lo - 1] and H[lo - 1] >= top * hmax:
+        lo -= 1
+    hi = k
+    while hi + 1 < min(k + half + 1, len(H)) and fin[hi + 1] and H[hi + 1] >= top * hmax:
+        hi += 1
+    if hi - lo + 1 >= int(min_points):
+        vertex = _vertex(y[lo : hi + 1], H[lo : hi + 1])
+        if vertex is not None:
+            return vertex
+    return float(y[k]), float(hmax)
+
+
+def _vertex(ys: np.ndarray, Hs: np.ndarray) -> tuple[float, float] | None:
+    """Vertex of the quadratic through (three points) or fitted to (more) the points; None unless it is a maximum inside them."""
+    if len(ys) == 3:
+        # the interpolating parabola, in Newton's divided differences (exact; no least-squares solve)
+        x0, x1, x2 = ys
+        f0, f1, f2 = Hs
+        d01, d12 = (f1 - f0) / (x1 - x0), (f2 - f1) / (x2 - x1)
+        c2 = (d12 - d01) / (x2 - x0)
+        if not c2 < 0:
+            return None
+        xv = 0.5 * (x0 + x1) - d01 / (2 * c2)
+        if not x0 <= xv <= x2:
+            return None
+        return float(xv), float(f0 + d01 * (xv - x0) + c2 * (xv - x0) * (xv - x1))
+    yc = ys.mean()
+    c = np.polynomial.polynomial.polyfit(ys - yc, Hs, 2)
+    if c[2] < 0:
+        v = -c[1] / (2 * c[2])
+        if ys[0] - yc <= v <= ys[-1] - yc:
+            return float(yc + v), float(c[0] - c[1] ** 2 / (4 * c[2]))
+    return None
+
+
+def profile_edges(
+    y,
+    H,
+    *,
+    threshold: float,
+    y_max: float | None = None,
+    flank: tuple[float, float] | None = (3.0, 9.0),
+    at_end: str = "nan",
+) -> tuple[float, float]:
+    """Inner and outer edges, where H falls below ``threshold`` on either side of the maximum.
+
+    Walking outward from the maximum to the first point below the threshold
+    gives the crossing by linear interpolation.  A small dune hides in the
+    laser's blind zone at the blade (H < mu x_1 is not seen at all), so by
+    default the crossing is taken on a polynomial fitted to the flank where
+    ``flank[0] * threshold <= H <= max(flank[1] * threshold, 0.4 H_max)``,
+    which the laser sees well (a quadratic with six points or more, else a
+    straight line), extrapolated outward to the threshold; the plain
+    crossing is used when fewer than three flank points exist or ``flank``
+    is None (profiles without a blind zone: models, DEM).
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Increasing grid (mm, or radii).
+    H : ndarray of shape (ny,)
+        Profile, same unit (NaN where no data: an edge behind a NaN is unknown).
+    threshold : float
+        Edge threshold, same unit.
+    y_max : float, optional
+        Where to start walking outward (default: the largest value).
+    flank : (float, float) or None
+        Range of H used for the flank fit, in units of the threshold.
+    at_end : {"nan", "end"}
+        The edge where H stays above the threshold up to the end of the data:
+        unknown (``"nan"``: the data stop there) or the last grid point
+        (``"end"``: a model's domain ends at a wall).
+
+    Returns
+    -------
+    y_minus, y_plus : float
+        NaN where H never falls below the threshold before the data end
+        (with ``at_end="nan"``) or the profile never reaches it.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes differ, ``threshold`` is not finite, ``flank`` is not a
+        pair or ``at_end`` is not one of the choices.
+    """
+    y, H = _curve("y", y, "H", H)
+    if not np.isfinite(threshold):
+        raise ParameterError("threshold", f"must be a finite number, got {threshold!r}")
+    if flank is not None and len(flank) != 2:
+        raise ParameterError("flank", f"must be a pair of levels or None, got {flank!r}")
+    if at_end not in ("nan", "end"):
+        raise ParameterError("at_end", f"must be 'nan' or 'end', got {at_end!r}")
+    if not np.isfinite(H).any():
+        return math.nan, math.nan
+    k = int(np.nanargmax(H)) if y_max is None else int(np.clip(np.searchsorted(y, y_max), 0, len(y) - 1))
+    if not np.isfinite(H[k]) or H[k] < threshold:
+        k = int(np.nanargmax(H))
+        if H[k] < threshold:
+            return math.nan, math.nan
+    hmax = float(np.nanmax(H))
+    return (_walk(y, H, k, -1, threshold, flank, hmax, at_end), _walk(y, H, k, +1, threshold, flank, hmax, at_end))
+
+
+def _walk(y, H, k, step, threshold, flank, hmax, at_end) -> float:
+    """The edge on one side of ``k`` (``step`` -1: inner, +1: outer); see :func:`profile_edges`."""
+    ahead = np.arange(k + step, len(H) if step > 0 else -1, step)
+    stop = np.flatnonzero(~(H[ahead] >= threshold))  # the first point below the threshold, or NaN
+    if len(stop) == 0:
+        return float(y[ahead[-1] if len(ahead) else k]) if at_end == "end" else math.nan
+    nxt = int(ahead[stop[0]])
+    if not np.isfinite(H[nxt]):
+        return math.nan
+    j = nxt - step
+    a, b = (j, nxt) if step > 0 else (nxt, j)  # the segment in increasing y
+    crossing = float(y[a] + (H[a] - threshold) / (H[a] - H[b]) * (y[b] - y[a]))
+    if flank is None:
+        return crossing
+    lo, hi = flank[0] * threshold, max(flank[1] * threshold, 0.4 * hmax)
+    # the flank: points between k and the crossing with lo <= H <= hi
+    seg = np.arange(k, nxt + step, step)
+    pick = seg[(H[seg] >= lo) & (H[seg] <= hi)]
+    if hi > lo and len(pick) >= 3:
+        deg = 2 if len(pick) >= 6 else 1
+        yc = float(np.mean(y[pick]))
+        c = np.polynomial.polynomial.polyfit(y[pick] - yc, H[pick], deg)
+        c = c.copy()
+        c[0] -= threshold
+        roots = np.roots(c[::-1])
+        roots = roots[np.isreal(roots)].real + yc
+        # a root outward of the flank points, nearest to them
+        edge_side = roots[(roots - y[pick][-1]) * step >= -1e-9]
+        if len(edge_side):
+            return float(edge_side[np.argmin(np.abs(edge_side - y[pick][-1]))])
+    return crossing

@@ -1,0 +1,188 @@
+"""Physical scales shared by the experiment, the continuum models and the DEM.
+
+One home for each rule (issue 13, point 3): gravity in the package's units,
+the Froude number of a bulldozed dune, and the scales of lateral spreading
+of the paper's section 4.2.2 (eq. ``scal``).  Pure functions of numbers or
+arrays; lengths in mm, times in s, rates in rad/s unless a docstring says
+otherwise (the DEM calls :func:`froude_number` with ``g = 1``, its
+dimensionless units).
+
+Rules
+-----
+Gravity
+    ``G_MM_S2 = 9810`` mm/s^2 (9.81 m/s^2, the value every part of the package
+    has always used).
+Froude number
+    ``Fr = |U_b| / sqrt(g H)``: the speed of the base relative to the blade
+    against the speed of gravity waves on the depth at the blade (NaN where
+    ``H <= 0``).  On the rotating table ``|U_b| = |y| Omega``.
+Scales of lateral spreading (section 4.2.2)
+    ``H0 = sqrt(2 mu V / y0)`` (:func:`depth_scale`),
+    ``t0 = mu y0 / (|Omega| H0)`` (:func:`time_scale`),
+    ``C = mu delta / H0`` (:func:`advection_number`), with ``V`` the volume of
+    the grains, ``y0`` the position along the blade where the pile hit it,
+    ``mu = tan(theta_M)`` and ``delta`` the offset of the rotation axis.
+
+Examples
+--------
+>>> from profilometry.core.scales import froude_number, paper_scales
+>>> round(float(froude_number(12.5, 50.0)), 6)
+0.017848
+>>> sorted(paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0))
+['C', 'H0_mm', 't0_s']
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from profilometry.core.errors import ParameterError
+
+__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales"]
+
+#: Gravity, mm/s^2.
+G_MM_S2 = 9810.0
+
+
+def _positive(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"must be a positive number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ParameterError(name, f"must be positive, got {value!r}")
+    return v
+
+
+def froude_number(speed, depth, *, g: float = G_MM_S2):
+    """Froude number ``Fr = |U_b| / sqrt(g H)``.
+
+    Parameters
+    ----------
+    speed : float or ndarray
+        ``|U_b|``, the speed of the base relative to the blade, mm/s (on the
+        rotating table ``|y| Omega``); its sign is ignored.
+    depth : float or ndarray
+        Depth at the blade H, mm; broadcast against ``speed``.
+    g : float
+        Gravity in the units of ``speed`` and ``depth`` (default mm/s^2; 1 in
+        the DEM's dimensionless units).
+
+    Returns
+    -------
+    float or ndarray
+        Dimensionless, the broadcast shape of ``speed`` and ``depth`` (a float
+        for scalars); NaN where ``depth <= 0`` or is NaN.
+
+    Raises
+    ------
+    ParameterError
+        If ``g`` is not a positive number.
+    """
+    g = _positive("g", g)
+    U = np.abs(np.asarray(speed, dtype=np.float64))
+    H = np.asarray(depth, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fr = np.where(H > 0, U / np.sqrt(g * np.where(H > 0, H, 1.0)), np.nan)
+    return float(fr) if fr.ndim == 0 else fr
+
+
+def depth_scale(*, mu: float, volume_mm3: float, y0_mm: float) -> float:
+    """The paper's depth scale ``H0 = sqrt(2 mu V / y0)``, mm.
+
+    Parameters
+    ----------
+    mu : float
+        Perpendicular slope tan(theta_M), > 0.
+    volume_mm3 : float
+        Volume of the grains V = m / rho, mm^3, > 0.
+    y0_mm : float
+        Position along the blade where the pile hit it, mm, > 0.
+
+    Raises
+    ------
+    ParameterError
+        If a parameter is not a positive number.
+    """
+    mu, V, y0 = _positive("mu", mu), _positive("volume_mm3", volume_mm3), _positive("y0_mm", y0_mm)
+    return math.sqrt(2.0 * mu * V / y0)
+
+
+def time_scale(*, mu: float, y0_mm: float, omega_rad_s: float, H0_mm: float) -> float:
+    """The paper's time scale ``t0 = mu y0 / (|Omega| H0)``, s.
+
+    Parameters
+    ----------
+    mu : float
+        Perpendicular slope tan(theta_M), > 0.
+    y0_mm : float
+        Position along the blade where the pile hit it, mm, > 0.
+    omega_rad_s : float
+        Rotation rate of the table, rad/s (its magnitude is used; not 0).
+    H0_mm : float
+        Depth scale (:func:`depth_scale`), mm, > 0.
+    """
+    mu, y0, H0 = _positive("mu", mu), _positive("y0_mm", y0_mm), _positive("H0_mm", H0_mm)
+    omega = _positive("omega_rad_s", abs(omega_rad_s) if omega_rad_s is not None else None)
+    return mu * y0 / (omega * H0)
+
+
+def advection_number(*, mu: float, delta_mm: float, H0_mm: float) -> float:
+    """The paper's advection parameter ``C = mu delta / H0`` (dimensionless).
+
+    Parameters
+    ----------
+    mu : float
+        Perpendicular slope tan(theta_M), > 0.
+    delta_mm : float
+        Offset of the rotation axis in front of the blade, mm (finite; may be 0).
+    H0_mm : float
+        Depth scale (:func:`depth_scale`), mm, > 0.
+    """
+    mu, H0 = _positive("mu", mu), _positive("H0_mm", H0_mm)
+    try:
+        delta = float(delta_mm)
+    except (TypeError, ValueError):
+        raise ParameterError("delta_mm", f"must be a number, got {delta_mm!r}") from None
+    if not math.isfinite(delta):
+        raise ParameterError("delta_mm", f"must be finite, got {delta_mm!r}")
+    return mu * delta / H0
+
+
+def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: float | None = None,
+                 delta_mm: float | None = None) -> dict:
+    """The scales of lateral spreading of the paper's section 4.2.2, those that the inputs determine.
+
+    Parameters
+    ----------
+    mu : float
+        Leading-order perpendicular slope tan(theta_M).
+    volume_mm3 : float
+        Volume of the pile V = m / rho, mm^3.
+    y0_mm : float
+        Lateral position where the pile hit the blade, mm.
+    omega_rad_s, delta_mm : float, optional
+        Rotation rate (rad/s) and blade offset (mm); a scale that needs one
+        is left out when it is None or not finite (or, for Omega, not positive:
+        an unknown rate).
+
+    Returns
+    -------
+    dict
+        ``H0_mm`` (:func:`depth_scale`); with Omega ``t0_s``
+        (:func:`time_scale`); with delta ``C`` (:func:`advection_number`).
+
+    Raises
+    ------
+    ParameterError
+        If ``mu``, ``volume_mm3`` or ``y0_mm`` is not a positive number.
+    """
+    H0 = depth_scale(mu=mu, volume_mm3=volume_mm3, y0_mm=y0_mm)
+    out = {"H0_mm": H0}
+    if omega_rad_s is not None and np.isfinite(omega_rad_s) and omega_rad_s > 0:
+        out["t0_s"] = time_scale(mu=mu, y0_mm=y0_mm, omega_rad_s=omega_rad_s, H0_mm=H0)
+    if delta_mm is not None and np.isfinite(delta_mm):
+        out["C"] = advection_number(mu=mu, delta_mm=delta_mm, H0_mm=H0)
+    return out

@@ -1,0 +1,96 @@
+"""profilometry.core.measures and profilometry.core.scales: the rules every part measures with."""
+
+import math
+
+import numpy as np
+import pytest
+
+from models import lateral as ML
+from models import perpendicular as MP
+from profilometry.analysis import lateral as L
+from profilometry.analysis import master as M
+from profilometry.core import measures as R
+from profilometry.core.errors import ParameterError
+from profilometry.core.scales import G_MM_S2, advection_number, depth_scale, froude_number, paper_scales, time_scale
+from profilometry.synthetic.dune import DuneModel
+
+
+def test_master_measures_of_a_straight_curve_on_a_lifted_layer():
+    s = np.arange(0.0, 4.0, 0.01)
+    mean = np.clip(1 - s / 2.5, 0, None) + 0.01  # the layer lies 1 % of H above z = 0
+    m = R.master_measures(s, mean)
+    assert R.layer_level(mean) == pytest.approx(0.01)
+    assert m["s_tip"] == pytest.approx(2.5, rel=1e-9)  # where the dune meets the layer, not where it crosses 0
+    assert m["theta_M_deg"] == R.theta_from_tip(m["s_tip"]) == pytest.approx(math.degrees(math.atan2(1, m["s_tip"])))
+    assert m["slope_front"] == pytest.approx(0.4, rel=1e-6)
+    assert all(math.isnan(v) for v in R.master_measures(s, np.full_like(s, np.nan)).values())
+
+
+def test_profile_maximum_fits_the_top_or_the_three_points_around_it():
+    y = np.arange(0.0, 100.0, 1.0)
+    H = 30.0 - 0.01 * (y - 42.3) ** 2
+    assert R.profile_maximum(y, H) == pytest.approx((42.3, 30.0))
+    # three points: the interpolating parabola, exact on a parabola too
+    assert R.profile_maximum(y, H, top=0.0, min_points=3, points=3) == pytest.approx((42.3, 30.0))
+    # a peak too narrow for five points above 0.9 of it: the largest sample
+    spike = np.where(np.abs(y - 50) < 1.5, 10.0 - np.abs(y - 50), 0.0)
+    assert R.profile_maximum(y, spike) == (50.0, 10.0)
+    assert all(math.isnan(v) for v in R.profile_maximum(y, np.full_like(y, np.nan)))
+
+
+def test_profile_edges_end_of_data_and_gaps():
+    y = np.arange(0.0, 101.0, 1.0)
+    H = np.clip(20.0 - 0.5 * np.abs(y - 50.0), 0.0, None)
+    assert R.profile_edges(y, H, threshold=1.0, flank=None) == pytest.approx((12.0, 88.0))
+    wide = np.clip(20.0 - 0.1 * np.abs(y - 50.0), 0.0, None)  # above 1 mm everywhere
+    assert all(math.isnan(v) for v in R.profile_edges(y, wide, threshold=1.0))
+    assert R.profile_edges(y, wide, threshold=1.0, at_end="end") == (0.0, 100.0)
+    gap = np.where((y > 20) & (y < 25), np.nan, H)  # an edge behind unseen points is unknown
+    ym, yp = R.profile_edges(y, gap, threshold=1.0, flank=None)
+    assert math.isnan(ym) and yp == pytest.approx(88.0)
+
+
+@pytest.mark.parametrize(
+    "call, param",
+    [
+        (lambda: R.profile_edges(np.arange(5.0), np.ones(4), threshold=1.0), "H"),
+        (lambda: R.profile_edges(np.arange(5.0), np.ones(5), threshold=math.nan), "threshold"),
+        (lambda: R.profile_edges(np.arange(5.0), np.ones(5), threshold=1.0, at_end="wall"), "at_end"),
+        (lambda: R.profile_maximum(np.arange(5.0), np.ones(5), points=4), "points"),
+        (lambda: R.profile_maximum(np.arange(5.0), np.ones(5), top=2.0), "top"),
+        (lambda: R.tip_position(np.arange(5.0), np.ones(5), front=(0.3, 0.03)), "front"),
+        (lambda: R.local_slopes(np.arange(5.0), np.ones(5), 2.0, fraction=0.0), "fraction"),
+        (lambda: R.resample_scaled(np.arange(5.0), np.ones((2, 5)), [1.0], [0.0]), "H"),
+        (lambda: depth_scale(mu=0.5, volume_mm3=-1.0, y0_mm=250.0), "volume_mm3"),
+        (lambda: time_scale(mu=0.5, y0_mm=250.0, omega_rad_s=0.0, H0_mm=20.0), "omega_rad_s"),
+        (lambda: froude_number(1.0, 1.0, g=0.0), "g"),
+    ],
+)
+def test_bad_parameters_are_named(call, param):
+    with pytest.raises(ParameterError) as e:
+        call()
+    assert e.value.param == param and str(e.value).startswith(f"{param}: ")
+
+
+def test_scales():
+    assert G_MM_S2 == 9810.0
+    assert froude_number(250.0 * 0.05, 50.0) == pytest.approx(0.25 * 0.05 / math.sqrt(9.81 * 0.05))
+    assert froude_number(-2.0, 4.0, g=1.0) == 1.0
+    fr = froude_number(np.array([1.0, 1.0, 1.0]), np.array([1.0, 0.0, np.nan]), g=1.0)
+    assert fr[0] == 1.0 and np.isnan(fr[1:]).all()
+    H0 = depth_scale(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)
+    assert H0 == math.sqrt(2 * 0.5 * 6.0e5 / 250.0)
+    assert time_scale(mu=0.5, y0_mm=250.0, omega_rad_s=-0.05, H0_mm=H0) == 0.5 * 250.0 / (0.05 * H0)
+    assert advection_number(mu=0.5, delta_mm=0.0, H0_mm=H0) == 0.0
+    assert paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0) == {
+        "H0_mm": H0, "t0_s": 0.5 * 250.0 / (0.05 * H0), "C": 0.5 * 20.0 / H0}
+    assert set(paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=math.nan)) == {"H0_mm"}
+
+
+def test_the_scales_have_one_home():
+    assert MP.G_MM_S2 == M.G_MM_S2 == G_MM_S2 and MP.froude_number is froude_number
+    assert L.paper_scales is paper_scales and L.profile_edges is R.profile_edges and L.profile_maximum is R.profile_maximum
+    m = DuneModel()
+    sc = ML.rescaling(mu=m.mu, omega_rad_s=m.omega_rad_s, delta_mm=m.delta_mm, volume_mm3=m.volume_mm3, y0_mm=m.y0_mm)
+    d = paper_scales(mu=m.mu, volume_mm3=m.volume_mm3, y0_mm=m.y0_mm, omega_rad_s=m.omega_rad_s, delta_mm=m.delta_mm)
+    assert (sc.H0, sc.t0, sc.C) == (m.H0_mm, m.t0_s, m.C) == (d["H0_mm"], d["t0_s"], d["C"])
