@@ -12,18 +12,31 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
 - Without a layer, columns that never reach that threshold are the bare plane
   (``h = 0``).
 - ``h_layer``: the level of the incoming layer (median of ``h`` over the last
-  ``far`` radii before the periodic end of the domain; 0 without a layer);
-  ``H = h(0) - h_layer``, the master curve ``(h - h_layer) / H`` against ``x / H``,
-  Froude number ``|U_b| / sqrt(H)``.
-- **Tip and angle**: ``s_tip`` where the master curve first falls below
-  ``tip_level`` (0.02); ``theta = atan(1 / s_tip)`` (the straight line from the
-  blade value 1 to the tip, as SPEC's ``theta_M``); ``slope_blade`` and
-  ``slope_front`` are least-squares slopes of ``h/H`` over the first and last
-  20 % of ``[0, s_tip]``.
+  ``far`` radii before the periodic end of the domain; 0 without a layer): the
+  DEM's h is measured from the plane under the layer, SPEC's from the top of
+  the layer, and this is where that top lies (the experiment gets it from
+  the calibration of the table plane).
+- **The master curve and its measures are the experiment's**
+  (:mod:`profilometry.core.measures`): ``H = h(x_0) - h_layer`` with ``x_0``
+  the first column (centre about one radius from the blade: the DEM sees the
+  blade, where the experiment extrapolates into its blind zone; that column
+  stands for the blade, x = 0), the curve
+  ``(h - h_layer) / H`` against ``s = x / H`` on a common grid by
+  :func:`~profilometry.core.measures.resample_scaled` (NaN where there is no
+  data), and the tip, ``theta`` (theta_M: the straight line from the blade
+  value 1 to the tip), ``slope_blade`` and ``slope_front``
+  (``-d(h/H)/d(x/H)``, positive for a dune that falls away from the blade)
+  by :func:`~profilometry.core.measures.master_measures`; the Froude number
+  ``|U_b| / sqrt(H)`` by :func:`profilometry.core.scales.froude_number` with
+  g = 1.
 - **Wedge mass** ``M_w = sum_j (u_j - U_b) / |U_b|`` (paper, figure 17) with
   ``U_b = -|U_b|`` the base velocity: 0 for grains moving with the base, 1 for
   grains at rest with the blade; ``mu_x, mu_z = |F_x|, |F_z| / (g M_w)`` with F
   the time-averaged force on the blade.
+- **Edges** of lateral profiles and the run-out along the centre line: the
+  experiment's :func:`~profilometry.core.measures.profile_edges` without its
+  flank fit (the DEM has no blind zone), an empty column (NaN) being the bare
+  plane (:func:`lateral_edges`).
 - **Bagnold profile** (paper, equation B.5) in the blade frame with ``b`` the
   gap (0 without a layer) and ``D = h(x)`` the depth above the plane:
   ``u(z) = U_b - 5 (D - b) U_b / (3 D^{5/2}) [D^{3/2} - (D - z)^{3/2}]``.
@@ -43,13 +56,21 @@ from scipy.optimize import least_squares
 from models.dem import inputs as I
 from models.dem.parse import iter_dump, parse_series_text
 from models.similarity import planar_extent, planar_hmax
+from profilometry.core.measures import master_measures, profile_edges, resample_scaled
+from profilometry.core.scales import froude_number
 
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
-    "layer_level", "master_curve", "tip_and_angle", "bagnold_profile", "u_profiles", "SlotResult", "analyse_slot",
-    "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "parabola_fit",
-    "power_law_origin_fit", "planar_similarity", "similarity_ratios",
+    "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
+    "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
+    "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
 ]
+
+#: The s = x / H grid of the steady master curves.
+S_GRID = np.round(np.arange(0.0, 6.0 + 1e-9, 0.05), 10)
+#: What measured the master curves, tips, slopes and edges (recorded in the files).
+MEASURES = ("profilometry.core.measures: master curve by resample_scaled, s_tip/theta/slopes by master_measures, "
+            "edges by profile_edges (flank=None, empty columns the bare plane); Froude by profilometry.core.scales.froude_number (g = 1)")
 
 
 def ball_quadrature(n: int = 6) -> tuple[np.ndarray, np.ndarray]:
@@ -252,48 +273,69 @@ def master_curve(x: np.ndarray, h: np.ndarray, *, h_layer: float, s_grid: np.nda
     """Master curve ``(h - h_layer) / H`` against ``s = x / H`` for x >= 0.
 
     ``H = h(x_0) - h_layer`` with ``x_0`` the first x >= 0 (the first column,
-    which stands for the blade: on ``s_grid`` the curve is 1 for s < x_0 / H).
+    about one radius from the blade, stands for the blade: it is the profile's
+    value at x = 0 too, so the curve is 1 for s <= x_0 / H).  On ``s_grid`` the
+    curve is resampled by the experiment's
+    :func:`profilometry.core.measures.resample_scaled` (NaN beyond the data).
+
+    Parameters
+    ----------
+    x, h : ndarray of shape (nx,)
+        Column centres and free surface above the plane (radii).
+    h_layer : float
+        Level of the incoming layer (:func:`layer_level`).
+    s_grid : ndarray of shape (ns,), optional
 
     Returns
     -------
     H : float
     s : ndarray of shape (m,)
     hs : ndarray of shape (m,)
-        On ``s_grid`` if given (NaN outside the data), else at ``x / H``.
+        On ``s_grid`` if given, else at ``x / H``.
     """
+    x, h = np.asarray(x, float), np.asarray(h, float)
     m = x >= 0
     xs, hv = x[m], h[m]
     if xs.size == 0 or not np.isfinite(hv[0]):
         return math.nan, np.asarray(s_grid if s_grid is not None else []), np.full(len(s_grid) if s_grid is not None else 0, np.nan)
     H = float(hv[0] - h_layer)
-    s = xs / H
-    hs = (hv - h_layer) / H
     if s_grid is None:
-        return H, s, hs
-    ok = np.isfinite(hs)
-    # the first column (centre x_0 ~ 1 radius) stands for the blade: constant for 0 <= s < x_0 / H
-    out = np.interp(s_grid, s[ok], hs[ok], left=hs[ok][0], right=np.nan)
-    out[np.asarray(s_grid) < 0] = np.nan
-    return H, np.asarray(s_grid), out
+        return H, xs / H, (hv - h_layer) / H
+    s_grid = np.asarray(s_grid, float)
+    if xs[0] > 0:
+        xs, hv = np.r_[0.0, xs], np.r_[hv[0], hv]
+    return H, s_grid, resample_scaled(xs, hv - h_layer, H, s_grid)[0]
 
 
-def tip_and_angle(s: np.ndarray, hs: np.ndarray, *, tip_level: float = 0.02) -> dict:
-    """Tip position, angle and end slopes of a master curve (see the module docstring)."""
-    ok = np.isfinite(hs)
-    s, hs = s[ok], hs[ok]
-    out = {"s_tip": math.nan, "theta_deg": math.nan, "slope_blade": math.nan, "slope_front": math.nan}
-    below = np.nonzero(hs < tip_level)[0]
-    if s.size < 3 or below.size == 0 or below[0] == 0:
-        return out
-    k = below[0]
-    s_tip = s[k - 1] + (hs[k - 1] - tip_level) / (hs[k - 1] - hs[k]) * (s[k] - s[k - 1])
-    out["s_tip"] = float(s_tip)
-    out["theta_deg"] = float(math.degrees(math.atan2(1.0, s_tip)))
-    for key, lo, hi in (("slope_blade", 0.0, 0.2), ("slope_front", 0.8, 1.0)):
-        m = (s >= lo * s_tip) & (s <= hi * s_tip)
-        if m.sum() >= 2:
-            out[key] = float(np.polyfit(s[m], hs[m], 1)[0])
-    return out
+def steady_measures(x: np.ndarray, h: np.ndarray, *, h_layer: float, speed: float,
+                    s_grid: np.ndarray = S_GRID) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The master curve of a steady profile and what the experiment measures on one.
+
+    Parameters
+    ----------
+    x, h : ndarray of shape (nx,)
+        Column centres and the time-averaged free surface (radii).
+    h_layer : float
+        Level of the incoming layer (radii).
+    speed : float
+        |U_b| (sqrt(g r)).
+    s_grid : ndarray of shape (ns,)
+        Grid of the master curve.
+
+    Returns
+    -------
+    s, hs : ndarray of shape (ns,)
+        The master curve (:func:`master_curve`).
+    measures : dict
+        ``H``, ``froude`` (``|U_b| / sqrt(H)``), ``s_tip``, ``theta_deg``
+        (theta_M), ``slope_blade``, ``slope_front``
+        (:func:`profilometry.core.measures.master_measures`).
+    """
+    H, s, hs = master_curve(x, h, h_layer=h_layer, s_grid=s_grid)
+    mm = master_measures(s, hs)
+    out = {"H": H, "froude": froude_number(speed, H, g=1.0), "s_tip": mm["s_tip"], "theta_deg": mm["theta_M_deg"],
+           "slope_blade": mm["slope_blade"], "slope_front": mm["slope_front"]}
+    return s, hs, out
 
 
 def bagnold_profile(z: np.ndarray, depth: float, *, b: float, u_b: float) -> np.ndarray:
@@ -405,9 +447,8 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
         # no layer: a column that never reaches half the bulk fraction is the bare plane, h = 0 (a measurement)
         h[np.isnan(h)] = 0.0
     hl = layer_level(x, h, x_end=box[1], layer=p.layer)
-    s_grid = np.round(np.arange(0.0, 6.0 + 1e-9, 0.05), 10)
-    H, s, hs = master_curve(x, h, h_layer=hl, s_grid=s_grid)
-    tip = tip_and_angle(s, hs)
+    s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
+    H = measured["H"]
     m_w = wedge_mass(series[:, 4], p.particles, p.speed)
     fx, fz = series[:, 1], series[:, 3]
     mw_mean = float(np.mean(m_w[steady]))
@@ -418,13 +459,13 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     h0 = float(h[np.nonzero(x >= 0)[0][0]])
     attrs = {
         "speed": p.speed, "layer": p.layer, "particles": p.particles,
-        "H": H, "h_blade": h0, "h_layer": hl, "froude": p.speed / math.sqrt(H) if H > 0 else math.nan,
+        "h_blade": h0, "h_layer": hl,
         "M_w": mw_mean, "M_w_std": float(np.std(m_w[steady])),
         "F_x": float(np.mean(fx[steady])), "F_z": float(np.mean(fz[steady])), "mu_x": mu_x, "mu_z": mu_z,
         "steps_run": int(step_end), "time_run": float(step_end * dt), "passes_run": float(step_end * dt * p.speed / p.length),
         "steady_from_time": float(step0 * dt), "frames_averaged": acc.frames,
         "bulk_phi": float(np.median(phi[phi > 0.5 * np.nanmax(phi)])),
-        **tip,
+        **measured, "measures": MEASURES,
     }
     # the step ranges of the output parts (a resumed part supersedes earlier ones from its restart step)
     attrs["parts_steps"] = [[int(s_[0, 0]), int(s_[-1, 0])] for s_ in parts if s_.size]
@@ -483,36 +524,59 @@ def power_law_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> tuple[
     return float(math.exp(logA)), float(p)
 
 
-def lateral_edges(y: np.ndarray, H: np.ndarray, *, level: float) -> tuple[float, float]:
-    """Edges ``y-, y+`` of a lateral profile: where ``H`` falls below ``level``, walking out from its maximum.
+def lateral_edges(y: np.ndarray, H: np.ndarray, *, level: float, bare: float = 0.0) -> tuple[float, float]:
+    """Edges ``y-, y+`` of a DEM profile: the experiment's rule, an empty column being the bare plane.
 
-    Linear interpolation between the cells either side of each crossing; NaN
-    when the profile never rises above ``level`` or does not fall below it
-    before the end of the domain on that side.
+    :func:`profilometry.core.measures.profile_edges` without its flank fit
+    (the DEM sees the thin edges the laser misses): walking out from the
+    maximum to the first cell below ``level``, the crossing interpolated
+    linearly; NaN when the profile never rises above ``level`` or does not
+    fall below it before the end of the domain on that side.  A column with no
+    grains (NaN in a height map) is the bare plane, at height ``bare``.
 
     Parameters
     ----------
     y, H : ndarray of shape (n,)
-        Cell centres (radii, increasing) and heights above the layer (radii; NaN allowed).
+        Cell centres (radii, increasing) and heights above the layer (radii; NaN: no grains).
     level : float
         Edge threshold (radii).
+    bare : float
+        Height of the bare plane in the units of ``H`` (``-h_layer``; 0 without a layer).
     """
-    y, H = np.asarray(y, float), np.asarray(H, float)
-    Hf = np.where(np.isfinite(H), H, -np.inf)
-    k = int(np.argmax(Hf))
-    if not Hf[k] > level:
-        return math.nan, math.nan
-    below = Hf < level
-    right = np.flatnonzero(below[k:])
-    left = np.flatnonzero(below[:k + 1][::-1])
-    yp = ym = math.nan
-    if right.size:
-        j = k + int(right[0])
-        yp = float(y[j - 1] + (Hf[j - 1] - level) / (Hf[j - 1] - max(Hf[j], 0.0)) * (y[j] - y[j - 1])) if np.isfinite(Hf[j]) else float(y[j - 1])
-    if left.size:
-        j = k - int(left[0])
-        ym = float(y[j + 1] - (Hf[j + 1] - level) / (Hf[j + 1] - max(Hf[j], 0.0)) * (y[j + 1] - y[j])) if np.isfinite(Hf[j]) else float(y[j + 1])
-    return ym, yp
+    H = np.asarray(H, float)
+    return profile_edges(y, np.where(np.isfinite(H), H, bare), threshold=level, flank=None)
+
+
+def spread_edges(y: np.ndarray, H_lateral: np.ndarray, x: np.ndarray, h_centre: np.ndarray, *, edge_level: float,
+                 h_layer: float = 0.0) -> dict:
+    """Edges of the lateral profiles and run-out along the centre line, frame by frame (:func:`lateral_edges`).
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Lateral cell centres, from the mound's centre (radii).
+    H_lateral : ndarray of shape (nt, ny)
+        Lateral profiles along the blade above the layer (radii; NaN: no grains).
+    x : ndarray of shape (nx,)
+        Cell centres along x (radii).
+    h_centre : ndarray of shape (nt, nx)
+        The centre row of cells above the layer (radii; NaN: no grains).
+    edge_level : float
+        Edge threshold (radii).
+    h_layer : float
+        Level of the layer (radii): the bare plane lies at ``-h_layer``.
+
+    Returns
+    -------
+    dict
+        ``y_minus``, ``y_plus``, ``Y = (y_plus - y_minus) / 2`` and ``X`` (the
+        outer edge of the centre row), ndarrays of shape (nt,).
+    """
+    lat = np.atleast_2d(np.asarray(H_lateral, float))
+    row = np.atleast_2d(np.asarray(h_centre, float))
+    ym, yp = np.array([lateral_edges(y, r, level=edge_level, bare=-h_layer) for r in lat]).reshape(-1, 2).T
+    X = np.array([lateral_edges(x, r, level=edge_level, bare=-h_layer)[1] for r in row])
+    return {"y_minus": ym, "y_plus": yp, "Y": 0.5 * (yp - ym), "X": X}
 
 
 def parabola_fit(y: np.ndarray, H: np.ndarray, *, level: float) -> dict:
@@ -583,7 +647,7 @@ def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarra
 
     - ``H_lateral``: the lateral profile along the blade (mean of the first
       ``blade_cols`` x cells), and from it ``y_minus, y_plus`` where it falls
-      below ``edge_level`` (:func:`lateral_edges`), ``Y = (y_plus - y_minus)/2``,
+      below ``edge_level`` (:func:`spread_edges`), ``Y = (y_plus - y_minus)/2``,
       and the parabola fit ``H`` (its maximum), ``Y_fit``, ``y_c`` (:func:`parabola_fit`);
     - ``H0``: the lateral profile at the centre cell;
     - ``X``: the run-out along the centre line (where the centre row of cells
@@ -598,31 +662,28 @@ def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarra
     yc = 0.5 * (y_edges[1:] + y_edges[:-1]) - y_centre
     dxc, dyc = float(x_edges[1] - x_edges[0]), float(y_edges[1] - y_edges[0])
     jc = int(np.argmin(np.abs(yc)))
-    keys = ("time", "H", "H0", "X", "Y", "Y_fit", "y_c", "y_minus", "y_plus", "V", "mu_eff", "H_lateral", "h_centre")
+    keys = ("time", "H", "H0", "Y_fit", "y_c", "V", "mu_eff", "H_lateral", "h_centre")
     out = {k: [] for k in keys}
     for fr in frames:
         hmap = height_map_xy(fr["x"], fr["y"], fr["z"], x_edges=x_edges, y_edges=y_edges) - h_layer
         lat = _nanmean(hmap[:blade_cols], axis=0)
-        ym, yp = lateral_edges(yc, lat, level=edge_level)
         par = parabola_fit(yc, lat, level=max(edge_level, 0.2 * np.nanmax(lat)) if np.isfinite(lat).any() else edge_level)
         row = _nanmean(hmap[:, max(jc - 1, 0):jc + 2], axis=1)
-        _, X = lateral_edges(xc, row, level=edge_level)
         V = float(np.nansum(np.clip(hmap, 0.0, None)) * dxc * dyc)
         I2 = float(np.nansum(np.clip(lat, 0.0, None) ** 2) * dyc)
         out["time"].append(fr.step * dt)
         out["H"].append(par["H_max"])
         out["H0"].append(float(lat[jc]))
-        out["X"].append(X)
-        out["Y"].append(0.5 * (yp - ym))
         out["Y_fit"].append(par["Y"])
         out["y_c"].append(par["y_c"])
-        out["y_minus"].append(ym)
-        out["y_plus"].append(yp)
         out["V"].append(V)
         out["mu_eff"].append(I2 / (2 * V) if V > 0 else math.nan)
         out["H_lateral"].append(lat)
         out["h_centre"].append(row)
-    return {k: np.asarray(v) for k, v in out.items()} | {"y": yc, "x": xc}
+    out = {k: np.asarray(v) for k, v in out.items()}
+    out.update(spread_edges(yc, out["H_lateral"].reshape(len(out["time"]), len(yc)), xc,
+                            out["h_centre"].reshape(len(out["time"]), len(xc)), edge_level=edge_level, h_layer=h_layer))
+    return out | {"y": yc, "x": xc}
 
 
 def planar_similarity(t: np.ndarray, *, V: float, mu: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
@@ -698,6 +759,32 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
         frames.extend(iter_dump(wd / f"dump.{k}.slot"))
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
                         dt=params.contact.dt, edge_level=edge_level)
+    return ser, spread_fits(ser, speed=params.speed, t_min=t_min, edge_level=edge_level, h_layer=h_layer)
+
+
+def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: float = 2.0, h_layer: float = 0.0) -> dict:
+    """Power laws of H, X, Y and the similarity comparison of a spreading series (see :func:`analyse_spread`).
+
+    Parameters
+    ----------
+    series : dict
+        ``time``, ``H``, ``X``, ``Y``, ``V``, ``mu_eff`` (ndarrays of shape (nt,)),
+        as :func:`spread_series` gives them.
+    speed : float
+        |U_b|.
+    t_min : float
+        Fits over t > ``t_min``.
+    edge_level, h_layer : float
+        Recorded with the fits (how the edges were measured).
+
+    Returns
+    -------
+    dict
+        ``A_K, p_K, t_v_K`` for K in H, X, Y, ``V``, ``mu_eff``, the ratios of
+        :func:`similarity_ratios`, ``edge_level``, ``h_layer``, ``t_min`` and
+        ``measures`` (what measured the edges).
+    """
+    ser = series
     fits = {}
     for key in ("H", "X", "Y"):
         f = power_law_origin_fit(ser["time"], ser[key], t_min=t_min)
@@ -705,6 +792,6 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
     late = ser["time"] > t_min
     V = float(np.nanmean(ser["V"][late])) if late.any() else math.nan
     mu = float(np.nanmean(ser["mu_eff"][late])) if late.any() else math.nan
-    fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "t_min": t_min})
-    fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=params.speed, t_min=t_min))
-    return ser, fits
+    fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "h_layer": h_layer, "t_min": t_min, "measures": MEASURES})
+    fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=speed, t_min=t_min))
+    return fits

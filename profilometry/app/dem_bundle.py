@@ -5,6 +5,7 @@ Run it as::
     python -m profilometry.app.dem_bundle run   WORKDIR     # the LAMMPS runs (~30 min of slots on one rank, then
                                                   # ~21 min of lateral spreading on two)
     python -m profilometry.app.dem_bundle write WORKDIR     # analysis -> models/dem/data/slot_*.h5, spread_*.h5
+    python -m profilometry.app.dem_bundle remeasure         # re-derive the bundled files' measures (no LAMMPS runs)
 
 The runs are reduced from the paper's (20 000 particles in 150 x 5 DELTA, hundreds of passes):
 a slot of 60 x 5 DELTA with 6 500 particles (layer; blade base 20 radii above the plane) or
@@ -15,6 +16,17 @@ from its final state (as in the paper, from an evolved solution at another speed
 The lateral-spreading run is reduced too: 60 side-by-side copies of the evolved no-layer slot
 (a domain 672 radii wide), cut to a half-cone mound of 19 238 grains (the paper: 180 000
 without a layer, 1.2 million with one), run for t = 393 (250 000 steps) on two MPI ranks.
+
+``remeasure`` recomputes, in place, what the files derive from their stored profiles with the
+experiment's rules (:mod:`profilometry.core.measures`, through :func:`models.dem.analysis.steady_measures`
+and :func:`models.dem.analysis.spread_edges`): in a slot file the master curve ``master`` from ``h``
+and ``h_layer``, and the attributes ``H``, ``froude``, ``s_tip``, ``theta_deg``, ``slope_blade``,
+``slope_front``; in a spread file ``y_minus``, ``y_plus``, ``Y``, ``X`` from ``H_lateral`` and
+``h_centre``, and the fits of :func:`models.dem.analysis.spread_fits` that use them (those of X and
+Y, and the Y similarity ratio).  The stored fields and every
+other attribute are kept; ``measures``, ``remeasured`` and ``remeasured_by`` say what recomputed
+them and when.  It is what ``write`` would give from the same runs, without the runs (which are not
+bundled).
 """
 
 from __future__ import annotations
@@ -24,13 +36,16 @@ import sys
 from pathlib import Path
 
 from models.dem import DATA_DIR
-from models.dem.analysis import analyse_slot
+from models.dem.analysis import MEASURES, analyse_slot, spread_edges, spread_fits, steady_measures
 from models.dem.params import ContactParams, SlotParams
 from models.dem.run import newest_restart, run_slot
 from profilometry.app.cli import main as cli
-from profilometry.io.dem import write_slot
+from profilometry.core.errors import InputError
+from profilometry.core.files import software_string, utc_now
+from profilometry.io.dem import read_slot, write_slot
+from profilometry.io.h5 import write_dataset
 
-__all__ = ["RUNS", "SPREADS", "run_all", "write_all"]
+__all__ = ["RUNS", "SPREADS", "run_all", "write_all", "remeasure_slot", "remeasure_spread", "remeasure_all"]
 
 # the bundled runs were made with pair_style granular (the same law as the default gran/hooke kernel)
 _C = ContactParams(style="granular")
@@ -116,15 +131,77 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
     return out
 
 
+#: The attributes of a spread file that derive from its edges (y_minus, y_plus, Y, X).
+_EDGE_FITS = ("A_X", "p_X", "t_v_X", "A_Y", "p_Y", "t_v_Y", "Y_ratio", "t_v_Y_sim", "r2_Y", "h_layer", "measures")
+
+
+def _provenance() -> dict:
+    return {"remeasured": utc_now(), "remeasured_by": f"python -m profilometry.app.dem_bundle remeasure ({software_string()})"}
+
+
+def remeasure_slot(path: str | Path, dest: str | Path | None = None) -> Path:
+    """Recompute a slot file's master curve and its measures from its stored ``h`` (module docstring)."""
+    ds = read_slot(path)
+    a = ds.attrs
+    if a.get("kind") != "slot":
+        raise InputError(f"{path}: not a slot file (kind {a.get('kind')!r})")
+    s, hs, measured = steady_measures(ds["x"], ds["h"], h_layer=float(a["h_layer"]), speed=float(a["speed"]), s_grid=ds["s"])
+    ds.data_vars["master"] = (("s",), hs)
+    a.update(measured)
+    a.update({"measures": MEASURES, **_provenance()})
+    return write_dataset(path if dest is None else dest, ds)
+
+
+def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
+    """Recompute a spread file's edges, run-out and fits from its stored ``H_lateral`` and ``h_centre``."""
+    ds = read_slot(path)
+    a = ds.attrs
+    if a.get("kind") != "spread":
+        raise InputError(f"{path}: not a spread file (kind {a.get('kind')!r})")
+    if "h_layer" in a:
+        h_layer = float(a["h_layer"])
+    elif not a.get("layer"):
+        h_layer = 0.0
+    else:
+        raise InputError(f"{path}: a spreading run with a layer but no h_layer attribute; re-run 'write'")
+    edge_level, t_min = float(a["edge_level"]), float(a["t_min"])
+    edges = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=edge_level, h_layer=h_layer)
+    for k, v in edges.items():
+        ds.data_vars[k] = (("time",), v)
+    series = {k: ds[k] for k in ("time", "H", "X", "Y", "V", "mu_eff")}
+    fits = spread_fits(series, speed=float(a["speed"]), t_min=t_min, edge_level=edge_level, h_layer=h_layer)
+    # only what the edges feed: the fits of H, V and mu_eff do not depend on them and keep their stored values
+    a.update({k: fits[k] for k in _EDGE_FITS})
+    a.update(_provenance())
+    return write_dataset(path if dest is None else dest, ds)
+
+
+def remeasure_all(*, source: str | Path | None = None, dest: str | Path | None = None) -> list[Path]:
+    """:func:`remeasure_slot` and :func:`remeasure_spread` on every file of ``source`` (default the package's data folder)."""
+    src = Path(source) if source else DATA_DIR
+    out_dir = Path(dest) if dest else src
+    out = [remeasure_slot(p, out_dir / p.name) for p in sorted(src.glob("slot_*.h5"))]
+    out += [remeasure_spread(p, out_dir / p.name) for p in sorted(src.glob("spread_*.h5"))]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m profilometry.app.dem_bundle", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("stage", choices=["run", "write"])
-    ap.add_argument("workdir")
+    ap.add_argument("stage", choices=["run", "write", "remeasure"])
+    ap.add_argument("workdir", nargs="?", help="folder of the runs ('run', 'write'); of the files to remeasure "
+                                                "('remeasure', default the package's data folder)")
     ap.add_argument("--only", nargs="*", help="run names")
-    ap.add_argument("--dest", help="output folder of 'write'")
+    ap.add_argument("--dest", help="output folder of 'write' and 'remeasure' (default: the package's data folder; "
+                                   "for 'remeasure' the files are rewritten in place)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    if a.stage == "remeasure":
+        for path in remeasure_all(source=a.workdir, dest=a.dest):
+            print(path)
+        return 0
+    if a.workdir is None:
+        ap.error(f"{a.stage}: WORKDIR is required")
     if a.stage == "run":
         run_all(a.workdir, names=a.only, quiet=a.quiet)
     else:

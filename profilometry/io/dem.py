@@ -7,10 +7,18 @@ and velocity fields (blade frame; the base moves at ``-speed``); ``master``
 (s), ``(h - h_layer) / H``; ``fx``, ``fz``, ``m_w`` (time), block averages of
 the blade force and the wedge mass; ``u_dem``, ``u_bagnold`` (station, z).
 Attributes: the summaries of :func:`models.dem.analysis.analyse_slot` (``H``,
-``froude``, ``theta_deg``, ``M_w``, ``mu_x``, ``mu_z``...), ``params`` (JSON),
-``lammps_inputs`` (JSON: the exact input files), ``lammps_version``,
-``software``, ``created``.  Everything is dimensionless (module docstring of
-:mod:`models.dem.params`).
+``froude``, ``s_tip``, ``theta_deg``, ``slope_blade``, ``slope_front``,
+``M_w``, ``mu_x``, ``mu_z``...), ``params`` (JSON), ``lammps_inputs`` (JSON:
+the exact input files), ``lammps_version``, ``software``, ``created``.
+Everything is dimensionless (module docstring of :mod:`models.dem.params`).
+
+The master curve and its measures (``master``, ``s_tip``, ``theta_deg``,
+``slope_blade``, ``slope_front``; in a spread file ``y_minus``, ``y_plus``,
+``Y``, ``X`` and the fits that use them) are the experiment's
+(:mod:`profilometry.core.measures`); the attribute ``measures`` says so, and
+``remeasured`` / ``remeasured_by`` when they were recomputed from the stored
+profiles (``python -m profilometry.app.dem_bundle remeasure``) rather than
+with the analysis of the runs.
 """
 
 from __future__ import annotations

@@ -7,6 +7,11 @@ import pytest
 
 from models import similarity as S
 from models.dem import analysis as A
+from profilometry.analysis import lateral as L
+from profilometry.analysis import master as M
+from profilometry.core import measures
+from profilometry.core.measures import master_measures
+from profilometry.core.scales import froude_number
 
 
 def test_ball_quadrature_volume_and_centroid():
@@ -85,11 +90,63 @@ def test_master_curve_tip_and_angle_on_a_straight_wedge():
     assert hl == pytest.approx(5.0)
     H, s, hs = A.master_curve(x, h, h_layer=hl, s_grid=np.arange(0, 4, 0.01))
     assert H == pytest.approx(29.75)
-    tip = A.tip_and_angle(s, hs, tip_level=0.02)
-    assert tip["s_tip"] == pytest.approx((60.0 - 0.02 * 2 * 29.75) / 29.75, rel=0.02)
-    assert tip["theta_deg"] == pytest.approx(math.degrees(math.atan(0.5)), abs=0.7)
-    assert tip["slope_blade"] == pytest.approx(-0.5, rel=0.02) and tip["slope_front"] == pytest.approx(-0.5, rel=0.05)
+    tip = master_measures(s, hs)  # the experiment's measures (issue 13: the DEM is measured by them)
+    # the wedge's own tip, where h reaches the layer (x = 60); the DEM's former rule, the first crossing of
+    # 0.02, put it at (60 - 0.02 * 2 * 29.75) / 29.75, 2 % short
+    assert tip["s_tip"] == pytest.approx(60.0 / 29.75, rel=1e-6)
+    assert tip["theta_M_deg"] == pytest.approx(math.degrees(math.atan(0.5)), abs=0.7)
+    # SPEC's sign, -d(h/H)/d(x/H) (the former rule gave d(h/H)/d(x/H) = -0.5); at the blade 3 % low because
+    # H is the first column's height, 0.25 below the wedge's h(0), and the fit passes through (0, 1)
+    assert tip["slope_blade"] == pytest.approx(0.5, rel=0.04) and tip["slope_front"] == pytest.approx(0.5, rel=0.05)
     assert A.layer_level(x, h, x_end=100.0, layer=False) == 0.0
+
+
+def _rounded_dune(rng, *, layer=20.0, H=26.0):
+    """A DEM-like steady profile on the slot's columns: wall bump, rounded toe, noisy layer."""
+    x = np.arange(-21.39, 111.0, 2.005)
+    u = np.clip(x / (2.7 * H), 0, None)
+    shape = np.where(u < 1, (1 - u) * (1 + 0.25 * u) + 0.04 * np.sin(np.pi * np.clip(u * 3, 0, 1)), 0.0)
+    h = layer + H * shape + rng.normal(0, 0.1, x.size)
+    h[x < 0] = layer + rng.normal(0, 0.1, (x < 0).sum())
+    return x, h
+
+
+def test_dem_is_measured_by_the_experiments_functions():
+    """The DEM's master curve, tip, theta_M and slopes are the experiment's functions on the same curve."""
+    assert M.tip_position is measures.tip_position and M.local_slopes is measures.local_slopes
+    assert M.theta_from_tip is measures.theta_from_tip and M.resample_scaled is measures.resample_scaled
+    rng = np.random.default_rng(11)
+    x, h = _rounded_dune(rng)
+    hl = A.layer_level(x, h, x_end=x[-1] + 1.0)
+    s, hs, got = A.steady_measures(x, h, h_layer=hl, speed=1.0)
+    H = got["H"]
+    # the curve: the experiment's resampling of the profile (the first column stands for the blade)
+    keep = x >= 0
+    xs, hv = np.r_[0.0, x[keep]], np.r_[h[keep][0], h[keep]] - hl
+    np.testing.assert_array_equal(hs, M.resample_scaled(xs, hv, H, s)[0])
+    assert hs[0] == 1.0
+    # exactly what the experiment's functions give on it
+    s_tip = M.tip_position(s, hs)
+    assert got["s_tip"] == s_tip and got["theta_deg"] == M.theta_from_tip(s_tip, 1.0)
+    assert (got["slope_blade"], got["slope_front"]) == M.local_slopes(s, hs, s_tip)
+    assert got["froude"] == froude_number(1.0, H, g=1.0) == 1.0 / math.sqrt(H)
+    assert 2.0 < s_tip < 3.2 and got["slope_blade"] > 0 and got["slope_front"] > 0
+
+
+def test_dem_edges_are_the_experiments():
+    """lateral_edges: the experiment's profile_edges without the flank fit, an empty column being the bare plane."""
+    y = np.arange(-100.0, 100.0, 4.0) + 2.0
+    rng = np.random.default_rng(5)
+    H = np.clip(10.0 * (1 - ((y - 6.0) / 50.0) ** 2), 0, None) + rng.normal(0, 0.2, y.size)
+    assert A.lateral_edges(y, H, level=2.0) == L.profile_edges(y, H, threshold=2.0, flank=None)
+    empty = np.where(H > 0.5, H, np.nan)  # columns with no grains
+    assert A.lateral_edges(y, empty, level=2.0) == L.profile_edges(y, np.nan_to_num(empty), threshold=2.0, flank=None)
+    assert A.lateral_edges(y, empty, level=2.0, bare=-3.0) == L.profile_edges(y, np.where(H > 0.5, H, -3.0),
+                                                                                threshold=2.0, flank=None)
+    # spread_edges applies it frame by frame, and X is the outer edge of the centre row
+    e = A.spread_edges(y, np.stack([H, empty]), y, np.stack([H, H]), edge_level=2.0)
+    ym, yp = L.profile_edges(y, H, threshold=2.0, flank=None)
+    assert e["y_minus"][0] == ym and e["y_plus"][0] == yp and e["Y"][0] == 0.5 * (yp - ym) and e["X"][1] == yp
 
 
 @pytest.mark.parametrize("b", [0.0, 20.0])

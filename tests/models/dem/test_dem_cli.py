@@ -4,6 +4,7 @@
 import numpy as np
 import pytest
 
+from models.dem.analysis import spread_edges, steady_measures
 from profilometry.app.cli import main
 from profilometry.io.dem import FORMAT, bundled_spread_paths, load_bundled, read_slot
 
@@ -69,3 +70,21 @@ def test_bundled_spreading_run_is_self_similar():
     inside = np.abs(eta) < 0.9
     assert np.sqrt(np.mean((scaled[inside] - (1 - eta[inside] ** 2)) ** 2)) < 0.1
     assert -0.3 < ds.attrs["p_H"] < -0.1 and 0.2 < ds.attrs["p_Y"] < 0.45
+
+
+def test_bundled_files_are_measured_by_the_experiments_rules():
+    """The bundled master curves, tips, angles, slopes and edges are what profilometry.core.measures gives
+    on the files' own stored profiles (python -m profilometry.app.dem_bundle remeasure)."""
+    for r in load_bundled():
+        a = r["attrs"]
+        s, hs, m = steady_measures(r["x"], r["h"], h_layer=float(a["h_layer"]), speed=r["speed"], s_grid=r["s"])
+        np.testing.assert_array_equal(r["h_over_H"], hs)
+        for key in ("H", "froude", "s_tip", "theta_deg", "slope_blade", "slope_front"):
+            assert float(a[key]) == m[key], (r["name"], key)
+        assert "profilometry.core.measures" in a["measures"]
+    (path,) = bundled_spread_paths()
+    ds = read_slot(path)
+    e = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=float(ds.attrs["edge_level"]),
+                     h_layer=float(ds.attrs["h_layer"]))
+    for key, v in e.items():
+        np.testing.assert_array_equal(ds[key], v)
