@@ -64,6 +64,7 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, software_string
 from profilometry.core.materials import get_material
 from profilometry.core.rig import Board
+from profilometry.core.scales import paper_scales
 from profilometry.extract.driver import extract
 from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
@@ -78,8 +79,6 @@ __all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_
            "DemCurve", "write_campaign"]
 
 logger = logging.getLogger(__name__)
-
-G_MM_S2 = 9810.0
 
 
 @dataclass
@@ -149,10 +148,9 @@ def experiment_parameters(exp: Experiment) -> dict:
     else:
         p["volume_mm3"] = None
     if p["volume_mm3"] and p["mu"] and p["y0_mm"]:
-        H0 = math.sqrt(2 * p["mu"] * p["volume_mm3"] / p["y0_mm"])
-        p["H0_mm"] = H0
-        p["C"] = p["mu"] * (p["delta_mm"] or 0.0) / H0
-        p["t0_scale_s"] = p["mu"] * p["y0_mm"] / (p["omega_rad_s"] * H0) if p["omega_rad_s"] else None
+        sc = paper_scales(mu=p["mu"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], omega_rad_s=p["omega_rad_s"],
+                          delta_mm=p["delta_mm"] or 0.0)
+        p["H0_mm"], p["C"], p["t0_scale_s"] = sc["H0_mm"], sc["C"], sc.get("t0_s")
     return p
 
 
