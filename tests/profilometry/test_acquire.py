@@ -106,9 +106,9 @@ def test_bad_traverse_logs_name_the_file(tmp_path, text, match):
 def test_meta_parsed_by_the_schema_and_rejected_like_the_toml(tmp_path):
     m = parse_meta(["name=run 1", "mass_g=1000", "omega_rad_s=0.05", "material=aquarium_sand"], toml_path=tmp_path / "experiment.toml")
     assert m == {"name": "run 1", "mass_g": 1000.0, "omega_rad_s": 0.05, "material": "aquarium_sand"}
-    with pytest.raises(ConfigError, match=r"experiment\.toml: unknown key experiment\.omega_rads.*omega_rad_s"):
+    with pytest.raises(ConfigError, match=r"experiment\.toml: \[experiment\] omega_rads: unknown key \(did you mean 'omega_rad_s'\?\)"):
         parse_meta(["omega_rads=0.05"], toml_path=tmp_path / "experiment.toml")
-    with pytest.raises(ConfigError, match=r"experiment\.mass_g: must be a number"):
+    with pytest.raises(ConfigError, match=r'\[experiment\] mass_g = "heavy": must be a number'):
         parse_meta(["mass_g=heavy"], toml_path=tmp_path / "experiment.toml")
     with pytest.raises(InputError, match="key=value"):
         parse_meta(["mass_g"])
@@ -444,7 +444,7 @@ def test_refuses_a_non_empty_run_dir_and_bad_cameras(tmp_path, capsys):
     assert main(["acquire", "--camera", "virtual:fsp=3", "-o", str(tmp_path / "r3")]) == 2
     assert "unknown option" in capsys.readouterr().err
     assert main(["acquire", "--camera", BARS, "--meta", "omega_rads=1", "-o", str(tmp_path / "r4")]) == 2
-    assert "unknown key experiment.omega_rads" in capsys.readouterr().err
+    assert "[experiment] omega_rads: unknown key" in capsys.readouterr().err
     for r in ("r1", "r2", "r3", "r4"):
         assert not (tmp_path / r).exists()  # nothing written for a refused recording
 
