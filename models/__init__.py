@@ -11,43 +11,21 @@
 * :mod:`models.figures` - figures of the paper's figure 11-13 type;
 * :mod:`profilometry.app.model_cli` - ``profilometry model``.
 
-The public names below are imported lazily (``import models`` stays cheap for the
-command-line dispatcher and for ``models.dem``).
+The public names below are imported lazily by ``lazy_loader`` (``import models``
+stays cheap for the command-line dispatcher and for ``models.dem``), as in every
+package of the project.
 """
 
-from __future__ import annotations
+import lazy_loader as _lazy
 
-import importlib
-
-_NAMES = {
-    "perpendicular": (
-        "G_MM_S2", "OverturningError", "PerpendicularProfile", "friction_coefficient", "inertia_number",
-        "inertial_bracket", "surface_slope", "perpendicular_profile", "perpendicular_profile_for",
-    ),
-    "lateral": (
-        "FILM", "EDGE", "Grid", "SpreadingEquation", "planar_equation", "rotating_equation", "LateralSolution",
-        "solve", "edge_positions", "maximum_position", "Rescaling", "rescaling", "rotating_model",
-        "rotating_model_for_experiment", "planar_model", "DomainTooSmallError",
-    ),
-    "similarity": (
-        "planar_extent", "planar_hmax", "planar_profile", "rotating_extent", "rotating_hmax", "rotating_ymax",
-        "rotating_profile",
-    ),
-    "initial": ("SHAPES", "gaussian", "parabola", "triangle", "rearranged_sandpile", "limited_sandpile", "initial_profile"),
-    "fit": ("FitResult", "fit_rotating"),
-}
-_WHERE = {name: mod for mod, names in _NAMES.items() for name in names}
-
-__all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submodules=["dem", "figures", "fit", "initial", "lateral", "perpendicular", "similarity"],
+    submod_attrs={
+        'perpendicular': ['G_MM_S2', 'OverturningError', 'PerpendicularProfile', 'friction_coefficient', 'inertia_number', 'inertial_bracket', 'surface_slope', 'perpendicular_profile', 'perpendicular_profile_for'],
+        'lateral': ['FILM', 'EDGE', 'Grid', 'SpreadingEquation', 'planar_equation', 'rotating_equation', 'LateralSolution', 'solve', 'edge_positions', 'maximum_position', 'Rescaling', 'rescaling', 'rotating_model', 'rotating_model_for_experiment', 'planar_model', 'DomainTooSmallError'],
+        'similarity': ['planar_extent', 'planar_hmax', 'planar_profile', 'rotating_extent', 'rotating_hmax', 'rotating_ymax', 'rotating_profile'],
+        'initial': ['SHAPES', 'gaussian', 'parabola', 'triangle', 'rearranged_sandpile', 'limited_sandpile', 'initial_profile'],
+        'fit': ['FitResult', 'fit_rotating'],
+    },
+)

@@ -10,6 +10,7 @@ from profilometry.app.pipeline import compare_files
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, require_file
 
+__all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("master", help="master.h5 of the experiment")

@@ -10,6 +10,7 @@ from pathlib import Path
 from profilometry.app.pipeline import run_experiment
 from profilometry.core.errors import InputError
 
+__all__ = ["sample_data_dir", "add_arguments", "run"]
 
 def sample_data_dir() -> Path:
     """The ``sample_data/`` folder of the source tree (an editable install keeps it)."""

@@ -8,6 +8,7 @@ import sys
 from profilometry.app.pipeline import expand_experiment_paths, run_experiment, run_many
 from profilometry.core.errors import InputError
 
+__all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiments", nargs="+", help="experiment.toml files, or folders of them")

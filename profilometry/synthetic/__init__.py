@@ -9,3 +9,7 @@ wants to plan a camera and laser set-up before building it.  Modules:
 - ``laser``: laser-line frames on a dune surface (speckle, grain texture, video);
 - ``dune``: the dune model of synthetic experiments and its ground truth.
 """
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=["boards", "dune", "laser", "virtual_camera"])

@@ -1,3 +1,6 @@
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,10 +38,24 @@ def test_figures_are_written(experiment, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png", "d.png", "d2.png", "e.png"]
 
 
-def test_plots_use_agg_and_never_pyplot():
-
-    import matplotlib
-
-    assert matplotlib.get_backend().lower() == "agg"
-    src = Path(plots.__file__).read_text()
-    assert "pyplot" not in src and "show(" not in src
+def test_plots_are_headless_and_never_touch_pyplot(tmp_path):
+    """With a GUI backend asked for and no display, figures are still written, and pyplot is never imported."""
+    script = f"""
+import sys
+import numpy as np
+from profilometry.core.types import MasterCurve
+from profilometry.plots import figures
+s = np.linspace(0, 3, 50)
+mean = np.clip(1 - s / 2.4, 0, None)
+mc = MasterCurve(s, mean, 0.02 + 0 * s, np.full(50, 5), np.array([40.0]), np.array([1.0]), np.array([250.0]),
+                 np.array([0.03]), attrs={{"theta_M_deg": 22.6, "s_tip": 2.4}})
+figures.plot_master_curve(mc, {str(tmp_path / "m.png")!r})
+import matplotlib
+assert "matplotlib.pyplot" not in sys.modules, "pyplot imported"
+print(matplotlib.get_backend())
+"""
+    env = {**os.environ, "MPLBACKEND": "TkAgg", "DISPLAY": ""}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=Path(__file__).parents[2])
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().lower() == "agg"
+    assert _is_png(tmp_path / "m.png")
