@@ -1,0 +1,393 @@
+"""``profilometry piv``: surface velocity of the grains by PIV -> piv.h5 (SPEC.md section 8).
+
+Scripts and the pipeline call :func:`piv_from_files` (one line); the command
+line is a thin layer over it::
+
+    profilometry piv SOURCE --rig rig.json [--fps F] [--t0 T] [--profiles P | --surface S]
+        [--window PX] [--overlap PX] [--dt-frames N] [--passes N] [--no-reuse] [--every N] [--start K] [--count N]
+        [--x-range X0,X1] [--y-range Y0,Y1] [--step MM] [--plot piv.png] -o piv.h5
+
+Frames ``k`` and ``k + dt_frames`` make a pair, for ``k = start, start +
+every, ...``; each pair gives one field of ``piv.h5`` at its mid time
+(``index / fps - t0``, or the capture times of a frames log).  The first
+pair is computed with ``--passes`` passes; every later one starts from the
+previous pair's field and is refined by one deformed pass (computed afresh
+when more than 10 % of its vectors then fail validation; ``--no-reuse``:
+every pair afresh).  The surface
+the image is mapped onto comes from ``--profiles`` (the profile nearest in
+time; one laser line is taken as uniform along y) or ``--surface`` (the
+sweep nearest in time), z = 0 without either.  Give the same ``--t0`` as to
+``profilometry extract`` so that the times match.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import logging
+import math
+import shlex
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from profilometry.analysis.piv import (
+    HeightGrid,
+    SurfaceVelocity,
+    blade_mask,
+    default_world_grid,
+    grey_for_piv,
+    heights_from_profiles,
+    laser_line_mask,
+    piv_pair,
+    world_velocity,
+)
+from profilometry.core.errors import InputError, ParameterError, reword
+from profilometry.core.files import progress, require_file, save_figure
+from profilometry.io.piv import PivSet, read_surface_heights, write_piv
+from profilometry.io.profiles import read_profiles
+from profilometry.io.rig import load_rig, rig_json
+from profilometry.io.sources import ImageSequence, VideoSource, open_source
+from profilometry.plots.piv import piv_figure
+
+__all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "PivRun", "FLAGS"]
+
+logger = logging.getLogger(__name__)
+
+#: a pair refined from the previous pair's field is computed afresh when more of its vectors than this fail validation
+REUSE_MAX_INVALID = 0.1
+
+#: Python parameter -> command-line flag (for error messages)
+FLAGS = {
+    "source": "SOURCE", "rig": "--rig", "profiles": "--profiles", "surface": "--surface", "window_px": "--window",
+    "overlap_px": "--overlap", "dt_frames": "--dt-frames", "passes": "--passes", "fps": "--fps", "t0": "--t0",
+    "every": "--every", "start": "--start", "count": "--count", "x_range": "--x-range", "y_range": "--y-range",
+    "step_mm": "--step", "out": "--output", "plot": "--plot",
+}
+
+
+@dataclass
+class PivRun:
+    """What :func:`compute_piv` did: the output, its data, and the pairs left out."""
+
+    path: Path
+    piv: PivSet
+    pairs: int
+    skipped: list
+    surface_from: str
+
+
+def _sha256_file(path: Path, h=None):
+    h = h or hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h
+
+
+def _source_sha256(src) -> str:
+    """SHA-256 of a video's bytes, or of an image sequence's names and bytes in order."""
+    if isinstance(src, VideoSource):
+        return _sha256_file(src.path).hexdigest()
+    if isinstance(src, ImageSequence):
+        h = hashlib.sha256()
+        for p in src.paths:
+            h.update(Path(p).name.encode() + b"\0")
+            _sha256_file(Path(p), h)
+        return h.hexdigest()
+    return ""
+
+
+def _heights(profiles, surface) -> tuple[Callable[[float], HeightGrid], str, list[str]]:
+    """``t -> HeightGrid`` from a profiles or surface file (or the flat layer), its description, the files."""
+    if profiles is not None and surface is not None:
+        raise ParameterError("surface", "give profiles or surface, not both")
+    if profiles is not None:
+        ps = read_profiles(profiles)
+        if len(ps.time) == 0:
+            raise ParameterError("profiles", f"{profiles}: no profiles in the file")
+        single = float(np.nanmax(ps.y) - np.nanmin(ps.y)) <= 1e-6 if np.isfinite(ps.y).any() else True
+        how = "uniform along y" if single else "nearest in time for every y"
+        return (lambda t: heights_from_profiles(ps.x, ps.time, ps.h, ps.y, t=t)), f"{profiles} (the profile nearest in time, {how})", [str(profiles)]
+    if surface is not None:
+        x, y, time, h = read_surface_heights(surface)
+        order = np.argsort(y)
+        y, h = y[order], h[:, order, :]
+
+        def at(t):
+            k = int(np.nanargmin(np.abs(time - t))) if np.isfinite(time).any() else 0
+            return HeightGrid(x, y, h[k])
+
+        return at, f"{surface} (the sweep nearest in time)", [str(surface)]
+    flat = HeightGrid.flat()
+    return (lambda t: flat), "none (z = 0, the layer)", []
+
+
+def _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t0, x_range, y_range, step_mm):
+    for name, v, lo in (("window_px", window_px, 8), ("dt_frames", dt_frames, 1), ("passes", passes, 1), ("every", every, 1), ("start", start, 0)):
+        if int(v) != v or v < lo:
+            raise ParameterError(name, f"must be an integer >= {lo}, got {v}")
+    if int(overlap_px) != overlap_px or not 0 <= overlap_px < window_px:
+        raise ParameterError("overlap_px", f"must be an integer with 0 <= overlap < window ({window_px}), got {overlap_px}")
+    if count is not None and (int(count) != count or count < 1):
+        raise ParameterError("count", f"must be an integer >= 1, got {count}")
+    if fps is not None and not (fps > 0 and math.isfinite(fps)):
+        raise ParameterError("fps", f"must be positive, got {fps}")
+    if not math.isfinite(t0):
+        raise ParameterError("t0", f"must be finite, got {t0}")
+    for name, r in (("x_range", x_range), ("y_range", y_range)):
+        if r is not None and not (len(r) == 2 and all(math.isfinite(v) for v in r) and r[1] > r[0]):
+            raise ParameterError(name, f"need two numbers A < B, got {r}")
+    if step_mm is not None and not (step_mm > 0 and math.isfinite(step_mm)):
+        raise ParameterError("step_mm", f"must be positive, got {step_mm}")
+
+
+def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
+                passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None, every: int = 1,
+                x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5", plot=None,
+                quiet: bool = False, command: str | None = None) -> PivRun:
+    """:func:`piv_from_files`, returning what it did (:class:`PivRun`)."""
+    _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t0, x_range, y_range, step_mm)
+    rig_path = require_file(rig, "rig file")
+    rig_obj = load_rig(rig_path)
+    cam = rig_obj.camera
+    heights_at, surface_from, height_files = _heights(profiles, surface)
+    src = open_source(source)
+    rate = fps if fps is not None else src.fps
+    if src.times is None and rate is None:
+        raise ParameterError("fps", f"{src.name}: an image folder or glob has no frame rate; give it")
+
+    def time_of(index: int) -> float:
+        if src.times is not None and index < len(src.times):
+            return float(src.times[index]) - t0
+        return index / rate - t0
+
+    W, H = cam.image_size
+    window_px, overlap_px, dt_frames, passes = int(window_px), int(overlap_px), int(dt_frames), int(passes)
+    buffer: dict[int, tuple] = {}
+    fields: list[SurfaceVelocity] = []
+    times, frames_used, skipped = [], [], []
+    grid = None
+    prev_field = None
+    afresh = 0
+    blade_cache: tuple[HeightGrid | None, np.ndarray | None] = (None, None)
+    first_frame = None
+    bar = progress(src.frames(start), total=src.count - start if src.count else None, desc="piv", quiet=quiet, unit="frame")
+    for fr in bar:
+        j = fr.index
+        img = fr.decoded()
+        if img is not None:
+            if img.shape[:2] != (H, W):
+                raise InputError(f"{src.name}: frame {j} is {img.shape[1]}x{img.shape[0]}, the rig's camera is {W}x{H}")
+            buffer[j] = (grey_for_piv(img, rig_obj.laser_colour), laser_line_mask(img, rig_obj.laser_colour), img)
+        k = j - dt_frames
+        if k >= start and (k - start) % every == 0:
+            if k in buffer and j in buffer:
+                ga, la, ia = buffer[k]
+                gb, lb, _ = buffer[j]
+                ta, tb = time_of(k), time_of(j)
+                tm = 0.5 * (ta + tb)
+                hg = heights_at(tm)
+                old, bm = blade_cache
+                if old is None or old.h.shape != hg.h.shape or not np.allclose(old.h, hg.h, atol=1.0) or not (
+                        np.array_equal(old.x, hg.x) and np.array_equal(old.y, hg.y)):
+                    bm = blade_mask(cam, hg)
+                    blade_cache = (hg, bm)
+                mask = bm | la | lb
+                field = None
+                if reuse and prev_field is not None and passes >= 2:  # the previous pair's field as predictor: one deformed pass
+                    field = piv_pair(ga, gb, window_px=window_px, overlap_px=overlap_px, passes=2, mask=mask, predictor=prev_field)
+                    unmasked = ~field.masked
+                    if unmasked.any() and field.valid[unmasked].mean() < 1.0 - REUSE_MAX_INVALID:
+                        logger.info("pair %d-%d: %.0f %% of the vectors failed from the previous field; computed afresh",
+                                    k, j, 100 * (1 - field.valid[unmasked].mean()))
+                        field = None
+                        afresh += 1
+                if field is None:
+                    field = piv_pair(ga, gb, window_px=window_px, overlap_px=overlap_px, passes=passes, mask=mask)
+                prev_field = field
+                if grid is None:
+                    dx, dy = default_world_grid(field, cam, hg, step_mm=step_mm)
+                    step = float(dx[1] - dx[0]) if len(dx) > 1 else float(step_mm or 5.0)
+                    if x_range is not None:
+                        dx = np.arange(x_range[0], x_range[1] + 1e-9, step)
+                    if y_range is not None:
+                        dy = np.arange(y_range[0], y_range[1] + 1e-9, step)
+                    grid = (dx, dy)
+                    first_frame = ia
+                fields.append(world_velocity(field, cam, hg, dt_s=tb - ta, x_mm=grid[0], y_mm=grid[1]))
+                times.append(tm)
+                frames_used.append(k)
+                logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", k, j, tm, int(fields[-1].valid.sum()), fields[-1].valid.size)
+            else:
+                skipped.append(k)
+                logger.warning("%s: pair %d-%d left out (a frame could not be decoded)", src.name, k, j)
+            if count is not None and len(fields) + len(skipped) >= count:
+                break
+        for old_k in [i for i in buffer if i <= j - dt_frames]:
+            del buffer[old_k]
+    if not fields:
+        raise InputError(f"{src.name}: no frame pair (frames {start} and {start + dt_frames} onwards) could be read")
+    attrs = {
+        "window_px": window_px, "overlap_px": overlap_px, "dt_frames": dt_frames, "passes": passes, "every": int(every),
+        "source": str(src.name), "source_sha256": _source_sha256(src), "rig": rig_json(rig_obj),
+        "rig_sha256": _sha256_file(rig_path).hexdigest(), "surface_from": surface_from,
+        "fps": float(rate) if rate else math.nan, "t0_s": float(t0), "frame_times": src.times_from or "index / fps - t0",
+        "laser_colour": rig_obj.laser_colour, "pairs_skipped": len(skipped),
+        "predictor": (f"the previous pair's field, refined by one deformed pass (afresh with {passes} passes when more than "
+                      f"{100 * REUSE_MAX_INVALID:.0f} % of the vectors fail: {afresh} pairs)") if reuse and passes >= 2
+        else f"each pair afresh ({passes} passes)",
+        "command": command or "piv_from_files",
+    }
+    for f in height_files:
+        attrs[("profiles" if profiles is not None else "surface") + "_sha256"] = _sha256_file(Path(f)).hexdigest()
+    st = {name: np.stack([getattr(f, name) for f in fields]) for name in
+          ("U_x", "U_y", "U_z", "speed", "U_x_surface", "U_y_surface", "h", "s2n", "valid")}
+    ps = PivSet(grid[0], grid[1], times, [f.dt_s for f in fields], frames_used, st["U_x"], st["U_y"], st["U_z"], st["speed"],
+                st["U_x_surface"], st["U_y_surface"], st["h"], st["s2n"], st["valid"], attrs=attrs)
+    path = write_piv(out, ps)
+    if plot is not None:
+        fig = piv_figure(ps, frame=first_frame)
+        save_figure(fig, plot)
+    return PivRun(Path(path), ps, len(fields), skipped, surface_from)
+
+
+def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
+                   passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None,
+                   every: int = 1, x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5",
+                   plot=None, quiet: bool = False, command: str | None = None) -> Path:
+    """Surface velocity of a video or image folder by PIV, written to ``piv.h5`` (and a figure).
+
+    Parameters
+    ----------
+    source : str or path
+        Video file, folder of images or quoted glob (SPEC.md section 7).
+    rig : str or path
+        ``rig.json`` (camera and laser colour).
+    profiles, surface : str or path, optional
+        ``profiles.h5`` or ``surface.h5`` giving the surface heights (one of them; z = 0 without).
+    window_px, overlap_px : int
+        Interrogation window and overlap, px.
+    dt_frames : int
+        Frames between the two frames of a pair.
+    passes : int
+        Correlation passes of a pair computed afresh (1: plain FFT; n: a predictor pass and n - 1 deformed passes).
+    fps : float, optional
+        Frame rate (default: the video's own; needed for images without a frames log).
+    t0 : float
+        Time (s into the source) of t = 0.
+    start, count, every : int
+        First frame of the first pair, number of pairs (default all), frames between the pairs' starts.
+    x_range, y_range : (float, float), optional
+        World grid limits, mm (default: what the camera sees, x from the blade).
+    step_mm : float, optional
+        World grid step (default: about the windows' spacing on the surface).
+    reuse : bool
+        Start every pair after the first from the previous pair's field and
+        refine it by one deformed pass (half the cost; as accurate in a steady
+        or slowly changing flow); a pair where more than 10 % of the vectors
+        then fail validation is computed afresh.
+    out : str or path
+        Output ``piv.h5`` (written atomically).
+    plot : str or path, optional
+        Figure of the mean field (PNG, ...).
+    quiet : bool
+        No progress bar.
+    command : str, optional
+        The command line or experiment file recorded in the output.
+
+    Returns
+    -------
+    pathlib.Path
+        The output file.
+
+    Raises
+    ------
+    ParameterError
+        A bad option, named by its Python parameter (see :data:`FLAGS` for the flags).
+    InputError
+        A missing or unreadable input file.
+    """
+    return compute_piv(source, rig, profiles=profiles, surface=surface, window_px=window_px, overlap_px=overlap_px,
+                       dt_frames=dt_frames, passes=passes, fps=fps, t0=t0, start=start, count=count, every=every, x_range=x_range,
+                       y_range=y_range, step_mm=step_mm, reuse=reuse, out=out, plot=plot, quiet=quiet, command=command).path
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+
+def _pair(text: str, option: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in str(text).split(","))
+    except ValueError:
+        raise InputError(f"{option}: expected two numbers A,B, got {text!r}") from None
+    return a, b
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``piv`` (SPEC.md section 8)."""
+    parser.add_argument("source", help="video file, folder of images, or a quoted glob such as 'frames/*.png'")
+    parser.add_argument("--rig", required=True, help="rig.json from 'profilometry calibrate'")
+    parser.add_argument("-o", "--output", required=True, metavar="piv.h5", help="output file")
+    heights = parser.add_mutually_exclusive_group()
+    heights.add_argument("--profiles", metavar="profiles.h5", help="surface heights from laser profiles (nearest in time)")
+    heights.add_argument("--surface", metavar="surface.h5", help="surface heights from traverse sweeps (nearest sweep)")
+    parser.add_argument("--fps", type=float, help="frame rate (default: the video's own; required for images)")
+    parser.add_argument("--t0", type=float, default=0.0, help="time (s into the source) of t = 0 (default 0); as for extract")
+    parser.add_argument("--window", type=int, default=32, metavar="PX", help="interrogation window, px (default 32)")
+    parser.add_argument("--overlap", type=int, default=16, metavar="PX", help="overlap of neighbouring windows, px (default 16)")
+    parser.add_argument("--dt-frames", type=int, default=1, metavar="N", help="frames between the two frames of a pair (default 1)")
+    parser.add_argument("--passes", type=int, default=3, metavar="N",
+                        help="correlation passes: 1 plain FFT, N a predictor and N-1 deformed passes (default 3)")
+    parser.add_argument("--every", type=int, default=1, metavar="N", help="frames between the starts of successive pairs (default 1)")
+    parser.add_argument("--start", type=int, default=0, metavar="K", help="first frame of the first pair (default 0)")
+    parser.add_argument("--count", type=int, default=None, metavar="N", help="number of pairs (default: all)")
+    parser.add_argument("--x-range", default=None, metavar="X0,X1", help="world grid x limits, mm (default: seen, from the blade)")
+    parser.add_argument("--y-range", default=None, metavar="Y0,Y1", help="world grid y limits, mm (default: seen)")
+    parser.add_argument("--step", type=float, default=None, metavar="MM", help="world grid step, mm (default: the windows' spacing)")
+    parser.add_argument("--no-reuse", action="store_true",
+                        help="compute every pair afresh (default: refine the previous pair's field by one deformed pass)")
+    parser.add_argument("--plot", default=None, metavar="PNG", help="figure: speed map with arrows, U_x and U_y along x")
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    parts = ["profilometry", "piv", str(args.source)]
+    for name, flag in (("rig", "--rig"), ("profiles", "--profiles"), ("surface", "--surface"), ("fps", "--fps"), ("t0", "--t0"),
+                       ("window", "--window"), ("overlap", "--overlap"), ("dt_frames", "--dt-frames"), ("passes", "--passes"),
+                       ("every", "--every"), ("start", "--start"), ("count", "--count"), ("x_range", "--x-range"),
+                       ("y_range", "--y-range"), ("step", "--step"), ("plot", "--plot"), ("output", "-o")):
+        v = getattr(args, name, None)
+        if v is not None:
+            parts += [flag, str(v)]
+    if getattr(args, "no_reuse", False):
+        parts.append("--no-reuse")
+    return shlex.join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``piv``; returns the exit status."""
+    x_range = _pair(args.x_range, "--x-range") if args.x_range is not None else None
+    y_range = _pair(args.y_range, "--y-range") if args.y_range is not None else None
+    try:
+        res = compute_piv(args.source, args.rig, profiles=args.profiles, surface=args.surface, window_px=args.window,
+                          overlap_px=args.overlap, dt_frames=args.dt_frames, passes=args.passes, fps=args.fps, t0=args.t0,
+                          start=args.start, count=args.count, every=args.every, x_range=x_range, y_range=y_range,
+                          step_mm=args.step, reuse=not args.no_reuse, out=args.output, plot=args.plot, quiet=args.quiet,
+                          command=_command_line(args))
+    except ParameterError as exc:
+        raise reword(exc, FLAGS) from None
+    if not args.quiet:
+        ps = res.piv
+        valid = ps.valid
+        frac = float(valid.mean()) if valid.size else 0.0
+        with np.errstate(invalid="ignore"):
+            spd = float(np.nanmedian(np.where(valid, ps.speed, np.nan))) if valid.any() else math.nan
+        bad = f", {len(res.skipped)} left out (undecodable frames)" if res.skipped else ""
+        print(f"profilometry piv: {res.pairs} pairs{bad}, grid {len(ps.x)} x {len(ps.y)} at {ps.x[1] - ps.x[0] if len(ps.x) > 1 else 0:g} mm, "
+              f"{100 * frac:.0f} % of nodes valid, median speed {spd:.3g} mm/s -> {res.path}", file=sys.stderr)
+    return 0

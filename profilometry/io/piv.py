@@ -1,0 +1,159 @@
+"""The surface-velocity file (``piv.h5``, SPEC.md section 8), and the heights of ``surface.h5``.
+
+``piv.h5`` holds one velocity field per frame pair on a world grid of the
+table plane: dimensions ``time`` (the pair's mid time, s), ``y`` and ``x``
+(world mm); variables ``U_x``, ``U_y`` (horizontal components), ``U_z``,
+``speed``, ``U_x_surface``, ``U_y_surface`` (in-surface components along the
+local slope), all in mm/s, ``h`` (the surface height used, mm), ``s2n``,
+``valid`` (bool: stored as int8 with ``dtype = "bool"``, which xarray decodes
+as booleans), and per pair ``dt`` (s) and ``frame`` (the first frame's
+index).  Every float variable has ``units`` and ``long_name``; root
+attributes ``format``, ``window_px``, ``overlap_px``, ``dt_frames``,
+``passes``, ``software``, ``created`` and the provenance the driver gives
+(``source``, ``rig``, ``rig_sha256``, ``source_sha256``, ``command``).
+It opens with ``xarray.open_dataset(path, engine="h5netcdf")``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from profilometry.core.errors import InputError
+from profilometry.core.files import atomic_path, software_string, utc_now
+from profilometry.io.h5 import Dataset, read_dataset, write_h5_layout
+
+__all__ = ["PIV_FORMAT", "PivSet", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
+
+PIV_FORMAT = "profilometry-piv/1"
+
+#: name -> (units, long_name) of every variable of piv.h5
+PIV_VARIABLES: dict[str, tuple[str, str]] = {
+    "x": ("mm", "world x, perpendicular to the blade (blade face at x = 0)"),
+    "y": ("mm", "world y, along the blade (radial position on the table)"),
+    "time": ("s", "mid time of the frame pair, since t = 0"),
+    "dt": ("s", "time between the two frames of the pair"),
+    "U_x": ("mm s-1", "surface velocity, horizontal x component (projection onto the table plane)"),
+    "U_y": ("mm s-1", "surface velocity, horizontal y component (projection onto the table plane)"),
+    "U_z": ("mm s-1", "surface velocity, vertical component"),
+    "speed": ("mm s-1", "surface speed |(U_x, U_y, U_z)|"),
+    "U_x_surface": ("mm s-1", "in-surface velocity along the surface's x line (along the local slope): U_x sqrt(1 + (dh/dx)^2)"),
+    "U_y_surface": ("mm s-1", "in-surface velocity along the surface's y line (along the local slope): U_y sqrt(1 + (dh/dy)^2)"),
+    "h": ("mm", "surface height used to map the image onto the surface"),
+    "s2n": ("1", "peak-to-peak signal-to-noise ratio of the nearest correlation"),
+    "valid": ("1", "seen, not masked, and from vectors that passed validation"),
+    "frame": ("1", "index of the first frame of the pair in the source"),
+}
+
+_FIELDS = ("U_x", "U_y", "U_z", "speed", "U_x_surface", "U_y_surface", "h", "s2n")
+
+
+@dataclass
+class PivSet:
+    """Surface-velocity fields of a series of frame pairs on one world grid.
+
+    Attributes
+    ----------
+    x : ndarray of shape (nx,), mm
+    y : ndarray of shape (ny,), mm
+    time : ndarray of shape (nt,)
+        Mid time of every pair, s.
+    dt : ndarray of shape (nt,)
+        Time between the frames of every pair, s.
+    frame : ndarray of int, shape (nt,)
+        Index of every pair's first frame.
+    U_x, U_y, U_z, speed, U_x_surface, U_y_surface, h, s2n : ndarray of shape (nt, ny, nx)
+        See :data:`PIV_VARIABLES` (mm/s; h in mm; s2n dimensionless).
+    valid : ndarray of bool, shape (nt, ny, nx)
+    attrs : dict
+        Root attributes (``window_px``, ``overlap_px``, ``dt_frames``, provenance).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    time: np.ndarray
+    dt: np.ndarray
+    frame: np.ndarray
+    U_x: np.ndarray
+    U_y: np.ndarray
+    U_z: np.ndarray
+    speed: np.ndarray
+    U_x_surface: np.ndarray
+    U_y_surface: np.ndarray
+    h: np.ndarray
+    s2n: np.ndarray
+    valid: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x = np.asarray(self.x, dtype=np.float64)
+        self.y = np.asarray(self.y, dtype=np.float64)
+        self.time = np.asarray(self.time, dtype=np.float64).reshape(-1)
+        n = len(self.time)
+        shape = (n, len(self.y), len(self.x))
+        self.dt = np.asarray(self.dt, dtype=np.float64).reshape(n)
+        self.frame = np.asarray(self.frame, dtype=np.int64).reshape(n)
+        for name in _FIELDS:
+            setattr(self, name, np.asarray(getattr(self, name), dtype=np.float32).reshape(shape))
+        self.valid = np.asarray(self.valid, dtype=bool).reshape(shape)
+
+
+def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
+    """Write ``piv.h5`` atomically (a temporary name renamed when complete)."""
+    attrs = {"software": software_string(), "created": utc_now()}
+    attrs.update(ps.attrs)
+    attrs["format"] = PIV_FORMAT
+    dims = ("time", "y", "x")
+    data_vars = {name: (dims, getattr(ps, name)) for name in _FIELDS}
+    data_vars["valid"] = (dims, ps.valid.astype(np.int8))
+    data_vars["dt"] = (("time",), ps.dt)
+    data_vars["frame"] = (("time",), ps.frame)
+    ds = Dataset(coords={"time": ps.time, "y": ps.y, "x": ps.x}, data_vars=data_vars, attrs=attrs)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            write_h5_layout(f, ds)
+            for name, (units, long_name) in PIV_VARIABLES.items():
+                f[name].attrs["units"] = units
+                f[name].attrs["long_name"] = long_name
+            f["valid"].attrs["dtype"] = "bool"  # xarray decodes int8 with this attribute as booleans
+            f["U_x"].attrs["ancillary_variables"] = "valid s2n"
+            f["U_y"].attrs["ancillary_variables"] = "valid s2n"
+    return Path(path)
+
+
+def read_piv(path: str | os.PathLike) -> PivSet:
+    """Read ``piv.h5``; :class:`~profilometry.core.errors.InputError` if missing or not a PIV file."""
+    ds = read_dataset(path, expect_format=PIV_FORMAT, what="PIV file")
+    return PivSet(ds["x"], ds["y"], ds["time"], ds["dt"], ds["frame"], *(ds[n] for n in _FIELDS), ds["valid"].astype(bool),
+                  attrs=dict(ds.attrs))
+
+
+def read_surface_heights(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Heights of a ``surface.h5`` (SPEC.md section 8: ``h(sweep, y, x)`` in mm, ``time(sweep)`` in s).
+
+    Returns
+    -------
+    x : ndarray of shape (nx,), mm
+    y : ndarray of shape (ny,), mm
+    time : ndarray of shape (nsweep,), s
+    h : ndarray of shape (nsweep, ny, nx), mm (NaN where unseen)
+
+    Raises
+    ------
+    InputError
+        If the file is missing, not HDF5, or lacks ``x``, ``y``, ``time`` or ``h`` of those shapes.
+    """
+    ds = read_dataset(path, what="surface file")
+    missing = [k for k in ("x", "y", "time", "h") if k not in ds]
+    if missing:
+        raise InputError(f"{path}: not a surface file (no {', '.join(missing)})")
+    x, y = np.asarray(ds["x"], dtype=np.float64), np.asarray(ds["y"], dtype=np.float64)
+    time = np.asarray(ds["time"], dtype=np.float64).reshape(-1)
+    h = np.asarray(ds["h"], dtype=np.float64)
+    if h.shape != (len(time), len(y), len(x)):
+        raise InputError(f"{path}: h must have the shape (sweep, y, x) = ({len(time)}, {len(y)}, {len(x)}), got {h.shape}")
+    return x, y, time, h
