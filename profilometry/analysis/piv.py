@@ -288,19 +288,25 @@ def grey_for_piv(frame: np.ndarray, laser_colour: str = "red") -> np.ndarray:
     return img[..., int(np.argmin(w))].astype(np.float32)
 
 
-def laser_line_mask(frame: np.ndarray, laser_colour: str = "red", *, threshold: float = 20.0, width_px: int = 15,
-                    dilate_px: int = 3) -> np.ndarray:
+def laser_line_mask(frames, laser_colour: str = "red", *, threshold: float = 20.0, width_px: int = 15,
+                    dilate_px: int = 3, min_length_px: int = 60) -> np.ndarray:
     """Pixels of the laser stripe (a narrow bright line), dilated.
 
-    The laser's excess over the other channels (``R - max(G, B)`` for a red
-    laser; the grey level for white) minus its morphological opening with a
-    disc of ``width_px`` (a white top-hat: features narrower than the disc
-    remain, the grains' slowly varying colour cast does not), smoothed over
-    3 px, above ``threshold`` grey levels, then dilated by ``dilate_px``.
+    A coloured laser: in each frame, the laser's excess over the other
+    channels (``R - max(G, B)`` for a red one), which neutral grains do not
+    have; the union over the frames.  A white laser (or grey frames): the
+    minimum over the frames of their grey levels, where the grains, moving
+    from frame to frame, leave their darkest value and the stripe, which
+    stays, still adds its light (give several frames, over which the grains
+    move by more than their size), keeping the pieces at least
+    ``min_length_px`` long (bright grains leave short streaks).  Then the
+    white top-hat of that signal with a disc of ``width_px`` (features
+    narrower than the disc remain, slowly varying light does not), smoothed
+    over 3 px, above ``threshold`` grey levels, dilated by ``dilate_px``.
 
     Parameters
     ----------
-    frame : ndarray of shape (H, W, 3) (BGR) or (H, W)
+    frames : ndarray of shape (H, W, 3) (BGR) or (H, W), or a sequence of them
     laser_colour : str
     threshold : float
         Grey levels above the local background.
@@ -308,6 +314,8 @@ def laser_line_mask(frame: np.ndarray, laser_colour: str = "red", *, threshold: 
         Diameter of the opening, px: wider than the stripe.
     dilate_px : int
         Growth of the mask on every side, px.
+    min_length_px : int
+        White laser: shortest piece of line kept, px.
 
     Returns
     -------
@@ -319,21 +327,37 @@ def laser_line_mask(frame: np.ndarray, laser_colour: str = "red", *, threshold: 
         raise ParameterError("width_px", f"must be at least 3, got {width_px}")
     if dilate_px < 0:
         raise ParameterError("dilate_px", f"must be >= 0, got {dilate_px}")
-    img = np.asarray(frame)
+    stack = [np.asarray(frames)] if isinstance(frames, np.ndarray) else [np.asarray(f) for f in frames]
+    if not stack:
+        raise ParameterError("frames", "no frame")
     w = _laser_channel_order(laser_colour)
-    if img.ndim == 2 or np.ptp(w) < 1e-9:
-        signal = img.astype(np.float32) if img.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY).astype(np.float32)
-    else:
-        k = int(np.argmax(w))
-        others = [c for c in range(3) if c != k]
-        signal = img[..., k].astype(np.float32) - np.maximum(img[..., others[0]], img[..., others[1]]).astype(np.float32)
+    coloured = np.ptp(w) >= 1e-9 and all(f.ndim == 3 for f in stack)
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(width_px), int(width_px)))
-    tophat = cv2.morphologyEx(signal, cv2.MORPH_TOPHAT, disc)
-    tophat = cv2.GaussianBlur(tophat, (0, 0), sigmaX=1.0)
-    mask = (tophat > threshold).astype(np.uint8)
+
+    def line(signal):
+        tophat = cv2.morphologyEx(signal, cv2.MORPH_TOPHAT, disc)
+        return cv2.GaussianBlur(tophat, (0, 0), sigmaX=1.0) > threshold
+
+    if coloured:
+        k = int(np.argmax(w))
+        o1, o2 = (c for c in range(3) if c != k)
+        mask = np.zeros(stack[0].shape[:2], dtype=bool)
+        for f in stack:
+            mask |= line(f[..., k].astype(np.float32) - np.maximum(f[..., o1], f[..., o2]).astype(np.float32))
+    else:
+        grey = [f.astype(np.float32) if f.ndim == 2 else cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_BGR2GRAY).astype(np.float32)
+                for f in stack]
+        mask = line(np.minimum.reduce(grey))
+        # the stripe is long; what bright grains leave in the minimum is short
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+        long_ = extent >= min_length_px
+        long_[0] = False  # the background
+        mask = long_[labels]
+    out = mask.astype(np.uint8)
     if dilate_px > 0:
-        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1)))
-    return mask.astype(bool)
+        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1)))
+    return out.astype(bool)
 
 
 def blade_mask(camera: Camera, height: HeightFn | None = None, *, margin_mm: float = 2.0) -> np.ndarray:

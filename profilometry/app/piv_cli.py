@@ -13,7 +13,8 @@ every, ...``; each pair gives one field of ``piv.h5`` at its mid time
 pair is computed with ``--passes`` passes; every later one starts from the
 previous pair's field and is refined by one deformed pass (computed afresh
 when more than 10 % of its vectors then fail validation; ``--no-reuse``:
-every pair afresh).  The surface
+every pair afresh).  The laser stripe is masked: by its colour, or for a
+white laser as what stays bright in the minimum of the last nine frames.  The surface
 the image is mapped onto comes from ``--profiles`` (the profile nearest in
 time; one laser line is taken as uniform along y) or ``--surface`` (the
 sweep nearest in time), z = 0 without either.  Give the same ``--t0`` as to
@@ -28,6 +29,7 @@ import logging
 import math
 import shlex
 import sys
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +61,9 @@ logger = logging.getLogger(__name__)
 
 #: a pair refined from the previous pair's field is computed afresh when more of its vectors than this fail validation
 REUSE_MAX_INVALID = 0.1
+
+#: frames whose minimum shows a white laser's stripe (the grains move, the stripe stays); renewed every as many frames
+WHITE_MASK_FRAMES = 9
 
 #: Python parameter -> command-line flag (for error messages)
 FLAGS = {
@@ -175,6 +180,19 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
     afresh = 0
     blade_cache: tuple[HeightGrid | None, np.ndarray | None] = (None, None)
     first_frame = None
+    white = rig_obj.laser_colour == "white"
+    recent: deque = deque(maxlen=WHITE_MASK_FRAMES)  # a white laser's stripe: the minimum over these frames
+    white_mask = np.zeros((H, W), dtype=bool)
+    if white:
+        for fr in src.frames(start):
+            img = fr.decoded()
+            if img is not None and img.shape[:2] == (H, W):
+                recent.append(grey_for_piv(img, "white"))
+            if len(recent) == WHITE_MASK_FRAMES:
+                break
+        if recent:
+            white_mask = laser_line_mask(list(recent), "white")
+        recent.clear()
     bar = progress(src.frames(start), total=src.count - start if src.count else None, desc="piv", quiet=quiet, unit="frame")
     for fr in bar:
         j = fr.index
@@ -182,7 +200,12 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
         if img is not None:
             if img.shape[:2] != (H, W):
                 raise InputError(f"{src.name}: frame {j} is {img.shape[1]}x{img.shape[0]}, the rig's camera is {W}x{H}")
-            buffer[j] = (grey_for_piv(img, rig_obj.laser_colour), laser_line_mask(img, rig_obj.laser_colour), img)
+            grey = grey_for_piv(img, rig_obj.laser_colour)
+            if white:
+                recent.append(grey)
+                if len(recent) == WHITE_MASK_FRAMES and (j - start) % WHITE_MASK_FRAMES == 0:
+                    white_mask = laser_line_mask(list(recent), "white")
+            buffer[j] = (grey, None if white else laser_line_mask(img, rig_obj.laser_colour), img)
         k = j - dt_frames
         if k >= start and (k - start) % every == 0:
             if k in buffer and j in buffer:
@@ -196,7 +219,7 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
                         np.array_equal(old.x, hg.x) and np.array_equal(old.y, hg.y)):
                     bm = blade_mask(cam, hg)
                     blade_cache = (hg, bm)
-                mask = bm | la | lb
+                mask = bm | white_mask if white else bm | la | lb
                 field = None
                 if reuse and prev_field is not None and passes >= 2:  # the previous pair's field as predictor: one deformed pass
                     field = piv_pair(ga, gb, window_px=window_px, overlap_px=overlap_px, passes=2, mask=mask, predictor=prev_field)

@@ -210,6 +210,25 @@ def test_mask_excludes_the_laser_line(table_scene):
     assert field.masked.any() and sv.valid.mean() > 0.4
 
 
+@pytest.fixture(scope="module")
+def white(table_scene):
+    """The table scene under a white laser, ten frames."""
+    sc = dataclasses.replace(table_scene, laser=True, rig=dataclasses.replace(table_scene.rig, laser_colour="white"))
+    return sc, sc.frames(10)
+
+
+def test_white_laser_line_is_masked_from_the_minimum_of_frames(white, table_scene):
+    """Black-and-white grains under a white laser: one frame cannot tell the line from white grains, nine can."""
+    sc, frames = white
+    frames = frames[:9]
+    stripe = sc.stripe()
+    mask = piv.laser_line_mask(frames, "white")
+    assert mask[stripe > 0.2].mean() > 0.99
+    assert mask.mean() < 2.0 * (stripe > 0.05).mean() + 0.005
+    assert piv.laser_line_mask(frames[0], "white").mean() > 0.2  # a single frame: the white grains too
+    assert not piv.laser_line_mask(table_scene.frames(9), "white").any()  # no line, no mask
+
+
 def test_blade_mask_is_what_lies_at_x_below_the_margin(table_scene):
     cam = table_scene.camera
     m = piv.blade_mask(cam, piv.HeightGrid.flat(), margin_mm=2.0)
@@ -479,6 +498,24 @@ def test_cli_needs_a_frame_rate_for_images_and_a_rig(run_dir, capsys):
     assert "--fps" in capsys.readouterr().err
     assert main(["piv", str(run_dir / "frames"), "--rig", str(run_dir / "nope.json"), "--fps", "25", "-o", str(run_dir / "c.h5")]) == 2
     assert "nope.json" in capsys.readouterr().err
+
+
+def test_white_laser_run(white, tmp_path):
+    sc, frames = white
+    for k, f in enumerate(frames):
+        assert cv2.imwrite(str(tmp_path / f"f{k:02d}.png"), f)
+    save_rig(sc.rig, tmp_path / "rig.json")
+    x = np.arange(0.0, 300.5, 0.5)
+    h = sc.height(x, np.full_like(x, sc.rig.laser_plane.d))
+    write_profiles(tmp_path / "p.h5", ProfileSet(x, [0.0], h[None], [sc.rig.laser_plane.d], np.full((1, len(x)), 100.0)))
+    ps = read_piv(piv_from_files(tmp_path, tmp_path / "rig.json", fps=25.0, profiles=tmp_path / "p.h5", count=2,
+                                 out=tmp_path / "w.h5", quiet=True))
+    X, Y = np.meshgrid(ps.x, ps.y)
+    Ut, Vt = sc.velocity(X, Y)
+    for k in range(2):
+        ok = ps.valid[k]
+        assert not ok[np.abs(Y - sc.rig.laser_plane.d) < 3.0].any()
+        assert np.sqrt(np.mean((np.hypot(ps.U_x[k] - Ut, ps.U_y[k] - Vt)[ok] / sc.table_speed_mm_s) ** 2)) < 0.02
 
 
 def test_surface_file_gives_the_heights(run_dir, table_scene):
