@@ -7,9 +7,10 @@ wants to plan a camera and laser set-up before building it.  Modules:
   supersampling helpers shared by the renderers;
 - ``boards``: chessboards at any pose, the table board, laser lines on boards;
 - ``laser``: laser-line frames on a dune surface (speckle, grain texture, video);
-- ``dune``: the dune model of synthetic experiments and its ground truth.
+- ``dune``: the dune model of synthetic experiments and its ground truth;
+- ``flow``: textured frames of grains carried by the table and a known surface flow (PIV truth).
 """
 
 import lazy_loader as _lazy
 
-__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=["boards", "dune", "laser", "virtual_camera"])
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=["boards", "dune", "flow", "laser", "virtual_camera"])
