@@ -1,1 +1,11 @@
-"""profilometry/acquire."""
+"""Recording an experiment (``profilometry acquire``), one module per concern.
+
+- :mod:`~profilometry.acquire.cameras`: open ``--camera SPEC``, its settings, its frames with their times;
+- :mod:`~profilometry.acquire.timestamps`: dropped and late frames, the frames log ``frames.csv``;
+- :mod:`~profilometry.acquire.writers`: the lossless writers (PNG, FFV1) and the sink that feeds them;
+- :mod:`~profilometry.acquire.traverse`: the traverse position log joined to the frames -> ``traverse.csv``;
+- :mod:`~profilometry.acquire.serial_traverse`: positions read from a serial port during the recording;
+- :mod:`~profilometry.acquire.metadata`: ``camera.json``, ``experiment.toml``, the run folder;
+- :mod:`~profilometry.acquire.live`: the live preview;
+- :mod:`~profilometry.acquire.recorder`: the capture loop (frames -> sink) and the driver :func:`~profilometry.acquire.recorder.acquire`.
+"""

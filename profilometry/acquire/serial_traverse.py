@@ -9,7 +9,7 @@ mm, as a bare number or after a tag::
     y_mm: 123.45
 
 Every line is timestamped with the host's monotonic clock when it arrives, so
-that :func:`profilometry.acquire.recorder.join_traverse` can join positions to frames
+that :func:`profilometry.acquire.traverse.join_traverse` can join positions to frames
 by time.  Lines that carry no position (banners, ``OK``, errors) are counted
 and ignored.  A controller that only answers queries is polled by sending
 ``poll`` (e.g. ``"?"``) every ``poll_interval_s``.
@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import ParameterError
 
 __all__ = ["parse_position_line", "SerialTraverse", "open_serial_traverse", "parse_serial_spec"]
 
@@ -132,15 +132,15 @@ def parse_serial_spec(spec: str) -> tuple[str, int, str | None]:
     for o in opts:
         k, _, v = o.partition("=")
         if k.strip() != "poll" or not v:
-            raise InputError(f"--traverse serial:{spec}: unknown option {o!r} (known: poll=CMD)")
+            raise ParameterError("traverse", f"serial:{spec}: unknown option {o!r} (known: poll=CMD)")
         poll = v
     port, _, baud = head.rpartition("@") if "@" in head else (head, "", "")
     if not port:
-        raise InputError(f"--traverse serial:{spec}: no port given")
+        raise ParameterError("traverse", f"serial:{spec}: no port given")
     try:
         rate = int(baud) if baud else 9600
     except ValueError:
-        raise InputError(f"--traverse serial:{spec}: baud rate must be an integer, got {baud!r}") from None
+        raise ParameterError("traverse", f"serial:{spec}: baud rate must be an integer, got {baud!r}") from None
     return port, rate, poll
 
 
@@ -149,16 +149,16 @@ def open_serial_traverse(spec: str) -> SerialTraverse:
 
     Raises
     ------
-    InputError
-        If pyserial is missing or the port cannot be opened.
+    ParameterError
+        ``traverse``: pyserial is missing or the port cannot be opened.
     """
     port, baud, poll = parse_serial_spec(spec)
     try:
         import serial  # pyserial, the optional extra "serial"
     except ImportError:
-        raise InputError(f"--traverse serial:{spec}: needs pyserial (pip install pyserial)") from None
+        raise ParameterError("traverse", f"serial:{spec}: needs pyserial (pip install pyserial)") from None
     try:
         dev = serial.serial_for_url(port, baudrate=baud, timeout=0.1)
     except (serial.SerialException, ValueError, OSError) as exc:
-        raise InputError(f"--traverse serial:{spec}: cannot open the port ({exc})") from None
+        raise ParameterError("traverse", f"serial:{spec}: cannot open the port ({exc})") from None
     return SerialTraverse(dev, poll=poll)

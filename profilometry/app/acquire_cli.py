@@ -4,12 +4,24 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import signal
 import sys
 
 from profilometry.acquire.recorder import acquire
+from profilometry.core.errors import ParameterError, reword
+from profilometry.core.log import log_to_stderr
+from profilometry.io.meta import parse_meta
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "FLAGS"]
+
+#: the library's parameter names -> this command's flags, for error messages
+FLAGS = {
+    "camera": "--camera", "run_dir": "-o", "duration_s": "--duration", "max_frames": "--frames", "fps": "--fps", "width": "--width",
+    "height": "--height", "fmt": "--format", "meta": "--meta", "rig": "--rig", "traverse": "--traverse",
+    "traverse_clock": "--traverse-clock", "traverse_zero_mm": "--traverse-zero", "live": "--live", "every": "--live",
+    "timestamps": "--timestamps", "virtual_config": "--virtual-config", "buffer_mb": "--buffer-mb", "min_free_mb": "--min-free-mb",
+}
 
 EPILOG = """\
 examples:
@@ -63,9 +75,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``acquire`` from parsed arguments; returns the exit status.
+
+    The recorder's notes, warnings, live view and summary are shown on stderr
+    (also with ``--quiet``, which only hides the progress bar).
+    """
     quiet = bool(getattr(args, "quiet", False))
-    with _sigterm_stops():
-        res = _acquire(args, quiet)
+    with _sigterm_stops(), log_to_stderr("profilometry acquire", level=logging.INFO):
+        try:
+            res = _acquire(args, quiet)
+        except ParameterError as exc:
+            raise reword(exc, FLAGS) from None
     if res.record.complete:
         return 0
     n = len(res.record.frames)
@@ -92,7 +112,6 @@ def _sigterm_stops():
 
 
 def _acquire(args: argparse.Namespace, quiet: bool):
-
     return acquire(
         args.camera,
         args.out,
@@ -102,7 +121,7 @@ def _acquire(args: argparse.Namespace, quiet: bool):
         width=args.width,
         height=args.height,
         fmt=args.format,
-        meta=args.meta,
+        meta=parse_meta(args.meta),
         rig=args.rig,
         traverse=args.traverse,
         traverse_clock=args.traverse_clock,

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
-from profilometry.core.errors import InputError
-from profilometry.extract.driver import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM, extract, parse_meta
+from profilometry.core.errors import InputError, ParameterError, reword
+from profilometry.core.log import log_to_stderr
+from profilometry.extract.driver import extract
+from profilometry.extract.extractor import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM
 from profilometry.extract.line import METHODS
+from profilometry.io import meta
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "parse_meta", "FLAGS"]
+
+#: the library's parameter names -> this command's flags, for error messages
+FLAGS = {
+    "reference": "--reference", "fps": "--fps", "t0": "--t0", "x_range": "--x-range", "dx": "--dx", "z_range": "--z-range",
+    "traverse": "--traverse", "meta": "--meta", "method": "--method", "smooth_mm": "--smooth-mm", "smooth_degree": "--smooth-degree",
+    "line_sigma_px": "--line-sigma", "background": "--background", "threads": "--threads",
+}
 
 
 def _pair(text: str, option: str) -> tuple[float, float]:
@@ -27,6 +38,14 @@ def _smooth(text: str):
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected 'auto' or a number of mm, got {text!r}") from None
+
+
+def parse_meta(items) -> dict:
+    """``--meta KEY=VALUE ...`` -> a dict (:func:`profilometry.io.meta.parse_meta`), errors naming ``--meta``."""
+    try:
+        return meta.parse_meta(items)
+    except ParameterError as exc:
+        raise reword(exc, FLAGS) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,14 +71,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--line-sigma", type=float, help="stripe sigma across the line in px (default: estimated from the first frame)")
     parser.add_argument("--background", choices=("local", "none"), default="local", help="remove each profile's lower envelope (default local)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run from OUTPUT.partial")
-    parser.add_argument("--threads", type=int, default=2, help="worker threads (default 2)")
+    parser.add_argument("--threads", type=int, default=2, help="workers (processes for long sources, threads for short ones; default 2)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extract`` from parsed arguments; returns the exit status."""
-    if args.threads < 1:
-        raise InputError(f"--threads: must be >= 1, got {args.threads}")
-    res = extract(
+    with log_to_stderr("profilometry extract", level=logging.WARNING if args.quiet else logging.INFO):
+        try:
+            res = _extract(args)
+        except ParameterError as exc:
+            raise reword(exc, FLAGS) from None
+    if not args.quiet:
+        extra = f", resumed after {res.resumed_from}" if res.resumed_from else ""
+        bad = f", {len(res.failed)} undecodable (NaN)" if res.failed else ""
+        print(f"profilometry extract: {res.frames} frames{extra}{bad} -> {res.path} ({res.seconds:.1f} s)", file=sys.stderr)
+    return 0
+
+
+def _extract(args: argparse.Namespace):
+    return extract(
         args.source,
         args.rig,
         args.output,
@@ -70,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         dx=args.dx,
         z_range=_pair(args.z_range, "--z-range"),
         traverse=args.traverse,
-        meta=parse_meta(args.meta),
+        meta=meta.parse_meta(args.meta),
         method=args.method,
         smooth_mm=args.smooth_mm,
         smooth_degree=args.smooth_degree,
@@ -80,8 +110,3 @@ def run(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         threads=args.threads,
     )
-    if not args.quiet:
-        extra = f", resumed after {res.resumed_from}" if res.resumed_from else ""
-        bad = f", {len(res.failed)} undecodable (NaN)" if res.failed else ""
-        print(f"profilometry extract: {res.frames} frames{extra}{bad} -> {res.path} ({res.seconds:.1f} s)", file=sys.stderr)
-    return 0

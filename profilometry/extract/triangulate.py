@@ -205,10 +205,6 @@ def pixels_to_sheet(camera: Camera, uv: np.ndarray, sheet: Plane) -> np.ndarray:
     return out
 
 
-def _window_sums(cs: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return cs[b] - cs[a]
-
-
 _BINOM = np.array([[1, 0, 0, 0, 0], [1, 1, 0, 0, 0], [1, 2, 1, 0, 0], [1, 3, 3, 1, 0], [1, 4, 6, 4, 1]], dtype=np.float64)
 
 

@@ -1,43 +1,117 @@
-"""Frame-indexed CSV files: ``frames.csv`` (capture times), ``traverse.csv`` (sheet offsets)."""
+"""Frame-indexed CSV files: ``frames.csv`` (capture times), ``traverse.csv`` (sheet offsets).
+
+One reader, :func:`read_frame_csv`, reads both (and any CSV file with a
+``frame`` column); :func:`read_frames_csv` and :func:`read_traverse` add what
+each file must satisfy.
+"""
 
 from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from profilometry.core.errors import InputError
+from profilometry.core.files import require_file
 
-__all__ = ["read_frame_column"]
+__all__ = ["read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS"]
+
+#: name of the frames log written by ``profilometry acquire``
+FRAME_LOG = "frames.csv"
+#: its columns, in order: frame number, capture time (s since the first frame), frames missing just before, host time (s)
+FRAME_LOG_COLUMNS = ("frame", "t_capture_s", "dropped", "t_host_s")
 
 
-def read_frame_column(path: str | os.PathLike, column: str, *, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Read the columns ``frame`` (int) and ``column`` (float) of a CSV file, in file order.
+def read_frame_csv(path: str | os.PathLike, columns: Sequence[str], *, what: str, optional: Sequence[str] = (),
+                   integer: Sequence[str] = ("frame",)) -> dict[str, np.ndarray]:
+    """Read the ``frame`` column and some others of a CSV file with a header, in file order.
 
-    Headers and cells may carry spaces.  A missing column or a bad cell is an
-    :class:`~profilometry.core.errors.InputError` naming the file (``what`` says
-    what it is, e.g. "a traverse file") and the line.
+    Headers and cells may carry spaces; other columns are ignored.  A last
+    line without its newline that has fewer cells than the header (a row cut
+    short by a crash) is left out.
+
+    Parameters
+    ----------
+    path : path-like
+    columns : sequence of str
+        Columns that must be there besides ``frame``.
+    what : str
+        What the file is, for messages ("a traverse file").
+    optional : sequence of str
+        Columns read when present.
+    integer : sequence of str
+        Columns of integers (int64); the others are float64.
 
     Returns
     -------
-    frames : ndarray of int64, shape (n,)
-    values : ndarray of float64, shape (n,)
-    """
+    dict of str to ndarray of shape (n,)
+        ``frame`` and every column of ``columns`` and of ``optional`` found.
 
-    p = Path(path)
-    frames, values = [], []
+    Raises
+    ------
+    InputError
+        Naming the file: missing, a required column missing, or a bad cell (with its line).
+    """
+    p = require_file(path, what.removeprefix("a ").removeprefix("an "))
     with open(p, newline="") as fh:
-        reader = csv.DictReader(fh)
-        cols = [c.strip() for c in (reader.fieldnames or [])]
-        if "frame" not in cols or column not in cols:
-            raise InputError(f"{p}: {what} needs the columns frame,{column}, got {','.join(cols) or 'none'}")
-        for k, row in enumerate(reader, start=2):
-            row = {(key or "").strip(): v for key, v in row.items()}
+        text = fh.read()
+    rows = list(csv.reader(text.splitlines()))
+    header = [c.strip() for c in rows[0]] if rows else []
+    wanted = ["frame", *columns]
+    if any(c not in header for c in wanted):
+        raise InputError(f"{p}: {what} needs the columns {','.join(wanted)}, got {','.join(header) or 'none'}")
+    names = wanted + [c for c in optional if c in header]
+    where = {c: header.index(c) for c in names}
+    if len(rows) > 1 and not text.endswith(("\n", "\r")) and len(rows[-1]) < len(header):
+        rows = rows[:-1]  # a row cut short by a crash
+    out: dict[str, list] = {c: [] for c in names}
+    for k, row in enumerate(rows[1:], start=2):
+        if not row or not "".join(row).strip():
+            continue
+        for c in names:
             try:
-                frames.append(int(str(row["frame"]).strip()))
-                values.append(float(str(row[column]).strip()))
-            except (TypeError, ValueError):
-                raise InputError(f"{p}: line {k}: frame must be an integer and {column} a number") from None
-    return np.asarray(frames, dtype=np.int64), np.asarray(values, dtype=np.float64)
+                cell = row[where[c]].strip()
+                out[c].append(int(cell) if c in integer else float(cell))
+            except (IndexError, ValueError):
+                raise InputError(f"{p}: line {k}: {c} must be {'an integer' if c in integer else 'a number'}") from None
+    return {c: np.asarray(v, dtype=np.int64 if c in integer else np.float64) for c, v in out.items()}
+
+
+def read_frames_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a frames log (``frames.csv`` of ``profilometry acquire``).
+
+    Returns
+    -------
+    dict of str to ndarray of shape (n,)
+        ``frame`` (int64), ``t_capture_s`` (s), and where present ``dropped`` (int64) and ``t_host_s`` (s).
+
+    Raises
+    ------
+    InputError
+        If the file lacks the columns ``frame`` and ``t_capture_s``, has a bad
+        row, lists a frame twice or has a time that is not finite.
+    """
+    p = Path(path)
+    log = read_frame_csv(p, FRAME_LOG_COLUMNS[1:2], optional=FRAME_LOG_COLUMNS[2:], what="a frames log", integer=("frame", "dropped"))
+    f, t = log["frame"], log["t_capture_s"]
+    if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
+        raise InputError(f"{p}: a frame is listed twice or a time is not finite")
+    return log
+
+
+def read_traverse(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a traverse CSV with columns ``frame,y_offset_mm`` (SPEC section 7) -> (frames (n,), offsets (n,) mm), sorted."""
+    p = Path(path)
+    t = read_frame_csv(p, ["y_offset_mm"], what="a traverse file")
+    f, o = t["frame"], t["y_offset_mm"]
+    if not len(f):
+        raise InputError(f"{p}: no rows")
+    order = np.argsort(f, kind="stable")
+    if np.any(np.diff(f[order]) == 0):
+        raise InputError(f"{p}: a frame is listed twice")
+    if not np.all(np.isfinite(o)):
+        raise InputError(f"{p}: y_offset_mm must be finite")
+    return f[order], o[order]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import h5py
 import numpy as np
@@ -13,9 +14,18 @@ from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
 from profilometry.io.h5 import Dataset, _clean_attr, read_dataset, write_dataset, write_h5_layout
 
-__all__ = ["PROFILES_FORMAT", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
+__all__ = ["PROFILES_FORMAT", "ProfileRow", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
 PROFILES_FORMAT = "profilometry-profiles/1"
+
+
+class ProfileRow(NamedTuple):
+    """One frame's row of the profiles file: ``time`` (s), ``h`` (nx,) mm, ``y`` mm, ``amplitude`` (nx,) grey levels."""
+
+    time: float
+    h: np.ndarray
+    y: float
+    amplitude: np.ndarray
 
 
 def profiles_dataset(p: ProfileSet) -> Dataset:
@@ -44,11 +54,13 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
 class ProfileWriter:
     """Write ``profiles.h5`` in chunks of frames, resumable, renamed into place when complete.
 
-    Rows go to ``<path>.partial`` (a valid profiles layout with an extendable
-    ``time`` dimension); :meth:`finish` renames it onto ``path``, so the final
-    name never holds a half-written file and an older file survives a failed
-    run.  A later writer with ``resume=True`` and the same ``fingerprint``
-    continues after the rows already there.
+    A sink: :meth:`put` takes one :class:`ProfileRow` per frame and writes
+    them ``chunk`` at a time (:meth:`append` writes rows at once).  Rows go to
+    ``<path>.partial`` (a valid profiles layout with an extendable ``time``
+    dimension); :meth:`finish` renames it onto ``path``, so the final name
+    never holds a half-written file and an older file survives a failed run.
+    A later writer with ``resume=True`` and the same ``fingerprint``
+    continues after the rows already there (:meth:`close` keeps every row put).
 
     Parameters
     ----------
@@ -63,11 +75,14 @@ class ProfileWriter:
     fingerprint : str
         Text identifying the inputs and options; a partial file with another
         fingerprint is not resumed (:class:`~profilometry.core.errors.InputError`).
+    chunk : int
+        Rows that :meth:`put` collects before writing them.
     """
 
-    def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = ""):
-
-
+    def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = "",
+                 chunk: int = 32):
+        self.chunk = max(1, int(chunk))
+        self._rows: list[ProfileRow] = []
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self.x = np.asarray(x, dtype=np.float64)
@@ -107,8 +122,20 @@ class ProfileWriter:
 
     @property
     def frames_done(self) -> int:
-        """Rows already written."""
+        """Rows already written (not counting those :meth:`put` still holds)."""
         return int(self._f["time"].shape[0])
+
+    def put(self, row: ProfileRow) -> None:
+        """Take one frame's row; written with the next ``chunk - 1`` (or by :meth:`flush`, :meth:`close`, :meth:`finish`)."""
+        self._rows.append(row)
+        if len(self._rows) >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the rows that :meth:`put` holds."""
+        if self._rows:
+            rows, self._rows = self._rows, []
+            self.append([r.time for r in rows], [r.h for r in rows], [r.y for r in rows], [r.amplitude for r in rows])
 
     def append(self, time, h, y, amplitude) -> None:
         """Append k rows: ``time`` (k,), ``h`` (k, nx), ``y`` (k,), ``amplitude`` (k, nx); flushed to disk."""
@@ -128,14 +155,17 @@ class ProfileWriter:
         f.flush()
 
     def close(self) -> None:
-        """Close the partial file (kept for ``resume``)."""
+        """Write the rows held, close the partial file (kept for ``resume``)."""
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            try:
+                self.flush()
+            finally:
+                self._f.close()
+                self._f = None
 
     def finish(self, attrs: dict | None = None) -> Path:
-        """Add final attributes, close, and rename the partial file onto ``path``."""
-
+        """Write the rows held, add final attributes, close, and rename the partial file onto ``path``."""
+        self.flush()
         for k, v in (attrs or {}).items():
             self._f.attrs[k] = _clean_attr(v)
         self.close()

@@ -17,7 +17,6 @@ from __future__ import annotations
 import glob
 import os
 import re
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,13 +25,13 @@ import cv2
 import numpy as np
 
 from profilometry.core.errors import InputError
-from profilometry.io.frames import read_frame_column
+from profilometry.core.log import get_logger
+from profilometry.io.frames import FRAME_LOG, read_frames_csv
 
-__all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times", "read_frame_log",
+__all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
            "FRAME_LOG", "decode_jpeg"]
 
-#: name of the frames log written by ``profilometry acquire``
-FRAME_LOG = "frames.csv"
+logger = get_logger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
 
@@ -303,21 +302,6 @@ class VideoSource(FrameSource):
             cap.release()
 
 
-def read_frame_log(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a frames log (``frames.csv`` of ``profilometry acquire``) -> (frame numbers (n,), t_capture_s (n,)).
-
-    Raises
-    ------
-    InputError
-        If the file lacks the columns ``frame`` and ``t_capture_s`` or has a bad row.
-    """
-    p = Path(path)
-    f, t = read_frame_column(p, "t_capture_s", what="a frames log")
-    if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
-        raise InputError(f"{p}: a frame is listed twice or a time is not finite")
-    return f, t
-
-
 def _frame_number(path: Path, position: int) -> int:
     stem = path.stem
     digits = re.findall(r"\d+", stem)
@@ -331,7 +315,8 @@ def _times_from_log(folder: Path, paths: list[Path]) -> tuple[np.ndarray | None,
             break
     else:
         return None, None
-    f, t = read_frame_log(log)
+    entries = read_frames_csv(log)
+    f, t = entries["frame"], entries["t_capture_s"]
     if len(f) < 2:
         return None, None
     numbers = np.array([_frame_number(p, i) for i, p in enumerate(paths)], dtype=np.int64)
@@ -348,7 +333,7 @@ def _times_from_log(folder: Path, paths: list[Path]) -> tuple[np.ndarray | None,
         n = numbers[~listed].astype(np.float64)
         times[~listed] = np.where(n < lo_f, t[0] + (n - lo_f) * period,
                                   np.where(n > hi_f, t[-1] + (n - hi_f) * period, np.interp(n, f, t)))
-        print(f"profilometry: {log}: {int((~listed).sum())} frames are not listed; their times are interpolated", file=sys.stderr)
+        logger.warning("%s: %d frames are not listed; their times are interpolated", log, int((~listed).sum()))
     return times, str(log)
 
 

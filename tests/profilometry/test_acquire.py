@@ -8,27 +8,20 @@ import pytest
 
 import profilometry.acquire.serial_traverse as st_mod
 from profilometry.acquire import recorder as acq
-from profilometry.acquire.recorder import (
-    FrameLog,
-    LiveView,
-    PngWriter,
-    analyse_timestamps,
-    dropped_before,
-    join_traverse,
-    open_writer,
-    parse_meta,
-    read_frames_csv,
-    read_traverse_log,
-    record,
-    saturation_fraction,
-    sparkline,
-)
+from profilometry.acquire import writers
+from profilometry.acquire.live import LiveView, saturation_fraction, sparkline
+from profilometry.acquire.recorder import record
 from profilometry.acquire.serial_traverse import SerialTraverse, open_serial_traverse, parse_position_line, parse_serial_spec
+from profilometry.acquire.timestamps import FrameLog, analyse_timestamps, dropped_before
+from profilometry.acquire.traverse import join_traverse, read_traverse_log
+from profilometry.acquire.writers import PngWriter, open_writer
 from profilometry.app.cli import main
 from profilometry.core.errors import ConfigError, InputError
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Rig
 from profilometry.io.experiment import load_experiment
+from profilometry.io.frames import read_frames_csv
+from profilometry.io.meta import parse_meta
 from profilometry.io.rig import save_rig
 from profilometry.synthetic.virtual_camera import DuneScene, bars_index, bars_pattern
 
@@ -155,9 +148,9 @@ def test_ffv1_writer_is_lossless_and_falls_back_to_png(tmp_path, monkeypatch):
         np.testing.assert_array_equal(a, b)
 
     def unavailable(*a, **k):
-        raise acq.WriterUnavailable("no FFV1 encoder here")
+        raise writers.WriterUnavailable("no FFV1 encoder here")
 
-    monkeypatch.setattr(acq, "Ffv1Writer", unavailable)
+    monkeypatch.setattr(writers, "Ffv1Writer", unavailable)
     said = []
     w, src = open_writer(tmp_path / "b", "ffv1", fps=25.0, size=(32, 24), warn=said.append)
     assert src == "frames" and w.kind == "png" and "no FFV1 encoder" in said[0] and "PNG" in said[0]
@@ -187,7 +180,7 @@ def _sink_factory(tmp_path, writer=None):
     holder = {}
 
     def open_sink(first):
-        holder["sink"] = acq._Sink(writer or PngWriter(tmp_path / "frames"), log, 8)
+        holder["sink"] = writers.WriterSink(writer or PngWriter(tmp_path / "frames"), log, 8)
         return holder["sink"]
 
     return open_sink, log
@@ -378,7 +371,7 @@ def test_slow_writer_drops_are_reported_exactly(tmp_path):
         def written(self):
             return self.sink.written
 
-    res = acq.acquire(BARS, tmp_path / "run", max_frames=30, quiet=True, say=lambda m: None, _open_sink_hook=Slow)
+    res = acq.acquire(BARS, tmp_path / "run", max_frames=30, quiet=True, _open_sink_hook=Slow)
     slots = np.asarray(seen["slots"])
     truly_missing = np.diff(slots) - 1
     assert truly_missing.sum() >= 5  # the stall really lost frames
@@ -545,7 +538,7 @@ def test_serial_traverse_positions_are_joined_to_frames_by_time(tmp_path, monkey
 
     port = MovingTraverse()
     monkeypatch.setattr(st_mod, "open_serial_traverse", lambda spec: SerialTraverse(port))
-    res = acq.acquire(BARS, tmp_path / "run", max_frames=20, traverse="serial:/dev/fake", traverse_zero_mm=100.0, quiet=True, say=lambda m: None)
+    res = acq.acquire(BARS, tmp_path / "run", max_frames=20, traverse="serial:/dev/fake", traverse_zero_mm=100.0, quiet=True)
     assert res.traverse == "traverse.csv"
     rows = [ln.split(",") for ln in (tmp_path / "run" / "traverse.csv").read_text().splitlines()[1:]]
     frames = np.array([int(r[0]) for r in rows])

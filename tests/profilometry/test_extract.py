@@ -1,25 +1,21 @@
 import numpy as np
 import pytest
 
+import profilometry.extract.batch as B
 import profilometry.extract.driver as E
 import profilometry.io.sources as sources
 from profilometry.app.cli import main
+from profilometry.app.extract_cli import parse_meta
 from profilometry.core.errors import InputError
 from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points
 from profilometry.core.rig import Rig
-from profilometry.extract.driver import (
-    AUTO_SMOOTH_FRACTION,
-    MAX_SMOOTH_MM,
-    LineExtractor,
-    auto_smooth_mm,
-    extract,
-    parse_meta,
-    plain_baseline,
-    read_traverse,
-)
+from profilometry.extract.baseline import plain_baseline
+from profilometry.extract.driver import extract
+from profilometry.extract.extractor import AUTO_SMOOTH_FRACTION, MAX_SMOOTH_MM, LineExtractor, auto_smooth_mm
+from profilometry.io.frames import read_traverse
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import save_rig
-from profilometry.io.sources import ImageSequence, open_source
+from profilometry.io.sources import Frame, ImageSequence, open_source
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height, write_frames, write_video
 
 X_GRID = np.arange(0.0, 120.01, 0.5)
@@ -293,7 +289,7 @@ def test_worker_processes_give_the_same_profiles_as_threads(tmp_path, scene_a, m
     frames, _ = scene_a
     video = write_video(tmp_path / "run.avi", frames * 3, fps=20.0)
     out_t = E.extract(video, rig, tmp_path / "t.h5", x_range=(0, 120), quiet=True, threads=2).path
-    monkeypatch.setattr(E, "PROCESS_MIN_FRAMES", 1)
+    monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", 1)
     out_p = E.extract(video, rig, tmp_path / "p.h5", x_range=(0, 120), quiet=True, threads=2).path
     a, b = read_profiles(out_t), read_profiles(out_p)
     np.testing.assert_array_equal(a.time, b.time)
@@ -341,12 +337,58 @@ def test_long_source_in_a_daemonic_process_uses_threads(tmp_path, scene_a, monke
     """A daemonic process (a Dask worker of a batch) may not start processes: extract falls back to threads."""
 
     video = write_video(tmp_path / "run.avi", scene_a[0], fps=20.0)
-    monkeypatch.setattr(E, "PROCESS_MIN_FRAMES", 1)
-    monkeypatch.setattr(E, "_in_daemon_process", lambda: True)
+    monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", 1)
+    monkeypatch.setattr(B, "_in_daemon_process", lambda: True)
 
     def no_processes(*a, **k):
         raise AssertionError("a process pool was started")
 
-    monkeypatch.setattr(E, "ProcessPoolExecutor", no_processes)
+    monkeypatch.setattr(B, "ProcessPoolExecutor", no_processes)
     res = E.extract(video, _rig_a(), tmp_path / "p.h5", x_range=(0, 120), quiet=True, threads=2)
     assert res.frames == len(scene_a[0])
+
+
+class _ListSink:
+    def __init__(self):
+        self.rows = []
+
+    def put(self, row):
+        self.rows.append(row)
+
+
+def test_batch_takes_any_iterable_of_frames_and_puts_rows_in_order(scene_a):
+    """batch(frames, extractor, output): arrays or Frames, one output.put per frame in order, NaN rows for undecodable ones."""
+    rig = _rig_a()
+    frames, _ = scene_a
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(frames[0])
+    serial = _ListSink()
+    assert B.batch(iter(frames), ex, serial, clock=B.FrameClock(10.0, t0=0.1), parallel="serial") == []
+    assert [r.time for r in serial.rows] == pytest.approx(np.arange(4) / 10.0 - 0.1)
+    for row, f in zip(serial.rows, frames):
+        np.testing.assert_array_equal(row.h, ex.process(f)[0])
+    threads = _ListSink()
+    items = [Frame(0, frames[0], "a"), Frame(1, None, "broken"), Frame(2, frames[2], "c")]
+    assert B.batch(items, ex, threads, offsets=B.TraverseOffsets(np.array([0, 2]), np.array([0.0, 4.0])), parallel="threads") == [1]
+    assert [r.y for r in threads.rows] == pytest.approx([200.0, 202.0, 204.0])
+    assert np.isnan(threads.rows[1].h).all() and np.isnan(threads.rows[1].amplitude).all()
+    np.testing.assert_array_equal(threads.rows[0].h, serial.rows[0].h)
+
+
+def test_worker_processes_compute_what_the_calling_thread_does(scene_a):
+    """Frames handed to the worker processes (once started) give the very profiles of the calling thread."""
+    rig = _rig_a()
+    frames, _ = scene_a
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(frames[0])
+    pool = B._open_pool("processes", ex, 2, "test")
+    try:
+        assert pool.wait_ready(120)
+        got = pool.submit([(Frame(i, f, f"f{i}"), 0.0) for i, f in enumerate(frames)]).result()
+    finally:
+        pool.shutdown()
+    for (h, a, y), f in zip(got, frames):
+        h0, a0, y0 = ex.process(f)
+        np.testing.assert_array_equal(h, h0)
+        np.testing.assert_array_equal(a, a0)
+        assert y == y0

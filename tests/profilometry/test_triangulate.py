@@ -36,10 +36,13 @@ def test_search_band_contains_every_height_in_range():
     u = np.rint(uv[inside, 0]).astype(int)
     v = uv[inside, 1]
     assert np.all((v >= band.lo[u] - 1) & (v <= band.hi[u] + 1))
-    # and heights far outside the range are outside the band
-    far = project_points(cam, np.array([[150.0, (SHEET.d - 0.05 * 150 + 0.1 * 400) / 1.0, 400.0]]))
-    if 0 <= far[0, 1] < 480:
-        assert not (band.lo[int(far[0, 0])] <= far[0, 1] <= band.hi[int(far[0, 0])])
+    # and heights far outside the range (above and below it, still in the image) are outside the band
+    z_far = np.array([250.0, -60.0])
+    y_far = (SHEET.d - SHEET.normal[0] * 150.0 - SHEET.normal[2] * z_far) / SHEET.normal[1]
+    far = project_points(cam, np.column_stack([np.full(2, 150.0), y_far, z_far]))
+    assert np.all((far[:, 0] >= 0) & (far[:, 0] <= 639) & (far[:, 1] >= 0) & (far[:, 1] <= 479))  # the check below always runs
+    u_far = np.rint(far[:, 0]).astype(int)
+    assert np.all((far[:, 1] < band.lo[u_far] - 1) | (far[:, 1] > band.hi[u_far] + 1))
 
 
 def test_line_axis_follows_the_camera():

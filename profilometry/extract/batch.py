@@ -1,0 +1,393 @@
+"""The batch driver: any iterable of frames -> one :class:`LineExtractor` per frame -> a sink.
+
+:func:`batch` runs a prepared extractor over frames and hands each frame's
+row, in order, to ``output.put(row)`` (:class:`~profilometry.io.profiles.ProfileWriter`
+is such a sink; a list's ``append`` wrapped in an object with ``put`` is another).
+Frames are read in the calling thread and processed
+
+- ``"serial"``: there, one after the other;
+- ``"threads"``: in a small thread pool (OpenCV, NumPy and the JPEG decoder
+  release the GIL, the per-profile work does not: about 1.2 of 2 cores);
+- ``"processes"``: in worker processes, forked from a server that imported
+  this module once, a few frames per task.  The pool starts in a background
+  thread while the calling thread processes the first frames itself, so a
+  short clip does not wait for it; once a worker has answered, frames go to
+  the workers, and the calling thread still takes one whenever every worker
+  is busy.
+
+``"auto"`` takes processes for sources of :data:`PROCESS_MIN_FRAMES` frames or
+more (threads inside a daemonic process, e.g. a Dask worker, which may not
+start processes), threads for shorter ones.  A compressed frame (an MJPG
+video's, :attr:`~profilometry.io.sources.Frame.encoded`) is decoded by
+whoever processes it, only down to the search band.  A bounded number of
+frames is in flight, so memory stays at a few frames whatever the source's
+length; an undecodable frame gives a row of NaN.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from profilometry.core.errors import ParameterError
+from profilometry.core.log import get_logger
+from profilometry.extract.extractor import LineExtractor
+from profilometry.io.profiles import ProfileRow
+from profilometry.io.sources import Frame
+
+__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
+           "PARALLEL"]
+
+logger = get_logger(__name__)
+
+#: sources with at least this many frames are processed in worker processes (true parallelism); shorter ones in threads.
+#: The pool starts while the calling thread works, so this only keeps tiny clips from starting processes for nothing.
+PROCESS_MIN_FRAMES = 120
+#: frames per task handed to a worker process (fewer, larger messages between the processes)
+PROCESS_BATCH = 4
+#: the ways of running the frames
+PARALLEL = ("auto", "serial", "threads", "processes")
+
+
+@dataclass(frozen=True)
+class FrameClock:
+    """Frame index -> time (s since t = 0): ``times[index] - t0`` where a frames log gives capture times, else ``index / fps - t0``."""
+
+    fps: float
+    t0: float = 0.0
+    times: np.ndarray | None = None
+
+    def __call__(self, index: int) -> float:
+        if self.times is not None and index < len(self.times):
+            return float(self.times[index]) - self.t0
+        return index / self.fps - self.t0
+
+
+def traverse_offsets(indices, traverse: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """y offsets (mm) of frame indices: linear between listed frames, held constant beyond them; 0 without a traverse."""
+    idx = np.asarray(indices, dtype=np.float64)
+    if traverse is None:
+        return np.zeros_like(idx)
+    f, o = traverse
+    return np.interp(idx, f.astype(np.float64), o)
+
+
+@dataclass(frozen=True)
+class TraverseOffsets:
+    """Frame index -> the sheet's y offset (mm) of a traverse ``(frames, offsets)`` (:func:`traverse_offsets`)."""
+
+    frames: np.ndarray
+    offsets: np.ndarray
+
+    def __call__(self, index: int) -> float:
+        return float(traverse_offsets([index], (self.frames, self.offsets))[0])
+
+
+def _no_offset(index: int) -> float:
+    return 0.0
+
+
+def _in_daemon_process() -> bool:
+    """True inside a daemonic process (e.g. a Dask worker), which may not start processes of its own."""
+    return bool(mp.current_process().daemon)
+
+
+def choose_parallel(parallel: str, workers: int, n_frames: int | None) -> str:
+    """How to run ``n_frames`` frames (None: unknown) with ``workers`` workers: ``"serial"``, ``"threads"`` or ``"processes"``."""
+    if parallel not in PARALLEL:
+        raise ParameterError("parallel", f"must be one of {', '.join(PARALLEL)}, got {parallel!r}")
+    if workers < 2 or parallel == "serial":
+        return "serial"
+    processes_ok = (os.cpu_count() or 1) >= 2 and not _in_daemon_process()
+    if parallel == "processes" or (parallel == "auto" and (n_frames or 0) >= PROCESS_MIN_FRAMES):
+        return "processes" if processes_ok else "threads"
+    return "threads"
+
+
+# -- the work of one task ------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _frames_of(ex: LineExtractor, group, source: str) -> list:
+    """:meth:`LineExtractor.process_frame` on ``[(frame, offset), ...]``."""
+    return [ex.process_frame(fr, off, source=source) for fr, off in group]
+
+
+def _init_worker(ex: LineExtractor, source: str) -> None:
+    cv2.setNumThreads(1)
+    _WORKER["ex"] = ex
+    _WORKER["source"] = source
+
+
+def _work_in_process(group) -> list:
+    return _frames_of(_WORKER["ex"], group, _WORKER["source"])
+
+
+def _worker_ready() -> int:
+    return os.getpid()
+
+
+def _worker_context():
+    """The multiprocessing context of the worker processes.
+
+    ``forkserver`` where the platform has it: its server imports this module
+    once and forks every worker from itself, where ``spawn`` would import it
+    again in each worker; plain ``fork`` is avoided (OpenCV's thread pool does
+    not survive it).  ``spawn`` elsewhere.
+    """
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+        return ctx
+    return mp.get_context("spawn")
+
+
+def _done(value) -> Future:
+    fut: Future = Future()
+    fut.set_result(value)
+    return fut
+
+
+# -- the pools: one interface, submit(group) -> Future of the group's results -------------------------
+class _Serial:
+    """Frames processed in the calling thread."""
+
+    batch = 1
+    ready = True
+
+    def __init__(self, ex: LineExtractor, source: str):
+        self.ex, self.source = ex, source
+
+    def run_here(self, group) -> Future:
+        try:
+            return _done(_frames_of(self.ex, group, self.source))
+        except Exception as exc:  # noqa: BLE001 - raised where the result is collected, in order
+            fut: Future = Future()
+            fut.set_exception(exc)
+            return fut
+
+    submit = run_here
+
+    def all_busy(self) -> bool:
+        return False
+
+    def shutdown(self, cancel: bool = False) -> None:
+        pass
+
+
+class _Threads(_Serial):
+    """Frames processed in a thread pool; the extractor is shared (its caches are filled idempotently)."""
+
+    def __init__(self, ex: LineExtractor, source: str, workers: int):
+        super().__init__(ex, source)
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="extract")
+
+    def submit(self, group) -> Future:
+        return self._pool.submit(_frames_of, self.ex, group, self.source)
+
+    def shutdown(self, cancel: bool = False) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+
+class _Processes(_Serial):
+    """Frames processed in worker processes that start in the background (see the module docstring)."""
+
+    batch = PROCESS_BATCH
+
+    def __init__(self, ex: LineExtractor, source: str, workers: int):
+        super().__init__(ex, source)
+        self.workers = workers
+        self._ready = threading.Event()
+        self._pool: ProcessPoolExecutor | None = None
+        self._error: BaseException | None = None
+        self._running: list[Future] = []
+        self._t_start = time.perf_counter()
+        self._starter = threading.Thread(target=self._start, name="extract-pool-start", daemon=True)
+        self._starter.start()
+
+    def _start(self) -> None:
+        try:
+            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_worker_context(), initializer=_init_worker,
+                                       initargs=(self.ex, self.source))
+            self._pool = pool
+            # each submit starts one worker (and waits for the fork server to have imported this module)
+            pings = [pool.submit(_worker_ready) for _ in range(self.workers)]
+            next(iter(pings)).result()
+        except BaseException as exc:  # noqa: BLE001 - then the calling thread does all the work
+            self._error = exc
+            logger.warning("worker processes did not start (%s); extracting in this process", exc)
+        finally:
+            self._ready.set()
+            logger.debug("worker processes ready after %.2f s", time.perf_counter() - self._t_start)
+
+    @property
+    def ready(self) -> bool:
+        return self._ready.is_set() and self._error is None
+
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        """Wait for the workers to have started (or failed to); whether they did."""
+        self._ready.wait(timeout)
+        return self.ready
+
+    def submit(self, group) -> Future:
+        fut = self._pool.submit(_work_in_process, group)
+        self._running.append(fut)
+        return fut
+
+    def all_busy(self) -> bool:
+        """Every worker has a task running and one queued (the calling thread may take the next frame)."""
+        self._running = [f for f in self._running if not f.done()]
+        return len(self._running) >= 2 * self.workers
+
+    def shutdown(self, cancel: bool = False) -> None:
+        if not self._ready.is_set():
+            # a clip shorter than the pool's start: do not wait for it
+            threading.Thread(target=self._shutdown_when_started, daemon=True).start()
+            return
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+    def _shutdown_when_started(self) -> None:
+        self._starter.join()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _open_pool(kind: str, ex: LineExtractor, workers: int, source: str) -> _Serial:
+    """The one place pools are made: ``kind`` from :func:`choose_parallel`."""
+    if kind == "processes":
+        return _Processes(ex, source, workers)
+    if kind == "threads":
+        return _Threads(ex, source, workers)
+    return _Serial(ex, source)
+
+
+# -- the driver ---------------------------------------------------------------------------
+def _as_frame(item, position: int) -> Frame:
+    return item if isinstance(item, Frame) else Frame(position, np.asarray(item), f"frame {position}")
+
+
+def _put_rows(output, ex: LineExtractor, clock, item, failed: list[int]) -> None:
+    """Hand one finished task ``(indices, offsets, future)`` to the sink, a row per frame; NaN rows for undecodable frames."""
+    indices, offsets, fut = item
+    nan = np.full(len(ex.x_grid), np.nan, np.float32)
+    for index, off, res in zip(indices, offsets, fut.result()):
+        if res is None:
+            failed.append(index)
+            output.put(ProfileRow(clock(index), nan, ex.sheet_y(off), nan))
+        else:
+            h, a, y = res
+            output.put(ProfileRow(clock(index), h, y, a))
+
+
+def _keep_finished(pending: deque, output, ex: LineExtractor, clock, failed: list[int]) -> None:
+    """After a failure: the tasks in flight, in order up to the first one that fails, to the sink (kept for a resume)."""
+    while pending:
+        item = pending.popleft()
+        fut = item[2]
+        if fut.cancelled() or fut.exception() is not None:  # waits for the task to finish
+            return
+        _put_rows(output, ex, clock, item, failed)
+
+
+def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable[[int], float] | None = None,
+          offsets: Callable[[int], float] | None = None, workers: int = 2, parallel: str = "auto", n_frames: int | None = None,
+          source: str = "") -> list[int]:
+    """Extract every frame of ``frames`` with ``extractor`` and ``output.put(row)`` each one's row, in order.
+
+    Parameters
+    ----------
+    frames : iterable of Frame or of ndarray (H, W, 3)
+        The frames (arrays are numbered from 0); a frame with ``image=None``
+        and no ``encoded`` bytes (or bytes that do not decode) is undecodable.
+    extractor : LineExtractor
+        Prepared (:meth:`LineExtractor.prepare`): processes copy it as it is.
+    output : object with ``put(ProfileRow)``
+        The sink, e.g. :class:`~profilometry.io.profiles.ProfileWriter`.
+    clock : callable, optional
+        Frame index -> time (s) (:class:`FrameClock`); default: the index.
+    offsets : callable, optional
+        Frame index -> the sheet's traverse offset along y (mm) (:class:`TraverseOffsets`); default 0.
+    workers : int
+        Workers processing frames (threads or processes).
+    parallel : {"auto", "serial", "threads", "processes"}
+        How (see the module docstring).
+    n_frames : int, optional
+        Number of frames expected, for ``"auto"``.
+    source : str
+        The frames' source, for messages.
+
+    Returns
+    -------
+    list of int
+        Indices of the undecodable frames (stored as rows of NaN).
+
+    Raises
+    ------
+    InputError
+        A frame whose size is not the rig's; the rows before it have been put.
+    """
+    clock = clock if clock is not None else float
+    offsets = offsets if offsets is not None else _no_offset
+    kind = choose_parallel(parallel, int(workers), n_frames)
+    logger.debug("extract: %s frames of %s, %s (%d workers)", "?" if n_frames is None else n_frames, source, kind, workers)
+    cv_threads = cv2.getNumThreads()
+    if kind != "serial":
+        cv2.setNumThreads(1)  # our workers run the frames in parallel: OpenCV's own threads would only compete with them
+    pool = _open_pool(kind, extractor, int(workers), source)
+    in_flight = 4 * max(1, int(workers)) + 2  # tasks queued, being processed or done but not yet in order
+    pending: deque = deque()
+    group: list = []
+    failed: list[int] = []
+    counts = [0, 0]  # frames processed in the calling thread, by the pool
+    ok = False
+    try:
+        for position, item in enumerate(frames):
+            fr = _as_frame(item, position)
+            group.append((fr, offsets(fr.index)))
+            if len(group) >= (pool.batch if pool.ready else 1):
+                _dispatch(pool, group, pending, counts)
+                group = []
+            while pending and (pending[0][2].done() or len(pending) > in_flight):
+                _put_rows(output, extractor, clock, pending.popleft(), failed)
+        if group:
+            _dispatch(pool, group, pending, counts)
+        while pending:
+            _put_rows(output, extractor, clock, pending.popleft(), failed)
+        ok = True
+    finally:
+        cv2.setNumThreads(cv_threads)
+        if not ok:
+            try:
+                _keep_finished(pending, output, extractor, clock, failed)
+            finally:
+                pool.shutdown(cancel=True)
+        else:
+            pool.shutdown()
+    logger.debug("extract: %d frames processed in the calling thread, %d by %s", counts[0], counts[1], kind)
+    _report_failed(failed, source)
+    return failed
+
+
+def _dispatch(pool: _Serial, group: list, pending: deque, counts: list[int]) -> None:
+    """Hand a group of ``(frame, offset)`` to the pool, or process it here while the pool starts or all its workers are busy."""
+    here = not pool.ready or pool.all_busy()
+    fut = pool.run_here(group) if here else pool.submit(group)
+    counts[0 if here else 1] += len(group)
+    pending.append(([f.index for f, _ in group], [o for _, o in group], fut))
+
+
+def _report_failed(failed: list[int], source: str, *, most: int = 10) -> None:
+    for i in failed[:most]:
+        logger.warning("frame %d of %s could not be decoded (stored as NaN)", i, source or "the frames")
+    if len(failed) > most:
+        logger.warning("%d more frames of %s could not be decoded (stored as NaN)", len(failed) - most, source or "the frames")

@@ -1,0 +1,441 @@
+"""The per-frame extractor: one frame of a laser line -> one height profile h(x).
+
+:class:`LineExtractor` holds everything one frame needs (the rig, the x grid,
+the detector and smoothing options, the search band and undistortion tables
+it caches) and turns a frame into a profile in named steps::
+
+    band   = self.band(y_offset)              # where the line can be (from the rig)
+    signal = self.signal(frame, band)         # laser signal in the band, backgrounds removed
+    fit    = self.detect(signal, band)        # peak and sub-pixel centre per column (or row)
+    points = self.triangulate(fit, band, y)   # undistorted rays on the (shifted) laser sheet
+    points = drop_blade_points(points)        # not the line on the blade face
+    h, a   = self.smooth(points, fit)         # edge-preserving speckle smoothing onto the x grid
+
+Input units are pixels and grey levels; output units are mm.  The batch
+driver (:mod:`profilometry.extract.batch`) runs one extractor over any
+iterable of frames.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+from scipy.ndimage import median_filter
+
+from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.geometry import intersect_rays_plane, project_points
+from profilometry.core.rig import Rig
+from profilometry.extract._undistort import UndistortTable
+from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma
+from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
+from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
+from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
+
+__all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
+           "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
+           "DEFAULT_Z_RANGE"]
+
+#: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
+DEFAULT_METHOD = "com"
+#: default speckle-smoothing window along the line: "auto" = 0.3 of the dune's visible extent in x,
+#: between AUTO_SMOOTH_MIN_MM and MAX_SMOOTH_MM (edge-preserving; see triangulate.smooth_resample)
+DEFAULT_SMOOTH_MM = "auto"
+#: the largest automatic window, mm: on the benchmark's large dune, parabolas over 32 mm gave the lowest error
+MAX_SMOOTH_MM = 32.0
+AUTO_SMOOTH_FRACTION = 0.3
+AUTO_SMOOTH_MIN_MM = 4.0
+#: degree of the local polynomials of the speckle smoothing: None = automatic, parabolas (2) for windows of at least
+#: PARABOLA_MIN_MM, straight lines (1) for shorter ones (a parabola over a few mm is only noisier)
+DEFAULT_SMOOTH_DEGREE = None
+PARABOLA_MIN_MM = 12.0
+#: expected heights (mm) that set the search band
+DEFAULT_Z_RANGE = (-5.0, 150.0)
+#: stripe sigma (px) assumed until one is estimated
+_DEFAULT_SIGMA_PX = 1.7
+
+
+def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
+                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0) -> float:
+    """The automatic smoothing window for one profile, mm.
+
+    A fixed window in mm is too wide for a small dune (it rounds the front
+    off and biases theta_M) and needlessly narrow for a large one, so the
+    window is ``fraction`` of the dune's visible extent (from the first point
+    to the last one above a tenth of the profile's height), clipped to
+    ``[lo, hi]``; a profile with nothing above ``flat_mm`` (the flat layer)
+    gets ``hi``.
+
+    Parameters
+    ----------
+    x, z : ndarray of shape (n,)
+        Raw line points in world mm (NaN where none).
+
+    Returns
+    -------
+    float
+        Window, mm.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(z)
+    if ok.sum() < 10:
+        return float(hi)
+    order = np.argsort(x[ok])
+    xx, zz = x[ok][order], z[ok][order]
+
+    top = float(np.max(median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
+    if top < flat_mm:
+        return float(hi)
+    extent = float(xx[zz > 0.1 * top].max() - max(xx.min(), 0.0))
+    return float(np.clip(fraction * extent, lo, hi))
+
+
+def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None) -> int:
+    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for ``smooth_mm >= PARABOLA_MIN_MM``, else 1."""
+    if smooth_degree is None:
+        return 2 if float(smooth_mm) >= PARABOLA_MIN_MM else 1
+    return int(smooth_degree)
+
+
+def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10.0, tolerance_mm: float = 1.0) -> np.ndarray:
+    """Set to NaN the points of the short line on the blade face (x ~ 0, above the dune's surface).
+
+    Columns (or rows) near the blade can catch the sheet's line on the blade
+    face instead of the dune.  Such points sit at x < ``near_mm`` and above
+    the straight line fitted to the dune points in ``[near_mm, fit_mm]``,
+    extrapolated, by more than ``tolerance_mm``.
+
+    Parameters
+    ----------
+    P : ndarray of shape (n, 3)
+        World points (mm); NaN rows are ignored.
+
+    Returns
+    -------
+    ndarray of shape (n, 3)
+        A copy with the blade points set to NaN.
+    """
+    P = np.array(P, dtype=np.float64, copy=True)
+    x, z = P[:, 0], P[:, 2]
+    ok = np.isfinite(x) & np.isfinite(z)
+    near = ok & (x < near_mm)
+    if not near.any():
+        return P
+    ref = ok & (x >= near_mm) & (x <= fit_mm)
+    if ref.sum() >= 3:
+        a, b = np.polyfit(x[ref], z[ref], 1)
+        expect = a * x[near] + b
+    else:
+        expect = np.full(near.sum(), np.nanmedian(z[near]))
+    bad = np.flatnonzero(near)[z[near] > expect + tolerance_mm]
+    P[bad] = np.nan
+    return P
+
+
+def _span(b: SearchBand) -> tuple[int, int]:
+    """The range of columns (axis 0) or rows (axis 1) that the band crosses: only those are processed."""
+    cov = np.flatnonzero(b.covered)
+    return (int(cov[0]), int(cov[-1]) + 1) if len(cov) else (0, 0)
+
+
+def _crop(img: np.ndarray, b: SearchBand) -> np.ndarray:
+    """The band's rectangle of an image (rows x columns of the span, or the transpose's)."""
+    c0, c1 = _span(b)
+    return img[b.start:b.stop, c0:c1] if b.axis == 0 else img[c0:c1, b.start:b.stop]
+
+
+class LineExtractor:
+    """Everything needed to turn one frame into one height profile.
+
+    Parameters
+    ----------
+    rig : Rig
+    x_grid : ndarray of shape (nx,)
+        Output x grid, mm.
+    z_range : (float, float)
+        Expected heights (mm) that set the search band.
+    method : {"com", "gauss", "steger"}
+        Sub-pixel detector.
+    smooth_mm : float or "auto"
+        Speckle-smoothing window along the line (mm); 0 = none; "auto"
+        (default): per profile, see :func:`auto_smooth_mm`.
+    smooth_degree : {1, 2} or None
+        Degree of the local polynomials of the smoothing
+        (:func:`~profilometry.extract.triangulate.smooth_resample`); with 1 a window
+        of about 10 mm gives the same noise as 32 mm with 2, but rounds curved
+        profiles off.  None (default): 2 for windows of at least 12 mm, else 1.
+    line_sigma_px : float, optional
+        Stripe sigma across the line (px); estimated by :meth:`prepare` when None.
+    background : {"local", "none"}
+        Remove each profile's lower envelope (tinted ambient light, moving texture).
+    reference : ndarray of shape (H, W, 3), optional
+        Reference frame (the flat layer before the dune arrives).
+    margin_px : int
+        Extra pixels around the predicted band.
+
+    Raises
+    ------
+    ParameterError
+        Naming the bad option.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from profilometry.core.geometry import Camera, Plane, look_at_pose
+    >>> rvec, tvec = look_at_pose([60.0, -400.0, 450.0], [60.0, 200.0, 0.0])
+    >>> cam = Camera([[1400.0, 0, 320.0], [0, 1400.0, 240.0], [0, 0, 1]], np.zeros(5), rvec, tvec, (640, 480))
+    >>> ex = LineExtractor(Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red"), np.arange(0.0, 120.1, 0.5), line_sigma_px=1.7)
+    >>> h, amplitude, y = ex.process(np.zeros((480, 640, 3), np.uint8))  # a dark frame: no line
+    >>> bool(np.isnan(h).all()), float(y)
+    (True, 200.0)
+    """
+
+    def __init__(self, rig: Rig, x_grid, *, z_range=DEFAULT_Z_RANGE, method: str = DEFAULT_METHOD,
+                 smooth_mm: float | str = DEFAULT_SMOOTH_MM, line_sigma_px: float | None = None, background: str = "local",
+                 reference: np.ndarray | None = None, margin_px: int = 10, smooth_degree: int | None = DEFAULT_SMOOTH_DEGREE):
+        if method not in METHODS:
+            raise ParameterError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
+        if background not in ("local", "none"):
+            raise ParameterError("background", f"must be 'local' or 'none', got {background!r}")
+        if isinstance(smooth_mm, str) and smooth_mm != "auto":
+            raise ParameterError("smooth_mm", f"must be 'auto' or a number of mm >= 0, got {smooth_mm!r}")
+        if not isinstance(smooth_mm, str) and not smooth_mm >= 0:
+            raise ParameterError("smooth_mm", f"must be >= 0, got {smooth_mm}")
+        if line_sigma_px is not None and not line_sigma_px > 0:
+            raise ParameterError("line_sigma_px", f"must be positive, got {line_sigma_px}")
+        if smooth_degree not in (None, 1, 2):
+            raise ParameterError("smooth_degree", f"must be 1 or 2, got {smooth_degree!r}")
+        if not float(z_range[1]) > float(z_range[0]):
+            raise ParameterError("z_range", f"need Z0 < Z1, got {tuple(z_range)}")
+        self.rig = rig
+        self.camera = rig.camera
+        self.x_grid = np.asarray(x_grid, dtype=np.float64)
+        self.x_range = (float(self.x_grid[0]), float(self.x_grid[-1]))
+        self.z_range = (float(z_range[0]), float(z_range[1]))
+        self.method = method
+        #: the window as given: "auto" or mm
+        self.smooth_option = smooth_mm if isinstance(smooth_mm, str) else float(smooth_mm)
+        self.smooth_auto = isinstance(smooth_mm, str)
+        self.smooth_mm = MAX_SMOOTH_MM if self.smooth_auto else float(smooth_mm)
+        self.smooth_degree_option = smooth_degree
+        self.smooth_degree = smooth_degree_for(self.smooth_mm, smooth_degree)
+        self.background = background
+        self.margin_px = int(margin_px)
+        self.line_sigma_px = line_sigma_px
+        self.reference = None
+        if reference is not None:
+            W, H = self.camera.image_size
+            if reference.shape[:2] != (H, W):
+                raise ParameterError("reference", f"image is {reference.shape[1]}x{reference.shape[0]}, the rig's image_size is {W}x{H}")
+            self.reference = reference
+        self._undistort_table = UndistortTable(self.camera)
+        self._bands: dict[float, SearchBand] = {}
+        self._masks: dict = {}
+        self._ref_bg: dict = {}
+        self._decode_buffers = threading.local()
+
+    def __getstate__(self):
+        """Pickled for a worker process: options, reference and search bands; the per-thread and per-pixel caches are rebuilt there."""
+        state = self.__dict__.copy()
+        state["_masks"] = {}
+        state["_ref_bg"] = {}
+        del state["_decode_buffers"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._decode_buffers = threading.local()
+
+    def options(self) -> dict:
+        """The per-frame options, as given (for the output's attributes and a resume's fingerprint)."""
+        return {"method": self.method, "smooth_mm": self.smooth_option,
+                "smooth_degree": "auto" if self.smooth_auto and self.smooth_degree_option is None else self.smooth_degree,
+                "line_sigma_px": self.line_sigma_px, "background": self.background, "z_range": list(self.z_range),
+                "margin_px": self.margin_px}
+
+    # -- the steps of one frame ----------------------------------------------------------
+    def band(self, y_offset: float = 0.0) -> SearchBand:
+        """The search band for a traverse offset (mm, cached)."""
+        key = round(float(y_offset), 3)
+        b = self._bands.get(key)
+        if b is None:
+            sheet = shifted_sheet(self.rig.laser_plane, key)
+            b = search_band(self.camera, sheet, x_range=self.x_range, z_range=self.z_range, margin_px=self.margin_px)
+            self._bands[key] = b
+        return b
+
+    @property
+    def smooth_px(self) -> float:
+        """Sigma (px) of the smoothing across the line: the stripe's, clipped to 1..4 px."""
+        s = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        return float(np.clip(s, 1.0, 4.0))
+
+    def signal(self, frame: np.ndarray, b: SearchBand, *, smooth_px: float | None = None) -> np.ndarray:
+        """The laser signal in the band's rectangle, reference and local background removed, search axis first."""
+        roi = _crop(frame, b)
+        u8 = roi.dtype == np.uint8
+        S = laser_signal(roi, self.rig.laser_colour, dtype=np.uint8 if u8 else np.float32)
+        length = int(2 * np.ceil(6 * (self.smooth_px if smooth_px is None else smooth_px)) + 1)
+        if self.reference is not None:
+            bg = _crop(self._reference_signal(b.axis, length), b)
+            if u8:
+                S = cv2.subtract(S, np.ascontiguousarray(np.clip(np.rint(bg), 0, 255).astype(np.uint8)))
+            else:
+                S = np.maximum(S - bg, 0.0, dtype=np.float32)
+        if self.background == "local":
+            S = remove_local_background(S, axis=b.axis, length=length)
+        return np.ascontiguousarray(S.T) if b.axis == 1 else S
+
+    def detect(self, S: np.ndarray, b: SearchBand) -> LineFit:
+        """The line's peak and sub-pixel centre in every column of the band (band coordinates)."""
+        c0, c1 = _span(b)
+        return detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
+                           smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+
+    def triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """World points (n, 3) of the line and their amplitudes (n,), one per column (or row), NaN where none."""
+        c0, c1 = _span(b)
+        n = len(b.lo)
+        P = np.full((n, 3), np.nan)
+        amp = np.full(n, np.nan)
+        P[c0:c1] = self._to_sheet(fit.pos, b, shifted_sheet(self.rig.laser_plane, y_offset))
+        amp[c0:c1] = fit.amplitude
+        return P, amp
+
+    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
+        window, degree = self.smooth_mm, self.smooth_degree
+        if self.smooth_auto:
+            window = auto_smooth_mm(P[:, 0], P[:, 2])
+            degree = smooth_degree_for(window, self.smooth_degree_option)
+        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
+        return h.astype(np.float32), a.astype(np.float32)
+
+    def sheet_y(self, y_offset: float = 0.0) -> float:
+        """World y (mm) where the sheet, shifted by the traverse, meets z = 0 at x = 0."""
+        return sheet_y_at_origin(shifted_sheet(self.rig.laser_plane, y_offset))
+
+    # -- one frame ----------------------------------------------------------------------
+    def line_points(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """World points (n, 3) of the line (one per column or row; NaN where none) and their amplitudes (n,)."""
+        b = self.band(y_offset)
+        c0, c1 = _span(b)
+        if c1 <= c0:
+            return np.full((len(b.lo), 3), np.nan), np.full(len(b.lo), np.nan)
+        fit = self.detect(self.signal(frame, b), b)
+        return self.triangulate(fit, b, y_offset)
+
+    def process(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+        """One frame (H, W, 3) -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
+        P, amp = self.line_points(frame, y_offset)
+        h, a = self.smooth(drop_blade_points(P), amp)
+        return h, a, self.sheet_y(y_offset)
+
+    def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = "") -> tuple[np.ndarray, np.ndarray, float] | None:
+        """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, processed; None if undecodable."""
+        img = fr.image if fr.image is not None or fr.encoded is None else self.decode(fr.encoded, y_offset)
+        if img is None:
+            return None
+        self.check_frame(img, f"{source} ({fr.name})" if source else fr.name)
+        return self.process(img, y_offset)
+
+    def prepare(self, frame: np.ndarray, y_offset: float = 0.0) -> None:
+        """Estimate the stripe's sigma from one frame (when not given)."""
+        if self.line_sigma_px is not None:
+            return
+        b = self.band(y_offset)
+        S = self.signal(frame, b, smooth_px=1.5).astype(np.float32)
+        sm = cv2.GaussianBlur(S, (0, 0), sigmaX=1.5, borderType=cv2.BORDER_REPLICATE)
+        c0, c1 = _span(b)
+        fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method="com", smooth_px=1.5, smoothed=sm)
+        s = estimate_sigma(sm, fit.peak, fit.peak >= 0, 1.5)
+        self.line_sigma_px = float(s) if s is not None else _DEFAULT_SIGMA_PX
+
+    def rows_needed(self, y_offset: float = 0.0) -> int:
+        """How many rows from the top of a frame the extraction reads (the search band's last row + 1)."""
+        b = self.band(y_offset)
+        return int(b.stop) if b.axis == 0 else _span(b)[1]
+
+    def decode(self, data: np.ndarray, y_offset: float = 0.0) -> np.ndarray | None:
+        """Decode a compressed frame (JPEG bytes) only as far down as the search band reaches.
+
+        The rows below the band are not decoded
+        (:func:`~profilometry.io.sources.decode_jpeg_rows`; the image is a buffer
+        of this thread's, decoded over by its next frame, and its rows below
+        the band are left from earlier frames: only the band is read): on the benchmark's
+        frames, whose band ends at 52 % of the height, decoding costs about
+        40 % less (a band at the bottom of the image saves nothing: JPEG is
+        coded from the top).  Falls back to decoding the whole frame; None
+        when it cannot be decoded.
+        """
+        W, H = self.camera.image_size
+        buf = getattr(self._decode_buffers, "frame", None)  # one per thread: a frame is used, then decoded over
+        if buf is None or buf.shape != (H, W, 3):
+            buf = self._decode_buffers.frame = np.empty((H, W, 3), np.uint8)
+        img = decode_jpeg_rows(data, self.rows_needed(y_offset), out=buf)
+        return img if img is not None else decode_jpeg(data)
+
+    def check_frame(self, frame: np.ndarray, where: str) -> None:
+        """:class:`InputError` naming ``where`` if the frame's size is not the rig's."""
+        W, H = self.camera.image_size
+        if frame.shape[0] != H or frame.shape[1] != W:
+            raise InputError(f"{where}: frame is {frame.shape[1]}x{frame.shape[0]}, the rig's image_size is {W}x{H}")
+
+    # -- caches ---------------------------------------------------------------------------
+    def _reference_signal(self, axis: int, length: int) -> np.ndarray:
+        """The reference's signal with its own laser line (on the flat layer, z = 0) removed.
+
+        Near the predicted layer line the reference is replaced by its lower
+        envelope (:func:`~profilometry.extract.signal.reference_background`); elsewhere it
+        is kept as it is, so that small fixed features (a reflection, hot pixels)
+        are subtracted from every frame.
+        """
+        bg = self._ref_bg.get((axis, length))
+        if bg is None:
+            raw = laser_signal(self.reference, self.rig.laser_colour)
+            env = reference_background(self.reference, self.rig.laser_colour, axis=axis, length=length)
+            W, H = self.camera.image_size
+            xs = np.linspace(self.x_range[0], self.x_range[1], 400)
+            n = self.rig.laser_plane.normal
+            pts = np.column_stack([xs, (self.rig.laser_plane.d - n[0] * xs) / n[1], np.zeros_like(xs)])
+            uv = project_points(self.camera, pts)
+            uv = uv[np.isfinite(uv).all(axis=1)]
+            near = np.zeros((H, W), np.uint8)
+            if len(uv) >= 2:
+                uv = np.clip(uv, -4 * max(W, H), 5 * max(W, H))
+                cv2.polylines(near, [np.rint(uv * 16).astype(np.int32).reshape(-1, 1, 2)], False, 1,
+                              thickness=int(2 * np.ceil(3 * self.smooth_px) + 1), lineType=cv2.LINE_8, shift=4)
+            bg = np.where(near > 0, env, raw).astype(np.float32)
+            self._ref_bg[(axis, length)] = bg
+        return bg
+
+    def _mask(self, b: SearchBand, shape) -> np.ndarray:
+        key = (id(b), shape)  # bands live as long as the extractor (self._bands), so their ids are unique
+        m = self._masks.get(key)
+        if m is None:
+            c0, c1 = _span(b)
+            m = band_mask(shape, (b.lo - b.start)[c0:c1], (b.hi - b.start)[c0:c1]).astype(np.uint8) * 255
+            self._masks[key] = m
+        return m
+
+    def _undistort(self, axis: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Normalized undistorted coordinates (n, 2) of pixels at ``i`` (search axis, sub-pixel) and integer ``j`` (across it)."""
+        return self._undistort_table(axis, i, j)
+
+    def _to_sheet(self, pos: np.ndarray, b: SearchBand, sheet) -> np.ndarray:
+        """World points (n, 3) of per-column positions ``pos`` (band coordinates, NaN where none) of the span."""
+        c0, _ = _span(b)
+        out = np.full((len(pos), 3), np.nan)
+        ok = np.isfinite(pos)
+        if not ok.any():
+            return out
+        W, H = self.camera.image_size
+        n_search = H if b.axis == 0 else W
+        j = np.flatnonzero(ok) + c0
+        i = np.clip(pos[ok] + b.start, 0.0, n_search - 1.0)
+        xy = self._undistort(b.axis, i, j)
+        D = np.column_stack([xy, np.ones(len(xy))]) @ self.camera.R
+        out[ok] = intersect_rays_plane(self.camera.centre, D, sheet)
+        return out
