@@ -2,23 +2,27 @@
 
 Renders a 1600x1200 colour MJPG video of a laser line on a speckled granular
 dune (a few distinct frames, repeated, so that the video is long without
-hours of rendering; decoding costs the same), then measures in one run:
+hours of rendering; decoding costs the same), one video per clip length of
+``--frames`` (e.g. ``300,1200``), then measures in one run:
 
 - decode only: ``cv2.VideoCapture.read`` in a loop;
-- the plain baseline: decode, full-frame red excess, per-column centre of mass
-  in +-6 px around the brightest pixel, the same triangulation, one thread;
-- ``profilometry.extract.driver.extract`` (search band, local background, detector,
-  edge-preserving smoothing, HDF5 output), decoding included, two worker processes
-  (which also decode the MJPG frames, down to the search band's last row);
-- CPU time per frame of every stage, and from it the throughput on two idle
-  cores (wall-clock ratios are noisy on a shared machine, so both are given,
-  with the number of cores the run really got);
+- for every clip length, ``--repeat`` pairs, each clip's baseline beside it:
+  the plain baseline (decode, full-frame red excess, per-column centre of mass
+  in +-6 px around the brightest pixel, the same triangulation, one thread), and
+  ``profilometry.extract.driver.extract`` (search band, local background,
+  detector, edge-preserving smoothing, HDF5 output; decoding included, in
+  worker processes that also decode the MJPG frames down to the search band's
+  last row) in a fresh Python process, so that it pays its workers' start-up
+  as a command would; the ratio of each pair, their median and range, and how
+  many cores the pair really got (other jobs share the machine);
+- CPU time per frame of every stage, and from it the throughput on two idle cores;
 
 and the height RMS error of both against the renderer's truth (distinct frames).
 
 Usage::
 
-    python benchmarks/extract.py [--frames 300] [--distinct 8] [--out /tmp/profilometry-bench] [--table] [--repeat 3]
+    python benchmarks/extract.py [--frames 300,1200] [--distinct 8] [--out /tmp/profilometry-bench] [--table] [--repeat 3]
+                                 [--quick] [--reuse]
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -37,7 +42,10 @@ import numpy as np
 
 from profilometry.core.geometry import Camera, Plane, look_at_pose, project_points
 from profilometry.core.rig import Rig
-from profilometry.extract.driver import PROCESS_MIN_FRAMES, LineExtractor, extract, plain_baseline
+from profilometry.extract.baseline import plain_baseline
+from profilometry.extract.batch import PROCESS_MIN_FRAMES
+from profilometry.extract.driver import extract
+from profilometry.extract.extractor import LineExtractor
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import save_rig
 from profilometry.io.sources import _simplejpeg, decode_jpeg
@@ -83,16 +91,56 @@ def _baseline_fps(video: Path, rig: Rig) -> float:
     return n / (time.perf_counter() - t)
 
 
-def _extract_fps_fresh(video: Path, rig_path: Path, target: Path, threads: int) -> float:
-    """Frames per second of ``extract`` in a fresh Python process (its worker start-up included)."""
-    code = ("import json, time\n"
+def _extract_fps_fresh(video: Path, rig_path: Path, target: Path, threads: int) -> tuple[float, str]:
+    """Frames per second of ``extract`` in a fresh Python process (its worker start-up included), and how the frames were shared."""
+    code = ("import json, logging, time\n"
+            "logging.basicConfig(level=logging.WARNING, format='%(message)s')\n"
+            "logging.getLogger('profilometry.extract.batch').setLevel(logging.DEBUG)\n"
             "from profilometry.extract.driver import extract\n"
             "t = time.perf_counter()\n"
             f"r = extract({str(video)!r}, {str(rig_path)!r}, {str(target)!r}, quiet=True, threads={int(threads)}, "
             "x_range=(0, 300), dx=0.5)\n"
             "print(json.dumps({'fps': r.frames / (time.perf_counter() - t)}))\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return float(json.loads(res.stdout.strip().splitlines()[-1])["fps"])
+    ready = re.search(r"ready after ([0-9.]+) s", res.stderr)
+    share = re.search(r"frames processed (.*)", res.stderr)
+    how = share.group(1).strip() if share else ""
+    how += f" (worker processes ready after {ready.group(1)} s)" if ready else ""
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["fps"]), how
+
+
+def _effective_cores() -> float:
+    """How many cores two threads get right now (other jobs share the machine): 2 on an idle 2-core machine."""
+    a = np.random.default_rng(0).random((600, 800)).astype(np.float32)
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        t = time.perf_counter()
+        for _ in range(10):
+            cv2.GaussianBlur(a, (0, 0), 5)
+        one = time.perf_counter() - t
+        ths = [threading.Thread(target=lambda: [cv2.GaussianBlur(a, (0, 0), 5) for _ in range(10)]) for _ in range(2)]
+        t = time.perf_counter()
+        [th.start() for th in ths]
+        [th.join() for th in ths]
+        two = time.perf_counter() - t
+    finally:
+        cv2.setNumThreads(cv_threads)
+    return 2 * one / two
+
+
+def _pairs(videos: dict, rig: Rig, rig_path: Path, out: Path, *, repeat: int, threads: int) -> dict:
+    """``repeat`` rounds over the clips; in each, every clip's baseline and its extract side by side."""
+    ratios: dict = {n: [] for n in videos}
+    for k in range(repeat):
+        for n, video in videos.items():
+            cores = _effective_cores()
+            fb = _baseline_fps(video, rig)
+            fo, how = _extract_fps_fresh(video, rig_path, out / f"profiles_{n}_{k}.h5", threads)
+            ratios[n].append(fo / fb)
+            print(f"{n:5d} frames, pair {k + 1}: baseline {fb:5.1f}, extract {fo:6.1f} frames/s, ratio {fo / fb:.2f}x "
+                  f"[{cores:.2f} cores free; {how}]", flush=True)
+    return ratios
 
 
 def _machine_busy_s() -> float | None:
@@ -111,27 +159,28 @@ def rms(hs, truths, keep):
     return float(np.sqrt(np.nanmean(e**2))), float(cov)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--distinct", type=int, default=8)
-    ap.add_argument("--out", default="/tmp/profilometry-bench")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--table", action="store_true", help="also the error table of every detector and smoothing")
-    ap.add_argument("--repeat", type=int, default=1, help="pairs of (baseline, extract) runs; the median ratio is printed")
-    args = ap.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rig = bench_rig()
-    rig_path = save_rig(rig, out / "rig.json")
-    t = time.perf_counter()
-    frames, truths = render(rig, args.distinct)
-    print(f"rendered {args.distinct} distinct 1600x1200 frames in {time.perf_counter() - t:.1f} s")
-    video = out / "bench.avi"
-    write_video(video, (frames[i % len(frames)] for i in range(args.frames)), fps=30.0)
-    print(f"video: {video} ({args.frames} frames, MJPG, {video.stat().st_size / 1e6:.1f} MB)")
+def _clips(rig: Rig, out: Path, lengths: list[int], distinct: int, threads: int, reuse: bool = False):
+    """The truths of the distinct rendered frames, and one MJPG video per clip length (those of an earlier run with ``reuse``)."""
+    cached = out / f"truths_{distinct}.npy"
+    videos = {n: out / f"bench_{distinct}_{n}.avi" for n in lengths}
+    if reuse and cached.is_file() and all(v.is_file() for v in videos.values()):
+        truths = list(np.load(cached))
+        print(f"reusing the videos and truths of {out}")
+    else:
+        t = time.perf_counter()
+        frames, truths = render(rig, distinct)
+        print(f"rendered {distinct} distinct 1600x1200 frames in {time.perf_counter() - t:.1f} s")
+        np.save(cached, np.asarray(truths))
+        for n in lengths:
+            write_video(videos[n], (frames[i % len(frames)] for i in range(n)), fps=30.0)
+    for n, v in videos.items():
+        print(f"video: {v} ({n} frames, MJPG, {v.stat().st_size / 1e6:.1f} MB; "
+              f"extract uses {'processes' if threads >= 2 and n >= PROCESS_MIN_FRAMES else 'threads'})")
+    return truths, videos
 
-    # decode only
+
+def _decode_only(video: Path, keep: int) -> list:
+    """``cv2.VideoCapture.read`` over the whole video; the first ``keep`` frames decoded."""
     cap = cv2.VideoCapture(str(video))
     t = time.perf_counter()
     n = 0
@@ -140,48 +189,32 @@ def main():
         ok, f = cap.read()
         if not ok:
             break
-        if n < len(frames):
+        if n < keep:
             decoded.append(f)
         n += 1
     dt = time.perf_counter() - t
     cap.release()
-    fps_decode = n / dt
-    print(f"decode only:        {fps_decode:7.1f} frames/s ({n} frames)")
+    print(f"decode only:        {n / dt:7.1f} frames/s ({n} frames)")
+    return decoded
 
-    # the plain baseline, decoding included
-    fps_base = _baseline_fps(video, rig)
-    print(f"plain baseline:     {fps_base:7.1f} frames/s (1 thread)")
 
-    # ours, decoding and HDF5 writing included
-    target = out / "profiles.h5"
+def _machine_cpu(video: Path, rig: Rig, rig_path: Path, out: Path, threads: int) -> None:
+    """One more extract in this process: the CPU the whole machine spent on it."""
     busy0 = _machine_busy_s()
     t = time.perf_counter()
-    res = extract(video, rig_path, target, quiet=True, threads=args.threads, x_range=(0, 300), dx=0.5)
+    res = extract(video, rig_path, out / "profiles_cpu.h5", quiet=True, threads=threads, x_range=(0, 300), dx=0.5)
     wall = time.perf_counter() - t
-    fps_ours = res.frames / wall
     busy1 = _machine_busy_s()
-
-    kind = "processes" if args.threads >= 2 and args.frames >= PROCESS_MIN_FRAMES else "threads"
-    print(f"profilometry extract: {fps_ours:5.1f} frames/s ({args.threads} worker {kind} + reading thread)")
-    print(f"ratio extract / baseline: {fps_ours / fps_base:.2f}x; extract / decode-only: {fps_ours / fps_decode:.2f}")
-    if args.repeat > 1:
-        # more pairs (baseline here, extract in a fresh process, so that each pays its start-up like a command
-        # would): the machine's speed drifts, so the median ratio is the figure to quote
-        ratios = [fps_ours / fps_base]
-        for k in range(1, args.repeat):
-            fb = _baseline_fps(video, rig)
-            fo = _extract_fps_fresh(video, rig_path, out / f"profiles_{k}.h5", args.threads)
-            ratios.append(fo / fb)
-            print(f"repeat {k + 1}: baseline {fb:5.1f}, extract {fo:5.1f} frames/s, ratio {fo / fb:.2f}x")
-        print(f"ratio over {args.repeat} pairs: median {np.median(ratios):.2f}x, range {min(ratios):.2f}-{max(ratios):.2f}x")
     if busy0 is not None and busy1 is not None:
-        print(f"extract: {busy1 - busy0:.1f} s of CPU on the whole machine over {wall:.2f} s of wall time, "
-              f"{1000 * (busy1 - busy0) / res.frames:.1f} ms per frame (all processes; other jobs included)")
+        print(f"extract ({res.frames} frames, in this process): {busy1 - busy0:.1f} s of CPU on the whole machine over {wall:.2f} s "
+              f"of wall time, {1000 * (busy1 - busy0) / res.frames:.1f} ms per frame (all processes; other jobs included)")
     band = LineExtractor(rig, X_GRID).band()
     print(f"search band: rows {band.start}..{band.stop} of {rig.camera.height} ({100 * band.fraction(rig.camera.image_size):.0f} % of the frame)")
 
-    # CPU time per frame (independent of other load on the machine), one thread each (OpenCV's own threads off,
-    # as in extract's workers)
+
+def _cpu_per_stage(video: Path, rig: Rig, first: np.ndarray) -> None:
+    """CPU time per frame of every stage (independent of other load on the machine), one thread each (OpenCV's own
+    threads off, as in extract's workers), and from it the throughput on two idle cores."""
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
 
@@ -203,10 +236,10 @@ def main():
     imdec_cv = cpu_ms(lambda: cv2.imdecode(pkt, cv2.IMREAD_COLOR))
     imdec = cpu_ms(lambda: decode_jpeg(pkt))  # what extract's workers use
     exq = LineExtractor(rig, X_GRID)
-    exq.prepare(decoded[0])
+    exq.prepare(first)
     imdec_band = cpu_ms(lambda: exq.decode(pkt))  # down to the search band's last row, as the workers do
-    proc = cpu_ms(lambda: exq.process(decoded[0]))
-    base_proc = cpu_ms(lambda: plain_baseline(decoded[0], rig, X_GRID))
+    proc = cpu_ms(lambda: exq.process(first))
+    base_proc = cpu_ms(lambda: plain_baseline(first, rig, X_GRID))
     cv2.setNumThreads(cv_threads)
     print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, packet read {raw:.2f} + decode in the workers "
           f"{imdec_band:.1f} down to the band's last row (row {exq.rows_needed()} of {rig.camera.height}; whole frame "
@@ -219,33 +252,21 @@ def main():
           f"(decoding and processing on both cores; {ff:.0f} with one FFmpeg decoding thread), ratio {fo / fb:.2f}x; "
           f"decode limit {1000 / dec:.0f} frames/s on one core (FFmpeg, whole frames), {2000 / (raw + imdec_band):.0f} on two "
           f"(band rows)")
+    print(f"effective cores for two threads now: {_effective_cores():.2f} (of {os.cpu_count()})")
 
-    # how many cores this process really got during the run (other jobs share the machine)
-    a = np.random.default_rng(0).random((1200, 1600)).astype(np.float32)
-    cv2.setNumThreads(1)
-    t = time.perf_counter()
-    for _ in range(10):
-        cv2.GaussianBlur(a, (0, 0), 5)
-    one = time.perf_counter() - t
-    ths = [threading.Thread(target=lambda: [cv2.GaussianBlur(a, (0, 0), 5) for _ in range(10)]) for _ in range(2)]
-    t = time.perf_counter()
-    [th.start() for th in ths]
-    [th.join() for th in ths]
-    two = time.perf_counter() - t
-    cv2.setNumThreads(cv_threads)
-    print(f"effective cores for two threads during the run: {2 * one / two:.2f} (of {os.cpu_count()})")
 
-    # accuracy on the decoded (MJPG) distinct frames
+def _accuracy(rig: Rig, decoded: list, truths: list, target: Path, table: bool) -> None:
+    """Height RMS error of extract (as it ran, its own decoding) and of the baseline on the distinct frames."""
     keep = ~((X_GRID > 145) & (X_GRID < 175))
-    ex = LineExtractor(rig, X_GRID)
-    ex.prepare(decoded[0])
-    ours = list(read_profiles(target).h[: len(decoded)])  # as extract ran (its own decoding), the distinct frames
+    ours = list(read_profiles(target).h[: len(decoded)])
     base = [plain_baseline(f, rig, X_GRID)[0] for f in decoded]
     for name, hs in (("extract", ours), ("baseline", base)):
         r_all, c_all = rms(hs, truths, keep)
         r_in, _ = rms(hs, truths, keep & (X_GRID >= 5))
         print(f"{name:9s} height RMS error {r_all:.3f} mm over the visible line ({r_in:.3f} mm for x >= 5 mm), coverage {100 * c_all:.1f} %")
-    if args.table:
+    if table:
+        ex = LineExtractor(rig, X_GRID)
+        ex.prepare(decoded[0])
         print("height RMS error (mm) over the visible line by detector and smoothing (FFmpeg-decoded frames):")
         settings = (("none", 0.0, 1), ("lines 10 mm", 10.0, 1), ("lines 14 mm", 14.0, 1), ("parabolas 32 mm", 32.0, 2))
         print("  method  " + "".join(f"{s[0]:>17s}" for s in settings))
@@ -259,6 +280,35 @@ def main():
     print(f"dropout NaN fraction (extract): {np.mean([np.isnan(h[drop]).mean() for h in ours]):.3f}")
     uv = project_points(rig.camera, [[150.0, 200.0, 0.0], [150.0, 200.0, 1.0]])
     print(f"geometry: {1 / np.linalg.norm(uv[1] - uv[0]):.2f} mm of height per pixel of line shift; cores: {os.cpu_count()}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", default="300,1200", help="clip lengths, comma-separated (default 300,1200)")
+    ap.add_argument("--distinct", type=int, default=8)
+    ap.add_argument("--out", default="/tmp/profilometry-bench")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--table", action="store_true", help="also the error table of every detector and smoothing")
+    ap.add_argument("--repeat", type=int, default=3, help="pairs of (baseline, extract) runs per clip; the median ratio is printed")
+    ap.add_argument("--quick", action="store_true", help="only the pairs (no CPU breakdown, no accuracy)")
+    ap.add_argument("--reuse", action="store_true", help="reuse the videos of an earlier run in --out (no rendering)")
+    args = ap.parse_args()
+    lengths = [int(v) for v in str(args.frames).split(",")]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rig = bench_rig()
+    rig_path = save_rig(rig, out / "rig.json")
+    truths, videos = _clips(rig, out, lengths, args.distinct, args.threads, args.reuse)
+    decoded = _decode_only(videos[lengths[-1]], len(truths))
+    # the pairs: each clip's baseline beside it, extract in a fresh process (its start-up included, as a command)
+    ratios = _pairs(videos, rig, rig_path, out, repeat=args.repeat, threads=args.threads)
+    for n, r in ratios.items():
+        print(f"ratio extract / baseline, {n} frames, over {len(r)} pairs: median {np.median(r):.2f}x, range {min(r):.2f}-{max(r):.2f}x")
+    if args.quick:
+        return
+    _machine_cpu(videos[lengths[-1]], rig, rig_path, out, args.threads)
+    _cpu_per_stage(videos[lengths[-1]], rig, decoded[0])
+    _accuracy(rig, decoded, truths, out / f"profiles_{lengths[-1]}_0.h5", args.table)
 
 
 if __name__ == "__main__":

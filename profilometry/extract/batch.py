@@ -9,11 +9,12 @@ Frames are read in the calling thread and processed
 - ``"threads"``: in a small thread pool (OpenCV, NumPy and the JPEG decoder
   release the GIL, the per-profile work does not: about 1.2 of 2 cores);
 - ``"processes"``: in worker processes, forked from a server that imported
-  this module once, a few frames per task.  The pool starts in a background
-  thread while the calling thread processes the first frames itself, so a
-  short clip does not wait for it; once a worker has answered, frames go to
-  the workers, and the calling thread still takes one whenever every worker
-  is busy.
+  the extractor once (:mod:`profilometry.extract._workers`), a few frames per
+  task.  They start in the background (about half a second of CPU: the
+  server's imports) while threads process the first frames, so a short clip
+  does not wait for them; once a worker has answered, frames go to the
+  workers, and the calling thread takes one itself whenever every worker has
+  a task running and one queued.
 
 ``"auto"`` takes processes for sources of :data:`PROCESS_MIN_FRAMES` frames or
 more (threads inside a daemonic process, e.g. a Dask worker, which may not
@@ -40,11 +41,12 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.log import get_logger
+from profilometry.extract._workers import frames_of, init_worker, start_worker_server, work_in_process, worker_context, worker_ready
 from profilometry.extract.extractor import LineExtractor
 from profilometry.io.profiles import ProfileRow
 from profilometry.io.sources import Frame
 
-__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
+__all__ = ["batch", "prestart_workers", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
            "PARALLEL"]
 
 logger = get_logger(__name__)
@@ -113,72 +115,35 @@ def choose_parallel(parallel: str, workers: int, n_frames: int | None) -> str:
     return "threads"
 
 
-# -- the work of one task ------------------------------------------------------------------
-_WORKER: dict = {}
+def prestart_workers(workers: int, n_frames: int | None, parallel: str = "auto") -> None:
+    """Start the worker processes' fork server now if :func:`batch` will want it, without waiting for it:
+    its imports then run while the caller sets up (opens the rig, reads the first frame...)."""
+    if choose_parallel(parallel, int(workers), n_frames) == "processes":
+        try:
+            start_worker_server()
+        except OSError as exc:  # then batch starts it, or runs without it
+            logger.debug("fork server not started early: %s", exc)
 
 
-def _frames_of(ex: LineExtractor, group, source: str) -> list:
-    """:meth:`LineExtractor.process_frame` on ``[(frame, offset), ...]``."""
-    return [ex.process_frame(fr, off, source=source) for fr, off in group]
-
-
-def _init_worker(ex: LineExtractor, source: str) -> None:
-    cv2.setNumThreads(1)
-    _WORKER["ex"] = ex
-    _WORKER["source"] = source
-
-
-def _work_in_process(group) -> list:
-    return _frames_of(_WORKER["ex"], group, _WORKER["source"])
-
-
-def _worker_ready() -> int:
-    return os.getpid()
-
-
-def _worker_context():
-    """The multiprocessing context of the worker processes.
-
-    ``forkserver`` where the platform has it: its server imports this module
-    once and forks every worker from itself, where ``spawn`` would import it
-    again in each worker; plain ``fork`` is avoided (OpenCV's thread pool does
-    not survive it).  ``spawn`` elsewhere.
-    """
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload([__name__])
-        return ctx
-    return mp.get_context("spawn")
-
-
-def _done(value) -> Future:
-    fut: Future = Future()
-    fut.set_result(value)
-    return fut
-
-
-# -- the pools: one interface, submit(group) -> Future of the group's results -------------------------
+# -- the pools: one interface, dispatch(group) -> (Future of the group's results, where it runs) --------------
 class _Serial:
     """Frames processed in the calling thread."""
 
     batch = 1
-    ready = True
 
     def __init__(self, ex: LineExtractor, source: str):
         self.ex, self.source = ex, source
 
     def run_here(self, group) -> Future:
+        fut: Future = Future()
         try:
-            return _done(_frames_of(self.ex, group, self.source))
+            fut.set_result(frames_of(self.ex, group, self.source))
         except Exception as exc:  # noqa: BLE001 - raised where the result is collected, in order
-            fut: Future = Future()
             fut.set_exception(exc)
-            return fut
+        return fut
 
-    submit = run_here
-
-    def all_busy(self) -> bool:
-        return False
+    def dispatch(self, group) -> tuple[Future, str]:
+        return self.run_here(group), "here"
 
     def shutdown(self, cancel: bool = False) -> None:
         pass
@@ -189,22 +154,20 @@ class _Threads(_Serial):
 
     def __init__(self, ex: LineExtractor, source: str, workers: int):
         super().__init__(ex, source)
-        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="extract")
+        self._threads = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="extract")
 
-    def submit(self, group) -> Future:
-        return self._pool.submit(_frames_of, self.ex, group, self.source)
+    def dispatch(self, group) -> tuple[Future, str]:
+        return self._threads.submit(frames_of, self.ex, group, self.source), "threads"
 
     def shutdown(self, cancel: bool = False) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=cancel)
+        self._threads.shutdown(wait=True, cancel_futures=cancel)
 
 
-class _Processes(_Serial):
-    """Frames processed in worker processes that start in the background (see the module docstring)."""
-
-    batch = PROCESS_BATCH
+class _Processes(_Threads):
+    """Frames processed in worker processes that start in the background, in threads until they have (module docstring)."""
 
     def __init__(self, ex: LineExtractor, source: str, workers: int):
-        super().__init__(ex, source)
+        super().__init__(ex, source, workers)
         self.workers = workers
         self._ready = threading.Event()
         self._pool: ProcessPoolExecutor | None = None
@@ -216,18 +179,22 @@ class _Processes(_Serial):
 
     def _start(self) -> None:
         try:
-            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=_worker_context(), initializer=_init_worker,
+            pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=worker_context(), initializer=init_worker,
                                        initargs=(self.ex, self.source))
             self._pool = pool
-            # each submit starts one worker (and waits for the fork server to have imported this module)
-            pings = [pool.submit(_worker_ready) for _ in range(self.workers)]
+            # each submit starts one worker (and waits for the fork server to have imported the extractor)
+            pings = [pool.submit(worker_ready) for _ in range(self.workers)]
             next(iter(pings)).result()
-        except BaseException as exc:  # noqa: BLE001 - then the calling thread does all the work
+        except BaseException as exc:  # noqa: BLE001 - then the threads do all the work
             self._error = exc
-            logger.warning("worker processes did not start (%s); extracting in this process", exc)
+            logger.warning("worker processes did not start (%s); extracting in threads", exc)
         finally:
             self._ready.set()
             logger.debug("worker processes ready after %.2f s", time.perf_counter() - self._t_start)
+
+    @property
+    def batch(self) -> int:
+        return PROCESS_BATCH if self.ready else 1
 
     @property
     def ready(self) -> bool:
@@ -238,17 +205,27 @@ class _Processes(_Serial):
         self._ready.wait(timeout)
         return self.ready
 
-    def submit(self, group) -> Future:
-        fut = self._pool.submit(_work_in_process, group)
-        self._running.append(fut)
-        return fut
-
-    def all_busy(self) -> bool:
-        """Every worker has a task running and one queued (the calling thread may take the next frame)."""
+    def _all_busy(self) -> bool:
+        """Every worker has a task running and one queued."""
         self._running = [f for f in self._running if not f.done()]
         return len(self._running) >= 2 * self.workers
 
+    def dispatch(self, group) -> tuple[Future, str]:
+        """To the worker processes; in the threads while they start; here when every worker is busy."""
+        if not self.ready:
+            return super().dispatch(group)
+        if self._all_busy():
+            return self.run_here(group), "here"
+        fut = self._pool.submit(work_in_process, group)
+        self._running.append(fut)
+        return fut, "processes"
+
+    def submit(self, group) -> Future:
+        """To the worker processes (started: :meth:`wait_ready`)."""
+        return self._pool.submit(work_in_process, group)
+
     def shutdown(self, cancel: bool = False) -> None:
+        super().shutdown(cancel)
         if not self._ready.is_set():
             # a clip shorter than the pool's start: do not wait for it
             threading.Thread(target=self._shutdown_when_started, daemon=True).start()
@@ -348,13 +325,13 @@ def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable
     pending: deque = deque()
     group: list = []
     failed: list[int] = []
-    counts = [0, 0]  # frames processed in the calling thread, by the pool
+    counts: dict = {}  # frames processed where
     ok = False
     try:
         for position, item in enumerate(frames):
             fr = _as_frame(item, position)
             group.append((fr, offsets(fr.index)))
-            if len(group) >= (pool.batch if pool.ready else 1):
+            if len(group) >= pool.batch:
                 _dispatch(pool, group, pending, counts)
                 group = []
             while pending and (pending[0][2].done() or len(pending) > in_flight):
@@ -373,16 +350,16 @@ def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable
                 pool.shutdown(cancel=True)
         else:
             pool.shutdown()
-    logger.debug("extract: %d frames processed in the calling thread, %d by %s", counts[0], counts[1], kind)
+    logger.debug("extract: frames processed %s", ", ".join(f"{n} {'in the calling thread' if k == 'here' else 'by ' + k}"
+                                                          for k, n in counts.items()))
     _report_failed(failed, source)
     return failed
 
 
-def _dispatch(pool: _Serial, group: list, pending: deque, counts: list[int]) -> None:
-    """Hand a group of ``(frame, offset)`` to the pool, or process it here while the pool starts or all its workers are busy."""
-    here = not pool.ready or pool.all_busy()
-    fut = pool.run_here(group) if here else pool.submit(group)
-    counts[0 if here else 1] += len(group)
+def _dispatch(pool: _Serial, group: list, pending: deque, counts: dict) -> None:
+    """Hand a group of ``(frame, offset)`` to the pool (which may run it here); its task joins the queue of results in order."""
+    fut, where = pool.dispatch(group)
+    counts[where] = counts.get(where, 0) + len(group)
     pending.append(([f.index for f, _ in group], [o for _, o in group], fut))
 
 
