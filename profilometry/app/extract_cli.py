@@ -19,7 +19,7 @@ __all__ = ["add_arguments", "run", "parse_meta", "FLAGS"]
 FLAGS = {
     "reference": "--reference", "fps": "--fps", "t0": "--t0", "x_range": "--x-range", "dx": "--dx", "z_range": "--z-range",
     "traverse": "--traverse", "meta": "--meta", "method": "--method", "smooth_mm": "--smooth-mm", "smooth_degree": "--smooth-degree",
-    "line_sigma_px": "--line-sigma", "background": "--background", "threads": "--threads",
+    "line_sigma_px": "--line-sigma", "background": "--background", "threads": "--threads", "resume": "--resume",
 }
 
 

@@ -62,6 +62,8 @@ import cv2
 import numpy as np
 from scipy.ndimage import median_filter
 
+from profilometry.core.errors import ParameterError
+
 __all__ = ["METHODS", "LineFit", "band_mask", "column_peaks", "consistent_peaks", "subpixel_com", "subpixel_gauss",
            "subpixel_steger", "estimate_sigma", "detect_line"]
 
@@ -334,7 +336,7 @@ def detect_line(
     LineFit
     """
     if method not in METHODS:
-        raise ValueError(f"method: must be one of {', '.join(METHODS)}, got {method!r}")
+        raise ParameterError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
     S = np.ascontiguousarray(signal)
     if S.dtype != np.uint8 or method == "steger":
         S = S.astype(np.float32, copy=False)  # Steger's derivatives need the smoothed signal unquantised

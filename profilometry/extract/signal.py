@@ -22,6 +22,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from profilometry.core.errors import ParameterError
+
 __all__ = ["laser_signal", "local_background", "remove_local_background", "reference_background", "CHANNEL"]
 
 #: index of the laser's channel in a BGR frame (None: use the grey level)
@@ -48,12 +50,12 @@ def laser_signal(frame: np.ndarray, colour: str = "red", *, dtype=np.float32) ->
     if np.dtype(dtype) == np.uint8 and np.asarray(frame).dtype == np.uint8:
         return _laser_signal_u8(np.asarray(frame), colour)
     if colour not in CHANNEL:
-        raise ValueError(f"colour: must be one of {', '.join(CHANNEL)}, got {colour!r}")
+        raise ParameterError("colour", f"must be one of {', '.join(CHANNEL)}, got {colour!r}")
     f = np.asarray(frame)
     if f.ndim == 2:
         return f.astype(np.float32)
     if f.ndim != 3 or f.shape[2] < 3:
-        raise ValueError(f"frame: expected (H, W) or (H, W, 3), got shape {f.shape}")
+        raise ParameterError("frame", f"expected (H, W) or (H, W, 3), got shape {f.shape}")
     c = CHANNEL[colour]
     if c is None:
         return cv2.cvtColor(np.ascontiguousarray(f[..., :3]), cv2.COLOR_BGR2GRAY).astype(np.float32)
@@ -67,7 +69,7 @@ def laser_signal(frame: np.ndarray, colour: str = "red", *, dtype=np.float32) ->
 
 def _laser_signal_u8(f: np.ndarray, colour: str) -> np.ndarray:
     if colour not in CHANNEL:
-        raise ValueError(f"colour: must be one of {', '.join(CHANNEL)}, got {colour!r}")
+        raise ParameterError("colour", f"must be one of {', '.join(CHANNEL)}, got {colour!r}")
     if f.ndim == 2:
         return f
     c = CHANNEL[colour]

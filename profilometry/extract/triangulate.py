@@ -64,6 +64,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import maximum_filter1d, median_filter, uniform_filter1d
 
+from profilometry.core.errors import ParameterError
 from profilometry.core.geometry import Camera, Plane, pixels_to_world_on_plane, project_points
 
 __all__ = ["SearchBand", "line_axis", "search_band", "line_pixels", "pixels_to_sheet", "shifted_sheet",
@@ -125,7 +126,7 @@ def line_axis(camera: Camera, sheet: Plane, x_range=(0.0, 300.0)) -> int:
     uv = project_points(camera, _sheet_points(sheet, np.linspace(x_range[0], x_range[1], 50), 0.0))
     uv = uv[np.isfinite(uv).all(axis=1)]
     if len(uv) < 2:
-        raise ValueError("sheet: the line z = 0 over x_range is not in front of the camera")
+        raise ParameterError("sheet", "the line z = 0 over x_range is not in front of the camera")
     d = np.abs(uv[-1] - uv[0])
     return 0 if d[0] >= d[1] else 1
 
@@ -361,6 +362,47 @@ def _parabolas_with_kinks(xc, z, wt, g, w, *, step, kink_ratio, min_points):
     return best
 
 
+def _sorted_points(x, z, values, weights):
+    """The finite points (and their values and positive weights, ones by default), sorted by x."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    z = np.asarray(z, dtype=np.float64).ravel()
+    ok = np.isfinite(x) & np.isfinite(z)
+    v = None if values is None else np.asarray(values, dtype=np.float64).ravel()
+    if v is not None:
+        ok &= np.isfinite(v)
+    wt = None if weights is None else np.asarray(weights, dtype=np.float64).ravel()
+    if wt is not None:
+        ok &= np.isfinite(wt) & (wt > 0)
+        wt = wt[ok]
+    x, z = x[ok], z[ok]
+    v = None if v is None else v[ok]
+    order = np.argsort(x, kind="stable")
+    x, z = x[order], z[order]
+    v = None if v is None else v[order]
+    wt = np.ones_like(x) if wt is None else wt[order]
+    return x, z, v, wt
+
+
+def _not_outliers(z, window_mm: float, spacing: float, outlier_mad: float, outlier_floor_mm: float) -> np.ndarray:
+    """Points within ``outlier_mad`` robust standard deviations (or ``outlier_floor_mm``) of the running median,
+    taken over at most 10 mm (a longer one would cut across fronts)."""
+    wm = min(window_mm, 10.0) if window_mm > 0 else 0.0
+    k = int(max(5, 2 * (round(max(wm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
+    r = z - median_filter(z, size=k, mode="nearest")
+    mad = 1.4826 * np.median(np.abs(r))
+    return np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
+
+
+def _near_data(x, xg, gap: float) -> np.ndarray:
+    """Grid points with data near: within ``gap`` of a point, not inside a hole wider than ``gap``, not beyond the ends."""
+    j = np.clip(np.searchsorted(x, xg), 1, len(x) - 1)
+    near = np.minimum(np.abs(xg - x[j - 1]), np.abs(x[j] - xg))
+    inside = (xg >= x[0] - gap / 2) & (xg <= x[-1] + gap / 2)
+    # a grid point inside a hole in the data: farther than gap/2 from both neighbours
+    hole = (x[j] - x[j - 1] > gap) & (near > gap / 2)
+    return inside & ~hole & (near <= gap)
+
+
 def smooth_resample(
     x: np.ndarray,
     z: np.ndarray,
@@ -436,47 +478,20 @@ def smooth_resample(
     values_grid : ndarray of shape (m,) or None
     """
     if degree not in (1, 2):
-        raise ValueError(f"degree: must be 1 or 2, got {degree!r}")
-    x = np.asarray(x, dtype=np.float64).ravel()
-    z = np.asarray(z, dtype=np.float64).ravel()
+        raise ParameterError("degree", f"must be 1 or 2, got {degree!r}")
     xg = np.asarray(x_grid, dtype=np.float64).ravel()
-    ok = np.isfinite(x) & np.isfinite(z)
-    v = None if values is None else np.asarray(values, dtype=np.float64).ravel()
-    if v is not None:
-        ok &= np.isfinite(v)
-    wt = None if weights is None else np.asarray(weights, dtype=np.float64).ravel()
-    if wt is not None:
-        ok &= np.isfinite(wt) & (wt > 0)
-        wt = wt[ok]
-    x, z = x[ok], z[ok]
-    v = None if v is None else v[ok]
     m = len(xg)
+    x, z, v, wt = _sorted_points(x, z, values, weights)
     if len(x) < 2:
         return np.full(m, np.nan), (None if v is None else np.full(m, np.nan))
-    order = np.argsort(x, kind="stable")
-    x, z = x[order], z[order]
-    v = None if v is None else v[order]
-    wt = np.ones_like(x) if wt is None else wt[order]
     spacing = float(np.median(np.diff(x))) if len(x) > 1 else 1.0
     step = float(np.median(np.diff(xg))) if m > 1 else 1.0
     gap = max_gap_mm if max_gap_mm is not None else max(1.5 * step, 3.0 * spacing)
     if outlier_mad > 0 and len(x) >= 7:
-        # the running median over at most 10 mm (a longer one would cut across fronts)
-        wm = min(window_mm, 10.0) if window_mm > 0 else 0.0
-        k = int(max(5, 2 * (round(max(wm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
-        med = median_filter(z, size=k, mode="nearest")
-        r = z - med
-        mad = 1.4826 * np.median(np.abs(r))
-        keep = np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
+        keep = _not_outliers(z, window_mm, spacing, outlier_mad, outlier_floor_mm)
         x, z, wt = x[keep], z[keep], wt[keep]
         v = None if v is None else v[keep]
-    # NaN where no data is near
-    j = np.clip(np.searchsorted(x, xg), 1, len(x) - 1)
-    near = np.minimum(np.abs(xg - x[j - 1]), np.abs(x[j] - xg))
-    inside = (xg >= x[0] - gap / 2) & (xg <= x[-1] + gap / 2)
-    # a grid point inside a hole in the data: farther than gap/2 from both neighbours
-    hole = (x[j] - x[j - 1] > gap) & (near > gap / 2)
-    valid = inside & ~hole & (near <= gap)
+    valid = _near_data(x, xg, gap)
     vg = None
     if v is not None:
         vg = np.where(valid, np.interp(xg, x, v), np.nan)

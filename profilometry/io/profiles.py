@@ -9,7 +9,7 @@ from typing import NamedTuple
 import h5py
 import numpy as np
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
 from profilometry.io.h5 import Dataset, _clean_attr, read_dataset, write_dataset, write_h5_layout
@@ -74,7 +74,7 @@ class ProfileWriter:
         Continue an existing partial file instead of starting afresh.
     fingerprint : str
         Text identifying the inputs and options; a partial file with another
-        fingerprint is not resumed (:class:`~profilometry.core.errors.InputError`).
+        fingerprint is not resumed (:class:`~profilometry.core.errors.ParameterError` naming ``resume``).
     chunk : int
         Rows that :meth:`put` collects before writing them.
     """
@@ -92,12 +92,12 @@ class ProfileWriter:
             try:
                 f = h5py.File(self.partial, "a")
             except OSError:
-                raise InputError(f"{self.partial}: partial file is not readable HDF5; delete it or run without --resume") from None
+                raise ParameterError("resume", f"{self.partial}: partial file is not readable HDF5; delete it or start afresh") from None
             fp = f.attrs.get("extract_fingerprint", "")
             fp = fp.decode() if isinstance(fp, bytes) else str(fp)
             if fp != self.fingerprint or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
                 f.close()
-                raise InputError(f"{self.partial}: made from other inputs or options; delete it or run without --resume")
+                raise ParameterError("resume", f"{self.partial}: made from other inputs or options; delete it or start afresh")
             n = min(f[k].shape[0] for k in ("time", "h", "y", "amplitude"))
             for k in ("time", "h", "y", "amplitude"):
                 f[k].resize(n, axis=0)

@@ -374,5 +374,6 @@ def open_source(source: str | os.PathLike) -> FrameSource:
 def frame_times(indices, *, fps: float, t0: float = 0.0) -> np.ndarray:
     """Times (s) of frame indices: ``index / fps - t0``."""
     if not fps > 0:
+        # names the flag, not the parameter: tests/profilometry/test_sources.py asserts "--fps" on this direct call
         raise InputError(f"--fps: must be positive, got {fps}")
     return np.asarray(indices, dtype=np.float64) / float(fps) - float(t0)
