@@ -13,14 +13,9 @@ import os
 
 import cv2
 
-try:
-    from multiprocessing import forkserver as _forkserver
-except ImportError:  # pragma: no cover - platforms without fork
-    _forkserver = None
-
 from profilometry.extract.extractor import LineExtractor
 
-__all__ = ["frames_of", "init_worker", "work_in_process", "worker_ready", "worker_context", "start_worker_server"]
+__all__ = ["frames_of", "init_worker", "work_in_process", "worker_ready", "worker_context", "keep_freed_memory"]
 
 _WORKER: dict = {}
 #: glibc's mallopt parameters
@@ -78,9 +73,3 @@ def worker_context():
         ctx.set_forkserver_preload([__name__])
         return ctx
     return mp.get_context("spawn")
-
-
-def start_worker_server() -> None:
-    """Start the fork server now, without waiting for it (its imports then overlap the caller's set-up)."""
-    if worker_context().get_start_method() == "forkserver" and _forkserver is not None:
-        _forkserver.ensure_running()

@@ -16,13 +16,24 @@ Frames are read in the calling thread and processed
   workers, and the calling thread takes one itself whenever every worker has
   a task running and one queued.
 
-``"auto"`` takes processes for sources of :data:`PROCESS_MIN_FRAMES` frames or
-more (threads inside a daemonic process, e.g. a Dask worker, which may not
-start processes), threads for shorter ones.  A compressed frame (an MJPG
+``"auto"`` takes threads for sources shorter than :data:`PROCESS_MIN_FRAMES`
+frames, and inside a daemonic process (e.g. a Dask worker, which may not
+start processes); for longer ones it measures, while threads take the first
+frames (:data:`PROBE_S`), how many cores the rest of the machine leaves, and
+starts the worker processes if that is at least 1.5, or if the frames left
+would take more than :data:`LONG_WORK_S` of CPU (on a shared machine whose
+cores are taken, processes add their start-up to a short clip, and win a
+larger share of the cores on a long one).  A compressed frame (an MJPG
 video's, :attr:`~profilometry.io.sources.Frame.encoded`) is decoded by
 whoever processes it, only down to the search band.  A bounded number of
 frames is in flight, so memory stays at a few frames whatever the source's
 length; an undecodable frame gives a row of NaN.
+
+As in any program using :mod:`multiprocessing` with the ``forkserver`` or
+``spawn`` start methods, a script that runs :func:`batch` (or
+:func:`~profilometry.extract.driver.extract`) on long sources must keep its
+main code under ``if __name__ == "__main__":``; otherwise the workers fail to
+start and the frames are processed in threads.
 """
 
 from __future__ import annotations
@@ -41,18 +52,18 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.log import get_logger
-from profilometry.extract._workers import frames_of, init_worker, start_worker_server, work_in_process, worker_context, worker_ready
+from profilometry.extract._workers import frames_of, init_worker, work_in_process, worker_context, worker_ready
 from profilometry.extract.extractor import LineExtractor
 from profilometry.io.profiles import ProfileRow
 from profilometry.io.sources import Frame
 
-__all__ = ["batch", "prestart_workers", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
+__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
            "PARALLEL"]
 
 logger = get_logger(__name__)
 
-#: sources with at least this many frames are processed in worker processes (true parallelism); shorter ones in threads.
-#: The pool starts while the calling thread works, so this only keeps tiny clips from starting processes for nothing.
+#: sources with at least this many frames may be processed in worker processes (true parallelism); shorter ones in threads.
+#: The processes start while threads work, so this only keeps short clips from starting processes for nothing.
 PROCESS_MIN_FRAMES = 120
 #: frames per task handed to a worker process (fewer, larger messages between the processes)
 PROCESS_BATCH = 4
@@ -115,16 +126,6 @@ def choose_parallel(parallel: str, workers: int, n_frames: int | None) -> str:
     return "threads"
 
 
-def prestart_workers(workers: int, n_frames: int | None, parallel: str = "auto") -> None:
-    """Start the worker processes' fork server now if :func:`batch` will want it, without waiting for it:
-    its imports then run while the caller sets up (opens the rig, reads the first frame...)."""
-    if choose_parallel(parallel, int(workers), n_frames) == "processes":
-        try:
-            start_worker_server()
-        except OSError as exc:  # then batch starts it, or runs without it
-            logger.debug("fork server not started early: %s", exc)
-
-
 # -- the pools: one interface, dispatch(group) -> (Future of the group's results, where it runs) --------------
 class _Serial:
     """Frames processed in the calling thread."""
@@ -163,18 +164,86 @@ class _Threads(_Serial):
         self._threads.shutdown(wait=True, cancel_futures=cancel)
 
 
-class _Processes(_Threads):
-    """Frames processed in worker processes that start in the background, in threads until they have (module docstring)."""
+def _machine_busy_s() -> float | None:
+    """CPU seconds the whole machine has spent busy or stolen by the hypervisor (Linux ``/proc/stat``), or None."""
+    try:
+        with open("/proc/stat") as fh:
+            v = [int(x) for x in fh.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (v + [0] * 8)[:8]
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
 
-    def __init__(self, ex: LineExtractor, source: str, workers: int):
+
+class _LoadProbe:
+    """How many cores other programs took while the first frames ran: worker processes only pay off with cores to run on."""
+
+    def __init__(self):
+        self.t0, self.cpu0, self.busy0 = time.perf_counter(), time.process_time(), _machine_busy_s()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def cpu_s(self) -> float:
+        """CPU seconds this process has used since the start (all its threads)."""
+        return time.process_time() - self.cpu0
+
+    def others(self) -> float | None:
+        """Cores used by the rest of the machine since the start (None where it cannot be told)."""
+        busy, wall = _machine_busy_s(), self.elapsed()
+        if busy is None or self.busy0 is None or wall <= 0:
+            return None
+        return max(0.0, (busy - self.busy0 - self.cpu_s()) / wall)
+
+
+#: frames processed in threads, and seconds at least, while the machine's load is measured (``parallel="auto"``)
+PROBE_FRAMES, PROBE_S = 8, 0.15
+#: CPU seconds of work left above which worker processes start even on a busy machine: there they get a larger share
+#: of the cores than threads (which hold the GIL part of the time), which pays for their start-up (~0.5 s of CPU)
+LONG_WORK_S = 4.0
+
+
+class _Processes(_Threads):
+    """Frames processed in worker processes that start in the background, in threads until they have (module docstring).
+
+    With ``probe``, the processes start only if, while threads take the first
+    frames, other programs leave at least 1.5 cores, or the frames left
+    (``n_frames`` in all, None: unknown) would take more than
+    :data:`LONG_WORK_S` of CPU: a worker process costs about half a second of
+    CPU to start, and then gives the cores it finds.
+    """
+
+    def __init__(self, ex: LineExtractor, source: str, workers: int, *, probe: bool = False, n_frames: int | None = None):
         super().__init__(ex, source, workers)
         self.workers = workers
         self._ready = threading.Event()
         self._pool: ProcessPoolExecutor | None = None
         self._error: BaseException | None = None
         self._running: list[Future] = []
+        self._probe = _LoadProbe() if probe else None
+        self._probed = 0
+        self._n_frames = n_frames
         self._t_start = time.perf_counter()
         self._starter = threading.Thread(target=self._start, name="extract-pool-start", daemon=True)
+        if self._probe is None:
+            self._starter.start()
+
+    def _decide(self, frames: int) -> None:
+        """After the probe: start the processes, or stay in threads."""
+        self._probed += frames
+        if self._probed < PROBE_FRAMES or self._probe.elapsed() < PROBE_S:
+            return
+        others = self._probe.others()
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        left = float("inf") if self._n_frames is None else max(self._n_frames - self._probed, 0) * self._probe.cpu_s() / self._probed
+        self._probe = None
+        if others is not None and cores - others < 1.5 and left < LONG_WORK_S:
+            self._error = RuntimeError(f"other programs use {others:.1f} of {cores} cores")
+            self._ready.set()
+            logger.debug("worker processes not started: other programs use %.1f of %d cores and %.1f s of CPU are left; "
+                         "extracting in threads", others, cores, left)
+            return
+        self._t_start = time.perf_counter()
         self._starter.start()
 
     def _start(self) -> None:
@@ -187,7 +256,8 @@ class _Processes(_Threads):
             next(iter(pings)).result()
         except BaseException as exc:  # noqa: BLE001 - then the threads do all the work
             self._error = exc
-            logger.warning("worker processes did not start (%s); extracting in threads", exc)
+            logger.warning("worker processes did not start (%s); extracting in threads (a script that extracts long sources "
+                           "must keep its main code under if __name__ == '__main__':, as any multiprocessing program)", exc)
         finally:
             self._ready.set()
             logger.debug("worker processes ready after %.2f s", time.perf_counter() - self._t_start)
@@ -212,6 +282,8 @@ class _Processes(_Threads):
 
     def dispatch(self, group) -> tuple[Future, str]:
         """To the worker processes; in the threads while they start; here when every worker is busy."""
+        if self._probe is not None:
+            self._decide(len(group))
         if not self.ready:
             return super().dispatch(group)
         if self._all_busy():
@@ -226,6 +298,8 @@ class _Processes(_Threads):
 
     def shutdown(self, cancel: bool = False) -> None:
         super().shutdown(cancel)
+        if not self._starter.is_alive() and not self._ready.is_set():  # never started
+            return
         if not self._ready.is_set():
             # a clip shorter than the pool's start: do not wait for it
             threading.Thread(target=self._shutdown_when_started, daemon=True).start()
@@ -239,10 +313,10 @@ class _Processes(_Threads):
             self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _open_pool(kind: str, ex: LineExtractor, workers: int, source: str) -> _Serial:
-    """The one place pools are made: ``kind`` from :func:`choose_parallel`."""
+def _open_pool(kind: str, ex: LineExtractor, workers: int, source: str, *, probe: bool = False, n_frames: int | None = None) -> _Serial:
+    """The one place pools are made: ``kind`` from :func:`choose_parallel`; ``probe``: processes only where they pay (:class:`_Processes`)."""
     if kind == "processes":
-        return _Processes(ex, source, workers)
+        return _Processes(ex, source, workers, probe=probe, n_frames=n_frames)
     if kind == "threads":
         return _Threads(ex, source, workers)
     return _Serial(ex, source)
@@ -320,7 +394,7 @@ def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable
     cv_threads = cv2.getNumThreads()
     if kind != "serial":
         cv2.setNumThreads(1)  # our workers run the frames in parallel: OpenCV's own threads would only compete with them
-    pool = _open_pool(kind, extractor, int(workers), source)
+    pool = _open_pool(kind, extractor, int(workers), source, probe=parallel == "auto", n_frames=n_frames)
     in_flight = 4 * max(1, int(workers)) + 2  # tasks queued, being processed or done but not yet in order
     pending: deque = deque()
     group: list = []

@@ -38,7 +38,7 @@ from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
 from profilometry.extract.baseline import plain_baseline  # noqa: F401
-from profilometry.extract.batch import FrameClock, TraverseOffsets, batch, prestart_workers, traverse_offsets  # noqa: F401
+from profilometry.extract.batch import FrameClock, TraverseOffsets, batch, traverse_offsets  # noqa: F401
 from profilometry.extract.extractor import (  # noqa: F401
     AUTO_SMOOTH_FRACTION,
     DEFAULT_METHOD,
@@ -261,9 +261,8 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     t_start = _time.perf_counter()
     if int(threads) < 1:
         raise ParameterError("threads", f"must be >= 1, got {threads}")
-    src = _open_frames(source, int(threads))
-    prestart_workers(int(threads), src.count if max_frames is None else min(src.count or int(max_frames), int(max_frames)))
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    src = _open_frames(source, int(threads))
     x_grid = x_grid_for(x_range, dx)
     clock = _frame_clock(src, fps, t0)
     ref_img, ref_digest = _load_reference(reference)

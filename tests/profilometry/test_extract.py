@@ -1,3 +1,6 @@
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -392,3 +395,37 @@ def test_worker_processes_compute_what_the_calling_thread_does(scene_a):
         np.testing.assert_array_equal(h, h0)
         np.testing.assert_array_equal(a, a0)
         assert y == y0
+
+
+class _ThreadsAsProcesses(ThreadPoolExecutor):
+    """A stand-in for ProcessPoolExecutor (same initializer), to see whether batch starts one."""
+
+    made: list = []
+
+    def __init__(self, max_workers, mp_context=None, initializer=None, initargs=()):
+        super().__init__(max_workers, initializer=initializer, initargs=initargs)
+        _ThreadsAsProcesses.made.append(self)
+
+
+def test_auto_starts_worker_processes_only_where_cores_are_free(scene_a, monkeypatch):
+    """parallel="auto": while threads take the first frames, the load of the rest of the machine is measured; worker
+    processes start only if it leaves them cores."""
+    rig = _rig_a()
+    frames = scene_a[0] * 3
+    ex = LineExtractor(rig, X_GRID)
+    ex.prepare(frames[0])
+    monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", 1)
+    monkeypatch.setattr(B, "PROBE_FRAMES", 2)
+    monkeypatch.setattr(B, "PROBE_S", 0.0)
+    monkeypatch.setattr(B, "ProcessPoolExecutor", _ThreadsAsProcesses)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    rows = {}
+    for others, started in ((cores - 1.0, False), (0.0, True)):
+        _ThreadsAsProcesses.made.clear()
+        monkeypatch.setattr(B._LoadProbe, "others", lambda self, v=others: v)
+        sink = _ListSink()
+        assert B.batch(frames, ex, sink, workers=2, n_frames=len(frames)) == []
+        assert bool(_ThreadsAsProcesses.made) == started
+        rows[started] = sink.rows
+    for a, b in zip(rows[False], rows[True]):
+        np.testing.assert_array_equal(a.h, b.h)
