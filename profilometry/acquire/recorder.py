@@ -45,6 +45,7 @@ Messages go to this package's loggers (the command line shows them).
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import math
 import os
@@ -426,6 +427,10 @@ def _begin(camera: str, run_dir: Path, cap, kind: str, *, fps, width, height, fm
     return s
 
 
+def _free_bytes(folder: Path) -> int:
+    return shutil.disk_usage(folder).free
+
+
 def _capture(s: _Session, opener: _SinkOpener, *, duration_s, max_frames, timestamps, live, min_free_mb, serial_source,
              quiet) -> RecordResult:
     """The capture loop with its live view and serial traverse running."""
@@ -434,7 +439,7 @@ def _capture(s: _Session, opener: _SinkOpener, *, duration_s, max_frames, timest
         serial_source.start()
     try:
         return record(s.cap, opener, fps=s.fps, duration_s=duration_s, max_frames=max_frames, timestamps=timestamps,
-                      end_is_normal=s.kind in ("file", "virtual"), free_bytes=lambda: shutil.disk_usage(s.run_dir).free,
+                      end_is_normal=s.kind in ("file", "virtual"), free_bytes=functools.partial(_free_bytes, s.run_dir),
                       min_free_bytes=int(min_free_mb * 1e6), on_frame=viewer, quiet=quiet)
     finally:
         opener.log.close()

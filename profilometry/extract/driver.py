@@ -237,7 +237,8 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         Frames per write.
     threads : int
         Workers processing frames (:func:`~profilometry.extract.batch.batch`:
-        worker processes for long sources, threads for short ones, the calling
+        threads, or worker processes for long sources where the cores they
+        would get make them pay, measured on the first frames; the calling
         thread alone for 1).  With two or more an MJPG video's frames are
         decoded by the workers too.
     max_frames : int, optional
