@@ -31,6 +31,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "analysis.master": ["master_curve", "depth_series"],
         "analysis.lateral": ["lateral_profiles"],
         "app.pipeline": ["run_experiment"],
+        "extract.extractor": ["LineExtractor"],
     },
 )
 __all__ = [*__all__, "__version__"]

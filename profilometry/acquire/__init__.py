@@ -9,3 +9,7 @@
 - :mod:`~profilometry.acquire.live`: the live preview;
 - :mod:`~profilometry.acquire.recorder`: the capture loop (frames -> sink) and the driver :func:`~profilometry.acquire.recorder.acquire`.
 """
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=['cameras', 'live', 'metadata', 'recorder', 'serial_traverse', 'timestamps', 'traverse', 'writers'], submod_attrs={'recorder': ['acquire']})

@@ -7,3 +7,7 @@
 - :mod:`~profilometry.extract.driver`: :func:`~profilometry.extract.driver.extract`, a source -> ``profiles.h5``;
 - :mod:`~profilometry.extract.baseline`: the plain baseline that accuracy and speed are measured against.
 """
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=['baseline', 'batch', 'driver', 'extractor', 'line', 'signal', 'triangulate'], submod_attrs={'extractor': ['LineExtractor'], 'batch': ['batch'], 'driver': ['extract']})

@@ -4,6 +4,7 @@ import json
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -105,3 +106,20 @@ def test_bad_experiment_file_is_one_line_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"profilometry run: error: {p}: [experiment] mass_kg: unknown key (did you mean 'mass_g'?)"]
     assert not (tmp_path / "o").exists()
+
+
+def test_the_readme_python_example_runs_on_the_demo_outputs(demo, monkeypatch):
+    """The README's 'From Python' block, run as written in the demo's folder on a frame of the sample video."""
+    readme = (SAMPLE.parent / "README.md").read_text()
+    block = readme.split("### From Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    cap = cv2.VideoCapture(str(SAMPLE / "dune.avi"))
+    for _ in range(40):
+        ok, frame = cap.read()
+    cap.release()
+    assert ok
+    monkeypatch.chdir(demo)
+    scope = {"frame": frame}
+    exec(compile(block, "README.md", "exec"), scope)
+    assert np.isfinite(scope["h"]).sum() > 100
+    assert abs(scope["mc"].theta_M_deg - 23.4) < 0.5
+    assert scope["h_mm"][0] > scope["h_mm"][-1]
