@@ -55,7 +55,7 @@ from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import ImageSequence, VideoSource, open_source
 from profilometry.plots.piv import piv_figure
 
-__all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "PivRun", "FLAGS"]
+__all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "frame_pairs", "PairVelocity", "PivRun", "FLAGS"]
 
 logger = logging.getLogger(__name__)
 
@@ -150,15 +150,142 @@ def _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t
         raise ParameterError("step_mm", f"must be positive, got {step_mm}")
 
 
+def _first_white_mask(src, start: int, size: tuple[int, int]) -> np.ndarray:
+    """A white laser's stripe from the minimum of the first WHITE_MASK_FRAMES frames (empty if none decode)."""
+    W, H = size
+    recent = []
+    for fr in src.frames(start):
+        img = fr.decoded()
+        if img is not None and img.shape[:2] == (H, W):
+            recent.append(grey_for_piv(img, "white"))
+        if len(recent) == WHITE_MASK_FRAMES:
+            break
+    return laser_line_mask(recent, "white") if recent else np.zeros((H, W), dtype=bool)
+
+
+@dataclass
+class _Pair:
+    """Two frames ``k`` and ``j = k + dt_frames`` ready for PIV: grey images, the laser mask, the first frame."""
+
+    k: int
+    j: int
+    grey_a: np.ndarray | None
+    grey_b: np.ndarray | None
+    laser: np.ndarray | None
+    image_a: np.ndarray | None
+
+    @property
+    def complete(self) -> bool:
+        return self.grey_a is not None and self.grey_b is not None
+
+
+def frame_pairs(src, *, start: int, dt_frames: int, every: int, laser_colour: str, size: tuple[int, int], quiet: bool = True):
+    """The source's frame pairs ``(k, k + dt_frames)`` for ``k = start, start + every, ...``.
+
+    Yields :class:`_Pair`; a pair with a frame that could not be decoded comes with
+    ``complete`` False.  The laser mask of a pair is the union of its frames' colour
+    masks, or for a white laser what stays bright in the minimum of the last
+    WHITE_MASK_FRAMES frames (renewed every as many frames).
+    """
+    W, H = size
+    white = laser_colour == "white"
+    white_mask = _first_white_mask(src, start, size) if white else None
+    recent: deque = deque(maxlen=WHITE_MASK_FRAMES)
+    buffer: dict[int, tuple] = {}
+    bar = progress(src.frames(start), total=src.count - start if src.count else None, desc="piv", quiet=quiet, unit="frame")
+    for fr in bar:
+        j = fr.index
+        img = fr.decoded()
+        if img is not None:
+            if img.shape[:2] != (H, W):
+                raise InputError(f"{src.name}: frame {j} is {img.shape[1]}x{img.shape[0]}, the rig's camera is {W}x{H}")
+            grey = grey_for_piv(img, laser_colour)
+            if white:
+                recent.append(grey)
+                if len(recent) == WHITE_MASK_FRAMES and (j - start) % WHITE_MASK_FRAMES == 0:
+                    white_mask = laser_line_mask(list(recent), "white")
+            buffer[j] = (grey, None if white else laser_line_mask(img, laser_colour), img)
+        k = j - dt_frames
+        if k >= start and (k - start) % every == 0:
+            if k in buffer and j in buffer:
+                (ga, la, ia), (gb, lb, _) = buffer[k], buffer[j]
+                yield _Pair(k, j, ga, gb, white_mask if white else la | lb, ia)
+            else:
+                yield _Pair(k, j, None, None, None, None)
+        for old in [i for i in buffer if i <= j - dt_frames]:
+            del buffer[old]
+
+
+class PairVelocity:
+    """PIV of successive pairs on one camera, mapped onto the surface: the state a sequence carries.
+
+    The previous pair's field is the predictor of the next (one deformed pass; afresh
+    with ``passes`` passes when more than REUSE_MAX_INVALID of its vectors fail); the
+    blade mask is kept while the surface does not change by more than 1 mm; the world
+    grid is chosen on the first pair.
+    """
+
+    def __init__(self, camera, *, window_px: int, overlap_px: int, passes: int, reuse: bool, step_mm=None,
+                 x_range=None, y_range=None):
+        self.camera, self.window_px, self.overlap_px, self.passes = camera, window_px, overlap_px, passes
+        self.reuse, self.step_mm, self.x_range, self.y_range = reuse, step_mm, x_range, y_range
+        self.previous = None
+        self.afresh = 0
+        self.grid: tuple[np.ndarray, np.ndarray] | None = None
+        self._blade: tuple[HeightGrid | None, np.ndarray | None] = (None, None)
+
+    def blade(self, hg: HeightGrid) -> np.ndarray:
+        """The blade's mask for the surface ``hg`` (recomputed when the surface moved)."""
+        old, mask = self._blade
+        if old is None or old.h.shape != hg.h.shape or not np.allclose(old.h, hg.h, atol=1.0) or not (
+                np.array_equal(old.x, hg.x) and np.array_equal(old.y, hg.y)):
+            mask = blade_mask(self.camera, hg)
+            self._blade = (hg, mask)
+        return mask
+
+    def field(self, pair: _Pair, mask: np.ndarray):
+        """The image-side field of a pair (from the previous pair's field where that works)."""
+        field = None
+        if self.reuse and self.previous is not None and self.passes >= 2:
+            field = piv_pair(pair.grey_a, pair.grey_b, window_px=self.window_px, overlap_px=self.overlap_px, passes=2,
+                             mask=mask, predictor=self.previous)
+            unmasked = ~field.masked
+            if unmasked.any() and field.valid[unmasked].mean() < 1.0 - REUSE_MAX_INVALID:
+                logger.info("pair %d-%d: %.0f %% of the vectors failed from the previous field; computed afresh",
+                            pair.k, pair.j, 100 * (1 - field.valid[unmasked].mean()))
+                field = None
+                self.afresh += 1
+        if field is None:
+            field = piv_pair(pair.grey_a, pair.grey_b, window_px=self.window_px, overlap_px=self.overlap_px,
+                             passes=self.passes, mask=mask)
+        self.previous = field
+        return field
+
+    def world(self, field, hg: HeightGrid, dt_s: float) -> SurfaceVelocity:
+        """The field on the world grid (chosen from the first field, or by x_range, y_range)."""
+        if self.grid is None:
+            dx, dy = default_world_grid(field, self.camera, hg, step_mm=self.step_mm)
+            step = float(dx[1] - dx[0]) if len(dx) > 1 else float(self.step_mm or 5.0)
+            if self.x_range is not None:
+                dx = np.arange(self.x_range[0], self.x_range[1] + 1e-9, step)
+            if self.y_range is not None:
+                dy = np.arange(self.y_range[0], self.y_range[1] + 1e-9, step)
+            self.grid = (dx, dy)
+        return world_velocity(field, self.camera, hg, dt_s=dt_s, x_mm=self.grid[0], y_mm=self.grid[1])
+
+    def __call__(self, pair: _Pair, hg: HeightGrid, dt_s: float) -> SurfaceVelocity:
+        mask = self.blade(hg) | pair.laser
+        return self.world(self.field(pair, mask), hg, dt_s)
+
+
 def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
                 passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None, every: int = 1,
                 x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5", plot=None,
                 quiet: bool = False, command: str | None = None) -> PivRun:
-    """:func:`piv_from_files`, returning what it did (:class:`PivRun`)."""
+    """:func:`piv_from_files`, returning what it did (:class:`PivRun`): pairs -> :class:`PairVelocity` -> ``piv.h5``."""
     _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t0, x_range, y_range, step_mm)
     rig_path = require_file(rig, "rig file")
     rig_obj = load_rig(rig_path)
-    cam = rig_obj.camera
     heights_at, surface_from, height_files = _heights(profiles, surface)
     src = open_source(source)
     rate = fps if fps is not None else src.fps
@@ -170,112 +297,57 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
             return float(src.times[index]) - t0
         return index / rate - t0
 
-    W, H = cam.image_size
     window_px, overlap_px, dt_frames, passes = int(window_px), int(overlap_px), int(dt_frames), int(passes)
-    buffer: dict[int, tuple] = {}
-    fields: list[SurfaceVelocity] = []
-    times, frames_used, skipped = [], [], []
-    grid = None
-    prev_field = None
-    afresh = 0
-    blade_cache: tuple[HeightGrid | None, np.ndarray | None] = (None, None)
-    first_frame = None
-    white = rig_obj.laser_colour == "white"
-    recent: deque = deque(maxlen=WHITE_MASK_FRAMES)  # a white laser's stripe: the minimum over these frames
-    white_mask = np.zeros((H, W), dtype=bool)
-    if white:
-        for fr in src.frames(start):
-            img = fr.decoded()
-            if img is not None and img.shape[:2] == (H, W):
-                recent.append(grey_for_piv(img, "white"))
-            if len(recent) == WHITE_MASK_FRAMES:
-                break
-        if recent:
-            white_mask = laser_line_mask(list(recent), "white")
-        recent.clear()
-    bar = progress(src.frames(start), total=src.count - start if src.count else None, desc="piv", quiet=quiet, unit="frame")
-    for fr in bar:
-        j = fr.index
-        img = fr.decoded()
-        if img is not None:
-            if img.shape[:2] != (H, W):
-                raise InputError(f"{src.name}: frame {j} is {img.shape[1]}x{img.shape[0]}, the rig's camera is {W}x{H}")
-            grey = grey_for_piv(img, rig_obj.laser_colour)
-            if white:
-                recent.append(grey)
-                if len(recent) == WHITE_MASK_FRAMES and (j - start) % WHITE_MASK_FRAMES == 0:
-                    white_mask = laser_line_mask(list(recent), "white")
-            buffer[j] = (grey, None if white else laser_line_mask(img, rig_obj.laser_colour), img)
-        k = j - dt_frames
-        if k >= start and (k - start) % every == 0:
-            if k in buffer and j in buffer:
-                ga, la, ia = buffer[k]
-                gb, lb, _ = buffer[j]
-                ta, tb = time_of(k), time_of(j)
-                tm = 0.5 * (ta + tb)
-                hg = heights_at(tm)
-                old, bm = blade_cache
-                if old is None or old.h.shape != hg.h.shape or not np.allclose(old.h, hg.h, atol=1.0) or not (
-                        np.array_equal(old.x, hg.x) and np.array_equal(old.y, hg.y)):
-                    bm = blade_mask(cam, hg)
-                    blade_cache = (hg, bm)
-                mask = bm | white_mask if white else bm | la | lb
-                field = None
-                if reuse and prev_field is not None and passes >= 2:  # the previous pair's field as predictor: one deformed pass
-                    field = piv_pair(ga, gb, window_px=window_px, overlap_px=overlap_px, passes=2, mask=mask, predictor=prev_field)
-                    unmasked = ~field.masked
-                    if unmasked.any() and field.valid[unmasked].mean() < 1.0 - REUSE_MAX_INVALID:
-                        logger.info("pair %d-%d: %.0f %% of the vectors failed from the previous field; computed afresh",
-                                    k, j, 100 * (1 - field.valid[unmasked].mean()))
-                        field = None
-                        afresh += 1
-                if field is None:
-                    field = piv_pair(ga, gb, window_px=window_px, overlap_px=overlap_px, passes=passes, mask=mask)
-                prev_field = field
-                if grid is None:
-                    dx, dy = default_world_grid(field, cam, hg, step_mm=step_mm)
-                    step = float(dx[1] - dx[0]) if len(dx) > 1 else float(step_mm or 5.0)
-                    if x_range is not None:
-                        dx = np.arange(x_range[0], x_range[1] + 1e-9, step)
-                    if y_range is not None:
-                        dy = np.arange(y_range[0], y_range[1] + 1e-9, step)
-                    grid = (dx, dy)
-                    first_frame = ia
-                fields.append(world_velocity(field, cam, hg, dt_s=tb - ta, x_mm=grid[0], y_mm=grid[1]))
-                times.append(tm)
-                frames_used.append(k)
-                logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", k, j, tm, int(fields[-1].valid.sum()), fields[-1].valid.size)
-            else:
-                skipped.append(k)
-                logger.warning("%s: pair %d-%d left out (a frame could not be decoded)", src.name, k, j)
-            if count is not None and len(fields) + len(skipped) >= count:
-                break
-        for old_k in [i for i in buffer if i <= j - dt_frames]:
-            del buffer[old_k]
+    velocity = PairVelocity(rig_obj.camera, window_px=window_px, overlap_px=overlap_px, passes=passes, reuse=reuse,
+                            step_mm=step_mm, x_range=x_range, y_range=y_range)
+    fields, times, frames_used, skipped, first_frame = [], [], [], [], None
+    for pair in frame_pairs(src, start=start, dt_frames=dt_frames, every=int(every), laser_colour=rig_obj.laser_colour,
+                            size=rig_obj.camera.image_size, quiet=quiet):
+        if pair.complete:
+            ta, tb = time_of(pair.k), time_of(pair.j)
+            fields.append(velocity(pair, heights_at(0.5 * (ta + tb)), tb - ta))
+            times.append(0.5 * (ta + tb))
+            frames_used.append(pair.k)
+            first_frame = pair.image_a if first_frame is None else first_frame
+            logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", pair.k, pair.j, times[-1],
+                        int(fields[-1].valid.sum()), fields[-1].valid.size)
+        else:
+            skipped.append(pair.k)
+            logger.warning("%s: pair %d-%d left out (a frame could not be decoded)", src.name, pair.k, pair.j)
+        if count is not None and len(fields) + len(skipped) >= count:
+            break
     if not fields:
         raise InputError(f"{src.name}: no frame pair (frames {start} and {start + dt_frames} onwards) could be read")
-    attrs = {
+    attrs = _piv_attrs(src, rig_obj, rig_path, surface_from, window_px=window_px, overlap_px=overlap_px, dt_frames=dt_frames,
+                       passes=passes, every=every, rate=rate, t0=t0, skipped=len(skipped), afresh=velocity.afresh,
+                       reuse=reuse, command=command)
+    for f in height_files:
+        attrs[("profiles" if profiles is not None else "surface") + "_sha256"] = _sha256_file(Path(f)).hexdigest()
+    st = {name: np.stack([getattr(f, name) for f in fields]) for name in
+          ("U_x", "U_y", "U_z", "speed", "U_x_surface", "U_y_surface", "h", "s2n", "valid")}
+    grid = velocity.grid
+    ps = PivSet(grid[0], grid[1], times, [f.dt_s for f in fields], frames_used, st["U_x"], st["U_y"], st["U_z"], st["speed"],
+                st["U_x_surface"], st["U_y_surface"], st["h"], st["s2n"], st["valid"], attrs=attrs)
+    path = write_piv(out, ps)
+    if plot is not None:
+        save_figure(piv_figure(ps, frame=first_frame), plot)
+    return PivRun(Path(path), ps, len(fields), skipped, surface_from)
+
+
+def _piv_attrs(src, rig_obj, rig_path, surface_from, *, window_px, overlap_px, dt_frames, passes, every, rate, t0, skipped,
+               afresh, reuse, command) -> dict:
+    """Root attributes of ``piv.h5``: the options, the provenance, how each pair was computed."""
+    return {
         "window_px": window_px, "overlap_px": overlap_px, "dt_frames": dt_frames, "passes": passes, "every": int(every),
         "source": str(src.name), "source_sha256": _source_sha256(src), "rig": rig_json(rig_obj),
         "rig_sha256": _sha256_file(rig_path).hexdigest(), "surface_from": surface_from,
         "fps": float(rate) if rate else math.nan, "t0_s": float(t0), "frame_times": src.times_from or "index / fps - t0",
-        "laser_colour": rig_obj.laser_colour, "pairs_skipped": len(skipped),
+        "laser_colour": rig_obj.laser_colour, "pairs_skipped": skipped,
         "predictor": (f"the previous pair's field, refined by one deformed pass (afresh with {passes} passes when more than "
                       f"{100 * REUSE_MAX_INVALID:.0f} % of the vectors fail: {afresh} pairs)") if reuse and passes >= 2
         else f"each pair afresh ({passes} passes)",
         "command": command or "piv_from_files",
     }
-    for f in height_files:
-        attrs[("profiles" if profiles is not None else "surface") + "_sha256"] = _sha256_file(Path(f)).hexdigest()
-    st = {name: np.stack([getattr(f, name) for f in fields]) for name in
-          ("U_x", "U_y", "U_z", "speed", "U_x_surface", "U_y_surface", "h", "s2n", "valid")}
-    ps = PivSet(grid[0], grid[1], times, [f.dt_s for f in fields], frames_used, st["U_x"], st["U_y"], st["U_z"], st["speed"],
-                st["U_x_surface"], st["U_y_surface"], st["h"], st["s2n"], st["valid"], attrs=attrs)
-    path = write_piv(out, ps)
-    if plot is not None:
-        fig = piv_figure(ps, frame=first_frame)
-        save_figure(fig, plot)
-    return PivRun(Path(path), ps, len(fields), skipped, surface_from)
 
 
 def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
