@@ -22,7 +22,7 @@ and the height RMS error of both against the renderer's truth (distinct frames).
 Usage::
 
     python benchmarks/extract.py [--frames 300,1200] [--distinct 8] [--out /tmp/profilometry-bench] [--table] [--repeat 3]
-                                 [--quick] [--reuse]
+                                 [--quick] [--reuse] [--wait-idle S]
 """
 
 from __future__ import annotations
@@ -129,12 +129,22 @@ def _effective_cores() -> float:
     return 2 * one / two
 
 
-def _pairs(videos: dict, rig: Rig, rig_path: Path, out: Path, *, repeat: int, threads: int) -> dict:
+def _wait_for_cores(wait_s: float, cores: float = 1.7) -> float:
+    """Wait up to ``wait_s`` for the machine to leave ``cores`` cores free (other jobs share it); the cores free then."""
+    deadline = time.monotonic() + wait_s
+    free = _effective_cores()
+    while free < cores and time.monotonic() < deadline:
+        time.sleep(2.0)
+        free = _effective_cores()
+    return free
+
+
+def _pairs(videos: dict, rig: Rig, rig_path: Path, out: Path, *, repeat: int, threads: int, wait_s: float = 0.0) -> dict:
     """``repeat`` rounds over the clips; in each, every clip's baseline and its extract side by side."""
     ratios: dict = {n: [] for n in videos}
     for k in range(repeat):
         for n, video in videos.items():
-            cores = _effective_cores()
+            cores = _wait_for_cores(wait_s)
             fb = _baseline_fps(video, rig)
             fo, how = _extract_fps_fresh(video, rig_path, out / f"profiles_{n}_{k}.h5", threads)
             ratios[n].append(fo / fb)
@@ -292,6 +302,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=3, help="pairs of (baseline, extract) runs per clip; the median ratio is printed")
     ap.add_argument("--quick", action="store_true", help="only the pairs (no CPU breakdown, no accuracy)")
     ap.add_argument("--reuse", action="store_true", help="reuse the videos of an earlier run in --out (no rendering)")
+    ap.add_argument("--wait-idle", type=float, default=0.0, metavar="S",
+                    help="before each pair, wait up to S seconds for 1.7 cores to be free (a shared machine)")
     args = ap.parse_args()
     lengths = [int(v) for v in str(args.frames).split(",")]
     out = Path(args.out)
@@ -301,7 +313,7 @@ def main():
     truths, videos = _clips(rig, out, lengths, args.distinct, args.threads, args.reuse)
     decoded = _decode_only(videos[lengths[-1]], len(truths))
     # the pairs: each clip's baseline beside it, extract in a fresh process (its start-up included, as a command)
-    ratios = _pairs(videos, rig, rig_path, out, repeat=args.repeat, threads=args.threads)
+    ratios = _pairs(videos, rig, rig_path, out, repeat=args.repeat, threads=args.threads, wait_s=args.wait_idle)
     for n, r in ratios.items():
         print(f"ratio extract / baseline, {n} frames, over {len(r)} pairs: median {np.median(r):.2f}x, range {min(r):.2f}-{max(r):.2f}x")
     if args.quick:

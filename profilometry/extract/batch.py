@@ -20,10 +20,11 @@ Frames are read in the calling thread and processed
 frames, and inside a daemonic process (e.g. a Dask worker, which may not
 start processes); for longer ones it measures, while threads take the first
 frames (:data:`PROBE_S`), how many cores the rest of the machine leaves, and
-starts the worker processes if that is at least 1.5, or if the frames left
-would take more than :data:`LONG_WORK_S` of CPU (on a shared machine whose
-cores are taken, processes add their start-up to a short clip, and win a
-larger share of the cores on a long one).  A compressed frame (an MJPG
+starts the worker processes where the cores free pay for their start-up
+(about 1.5 cores for a clip of a few seconds of CPU, 1.2 for long ones), or
+where the frames left would take more than :data:`LONG_WORK_S` of CPU (on a
+shared machine whose cores are taken, processes add their start-up to a
+short clip, and win a larger share of the cores on a long one).  A compressed frame (an MJPG
 video's, :attr:`~profilometry.io.sources.Frame.encoded`) is decoded by
 whoever processes it, only down to the search band.  A bounded number of
 frames is in flight, so memory stays at a few frames whatever the source's
@@ -198,19 +199,24 @@ class _LoadProbe:
 
 #: frames processed in threads, and seconds at least, while the machine's load is measured (``parallel="auto"``)
 PROBE_FRAMES, PROBE_S = 8, 0.15
+#: CPU seconds a pool of worker processes takes to start (the fork server's imports), and the cores threads reach at
+#: best (the per-profile work holds the GIL): processes pay off where ``free cores >= THREADS_CORES * (work + BOOT) / work``
+PROCESS_BOOT_S, THREADS_CORES = 0.5, 1.2
 #: CPU seconds of work left above which worker processes start even on a busy machine: there they get a larger share
-#: of the cores than threads (which hold the GIL part of the time), which pays for their start-up (~0.5 s of CPU)
+#: of the cores than threads, which pays for their start-up
 LONG_WORK_S = 4.0
 
 
 class _Processes(_Threads):
     """Frames processed in worker processes that start in the background, in threads until they have (module docstring).
 
-    With ``probe``, the processes start only if, while threads take the first
-    frames, other programs leave at least 1.5 cores, or the frames left
+    With ``probe``, while threads take the first frames, the cores that
+    other programs leave and the CPU time of a frame are measured; the
+    processes start only where the cores free pay for their start-up
+    (:data:`PROCESS_BOOT_S`, :data:`THREADS_CORES`: 1.5 cores for this
+    benchmark's 300-frame clip, 1.2 for long ones), or the frames left
     (``n_frames`` in all, None: unknown) would take more than
-    :data:`LONG_WORK_S` of CPU: a worker process costs about half a second of
-    CPU to start, and then gives the cores it finds.
+    :data:`LONG_WORK_S` of CPU.
     """
 
     def __init__(self, ex: LineExtractor, source: str, workers: int, *, probe: bool = False, n_frames: int | None = None):
@@ -237,7 +243,8 @@ class _Processes(_Threads):
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         left = float("inf") if self._n_frames is None else max(self._n_frames - self._probed, 0) * self._probe.cpu_s() / self._probed
         self._probe = None
-        if others is not None and cores - others < 1.5 and left < LONG_WORK_S:
+        needed = THREADS_CORES * (left + PROCESS_BOOT_S) / max(left, 1e-9)
+        if others is not None and cores - others < needed and left < LONG_WORK_S:
             self._error = RuntimeError(f"other programs use {others:.1f} of {cores} cores")
             self._ready.set()
             logger.debug("worker processes not started: other programs use %.1f of %d cores and %.1f s of CPU are left; "

@@ -417,6 +417,7 @@ def test_auto_starts_worker_processes_only_where_cores_are_free(scene_a, monkeyp
     monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", 1)
     monkeypatch.setattr(B, "PROBE_FRAMES", 2)
     monkeypatch.setattr(B, "PROBE_S", 0.0)
+    monkeypatch.setattr(B, "PROCESS_BOOT_S", 0.0)  # a clip of 12 frames could never pay for the real start-up
     monkeypatch.setattr(B, "ProcessPoolExecutor", _ThreadsAsProcesses)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     rows = {}
