@@ -43,7 +43,8 @@ from scipy.integrate import solve_ivp
 
 from models import initial as _initial
 from models import similarity as _sim
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.files import check_allocation
 from profilometry.core.measures import profile_edges, profile_maximum
 from profilometry.core.scales import advection_number, depth_scale, time_scale
 from profilometry.core.types import LateralSet
@@ -424,11 +425,46 @@ def rescaling(*, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: flo
                      C=advection_number(mu=mu, delta_mm=delta_mm, H0_mm=H0))
 
 
+#: Largest magnitude of the drivers' inputs (mm, mm^3, s, rad/s, mm/s): a lab's table with a wide margin.
+MAX_INPUT = 1e12
+#: Most cells of a computational grid: the implicit solver's cost grows with it (and time with the spreading).
+MAX_CELLS = 200_000
+
+
 def _check(**kw):
     for name, (value, lo, strict) in kw.items():
-        ok = value is not None and np.isfinite(value) and (value > lo if strict else value >= lo)
+        ok = (value is not None and not isinstance(value, bool) and np.isfinite(value)
+              and (value > lo if strict else value >= lo) and abs(value) <= MAX_INPUT)
         if not ok:
-            raise InputError(f"{name} must be {'>' if strict else '>='} {lo:g}, got {value!r}")
+            raise ParameterError(name, f"must be {'>' if strict else '>='} {lo:g} (and at most {MAX_INPUT:g}), got {value!r}")
+
+
+#: Range of the slopes mu and mu_s (tan of 0.06 to 89.4 degrees).
+SLOPES = (1e-3, 100.0)
+
+
+def _check_slopes(mu, mu_s) -> None:
+    for name, v in (("mu", mu), ("mu_s", mu_s)):
+        if v is not None and not (SLOPES[0] <= v <= SLOPES[1]):
+            raise ParameterError(name, f"must be a slope in [{SLOPES[0]:g}, {SLOPES[1]:g}], got {v!r}")
+
+
+def _check_grid(n_cells: float, n_snapshots: int, *, param: str, what: str) -> None:
+    """Refuse a grid too large to solve (:data:`MAX_CELLS`) or, with its snapshots, to hold in memory."""
+    if not n_cells <= MAX_CELLS:
+        raise ParameterError(param, f"{what} needs {n_cells:.3g} cells (at most {MAX_CELLS}): the dune would spread too far "
+                                    "for the resolution; shorten the time or coarsen the grid")
+    check_allocation(n_cells * 8.0 * 40, param, what=what)
+    check_allocation(float(n_snapshots) * n_cells * 8.0 * 4, "n_snapshots", what=f"{n_snapshots} snapshots of {n_cells:.3g} cells")
+
+
+def _grid_param(cells: float, cells_default: float, times_given: bool, cell_given: bool) -> str:
+    """Which input makes a grid too fine: the resolution asked for, else the time span."""
+    if cell_given:
+        return "cell_mm"
+    if cells > MAX_CELLS and cells_default <= MAX_CELLS:
+        return "cells_per_width"
+    return "times_s" if times_given else "t_end_s"
 
 
 def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4):
@@ -544,15 +580,25 @@ def rotating_model(
            delta_mm=(delta_mm, 0, False), volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, 0, True))
     if times_s is None:
         _check(t_end_s=(t_end_s, 0, True), n_snapshots=(n_snapshots, 2, False))
+    _check_slopes(mu, mu_s)
+    if width_mm is not None:
+        _check(width_mm=(width_mm, 0, True))
+    _check(cells_per_width=(cells_per_width, 4, False))
     sc = rescaling(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm)
     width_mm = y0_mm / 4 if width_mm is None else width_mm
     hw = _initial.half_width(initial, volume=volume_mm3, mu=mu, width=width_mm, mu_s=mu_s)
     if initial != "gaussian" and y0_mm - hw < 0:
-        raise InputError(f"the initial {initial} (half-width {hw:.4g} mm) crosses y = 0: move y0 out or reduce the volume")
+        raise ParameterError("volume_mm3", f"the initial {initial} (half-width {hw:.4g} mm) crosses y = 0: move y0 out or reduce the volume")
     t_hat, keep = _snapshot_times(times_s, t_end_s, n_snapshots, sc.t0)
     reach = 1.0 + hw / y0_mm + sc.C * t_hat[-1] + float(_sim.rotating_extent(t_hat[-1], volume=0.5, mu=1.0, omega=1.0))
     L0 = 1.25 * reach if domain_mm is None else domain_mm / y0_mm
     dy = min(hw / y0_mm / cells_per_width, L0 / 200) if cell_mm is None else cell_mm / y0_mm
+
+    # the largest grid the domain doubling may reach (3 doublings)
+    cells = 8 * L0 / dy
+    cells_default = 8 * L0 / min(hw / y0_mm / 40, L0 / 200)
+    _check_grid(cells, len(t_hat), param=_grid_param(cells, cells_default, times_s is not None, cell_mm is not None),
+                what=f"the domain to t = {t_hat[-1] * sc.t0:g} s")
 
     def make_grid(scale):
         L = L0 * scale
@@ -613,7 +659,10 @@ def planar_model(
     """
     _check(mu=(mu, 0, True), ub_mm_s=(abs(ub_mm_s) if ub_mm_s is not None else None, 0, True),
            volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, -math.inf, True), t_end_s=(t_end_s, 0, True),
-           n_snapshots=(n_snapshots, 2, False))
+           n_snapshots=(n_snapshots, 2, False), cells_per_width=(cells_per_width, 4, False))
+    _check_slopes(mu, mu_s)
+    if width_mm is not None:
+        _check(width_mm=(width_mm, 0, True))
     L0 = (2.0 * mu * volume_mm3) ** (1.0 / 3.0)
     t0 = mu * L0 / abs(ub_mm_s)
     width_mm = L0 if width_mm is None else width_mm
@@ -622,6 +671,10 @@ def planar_model(
     reach = 1.25 * (hw + float(_sim.planar_extent(t_hat[-1], volume=0.5, mu=1.0, speed=1.0)))
     dy = min(hw / cells_per_width, reach / 200)
     c = y0_mm / L0
+
+    cells = 16 * reach / dy
+    _check_grid(cells, len(t_hat), param=_grid_param(cells, 16 * reach / min(hw / 40, reach / 200), False, False),
+                what=f"the domain to t = {t_end_s:g} s")
 
     def make_grid(scale):
         L = reach * scale

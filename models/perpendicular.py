@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.files import check_allocation
 from profilometry.core.scales import G_MM_S2, froude_number
 
 __all__ = [
@@ -278,17 +279,60 @@ def perpendicular_profile_for(
     """
     if (speed_mm_s is None) == (froude is None):
         raise InputError("give exactly one of speed_mm_s and froude")
-    for name, val in (("mu1_deg", mu1_deg), ("mu2_deg", mu2_deg)):
-        if not (0 < val < 90):
-            raise InputError(f"{name} must be an angle in (0, 90) degrees, got {val!r}")
-    if mu2_deg < mu1_deg:
-        raise InputError(f"mu2_deg ({mu2_deg}) must be >= mu1_deg ({mu1_deg})")
+    _check_inputs(H_mm=H_mm, speed_mm_s=speed_mm_s, mu1_deg=mu1_deg, mu2_deg=mu2_deg, I0=I0, d_mm=d_mm, b_mm=b_mm,
+                  froude=froude, g_mm_s2=g_mm_s2, h_floor_mm=h_floor_mm, n=n)
     if froude is not None:
-        if not (np.isfinite(froude) and froude >= 0):
-            raise InputError(f"froude must be >= 0, got {froude!r}")
-        speed_mm_s = froude * math.sqrt(g_mm_s2 * H_mm) if H_mm > 0 else math.nan
+        speed_mm_s = froude * math.sqrt(g_mm_s2 * H_mm)
     prof = perpendicular_profile(
         H=H_mm, speed=speed_mm_s, mu1=math.tan(math.radians(mu1_deg)), mu2=math.tan(math.radians(mu2_deg)),
         I0=I0, d=d_mm, b=b_mm, g=g_mm_s2, h_floor=h_floor_mm, n=n, allow_overturn=allow_overturn,
     )
+    if not (np.isfinite(prof.x).all() and np.isfinite(prof.h).all()):
+        raise ParameterError("H_mm", f"the profile is not finite for H = {H_mm:g} mm, |U_b| = {abs(speed_mm_s):g} mm/s: values out of the model's range")
     return prof.x, prof.h
+
+
+#: Bounds of the drivers' inputs (mm, mm/s, mm/s^2): a lab's dunes and tables, with a wide margin.
+MAX_LENGTH_MM = 1e6
+MAX_SPEED_MM_S = 1e7
+MAX_G_MM_S2 = 1e8
+MAX_I0 = 1e6
+#: Bytes held per quadrature panel (8 Gauss nodes, about a dozen float64 temporaries).
+BYTES_PER_PANEL = 8 * 8 * 12
+
+
+def _check_inputs(*, H_mm, speed_mm_s, mu1_deg, mu2_deg, I0, d_mm, b_mm, froude, g_mm_s2, h_floor_mm, n) -> None:
+    """Validate :func:`perpendicular_profile_for`'s inputs: finite, in range, a profile that fits in memory."""
+
+    def number(name, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            raise ParameterError(name, f"must be a finite number, got {v!r}")
+
+    for name, v, hi in (("H_mm", H_mm, MAX_LENGTH_MM), ("d_mm", d_mm, MAX_LENGTH_MM), ("I0", I0, MAX_I0), ("g_mm_s2", g_mm_s2, MAX_G_MM_S2)):
+        number(name, v)
+        if not 0 < v <= hi:
+            raise ParameterError(name, f"must be a positive number up to {hi:g}, got {v!r}")
+    number("b_mm", b_mm)
+    if not 0 <= b_mm <= MAX_LENGTH_MM:
+        raise ParameterError("b_mm", f"must be >= 0 (and at most {MAX_LENGTH_MM:g}), got {b_mm!r}")
+    if speed_mm_s is not None:
+        number("speed_mm_s", speed_mm_s)
+        if abs(speed_mm_s) > MAX_SPEED_MM_S:
+            raise ParameterError("speed_mm_s", f"must be at most {MAX_SPEED_MM_S:g} in magnitude, got {speed_mm_s!r}")
+    if froude is not None:
+        number("froude", froude)
+        if not 0 <= froude <= 1e3:
+            raise ParameterError("froude", f"must lie in [0, 1000], got {froude!r}")
+    for name, val in (("mu1_deg", mu1_deg), ("mu2_deg", mu2_deg)):
+        number(name, val)
+        if not (0 < val < 90):
+            raise ParameterError(name, f"must be an angle in (0, 90) degrees, got {val!r}")
+    if mu2_deg < mu1_deg:
+        raise ParameterError("mu2_deg", f"({mu2_deg}) must be >= mu1_deg ({mu1_deg})")
+    if h_floor_mm is not None:
+        number("h_floor_mm", h_floor_mm)
+        if not 0 < h_floor_mm < H_mm:
+            raise ParameterError("h_floor_mm", f"must lie in (0, H), got {h_floor_mm!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ParameterError("n", f"must be a whole number >= 2, got {n!r}")
+    check_allocation(float(n) * BYTES_PER_PANEL, "n", what=f"a profile of {n} points")

@@ -44,17 +44,20 @@ Scales (paper section 4.2.2)
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
 
 from profilometry.analysis.master import blade_depths
-from profilometry.core.errors import InputError
-from profilometry.core.files import software_string, utc_now
+from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.materials import get_material
 from profilometry.core.measures import profile_edges, profile_maximum
 from profilometry.core.scales import paper_scales
 from profilometry.core.types import LateralSet
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "split_sweeps",
@@ -216,21 +219,38 @@ def lateral_profiles(
     Returns
     -------
     LateralSet
+
+    Raises
+    ------
+    ParameterError
+        Naming ``edge_mm``, ``dy``, ``mu`` or ``y0`` (not positive or not
+        finite, ``dy`` larger than the swept range or so small that the grid
+        would not fit in memory), or ``ps`` when the profiles hold no sweep or
+        no sweep with a measurable depth.  A sweep whose edges could not be
+        found is logged as a warning (the depths are kept).
     """
 
-    if not edge_mm > 0:
-        raise InputError(f"--edge: must be positive, got {edge_mm}")
+    if not (math.isfinite(edge_mm) and edge_mm > 0):
+        raise ParameterError("edge_mm", f"must be a positive number of mm, got {edge_mm:g}")
+    if mu is not None and not (math.isfinite(mu) and 0 < mu <= 100):
+        raise ParameterError("mu", f"must be a slope in (0, 100], got {mu:g}")
+    if y0 is not None and not math.isfinite(y0):
+        raise ParameterError("y0", f"must be a finite position, got {y0:g}")
     sweeps = split_sweeps(ps.y, min_frames=min_frames)
     if not sweeps:
-        raise InputError("profiles: no traverse sweep (consecutive frames moving along y) in the profiles")
+        raise ParameterError("ps", f"no traverse sweep (at least {min_frames} consecutive frames moving along y) in the profiles")
     steps = np.concatenate([np.abs(np.diff(ps.y[s])) for s in sweeps])
-    if dy is None:
-        dy = float(np.median(steps))
-    if not dy > 0:
-        raise InputError(f"--dy: must be positive, got {dy}")
     allsw = np.concatenate(sweeps)
     y_lo, y_hi = float(np.min(ps.y[allsw])), float(np.max(ps.y[allsw]))
-    y_grid = y_lo + dy * np.arange(int(math.floor((y_hi - y_lo) / dy + 1e-9)) + 1)
+    if dy is None:
+        dy = float(np.median(steps))
+    if not (math.isfinite(dy) and dy > 0):
+        raise ParameterError("dy", f"must be a positive number of mm, got {dy:g}")
+    if dy > y_hi - y_lo:
+        raise ParameterError("dy", f"{dy:g} mm is larger than the swept range ({y_hi - y_lo:g} mm)")
+    n_y = math.floor((y_hi - y_lo) / dy + 1e-9) + 1
+    check_allocation(8.0 * 3 * n_y * (len(sweeps) + 2), "dy", what=f"a y grid in steps of {dy:g} mm")
+    y_grid = y_lo + dy * np.arange(n_y)
     n = len(sweeps)
     Hgrid = np.full((n, len(y_grid)), np.nan)
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
@@ -248,6 +268,17 @@ def lateral_profiles(
                 yplus[k] = np.nan
         ref = ym[k] if np.isfinite(ym[k]) else float(np.mean(ps.y[idx]))
         times[k] = ps.time[idx][int(np.argmin(np.abs(ps.y[idx] - ref)))]
+    if not np.isfinite(Hgrid).any():
+        raise ParameterError("ps", f"none of the {n} sweeps has a measurable depth at the blade (every height NaN or flat?)")
+    empty = [k for k in range(n) if not np.isfinite(Hgrid[k]).any()]
+    if empty:
+        logger.warning("%d of %d sweeps have no measurable depth (sweeps %s): NaN in H", len(empty), n,
+                       ", ".join(str(k) for k in empty[:10]) + (", ..." if len(empty) > 10 else ""))
+    complete = np.isfinite(yminus) & np.isfinite(yplus)
+    if not complete.any():
+        logger.warning("no sweep crossed both edges (H below %g mm on both sides): y_minus, y_plus are NaN", edge_mm)
+    elif not complete.all():
+        logger.warning("%d of %d sweeps did not cross both edges: NaN in y_minus or y_plus", int((~complete).sum()), n)
     attrs = {
         "software": software_string(),
         "created": utc_now(),

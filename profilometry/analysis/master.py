@@ -55,8 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from profilometry.core.errors import InputError
-from profilometry.core.files import software_string, utc_now
+from profilometry.core.errors import ParameterError
+from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.measures import (
     layer_level,
     local_slopes,
@@ -312,35 +312,46 @@ def select_profiles(time, *, start: float | None = None, count: int | None = Non
 
     Raises
     ------
-    InputError
-        If ``start`` lies beyond the last profile or ``count``/``every`` is not positive.
+    ParameterError
+        Naming ``time`` (no profiles), ``start`` (not finite, or beyond the last
+        profile), ``count`` or ``every`` (not positive, not finite).
+
+    Notes
+    -----
+    The cost is one step per profile chosen, whatever ``every`` is (a spacing of
+    1e-300 s, or a start at -1e300 s, is not a loop over targets).
     """
     time = np.asarray(time, dtype=np.float64)
     if len(time) == 0:
-        raise InputError("profiles: no profiles to choose from")
-    if count is not None and count < 1:
-        raise InputError(f"--count: must be at least 1, got {count}")
-    if every is not None and not every > 0:
-        raise InputError(f"--every: must be positive, got {every}")
+        raise ParameterError("time", "no profiles to choose from")
+    if count is not None and not (isinstance(count, (int, np.integer)) and count >= 1):
+        raise ParameterError("count", f"must be at least 1, got {count}")
+    if every is not None and not (math.isfinite(every) and every > 0):
+        raise ParameterError("every", f"must be a positive number of seconds, got {every:g}")
+    if start is not None and not math.isfinite(start):
+        raise ParameterError("start", f"must be a finite time, got {start:g}")
     t_start = float(time[0]) if start is None else float(start)
     if t_start > time[-1]:
-        raise InputError(f"--start: {t_start:g} s is beyond the last profile (t = {time[-1]:g} s)")
+        raise ParameterError("start", f"{t_start:g} s is beyond the last profile (t = {time[-1]:g} s)")
+    tol = 1e-9
     if every is None:
-        idx = np.flatnonzero(time >= t_start - 1e-9)
+        idx = np.flatnonzero(time >= t_start - tol)
     else:
-        idx, k, last = [], 0, -1
-        while True:
-            target = t_start + k * every
-            if target > time[-1] + 1e-9:
+        # the profiles at or after t_start + k * every, k = 0, 1, ...: from each chosen profile jump to the
+        # first target beyond it (one step per profile, not per target)
+        chosen: list[int] = []
+        j = int(np.searchsorted(time, t_start - tol))
+        while j < len(time) and (count is None or len(chosen) < count):
+            chosen.append(j)
+            steps = (time[j] + tol - t_start) / every
+            target = t_start + (math.floor(steps) + 1.0) * every if math.isfinite(steps) else math.nan
+            if not math.isfinite(target):  # a spacing far below the frame spacing: every profile
+                j += 1
+                continue
+            if target > time[-1] + tol:
                 break
-            j = int(np.searchsorted(time, target - 1e-9))
-            if j < len(time) and j > last:
-                idx.append(j)
-                last = j
-            k += 1
-            if count is not None and len(idx) >= count:
-                break
-        idx = np.asarray(idx, dtype=np.int64)
+            j = max(int(np.searchsorted(time, target - tol)), j + 1)
+        idx = np.asarray(chosen, dtype=np.int64)
     if count is not None:
         idx = idx[:count]
     return idx
@@ -369,11 +380,18 @@ def fixed_position_frames(y, *, y0: float | None = None, tol_mm: float = 1.0, ti
         Indices of the frames within ``tol_mm`` of ``y0``.
     y0 : float
         The position used, mm.
+
+    Raises
+    ------
+    ParameterError
+        ``y`` when no position is finite; ``y0`` when it is not finite.
     """
     y = np.asarray(y, dtype=np.float64)
+    if y0 is not None and not math.isfinite(y0):
+        raise ParameterError("y0", f"must be a finite position, got {y0:g}")
     if y0 is None:
         if not np.isfinite(y).any():
-            raise InputError("profiles: no finite y positions")
+            raise ParameterError("y", "no frame has a finite y position")
         t = np.arange(len(y), dtype=np.float64) if time is None else np.asarray(time, dtype=np.float64)
         # runs of consecutive frames at rest; the position held longest wins
         held: dict[float, float] = {}
@@ -417,10 +435,23 @@ class DepthSeries:
 
 
 def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw) -> DepthSeries:
-    """H(y0, t) from the frames of ``ps`` (a ProfileSet) taken at the fixed position y0."""
-    idx, y0 = fixed_position_frames(ps.y, y0=y0, tol_mm=tol_mm, time=ps.time)
+    """H(y0, t) from the frames of ``ps`` (a ProfileSet) taken at the fixed position y0.
+
+    Raises
+    ------
+    ParameterError
+        ``y0`` when no frame was taken there; ``ps`` when no frame has a finite y.
+    """
+    if len(ps.time) == 0:
+        raise ParameterError("ps", "no profiles in the file")
+    try:
+        idx, y0 = fixed_position_frames(ps.y, y0=y0, tol_mm=tol_mm, time=ps.time)
+    except ParameterError as exc:
+        if exc.param != "y":
+            raise
+        raise ParameterError("ps", exc.problem) from None
     if len(idx) == 0:
-        raise InputError(f"profiles: no frame at y = {y0:g} mm")
+        raise ParameterError("y0", f"no frame at y = {y0:g} mm")
     idx = idx[np.argsort(ps.time[idx], kind="stable")]
     H = blade_depths(ps.x, ps.h[idx], **blade_kw)
     return DepthSeries(ps.time[idx], H, y0, switch_time(ps.time[idx], H), idx)
@@ -453,7 +484,7 @@ def auto_window_start(t, H, hs, *, margin: float = 0.25) -> tuple[float, float, 
     tset = shape_settled_time(t[after], np.asarray(hs)[after]) if after.sum() >= 4 else math.nan
     cands = [v for v in (ts, tset) if np.isfinite(v)]
     if not cands:
-        raise InputError("profiles: too few profiles at the fixed position to find the quasi-steady window; give --start")
+        raise ParameterError("ps", "too few profiles at the fixed position to find the quasi-steady window automatically; give its start")
     t_det = max(cands)
     return t_det + margin * max(t_det, 0.0), ts, tset
 
@@ -506,17 +537,21 @@ def master_curve(
     MasterCurve
     """
 
-    if not ds > 0:
-        raise InputError(f"ds: must be positive, got {ds}")
+    if not (math.isfinite(ds) and 0 < ds <= 1.0):
+        raise ParameterError("ds", f"must be a step of x/H in (0, 1], got {ds:g}")
     series = depth_series(ps, y0=y0, tol_mm=tol_mm, window_mm=window_mm, degree=degree)
     t_all, H_all, idx_all = series.time, series.H, series.index
     good = np.isfinite(H_all) & (H_all > 0)
     if good.sum() == 0:
-        raise InputError(f"profiles: no profile at y = {series.y0:g} mm has a measurable depth at the blade")
+        raise ParameterError("ps", f"no profile at y = {series.y0:g} mm has a measurable depth at the blade (every height NaN or flat?)")
     t_all, H_all, idx_all = t_all[good], H_all[good], idx_all[good]
     # common grid: up to 1.5 x the largest extent of the data in s
     s_max = float(np.nanmax((ps.x[-1]) / H_all))
     s_max = min(s_max, 20.0)
+    if not s_max > 0:
+        raise ParameterError("ps", "the profiles lie behind the blade (x <= 0): no master curve")
+    # every profile on the s grid (the automatic window scales them all), float64, a few temporaries
+    check_allocation(8.0 * 4 * (s_max / ds + 1) * (len(H_all) + 4), "ds", what=f"a grid of x/H in steps of {ds:g}")
     s_grid = np.arange(0.0, s_max + ds / 2, ds)
     selection = "manual"
     t_switch, t_settled = series.t_switch, math.nan
@@ -532,12 +567,12 @@ def master_curve(
         big = H_all >= 0.5 * np.max(H_all)
         t_all, H_all, idx_all = t_all[big], H_all[big], idx_all[big]
         if start > t_all[-1]:
-            raise InputError(
-                f"profiles: the quasi-steady phase (from t = {start:g} s) begins after the last profile (t = {t_all[-1]:g} s); give --start"
+            raise ParameterError(
+                "ps", f"the quasi-steady phase (from t = {start:g} s) begins after the last profile (t = {t_all[-1]:g} s); give the window's start"
             )
     sel = select_profiles(t_all, start=start, count=count, every=every)
     if len(sel) == 0:
-        raise InputError("profiles: the selection is empty")
+        raise ParameterError("start", "the selection of profiles is empty")
     t, H, idx = t_all[sel], H_all[sel], idx_all[sel]
     hs = resample_scaled(ps.x, ps.h[idx], H, s_grid)
     mean, std, cnt = scaled_statistics(hs)

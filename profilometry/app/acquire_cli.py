@@ -39,6 +39,9 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
+PATHS = {"inputs": ["camera", "rig", "traverse", "virtual_config"], "output_folders": ["out"]}  # checked by app.cli
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = EPILOG

@@ -25,6 +25,10 @@ def _pair(text: str, option: str) -> tuple[float, float]:
     return a, b
 
 
+PATHS = {"inputs": ["intrinsics", "table", "laser_on", "laser_off", "sheet_board", "check", "images"], "outputs": ["output"],
+         "output_folders": ["figures"]}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``profilometry calibrate`` (SPEC.md section 7)."""
     parser.add_argument("--board", default="9x6", help="inner corners COLSxROWS (default 9x6)")

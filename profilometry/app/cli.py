@@ -5,7 +5,20 @@ Each subcommand lives in its own module that defines two functions::
     def add_arguments(parser: argparse.ArgumentParser) -> None: ...
     def run(args: argparse.Namespace) -> int: ...
 
-and may declare ``FLAGS = {"python_parameter": "--flag", ...}`` (below).
+and may declare ``FLAGS = {"python_parameter": "--flag", ...}`` (below),
+``FILES = {"python_parameter": "dest"}`` (a parameter whose value was read from
+the file the argument ``dest`` names: its errors name that file) and ``PATHS``::
+
+    PATHS = {"inputs": ["profiles", "master"],       # dests of files, folders or globs read
+             "outputs": ["output", "plot"],          # dests of files written
+             "output_folders": ["plot_dir"]}         # dests of folders written into
+
+Before ``run()`` the dispatcher refuses an output that is an input, lies in an
+input folder or matches an input glob (any spelling: ``..``, symlinks, hard
+links) or that two outputs share (:func:`profilometry.core.files.refuse_collisions`),
+an output file that is an existing folder, and takes the lock of every output
+file (:func:`profilometry.core.files.output_lock`) for the whole command: a
+second process writing the same output exits 2 naming the first one's pid.
 
 Only the module of the command being run is imported, so ``profilometry
 --help`` is fast and a broken optional part cannot break the others.  Every
@@ -32,14 +45,18 @@ not logging: ``quiet`` arguments turn them off.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import os
+import re
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Mapping
 
 from profilometry import __version__
 from profilometry.core.errors import InputError, ParameterError, reword
+from profilometry.core.files import final_name, output_lock, refuse_collisions
 
 __all__ = ["main", "COMMANDS", "LOGGERS", "flag_namer"]
 
@@ -64,8 +81,28 @@ COMMANDS: list[tuple[str, str, str]] = [
 ]
 
 
+#: Values that start with '-' and are still values: numbers and pairs of numbers (``--z-range -5,150``, the
+#: form the help shows), ``-inf`` and ``-nan``.  No option of the package looks like one.
+NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are one line on stderr and exit status 2."""
+    """ArgumentParser whose errors are one line on stderr and exit status 2.
+
+    A word such as ``-5,150`` or ``-1e-3`` is a value, not an option (:data:`NEGATIVE_VALUE`).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_VALUE
+
+    def _get_values(self, action, arg_strings):
+        # ``--every=--``: Python 3.11's argparse drops the '--' and hands the option an empty list; it is a value
+        if action.nargs is None and arg_strings == ["--"]:
+            value = self._get_value(action, "--")
+            self._check_value(action, value)
+            return value
+        return super()._get_values(action, arg_strings)
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -114,13 +151,15 @@ def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace | None) -
 
 
 def flag_namer(parser: argparse.ArgumentParser, flags: Mapping[str, str] | None = None,
-               args: argparse.Namespace | None = None) -> Callable[[str], str | None]:
+               args: argparse.Namespace | None = None, files: Mapping[str, str] | None = None) -> Callable[[str], str | None]:
     """Python parameter name -> the option of ``parser`` that sets it (None if none does).
 
-    ``flags`` (a module's ``FLAGS``) wins; then the option whose ``dest`` is the
-    name; then the name without a unit suffix (:data:`UNIT_SUFFIXES`).  An option
-    is shown by its first long form (``--laser-colour``), a positional argument
-    by its name.
+    ``files`` (a module's ``FILES``: parameter -> dest) first: a parameter whose
+    value was read from a file is named by that file as the user gave it (from
+    ``args``).  Then ``flags`` (a module's ``FLAGS``); then the option whose
+    ``dest`` is the name; then the name without a unit suffix
+    (:data:`UNIT_SUFFIXES`).  An option is shown by its first long form
+    (``--laser-colour``), a positional argument by its name.
 
     Examples
     --------
@@ -138,8 +177,11 @@ def flag_namer(parser: argparse.ArgumentParser, flags: Mapping[str, str] | None 
         longs = [o for o in a.option_strings if o.startswith("--")]
         shown.setdefault(a.dest, longs[0] if longs else (a.option_strings[0] if a.option_strings else a.dest))
     flags = dict(flags or {})
+    files = dict(files or {})
 
     def name(param: str) -> str | None:
+        if param in files and args is not None and getattr(args, files[param], None):
+            return str(getattr(args, files[param]))
         if param in flags:
             return flags[param]
         if param in shown:
@@ -197,6 +239,48 @@ def _start_logging(prog: str, quiet: bool) -> Callable[[], None]:
     return stop
 
 
+def _values(args: argparse.Namespace, dest: str) -> list[str]:
+    v = getattr(args, dest, None)
+    if v is None or v is argparse.SUPPRESS:
+        return []
+    return [os.fspath(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if x is not None]
+
+
+def _option_label(parser: argparse.ArgumentParser, args: argparse.Namespace, dest: str) -> str:
+    """How the dest is shown in messages: its option strings (``-o/--output``) or a positional's name."""
+    for a in _actions(parser, args):
+        if a.dest == dest:
+            return "/".join(a.option_strings) if a.option_strings else dest
+    return dest
+
+
+def guard_paths(parser: argparse.ArgumentParser, module, args: argparse.Namespace, stack: contextlib.ExitStack) -> None:
+    """Refuse outputs that are inputs (or folders, or shared) and lock the outputs, per the module's ``PATHS``."""
+    paths = getattr(module, "PATHS", None) or {}
+    label = lambda dest: _option_label(parser, args, dest)  # noqa: E731
+    inputs = [(label(d), v) for d in paths.get("inputs", ()) for v in _values(args, d)]
+    outputs = [(label(d), v) for d in paths.get("outputs", ()) for v in _values(args, d)]
+    folders = [(label(d), v) for d in paths.get("output_folders", ()) for v in _values(args, d)]
+    for name, path in inputs + outputs + folders:
+        if not path.strip():
+            raise InputError(f"{name}: an empty path; give a file or folder name")
+    for name, out in outputs:
+        if os.path.isdir(out):
+            raise InputError(f"{name}: {out} is a folder; give a file name")
+    for name, folder in folders:
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            raise InputError(f"{name}: {folder} exists and is not a folder")
+    refuse_collisions(inputs, outputs, output_folders=folders)
+    for _, out in outputs:
+        stack.enter_context(output_lock(out))
+
+
+def _internal_error(name: str) -> int:
+    traceback.print_exc()
+    print(f"profilometry {name}: internal error (please report it with the traceback above)", file=sys.stderr)
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -222,16 +306,21 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         args = parser.parse_args(rest)
         stop_logging = _start_logging(f"profilometry {name}", bool(getattr(args, "quiet", False)))
-        status = module.run(args)
+        with contextlib.ExitStack() as held:
+            guard_paths(parser, module, args, held)
+            status = module.run(args)
         return int(status or 0)
     except InputError as exc:
         if isinstance(exc, ParameterError) and parser is not None:
-            exc = reword(exc, flag_namer(parser, getattr(module, "FLAGS", None), args))
+            exc = reword(exc, flag_namer(parser, getattr(module, "FLAGS", None), args, getattr(module, "FILES", None)))
         print(f"profilometry {name}: error: {exc}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-        print(f"profilometry {name}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:
+        if not getattr(exc, "filename", None):
+            return _internal_error(name)
+        # a hidden temporary file of an output is shown as the output
+        print(f"profilometry {name}: error: {final_name(exc.filename)}: {exc.strerror or 'cannot read or write the file'}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"profilometry {name}: interrupted", file=sys.stderr)
@@ -239,9 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse --help / errors
         return int(exc.code or 0) if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     except Exception:  # pragma: no cover - reported as an internal error
-        traceback.print_exc()
-        print(f"profilometry {name}: internal error (please report it with the traceback above)", file=sys.stderr)
-        return 1
+        return _internal_error(name)
     finally:
         if stop_logging is not None:
             stop_logging()

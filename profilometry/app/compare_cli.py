@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from profilometry.app.pipeline import compare_files
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, require_file
+from profilometry.core.files import require_file, write_json
+
+PATHS = {"inputs": ["master", "perpendicular", "lateral", "lateral_model"], "outputs": ["output"], "output_folders": ["plot_dir"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,8 +35,7 @@ def run(args: argparse.Namespace) -> int:
     plot_dir.mkdir(parents=True, exist_ok=True)
     res = compare_files(master=master, perpendicular_csv=args.perpendicular, lateral=args.lateral,
                         lateral_model=args.lateral_model, with_dem=not args.no_dem, out_dir=plot_dir, name=master.stem)
-    with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(res.to_json(), indent=1, default=float))
+    write_json(out, res.to_json())
     if not args.quiet:
         for label, v in res.curve_gaps.items():
             print(f"master curve vs {label}: RMS gap of h/H = {v:.4f}")

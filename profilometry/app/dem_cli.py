@@ -48,6 +48,9 @@ def _slot_options(p: argparse.ArgumentParser) -> None:
                         "(the same law, as in the bundled runs)")
 
 
+PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"]}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,bundled}")
     sub.required = True

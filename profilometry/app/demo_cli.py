@@ -19,6 +19,11 @@ def sample_data_dir() -> Path:
     return here
 
 
+#: run_experiment(out_dir=...) is --out.
+FLAGS = {"out_dir": "--out"}
+PATHS = {"output_folders": ["out"]}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo_out", help="output folder (default ./demo_out)")
     parser.add_argument("--force", action="store_true", help="re-run every step")

@@ -29,6 +29,9 @@ def _smooth(text: str):
         raise argparse.ArgumentTypeError(f"expected 'auto' or a number of mm, got {text!r}") from None
 
 
+PATHS = {"inputs": ["source", "rig", "reference", "traverse"], "outputs": ["output"]}  # checked and locked by app.cli
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ``extract`` subcommand."""
     parser.add_argument("source", help="video file, folder of images, or a quoted glob such as 'frames/*.png'")

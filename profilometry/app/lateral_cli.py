@@ -18,6 +18,11 @@ from profilometry.plots.figures import plot_edge_tracks, plot_lateral
 __all__ = ["add_arguments", "run"]
 
 
+PATHS = {"inputs": ["profiles", "master"], "outputs": ["output", "plot", "tracks"]}
+#: ``ps`` (the profile set) is read from the file given as ``profiles``: its errors name that file.
+FILES = {"ps": "profiles"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``lateral`` (SPEC.md section 7)."""
     parser.add_argument("profiles", help="profiles.h5 whose frames sweep along y (a traverse)")

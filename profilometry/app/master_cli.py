@@ -14,6 +14,11 @@ from profilometry.plots.figures import plot_depth_series, plot_master_curve
 __all__ = ["add_arguments", "run"]
 
 
+PATHS = {"inputs": ["profiles"], "outputs": ["output", "plot", "series_plot"]}
+#: ``ps`` (the profile set) is read from the file given as ``profiles``: its errors name that file.
+FILES = {"ps": "profiles"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``master-curve`` (SPEC.md section 7)."""
     parser.add_argument("profiles", help="profiles.h5 written by 'profilometry extract'")

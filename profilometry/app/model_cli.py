@@ -44,6 +44,9 @@ def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
     return sub
 
 
+PATHS = {"outputs": ["output"], "output_folders": ["out"]}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``perpendicular``, ``lateral`` and ``figures`` sub-commands."""
     # parser_class: one-line errors with exit status 2, as the dispatcher's own parser

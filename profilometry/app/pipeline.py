@@ -31,11 +31,13 @@ Progress goes to this module's logger; the key numbers are typed
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import multiprocessing as mp
 import traceback
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,11 +59,10 @@ from profilometry.app.results import (
     FitNumbers,
     MasterNumbers,
     Scales,
-    json_ready,
 )
 from profilometry.app.steps import StepCache, fingerprint
-from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, software_string
+from profilometry.core.errors import InputError, ParameterError, reword
+from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.rig import Board
 from profilometry.core.scales import paper_scales
@@ -72,6 +73,7 @@ from profilometry.io.lateral import read_lateral, write_lateral
 from profilometry.io.master import read_master, write_master
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, save_rig
+from profilometry.io.tables import read_table
 from profilometry.plots.compare import plot_lateral_comparison, plot_master_comparison
 from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
 
@@ -90,6 +92,7 @@ class ExperimentResult:
     numbers: ExperimentNumbers | None = None
     files: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
+    missing: list = field(default_factory=list)
     error: str | None = None
 
     def flat_numbers(self) -> dict:
@@ -118,8 +121,47 @@ class _Run:
         logger.info("[%s] %s ...", self.exp.name, name)
         self.cache.forget(name)
         fn()
-        self.cache.done(name, fp)
+        self.cache.done(name, fp, outputs)  # only once its outputs read back
         return True
+
+
+@contextlib.contextmanager
+def data_from(path, *params: str) -> Iterator[None]:
+    """Re-word a :class:`ParameterError` about data (``ps``: the profile set) to the file the data came from."""
+    try:
+        yield
+    except ParameterError as exc:
+        raise reword(exc, {p: str(path) for p in params}) from None
+
+
+#: Files and folders a run writes in its output folder (besides figures of the calibration in ``calibration/``).
+RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
+               "sweep_profiles.h5", "sweep_profiles.h5.partial", "lateral.h5", "lateral.png", "edge_tracks.png",
+               "perpendicular_model.csv", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
+               "compare_lateral.png", "numbers.json", "summary.md", ".steps.json")
+
+
+def experiment_inputs(exp: Experiment) -> list[tuple[str, str]]:
+    """``([section] key, path)`` of every file, folder or glob an experiment reads (its own file first)."""
+    out = [("experiment file", str(exp.path))]
+    keys = {"calibration": ("rig", "intrinsics", "table", "laser_on", "laser_off"),
+            "video": ("source", "reference", "traverse"), "sweep": ("source", "reference", "traverse")}
+    for sec, names in keys.items():
+        for k in names:
+            v = exp.get(sec, k)
+            if v:
+                out.append((f"[{sec}] {k}", str(v)))
+    return out
+
+
+def check_run_paths(exp: Experiment, out: Path) -> None:
+    """Refuse an output folder whose outputs would overwrite, or be written into, an input of the experiment.
+
+    Raises :class:`ParameterError` under ``out_dir`` (the command line's ``--out``).
+    """
+    inputs = experiment_inputs(exp)
+    files = [(name, out / name) for name in RUN_OUTPUTS]
+    refuse_collisions(inputs, files, output_folders=[("out_dir", out), ("out_dir", out / "calibration")], param="out_dir")
 
 
 def _material(exp: Experiment):
@@ -211,6 +253,12 @@ def _step_extract(run: _Run, section: str, rig_path: Path, output: Path) -> Path
             extract(sec["source"], rig_path, output, meta=meta, quiet=run.quiet, **kw)
 
     run.step(f"extract-{section}", {**kw, "meta": meta, "source": sec["source"]}, inputs, [output], do)
+    times = read_profiles(output).time
+    if not (times >= 0).any():
+        # t = 0 (contact) after the last frame: nothing of the experiment was filmed
+        last = float(times[-1]) + float(kw.get("t0", 0.0)) if len(times) else math.nan
+        with run.exp.reworded("extract", source=section):
+            raise ParameterError("t0", f"leaves no frame at t >= 0: the last frame of {Path(sec['source']).name} is at {last:g} s")
     return output
 
 
@@ -223,12 +271,14 @@ def _step_master(run: _Run, profiles: Path) -> Path:
 
     def do():
         ps = read_profiles(profiles)
-        with run.exp.reworded("master-curve"):
+        with run.exp.reworded("master-curve"), data_from(profiles, "ps"):
             mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
         plot_master_curve(mc, figs[0], title=title)
-        plot_depth_series(depth_series(ps), figs[1], title=f"{run.exp.name}: depth at the blade H(y0, t)")
+        with data_from(profiles, "ps"):
+            series = depth_series(ps)
+        plot_depth_series(series, figs[1], title=f"{run.exp.name}: depth at the blade H(y0, t)")
 
     run.step("master-curve", params, [profiles], [out] + figs, do)
     return out
@@ -250,7 +300,7 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
             if np.isfinite(th):
                 mu = math.tan(math.radians(th))
         sweeps = read_profiles(sweep_profiles)
-        with run.exp.reworded("lateral"):
+        with run.exp.reworded("lateral"), data_from(sweep_profiles, "ps"):
             lat = lateral_profiles(sweeps, edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
         write_lateral(out, lat)
         plot_lateral(lat, figs[0], title=f"{run.exp.name}: lateral profiles H(y, t)")
@@ -273,8 +323,34 @@ def _model_defaults(run: _Run) -> dict:
     }
 
 
+class _ModelSkipped(Exception):
+    """A model that cannot be computed for values the experiment derives (not a key of its file): skipped, with a warning."""
+
+
+@contextlib.contextmanager
+def _model_values(run: _Run, step: str, what: str) -> Iterator[None]:
+    """Name a rejected value by its key (exit 2); a derived one skips the model (:class:`_ModelSkipped`)."""
+    try:
+        with run.exp.reworded(step):
+            yield
+    except ParameterError as exc:
+        if exc.where is not None and exc.where != exc.param:
+            raise  # a value of experiment.toml: the user's to fix
+        raise _ModelSkipped(f"no {what}: {exc}") from None
+
+
+def _skip(run: _Run, what: str) -> None:
+    logger.warning("[%s] %s", run.exp.name, what)
+    run.result.missing.append(what)
+
+
 def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
-    """The perpendicular mu(I) profile at the experiment's H and speed; the rotating model."""
+    """The perpendicular mu(I) profile at the experiment's H and speed; the rotating model.
+
+    A model that cannot be computed from what the experiment measured (a depth or
+    a time out of the model's range) is left out with a warning (and a line in
+    ``summary.md``); a value of ``experiment.toml`` it rejects is an error naming the key.
+    """
 
     p = experiment_parameters(run.exp)
     out = {}
@@ -286,27 +362,35 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
         def do_perp():
 
             mc = read_master(master)
-            H = float(np.nanmedian(mc.H))
+            H = float(np.nanmedian(mc.H)) if np.isfinite(mc.H).any() else math.nan
             y = float(np.nanmedian(mc.y)) if np.isfinite(mc.y).any() else (p.get("y0_mm") or 0.0)
             speed = (p.get("omega_rad_s") or 0.0) * y
-            with run.exp.reworded("model-perpendicular"):
+            with _model_values(run, "model-perpendicular", "perpendicular model"):
                 x, h = perpendicular_profile_for(H_mm=H, speed_mm_s=speed, allow_overturn=True, **md)
             with atomic_path(perp_csv) as tmp:
                 np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.6g")
 
-        run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv], do_perp)
-        out["perpendicular"] = perp_csv
+        try:
+            run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv], do_perp)
+            out["perpendicular"] = perp_csv
+        except _ModelSkipped as exc:
+            _skip(run, str(exc))
     if lateral is not None and p.get("volume_mm3") and p.get("omega_rad_s") and p.get("y0_mm"):
 
         lat_model = run.out / "lateral_model.h5"
         fit_json = run.out / "fit.json"
+        lat0 = read_lateral(lateral)
+        t_end = float(np.nanmax(lat0.time)) * 1.05 if np.isfinite(lat0.time).any() else 60.0
+        mu0 = lat0.attrs.get("mu", p["mu"])
+        if not t_end > 0 or mu0 is None:
+            _skip(run, "no lateral model: " + ("no sweep after t = 0" if mu0 is not None else "no mu (give [experiment] mu or material)"))
+            return out
 
         def do_lat():
 
             lat = read_lateral(lateral)
             mu = lat.attrs.get("mu", p["mu"])
-            t_end = float(np.nanmax(lat.time)) * 1.05 if np.isfinite(lat.time).any() else 60.0
-            with run.exp.reworded("model-lateral"):
+            with _model_values(run, "model-lateral", "lateral model"):
                 model = rotating_model_for_experiment(
                     mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
                     volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
@@ -324,12 +408,14 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                        "chi2_reduced": f.chi2_reduced, "n_points": f.n_points}
             except (InputError, ValueError, RuntimeError) as exc:
                 fit = {"error": str(exc)}
-            with atomic_path(fit_json) as tmp:
-                tmp.write_text(json.dumps(json_ready(fit), indent=1, default=float))
+            write_json(fit_json, fit)
 
-        run.step("model-lateral", {"p": p}, [lateral], [lat_model, fit_json], do_lat)
-        out["lateral_model"] = lat_model
-        out["fit"] = fit_json
+        try:
+            run.step("model-lateral", {"p": p}, [lateral], [lat_model, fit_json], do_lat)
+            out["lateral_model"] = lat_model
+            out["fit"] = fit_json
+        except _ModelSkipped as exc:
+            _skip(run, str(exc))
     return out
 
 
@@ -402,8 +488,10 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         fr = float(mc.attrs.get("froude", np.nan))
         model = None
         if perpendicular_csv is not None and Path(perpendicular_csv).exists():
-            xh = np.loadtxt(perpendicular_csv, delimiter=",", skiprows=1, ndmin=2)
+            xh = read_table(perpendicular_csv, ("x_mm", "h_mm"), what="perpendicular model")
             Hm = float(xh[0, 1])  # the model's own depth at the blade
+            if not Hm > 0:
+                raise InputError(f"{perpendicular_csv}: the first row's h_mm (the depth at the blade) must be positive, got {Hm:g}")
             model = (xh[:, 0] / Hm, xh[:, 1] / Hm)
         dem = dem_curves(froude=fr) if with_dem else []
         curves = ({MODEL_LABEL: model} if model is not None else {}) | {c.label: (c.s, c.h_over_H) for c in dem}
@@ -463,6 +551,8 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
             value += f" ± {_fmt(flat[err], '.2g')}"
         lines.append(f"| {label} | {value} |")
     lines.append("")
+    if run.result.missing:
+        lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]
     for f in figures:
         if (run.out / f).exists():
             lines += [f"![{f}]({f})", ""]
@@ -500,7 +590,19 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     """
     exp = experiment if isinstance(experiment, Experiment) else load_experiment(experiment)
     out = Path(out_dir) if out_dir is not None else exp.path.parent / "results" / exp.name
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ParameterError("out_dir", f"{out} exists and is not a folder")
+    check_run_paths(exp, out)
+    # one run at a time in a folder: a second one exits naming the first one's pid
+    with output_lock(out):
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ParameterError("out_dir", f"cannot create {out} ({exc.strerror or exc})") from None
+        return _run_experiment(exp, out, quiet=quiet, force=force, with_dem=with_dem)
+
+
+def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, with_dem: bool) -> ExperimentResult:
     run = _Run(exp, out, quiet=quiet, force=force)
     rig_path = _step_rig(run)
 
@@ -527,16 +629,14 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
 
         res = compare_files(master=master, perpendicular_csv=models.get("perpendicular"), lateral=lateral,
                             lateral_model=models.get("lateral_model"), with_dem=with_dem, out_dir=out, name=exp.name)
-        with atomic_path(cmp_json) as tmp:
-            tmp.write_text(json.dumps(res.to_json(), indent=1, default=float))
+        write_json(cmp_json, res.to_json())
 
     inputs = [p for p in (master, lateral, models.get("perpendicular"), models.get("lateral_model")) if p is not None]
     run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
     numbers.comparison = ComparisonResult.from_json(json.loads(cmp_json.read_text()))
     figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
 
-    with atomic_path(out / "numbers.json") as tmp:
-        tmp.write_text(json.dumps(json_ready({"name": exp.name, **experiment_parameters(exp), **numbers.as_dict()}), indent=1, default=float))
+    write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict()})
     summary = write_summary(run, numbers, figures)
     run.result.numbers = numbers
     run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models}

@@ -8,6 +8,10 @@ import sys
 from profilometry.app.pipeline import expand_experiment_paths, run_experiment, run_many
 from profilometry.core.errors import InputError
 
+#: run_experiment(out_dir=...) is --out.
+FLAGS = {"out_dir": "--out"}
+PATHS = {"inputs": ["experiments"]}  # the files an experiment names are checked by the pipeline (--out)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiments", nargs="+", help="experiment.toml files, or folders of them")

@@ -7,21 +7,19 @@ display text (:attr:`ComparisonResult.curve_gaps`), the numbers have names.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
+
+from profilometry.core.files import json_safe
 
 __all__ = ["CalibrationNumbers", "Scales", "MasterNumbers", "FitNumbers", "ComparisonResult", "ExperimentNumbers", "json_ready"]
 
 
 def json_ready(obj):
-    """``obj`` with every non-finite float replaced by None (SPEC section 8: JSON outputs are valid JSON)."""
-    if isinstance(obj, dict):
-        return {k: json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_ready(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+    """``obj`` with every non-finite number replaced by None (SPEC section 8: JSON outputs are valid JSON).
+
+    :func:`profilometry.core.files.json_safe`, the one rule of every JSON writer (numpy scalars included).
+    """
+    return json_safe(obj)
 
 
 def _number(v) -> float | None:

@@ -1,4 +1,10 @@
-"""Re-run only what changed: fingerprints of a step's inputs, kept beside its outputs."""
+"""Re-run only what changed: fingerprints of a step's inputs, kept beside its outputs.
+
+A step is marked done only once every output it wrote reads back as what it
+claims to be (:func:`readable`: an HDF5 file opens and holds something, JSON
+parses, a CSV has a header and a row, a PNG has its signature); an output that
+no longer reads (truncated, overwritten, half-copied) makes the step run again.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +14,11 @@ import json
 import os
 from pathlib import Path
 
-__all__ = ["fingerprint", "StepCache"]
+import h5py
+
+from profilometry.core.files import json_safe, write_json
+
+__all__ = ["fingerprint", "readable", "StepCache"]
 
 
 def _file_stamp(path: str) -> list:
@@ -34,8 +44,39 @@ def fingerprint(params: dict, files: list[str | os.PathLike] = ()) -> str:
                 stamps.append(_file_stamp(p))
             else:
                 stamps.append([os.path.abspath(p), None])
-    blob = json.dumps({"params": params, "files": stamps}, sort_keys=True, default=str)
+    blob = json.dumps(json_safe({"params": params, "files": stamps}), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
+
+
+_PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def readable(path: str | os.PathLike) -> bool:
+    """Whether an output file reads back as what its suffix says (False if missing or damaged)."""
+    p = Path(path)
+    try:
+        if not p.is_file() or p.stat().st_size == 0:
+            return False
+        suffix = p.suffix.lower()
+        if suffix == ".h5":
+            with h5py.File(p, "r") as f:
+                return len(f.keys()) > 0 and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f)
+        if suffix == ".json":
+            json.loads(p.read_text(), parse_constant=_no_constant)
+            return True
+        if suffix in (".csv", ".md"):
+            lines = [ln for ln in p.read_text().splitlines() if ln.strip()]
+            return len(lines) >= (2 if suffix == ".csv" else 1)
+        if suffix == ".png":
+            with open(p, "rb") as fh:
+                return fh.read(8) == _PNG
+        return True
+    except (OSError, ValueError, KeyError, RuntimeError, UnicodeDecodeError):
+        return False
+
+
+def _no_constant(name):
+    raise ValueError(f"invalid JSON constant {name}")
 
 
 class StepCache:
@@ -44,19 +85,24 @@ class StepCache:
     def __init__(self, folder: str | os.PathLike):
         self.path = Path(folder) / ".steps.json"
         try:
-            self.state = json.loads(self.path.read_text())
-        except (OSError, json.JSONDecodeError):
-            self.state = {}
+            state = json.loads(self.path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            state = {}
+        self.state = state if isinstance(state, dict) else {}
 
     def fresh(self, step: str, fp: str, outputs: list[str | os.PathLike]) -> bool:
-        """True when ``step`` ran with the same fingerprint and all its outputs exist."""
-        return self.state.get(step) == fp and all(Path(o).exists() for o in outputs)
+        """True when ``step`` ran with the same fingerprint and all its outputs still read back."""
+        return self.state.get(step) == fp and all(readable(o) for o in outputs)
 
-    def done(self, step: str, fp: str) -> None:
+    def done(self, step: str, fp: str, outputs: list[str | os.PathLike] = ()) -> None:
+        """Mark ``step`` done with fingerprint ``fp``, if every one of ``outputs`` reads back (else it stays to do)."""
+        if not all(readable(o) for o in outputs):
+            self.forget(step)
+            return
         self.state[step] = fp
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.state, indent=1))
-        os.replace(tmp, self.path)
+        write_json(self.path, self.state)
 
     def forget(self, step: str) -> None:
-        self.state.pop(step, None)
+        """Mark ``step`` to do (on disk too, so that an interrupted step is not trusted)."""
+        if self.state.pop(step, None) is not None:
+            write_json(self.path, self.state)

@@ -56,6 +56,7 @@ A library function that rejects a value taken from the file raises a
 from __future__ import annotations
 
 import difflib
+import math
 import os
 import tomllib
 from collections.abc import Iterator
@@ -64,32 +65,101 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
+from profilometry.core.materials import get_material
 
 __all__ = ["SCHEMA", "STEP_KEYS", "Experiment", "load_experiment", "format_experiment_toml", "experiment_from_dict"]
 
 _NUM = (int, float)
-_POS = "positive"
 _PATH = "path"
 _GLOB = "glob"
-_PAIR = "pair"
 
-#: section -> key -> type (a Python type or tuple, or one of "positive", "path", "glob", "pair"), None = free.
-#: "positive" is a number > 0: quantities that cannot be zero or negative fail here, before any step runs.
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class Num:
+    """A number in a range: ``lo < v`` (or ``<=``) and ``v <= hi`` (or ``<``), finite; ``integer`` for whole numbers.
+
+    The bounds are what any experiment on a lab table can hold (a mass of at most
+    100 kg, lengths of at most 100 m, times within about 11 days of the video's
+    start): a value beyond them is a typo or a poisoned file, refused at load,
+    before any step runs.
+    """
+
+    lo: float = -_INF
+    hi: float = _INF
+    lo_open: bool = False
+    hi_open: bool = False
+    integer: bool = False
+
+    def problem(self, v) -> str | None:
+        """What is wrong with ``v`` (None: nothing)."""
+        if isinstance(v, bool) or not isinstance(v, int if self.integer else _NUM):
+            return "must be an integer" if self.integer else "must be a number"
+        if not math.isfinite(v):
+            return "must be a finite number"
+        lo_ok = v > self.lo if self.lo_open else v >= self.lo
+        hi_ok = v < self.hi if self.hi_open else v <= self.hi
+        if not lo_ok:
+            if self.lo == 0 and self.lo_open:
+                return "must be positive"
+            return f"must be {'>' if self.lo_open else '>='} {self.lo:g}"
+        if not hi_ok:
+            return f"must be {'<' if self.hi_open else '<='} {self.hi:g}"
+        return None
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Two numbers ``[a, b]``, each within ``bound`` in magnitude; ``increasing``: ``a < b``."""
+
+    bound: float = 1e5
+    increasing: bool = False
+
+    def problem(self, v) -> str | None:
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, _NUM) and not isinstance(x, bool) for x in v)):
+            return "must be a pair of numbers [a, b]"
+        if not all(math.isfinite(x) for x in v):
+            return "must be finite numbers"
+        if not all(abs(x) <= self.bound for x in v):
+            return f"must lie within ±{self.bound:g}"
+        if self.increasing and not v[0] < v[1]:
+            return "must be increasing: [a, b] with a < b"
+        return None
+
+
+#: Fastest rotating table (rad/s, about 48 rpm: a blade tip at 250 mm moving at 1.25 m/s); the rate is a magnitude.
+MAX_OMEGA_RAD_S = 5.0
+#: Plausible bounds (mm, s, g, rad/s, degrees): see :class:`Num`.
+LENGTH_MM = 1e5
+TIME_S = 1e6
+_POS = Num(0.0, _INF, lo_open=True)  # any positive number
+_PAIR = Pair()
+
+#: Most points of an x grid (x_range_mm over dx_mm): a 0.01 mm step over 10 m.
+MAX_X_POINTS = 1_000_000
+
+#: section -> key -> kind: a Python type, a :class:`Num` range, a :class:`Pair`, or one of "path", "glob"; None = free.
+#: Quantities that cannot be zero, negative, non-finite or beyond any lab's table fail here, before any step runs.
 SCHEMA: dict[str, dict[str, object]] = {
     "experiment": {
-        "name": str, "material": str, "mass_g": _POS, "r0_mm": _POS, "omega_rad_s": _NUM,
-        "delta_mm": _NUM, "t0_s": _NUM, "fps": _POS, "mu": _POS, "rho_g_cm3": _POS, "d_mm": _POS,
-        "y0_mm": _NUM, "notes": str, "date": str, "operator": str,
+        "name": str, "material": str, "mass_g": Num(0, 1e5, lo_open=True), "r0_mm": Num(0, LENGTH_MM, lo_open=True),
+        "omega_rad_s": Num(0.0, MAX_OMEGA_RAD_S), "delta_mm": Num(0, LENGTH_MM), "t0_s": Num(-TIME_S, TIME_S),
+        "fps": Num(0, 1e6, lo_open=True), "mu": Num(0, 100.0, lo_open=True), "rho_g_cm3": Num(0, 25.0, lo_open=True),
+        "d_mm": Num(0, 1e3, lo_open=True), "y0_mm": Num(-LENGTH_MM, LENGTH_MM), "notes": str, "date": str, "operator": str,
     },
     "calibration": {
-        "rig": _PATH, "board": str, "square_mm": _POS, "intrinsics": _GLOB, "table": _PATH,
-        "origin_mm": _PAIR, "yaw_deg": _NUM, "laser_on": _GLOB, "laser_off": _GLOB, "laser_colour": str,
+        "rig": _PATH, "board": str, "square_mm": Num(0, 1e4, lo_open=True), "intrinsics": _GLOB, "table": _PATH,
+        "origin_mm": Pair(LENGTH_MM), "yaw_deg": Num(-360.0, 360.0), "laser_on": _GLOB, "laser_off": _GLOB, "laser_colour": str,
     },
-    "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": _PAIR, "dx_mm": _POS, "traverse": _PATH, "t0_s": _NUM, "fps": _POS},
-    "sweep": {"source": _GLOB, "reference": _PATH, "traverse": _PATH, "x_range_mm": _PAIR, "dx_mm": _POS, "t0_s": _NUM, "fps": _POS},
+    "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": Pair(LENGTH_MM, increasing=True), "dx_mm": Num(0, 1e4, lo_open=True),
+              "traverse": _PATH, "t0_s": Num(-TIME_S, TIME_S), "fps": Num(0, 1e6, lo_open=True)},
+    "sweep": {"source": _GLOB, "reference": _PATH, "traverse": _PATH, "x_range_mm": Pair(LENGTH_MM, increasing=True),
+              "dx_mm": Num(0, 1e4, lo_open=True), "t0_s": Num(-TIME_S, TIME_S), "fps": Num(0, 1e6, lo_open=True)},
     "analysis": {
-        "master_start_s": _NUM, "master_count": int, "master_every_s": _POS, "edge_mm": _POS, "smooth_mm": _NUM,
-        "method": str, "mu1_deg": _NUM, "mu2_deg": _NUM, "I0": _POS,
+        "master_start_s": Num(-TIME_S, TIME_S), "master_count": Num(1, 1e6, integer=True), "master_every_s": Num(0, TIME_S, lo_open=True),
+        "edge_mm": Num(0, 1e4, lo_open=True), "smooth_mm": Num(0, 1e4), "method": str, "mu1_deg": Num(0, 90, lo_open=True, hi_open=True),
+        "mu2_deg": Num(0, 90, lo_open=True, hi_open=True), "I0": Num(0, 1e3, lo_open=True),
     },
     "camera": None,  # free-form: what the camera reported during acquisition
     "acquisition": None,  # free-form: acquisition log summary
@@ -143,11 +213,12 @@ STEP_KEYS: dict[str, dict[str, tuple[tuple[str, str], ...]]] = {
         "omega_rad_s": (("experiment", "omega_rad_s"),),
         "delta_mm": (("experiment", "delta_mm"),),
         "y0_mm": (("experiment", "y0_mm"), ("experiment", "r0_mm")),
+        # the volume is the mass over the density: a pile too large for the blade is named by its mass
+        "volume_mm3": (("experiment", "mass_g"),),
     },
 }
 
-_TYPE_NAMES = {str: "a string", int: "an integer", _NUM: "a number", _POS: "a positive number", _PATH: "a path (string)",
-               _GLOB: "a path or glob (string)", _PAIR: "a pair of numbers [a, b]"}
+_TYPE_NAMES = {str: "a string", int: "an integer", _NUM: "a number", _PATH: "a path (string)", _GLOB: "a path or glob (string)"}
 
 
 @dataclass
@@ -229,24 +300,49 @@ class Experiment:
 
 
 def _check_value(value, kind, where: str):
+    if isinstance(kind, (Num, Pair)):
+        problem = kind.problem(value)
+        if problem is not None:
+            raise ConfigError(f"{where}: {problem}")
+        return
     if kind is str or kind in (_PATH, _GLOB):
         ok = isinstance(value, str) and (kind is str or value.strip() != "")
     elif kind is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif kind == _NUM:
-        ok = isinstance(value, _NUM) and not isinstance(value, bool)
-    elif kind == _POS:
-        if not isinstance(value, _NUM) or isinstance(value, bool):
-            raise ConfigError(f"{where}: must be a number")
-        ok = value > 0  # NaN is not
-        if not ok:
-            raise ConfigError(f"{where}: must be positive")
-    elif kind == _PAIR:
-        ok = isinstance(value, list) and len(value) == 2 and all(isinstance(v, _NUM) and not isinstance(v, bool) for v in value)
+        ok = isinstance(value, _NUM) and not isinstance(value, bool) and math.isfinite(value)
     else:  # pragma: no cover
         ok = True
     if not ok:
         raise ConfigError(f"{where}: must be {_TYPE_NAMES.get(kind, kind)}")
+
+
+def _check_together(path: Path, sections: dict, raw: dict) -> None:
+    """Checks of keys against each other: the x grid of each source, the mu(I) angles."""
+
+    def where(sec, key):
+        return f"{path}: [{sec}] {key} = {_toml_value(raw[sec][key])}"
+
+    for sec in ("video", "sweep"):
+        body = sections.get(sec, {})
+        x0, x1 = body.get("x_range_mm", (0.0, 300.0))  # extract's default
+        if "dx_mm" in body:
+            dx = body["dx_mm"]
+            if dx > x1 - x0:
+                raise ConfigError(f"{where(sec, 'dx_mm')}: must be below the x range ({x1 - x0:g} mm)")
+            points = (x1 - x0) / dx + 1
+            if points > MAX_X_POINTS:
+                raise ConfigError(f"{where(sec, 'dx_mm')}: gives {points:.3g} points over x_range_mm; at most {MAX_X_POINTS:g}")
+    material = sections.get("experiment", {}).get("material")
+    if material:
+        try:
+            get_material(material)
+        except InputError as exc:
+            problem = str(exc).split(": ", 1)[-1]
+            raise ConfigError(f"{where('experiment', 'material')}: {problem}") from None
+    an = sections.get("analysis", {})
+    if "mu1_deg" in an and "mu2_deg" in an and an["mu2_deg"] < an["mu1_deg"]:
+        raise ConfigError(f"{where('analysis', 'mu2_deg')}: must be >= mu1_deg ({an['mu1_deg']:g})")
 
 
 def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
@@ -276,7 +372,7 @@ def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
             if kind in (_PATH, _GLOB):
                 p = Path(value).expanduser()
                 value = str(p if p.is_absolute() else base / p)
-            if kind == _PAIR:
+            if isinstance(kind, Pair):
                 value = [float(v) for v in value]
             out[key] = value
         sections[sec] = out
@@ -289,6 +385,7 @@ def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
             raise ConfigError(f"{path}: [{sec}] source is missing")
     if sweep is not None and "traverse" not in sweep:
         raise ConfigError(f"{path}: [sweep] traverse is missing (a CSV frame,y_offset_mm)")
+    _check_together(path, sections, data)
     cal = sections.get("calibration", {})
     if "rig" not in cal:
         missing = [k for k in ("intrinsics", "table", "origin_mm") if k not in cal]

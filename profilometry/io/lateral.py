@@ -14,7 +14,7 @@ import numpy as np
 
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import LateralSet
-from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, check_layout, read_dataset, write_dataset
 
 __all__ = ["LATERAL_FORMAT", "read_lateral", "write_lateral"]
 
@@ -42,6 +42,14 @@ def write_lateral(path: str | os.PathLike, lat: LateralSet) -> Path:
 
 
 def read_lateral(path: str | os.PathLike) -> LateralSet:
-    """Read ``lateral.h5`` (experiment or model)."""
+    """Read ``lateral.h5`` (experiment or model); :class:`~profilometry.core.errors.InputError` naming the file if not a valid one.
+
+    Checked: the format; ``y`` finite and increasing; ``H`` on (sweep, y) and the
+    tracks ``time``, ``y_minus``, ``y_plus``, ``y_max``, ``H_max`` on ``sweep``,
+    without infinite values (NaN: not measured).
+    """
     ds = read_dataset(path, expect_format=LATERAL_FORMAT, what="lateral file")
+    tracks = ("time", "y_minus", "y_plus", "y_max", "H_max")
+    check_layout(ds, path, coords={"y": "increasing", "sweep": "index"},
+                 variables={"H": ("sweep", "y"), **{k: ("sweep",) for k in tracks}}, finite=("H", *tracks))
     return LateralSet(ds["y"], ds["time"], ds["H"], ds["y_minus"], ds["y_plus"], ds["y_max"], ds["H_max"], dict(ds.attrs))

@@ -9,7 +9,7 @@ import numpy as np
 
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import MasterCurve
-from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, check_layout, read_dataset, write_dataset
 
 __all__ = ["MASTER_FORMAT", "write_master", "read_master"]
 
@@ -38,8 +38,15 @@ def write_master(path: str | os.PathLike, mc: MasterCurve) -> Path:
 
 
 def read_master(path: str | os.PathLike) -> MasterCurve:
-    """Read ``master.h5``; :class:`~profilometry.core.errors.InputError` if missing or not a master file."""
+    """Read ``master.h5``; :class:`~profilometry.core.errors.InputError` naming the file if missing or not a valid master file.
+
+    Checked: the format; ``s`` finite and increasing; ``mean``, ``std``,
+    ``count`` on ``s`` and ``H``, ``time`` on ``profile``, without infinite values.
+    """
     ds = read_dataset(path, expect_format=MASTER_FORMAT, what="master-curve file")
+    check_layout(ds, path, coords={"s": "increasing", "profile": "index"},
+                 variables={"mean": ("s",), "std": ("s",), "count": ("s",), "H": ("profile",), "time": ("profile",)},
+                 optional={"y": ("profile",), "froude": ("profile",), "scaled": ("profile", "s")}, finite=("mean", "std", "H", "time"))
     n = len(ds["H"])
     get = lambda k: ds[k] if k in ds else np.full(n, np.nan)  # noqa: E731
     return MasterCurve(

@@ -11,7 +11,7 @@ import numpy as np
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
-from profilometry.io.h5 import Dataset, _clean_attr, read_dataset, write_dataset, write_h5_layout
+from profilometry.io.h5 import Dataset, _clean_attr, check_layout, read_dataset, write_dataset, write_h5_layout
 
 __all__ = ["PROFILES_FORMAT", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
@@ -36,9 +36,22 @@ def write_profiles(path: str | os.PathLike, p: ProfileSet) -> Path:
 
 
 def read_profiles(path: str | os.PathLike) -> ProfileSet:
-    """Read ``profiles.h5``; :class:`~profilometry.core.errors.InputError` if missing or not a profiles file."""
+    """Read ``profiles.h5``; :class:`~profilometry.core.errors.InputError` naming the file if it is not a valid one.
+
+    Checked: the format attribute; ``x`` and ``time`` present, finite and
+    increasing; ``h`` of shape (time, x) and ``y`` of shape (time,) present,
+    without infinite values (NaN is "not seen"); ``amplitude`` of shape
+    (time, x) if present (NaN when absent).
+    """
     ds = read_dataset(path, expect_format=PROFILES_FORMAT, what="profiles file")
-    return ProfileSet(ds["x"], ds["time"], ds["h"], ds["y"], ds["amplitude"], dict(ds.attrs))
+    check_layout(ds, path, coords={"x": "increasing", "time": "increasing"},
+                 variables={"h": ("time", "x"), "y": ("time",)}, optional={"amplitude": ("time", "x")}, finite=("h", "y"))
+    if len(ds["x"]) < 2:
+        raise InputError(f"{path}: x has {len(ds['x'])} point(s); a profile needs at least 2")
+    h = np.asarray(ds["h"], dtype=np.float64)
+    amplitude = ds["amplitude"] if "amplitude" in ds else np.full(h.shape, np.nan, dtype=np.float32)
+    return ProfileSet(np.asarray(ds["x"], dtype=np.float64), np.asarray(ds["time"], dtype=np.float64), h,
+                      np.asarray(ds["y"], dtype=np.float64), amplitude, dict(ds.attrs))
 
 
 class ProfileWriter:

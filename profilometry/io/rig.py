@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, require_file
+from profilometry.core.files import atomic_path, json_text, require_file
 from profilometry.core.rig import Rig, rig_from_dict, rig_to_dict
 
 __all__ = ["load_rig", "save_rig", "rig_json"]
@@ -24,8 +24,8 @@ def load_rig(path: str | os.PathLike) -> Rig:
 
 
 def rig_json(rig: Rig) -> str:
-    """The rig file's text."""
-    return json.dumps(rig_to_dict(rig), indent=2)
+    """The rig file's text (valid JSON: a non-finite number, e.g. a quality figure that could not be measured, is null)."""
+    return json_text(rig_to_dict(rig), indent=2)
 
 
 def save_rig(rig: Rig, path: str | os.PathLike) -> Path:

@@ -91,12 +91,12 @@ def test_a_parameter_error_of_extract_is_named_by_the_key_that_gave_the_value(tm
         raise AssertionError("not reached")
 
     monkeypatch.setattr(pipeline, "extract", extract)
-    p = _toml(tmp_path, "sweep", dx_mm=400.0)
+    p = _toml(tmp_path, "sweep", dx_mm=120.0)  # below the x range: the file's own checks let it through
     sections = {k: dict(v) for k, v in load_experiment(p).sections.items() if k != "video"}
     sections["calibration"] = {"rig": str(rig)}
     p.write_text(format_experiment_toml(sections))
     assert main(["run", str(p), "--out", str(tmp_path / "out"), "-q"]) == 2
-    assert _error(capsys) == f"profilometry run: error: {p}: [sweep] dx_mm = 400.0: must be positive and below the x range, got 400.0"
+    assert _error(capsys) == f"profilometry run: error: {p}: [sweep] dx_mm = 120.0: must be positive and below the x range, got 120.0"
 
 
 @pytest.mark.parametrize("key,value,problem", [

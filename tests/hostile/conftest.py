@@ -16,11 +16,16 @@ from pathlib import Path
 
 import cv2
 import pytest
+from hypothesis import Phase, settings
 
 from profilometry.app.cli import main
 from tests.hostile.contract import CASES
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
+
+#: ``pytest tests/hostile --hypothesis-profile=triage``: every generated case, no shrinking of failures
+#: (a failing case is reported as generated, in seconds instead of minutes).
+settings.register_profile("triage", phases=[Phase.explicit, Phase.reuse, Phase.generate])
 
 
 def pytest_terminal_summary(terminalreporter):

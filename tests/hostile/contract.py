@@ -94,7 +94,9 @@ def time_limit(seconds: float = CASE_SECONDS):
         signal.signal(signal.SIGALRM, old)
 
 
-TEMP_MARKERS = (".partial", ".tmp", "~")
+#: Marks of temporary and lock files (profilometry.core.files: ``.NAME.<random>.part.EXT``, ``.NAME.lock``;
+#: the extraction's ``NAME.partial``): none may be left behind by a case.
+TEMP_MARKERS = (".part", ".tmp", ".lock", "~")
 
 
 def _leftovers(folder: Path, before: set[str]) -> list[str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import shutil
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from tests.hostile.contract import case_dir, check_contract
@@ -35,6 +35,10 @@ def _toml(values: dict) -> str:
 
 @SETTINGS
 @given(key=st.sampled_from(KEYS), value=st.sampled_from(POISON))
+# values the file accepts: the whole chain runs on them (the generated cases mostly fail fast at load)
+@example(key=("experiment", "delta_mm", "5.0"), value="0.0")
+@example(key=("experiment", "omega_rad_s", "0.05"), value="0.0")
+@example(key=("sweep", "t0_s", "-6.0"), value="0.0")
 def test_poisoned_experiment_key(valid, key, value):
     d = case_dir()
     for name in ("dune.avi", "sweep.avi", "traverse.csv", "rig.json"):

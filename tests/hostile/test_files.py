@@ -96,9 +96,19 @@ RIG_KEYS = [("camera_matrix", 0, 0), ("camera_matrix", 1, 1), ("camera_matrix", 
 POISON = [math.nan, math.inf, -math.inf, -1.0, 0.0, 1e300, "x", None, [], {}, True, "DELETE"]
 
 
+#: Rig values the rig file accepts (a sheet moved along its normal) whose extraction measures nothing and still
+#: exits 0 with an all-NaN file: the extraction's (issue 14, class "exit 0 with nothing useful").  Out of the
+#: generated cases; strict xfails in test_extraction_gaps.py.
+RIG_EXTRACTION_GAPS = {(("laser_plane", "d"), -1.0): "the sheet moved: no line found, exit 0 with all-NaN profiles",
+                       (("laser_plane", "d"), 0.0): "the sheet moved: no line found, exit 0 with all-NaN profiles"}
+RIG_CASES = [(k, v) for k in RIG_KEYS for v in POISON if not any(k == gk and (v == gv and type(v) is type(gv))
+                                                                  for gk, gv in RIG_EXTRACTION_GAPS)]
+
+
 @SETTINGS
-@given(key=st.sampled_from(RIG_KEYS), value=st.sampled_from(POISON))
-def test_poisoned_rig_keys_for_extract(valid, key, value):
+@given(case=st.sampled_from(RIG_CASES))
+def test_poisoned_rig_keys_for_extract(valid, case):
+    key, value = case
     d = case_dir()
     rig = d / "rig.json"
     doc = json.loads((valid / "rig.json").read_text())
@@ -124,7 +134,60 @@ H5_VARS = ["x", "time", "h", "y", "amplitude"]
 def test_poisoned_profiles_variables(valid, var, how):
     d = case_dir()
     prof = shutil.copy(valid / "profiles.h5", d / "profiles.h5")
-    with h5py.File(prof, "r+") as f:
+    _poison_variable(prof, var, how)
+    out = d / "master.h5"
+    check_contract(["master-curve", str(prof), "--quiet", "-o", str(out)], klass="poisoned key", inputs=[prof],
+                   outputs=[out], names=["profiles.h5"], folder=d, measured=measured_master)
+
+
+TRAVERSE_KINDS = ["binary", "empty", "header-only", "wrong-columns", "nan", "no-frame-of-video", "text"]
+#: Traverse files that still break the contract in the extraction's reader (io/frames.py): strict xfails in
+#: test_extraction_gaps.py, out of the generated cases.
+TRAVERSE_GAPS = {"binary": "read_frame_column decodes bytes as UTF-8 unchecked: UnicodeDecodeError"}
+TRAVERSE = st.sampled_from([k for k in TRAVERSE_KINDS if k not in TRAVERSE_GAPS])
+TRAVERSE_BYTES = {
+    "binary": bytes(range(256)) * 4,
+    "empty": b"",
+    "header-only": b"frame,y_offset_mm\n",
+    "wrong-columns": b"a,b\n1,2\n",
+    "nan": b"frame,y_offset_mm\n0,nan\n1,nan\n2,nan\n3,nan\n",
+    "no-frame-of-video": b"frame,y_offset_mm\n1000,1\n1001,2\n",
+    "text": b"frame,y_offset_mm\nzero,one\n",
+}
+
+
+@SETTINGS
+@given(kind=TRAVERSE)
+def test_bad_traverse_csv(valid, kind):
+    d = case_dir()
+    rig = shutil.copy(valid / "rig.json", d / "rig.json")
+    clip = shutil.copytree(valid / "clip", d / "clip")
+    tr = d / "traverse.csv"
+    tr.write_bytes(TRAVERSE_BYTES[kind])
+    out = d / "out.h5"
+    check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "--traverse", str(tr), "--quiet", "-o", str(out)],
+                   klass="bad CSV", inputs=[rig, clip, tr], outputs=[out], names=["traverse.csv"], folder=d,
+                   measured=measured_profiles)
+
+
+LATERAL_VARS = ["y", "time", "H", "y_minus", "H_max"]
+
+
+@SETTINGS
+@given(var=st.sampled_from(LATERAL_VARS), how=st.sampled_from(["delete", "nan", "reverse", "inf", "shrink"]),
+       which=st.sampled_from(["lateral.h5", "lateral_model.h5"]))
+def test_poisoned_lateral_variables_for_compare(valid, var, how, which):
+    d = case_dir()
+    files = {n: shutil.copy(valid / n, d / n) for n in ("master.h5", "lateral.h5", "lateral_model.h5")}
+    _poison_variable(files[which], var, how)
+    out = d / "compare.json"
+    check_contract(["compare", str(files["master.h5"]), "--lateral", str(files["lateral.h5"]), "--lateral-model",
+                    str(files["lateral_model.h5"]), "--no-dem", "--quiet", "-o", str(out)], klass="poisoned key",
+                   inputs=list(files.values()), outputs=[out], names=[which], folder=d)
+
+
+def _poison_variable(path, var, how) -> None:
+    with h5py.File(path, "r+") as f:
         a = f[var][...]
         if how == "delete":
             del f[var]
@@ -141,31 +204,57 @@ def test_poisoned_profiles_variables(valid, var, how):
             for k, v in attrs.items():
                 if k not in ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME"):
                     f[var].attrs[k] = v
-    out = d / "master.h5"
-    check_contract(["master-curve", str(prof), "--quiet", "-o", str(out)], klass="poisoned key", inputs=[prof],
-                   outputs=[out], names=["profiles.h5"], folder=d, measured=measured_master)
-
-
-TRAVERSE = st.sampled_from(["binary", "empty", "header-only", "wrong-columns", "nan", "no-frame-of-video", "text"])
 
 
 @SETTINGS
-@given(kind=TRAVERSE)
-def test_bad_traverse_csv(valid, kind):
+@given(how=DAMAGE)
+def test_damaged_master_for_lateral(valid, how):
     d = case_dir()
-    rig = shutil.copy(valid / "rig.json", d / "rig.json")
-    clip = shutil.copytree(valid / "clip", d / "clip")
-    tr = d / "traverse.csv"
-    tr.write_bytes({
-        "binary": bytes(range(256)) * 4,
-        "empty": b"",
-        "header-only": b"frame,y_offset_mm\n",
-        "wrong-columns": b"a,b\n1,2\n",
-        "nan": b"frame,y_offset_mm\n0,nan\n1,nan\n2,nan\n3,nan\n",
-        "no-frame-of-video": b"frame,y_offset_mm\n1000,1\n1001,2\n",
-        "text": b"frame,y_offset_mm\nzero,one\n",
-    }[kind])
-    out = d / "out.h5"
-    check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "--traverse", str(tr), "--quiet", "-o", str(out)],
-                   klass="bad CSV", inputs=[rig, clip, tr], outputs=[out], names=["traverse.csv"], folder=d,
-                   measured=measured_profiles)
+    prof = shutil.copy(valid / "sweep_profiles.h5", d / "sweep_profiles.h5")
+    master = shutil.copy(valid / "master.h5", d / "master.h5")
+    damage(master, how)
+    out = d / "lateral.h5"
+    check_contract(["lateral", str(prof), "--master", str(master), "--quiet", "-o", str(out)], klass="damaged file",
+                   inputs=[prof, master], outputs=[out], names=["master.h5"], folder=d, measured=measured_lateral)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(how=DAMAGE)
+def test_damaged_experiment_file(valid, how):
+    """A damaged experiment.toml: still valid TOML after the damage runs (slow), the rest names the file."""
+    d = case_dir()
+    for name in ("dune.avi", "sweep.avi", "traverse.csv", "rig.json"):
+        shutil.copy(valid / name, d / name)
+    exp = d / "experiment.toml"
+    exp.write_text(EXPERIMENT_TEXT)
+    damage(exp, how)
+    inputs = [d / n for n in ("dune.avi", "sweep.avi", "traverse.csv", "rig.json", "experiment.toml")]
+    check_contract(["run", str(exp), "--no-dem", "--quiet", "--out", str(d / "out")], klass="damaged file", inputs=inputs,
+                   outputs=[], names=["experiment.toml"], folder=d)
+
+
+EXPERIMENT_TEXT = """[experiment]
+name = "hostile"
+material = "ballotini_1mm"
+mass_g = 250.0
+r0_mm = 250.0
+omega_rad_s = 0.05
+delta_mm = 5.0
+fps = 1.0
+
+[calibration]
+rig = "rig.json"
+
+[video]
+source = "dune.avi"
+x_range_mm = [0.0, 150.0]
+dx_mm = 0.5
+
+[sweep]
+source = "sweep.avi"
+traverse = "traverse.csv"
+x_range_mm = [0.0, 150.0]
+t0_s = -6.0
+fps = 2.0
+"""

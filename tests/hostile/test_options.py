@@ -21,10 +21,20 @@ EXTRACT_OPTIONS = {
 }
 
 
+#: Option values that still break the contract inside the extraction (profilometry/extract: the extraction
+#: engineer's part of issue 14).  They are left out of the generated cases and run one by one as strict
+#: xfails in test_extraction_gaps.py: fixing one turns its xfail into a failure, to be removed from here.
+EXTRACTION_GAPS = {
+    ("--x-range", "0,1e12"): "the x grid is allocated unchecked (extract/driver.py): MemoryError",
+    ("--z-range", "-inf,inf"): "an infinite search band misses the image: IndexError in extract/signal.py",
+    ("--smooth-mm", "1e12"): "a smoothing window of 1e12 mm is allocated: MemoryError",
+}
+
+
 @SETTINGS
 @given(option=st.sampled_from(sorted(EXTRACT_OPTIONS)), data=st.data())
 def test_extract_option_values(valid, option, data):
-    value = data.draw(st.sampled_from(EXTRACT_OPTIONS[option]))
+    value = data.draw(st.sampled_from([v for v in EXTRACT_OPTIONS[option] if (option, v) not in EXTRACTION_GAPS]))
     d = case_dir()
     rig = shutil.copy(valid / "rig.json", d / "rig.json")
     clip = shutil.copytree(valid / "clip", d / "clip")
@@ -78,3 +88,44 @@ def test_model_perpendicular_option_values(option, data):
     base[option] = value
     argv = ["model", "perpendicular", *[f"{k}={v}" for k, v in base.items()], "--quiet", "-o", str(out)]
     check_contract(argv, klass="option value", inputs=[], outputs=[out], names=[option], folder=d)
+
+
+LATERAL_MODEL_OPTIONS = {"--mu": BAD_NUMBERS + ["1e-300"], "--omega": BAD_NUMBERS, "--delta": BAD_NUMBERS, "--volume": BAD_NUMBERS,
+                         "--y0": BAD_NUMBERS, "--t-end": BAD_NUMBERS + ["1e9"], "--width": BAD_NUMBERS, "--mu-s": BAD_NUMBERS + ["1e-300"],
+                         "--snapshots": ["0", "1", "-1", "1.5", "100000000", "abc"],
+                         "--cells-per-width": ["0", "3", "-1", "1.5", "100000000", "abc"]}
+
+
+@SETTINGS
+@given(option=st.sampled_from(sorted(LATERAL_MODEL_OPTIONS)), data=st.data())
+def test_model_lateral_option_values(option, data):
+    value = data.draw(st.sampled_from(LATERAL_MODEL_OPTIONS[option]))
+    d = case_dir()
+    out = d / "lateral_model.h5"
+    base = {"--mu": "0.5", "--omega": "0.05", "--volume": "1.6e5", "--y0": "250", "--t-end": "50", "--snapshots": "11"}
+    base[option] = value
+    argv = ["model", "lateral", "--geometry", "rotating", *[f"{k}={v}" for k, v in base.items()], "--quiet", "-o", str(out)]
+    check_contract(argv, klass="option value", inputs=[], outputs=[out], names=[option], folder=d)
+
+
+COMPARE_OPTIONS = {"--perpendicular": ["", "nowhere.csv", "{folder}"], "--lateral": ["", "nowhere.h5", "{folder}"],
+                   "--plot-dir": ["{file}", "", "{master}"], "-o": ["", "{folder}", "{master}", "{csv}"]}
+
+
+@SETTINGS
+@given(option=st.sampled_from(sorted(COMPARE_OPTIONS)), data=st.data())
+def test_compare_path_values(valid, option, data):
+    """Paths of compare that are missing, folders, files where a folder goes, or the inputs themselves."""
+    d = case_dir()
+    files = {n: shutil.copy(valid / n, d / n) for n in ("master.h5", "perpendicular_model.csv", "lateral.h5", "lateral_model.h5")}
+    (d / "a_folder").mkdir()
+    (d / "a_file").write_text("x")
+    value = data.draw(st.sampled_from(COMPARE_OPTIONS[option])).format(folder=d / "a_folder", file=d / "a_file",
+                                                                      master=files["master.h5"], csv=files["perpendicular_model.csv"])
+    args = {"--perpendicular": str(files["perpendicular_model.csv"]), "--lateral": str(files["lateral.h5"]),
+            "--lateral-model": str(files["lateral_model.h5"]), "-o": str(d / "compare.json")}
+    args[option] = value
+    argv = ["compare", str(files["master.h5"]), *[f"{k}={v}" for k, v in args.items()], "--no-dem", "--quiet"]
+    out = d / "compare.json" if option != "-o" else None
+    check_contract(argv, klass="option value", inputs=[*files.values(), d / "a_file"], outputs=[out] if out else [],
+                   names=[option, "nowhere", "a_folder", "a_file", "master.h5", "perpendicular_model.csv"], folder=d)

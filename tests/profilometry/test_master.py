@@ -99,9 +99,9 @@ def test_select_profiles():
     t = np.arange(0, 50, 0.5)
     assert M.select_profiles(t, start=10, count=3, every=4).tolist() == [20, 28, 36]
     assert len(M.select_profiles(t, start=40)) == 20
-    with pytest.raises(InputError, match="--start"):
+    with pytest.raises(InputError, match="^start: "):
         M.select_profiles(t, start=60)
-    with pytest.raises(InputError, match="--count"):
+    with pytest.raises(InputError, match="^count: "):
         M.select_profiles(t, count=0)
 
 
