@@ -61,12 +61,13 @@ from profilometry.app.results import (
     Scales,
 )
 from profilometry.app.steps import StepCache, fingerprint
-from profilometry.core.errors import InputError, ParameterError, reword
+from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.rig import Board
 from profilometry.core.scales import paper_scales
 from profilometry.extract.driver import extract
+from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
 from profilometry.io.lateral import read_lateral, write_lateral
@@ -152,6 +153,13 @@ def experiment_inputs(exp: Experiment) -> list[tuple[str, str]]:
             if v:
                 out.append((f"[{sec}] {k}", str(v)))
     return out
+
+
+def check_choices(exp: Experiment) -> None:
+    """Keys whose choices the algorithms define (the file layer cannot know them): checked before any step runs."""
+    method = exp.get("analysis", "method")
+    if method is not None and method not in METHODS:
+        raise ConfigError(f"{exp.describe('analysis', 'method')}: must be one of {', '.join(METHODS)}")
 
 
 def check_run_paths(exp: Experiment, out: Path) -> None:
@@ -593,6 +601,7 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     if out.exists() and not out.is_dir():
         raise ParameterError("out_dir", f"{out} exists and is not a folder")
     check_run_paths(exp, out)
+    check_choices(exp)
     # one run at a time in a folder: a second one exits naming the first one's pid
     with output_lock(out):
         try:

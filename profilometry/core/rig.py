@@ -126,9 +126,9 @@ def _numbers(value, key: str, source: str, shape: tuple[int, ...]) -> np.ndarray
             yield v
 
     items = list(flat(value)) if isinstance(value, list) else [value]
-    bad = next((x for x in items if isinstance(x, bool) or not isinstance(x, (int, float))), None)
-    if bad is not None or (isinstance(value, list) and not items):
-        shown = "[]" if not items else repr(bad)
+    bad = [x for x in items if isinstance(x, bool) or not isinstance(x, (int, float))]
+    if bad or not items:
+        shown = repr(bad[0]) if bad else "[]"
         raise InputError(f"{source}: {key} must hold numbers, got {shown}")
     want = "x".join(map(str, shape)) or "one"
     try:

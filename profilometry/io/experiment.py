@@ -146,7 +146,7 @@ SCHEMA: dict[str, dict[str, object]] = {
         "name": str, "material": str, "mass_g": Num(0, 1e5, lo_open=True), "r0_mm": Num(0, LENGTH_MM, lo_open=True),
         "omega_rad_s": Num(0.0, MAX_OMEGA_RAD_S), "delta_mm": Num(0, LENGTH_MM), "t0_s": Num(-TIME_S, TIME_S),
         "fps": Num(0, 1e6, lo_open=True), "mu": Num(0, 100.0, lo_open=True), "rho_g_cm3": Num(0, 25.0, lo_open=True),
-        "d_mm": Num(0, 1e3, lo_open=True), "y0_mm": Num(-LENGTH_MM, LENGTH_MM), "notes": str, "date": str, "operator": str,
+        "d_mm": Num(0, 1e3, lo_open=True), "y0_mm": Num(0, LENGTH_MM, lo_open=True), "notes": str, "date": str, "operator": str,
     },
     "calibration": {
         "rig": _PATH, "board": str, "square_mm": Num(0, 1e4, lo_open=True), "intrinsics": _GLOB, "table": _PATH,

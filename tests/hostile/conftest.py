@@ -1,6 +1,6 @@
 """The hostile-input suite: valid inputs of every command, mutated, and the contract checked.
 
-The contract (README, "Reliability"): a command given any input either exits 0 with a
+The contract (docs/reliability.md): a command given any input either exits 0 with a
 readable result, or exits 2 with one error line that names the file, option or TOML key
 at fault (warnings may come before it). Never a traceback or exit 1, never a changed
 input, never a half-written output or a leftover temporary file.

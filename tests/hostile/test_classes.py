@@ -293,6 +293,7 @@ def test_values_checked_for_range_rig(valid, name):
     (("experiment", "r0_mm"), "inf"), (("experiment", "omega_rad_s"), "1e300"), (("experiment", "delta_mm"), "-5.0"),
     (("experiment", "t0_s"), "1e300"), (("experiment", "fps"), "0.0"), (("video", "dx_mm"), "1e-9"),
     (("video", "x_range_mm"), "[150.0, 0.0]"), (("analysis", "master_count"), "0"), (("experiment", "material"), '"unobtainium"'),
+    (("analysis", "method"), '"bogus"'), (("experiment", "y0_mm"), "-1.0"),
 ])
 def test_values_checked_for_range_experiment(valid, key, value):
     d = case_dir()

@@ -18,6 +18,7 @@ KEYS = [
     ("experiment", "delta_mm", "5.0"), ("experiment", "t0_s", "1.0"), ("experiment", "fps", "1.0"),
     ("experiment", "material", '"ballotini_1mm"'), ("video", "x_range_mm", "[0.0, 150.0]"), ("video", "dx_mm", "0.5"),
     ("sweep", "fps", "2.0"), ("sweep", "t0_s", "-6.0"), ("sweep", "dx_mm", "0.5"), ("analysis", "edge_mm", "2.0"),
+    ("experiment", "y0_mm", "250.0"), ("analysis", "method", '"steger"'), ("analysis", "master_count", "15"),
 ]
 POISON = ["nan", "inf", "-inf", "-1.0", "0.0", "1e300", '"x"', "[]", "true", "[1.0]", "[5.0, 1.0]", "[nan, 1.0]"]
 

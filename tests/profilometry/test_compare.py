@@ -75,3 +75,24 @@ def test_compare_cli_missing_file_is_exit_2(tmp_path, capsys):
     assert main(["compare", str(tmp_path / "nope.h5"), "-o", str(tmp_path / "c.json")]) == 2
     assert "nope.h5" in capsys.readouterr().err
     assert not (tmp_path / "c.json").exists()
+
+
+@pytest.mark.parametrize("content,words", [
+    (b"\x00\x01binary", "not a text CSV (binary data)"),
+    (b"", "empty perpendicular model CSV"),
+    (b"x,h\n0,1\n1,0\n", "line 1: expected the header x_mm,h_mm"),
+    (b"x_mm,h_mm\n0,1\n1\n", "line 3: expected 2 values"),
+    (b"x_mm,h_mm\n0,1\n1,inf\n", "line 3: values must be finite"),
+    (b"x_mm,h_mm\n0,1\n", "1 rows; a perpendicular model CSV needs at least 2"),
+])
+def test_the_model_csv_is_checked_line_by_line(tmp_path, content, words):
+    from profilometry.core.errors import InputError
+    from profilometry.io.tables import read_table
+
+    p = tmp_path / "perp.csv"
+    p.write_bytes(content)
+    with pytest.raises(InputError) as exc:
+        read_table(p, ("x_mm", "h_mm"), what="perpendicular model")
+    assert str(exc.value).startswith(f"{p}: ") and words in str(exc.value)
+    p.write_text("x_mm,h_mm\n0,10\n5,0\n")
+    assert read_table(p, ("x_mm", "h_mm")).tolist() == [[0.0, 10.0], [5.0, 0.0]]

@@ -80,3 +80,28 @@ def test_reworded_names_the_key_and_leaves_other_errors(tmp_path):
     assert str(info.value) == "z_range: need Z0 < Z1" and info.value.where == "z_range"
     with pytest.raises(ConfigError, match="other"), e.reworded("extract", source="video"):
         raise ConfigError("other")
+
+
+@pytest.mark.parametrize("section,key,value,problem", [
+    ("experiment", "mass_g", -250.0, "must be positive"),
+    ("experiment", "mass_g", 1e300, "must be <= 100000"),
+    ("experiment", "r0_mm", float("nan"), "must be a finite number"),
+    ("experiment", "omega_rad_s", float("inf"), "must be a finite number"),
+    ("experiment", "delta_mm", -1.0, "must be >= 0"),
+    ("experiment", "t0_s", 1e300, "must be <= 1e+06"),
+    ("video", "x_range_mm", [150.0, 0.0], "must be increasing"),
+    ("video", "x_range_mm", [float("nan"), 1.0], "must be finite numbers"),
+    ("video", "dx_mm", 1e-9, "points over x_range_mm"),
+    ("video", "dx_mm", 400.0, "must be below the x range"),
+    ("analysis", "master_count", 0, "must be >= 1"),
+    ("analysis", "mu1_deg", 95.0, "must be < 90"),
+    ("experiment", "material", "unobtainium", "unknown material"),
+])
+def test_values_out_of_range_name_the_file_and_key(tmp_path, section, key, value, problem):
+    sections = {k: dict(v) for k, v in GOOD.items()}
+    sections.setdefault(section, {})[key] = value
+    p = tmp_path / "e.toml"
+    p.write_text(format_experiment_toml(sections))
+    with pytest.raises(ConfigError) as exc:
+        load_experiment(p)
+    assert str(exc.value).startswith(f"{p}: [{section}] {key} = ") and problem in str(exc.value)

@@ -47,3 +47,39 @@ def test_wrong_format_and_not_hdf5(tmp_path):
     q.write_text("hello")
     with pytest.raises(InputError, match="not an HDF5"):
         read_dataset(q)
+
+
+@pytest.mark.parametrize("damage,words", [
+    (lambda b: b[: len(b) // 3], "not a complete HDF5 file (truncated?)"),
+    (lambda b: b"", "empty file, not HDF5"),
+    (lambda b: b"\0" * len(b), "not an HDF5 file"),
+])
+def test_damaged_files_are_named_in_one_line_without_hdf5_text(tmp_path, damage, words):
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    p.write_bytes(damage(p.read_bytes()))
+    with pytest.raises(InputError) as exc:
+        read_dataset(p)
+    assert str(exc.value) == f"{p}: {words}"
+
+
+def test_check_layout_names_the_file_and_the_variable(tmp_path):
+    from profilometry.io.h5 import check_layout
+
+    ds = _ds()
+    spec = dict(coords={"time": "increasing", "x": "increasing"}, variables={"h": ("time", "x")})
+    check_layout(ds, "a.h5", **spec)
+    bad = {
+        "time must be increasing": lambda d: d.coords.__setitem__("time", np.array([0.0, 2.0, 1.0, 3.0])),
+        "x must be finite": lambda d: d.coords.__setitem__("x", np.array([0.0, np.nan, 1.0, 1.5, 2.0])),
+        "h has shape 4x4, expected 4x5 (time, x)": lambda d: d.data_vars.__setitem__("h", (("time", "x"), np.zeros((4, 4)))),
+        "variable h is missing": lambda d: d.data_vars.pop("h"),
+    }
+    for words, change in bad.items():
+        d = _ds()
+        change(d)
+        with pytest.raises(InputError, match="^a.h5: " + words.replace("(", r"\(").replace(")", r"\)")):
+            check_layout(d, "a.h5", **spec)
+    with pytest.raises(InputError, match="holds infinite values"):
+        d = _ds()
+        d.data_vars["h"][1][0, 0] = np.inf
+        check_layout(d, "a.h5", **spec, finite=("h",))

@@ -51,3 +51,48 @@ def test_board_parse():
         Board.parse("9x6", 0)
     with pytest.raises(InputError, match="corner 0"):
         Board.parse("9x7")
+
+
+def _poisoned(tmp_path, change):
+    p = tmp_path / "rig.json"
+    d = json.loads(save_rig(_rig(), p).read_text())
+    change(d)
+    p.write_text(json.dumps(d))
+    return p
+
+
+@pytest.mark.parametrize("change,words", [
+    (lambda d: d["camera_matrix"][0].__setitem__(0, 0.0), "focal lengths must be positive"),
+    (lambda d: d["camera_matrix"][0].__setitem__(2, -3.0), "principal point"),
+    (lambda d: d["camera_matrix"][2].__setitem__(2, 2.0), "must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"),
+    (lambda d: d["dist_coeffs"].__setitem__(0, float("inf")), "dist_coeffs must be finite"),
+    (lambda d: d["world_to_camera"]["tvec"].__setitem__(0, None), "world_to_camera.tvec must hold numbers"),
+    (lambda d: d["laser_plane"].__setitem__("normal", [0, 0, 0]), "laser_plane.normal must be non-zero"),
+    (lambda d: d.__setitem__("image_size", [640.5, 480]), "image_size must be [W, H] in whole pixels"),
+    (lambda d: d["board"].__setitem__("square_mm", "x"), "board.square_mm must hold numbers"),
+    (lambda d: d.__setitem__("laser_colour", 3), "laser_colour must be one of"),
+])
+def test_values_are_checked_for_range_naming_file_and_key(tmp_path, change, words):
+    p = _poisoned(tmp_path, change)
+    with pytest.raises(InputError) as exc:
+        load_rig(p)
+    assert str(exc.value).startswith(f"{p}: ") and words in str(exc.value)
+
+
+def test_a_sheet_through_the_camera_centre_is_refused(tmp_path):
+    rig = _rig()
+    c = rig.camera.centre
+
+    def through(d):
+        n = np.asarray(d["laser_plane"]["normal"])
+        d["laser_plane"]["d"] = float(n @ c)
+
+    with pytest.raises(InputError, match="passes through the camera centre"):
+        load_rig(_poisoned(tmp_path, through))
+
+
+def test_a_rig_with_an_unmeasured_quality_figure_writes_valid_json(tmp_path):
+    rig = _rig()
+    rig.quality["laser_plane_rms_mm"] = float("nan")
+    p = save_rig(rig, tmp_path / "rig.json")
+    assert json.loads(p.read_text(), parse_constant=lambda c: pytest.fail(c))["quality"]["laser_plane_rms_mm"] is None
