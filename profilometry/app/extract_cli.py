@@ -40,6 +40,9 @@ def _smooth(text: str):
         raise argparse.ArgumentTypeError(f"expected 'auto' or a number of mm, got {text!r}") from None
 
 
+PATHS = {"inputs": ["source", "rig", "reference", "traverse"], "outputs": ["output"]}  # checked and locked by app.cli
+
+
 def parse_meta(items) -> dict:
     """``--meta KEY=VALUE ...`` -> a dict (:func:`profilometry.io.meta.parse_meta`), errors naming ``--meta``."""
     try:

@@ -10,6 +10,11 @@ from profilometry.core.errors import InputError
 
 __all__ = ["add_arguments", "run"]
 
+#: run_experiment(out_dir=...) is --out.
+FLAGS = {"out_dir": "--out"}
+PATHS = {"inputs": ["experiments"]}  # the files an experiment names are checked by the pipeline (--out)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiments", nargs="+", help="experiment.toml files, or folders of them")
     parser.add_argument("--out", help="output folder (one experiment) or campaign folder (several; one subfolder each)")

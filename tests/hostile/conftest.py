@@ -1,6 +1,6 @@
 """The hostile-input suite: valid inputs of every command, mutated, and the contract checked.
 
-The contract (README, "Reliability"): a command given any input either exits 0 with a
+The contract (docs/reliability.md): a command given any input either exits 0 with a
 readable result, or exits 2 with one error line that names the file, option or TOML key
 at fault (warnings may come before it). Never a traceback or exit 1, never a changed
 input, never a half-written output or a leftover temporary file.
@@ -16,11 +16,16 @@ from pathlib import Path
 
 import cv2
 import pytest
+from hypothesis import Phase, settings
 
 from profilometry.app.cli import main
 from tests.hostile.contract import CASES
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
+
+#: ``pytest tests/hostile --hypothesis-profile=triage``: every generated case, no shrinking of failures
+#: (a failing case is reported as generated, in seconds instead of minutes).
+settings.register_profile("triage", phases=[Phase.explicit, Phase.reuse, Phase.generate])
 
 
 def pytest_terminal_summary(terminalreporter):

@@ -1,6 +1,6 @@
 """The contract of the hostile-input suite: valid inputs of every command, mutated, and the contract checked.
 
-The contract (README, "Reliability"): a command given any input either exits 0 with a
+The contract (docs/reliability.md): a command given any input either exits 0 with a
 readable result, or exits 2 with one error line that names the file, option or TOML key
 at fault (warnings may come before it). Never a traceback or exit 1, never a changed
 input, never a half-written output or a leftover temporary file.
@@ -94,7 +94,9 @@ def time_limit(seconds: float = CASE_SECONDS):
         signal.signal(signal.SIGALRM, old)
 
 
-TEMP_MARKERS = (".partial", ".tmp", "~")
+#: Marks of temporary and lock files (profilometry.core.files: ``.NAME.<random>.part.EXT``, ``.NAME.lock``;
+#: the extraction's ``NAME.partial``): none may be left behind by a case.
+TEMP_MARKERS = (".part", ".tmp", ".lock", "~")
 
 
 def _leftovers(folder: Path, before: set[str]) -> list[str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import shutil
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from tests.hostile.contract import case_dir, check_contract
@@ -18,6 +18,7 @@ KEYS = [
     ("experiment", "delta_mm", "5.0"), ("experiment", "t0_s", "1.0"), ("experiment", "fps", "1.0"),
     ("experiment", "material", '"ballotini_1mm"'), ("video", "x_range_mm", "[0.0, 150.0]"), ("video", "dx_mm", "0.5"),
     ("sweep", "fps", "2.0"), ("sweep", "t0_s", "-6.0"), ("sweep", "dx_mm", "0.5"), ("analysis", "edge_mm", "2.0"),
+    ("experiment", "y0_mm", "250.0"), ("analysis", "method", '"steger"'), ("analysis", "master_count", "15"),
 ]
 POISON = ["nan", "inf", "-inf", "-1.0", "0.0", "1e300", '"x"', "[]", "true", "[1.0]", "[5.0, 1.0]", "[nan, 1.0]"]
 
@@ -35,6 +36,10 @@ def _toml(values: dict) -> str:
 
 @SETTINGS
 @given(key=st.sampled_from(KEYS), value=st.sampled_from(POISON))
+# values the file accepts: the whole chain runs on them (the generated cases mostly fail fast at load)
+@example(key=("experiment", "delta_mm", "5.0"), value="0.0")
+@example(key=("experiment", "omega_rad_s", "0.05"), value="0.0")
+@example(key=("sweep", "t0_s", "-6.0"), value="0.0")
 def test_poisoned_experiment_key(valid, key, value):
     d = case_dir()
     for name in ("dune.avi", "sweep.avi", "traverse.csv", "rig.json"):
