@@ -9,7 +9,7 @@ from typing import NamedTuple
 import h5py
 import numpy as np
 
-from profilometry.core.errors import ParameterError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
 from profilometry.io.h5 import Dataset, _clean_attr, check_layout, read_dataset, write_dataset, write_h5_layout
