@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import progress, require_file
+from profilometry.core.files import check_allocation, progress, require_file
 from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
@@ -83,6 +83,9 @@ def x_grid_for(x_range, dx: float) -> np.ndarray:
         raise ParameterError("x_range", f"need X0 < X1, got {x0},{x1}")
     if not dx > 0 or dx > (x1 - x0):
         raise ParameterError("dx", f"must be positive and below the x range, got {dx}")
+    n = int(np.floor((x1 - x0) / dx + 1e-9)) + 1
+    # a profile row is held per frame in float32 for h and amplitude, and float64 arrays per point in the extractor
+    check_allocation(64.0 * n, "x_range", what=f"an x grid of {n:.3g} points")
     return x0 + dx * np.arange(int(np.floor((x1 - x0) / dx + 1e-9)) + 1)
 
 
@@ -262,6 +265,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     t_start = _time.perf_counter()
     if int(threads) < 1:
         raise ParameterError("threads", f"must be >= 1, got {threads}")
+    rig_name = "the rig" if isinstance(rig, Rig) else str(rig)
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     src = _open_frames(source, int(threads))
     x_grid = x_grid_for(x_range, dx)
@@ -285,6 +289,10 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise
     writer.flush()
     n = writer.frames_done
+    if n > 0 and writer.heights_measured() == 0:
+        writer.discard()
+        raise InputError(f"{src.name}: the laser line was found in none of its {n} frames: nothing measured "
+                         f"(check the laser sheet and the laser colour in {rig_name}, and the z range searched)")
     path = writer.finish({"failed_frames": [int(i) for i in failed] if failed else "none"})
     return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
 

@@ -201,12 +201,17 @@ class LineExtractor:
             raise ParameterError("background", f"must be 'local' or 'none', got {background!r}")
         if isinstance(smooth_mm, str) and smooth_mm != "auto":
             raise ParameterError("smooth_mm", f"must be 'auto' or a number of mm >= 0, got {smooth_mm!r}")
-        if not isinstance(smooth_mm, str) and not smooth_mm >= 0:
-            raise ParameterError("smooth_mm", f"must be >= 0, got {smooth_mm}")
+        if not isinstance(smooth_mm, str) and not (smooth_mm >= 0 and np.isfinite(smooth_mm)):
+            raise ParameterError("smooth_mm", f"must be a finite number of mm >= 0, got {smooth_mm}")
+        span = float(np.ptp(np.asarray(x_grid, dtype=np.float64))) if len(x_grid) else 0.0
+        if not isinstance(smooth_mm, str) and smooth_mm > span:
+            raise ParameterError("smooth_mm", f"must not exceed the x range ({span:g} mm), got {smooth_mm:g}")
         if line_sigma_px is not None and not line_sigma_px > 0:
             raise ParameterError("line_sigma_px", f"must be positive, got {line_sigma_px}")
         if smooth_degree not in (None, 1, 2):
             raise ParameterError("smooth_degree", f"must be 1 or 2, got {smooth_degree!r}")
+        if not (np.isfinite(float(z_range[0])) and np.isfinite(float(z_range[1]))):
+            raise ParameterError("z_range", f"need two finite heights in mm, got {tuple(z_range)}")
         if not float(z_range[1]) > float(z_range[0]):
             raise ParameterError("z_range", f"need Z0 < Z1, got {tuple(z_range)}")
         self.rig = rig

@@ -56,8 +56,11 @@ def read_frame_csv(path: str | os.PathLike, columns: Sequence[str], *, what: str
         Naming the file: missing, a required column missing, or a bad cell (with its line).
     """
     p = require_file(path, what.removeprefix("a ").removeprefix("an "))
-    with open(p, newline="") as fh:
-        text = fh.read()
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            text = fh.read()
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text CSV file ({what})") from None
     rows = list(csv.reader(text.splitlines()))
     header = [c.strip() for c in rows[0]] if rows else []
     wanted = ["frame", *columns]

@@ -167,6 +167,19 @@ class ProfileWriter:
             d[n:] = arr
         f.flush()
 
+    def heights_measured(self) -> int:
+        """Heights measured so far (finite values of ``h`` in the rows written)."""
+        h = self._f["h"]
+        return int(sum(np.isfinite(h[i:i + 256]).sum() for i in range(0, h.shape[0], 256)))
+
+    def discard(self) -> None:
+        """Close and delete the partial file (nothing to keep or resume)."""
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        self._rows = []
+        self.partial.unlink(missing_ok=True)
+
     def close(self) -> None:
         """Write the rows held, close the partial file (kept for ``resume``)."""
         if self._f is not None:

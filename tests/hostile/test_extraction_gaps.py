@@ -1,8 +1,8 @@
-"""Hostile inputs that still break the contract inside the extraction (issue 14, the extraction engineer's part).
+"""Hostile inputs that once broke the contract inside the extraction, kept as named regression cases.
 
-Each is the generated case it came from, run alone as a strict xfail: the day the extraction
-refuses it cleanly (or measures something), the xfail turns into a failure, and the input goes
-back into the generated cases (remove it from the ``*_GAPS`` table it came from).
+Each exits 2 naming what is wrong: an x grid too large for memory, an infinite search band,
+a smoothing window longer than the profile, a sheet that misses the dune (nothing measured),
+a binary traverse file.
 """
 
 from __future__ import annotations
@@ -13,8 +13,10 @@ import shutil
 import pytest
 
 from tests.hostile.contract import case_dir, check_contract, measured_profiles
-from tests.hostile.test_files import RIG_EXTRACTION_GAPS, TRAVERSE_BYTES, TRAVERSE_GAPS
-from tests.hostile.test_options import EXTRACTION_GAPS
+from tests.hostile.test_files import TRAVERSE_BYTES
+
+OPTION_CASES = [("--x-range", "0,1e12"), ("--z-range", "-inf,inf"), ("--smooth-mm", "1e12")]
+RIG_CASES = [(("laser_plane", "d"), -1.0), (("laser_plane", "d"), 0.0)]
 
 
 def _clip(valid):
@@ -22,30 +24,28 @@ def _clip(valid):
     return d, shutil.copy(valid / "rig.json", d / "rig.json"), shutil.copytree(valid / "clip", d / "clip")
 
 
-@pytest.mark.parametrize("option,value", [pytest.param(o, v, marks=pytest.mark.xfail(strict=True, reason=why))
-                                          for (o, v), why in EXTRACTION_GAPS.items()])
-def test_extraction_gap_option_value(valid, option, value):
+@pytest.mark.parametrize("option,value", OPTION_CASES)
+def test_values_checked_for_range_in_extraction(valid, option, value):
     d, rig, clip = _clip(valid)
     out = d / "out.h5"
     check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", f"{option}={value}", "--quiet", "-o", str(out)],
-                   klass="extraction gap (xfail)", inputs=[rig, clip], outputs=[out], names=[option], folder=d,
+                   klass="extraction regression", inputs=[rig, clip], outputs=[out], names=[option], folder=d,
                    measured=measured_profiles)
 
 
-@pytest.mark.parametrize("kind", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=why)) for k, why in TRAVERSE_GAPS.items()])
-def test_extraction_gap_traverse(valid, kind):
+@pytest.mark.parametrize("kind", ["binary"])
+def test_binary_traverse_file_named(valid, kind):
     d, rig, clip = _clip(valid)
     tr = d / "traverse.csv"
     tr.write_bytes(TRAVERSE_BYTES[kind])
     out = d / "out.h5"
     check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "--traverse", str(tr), "--quiet", "-o", str(out)],
-                   klass="extraction gap (xfail)", inputs=[rig, clip, tr], outputs=[out], names=["traverse.csv"], folder=d,
+                   klass="extraction regression", inputs=[rig, clip, tr], outputs=[out], names=["traverse.csv"], folder=d,
                    measured=measured_profiles)
 
 
-@pytest.mark.parametrize("key,value", [pytest.param(k, v, marks=pytest.mark.xfail(strict=True, reason=why))
-                                       for (k, v), why in RIG_EXTRACTION_GAPS.items()])
-def test_extraction_gap_rig(valid, key, value):
+@pytest.mark.parametrize("key,value", RIG_CASES)
+def test_exit_0_with_nothing_useful_a_sheet_that_misses_the_dune(valid, key, value):
     d, _, clip = _clip(valid)
     doc = json.loads((valid / "rig.json").read_text())
     node = doc
@@ -55,5 +55,5 @@ def test_extraction_gap_rig(valid, key, value):
     rig = d / "rig.json"
     rig.write_text(json.dumps(doc))
     out = d / "out.h5"
-    check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "--quiet", "-o", str(out)], klass="extraction gap (xfail)",
+    check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "--quiet", "-o", str(out)], klass="extraction regression",
                    inputs=[rig, clip], outputs=[out], names=["rig.json"], folder=d, measured=measured_profiles)

@@ -99,8 +99,7 @@ POISON = [math.nan, math.inf, -math.inf, -1.0, 0.0, 1e300, "x", None, [], {}, Tr
 #: Rig values the rig file accepts (a sheet moved along its normal) whose extraction measures nothing and still
 #: exits 0 with an all-NaN file: the extraction's (issue 14, class "exit 0 with nothing useful").  Out of the
 #: generated cases; strict xfails in test_extraction_gaps.py.
-RIG_EXTRACTION_GAPS = {(("laser_plane", "d"), -1.0): "the sheet moved: no line found, exit 0 with all-NaN profiles",
-                       (("laser_plane", "d"), 0.0): "the sheet moved: no line found, exit 0 with all-NaN profiles"}
+RIG_EXTRACTION_GAPS: dict = {}
 RIG_CASES = [(k, v) for k in RIG_KEYS for v in POISON if not any(k == gk and (v == gv and type(v) is type(gv))
                                                                   for gk, gv in RIG_EXTRACTION_GAPS)]
 
@@ -143,7 +142,7 @@ def test_poisoned_profiles_variables(valid, var, how):
 TRAVERSE_KINDS = ["binary", "empty", "header-only", "wrong-columns", "nan", "no-frame-of-video", "text"]
 #: Traverse files that still break the contract in the extraction's reader (io/frames.py): strict xfails in
 #: test_extraction_gaps.py, out of the generated cases.
-TRAVERSE_GAPS = {"binary": "read_frame_column decodes bytes as UTF-8 unchecked: UnicodeDecodeError"}
+TRAVERSE_GAPS: dict = {}
 TRAVERSE = st.sampled_from([k for k in TRAVERSE_KINDS if k not in TRAVERSE_GAPS])
 TRAVERSE_BYTES = {
     "binary": bytes(range(256)) * 4,

@@ -24,11 +24,7 @@ EXTRACT_OPTIONS = {
 #: Option values that still break the contract inside the extraction (profilometry/extract: the extraction
 #: engineer's part of issue 14).  They are left out of the generated cases and run one by one as strict
 #: xfails in test_extraction_gaps.py: fixing one turns its xfail into a failure, to be removed from here.
-EXTRACTION_GAPS = {
-    ("--x-range", "0,1e12"): "the x grid is allocated unchecked (extract/driver.py): MemoryError",
-    ("--z-range", "-inf,inf"): "an infinite search band misses the image: IndexError in extract/signal.py",
-    ("--smooth-mm", "1e12"): "a smoothing window of 1e12 mm is allocated: MemoryError",
-}
+EXTRACTION_GAPS: dict = {}
 
 
 @SETTINGS
