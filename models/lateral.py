@@ -439,6 +439,9 @@ def _check(**kw):
             raise ParameterError(name, f"must be {'>' if strict else '>='} {lo:g} (and at most {MAX_INPUT:g}), got {value!r}")
 
 
+#: Fastest rotation (rad/s, about 10^4 rpm) and blade speed (mm/s, 10 km/s) the drivers take: beyond any bulldozer.
+MAX_OMEGA_RAD_S = 1e3
+MAX_UB_MM_S = 1e7
 #: Range of the slopes mu and mu_s (tan of 0.06 to 89.4 degrees).
 SLOPES = (1e-3, 100.0)
 
@@ -581,6 +584,8 @@ def rotating_model(
     if times_s is None:
         _check(t_end_s=(t_end_s, 0, True), n_snapshots=(n_snapshots, 2, False))
     _check_slopes(mu, mu_s)
+    if abs(omega_rad_s) > MAX_OMEGA_RAD_S:
+        raise ParameterError("omega_rad_s", f"must be at most {MAX_OMEGA_RAD_S:g} rad/s in magnitude, got {omega_rad_s!r}")
     if width_mm is not None:
         _check(width_mm=(width_mm, 0, True))
     _check(cells_per_width=(cells_per_width, 4, False))
@@ -596,9 +601,17 @@ def rotating_model(
 
     # the largest grid the domain doubling may reach (3 doublings)
     cells = 8 * L0 / dy
+    if cells > MAX_CELLS and cell_mm is None and domain_mm is None:
+        # what makes it so fine: the pile's size next to y0 even before it spreads, or the spreading over time
+        at_rest = 1.25 * (1.0 + hw / y0_mm)
+        if 8 * at_rest / min(hw / y0_mm / 40, at_rest / 200) > MAX_CELLS:
+            raise ParameterError("y0_mm", f"the initial {initial} (half-width {hw:.3g} mm) is too small next to y0 = {y0_mm:g} mm "
+                                          f"to resolve on at most {MAX_CELLS} cells: move y0 in or increase the volume")
     cells_default = 8 * L0 / min(hw / y0_mm / 40, L0 / 200)
-    _check_grid(cells, len(t_hat), param=_grid_param(cells, cells_default, times_s is not None, cell_mm is not None),
-                what=f"the domain to t = {t_hat[-1] * sc.t0:g} s")
+    param = _grid_param(cells, cells_default, times_s is not None, cell_mm is not None)
+    if param in ("t_end_s", "times_s") and sc.C * t_hat[-1] > 0.5 * reach:
+        param = "delta_mm"  # the drift C t = mu delta t / H0 carries the dune away
+    _check_grid(cells, len(t_hat), param=param, what=f"the domain to t = {t_hat[-1] * sc.t0:g} s")
 
     def make_grid(scale):
         L = L0 * scale
@@ -661,6 +674,8 @@ def planar_model(
            volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, -math.inf, True), t_end_s=(t_end_s, 0, True),
            n_snapshots=(n_snapshots, 2, False), cells_per_width=(cells_per_width, 4, False))
     _check_slopes(mu, mu_s)
+    if abs(ub_mm_s) > MAX_UB_MM_S:
+        raise ParameterError("ub_mm_s", f"must be at most {MAX_UB_MM_S:g} mm/s in magnitude, got {ub_mm_s!r}")
     if width_mm is not None:
         _check(width_mm=(width_mm, 0, True))
     L0 = (2.0 * mu * volume_mm3) ** (1.0 / 3.0)

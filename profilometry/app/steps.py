@@ -14,9 +14,8 @@ import json
 import os
 from pathlib import Path
 
-import h5py
-
 from profilometry.core.files import json_safe, write_json
+from profilometry.io.h5 import readable_hdf5
 
 __all__ = ["fingerprint", "readable", "StepCache"]
 
@@ -59,8 +58,7 @@ def readable(path: str | os.PathLike) -> bool:
             return False
         suffix = p.suffix.lower()
         if suffix == ".h5":
-            with h5py.File(p, "r") as f:
-                return len(f.keys()) > 0 and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f)
+            return readable_hdf5(p)
         if suffix == ".json":
             json.loads(p.read_text(), parse_constant=_no_constant)
             return True

@@ -7,12 +7,34 @@ layout with HDF5 dimension scales attached (what netCDF-4 readers expect),
 atomically; :func:`read_dataset` reads it back into plain arrays.
 Dimensions without a natural coordinate (``profile``, ``sweep``) get an
 integer index coordinate.
+
+Damaged files.  The HDF5 library is not safe on damaged bytes: a flipped byte
+in its metadata can abort the process, double-free or segfault (about one
+file in fifty with 64 random bytes flipped), where no Python handler runs.  So
+a file is never parsed in-process before it is known to read:
+
+* a file is read in a forked child process whose memory is limited, and its
+  arrays are sent back pickled: if the library crashes there, the file is
+  refused as damaged and the command goes on to its one error line;
+* a file whose bytes are known to be those written is read in-process (no
+  fork, no copy): every file :func:`write_dataset` makes is *sealed*, a
+  512-byte HDF5 user block (ignored by every HDF5 reader, xarray included)
+  holding the length and SHA-256 of the rest (:func:`seal`,
+  :func:`seal_state`).  A file edited since (with h5py, say) is simply read
+  the safe way.  Another writer adopts it by creating its file with
+  ``userblock_size=USERBLOCK`` and calling :func:`seal` once it is complete.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
+import pickle
+import resource
+import signal
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +44,7 @@ import numpy as np
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file
 
-__all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value"]
+__all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5"]
 
 
 @dataclass
@@ -96,11 +118,153 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
 
 
 def write_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
-    """Write ``ds`` to ``path`` atomically: a temporary file renamed when complete."""
+    """Write ``ds`` to ``path`` atomically (a temporary file renamed when complete), sealed (:func:`seal`)."""
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
             write_h5_layout(f, ds)
+        seal(tmp)
     return Path(path)
+
+
+# ----------------------------------------------------------------------------------------------
+# seals and probes: a damaged file never reaches the HDF5 library in-process
+#: Size of the user block holding the seal (bytes; HDF5 looks for its superblock at 0, 512, 1024, ...).
+USERBLOCK = 512
+_SEAL_MAGIC = b"profilometry-seal/1 sha256 "
+
+
+def _digest(path: Path, start: int) -> tuple[int, str]:
+    h = hashlib.sha256()
+    n = 0
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+            n += len(chunk)
+    return n, h.hexdigest()
+
+
+def seal(path: str | os.PathLike) -> None:
+    """Write the length and SHA-256 of a complete HDF5 file's bytes after :data:`USERBLOCK` into its user block.
+
+    The file must have been created with ``h5py.File(path, "w", userblock_size=USERBLOCK)`` and be closed.
+    """
+    p = Path(path)
+    n, digest = _digest(p, USERBLOCK)
+    text = _SEAL_MAGIC + f"{n} {digest}\n".encode()
+    with open(p, "r+b") as fh:
+        fh.write(text.ljust(USERBLOCK, b"\0"))
+
+
+def seal_state(path: str | os.PathLike) -> str:
+    """``"intact"``, ``"truncated"`` or ``"damaged"`` (a sealed file that changed), or ``"unsealed"``."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(USERBLOCK)
+    except OSError:
+        return "unsealed"
+    if not head.startswith(_SEAL_MAGIC):
+        return "unsealed"
+    try:
+        n_text, digest = head[len(_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+        n = int(n_text)
+    except ValueError:
+        return "damaged"
+    size = p.stat().st_size - USERBLOCK
+    if size < n:
+        return "truncated"
+    if size != n or _digest(p, USERBLOCK) != (n, digest):
+        return "damaged"
+    return "intact"
+
+
+def _in_child(fn, p: Path):
+    """``fn(p)`` run in a forked child process with limited memory; its result (or its exception) comes back pickled.
+
+    What the HDF5 library does on damaged bytes (abort, double free, segfault,
+    unbounded allocation) stays in the child: the parent sees an
+    :class:`InputError` naming the file.  Without ``os.fork`` (not Linux or
+    macOS), ``fn(p)`` runs in-process.
+    """
+    if not hasattr(os, "fork"):  # pragma: no cover
+        return fn(p)
+    r, w = os.pipe()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # Python 3.12+: fork with threads running
+        pid = os.fork()
+    if pid == 0:  # the child: no return from here
+        code = 0
+        try:
+            os.close(r)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            with open("/proc/self/statm") as fh:
+                used = int(fh.read().split()[0]) * resource.getpagesize()
+            soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+            want = used + _budget(p)
+            if soft == resource.RLIM_INFINITY or want < soft:
+                resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+            try:
+                payload = (True, fn(p))
+            except InputError as exc:
+                payload = (False, str(exc))
+            except MemoryError:
+                payload = (False, f"{p}: damaged HDF5 file: reading it asks for more memory than its size allows")
+            except Exception:  # noqa: BLE001 - the library's own errors on damaged bytes
+                payload = (False, f"{p}: damaged HDF5 file: cannot be read (truncated or overwritten?)")
+            with os.fdopen(w, "wb") as fh:
+                pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        except BaseException:  # noqa: BLE001
+            code = 3
+        finally:
+            os._exit(code)
+    os.close(w)
+    try:
+        with os.fdopen(r, "rb") as fh:
+            data = fh.read()
+        _, status = os.waitpid(pid, 0)
+    except BaseException:
+        # interrupted (Ctrl-C, a time limit): do not leave the child behind
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        raise
+    if os.WIFSIGNALED(status) or not data:
+        sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
+        how = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else f"exit {os.WEXITSTATUS(status)}"
+        raise InputError(f"{p}: damaged HDF5 file: the HDF5 library crashes reading it ({how})")
+    ok, value = pickle.loads(data)
+    if not ok:
+        raise InputError(value)
+    return value
+
+
+def _budget(p: Path) -> int:
+    """Bytes a reader of ``p`` may allocate: what its data can hold (a little more for compressed data), within what is free."""
+    return int(min(available_memory(), max(16 * p.stat().st_size, 2**30)))
+
+
+def _holds_datasets(p: Path) -> bool:
+    try:
+        with h5py.File(p, "r") as f:
+            return len(f.keys()) > 0 and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f)
+    except (OSError, ValueError, KeyError, RuntimeError):
+        return False
+
+
+def readable_hdf5(path: str | os.PathLike) -> bool:
+    """Whether an HDF5 output reads back and holds datasets (a damaged file is opened in a child process only)."""
+    p = Path(path)
+    try:
+        if not p.is_file() or p.stat().st_size == 0 or not _has_signature(p):
+            return False
+        if seal_state(p) == "intact":
+            return _holds_datasets(p)
+        return bool(_in_child(_holds_datasets, p))
+    except (InputError, OSError):
+        return False
 
 
 def attr_value(v):
@@ -142,34 +306,24 @@ def _open_problem(p: Path) -> str:
     return "not a complete HDF5 file (truncated?)"
 
 
-def read_dataset(path: str | os.PathLike, *, expect_format: str | None = None, what: str = "file") -> Dataset:
-    """Read a file written by :func:`write_dataset` (or by h5netcdf/xarray).
-
-    Raises
-    ------
-    InputError
-        If the file is missing, not HDF5, truncated or damaged (one line naming
-        the file, never the HDF5 library's own text), or its ``format``
-        attribute differs from ``expect_format``.
-    """
-    p = require_file(path, what)
+def _load(p: Path) -> Dataset:
+    """Open ``p`` and read every dataset and attribute into a :class:`Dataset` (:class:`InputError` if it cannot)."""
     try:
         f = h5py.File(p, "r")
-    except (OSError, ValueError, RuntimeError, KeyError):
+    except (OSError, ValueError, RuntimeError, KeyError, MemoryError):
         raise InputError(f"{p}: {_open_problem(p)}") from None
     name = None
     try:
         with f:
-            attrs = {k: attr_value(v) for k, v in f.attrs.items()}
-            if expect_format is not None and attrs.get("format") != expect_format:
-                raise InputError(f"{p}: format is {attrs.get('format')!r}, expected {expect_format!r} (not a {what})")
-            ds = Dataset(attrs=attrs)
-            budget = available_memory()
+            ds = Dataset(attrs={k: attr_value(v) for k, v in f.attrs.items()})
+            budget = _budget(p)
             items = [(n, obj) for n, obj in f.items() if isinstance(obj, h5py.Dataset)]
             for name, obj in items:
                 need = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape is not None else 0
                 if need > budget:
-                    raise InputError(f"{p}: variable {name} claims {format_bytes(need)} ({obj.shape}): damaged?")
+                    shape = "x".join(map(str, obj.shape))
+                    raise InputError(f"{p}: damaged HDF5 file: variable {name} claims {format_bytes(need)} ({shape}), "
+                                     "more than the file can hold")
             for name, obj in items:
                 if obj.is_scale or (obj.ndim == 1 and obj.dims[0] and obj.dims[0][0].name == obj.name):
                     ds.coords[name] = obj[()]
@@ -180,9 +334,32 @@ def read_dataset(path: str | os.PathLike, *, expect_format: str | None = None, w
                 ds.data_vars[name] = (dims, obj[()])
     except InputError:
         raise
-    except (OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AttributeError, UnicodeDecodeError):
+    except (OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AttributeError, UnicodeDecodeError, MemoryError):
         where = f" (variable {name})" if name else ""
         raise InputError(f"{p}: damaged HDF5 file{where}: cannot be read (truncated or overwritten?)") from None
+    return ds
+
+
+def read_dataset(path: str | os.PathLike, *, expect_format: str | None = None, what: str = "file") -> Dataset:
+    """Read a file written by :func:`write_dataset` (or by h5netcdf/xarray).
+
+    A sealed file whose seal matches is read in-process; any other (unsealed,
+    edited, damaged) in a child process (the module docstring: the HDF5 library
+    is not safe on damaged bytes).
+
+    Raises
+    ------
+    InputError
+        If the file is missing, not HDF5, truncated or damaged (one line naming
+        the file, never the HDF5 library's own text), or its ``format``
+        attribute differs from ``expect_format``.
+    """
+    p = require_file(path, what)
+    if p.stat().st_size == 0 or not _has_signature(p):
+        raise InputError(f"{p}: {_open_problem(p)}")
+    ds = _load(p) if seal_state(p) == "intact" else _in_child(_load, p)
+    if expect_format is not None and ds.attrs.get("format") != expect_format:
+        raise InputError(f"{p}: format is {ds.attrs.get('format')!r}, expected {expect_format!r} (not a {what})")
     return ds
 
 

@@ -17,6 +17,7 @@ import contextlib
 import hashlib
 import io
 import json
+import os
 import resource
 import shutil
 import signal
@@ -46,6 +47,15 @@ def memory_limit(extra: int = CASE_MEMORY):
         yield
     finally:
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+#: ``HOSTILE_SCALE=10 pytest tests/hostile``: ten times the generated cases (a soak run; CI runs the default 1).
+SCALE = max(1, int(os.environ.get("HOSTILE_SCALE", "1")))
+
+
+def examples(n: int) -> int:
+    """Generated cases of a test: ``n`` times :data:`SCALE`."""
+    return n * SCALE
 
 
 #: Cases run per class of hostile input (printed at the end of the session).

@@ -7,9 +7,9 @@ import shutil
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from tests.hostile.contract import case_dir, check_contract
+from tests.hostile.contract import case_dir, check_contract, examples
 
-SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=examples(40), deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 #: (section, key, valid TOML value) of the experiment file below.

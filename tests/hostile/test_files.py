@@ -8,12 +8,13 @@ import shutil
 
 import h5py
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.hostile.contract import case_dir, check_contract, measured_lateral, measured_master, measured_profiles
+from tests.hostile.contract import case_dir, check_contract, examples, measured_lateral, measured_master, measured_profiles
 
-SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=examples(25), deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 DAMAGE = st.one_of(
@@ -218,7 +219,7 @@ def test_damaged_master_for_lateral(valid, how):
                    inputs=[prof, master], outputs=[out], names=["master.h5"], folder=d, measured=measured_lateral)
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@settings(max_examples=examples(12), deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(how=DAMAGE)
 def test_damaged_experiment_file(valid, how):
@@ -258,3 +259,16 @@ x_range_mm = [0.0, 150.0]
 t0_s = -6.0
 fps = 2.0
 """
+
+
+@pytest.mark.parametrize("block", range(4))
+def test_damaged_hdf5_never_crashes_the_process(valid, block):
+    """Flipped bytes in an HDF5 file can abort, double-free or segfault the HDF5 library (about one in fifty):
+    every one of these 200 damaged files ends in exit 0 or exit 2 naming it, in this very process."""
+    for seed in range(50 * block, 50 * (block + 1)):
+        d = case_dir()
+        prof = shutil.copy(valid / "profiles.h5", d / "profiles.h5")
+        damage(prof, ("flip", seed))
+        out = d / "master.h5"
+        check_contract(["master-curve", str(prof), "--quiet", "-o", str(out)], klass="damaged file", inputs=[prof],
+                       outputs=[out], names=["profiles.h5"], folder=d, measured=measured_master)

@@ -7,12 +7,12 @@ import shutil
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.hostile.contract import case_dir, check_contract, measured_lateral, measured_master, measured_profiles
+from tests.hostile.contract import case_dir, check_contract, examples, measured_lateral, measured_master, measured_profiles
 
 BAD_NUMBERS = ["nan", "inf", "-inf", "-1", "0", "-0.5", "1e12", "1e308", "abc", "", "1,2", "0x10", "--"]
 BAD_PAIRS = ["nan,1", "1,nan", "5,1", "1,1", "-inf,inf", "1", "1,2,3", "a,b", "0,1e12", ",", "1;2"]
 
-SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=examples(30), deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 EXTRACT_OPTIONS = {

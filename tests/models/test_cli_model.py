@@ -39,6 +39,21 @@ def test_perpendicular_froude_and_overturning(tmp_path, capsys):
       "--y0", "200", "--t-end", "5"], "--delta"),
     (["lateral", "--geometry", "planar", "--mu", "0.7", "--ub", "5", "--mass", "100", "--t-end", "5"], "--density"),
     (["lateral", "--geometry", "planar", "--mu", "-0.7", "--ub", "5", "--volume", "100", "--t-end", "5"], "--mu"),
+    # ranges and sizes (issue 14): a traceback, a process killed for memory or a run without end before
+    (["perpendicular", "--H", "1e308", "--speed", "3"], "--H"),
+    (["perpendicular", "--H", "50", "--speed", "3", "--g", "1e300"], "--g"),
+    (["perpendicular", "--H", "50", "--speed", "3", "--points", "100000000"], "--points"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--omega", "1e12", "--volume", "1e5", "--y0", "200", "--t-end", "5"],
+     "--omega"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--omega", "0.1", "--volume", "1e5", "--y0", "200", "--t-end", "1e9"],
+     "--t-end"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--omega", "0.1", "--volume", "1e5", "--y0", "200", "--t-end", "5",
+      "--snapshots", "100000000"], "--snapshots"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--omega", "0.1", "--volume", "1e5", "--y0", "200", "--t-end", "5",
+      "--cells-per-width", "100000000"], "--cells-per-width"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--omega", "0.1", "--volume", "1e5", "--y0", "1e9", "--t-end", "5"], "--y0"),
+    (["lateral", "--geometry", "rotating", "--mu", "0.7", "--mu-s", "1e308", "--omega", "0.1", "--volume", "1e5", "--y0", "200",
+      "--t-end", "5"], "--mu-s"),
 ])
 def test_bad_values_exit_2_naming_the_option(tmp_path, capsys, argv, option):
     out = tmp_path / "out"

@@ -83,3 +83,41 @@ def test_check_layout_names_the_file_and_the_variable(tmp_path):
         d = _ds()
         d.data_vars["h"][1][0, 0] = np.inf
         check_layout(d, "a.h5", **spec, finite=("h",))
+
+
+def test_files_written_are_sealed_and_an_edited_one_is_still_read(tmp_path):
+    import h5py
+
+    from profilometry.io.h5 import seal_state
+
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    assert seal_state(p) == "intact"
+    with xr.open_dataset(p, engine="h5netcdf") as x:  # the user block is invisible to other readers
+        assert x["h"].shape == (4, 5)
+    with h5py.File(p, "r+") as f:
+        f.attrs["note"] = "edited by hand"
+    assert seal_state(p) == "damaged"
+    back = read_dataset(p)  # read the safe way, in a child process
+    assert back.attrs["note"] == "edited by hand"
+    assert_array_equal(back["h"], _ds()["h"])
+    q = write_dataset(tmp_path / "b.h5", _ds())
+    q.write_bytes(q.read_bytes()[:-100])
+    assert seal_state(q) == "truncated"
+    with pytest.raises(InputError, match="not a complete HDF5 file"):
+        read_dataset(q)
+
+
+def test_a_library_crash_on_a_damaged_file_stays_in_the_child(tmp_path):
+    import os
+    import signal
+
+    from profilometry.io.h5 import _in_child
+
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    with pytest.raises(InputError, match=r"a.h5: damaged HDF5 file: the HDF5 library crashes reading it \(SIGABRT\)"):
+        _in_child(lambda path: os.abort(), p)
+    with pytest.raises(InputError, match=r"\(SIGSEGV\)"):
+        _in_child(lambda path: os.kill(os.getpid(), signal.SIGSEGV), p)
+    with pytest.raises(InputError, match="asks for more memory"):
+        _in_child(lambda path: bytearray(2**62), p)
+    assert _in_child(lambda path: path.name, p) == "a.h5"
