@@ -1,18 +1,60 @@
-"""Chessboard corners: detection, symmetric sub-pixel refinement, canonical order (SPEC.md section 2).
+"""Board corners: detection, symmetric sub-pixel refinement, canonical order (SPEC.md section 2).
 
 All functions take arrays; nothing here reads files.  Image points are in
 pixels (OpenCV convention: origin at the centre of the top-left pixel).
+
+Chessboards (:func:`detect_chessboard`) go through a cascade, cheapest first,
+each result checked (a regular grid whose squares alternate in colour):
+
+1. ``findChessboardCornersSB`` on the image reduced to at most
+   ``DETECT_MAX_SIDE`` px (fast, robust to blur and noise);
+2. ``findChessboardCorners`` at full size with ``CALIB_CB_FAST_CHECK`` --
+   plain OpenCV's call, which rejects an image without a board in a few
+   tens of milliseconds;
+3. only where a board is likely (``cv2.checkChessboard`` finds its squares,
+   at either size): the exhaustive variants, then both detectors on a
+   contrast-equalized image (CLAHE; glare, uneven light).
+
+Every stage's corners are refined at full size (``cornerSubPix``, then the
+point-symmetry refinement :func:`refine_corners_symmetric`).  ChArUco boards
+(:func:`detect_charuco`) use OpenCV's ``CharucoDetector``: its marker ids
+number the corners (see :mod:`calibration.boards`), partial views included.
 """
 
 from __future__ import annotations
+
+import functools
+import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from scipy import ndimage
 
+from calibration.boards import CharucoBoard, charuco_spec_index, is_charuco, opencv_charuco_board, square_is_black
 from profilometry.core.rig import Board
 
-__all__ = ["find_corners", "refine_corners_symmetric", "canonical_order", "detect_raw_corners"]
+__all__ = [
+    "BoardView",
+    "find_board",
+    "find_corners",
+    "refine_corners_symmetric",
+    "canonical_order",
+    "detect_raw_corners",
+    "detect_chessboard",
+    "detect_charuco",
+    "DETECT_MAX_SIDE",
+    "MIN_CHARUCO_CORNERS",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Longest side, px, of the reduced image the first, fast detector sees.
+DETECT_MAX_SIDE = 1000
+#: Fewest ChArUco corners (over at least two rows and two columns) that make a usable view.
+MIN_CHARUCO_CORNERS = 8
+
+_SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
@@ -24,29 +66,186 @@ def _grey(image: np.ndarray) -> np.ndarray:
     return img
 
 
-def detect_raw_corners(grey: np.ndarray, board: Board) -> np.ndarray | None:
-    """Inner corners (rows*cols, 2) in the detector's own order, or None.
+@dataclass
+class BoardView:
+    """Corners of one board found in one image.
 
-    ``findChessboardCornersSB`` (exhaustive, accuracy flags) first; if it fails
-    the classic detector refined with ``cornerSubPix``.
+    Attributes
+    ----------
+    corners : ndarray of shape (N, 2)
+        Image positions, px, in canonical order.
+    ids : ndarray of int, shape (N,)
+        Their canonical indices ``j*cols + i`` (all of ``0 .. cols*rows-1``,
+        in order, for a whole chessboard).
+    method : str
+        Which detector stage found them.
+    """
+
+    corners: np.ndarray
+    ids: np.ndarray
+    method: str = ""
+
+    def object_points(self, board: Board) -> np.ndarray:
+        """Board-frame positions (N, 3), mm, of these corners."""
+        return board.object_points()[self.ids]
+
+    def complete(self, board: Board) -> bool:
+        """Every inner corner was found."""
+        return len(self.ids) == board.cols * board.rows
+
+
+def _reduced(grey: np.ndarray, max_side: int) -> tuple[np.ndarray, int]:
+    f = max(1, int(np.ceil(max(grey.shape) / float(max_side))))
+    if f == 1:
+        return grey, 1
+    return cv2.resize(grey, (grey.shape[1] // f, grey.shape[0] // f), interpolation=cv2.INTER_AREA), f
+
+
+def _grid_ok(c: np.ndarray, board: Board) -> bool:
+    """A detector's grid (rows*cols, 2) is a plausible board: finite, rows and columns smooth and evenly spaced."""
+    if c is None or len(c) != board.cols * board.rows or not np.all(np.isfinite(c)):
+        return False
+    G = c.reshape(board.rows, board.cols, 2)
+    d1 = np.linalg.norm(np.diff(G, axis=1), axis=2)
+    d2 = np.linalg.norm(np.diff(G, axis=0), axis=2)
+    sp = np.median(np.concatenate([d1.ravel(), d2.ravel()]))
+    if not sp > 2.0 or d1.min() < 0.3 * sp or d2.min() < 0.3 * sp:
+        return False
+    # second differences along rows and columns: perspective and distortion bend a grid only slowly
+    s1 = np.linalg.norm(np.diff(G, 2, axis=1), axis=2) if board.cols > 2 else np.zeros(1)
+    s2 = np.linalg.norm(np.diff(G, 2, axis=0), axis=2) if board.rows > 2 else np.zeros(1)
+    return bool(max(s1.max(), s2.max()) < 0.35 * sp)
+
+
+def _clahe(grey: np.ndarray) -> np.ndarray:
+    tile = max(2, int(round(max(grey.shape) / 200)))
+    return cv2.createCLAHE(clipLimit=3.0, tileGridSize=(tile, tile)).apply(grey)
+
+
+def _classic(img: np.ndarray, size, fast: bool, filter_quads: bool = False):
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    if fast:
+        flags |= cv2.CALIB_CB_FAST_CHECK
+    if filter_quads:
+        flags |= cv2.CALIB_CB_FILTER_QUADS
+    ok, c = cv2.findChessboardCorners(img, size, flags=flags)
+    return c.reshape(-1, 2).astype(np.float64) if ok and c is not None else None
+
+
+def _sb(img: np.ndarray, size, exhaustive: bool):
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | (cv2.CALIB_CB_EXHAUSTIVE if exhaustive else 0)
+    ok, c = cv2.findChessboardCornersSB(img, size, flags=flags)
+    return c.reshape(-1, 2).astype(np.float64) if ok and c is not None else None
+
+
+def _to_full(c: np.ndarray | None, f: int) -> np.ndarray | None:
+    # pixel centres: x_full = f * (x_small + 0.5) - 0.5
+    return None if c is None else f * (c + 0.5) - 0.5
+
+
+def _subpix(grey: np.ndarray, c: np.ndarray, spacing: float) -> np.ndarray:
+    half = int(np.clip(round(0.3 * spacing), 2, 10))
+    out = cv2.cornerSubPix(grey, np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX)
+    out = out.reshape(-1, 2).astype(np.float64)
+    # cornerSubPix may run off on a blurred or saturated corner: keep the detector's position there
+    bad = ~np.all(np.isfinite(out), axis=1) | (np.linalg.norm(out - c, axis=1) > 0.5 * half + 1.0)
+    out[bad] = c[bad]
+    return out
+
+
+def detect_chessboard(grey: np.ndarray, board: Board) -> tuple[np.ndarray, str] | None:
+    """Inner corners (rows*cols, 2), px, in the detector's own order, and the stage that found them; or None.
+
+    See the module docstring for the cascade.  An image without a board is
+    rejected after the first two stages (well under a second at 1600x1200).
     """
     size = (board.cols, board.rows)
-    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
-    # large images: detect at half size (the symmetric refinement restores full accuracy)
-    if max(grey.shape) > 1000:
-        small = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA)
-        ok, c = cv2.findChessboardCornersSB(small, size, flags=flags)
-        if ok and c is not None and len(c) == board.cols * board.rows:
-            c = c.reshape(-1, 2).astype(np.float64) * 2.0 + 0.5
-            return cv2.cornerSubPix(grey, c.astype(np.float32).reshape(-1, 1, 2), (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)).reshape(-1, 2).astype(np.float64)
-    ok, c = cv2.findChessboardCornersSB(grey, size, flags=flags)
-    if ok and c is not None and len(c) == board.cols * board.rows:
-        return c.reshape(-1, 2).astype(np.float64)
-    ok, c = cv2.findChessboardCorners(grey, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-    if ok and c is not None and len(c) == board.cols * board.rows:
-        c = cv2.cornerSubPix(grey, c.astype(np.float32), (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4))
-        return c.reshape(-1, 2).astype(np.float64)
+    small, f = _reduced(grey, DETECT_MAX_SIDE)
+    tried: list[str] = []
+
+    def attempt(name, fn):
+        tried.append(name)
+        c = fn()
+        return (c, name) if _grid_ok(c, board) else None
+
+    stages = [
+        ("sb", lambda: _to_full(_sb(small, size, False), f)),
+        ("classic", lambda: _classic(grey, size, fast=True)),
+    ]
+    for name, fn in stages:
+        got = attempt(name, fn)
+        if got is not None:
+            return got
+    eq_small = _clahe(small)
+    likely = cv2.checkChessboard(small, size) or (f > 1 and cv2.checkChessboard(grey, size)) or cv2.checkChessboard(eq_small, size)
+    if not likely:
+        logger.debug(f"no {board.cols}x{board.rows} board likely (tried {', '.join(tried)})")
+        return None
+    eq = _clahe(grey) if f > 1 else eq_small
+    stages = [
+        ("classic-quads", lambda: _classic(grey, size, fast=False, filter_quads=True)),
+        ("sb-exhaustive", lambda: _to_full(_sb(small, size, True), f)),
+        ("clahe-sb", lambda: _to_full(_sb(eq_small, size, False), f)),
+        ("clahe-classic", lambda: _classic(eq, size, fast=False)),
+    ]
+    if f > 1:
+        stages.append(("classic-reduced", lambda: _to_full(_classic(small, size, fast=False), f)))
+    for name, fn in stages:
+        got = attempt(name, fn)
+        if got is not None:
+            return got
+    logger.debug(f"a {board.cols}x{board.rows} board looked likely but no detector found it (tried {', '.join(tried)})")
     return None
+
+
+def detect_raw_corners(grey: np.ndarray, board: Board) -> np.ndarray | None:
+    """Inner corners (rows*cols, 2) in the detector's own order, refined with ``cornerSubPix``; or None."""
+    got = detect_chessboard(grey, board)
+    if got is None:
+        return None
+    c = got[0]
+    sp = float(np.median(_local_spacing(c.reshape(board.rows, board.cols, 2))))
+    return _subpix(grey, c, sp)
+
+
+@functools.lru_cache(maxsize=8)
+def _charuco_detector(board: CharucoBoard):
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    cp = cv2.aruco.CharucoParameters()
+    cp.tryRefineMarkers = True
+    return cv2.aruco.CharucoDetector(opencv_charuco_board(board), cp, params)
+
+
+def detect_charuco(grey: np.ndarray, board: CharucoBoard, *, min_corners: int = MIN_CHARUCO_CORNERS) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """ChArUco corners (N, 2) px and their canonical indices (N,), sorted, and the stage; or None.
+
+    A view is kept when at least ``min_corners`` corners over two or more
+    rows and columns are found (fewer cannot constrain a pose).
+    """
+    det = _charuco_detector(board)
+    best = None
+    for name, img in (("charuco", grey), ("clahe-charuco", None)):
+        if img is None:
+            img = _clahe(grey)
+        cc, ids, _mc, _mids = det.detectBoard(img)
+        if ids is None or cc is None or len(ids) == 0:
+            continue
+        idx = charuco_spec_index(board, ids)
+        c = cc.reshape(-1, 2).astype(np.float64)
+        if best is None or len(idx) > len(best[1]):
+            best = (c, idx, name)
+        if len(idx) == board.cols * board.rows:
+            break
+    if best is None:
+        return None
+    c, idx, name = best
+    o = np.argsort(idx)
+    c, idx = c[o], idx[o]
+    i, j = idx % board.cols, idx // board.cols
+    if len(idx) < min_corners or len(np.unique(i)) < 2 or len(np.unique(j)) < 2:
+        return None
+    return c, idx, name
 
 
 def _sample(a: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -145,36 +344,43 @@ def _local_spacing(grid: np.ndarray) -> np.ndarray:
     return d
 
 
-def _patch_mean(grey: np.ndarray, H: np.ndarray, centre_xy, half: float = 0.25) -> float:
-    """Mean grey level over a patch of the board (square units) mapped by homography H."""
-    t = np.linspace(-half, half, 5)
-    gx, gy = np.meshgrid(t + centre_xy[0], t + centre_xy[1])
-    pts = np.column_stack([gx.ravel(), gy.ravel()]).reshape(-1, 1, 2)
-    uv = cv2.perspectiveTransform(pts, H).reshape(-1, 2)
-    h, w = grey.shape
-    if np.any(~np.isfinite(uv)) or np.any(uv < 0) or np.any(uv[:, 0] > w - 1) or np.any(uv[:, 1] > h - 1):
-        return np.nan
-    return float(_sample(grey.astype(np.float32), uv[None])[0].mean())
+def _square_means(grey: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Mean grey level (rows-1, cols-1) near the centre of each interior square of a grid (rows, cols, 2)."""
+    q = 0.25
+    pts = []
+    for wa, wb in ((0.5, 0.5), (0.5 - q, 0.5 - q), (0.5 + q, 0.5 - q), (0.5 - q, 0.5 + q), (0.5 + q, 0.5 + q)):
+        # bilinear position inside each square from its four corners
+        p = ((1 - wa) * (1 - wb) * G[:-1, :-1] + wa * (1 - wb) * G[:-1, 1:] + (1 - wa) * wb * G[1:, :-1] + wa * wb * G[1:, 1:])
+        pts.append(p)
+    P = np.stack(pts, axis=2)  # (rows-1, cols-1, 5, 2)
+    img = grey.astype(np.float32)
+    vals = _sample(img, P.reshape(-1, 2)[None]).reshape(P.shape[:3])
+    return np.median(vals, axis=2)
 
 
 def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.ndarray | None:
-    """Put detected corners (rows*cols, 2) into the canonical order of SPEC section 2.
+    """Put a chessboard's detected corners (rows*cols, 2) into the canonical order of SPEC section 2.
 
     The detector's grid (``cols`` per row) may start at any of the four
-    corners and run either way.  Of the four flips of the grid, keep those in
-    which the board's z axis (x cross y) points at the camera (seen in the
-    image as a negative 2-D cross product, since v points down), then the one
-    whose outer square diagonal to corner 0 is black (sampled in the image
-    through a homography of the nearby corners, against its two white
-    neighbours, so uneven light does not matter).
+    corners and run either way.  Of the four flips of the grid, keep the two
+    in which the board's z axis (x cross y) points at the camera (seen in the
+    image as a negative 2-D cross product, since v points down); they differ
+    by a half turn, which (with one even and one odd number of squares)
+    swaps the colour of every square.  Keep the one whose interior squares
+    are black where square (a, b) has ``a + b`` even -- the same rule that
+    makes the outer square diagonal to corner 0 black -- judged by the grey
+    level near the centre of every interior square, so a board whose outer
+    squares are cut by the image border, or lie in glare, is still ordered.
 
     Returns
     -------
-    ndarray of shape (rows*cols, 2), or None if the outer squares cannot be seen.
+    ndarray of shape (rows*cols, 2), or None if the colours do not decide.
     """
     G = np.asarray(corners, dtype=np.float64).reshape(board.rows, board.cols, 2)
     best, best_score = None, -np.inf
-    k = min(3, board.cols, board.rows)
+    a, b = np.meshgrid(np.arange(board.cols - 1), np.arange(board.rows - 1))
+    black = square_is_black(board, a, b)
+    h, w = grey.shape[:2]
     for fr in (False, True):
         for fc in (False, True):
             g = G[::-1] if fr else G
@@ -183,32 +389,90 @@ def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.n
             ey = g[1, 0] - g[0, 0]
             if ex[0] * ey[1] - ex[1] * ey[0] >= 0:
                 continue  # z into the printed face: a mirror image
-            src = np.array([[i, j] for j in range(k) for i in range(k)], dtype=np.float64)
-            dst = g[:k, :k].reshape(-1, 2)
-            H, _ = cv2.findHomography(src, dst, 0)
-            if H is None:
-                continue
-            diag = _patch_mean(grey, H, (-0.5, -0.5))
-            n1 = _patch_mean(grey, H, (-0.5, 0.5))
-            n2 = _patch_mean(grey, H, (0.5, -0.5))
-            score = 0.5 * (n1 + n2) - diag
-            if np.isfinite(score) and score > best_score:
+            if np.any(g[..., 0] < 0) or np.any(g[..., 0] > w - 1) or np.any(g[..., 1] < 0) or np.any(g[..., 1] > h - 1):
+                return None
+            m = _square_means(grey, g)
+            score = float(np.mean(m[~black]) - np.mean(m[black]))
+            if score > best_score:
                 best, best_score = g, score
     if best is None or not best_score > 0:
+        return None
+    m = _square_means(grey, best)
+    spread = float(np.median(np.abs(m - np.median(m))))
+    if best_score < 0.2 * max(spread, 1.0):
         return None
     return np.ascontiguousarray(best.reshape(-1, 2))
 
 
-def find_corners(image: np.ndarray, board: Board, *, refine: bool = True) -> np.ndarray | None:
-    """Find a chessboard's inner corners in canonical order.
+def _symmetric_radius(board: Board, spacing: np.ndarray) -> np.ndarray:
+    """Refinement window radius, px, for corners with the given grid spacing (px per square)."""
+    frac = 0.35
+    if is_charuco(board):
+        # the window must stay clear of the markers: nearest marker corner at (s - m) / sqrt(2) from a junction
+        frac = min(frac, 0.85 * (board.square_mm - board.marker_mm) / np.sqrt(2) / board.square_mm)
+    return np.clip(frac * spacing, 2.5, 25.0)
+
+
+def _spacing_from_ids(corners: np.ndarray, ids: np.ndarray, board: Board) -> np.ndarray:
+    """Distance, px, from each corner to its nearest found grid neighbour (a partial grid)."""
+    pos = {int(k): n for n, k in enumerate(ids)}
+    out = np.full(len(ids), np.inf)
+    for n, k in enumerate(ids):
+        i, j = int(k) % board.cols, int(k) // board.cols
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            ii, jj = i + di, j + dj
+            if 0 <= ii < board.cols and 0 <= jj < board.rows and (jj * board.cols + ii) in pos:
+                out[n] = min(out[n], float(np.linalg.norm(corners[pos[jj * board.cols + ii]] - corners[n])))
+    if np.all(~np.isfinite(out)):
+        return np.full(len(ids), 10.0)
+    out[~np.isfinite(out)] = np.median(out[np.isfinite(out)])
+    return out
+
+
+def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corners: int = MIN_CHARUCO_CORNERS) -> BoardView | None:
+    """Find a board's inner corners, in canonical order.
 
     Parameters
     ----------
     image : ndarray of shape (H, W) or (H, W, 3)
         8-bit grey or BGR image.
-    board : Board
+    board : Board or CharucoBoard
     refine : bool
         Apply :func:`refine_corners_symmetric` after the detector.
+    min_corners : int
+        ChArUco: fewest corners that make a view.
+
+    Returns
+    -------
+    BoardView or None
+        A chessboard is found whole or not at all; a ChArUco board may be partial.
+    """
+    grey = _grey(image)
+    if is_charuco(board):
+        got = detect_charuco(grey, board, min_corners=min_corners)
+        if got is None:
+            return None
+        c, ids, method = got
+        sp = _spacing_from_ids(c, ids, board)
+    else:
+        got = detect_chessboard(grey, board)
+        if got is None:
+            return None
+        raw, method = got
+        c = canonical_order(raw, grey, board)
+        if c is None:
+            logger.debug(f"{method}: the squares' colours do not decide the board's orientation")
+            return None
+        sp = _local_spacing(c.reshape(board.rows, board.cols, 2)).ravel()
+        c = _subpix(grey, c, float(np.median(sp)))
+        ids = np.arange(board.cols * board.rows)
+    if refine:
+        c = refine_corners_symmetric(grey, c, radius=_symmetric_radius(board, sp))
+    return BoardView(c, ids, method)
+
+
+def find_corners(image: np.ndarray, board: Board, *, refine: bool = True) -> np.ndarray | None:
+    """All of a board's inner corners in canonical order, or None (see :func:`find_board`).
 
     Returns
     -------
@@ -216,14 +480,7 @@ def find_corners(image: np.ndarray, board: Board, *, refine: bool = True) -> np.
     for corner (i, j)), or None when the board is not found whole or its
     orientation cannot be decided.
     """
-    grey = _grey(image)
-    c = detect_raw_corners(grey, board)
-    if c is None:
+    view = find_board(image, board, refine=refine)
+    if view is None or not view.complete(board):
         return None
-    c = canonical_order(c, grey, board)
-    if c is None:
-        return None
-    if refine:
-        sp = _local_spacing(c.reshape(board.rows, board.cols, 2)).ravel()
-        c = refine_corners_symmetric(grey, c, radius=np.clip(0.35 * sp, 2.5, 25.0))
-    return c
+    return view.corners

@@ -1,4 +1,4 @@
-"""``calibrate``: images in, a :class:`~profilometry.core.rig.Rig` out; and ``check_rig``.
+"""Calibration from image files: ``calibrate`` writes nothing itself, ``check_rig`` and ``plan_calibration`` check.
 
 The only module of the package that reads image files.
 """
@@ -8,16 +8,32 @@ from __future__ import annotations
 import glob
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from calibration.corners import find_corners
-from calibration.figures import plot_corner_residuals, plot_laser_points
-from calibration.intrinsics import MIN_VIEWS, calibrate_intrinsics
-from calibration.sheet import SheetFit, board_region_mask, fit_sheet, laser_points_on_board, laser_signal, line_centres
+from calibration.boards import board_from_dict, board_to_dict, is_charuco
+from calibration.corners import BoardView, find_board
+from calibration.figures import plot_corner_residuals, plot_intrinsics_crossval, plot_laser_points, plot_sheet_crossval
+from calibration.intrinsics import MIN_VIEWS, OUTLIER_FLOOR_PX, IntrinsicsCrossValidation, calibrate_intrinsics, crossvalidate_intrinsics
+from calibration.plan import PoseLine, SheetPlan, plan_sheet_poses, pose_line
+from calibration.quality import verdict
+from calibration.sheet import (
+    DEFAULT_MARGIN_FRACTION,
+    SheetCrossValidation,
+    SheetFit,
+    TableLineCheck,
+    board_region_mask,
+    check_table_line,
+    crossvalidate_sheet,
+    fit_sheet,
+    laser_points_on_board,
+    laser_signal,
+    line_centres,
+    table_line_points,
+)
 from calibration.world import board_pose, world_pose_from_table
 from profilometry.core.colours import LASER_COLOURS
 from profilometry.core.errors import InputError, ParameterError
@@ -25,7 +41,7 @@ from profilometry.core.files import progress, require_file
 from profilometry.core.geometry import Camera, Plane, project_points, rotation_matrix
 from profilometry.core.rig import Board, Rig
 
-__all__ = ["calibrate", "check_rig", "expand_paths", "read_image", "CalibrationReport"]
+__all__ = ["calibrate", "check_rig", "plan_calibration", "expand_paths", "read_image", "CalibrationReport", "board_of_rig"]
 
 logger = logging.getLogger(__name__)
 
@@ -59,9 +75,41 @@ def read_image(path, size: tuple[int, int] | None = None, what: str = "image") -
     return img
 
 
+def board_of_rig(rig: Rig) -> Board:
+    """The board a rig was calibrated with (a ChArUco board is described in the rig's ``board_detail``)."""
+    return board_from_dict(rig.extra.get("board_detail") or {}, rig.board)
+
+
+def _board_name(board: Board) -> str:
+    return f"{board.cols}x{board.rows} {'ChArUco board' if is_charuco(board) else 'chessboard'}"
+
+
+def _not_found(board: Board) -> str:
+    if is_charuco(board):
+        return f"no {_board_name(board)} found (fewer than 8 corners over two rows and columns)"
+    return f"no whole {_board_name(board)} found (missing, or partly out of view: a ChArUco board can be used partly out of view)"
+
+
+@dataclass
+class LaserPose:
+    """One laser pose as measured: its file, laser points and board."""
+
+    file: str
+    points_world: np.ndarray
+    board_normal: np.ndarray
+    uv_used: np.ndarray
+    uv_rejected: np.ndarray
+
+
 @dataclass
 class CalibrationReport:
-    """Everything :func:`calibrate` measured, besides the rig itself."""
+    """Everything :func:`calibrate` measured, besides the rig itself.
+
+    ``skipped`` lists the files not used; ``skip_reasons`` says why, file by
+    file.  ``intrinsics_cv``, ``sheet_cv`` and ``table_line`` are the checks
+    without ground truth (None where they could not be made), and
+    ``verdict``/``verdict_reason`` the judgement (also in ``rig.quality``).
+    """
 
     rig: Rig
     intrinsics: object
@@ -72,23 +120,115 @@ class CalibrationReport:
     laser_uv: list
     laser_files: list
     laser_points_world: list
+    skip_reasons: dict = field(default_factory=dict)
+    intrinsics_cv: IntrinsicsCrossValidation | None = None
+    sheet_cv: SheetCrossValidation | None = None
+    table_line: TableLineCheck | None = None
+    verdict: str = ""
+    verdict_reason: str = ""
+    laser_normals: list = field(default_factory=list)
 
 
-def _corners_or_warn(img, board, path, skipped) -> np.ndarray | None:
-    c = find_corners(img, board)
-    if c is None:
-        logger.warning(f"{path}: no whole {board.cols}x{board.rows} board found (missing or partly out of view); skipped")
-        skipped.append(str(path))
-    return c
+class _Skips:
+    """Files not used, and why (logged as warnings)."""
+
+    def __init__(self):
+        self.files: list[str] = []
+        self.reasons: dict[str, str] = {}
+
+    def add(self, path, reason: str, what: str = "skipped"):
+        logger.warning(f"{path}: {reason}; {what}")
+        self.files.append(str(path))
+        self.reasons[str(path)] = reason
+
+
+def _finite_or_none(v):
+    """JSON has no NaN: a float that is not finite is None (SPEC section 8), in lists too."""
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, list):
+        return [_finite_or_none(x) for x in v]
+    return v
 
 
 def _board_pose_in(path, what: str, size, board: Board, K, D):
-    """The pose (rvec, tvec, corner RMS px) of the whole board in one image; its absence is an error."""
+    """The pose (rvec, tvec, corner RMS px) of the board in one image; its absence is an error."""
     path = Path(path)
-    corners = find_corners(read_image(path, size, what), board)
-    if corners is None:
-        raise InputError(f"{path}: no whole {board.cols}x{board.rows} board found in the {what}")
-    return board_pose(corners, board, K, D)
+    view = find_board(read_image(path, size, what), board)
+    if view is None:
+        raise InputError(f"{path}: {_not_found(board)} in the {what}")
+    return board_pose(view.corners, board, K, D, ids=view.ids)
+
+
+def _intrinsics_views(board: Board, files: list[Path], quiet: bool, skips: _Skips):
+    first = read_image(files[0], what="intrinsics image")
+    size = (first.shape[1], first.shape[0])
+    views: list[BoardView] = []
+    used: list[Path] = []
+    for p in progress(files, desc="corners", quiet=quiet, unit="view"):
+        im = first if p == files[0] else read_image(p, size, "intrinsics image")
+        v = find_board(im, board)
+        if v is None:
+            skips.add(p, _not_found(board))
+            continue
+        views.append(v)
+        used.append(p)
+    return size, views, used
+
+
+def _laser_poses(cam: Camera, board: Board, laser_on, laser_off, size, colour: str, margin: float, quiet: bool, skips: _Skips):
+    K, D = cam.camera_matrix, cam.dist_coeffs
+    R_wc = cam.R
+    poses: list[LaserPose] = []
+    first_image = None
+    for k, p_on in enumerate(progress(laser_on, desc="laser", quiet=quiet, unit="pose")):
+        on = read_image(p_on, size, "laser-on image")
+        off = read_image(laser_off[k], size, "laser-off image") if laser_off is not None else None
+        src = off if off is not None else on
+        view = find_board(src, board)
+        if view is None:
+            skips.add(p_on, _not_found(board) + (f" in {laser_off[k]}" if off is not None else ""), "laser pose skipped")
+            continue
+        rb, tb, _ = board_pose(view.corners, board, K, D, ids=view.ids)
+        # the raw laser-on minus laser-off difference; cross-sections where a square's
+        # edge runs through the stripe are rejected using the laser-off image
+        sig = laser_signal(on, off, colour=colour, normalize=False)
+        mask = board_region_mask(cam, board, rb, tb, margin_mm=margin)
+        albedo = cv2.cvtColor(off, cv2.COLOR_BGR2GRAY) if off is not None else None
+        uv = line_centres(sig, mask, albedo=albedo)
+        Xc, keep = laser_points_on_board(uv, cam, board, rb, tb, margin_mm=margin)
+        if len(Xc) < 10:
+            skips.add(p_on, "fewer than 10 usable laser-line points on the board's squares (no line, or it runs along square edges)", "laser pose skipped")
+            continue
+        poses.append(LaserPose(str(p_on), (Xc - cam.tvec) @ R_wc, R_wc.T @ rotation_matrix(rb)[:, 2], uv[keep], uv[~keep]))
+        if first_image is None:
+            first_image = on
+    return poses, first_image
+
+
+def _reference_line(cam: Camera, reference, reference_off, size, colour: str) -> tuple[np.ndarray, np.ndarray]:
+    on = read_image(reference, size, "reference image")
+    off = read_image(reference_off, size, "reference laser-off image") if reference_off is not None else None
+    sig = laser_signal(on, off, colour=colour, normalize=False)
+    albedo = cv2.cvtColor(off, cv2.COLOR_BGR2GRAY) if off is not None else None
+    uv, P = table_line_points(sig, cam, albedo=albedo)
+    if len(P) < 10:
+        raise InputError(f"{reference}: no laser line found on the table (fewer than 10 points)")
+    return uv, P
+
+
+def _line_record(pose: LaserPose) -> dict:
+    P = pose.points_world
+    c = P.mean(axis=0)
+    _, _, vt = np.linalg.svd(P - c, full_matrices=False)
+    t = (P - c) @ vt[0]
+    lo, hi = np.percentile(t, [1, 99])
+    return {
+        "file": pose.file,
+        "points": int(len(P)),
+        "line_world_mm": [(c + lo * vt[0]).tolist(), (c + hi * vt[0]).tolist()],
+        "board_normal": (pose.board_normal / np.linalg.norm(pose.board_normal)).tolist(),
+    }
 
 
 def calibrate(
@@ -102,17 +242,22 @@ def calibrate(
     laser_off: list | None = None,
     sheet_board=None,
     laser_colour: str = "red",
-    margin_fraction: float = 0.25,
+    margin_fraction: float = DEFAULT_MARGIN_FRACTION,
     figures: str | os.PathLike | None = None,
     quiet: bool = True,
+    reference=None,
+    reference_off=None,
+    outlier_floor_px: float = OUTLIER_FLOOR_PX,
+    limits: dict | None = None,
 ) -> CalibrationReport:
-    """Calibrate camera, world frame and laser sheet from image files.
+    """Calibrate camera, world frame and laser sheet from image files, and judge the result.
 
     Parameters
     ----------
-    board : Board
+    board : Board or calibration.boards.CharucoBoard
     intrinsics : list of path
-        Views of the board for the intrinsics (at least 6 usable).
+        Views of the board for the intrinsics (at least 6 usable; 8 or more
+        to cross-check them).  ChArUco views may show part of the board.
     table : path
         The table board lying on z = 0.
     origin_xy : (float, float)
@@ -129,12 +274,23 @@ def calibrate(
         board's plane, i.e. the direct image-to-sheet map some labs use.
     laser_colour : str
     margin_fraction : float
-        Part of the paper beyond the outer squares, in squares, trusted to be
-        on the board plane (keep it below the real margin).
+        Where laser points are taken, relative to the outline of the board's
+        outer squares, in squares: negative insets it (default -0.1: the
+        board's own squares only, off its printed margin), positive trusts
+        that much of the margin to be flat.
     figures : path, optional
-        Folder for ``corners_worst.png`` and ``laser_points.png``.
+        Folder for ``corners_worst.png``, ``laser_points.png``,
+        ``intrinsics_crossval.png`` and ``sheet_crossval.png``.
     quiet : bool
         No progress bars.
+    reference, reference_off : path, optional
+        A frame of the bare table with the laser on (and off): the line seen
+        there must lie where the fitted sheet meets z = 0 (``table_line_*``
+        in the quality).
+    outlier_floor_px : float
+        An intrinsics view is dropped only above this RMS (and 3x the median).
+    limits : dict, optional
+        Overrides of :data:`calibration.quality.LIMITS` for the verdict.
 
     Returns
     -------
@@ -150,61 +306,38 @@ def calibrate(
         laser_off = [Path(p) for p in laser_off]
         if len(laser_off) != len(laser_on):
             raise ParameterError("laser_off", f"{len(laser_off)} files but {len(laser_on)} laser-on files; they pair in sorted order")
+    if reference_off is not None and reference is None:
+        raise ParameterError("reference_off", "given without reference (the laser-on frame of the bare table)")
     if not intrinsics:
         raise ParameterError("intrinsics", "no images given")
-    first = read_image(intrinsics[0], what="intrinsics image")
-    size = (first.shape[1], first.shape[0])
-    skipped: list[str] = []
-    obj, img_pts, used_files = [], [], []
-    for p in progress(intrinsics, desc="corners", quiet=quiet, unit="view"):
-        im = first if p == intrinsics[0] else read_image(p, size, "intrinsics image")
-        c = _corners_or_warn(im, board, p, skipped)
-        if c is not None:
-            obj.append(board.object_points())
-            img_pts.append(c)
-            used_files.append(p)
-    if len(img_pts) < MIN_VIEWS:
-        raise ParameterError("intrinsics", f"found a usable {board.cols}x{board.rows} board in only {len(img_pts)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
-    intr = calibrate_intrinsics(obj, img_pts, size)
+    skips = _Skips()
+    size, views, used_files = _intrinsics_views(board, intrinsics, quiet, skips)
+    if len(views) < MIN_VIEWS:
+        raise ParameterError("intrinsics", f"found a usable {_board_name(board)} in only {len(views)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
+    obj = [v.object_points(board) for v in views]
+    img_pts = [v.corners for v in views]
+    intr = calibrate_intrinsics(obj, img_pts, size, outlier_floor_px=outlier_floor_px)
     for i in intr.dropped:
-        logger.warning(f"{used_files[i]}: reprojection error far above the median; view dropped from the intrinsics")
+        logger.warning(f"{used_files[i]}: {intr.drop_reasons[i]}; view dropped from the intrinsics")
     K, D = intr.camera_matrix, intr.dist_coeffs
+    kept_obj = [obj[i] for i in intr.used]
+    kept_img = [img_pts[i] for i in intr.used]
+    try:
+        icv = crossvalidate_intrinsics(kept_obj, kept_img, size)
+    except ParameterError as exc:
+        logger.info(f"intrinsics not cross-validated: {exc.problem}")
+        icv = None
     # world frame
     r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D)
     rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
     cam = Camera(K, D, rvec, tvec, size)
     R_wc = cam.R
     # laser sheet
-    pts_world, normals, laser_uv, laser_used_files = [], [], [], []
     margin = margin_fraction * board.square_mm
-    fig_pose = None
-    for k, p_on in enumerate(progress(laser_on, desc="laser", quiet=quiet, unit="pose")):
-        on = read_image(p_on, size, "laser-on image")
-        off = read_image(laser_off[k], size, "laser-off image") if laser_off is not None else None
-        src = off if off is not None else on
-        c = find_corners(src, board)
-        if c is None:
-            logger.warning(f"{laser_off[k] if off is not None else p_on}: no whole board found; laser pose skipped")
-            skipped.append(str(p_on))
-            continue
-        rb, tb, _ = board_pose(c, board, K, D)
-        # the raw laser-on minus laser-off difference; cross-sections where a square's
-        # edge runs through the stripe are rejected using the laser-off image
-        sig = laser_signal(on, off, colour=laser_colour, normalize=False)
-        mask = board_region_mask(cam, board, rb, tb, margin_mm=margin)
-        albedo = cv2.cvtColor(off, cv2.COLOR_BGR2GRAY) if off is not None else None
-        uv = line_centres(sig, mask, albedo=albedo)
-        Xc, keep = laser_points_on_board(uv, cam, board, rb, tb, margin_mm=margin)
-        if len(Xc) < 10:
-            logger.warning(f"{p_on}: fewer than 10 usable laser-line points on the board (no line, or it runs along square edges); laser pose skipped")
-            skipped.append(str(p_on))
-            continue
-        pts_world.append((Xc - tvec) @ R_wc)
-        normals.append(R_wc.T @ rotation_matrix(rb)[:, 2])
-        laser_uv.append(uv[keep])
-        laser_used_files.append(p_on)
-        if fig_pose is None:
-            fig_pose = (on, uv[keep], uv[~keep])
+    poses, fig_image = _laser_poses(cam, board, laser_on, laser_off, size, laser_colour, margin, quiet, skips)
+    pts_world = [p.points_world for p in poses]
+    normals = [p.board_normal for p in poses]
+    scv = None
     if sheet_board is not None:
         rb, tb, _ = _board_pose_in(sheet_board, "sheet-board image", size, board, K, D)
         Rb_w = R_wc.T @ rotation_matrix(rb)
@@ -216,31 +349,74 @@ def calibrate(
             sheet = fit_sheet(pts_world, normals)
         except ParameterError as exc:  # the points came from the laser-on images
             raise ParameterError("laser_on", exc.problem) from None
+        if len(poses) >= 3:
+            scv = crossvalidate_sheet(pts_world, normals, fit=sheet)
+            for k in scv.failed_folds:
+                logger.warning(f"{poses[k].file}: without this pose the others fit no plane; the sheet rests on it alone")
+    tline = None
+    if reference is not None:
+        _, ref_pts = _reference_line(cam, reference, reference_off, size, laser_colour)
+        tline = check_table_line(sheet.plane, ref_pts)
+        if abs(tline.offset_mm) > 0.3:
+            logger.warning(f"{reference}: the laser line on the table lies {tline.offset_mm:+.2f} mm from where the sheet meets z = 0")
     quality = {
         "intrinsics_rms_px": intr.rms,
         "intrinsics_views": len(intr.used),
         "intrinsics_dropped": [str(used_files[i]) for i in intr.dropped],
+        "intrinsics_dropped_reasons": {str(used_files[i]): intr.drop_reasons[i] for i in intr.dropped},
         "intrinsics_std": intr.std,
+        "intrinsics_partial_views": int(sum(not views[i].complete(board) for i in intr.used)),
+        "intrinsics_cv_median_px": icv.median_px if icv else None,
+        "intrinsics_cv_p90_px": icv.p90_px if icv else None,
+        "intrinsics_cv_max_px": icv.max_px if icv else None,
+        "intrinsics_coverage": icv.covered_fraction if icv else None,
+        "skipped": dict(skips.reasons),
         "table_rms_px": table_rms,
         "laser_plane_rms_mm": sheet.rms_mm if sheet_board is None else None,
         "laser_plane_method": "laser-line fit" if sheet_board is None else "board in the sheet",
         "laser_points": sheet.n_points,
         "laser_poses": len(pts_world),
         "laser_max_board_angle_deg": sheet.max_board_angle_deg,
+        "laser_plane_cv_mm": scv.loo_rms_mm if scv else None,
+        "laser_plane_error_mm": scv.error_mm if scv else None,
+        "laser_plane_error_max_mm": scv.error_max_mm if scv else None,
+        "laser_plane_cv_per_pose_mm": [None if not np.isfinite(v) else float(v) for v in scv.per_pose_rms_mm] if scv else None,
+        "laser_plane_pose_sigma_mm": float(np.sqrt(np.nanmean(scv.per_pose_bias_mm**2))) if scv and scv.n_folds else None,
+        "laser_plane_critical_poses": [poses[k].file for k in scv.failed_folds] if scv else [],
+        "table_line_offset_mm": tline.offset_mm if tline else None,
+        "table_line_rms_mm": tline.rms_mm if tline else None,
+        "table_line_points": tline.n_points if tline else None,
     }
-    extra = {"world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg)}}
+    quality = {k: _finite_or_none(v) for k, v in quality.items()}
+    level, reason, _ = verdict(quality, limits=limits)
+    quality["verdict"] = level
+    quality["verdict_reason"] = reason
+    (logger.warning if level == "redo" else logger.info)(f"calibration verdict: {level} ({reason})")
+    extra = {
+        "world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg)},
+        "board_detail": board_to_dict(board),
+        "laser_pose_lines": [_line_record(p) for p in poses],
+    }
     rig = Rig(cam, sheet.plane, laser_colour, board, quality, extra)
     if figures is not None:
-
         fdir = Path(figures)
         worst = int(np.argmax(intr.per_view_rms))
         wi = intr.used[worst]
         wimg = read_image(used_files[wi], size)
-        rep, _ = cv2.projectPoints(board.object_points(), intr.rvecs[worst], intr.tvecs[worst], K, D)
+        rep, _ = cv2.projectPoints(obj[wi], intr.rvecs[worst], intr.tvecs[worst], K, D)
         plot_corner_residuals(wimg, img_pts[wi], rep.reshape(-1, 2), fdir / "corners_worst.png", title=f"{used_files[wi].name}: {intr.per_view_rms[worst]:.3f} px RMS")
-        if fig_pose is not None:
-            plot_laser_points(fig_pose[0], fig_pose[1], fdir / "laser_points.png", uv_rejected=fig_pose[2], title=f"laser points, sheet RMS {sheet.rms_mm:.3f} mm")
-    return CalibrationReport(rig, intr, [str(p) for p in used_files], skipped, table_rms, sheet, laser_uv, [str(p) for p in laser_used_files], pts_world)
+        if fig_image is not None:
+            plot_laser_points(fig_image, poses[0].uv_used, fdir / "laser_points.png", uv_rejected=poses[0].uv_rejected,
+                              title=f"laser points, sheet RMS {sheet.rms_mm:.3f} mm")
+        if icv is not None:
+            plot_intrinsics_crossval(icv, size, fdir / "intrinsics_crossval.png", verdict=f"{level}: {reason}")
+        if scv is not None:
+            plot_sheet_crossval(scv, sheet.plane, pts_world, fdir / "sheet_crossval.png", table_line=tline, labels=[Path(p.file).name for p in poses],
+                                verdict=f"{level}: {reason}")
+    return CalibrationReport(
+        rig, intr, [str(p) for p in used_files], skips.files, table_rms, sheet, [p.uv_used for p in poses], [p.file for p in poses], pts_world,
+        skip_reasons=dict(skips.reasons), intrinsics_cv=icv, sheet_cv=scv, table_line=tline, verdict=level, verdict_reason=reason, laser_normals=normals,
+    )
 
 
 def check_rig(rig: Rig, images: list, *, table=None, origin_xy=None, yaw_deg=None) -> list[dict]:
@@ -257,7 +433,7 @@ def check_rig(rig: Rig, images: list, *, table=None, origin_xy=None, yaw_deg=Non
     list of dict
         One per image: ``file``, ``found``, ``pose_rms_px`` and for the table ``world_rms_px``.
     """
-    board = rig.board
+    board = board_of_rig(rig)
     cam = rig.camera
     wf = rig.extra.get("world_frame", {})
     ox = origin_xy if origin_xy is not None else wf.get("origin_xy", (0.0, 0.0))
@@ -266,19 +442,127 @@ def check_rig(rig: Rig, images: list, *, table=None, origin_xy=None, yaw_deg=Non
     items = [(Path(p), False) for p in images] + ([(Path(table), True)] if table is not None else [])
     for p, is_table in items:
         img = read_image(p, cam.image_size)
-        c = find_corners(img, board)
-        row: dict = {"file": str(p), "found": c is not None}
-        if c is not None:
-            _, _, rms = board_pose(c, board, cam.camera_matrix, cam.dist_coeffs)
+        v = find_board(img, board)
+        row: dict = {"file": str(p), "found": v is not None}
+        if v is not None:
+            _, _, rms = board_pose(v.corners, board, cam.camera_matrix, cam.dist_coeffs, ids=v.ids)
             row["pose_rms_px"] = rms
             if is_table:
                 a = np.deg2rad(yw)
                 Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
-                Xw = board.object_points() @ Rz.T + np.array([ox[0], ox[1], 0.0])
+                Xw = v.object_points(board) @ Rz.T + np.array([ox[0], ox[1], 0.0])
                 uv = project_points(cam, Xw)
-                row["world_rms_px"] = float(np.sqrt(np.mean(np.sum((uv - c) ** 2, axis=1))))
+                row["world_rms_px"] = float(np.sqrt(np.mean(np.sum((uv - v.corners) ** 2, axis=1))))
         else:
-            logger.warning(f"{p}: no whole board found")
+            logger.warning(f"{p}: {_not_found(board)}")
         out.append(row)
     return out
 
+
+def _provisional_sheet(points: np.ndarray) -> Plane:
+    """A vertical plane through one pose's line (the usual sheet), until two poses give the real one."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = np.cross(vt[0], [0.0, 0.0, 1.0])
+    if np.linalg.norm(n) < 1e-6:
+        n = np.array([0.0, 1.0, 0.0])
+    return Plane.from_point_normal(c, n).oriented(1)
+
+
+def plan_calibration(
+    *,
+    board: Board | None = None,
+    rig: Rig | None = None,
+    intrinsics: list | None = None,
+    table=None,
+    origin_xy=(0.0, 0.0),
+    yaw_deg: float = 0.0,
+    laser_on: list | None = None,
+    laser_off: list | None = None,
+    laser_colour: str | None = None,
+    margin_fraction: float = DEFAULT_MARGIN_FRACTION,
+    height_range: tuple[float, float] = (0.0, 100.0),
+    target_mm: float = 0.05,
+    quiet: bool = True,
+) -> tuple[SheetPlan, list[str]]:
+    """Which laser poses are still missing: from a rig (camera and sheet) and/or the current views.
+
+    Parameters
+    ----------
+    board : Board, optional
+        Default: the rig's.
+    rig : Rig, optional
+        Camera, sheet, and the poses it was calibrated from (``laser_pose_lines``).
+    intrinsics, table, origin_xy, yaw_deg :
+        Without a rig: the camera and world frame from these views (as :func:`calibrate`).
+    laser_on, laser_off : list of path, optional
+        The laser poses shot so far (added to the rig's).
+    height_range : (float, float)
+        Heights, mm, the sheet must measure.
+    target_mm : float
+        Predicted sheet error to reach.
+
+    Returns
+    -------
+    plan : SheetPlan
+    notes : list of str
+        How the camera and the sheet were obtained.
+    """
+    notes: list[str] = []
+    skips = _Skips()
+    lines: list[PoseLine] = []
+    if rig is not None:
+        board = board or board_of_rig(rig)
+        cam = rig.camera
+        sheet = rig.laser_plane
+        colour = laser_colour or rig.laser_colour
+        notes.append("camera and sheet from the rig")
+        recorded = rig.extra.get("laser_pose_lines") or []
+        for k, rec in enumerate(recorded):
+            ends = np.asarray(rec["line_world_mm"], float)
+            lines.append(pose_line(ends, rec["board_normal"], sheet, cam.centre, label=Path(rec.get("file", f"pose {k + 1}")).name))
+        sigma = rig.quality.get("laser_plane_pose_sigma_mm")
+    else:
+        if board is None or not intrinsics or table is None:
+            raise ParameterError("rig", "give a rig, or the intrinsics views, the table image and the board")
+        size, views, _ = _intrinsics_views(board, [Path(p) for p in intrinsics], quiet, skips)
+        if len(views) < MIN_VIEWS:
+            raise ParameterError("intrinsics", f"found a usable {_board_name(board)} in only {len(views)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
+        intr = calibrate_intrinsics([v.object_points(board) for v in views], [v.corners for v in views], size)
+        r_bc, t_bc, _ = _board_pose_in(table, "table image", size, board, intr.camera_matrix, intr.dist_coeffs)
+        rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
+        cam = Camera(intr.camera_matrix, intr.dist_coeffs, rvec, tvec, size)
+        sheet = None
+        colour = laser_colour or "red"
+        sigma = None
+        notes.append(f"camera from {len(views)} views")
+    new: list[LaserPose] = []
+    if laser_on:
+        laser_on = [Path(p) for p in laser_on]
+        laser_off = [Path(p) for p in laser_off] if laser_off else None
+        if laser_off is not None and len(laser_off) != len(laser_on):
+            raise ParameterError("laser_off", f"{len(laser_off)} files but {len(laser_on)} laser-on files; they pair in sorted order")
+        new, _ = _laser_poses(cam, board, laser_on, laser_off, cam.image_size, colour, margin_fraction * board.square_mm, quiet, skips)
+    if sheet is None:
+        if len(new) >= 2:
+            try:
+                fit = fit_sheet([p.points_world for p in new], [p.board_normal for p in new])
+                sheet = fit.plane
+                notes.append(f"sheet fitted to the {len(new)} poses so far")
+                if len(new) >= 3:
+                    scv = crossvalidate_sheet([p.points_world for p in new], [p.board_normal for p in new], fit=fit)
+                    if scv.n_folds >= 2:
+                        sigma = float(np.sqrt(np.nanmean(scv.per_pose_bias_mm**2)))
+            except ParameterError as exc:
+                notes.append(f"no sheet from the poses so far ({exc.problem})")
+        if sheet is None and new:
+            sheet = _provisional_sheet(new[0].points_world)
+            notes.append("sheet provisional: a vertical plane through the first pose's line")
+        if sheet is None:
+            raise ParameterError("laser_on", "no laser pose found: shoot at least one board crossed by the laser, or give a rig")
+    for p in new:
+        lines.append(pose_line(p.points_world, p.board_normal, sheet, cam.centre, label=Path(p.file).name))
+    for f, why in skips.reasons.items():
+        notes.append(f"{f}: {why}")
+    plan = plan_sheet_poses(sheet, lines, height_range=height_range, sigma_mm=sigma, target_mm=target_mm)
+    return plan, notes

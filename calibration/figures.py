@@ -8,7 +8,7 @@ import numpy as np
 
 from profilometry.core.files import atomic_path
 
-__all__ = ["plot_corner_residuals", "plot_laser_points"]
+__all__ = ["plot_corner_residuals", "plot_laser_points", "plot_intrinsics_crossval", "plot_sheet_crossval"]
 
 
 def _fig():
@@ -59,6 +59,78 @@ def plot_laser_points(image, uv_used, path: str | os.PathLike, *, uv_rejected=No
     ax.set_title(title)
     ax.legend(loc="upper right")
     ax.set_axis_off()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_intrinsics_crossval(cv, image_size, path: str | os.PathLike, *, verdict: str = ""):
+    """Split-half projection difference over the image (px), cells never covered by a board hatched.
+
+    ``cv`` : :class:`calibration.intrinsics.IntrinsicsCrossValidation`.
+    """
+    plt = _fig()
+    W, H = image_size
+    fig, ax = plt.subplots(figsize=(8, 6.4), dpi=100)
+    vmax = max(float(np.percentile(cv.diff, 99)), 1e-3)
+    im = ax.imshow(cv.diff, extent=(-0.5, W - 0.5, H - 0.5, -0.5), cmap="viridis", vmin=0, vmax=vmax, interpolation="nearest")
+    never = cv.coverage == 0
+    if never.any():
+        nx, ny = cv.diff.shape[1], cv.diff.shape[0]
+        cw, ch = W / nx, H / ny
+        for j, i in zip(*np.nonzero(never)):
+            ax.add_patch(plt.Rectangle((i * cw - 0.5, j * ch - 0.5), cw, ch, fill=False, hatch="///", edgecolor="white", linewidth=0))
+    try:
+        cs = ax.contour(cv.u, cv.v, cv.diff, levels=[0.1, 0.3, 1.0], colors=["white", "orange", "red"], linewidths=1)
+        ax.clabel(cs, fmt="%.1f px", fontsize=7)
+    except ValueError:  # no level inside the range
+        pass
+    fig.colorbar(im, ax=ax, label="difference between the two halves' cameras, px", shrink=0.8)
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(H - 0.5, -0.5)
+    ax.set_title(
+        f"intrinsics cross-validation: median {cv.median_px:.3f} px, 90% {cv.p90_px:.3f} px over the boards' area;\n"
+        f"covered {100 * cv.covered_fraction:.0f}% of the image (hatched: never covered)" + (f"\n{verdict}" if verdict else ""),
+        fontsize=9,
+    )
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_sheet_crossval(cv, plane, points, path: str | os.PathLike, *, table_line=None, labels=None, verdict: str = ""):
+    """Leave-one-pose-out check of the sheet: each pose's line in the sheet, and its distance from the others' fit.
+
+    ``cv`` : :class:`calibration.sheet.SheetCrossValidation`; ``points`` the poses' world points (list of (M_k, 3)).
+    """
+    plt = _fig()
+    n = plane.normal
+    e_h = np.cross(n, [0.0, 0.0, 1.0])
+    e_h /= np.linalg.norm(e_h)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5), dpi=100, gridspec_kw={"width_ratios": [3, 2]})
+    labels = labels or [f"pose {k + 1}" for k in range(len(points))]
+    for k, P in enumerate(points):
+        P = np.asarray(P).reshape(-1, 3)
+        a1.plot(P @ e_h, P[:, 2], ".", ms=1.5, label=labels[k])
+    R = cv.region
+    a1.plot(R @ e_h, R[:, 2], "+", color="0.7", ms=3, label="region judged")
+    if table_line is not None and table_line.n_points:
+        a1.plot(table_line.points @ e_h, table_line.points[:, 2], ".", color="k", ms=1, label=f"table line ({table_line.offset_mm:+.2f} mm)")
+    a1.set_xlabel("along the sheet (horizontal), mm")
+    a1.set_ylabel("height z, mm")
+    a1.legend(fontsize=7, markerscale=4)
+    a1.set_title(f"sheet error (jackknife) {cv.error_mm:.3f} mm RMS, {cv.error_max_mm:.3f} mm max", fontsize=9)
+    x = np.arange(len(points))
+    a2.bar(x - 0.2, cv.per_pose_rms_mm, 0.4, label="RMS")
+    a2.bar(x + 0.2, cv.per_pose_bias_mm, 0.4, label="mean (signed)")
+    a2.axhline(0, color="k", lw=0.5)
+    a2.set_xticks(x, [str(k + 1) for k in x])
+    a2.set_xlabel("held-out pose")
+    a2.set_ylabel("distance from the others' sheet, mm")
+    a2.legend(fontsize=7)
+    a2.set_title(f"leave-one-pose-out {cv.loo_rms_mm:.3f} mm RMS", fontsize=9)
+    if verdict:
+        fig.suptitle(verdict, fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)

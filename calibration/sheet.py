@@ -2,9 +2,13 @@
 
 Per pose: the board's plane (from its corners), the laser pixels (by colour,
 laser-on minus laser-off when a pair is given), a sub-pixel centre across the
-line, only inside the board's paper (squares plus a conservative part of the
-white margin), back-projected onto the board plane.  Over all poses: RANSAC,
-then least squares.  Pure functions on arrays; world and camera points in mm.
+line, only on the board's own squares (by default a tenth of a square in
+from their outline: never the printed margin, nor the table where the line
+runs off the board), back-projected onto the board plane.  Over all poses:
+RANSAC, then least squares.  Checks without ground truth: leave-one-pose-out
+cross-validation (:func:`crossvalidate_sheet`) and the line seen on the bare
+table (:func:`check_table_line`).  Pure functions on arrays; world and camera
+points in mm.
 """
 
 from __future__ import annotations
@@ -19,7 +23,27 @@ from profilometry.core.errors import ParameterError
 from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, rotation_matrix
 from profilometry.core.rig import Board
 
-__all__ = ["laser_signal", "board_region_mask", "line_centres", "laser_points_on_board", "SheetFit", "fit_sheet"]
+__all__ = [
+    "laser_signal",
+    "board_region_mask",
+    "line_centres",
+    "laser_points_on_board",
+    "SheetFit",
+    "fit_sheet",
+    "sheet_region",
+    "plane_distance_on",
+    "SheetCrossValidation",
+    "crossvalidate_sheet",
+    "TableLineCheck",
+    "table_line_points",
+    "check_table_line",
+    "DEFAULT_MARGIN_FRACTION",
+]
+
+#: Default paper trusted beyond the outer squares, in squares: negative, an inset.  Laser points come from the
+#: board's own squares only, a tenth of a square in from their outline (a real board's margin may curl, or be
+#: narrower than assumed, and the line leaving the squares is blurred against whatever lies beyond).
+DEFAULT_MARGIN_FRACTION = -0.1
 
 
 def laser_signal(on: np.ndarray, off: np.ndarray | None = None, *, colour: str = "red", normalize: bool = True) -> np.ndarray:
@@ -299,7 +323,10 @@ def fit_sheet(
         For the RANSAC samples (default seeded, so results are repeatable).
     min_pose_points : int
         A pose supports the plane with at least this many inliers; two
-        supporting poses are needed.
+        supporting poses are needed, and more than half of the poses (the
+        plane that most points agree on must be the one most poses agree on:
+        lines found on only a few boards are more likely those boards' own
+        texture than the sheet).
     min_crossing_deg : float
         The plane must cross every supporting board by at least this angle
         (a plane along a board is the board's texture, not the sheet).
@@ -358,7 +385,7 @@ def fit_sheet(
     # line lost on white squares)
     counts = np.bincount(pose[inl].astype(int), minlength=len(points))
     support = np.flatnonzero(counts >= min_pose_points)
-    if len(support) < 2:
+    if len(support) < max(2, len(points) // 2 + 1):
         raise ParameterError(
             "points",
             f"the points that agree on one plane come from only {len(support)} of {len(points)} board poses; "
@@ -373,3 +400,209 @@ def fit_sheet(
         )
     r = P[inl] @ plane.normal - plane.d
     return SheetFit(plane, float(np.sqrt(np.mean(r**2))), int(inl.sum()), n_all, inl, ang)
+
+
+def sheet_region(plane: Plane, points: np.ndarray, *, n_h: int = 21, n_z: int = 11) -> np.ndarray:
+    """Points (n_h*n_z, 3), world mm, on ``plane`` spanning where the sheet is used.
+
+    Along the table (the sheet's horizontal direction) the span of ``points``
+    (N, 3); in height from the table (z = 0) to the highest point.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    n = plane.normal
+    e_h = np.cross(n, [0.0, 0.0, 1.0])
+    if np.linalg.norm(e_h) < 1e-9:
+        raise ParameterError("plane", "the sheet is horizontal: it never meets the table")
+    e_h /= np.linalg.norm(e_h)
+    e_v = np.cross(e_h, n)
+    if e_v[2] < 0:
+        e_v = -e_v
+    # the point of the table line (sheet and z = 0) nearest the points' centre
+    c = P.mean(axis=0) if len(P) else np.zeros(3)
+    nh = np.array([n[0], n[1], 0.0])
+    p0 = np.array([c[0], c[1], 0.0])
+    p0 = p0 - (plane.signed_distance(p0[None])[0] / (nh @ nh)) * nh
+    h = (P - p0) @ e_h if len(P) else np.array([-50.0, 50.0])
+    zmax = max(float(P[:, 2].max()) if len(P) else 0.0, 1.0)
+    hh, zz = np.meshgrid(np.linspace(h.min(), h.max(), n_h), np.linspace(0.0, zmax, n_z))
+    return p0 + hh.reshape(-1, 1) * e_h + (zz.reshape(-1, 1) / e_v[2]) * e_v
+
+
+def plane_distance_on(region: np.ndarray, a: Plane, b: Plane) -> np.ndarray:
+    """Signed distance (N,), mm, from plane ``b`` of the points of ``region`` (N, 3) moved onto plane ``a``."""
+    R = np.asarray(region, dtype=np.float64).reshape(-1, 3)
+    on_a = R - a.signed_distance(R)[:, None] * a.normal
+    b = b.oriented(1)
+    return b.signed_distance(on_a)
+
+
+@dataclass
+class SheetCrossValidation:
+    """Leave-one-pose-out cross-validation of the sheet (see :func:`crossvalidate_sheet`).
+
+    Attributes
+    ----------
+    loo_rms_mm : float
+        RMS distance of the held-out poses' points from the plane fitted to
+        the other poses (the line noise and each pose's own error), each pose
+        weighted by its points.
+    per_pose_rms_mm, per_pose_bias_mm : ndarray (n_poses,)
+        Per held-out pose, robustly: ``hypot(median, 1.4826 MAD)`` and the
+        median of the signed distances (NaN where the other poses could not
+        fit a plane).
+    error_mm : float
+        Jackknife estimate of the RMS error of the sheet fitted to all poses,
+        over ``region`` (where the sheet is used): what a height measurement
+        inherits from the calibration.  NaN when some pose cannot be left out
+        (the others fit no plane: the sheet rests on that pose alone).
+    error_max_mm : float
+        Its largest value over the region (the worst-constrained part).
+    region : ndarray (M, 3)
+        World points on the fitted sheet where the error was evaluated.
+    n_folds : int
+        Poses whose leave-out fit succeeded.
+    failed_folds : list of int
+        Poses that could not be left out.
+    """
+
+    loo_rms_mm: float
+    per_pose_rms_mm: np.ndarray
+    per_pose_bias_mm: np.ndarray
+    error_mm: float
+    error_max_mm: float
+    region: np.ndarray
+    n_folds: int
+    failed_folds: list
+
+
+def crossvalidate_sheet(
+    points: list[np.ndarray],
+    board_normals: list[np.ndarray],
+    *,
+    fit: SheetFit | None = None,
+    region: np.ndarray | None = None,
+    **fit_kw,
+) -> SheetCrossValidation:
+    """Leave one board pose out at a time: how well do the others predict it, and how stable is the sheet?
+
+    Parameters
+    ----------
+    points, board_normals :
+        As for :func:`fit_sheet` (world mm).
+    fit : SheetFit, optional
+        The fit to all poses (computed if not given); its inliers decide
+        which of a held-out pose's points count (gross outliers do not).
+    region : ndarray (M, 3), optional
+        Where to evaluate the sheet's error (default :func:`sheet_region` of the inliers).
+    **fit_kw
+        Passed to :func:`fit_sheet`.
+
+    Returns
+    -------
+    SheetCrossValidation
+
+    Notes
+    -----
+    With ``n`` poses and ``delta_k(x)`` the distance, at a point ``x`` of the
+    region, of the plane fitted without pose ``k`` from the plane fitted to
+    all, the jackknife variance of the sheet at ``x`` is
+    ``(n - 1) / n * sum_k (delta_k(x) - mean_k delta_k(x))**2``; ``error_mm``
+    is the root of its mean over the region.
+    """
+    full = fit if fit is not None else fit_sheet(points, board_normals, **fit_kw)
+    sizes = [len(np.asarray(p).reshape(-1, 3)) for p in points]
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+    inl = full.inliers if len(full.inliers) == offs[-1] else np.ones(offs[-1], bool)
+    if region is None:
+        allp = np.vstack([np.asarray(p, float).reshape(-1, 3) for p in points]) if points else np.empty((0, 3))
+        region = sheet_region(full.plane, allp[inl])
+    n = len(points)
+    rms = np.full(n, np.nan)
+    bias = np.full(n, np.nan)
+    deltas, held, failed = [], [], []
+    for k in range(n):
+        rest = [i for i in range(n) if i != k]
+        try:
+            f = fit_sheet([points[i] for i in rest], [board_normals[i] for i in rest], **fit_kw)
+        except ParameterError:
+            failed.append(k)
+            continue
+        Pk = np.asarray(points[k], float).reshape(-1, 3)
+        if len(Pk):
+            # every point of the held-out pose counts (a whole line off the sheet must show), but robustly:
+            # its offset is the median distance and its scatter the MAD, so a few bad centres do not dominate
+            d = f.plane.signed_distance(Pk)
+            med = float(np.median(d))
+            scat = 1.4826 * float(np.median(np.abs(d - med)))
+            rms[k] = float(np.hypot(med, scat))
+            bias[k] = med
+            held.append(np.full(len(d), rms[k]))
+        deltas.append(plane_distance_on(region, full.plane, f.plane))
+    m = len(deltas)
+    if m < n:
+        # a pose without which the others fit no plane: the sheet rests on it alone, its error is not known
+        err = err_max = float("nan")
+    elif m >= 2:
+        D = np.vstack(deltas)
+        var = (m - 1) / m * np.sum((D - D.mean(axis=0)) ** 2, axis=0)
+        err, err_max = float(np.sqrt(var.mean())), float(np.sqrt(var.max()))
+    else:  # pragma: no cover - m == n >= 3 here
+        err = err_max = float("nan")
+    loo = float(np.sqrt(np.mean(np.concatenate(held) ** 2))) if held else float("nan")
+    return SheetCrossValidation(loo, rms, bias, err, err_max, np.asarray(region), m, failed)
+
+
+@dataclass
+class TableLineCheck:
+    """The sheet against the laser line seen on the table (z = 0) in a reference frame.
+
+    Attributes
+    ----------
+    offset_mm : float
+        Mean distance, within the table plane, from the observed line to the
+        line where the fitted sheet meets z = 0 (signed: along the sheet's
+        horizontal normal).
+    rms_mm : float
+        RMS of those distances.
+    n_points : int
+    points : ndarray (n_points, 3)
+        The observed line, world mm (z = 0).
+    """
+
+    offset_mm: float
+    rms_mm: float
+    n_points: int
+    points: np.ndarray
+
+
+def table_line_points(signal: np.ndarray, camera: Camera, *, border_px: int = 4, albedo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The laser line on the bare table: line centres (M, 2) px and their world points (M, 3) on z = 0.
+
+    ``signal`` (H, W): :func:`laser_signal` of the reference frame.
+    """
+    H, W = signal.shape[:2]
+    mask = np.zeros((H, W), bool)
+    mask[border_px : H - border_px, border_px : W - border_px] = True
+    uv = line_centres(signal, mask, albedo=albedo, edge_fallback=albedo is not None)
+    if len(uv) == 0:
+        return uv, np.empty((0, 3))
+    xy = pixels_to_normalized(camera, uv)
+    d = np.column_stack([xy, np.ones(len(xy))]) @ camera.R  # world directions
+    c = camera.centre
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -c[2] / d[:, 2]
+    ok = np.isfinite(s) & (s > 0)
+    return uv[ok], c + s[ok, None] * d[ok]
+
+
+def check_table_line(plane: Plane, points: np.ndarray) -> TableLineCheck:
+    """Compare world points (M, 3) of the line seen on the table with the sheet ``plane``."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(P) == 0:
+        return TableLineCheck(float("nan"), float("nan"), 0, P)
+    n = plane.normal
+    nh = float(np.hypot(n[0], n[1]))
+    if nh < 1e-9:
+        raise ParameterError("plane", "the sheet is horizontal: it never meets the table")
+    off = plane.signed_distance(P) / nh
+    return TableLineCheck(float(np.mean(off)), float(np.sqrt(np.mean(off**2))), len(P), P)

@@ -11,9 +11,12 @@ from profilometry.core.rig import Board
 __all__ = ["board_pose", "world_pose_from_table", "board_plane_camera", "reprojection_rms"]
 
 
-def board_pose(corners: np.ndarray, board: Board, camera_matrix, dist_coeffs) -> tuple[np.ndarray, np.ndarray, float]:
-    """Board-to-camera pose from canonical corners (N, 2) px: ``(rvec, tvec, rms_px)``."""
-    obj = board.object_points()
+def board_pose(corners: np.ndarray, board: Board, camera_matrix, dist_coeffs, ids=None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Board-to-camera pose from canonical corners (N, 2) px: ``(rvec, tvec, rms_px)``.
+
+    ``ids`` (N,): the corners' canonical indices, for a partial view (default: all, in order).
+    """
+    obj = board.object_points() if ids is None else board.object_points()[np.asarray(ids, dtype=np.int64)]
     img = np.asarray(corners, dtype=np.float64).reshape(-1, 1, 2)
     K = np.asarray(camera_matrix, dtype=np.float64)
     D = np.asarray(dist_coeffs, dtype=np.float64)
@@ -21,12 +24,13 @@ def board_pose(corners: np.ndarray, board: Board, camera_matrix, dist_coeffs) ->
     if not ok:
         ok, r, t = cv2.solvePnP(obj, img, K, D, flags=cv2.SOLVEPNP_ITERATIVE)
     r, t = cv2.solvePnPRefineLM(obj, img, K, D, r, t, (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
-    return r.ravel(), t.ravel(), reprojection_rms(corners, board, K, D, r, t)
+    return r.ravel(), t.ravel(), reprojection_rms(corners, board, K, D, r, t, ids=ids)
 
 
-def reprojection_rms(corners, board: Board, camera_matrix, dist_coeffs, rvec, tvec) -> float:
+def reprojection_rms(corners, board: Board, camera_matrix, dist_coeffs, rvec, tvec, ids=None) -> float:
     """RMS distance (px) between corners (N, 2) and the board projected at ``(rvec, tvec)`` (board to camera)."""
-    uv, _ = cv2.projectPoints(board.object_points(), np.asarray(rvec, float), np.asarray(tvec, float), np.asarray(camera_matrix, float), np.asarray(dist_coeffs, float))
+    obj = board.object_points() if ids is None else board.object_points()[np.asarray(ids, dtype=np.int64)]
+    uv, _ = cv2.projectPoints(obj, np.asarray(rvec, float), np.asarray(tvec, float), np.asarray(camera_matrix, float), np.asarray(dist_coeffs, float))
     return float(np.sqrt(np.mean(np.sum((uv.reshape(-1, 2) - np.asarray(corners).reshape(-1, 2)) ** 2, axis=1))))
 
 

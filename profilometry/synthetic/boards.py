@@ -1,4 +1,4 @@
-"""Chessboards, the table and laser lines rendered through a distorted pinhole camera.
+"""Chessboards, ChArUco boards, the table and laser lines rendered through a distorted pinhole camera.
 
 Every pixel is ray-cast: its sample positions are undistorted with the exact
 OpenCV inversion (:func:`profilometry.core.geometry.pixels_to_normalized`), the rays
@@ -14,7 +14,15 @@ Board frame (SPEC.md section 2): corner (i, j) at ``(i*s, j*s, 0)``; square
 ``(a, b)`` (covering ``[a*s, (a+1)*s] x [b*s, (b+1)*s]``, ``a = -1 .. cols-1``,
 ``b = -1 .. rows-1``) is black when ``a + b`` is even, so the outer square
 diagonal to corner 0 is black; z is out of the printed face.  The paper
-extends ``margin_mm`` beyond the squares and is white.
+extends ``margin_mm`` beyond the squares and is white.  A
+:class:`calibration.boards.CharucoBoard` is rendered as OpenCV prints it
+(``cv2.aruco.CharucoBoard.generateImage``), its markers' cells traced exactly
+like the squares, in the board frame of :mod:`calibration.boards`.
+
+What real photographs add, on request: optical blur (``blur_px``, a Gaussian
+point-spread function applied to the radiance before the sensor), a specular
+highlight on the paper (``Scene.glare``), uneven light, sensor noise, JPEG,
+boards partly out of view (:func:`partial_board_poses`).
 
 Units: world and board coordinates in mm, images in pixels, radiance in grey
 levels (255 = saturation).
@@ -31,6 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from calibration.boards import board_to_dict, charuco_marker_cells, is_charuco, square_is_black
 from profilometry.core.colours import laser_bgr
 from profilometry.core.files import atomic_path
 from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_normalized, project_points, rotation_matrix
@@ -47,6 +56,7 @@ __all__ = [
     "render_scene",
     "random_board_poses",
     "random_laser_poses",
+    "partial_board_poses",
     "render_calibration_set",
     "camera_to_dict",
     "camera_from_dict",
@@ -140,6 +150,14 @@ class Scene:
         vignetting of ``uneven`` at the image corners (0 = even light).
     table : bool
         False: no table at all (a board held up in front of a plain background).
+    glare : float
+        Peak radiance (grey levels) of a specular highlight on the board's
+        paper, added to black and white alike (0 = none; 150 and more
+        saturates the white squares and greys the black ones).
+    glare_centre : (float, float)
+        Where the highlight peaks, as fractions of the image width and height.
+    glare_radius : float
+        Its Gaussian radius, a fraction of the image width.
     """
 
     table_albedo: float = 0.35
@@ -151,6 +169,9 @@ class Scene:
     light_direction: tuple[float, float, float] = (0.25, -0.35, 1.0)
     uneven: float = 0.0
     table: bool = True
+    glare: float = 0.0
+    glare_centre: tuple[float, float] = (0.5, 0.5)
+    glare_radius: float = 0.12
 
 
 @functools.lru_cache(maxsize=4)
@@ -209,115 +230,167 @@ def _table_texture(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return t / 1.5
 
 
-def _shade(camera: Camera, scene: Scene, normal_world: np.ndarray, pts_world: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def _lambert(scene: Scene, normal_world: np.ndarray) -> float:
     L = np.asarray(scene.light_direction, dtype=np.float64)
     L = L / np.linalg.norm(L)
     lam = max(float(normal_world @ L), 0.0)
-    shade = scene.ambient + (1.0 - scene.ambient) * lam
-    out = np.full(len(pts_world), shade)
-    if scene.uneven:
-        gx = np.nan_to_num(pts_world[:, 0]) / 400.0
-        gy = np.nan_to_num(pts_world[:, 1]) / 400.0
-        grad = 1.0 + 0.5 * scene.uneven * np.tanh(0.8 * gx - 0.6 * gy + 0.2)
-        cu, cv = (camera.width - 1) / 2.0, (camera.height - 1) / 2.0
-        r2 = ((uv[:, 0] - cu) ** 2 + (uv[:, 1] - cv) ** 2) / (cu**2 + cv**2)
-        out = out * grad * (1.0 - scene.uneven * r2)
-    return out
+    return scene.ambient + (1.0 - scene.ambient) * lam
 
 
-def _trace(
-    camera: Camera,
-    board: Board,
-    R_b: np.ndarray,
-    t_b: np.ndarray,
-    xy: np.ndarray,
-    uv: np.ndarray,
-    *,
-    margin_mm: float,
-    scene: Scene,
-    sheet: Plane | None,
-    laser_sigma_mm: float,
-    laser_power: float,
-    laser_w: np.ndarray,
-    board_visible: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Radiance (N, 3), surface label (N,) and laser profile (N,) for normalized ray coordinates ``xy`` (N, 2)."""
+def _uneven(camera: Camera, scene: Scene, xw: np.ndarray, yw: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Multiplicative uneven light (N,): a world-space gradient times a vignetting."""
+    gx = np.nan_to_num(xw) / 400.0
+    gy = np.nan_to_num(yw) / 400.0
+    grad = 1.0 + 0.5 * scene.uneven * np.tanh(0.8 * gx - 0.6 * gy + 0.2)
+    cu, cv = (camera.width - 1) / 2.0, (camera.height - 1) / 2.0
+    r2 = ((uv[:, 0] - cu) ** 2 + (uv[:, 1] - cv) ** 2) / (cu**2 + cv**2)
+    return grad * (1.0 - scene.uneven * r2)
+
+
+def _lin(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return c[0] * x + c[1] * y + c[2]
+
+
+@dataclass
+class _Setup:
+    """Everything a ray needs, computed once per image: planes and axes as linear forms of (x, y, 1)."""
+
+    camera: Camera
+    board: Board
+    R_b: np.ndarray
+    t_b: np.ndarray
+    visible: bool
+    margin_mm: float
+    scene: Scene
+    sheet: Plane | None
+    laser_sigma_mm: float
+    laser_power: float
+    laser_w: np.ndarray
+    markers: tuple | None = None
+
+    def __post_init__(self):
+        Rw, tw = self.camera.R, self.camera.tvec
+        E = Rw @ self.R_b  # board axes in the camera frame (columns)
+        pb = Rw @ self.t_b + tw
+        self.ex, self.ey, self.ez = E[:, 0], E[:, 1], E[:, 2]
+        self.ez_pb, self.ex_pb, self.ey_pb = float(self.ez @ pb), float(self.ex @ pb), float(self.ey @ pb)
+        self.nt = Rw[:, 2]
+        self.nt_t = float(self.nt @ tw)
+        self.Rw = Rw
+        self.C = self.camera.centre
+        nbw = self.R_b[:, 2]
+        if nbw @ (self.C - self.t_b) < 0:  # the printed face is seen: light it from its side
+            nbw = -nbw
+        self.shade_board = _lambert(self.scene, nbw)
+        self.shade_table = _lambert(self.scene, np.array([0.0, 0.0, 1.0]))
+        if self.sheet is not None:
+            self.q = Rw @ self.sheet.normal
+            self.q0 = float(self.sheet.normal @ self.C - self.sheet.d)
+        if self.visible and is_charuco(self.board):
+            self.markers = charuco_marker_cells(self.board)
+
+
+def _board_pattern(setup: _Setup, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
+    """Labels (N,) of board-plane samples on the paper: _BLACK, _WHITE or _MARGIN."""
+    board = setup.board
+    sq = board.square_mm
+    a = np.floor(bx / sq)
+    b = np.floor(by / sq)
+    in_sq = (a >= -1) & (a <= board.cols - 1) & (b >= -1) & (b <= board.rows - 1)
+    black = in_sq & square_is_black(board, a.astype(np.int64), b.astype(np.int64))
+    if setup.markers is not None:
+        index, cells = setup.markers
+        k = cells.shape[1]
+        white_sq = in_sq & ~black
+        ai = np.where(white_sq, a + 1, 0).astype(np.int64)
+        bi = np.where(white_sq, b + 1, 0).astype(np.int64)
+        m = np.where(white_sq, index[bi, ai], -1)
+        has = m >= 0
+        if has.any():
+            g = 0.5 * (sq - board.marker_mm)
+            c = board.marker_mm / k
+            lx = bx[has] - (a[has] * sq + g)
+            ly = ((b[has] + 1) * sq - g) - by[has]
+            cx = np.floor(lx / c).astype(np.int64)
+            cy = np.floor(ly / c).astype(np.int64)
+            inside = (cx >= 0) & (cx < k) & (cy >= 0) & (cy < k)
+            dark = np.zeros(len(cx), dtype=bool)
+            dark[inside] = ~cells[m[has][inside], cy[inside], cx[inside]]
+            black[np.flatnonzero(has)[dark]] = True
+    return np.where(in_sq, np.where(black, _BLACK, _WHITE), _MARGIN).astype(np.int8)
+
+
+def _trace(setup: _Setup, xy: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Radiance (N, 3), surface label (N,) and laser profile (N,) for normalized ray coordinates ``xy`` (N, 2).
+
+    A ray through ``(x, y, 1)`` (camera frame) meets a plane at a depth that is
+    a ratio of linear forms of ``(x, y, 1)``; so are the board coordinates and
+    the world coordinates of the hit, which keeps this a few array operations
+    per sample.
+    """
     n = len(xy)
-    d = np.column_stack([xy, np.ones(n)])  # camera-frame directions (not unit)
-    Rw, tw = camera.R, camera.tvec
-    big = np.inf
-    # board plane in the camera frame
-    if board_visible:
-        nb = Rw @ R_b[:, 2]
-        pb = Rw @ t_b + tw
-        den = d @ nb
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_b = (nb @ pb) / den
-        s_b = np.where(np.isfinite(s_b) & (s_b > 0), s_b, big)
-        Xc = s_b[:, None] * d
-        with np.errstate(invalid="ignore"):
-            bc = (Xc - pb) @ (Rw @ R_b)  # board coordinates (x, y, ~0)
-        sq = board.square_mm
-        bx, by = bc[:, 0], bc[:, 1]
-        on_paper = (
-            np.isfinite(s_b) & (s_b < big)
-            & (bx >= -sq - margin_mm) & (bx <= board.cols * sq + margin_mm)
-            & (by >= -sq - margin_mm) & (by <= board.rows * sq + margin_mm)
-        )
-        s_b = np.where(on_paper, s_b, big)
-    else:
-        s_b = np.full(n, big)
-        bx = by = np.zeros(n)
-        on_paper = np.zeros(n, dtype=bool)
-    # table z = 0 in the camera frame
-    nt = Rw[:, 2]
-    dt = float(nt @ tw)
-    den_t = d @ nt
+    x, y = xy[:, 0], xy[:, 1]
+    scene, board = setup.scene, setup.board
     with np.errstate(divide="ignore", invalid="ignore"):
-        s_t = dt / den_t
-    s_t = np.where(np.isfinite(s_t) & (s_t > 0) & scene.table, s_t, big)
-    on_board = on_paper & (s_b <= s_t * (1 + 1e-9))
-    s = np.where(on_board, s_b, s_t)
-    hit = np.isfinite(s) & (s < big)
-    Xc = np.where(hit[:, None], s[:, None] * d, np.nan)
-    Xw = (Xc - tw) @ Rw  # R^T (Xc - t)
+        if setup.visible:
+            s_b = setup.ez_pb / _lin(setup.ez, x, y)
+            bx = s_b * _lin(setup.ex, x, y) - setup.ex_pb
+            by = s_b * _lin(setup.ey, x, y) - setup.ey_pb
+            sq, mg = board.square_mm, setup.margin_mm
+            on_board = (
+                (s_b > 0) & np.isfinite(s_b)
+                & (bx >= -sq - mg) & (bx <= board.cols * sq + mg)
+                & (by >= -sq - mg) & (by <= board.rows * sq + mg)
+            )
+        else:
+            on_board = np.zeros(n, dtype=bool)
+        if scene.table:
+            s_t = setup.nt_t / _lin(setup.nt, x, y)
+            t_ok = (s_t > 0) & np.isfinite(s_t)
+            if setup.visible:
+                on_board &= ~t_ok | (s_b <= s_t * (1 + 1e-9))
+            s = np.where(on_board, s_b, np.where(t_ok, s_t, np.nan)) if setup.visible else np.where(t_ok, s_t, np.nan)
+            on_table = t_ok & ~on_board
+        else:
+            on_table = np.zeros(n, dtype=bool)
+            s = np.where(on_board, s_b, np.nan) if setup.visible else np.full(n, np.nan)
     label = np.full(n, _BACKGROUND, dtype=np.int8)
     albedo = np.full(n, scene.background_albedo)
-    on_table = hit & ~on_board
-    if scene.table_extent is not None and on_table.any():
-        x0, x1, y0, y1 = scene.table_extent
-        inside = (Xw[:, 0] >= x0) & (Xw[:, 0] <= x1) & (Xw[:, 1] >= y0) & (Xw[:, 1] <= y1)
-        on_table &= inside
-    label[on_table] = _TABLE
-    albedo[on_table] = scene.table_albedo * (1.0 + scene.table_texture * _table_texture(Xw[on_table, 0], Xw[on_table, 1]))
-    if on_board.any():
-        sq = board.square_mm
-        a = np.floor(bx[on_board] / sq)
-        b = np.floor(by[on_board] / sq)
-        in_sq = (a >= -1) & (a <= board.cols - 1) & (b >= -1) & (b <= board.rows - 1)
-        black = in_sq & ((a + b) % 2 == 0)
-        lab = np.where(in_sq, np.where(black, _BLACK, _WHITE), _MARGIN)
-        label[on_board] = lab
-        albedo[on_board] = np.where(black, BLACK_ALBEDO, WHITE_ALBEDO)
-    shade = np.ones(n)
+    shade = np.full(n, scene.ambient)
+    need_world = scene.uneven or (scene.table_extent is not None) or on_table.any()
+    if need_world:
+        Rw, C = setup.Rw, setup.C
+        xw = s * _lin(Rw[:, 0], x, y) + C[0]
+        yw = s * _lin(Rw[:, 1], x, y) + C[1]
     if on_table.any():
-        shade[on_table] = _shade(camera, scene, np.array([0.0, 0.0, 1.0]), Xw[on_table], uv[on_table])
+        if scene.table_extent is not None:
+            x0, x1, y0, y1 = scene.table_extent
+            with np.errstate(invalid="ignore"):
+                on_table &= (xw >= x0) & (xw <= x1) & (yw >= y0) & (yw <= y1)
+        label[on_table] = _TABLE
+        albedo[on_table] = scene.table_albedo * (1.0 + scene.table_texture * _table_texture(xw[on_table], yw[on_table]))
+        shade[on_table] = setup.shade_table
     if on_board.any():
-        nbw = R_b[:, 2]
-        if nbw @ (camera.centre - t_b) < 0:  # the printed face is seen: light it from its side
-            nbw = -nbw
-        shade[on_board] = _shade(camera, scene, nbw, Xw[on_board], uv[on_board])
-    bg = ~(on_table | on_board)
-    if bg.any():
-        shade[bg] = scene.ambient
+        lab = _board_pattern(setup, bx[on_board], by[on_board])
+        label[on_board] = lab
+        albedo[on_board] = np.where(lab == _BLACK, BLACK_ALBEDO, WHITE_ALBEDO)
+        shade[on_board] = setup.shade_board
+    lit = on_table | on_board
+    if scene.uneven and lit.any():
+        shade[lit] *= _uneven(setup.camera, scene, xw[lit], yw[lit], uv[lit])
     grey = scene.exposure * albedo * shade
+    if scene.glare and on_board.any():
+        W = setup.camera.width
+        gu, gv = scene.glare_centre[0] * (W - 1), scene.glare_centre[1] * (setup.camera.height - 1)
+        r = scene.glare_radius * W
+        ub = uv[on_board]
+        grey[on_board] += scene.glare * np.exp(-0.5 * ((ub[:, 0] - gu) ** 2 + (ub[:, 1] - gv) ** 2) / r**2)
     rad = np.repeat(grey[:, None], 3, axis=1)
     g = np.zeros(n)
-    if sheet is not None and laser_power > 0:
-        lit = on_table | on_board
-        dist = np.where(lit, sheet.signed_distance(np.nan_to_num(Xw)), np.inf)
-        g = np.exp(-0.5 * (dist / laser_sigma_mm) ** 2)
-        rad += (laser_power * albedo * g)[:, None] * laser_w[None, :]
+    if setup.sheet is not None and setup.laser_power > 0 and lit.any():
+        dist = s[lit] * _lin(setup.q, x[lit], y[lit]) + setup.q0
+        g[lit] = np.exp(-0.5 * (dist / setup.laser_sigma_mm) ** 2)
+        rad += (setup.laser_power * albedo * g)[:, None] * setup.laser_w[None, :]
     return rad, label, g
 
 
@@ -366,13 +439,12 @@ def render_scene(
         laser_sigma_mm = _auto_laser_sigma(camera, target, laser_sigma_px)
     if laser_sigma_mm is not None and not laser_sigma_mm > 0:
         raise ValueError(f"laser_sigma_mm: must be positive, got {laser_sigma_mm}")
+    setup = _Setup(camera, board, R_b, t_b, visible, float(margin_mm), scene, sheet, float(laser_sigma_mm or 1.0), float(laser_power), w)
     nmap = _normalized_map(camera)
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     uv = np.column_stack([u.ravel(), v.ravel()])
     xy = nmap[1:-1, 1:-1].reshape(-1, 2)
-    kw = dict(margin_mm=margin_mm, scene=scene, sheet=sheet, laser_sigma_mm=laser_sigma_mm or 1.0,
-              laser_power=laser_power, laser_w=w, board_visible=visible)
-    rad, label, g = _trace(camera, board, R_b, t_b, xy, uv, **kw)
+    rad, label, g = _trace(setup, xy, uv)
     rad = rad.reshape(H, W, 3)
     if supersample == 1:
         return rad
@@ -401,7 +473,7 @@ def render_scene(
             su = (ic[:, None] + off[None, :, 0]).ravel()
             sv = (jc[:, None] + off[None, :, 1]).ravel()
             sxy = _interp_map(nmap, su, sv)
-            srad, _, _ = _trace(camera, board, R_b, t_b, sxy, np.column_stack([su, sv]), **kw)
+            srad, _, _ = _trace(setup, sxy, np.column_stack([su, sv]))
             rad[jc, ic] = srad.reshape(-1, k, 3).mean(axis=1)
     return rad
 
@@ -425,6 +497,7 @@ def render_board_image(
     shot_noise: float = 0.0,
     jpeg_quality: int | None = None,
     grey: bool = False,
+    blur_px: float = 0.0,
 ) -> np.ndarray:
     """Render a chessboard at any pose, optionally crossed by a laser sheet, as an 8-bit image.
 
@@ -462,6 +535,9 @@ def render_board_image(
         JPEG round trip at this quality (None: lossless).
     grey : bool
         Return a grey (H, W) image instead of BGR.
+    blur_px : float
+        Standard deviation, px, of a Gaussian blur of the radiance (defocus,
+        lens softness); point-symmetric, so corners stay where they project.
 
     Returns
     -------
@@ -472,6 +548,10 @@ def render_board_image(
         laser_power=laser_power if sheet is not None else 0.0, laser_sigma_mm=laser_sigma_mm,
         laser_sigma_px=laser_sigma_px, margin_mm=margin_mm, scene=scene, supersample=supersample,
     )
+    if blur_px < 0:
+        raise ValueError(f"blur_px: must be >= 0, got {blur_px}")
+    if blur_px > 0:
+        rad = cv2.GaussianBlur(rad, (0, 0), float(blur_px), borderType=cv2.BORDER_REPLICATE)
     img = expose(rad, rng=rng, read_noise=read_noise, shot_noise=shot_noise)
     if grey:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
@@ -585,6 +665,88 @@ def random_board_poses(
             cell += 1
     if len(poses) < n:
         raise ValueError(f"n: found only {len(poses)} board poses in view (asked for {n}); lower fill or the tilt")
+    return poses
+
+
+def partial_board_poses(
+    camera: Camera,
+    board: Board,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    visible: tuple[float, float] = (0.35, 0.8),
+    max_tilt_deg: float = 40.0,
+    min_tilt_deg: float = 10.0,
+    fill: tuple[float, float] = (0.45, 0.8),
+    max_tries: int = 20000,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Board poses near the image's corners and edges, partly out of view.
+
+    The views that constrain a lens's distortion best; a chessboard detector
+    cannot use them (it needs every corner), a ChArUco detector can.
+
+    Parameters
+    ----------
+    camera : Camera
+    board : Board
+    n : int
+    rng : numpy.random.Generator
+    visible : (float, float)
+        Range of the fraction of the inner corners inside the image.
+    max_tilt_deg, min_tilt_deg : float
+        Range of the angle between the board normal and the line of sight.
+    fill : (float, float)
+        Range of the board's apparent width as a fraction of the image width.
+
+    Returns
+    -------
+    list of (rvec, tvec)
+        Board-to-world poses, aimed in turn at the four corners, then the four edges.
+    """
+    K = camera.camera_matrix
+    W, H = camera.image_size
+    width_mm = (board.cols + 1) * board.square_mm
+    targets = [(0.04, 0.05), (0.96, 0.05), (0.96, 0.95), (0.04, 0.95), (0.5, 0.02), (0.98, 0.5), (0.5, 0.98), (0.02, 0.5)]
+    poses: list[tuple[np.ndarray, np.ndarray]] = []
+    for _ in range(max_tries):
+        if len(poses) >= n:
+            break
+        tu, tv = targets[len(poses) % len(targets)]
+        frac = rng.uniform(*fill)
+        depth = K[0, 0] * width_mm / (frac * W)
+        pu = W * (tu + rng.uniform(-0.06, 0.06))
+        pv = H * (tv + rng.uniform(-0.06, 0.06))
+        # aim by the undistorted pinhole ray (the target may lie outside the image)
+        ray_c = np.array([(pu - K[0, 2]) / K[0, 0], (pv - K[1, 2]) / K[1, 1], 1.0])
+        Xc = ray_c / np.linalg.norm(ray_c) * depth
+        centre_w = camera.R.T @ (Xc - camera.tvec)
+        view = camera.centre - centre_w
+        view /= np.linalg.norm(view)
+        tilt = np.deg2rad(rng.uniform(min_tilt_deg, max_tilt_deg))
+        axis = _random_unit_perp(view, rng)
+        ez = np.cos(tilt) * view + np.sin(tilt) * np.cross(axis, view)
+        cam_x = camera.R[0]
+        ang = np.deg2rad(rng.uniform(-30, 30))
+        ex0 = cam_x - (cam_x @ ez) * ez
+        ex0 /= np.linalg.norm(ex0)
+        ex = np.cos(ang) * ex0 + np.sin(ang) * np.cross(ez, ex0)
+        rvec, tvec = _pose_from_axes(ex, ez, centre_w, board)
+        uv = project_points(camera, board_corners_world(board, rvec, tvec))
+        if not np.all(np.isfinite(uv)):
+            continue
+        # a distorted projection is only meaningful near the image; keep corners well outside as "out"
+        inside = (uv[:, 0] >= 2) & (uv[:, 0] <= W - 3) & (uv[:, 1] >= 2) & (uv[:, 1] <= H - 3)
+        f = inside.mean()
+        if f > 0:
+            # beyond the lens model's monotonic range a far point folds back into the image: not what a pixel sees
+            Pc = board_corners_world(board, rvec, tvec)[inside] @ camera.R.T + camera.tvec
+            back = pixels_to_normalized(camera, uv[inside])
+            if not np.allclose(back, Pc[:, :2] / Pc[:, 2:3], atol=1e-6):
+                continue
+        if visible[0] <= f <= visible[1]:
+            poses.append((rvec, tvec))
+    if len(poses) < n:
+        raise ValueError(f"n: found only {len(poses)} partial board poses (asked for {n}); widen visible or fill")
     return poses
 
 
@@ -736,6 +898,11 @@ def render_calibration_set(
     laser_on_table: bool = True,
     intrinsics_kw: dict | None = None,
     laser_kw: dict | None = None,
+    n_partial: int = 0,
+    partial_kw: dict | None = None,
+    n_empty: int = 0,
+    blur_px: float = 0.0,
+    reference: bool = False,
 ) -> dict:
     """Render and write a full calibration set with its ground truth.
 
@@ -751,6 +918,23 @@ def render_calibration_set(
     With ``jpeg_quality`` the images are JPEG round-tripped at that quality
     (still stored as ``.png``, so the file names do not change).
 
+    Parameters
+    ----------
+    n_partial : int
+        Extra intrinsics views ``intrinsics/partial_XX.png`` of boards partly
+        out of view near the image's corners and edges
+        (:func:`partial_board_poses`, options ``partial_kw``).
+    n_empty : int
+        Extra intrinsics views ``intrinsics/empty_XX.png`` without a board.
+    blur_px : float
+        Gaussian blur of every image (see :func:`render_board_image`).
+    reference : bool
+        Also write ``reference.png``: the bare table with the laser on (the
+        line where the sheet meets z = 0, as a flat reference frame sees it).
+
+    The intrinsics views render the board held up in front of the room
+    (``Scene.table = False``); the others on the table.
+
     Returns
     -------
     dict
@@ -760,7 +944,8 @@ def render_calibration_set(
     folder = Path(folder)
     scene = scene or Scene()
     margin = 0.5 * board.square_mm if margin_mm is None else float(margin_mm)
-    noise = dict(read_noise=read_noise, shot_noise=shot_noise, jpeg_quality=jpeg_quality, rng=rng, supersample=supersample, scene=scene, margin_mm=margin)
+    noise = dict(read_noise=read_noise, shot_noise=shot_noise, jpeg_quality=jpeg_quality, rng=rng, supersample=supersample, scene=scene,
+                 margin_mm=margin, blur_px=blur_px)
     intr = random_board_poses(camera, board, n_intrinsics, rng, margin_mm=margin, **(intrinsics_kw or {}))
     files: dict[str, list[str] | str] = {"intrinsics": [], "laser_on": [], "laser_off": []}
     held_up = replace(scene, table=False)  # boards held in front of the camera, the room behind
@@ -779,15 +964,32 @@ def render_calibration_set(
         _write_image(folder / f"laser/pose_{k:02d}_off.png", off)
         files["laser_on"].append(f"laser/pose_{k:02d}_on.png")
         files["laser_off"].append(f"laser/pose_{k:02d}_off.png")
+    partial = partial_board_poses(camera, board, n_partial, rng, **(partial_kw or {})) if n_partial else []
+    files["partial"] = []
+    for k, (rv, tv) in enumerate(partial):
+        name = f"intrinsics/partial_{k:02d}.png"
+        _write_image(folder / name, render_board_image(camera, board, rv, tv, **{**noise, "scene": held_up}))
+        files["partial"].append(name)
+    files["empty"] = []
+    for k in range(n_empty):
+        name = f"intrinsics/empty_{k:02d}.png"
+        _write_image(folder / name, render_board_image(camera, None, **{**noise, "scene": held_up if k % 2 == 0 else scene}))
+        files["empty"].append(name)
+    if reference:
+        _write_image(folder / "reference.png", render_board_image(camera, None, sheet=sheet, laser_colour=laser_colour, laser_power=laser_power,
+                                                                  laser_sigma_px=laser_sigma_px, **noise))
+        files["reference"] = "reference.png"
     truth = {
         "format": "profilometry-calibration-truth/1",
         "camera": camera_to_dict(camera),
         "sheet": {"normal": sheet.oriented(1).normal.tolist(), "d": float(sheet.oriented(1).d)},
-        "board": {"cols": board.cols, "rows": board.rows, "square_mm": board.square_mm, "margin_mm": margin},
+        "board": {**board_to_dict(board), "margin_mm": margin},
         "origin_xy": [float(v) for v in origin_xy],
         "yaw_deg": float(yaw_deg),
         "laser_colour": laser_colour,
+        "blur_px": float(blur_px),
         "intrinsics_poses": [{"rvec": r.tolist(), "tvec": t.tolist()} for r, t in intr],
+        "partial_poses": [{"rvec": r.tolist(), "tvec": t.tolist()} for r, t in partial],
         "table_pose": {"rvec": trv.tolist(), "tvec": ttv.tolist()},
         "laser_poses": [{"rvec": r.tolist(), "tvec": t.tolist()} for r, t in lp],
         "files": files,

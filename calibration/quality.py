@@ -1,0 +1,113 @@
+"""The calibration's verdict: good, usable or redo, with the reason, from the figures in ``rig.json`` ``quality``.
+
+Every rule compares one figure that needs no ground truth with two limits
+(``usable`` above the first, ``redo`` above the second); the worst level
+wins and the reason names the figures that decided it.  The limits are in
+:data:`LIMITS` (px for the camera, mm for the sheet, fractions for coverage)
+and can be passed in to suit a rig.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["LIMITS", "verdict", "LEVELS"]
+
+LEVELS = ("good", "usable", "redo")
+
+#: figure -> (usable above, redo above); coverage is a floor: (usable below, redo below).
+LIMITS = {
+    "intrinsics_rms_px": (0.3, 1.0),
+    "intrinsics_cv_p90_px": (0.3, 1.0),
+    "intrinsics_coverage": (0.35, 0.15),
+    "table_rms_px": (0.3, 1.0),
+    "laser_plane_error_mm": (0.15, 0.5),
+    "laser_plane_cv_mm": (0.4, 1.5),
+    "table_line_offset_mm": (0.3, 1.0),
+}
+
+
+def _num(q: dict, key: str) -> float | None:
+    v = q.get(key)
+    if v is None:
+        return None
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def verdict(quality: dict, *, limits: dict | None = None) -> tuple[str, str, list[tuple[str, str]]]:
+    """Judge a calibration from its quality figures.
+
+    Parameters
+    ----------
+    quality : dict
+        ``rig.json`` quality (keys as written by :func:`calibration.driver.calibrate`).
+    limits : dict, optional
+        Overrides of :data:`LIMITS`.
+
+    Returns
+    -------
+    level : str
+        ``"good"``, ``"usable"`` or ``"redo"``.
+    reason : str
+        One line: the findings at that level (for good, the key figures).
+    findings : list of (level, text)
+        Every finding, worst first.
+    """
+    lim = {**LIMITS, **(limits or {})}
+    found: list[tuple[str, str]] = []
+
+    def above(key: str, what: str, unit: str, fmt: str = ".3f"):
+        v = _num(quality, key)
+        if v is None:
+            return
+        lo, hi = lim[key]
+        if abs(v) > hi:
+            found.append(("redo", f"{what} {v:{fmt}} {unit} (> {hi:g})"))
+        elif abs(v) > lo:
+            found.append(("usable", f"{what} {v:{fmt}} {unit} (> {lo:g})"))
+
+    above("intrinsics_rms_px", "corner reprojection RMS", "px")
+    above("intrinsics_cv_p90_px", "the two halves of the views disagree by", "px (90th percentile over the boards' area)")
+    cov = _num(quality, "intrinsics_coverage")
+    if cov is not None:
+        lo, hi = lim["intrinsics_coverage"]
+        if cov < hi:
+            found.append(("redo", f"boards covered only {100 * cov:.0f}% of the image (< {100 * hi:.0f}%): add views near the corners and edges"))
+        elif cov < lo:
+            found.append(("usable", f"boards covered only {100 * cov:.0f}% of the image (< {100 * lo:.0f}%): the lens model extrapolates elsewhere"))
+    if quality.get("intrinsics_cv_p90_px") is None and quality.get("intrinsics_views") is not None:
+        found.append(("usable", f"only {quality.get('intrinsics_views')} intrinsics views: too few to cross-check (need 8)"))
+    above("table_rms_px", "table board reprojection RMS", "px")
+    if quality.get("laser_plane_method", "laser-line fit") == "laser-line fit":
+        above("laser_plane_error_mm", "cross-validated sheet error", "mm")
+        above("laser_plane_cv_mm", "held-out poses lie off the sheet by", "mm RMS")
+        critical = quality.get("laser_plane_critical_poses") or []
+        if critical:
+            found.append(("usable", f"without {', '.join(str(c) for c in critical)} the other poses fit no plane: the sheet rests on "
+                                    f"{'it' if len(critical) == 1 else 'them'} alone (add poses)"))
+        elif _num(quality, "laser_plane_error_mm") is None and (quality.get("laser_poses") or 0) < 3:
+            found.append(("usable", f"{quality.get('laser_poses', 0)} laser poses: too few to cross-validate the sheet (need 3)"))
+    above("table_line_offset_mm", "the sheet misses the line seen on the table by", "mm")
+    order = {k: i for i, k in enumerate(LEVELS)}
+    found.sort(key=lambda f: -order[f[0]])
+    level = found[0][0] if found else "good"
+    if level == "good":
+        bits = []
+        for key, text, unit in (
+            ("intrinsics_cv_p90_px", "intrinsics cross-check", "px"),
+            ("laser_plane_error_mm", "sheet", "mm"),
+            ("table_line_offset_mm", "table line", "mm"),
+        ):
+            v = _num(quality, key)
+            if v is not None:
+                bits.append(f"{text} {v:.3f} {unit}")
+        if quality.get("table_line_offset_mm") is None:
+            bits.append("no reference frame: the sheet's line on the table was not checked")
+        reason = "all checks pass" + (": " + ", ".join(bits) if bits else "")
+    else:
+        reason = "; ".join(t for lv, t in found if lv == level)
+    return level, reason, found
