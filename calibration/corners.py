@@ -7,13 +7,19 @@ Chessboards (:func:`detect_chessboard`) go through a cascade, cheapest first,
 each result checked (a regular grid whose squares alternate in colour):
 
 1. ``findChessboardCornersSB`` on the image reduced to at most
-   ``DETECT_MAX_SIDE`` px (fast, robust to blur and noise);
-2. ``findChessboardCorners`` at full size with ``CALIB_CB_FAST_CHECK`` --
-   plain OpenCV's call, which rejects an image without a board in a few
-   tens of milliseconds;
-3. only where a board is likely (``cv2.checkChessboard`` finds its squares,
-   at either size): the exhaustive variants, then both detectors on a
-   contrast-equalized image (CLAHE; glare, uneven light).
+   ``DETECT_MAX_SIDE`` px (fast, robust to blur and noise; without
+   ``CALIB_CB_NORMALIZE_IMAGE``, whose histogram equalization loses boards
+   in glare), and on a large image the classic ``findChessboardCorners``
+   on the reduced image with ``CALIB_CB_FAST_CHECK``;
+2. the gate: unless ``cv2.checkChessboard`` (OpenCV's fast check) finds
+   the board's squares at either size or after contrast equalization, the
+   image has no board (an image without one is rejected in well under a
+   second at 1600x1200, where plain ``findChessboardCorners`` takes 10 s);
+3. plain OpenCV's ``findChessboardCorners`` at full size (adaptive
+   threshold, normalized), then the exhaustive and normalized variants of
+   the SB detector, both detectors on a contrast-equalized image (CLAHE;
+   glare, uneven light), the classic detector with quad filtering, and on a
+   large image ``findChessboardCornersSB`` at full size.
 
 Every stage's corners are refined at full size (``cornerSubPix``, then the
 point-symmetry refinement :func:`refine_corners_symmetric`).  ChArUco boards
@@ -122,6 +128,12 @@ def _clahe(grey: np.ndarray) -> np.ndarray:
     return cv2.createCLAHE(clipLimit=3.0, tileGridSize=(tile, tile)).apply(grey)
 
 
+def _sharpen(grey: np.ndarray, sigma: float = 2.0, amount: float = 1.5) -> np.ndarray:
+    """Unsharp mask: a blurred marker's cells decoded more often."""
+    g = grey.astype(np.float32)
+    return np.clip(g + amount * (g - cv2.GaussianBlur(g, (0, 0), sigma)), 0, 255).astype(np.uint8)
+
+
 def _classic(img: np.ndarray, size, fast: bool, filter_quads: bool = False):
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     if fast:
@@ -132,8 +144,9 @@ def _classic(img: np.ndarray, size, fast: bool, filter_quads: bool = False):
     return c.reshape(-1, 2).astype(np.float64) if ok and c is not None else None
 
 
-def _sb(img: np.ndarray, size, exhaustive: bool):
-    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | (cv2.CALIB_CB_EXHAUSTIVE if exhaustive else 0)
+def _sb(img: np.ndarray, size, exhaustive: bool = False, normalize: bool = False):
+    # no CALIB_CB_NORMALIZE_IMAGE by default: its histogram equalization loses boards in glare
+    flags = (cv2.CALIB_CB_NORMALIZE_IMAGE if normalize else 0) | (cv2.CALIB_CB_EXHAUSTIVE if exhaustive else 0)
     ok, c = cv2.findChessboardCornersSB(img, size, flags=flags)
     return c.reshape(-1, 2).astype(np.float64) if ok and c is not None else None
 
@@ -168,28 +181,31 @@ def detect_chessboard(grey: np.ndarray, board: Board) -> tuple[np.ndarray, str] 
         c = fn()
         return (c, name) if _grid_ok(c, board) else None
 
-    stages = [
-        ("sb", lambda: _to_full(_sb(small, size, False), f)),
-        ("classic", lambda: _classic(grey, size, fast=True)),
-    ]
+    stages = [("sb", lambda: _to_full(_sb(small, size), f))]
+    if f > 1:
+        stages.append(("classic-reduced", lambda: _to_full(_classic(small, size, fast=True), f)))
     for name, fn in stages:
         got = attempt(name, fn)
         if got is not None:
             return got
+    # the gate: OpenCV's own fast check (cv2.checkChessboard) at either size or after equalization; the
+    # classic detector's CALIB_CB_FAST_CHECK alone is not enough (on a textured table it lets a
+    # 5-second search through at 1600x1200)
     eq_small = _clahe(small)
     likely = cv2.checkChessboard(small, size) or (f > 1 and cv2.checkChessboard(grey, size)) or cv2.checkChessboard(eq_small, size)
     if not likely:
         logger.debug(f"no {board.cols}x{board.rows} board likely (tried {', '.join(tried)})")
         return None
-    eq = _clahe(grey) if f > 1 else eq_small
     stages = [
-        ("classic-quads", lambda: _classic(grey, size, fast=False, filter_quads=True)),
-        ("sb-exhaustive", lambda: _to_full(_sb(small, size, True), f)),
-        ("clahe-sb", lambda: _to_full(_sb(eq_small, size, False), f)),
-        ("clahe-classic", lambda: _classic(eq, size, fast=False)),
+        ("classic", lambda: _classic(grey, size, fast=True)),
+        ("sb-exhaustive", lambda: _to_full(_sb(small, size, exhaustive=True), f)),
+        ("sb-normalized", lambda: _to_full(_sb(small, size, normalize=True), f)),
+        ("clahe-sb", lambda: _to_full(_sb(eq_small, size), f)),
+        ("classic-quads", lambda: _classic(grey, size, fast=True, filter_quads=True)),
+        ("clahe-classic", lambda: _classic(_clahe(grey) if f > 1 else eq_small, size, fast=True)),
     ]
     if f > 1:
-        stages.append(("classic-reduced", lambda: _to_full(_classic(small, size, fast=False), f)))
+        stages.append(("sb-full", lambda: _sb(grey, size)))
     for name, fn in stages:
         got = attempt(name, fn)
         if got is not None:
@@ -225,17 +241,22 @@ def detect_charuco(grey: np.ndarray, board: CharucoBoard, *, min_corners: int = 
     """
     det = _charuco_detector(board)
     best = None
-    for name, img in (("charuco", grey), ("clahe-charuco", None)):
-        if img is None:
-            img = _clahe(grey)
+    stages = [("charuco", lambda: grey), ("clahe-charuco", lambda: _clahe(grey)), ("sharpened-charuco", lambda: _sharpen(grey))]
+    if max(grey.shape) <= DETECT_MAX_SIDE:
+        # small markers in a small, soft image: decode them at twice the size
+        stages.append(("upsampled-charuco", lambda: _sharpen(cv2.resize(grey, None, fx=2, fy=2, interpolation=cv2.INTER_CUBIC))))
+    for name, make in stages:
+        img = make()
         cc, ids, _mc, _mids = det.detectBoard(img)
         if ids is None or cc is None or len(ids) == 0:
             continue
         idx = charuco_spec_index(board, ids)
         c = cc.reshape(-1, 2).astype(np.float64)
+        if img.shape != grey.shape:
+            c = (c + 0.5) / 2.0 - 0.5  # pixel centres of the doubled image back to this one
         if best is None or len(idx) > len(best[1]):
             best = (c, idx, name)
-        if len(idx) == board.cols * board.rows:
+        if len(idx) >= 0.5 * board.cols * board.rows:
             break
     if best is None:
         return None
@@ -466,8 +487,18 @@ def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corn
         sp = _local_spacing(c.reshape(board.rows, board.cols, 2)).ravel()
         c = _subpix(grey, c, float(np.median(sp)))
         ids = np.arange(board.cols * board.rows)
+    radius = _symmetric_radius(board, sp)
+    if is_charuco(board):
+        # a corner whose refinement window leaves the image cannot be refined symmetrically: not used
+        h, w = grey.shape
+        pad = radius + 2.0
+        keep = (c[:, 0] >= pad) & (c[:, 0] <= w - 1 - pad) & (c[:, 1] >= pad) & (c[:, 1] <= h - 1 - pad)
+        c, ids, radius = c[keep], ids[keep], radius[keep]
+        i, j = ids % board.cols, ids // board.cols
+        if len(ids) < min_corners or len(np.unique(i)) < 2 or len(np.unique(j)) < 2:
+            return None
     if refine:
-        c = refine_corners_symmetric(grey, c, radius=_symmetric_radius(board, sp))
+        c = refine_corners_symmetric(grey, c, radius=radius)
     return BoardView(c, ids, method)
 
 

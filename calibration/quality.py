@@ -16,9 +16,12 @@ __all__ = ["LIMITS", "verdict", "LEVELS"]
 LEVELS = ("good", "usable", "redo")
 
 #: figure -> (usable above, redo above); coverage is a floor: (usable below, redo below).
+#: The split-half difference compares two cameras calibrated from half the views each: at best twice the
+#: error of the camera from all views, more where half the views constrain the distortion poorly (on the
+#: rendered sets 1-20 times the true error), hence its wider limits.
 LIMITS = {
     "intrinsics_rms_px": (0.3, 1.0),
-    "intrinsics_cv_p90_px": (0.3, 1.0),
+    "intrinsics_cv_p90_px": (0.5, 2.0),
     "intrinsics_coverage": (0.35, 0.15),
     "table_rms_px": (0.3, 1.0),
     "laser_plane_error_mm": (0.15, 0.5),

@@ -56,6 +56,7 @@ def results(calsets):
     return get
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["lab", "webcam"])
 def test_targets(results, name):
     """Issue 3 targets (lab) and the looser, stated webcam tolerances."""
@@ -197,6 +198,7 @@ def test_laser_on_images_alone(calsets):
     assert abs(rep.rig.laser_plane.d - sheet.d) < 0.1 and rep.sheet.rms_mm < 0.2
 
 
+@pytest.mark.slow
 def test_white_laser(calsets, tmp_path):
     """A white laser: accurate with laser-off pairs; without them a clear error, not a wrong sheet."""
 

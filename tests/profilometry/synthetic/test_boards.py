@@ -87,3 +87,68 @@ def test_render_calibration_set(tmp_path):
         assert cv2.imread(str(tmp_path / f)).shape == (480, 640, 3)
     assert np.allclose(B.camera_from_dict(truth["camera"]).centre, cam.centre)
     assert Plane(t["sheet"]["normal"], t["sheet"]["d"]).normal[1] > 0
+
+
+def test_charuco_render_matches_opencv_print_and_detector():
+    """A ChArUco board is rendered as OpenCV prints it; OpenCV's detector finds every corner where the camera model puts it."""
+    from calibration.boards import CharucoBoard, charuco_spec_index, opencv_charuco_board
+    from profilometry.core.geometry import Camera, look_at_pose
+
+    board = CharucoBoard(9, 6, 25.0, "DICT_5X5_100")
+    W, H, f = 1000, 700, 2000.0
+    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]])
+    c = np.array([112.5, 62.5, 0.0])
+    cam = Camera(K, np.zeros(5), *look_at_pose(c + [0, 0, 650.0], c, up=(0, 1, 0)), (W, H))
+    rv, tv = B.table_board_pose(board, (0.0, 0.0), 0.0)
+    img = B.render_board_image(cam, board, rv, tv, scene=B.Scene(table=False, ambient=1.0), supersample=3, grey=True)
+    # the print, mapped onto the image through the board's homography: the same pattern
+    ob = opencv_charuco_board(board)
+    ppm = 8
+    gen = ob.generateImage((250 * ppm, 175 * ppm), marginSize=0)
+    src = np.array([[0, 0], [250, 0], [250, 175], [0, 175]], float)  # print mm, y down the print
+    spec = np.column_stack([src[:, 0] - 25.0, 150.0 - src[:, 1], np.zeros(4)])  # board frame of calibration.boards
+    dst = project_points(cam, spec @ rotation_matrix(rv).T + tv)
+    Hm = cv2.getPerspectiveTransform((src * ppm).astype(np.float32), dst.astype(np.float32))
+    warp = cv2.warpPerspective(gen, Hm, (W, H), flags=cv2.INTER_AREA, borderValue=128)
+    inside = warp != 128
+    assert inside.mean() > 0.5 and np.mean((warp[inside] > 127) == (img[inside] > 100)) > 0.97
+    cc, ids, _, mids = cv2.aruco.CharucoDetector(ob).detectBoard(img)
+    assert len(ids) == 54 and len(mids) == 35
+    truth = B.project_board_corners(cam, board, rv, tv)
+    assert np.abs(cc.reshape(-1, 2) - truth[charuco_spec_index(board, ids)]).max() < 0.15
+    # SPEC order: corner 0 is OpenCV's first corner of its last row
+    assert charuco_spec_index(board, [45])[0] == 0 and charuco_spec_index(board, [8])[0] == 53
+
+
+def test_blur_glare_and_partial_poses():
+    cam, _ = B.example_camera("webcam")
+    poses = B.partial_board_poses(cam, BOARD, 8, np.random.default_rng(3))
+    W, H = cam.image_size
+    for rv, tv in poses:
+        uv = B.project_board_corners(cam, BOARD, rv, tv)
+        f = np.mean((uv[:, 0] >= 2) & (uv[:, 0] <= W - 3) & (uv[:, 1] >= 2) & (uv[:, 1] <= H - 3))
+        assert 0.35 <= f <= 0.8
+    rv, tv = B.random_board_poses(cam, BOARD, 1, np.random.default_rng(4))[0]
+    sharp = B.render_board_image(cam, BOARD, rv, tv, scene=B.Scene(table=False), supersample=2, grey=True)
+    soft = B.render_board_image(cam, BOARD, rv, tv, scene=B.Scene(table=False), supersample=2, grey=True, blur_px=2.0)
+    gy = lambda a: np.abs(np.diff(a.astype(float), axis=0)).max()  # noqa: E731
+    assert gy(soft) < 0.6 * gy(sharp)
+    c = find_corners(soft, BOARD)
+    assert c is not None and _rms(c, B.project_board_corners(cam, BOARD, rv, tv)) < 0.05  # a symmetric blur keeps the corners
+    sc = B.Scene(table=False, glare=250.0, glare_centre=(0.5, 0.5), glare_radius=0.3)
+    glare = B.render_board_image(cam, BOARD, rv, tv, scene=sc, supersample=1, grey=True)
+    plain = B.render_board_image(cam, BOARD, rv, tv, scene=B.Scene(table=False), supersample=1, grey=True)
+    assert (glare == 255).sum() > 100 and (plain == 255).sum() == 0 and glare.min() >= plain.min()
+    with pytest.raises(ValueError, match="blur_px"):
+        B.render_board_image(cam, BOARD, rv, tv, supersample=1, blur_px=-1)
+
+
+def test_render_calibration_set_extras(tmp_path):
+    cam, sheet = B.example_camera("webcam")
+    truth = B.render_calibration_set(tmp_path, cam, sheet, BOARD, n_intrinsics=1, n_laser=2, n_partial=2, n_empty=1, reference=True, laser_colour="green",
+                                     rng=np.random.default_rng(5), supersample=1, blur_px=0.8)
+    f = truth["files"]
+    assert len(f["partial"]) == 2 and len(f["empty"]) == 1 and f["reference"] == "reference.png"
+    assert truth["board"]["kind"] == "chessboard" and truth["blur_px"] == 0.8 and len(truth["partial_poses"]) == 2
+    ref = cv2.imread(str(tmp_path / "reference.png"))
+    assert ref.shape == (480, 640, 3) and int(ref[:, :, 1].max()) - int(ref[:, :, 2].max()) > 40  # a green line on the bare table
