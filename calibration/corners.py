@@ -170,7 +170,8 @@ def detect_chessboard(grey: np.ndarray, board: Board) -> tuple[np.ndarray, str] 
     """Inner corners (rows*cols, 2), px, in the detector's own order, and the stage that found them; or None.
 
     See the module docstring for the cascade.  An image without a board is
-    rejected after the first two stages (well under a second at 1600x1200).
+    rejected at the gate (measured 0.06-0.16 s at 1600x1200; plain
+    ``findChessboardCorners`` takes 2-12 s on the same images).
     """
     size = (board.cols, board.rows)
     small, f = _reduced(grey, DETECT_MAX_SIDE)
