@@ -169,6 +169,5 @@ def run(args: argparse.Namespace) -> int:
             + (f" (halves agree to {q['intrinsics_cv_p90_px']:.3f} px, {100 * q['intrinsics_coverage']:.0f}% covered)" if q.get("intrinsics_cv_p90_px") is not None else "")
             + f"; table {q['table_rms_px']:.3f} px; laser sheet {sheet}",
             file=sys.stderr,
-        )
-        print(f"verdict: {q['verdict']} ({q['verdict_reason']})", file=sys.stderr)
+        )  # the verdict line comes from calibration.driver's log
     return 0
