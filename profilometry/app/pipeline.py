@@ -558,6 +558,8 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
         if err is not None and err in flat:
             value += f" ± {_fmt(flat[err], '.2g')}"
         lines.append(f"| {label} | {value} |")
+    if flat.get("verdict"):
+        lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]
     lines.append("")
     if run.result.missing:
         lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]

@@ -48,14 +48,20 @@ class CalibrationNumbers:
     laser_points: int | None = None
     laser_poses: int | None = None
     laser_max_board_angle_deg: float | None = None
+    #: the calibration's verdict without ground truth (good / usable / redo) and its reason
+    verdict: str | None = None
+    verdict_reason: str | None = None
 
     @classmethod
     def from_quality(cls, quality: dict) -> CalibrationNumbers:
-        """The numeric quality figures of a rig (others, and those not given, are None)."""
+        """The quality figures of a rig: numbers, and the verdict as text (those not given are None)."""
         out = {}
         for f in fields(cls):
             v = quality.get(f.name)
-            out[f.name] = v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+            if f.name in ("verdict", "verdict_reason"):
+                out[f.name] = str(v) if v is not None else None
+            else:
+                out[f.name] = v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
         return cls(**out)
 
 
