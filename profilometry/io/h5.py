@@ -28,12 +28,15 @@ a file is never parsed in-process before it is known to read:
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import hashlib
 import json
 import os
 import pickle
 import resource
+import select
 import signal
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -179,6 +182,10 @@ def seal_state(path: str | os.PathLike) -> str:
     return "intact"
 
 
+#: Seconds a child reading a file may take (plus one per 20 MB of file).
+CHILD_SECONDS = 120.0
+
+
 def _in_child(fn, p: Path):
     """``fn(p)`` run in a forked child process with limited memory; its result (or its exception) comes back pickled.
 
@@ -197,6 +204,7 @@ def _in_child(fn, p: Path):
         code = 0
         try:
             os.close(r)
+            faulthandler.disable()  # a crash here is expected on a damaged file: no dump on the parent's terminal
             null = os.open(os.devnull, os.O_WRONLY)
             os.dup2(null, 1)
             os.dup2(null, 2)
@@ -221,9 +229,23 @@ def _in_child(fn, p: Path):
         finally:
             os._exit(code)
     os.close(w)
+    # a generous deadline: a child stuck on a lock another thread held at fork time must not hang the command
+    seconds = CHILD_SECONDS + p.stat().st_size / 20e6
+    deadline = time.monotonic() + seconds
+    chunks = []
     try:
         with os.fdopen(r, "rb") as fh:
-            data = fh.read()
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0 or not select.select([fh], [], [], left)[0]:
+                    os.kill(pid, signal.SIGKILL)
+                    os.waitpid(pid, 0)
+                    raise InputError(f"{p}: reading the HDF5 file did not finish in {seconds:.0f} s")
+                chunk = os.read(fh.fileno(), 1 << 20)
+                if not chunk:
+                    break
+                chunks.append(chunk)
+        data = b"".join(chunks)
         _, status = os.waitpid(pid, 0)
     except BaseException:
         # interrupted (Ctrl-C, a time limit): do not leave the child behind

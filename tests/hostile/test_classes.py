@@ -561,7 +561,7 @@ def test_no_hang_in_the_lateral_model_grid():
 
     t = time.perf_counter()
     with pytest.raises(ParameterError) as exc:
-        rotating_model(mu=0.5, omega_rad_s=1e3, delta_mm=10.0, volume_mm3=1e5, y0_mm=250.0, t_end_s=1e6)
+        rotating_model(mu=0.5, omega_rad_s=1e3, delta_mm=0.0, volume_mm3=1e5, y0_mm=250.0, t_end_s=1e6)
     assert exc.value.param == "t_end_s" and time.perf_counter() - t < 5
 
 

@@ -121,3 +121,16 @@ def test_a_library_crash_on_a_damaged_file_stays_in_the_child(tmp_path):
     with pytest.raises(InputError, match="asks for more memory"):
         _in_child(lambda path: bytearray(2**62), p)
     assert _in_child(lambda path: path.name, p) == "a.h5"
+
+
+def test_a_child_that_never_finishes_is_stopped(tmp_path, monkeypatch):
+    import time
+
+    from profilometry.io import h5
+
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    monkeypatch.setattr(h5, "CHILD_SECONDS", 0.5)
+    t = time.perf_counter()
+    with pytest.raises(InputError, match="did not finish"):
+        h5._in_child(lambda path: time.sleep(60), p)
+    assert time.perf_counter() - t < 10
