@@ -14,7 +14,6 @@ Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from models.dem.figures import flow_figure, profiles_figure, spread_figure, summ
 from models.dem.params import ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.files import json_text
 from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_slot, write_spread
 
 __all__ = ["add_arguments", "run", "FLAGS"]
@@ -180,7 +180,7 @@ def _run_bundled(args) -> int:
         raise InputError("no bundled DEM predictions found in models/dem/data")
     if args.json:
         keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run")
-        print(json.dumps([{k: r[k] for k in keys} for r in runs], indent=1))
+        print(json_text([{k: r[k] for k in keys} for r in runs]))  # valid JSON: null for a number not measured
     else:
         print(f"{'name':<12} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
               f"{'N':>6} {'passes':>6}")
