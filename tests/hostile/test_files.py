@@ -97,9 +97,8 @@ RIG_KEYS = [("camera_matrix", 0, 0), ("camera_matrix", 1, 1), ("camera_matrix", 
 POISON = [math.nan, math.inf, -math.inf, -1.0, 0.0, 1e300, "x", None, [], {}, True, "DELETE"]
 
 
-#: Rig values the rig file accepts (a sheet moved along its normal) whose extraction measures nothing and still
-#: exits 0 with an all-NaN file: the extraction's (issue 14, class "exit 0 with nothing useful").  Out of the
-#: generated cases; strict xfails in test_extraction_gaps.py.
+#: Rig values left out of the generated cases (none now: a sheet moved so that nothing is measured exits 2;
+#: those cases also stand by name in test_extraction_gaps.py).
 RIG_EXTRACTION_GAPS: dict = {}
 RIG_CASES = [(k, v) for k in RIG_KEYS for v in POISON if not any(k == gk and (v == gv and type(v) is type(gv))
                                                                   for gk, gv in RIG_EXTRACTION_GAPS)]
@@ -141,8 +140,8 @@ def test_poisoned_profiles_variables(valid, var, how):
 
 
 TRAVERSE_KINDS = ["binary", "empty", "header-only", "wrong-columns", "nan", "no-frame-of-video", "text"]
-#: Traverse files that still break the contract in the extraction's reader (io/frames.py): strict xfails in
-#: test_extraction_gaps.py, out of the generated cases.
+#: Traverse files left out of the generated cases (none now; the binary file also stands by name in
+#: test_extraction_gaps.py).
 TRAVERSE_GAPS: dict = {}
 TRAVERSE = st.sampled_from([k for k in TRAVERSE_KINDS if k not in TRAVERSE_GAPS])
 TRAVERSE_BYTES = {

@@ -21,9 +21,8 @@ EXTRACT_OPTIONS = {
 }
 
 
-#: Option values that still break the contract inside the extraction (profilometry/extract: the extraction
-#: engineer's part of issue 14).  They are left out of the generated cases and run one by one as strict
-#: xfails in test_extraction_gaps.py: fixing one turns its xfail into a failure, to be removed from here.
+#: Extraction options left out of the generated cases (none now; the former gaps stand by name in
+#: test_extraction_gaps.py).
 EXTRACTION_GAPS: dict = {}
 
 
