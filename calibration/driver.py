@@ -231,6 +231,78 @@ def _line_record(pose: LaserPose) -> dict:
     }
 
 
+def _sheet_from_poses(cam, board, size, sheet_board, poses, pts_world, normals):
+    """The laser sheet (fit and leave-one-pose-out cross-validation), or the plane of a board placed in it."""
+    K, D, tvec, R_wc = cam.camera_matrix, cam.dist_coeffs, cam.tvec, cam.R
+    scv = None
+    if sheet_board is not None:
+        rb, tb, _ = _board_pose_in(sheet_board, "sheet-board image", size, board, K, D)
+        Rb_w = R_wc.T @ rotation_matrix(rb)
+        centre_w = R_wc.T @ (tb - tvec)
+        plane = Plane.from_point_normal(centre_w, Rb_w[:, 2]).oriented(1)
+        sheet = SheetFit(plane, 0.0, 0, 0, np.zeros(0, bool), 0.0)
+    else:
+        try:
+            sheet = fit_sheet(pts_world, normals)
+        except ParameterError as exc:  # the points came from the laser-on images
+            raise ParameterError("laser_on", exc.problem) from None
+        if len(poses) >= 3:
+            scv = crossvalidate_sheet(pts_world, normals, fit=sheet)
+            for k in scv.failed_folds:
+                logger.warning(f"{poses[k].file}: without this pose the others fit no plane; the sheet rests on it alone")
+    return sheet, scv
+
+
+def _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline) -> dict:
+    """``rig.json``'s quality: the fits' residuals, the cross-validations, the table-line check, what was skipped."""
+    return {
+        "intrinsics_rms_px": intr.rms,
+        "intrinsics_views": len(intr.used),
+        "intrinsics_dropped": [str(used_files[i]) for i in intr.dropped],
+        "intrinsics_dropped_reasons": {str(used_files[i]): intr.drop_reasons[i] for i in intr.dropped},
+        "intrinsics_std": intr.std,
+        "intrinsics_partial_views": int(sum(not views[i].complete(board) for i in intr.used)),
+        "intrinsics_cv_median_px": icv.median_px if icv else None,
+        "intrinsics_cv_p90_px": icv.p90_px if icv else None,
+        "intrinsics_cv_max_px": icv.max_px if icv else None,
+        "intrinsics_coverage": icv.covered_fraction if icv else None,
+        "skipped": dict(skips.reasons),
+        "table_rms_px": table_rms,
+        "laser_plane_rms_mm": sheet.rms_mm if sheet_board is None else None,
+        "laser_plane_method": "laser-line fit" if sheet_board is None else "board in the sheet",
+        "laser_points": sheet.n_points,
+        "laser_poses": len(pts_world),
+        "laser_max_board_angle_deg": sheet.max_board_angle_deg,
+        "laser_plane_cv_mm": scv.loo_rms_mm if scv else None,
+        "laser_plane_error_mm": scv.error_mm if scv else None,
+        "laser_plane_error_max_mm": scv.error_max_mm if scv else None,
+        "laser_plane_cv_per_pose_mm": [None if not np.isfinite(v) else float(v) for v in scv.per_pose_rms_mm] if scv else None,
+        "laser_plane_pose_sigma_mm": float(np.sqrt(np.nanmean(scv.per_pose_bias_mm**2))) if scv and scv.n_folds else None,
+        "laser_plane_critical_poses": [poses[k].file for k in scv.failed_folds] if scv else [],
+        "table_line_offset_mm": tline.offset_mm if tline else None,
+        "table_line_rms_mm": tline.rms_mm if tline else None,
+        "table_line_points": tline.n_points if tline else None,
+    }
+
+
+def _figures(fdir: Path, intr, used_files, size, obj, img_pts, fig_image, poses, sheet, icv, scv, pts_world, tline, verdict_text: str):
+    """The calibration figures: the worst view's corner residuals, the laser points, both cross-validations."""
+    K, D = intr.camera_matrix, intr.dist_coeffs
+    worst = int(np.argmax(intr.per_view_rms))
+    wi = intr.used[worst]
+    wimg = read_image(used_files[wi], size)
+    rep, _ = cv2.projectPoints(obj[wi], intr.rvecs[worst], intr.tvecs[worst], K, D)
+    plot_corner_residuals(wimg, img_pts[wi], rep.reshape(-1, 2), fdir / "corners_worst.png", title=f"{used_files[wi].name}: {intr.per_view_rms[worst]:.3f} px RMS")
+    if fig_image is not None:
+        plot_laser_points(fig_image, poses[0].uv_used, fdir / "laser_points.png", uv_rejected=poses[0].uv_rejected,
+                          title=f"laser points, sheet RMS {sheet.rms_mm:.3f} mm")
+    if icv is not None:
+        plot_intrinsics_crossval(icv, size, fdir / "intrinsics_crossval.png", verdict=verdict_text)
+    if scv is not None:
+        plot_sheet_crossval(scv, sheet.plane, pts_world, fdir / "sheet_crossval.png", table_line=tline, labels=[Path(p.file).name for p in poses],
+                            verdict=verdict_text)
+
+
 def calibrate(
     *,
     board: Board,
@@ -331,62 +403,19 @@ def calibrate(
     r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D)
     rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
     cam = Camera(K, D, rvec, tvec, size)
-    R_wc = cam.R
     # laser sheet
     margin = margin_fraction * board.square_mm
     poses, fig_image = _laser_poses(cam, board, laser_on, laser_off, size, laser_colour, margin, quiet, skips)
     pts_world = [p.points_world for p in poses]
     normals = [p.board_normal for p in poses]
-    scv = None
-    if sheet_board is not None:
-        rb, tb, _ = _board_pose_in(sheet_board, "sheet-board image", size, board, K, D)
-        Rb_w = R_wc.T @ rotation_matrix(rb)
-        centre_w = R_wc.T @ (tb - tvec)
-        plane = Plane.from_point_normal(centre_w, Rb_w[:, 2]).oriented(1)
-        sheet = SheetFit(plane, 0.0, 0, 0, np.zeros(0, bool), 0.0)
-    else:
-        try:
-            sheet = fit_sheet(pts_world, normals)
-        except ParameterError as exc:  # the points came from the laser-on images
-            raise ParameterError("laser_on", exc.problem) from None
-        if len(poses) >= 3:
-            scv = crossvalidate_sheet(pts_world, normals, fit=sheet)
-            for k in scv.failed_folds:
-                logger.warning(f"{poses[k].file}: without this pose the others fit no plane; the sheet rests on it alone")
+    sheet, scv = _sheet_from_poses(cam, board, size, sheet_board, poses, pts_world, normals)
     tline = None
     if reference is not None:
         _, ref_pts = _reference_line(cam, reference, reference_off, size, laser_colour)
         tline = check_table_line(sheet.plane, ref_pts)
         if abs(tline.offset_mm) > 0.3:
             logger.warning(f"{reference}: the laser line on the table lies {tline.offset_mm:+.2f} mm from where the sheet meets z = 0")
-    quality = {
-        "intrinsics_rms_px": intr.rms,
-        "intrinsics_views": len(intr.used),
-        "intrinsics_dropped": [str(used_files[i]) for i in intr.dropped],
-        "intrinsics_dropped_reasons": {str(used_files[i]): intr.drop_reasons[i] for i in intr.dropped},
-        "intrinsics_std": intr.std,
-        "intrinsics_partial_views": int(sum(not views[i].complete(board) for i in intr.used)),
-        "intrinsics_cv_median_px": icv.median_px if icv else None,
-        "intrinsics_cv_p90_px": icv.p90_px if icv else None,
-        "intrinsics_cv_max_px": icv.max_px if icv else None,
-        "intrinsics_coverage": icv.covered_fraction if icv else None,
-        "skipped": dict(skips.reasons),
-        "table_rms_px": table_rms,
-        "laser_plane_rms_mm": sheet.rms_mm if sheet_board is None else None,
-        "laser_plane_method": "laser-line fit" if sheet_board is None else "board in the sheet",
-        "laser_points": sheet.n_points,
-        "laser_poses": len(pts_world),
-        "laser_max_board_angle_deg": sheet.max_board_angle_deg,
-        "laser_plane_cv_mm": scv.loo_rms_mm if scv else None,
-        "laser_plane_error_mm": scv.error_mm if scv else None,
-        "laser_plane_error_max_mm": scv.error_max_mm if scv else None,
-        "laser_plane_cv_per_pose_mm": [None if not np.isfinite(v) else float(v) for v in scv.per_pose_rms_mm] if scv else None,
-        "laser_plane_pose_sigma_mm": float(np.sqrt(np.nanmean(scv.per_pose_bias_mm**2))) if scv and scv.n_folds else None,
-        "laser_plane_critical_poses": [poses[k].file for k in scv.failed_folds] if scv else [],
-        "table_line_offset_mm": tline.offset_mm if tline else None,
-        "table_line_rms_mm": tline.rms_mm if tline else None,
-        "table_line_points": tline.n_points if tline else None,
-    }
+    quality = _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline)
     quality = {k: _finite_or_none(v) for k, v in quality.items()}
     level, reason, _ = verdict(quality, limits=limits)
     quality["verdict"] = level
@@ -399,20 +428,8 @@ def calibrate(
     }
     rig = Rig(cam, sheet.plane, laser_colour, board, quality, extra)
     if figures is not None:
-        fdir = Path(figures)
-        worst = int(np.argmax(intr.per_view_rms))
-        wi = intr.used[worst]
-        wimg = read_image(used_files[wi], size)
-        rep, _ = cv2.projectPoints(obj[wi], intr.rvecs[worst], intr.tvecs[worst], K, D)
-        plot_corner_residuals(wimg, img_pts[wi], rep.reshape(-1, 2), fdir / "corners_worst.png", title=f"{used_files[wi].name}: {intr.per_view_rms[worst]:.3f} px RMS")
-        if fig_image is not None:
-            plot_laser_points(fig_image, poses[0].uv_used, fdir / "laser_points.png", uv_rejected=poses[0].uv_rejected,
-                              title=f"laser points, sheet RMS {sheet.rms_mm:.3f} mm")
-        if icv is not None:
-            plot_intrinsics_crossval(icv, size, fdir / "intrinsics_crossval.png", verdict=f"{level}: {reason}")
-        if scv is not None:
-            plot_sheet_crossval(scv, sheet.plane, pts_world, fdir / "sheet_crossval.png", table_line=tline, labels=[Path(p.file).name for p in poses],
-                                verdict=f"{level}: {reason}")
+        _figures(Path(figures), intr, used_files, size, obj, img_pts, fig_image, poses, sheet, icv, scv, pts_world, tline,
+                 f"{level}: {reason}")
     return CalibrationReport(
         rig, intr, [str(p) for p in used_files], skips.files, table_rms, sheet, [p.uv_used for p in poses], [p.file for p in poses], pts_world,
         skip_reasons=dict(skips.reasons), intrinsics_cv=icv, sheet_cv=scv, table_line=tline, verdict=level, verdict_reason=reason, laser_normals=normals,
