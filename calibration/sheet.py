@@ -133,6 +133,9 @@ def line_centres(
     square's edge running through the stripe, which would pull the centroid --
     are measured on the signal divided by the albedo instead
     (``edge_fallback``) or rejected.
+
+    Its length (about 90 lines) is one pass over the cross-sections with each rejection
+    rule beside the reason for it; split apart, the rules would need the same six arrays.
     """
     s = np.asarray(signal, dtype=np.float64)
     m = np.asarray(mask, dtype=bool)

@@ -197,6 +197,10 @@ def lateral_profiles(
 ):
     """Lateral profiles and edge tracks from the traverse sweeps of a profile set.
 
+    Its length (about 80 lines) is the composition of the named steps (split into sweeps,
+    depth at the blade per frame, despike, grid, edges and maximum per sweep, scales),
+    with the attributes each step records.
+
     Parameters
     ----------
     ps : ProfileSet
