@@ -585,6 +585,27 @@ def _pose_from_axes(ex: np.ndarray, ez: np.ndarray, centre_world: np.ndarray, bo
     return _rvec(R), centre_world - R @ mid
 
 
+def _pose_facing_camera(camera, board, Xc, rng, min_tilt_deg, max_tilt_deg):
+    """A board pose centred at camera point ``Xc`` (mm), its face turned to the camera.
+
+    Tilted from facing the camera by a random angle in [min_tilt_deg, max_tilt_deg] about a
+    random axis, and rotated in its plane by up to +-30 deg around the camera's horizontal;
+    the board's y axis points up in the image (right-handed, printed face to the camera).
+    """
+    centre_w = camera.R.T @ (Xc - camera.tvec)
+    view = camera.centre - centre_w
+    view /= np.linalg.norm(view)
+    tilt = np.deg2rad(rng.uniform(min_tilt_deg, max_tilt_deg))
+    axis = _random_unit_perp(view, rng)
+    ez = np.cos(tilt) * view + np.sin(tilt) * np.cross(axis, view)
+    cam_x = camera.R[0]
+    ang = np.deg2rad(rng.uniform(-30, 30))
+    ex0 = cam_x - (cam_x @ ez) * ez
+    ex0 /= np.linalg.norm(ex0)
+    ex = np.cos(ang) * ex0 + np.sin(ang) * np.cross(ez, ex0)
+    return _pose_from_axes(ex, ez, centre_w, board)
+
+
 def _random_unit_perp(v: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     a = rng.standard_normal(3)
     a -= (a @ v) * v
@@ -646,20 +667,7 @@ def random_board_poses(
         xy = pixels_to_normalized(camera, [[pu, pv]])[0]
         ray_c = np.array([xy[0], xy[1], 1.0])
         Xc = ray_c / np.linalg.norm(ray_c) * depth
-        centre_w = camera.R.T @ (Xc - camera.tvec)
-        view = camera.centre - centre_w
-        view /= np.linalg.norm(view)
-        tilt = np.deg2rad(rng.uniform(min_tilt_deg, max_tilt_deg))
-        axis = _random_unit_perp(view, rng)
-        ez = np.cos(tilt) * view + np.sin(tilt) * np.cross(axis, view)
-        # in-plane rotation around the camera's horizontal, +-30 deg
-        cam_x = camera.R[0]
-        ang = np.deg2rad(rng.uniform(-30, 30))
-        ex0 = cam_x - (cam_x @ ez) * ez
-        ex0 /= np.linalg.norm(ex0)
-        ex = np.cos(ang) * ex0 + np.sin(ang) * np.cross(ez, ex0)
-        # the board's y axis points up in the image (right-handed, printed face to the camera)
-        rvec, tvec = _pose_from_axes(ex, ez, centre_w, board)
+        rvec, tvec = _pose_facing_camera(camera, board, Xc, rng, min_tilt_deg, max_tilt_deg)
         if _in_view(camera, _outline_dense(board, rvec, tvec, margin_mm), border_px):
             poses.append((rvec, tvec))
             cell += 1
@@ -719,18 +727,7 @@ def partial_board_poses(
         # aim by the undistorted pinhole ray (the target may lie outside the image)
         ray_c = np.array([(pu - K[0, 2]) / K[0, 0], (pv - K[1, 2]) / K[1, 1], 1.0])
         Xc = ray_c / np.linalg.norm(ray_c) * depth
-        centre_w = camera.R.T @ (Xc - camera.tvec)
-        view = camera.centre - centre_w
-        view /= np.linalg.norm(view)
-        tilt = np.deg2rad(rng.uniform(min_tilt_deg, max_tilt_deg))
-        axis = _random_unit_perp(view, rng)
-        ez = np.cos(tilt) * view + np.sin(tilt) * np.cross(axis, view)
-        cam_x = camera.R[0]
-        ang = np.deg2rad(rng.uniform(-30, 30))
-        ex0 = cam_x - (cam_x @ ez) * ez
-        ex0 /= np.linalg.norm(ex0)
-        ex = np.cos(ang) * ex0 + np.sin(ang) * np.cross(ez, ex0)
-        rvec, tvec = _pose_from_axes(ex, ez, centre_w, board)
+        rvec, tvec = _pose_facing_camera(camera, board, Xc, rng, min_tilt_deg, max_tilt_deg)
         uv = project_points(camera, board_corners_world(board, rvec, tvec))
         if not np.all(np.isfinite(uv)):
             continue
