@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 
 from calibration.boards import CharucoBoard
+from calibration.driver import calibrate, expand_paths
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Board
+from profilometry.io.rig import save_rig
 from profilometry.synthetic import boards as B
 
 BOARD = Board(9, 6, 25.0)
@@ -167,3 +169,21 @@ def special_sets(tmp_path_factory):
         return cache[name]
 
     return get
+
+
+def calibrate_rendered_set(folder, truth, *, board=BOARD, output=None, **kw):
+    """``calibrate`` on a rendered set's folder (intrinsics, table, laser on/off), saving the rig to ``output``."""
+    rep = calibrate(
+        board=board,
+        intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
+        table=folder / "table.png",
+        origin_xy=truth["origin_xy"],
+        yaw_deg=truth["yaw_deg"],
+        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "laser_on"),
+        laser_off=expand_paths([str(folder / "laser" / "*_off.png")], "laser_off"),
+        laser_colour=truth["laser_colour"],
+        **kw,
+    )
+    if output is not None:
+        save_rig(rep.rig, output)
+    return rep

@@ -13,10 +13,10 @@ from profilometry.app.cli import main
 from profilometry.core.errors import InputError
 from profilometry.core.geometry import Camera
 from profilometry.core.rig import Rig
-from profilometry.io.rig import load_rig, save_rig
+from profilometry.io.rig import load_rig
 from profilometry.synthetic import boards as B
 from profilometry.synthetic.boards import render_board_image
-from tests.calibration.conftest import BOARD, RIGS
+from tests.calibration.conftest import BOARD, RIGS, calibrate_rendered_set
 
 # (focal rel, principal point px, reprojection RMS px, camera centre mm, sheet normal deg, sheet offset mm, sheet RMS mm)
 TOL = {
@@ -27,20 +27,7 @@ TOL = {
 
 
 def _run(folder, truth, *, output=None, **kw):
-    rep = calibrate(
-        board=BOARD,
-        intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
-        table=folder / "table.png",
-        origin_xy=truth["origin_xy"],
-        yaw_deg=truth["yaw_deg"],
-        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "laser_on"),
-        laser_off=expand_paths([str(folder / "laser" / "*_off.png")], "laser_off"),
-        laser_colour=truth["laser_colour"],
-        **kw,
-    )
-    if output is not None:
-        save_rig(rep.rig, output)
-    return rep
+    return calibrate_rendered_set(folder, truth, output=output, **kw)
 
 
 @pytest.fixture(scope="module")

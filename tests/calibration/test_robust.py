@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration import calibrate, check_rig, plan_calibration
+from calibration import check_rig, plan_calibration
 from calibration.boards import CharucoBoard, parse_board
 from calibration.corners import find_board
 from calibration.driver import board_of_rig, expand_paths
@@ -18,22 +18,11 @@ from profilometry.core.errors import InputError
 from profilometry.core.geometry import Plane
 from profilometry.core.rig import Rig
 from profilometry.io.rig import load_rig, save_rig
-from tests.calibration.conftest import BOARD, plain_opencv, plain_sb
+from tests.calibration.conftest import BOARD, calibrate_rendered_set, plain_opencv, plain_sb
 
 
 def _run(folder, truth, board, **kw):
-    return calibrate(
-        board=board,
-        intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),
-        table=folder / "table.png",
-        origin_xy=truth["origin_xy"],
-        yaw_deg=truth["yaw_deg"],
-        laser_on=expand_paths([str(folder / "laser" / "*_on.png")], "laser_on"),
-        laser_off=expand_paths([str(folder / "laser" / "*_off.png")], "laser_off"),
-        laser_colour=truth["laser_colour"],
-        reference=folder / truth["files"]["reference"],
-        **kw,
-    )
+    return calibrate_rendered_set(folder, truth, board=board, reference=folder / truth["files"]["reference"], **kw)
 
 
 def _true_sheet_error(rep, sheet):
