@@ -182,8 +182,9 @@ def seal_state(path: str | os.PathLike) -> str:
     return "intact"
 
 
-#: Seconds a child reading a file may take (plus one per 20 MB of file).
-CHILD_SECONDS = 120.0
+#: Seconds a child reading a file may take (plus one per 20 MB of file).  Reading an intact file of a
+#: few hundred MB takes seconds; the HDF5 library can loop for ever on damaged metadata.
+CHILD_SECONDS = 15.0
 
 
 def _in_child(fn, p: Path):
@@ -214,6 +215,12 @@ def _in_child(fn, p: Path):
             want = used + _budget(p)
             if soft == resource.RLIM_INFINITY or want < soft:
                 resource.setrlimit(resource.RLIMIT_AS, (want, hard))
+            cpu = int(_child_seconds(p)) + 1  # a library loop on damaged bytes ends in SIGXCPU, not a hang
+            soft, hard = resource.getrlimit(resource.RLIMIT_CPU)
+            if hard != resource.RLIM_INFINITY:
+                cpu = min(cpu, hard)
+            if soft == resource.RLIM_INFINITY or cpu < soft:
+                resource.setrlimit(resource.RLIMIT_CPU, (cpu, hard))
             try:
                 payload = (True, fn(p))
             except InputError as exc:
@@ -230,7 +237,7 @@ def _in_child(fn, p: Path):
             os._exit(code)
     os.close(w)
     # a generous deadline: a child stuck on a lock another thread held at fork time must not hang the command
-    seconds = CHILD_SECONDS + p.stat().st_size / 20e6
+    seconds = _child_seconds(p)
     deadline = time.monotonic() + seconds
     chunks = []
     try:
@@ -253,6 +260,8 @@ def _in_child(fn, p: Path):
             os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)
         raise
+    if os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGXCPU:
+        raise InputError(f"{p}: damaged HDF5 file: reading it did not finish in {seconds:.0f} s of CPU time")
     if os.WIFSIGNALED(status) or not data:
         sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
         how = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else f"exit {os.WEXITSTATUS(status)}"
@@ -261,6 +270,11 @@ def _in_child(fn, p: Path):
     if not ok:
         raise InputError(value)
     return value
+
+
+def _child_seconds(p: Path) -> float:
+    """Wall-clock seconds a child reading ``p`` may take: :data:`CHILD_SECONDS` plus one per 20 MB."""
+    return CHILD_SECONDS + p.stat().st_size / 20e6
 
 
 def _budget(p: Path) -> int:

@@ -134,3 +134,22 @@ def test_a_child_that_never_finishes_is_stopped(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="did not finish"):
         h5._in_child(lambda path: time.sleep(60), p)
     assert time.perf_counter() - t < 10
+
+
+def test_a_child_looping_on_the_cpu_is_stopped_by_its_cpu_limit(tmp_path, monkeypatch):
+    """The HDF5 library can loop for ever on damaged metadata: the child's CPU limit ends it, named as damage."""
+    import time
+
+    from profilometry.io import h5
+
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    monkeypatch.setattr(h5, "CHILD_SECONDS", 1.0)
+
+    def spin(path):
+        while True:
+            pass
+
+    t = time.perf_counter()
+    with pytest.raises(InputError, match=r"a.h5: .*did not finish in 1 s"):
+        h5._in_child(spin, p)
+    assert time.perf_counter() - t < 10
