@@ -2,7 +2,8 @@
 
 Sub-commands::
 
-    profilometry model perpendicular --H 50 --speed 12.5 [--b 0] [--d 1] [--mu1 21] [--mu2 30] [--I0 0.3] -o perp.csv
+    profilometry model perpendicular --H 50 --speed 12.5 [--material ballotini_1mm] [--b 15] [--d 1] \\
+        [--mu1 21] [--mu2 30] [--I0 0.3] -o perp.csv
     profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
         --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
         --t-end 100 --snapshots 21 -o lateral_model.h5
@@ -25,6 +26,7 @@ from models import figures
 from models.initial import SHAPES
 from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
+from models.rheology import LAYER_MM, model_parameters
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path
 from profilometry.core.scales import G_MM_S2
@@ -58,11 +60,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     speed = p.add_mutually_exclusive_group(required=True)
     speed.add_argument("--speed", type=float, help="|U_b| = Omega y, mm/s")
     speed.add_argument("--froude", type=float, help="Froude number |U_b| / sqrt(g H)")
-    p.add_argument("--b", type=float, default=0.0, help="depth of the incoming layer, mm (default 0)")
-    p.add_argument("--d", type=float, default=1.0, help="grain diameter, mm (default 1)")
-    p.add_argument("--mu1", type=float, default=21.0, help="friction angle at I = 0, degrees (default 21)")
-    p.add_argument("--mu2", type=float, default=30.0, help="friction angle at large I, degrees (default 30)")
-    p.add_argument("--I0", type=float, default=0.3, help="I0 of the mu(I) law (default 0.3)")
+    p.add_argument("--material", default=None, help="a material of table 1: the defaults of --mu1, --mu2, --I0 and --d "
+                   "(models.rheology; default: the paper's 1 mm ballotini)")
+    p.add_argument("--b", "--layer", dest="b", type=float, default=None,
+                   help=f"depth of the incoming layer, mm (default {LAYER_MM:g}: the paper's blade height; 0: no layer)")
+    p.add_argument("--d", type=float, default=None, help="grain diameter, mm (default: table 1's, or 1)")
+    p.add_argument("--mu1", type=float, default=None, help="friction angle at I = 0, degrees (default: the material's; 21)")
+    p.add_argument("--mu2", type=float, default=None, help="friction angle at large I, degrees (default: the material's; 30)")
+    p.add_argument("--I0", type=float, default=None, help="I0 of the mu(I) law (default: the material's; 0.3)")
     p.add_argument("--g", type=float, default=G_MM_S2, help="gravity, mm/s^2 (default 9810)")
     p.add_argument("--floor", type=float, default=None, help="b = 0: depth where the skirt is cut, mm (default min(d, H/10))")
     p.add_argument("--points", type=int, default=400, help="profile points minus one (default 400)")
@@ -103,6 +108,17 @@ def _positive(name: str, value, *, allow_zero: bool = False):
 
 def _run_perpendicular(args) -> int:
 
+    for opt in ("b", "d", "mu1", "mu2", "I0"):
+        v = getattr(args, opt)
+        if v is not None and not math.isfinite(v):
+            raise InputError(f"--{opt} must be a finite number, got {v}")
+    flags = {"layer_mm": "--b", "mu1_deg": "--mu1", "mu2_deg": "--mu2", "I0": "--I0", "d_mm": "--d"}
+    given = {"layer_mm": args.b, "mu1_deg": args.mu1, "mu2_deg": args.mu2, "I0": args.I0, "d_mm": args.d}
+    try:
+        mp = model_parameters(material=args.material, given_by={k: f"option {f}" for k, f in flags.items()}, **given)
+    except InputError as exc:
+        raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+    args.b, args.mu1, args.mu2, args.I0, args.d = mp.b_mm, mp.mu1_deg, mp.mu2_deg, mp.I0, mp.d_mm
     _positive("--H", args.H)
     _positive("--d", args.d)
     _positive("--b", args.b, allow_zero=True)
@@ -134,6 +150,9 @@ def _run_perpendicular(args) -> int:
         np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.9g")
     if not args.quiet:
         print(f"perpendicular profile: {len(x)} points, front at x = {x[-1]:.4g} mm -> {args.output}", file=sys.stderr)
+        for key, flag in flags.items():
+            print(f"  {flag} = {given[key] if given[key] is not None else getattr(mp, 'b_mm' if key == 'layer_mm' else key):g}: "
+                  f"{mp.origin[key]}", file=sys.stderr)
     return 0
 
 

@@ -11,6 +11,7 @@ figures and ``summary.md``::
     sweep_profiles.h5        heights along the traverse sweeps            [sweep]
     lateral.h5, lateral.png  lateral profiles H(y, t) and edge tracks
     perpendicular_model.csv  the mu(I) perpendicular profile at the experiment's Froude number
+    perpendicular_model.json its b, mu1, mu2, I0 (and where each came from), its front
     lateral_model.h5         the rotating-bulldozer model with the experiment's parameters
     compare.json, compare_master.png, compare_lateral.png
     summary.md               the figures and a table of the key numbers
@@ -49,6 +50,7 @@ from calibration.driver import calibrate, expand_paths
 from models.fit import fit_rotating
 from models.lateral import rotating_model_for_experiment
 from models.perpendicular import perpendicular_profile_for
+from models.rheology import model_parameters
 from profilometry.analysis.compare import lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
@@ -65,7 +67,7 @@ from profilometry.core.errors import ConfigError, InputError, ParameterError, re
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.rig import Board
-from profilometry.core.scales import paper_scales
+from profilometry.core.scales import G_MM_S2, froude_number, paper_scales
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
@@ -138,7 +140,7 @@ def data_from(path, *params: str) -> Iterator[None]:
 #: Files and folders a run writes in its output folder (besides figures of the calibration in ``calibration/``).
 RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
                "sweep_profiles.h5", "sweep_profiles.h5.partial", "lateral.h5", "lateral.png", "edge_tracks.png",
-               "perpendicular_model.csv", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
+               "perpendicular_model.csv", "perpendicular_model.json", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
                "compare_lateral.png", "numbers.json", "summary.md", ".steps.json")
 
 
@@ -160,6 +162,7 @@ def check_choices(exp: Experiment) -> None:
     method = exp.get("analysis", "method")
     if method is not None and method not in METHODS:
         raise ConfigError(f"{exp.describe('analysis', 'method')}: must be one of {', '.join(METHODS)}")
+    model_parameters_of(exp)  # a mu(I) law that mixes a given angle with a default it contradicts
 
 
 def check_run_paths(exp: Experiment, out: Path) -> None:
@@ -318,17 +321,53 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
     return out
 
 
+def model_parameters_of(exp: Experiment):
+    """b, the mu(I) law, d and the table radius of the models (:func:`models.rheology.model_parameters`).
+
+    Each value comes from ``experiment.toml`` when it gives one (its origin then
+    names the key as written), else from the documented defaults of
+    :mod:`models.rheology` for the experiment's material.
+    """
+    e, an = exp.sections.get("experiment", {}), exp.sections.get("analysis", {})
+    keys = {"layer_mm": ("experiment", e), "table_radius_mm": ("experiment", e), "d_mm": ("experiment", e),
+            "mu1_deg": ("analysis", an), "mu2_deg": ("analysis", an), "I0": ("analysis", an)}
+    given = {k: body.get(k) for k, (_, body) in keys.items()}
+    origin = {k: exp.describe(sec, k) for k, (sec, body) in keys.items() if k in body}
+    mp = model_parameters(material=e.get("material") or None, given_by=origin, **given)
+    if mp.mu2_deg < mp.mu1_deg:  # one of them given, the other the material's default
+        key = "mu1_deg" if "mu1_deg" in an else "mu2_deg"
+        other = "mu2_deg" if key == "mu1_deg" else "mu1_deg"
+        raise ConfigError(f"{exp.describe('analysis', key)}: needs mu2_deg >= mu1_deg, and {other} = {getattr(mp, other):g} "
+                          f"is the default ({mp.origin[other]}): give [analysis] {other} too")
+    return mp
+
+
+#: Depth band of the front (a fraction of H above the profile's last point) over which its angle is measured.
+FRONT_BAND = 0.1
+
+
+def perpendicular_summary(x_mm, h_mm, *, H_mm: float, speed_mm_s: float, y_mm: float, parameters) -> dict:
+    """What ``perpendicular_model.json`` says of the model's profile: its parameters, with their origins, and its front.
+
+    ``front_angle_deg`` is the mean slope angle of the profile over its lowest
+    :data:`FRONT_BAND` H (a skirt at b = 0 gives a small angle, a front that
+    steepens with b > 0 one above mu2); ``overturned`` is True when the profile
+    stops where the front becomes vertical (b > 0, |U_b| near or above sqrt(g b)).
+    """
+    x, h = np.asarray(x_mm, float), np.asarray(h_mm, float)
+    band = h <= h[-1] + FRONT_BAND * H_mm
+    x_a = float(np.interp(h[-1] + FRONT_BAND * H_mm, h[::-1], x[::-1])) if band.any() else float(x[-1])
+    run_mm = float(x[-1]) - x_a
+    angle = math.degrees(math.atan2(FRONT_BAND * H_mm, run_mm))
+    b = parameters.b_mm
+    return {"H_mm": H_mm, "speed_mm_s": speed_mm_s, "y_mm": y_mm, "froude": float(froude_number(speed_mm_s, H_mm)),
+            "sqrt_g_b_mm_s": math.sqrt(G_MM_S2 * b), "front_x_mm": float(x[-1]), "front_h_mm": float(h[-1]),
+            "front_angle_deg": angle, "overturned": bool(b > 0 and h[-1] > 0), **parameters.as_dict()}
+
+
 def _model_defaults(run: _Run) -> dict:
-    """mu(I) parameters for the perpendicular model: table 1 angles unless the TOML gives them."""
-    an = run.exp.sections.get("analysis", {})
-    mat = _material(run.exp)
-    p = experiment_parameters(run.exp)
-    return {
-        "mu1_deg": an.get("mu1_deg", mat.theta_stop_deg if mat else 21.0),
-        "mu2_deg": an.get("mu2_deg", max(mat.theta_start_deg, mat.theta_stop_deg + 5.0) if mat else 30.0),
-        "I0": an.get("I0", 0.3),
-        "d_mm": p.get("d_mm") or 1.0,
-    }
+    """The perpendicular model's keyword arguments (mu(I), d, b) for this experiment."""
+    return model_parameters_of(run.exp).perpendicular_kwargs()
 
 
 class _ModelSkipped(Exception):
@@ -365,7 +404,9 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
     if master is not None:
 
         perp_csv = run.out / "perpendicular_model.csv"
-        md = _model_defaults(run)
+        perp_json = run.out / "perpendicular_model.json"
+        mp = model_parameters_of(run.exp)
+        md = mp.perpendicular_kwargs()
 
         def do_perp():
 
@@ -377,10 +418,12 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                 x, h = perpendicular_profile_for(H_mm=H, speed_mm_s=speed, allow_overturn=True, **md)
             with atomic_path(perp_csv) as tmp:
                 np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.6g")
+            write_json(perp_json, perpendicular_summary(x, h, H_mm=H, speed_mm_s=speed, y_mm=y, parameters=mp))
 
         try:
-            run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv], do_perp)
+            run.step("model-perpendicular", {**md, "p": p}, [master], [perp_csv, perp_json], do_perp)
             out["perpendicular"] = perp_csv
+            out["perpendicular_json"] = perp_json
         except _ModelSkipped as exc:
             _skip(run, str(exc))
     if lateral is not None and p.get("volume_mm3") and p.get("omega_rad_s") and p.get("y0_mm"):
@@ -561,6 +604,7 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
     if flat.get("verdict"):
         lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]
     lines.append("")
+    lines += model_section(run.out)
     if run.result.missing:
         lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]
     for f in figures:
@@ -571,6 +615,39 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     return path
+
+
+#: The model parameters stated in summary.md: (label, key of perpendicular_model.json, unit).
+MODEL_ROWS = (("b (layer depth)", "b_mm", "layer_mm", " mm"), ("μ1", "mu1_deg", "mu1_deg", "°"), ("μ2", "mu2_deg", "mu2_deg", "°"),
+              ("I0", "I0", "I0", ""), ("d (grain diameter)", "d_mm", "d_mm", " mm"))
+
+
+def model_section(out: Path) -> list[str]:
+    """The comparison section of ``summary.md``: the models' parameters, where each came from, and what they predict."""
+    lines: list[str] = []
+    perp = out / "perpendicular_model.json"
+    if perp.exists():
+        m = json.loads(perp.read_text())
+        origin = m.get("origin", {})
+        lines += ["## Comparison with the models", "", "Perpendicular μ(I) model, eq. (B.10):", "",
+                  "| parameter | value | from |", "|---|---|---|"]
+        for label, key, okey, unit in MODEL_ROWS:
+            lines.append(f"| {label} | {_fmt(m.get(key), '.4g')}{unit} | {origin.get(okey, '—')} |")
+        front = ("overturns: the front is vertical at h = " + _fmt(m.get("front_h_mm"), ".3g") + " mm"
+                 if m.get("overturned") else f"front angle {_fmt(m.get('front_angle_deg'), '.3g')}° over its lowest "
+                 f"{FRONT_BAND * 100:g} % of H")
+        lines += ["", f"At H = {_fmt(m.get('H_mm'), '.3g')} mm, |U_b| = {_fmt(m.get('speed_mm_s'), '.4g')} mm/s "
+                  f"(Fr = {_fmt(m.get('froude'), '.3g')}, √(g b) = {_fmt(m.get('sqrt_g_b_mm_s'), '.4g')} mm/s): {front}; "
+                  f"front at x = {_fmt(m.get('front_x_mm'), '.4g')} mm.", ""]
+    lat = out / "lateral_model.h5"
+    if lat.exists():
+        a = read_lateral(lat).attrs
+        if "table_radius_mm" in a:
+            lines += [f"Rotating lateral model: table radius {_fmt(float(a['table_radius_mm']), '.4g')} mm "
+                      f"({a.get('table_radius_origin', '—')}); volume lost over the rim by t = "
+                      f"{_fmt(float(a.get('t_lost_s', math.nan)), '.3g')} s: {_fmt(float(a.get('volume_lost_mm3', math.nan)), '.3g')} mm³ "
+                      f"of {_fmt(float(a.get('volume_mm3', math.nan)), '.3g')} mm³.", ""]
+    return lines
 
 
 def _scales(p: dict) -> Scales:

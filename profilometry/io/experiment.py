@@ -18,6 +18,8 @@ A library function that rejects a value taken from the file raises a
     t0_s = 1.2                      # seconds into the video when the pile touches the blade
     fps = 25.0                      # overrides the video's own frame rate
     # mu = 0.73  rho_g_cm3 = 1.58  d_mm = 0.9   (override table 1)
+    layer_mm = 15.0                 # depth b of the layer under the blade (default 15: the paper's blade height)
+    table_radius_mm = 1100.0        # grains leave the rotating model beyond the rim (default: the paper's 2.2 m table)
 
     [calibration]                   # either an existing rig ...
     rig = "rig.json"
@@ -51,6 +53,9 @@ A library function that rejects a value taken from the file raises a
     master_every_s = 2.0
     edge_mm = 1.0
     smooth_mm = 6.0                 # optional: speckle-smoothing window (mm); default automatic
+    mu1_deg = 21.0                  # the mu(I) law of the perpendicular model; absent: the defaults
+    mu2_deg = 30.0                  # of models.rheology (the paper's for 1 mm ballotini, a stated
+    I0 = 0.3                        # choice for the other materials), stated in summary.md
 """
 
 from __future__ import annotations
@@ -146,7 +151,8 @@ SCHEMA: dict[str, dict[str, object]] = {
         "name": str, "material": str, "mass_g": Num(0, 1e5, lo_open=True), "r0_mm": Num(0, LENGTH_MM, lo_open=True),
         "omega_rad_s": Num(0.0, MAX_OMEGA_RAD_S), "delta_mm": Num(0, LENGTH_MM), "t0_s": Num(-TIME_S, TIME_S),
         "fps": Num(0, 1e6, lo_open=True), "mu": Num(0, 100.0, lo_open=True), "rho_g_cm3": Num(0, 25.0, lo_open=True),
-        "d_mm": Num(0, 1e3, lo_open=True), "y0_mm": Num(0, LENGTH_MM, lo_open=True), "notes": str, "date": str, "operator": str,
+        "d_mm": Num(0, 1e3, lo_open=True), "y0_mm": Num(0, LENGTH_MM, lo_open=True),
+        "layer_mm": Num(0, 1e3), "table_radius_mm": Num(0, LENGTH_MM, lo_open=True), "notes": str, "date": str, "operator": str,
     },
     "calibration": {
         "rig": _PATH, "board": str, "square_mm": Num(0, 1e4, lo_open=True), "intrinsics": _GLOB, "table": _PATH,
@@ -208,11 +214,13 @@ STEP_KEYS: dict[str, dict[str, tuple[tuple[str, str], ...]]] = {
         "mu2_deg": (("analysis", "mu2_deg"),),
         "I0": (("analysis", "I0"),),
         "d_mm": (("experiment", "d_mm"),),
+        "b_mm": (("experiment", "layer_mm"),),
     },
     "model-lateral": {
         "omega_rad_s": (("experiment", "omega_rad_s"),),
         "delta_mm": (("experiment", "delta_mm"),),
         "y0_mm": (("experiment", "y0_mm"), ("experiment", "r0_mm")),
+        "table_radius_mm": (("experiment", "table_radius_mm"),),
         # the volume is the mass over the density: a pile too large for the blade is named by its mass
         "volume_mm3": (("experiment", "mass_g"),),
     },
@@ -340,6 +348,11 @@ def _check_together(path: Path, sections: dict, raw: dict) -> None:
         except InputError as exc:
             problem = str(exc).split(": ", 1)[-1]
             raise ConfigError(f"{where('experiment', 'material')}: {problem}") from None
+    ex = sections.get("experiment", {})
+    centre = ex.get("y0_mm", ex.get("r0_mm"))
+    if "table_radius_mm" in ex and centre is not None and not ex["table_radius_mm"] > centre:
+        name = "y0_mm" if "y0_mm" in ex else "r0_mm"
+        raise ConfigError(f"{where('experiment', 'table_radius_mm')}: must be beyond the pile's centre ({name} = {centre:g})")
     an = sections.get("analysis", {})
     if "mu1_deg" in an and "mu2_deg" in an and an["mu2_deg"] < an["mu1_deg"]:
         raise ConfigError(f"{where('analysis', 'mu2_deg')}: must be >= mu1_deg ({an['mu1_deg']:g})")
