@@ -8,7 +8,8 @@
 * :mod:`models.initial` - initial lateral profiles (Gaussian, parabola, triangle,
   rearranged and slope-limited sandpiles);
 * :mod:`models.fit` - least-squares mu and delta from edge tracks and H_max(t);
-* :mod:`models.figures` - figures of the paper's figure 11-13 type;
+* :mod:`models.rheology` - b, mu(I) and the table radius: defaults with their origins;
+* :mod:`models.figures` - the paper's model figures 14-17 and the mu(I) fit's figure;
 * :mod:`profilometry.app.model_cli` - ``profilometry model``.
 
 The public names below are imported lazily by ``lazy_loader`` (``import models``

@@ -1,11 +1,15 @@
-"""Figures of the paper's figures 11, 12 and 13 type (PNG, matplotlib's Agg backend).
+"""The model figures of the paper, by its numbers: figures 14-17 (PNG, matplotlib's Agg backend).
 
 * :func:`figure_perpendicular` - perpendicular mu(I) profiles for a set of
-  rotation rates, b = 0 and b > 0 (figure 11);
+  rotation rates, b = 0 and b > 0 (figure 14);
 * :func:`figure_planar` - the planar bulldozer from a Gaussian converging onto
-  the similarity solution (figure 12);
+  the similarity solution (figure 15);
 * :func:`figure_rotating` - the rotating bulldozer (delta = 0) from a parabolic
-  mound converging onto its similarity solution (figure 13).
+  mound converging onto its similarity solution (figure 16);
+* :func:`figure_three_shapes` - the rotating bulldozer with delta = 2 cm from
+  three initial shapes, against an experiment's edge tracks (figure 17);
+* :func:`figure_mu_i_fit` - the mu(I) law fitted to master curves against each of them
+  (no figure of the paper; :func:`models.fit.fit_mu_i`).
 
 The computations are the library's; these functions only draw and save.
 """
@@ -25,15 +29,18 @@ import numpy as np  # noqa: E402
 
 from models import initial as _initial  # noqa: E402
 from models import similarity as _sim  # noqa: E402
-from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, solve  # noqa: E402
+from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, rotating_model, solve  # noqa: E402
 from models.perpendicular import perpendicular_profile  # noqa: E402
+from models.rheology import TABLE_RADIUS_MM  # noqa: E402
 from profilometry.core.files import save_figure  # noqa: E402
 from profilometry.core.scales import G_MM_S2  # noqa: E402
+from profilometry.core.types import LateralSet  # noqa: E402
 
-__all__ = ["FIGURE11_OMEGAS", "figure_perpendicular", "figure_planar", "figure_rotating", "planar_figure_run", "rotating_figure_run"]
+__all__ = ["FIGURE14_OMEGAS", "FIGURE17", "FIGURE17_SHAPES", "figure_perpendicular", "figure_planar", "figure_rotating",
+           "figure_three_shapes", "planar_figure_run", "rotating_figure_run", "three_shapes_runs"]
 
-#: The rotation rates of the paper's figures 10-11, rad/s.
-FIGURE11_OMEGAS = (0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5, 2.0)
+#: The rotation rates of the paper's figures 9 and 14, rad/s.
+FIGURE14_OMEGAS = (0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5, 2.0)
 
 
 def _save(fig, path) -> Path:
@@ -47,7 +54,7 @@ def figure_perpendicular(
     *,
     H_mm: float = 50.0,
     r0_mm: float = 250.0,
-    omegas=FIGURE11_OMEGAS,
+    omegas=FIGURE14_OMEGAS,
     b_mm=(0.0, 20.0),
     mu1_deg: float = 21.0,
     mu2_deg: float = 30.0,
@@ -55,7 +62,7 @@ def figure_perpendicular(
     d_mm: float = 1.0,
     g_mm_s2: float = G_MM_S2,
 ) -> Path:
-    """Figure 11: h(x) from eq. (B.10) for each rotation rate (|U_b| = Omega r0), one panel per b.
+    """Figure 14: h(x) from eq. (B.10) for each rotation rate (|U_b| = Omega r0), one panel per b.
 
     Overturning fronts (|U_b| >= sqrt(g b)) are drawn down to the depth where
     they become vertical and marked with a cross.
@@ -83,7 +90,7 @@ def figure_perpendicular(
 
 
 def planar_figure_run(*, t_end: float = 1e3, n_snapshots: int = 10, half_width: float = 60.0, cells: int = 480) -> LateralSolution:
-    """The run of figure 12: H(y, 0) = exp(-y^2/10) + 1e-4, snapshots equally spaced in t^2 (units mu/|U_b|)."""
+    """The run of figure 15: H(y, 0) = exp(-y^2/10) + 1e-4, snapshots equally spaced in t^2 (units mu/|U_b|)."""
     grid = Grid.uniform(-half_width, half_width, cells)
     t = np.sqrt(np.linspace(0.0, t_end**2, n_snapshots + 1))
     return solve(planar_equation(), grid, np.exp(-grid.centers**2 / 10), t)
@@ -91,7 +98,7 @@ def planar_figure_run(*, t_end: float = 1e3, n_snapshots: int = 10, half_width: 
 
 def rotating_figure_run(*, t_end: float = 50.0, n_snapshots: int = 20, y0: float = 1.0, width: float = 0.5,
                         length: float = 40.0, cells: int = 1200) -> LateralSolution:
-    """The run of figure 13: a parabolic mound (int H^2 = 1, centred at y0), delta = 0, snapshots equally spaced in t^2."""
+    """The run of figure 16: a parabolic mound (int H^2 = 1, centred at y0), delta = 0, snapshots equally spaced in t^2."""
     grid = Grid.uniform(0.0, length, cells)
     t = np.sqrt(np.linspace(0.0, t_end**2, n_snapshots + 1))
     return solve(rotating_equation(0.0), grid, _initial.parabola(grid.centers, volume=0.5, mu=1.0, y0=y0, width=width), t)
@@ -108,8 +115,98 @@ def _similarity_insets(ax_in, t, tracks, sims, labels):
     ax_in.set_xlabel("t", fontsize=6)
 
 
+#: The paper's figure 17 (aquarium sand, section 4.2): mu = tan 36, mu_s = tan 33, delta = 2 cm, Omega = 0.05 rad/s, y0 = 25 cm, m = 1 kg.
+FIGURE17 = {"mu": math.tan(math.radians(36.0)), "mu_s": math.tan(math.radians(33.0)), "omega_rad_s": 0.05, "delta_mm": 20.0,
+            "y0_mm": 250.0, "mass_g": 1000.0}
+#: Its three initial shapes and their line styles (the caption's: triangle dotted, rearranged sandpile solid, limited dashed).
+FIGURE17_SHAPES = (("triangle", ":", "triangle"), ("sandpile", "-", "rearranged sandpile"), ("limited-sandpile", "--", "slope-limited sandpile"))
+
+
+def three_shapes_runs(*, volume_mm3: float, t_end_s: float = 60.0, every_s: float = 5.0, table_radius_mm: float | None = TABLE_RADIUS_MM,
+                      mu: float = FIGURE17["mu"], mu_s: float = FIGURE17["mu_s"], omega_rad_s: float = FIGURE17["omega_rad_s"],
+                      delta_mm: float = FIGURE17["delta_mm"], y0_mm: float = FIGURE17["y0_mm"], cell_mm: float = 1.0,
+                      edge_mm: float | None = None) -> dict:
+    """The runs of figure 17: the rotating model from each of the three initial shapes, one grid for all.
+
+    Returns
+    -------
+    dict
+        ``{shape: LateralSet}`` with snapshots every ``every_s`` s from 0 to ``t_end_s``.
+    """
+    times = np.arange(0.0, t_end_s + 0.5 * every_s, every_s)
+    out = {}
+    for shape, _, _ in FIGURE17_SHAPES:
+        out[shape] = rotating_model(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm,
+                                    times_s=times, initial=shape, mu_s=mu_s, cell_mm=cell_mm, edge_mm=edge_mm,
+                                    table_radius_mm=table_radius_mm)
+    return out
+
+
+def figure_three_shapes(path: str | os.PathLike, *, volume_mm3: float, measured: LateralSet | None = None, runs: dict | None = None,
+                        **kw) -> Path:
+    """Figure 17: the rotating model (delta = 2 cm) from three initial shapes of the same volume, against the edge tracks.
+
+    Main panel: H(y, t) every 5 s for each shape (triangle dotted, rearranged
+    sandpile solid, slope-limited sandpile dashed); insets: y_-, y_max, y_+
+    and H_max against t, with the measured tracks of ``measured`` (an
+    experiment's ``lateral.h5``) as dots.  The rim of the table, when the
+    runs have one, is marked and the volume each run lost over it is in the legend.
+
+    Parameters
+    ----------
+    path : path
+        Output PNG.
+    volume_mm3 : float
+        Grain volume m / rho, mm^3 (the paper's: 1 kg of aquarium sand).
+    measured : LateralSet, optional
+        The experiment's edge tracks (mm, s).
+    runs : dict, optional
+        ``{shape: LateralSet}`` from :func:`three_shapes_runs` (computed if absent, with ``kw``).
+    """
+    runs = three_shapes_runs(volume_mm3=volume_mm3, **kw) if runs is None else runs
+    fig = plt.figure(figsize=(10, 6.2))
+    ax = fig.add_axes([0.07, 0.1, 0.56, 0.82])
+    axs = [fig.add_axes([0.71, 0.56, 0.27, 0.36]), fig.add_axes([0.71, 0.1, 0.27, 0.36])]
+    rim = None
+    for shape, style, label in FIGURE17_SHAPES:
+        lat = runs[shape]
+        rim = lat.attrs.get("rim_mm", rim)
+        lost = lat.attrs.get("volume_lost_mm3")
+        lab = label + (f" (lost over the rim by {lat.attrs['t_lost_s']:.0f} s: {max(lost, 0.0) / lat.attrs['volume_mm3'] * 100:.1f} %)"
+                       if lost is not None else "")
+        for k in range(len(lat.time)):
+            ax.plot(lat.y / 10, lat.H[k] / 10, "k" + style, lw=0.7, label=lab if k == 0 else None)
+        for track, col in (("y_minus", "C0"), ("y_max", "C2"), ("y_plus", "C3")):
+            axs[0].plot(lat.time, getattr(lat, track) / 10, col + style, lw=1)
+        axs[1].plot(lat.time, lat.H_max / 10, "k" + style, lw=1)
+    if measured is not None:
+        for track, col, name in (("y_minus", "C0", "$y_-$"), ("y_max", "C2", "$y_{max}$"), ("y_plus", "C3", "$y_+$")):
+            axs[0].plot(measured.time, getattr(measured, track) / 10, "o", color=col, ms=3, label=name + " measured")
+        axs[1].plot(measured.time, measured.H_max / 10, "ko", ms=3, label="$H_{max}$ measured")
+        axs[0].legend(fontsize=6)
+        axs[1].legend(fontsize=6)
+    if rim is not None:
+        ax.axvline(rim / 10, color="0.5", lw=0.8)
+        ax.text(rim / 10, ax.get_ylim()[1] * 0.95, " rim", fontsize=7, color="0.4")
+        axs[0].axhline(rim / 10, color="0.5", lw=0.8)
+    ax.set_xlabel("y (cm)")
+    ax.set_ylabel("H (cm)")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7, loc="upper right")
+    a = next(iter(runs.values())).attrs
+    ax.set_title(f"rotating bulldozer, eq. (advectiondiffusion): $\\mu$ = {a['mu']:.3g}, $\\delta$ = {a['delta_mm'] / 10:g} cm, "
+                 f"$\\Omega$ = {a['omega_rad_s']:g} rad/s, $y_0$ = {a['y0_mm'] / 10:g} cm", fontsize=9)
+    axs[0].set_ylabel("$y_-$, $y_{max}$, $y_+$ (cm)", fontsize=8)
+    axs[1].set_ylabel("$H_{max}$ (cm)", fontsize=8)
+    axs[1].set_xlabel("t (s)", fontsize=8)
+    for a_ in axs:
+        a_.tick_params(labelsize=7)
+    return _save(fig, path)
+
+
 def figure_planar(path: str | os.PathLike, solution: LateralSolution | None = None) -> Path:
-    """Figure 12: the planar bulldozer converging onto eqs. (pbsim1)-(pbsim2)."""
+    """Figure 15: the planar bulldozer converging onto eqs. (pbsim1)-(pbsim2)."""
     sol = planar_figure_run() if solution is None else solution
     V = sol.dune_mass()[0] / 2.0
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -132,7 +229,7 @@ def figure_planar(path: str | os.PathLike, solution: LateralSolution | None = No
 
 
 def figure_rotating(path: str | os.PathLike, solution: LateralSolution | None = None) -> Path:
-    """Figure 13: the rotating bulldozer (delta = 0) converging onto eqs. (ssrot1)-(ssrot2)."""
+    """Figure 16: the rotating bulldozer (delta = 0) converging onto eqs. (ssrot1)-(ssrot2)."""
     sol = rotating_figure_run() if solution is None else solution
     V = sol.dune_mass()[0] / 2.0
     fig, ax = plt.subplots(figsize=(7, 4.2))

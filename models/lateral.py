@@ -156,6 +156,11 @@ class SpreadingEquation:
         and drift (their fluxes use q - film^2 and H^3 - film^3), so that the
         film alone is a steady state and does not pile up at the walls.
         :func:`solve` sets it to its ``film``.
+    outflow : bool
+        The far end of the grid is the table's rim: grains that reach it leave
+        (the depth just beyond it is the film, half a cell from the last
+        centre; advection and drift carry the last cell's excess out, upwind).
+        Otherwise no flux crosses it (a wall).
     """
 
     advection: float = 0.0
@@ -164,11 +169,31 @@ class SpreadingEquation:
     radial: bool = False
     name: str = "spreading"
     background: float = 0.0
+    outflow: bool = False
 
     def _face_coeffs(self, grid: Grid):
         yf = grid.edges[1:-1]
         D = self.diffusion * (yf if self.radial else np.ones_like(yf))
         return D / grid.gaps
+
+    def _rim_coeff(self, grid: Grid) -> float:
+        """D at the rim over the half cell from the last centre to it."""
+        y = grid.edges[-1]
+        return self.diffusion * (y if self.radial else 1.0) / (0.5 * grid.widths[-1])
+
+    def outflow_flux(self, q: np.ndarray, grid: Grid) -> float:
+        """The flux out through the rim (0 without ``outflow``): grains leaving the table per unit time."""
+        if not self.outflow:
+            return 0.0
+        f = self.background
+        excess_q, excess_phi = q[-1] - f**2, _phi(q[-1:])[0] - f**3
+        return float(max(self.advection, 0.0) * excess_q + (self.drift + self._rim_coeff(grid)) * excess_phi)
+
+    def outflow_derivative(self, q: np.ndarray, grid: Grid) -> float:
+        """d(:meth:`outflow_flux`)/dq of the last cell."""
+        if not self.outflow:
+            return 0.0
+        return float(max(self.advection, 0.0) + (self.drift + self._rim_coeff(grid)) * _dphi(q[-1:])[0])
 
     def fluxes(self, q: np.ndarray, grid: Grid) -> np.ndarray:
         """Fluxes through the n + 1 cell faces (zero at both ends), shape (n + 1,)."""
@@ -182,6 +207,7 @@ class SpreadingEquation:
             + self.drift * (0.5 * (phi[:-1] + phi[1:]) - f2 * self.background)
             - self._face_coeffs(grid) * (phi[1:] - phi[:-1])
         )
+        F[-1] = self.outflow_flux(q, grid)
         return F
 
     def rate(self, q: np.ndarray, grid: Grid) -> np.ndarray:
@@ -198,6 +224,7 @@ class SpreadingEquation:
         R = np.zeros(n + 1)  # dF_f / dq_f
         L[1:-1] = max(a, 0.0) + (0.5 * self.drift + k) * dphi[:-1]
         R[1:-1] = min(a, 0.0) + (0.5 * self.drift - k) * dphi[1:]
+        L[-1] = self.outflow_derivative(q, grid)
         w = grid.widths
         main = -(L[1:] - R[:-1]) / w
         upper = -R[1:-1] / w[:-1]
@@ -286,6 +313,10 @@ class LateralSolution:
     equation : SpreadingEquation
     stats : dict
         Solver statistics (``nfev``, ``njev``, ``nlu``, ``message``).
+    lost : ndarray of shape (nt,)
+        int_0^t (flux out through the rim) dt, in the units of :meth:`mass`
+        (zeros without an ``outflow`` end): integrated beside q by the solver,
+        so that ``dune_mass() + lost`` staying at ``dune_mass()[0]`` checks the scheme.
     """
 
     t: np.ndarray
@@ -294,6 +325,11 @@ class LateralSolution:
     film: float
     equation: SpreadingEquation
     stats: dict = field(default_factory=dict)
+    lost: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.lost is None:
+            self.lost = np.zeros(len(self.t))
 
     @property
     def y(self) -> np.ndarray:
@@ -370,6 +406,8 @@ def solve(
     equation = replace(equation, background=film)
     if atol is None:
         atol = 0.1 * film**2 if film > 0 else 1e-14
+    if t_snap.size > 1 and equation.outflow:
+        return _solve_with_outflow(equation, grid, q0, t_snap, film=film, method=method, rtol=rtol, atol=atol, tracker=tracker)
     if t_snap.size == 1:
         H = np.sqrt(q0)[None, :]
         if tracker is not None:
@@ -389,6 +427,35 @@ def solve(
             tracker(float(t), row)
     stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "message": sol.message}
     return LateralSolution(sol.t, grid, H, film, equation, stats)
+
+
+def _solve_with_outflow(equation, grid, q0, t_snap, *, film, method, rtol, atol, tracker) -> LateralSolution:
+    """:func:`solve` with a rim: the volume that has left, int F_out dt, integrated as one more unknown."""
+    n = q0.size
+
+    def rate(t, z):
+        q = z[:n]
+        return np.r_[equation.rate(q, grid), equation.outflow_flux(q, grid)]
+
+    def jac(t, z):
+        q = z[:n]
+        J = equation.jacobian(q, grid)
+        row = sp.csr_matrix(([equation.outflow_derivative(q, grid)], ([0], [n - 1])), shape=(1, n))
+        return sp.bmat([[J, sp.csc_matrix((n, 1))], [row, sp.csc_matrix((1, 1))]], format="csc")
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        sol = solve_ivp(rate, (t_snap[0], t_snap[-1]), np.r_[q0, 0.0], method=method, t_eval=t_snap, jac=jac,
+                        rtol=rtol, atol=np.r_[np.full(n, atol), atol * grid.widths.sum()])
+    if not sol.success:
+        raise RuntimeError(f"lateral solver failed: {sol.message}")
+    if not np.all(np.isfinite(sol.y)):
+        raise RuntimeError("lateral solver produced non-finite values")
+    H = np.sqrt(np.clip(sol.y[:n].T, 0.0, None))
+    if tracker is not None:
+        for t, row in zip(sol.t, H, strict=True):
+            tracker(float(t), row)
+    stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu), "message": sol.message}
+    return LateralSolution(sol.t, grid, H, film, equation, stats, lost=sol.y[n].copy())
 
 
 def _integrate(equation, grid, q0, t_snap, *, method, rtol, atol):
@@ -470,11 +537,22 @@ def _grid_param(cells: float, cells_default: float, times_given: bool, cell_give
     return "times_s" if times_given else "t_end_s"
 
 
-def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4):
-    """Solve on a domain that is doubled until the dune stays clear of its far end."""
+def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4, rim=math.inf):
+    """Solve on a domain that is doubled until the dune stays clear of its far end, or that far end is the rim.
+
+    ``rim``: the table's rim in the grid's unit; a grid that reaches it is cut
+    there and its far end lets the grains out (:attr:`SpreadingEquation.outflow`).
+    """
     scale = 1.0
     for _ in range(max_tries):
         grid = make_grid(scale)
+        if grid.edges[-1] >= rim:
+            keep = grid.edges < rim
+            grid = Grid(np.r_[grid.edges[keep], rim]) if keep.sum() >= 4 else Grid.uniform(grid.edges[0], rim, 8)
+            if grid.widths[-1] < 0.5 * grid.widths[0] and grid.size > 4:  # no sliver of a cell at the rim
+                grid = Grid(np.r_[grid.edges[:-2], rim])
+            sol = solve(replace(equation, outflow=True), grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method)
+            return sol
         sol = solve(equation, grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method)
         far = grid.centers > grid.edges[0] + far_fraction * (grid.edges[-1] - grid.edges[0])
         near = grid.centers < grid.edges[0] + (1 - far_fraction) * (grid.edges[-1] - grid.edges[0])
@@ -500,11 +578,15 @@ def _snapshot_times(times_s, t_end_s, n_snapshots, t0):
 
 
 def _lateral_set(sol: LateralSolution, *, y_scale: float, H_scale: float, t_scale: float, attrs: dict, keep=slice(None),
-                 edge_mm: float | None = None):
+                 edge_mm: float | None = None, volume_scale: float | None = None):
     edge = EDGE if edge_mm is None else max(edge_mm / H_scale, 2.0 * sol.film)
     y_minus, y_plus = sol.edges(edge)
     y_max, H_max = sol.maximum()
     attrs = dict(attrs)
+    if volume_scale is not None:
+        lost = sol.lost[keep]
+        attrs["volume_lost_mm3"] = float(lost[-1] * volume_scale) if len(lost) else 0.0
+        attrs["t_lost_s"] = float(sol.t[keep][-1] * t_scale) if len(lost) else 0.0
     attrs["edge_mm"] = edge * H_scale
     attrs["film_mm"] = sol.film * H_scale
     return LateralSet(
@@ -533,11 +615,18 @@ def rotating_model(
     rtol: float = 1e-4,
     method: str = "BDF",
     edge_mm: float | None = None,
+    table_radius_mm: float | None = None,
 ) -> LateralSet:
     """The rotating bulldozer, eq. (advectiondiffusion), in physical units.
 
     Solved in the rescaled form (scal) with C = mu delta / H0, the film and
-    edge thresholds being 1e-4 H0 and 2e-4 H0.
+    edge thresholds being 1e-4 H0 and 2e-4 H0.  With ``table_radius_mm`` the
+    table ends: the blade (the line x = 0, a distance delta from the axis)
+    crosses the rim at y_rim = sqrt(R^2 - delta^2); the domain stops there
+    and the grains that reach it leave (:attr:`SpreadingEquation.outflow`).
+    The volume that has left by the last snapshot is the attribute
+    ``volume_lost_mm3`` (integrated by the solver, so that the volume left on
+    the table plus it is the initial volume to rounding).
 
     Parameters
     ----------
@@ -573,11 +662,15 @@ def rotating_model(
     times_s : array_like, optional
         Snapshot times, s (increasing, >= 0; overrides ``n_snapshots`` and
         ``t_end_s``); t = 0 is always computed and kept only if listed.
+    table_radius_mm : float, optional
+        Radius R of the table, mm (None: a table without end).
 
     Returns
     -------
     profilometry.io.lateral.LateralSet
-        ``kind="model"``, ``geometry="rotating"``, with the scales as attributes.
+        ``kind="model"``, ``geometry="rotating"``, with the scales as
+        attributes and, with a table radius, ``table_radius_mm``, ``rim_mm``
+        (y_rim), ``volume_lost_mm3`` and ``t_lost_s`` (the time it refers to).
     """
     _check(mu=(mu, 0, True), omega_rad_s=(abs(omega_rad_s) if omega_rad_s is not None else None, 0, True),
            delta_mm=(delta_mm, 0, False), volume_mm3=(volume_mm3, 0, True), y0_mm=(y0_mm, 0, True))
@@ -594,20 +687,30 @@ def rotating_model(
     hw = _initial.half_width(initial, volume=volume_mm3, mu=mu, width=width_mm, mu_s=mu_s)
     if initial != "gaussian" and y0_mm - hw < 0:
         raise ParameterError("volume_mm3", f"the initial {initial} (half-width {hw:.4g} mm) crosses y = 0: move y0 out or reduce the volume")
+    rim_hat = math.inf
+    if table_radius_mm is not None:
+        _check(table_radius_mm=(table_radius_mm, 0, True))
+        if not table_radius_mm > delta_mm:
+            raise ParameterError("table_radius_mm", f"must exceed delta ({delta_mm:g} mm): the blade must cross the table, got {table_radius_mm!r}")
+        rim_mm = math.sqrt(table_radius_mm**2 - delta_mm**2)
+        if not rim_mm > y0_mm + (hw if initial != "gaussian" else 0.0):
+            raise ParameterError("table_radius_mm", f"the initial {initial} (from y0 = {y0_mm:g} mm, half-width {hw:.4g} mm) "
+                                                    f"does not fit inside the rim at y = {rim_mm:.4g} mm, got {table_radius_mm!r}")
+        rim_hat = rim_mm / y0_mm
     t_hat, keep = _snapshot_times(times_s, t_end_s, n_snapshots, sc.t0)
     reach = 1.0 + hw / y0_mm + sc.C * t_hat[-1] + float(_sim.rotating_extent(t_hat[-1], volume=0.5, mu=1.0, omega=1.0))
     L0 = 1.25 * reach if domain_mm is None else domain_mm / y0_mm
     dy = min(hw / y0_mm / cells_per_width, L0 / 200) if cell_mm is None else cell_mm / y0_mm
 
-    # the largest grid the domain doubling may reach (3 doublings)
-    cells = 8 * L0 / dy
+    # the largest grid the domain doubling may reach (3 doublings), no further than the rim
+    cells = min(8 * L0, rim_hat) / dy
     if cells > MAX_CELLS and cell_mm is None and domain_mm is None:
         # what makes it so fine: the pile's size next to y0 even before it spreads, or the spreading over time
         at_rest = 1.25 * (1.0 + hw / y0_mm)
         if 8 * at_rest / min(hw / y0_mm / 40, at_rest / 200) > MAX_CELLS:
             raise ParameterError("y0_mm", f"the initial {initial} (half-width {hw:.3g} mm) is too small next to y0 = {y0_mm:g} mm "
                                           f"to resolve on at most {MAX_CELLS} cells: move y0 in or increase the volume")
-    cells_default = 8 * L0 / min(hw / y0_mm / 40, L0 / 200)
+    cells_default = min(8 * L0, rim_hat) / min(hw / y0_mm / 40, L0 / 200)
     param = _grid_param(cells, cells_default, times_s is not None, cell_mm is not None)
     if param in ("t_end_s", "times_s") and sc.C * t_hat[-1] > 0.5 * reach:
         param = "delta_mm"  # the drift C t = mu delta t / H0 carries the dune away
@@ -621,26 +724,34 @@ def rotating_model(
         H = _initial.initial_profile(initial, yhat * y0_mm, volume=volume_mm3, mu=mu, y0=y0_mm, width=width_mm, mu_s=mu_s)
         return H / sc.H0
 
-    sol = _run_growing(make_grid, rotating_equation(sc.C), initial_on, t_hat, rtol=rtol, method=method)
+    sol = _run_growing(make_grid, rotating_equation(sc.C), initial_on, t_hat, rtol=rtol, method=method, rim=rim_hat)
     attrs = {
         "kind": "model", "geometry": "rotating", "initial": initial, "mu": mu, "omega_rad_s": abs(omega_rad_s),
         "delta_mm": delta_mm, "volume_mm3": volume_mm3, "y0_mm": y0_mm, "H0_mm": sc.H0, "t0_s": sc.t0, "C": sc.C,
         "ub_mm_s": math.nan,
     }
-    return _lateral_set(sol, y_scale=y0_mm, H_scale=sc.H0, t_scale=sc.t0, attrs=attrs, keep=keep, edge_mm=edge_mm)
+    if table_radius_mm is not None:
+        attrs.update(table_radius_mm=float(table_radius_mm), rim_mm=rim_hat * y0_mm)
+    # int q dy in the rescaled units is 2 mu V / (H0^2 y0)
+    volume_scale = sc.H0**2 * y0_mm / (2.0 * mu) if table_radius_mm is not None else None
+    return _lateral_set(sol, y_scale=y0_mm, H_scale=sc.H0, t_scale=sc.t0, attrs=attrs, keep=keep, edge_mm=edge_mm,
+                        volume_scale=volume_scale)
 
 
 def rotating_model_for_experiment(
     *, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: float, y0_mm: float, t_end_s: float,
     n_snapshots: int, initial: str = "limited-sandpile", mu_s: float | None = None, edge_mm: float | None = None,
+    table_radius_mm: float | None = None,
 ) -> LateralSet:
     """The rotating model for one experiment (the pipeline's entry point); see :func:`rotating_model`.
 
     ``edge_mm`` measures the model's edges at the experiment's edge threshold
-    (mm) instead of the paper's 2e-4 H0, so that the tracks compare.
+    (mm) instead of the paper's 2e-4 H0, so that the tracks compare;
+    ``table_radius_mm`` ends the table there (grains leave beyond the rim).
     """
     return rotating_model(mu=mu, omega_rad_s=omega_rad_s, delta_mm=delta_mm, volume_mm3=volume_mm3, y0_mm=y0_mm,
-                          t_end_s=t_end_s, n_snapshots=n_snapshots, initial=initial, mu_s=mu_s, edge_mm=edge_mm)
+                          t_end_s=t_end_s, n_snapshots=n_snapshots, initial=initial, mu_s=mu_s, edge_mm=edge_mm,
+                          table_radius_mm=table_radius_mm)
 
 
 def planar_model(

@@ -29,7 +29,7 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
   by :func:`~profilometry.core.measures.master_measures`; the Froude number
   ``|U_b| / sqrt(H)`` by :func:`profilometry.core.scales.froude_number` with
   g = 1.
-- **Wedge mass** ``M_w = sum_j (u_j - U_b) / |U_b|`` (paper, figure 17) with
+- **Wedge mass** ``M_w = sum_j (u_j - U_b) / |U_b|`` (paper, figure 19) with
   ``U_b = -|U_b|`` the base velocity: 0 for grains moving with the base, 1 for
   grains at rest with the blade; ``mu_x, mu_z = |F_x|, |F_z| / (g M_w)`` with F
   the time-averaged force on the blade.

@@ -1,4 +1,4 @@
-"""Figures of DEM results (matplotlib, Agg): the paper's figures 17 and 18 from summaries."""
+"""Figures of DEM results (matplotlib, Agg): the paper's figures 18-20 and 22-23 from summaries."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def _scale_note(runs: list[dict]) -> str:
 
 
 def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
-    """H, angle, M_w and (mu_x, mu_z) against |U_b| (paper, figure 17) -> PNG at ``path``.
+    """H, angle, M_w and (mu_x, mu_z) against |U_b| (paper, figure 19) -> PNG at ``path``.
 
     ``runs`` are dicts as returned by :func:`profilometry.io.dem.load_bundled`.
     """
@@ -64,7 +64,7 @@ def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
 
 
 def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
-    """Steady profiles h(x) and master curves h/H against x/H (paper, figure 18) -> PNG."""
+    """Steady profiles h(x) and master curves h/H against x/H (paper, figure 20) -> PNG."""
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(10, 7))
     for col, lay in enumerate((True, False)):
@@ -86,7 +86,7 @@ def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
 
 
 def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
-    """Steady flow in the wedge (paper, figure 16) -> PNG: one row per slot run.
+    """Steady flow in the wedge (paper, figure 18) -> PNG: one row per slot run.
 
     Left: the packing fraction on the (x, z) plane with the streamlines of
     the mean velocity (blade frame) and the free surface; right: vertical
@@ -136,7 +136,7 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
 
 
 def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
-    """Lateral spreading (paper, figures 20-21) -> PNG.
+    """Lateral spreading (paper, figures 22-23) -> PNG.
 
     Panels: the lateral profile along the blade H(y) at several times; the
     same scaled by its maximum and half-width against the parabola of the

@@ -43,7 +43,7 @@ Automatic window
     later of the two plus a safety margin of 25 % of that time (the paper
     starts 15 s after contact with T_i ~ 12 s), then takes ``count``
     profiles (default 15) every ``every`` seconds (default ``0.2 / Omega``,
-    i.e. 4 s at 0.05 rad/s as the paper's figure 9; 4 s when Omega is
+    i.e. 4 s at 0.05 rad/s as the paper's figure 7; 4 s when Omega is
     unknown) among the frames whose H is still at least half the series'
     maximum (later the dune may have spread or drifted away from y0).
 """
@@ -411,7 +411,7 @@ def fixed_position_frames(y, *, y0: float | None = None, tol_mm: float = 1.0, ti
 
 @dataclass
 class DepthSeries:
-    """The time series H(y0, t) of the depth at the blade (the paper's figure 6).
+    """The time series H(y0, t) of the depth at the blade (the paper's figure 4).
 
     Attributes
     ----------

@@ -7,7 +7,7 @@ Sub-commands::
     profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
         --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
         --t-end 100 --snapshots 21 -o lateral_model.h5
-    profilometry model figures --out DIR [--which 11,12,13]
+    profilometry model figures --out DIR [--which 14,15,16,17] [--lateral lateral.h5] [--material aquarium_sand --mass 1000]
 
 Physical units on the command line: mm, mm/s, s, rad/s, g, g/cm^3; angles in
 degrees; ``--mu`` is a slope (tan theta_M; or give ``--theta-m`` in degrees).
@@ -26,11 +26,12 @@ from models import figures
 from models.initial import SHAPES
 from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
-from models.rheology import LAYER_MM, model_parameters
+from models.rheology import LAYER_MM, TABLE_RADIUS_MM, model_parameters
 from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path
+from profilometry.core.materials import get_material
 from profilometry.core.scales import G_MM_S2
-from profilometry.io.lateral import write_lateral
+from profilometry.io.lateral import read_lateral, write_lateral
 
 __all__ = ["add_arguments", "run", "FLAGS"]
 
@@ -46,7 +47,7 @@ def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
     return sub
 
 
-PATHS = {"outputs": ["output"], "output_folders": ["out"]}
+PATHS = {"inputs": ["lateral"], "outputs": ["output"], "output_folders": ["out"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,9 +97,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     q.add_argument("--cells-per-width", type=int, default=40, help="resolution: cells across the initial half-width (default 40)")
     q.add_argument("-o", "--output", required=True, help="output lateral file (.h5)")
 
-    f = _sub(parser, "figures", "figures of the paper's figure 11, 12 and 13 type (PNG)")
+    f = _sub(parser, "figures", "the model figures of the paper: 14 (perpendicular), 15 (planar), 16 (rotating, delta = 0), "
+                                "17 (delta = 2 cm from three initial shapes, against edge tracks) (PNG)")
     f.add_argument("--out", default=".", help="output folder (default .)")
-    f.add_argument("--which", default="11,12,13", help="comma-separated figure numbers (default 11,12,13)")
+    f.add_argument("--which", default="14,15,16,17", help="comma-separated figure numbers, the paper's (default 14,15,16,17)")
+    f.add_argument("--lateral", default=None, help="figure 17: an experiment's lateral.h5, its edge tracks drawn as dots")
+    f.add_argument("--material", default="aquarium_sand", help="figure 17: the material (density, table 1; default aquarium_sand)")
+    f.add_argument("--mass", type=float, default=1000.0, help="figure 17: mass of the pile, g (default 1000)")
+    f.add_argument("--table-radius", type=float, default=TABLE_RADIUS_MM,
+                   help=f"figure 17: radius of the table, mm; grains leave beyond it (default {TABLE_RADIUS_MM:g}, the paper's)")
+    f.add_argument("--t-end", type=float, default=90.0, help="figure 17: last snapshot, s (default 90; one every 5 s)")
 
 
 def _positive(name: str, value, *, allow_zero: bool = False):
@@ -216,19 +224,38 @@ def _run_lateral(args) -> int:
     return 0
 
 
+#: The model figures, by the paper's numbers: number -> (file name, function).
+FIGURES = {"14": ("figure14_perpendicular.png", figures.figure_perpendicular),
+           "15": ("figure15_planar.png", figures.figure_planar),
+           "16": ("figure16_rotating.png", figures.figure_rotating),
+           "17": ("figure17_three_shapes.png", figures.figure_three_shapes)}
+
+
 def _run_figures(args) -> int:
 
     wanted = [w.strip() for w in args.which.split(",") if w.strip()]
-    table = {"11": ("figure11_perpendicular.png", figures.figure_perpendicular),
-             "12": ("figure12_planar.png", figures.figure_planar),
-             "13": ("figure13_rotating.png", figures.figure_rotating)}
-    bad = [w for w in wanted if w not in table]
+    bad = [w for w in wanted if w not in FIGURES]
     if bad or not wanted:
-        raise InputError(f"--which: unknown figure {', '.join(bad) or '(none)'} (choose from 11, 12, 13)")
+        raise InputError(f"--which: unknown figure {', '.join(bad) or '(none)'} (choose from {', '.join(FIGURES)}, the paper's numbers)")
+    measured = None
+    if "17" in wanted:
+        _positive("--mass", args.mass)
+        _positive("--t-end", args.t_end)
+        _positive("--table-radius", args.table_radius)
+        try:
+            material = get_material(args.material)
+        except InputError as exc:
+            raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+        if args.lateral is not None:
+            measured = read_lateral(args.lateral)
     out = Path(args.out)
     for w in wanted:
-        name, fn = table[w]
-        path = fn(out / name)
+        name, fn = FIGURES[w]
+        if w == "17":
+            path = fn(out / name, volume_mm3=material.volume_mm3(args.mass), measured=measured, t_end_s=args.t_end,
+                      table_radius_mm=args.table_radius)
+        else:
+            path = fn(out / name)
         if not args.quiet:
             print(f"figure {w} -> {path}", file=sys.stderr)
     return 0

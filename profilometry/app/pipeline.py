@@ -437,6 +437,8 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             _skip(run, "no lateral model: " + ("no sweep after t = 0" if mu0 is not None else "no mu (give [experiment] mu or material)"))
             return out
 
+        rim = model_parameters_of(run.exp)
+
         def do_lat():
 
             lat = read_lateral(lateral)
@@ -445,8 +447,9 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                 model = rotating_model_for_experiment(
                     mu=float(mu), omega_rad_s=p["omega_rad_s"], delta_mm=p.get("delta_mm") or 0.0,
                     volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], t_end_s=t_end, n_snapshots=41,
-                    edge_mm=float(lat.attrs.get("edge_mm", 1.0)),
+                    edge_mm=float(lat.attrs.get("edge_mm", 1.0)), table_radius_mm=rim.table_radius_mm,
                 )
+            model.attrs["table_radius_origin"] = rim.origin["table_radius_mm"]
             write_lateral(lat_model, model)
             fit = {}
             try:
@@ -462,7 +465,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
             write_json(fit_json, fit)
 
         try:
-            run.step("model-lateral", {"p": p}, [lateral], [lat_model, fit_json], do_lat)
+            run.step("model-lateral", {"p": p, "table_radius_mm": rim.table_radius_mm}, [lateral], [lat_model, fit_json], do_lat)
             out["lateral_model"] = lat_model
             out["fit"] = fit_json
         except _ModelSkipped as exc:

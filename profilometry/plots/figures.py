@@ -1,13 +1,13 @@
 """Figures in the paper's style (PNG, matplotlib's Agg backend; never shown on screen).
 
 - :func:`plot_master_curve`: scaled profiles h/H against x/H, the mean with
-  the grey standard-deviation band and the dashed theta_M line (figures 8, 9);
-- :func:`plot_master_curves`: several master curves on one figure (figures 10, 11);
+  the grey standard-deviation band and the dashed theta_M line (figures 6b, 7);
+- :func:`plot_master_curves`: several master curves on one figure (figures 8, 9);
 - :func:`plot_depth_series`: H(y0, t) with the switch from rapid adjustment
-  to slow lateral spreading (figure 6);
-- :func:`plot_lateral`: lateral profiles H(y) coloured by increasing time (figures 12, 13);
+  to slow lateral spreading (figure 4);
+- :func:`plot_lateral`: lateral profiles H(y) coloured by increasing time (figures 10, 11);
 - :func:`plot_edge_tracks`: y-, y+, y_max and H_max against Omega t and,
-  where the scales are known, y/y0 and H_max/H0 against t/t0 (figures 14, 15).
+  where the scales are known, y/y0 and H_max/H0 against t/t0 (figures 12, 13).
 
 Every function writes the file atomically and returns its path.
 """

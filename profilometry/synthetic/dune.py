@@ -11,7 +11,7 @@ function of ``u = s * mu_eff`` (``s = x / H``) with ``g(0) = 1`` and
     g = 1 - u + b u (1 - u) + c u (1 - u) (1 - 2 u)
 
 A linear trend, a quadratic bend ``b > 0`` that makes the curve flatter at the
-blade and steeper at the front (as in the paper's figure 8), and an optional
+blade and steeper at the front (as in the paper's figures 6 and 7), and an optional
 antisymmetric cubic ``c`` (an S shape, as at higher Froude numbers).  In the
 quasi-steady phase ``mu_eff = mu``, so the master curve's tip is exactly
 ``s_tip = 1 / mu`` and theta_M (straight line from the blade to the tip) is

@@ -84,7 +84,10 @@ def test_lateral_rotating_file_reads_like_an_experiment(tmp_path):
     np.testing.assert_allclose(V, 1000 / 1.55 * 1000, rtol=1e-3)
 
 
-def test_figures_subcommand_writes_png(tmp_path):
-    assert main(["model", "figures", "--which", "11", "--out", str(tmp_path), "-q"]) == 0
-    png = tmp_path / "figure11_perpendicular.png"
+def test_figures_subcommand_writes_png_under_the_papers_numbers(tmp_path, capsys):
+    assert main(["model", "figures", "--which", "14", "--out", str(tmp_path), "-q"]) == 0
+    png = tmp_path / "figure14_perpendicular.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["model", "figures", "--which", "11", "--out", str(tmp_path), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown figure 11 (choose from 14, 15, 16, 17, the paper's numbers)" in err[0]
