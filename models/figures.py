@@ -29,6 +29,7 @@ import numpy as np  # noqa: E402
 
 from models import initial as _initial  # noqa: E402
 from models import similarity as _sim  # noqa: E402
+from models.fit import master_model  # noqa: E402
 from models.lateral import Grid, LateralSolution, planar_equation, rotating_equation, rotating_model, solve  # noqa: E402
 from models.perpendicular import perpendicular_profile  # noqa: E402
 from models.rheology import TABLE_RADIUS_MM  # noqa: E402
@@ -37,7 +38,7 @@ from profilometry.core.scales import G_MM_S2  # noqa: E402
 from profilometry.core.types import LateralSet  # noqa: E402
 
 __all__ = ["FIGURE14_OMEGAS", "FIGURE17", "FIGURE17_SHAPES", "figure_perpendicular", "figure_planar", "figure_rotating",
-           "figure_three_shapes", "planar_figure_run", "rotating_figure_run", "three_shapes_runs"]
+           "figure_three_shapes", "figure_mu_i_fit", "planar_figure_run", "rotating_figure_run", "three_shapes_runs"]
 
 #: The rotation rates of the paper's figures 9 and 14, rad/s.
 FIGURE14_OMEGAS = (0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5, 2.0)
@@ -202,6 +203,51 @@ def figure_three_shapes(path: str | os.PathLike, *, volume_mm3: float, measured:
     axs[1].set_xlabel("t (s)", fontsize=8)
     for a_ in axs:
         a_.tick_params(labelsize=7)
+    return _save(fig, path)
+
+
+def figure_mu_i_fit(path: str | os.PathLike, curves, fit, *, labels=None, compare: dict | None = None) -> Path:
+    """The fitted mu(I) model against every master curve (one panel each), with the fitted values +- their errors.
+
+    Parameters
+    ----------
+    path : path
+        Output PNG.
+    curves : sequence of MasterCurve
+        The master curves the fit used.
+    fit : models.fit.MuIFit
+        The result of :func:`models.fit.fit_mu_i` on them.
+    labels : sequence of str, optional
+        A title per curve (default: its Froude number and |U_b|).
+    compare : dict, optional
+        ``{"mu1_deg":, "mu2_deg":, "I0":}``: another law drawn dashed (e.g. the defaults).
+    """
+    curves = list(curves)
+    n = len(curves)
+    cols = min(n, 3)
+    rows = int(math.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False, sharey=True)
+    for k, (ax, mc) in enumerate(zip(axes.flat, curves)):
+        s, mean, std = np.asarray(mc.s), np.asarray(mc.mean), np.asarray(mc.std)
+        ax.fill_between(s, mean - std, mean + std, color="0.85", label="measured ± std")
+        ax.plot(s, mean, "k-", lw=1.2, label="measured")
+        ax.plot(s, fit.model[k], "r-", lw=1.2, label="fitted μ(I) model")
+        if compare is not None:
+            ax.plot(s, master_model(s, H_mm=float(fit.H_mm[k]), speed_mm_s=float(fit.speed_mm_s[k]), d_mm=fit.d_mm, b_mm=fit.b_mm,
+                                    **compare), "b--", lw=1, label="μ1 = {mu1_deg:g}°, μ2 = {mu2_deg:g}°, I0 = {I0:g}".format(**compare))
+        ax.set_title(labels[k] if labels is not None else
+                     f"Fr = {fit.froude[k]:.2f}, |U_b| = {fit.speed_mm_s[k]:.0f} mm/s, H = {fit.H_mm[k]:.0f} mm", fontsize=8)
+        ax.set_xlabel("x / H")
+        ax.set_ylim(bottom=0)
+        ax.set_xlim(left=0)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    axes[0, 0].set_ylabel("h / H")
+    axes[0, 0].legend(fontsize=7)
+    i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} (held)"
+    fig.suptitle(f"μ(I) fitted to {n} master curves (b = {fit.b_mm:g} mm, d = {fit.d_mm:g} mm): μ1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g}°, "
+                 f"μ2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g}°, {i0}; χ²/dof = {fit.chi2_reduced:.2f}", fontsize=9)
+    fig.tight_layout()
     return _save(fig, path)
 
 

@@ -1,4 +1,9 @@
-"""Least-squares estimates of the model's mu and delta from an experiment's edge tracks.
+"""Least-squares estimates of the models' parameters from measurements.
+
+* :func:`fit_rotating` - mu and delta of the rotating lateral model from an
+  experiment's edge tracks (below);
+* :func:`fit_mu_i` - mu1, mu2 (and I0) of the perpendicular mu(I) model from
+  master curves at several Froude numbers (at the end of the module).
 
 The rotating model (:func:`models.lateral.rotating_model`) is run for trial
 values of the perpendicular slope mu and the offset delta of the rotation
@@ -26,10 +31,12 @@ from scipy.optimize import least_squares
 
 from models import initial as _initial
 from models.lateral import rotating_model
+from models.perpendicular import inertia_number, perpendicular_profile
 from profilometry.core.errors import InputError
+from profilometry.core.scales import G_MM_S2
 from profilometry.core.types import LateralSet
 
-__all__ = ["FitResult", "fit_rotating"]
+__all__ = ["FitResult", "fit_rotating", "MuIFit", "fit_mu_i", "master_model"]
 
 
 @dataclass
@@ -207,3 +214,245 @@ def fit_rotating(
         delta_err_mm=float(err[1]) if fit_delta else math.nan,
         covariance=cov, chi2_reduced=chi2, n_points=n_pts, model=model_for(res.x),
     )
+
+
+# --------------------------------------------------------------------------------------------
+# the mu(I) law of the perpendicular model, from master curves
+
+
+@dataclass
+class MuIFit:
+    """The mu(I) law fitted to master curves, with one-sigma uncertainties.
+
+    Attributes
+    ----------
+    mu1_deg, mu1_err_deg, mu2_deg, mu2_err_deg : float
+        Friction angles of the law (B.9) at I = 0 and I -> infinity and their standard errors, degrees.
+    I0, I0_err : float
+        I0 and its standard error (NaN when I0 was held fixed).
+    covariance : ndarray of shape (k, k)
+        Covariance of (mu1_deg, mu2_deg[, I0]).
+    chi2_reduced : float
+        Sum of squared normalised residuals per degree of freedom (the
+        covariance is scaled by it, so the errors do not rely on the sigmas being exact).
+    n_points : int
+        Number of residuals (master-curve points) used.
+    b_mm, d_mm : float
+        The layer depth and grain diameter the model was run with.
+    H_mm, speed_mm_s, froude : ndarray of shape (ncurves,)
+        The depth at the blade, |U_b| and Froude number of each master curve.
+    model : list of ndarray of shape (ns,)
+        The fitted model's h/H on each curve's s grid.
+    fit_I0 : bool
+        Whether I0 was fitted.
+    dmu_dI, dmu_dI_err : float
+        (tan mu2 - tan mu1) / I0, the slope of the law at I = 0, and its
+        standard error: what curves that stay at I << I0 determine even when
+        mu2 and I0 separately are not.
+    I_max : float
+        The largest inertia number (B.8) on the fitted profiles: I0 is
+        determined only if the curves reach I of order I0.
+    """
+
+    mu1_deg: float
+    mu1_err_deg: float
+    mu2_deg: float
+    mu2_err_deg: float
+    I0: float
+    I0_err: float
+    covariance: np.ndarray
+    chi2_reduced: float
+    n_points: int
+    b_mm: float
+    d_mm: float
+    H_mm: np.ndarray
+    speed_mm_s: np.ndarray
+    froude: np.ndarray
+    model: list = field(repr=False, default_factory=list)
+    fit_I0: bool = False
+    dmu_dI: float = math.nan
+    dmu_dI_err: float = math.nan
+    I_max: float = math.nan
+
+    def as_dict(self) -> dict:
+        """JSON-ready numbers (no model curves)."""
+        return {"mu1_deg": self.mu1_deg, "mu1_err_deg": self.mu1_err_deg, "mu2_deg": self.mu2_deg, "mu2_err_deg": self.mu2_err_deg,
+                "I0": self.I0, "I0_err": self.I0_err, "fit_I0": self.fit_I0, "covariance": self.covariance.tolist(),
+                "chi2_reduced": self.chi2_reduced, "n_points": self.n_points, "b_mm": self.b_mm, "d_mm": self.d_mm,
+                "H_mm": self.H_mm.tolist(), "speed_mm_s": self.speed_mm_s.tolist(), "froude": self.froude.tolist(),
+                "dmu_dI": self.dmu_dI, "dmu_dI_err": self.dmu_dI_err, "I_max": self.I_max}
+
+
+#: Depth (over H) down to which :func:`master_model` follows a layer-less skirt.
+SKIRT_FLOOR = 1e-4
+
+
+def master_model(s, *, H_mm: float, speed_mm_s: float, mu1_deg: float, mu2_deg: float, I0: float, d_mm: float, b_mm: float,
+                 g_mm_s2: float = G_MM_S2, n: int = 300) -> np.ndarray:
+    """The perpendicular model's h/H at s = x/H (eq. B.10; 0 beyond its front).
+
+    Parameters
+    ----------
+    s : ndarray of shape (ns,)
+        x/H.
+    H_mm, speed_mm_s : float
+        Depth at the blade (mm) and |U_b| (mm/s).
+    mu1_deg, mu2_deg, I0 : float
+        The mu(I) law (degrees).
+    d_mm, b_mm : float
+        Grain diameter and layer depth, mm.
+
+    Returns
+    -------
+    ndarray of shape (ns,)
+        h/H; a front that overturns ends where it becomes vertical.  Without a
+        layer the skirt is followed down to h = :data:`SKIRT_FLOOR` H, so that
+        the step to 0 beyond it is far below any measurement's noise (a step
+        that moved with the parameters would make the residuals jump).
+    """
+    floor = SKIRT_FLOOR * H_mm if b_mm == 0 else None
+    prof = perpendicular_profile(H=H_mm, speed=speed_mm_s, mu1=math.tan(math.radians(mu1_deg)), mu2=math.tan(math.radians(mu2_deg)),
+                                 I0=I0, d=d_mm, b=b_mm, g=g_mm_s2, n=n, allow_overturn=True, h_floor=floor)
+    return np.interp(np.asarray(s, dtype=float), prof.x / H_mm, prof.h / H_mm, right=0.0)
+
+
+def _curve_conditions(curves, speeds_mm_s, g_mm_s2):
+    H, U = [], []
+    for k, mc in enumerate(curves):
+        h = float(np.nanmedian(mc.H)) if np.isfinite(mc.H).any() else math.nan
+        if speeds_mm_s is not None:
+            u = float(speeds_mm_s[k])
+        elif mc.attrs.get("omega_rad_s") is not None and np.isfinite(mc.y).any():
+            u = abs(float(mc.attrs["omega_rad_s"])) * float(np.nanmedian(np.abs(mc.y)))
+        elif np.isfinite(mc.attrs.get("froude", math.nan)):
+            u = float(mc.attrs["froude"]) * math.sqrt(g_mm_s2 * h)
+        else:
+            raise InputError(f"curves[{k}]: no speed (give speeds_mm_s, or a master curve with omega_rad_s or froude)")
+        if not (math.isfinite(h) and h > 0 and math.isfinite(u) and u >= 0):
+            raise InputError(f"curves[{k}]: needs a positive depth at the blade and a finite speed, got H = {h:g} mm, |U_b| = {u:g} mm/s")
+        H.append(h)
+        U.append(u)
+    return np.array(H), np.array(U)
+
+
+def fit_mu_i(
+    curves,
+    *,
+    d_mm: float,
+    b_mm: float,
+    mu1_start_deg: float = 21.0,
+    mu2_start_deg: float = 30.0,
+    I0: float = 0.3,
+    fit_I0: bool = False,
+    speeds_mm_s=None,
+    sigma_floor: float = 0.005,
+    g_mm_s2: float = G_MM_S2,
+) -> MuIFit:
+    """Fit mu1, mu2 (and I0) of the perpendicular model (B.10) to master curves at several Froude numbers.
+
+    Each master curve is compared with the model run at its own depth at the
+    blade (the median H of its profiles) and speed |U_b| (``omega_rad_s`` times
+    the median |y| of its profiles, else its Froude number): the residuals
+    are (model - mean) / sigma on the curve's s grid, sigma = std / sqrt(count)
+    (at least ``sigma_floor``), minimised by :func:`scipy.optimize.least_squares`
+    over mu1 and mu2 - mu1 >= 0 (and ln I0).  The uncertainties come from the
+    Jacobian at the optimum, (J^T J)^-1 scaled by the reduced chi-square.
+
+    At the small inertia numbers of bulldozing on a layer (I < 0.05 up to Fr ~ 0.5) the
+    law is nearly mu1 + (mu2 - mu1) I / I0: mu1 is well determined, mu2 (with
+    I0 fixed) only through that slope, and mu2 and I0 together hardly at all;
+    the covariance says so.  Without a layer (b = 0) I grows without bound at
+    the front, which pins mu2.  The slope of the law at I = 0,
+    (tan mu2 - tan mu1) / I0, is reported with its error (``dmu_dI``), and
+    the largest inertia number the curves reach (``I_max``).
+
+    Parameters
+    ----------
+    curves : sequence of profilometry.core.types.MasterCurve
+        ``s``, ``mean``, ``std``, ``count``, ``H`` (mm), ``y`` (mm) and
+        ``attrs["omega_rad_s"]`` or ``attrs["froude"]``.
+    d_mm, b_mm : float
+        Grain diameter and depth of the layer, mm.
+    mu1_start_deg, mu2_start_deg, I0 : float
+        Starting values (I0: the held value unless ``fit_I0``).
+    fit_I0 : bool
+        Fit I0 too.
+    speeds_mm_s : sequence of float, optional
+        |U_b| of each curve (overrides what the curves say).
+    sigma_floor : float
+        Smallest uncertainty of a point of h/H.
+
+    Returns
+    -------
+    MuIFit
+    """
+    curves = list(curves)
+    if not curves:
+        raise InputError("curves: give at least one master curve")
+    for name, v in (("d_mm", d_mm), ("I0", I0), ("sigma_floor", sigma_floor)):
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be a positive number, got {v!r}")
+    if not (math.isfinite(b_mm) and b_mm >= 0):
+        raise InputError(f"b_mm must be >= 0, got {b_mm!r}")
+    if not 0 < mu1_start_deg <= mu2_start_deg < 90:
+        raise InputError(f"the starting angles need 0 < mu1 <= mu2 < 90 degrees, got {mu1_start_deg!r}, {mu2_start_deg!r}")
+    H, U = _curve_conditions(curves, speeds_mm_s, g_mm_s2)
+    data = []
+    for mc in curves:
+        s, mean = np.asarray(mc.s, float), np.asarray(mc.mean, float)
+        std = np.asarray(mc.std, float)
+        count = np.maximum(np.asarray(mc.count, float), 1.0) if mc.count is not None else np.ones_like(s)
+        sig = np.where(np.isfinite(std), std / np.sqrt(count), np.nan)
+        ok = np.isfinite(mean) & np.isfinite(s)
+        data.append((s[ok], mean[ok], np.maximum(np.nan_to_num(sig[ok], nan=sigma_floor), sigma_floor)))
+    n_pts = sum(len(d[0]) for d in data)
+    k_par = 3 if fit_I0 else 2
+    if n_pts <= k_par:
+        raise InputError(f"curves: only {n_pts} finite master-curve points, need more than {k_par}")
+
+    def unpack(p):
+        mu1 = float(p[0])
+        mu2 = min(mu1 + float(p[1]), 89.9)
+        i0 = math.exp(float(p[2])) if fit_I0 else I0
+        return mu1, mu2, i0
+
+    def models(p):
+        mu1, mu2, i0 = unpack(p)
+        return [master_model(s, H_mm=h, speed_mm_s=u, mu1_deg=mu1, mu2_deg=mu2, I0=i0, d_mm=d_mm, b_mm=b_mm, g_mm_s2=g_mm_s2)
+                for (s, _, _), h, u in zip(data, H, U, strict=True)]
+
+    def residuals(p):
+        return np.concatenate([(m - mean) / sig for m, (_, mean, sig) in zip(models(p), data, strict=True)])
+
+    p0 = [mu1_start_deg, mu2_start_deg - mu1_start_deg] + ([math.log(I0)] if fit_I0 else [])
+    lo = [0.5, 0.0] + ([math.log(1e-4)] if fit_I0 else [])
+    hi = [85.0, 60.0] + ([math.log(1e2)] if fit_I0 else [])
+    p0 = np.clip(p0, np.array(lo) + 1e-6, np.array(hi) - 1e-6)
+    res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4, xtol=1e-10, ftol=1e-10)
+    dof = max(n_pts - k_par, 1)
+    chi2 = float(np.sum(res.fun**2) / dof)
+    try:
+        cov_p = np.linalg.inv(res.jac.T @ res.jac) * chi2
+    except np.linalg.LinAlgError:
+        cov_p = np.full((k_par, k_par), np.nan)
+    mu1, mu2, i0 = unpack(res.x)
+    # (mu1, mu2 - mu1, ln I0) -> (mu1, mu2, I0)
+    T = np.eye(k_par)
+    T[1, 0] = 1.0
+    if fit_I0:
+        T[2, 2] = i0
+    cov = T @ cov_p @ T.T
+    err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    t1, t2, rad = math.tan(math.radians(mu1)), math.tan(math.radians(mu2)), math.pi / 180.0
+    slope = (t2 - t1) / i0
+    grad = np.array([-(1 + t1**2) * rad / i0, (1 + t2**2) * rad / i0] + ([-slope / i0] if fit_I0 else []))
+    slope_err = float(math.sqrt(max(float(grad @ cov @ grad), 0.0))) if np.all(np.isfinite(cov)) else math.nan
+    i_max = 0.0
+    for h, u in zip(H, U, strict=True):
+        lo = SKIRT_FLOOR * h if b_mm == 0 else 0.0
+        hh = np.linspace(lo, h, 2001)
+        i_max = max(i_max, float(np.max(inertia_number(hh, speed=u, b=b_mm, d=d_mm, g=g_mm_s2))))
+    return MuIFit(mu1_deg=mu1, mu1_err_deg=float(err[0]), mu2_deg=mu2, mu2_err_deg=float(err[1]), I0=i0,
+                  I0_err=float(err[2]) if fit_I0 else math.nan, covariance=cov, chi2_reduced=chi2, n_points=n_pts,
+                  b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=U / np.sqrt(g_mm_s2 * H),
+                  model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max)

@@ -7,6 +7,8 @@ Sub-commands::
     profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
         --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
         --t-end 100 --snapshots 21 -o lateral_model.h5
+    profilometry model fit-mu-i master1.h5 master2.h5 ... [--material M] [--b 15] [--d 1] [--fit-I0] \\
+        -o fit.json [--figure fit.png]
     profilometry model figures --out DIR [--which 14,15,16,17] [--lateral lateral.h5] [--material aquarium_sand --mass 1000]
 
 Physical units on the command line: mm, mm/s, s, rad/s, g, g/cm^3; angles in
@@ -23,15 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from models import figures
+from models.fit import fit_mu_i
 from models.initial import SHAPES
 from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
 from models.rheology import LAYER_MM, TABLE_RADIUS_MM, model_parameters
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path
+from profilometry.core.files import atomic_path, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.scales import G_MM_S2
 from profilometry.io.lateral import read_lateral, write_lateral
+from profilometry.io.master import read_master
 
 __all__ = ["add_arguments", "run", "FLAGS"]
 
@@ -47,11 +51,11 @@ def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
     return sub
 
 
-PATHS = {"inputs": ["lateral"], "outputs": ["output"], "output_folders": ["out"]}
+PATHS = {"inputs": ["lateral", "masters"], "outputs": ["output", "figure"], "output_folders": ["out"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``perpendicular``, ``lateral`` and ``figures`` sub-commands."""
+    """Add the ``perpendicular``, ``lateral``, ``fit-mu-i`` and ``figures`` sub-commands."""
     # parser_class: one-line errors with exit status 2, as the dispatcher's own parser
     subs = parser.add_subparsers(dest="model_command", metavar="MODEL", required=True, parser_class=type(parser))
     parser._model_subparsers = subs  # type: ignore[attr-defined]
@@ -96,6 +100,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     q.add_argument("--snapshots", type=int, default=21, help="number of snapshots from 0 to --t-end (default 21)")
     q.add_argument("--cells-per-width", type=int, default=40, help="resolution: cells across the initial half-width (default 40)")
     q.add_argument("-o", "--output", required=True, help="output lateral file (.h5)")
+
+    r = _sub(parser, "fit-mu-i", "fit mu1, mu2 (and I0) of the perpendicular model to master curves at several Froude numbers -> JSON")
+    r.add_argument("masters", nargs="+", help="master.h5 files (each with its omega_rad_s, or its Froude number)")
+    r.add_argument("--material", default=None, help="a material of table 1: the grain diameter and the starting values (models.rheology)")
+    r.add_argument("--b", "--layer", dest="b", type=float, default=None, help=f"depth of the layer, mm (default {LAYER_MM:g})")
+    r.add_argument("--d", type=float, default=None, help="grain diameter, mm (default: table 1's, or 1)")
+    r.add_argument("--mu1", type=float, default=None, help="starting mu1, degrees (default: the material's)")
+    r.add_argument("--mu2", type=float, default=None, help="starting mu2, degrees (default: the material's)")
+    r.add_argument("--I0", type=float, default=None, help="I0: held (or the start with --fit-I0; default: the material's)")
+    r.add_argument("--fit-I0", action="store_true", help="fit I0 too (poorly determined unless the curves reach I ~ I0)")
+    r.add_argument("-o", "--output", required=True, help="output JSON: the fitted values, their errors and covariance")
+    r.add_argument("--figure", default=None, help="PNG of the fitted model against every master curve")
 
     f = _sub(parser, "figures", "the model figures of the paper: 14 (perpendicular), 15 (planar), 16 (rotating, delta = 0), "
                                 "17 (delta = 2 cm from three initial shapes, against edge tracks) (PNG)")
@@ -261,8 +277,40 @@ def _run_figures(args) -> int:
     return 0
 
 
+def _run_fit_mu_i(args) -> int:
+
+    for opt in ("b", "d", "mu1", "mu2", "I0"):
+        v = getattr(args, opt)
+        if v is not None and not (math.isfinite(v) and v >= 0 and (opt == "b" or v > 0)):
+            raise InputError(f"--{opt} must be a {'number >= 0' if opt == 'b' else 'positive number'}, got {v}")
+    try:
+        mp = model_parameters(material=args.material, layer_mm=args.b, mu1_deg=args.mu1, mu2_deg=args.mu2, I0=args.I0, d_mm=args.d)
+    except InputError as exc:
+        raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+    if not 0 < mp.mu1_deg <= mp.mu2_deg < 90:
+        raise InputError(f"--mu1/--mu2: the starting angles need 0 < mu1 <= mu2 < 90 degrees, got {mp.mu1_deg:g}, {mp.mu2_deg:g}")
+    curves = [read_master(p) for p in args.masters]
+    try:
+        fit = fit_mu_i(curves, d_mm=mp.d_mm, b_mm=mp.b_mm, mu1_start_deg=mp.mu1_deg, mu2_start_deg=mp.mu2_deg, I0=mp.I0,
+                       fit_I0=args.fit_I0)
+    except InputError as exc:
+        k = str(exc).split("]", 1)[0].removeprefix("curves[")
+        raise InputError(f"{args.masters[int(k)]}: {str(exc).split(': ', 1)[-1]}" if k.isdigit() else str(exc)) from None
+    write_json(args.output, {**fit.as_dict(), "masters": [str(p) for p in args.masters],
+                             "origin": {k: mp.origin[k] for k in ("layer_mm", "d_mm")}})
+    if args.figure:
+        figures.figure_mu_i_fit(args.figure, curves, fit, compare={"mu1_deg": mp.mu1_deg, "mu2_deg": mp.mu2_deg, "I0": mp.I0},
+                                labels=[f"{Path(p).name}: Fr = {fr:.2f}" for p, fr in zip(args.masters, fit.froude)])
+    if not args.quiet:
+        i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} held"
+        print(f"mu1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g} deg, mu2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g} deg, {i0} "
+              f"(b = {fit.b_mm:g} mm, {len(curves)} curves, chi2/dof = {fit.chi2_reduced:.2f}) -> {args.output}", file=sys.stderr)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the chosen model sub-command; returns the exit status."""
     if not hasattr(args, "quiet"):
         args.quiet = False
-    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "figures": _run_figures}[args.model_command](args)
+    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "fit-mu-i": _run_fit_mu_i,
+            "figures": _run_figures}[args.model_command](args)
