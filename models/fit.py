@@ -122,6 +122,7 @@ def fit_rotating(
     cell_mm: float | None = None,
     domain_mm: float | None = None,
     edge_mm: float | None = None,
+    table_radius_mm: float | None = None,
 ) -> FitResult:
     """Fit mu (and delta) of the rotating model to measured edge tracks and H_max(t).
 
@@ -156,6 +157,9 @@ def fit_rotating(
         Fix the model grid explicitly instead.  The model's edges carry a
         discretisation error of about one cell: use cells well below the
         measurement uncertainty.
+    table_radius_mm : float, optional
+        The table ends there: the model's grains leave beyond the rim
+        (:func:`models.lateral.rotating_model`).
 
     Returns
     -------
@@ -176,7 +180,7 @@ def fit_rotating(
     if edge_mm is None:
         edge_mm = data.attrs.get("edge_mm")
     common = dict(omega_rad_s=omega_rad_s, volume_mm3=volume_mm3, y0_mm=y0_mm, times_s=t, initial=initial, mu_s=mu_s,
-                  edge_mm=None if edge_mm is None else float(edge_mm))
+                  edge_mm=None if edge_mm is None else float(edge_mm), table_radius_mm=table_radius_mm)
     # one grid for every trial (a grid that moved with the parameters would make the residuals jump)
     if cell_mm is None or domain_mm is None:
         first = rotating_model(mu=mu_start, delta_mm=delta_start_mm if fit_delta else delta_mm,

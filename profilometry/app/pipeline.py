@@ -457,7 +457,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                 dy = float(np.median(np.diff(lat.y))) if len(lat.y) > 1 else 0.0
                 f = fit_rotating(lat, omega_rad_s=p["omega_rad_s"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"],
                                  mu_start=float(mu), delta_start_mm=max(p.get("delta_mm") or 5.0, 1.0),
-                                 sigma_y_mm=max(2.0, 0.5 * dy))
+                                 sigma_y_mm=max(2.0, 0.5 * dy), table_radius_mm=rim.table_radius_mm)
                 fit = {"mu": f.mu, "mu_err": f.mu_err, "delta_mm": f.delta_mm, "delta_err_mm": f.delta_err_mm,
                        "chi2_reduced": f.chi2_reduced, "n_points": f.n_points}
             except (InputError, ValueError, RuntimeError) as exc:

@@ -10,6 +10,7 @@ from models.figures import FIGURE17, figure_three_shapes, three_shapes_runs
 from models.initial import parabola
 from models.lateral import Grid, SpreadingEquation, rotating_equation, rotating_model, solve
 from profilometry.app.cli import main
+from profilometry.app.pipeline import model_section
 from profilometry.core.errors import ParameterError
 from profilometry.core.materials import get_material
 from profilometry.io.lateral import read_lateral, write_lateral
@@ -41,7 +42,7 @@ def test_volume_on_the_table_plus_lost_is_the_initial_volume():
     assert np.all(np.diff(sol.lost) >= -1e-12)
 
 
-def test_the_papers_delta_2cm_run_passes_the_rim_within_about_a_minute():
+def test_the_papers_delta_2cm_run_passes_the_rim_within_about_a_minute(tmp_path):
     """Aquarium sand, 1 kg at y0 = 25 cm, delta = 2 cm, a 2.2 m table: the outer edge reaches y_rim; mass balances in mm^3."""
     kw = dict(mu=FIGURE17["mu"], omega_rad_s=0.05, delta_mm=20.0, volume_mm3=SAND_V, y0_mm=250.0, initial="limited-sandpile",
               mu_s=FIGURE17["mu_s"], times_s=np.arange(0.0, 121.0, 10.0), cell_mm=4.0)
@@ -58,6 +59,11 @@ def test_the_papers_delta_2cm_run_passes_the_rim_within_about_a_minute():
     on_table = (edge.H**2 - edge.attrs["film_mm"] ** 2) @ widths / (2 * FIGURE17["mu"])
     assert on_table[-1] + edge.attrs["volume_lost_mm3"] == pytest.approx(on_table[0], rel=1e-6)
     assert 0.02 * SAND_V < edge.attrs["volume_lost_mm3"] < 0.5 * SAND_V and edge.attrs["t_lost_s"] == 120.0
+    # what summary.md says of it
+    edge.attrs["table_radius_origin"] = "given"
+    write_lateral(tmp_path / "lateral_model.h5", edge)
+    line = " ".join(model_section(tmp_path))
+    assert f"table radius 1100 mm (given); volume lost over the rim by t = 120 s: {edge.attrs['volume_lost_mm3']:.3g} mm³" in line
     # before the dune reaches the rim, the table's end changes nothing
     early = edge.time < crossing - 10
     np.testing.assert_allclose(edge.y_plus[early], free.y_plus[early], atol=2 * dy)
