@@ -2,11 +2,14 @@
 
 Sub-commands::
 
-    profilometry model perpendicular --H 50 --speed 12.5 [--b 0] [--d 1] [--mu1 21] [--mu2 30] [--I0 0.3] -o perp.csv
+    profilometry model perpendicular --H 50 --speed 12.5 [--material ballotini_1mm] [--b 15] [--d 1] \\
+        [--mu1 21] [--mu2 30] [--I0 0.3] -o perp.csv
     profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
         --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
         --t-end 100 --snapshots 21 -o lateral_model.h5
-    profilometry model figures --out DIR [--which 11,12,13]
+    profilometry model fit-mu-i master1.h5 master2.h5 ... [--material M] [--b 15] [--d 1] [--fit-I0] \\
+        -o fit.json [--figure fit.png]
+    profilometry model figures --out DIR [--which 14,15,16,17] [--lateral lateral.h5] [--material aquarium_sand --mass 1000]
 
 Physical units on the command line: mm, mm/s, s, rad/s, g, g/cm^3; angles in
 degrees; ``--mu`` is a slope (tan theta_M; or give ``--theta-m`` in degrees).
@@ -22,13 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from models import figures
+from models.fit import fit_mu_i
 from models.initial import SHAPES
 from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
+from models.rheology import LAYER_MM, TABLE_RADIUS_MM, model_parameters
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path
+from profilometry.core.files import atomic_path, write_json
+from profilometry.core.materials import get_material
 from profilometry.core.scales import G_MM_S2
-from profilometry.io.lateral import write_lateral
+from profilometry.io.lateral import read_lateral, write_lateral
+from profilometry.io.master import read_master
 
 __all__ = ["add_arguments", "run", "FLAGS"]
 
@@ -44,11 +51,11 @@ def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
     return sub
 
 
-PATHS = {"outputs": ["output"], "output_folders": ["out"]}
+PATHS = {"inputs": ["lateral", "masters"], "outputs": ["output", "figure"], "output_folders": ["out"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``perpendicular``, ``lateral`` and ``figures`` sub-commands."""
+    """Add the ``perpendicular``, ``lateral``, ``fit-mu-i`` and ``figures`` sub-commands."""
     # parser_class: one-line errors with exit status 2, as the dispatcher's own parser
     subs = parser.add_subparsers(dest="model_command", metavar="MODEL", required=True, parser_class=type(parser))
     parser._model_subparsers = subs  # type: ignore[attr-defined]
@@ -58,11 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     speed = p.add_mutually_exclusive_group(required=True)
     speed.add_argument("--speed", type=float, help="|U_b| = Omega y, mm/s")
     speed.add_argument("--froude", type=float, help="Froude number |U_b| / sqrt(g H)")
-    p.add_argument("--b", type=float, default=0.0, help="depth of the incoming layer, mm (default 0)")
-    p.add_argument("--d", type=float, default=1.0, help="grain diameter, mm (default 1)")
-    p.add_argument("--mu1", type=float, default=21.0, help="friction angle at I = 0, degrees (default 21)")
-    p.add_argument("--mu2", type=float, default=30.0, help="friction angle at large I, degrees (default 30)")
-    p.add_argument("--I0", type=float, default=0.3, help="I0 of the mu(I) law (default 0.3)")
+    p.add_argument("--material", default=None, help="a material of table 1: the defaults of --mu1, --mu2, --I0 and --d "
+                   "(models.rheology; default: the paper's 1 mm ballotini)")
+    p.add_argument("--b", "--layer", dest="b", type=float, default=None,
+                   help=f"depth of the incoming layer, mm (default {LAYER_MM:g}: the paper's blade height; 0: no layer)")
+    p.add_argument("--d", type=float, default=None, help="grain diameter, mm (default: table 1's, or 1)")
+    p.add_argument("--mu1", type=float, default=None, help="friction angle at I = 0, degrees (default: the material's; 21)")
+    p.add_argument("--mu2", type=float, default=None, help="friction angle at large I, degrees (default: the material's; 30)")
+    p.add_argument("--I0", type=float, default=None, help="I0 of the mu(I) law (default: the material's; 0.3)")
     p.add_argument("--g", type=float, default=G_MM_S2, help="gravity, mm/s^2 (default 9810)")
     p.add_argument("--floor", type=float, default=None, help="b = 0: depth where the skirt is cut, mm (default min(d, H/10))")
     p.add_argument("--points", type=int, default=400, help="profile points minus one (default 400)")
@@ -91,9 +101,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     q.add_argument("--cells-per-width", type=int, default=40, help="resolution: cells across the initial half-width (default 40)")
     q.add_argument("-o", "--output", required=True, help="output lateral file (.h5)")
 
-    f = _sub(parser, "figures", "figures of the paper's figure 11, 12 and 13 type (PNG)")
+    r = _sub(parser, "fit-mu-i", "fit mu1, mu2 (and I0) of the perpendicular model to master curves at several Froude numbers -> JSON")
+    r.add_argument("masters", nargs="+", help="master.h5 files (each with its omega_rad_s, or its Froude number)")
+    r.add_argument("--material", default=None, help="a material of table 1: the grain diameter and the starting values (models.rheology)")
+    r.add_argument("--b", "--layer", dest="b", type=float, default=None, help=f"depth of the layer, mm (default {LAYER_MM:g})")
+    r.add_argument("--d", type=float, default=None, help="grain diameter, mm (default: table 1's, or 1)")
+    r.add_argument("--mu1", type=float, default=None, help="starting mu1, degrees (default: the material's)")
+    r.add_argument("--mu2", type=float, default=None, help="starting mu2, degrees (default: the material's)")
+    r.add_argument("--I0", type=float, default=None, help="I0: held (or the start with --fit-I0; default: the material's)")
+    r.add_argument("--fit-I0", action="store_true", help="fit I0 too (poorly determined unless the curves reach I ~ I0)")
+    r.add_argument("-o", "--output", required=True, help="output JSON: the fitted values, their errors and covariance")
+    r.add_argument("--figure", default=None, help="PNG of the fitted model against every master curve")
+
+    f = _sub(parser, "figures", "the model figures of the paper: 14 (perpendicular), 15 (planar), 16 (rotating, delta = 0), "
+                                "17 (delta = 2 cm from three initial shapes, against edge tracks) (PNG)")
     f.add_argument("--out", default=".", help="output folder (default .)")
-    f.add_argument("--which", default="11,12,13", help="comma-separated figure numbers (default 11,12,13)")
+    f.add_argument("--which", default="14,15,16,17", help="comma-separated figure numbers, the paper's (default 14,15,16,17)")
+    f.add_argument("--lateral", default=None, help="figure 17: an experiment's lateral.h5, its edge tracks drawn as dots")
+    f.add_argument("--material", default="aquarium_sand", help="figure 17: the material (density, table 1; default aquarium_sand)")
+    f.add_argument("--mass", type=float, default=1000.0, help="figure 17: mass of the pile, g (default 1000)")
+    f.add_argument("--table-radius", type=float, default=TABLE_RADIUS_MM,
+                   help=f"figure 17: radius of the table, mm; grains leave beyond it (default {TABLE_RADIUS_MM:g}, the paper's)")
+    f.add_argument("--t-end", type=float, default=90.0, help="figure 17: last snapshot, s (default 90; one every 5 s)")
 
 
 def _positive(name: str, value, *, allow_zero: bool = False):
@@ -103,6 +132,17 @@ def _positive(name: str, value, *, allow_zero: bool = False):
 
 def _run_perpendicular(args) -> int:
 
+    for opt in ("b", "d", "mu1", "mu2", "I0"):
+        v = getattr(args, opt)
+        if v is not None and not math.isfinite(v):
+            raise InputError(f"--{opt} must be a finite number, got {v}")
+    flags = {"layer_mm": "--b", "mu1_deg": "--mu1", "mu2_deg": "--mu2", "I0": "--I0", "d_mm": "--d"}
+    given = {"layer_mm": args.b, "mu1_deg": args.mu1, "mu2_deg": args.mu2, "I0": args.I0, "d_mm": args.d}
+    try:
+        mp = model_parameters(material=args.material, given_by={k: f"option {f}" for k, f in flags.items()}, **given)
+    except InputError as exc:
+        raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+    args.b, args.mu1, args.mu2, args.I0, args.d = mp.b_mm, mp.mu1_deg, mp.mu2_deg, mp.I0, mp.d_mm
     _positive("--H", args.H)
     _positive("--d", args.d)
     _positive("--b", args.b, allow_zero=True)
@@ -134,6 +174,9 @@ def _run_perpendicular(args) -> int:
         np.savetxt(tmp, np.column_stack([x, h]), delimiter=",", header="x_mm,h_mm", comments="", fmt="%.9g")
     if not args.quiet:
         print(f"perpendicular profile: {len(x)} points, front at x = {x[-1]:.4g} mm -> {args.output}", file=sys.stderr)
+        for key, flag in flags.items():
+            print(f"  {flag} = {given[key] if given[key] is not None else getattr(mp, 'b_mm' if key == 'layer_mm' else key):g}: "
+                  f"{mp.origin[key]}", file=sys.stderr)
     return 0
 
 
@@ -197,21 +240,71 @@ def _run_lateral(args) -> int:
     return 0
 
 
+#: The model figures, by the paper's numbers: number -> (file name, function).
+FIGURES = {"14": ("figure14_perpendicular.png", figures.figure_perpendicular),
+           "15": ("figure15_planar.png", figures.figure_planar),
+           "16": ("figure16_rotating.png", figures.figure_rotating),
+           "17": ("figure17_three_shapes.png", figures.figure_three_shapes)}
+
+
 def _run_figures(args) -> int:
 
     wanted = [w.strip() for w in args.which.split(",") if w.strip()]
-    table = {"11": ("figure11_perpendicular.png", figures.figure_perpendicular),
-             "12": ("figure12_planar.png", figures.figure_planar),
-             "13": ("figure13_rotating.png", figures.figure_rotating)}
-    bad = [w for w in wanted if w not in table]
+    bad = [w for w in wanted if w not in FIGURES]
     if bad or not wanted:
-        raise InputError(f"--which: unknown figure {', '.join(bad) or '(none)'} (choose from 11, 12, 13)")
+        raise InputError(f"--which: unknown figure {', '.join(bad) or '(none)'} (choose from {', '.join(FIGURES)}, the paper's numbers)")
+    measured = None
+    if "17" in wanted:
+        _positive("--mass", args.mass)
+        _positive("--t-end", args.t_end)
+        _positive("--table-radius", args.table_radius)
+        try:
+            material = get_material(args.material)
+        except InputError as exc:
+            raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+        if args.lateral is not None:
+            measured = read_lateral(args.lateral)
     out = Path(args.out)
     for w in wanted:
-        name, fn = table[w]
-        path = fn(out / name)
+        name, fn = FIGURES[w]
+        if w == "17":
+            path = fn(out / name, volume_mm3=material.volume_mm3(args.mass), measured=measured, t_end_s=args.t_end,
+                      table_radius_mm=args.table_radius)
+        else:
+            path = fn(out / name)
         if not args.quiet:
             print(f"figure {w} -> {path}", file=sys.stderr)
+    return 0
+
+
+def _run_fit_mu_i(args) -> int:
+
+    for opt in ("b", "d", "mu1", "mu2", "I0"):
+        v = getattr(args, opt)
+        if v is not None and not (math.isfinite(v) and v >= 0 and (opt == "b" or v > 0)):
+            raise InputError(f"--{opt} must be a {'number >= 0' if opt == 'b' else 'positive number'}, got {v}")
+    try:
+        mp = model_parameters(material=args.material, layer_mm=args.b, mu1_deg=args.mu1, mu2_deg=args.mu2, I0=args.I0, d_mm=args.d)
+    except InputError as exc:
+        raise InputError(f"--material: {str(exc).split(': ', 1)[-1]}") from None
+    if not 0 < mp.mu1_deg <= mp.mu2_deg < 90:
+        raise InputError(f"--mu1/--mu2: the starting angles need 0 < mu1 <= mu2 < 90 degrees, got {mp.mu1_deg:g}, {mp.mu2_deg:g}")
+    curves = [read_master(p) for p in args.masters]
+    try:
+        fit = fit_mu_i(curves, d_mm=mp.d_mm, b_mm=mp.b_mm, mu1_start_deg=mp.mu1_deg, mu2_start_deg=mp.mu2_deg, I0=mp.I0,
+                       fit_I0=args.fit_I0)
+    except InputError as exc:
+        k = str(exc).split("]", 1)[0].removeprefix("curves[")
+        raise InputError(f"{args.masters[int(k)]}: {str(exc).split(': ', 1)[-1]}" if k.isdigit() else str(exc)) from None
+    write_json(args.output, {**fit.as_dict(), "masters": [str(p) for p in args.masters],
+                             "origin": {k: mp.origin[k] for k in ("layer_mm", "d_mm")}})
+    if args.figure:
+        figures.figure_mu_i_fit(args.figure, curves, fit, compare={"mu1_deg": mp.mu1_deg, "mu2_deg": mp.mu2_deg, "I0": mp.I0},
+                                labels=[f"{Path(p).name}: Fr = {fr:.2f}" for p, fr in zip(args.masters, fit.froude)])
+    if not args.quiet:
+        i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} held"
+        print(f"mu1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g} deg, mu2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g} deg, {i0} "
+              f"(b = {fit.b_mm:g} mm, {len(curves)} curves, chi2/dof = {fit.chi2_reduced:.2f}) -> {args.output}", file=sys.stderr)
     return 0
 
 
@@ -219,4 +312,5 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen model sub-command; returns the exit status."""
     if not hasattr(args, "quiet"):
         args.quiet = False
-    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "figures": _run_figures}[args.model_command](args)
+    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "fit-mu-i": _run_fit_mu_i,
+            "figures": _run_figures}[args.model_command](args)
