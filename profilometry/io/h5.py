@@ -62,11 +62,14 @@ class Dataset:
         Variables with their dimension names.
     attrs : dict
         Root attributes (str, numbers, arrays; dicts are stored as JSON text).
+    var_attrs : dict of str to dict
+        Attributes of single coordinates or variables (``units``, ``long_name``, ...), by name.
     """
 
     coords: dict = field(default_factory=dict)
     data_vars: dict = field(default_factory=dict)
     attrs: dict = field(default_factory=dict)
+    var_attrs: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self.coords:
@@ -98,6 +101,8 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
         arr = np.asarray(values)
         d = f.create_dataset(name, data=arr, maxshape=(None,) if name in chunked else None)
         d.make_scale(name)
+        for k, v in ds.var_attrs.get(name, {}).items():
+            d.attrs[k] = _clean_attr(v)
     for name, (dims, values) in ds.data_vars.items():
         arr = np.asarray(values)
         if arr.ndim != len(dims):
@@ -116,6 +121,8 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
         v = f.create_dataset(name, data=arr, **kw)
         for k, dim in enumerate(dims):
             v.dims[k].attach_scale(f[dim])
+        for k, a in ds.var_attrs.get(name, {}).items():
+            v.attrs[k] = _clean_attr(a)
     for k, v in ds.attrs.items():
         f.attrs[k] = _clean_attr(v)
 
@@ -342,6 +349,10 @@ def _open_problem(p: Path) -> str:
     return "not a complete HDF5 file (truncated?)"
 
 
+#: Attributes HDF5 dimension scales use for themselves (not a variable's own).
+_SCALE_ATTRS = frozenset({"CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_FillValue"})
+
+
 def _load(p: Path) -> Dataset:
     """Open ``p`` and read every dataset and attribute into a :class:`Dataset` (:class:`InputError` if it cannot)."""
     try:
@@ -368,6 +379,10 @@ def _load(p: Path) -> Dataset:
                     continue
                 dims = tuple(obj.dims[k][0].name.lstrip("/") if len(obj.dims[k]) else f"dim_{k}" for k in range(obj.ndim))
                 ds.data_vars[name] = (dims, obj[()])
+            for name, obj in items:
+                own = {k: attr_value(v) for k, v in obj.attrs.items() if k not in _SCALE_ATTRS and not k.startswith("_Netcdf4")}
+                if own:
+                    ds.var_attrs[name] = own
     except InputError:
         raise
     except (OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AttributeError, UnicodeDecodeError, MemoryError):
