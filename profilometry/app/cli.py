@@ -72,6 +72,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("extract", "profilometry.app.extract_cli", "laser line in a video or image folder -> heights h(x, t) in profiles.h5"),
     ("master-curve", "profilometry.app.master_cli", "scaled perpendicular profiles, mean and std band, theta_M -> master.h5"),
     ("lateral", "profilometry.app.lateral_cli", "lateral profiles H(y, t) from traverse sweeps and edge tracks -> lateral.h5"),
+    ("surface", "profilometry.app.surface_cli", "the dune's surface h(x, y) per traverse sweep, its volume and mass check -> surface.h5"),
     ("piv", "profilometry.app.piv_cli", "surface velocity of the grains by PIV (frame pairs, world mm/s) -> piv.h5"),
     ("model", "profilometry.app.model_cli", "depth-averaged continuum models (perpendicular mu(I) profile, lateral spreading)"),
     ("dem", "profilometry.app.dem_cli", "DEM of the planar bulldozer on LAMMPS"),
