@@ -10,6 +10,7 @@ figures and ``summary.md``::
     depth_series.png         H(y0, t): rapid adjustment then slow spreading
     sweep_profiles.h5        heights along the traverse sweeps            [sweep]
     lateral.h5, lateral.png  lateral profiles H(y, t) and edge tracks
+    surface.h5, surface.png  the surface h(x, y) per sweep, its volume and the mass check   [sweep]
     perpendicular_model.csv  the mu(I) perpendicular profile at the experiment's Froude number
     lateral_model.h5         the rotating-bulldozer model with the experiment's parameters
     compare.json, compare_master.png, compare_lateral.png
@@ -52,6 +53,7 @@ from models.perpendicular import perpendicular_profile_for
 from profilometry.analysis.compare import lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
+from profilometry.analysis.surface import surface_from_profiles
 from profilometry.app.results import (
     CalibrationNumbers,
     ComparisonResult,
@@ -74,9 +76,11 @@ from profilometry.io.lateral import read_lateral, write_lateral
 from profilometry.io.master import read_master, write_master
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, save_rig
+from profilometry.io.surface import read_surface, write_surface
 from profilometry.io.tables import read_table
 from profilometry.plots.compare import plot_lateral_comparison, plot_master_comparison
 from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
+from profilometry.plots.surface import plot_surface
 
 __all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths", "compare_files", "dem_curves",
            "DemCurve", "write_campaign"]
@@ -138,7 +142,7 @@ def data_from(path, *params: str) -> Iterator[None]:
 #: Files and folders a run writes in its output folder (besides figures of the calibration in ``calibration/``).
 RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
                "sweep_profiles.h5", "sweep_profiles.h5.partial", "lateral.h5", "lateral.png", "edge_tracks.png",
-               "perpendicular_model.csv", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
+               "surface.h5", "surface.png", "perpendicular_model.csv", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
                "compare_lateral.png", "numbers.json", "summary.md", ".steps.json")
 
 
@@ -316,6 +320,44 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
 
     run.step("lateral", {"edge_mm": edge, "p": p}, [sweep_profiles] + ([master] if master else []), [out] + figs, do)
     return out
+
+
+def _step_surface(run: _Run, sweep_profiles: Path) -> Path:
+    """The surface h(x, y) of each sweep, its volume and the mass check (``surface.h5``, ``surface.png``)."""
+    edge = run.exp.sections.get("analysis", {}).get("edge_mm", 1.0)
+    out = run.out / "surface.h5"
+    fig = run.out / "surface.png"
+
+    def do():
+        sweeps = read_profiles(sweep_profiles)
+        with run.exp.reworded("lateral"), data_from(sweep_profiles, "ps"):
+            surf = surface_from_profiles(sweeps, edge_mm=edge)
+        surf.attrs["source"] = str(sweep_profiles)
+        write_surface(out, surf)
+        plot_surface(surf, fig, title=f"{run.exp.name}: surface h(x, y) of the traverse sweeps")
+
+    run.step("surface", {"edge_mm": edge}, [sweep_profiles], [out, fig], do)
+    return out
+
+
+def surface_summary(path: Path, mass_g: float | None) -> list[str]:
+    """Lines of ``summary.md``: each sweep's volume, the mass it implies with table 1's densities, against the weighed mass."""
+    surf = read_surface(path)
+    m = f"{mass_g:.4g} g" if mass_g else "not given"
+    lines = ["## Volume and mass check", "",
+             f"Volume under the measured surface times table 1's loose–compacted densities, against the pile's mass ({m}). "
+             "A partial sweep did not cross both edges of the dune: its volume is that of the part seen.", "",
+             "| sweep | t (s) | V (cm³) | mass at loose–compacted density (g) | mass within | coverage |", "|---|---|---|---|---|---|"]
+    for k in range(len(surf.time)):
+        lo, hi = surf.mass_loose_g[k], surf.mass_compacted_g[k]
+        rng = f"{lo:.4g}–{hi:.4g}" if np.isfinite(lo) and np.isfinite(hi) else "— (no table-1 material)"
+        if not surf.complete[k] or not (mass_g and np.isfinite(lo)):
+            within = "—"
+        else:
+            within = "yes" if lo <= mass_g <= hi else f"no ({100.0 * (mass_g / (0.5 * (lo + hi)) - 1.0):+.1f} % from the mid-range)"
+        lines.append(f"| {k} | {_fmt(float(surf.time[k]), '.1f')} | {_fmt(float(surf.volume_mm3[k]) / 1000.0, '.4g')} | {rng} | {within} | "
+                     f"{'complete' if surf.complete[k] else '**partial**'} |")
+    return lines + [""]
 
 
 def _model_defaults(run: _Run) -> dict:
@@ -558,6 +600,8 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
         if err is not None and err in flat:
             value += f" ± {_fmt(flat[err], '.2g')}"
         lines.append(f"| {label} | {value} |")
+    if (run.out / "surface.h5").exists() and "sweep" in run.exp.sections:
+        lines += [""] + surface_summary(run.out / "surface.h5", experiment_parameters(run.exp).get("mass_g"))
     if flat.get("verdict"):
         lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]
     lines.append("")
@@ -628,6 +672,7 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
     if "sweep" in exp.sections:
         sweep = _step_extract(run, "sweep", rig_path, out / "sweep_profiles.h5")
         lateral = _step_lateral(run, sweep, master)
+        _step_surface(run, sweep)
 
         la = read_lateral(lateral).attrs
         numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"))
@@ -645,7 +690,7 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
     inputs = [p for p in (master, lateral, models.get("perpendicular"), models.get("lateral_model")) if p is not None]
     run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
     numbers.comparison = ComparisonResult.from_json(json.loads(cmp_json.read_text()))
-    figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
+    figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "surface.png", "compare_master.png", "compare_lateral.png"]
 
     write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict()})
     summary = write_summary(run, numbers, figures)
