@@ -35,10 +35,11 @@ def test_demo_recovers_the_sample_truth(demo):
 
 def test_demo_writes_every_file_and_figure(demo):
     for name in ("rig.json", "profiles.h5", "master.h5", "sweep_profiles.h5", "lateral.h5", "lateral_model.h5",
-                 "perpendicular_model.csv", "compare.json", "summary.md"):
+                 "perpendicular_model.csv", "compare.json", "summary.md", "surface.h5"):
         assert (demo / name).is_file(), name
     summary = (demo / "summary.md").read_text()
-    for fig in ("master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"):
+    for fig in ("master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "surface.png", "compare_master.png",
+                "compare_lateral.png"):
         assert (demo / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
         assert f"]({fig})" in summary
     assert "θ_M (deg)" in summary and "fitted μ" in summary
@@ -47,6 +48,13 @@ def test_demo_writes_every_file_and_figure(demo):
         assert np.isfinite(ds["h"].values).mean() > 0.9
     with xr.open_dataset(demo / "lateral.h5", engine="h5netcdf") as ds:
         assert ds["H"].dims == ("sweep", "y")
+    with xr.open_dataset(demo / "surface.h5", engine="h5netcdf") as ds:
+        assert ds["h"].dims == ("sweep", "y", "x") and ds["volume_mm3"].attrs["units"] == "mm3"
+        n_sweeps = ds.sizes["sweep"]
+    # the volume and mass check: one row per sweep, partial sweeps flagged
+    assert "## Volume and mass check" in summary
+    rows = [ln for ln in summary.splitlines() if ln.endswith("| complete |") or ln.endswith("| **partial** |")]
+    assert len(rows) == n_sweeps
     cmp = json.loads((demo / "compare.json").read_text())
     assert any(k.startswith("DEM") for k in cmp["master"]["rms_gap_h_over_H"])
 
