@@ -12,29 +12,39 @@ Sweeps
     position, a pause at the end of the traverse) belong to none.  Sweeps
     with fewer than ``min_frames`` frames are dropped.
 H(y) per sweep
-    The depth at the blade of each frame, by the same near-blade
-    extrapolation as the master curves
-    (:func:`profilometry.analysis.master.blade_depth`), interpolated linearly onto a
-    uniform y grid (step: the median step of the traverse), NaN outside the
-    sweep.
+    The depth at the blade of each frame from its whole cross-section
+    (:func:`cross_section_depths`): the sweep's own master shape (its
+    cross-sections at least half as deep as the deepest, scaled by the
+    near-blade extrapolation :func:`profilometry.analysis.master.blade_depth`
+    and averaged, :func:`sweep_shape`) fitted to every seen point of the
+    frame (:func:`profilometry.core.measures.shape_depths`); 0 where the dune
+    is too thin to be told from the layer beside the blind zone.  An
+    extrapolation of points 3 mm or more from the blade has almost nothing
+    to fit where the dune is a few mm deep; the whole cross-section has its
+    front and the flat layer beyond it.  The depths are despiked and
+    interpolated linearly onto a uniform y grid (step: the median step of the
+    traverse), NaN outside the sweep.
 Sweep time
     The time of the sweep's frame nearest to y_max (where H_max is measured).
 Maximum and edges
-    :func:`profilometry.core.measures.profile_maximum` (the vertex of a
-    quadratic fitted to the contiguous points with H >= 0.9 of the largest
-    value, at least five, otherwise the largest value itself) and
+    :func:`profilometry.core.measures.profile_maximum` (the largest maximum
+    of a cubic fitted to the contiguous points with H >= 0.9 of the largest
+    value) of the profile with its top brought to the sweep time
+    (:func:`top_at_sweep_time`: a traverse sees each y at its own time, and a
+    flat top decaying while it is swept tilts; the rate is that of the H_max
+    track, :func:`sweep_rate`), and
     :func:`profilometry.core.measures.profile_edges` at the threshold
     ``edge_mm``: walking outward from y_max, the first grid points where H
-    falls below it.  Because a dune thinner than ``mu x_1`` (x_1 the first x
-    the laser sees near the blade) is invisible, the crossing is taken on a
-    quadratic fitted to the flank between 3 times the threshold and max(9
-    times the threshold, 0.4 H_max), extrapolated outward to the threshold;
-    the plain linear interpolation between the grid points when the flank has
-    fewer than three points.  NaN when the sweep ends before H falls below
-    the threshold, or when the edge lies more than two traverse steps beyond
-    the frames that saw the dune.  The continuum models and the DEM measure
-    their edges with the same function (without the flank fit: they have no
-    blind zone).
+    falls below it.  Because a dune thinner than about ``x_1 / s_tip`` (x_1
+    the first x the laser sees near the blade) is invisible, the crossing is
+    taken on a quadratic fitted to the flank between 3 times the threshold
+    and max(9 times the threshold, 0.4 H_max), extrapolated outward to the
+    threshold; the plain linear interpolation between the grid points when
+    the flank has fewer than three points.  NaN when the sweep ends before H
+    falls below the threshold, or when the edge lies more than two traverse
+    steps beyond the frames that saw the dune.  The continuum models and the
+    DEM measure their edges with the same function (without the flank fit:
+    they have no blind zone).
 Scales (paper section 4.2.2)
     :func:`profilometry.core.scales.paper_scales`: ``H0 = sqrt(2 mu V / y0)``,
     ``t0 = mu y0 / (Omega H0)``, ``C = mu delta / H0``, with ``V = m / rho``
@@ -53,7 +63,14 @@ from profilometry.analysis.master import blade_depths
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.materials import get_material
-from profilometry.core.measures import profile_edges, profile_maximum
+from profilometry.core.measures import (
+    profile_edges,
+    profile_maximum,
+    resample_scaled,
+    scaled_statistics,
+    shape_depths,
+    tip_position,
+)
 from profilometry.core.scales import paper_scales
 from profilometry.core.types import LateralSet
 
@@ -63,6 +80,10 @@ __all__ = [
     "split_sweeps",
     "grid_profile",
     "despike",
+    "sweep_shape",
+    "cross_section_depths",
+    "sweep_rate",
+    "top_at_sweep_time",
     "lateral_profiles",
     # the rules shared with the models and the DEM (profilometry.core.measures and
     # profilometry.core.scales), re-exported for this module's users
@@ -175,6 +196,164 @@ def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: f
     return v
 
 
+def sweep_shape(x, h, H, *, deep: float = 0.5, min_depth: float = 5.0, min_profiles: int = 5, ds: float = 0.01):
+    """The perpendicular shape ``g(s) = h/H`` of a sweep's deep cross-sections (its own master curve).
+
+    The cross-sections whose depth at the blade ``H`` (the near-blade
+    extrapolation, :func:`profilometry.analysis.master.blade_depth`) is at
+    least ``deep`` times the sweep's largest and ``min_depth`` are scaled and
+    averaged (:func:`profilometry.core.measures.resample_scaled`,
+    :func:`~profilometry.core.measures.scaled_statistics`); the mean is
+    joined linearly to ``g(0) = 1`` across the blind zone, its gaps bridged,
+    clipped at 0 and set to 0 from the tip on
+    (:func:`~profilometry.core.measures.tip_position`).
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        Increasing x grid, mm.
+    h : ndarray of shape (n, nx)
+        The sweep's cross-sections, mm (NaN where not seen).
+    H : ndarray of shape (n,)
+        Their depths at the blade, mm.
+    deep, min_depth : float
+        Which cross-sections are deep enough (fraction of the largest H; mm).
+    min_profiles : int
+        Fewest deep cross-sections for a shape.
+    ds : float
+        Step of the s grid.
+
+    Returns
+    -------
+    (s, g) : tuple of ndarray of shape (ns,), or None
+        None when the sweep has too few deep cross-sections or no tip.
+    """
+    H = np.asarray(H, dtype=np.float64)
+    fin = np.isfinite(H)
+    if not fin.any():
+        return None
+    pick = np.flatnonzero(fin & (H >= max(deep * float(np.max(H[fin])), min_depth)))
+    if len(pick) < min_profiles:
+        return None
+    x = np.asarray(x, dtype=np.float64)
+    s_grid = np.arange(0.0, float(x[-1]) / float(np.min(H[pick])) + ds, ds)
+    mean, _, count = scaled_statistics(resample_scaled(x, np.asarray(h)[pick], H[pick], s_grid))
+    mean = np.where(count >= min(min_profiles, len(pick)), mean, np.nan)
+    s_tip = tip_position(s_grid, mean)
+    if not (np.isfinite(s_tip) and s_tip > 0):
+        return None
+    ok = np.isfinite(mean) & (s_grid < s_tip)
+    if ok.sum() < 3:
+        return None
+    g = np.interp(s_grid, np.r_[0.0, s_grid[ok], s_tip], np.r_[1.0, mean[ok], 0.0])
+    g = np.where(s_grid < s_tip, np.clip(g, 0.0, None), 0.0)
+    end = min(int(np.searchsorted(s_grid, s_tip)) + 2, len(s_grid))
+    return s_grid[:end], g[:end]
+
+
+def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2) -> np.ndarray:
+    """Depth at the blade of each of a sweep's cross-sections, from the whole cross-section.
+
+    The sweep's own shape (:func:`sweep_shape`, from the near-blade
+    extrapolation of its deep cross-sections) fitted to every cross-section
+    (:func:`profilometry.core.measures.shape_depths`, searched up to 1.3 times
+    the larger of the extrapolated depth and the highest seen point, plus
+    2 mm); the near-blade extrapolation itself
+    (:func:`profilometry.analysis.master.blade_depth`) when the sweep has no
+    shape (too few deep cross-sections).
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        Uniform x grid, mm.
+    h : ndarray of shape (n, nx)
+        Cross-sections, mm (NaN where not seen).
+    window_mm, degree : float, int
+        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        mm; 0 where the dune is too thin to be seen, NaN where nothing was seen.
+    """
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    H_blade = blade_depths(x, h, window_mm=window_mm, degree=degree)
+    shape = sweep_shape(x, h, H_blade)
+    if shape is None:
+        return H_blade
+    with np.errstate(invalid="ignore"):
+        top = np.nanmax(np.where(np.isfinite(h), h, -np.inf), axis=1)
+    top = np.where(np.isfinite(top), top, np.nan)
+    H_hi = 1.3 * np.fmax(H_blade, top) + 2.0
+    return shape_depths(x, h, *shape, H_hi=H_hi)
+
+
+def _sweep_time(y_frames, t_frames, y_ref: float) -> float:
+    """Time of the sweep's frame nearest to ``y_ref`` (the middle of the sweep when ``y_ref`` is NaN)."""
+    ref = y_ref if np.isfinite(y_ref) else float(np.mean(y_frames))
+    return float(t_frames[int(np.argmin(np.abs(y_frames - ref)))])
+
+
+def sweep_rate(times, H_max, k: int) -> float:
+    """dH_max/dt at sweep ``k`` from the H_max track (central difference, one-sided at the ends; 0 without a neighbour).
+
+    Parameters
+    ----------
+    times, H_max : ndarray of shape (nsweep,)
+        Sweep times (s) and maximum depths (mm), NaN where not measured.
+    k : int
+        The sweep.
+
+    Returns
+    -------
+    float
+        mm/s.
+    """
+    t = np.asarray(times, dtype=np.float64)
+    v = np.asarray(H_max, dtype=np.float64)
+    ok = np.flatnonzero(np.isfinite(t) & np.isfinite(v))
+    if k not in ok or len(ok) < 2:
+        return 0.0
+    j = int(np.searchsorted(ok, k))
+    a, b = ok[max(j - 1, 0)], ok[min(j + 1, len(ok) - 1)]
+    return float((v[b] - v[a]) / (t[b] - t[a])) if t[b] != t[a] else 0.0
+
+
+def top_at_sweep_time(y, H, t_seen, t_sweep: float, rate: float) -> np.ndarray:
+    """A lateral profile with its top brought to one time, for the maximum.
+
+    A traverse sees each y at its own time, so a sweep's profile is not a
+    snapshot: while the sweep crosses a flat top (a drop of a fraction of a
+    millimetre over tens), the maximum depth decays by as much, tilting the
+    plateau and moving a fitted maximum by several millimetres, one way in
+    sweeps up and the other way in sweeps down.  Near the top the depth
+    changes at the rate of the maximum (the slope there is 0), so
+    ``H(y) - rate (t_seen(y) - t_sweep)`` is the top at ``t_sweep``.  (The
+    edges keep the times they were seen at.)
+
+    Parameters
+    ----------
+    y : ndarray of shape (ny,)
+        Grid, mm.
+    H : ndarray of shape (ny,)
+        Depths as seen, mm.
+    t_seen : ndarray of shape (ny,)
+        Time each grid point was seen, s (the frames' times interpolated onto the grid).
+    t_sweep : float
+        The sweep's time, s.
+    rate : float
+        dH_max/dt, mm/s (:func:`sweep_rate`).
+
+    Returns
+    -------
+    ndarray of shape (ny,)
+    """
+    H = np.asarray(H, dtype=np.float64)
+    if not (np.isfinite(rate) and np.isfinite(t_sweep)) or rate == 0:
+        return H
+    return H - rate * (np.asarray(t_seen, dtype=np.float64) - t_sweep)
+
+
 def _float_attr(attrs, key):
     v = attrs.get(key)
     try:
@@ -258,20 +437,26 @@ def lateral_profiles(
     n = len(sweeps)
     Hgrid = np.full((n, len(y_grid)), np.nan)
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
+    seen_range = np.full((n, 2), np.nan)
     for k, idx in enumerate(sweeps):
-        Hf = despike(blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
+        Hf = despike(cross_section_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
         ym[k], hm[k] = profile_maximum(y_grid, Hgrid[k])
-        yminus[k], yplus[k] = profile_edges(y_grid, Hgrid[k], threshold=edge_mm, y_max=ym[k])
-        # an edge extrapolated far beyond the swept range is not a measurement
+        times[k] = _sweep_time(ps.y[idx], ps.time[idx], ym[k])
         seen = ps.y[idx][np.isfinite(Hf)]
         if len(seen):
-            if not (yminus[k] >= seen.min() - 2 * dy):
-                yminus[k] = np.nan
-            if not (yplus[k] <= seen.max() + 2 * dy):
-                yplus[k] = np.nan
-        ref = ym[k] if np.isfinite(ym[k]) else float(np.mean(ps.y[idx]))
-        times[k] = ps.time[idx][int(np.argmin(np.abs(ps.y[idx] - ref)))]
+            seen_range[k] = seen.min(), seen.max()
+    # the maximum of each profile at its sweep's time (top_at_sweep_time), then the edges walking out from it
+    for k, idx in enumerate(sweeps):
+        Hc = top_at_sweep_time(y_grid, Hgrid[k], grid_profile(ps.y[idx], ps.time[idx], y_grid), times[k], sweep_rate(times, hm, k))
+        ym[k], hm[k] = profile_maximum(y_grid, Hc)
+        times[k] = _sweep_time(ps.y[idx], ps.time[idx], ym[k])
+        yminus[k], yplus[k] = profile_edges(y_grid, Hgrid[k], threshold=edge_mm, y_max=ym[k])
+        # an edge extrapolated far beyond the swept range is not a measurement
+        if not (yminus[k] >= seen_range[k, 0] - 2 * dy):
+            yminus[k] = np.nan
+        if not (yplus[k] <= seen_range[k, 1] + 2 * dy):
+            yplus[k] = np.nan
     if not np.isfinite(Hgrid).any():
         raise ParameterError("ps", f"none of the {n} sweeps has a measurable depth at the blade (every height NaN or flat?)")
     empty = [k for k in range(n) if not np.isfinite(Hgrid[k]).any()]
@@ -290,6 +475,8 @@ def lateral_profiles(
         "source": str(ps.attrs.get("source", "")),
         "edge_mm": float(edge_mm),
         "sweep_time": "time of the sweep's frame nearest to y_max",
+        "maximum_rule": "cubic fitted to the top (H >= 0.9 H_max) of the profile brought to the sweep time with the H_max track's rate",
+        "H_rule": "fit of the sweep's own master shape (its deep cross-sections scaled by the near-blade extrapolation) to each whole cross-section; 0 where too thin to be seen",
         "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
     }
     for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm"):

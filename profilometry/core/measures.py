@@ -36,11 +36,13 @@ Local slopes
     (:func:`local_slopes`).  :func:`master_measures` gives the tip, theta_M and
     both slopes of a curve at once.
 Maximum of a lateral profile
-    The vertex of a quadratic fitted to the contiguous points around the
-    largest value with ``H >= 0.9`` of it (at least five, otherwise the
-    largest value itself); on an exact, finely resolved profile (a model's)
-    the parabola through the largest value and its two neighbours
-    (``points=3``): :func:`profile_maximum`.
+    The largest maximum of a cubic fitted to the contiguous points around the
+    largest value with ``H >= 0.9`` of it (a cubic follows the skewed, flat
+    top of a spreading dune, whose arg-max wanders along the plateau and where
+    a parabola is pulled towards the longer flank; a quadratic with fewer than
+    six points, the largest value itself with fewer than five); on an exact,
+    finely resolved profile (a model's) the parabola through the largest
+    value and its two neighbours (``points=3``): :func:`profile_maximum`.
 Edges at a threshold
     Walking outward from the maximum, the first points where H falls below
     the threshold, the crossing interpolated linearly; optionally (the
@@ -49,6 +51,12 @@ Edges at a threshold
     (:func:`profile_edges`).  Where H stays above the threshold to the end of
     the data the edge is unknown (NaN), or, at the wall that ends a model's
     domain, the end itself (``at_end="end"``).
+Depth at the blade from the whole cross-section
+    The H for which ``H g(x / H)`` (g a known master shape) best fits every
+    seen point of a cross-section, the flat layer beyond its tip included
+    (least squares, golden-section search); 0 where the dune's tip lies
+    within 1 mm of the first seen point or the fit beats the bare layer by
+    less than 5 noise standard deviations (:func:`shape_depths`).
 """
 
 from __future__ import annotations
@@ -69,6 +77,7 @@ __all__ = [
     "master_measures",
     "profile_maximum",
     "profile_edges",
+    "shape_depths",
 ]
 
 
@@ -342,13 +351,19 @@ def master_measures(s, mean) -> dict:
 
 # ----------------------------------------------------------------------------------------------
 # lateral profiles: maximum and edges
-def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int | None = None) -> tuple[float, float]:
-    """Position and value of the maximum of a profile.
+def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int | None = None,
+                    degree: int = 3) -> tuple[float, float]:
+    """Position and value of the maximum of a profile, from a local fit around it.
 
-    The vertex of a quadratic fitted to the contiguous finite points around
-    the largest value with ``H >= top * max`` (the ``points`` nearest to it
-    when given); the largest value itself when fewer than ``min_points`` such
-    points or when the vertex falls outside them.
+    A polynomial of ``degree`` (3: it follows a skewed, flat top whose
+    arg-max wanders along the plateau with the noise, where a parabola's
+    vertex is pulled towards the longer flank) fitted by least squares to
+    the contiguous finite points around the largest value with
+    ``H >= top * max`` (the ``points`` nearest to it when given); its
+    largest stationary maximum inside those points.  A quadratic when there
+    are fewer than ``degree + 3`` points; with exactly three, the parabola
+    through them.  The largest value itself when fewer than ``min_points``
+    such points or when the fit has no maximum inside them.
 
     Parameters
     ----------
@@ -366,6 +381,8 @@ def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int 
         an exact, finely resolved profile (a model's) is refined by the
         parabola through the largest value and its neighbours
         (``points=3, min_points=3``).
+    degree : int
+        Degree of the local fit, 2 or 3.
 
     Returns
     -------
@@ -375,7 +392,7 @@ def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int 
     Raises
     ------
     ParameterError
-        If the shapes differ or ``top``, ``min_points``, ``points`` are out of range.
+        If the shapes differ or ``top``, ``min_points``, ``points``, ``degree`` are out of range.
     """
     y, H = _curve("y", y, "H", H)
     if not 0 <= top <= 1:
@@ -384,6 +401,8 @@ def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int 
         raise ParameterError("min_points", f"must be at least 3, got {min_points!r}")
     if points is not None and (int(points) < 3 or int(points) % 2 == 0):
         raise ParameterError("points", f"must be an odd number of at least 3, got {points!r}")
+    if degree not in (2, 3):
+        raise ParameterError("degree", f"must be 2 or 3, got {degree!r}")
     fin = np.isfinite(H)
     if not fin.any():
         return math.nan, math.nan
@@ -399,14 +418,15 @@ def profile_maximum(y, H, *, top: float = 0.9, min_points: int = 5, points: int 
     while hi + 1 < min(k + half + 1, len(H)) and fin[hi + 1] and H[hi + 1] >= top * hmax:
         hi += 1
     if hi - lo + 1 >= int(min_points):
-        vertex = _vertex(y[lo : hi + 1], H[lo : hi + 1])
+        n = hi - lo + 1
+        vertex = _local_maximum(y[lo : hi + 1], H[lo : hi + 1], degree if n >= degree + 3 else 2)
         if vertex is not None:
             return vertex
     return float(y[k]), float(hmax)
 
 
-def _vertex(ys: np.ndarray, Hs: np.ndarray) -> tuple[float, float] | None:
-    """Vertex of the quadratic through (three points) or fitted to (more) the points; None unless it is a maximum inside them."""
+def _local_maximum(ys: np.ndarray, Hs: np.ndarray, degree: int) -> tuple[float, float] | None:
+    """Largest maximum inside the points of the polynomial through (three points) or fitted to (more) them; None if none."""
     if len(ys) == 3:
         # the interpolating parabola, in Newton's divided differences (exact; no least-squares solve)
         x0, x1, x2 = ys
@@ -419,13 +439,19 @@ def _vertex(ys: np.ndarray, Hs: np.ndarray) -> tuple[float, float] | None:
         if not x0 <= xv <= x2:
             return None
         return float(xv), float(f0 + d01 * (xv - x0) + c2 * (xv - x0) * (xv - x1))
-    yc = ys.mean()
-    c = np.polynomial.polynomial.polyfit(ys - yc, Hs, 2)
-    if c[2] < 0:
-        v = -c[1] / (2 * c[2])
-        if ys[0] - yc <= v <= ys[-1] - yc:
-            return float(yc + v), float(c[0] - c[1] ** 2 / (4 * c[2]))
-    return None
+    P = np.polynomial.polynomial
+    yc, scale = float(ys.mean()), float(max(ys[-1] - ys[0], 1e-300)) / 2.0
+    u = (ys - yc) / scale
+    c = P.polyfit(u, Hs, degree)
+    d1, d2 = P.polyder(c), P.polyder(c, 2)
+    roots = np.roots(d1[::-1]) if np.any(d1[1:]) else np.array([])
+    roots = roots[np.isreal(roots)].real
+    roots = roots[(roots >= u[0]) & (roots <= u[-1]) & (P.polyval(roots, d2) < 0)]
+    if len(roots) == 0:
+        return None
+    vals = P.polyval(roots, c)
+    j = int(np.argmax(vals))
+    return float(yc + scale * roots[j]), float(vals[j])
 
 
 def profile_edges(
@@ -527,3 +553,109 @@ def _walk(y, H, k, step, threshold, flank, hmax, at_end) -> float:
         if len(edge_side):
             return float(edge_side[np.argmin(np.abs(edge_side - y[pick][-1]))])
     return crossing
+
+
+# ----------------------------------------------------------------------------------------------
+# depth at the blade from the whole cross-section
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def shape_depths(x, h, s, g, *, H_hi, min_extent: float = 1.0, n_sigma: float = 5.0, iterations: int = 40) -> np.ndarray:
+    """Depth at the blade of each cross-section from a fit of the whole cross-section to a known shape.
+
+    The cross-section is ``h(x) = H g(x / H)`` (the master-curve similarity);
+    ``H`` is the value that minimises the squared residuals over every seen
+    point with ``x <= 1.5 s_end H_hi`` (``s_end`` the end of the shape, where
+    ``g`` reaches 0), found by golden-section search on ``[0, H_hi]``.  Unlike
+    an extrapolation of the near-blade points, it uses the whole visible dune
+    (and the flat layer beyond its tip), so it holds where the dune is only a
+    few millimetres deep.  A dune whose tip ``s_end H`` lies less than
+    ``min_extent`` beyond the first seen point is hidden in the blind zone at
+    the blade, and one whose fit lowers the squared residuals of the bare
+    layer (H = 0) by less than ``n_sigma**2`` times the line's noise variance
+    (from its second differences) is not told from noise: their depth is 0
+    (below anything measurable).
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,)
+        Increasing x grid (mm).
+    h : ndarray of shape (n, nx)
+        Cross-sections, same unit (NaN where not seen).
+    s, g : ndarray of shape (ns,)
+        The shape: increasing ``s = x / H`` from 0 and ``g(s) = h / H`` (1 at
+        s = 0, 0 from its end on), finite.
+    H_hi : ndarray of shape (n,) or float
+        Upper end of the search for each cross-section (same unit; NaN: no fit).
+    min_extent : float
+        Smallest visible extent of the dune beyond the first seen point.
+    n_sigma : float
+        Significance of a visible dune, in noise standard deviations.
+    iterations : int
+        Golden-section steps (the bracket shrinks by 0.618 each).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        H; NaN for a cross-section with no seen point or no bound.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes disagree or ``g`` is not a finite shape starting at s = 0.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    s, g = _curve("s", s, "g", g)
+    if h.shape[1] != len(x):
+        raise ParameterError("h", f"must have {len(x)} columns (the length of x), got shape {h.shape}")
+    if len(s) < 2 or s[0] != 0 or not np.all(np.diff(s) > 0) or not np.isfinite(g).all():
+        raise ParameterError("g", "must be a finite shape on an increasing s grid starting at 0")
+    hi = np.broadcast_to(np.asarray(H_hi, dtype=np.float64), (len(h),)).copy()
+    seen = np.isfinite(h)
+    has = seen.any(axis=1) & np.isfinite(hi) & (hi > 0)
+    out = np.full(len(h), np.nan)
+    if not has.any():
+        return out
+    ends = np.flatnonzero(g > 0)
+    s_end = float(s[min(ends[-1] + 1, len(s) - 1)]) if len(ends) else float(s[-1])
+    rows = np.flatnonzero(has)
+    hr, hir = h[rows], hi[rows]
+    cols = x <= 1.5 * s_end * float(np.max(hir)) + 1e-9
+    xc, hc = x[cols], hr[:, cols]
+    use = np.isfinite(hc) & (xc[None, :] <= 1.5 * s_end * hir[:, None])
+    hc = np.where(use, hc, 0.0)
+
+    def cost(H):
+        model = H[:, None] * np.interp(xc[None, :] / np.maximum(H, 1e-12)[:, None], s, g, right=0.0)
+        return np.sum(np.where(use, (hc - model) ** 2, 0.0), axis=1)
+
+    a, b = np.zeros(len(rows)), hir.copy()
+    c, d = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+    fc, fd = cost(c), cost(d)
+    for _ in range(int(iterations)):
+        left = fc < fd
+        b = np.where(left, d, b)
+        a = np.where(left, a, c)
+        d_new = np.where(left, c, a + _GOLDEN * (b - a))
+        c_new = np.where(left, b - _GOLDEN * (b - a), d)
+        f_new = cost(np.where(left, c_new, d_new))
+        fd, fc = np.where(left, fc, f_new), np.where(left, f_new, fd)
+        c, d = c_new, d_new
+    H = 0.5 * (a + b)
+    # seen at all: the tip beyond the blind zone, and a fit better than the bare layer by
+    # more than the noise allows (a likelihood ratio of n_sigma^2, the noise from second differences)
+    x_first = np.array([xc[np.argmax(u)] if u.any() else np.inf for u in use])
+    gain = cost(np.zeros(len(rows))) - cost(H)
+    sigma2 = np.array([_noise(hr[k][np.isfinite(hr[k])]) for k in range(len(rows))]) ** 2
+    visible = (s_end * H >= x_first + min_extent) & (gain > n_sigma**2 * np.maximum(sigma2, 1e-12))
+    out[rows] = np.where(visible, H, 0.0)
+    return out
+
+
+def _noise(v: np.ndarray) -> float:
+    """Robust standard deviation of a line's noise from its second differences (0 with fewer than 5 points)."""
+    if len(v) < 5:
+        return 0.0
+    d2 = v[2:] - 2.0 * v[1:-1] + v[:-2]
+    return 1.4826 * float(np.median(np.abs(d2))) / math.sqrt(6.0)

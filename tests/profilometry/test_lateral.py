@@ -5,6 +5,7 @@ import pytest
 
 from profilometry.analysis import lateral as L
 from profilometry.analysis.lateral import despike
+from profilometry.analysis.master import blade_depths
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
 from profilometry.io.lateral import read_lateral
@@ -41,12 +42,66 @@ def test_edges_and_maximum_within_targets(seed, kw):
     assert len(lat.time) == 6
     for k in range(len(lat.time)):
         ym, yp = _truth_edges(m, ps, lat, k, 1.0)
-        assert abs(lat.y_minus[k] - ym) < 2.0
-        assert abs(lat.y_plus[k] - yp) < 2.0
+        assert abs(lat.y_minus[k] - ym) < 1.5
+        assert abs(lat.y_plus[k] - yp) < 1.5
         assert lat.H_max[k] == pytest.approx(m.max_depth(lat.time[k]), rel=0.01)
         assert lat.y_max[k] == pytest.approx(m.y_max(lat.time[k]), abs=3.0)
     # the dune spreads and drifts outward
     assert lat.y_plus[-1] > lat.y_plus[0] and lat.H_max[-1] < lat.H_max[0]
+
+
+#: (seed, DuneModel options, traverse ends mm, edge tolerance mm): every sweep covers the whole dune.  The
+#: flat-topped lateral profile of the rotating model has a long thin outer tail (H falls from 3 mm, the
+#: least depth the laser sees beside its blind zone, to 1 mm over some 20 mm), so its edges are
+#: extrapolated further than those of the parabolic profiles.
+GEOMETRIES = [
+    (10, {}, (60.0, 700.0), 1.5),
+    (11, dict(material="sand", mass_g=750.0), (60.0, 700.0), 1.5),
+    (12, dict(material="grit", mass_g=1500.0, r0_mm=350.0), (100.0, 700.0), 1.5),
+    (13, dict(lateral="model", mass_g=250.0), (20.0, 900.0), 2.5),
+]
+
+
+@pytest.mark.parametrize("seed, kw, ends, edge_tol", GEOMETRIES)
+def test_edges_at_1_mm_and_maximum_on_several_geometries(seed, kw, ends, edge_tol):
+    """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (before: up to 1.4 and 0.7 mm on the
+    parabolic geometries, 10.5 and 10.9 mm on the flat-topped one; after: 0.24, 0.06, 2.1 and 0.8 mm)."""
+    m = DuneModel(**kw)
+    t, y = traverse_frames(12.0, y_start=ends[0], y_end=ends[1], speed_mm_s=250.0, fps=100.0, n_sweeps=4, pause_s=10.0)
+    ps = synthetic_profiles(m, t, y, noise_mm=0.3, dropout_fraction=0.2, rng=np.random.default_rng(seed))
+    lat = L.lateral_profiles(ps, edge_mm=1.0)
+    assert len(lat.time) == 4
+    for k in range(4):
+        ym, yp = _truth_edges(m, ps, lat, k, 1.0)
+        assert abs(lat.y_minus[k] - ym) < edge_tol and abs(lat.y_plus[k] - yp) < edge_tol
+        assert abs(lat.y_max[k] - m.y_max(lat.time[k])) < 3.0
+        assert lat.H_max[k] == pytest.approx(m.max_depth(lat.time[k]), rel=0.01)
+
+
+def test_cross_section_depths_hold_at_small_depth():
+    """The whole cross-section gives H where the near-blade extrapolation has almost nothing to fit."""
+    m = DuneModel()
+    t, y = traverse_frames(12.0, y_start=60.0, y_end=700.0, speed_mm_s=250.0, fps=100.0, n_sweeps=1)
+    ps = synthetic_profiles(m, t, y, noise_mm=0.3, rng=np.random.default_rng(2))
+    truth = m.depth_at_blade(ps.y, ps.time)
+    H = L.cross_section_depths(ps.x, ps.h)
+    H_blade = blade_depths(ps.x, ps.h)
+    shallow = (truth > 3.0) & (truth < 10.0)
+    assert shallow.sum() >= 5
+    assert np.sqrt(np.mean((H - truth)[shallow] ** 2)) < 0.2 < np.sqrt(np.mean((H_blade - truth)[shallow] ** 2))
+    deep = truth > 10.0
+    assert np.sqrt(np.mean((H - truth)[deep] ** 2)) < 0.1
+    assert np.all(H[truth == 0.0] == 0.0)  # the bare layer: too thin to be seen, not a dune of noise
+
+
+def test_the_top_is_brought_to_the_sweep_time():
+    y = np.arange(0.0, 200.0, 2.5)
+    t_seen = 10.0 + y / 250.0
+    H = 30.0 - 1e-4 * (y - 100.0) ** 2 - 0.2 * (t_seen - 10.4)  # a flat top decaying at 0.2 mm/s while swept
+    assert abs(L.profile_maximum(y, H)[0] - 100.0) > 2.0
+    Hc = L.top_at_sweep_time(y, H, t_seen, 10.4, L.sweep_rate([0.0, 10.4, 20.8], [32.08, 30.0, 27.92], 1))
+    assert L.profile_maximum(y, Hc)[0] == pytest.approx(100.0, abs=1e-6)
+    assert L.sweep_rate([0.0, 10.0], [5.0, np.nan], 0) == 0.0
 
 
 def test_scales_from_table_1(ballotini):

@@ -38,6 +38,35 @@ def test_profile_maximum_fits_the_top_or_the_three_points_around_it():
     assert all(math.isnan(v) for v in R.profile_maximum(y, np.full_like(y, np.nan)))
 
 
+def test_profile_maximum_of_a_skewed_flat_top():
+    """A parabola over the top is pulled towards the longer flank; the cubic finds the maximum."""
+    y = np.arange(0.0, 400.0, 2.5)
+    u = (y - 150.0) / 100.0
+    H = 30.0 - 1.2 * u**2 + 0.4 * u**3  # maximum at y = 150, the outer flank the longer
+    ym, hm = R.profile_maximum(y, H)
+    assert ym == pytest.approx(150.0, abs=0.05) and hm == pytest.approx(30.0, abs=1e-3)
+    assert abs(R.profile_maximum(y, H, degree=2)[0] - 150.0) > 5.0
+    with pytest.raises(ParameterError, match="degree"):
+        R.profile_maximum(y, H, degree=4)
+
+
+def test_shape_depths_fit_the_whole_cross_section():
+    rng = np.random.default_rng(3)
+    x = np.arange(0.0, 60.0, 0.5)
+    s = np.linspace(0.0, 2.5, 251)
+    g = np.clip(1.0 - s / 2.3, 0.0, None)
+    truth = np.array([40.0, 12.0, 5.0, 3.5, 1.0, 0.0])
+    h = truth[:, None] * np.interp(x[None, :] / np.maximum(truth, 1e-9)[:, None], s, g, right=0.0)
+    h = h + 0.3 * rng.standard_normal(h.shape)
+    h[:, x < 4.0] = np.nan  # the blind zone at the blade
+    H = R.shape_depths(x, h, s, g, H_hi=60.0)
+    np.testing.assert_allclose(H[:4], truth[:4], atol=0.3)
+    assert H[4] == 0.0 and H[5] == 0.0  # hidden in the blind zone / the bare layer
+    assert np.isnan(R.shape_depths(x, np.full((1, len(x)), np.nan), s, g, H_hi=10.0)).all()
+    with pytest.raises(ParameterError, match="g"):
+        R.shape_depths(x, h, s[1:], g[1:], H_hi=60.0)
+
+
 def test_profile_edges_end_of_data_and_gaps():
     y = np.arange(0.0, 101.0, 1.0)
     H = np.clip(20.0 - 0.5 * np.abs(y - 50.0), 0.0, None)

@@ -56,7 +56,6 @@ def test_a_sweep_that_misses_an_edge_is_partial():
 
 
 def test_grid_sweep_leaves_gaps_unfilled():
-    x = np.arange(5.0)
     yf = np.array([0.0, 1.0, 2.0, 5.0, 6.0])  # a gap of three steps between 2 and 5
     hf = np.outer(yf, np.ones(5))
     hf[1, 2] = np.nan
