@@ -64,8 +64,8 @@ GEOMETRIES = [
 
 @pytest.mark.parametrize("seed, kw, ends, edge_tol", GEOMETRIES)
 def test_edges_at_1_mm_and_maximum_on_several_geometries(seed, kw, ends, edge_tol):
-    """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (before: up to 1.4 and 0.7 mm on the
-    parabolic geometries, 10.5 and 10.9 mm on the flat-topped one; after: 0.24, 0.06, 2.1 and 0.8 mm)."""
+    """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (benchmarks/lateral_edges.py: before, up
+    to 1.4 and 0.7 mm on the parabolic geometries, 35 and 11 mm on the flat-topped one; after 0.24, 0.06, 2.1, 0.8 mm)."""
     m = DuneModel(**kw)
     t, y = traverse_frames(12.0, y_start=ends[0], y_end=ends[1], speed_mm_s=250.0, fps=100.0, n_sweeps=4, pause_s=10.0)
     ps = synthetic_profiles(m, t, y, noise_mm=0.3, dropout_fraction=0.2, rng=np.random.default_rng(seed))
