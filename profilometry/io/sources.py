@@ -29,9 +29,12 @@ from profilometry.core.log import get_logger
 from profilometry.io.frames import FRAME_LOG, read_frames_csv
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
-           "FRAME_LOG", "decode_jpeg"]
+           "FRAME_LOG", "decode_jpeg", "AviIndex", "avi_index"]
 
 logger = get_logger(__name__)
+
+#: frames of an MJPG AVI tried for one the JPEG decoder reads
+FIRST_DECODABLE_SEARCH = 50
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
 
@@ -233,8 +236,223 @@ class ImageSequence(FrameSource):
             yield Frame(i, img, p.name)
 
 
+# -- the frames of an AVI file from its index (issue 14, class 3) ---------------------------------------
+#: a chunk of the ``movi`` list: two digits (the stream) and a kind (``dc`` compressed, ``db`` uncompressed video)
+_VIDEO_KINDS = (b"dc", b"db")
+
+
+@dataclass(frozen=True)
+class AviIndex:
+    """Where each frame of an AVI file's video stream lies in the file, in the container's frame order.
+
+    Attributes
+    ----------
+    offsets : ndarray of int64, shape (n,)
+        Byte offset of each frame's data (after its chunk header); -1 where the
+        index entry is damaged (the frame is lost, its place in time kept).
+    sizes : ndarray of int64, shape (n,)
+        Bytes of each frame's data (0: lost or empty).
+    source : str
+        ``"OpenDML indx"``, ``"idx1"`` or ``"movi scan"`` (no index: chunks walked).
+    estimated_after : int or None
+        For a scan that had to skip damaged bytes: the first frame whose index is an estimate.
+    """
+
+    offsets: np.ndarray
+    sizes: np.ndarray
+    source: str
+    estimated_after: int | None = None
+
+
+def _u32(b: bytes, i: int) -> int:
+    return int.from_bytes(b[i:i + 4], "little")
+
+
+def _chunks(data: bytes, start: int, end: int) -> Iterator[tuple[int, bytes, int]]:
+    """``(position, id, size)`` of the chunks between ``start`` and ``end`` (stops at the first that overruns)."""
+    pos = start
+    while pos + 8 <= end:
+        cid, size = data[pos:pos + 4], _u32(data, pos + 4)
+        if pos + 8 + size > end:
+            return
+        yield pos, cid, size
+        pos += 8 + size + (size & 1)
+
+
+def _avi_layout(path: Path) -> tuple[int, bytes, list[tuple[int, int]], int, int] | None:
+    """``(video stream number, its indx chunk or b"", [(movi position, movi end)], idx1 position, idx1 size)``; None if not an AVI."""
+    with open(path, "rb") as fh:
+        head = fh.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
+            return None
+        size = path.stat().st_size
+        stream, indx, movis, idx1 = None, b"", [], (-1, 0)
+        riff_pos = 0
+        while riff_pos + 12 <= size:  # the first RIFF "AVI " and, in an OpenDML file, further RIFF "AVIX"
+            fh.seek(riff_pos)
+            rh = fh.read(12)
+            if len(rh) < 12 or rh[:4] != b"RIFF":
+                break
+            claimed = _u32(rh, 4)  # 0 in a recording cut before its headers were written
+            riff_end = size if claimed < 4 else min(size, riff_pos + 8 + claimed)
+            pos = riff_pos + 12
+            while pos + 12 <= riff_end:
+                fh.seek(pos)
+                ch = fh.read(12)
+                cid, csize = ch[:4], _u32(ch, 4)
+                if cid == b"LIST" and ch[8:12] == b"hdrl" and stream is None:
+                    fh.seek(pos + 12)
+                    hdrl = fh.read(min(csize - 4, 1 << 20))
+                    k = 0
+                    for p, lid, lsize in _chunks(hdrl, 0, len(hdrl)):
+                        if lid != b"LIST" or hdrl[p + 8:p + 12] != b"strl":
+                            continue
+                        subs = {sid: hdrl[q + 8:q + 8 + ssize] for q, sid, ssize in _chunks(hdrl, p + 12, p + 8 + lsize)}
+                        if stream is None and subs.get(b"strh", b"")[:4] == b"vids":
+                            stream, indx = k, subs.get(b"indx", b"")
+                        k += 1
+                elif cid == b"LIST" and ch[8:12] == b"movi":
+                    movis.append((pos + 8, riff_end if csize < 4 else min(riff_end, pos + 8 + csize)))
+                elif cid == b"idx1" and idx1[0] < 0:
+                    idx1 = (pos + 8, min(csize, riff_end - pos - 8))
+                pos += 8 + csize + (csize & 1)
+            riff_pos = riff_end + (riff_end & 1)
+    if stream is None or not movis:
+        return None
+    return stream, indx, movis, idx1[0], idx1[1]
+
+
+def _opendml_index(fh, indx: bytes, tag: bytes, size: int) -> AviIndex | None:
+    """The frames from an OpenDML super index (``indx`` of ``ix##`` chunks); a damaged ``ix##`` loses its frames, not their times."""
+    if len(indx) < 24 or indx[3] != 0:  # bIndexType 0: an index of indexes
+        return None
+    n = _u32(indx, 4)
+    offsets, sizes = [], []
+    for k in range(min(n, (len(indx) - 24) // 16)):
+        e = 24 + 16 * k
+        qw, duration = int.from_bytes(indx[e:e + 8], "little"), _u32(indx, e + 12)
+        fh.seek(qw)
+        head = fh.read(32) if 0 < qw < size else b""
+        count = _u32(head, 12) if len(head) == 32 else 0
+        ok = len(head) == 32 and head[:2] == b"ix" and head[11] == 1 and head[16:20] == tag and count <= max(duration, 1) * 4
+        body = fh.read(8 * count) if ok else b""
+        if not ok or len(body) < 8 * count:
+            offsets += [-1] * duration
+            sizes += [0] * duration
+            continue
+        base = int.from_bytes(head[20:28], "little")
+        a = np.frombuffer(body, "<u4").reshape(-1, 2).astype(np.int64)
+        offsets += list(base + a[:, 0])
+        sizes += list(a[:, 1] & 0x7FFFFFFF)
+    return AviIndex(np.asarray(offsets, np.int64), np.asarray(sizes, np.int64), "OpenDML indx") if offsets else None
+
+
+def _idx1_index(fh, pos: int, n_bytes: int, movi: int, tag: bytes, single: bool) -> AviIndex | None:
+    """The frames from an ``idx1`` chunk; an entry whose chunk id is damaged is a lost frame of a single-stream file."""
+    fh.seek(pos)
+    raw = fh.read(n_bytes - n_bytes % 16)
+    if not raw:
+        return None
+    entries = [(raw[e:e + 4], _u32(raw, e + 8), _u32(raw, e + 12)) for e in range(0, len(raw), 16)]
+    ours = [(cid[:2] == tag[:2] and cid[2:] in _VIDEO_KINDS) for cid, _, _ in entries]
+    if not any(ours):
+        return None
+    first = next(off for (cid, off, _), mine in zip(entries, ours) if mine)
+    # offsets count from the "movi" four-character code (the usual) or from the file's start
+    fh.seek(movi - 4 + first)
+    base = movi - 4 if fh.read(2) == tag[:2] else 0
+    offsets, sizes = [], []
+    for (cid, off, sz), mine in zip(entries, ours):
+        if mine:
+            offsets.append(base + off + 8)
+            sizes.append(sz)
+        elif single and not (cid[:2].isdigit() or cid in (b"rec ", b"JUNK")):  # damaged: a frame lost in its place
+            offsets.append(-1)
+            sizes.append(0)
+    return AviIndex(np.asarray(offsets, np.int64), np.asarray(sizes, np.int64), "idx1")
+
+
+def _scan_index(fh, movis: list[tuple[int, int]], tag: bytes) -> AviIndex | None:
+    """The frames found by walking the ``movi`` lists (no index: a recording cut short); damaged bytes are skipped to the next frame.
+
+    How many frames the skipped bytes held is estimated from the median frame size (and logged).
+    """
+    offsets, sizes, estimated_after = [], [], None
+    for start, end in movis:
+        fh.seek(start)
+        data = fh.read(end - start)
+        pos = 4  # after "movi"
+        while pos + 8 <= len(data):
+            cid, size = data[pos:pos + 4], _u32(data, pos + 4)
+            if cid == b"LIST" and pos + 12 <= len(data):  # a "rec " list: its chunks follow
+                pos += 12
+                continue
+            if pos + 8 + size <= len(data) and (cid[:2].isdigit() or cid in (b"JUNK", b"ix" + tag[:2])):
+                if cid[:2] == tag[:2] and cid[2:] in _VIDEO_KINDS:
+                    offsets.append(start + pos + 8)
+                    sizes.append(size)
+                pos += 8 + size + (size & 1)
+                continue
+            # a damaged chunk header: on to the next frame's header
+            nxt = min((k for k in (data.find(tag[:2] + kind, pos + 1) for kind in _VIDEO_KINDS) if k >= 0), default=-1)
+            if nxt < 0:
+                break
+            typical = float(np.median(sizes)) + 8 if sizes else float(nxt - pos)
+            lost = max(1, int(round((nxt - pos) / typical)))
+            if estimated_after is None:
+                estimated_after = len(offsets) + lost
+            offsets += [-1] * lost
+            sizes += [0] * lost
+            pos = nxt
+    if not offsets:
+        return None
+    return AviIndex(np.asarray(offsets, np.int64), np.asarray(sizes, np.int64), "movi scan", estimated_after)
+
+
+def avi_index(path: str | os.PathLike) -> AviIndex | None:
+    """The frames of an AVI file's video stream from the container: its OpenDML index, its ``idx1``, or a walk of its chunks.
+
+    The frame number of every frame is its place in the index, so that a frame
+    whose bytes (or chunk header) are damaged is lost in its place instead of
+    shifting the later frames onto earlier times.
+
+    Returns
+    -------
+    AviIndex or None
+        None where the file is not an AVI with a video stream (or its headers are damaged).
+    """
+    p = Path(path)
+    try:
+        layout = _avi_layout(p)
+        if layout is None:
+            return None
+        stream, indx, movis, idx1_pos, idx1_size = layout
+        tag = f"{stream:02d}dc".encode()
+        size = p.stat().st_size
+        with open(p, "rb") as fh:
+            found = _opendml_index(fh, indx, tag, size) if indx else None
+            if found is None and idx1_pos >= 0:
+                found = _idx1_index(fh, idx1_pos, idx1_size, movis[0][0] + 4, tag, single=stream == 0)
+            if found is None:
+                found = _scan_index(fh, movis, tag)
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+    if found is None:
+        return None
+    inside = (found.offsets >= 0) & (found.offsets + found.sizes <= size)
+    return AviIndex(np.where(inside, found.offsets, -1), np.where(inside, found.sizes, 0), found.source, found.estimated_after)
+
+
 class VideoSource(FrameSource):
-    """A video file read with ``cv2.VideoCapture`` (anything OpenCV decodes)."""
+    """A video file: an MJPG AVI read through its index (:func:`avi_index`), anything else with ``cv2.VideoCapture``.
+
+    A frame's number (hence its time) comes from the container, never from
+    counting the frames that decoded: in an MJPG AVI it is the frame's place
+    in the file's index, otherwise the frame's timestamp
+    (``CAP_PROP_POS_MSEC`` times the frame rate).  A frame lost to damaged
+    bytes (a chunk header too) is a frame with ``image=None`` at its own
+    number, and the frames after it keep theirs.
+    """
 
     max_consecutive_failures = 25
 
@@ -251,6 +469,31 @@ class VideoSource(FrameSource):
         self.fourcc = "".join(chr((code >> (8 * k)) & 0xFF) for k in range(4))
         #: hand out compressed JPEG frames (MJPG videos only) for decoding in worker threads
         self.encoded = bool(encoded)
+        #: where each frame lies in an MJPG AVI file (None: frames read with OpenCV)
+        self.index = self._jpeg_index()
+        if self.index is not None:
+            self.count = len(self.index.offsets)
+            lost = int((self.index.offsets < 0).sum())
+            if lost:
+                logger.warning("%s: %d of %d frames have a damaged index entry (stored as NaN at their times)", path, lost, self.count)
+            if self.index.estimated_after is not None:
+                logger.warning("%s: no index and damaged bytes: the numbers (times) of frames from %d on are estimated from "
+                               "the size of the bytes skipped", path, self.index.estimated_after)
+
+    def _jpeg_index(self) -> AviIndex | None:
+        """The AVI index of an MJPG video whose frames the JPEG decoder reads; None otherwise."""
+        if self.fourcc.upper() not in ("MJPG", "MJPEG", "JPEG"):
+            return None
+        idx = avi_index(self.path)
+        if idx is None:
+            return None
+        with open(self.path, "rb") as fh:
+            for off, size in zip(idx.offsets[:FIRST_DECODABLE_SEARCH], idx.sizes[:FIRST_DECODABLE_SEARCH]):
+                if off >= 0 and size > 0:
+                    fh.seek(int(off))
+                    if decode_jpeg(np.frombuffer(fh.read(int(size)), np.uint8)) is not None:
+                        return idx
+        return None  # e.g. motion JPEG without Huffman tables: OpenCV (FFmpeg) decodes it
 
     def _open(self):
         cap = cv2.VideoCapture(str(self.path))
@@ -262,41 +505,76 @@ class VideoSource(FrameSource):
         return cap, raw
 
     def frames(self, start: int = 0) -> Iterator[Frame]:
+        if self.index is not None:
+            yield from self._indexed_frames(int(start))
+        else:
+            yield from self._captured_frames(int(start))
+
+    def _lost(self, i: int) -> Frame:
+        self.failed.append(i)
+        return Frame(i, None, f"frame {i}")
+
+    def _indexed_frames(self, start: int) -> Iterator[Frame]:
+        with open(self.path, "rb") as fh:
+            for i in range(start, len(self.index.offsets)):
+                off, size = int(self.index.offsets[i]), int(self.index.sizes[i])
+                data = None
+                if off >= 0 and size > 0:
+                    fh.seek(off)
+                    data = np.frombuffer(fh.read(size), np.uint8)
+                if data is None or len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
+                    yield self._lost(i)
+                elif self.encoded:
+                    yield Frame(i, None, f"frame {i}", encoded=data)
+                else:
+                    img = decode_jpeg(data)
+                    yield self._lost(i) if img is None else Frame(i, img, f"frame {i}")
+
+    def _number(self, cap) -> int | None:
+        """The number of the frame just grabbed, from its timestamp; None where it has none."""
+        ms = float(cap.get(cv2.CAP_PROP_POS_MSEC))
+        if self.fps is None or not np.isfinite(ms) or ms < 0:
+            return None
+        return int(round(ms * self.fps / 1000.0))
+
+    def _captured_frames(self, start: int) -> Iterator[Frame]:
         cap, raw = self._open()
         try:
-            i = 0
+            counter = 0  # the next frame's number by counting (where there are no timestamps)
             if start > 0:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, int(start))
-                pos = int(cap.get(cv2.CAP_PROP_POS_FRAMES))
-                if pos != int(start):  # seeking unsupported: read and drop
+                if int(cap.get(cv2.CAP_PROP_POS_FRAMES)) == start:
+                    counter = start
+                else:  # seeking unsupported or not exact: from the start, the frames before ``start`` dropped
                     cap.release()
                     cap, raw = self._open()
-                    for _ in range(int(start)):
-                        if not cap.grab():
-                            break
-                i = int(start)
-            failures = 0
-            while True:
-                ok = cap.grab()
-                if not ok:
-                    if self.count is not None and i < self.count and failures < self.max_consecutive_failures:
-                        failures += 1
-                        self.failed.append(i)
-                        yield Frame(i, None, f"frame {i}")
-                        i += 1
-                        continue
-                    return
+            i = start  # the next number handed out
+            failures, last, timed = 0, None, self.fps is not None
+            while failures < self.max_consecutive_failures:
+                if not cap.grab():
+                    failures += 1  # a lost frame: its number follows from the next frame's timestamp
+                    continue
+                j = self._number(cap) if timed else None
+                if j is None or j == last:  # no timestamps: numbers by counting from here on
+                    timed, j = False, counter + failures
+                elif last is not None and j < last:  # a timestamp that goes back
+                    j = last + 1
+                failures, counter, last = 0, j + 1, j
+                if j < i:
+                    continue  # before ``start``
+                while i < j:
+                    yield self._lost(i)
+                    i += 1
                 ok, img = cap.retrieve()
                 if not ok or img is None or img.size == 0:
-                    failures += 1
-                    self.failed.append(i)
-                    yield Frame(i, None, f"frame {i}")
+                    yield self._lost(i)
                 elif raw:
-                    failures = 0
                     yield Frame(i, None, f"frame {i}", encoded=img.reshape(-1))
                 else:
-                    failures = 0
                     yield Frame(i, img, f"frame {i}")
+                i += 1
+            while self.count is not None and i < self.count:  # lost at the end
+                yield self._lost(i)
                 i += 1
         finally:
             cap.release()

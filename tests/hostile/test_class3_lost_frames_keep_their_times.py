@@ -1,0 +1,160 @@
+"""Issue 14, class 3: lost frames shift time.
+
+Bytes damaged inside an MJPG AVI (a frame's data, its chunk header, its index entry, with and
+without the file's index) must lose only the frames they hit: each lost frame is a row of NaN
+at its own time, and every other row is the very row of the undamaged video at its true time.
+The frames' numbers come from the container (the AVI index, a walk of its chunks, or the
+frames' timestamps where OpenCV reads the video), never from counting the frames that decoded.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+from profilometry.io import sources
+from tests.hostile.conftest import SAMPLE
+from tests.hostile.contract import case_dir, check_contract, measured_profiles
+
+#: frames of the clip, its frame rate (s^-1) and the frames the damage hits
+N_FRAMES, FPS, HIT = 14, 2.0, (5, 9, 10)
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    """An MJPG AVI of 14 frames of the sample video (frames 28 to 41, where the dune is in view), written by cv2.VideoWriter."""
+    path = tmp_path_factory.mktemp("class3") / "clip.avi"
+    cap = cv2.VideoCapture(str(SAMPLE / "dune.avi"))
+    frames = []
+    k = 0
+    while len(frames) < N_FRAMES:
+        ok, img = cap.read()
+        assert ok
+        if k >= 28:
+            frames.append(img)
+        k += 1
+    cap.release()
+    h, w = frames[0].shape[:2]
+    vw = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), FPS, (w, h))
+    for img in frames:
+        vw.write(img)
+    vw.release()
+    return path
+
+
+def _chunk_headers(data: bytes) -> list[int]:
+    """Positions of the frames' chunk headers (``00dc`` + size) in the ``movi`` list, found independently of the library."""
+    pos, end = data.index(b"movi") + 4, data.index(b"idx1")
+    heads = []
+    while pos + 8 <= end:
+        size = int.from_bytes(data[pos + 4:pos + 8], "little")
+        if data[pos:pos + 4] == b"00dc":
+            heads.append(pos)
+        pos += 8 + size + (size & 1)
+    assert len(heads) == N_FRAMES
+    return heads
+
+
+def _damage(data: bytes, how: str) -> tuple[bytes, set[int]]:
+    """The clip's bytes damaged ``how``; the frames that are lost (their rows must be NaN)."""
+    d = bytearray(data)
+    heads = _chunk_headers(data)
+    if how in ("frame bytes", "frame bytes, read by OpenCV"):
+        for k in HIT:  # the JPEG's markers and tables: undecodable by libjpeg and FFmpeg alike
+            d[heads[k] + 8:heads[k] + 8 + 1024] = bytes(1024)
+        return bytes(d), set(HIT)
+    if how == "chunk header":
+        for k in HIT:  # the index still says where the frame is: nothing lost
+            d[heads[k]:heads[k] + 8] = b"\xff" * 8
+        return bytes(d), set()
+    if how == "index entry":
+        idx1 = data.index(b"idx1") + 8
+        for k in HIT:
+            d[idx1 + 16 * k:idx1 + 16 * k + 4] = b"\x9a\x07zq"
+        return bytes(d), set(HIT)
+    if how == "chunk header, no index":  # a recording cut before its index was written, with damaged headers
+        d = d[:data.index(b"idx1")]
+        for k in HIT:
+            d[heads[k]:heads[k] + 8] = bytes(8)
+        return bytes(d), set(HIT)
+    raise AssertionError(how)
+
+
+def _extract(video: Path, rig: Path, d: Path, threads: int) -> Path:
+    out = d / "profiles.h5"
+    status, text = check_contract(["extract", str(video), "--rig", str(rig), "--threads", str(threads), "--quiet", "-o", str(out)],
+                                  klass="3 lost frames", inputs=[video, rig], outputs=[out], names=[video.name], folder=d,
+                                  measured=measured_profiles)
+    assert status == 0, text
+    return out
+
+
+def _rows(path: Path) -> dict:
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in ("time", "h", "y")}
+
+
+_REFERENCES: dict = {}
+
+
+def _reference(valid, clip, by_opencv: bool, threads: int) -> dict:
+    """The undamaged clip's rows, decoded as the damaged one is (OpenCV's FFmpeg decoder differs from libjpeg's by a grey level)."""
+    key = by_opencv and threads == 1
+    if key not in _REFERENCES:
+        d = case_dir()
+        rig = shutil.copy(valid / "rig.json", d / "rig.json")
+        _REFERENCES[key] = _rows(_extract(shutil.copy(clip, d / "clip.avi"), rig, d, threads=threads))
+    return _REFERENCES[key]
+
+
+CASES = [("frame bytes", 1), ("chunk header", 2), ("index entry", 2), ("chunk header, no index", 1),
+         ("frame bytes, read by OpenCV", 1), ("frame bytes, read by OpenCV", 2)]
+
+
+@pytest.mark.parametrize("how,threads", CASES)
+def test_lost_frames_keep_their_times(valid, clip, how, threads, monkeypatch):
+    by_opencv = how.endswith("read by OpenCV")
+    if by_opencv:  # not through the AVI index: the frames' timestamps number them
+        monkeypatch.setattr(sources, "avi_index", lambda path: None)
+    reference = _reference(valid, clip, by_opencv, threads)
+    d = case_dir()
+    data, lost = _damage(clip.read_bytes(), how)
+    video = d / "clip.avi"
+    video.write_bytes(data)
+    rows = _rows(_extract(video, shutil.copy(valid / "rig.json", d / "rig.json"), d, threads))
+    # every frame has its row, at its own time
+    np.testing.assert_array_equal(rows["time"], np.arange(N_FRAMES) / FPS)
+    assert np.isfinite(reference["h"][list(HIT)]).any(), "the frames hit must have heights when undamaged"
+    for k in range(N_FRAMES):
+        if k in lost:
+            assert np.isnan(rows["h"][k]).all(), f"frame {k} is lost: its row must be NaN"
+        else:  # the very row of the undamaged video
+            np.testing.assert_array_equal(rows["h"][k], reference["h"][k], err_msg=f"frame {k}")
+            assert rows["y"][k] == reference["y"][k]
+
+
+def test_lost_frames_keep_their_times_in_the_index(clip):
+    """The index of the damaged file: frames in their places, the damaged entries marked lost."""
+    idx = sources.avi_index(clip)
+    assert idx is not None and idx.source == "idx1" and len(idx.offsets) == N_FRAMES and (idx.offsets > 0).all()
+    heads = _chunk_headers(clip.read_bytes())
+    np.testing.assert_array_equal(idx.offsets, np.asarray(heads) + 8)
+    d = case_dir()
+    for how in ("index entry", "chunk header, no index"):
+        data, lost = _damage(clip.read_bytes(), how)
+        (d / "v.avi").write_bytes(data)
+        idx = sources.avi_index(d / "v.avi")
+        assert len(idx.offsets) == N_FRAMES, how
+        assert set(np.flatnonzero(idx.offsets < 0)) == lost, how
+        keep = [k for k in range(N_FRAMES) if k not in lost]
+        np.testing.assert_array_equal(idx.offsets[keep], np.asarray(heads)[keep] + 8, err_msg=how)
+    # a recording cut in the middle of a frame: the frames before it, nothing invented after
+    data = clip.read_bytes()
+    (d / "cut.avi").write_bytes(data[:heads[7] + 100])
+    idx = sources.avi_index(d / "cut.avi")
+    assert len(idx.offsets) == 7 and (idx.offsets > 0).all()
