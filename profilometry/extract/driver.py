@@ -175,7 +175,7 @@ def _fingerprint(src: FrameSource, rig: Rig, x_grid, dx: float, clock: FrameCloc
     src_path = Path(src.name)
     opts = ex.options()
     return json.dumps({
-        "source": str(src_path.resolve()) if src_path.exists() else src.name, "count": src.count,
+        "source": str(src_path.resolve()) if src_path.exists() else src.name, "count": src.count, "source_files": src.identity(),
         "rig": _rig_digest(rig), "x": [float(x_grid[0]), float(x_grid[-1]), float(dx)], "z_range": opts["z_range"],
         "fps": clock.fps, "t0": clock.t0, "method": opts["method"], "smooth_mm": opts["smooth_mm"],
         "smooth_degree": ex.smooth_degree, "line_sigma_px": options.get("line_sigma_px"), "background": opts["background"],

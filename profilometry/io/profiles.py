@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 from pathlib import Path
 from typing import NamedTuple
@@ -10,13 +12,26 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import software_string, utc_now
+from profilometry.core.files import output_lock, software_string, utc_now
+from profilometry.core.log import get_logger
 from profilometry.core.types import ProfileSet
-from profilometry.io.h5 import Dataset, _clean_attr, check_layout, read_dataset, write_dataset, write_h5_layout
+from profilometry.io.h5 import (
+    USERBLOCK,
+    Dataset,
+    _clean_attr,
+    check_layout,
+    read_dataset,
+    readable_hdf5,
+    seal,
+    write_dataset,
+    write_h5_layout,
+)
 
 __all__ = ["PROFILES_FORMAT", "ProfileRow", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
 PROFILES_FORMAT = "profilometry-profiles/1"
+
+logger = get_logger(__name__)
 
 
 class ProfileRow(NamedTuple):
@@ -64,16 +79,46 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
                       np.asarray(ds["y"], dtype=np.float64), amplitude, dict(ds.attrs))
 
 
+#: what the fingerprint's keys of :func:`~profilometry.extract.driver.extract` are called in a refusal to resume
+_FINGERPRINT_WORDS = {"source": "the source's path", "count": "the source's frame count",
+                      "source_files": "the source's size, modification time or content", "rig": "the rig", "x": "the x grid",
+                      "reference": "the reference image", "traverse": "the traverse", "times": "the frames log"}
+#: the partial file's attribute counting the rows completely written (a crash in the middle of a write leaves fewer)
+_ROWS_ATTR = "rows_written"
+
+
+def _what_differs(old: str, new: str, source: str) -> str:
+    """The inputs or options two fingerprints (JSON objects) disagree on, in words; "" where they are not JSON."""
+    try:
+        a, b = json.loads(old), json.loads(new)
+    except ValueError:
+        return ""
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return ""
+    keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    words = [_FINGERPRINT_WORDS.get(k, f"option {k}") for k in keys]
+    if any(k in ("source", "count", "source_files") for k in keys):
+        words.insert(0, f"{source} is not the source it was made from")
+    return ", ".join(words)
+
+
 class ProfileWriter:
     """Write ``profiles.h5`` in chunks of frames, resumable, renamed into place when complete.
 
     A sink: :meth:`put` takes one :class:`ProfileRow` per frame and writes
     them ``chunk`` at a time (:meth:`append` writes rows at once).  Rows go to
     ``<path>.partial`` (a valid profiles layout with an extendable ``time``
-    dimension); :meth:`finish` renames it onto ``path``, so the final name
-    never holds a half-written file and an older file survives a failed run.
+    dimension); :meth:`finish` seals it (:func:`~profilometry.io.h5.seal`) and
+    renames it onto ``path``, so the final name never holds a half-written
+    file and an older file survives a failed run.  The writer holds the
+    output's lock (:func:`~profilometry.core.files.output_lock`) from its
+    creation to :meth:`finish`, :meth:`close` or :meth:`discard`: a second
+    writer of the same output (another process) is refused.
+
     A later writer with ``resume=True`` and the same ``fingerprint``
-    continues after the rows already there (:meth:`close` keeps every row put).
+    continues after the rows already there (:meth:`close` keeps every row
+    put); a partial file that does not read back (truncated, a disk that
+    filled up in the middle of a write) is started afresh, with a warning.
 
     Parameters
     ----------
@@ -86,10 +131,18 @@ class ProfileWriter:
     resume : bool
         Continue an existing partial file instead of starting afresh.
     fingerprint : str
-        Text identifying the inputs and options; a partial file with another
-        fingerprint is not resumed (:class:`~profilometry.core.errors.ParameterError` naming ``resume``).
+        Text identifying the inputs and options (a JSON object: what differs
+        is then named); a partial file with another fingerprint is not resumed
+        (:class:`~profilometry.core.errors.ParameterError` naming ``resume``).
     chunk : int
         Rows that :meth:`put` collects before writing them.
+
+    Raises
+    ------
+    InputError
+        The output is being written by another process.
+    ParameterError
+        ``resume``: the partial file was made from other inputs or options.
     """
 
     def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = "",
@@ -101,37 +154,67 @@ class ProfileWriter:
         self.x = np.asarray(x, dtype=np.float64)
         self.fingerprint = str(fingerprint)
         self._f = None
-        if resume and self.partial.exists():
-            try:
-                f = h5py.File(self.partial, "a")
-            except OSError:
-                raise ParameterError("resume", f"{self.partial}: partial file is not readable HDF5; delete it or start afresh") from None
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(output_lock(self.path))
+        try:
+            self._f = self._resumed(attrs or {}) if resume and self.partial.exists() else None
+            if self._f is None:
+                self._f = self._create(attrs or {})
+        except BaseException:
+            self._lock.close()
+            raise
+
+    def _resumed(self, attrs: dict):
+        """The partial file opened to continue it; None (with a warning) where it is damaged and must be started afresh."""
+        if not readable_hdf5(self.partial):  # checked in a child process: a damaged file can crash the HDF5 library
+            logger.warning("%s: the partial file does not read back (truncated, or the disk filled up); starting afresh",
+                           self.partial)
+            return None
+        f = h5py.File(self.partial, "a")
+        try:
             fp = f.attrs.get("extract_fingerprint", "")
             fp = fp.decode() if isinstance(fp, bytes) else str(fp)
-            if fp != self.fingerprint or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
-                f.close()
-                raise ParameterError("resume", f"{self.partial}: made from other inputs or options; delete it or start afresh")
-            n = min(f[k].shape[0] for k in ("time", "h", "y", "amplitude"))
-            for k in ("time", "h", "y", "amplitude"):
+            if fp != self.fingerprint or "x" not in f or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
+                what = _what_differs(fp, self.fingerprint, str(attrs.get("source", "the source"))) or "the x grid"
+                raise ParameterError("resume", f"{self.partial} was made from other inputs or options ({what}); "
+                                               f"drop --resume to start over (the partial file is then replaced)")
+            names = ("time", "h", "y", "amplitude")
+            shapes_ok = all(k in f and isinstance(f[k], h5py.Dataset) for k in names) and all(
+                f[k].ndim == 2 and f[k].shape[1] == len(self.x) for k in ("h", "amplitude"))
+            if not shapes_ok:
+                raise OSError("not a profiles layout")
+            n = min(f[k].shape[0] for k in names)
+            n = min(n, int(f.attrs.get(_ROWS_ATTR, n)))
+            for k in names:
                 f[k].resize(n, axis=0)
-            self._f = f
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            base = {"software": software_string(), "created": utc_now(), "source": ""}
-            base.update(attrs or {})
-            base["format"] = PROFILES_FORMAT
-            base["extract_fingerprint"] = self.fingerprint
-            nx = len(self.x)
-            ds = Dataset(
-                coords={"x": self.x, "time": np.zeros(0)},
-                data_vars={"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
-                           "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))},
-                attrs=base,
-            )
-            f = h5py.File(self.partial, "w")
-            write_h5_layout(f, ds, chunked={"time"})
-            f.flush()
-            self._f = f
+        except ParameterError:
+            f.close()
+            raise
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            f.close()
+            logger.warning("%s: the partial file is damaged (%s); starting afresh", self.partial, exc)
+            return None
+        return f
+
+    def _create(self, attrs: dict):
+        """A new, empty partial file (replacing any there)."""
+        base = {"software": software_string(), "created": utc_now(), "source": ""}
+        base.update(attrs)
+        base["format"] = PROFILES_FORMAT
+        base["extract_fingerprint"] = self.fingerprint
+        nx = len(self.x)
+        ds = Dataset(
+            coords={"x": self.x, "time": np.zeros(0)},
+            data_vars={"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
+                       "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))},
+            attrs=base,
+        )
+        self.partial.unlink(missing_ok=True)
+        f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
+        write_h5_layout(f, ds, chunked={"time"})
+        f.attrs[_ROWS_ATTR] = 0
+        f.flush()
+        return f
 
     @property
     def frames_done(self) -> int:
@@ -165,6 +248,7 @@ class ProfileWriter:
             d = f[name]
             d.resize(n + k, axis=0)
             d[n:] = arr
+        f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
         f.flush()
 
     def heights_measured(self) -> int:
@@ -173,15 +257,17 @@ class ProfileWriter:
         return int(sum(np.isfinite(h[i:i + 256]).sum() for i in range(0, h.shape[0], 256)))
 
     def discard(self) -> None:
-        """Close and delete the partial file (nothing to keep or resume)."""
-        if self._f is not None:
-            self._f.close()
-            self._f = None
-        self._rows = []
-        self.partial.unlink(missing_ok=True)
+        """Close and delete the partial file (nothing to keep or resume); the output's lock is released."""
+        try:
+            if self._f is not None:
+                self._f.close()
+                self._f = None
+            self._rows = []
+            self.partial.unlink(missing_ok=True)
+        finally:
+            self._lock.close()
 
-    def close(self) -> None:
-        """Write the rows held, close the partial file (kept for ``resume``)."""
+    def _close_file(self) -> None:
         if self._f is not None:
             try:
                 self.flush()
@@ -189,13 +275,28 @@ class ProfileWriter:
                 self._f.close()
                 self._f = None
 
+    def close(self) -> None:
+        """Write the rows held, close the partial file (kept for ``resume``); the output's lock is released."""
+        try:
+            self._close_file()
+        finally:
+            self._lock.close()
+
     def finish(self, attrs: dict | None = None) -> Path:
-        """Write the rows held, add final attributes, close, and rename the partial file onto ``path``."""
-        self.flush()
-        for k, v in (attrs or {}).items():
-            self._f.attrs[k] = _clean_attr(v)
-        self.close()
-        os.replace(self.partial, self.path)
+        """Write the rows held, add final attributes, close, seal and rename the partial file onto ``path``."""
+        try:
+            self.flush()
+            for k, v in (attrs or {}).items():
+                self._f.attrs[k] = _clean_attr(v)
+            if _ROWS_ATTR in self._f.attrs:  # the partial file's bookkeeping
+                del self._f.attrs[_ROWS_ATTR]
+            sealable = self._f.userblock_size == USERBLOCK  # a partial file of an older version has no room for the seal
+            self._close_file()
+            if sealable:
+                seal(self.partial)
+            os.replace(self.partial, self.path)
+        finally:
+            self._lock.close()
         return self.path
 
     def __enter__(self):

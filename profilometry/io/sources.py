@@ -15,6 +15,7 @@ dropped frames leave gaps in time instead of shifting every later frame.
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import re
 from collections.abc import Iterator
@@ -29,7 +30,8 @@ from profilometry.core.log import get_logger
 from profilometry.io.frames import FRAME_LOG, read_frames_csv
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
-           "FRAME_LOG", "decode_jpeg", "AviIndex", "avi_index"]
+           "FRAME_LOG", "decode_jpeg", "AviIndex", "avi_index",
+           "file_identity", "files_listing"]
 
 logger = get_logger(__name__)
 
@@ -206,12 +208,49 @@ class FrameSource:
     def frames(self, start: int = 0) -> Iterator[Frame]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def identity(self) -> dict:
+        """What tells this source from another of the same name and length (for a resume's fingerprint).
+
+        A video: its size, modification time and the SHA-256 of its first and
+        last MB; images: the names, sizes and modification times of every file.
+        """
+        paths = getattr(self, "paths", None)
+        if paths is not None:
+            return {"images": len(paths), "listing": files_listing(paths)}
+        return {"name": self.name, "count": self.count}
+
     def __iter__(self):
         return self.frames()
 
 
 def _natural_key(p: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", str(p))]
+
+
+#: bytes hashed at each end of a video for its identity (:meth:`FrameSource.identity`)
+IDENTITY_BYTES = 1 << 20
+
+
+def files_listing(paths) -> str:
+    """SHA-256 of the names, sizes and modification times (ns) of ``paths``, in order."""
+    h = hashlib.sha256()
+    for q in paths:
+        st = os.stat(q)
+        h.update(f"{Path(q).name}\t{st.st_size}\t{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()
+
+
+def file_identity(path: str | os.PathLike) -> dict:
+    """``{"size", "mtime_ns", "sha256_ends"}`` of a file: its size, modification time and the SHA-256 of its first and last MB."""
+    p = Path(path)
+    st = p.stat()
+    h = hashlib.sha256()
+    with open(p, "rb") as fh:
+        h.update(fh.read(IDENTITY_BYTES))
+        if st.st_size > IDENTITY_BYTES:
+            fh.seek(max(IDENTITY_BYTES, st.st_size - IDENTITY_BYTES))
+            h.update(fh.read(IDENTITY_BYTES))
+    return {"size": int(st.st_size), "mtime_ns": int(st.st_mtime_ns), "sha256_ends": h.hexdigest()}
 
 
 class ImageSequence(FrameSource):
@@ -479,6 +518,9 @@ class VideoSource(FrameSource):
             if self.index.estimated_after is not None:
                 logger.warning("%s: no index and damaged bytes: the numbers (times) of frames from %d on are estimated from "
                                "the size of the bytes skipped", path, self.index.estimated_after)
+
+    def identity(self) -> dict:
+        return file_identity(self.path)
 
     def _jpeg_index(self) -> AviIndex | None:
         """The AVI index of an MJPG video whose frames the JPEG decoder reads; None otherwise."""

@@ -36,6 +36,26 @@ def pytest_terminal_summary(terminalreporter):
         terminalreporter.write_line(f"{'total':<28} {sum(CASES.values()):5d}")
 
 
+def write_clip(path: Path, *, first: int, n: int, fps: float) -> Path:
+    """An MJPG AVI (``cv2.VideoWriter``) of frames ``first`` to ``first + n - 1`` of the sample video, where the dune is in view."""
+    cap = cv2.VideoCapture(str(SAMPLE / "dune.avi"))
+    frames = []
+    k = 0
+    while len(frames) < n:
+        ok, img = cap.read()
+        assert ok, f"the sample video has fewer than {first + n} frames"
+        if k >= first:
+            frames.append(img)
+        k += 1
+    cap.release()
+    h, w = frames[0].shape[:2]
+    vw = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
+    for img in frames:
+        vw.write(img)
+    vw.release()
+    return path
+
+
 @pytest.fixture(scope="session")
 def valid(tmp_path_factory) -> Path:
     """A folder of valid inputs for every command (the demo's outputs and a short clip)."""

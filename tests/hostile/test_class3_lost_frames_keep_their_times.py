@@ -12,13 +12,12 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import cv2
 import h5py
 import numpy as np
 import pytest
 
 from profilometry.io import sources
-from tests.hostile.conftest import SAMPLE
+from tests.hostile.conftest import write_clip
 from tests.hostile.contract import case_dir, check_contract, measured_profiles
 
 #: frames of the clip, its frame rate (s^-1) and the frames the damage hits
@@ -27,24 +26,7 @@ N_FRAMES, FPS, HIT = 14, 2.0, (5, 9, 10)
 
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory) -> Path:
-    """An MJPG AVI of 14 frames of the sample video (frames 28 to 41, where the dune is in view), written by cv2.VideoWriter."""
-    path = tmp_path_factory.mktemp("class3") / "clip.avi"
-    cap = cv2.VideoCapture(str(SAMPLE / "dune.avi"))
-    frames = []
-    k = 0
-    while len(frames) < N_FRAMES:
-        ok, img = cap.read()
-        assert ok
-        if k >= 28:
-            frames.append(img)
-        k += 1
-    cap.release()
-    h, w = frames[0].shape[:2]
-    vw = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), FPS, (w, h))
-    for img in frames:
-        vw.write(img)
-    vw.release()
-    return path
+    return write_clip(tmp_path_factory.mktemp("class3") / "clip.avi", first=28, n=N_FRAMES, fps=FPS)
 
 
 def _chunk_headers(data: bytes) -> list[int]:
