@@ -34,6 +34,7 @@ import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, progress, require_file
+from profilometry.core.log import get_logger
 from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
@@ -56,6 +57,8 @@ from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source
 
 __all__ = ["extract", "ExtractResult", "x_grid_for"]
+
+logger = get_logger(__name__)
 
 #: frames searched for the first decodable one (the stripe's width is estimated on it)
 FIRST_FRAME_SEARCH = 50
@@ -160,6 +163,9 @@ def _prepare(ex: LineExtractor, src: FrameSource, offsets) -> None:
             img = fr.decoded()
             if img is not None:
                 ex.check_frame(img, f"{src.name} ({fr.name})")
+                if ex.use_grey_if(img) and ex.rig.laser_colour != "white":
+                    logger.warning("%s: the frames are greyscale: the laser line is found by its brightness, not by the rig's "
+                                   "laser colour (%s)", src.name, ex.rig.laser_colour)
                 ex.prepare(img, offsets(fr.index) if offsets is not None else 0.0)
                 break
             if fr.index >= FIRST_FRAME_SEARCH:
@@ -192,6 +198,26 @@ def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock
              "fps": clock.fps, "t0_s": clock.t0, "frame_times": src.times_from or "index / fps"}
     attrs.update(meta or {})
     return attrs
+
+
+def _nothing_read(src: FrameSource, n: int) -> str:
+    """Why no frame of ``src`` could be read (``n`` frames tried)."""
+    if n == 0:
+        return f"{src.name}: no frames to read (an empty or truncated video?): nothing measured"
+    paths = getattr(src, "paths", None)
+    if paths:
+        return f"{src.name}: none of its {n} images could be decoded (the first, {Path(paths[0]).name}, is not an image?): nothing measured"
+    return f"{src.name}: none of its {n} frames could be decoded (a damaged video?): nothing measured"
+
+
+def _check_traverse(offsets: TraverseOffsets | None, traverse, src: FrameSource) -> None:
+    """A traverse that names none of the source's frames is for another recording: :class:`InputError` naming its file."""
+    if offsets is None or src.count is None or len(offsets.frames) == 0:
+        return
+    f0, f1 = int(np.min(offsets.frames)), int(np.max(offsets.frames))
+    if f1 < 0 or f0 > src.count - 1:
+        what = traverse if isinstance(traverse, (str, os.PathLike)) else "traverse"
+        raise InputError(f"{what}: lists frames {f0} to {f1}, none of the {src.count} frames of {src.name} (0 to {src.count - 1})")
 
 
 def _until(frames: Iterator[Frame], stop: int | None) -> Iterator[Frame]:
@@ -272,6 +298,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     clock = _frame_clock(src, fps, t0)
     ref_img, ref_digest = _load_reference(reference)
     offsets, trav_digest = _load_traverse(traverse)
+    _check_traverse(offsets, traverse, src)
     ex = LineExtractor(rig, x_grid, reference=ref_img, **options)
     fingerprint = _fingerprint(src, rig, x_grid, dx, clock, ex, ref_digest, trav_digest, options)
     _prepare(ex, src, offsets)
@@ -289,6 +316,9 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise
     writer.flush()
     n = writer.frames_done
+    if n == 0 or len(failed) >= n:
+        writer.discard()
+        raise InputError(_nothing_read(src, n))
     if n > 0 and writer.heights_measured() == 0:
         writer.discard()
         raise InputError(f"{src.name}: the laser line was found in none of its {n} frames: nothing measured "

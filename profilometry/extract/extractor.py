@@ -229,6 +229,8 @@ class LineExtractor:
         self.background = background
         self.margin_px = int(margin_px)
         self.line_sigma_px = line_sigma_px
+        #: greyscale frames (:meth:`use_grey_if`): the line is found by brightness, not by the rig's laser colour
+        self.grey = False
         self.reference = None
         if reference is not None:
             W, H = self.camera.image_size
@@ -281,7 +283,7 @@ class LineExtractor:
         """The laser signal in the band's rectangle, reference and local background removed, search axis first."""
         roi = _crop(frame, b)
         u8 = roi.dtype == np.uint8
-        S = laser_signal(roi, self.rig.laser_colour, dtype=np.uint8 if u8 else np.float32)
+        S = laser_signal(roi, self.colour, dtype=np.uint8 if u8 else np.float32)
         length = int(2 * np.ceil(6 * (self.smooth_px if smooth_px is None else smooth_px)) + 1)
         if self.reference is not None:
             bg = _crop(self._reference_signal(b.axis, length), b)
@@ -358,6 +360,28 @@ class LineExtractor:
         s = estimate_sigma(sm, fit.peak, fit.peak >= 0, 1.5)
         self.line_sigma_px = float(s) if s is not None else _DEFAULT_SIGMA_PX
 
+    @property
+    def colour(self) -> str:
+        """The colour whose excess is the laser signal: the rig's laser colour, or ``"white"`` (the grey level) for grey frames."""
+        return "white" if self.grey else self.rig.laser_colour
+
+    def use_grey_if(self, frame: np.ndarray, *, tolerance: int = 2) -> bool:
+        """Switch to the grey level as the signal if ``frame`` is greyscale (2-D, or channels within ``tolerance``); whether it is.
+
+        A grey camera's frames have no colour excess at all (every channel the
+        same): the laser line is then the brightest stripe, found on the grey
+        level like a white laser's.  Decided once, on the first frame, for the
+        whole source (a colour frame's noise alone exceeds the tolerance).
+        """
+        f = np.asarray(frame)
+        if f.ndim == 3 and f.shape[2] >= 3:
+            c = [np.ascontiguousarray(f[..., k]).astype(np.int16) for k in range(3)]
+            grey = max(int(np.abs(c[0] - c[1]).max()), int(np.abs(c[1] - c[2]).max())) <= tolerance
+        else:
+            grey = f.ndim == 2
+        self.grey = self.grey or grey
+        return grey
+
     def rows_needed(self, y_offset: float = 0.0) -> int:
         """How many rows from the top of a frame the extraction reads (the search band's last row + 1)."""
         b = self.band(y_offset)
@@ -399,8 +423,8 @@ class LineExtractor:
         """
         bg = self._ref_bg.get((axis, length))
         if bg is None:
-            raw = laser_signal(self.reference, self.rig.laser_colour)
-            env = reference_background(self.reference, self.rig.laser_colour, axis=axis, length=length)
+            raw = laser_signal(self.reference, self.colour)
+            env = reference_background(self.reference, self.colour, axis=axis, length=length)
             W, H = self.camera.image_size
             xs = np.linspace(self.x_range[0], self.x_range[1], 400)
             n = self.rig.laser_plane.normal

@@ -36,8 +36,11 @@ def pytest_terminal_summary(terminalreporter):
         terminalreporter.write_line(f"{'total':<28} {sum(CASES.values()):5d}")
 
 
-def write_clip(path: Path, *, first: int, n: int, fps: float) -> Path:
-    """An MJPG AVI (``cv2.VideoWriter``) of frames ``first`` to ``first + n - 1`` of the sample video, where the dune is in view."""
+def write_clip(path: Path, *, first: int, n: int, fps: float, grey: bool = False) -> Path:
+    """An MJPG AVI (``cv2.VideoWriter``) of frames ``first`` to ``first + n - 1`` of the sample video, where the dune is in view.
+
+    ``grey``: the frames as a grey camera would give them (one grey level in every channel).
+    """
     cap = cv2.VideoCapture(str(SAMPLE / "dune.avi"))
     frames = []
     k = 0
@@ -45,7 +48,7 @@ def write_clip(path: Path, *, first: int, n: int, fps: float) -> Path:
         ok, img = cap.read()
         assert ok, f"the sample video has fewer than {first + n} frames"
         if k >= first:
-            frames.append(img)
+            frames.append(cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR) if grey else img)
         k += 1
     cap.release()
     h, w = frames[0].shape[:2]

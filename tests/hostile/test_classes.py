@@ -1,12 +1,15 @@
-"""Each class of issue 14 shown fixed, by a test named after it (docs/reliability.md).
+"""Each class of issue 14 shown fixed, by a test named after it (docs/reliability.md; the issue's numbers).
 
 1. An output can destroy an input     test_output_can_destroy_an_input_refused*
 2. Two writers, one output            test_two_writers_one_output*
-3. Values checked for range           test_values_checked_for_range_*
-4. Exit 0 with nothing useful         test_exit_0_with_nothing_useful_*
-5. Invalid JSON                       test_invalid_json_written_as_null*
-6. Messages that point elsewhere      test_messages_point_at_what_the_user_wrote*
-7. Hangs                              test_no_hang_*
+3. Lost frames shift time             test_lost_frames_keep_their_times* (test_class3_lost_frames_keep_their_times.py)
+4. --resume can splice two sources    test_resume_cannot_splice_two_sources* (test_class4_resume_cannot_splice_two_sources.py)
+5. Values checked for range           test_values_checked_for_range_*
+6. Exit 0 with nothing useful         test_exit_0_with_nothing_useful_* (here, and in the extraction:
+                                      test_class6_exit_0_with_nothing_useful_in_extraction.py)
+7. Invalid JSON                       test_invalid_json_written_as_null*
+8. Messages that point elsewhere      test_messages_point_at_what_the_user_wrote*
+9. Hangs (found by this suite)        test_no_hang_*
 
 The cases go through :func:`tests.hostile.contract.check_contract` (counted by class in the
 summary) and assert more than the contract where the class promises more.
@@ -238,7 +241,7 @@ def test_two_writers_one_output_a_corrupt_step_output_runs_the_step_again(valid)
         assert np.isfinite(f.attrs["theta_M_deg"])
 
 
-# -- 3. values checked for range ------------------------------------------------------------------------
+# -- 5. values checked for range ------------------------------------------------------------------------
 
 
 def _rig_with(valid: Path, d: Path, change) -> Path:
@@ -284,7 +287,7 @@ def test_values_checked_for_range_rig(valid, name):
     assert str(exc.value).startswith(f"{rig}: ") and key in str(exc.value)
     clip = shutil.copytree(valid / "clip", d / "clip")
     status, _ = check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", "-q", "-o", str(d / "p.h5")],
-                               klass="3 values in range", inputs=[rig, clip], outputs=[d / "p.h5"], names=["rig.json"], folder=d)
+                               klass="5 values in range", inputs=[rig, clip], outputs=[d / "p.h5"], names=["rig.json"], folder=d)
     assert status == 2
 
 
@@ -299,7 +302,7 @@ def test_values_checked_for_range_experiment(valid, key, value):
     d = case_dir()
     exp = _experiment(valid, d, {key: value})
     t = time.perf_counter()
-    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="3 values in range",
+    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="5 values in range",
                                  inputs=_run_inputs(d), outputs=[], names=[f"[{key[0]}] {key[1]}"], folder=d)
     assert status == 2 and str(exp) in err.splitlines()[-1]
     assert time.perf_counter() - t < 10, "a bad value must fail at load, before any step"
@@ -329,7 +332,7 @@ def test_values_checked_for_range_hdf5_inputs(valid, how):
     d = case_dir()
     prof = Path(shutil.copy(valid / "profiles.h5", d / "profiles.h5"))
     _poison_profiles(prof, how)
-    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="3 values in range",
+    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="5 values in range",
                                  inputs=[prof], outputs=[d / "m.h5"], names=["profiles.h5"], folder=d)
     assert status == 2 and err.splitlines()[-1].startswith(f"profilometry master-curve: error: {prof}: ")
 
@@ -344,7 +347,7 @@ def test_values_checked_for_range_csv(valid, content, problem):
     csv = d / "perpendicular_model.csv"
     csv.write_bytes(content)
     status, err = check_contract(["compare", str(master), "--perpendicular", str(csv), "--no-dem", "-q", "-o", str(d / "c.json")],
-                                 klass="3 values in range", inputs=[master, csv], outputs=[d / "c.json"],
+                                 klass="5 values in range", inputs=[master, csv], outputs=[d / "c.json"],
                                  names=["perpendicular_model.csv"], folder=d)
     assert status == 2 and problem in err.splitlines()[-1]
 
@@ -360,7 +363,7 @@ def test_values_checked_for_range_memory(valid, argv, option):
     d = case_dir()
     argv = [a.format(profiles=valid / "profiles.h5", sweep=valid / "sweep_profiles.h5") for a in argv]
     out = d / ("out.csv" if argv[:2] == ["model", "perpendicular"] else "out.h5")
-    status, err = check_contract([*argv, "-q", "-o", str(out)], klass="3 values in range", inputs=[], outputs=[out],
+    status, err = check_contract([*argv, "-q", "-o", str(out)], klass="5 values in range", inputs=[], outputs=[out],
                                  names=[option], folder=d)
     assert status == 2
     assert "memory" in err or "cells" in err or "grid" in err
@@ -379,11 +382,11 @@ def test_values_checked_for_range_models(option, value):
     base = {"--H": "50", "--speed": "12.5", option: value}
     out = d / "p.csv"
     status, err = check_contract(["model", "perpendicular", *[f"{k}={v}" for k, v in base.items()], "-q", "-o", str(out)],
-                                 klass="3 values in range", inputs=[], outputs=[out], names=[option], folder=d)
+                                 klass="5 values in range", inputs=[], outputs=[out], names=[option], folder=d)
     assert status == 2
 
 
-# -- 4. exit 0 with nothing useful -----------------------------------------------------------------------
+# -- 6. exit 0 with nothing useful -----------------------------------------------------------------------
 
 
 def _nan_rows(path: Path, fraction: float) -> None:
@@ -400,7 +403,7 @@ def test_exit_0_with_nothing_useful_all_nan_profiles_is_exit_2(valid, command, s
     prof = Path(shutil.copy(valid / src, d / src))
     _nan_rows(prof, 1.0)
     out = d / "out.h5"
-    status, err = check_contract([command, str(prof), "-q", "-o", str(out)], klass="4 nothing useful", inputs=[prof],
+    status, err = check_contract([command, str(prof), "-q", "-o", str(out)], klass="6 nothing useful", inputs=[prof],
                                  outputs=[out], names=[src], folder=d, measured=measured)
     assert status == 2 and "measurable depth" in err.splitlines()[-1]
 
@@ -413,7 +416,7 @@ def test_exit_0_with_nothing_useful_a_partial_result_says_what_is_missing(valid)
         h[len(h) // 2:] = np.nan
         f["h"][...] = h
     out = d / "lateral.h5"
-    status, err = check_contract(["lateral", str(prof), "-o", str(out)], klass="4 nothing useful", inputs=[prof], outputs=[out],
+    status, err = check_contract(["lateral", str(prof), "-o", str(out)], klass="6 nothing useful", inputs=[prof], outputs=[out],
                                  names=["sweep_profiles.h5"], folder=d, measured=measured_lateral)
     assert status == 0 and "warning:" in err and "no measurable depth" in err
 
@@ -422,7 +425,7 @@ def test_exit_0_with_nothing_useful_no_complete_sweep_is_a_warning(valid):
     d = case_dir()
     prof = shutil.copy(valid / "sweep_profiles.h5", d / "sweep_profiles.h5")
     out = d / "lateral.h5"
-    status, err = check_contract(["lateral", str(prof), "--edge", "500", "-o", str(out)], klass="4 nothing useful", inputs=[prof],
+    status, err = check_contract(["lateral", str(prof), "--edge", "500", "-o", str(out)], klass="6 nothing useful", inputs=[prof],
                                  outputs=[out], names=["--edge"], folder=d)
     if status == 0:
         assert "warning: no sweep crossed both edges" in err
@@ -432,12 +435,12 @@ def test_exit_0_with_nothing_useful_t0_after_the_last_frame(valid):
     """t = 0 (contact) after the video's end: nothing of the experiment was filmed; the key is named."""
     d = case_dir()
     exp = _experiment(valid, d, {("experiment", "t0_s"): "5000.0"})
-    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="4 nothing useful",
+    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="6 nothing useful",
                                  inputs=_run_inputs(d), outputs=[], names=["t0_s"], folder=d)
     assert status == 2 and "leaves no frame" in err.splitlines()[-1] and "[experiment] t0_s = 5000.0" in err
 
 
-# -- 5. invalid JSON -------------------------------------------------------------------------------------
+# -- 7. invalid JSON -------------------------------------------------------------------------------------
 
 
 def test_invalid_json_written_as_null(valid, tmp_path):
@@ -452,7 +455,7 @@ def test_invalid_json_written_as_null(valid, tmp_path):
     csv.write_text("x_mm,h_mm\n" + "\n".join(f"{1e5 + k},{10.0 - k}" for k in range(5)) + "\n")
     out = d / "compare.json"
     status, _ = check_contract(["compare", str(master), "--perpendicular", str(csv), "--no-dem", "-q", "-o", str(out)],
-                               klass="5 invalid JSON", inputs=[master, csv], outputs=[out], names=["far.csv"], folder=d)
+                               klass="7 invalid JSON", inputs=[master, csv], outputs=[out], names=["far.csv"], folder=d)
     assert status == 0 and _strict_json(out)["master"]["gap_model"] is None
     # a rig whose quality figure could not be measured
     rig = load_rig(valid / "rig.json")
@@ -464,7 +467,7 @@ def test_invalid_json_written_as_null(valid, tmp_path):
         _strict_json(valid / "demo" / name)
 
 
-# -- 6. messages that point at what the user wrote -------------------------------------------------------
+# -- 8. messages that point at what the user wrote -------------------------------------------------------
 
 
 @pytest.mark.parametrize("damage,words", [
@@ -476,7 +479,7 @@ def test_messages_point_at_what_the_user_wrote_hdf5(valid, damage, words):
     d = case_dir()
     prof = d / "profiles.h5"
     prof.write_bytes(damage((valid / "profiles.h5").read_bytes()))
-    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="6 messages",
+    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="8 messages",
                                  inputs=[prof], outputs=[d / "m.h5"], names=["profiles.h5"], folder=d)
     assert status == 2 and err.splitlines()[-1] == f"profilometry master-curve: error: {prof}: {words}"
     assert "synchronously" not in err and "eof" not in err
@@ -490,7 +493,7 @@ def test_messages_point_at_what_the_user_wrote_negative_pairs_are_values(valid, 
     clip = shutil.copytree(valid / "clip", d / "clip")
     out = d / "p.h5"
     status, err = check_contract(["extract", str(clip), "--rig", str(rig), "--fps", "1", option, "-5,150", "-q", "-o", str(out)],
-                                 klass="6 messages", inputs=[rig, clip], outputs=[out], names=[option], folder=d)
+                                 klass="8 messages", inputs=[rig, clip], outputs=[out], names=[option], folder=d)
     assert "expected one argument" not in err
     assert status == 0
 
@@ -506,7 +509,7 @@ def test_messages_point_at_what_the_user_wrote_never_a_temporary_file(monkeypatc
     monkeypatch.setattr(np, "savetxt", full_disk)
     out = tmp_path / "perp.csv"
     status, err = check_contract(["model", "perpendicular", "--H", "50", "--speed", "12.5", "-q", "-o", str(out)],
-                                 klass="6 messages", inputs=[], outputs=[out], names=["perp.csv"], folder=tmp_path)
+                                 klass="8 messages", inputs=[], outputs=[out], names=["perp.csv"], folder=tmp_path)
     assert status == 2 and err.splitlines()[-1] == f"profilometry model: error: {out}: No space left on device"
     assert ".part" not in err and os.listdir(tmp_path) == []
 
@@ -514,7 +517,7 @@ def test_messages_point_at_what_the_user_wrote_never_a_temporary_file(monkeypatc
 def test_messages_point_at_what_the_user_wrote_a_toml_value_by_its_key(valid):
     d = case_dir()
     exp = _experiment(valid, d, {("video", "dx_mm"): "400.0"})
-    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="6 messages",
+    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="8 messages",
                                  inputs=_run_inputs(d), outputs=[], names=["[video] dx_mm"], folder=d)
     last = err.splitlines()[-1]
     assert status == 2 and last.startswith(f"profilometry run: error: {exp}: [video] dx_mm = 400.0: ") and "--dx" not in last
@@ -525,12 +528,12 @@ def test_messages_point_at_what_the_user_wrote_data_by_its_file(valid):
     prof = Path(shutil.copy(valid / "profiles.h5", d / "profiles.h5"))
     with h5py.File(prof, "r+") as f:
         f["y"][...] = np.nan
-    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="6 messages",
+    status, err = check_contract(["master-curve", str(prof), "-q", "-o", str(d / "m.h5")], klass="8 messages",
                                  inputs=[prof], outputs=[d / "m.h5"], names=["profiles.h5"], folder=d)
     assert status == 2 and err.splitlines()[-1] == f"profilometry master-curve: error: {prof}: no frame has a finite y position"
 
 
-# -- 7. hangs --------------------------------------------------------------------------------------------
+# -- 9. hangs --------------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("key", [("experiment", "t0_s"), ("experiment", "r0_mm"), ("experiment", "omega_rad_s")])
@@ -538,7 +541,7 @@ def test_no_hang_on_a_poisoned_experiment(valid, key):
     d = case_dir()
     exp = _experiment(valid, d, {key: "1e300"})
     t = time.perf_counter()
-    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="7 hangs",
+    status, err = check_contract(["run", str(exp), "--no-dem", "-q", "--out", str(d / "out")], klass="9 hangs",
                                  inputs=_run_inputs(d), outputs=[], names=[key[1]], folder=d)
     assert status == 2 and time.perf_counter() - t < 10
 
@@ -551,7 +554,7 @@ def test_no_hang_in_the_automatic_window_with_a_huge_rotation_rate(valid):
         f.attrs["omega_rad_s"] = 1e300
     out = d / "m.h5"
     t = time.perf_counter()
-    check_contract(["master-curve", str(prof), "-q", "-o", str(out)], klass="7 hangs", inputs=[prof], outputs=[out],
+    check_contract(["master-curve", str(prof), "-q", "-o", str(out)], klass="9 hangs", inputs=[prof], outputs=[out],
                    names=["profiles.h5"], folder=d, measured=measured_master)
     assert time.perf_counter() - t < 30
 
