@@ -8,7 +8,6 @@ as an experiment file (:mod:`profilometry.io.experiment`).  The
 
 from __future__ import annotations
 
-import json
 import tomllib
 from pathlib import Path
 
@@ -16,7 +15,7 @@ from profilometry.core.errors import ParameterError
 from profilometry.core.files import atomic_path, software_string
 from profilometry.io.experiment import experiment_from_dict, format_experiment_toml
 
-__all__ = ["experiment_sections", "write_json", "write_experiment_toml", "check_run_dir"]
+__all__ = ["experiment_sections", "write_experiment_toml", "check_run_dir"]
 
 
 def check_run_dir(run_dir: Path) -> None:
@@ -40,12 +39,6 @@ def experiment_sections(*, meta: dict, source: str, rig: str | None, traverse: s
     sections["camera"] = {k: v for k, v in camera.items() if isinstance(v, (str, int, float, bool))}
     sections["acquisition"] = dict(acquisition)
     return sections
-
-
-def write_json(path: Path, data: dict) -> None:
-    """``data`` as indented JSON, atomically (arrays as lists, other objects as text)."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)) + "\n")
 
 
 def write_experiment_toml(path: Path, sections: dict) -> None:

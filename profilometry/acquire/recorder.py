@@ -60,12 +60,12 @@ import numpy as np
 from profilometry.acquire import serial_traverse
 from profilometry.acquire.cameras import Captured, camera_settings, captured_frames, open_camera, virtual_fps
 from profilometry.acquire.live import LiveView
-from profilometry.acquire.metadata import check_run_dir, experiment_sections, write_experiment_toml, write_json
+from profilometry.acquire.metadata import check_run_dir, experiment_sections, write_experiment_toml
 from profilometry.acquire.timestamps import FrameLog, TimingReport, analyse_timestamps, dropped_before
 from profilometry.acquire.traverse import traverse_for_recording, write_traverse_csv
 from profilometry.acquire.writers import FORMATS, WriterSink, describe_write_error, open_writer
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import atomic_path, progress, software_string, utc_now
+from profilometry.core.files import atomic_path, progress, software_string, utc_now, write_json
 from profilometry.core.log import get_logger
 from profilometry.io.meta import check_experiment_meta, parse_meta
 from profilometry.io.rig import load_rig, save_rig

@@ -31,6 +31,7 @@ import h5py
 import numpy as np
 import pytest
 
+from profilometry.acquire import recorder
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import atomic_path, check_allocation, json_text, output_lock, write_json
 from profilometry.io.experiment import load_experiment
@@ -467,6 +468,15 @@ def test_invalid_json_written_as_null(valid, tmp_path):
         _strict_json(valid / "demo" / name)
 
 
+def test_invalid_json_written_as_null_by_acquire(tmp_path, monkeypatch):
+    """A camera that reports NaN or infinite settings (unsupported properties): camera.json is still JSON, with null."""
+    reported = recorder.camera_settings
+    monkeypatch.setattr(recorder, "camera_settings", lambda cap: {**reported(cap), "gain": float("nan"), "exposure": float("-inf")})
+    recorder.acquire("virtual:pattern=bars,width=64,height=48", tmp_path / "run", max_frames=3, quiet=True)
+    doc = _strict_json(tmp_path / "run" / "camera.json")
+    assert doc["reported"]["gain"] is None and doc["reported"]["exposure"] is None and doc["reported"]["width"] == 64
+
+
 # -- 8. messages that point at what the user wrote -------------------------------------------------------
 
 
@@ -582,3 +592,4 @@ def test_output_lock_is_reentrant_and_released(tmp_path):
             assert (tmp_path / ".x.h5.lock").read_text().strip() == str(os.getpid())
         assert (tmp_path / ".x.h5.lock").exists()
     assert not (tmp_path / ".x.h5.lock").exists()
+
