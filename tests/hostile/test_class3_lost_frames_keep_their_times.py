@@ -140,3 +140,61 @@ def test_lost_frames_keep_their_times_in_the_index(clip):
     (d / "cut.avi").write_bytes(data[:heads[7] + 100])
     idx = sources.avi_index(d / "cut.avi")
     assert len(idx.offsets) == 7 and (idx.offsets > 0).all()
+
+
+def _u32(b, i: int) -> int:
+    return int.from_bytes(b[i:i + 4], "little")
+
+
+def _opendml(data: bytes) -> bytes:
+    """The clip rewritten as an OpenDML AVI (an ``indx`` super index of one ``ix00`` chunk, no ``idx1``), as large recordings are.
+
+    The ``indx`` goes at the end of the stream's ``strl`` list, taking its room from the ``JUNK``
+    that ``cv2.VideoWriter`` leaves after the headers (so that no frame moves); the ``ix00`` is
+    appended at the end; ``idx1`` becomes ``JUNK``.
+    """
+    d = bytearray(data)
+    heads = _chunk_headers(data)
+    entries = b"".join((h + 8).to_bytes(4, "little") + d[h + 4:h + 8] for h in heads)  # base offset 0: absolute
+    ix = (b"ix00" + (24 + len(entries)).to_bytes(4, "little") + (2).to_bytes(2, "little") + bytes([0, 1])
+          + len(heads).to_bytes(4, "little") + b"00dc" + bytes(8) + bytes(4) + entries)
+    body = ((4).to_bytes(2, "little") + bytes([0, 0]) + (1).to_bytes(4, "little") + b"00dc" + bytes(12)
+            + len(d).to_bytes(8, "little") + len(ix).to_bytes(4, "little") + len(heads).to_bytes(4, "little"))
+    indx = b"indx" + len(body).to_bytes(4, "little") + body
+    hdrl, strl = 12, d.index(b"strl") - 8
+    junk = hdrl + 8 + _u32(d, hdrl + 4)
+    assert d[junk:junk + 4] == b"JUNK" and _u32(d, junk + 4) > len(indx) + 8
+    strl_end = strl + 8 + _u32(d, strl + 4)
+    d[strl + 4:strl + 8] = (_u32(d, strl + 4) + len(indx)).to_bytes(4, "little")
+    d[hdrl + 4:hdrl + 8] = (_u32(d, hdrl + 4) + len(indx)).to_bytes(4, "little")
+    d[junk + 4:junk + 8] = (_u32(d, junk + 4) - len(indx)).to_bytes(4, "little")
+    d[strl_end:strl_end] = indx
+    del d[junk + len(indx) + 8 + _u32(d, junk + len(indx) + 4):junk + len(indx) + 8 + _u32(d, junk + len(indx) + 4) + len(indx)]
+    assert d.index(b"movi") == data.index(b"movi")
+    idx1 = d.index(b"idx1")
+    d[idx1:idx1 + 4] = b"JUNK"
+    d += ix
+    d[4:8] = (len(d) - 8).to_bytes(4, "little")
+    return bytes(d)
+
+
+def test_lost_frames_keep_their_times_with_an_opendml_index(clip):
+    d = case_dir()
+    data = _opendml(clip.read_bytes())
+    heads = np.asarray(_chunk_headers(clip.read_bytes()))
+    (d / "odml.avi").write_bytes(data)
+    idx = sources.avi_index(d / "odml.avi")
+    assert idx.source == "OpenDML indx"
+    np.testing.assert_array_equal(idx.offsets, heads + 8)
+    # damaged chunk headers: nothing lost; a damaged ix00 chunk: its frames lost, in their places
+    damaged = bytearray(data)
+    for k in HIT:
+        damaged[heads[k]:heads[k] + 8] = bytes(8)
+    (d / "headers.avi").write_bytes(damaged)
+    src = sources.VideoSource(d / "headers.avi")
+    frames = list(src.frames())
+    assert [f.index for f in frames] == list(range(N_FRAMES)) and all(f.image is not None for f in frames)
+    damaged[data.rindex(b"ix00"):data.rindex(b"ix00") + 4] = b"\0\0\0\0"
+    (d / "ix.avi").write_bytes(damaged)
+    idx = sources.avi_index(d / "ix.avi")
+    assert idx.source == "OpenDML indx" and len(idx.offsets) == N_FRAMES and (idx.offsets < 0).all()
