@@ -411,29 +411,49 @@ def _idx1_index(fh, pos: int, n_bytes: int, movi: int, tag: bytes, single: bool)
     return AviIndex(np.asarray(offsets, np.int64), np.asarray(sizes, np.int64), "idx1")
 
 
+def _find_header(fh, pos: int, end: int, tag: bytes) -> int:
+    """Position of the next video chunk header (``##dc`` or ``##db``) after ``pos`` and before ``end``; -1 if none."""
+    block = 1 << 20
+    p = pos + 1
+    while p < end:
+        fh.seek(p)
+        buf = fh.read(min(block + 3, end - p))
+        hits = [k for k in (buf.find(tag[:2] + kind) for kind in _VIDEO_KINDS) if k >= 0]
+        if hits:
+            return p + min(hits)
+        if len(buf) < 4:
+            return -1
+        p += len(buf) - 3
+    return -1
+
+
 def _scan_index(fh, movis: list[tuple[int, int]], tag: bytes) -> AviIndex | None:
     """The frames found by walking the ``movi`` lists (no index: a recording cut short); damaged bytes are skipped to the next frame.
 
-    How many frames the skipped bytes held is estimated from the median frame size (and logged).
+    The file is read a chunk header at a time (a long recording is never
+    loaded whole).  How many frames the skipped bytes held is estimated from
+    the median frame size (and logged by the caller).
     """
     offsets, sizes, estimated_after = [], [], None
     for start, end in movis:
-        fh.seek(start)
-        data = fh.read(end - start)
-        pos = 4  # after "movi"
-        while pos + 8 <= len(data):
-            cid, size = data[pos:pos + 4], _u32(data, pos + 4)
-            if cid == b"LIST" and pos + 12 <= len(data):  # a "rec " list: its chunks follow
+        pos = start + 4  # after "movi"
+        while pos + 8 <= end:
+            fh.seek(pos)
+            head = fh.read(12)
+            if len(head) < 8:
+                break
+            cid, size = head[:4], _u32(head, 4)
+            if cid == b"LIST" and len(head) == 12:  # a "rec " list: its chunks follow
                 pos += 12
                 continue
-            if pos + 8 + size <= len(data) and (cid[:2].isdigit() or cid in (b"JUNK", b"ix" + tag[:2])):
+            if pos + 8 + size <= end and (cid[:2].isdigit() or cid in (b"JUNK", b"ix" + tag[:2])):
                 if cid[:2] == tag[:2] and cid[2:] in _VIDEO_KINDS:
-                    offsets.append(start + pos + 8)
+                    offsets.append(pos + 8)
                     sizes.append(size)
                 pos += 8 + size + (size & 1)
                 continue
-            # a damaged chunk header: on to the next frame's header
-            nxt = min((k for k in (data.find(tag[:2] + kind, pos + 1) for kind in _VIDEO_KINDS) if k >= 0), default=-1)
+            # a damaged chunk header (or a frame cut short at the end): on to the next frame's header
+            nxt = _find_header(fh, pos, end, tag)
             if nxt < 0:
                 break
             typical = float(np.median(sizes)) + 8 if sizes else float(nxt - pos)

@@ -140,6 +140,14 @@ def test_lost_frames_keep_their_times_in_the_index(clip):
     (d / "cut.avi").write_bytes(data[:heads[7] + 100])
     idx = sources.avi_index(d / "cut.avi")
     assert len(idx.offsets) == 7 and (idx.offsets > 0).all()
+    # ... killed before its RIFF and movi sizes were written (0)
+    cut = bytearray(data[:heads[7] + 100])
+    cut[4:8] = bytes(4)
+    movi = cut.index(b"movi") - 8
+    cut[movi + 4:movi + 8] = bytes(4)
+    (d / "killed.avi").write_bytes(cut)
+    idx = sources.avi_index(d / "killed.avi")
+    np.testing.assert_array_equal(idx.offsets, np.asarray(heads[:7]) + 8)
 
 
 def _u32(b, i: int) -> int:
