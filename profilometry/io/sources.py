@@ -5,7 +5,11 @@ whose iteration yields :class:`Frame` objects ``(index, image, name)``; a frame
 that cannot be decoded comes as ``image=None`` (and is listed in
 :attr:`FrameSource.failed`) so that the caller can store a NaN row and go on.
 Times: ``t = index / fps - t0`` (SPEC section 1), with the video's own frame
-rate unless ``fps`` is given.  A folder of frames recorded by ``profilometry
+rate unless ``fps`` is given.  A video frame's index comes from the container,
+never from counting the frames that decoded (issue 14): an MJPG AVI is read
+through its index (:func:`avi_index`), any other video is numbered by its
+frames' timestamps; so a frame lost to damaged bytes is a NaN row at its own
+time and the frames after it keep theirs.  A folder of frames recorded by ``profilometry
 acquire`` has a frames log, ``frames.csv`` (columns ``frame,t_capture_s,
 dropped,...``, one row per stored frame), in the folder or beside it; its
 ``t_capture_s`` then gives the frame times (:attr:`FrameSource.times`), so that
