@@ -372,6 +372,19 @@ class LineExtractor:
         same): the laser line is then the brightest stripe, found on the grey
         level like a white laser's.  Decided once, on the first frame, for the
         whole source (a colour frame's noise alone exceeds the tolerance).
+
+        Parameters
+        ----------
+        frame : ndarray of uint8, shape (H, W, 3) BGR or (H, W)
+            The source's first decodable frame.
+        tolerance : int
+            Largest difference between channels (grey levels) of a grey frame
+            (a JPEG's chroma rounding).
+
+        Returns
+        -------
+        bool
+            Whether the frame is grey (:attr:`grey` is then set).
         """
         f = np.asarray(frame)
         if f.ndim == 3 and f.shape[2] >= 3:

@@ -236,7 +236,18 @@ IDENTITY_BYTES = 1 << 20
 
 
 def files_listing(paths) -> str:
-    """SHA-256 of the names, sizes and modification times (ns) of ``paths``, in order."""
+    """SHA-256 of the names, sizes and modification times (ns) of ``paths``, in order.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        The files (an image folder's frames).
+
+    Returns
+    -------
+    str
+        The hex digest: another file, one replaced or rewritten, one more or fewer change it.
+    """
     h = hashlib.sha256()
     for q in paths:
         st = os.stat(q)
@@ -245,7 +256,19 @@ def files_listing(paths) -> str:
 
 
 def file_identity(path: str | os.PathLike) -> dict:
-    """``{"size", "mtime_ns", "sha256_ends"}`` of a file: its size, modification time and the SHA-256 of its first and last MB."""
+    """What tells a file from another of the same name: its size, modification time and the SHA-256 of its first and last MB.
+
+    Parameters
+    ----------
+    path : path-like
+        The file (a video).
+
+    Returns
+    -------
+    dict
+        ``{"size": bytes, "mtime_ns": ns since the epoch, "sha256_ends": hex digest of the first and
+        last :data:`IDENTITY_BYTES`}`` (the whole file when it is smaller than 2 MB).
+    """
     p = Path(path)
     st = p.stat()
     h = hashlib.sha256()
