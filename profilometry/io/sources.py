@@ -345,14 +345,14 @@ def _chunks(data: bytes, start: int, end: int) -> Iterator[tuple[int, bytes, int
         pos += 8 + size + (size & 1)
 
 
-def _avi_layout(path: Path) -> tuple[int, bytes, list[tuple[int, int]], int, int] | None:
-    """``(video stream number, its indx chunk or b"", [(movi position, movi end)], idx1 position, idx1 size)``; None if not an AVI."""
+def _avi_layout(path: Path) -> tuple[int, bytes, list[tuple[int, int]], int, int, int] | None:
+    """``(video stream number, its indx chunk or b"", [(movi position, movi end)], idx1 position, idx1 size, streams)``; None if not an AVI."""
     with open(path, "rb") as fh:
         head = fh.read(12)
         if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"AVI ":
             return None
         size = path.stat().st_size
-        stream, indx, movis, idx1 = None, b"", [], (-1, 0)
+        stream, indx, movis, idx1, streams = None, b"", [], (-1, 0), 0
         riff_pos = 0
         while riff_pos + 12 <= size:  # the first RIFF "AVI " and, in an OpenDML file, further RIFF "AVIX"
             fh.seek(riff_pos)
@@ -377,6 +377,7 @@ def _avi_layout(path: Path) -> tuple[int, bytes, list[tuple[int, int]], int, int
                         if stream is None and subs.get(b"strh", b"")[:4] == b"vids":
                             stream, indx = k, subs.get(b"indx", b"")
                         k += 1
+                    streams = k
                 elif cid == b"LIST" and ch[8:12] == b"movi":
                     movis.append((pos + 8, riff_end if csize < 4 else min(riff_end, pos + 8 + csize)))
                 elif cid == b"idx1" and idx1[0] < 0:
@@ -385,7 +386,7 @@ def _avi_layout(path: Path) -> tuple[int, bytes, list[tuple[int, int]], int, int
             riff_pos = riff_end + (riff_end & 1)
     if stream is None or not movis:
         return None
-    return stream, indx, movis, idx1[0], idx1[1]
+    return stream, indx, movis, idx1[0], idx1[1], streams
 
 
 def _opendml_index(fh, indx: bytes, tag: bytes, size: int) -> AviIndex | None:
@@ -423,16 +424,20 @@ def _idx1_index(fh, pos: int, n_bytes: int, movi: int, tag: bytes, single: bool)
     ours = [(cid[:2] == tag[:2] and cid[2:] in _VIDEO_KINDS) for cid, _, _ in entries]
     if not any(ours):
         return None
-    first = next(off for (cid, off, _), mine in zip(entries, ours) if mine)
-    # offsets count from the "movi" four-character code (the usual) or from the file's start
-    fh.seek(movi - 4 + first)
-    base = movi - 4 if fh.read(2) == tag[:2] else 0
+    # offsets count from the "movi" four-character code (the usual) or from the file's start: the one that finds
+    # chunk headers where the first entries point (a damaged entry outvoted)
+    votes = {movi - 4: 0, 0: 0}
+    for off in [off for (_, off, _), mine in zip(entries, ours) if mine][:9]:
+        for base in votes:
+            fh.seek(base + off)
+            votes[base] += fh.read(2) == tag[:2]
+    base = max(votes, key=votes.get)
     offsets, sizes = [], []
     for (cid, off, sz), mine in zip(entries, ours):
         if mine:
             offsets.append(base + off + 8)
             sizes.append(sz)
-        elif single and not (cid[:2].isdigit() or cid in (b"rec ", b"JUNK")):  # damaged: a frame lost in its place
+        elif single and cid not in (b"rec ", b"JUNK"):  # the only stream's entry, damaged: a frame lost in its place
             offsets.append(-1)
             sizes.append(0)
     return AviIndex(np.asarray(offsets, np.int64), np.asarray(sizes, np.int64), "idx1")
@@ -512,13 +517,13 @@ def avi_index(path: str | os.PathLike) -> AviIndex | None:
         layout = _avi_layout(p)
         if layout is None:
             return None
-        stream, indx, movis, idx1_pos, idx1_size = layout
+        stream, indx, movis, idx1_pos, idx1_size, streams = layout
         tag = f"{stream:02d}dc".encode()
         size = p.stat().st_size
         with open(p, "rb") as fh:
             found = _opendml_index(fh, indx, tag, size) if indx else None
             if found is None and idx1_pos >= 0:
-                found = _idx1_index(fh, idx1_pos, idx1_size, movis[0][0] + 4, tag, single=stream == 0)
+                found = _idx1_index(fh, idx1_pos, idx1_size, movis[0][0] + 4, tag, single=streams == 1)
             if found is None:
                 found = _scan_index(fh, movis, tag)
     except (OSError, ValueError, IndexError, StopIteration):

@@ -15,10 +15,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from profilometry.io import sources
 from tests.hostile.conftest import write_clip
-from tests.hostile.contract import case_dir, check_contract, measured_profiles
+from tests.hostile.contract import case_dir, check_contract, examples, measured_profiles
 
 #: frames of the clip, its frame rate (s^-1) and the frames the damage hits
 N_FRAMES, FPS, HIT = 14, 2.0, (5, 9, 10)
@@ -206,3 +208,38 @@ def test_lost_frames_keep_their_times_with_an_opendml_index(clip):
     (d / "ix.avi").write_bytes(damaged)
     idx = sources.avi_index(d / "ix.avi")
     assert idx.source == "OpenDML indx" and len(idx.offsets) == N_FRAMES and (idx.offsets < 0).all()
+
+
+#: generated damage: which frame's chunk or index entry, where in it, how many bytes, and what goes there
+DAMAGE = st.tuples(st.sampled_from(["chunk", "index entry"]), st.integers(0, N_FRAMES - 1), st.floats(0.0, 1.0),
+                   st.integers(1, 2048), st.sampled_from(["zeros", "ones", "noise"]))
+
+
+@settings(max_examples=examples(25), deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(damage=DAMAGE)
+def test_lost_frames_keep_their_times_whatever_the_damage(valid, clip, damage):
+    """Bytes damaged anywhere in one frame's chunk (header included) or its index entry: every row at its time, the others intact."""
+    where, k, at, n, fill = damage
+    reference = _reference(valid, clip, False, 2)
+    data = bytearray(clip.read_bytes())
+    heads = _chunk_headers(bytes(data))
+    if where == "chunk":
+        start, stop = heads[k], heads[k] + 8 + int.from_bytes(data[heads[k] + 4:heads[k] + 8], "little")
+    else:
+        start = data.index(b"idx1") + 8 + 16 * k
+        stop = start + 16
+    a = start + int(at * (stop - start - 1))
+    b = min(stop, a + n)
+    rng = np.random.default_rng(a)
+    data[a:b] = {"zeros": bytes(b - a), "ones": b"\xff" * (b - a), "noise": rng.integers(0, 256, b - a, dtype=np.uint8).tobytes()}[fill]
+    d = case_dir()
+    video = d / "clip.avi"
+    video.write_bytes(bytes(data))
+    rows = _rows(_extract(video, shutil.copy(valid / "rig.json", d / "rig.json"), d, threads=2))
+    np.testing.assert_array_equal(rows["time"], np.arange(N_FRAMES) / FPS)
+    if k == 0:  # the stripe's width is estimated on the first decodable frame: another frame, other rows
+        return
+    for j in range(N_FRAMES):
+        if j != k:
+            np.testing.assert_array_equal(rows["h"][j], reference["h"][j], err_msg=f"frame {j} (damage in frame {k}'s {where})")
