@@ -243,3 +243,26 @@ def test_lost_frames_keep_their_times_whatever_the_damage(valid, clip, damage):
     for j in range(N_FRAMES):
         if j != k:
             np.testing.assert_array_equal(rows["h"][j], reference["h"][j], err_msg=f"frame {j} (damage in frame {k}'s {where})")
+
+
+@settings(max_examples=examples(15), deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(at=st.floats(0.0, 1.0), n=st.integers(1, 4096), seed=st.integers(0, 2**32 - 1))
+def test_lost_frames_keep_their_times_damage_anywhere(valid, clip, at, n, seed):
+    """Noise anywhere in the file (its headers too): the contract, and on exit 0 one row per frame at ``index / fps``."""
+    data = bytearray(clip.read_bytes())
+    a = int(at * (len(data) - 1))
+    b = min(len(data), a + n)
+    data[a:b] = np.random.default_rng(seed).integers(0, 256, b - a, dtype=np.uint8).tobytes()
+    d = case_dir()
+    video = d / "clip.avi"
+    video.write_bytes(bytes(data))
+    rig = shutil.copy(valid / "rig.json", d / "rig.json")
+    out = d / "profiles.h5"
+    status, _ = check_contract(["extract", str(video), "--rig", str(rig), "--quiet", "-o", str(out)], klass="3 lost frames",
+                               inputs=[video, rig], outputs=[out], names=[video.name], folder=d, measured=measured_profiles)
+    if status == 0:
+        with h5py.File(out, "r") as f:
+            t, fps = f["time"][...], float(f.attrs["fps"])
+        np.testing.assert_allclose(t, np.arange(len(t)) / fps, rtol=0, atol=1e-9)
+        assert len(t) <= N_FRAMES or fps != FPS
