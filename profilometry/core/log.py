@@ -100,12 +100,16 @@ def log_to_stderr(prefix: str, *, level: int = logging.INFO, names: Sequence[str
     handler.setFormatter(_LevelFormatter(prefix))
     loggers = [get_logger(n) for n in names]
     old = [lg.level for lg in loggers]
+    # a logger already shown on the terminal (the command dispatcher's handler) only gets the level: one line per record
+    added = [lg for lg in loggers if not any(_writes_to_terminal(h) for h in lg.handlers)]
     for lg in loggers:
-        lg.addHandler(handler)
+        if lg in added:
+            lg.addHandler(handler)
         lg.setLevel(min(level, lg.getEffectiveLevel()))
     try:
         yield handler
     finally:
         for lg, lv in zip(loggers, old):
-            lg.removeHandler(handler)
+            if lg in added:
+                lg.removeHandler(handler)
             lg.setLevel(lv)

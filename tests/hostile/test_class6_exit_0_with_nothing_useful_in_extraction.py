@@ -66,6 +66,7 @@ def test_exit_0_with_nothing_useful_greyscale_frames_are_extracted(valid, kind):
     status, err = check_contract(["extract", str(grey), "--rig", str(rig), *argv, "-q", "-o", str(out)], klass="6 nothing useful",
                                  inputs=[grey, rig], outputs=[out], names=[grey.name], folder=d, measured=measured_profiles)
     assert status == 0 and "greyscale" in err and "laser colour (red)" in err
+    assert sum("greyscale" in line for line in err.splitlines()) == 1  # one line per warning, not one per handler
     ref = d / "colour.h5"
     status, err = check_contract(["extract", str(colour), "--rig", str(rig), *argv, "-q", "-o", str(ref)], klass="6 nothing useful",
                                  inputs=[colour, rig], outputs=[ref], names=[colour.name], folder=d, measured=measured_profiles)
