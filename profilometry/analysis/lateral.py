@@ -292,7 +292,7 @@ def lateral_profiles(
         "sweep_time": "time of the sweep's frame nearest to y_max",
         "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
     }
-    for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm"):
+    for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm", "rig_sha256", "rig_file"):
         if key in ps.attrs:
             attrs[key] = ps.attrs[key]
     if y0 is None:

@@ -599,7 +599,7 @@ def master_curve(
     }
     if np.isfinite(t_settled):
         attrs["shape_settled_s"] = t_settled
-    for key in ("mass_g", "r0_mm", "omega_rad_s", "delta_mm", "fps"):
+    for key in ("mass_g", "r0_mm", "omega_rad_s", "delta_mm", "rig_sha256", "rig_file", "fps"):
         if key in ps.attrs:
             attrs[key] = ps.attrs[key]
     fr = np.full(len(H), np.nan)

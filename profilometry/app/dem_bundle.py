@@ -42,7 +42,7 @@ from models.dem.run import newest_restart, run_slot
 from profilometry.app.cli import main as cli
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.dem import read_slot, write_slot
+from profilometry.io.dem import describe_dem, read_slot, write_slot
 from profilometry.io.h5 import write_dataset
 
 __all__ = ["RUNS", "SPREADS", "run_all", "write_all", "remeasure_slot", "remeasure_spread", "remeasure_all"]
@@ -149,7 +149,7 @@ def remeasure_slot(path: str | Path, dest: str | Path | None = None) -> Path:
     ds.data_vars["master"] = (("s",), hs)
     a.update(measured)
     a.update({"measures": MEASURES, **_provenance()})
-    return write_dataset(path if dest is None else dest, ds)
+    return write_dataset(path if dest is None else dest, describe_dem(ds))
 
 
 def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
@@ -173,7 +173,7 @@ def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
     # only what the edges feed: the fits of H, V and mu_eff do not depend on them and keep their stored values
     a.update({k: fits[k] for k in _EDGE_FITS})
     a.update(_provenance())
-    return write_dataset(path if dest is None else dest, ds)
+    return write_dataset(path if dest is None else dest, describe_dem(ds))
 
 
 def remeasure_all(*, source: str | Path | None = None, dest: str | Path | None = None) -> list[Path]:

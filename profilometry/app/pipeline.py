@@ -70,6 +70,7 @@ from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
+from profilometry.io.h5 import file_sha256, recording_provenance
 from profilometry.io.lateral import read_lateral, write_lateral
 from profilometry.io.master import read_master, write_master
 from profilometry.io.profiles import read_profiles
@@ -281,6 +282,7 @@ def _step_master(run: _Run, profiles: Path) -> Path:
         ps = read_profiles(profiles)
         with run.exp.reworded("master-curve"), data_from(profiles, "ps"):
             mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+        mc.attrs["source"] = str(profiles)
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
         plot_master_curve(mc, figs[0], title=title)
@@ -310,6 +312,7 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
         sweeps = read_profiles(sweep_profiles)
         with run.exp.reworded("lateral"), data_from(sweep_profiles, "ps"):
             lat = lateral_profiles(sweeps, edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
+        lat.attrs["source"] = str(sweep_profiles)
         write_lateral(out, lat)
         plot_lateral(lat, figs[0], title=f"{run.exp.name}: lateral profiles H(y, t)")
         plot_edge_tracks([lat], figs[1], labels=[run.exp.name])
@@ -605,7 +608,8 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     check_run_paths(exp, out)
     check_choices(exp)
     # one run at a time in a folder: a second one exits naming the first one's pid
-    with output_lock(out):
+    exp_sha = file_sha256(exp.path) if exp.path.is_file() else None
+    with output_lock(out), recording_provenance(experiment=exp.path, experiment_sha256=exp_sha):
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

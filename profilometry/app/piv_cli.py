@@ -52,7 +52,7 @@ from profilometry.core.files import progress, require_file, save_figure
 from profilometry.io.piv import PivSet, read_surface_heights, write_piv
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, rig_json
-from profilometry.io.sources import ImageSequence, VideoSource, open_source
+from profilometry.io.sources import open_source, source_sha256
 from profilometry.plots.piv import piv_figure
 
 __all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "frame_pairs", "PairVelocity", "PivRun", "FLAGS"]
@@ -91,19 +91,6 @@ def _sha256_file(path: Path, h=None):
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h
-
-
-def _source_sha256(src) -> str:
-    """SHA-256 of a video's bytes, or of an image sequence's names and bytes in order."""
-    if isinstance(src, VideoSource):
-        return _sha256_file(src.path).hexdigest()
-    if isinstance(src, ImageSequence):
-        h = hashlib.sha256()
-        for p in src.paths:
-            h.update(Path(p).name.encode() + b"\0")
-            _sha256_file(Path(p), h)
-        return h.hexdigest()
-    return ""
 
 
 def _heights(profiles, surface) -> tuple[Callable[[float], HeightGrid], str, list[str]]:
@@ -339,7 +326,7 @@ def _piv_attrs(src, rig_obj, rig_path, surface_from, *, window_px, overlap_px, d
     """Root attributes of ``piv.h5``: the options, the provenance, how each pair was computed."""
     return {
         "window_px": window_px, "overlap_px": overlap_px, "dt_frames": dt_frames, "passes": passes, "every": int(every),
-        "source": str(src.name), "source_sha256": _source_sha256(src), "rig": rig_json(rig_obj),
+        "source": str(src.name), "source_sha256": source_sha256(src), "rig": rig_json(rig_obj),
         "rig_sha256": _sha256_file(rig_path).hexdigest(), "surface_from": surface_from,
         "fps": float(rate) if rate else math.nan, "t0_s": float(t0), "frame_times": src.times_from or "index / fps - t0",
         "laser_colour": rig_obj.laser_colour, "pairs_skipped": skipped,

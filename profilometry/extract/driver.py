@@ -51,9 +51,10 @@ from profilometry.extract.extractor import (  # noqa: F401
     smooth_degree_for,
 )
 from profilometry.io.frames import read_traverse
+from profilometry.io.h5 import file_sha256
 from profilometry.io.profiles import ProfileWriter
 from profilometry.io.rig import load_rig, rig_json
-from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source
+from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source, source_sha256
 
 __all__ = ["extract", "ExtractResult", "x_grid_for"]
 
@@ -184,10 +185,12 @@ def _fingerprint(src: FrameSource, rig: Rig, x_grid, dx: float, clock: FrameCloc
     }, sort_keys=True)
 
 
-def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock, meta: dict | None) -> dict:
-    """The root attributes of the profiles file (SPEC section 4) with the extraction's options."""
+def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock, meta: dict | None, rig_sha256: str,
+                rig_file: str) -> dict:
+    """The root attributes of the profiles file (SPEC section 4) with the extraction's options and provenance (section 8)."""
     opts = ex.options()
-    attrs = {"source": str(src.name), "rig": rig_json(rig), "extract_method": opts["method"], "extract_smooth_mm": opts["smooth_mm"],
+    attrs = {"source": str(src.name), "source_sha256": source_sha256(src), "rig": rig_json(rig), "rig_sha256": rig_sha256,
+             "rig_file": rig_file, "extract_method": opts["method"], "extract_smooth_mm": opts["smooth_mm"],
              "extract_smooth_degree": opts["smooth_degree"], "extract_line_sigma_px": float(ex.line_sigma_px or np.nan),
              "fps": clock.fps, "t0_s": clock.t0, "frame_times": src.times_from or "index / fps"}
     attrs.update(meta or {})
@@ -267,6 +270,8 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise ParameterError("threads", f"must be >= 1, got {threads}")
     rig_name = "the rig" if isinstance(rig, Rig) else str(rig)
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    # of the rig file's bytes (SPEC section 8); a Rig object given in code: of its JSON text
+    rig_sha256 = hashlib.sha256(rig_json(rig).encode()).hexdigest() if rig_name == "the rig" else file_sha256(rig_name)
     src = _open_frames(source, int(threads))
     x_grid = x_grid_for(x_range, dx)
     clock = _frame_clock(src, fps, t0)
@@ -275,7 +280,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     ex = LineExtractor(rig, x_grid, reference=ref_img, **options)
     fingerprint = _fingerprint(src, rig, x_grid, dx, clock, ex, ref_digest, trav_digest, options)
     _prepare(ex, src, offsets)
-    writer = ProfileWriter(output, x_grid, _attributes(src, rig, ex, clock, meta), resume=resume, fingerprint=fingerprint, chunk=chunk)
+    writer = ProfileWriter(output, x_grid, _attributes(src, rig, ex, clock, meta, rig_sha256, "" if rig_name == "the rig" else rig_name), resume=resume, fingerprint=fingerprint, chunk=chunk)
     start = writer.frames_done
     total = src.count if max_frames is None else min(src.count or int(max_frames), int(max_frames))
     if total is not None and start >= total:

@@ -31,10 +31,56 @@ from pathlib import Path
 import numpy as np
 
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, described, read_dataset, write_dataset
 
-__all__ = ["FORMAT", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread", "bundled_paths", "bundled_spread_paths",
-           "load_bundled"]
+__all__ = ["FORMAT", "DEM_VARIABLES", "describe_dem", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread",
+           "bundled_paths", "bundled_spread_paths", "load_bundled"]
+
+_R = "grain radii"
+#: name -> (units, long_name) of the variables of DEM files: dimensionless (lengths in grain radii,
+#: time in sqrt(radius / g), velocities in sqrt(g radius), forces in m g; models.dem.params)
+DEM_VARIABLES: dict[str, tuple[str, str]] = {
+    "x": ("1", f"distance from the blade face, {_R}"),
+    "z": ("1", f"height above the base plane, {_R}"),
+    "y": ("1", f"position along the blade from the mound's centre, {_R}"),
+    "s": ("1", "distance from the blade over the depth at the blade, x/H"),
+    "time": ("1", "dimensionless time, sqrt(radius / g)"),
+    "station": ("1", f"x of the velocity profile, {_R}"),
+    "h": ("1", f"time-averaged free surface height, {_R}"),
+    "phi": ("1", "solid fraction"),
+    "u": ("1", "velocity along x in the blade frame, sqrt(g radius)"),
+    "w": ("1", "velocity along z in the blade frame, sqrt(g radius)"),
+    "master": ("1", "master curve (h - h_layer) / H"),
+    "fx": ("1", "block-averaged blade force along x, m g"),
+    "fz": ("1", "block-averaged blade force along z, m g"),
+    "m_w": ("1", "block-averaged mass of the wedge, grain masses"),
+    "u_dem": ("1", "DEM velocity profile u(z) at the station, sqrt(g radius)"),
+    "u_bagnold": ("1", "Bagnold velocity profile fitted at the station, sqrt(g radius)"),
+    "H_lateral": ("1", f"lateral profile along the blade, {_R}"),
+    "h_centre": ("1", f"height along the mound's centre line, {_R}"),
+    "H": ("1", f"maximum of the parabola fitted to the lateral profile, {_R}"),
+    "H0": ("1", f"lateral profile at the centre cell, {_R}"),
+    "Y_fit": ("1", f"half-width of the parabola fitted to the lateral profile, {_R}"),
+    "y_c": ("1", f"centre of the parabola fitted to the lateral profile, {_R}"),
+    "V": ("1", "volume of the mound, grain radii cubed"),
+    "mu_eff": ("1", "effective friction int H^2 dy / (2 V)"),
+    "X": ("1", f"run-out along the centre line, {_R}"),
+    "Y": ("1", f"half-width between the lateral edges, {_R}"),
+    "y_minus": ("1", f"inner lateral edge, {_R}"),
+    "y_plus": ("1", f"outer lateral edge, {_R}"),
+}
+
+
+def describe_dem(ds: Dataset) -> Dataset:
+    """``ds`` with the descriptions of :data:`DEM_VARIABLES` for its variables (those it holds win); returns ``ds``.
+
+    A variable the table does not know gets ``units = "1"`` and its name as
+    ``long_name`` (DEM results are dimensionless).
+    """
+    for name in [*ds.coords, *ds.data_vars]:
+        spec = DEM_VARIABLES.get(name, ("1", f"{name} (dimensionless DEM result)"))
+        ds.var_attrs[name] = {**described({name: spec})[name], **ds.var_attrs.get(name, {})}
+    return ds
 
 FORMAT = "profilometry-dem/1"
 #: The bundled predictions ship as package data of ``models.dem`` (a resource, not an import:
@@ -57,7 +103,7 @@ def slot_dataset(res, *, compact: bool = False) -> Dataset:
         ftype = np.float32
     attrs = {"format": FORMAT, "kind": "slot", "software": software_string(), "created": utc_now()}
     attrs.update(res.attrs)
-    return Dataset(
+    return describe_dem(Dataset(
         coords={"x": res.x, "z": z[zmask], "s": res.s, "time": res.time, "station": res.stations},
         data_vars={
             "h": (("x",), res.h),
@@ -72,7 +118,7 @@ def slot_dataset(res, *, compact: bool = False) -> Dataset:
             "u_bagnold": (("station", "z"), res.u_bagnold[:, zmask].astype(ftype)),
         },
         attrs=attrs,
-    )
+    ))
 
 
 def write_slot(path: str | os.PathLike, res, *, compact: bool = False) -> Path:
@@ -108,7 +154,7 @@ def spread_dataset(series: dict, attrs: dict) -> Dataset:
     if "h_centre" in series and "x" in series:
         coords["x"] = series["x"]
         data["h_centre"] = (("time", "x"), np.asarray(series["h_centre"]).reshape(nt, -1))
-    return Dataset(coords=coords, data_vars=data, attrs=a)
+    return describe_dem(Dataset(coords=coords, data_vars=data, attrs=a))
 
 
 def write_spread(path: str | os.PathLike, series: dict, attrs: dict) -> Path:

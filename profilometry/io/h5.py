@@ -35,7 +35,9 @@ import os
 import pickle
 import resource
 import select
+import shlex
 import signal
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -45,9 +47,15 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file
+from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file, software_string, utc_now
 
-__all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5"]
+__all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5",
+           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS"]
+
+#: Attributes every variable of an output file carries (CF conventions; SPEC.md section 8).
+VARIABLE_ATTRS = ("units", "long_name")
+#: Attributes the HDF5 library and netCDF readers keep on a variable for themselves (not descriptions).
+_INTERNAL_ATTRS = ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME", "_Netcdf4Dimid", "_Netcdf4Coordinates", "_FillValue")
 
 
 @dataclass
@@ -62,11 +70,17 @@ class Dataset:
         Variables with their dimension names.
     attrs : dict
         Root attributes (str, numbers, arrays; dicts are stored as JSON text).
+    var_attrs : dict of str to dict
+        Attributes of each coordinate and variable: ``units`` and ``long_name``
+        for every one (:func:`write_dataset` refuses a file without them; an
+        integer index coordinate ``0, 1, ...`` is described by itself), and
+        ``standard_name``, ``ancillary_variables`` where they apply.
     """
 
     coords: dict = field(default_factory=dict)
     data_vars: dict = field(default_factory=dict)
     attrs: dict = field(default_factory=dict)
+    var_attrs: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self.coords:
@@ -91,9 +105,109 @@ def _clean_attr(value):
     return value
 
 
+def described(table: dict) -> dict[str, dict]:
+    """``{name: (units, long_name[, standard_name])}`` -> :attr:`Dataset.var_attrs` (dicts pass through).
+
+    Examples
+    --------
+    >>> described({"x": ("mm", "world x", "projection_x_coordinate")})["x"]["standard_name"]
+    'projection_x_coordinate'
+    """
+    out = {}
+    for name, spec in table.items():
+        if isinstance(spec, dict):
+            out[name] = dict(spec)
+            continue
+        a = {"units": spec[0], "long_name": spec[1]}
+        if len(spec) > 2 and spec[2]:
+            a["standard_name"] = spec[2]
+        out[name] = a
+    return out
+
+
+def _variable_attrs(ds: Dataset) -> dict[str, dict]:
+    """The attributes of every variable of ``ds``; ``ValueError`` naming a variable without ``units`` or ``long_name``.
+
+    This is the one place that keeps the package's files self-describing
+    (SPEC.md section 8): a writer that forgets to describe a variable fails
+    in its tests, not on a user's disk a year later.
+    """
+    out = {}
+    for name in [*ds.coords, *ds.data_vars]:
+        a = dict(ds.var_attrs.get(name, {}))
+        arr = np.asarray(ds[name])
+        if not a and name in ds.coords and arr.dtype.kind in "iu" and np.array_equal(arr, np.arange(len(arr))):
+            a = {"units": "1", "long_name": f"index of the {name}"}
+        missing = [k for k in VARIABLE_ATTRS if not str(a.get(k, "")).strip()]
+        if missing:
+            raise ValueError(f"variable {name!r}: no {' or '.join(missing)} attribute (every variable of an output file "
+                             f"is described: give Dataset.var_attrs[{name!r}])")
+        out[name] = a
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# provenance: what every output records of where it came from
+_PROVENANCE: dict[str, str] = {}
+
+
+@contextlib.contextmanager
+def recording_provenance(**attrs):
+    """Root attributes every file written inside the block records (unless its writer gives them).
+
+    The command line sets ``command`` (:func:`profilometry.app.cli.main`); the
+    pipeline adds ``experiment`` and ``experiment_sha256``.  Blocks nest; the
+    inner values win.
+    """
+    saved = dict(_PROVENANCE)
+    _PROVENANCE.update({k: str(v) for k, v in attrs.items() if v is not None})
+    try:
+        yield
+    finally:
+        _PROVENANCE.clear()
+        _PROVENANCE.update(saved)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def provenance(attrs: dict) -> dict:
+    """``attrs`` completed with the provenance of SPEC.md section 8 (what ``attrs`` gives wins).
+
+    ``software``, ``created``, ``command`` (the command line of the running
+    ``profilometry`` command, else the Python process's), the attributes of
+    :func:`recording_provenance`, and ``source_sha256`` when ``source`` names
+    an existing file.
+    """
+    out = {"software": software_string(), "created": utc_now(),
+           "command": shlex.join([Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python", *sys.argv[1:]])}
+    out.update(_PROVENANCE)
+    out.update(attrs)
+    src = str(out.get("source", "") or "")
+    if src and "source_sha256" not in out:
+        with contextlib.suppress(OSError):
+            if os.path.isfile(src):
+                out["source_sha256"] = file_sha256(src)
+    return out
+
+
 def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = None) -> None:
-    """Write ``ds`` into an open HDF5 file (dimension scales attached)."""
+    """Write ``ds`` into an open HDF5 file (dimension scales attached, every variable described, provenance recorded).
+
+    Raises
+    ------
+    ValueError
+        A variable without ``units`` or ``long_name`` (:attr:`Dataset.var_attrs`),
+        or one whose shape does not match its dimensions.
+    """
     chunked = chunked or set()
+    var_attrs = _variable_attrs(ds)
     for name, values in ds.coords.items():
         arr = np.asarray(values)
         d = f.create_dataset(name, data=arr, maxshape=(None,) if name in chunked else None)
@@ -116,7 +230,10 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
         v = f.create_dataset(name, data=arr, **kw)
         for k, dim in enumerate(dims):
             v.dims[k].attach_scale(f[dim])
-    for k, v in ds.attrs.items():
+    for name, a in var_attrs.items():
+        for k, v in a.items():
+            f[name].attrs[k] = _clean_attr(v)
+    for k, v in provenance(ds.attrs).items():
         f.attrs[k] = _clean_attr(v)
 
 
@@ -368,6 +485,10 @@ def _load(p: Path) -> Dataset:
                     continue
                 dims = tuple(obj.dims[k][0].name.lstrip("/") if len(obj.dims[k]) else f"dim_{k}" for k in range(obj.ndim))
                 ds.data_vars[name] = (dims, obj[()])
+            for name, obj in items:
+                a = {k: attr_value(v) for k, v in obj.attrs.items() if k not in _INTERNAL_ATTRS}
+                if a:
+                    ds.var_attrs[name] = a
     except InputError:
         raise
     except (OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError, AttributeError, UnicodeDecodeError, MemoryError):

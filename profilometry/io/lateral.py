@@ -14,11 +14,23 @@ import numpy as np
 
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import LateralSet
-from profilometry.io.h5 import Dataset, check_layout, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, check_layout, described, read_dataset, write_dataset
 
-__all__ = ["LATERAL_FORMAT", "read_lateral", "write_lateral"]
+__all__ = ["LATERAL_FORMAT", "LATERAL_VARIABLES", "read_lateral", "write_lateral"]
 
 LATERAL_FORMAT = "profilometry-lateral/1"
+
+#: name -> (units, long_name[, standard_name]) of every variable of lateral.h5
+LATERAL_VARIABLES: dict[str, tuple[str, ...]] = {
+    "y": ("mm", "world y, along the blade (radial position on the table)", "projection_y_coordinate"),
+    "sweep": ("1", "index of the sweep"),
+    "time": ("s", "time of the sweep since the pile first touches the blade", "time"),
+    "H": ("mm", "depth at the blade h(x = 0, y) of the sweep"),
+    "y_minus": ("mm", "inner edge of the lateral profile (where H falls below the edge threshold)"),
+    "y_plus": ("mm", "outer edge of the lateral profile (where H falls below the edge threshold)"),
+    "y_max": ("mm", "world y of the lateral profile's maximum"),
+    "H_max": ("mm", "maximum of the lateral profile"),
+}
 
 
 def write_lateral(path: str | os.PathLike, lat: LateralSet) -> Path:
@@ -37,6 +49,7 @@ def write_lateral(path: str | os.PathLike, lat: LateralSet) -> Path:
             "H_max": (("sweep",), lat.H_max),
         },
         attrs=attrs,
+        var_attrs=described(LATERAL_VARIABLES),
     )
     return write_dataset(path, ds)
 

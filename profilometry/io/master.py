@@ -9,11 +9,25 @@ import numpy as np
 
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import MasterCurve
-from profilometry.io.h5 import Dataset, check_layout, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, check_layout, described, read_dataset, write_dataset
 
-__all__ = ["MASTER_FORMAT", "write_master", "read_master"]
+__all__ = ["MASTER_FORMAT", "MASTER_VARIABLES", "write_master", "read_master"]
 
 MASTER_FORMAT = "profilometry-master/1"
+
+#: name -> (units, long_name) of every variable of master.h5
+MASTER_VARIABLES: dict[str, tuple[str, ...]] = {
+    "s": ("1", "distance from the blade over the depth at the blade, x/H"),
+    "profile": ("1", "index of the profile used"),
+    "mean": ("1", "mean over the profiles of the height over the depth at the blade, h/H"),
+    "std": ("1", "standard deviation over the profiles of h/H (their spread)"),
+    "count": ("1", "number of profiles contributing at s"),
+    "H": ("mm", "depth at the blade of the profile, h(x = 0)"),
+    "time": ("s", "time of the profile since the pile first touches the blade", "time"),
+    "y": ("mm", "world y of the profile (where the laser sheet meets the blade)", "projection_y_coordinate"),
+    "froude": ("1", "Froude number of the profile, (omega y)^2 / (g H)"),
+    "scaled": ("1", "the profile's h/H on the s grid"),
+}
 
 
 def write_master(path: str | os.PathLike, mc: MasterCurve) -> Path:
@@ -33,7 +47,8 @@ def write_master(path: str | os.PathLike, mc: MasterCurve) -> Path:
     }
     if mc.scaled is not None:
         data_vars["scaled"] = (("profile", "s"), np.asarray(mc.scaled, dtype=np.float32))
-    ds = Dataset(coords={"s": np.asarray(mc.s, dtype=np.float64), "profile": np.arange(n)}, data_vars=data_vars, attrs=attrs)
+    ds = Dataset(coords={"s": np.asarray(mc.s, dtype=np.float64), "profile": np.arange(n)}, data_vars=data_vars, attrs=attrs,
+                 var_attrs=described({k: MASTER_VARIABLES[k] for k in ("s", "profile", *data_vars)}))
     return write_dataset(path, ds)
 
 

@@ -20,12 +20,11 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, software_string, utc_now
-from profilometry.io.h5 import Dataset, read_dataset, write_h5_layout
+from profilometry.core.files import software_string, utc_now
+from profilometry.io.h5 import Dataset, described, read_dataset, write_dataset
 
 __all__ = ["PIV_FORMAT", "PivSet", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
 
@@ -112,17 +111,12 @@ def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
     data_vars["valid"] = (dims, ps.valid.astype(np.int8))
     data_vars["dt"] = (("time",), ps.dt)
     data_vars["frame"] = (("time",), ps.frame)
-    ds = Dataset(coords={"time": ps.time, "y": ps.y, "x": ps.x}, data_vars=data_vars, attrs=attrs)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            write_h5_layout(f, ds)
-            for name, (units, long_name) in PIV_VARIABLES.items():
-                f[name].attrs["units"] = units
-                f[name].attrs["long_name"] = long_name
-            f["valid"].attrs["dtype"] = "bool"  # xarray decodes int8 with this attribute as booleans
-            f["U_x"].attrs["ancillary_variables"] = "valid s2n"
-            f["U_y"].attrs["ancillary_variables"] = "valid s2n"
-    return Path(path)
+    var_attrs = described(PIV_VARIABLES)
+    var_attrs["valid"]["dtype"] = "bool"  # xarray decodes int8 with this attribute as booleans
+    var_attrs["U_x"]["ancillary_variables"] = "valid s2n"
+    var_attrs["U_y"]["ancillary_variables"] = "valid s2n"
+    ds = Dataset(coords={"time": ps.time, "y": ps.y, "x": ps.x}, data_vars=data_vars, attrs=attrs, var_attrs=var_attrs)
+    return write_dataset(path, ds)
 
 
 def read_piv(path: str | os.PathLike) -> PivSet:

@@ -12,11 +12,34 @@ import numpy as np
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
-from profilometry.io.h5 import Dataset, _clean_attr, check_layout, read_dataset, write_dataset, write_h5_layout
+from profilometry.io.h5 import (
+    USERBLOCK,
+    Dataset,
+    _clean_attr,
+    check_layout,
+    described,
+    read_dataset,
+    seal,
+    write_dataset,
+    write_h5_layout,
+)
 
-__all__ = ["PROFILES_FORMAT", "ProfileRow", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
+__all__ = ["PROFILES_FORMAT", "PROFILES_VARIABLES", "ProfileRow", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
 PROFILES_FORMAT = "profilometry-profiles/1"
+
+#: name -> (units, long_name[, standard_name]) of every variable of profiles.h5
+PROFILES_VARIABLES: dict[str, tuple[str, ...]] = {
+    "x": ("mm", "world x, perpendicular to the blade (blade face at x = 0)", "projection_x_coordinate"),
+    "time": ("s", "time since the pile first touches the blade", "time"),
+    "h": ("mm", "surface height above the layer (NaN where the laser line was not seen)"),
+    "y": ("mm", "world y where the laser sheet meets z = 0 at x = 0", "projection_y_coordinate"),
+    "amplitude": ("1", "laser stripe peak above background, grey levels"),
+}
+
+
+def _profiles_var_attrs(names) -> dict[str, dict]:
+    return described({k: PROFILES_VARIABLES[k] for k in names})
 
 
 class ProfileRow(NamedTuple):
@@ -33,11 +56,9 @@ def profiles_dataset(p: ProfileSet) -> Dataset:
     attrs = {"software": software_string(), "created": utc_now(), "source": ""}
     attrs.update(p.attrs)
     attrs["format"] = PROFILES_FORMAT
-    return Dataset(
-        coords={"x": p.x, "time": p.time},
-        data_vars={"h": (("time", "x"), p.h), "y": (("time",), p.y), "amplitude": (("time", "x"), p.amplitude)},
-        attrs=attrs,
-    )
+    data_vars = {"h": (("time", "x"), p.h), "y": (("time",), p.y), "amplitude": (("time", "x"), p.amplitude)}
+    return Dataset(coords={"x": p.x, "time": p.time}, data_vars=data_vars, attrs=attrs,
+                   var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
 
 
 def write_profiles(path: str | os.PathLike, p: ProfileSet) -> Path:
@@ -122,13 +143,11 @@ class ProfileWriter:
             base["format"] = PROFILES_FORMAT
             base["extract_fingerprint"] = self.fingerprint
             nx = len(self.x)
-            ds = Dataset(
-                coords={"x": self.x, "time": np.zeros(0)},
-                data_vars={"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
-                           "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))},
-                attrs=base,
-            )
-            f = h5py.File(self.partial, "w")
+            data_vars = {"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
+                         "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))}
+            ds = Dataset(coords={"x": self.x, "time": np.zeros(0)}, data_vars=data_vars, attrs=base,
+                         var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
+            f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
             write_h5_layout(f, ds, chunked={"time"})
             f.flush()
             self._f = f
@@ -195,6 +214,7 @@ class ProfileWriter:
         for k, v in (attrs or {}).items():
             self._f.attrs[k] = _clean_attr(v)
         self.close()
+        seal(self.partial)
         os.replace(self.partial, self.path)
         return self.path
 

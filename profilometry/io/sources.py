@@ -15,6 +15,7 @@ dropped frames leave gaps in time instead of shifting every later frame.
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import re
 from collections.abc import Iterator
@@ -29,7 +30,7 @@ from profilometry.core.log import get_logger
 from profilometry.io.frames import FRAME_LOG, read_frames_csv
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
-           "FRAME_LOG", "decode_jpeg"]
+           "FRAME_LOG", "decode_jpeg", "source_sha256"]
 
 logger = get_logger(__name__)
 
@@ -377,3 +378,22 @@ def frame_times(indices, *, fps: float, t0: float = 0.0) -> np.ndarray:
         # names the flag, not the parameter: tests/profilometry/test_sources.py asserts "--fps" on this direct call
         raise InputError(f"--fps: must be positive, got {fps}")
     return np.asarray(indices, dtype=np.float64) / float(fps) - float(t0)
+
+
+def source_sha256(src: FrameSource) -> str:
+    """SHA-256 (hex) of a source: a video's bytes, or an image sequence's file names and bytes in order ("" for others).
+
+    It is what outputs record as ``source_sha256`` (SPEC.md section 8) and what
+    ``profilometry info`` checks the source against.
+    """
+    paths = [src.path] if isinstance(src, VideoSource) else list(src.paths) if isinstance(src, ImageSequence) else []
+    if not paths:
+        return ""
+    h = hashlib.sha256()
+    for p in paths:
+        if isinstance(src, ImageSequence):
+            h.update(Path(p).name.encode() + b"\0")
+        with open(p, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()

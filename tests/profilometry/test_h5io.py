@@ -1,10 +1,14 @@
+import hashlib
+
 import numpy as np
 import pytest
 import xarray as xr
 from numpy.testing import assert_array_equal
 
 from profilometry.core.errors import InputError
-from profilometry.io.h5 import Dataset, read_dataset, write_dataset
+from profilometry.io.dem import write_spread
+from profilometry.io.h5 import Dataset, described, read_dataset, recording_provenance, write_dataset
+from profilometry.io.piv import PivSet, write_piv
 
 
 def _ds():
@@ -15,6 +19,7 @@ def _ds():
         coords={"time": np.arange(4.0), "x": np.linspace(0, 2, 5), "profile": np.arange(3)},
         data_vars={"h": (("time", "x"), h), "H": (("profile",), np.array([1.0, 2.0, 3.0]))},
         attrs={"format": "test/1", "meta": {"a": 1}, "mass_g": 500.0},
+        var_attrs=described({"time": ("s", "time"), "x": ("mm", "world x"), "h": ("mm", "height"), "H": ("mm", "depth")}),
     )
 
 
@@ -153,3 +158,48 @@ def test_a_child_looping_on_the_cpu_is_stopped_by_its_cpu_limit(tmp_path, monkey
     with pytest.raises(InputError, match=r"a.h5: .*did not finish in 1 s"):
         h5._in_child(spin, p)
     assert time.perf_counter() - t < 10
+
+
+def test_a_variable_without_units_or_long_name_is_refused_and_nothing_is_written(tmp_path):
+    ds = _ds()
+    del ds.var_attrs["h"]["units"]
+    with pytest.raises(ValueError, match="'h'.*units"):
+        write_dataset(tmp_path / "a.h5", ds)
+    ds = _ds()
+    ds.var_attrs["x"]["long_name"] = " "
+    with pytest.raises(ValueError, match="'x'.*long_name"):
+        write_dataset(tmp_path / "a.h5", ds)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_descriptions_and_provenance_round_trip(tmp_path):
+    src = tmp_path / "source.bin"
+    src.write_bytes(b"abc")
+    ds = _ds()
+    ds.attrs["source"] = str(src)
+    with recording_provenance(command="profilometry test --x 1", experiment="e.toml"):
+        p = write_dataset(tmp_path / "a.h5", ds)
+    back = read_dataset(p)
+    assert back.var_attrs["h"] == {"units": "mm", "long_name": "height"}
+    assert back.var_attrs["profile"] == {"units": "1", "long_name": "index of the profile"}  # an index describes itself
+    assert back.attrs["command"] == "profilometry test --x 1" and back.attrs["experiment"] == "e.toml"
+    assert back.attrs["source_sha256"] == hashlib.sha256(b"abc").hexdigest()
+    assert back.attrs["software"].startswith("profilometry ")
+    # outside the block: the process's own command line
+    assert "profilometry test" not in read_dataset(write_dataset(tmp_path / "b.h5", _ds())).attrs["command"]
+
+
+def test_dem_and_piv_files_are_described(tmp_path):
+    nt, ny, nx = 2, 3, 4
+    series = {"time": np.arange(nt, dtype=float), "y": np.linspace(-1, 1, ny), "x": np.arange(nx, dtype=float),
+              "H_lateral": np.ones((nt, ny)), "h_centre": np.ones((nt, nx)), "H": np.ones(nt), "novel": np.zeros(nt)}
+    dem = write_spread(tmp_path / "spread.h5", series, {"speed": 1.0})
+    f = np.zeros((nt, ny, nx))
+    piv = write_piv(tmp_path / "piv.h5", PivSet(np.arange(nx), np.arange(ny), np.arange(nt), np.ones(nt), np.arange(nt), f, f, f, f,
+                                                 f, f, f, f, np.ones((nt, ny, nx), bool)))
+    for p in (dem, piv):
+        with xr.open_dataset(p, engine="h5netcdf") as x:
+            for name in x.variables:
+                assert x[name].attrs.get("units") and x[name].attrs.get("long_name"), (p.name, name)
+    with xr.open_dataset(piv, engine="h5netcdf") as x:
+        assert x["valid"].dtype == bool and x["U_x"].attrs["units"] == "mm s-1"

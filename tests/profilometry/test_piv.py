@@ -36,7 +36,7 @@ from profilometry.core.errors import ParameterError
 from profilometry.core.files import save_figure
 from profilometry.core.geometry import Camera, Plane, intersect_rays_plane, look_at_pose, pixel_rays, project_points
 from profilometry.core.types import ProfileSet
-from profilometry.io.h5 import Dataset, write_dataset
+from profilometry.io.h5 import Dataset, described, write_dataset
 from profilometry.io.piv import PIV_VARIABLES, read_piv
 from profilometry.io.profiles import write_profiles
 from profilometry.io.rig import save_rig
@@ -523,7 +523,9 @@ def test_surface_file_gives_the_heights(run_dir, table_scene):
     h = table_scene.height_grid(xs, ys)[None]
     write_dataset(run_dir / "surface.h5", Dataset(coords={"x": xs, "y": ys, "sweep": np.arange(1)},
                                                  data_vars={"h": (("sweep", "y", "x"), h), "time": (("sweep",), np.zeros(1))},
-                                                 attrs={"format": "profilometry-surface/1"}))
+                                                 attrs={"format": "profilometry-surface/1"},
+                                                 var_attrs=described({"x": ("mm", "x"), "y": ("mm", "y"), "h": ("mm", "height"),
+                                                                      "time": ("s", "time")})))
     p = piv_from_files(run_dir / "frames", run_dir / "rig.json", fps=25.0, surface=run_dir / "surface.h5", count=1, out=run_dir / "s.h5", quiet=True)
     ps = read_piv(p)
     X, Y = np.meshgrid(ps.x, ps.y)
