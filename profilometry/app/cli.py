@@ -50,6 +50,7 @@ import importlib
 import logging
 import os
 import re
+import shlex
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Mapping
@@ -57,6 +58,7 @@ from collections.abc import Callable, Iterator, Mapping
 from profilometry import __version__
 from profilometry.core.errors import InputError, ParameterError, reword
 from profilometry.core.files import final_name, output_lock, refuse_collisions
+from profilometry.io.h5 import recording_provenance
 
 __all__ = ["main", "COMMANDS", "LOGGERS", "flag_namer"]
 
@@ -79,6 +81,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("run", "profilometry.app.pipeline_cli", "the whole chain for one or more experiment.toml files"),
     ("demo", "profilometry.app.demo_cli", "the whole chain on the bundled sample data"),
     ("acquire", "profilometry.app.acquire_cli", "record an experiment from a camera with timestamps and metadata"),
+    ("info", "profilometry.app.info_cli", "what an output file is, where it came from, its key numbers with uncertainties"),
 ]
 
 
@@ -308,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(rest)
         stop_logging = _start_logging(f"profilometry {name}", bool(getattr(args, "quiet", False)))
         with contextlib.ExitStack() as held:
+            held.enter_context(recording_provenance(command=shlex.join(["profilometry", *argv])))
             guard_paths(parser, module, args, held)
             status = module.run(args)
         return int(status or 0)

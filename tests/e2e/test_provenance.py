@@ -1,0 +1,108 @@
+"""Self-describing outputs and ``profilometry info`` on every output kind of a demo run (issue 17)."""
+
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import xarray as xr
+
+from profilometry.app.cli import main
+from profilometry.app.info_cli import file_info
+from profilometry.io.dem import bundled_paths, bundled_spread_paths
+from profilometry.io.h5 import file_sha256
+from profilometry.io.master import read_master, write_master
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
+KINDS = {"profiles.h5": "profilometry-profiles/1", "sweep_profiles.h5": "profilometry-profiles/1", "master.h5": "profilometry-master/1",
+         "lateral.h5": "profilometry-lateral/1", "lateral_model.h5": "profilometry-lateral/1"}
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_every_variable_of_every_output_has_units_and_long_name_in_xarray(demo):
+    files = sorted(demo.glob("*.h5"))
+    assert {p.name for p in files} >= set(KINDS)
+    for p in files:
+        with xr.open_dataset(p, engine="h5netcdf") as ds:
+            for name in ds.variables:
+                a = ds[name].attrs
+                assert str(a.get("units", "")).strip() and str(a.get("long_name", "")).strip(), f"{p.name}: {name}"
+            assert ds["time"].attrs["standard_name"] == "time"
+            if ds.attrs["format"] == "profilometry-profiles/1":
+                assert ds["h"].attrs["units"] == "mm" and ds["x"].attrs["units"] == "mm" and ds["time"].attrs["units"] == "s"
+
+
+def test_every_output_records_software_command_rig_and_source_with_hashes(demo):
+    rig_sha = file_sha256(demo / "rig.json")
+    exp = SAMPLE / "experiment.toml"
+    for name, fmt in KINDS.items():
+        with h5py.File(demo / name, "r") as f:
+            a = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        assert a["format"] == fmt and a["software"].startswith("profilometry ") and a["created"]
+        assert a["command"] == f"profilometry demo --out {demo} --quiet", name
+        assert Path(a["experiment"]) == exp and a["experiment_sha256"] == file_sha256(exp)
+        if name != "lateral_model.h5":
+            assert a["rig_sha256"] == rig_sha, name
+            assert a["source_sha256"] == file_sha256(a["source"]), name
+    # the derived files name the file they were made from, not the video
+    assert Path(h5py.File(demo / "master.h5", "r").attrs["source"]) == demo / "profiles.h5"
+
+
+@pytest.mark.parametrize("name", sorted(KINDS))
+def test_info_says_what_each_output_is_and_that_its_inputs_match(demo, name, capsys):
+    assert main(["info", str(demo / name)]) == 0
+    out = capsys.readouterr().out
+    assert KINDS[name] in out and "seal intact" in out and "profilometry demo --out" in out
+    info = file_info(demo / name)
+    assert info["package"] and info["inputs"]["experiment"]["state"] == "matches"
+    if name != "lateral_model.h5":
+        assert info["inputs"]["source"]["state"] == "matches" and info["inputs"]["rig"]["state"] == "matches"
+    if name == "master.h5":
+        th = [n for n in info["numbers"] if n["name"] == "theta_M_deg"][0]
+        assert abs(th["value"] - json.loads((demo / "numbers.json").read_text())["theta_M_deg"]) < 1e-6
+
+
+def test_info_on_rig_dem_and_piv_kinds(demo, capsys):
+    assert main(["info", str(demo / "rig.json")]) == 0
+    assert "laser_plane_rms_mm" in capsys.readouterr().out
+    for p in bundled_paths()[:1] + bundled_spread_paths()[:1]:
+        assert main(["info", str(p)]) == 0
+        out = capsys.readouterr().out
+        assert "profilometry-dem/1" in out and "DEM result" in out
+
+
+def test_info_notices_a_changed_or_missing_source(demo, tmp_path):
+    src = tmp_path / "profiles.h5"
+    shutil.copy(demo / "profiles.h5", src)
+    mc = read_master(demo / "master.h5")
+    mc.attrs = {k: v for k, v in mc.attrs.items() if k not in ("source_sha256", "created")}
+    mc.attrs["source"] = str(src)
+    write_master(tmp_path / "master.h5", mc)
+    assert file_info(tmp_path / "master.h5")["inputs"]["source"]["state"] == "matches"
+    with open(src, "ab") as fh:
+        fh.write(b"\0")
+    assert file_info(tmp_path / "master.h5")["inputs"]["source"]["state"].startswith("CHANGED")
+    src.unlink()
+    assert file_info(tmp_path / "master.h5")["inputs"]["source"]["state"] == "missing"
+
+
+def test_info_on_foreign_and_non_hdf5_files(tmp_path, capsys):
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["a"] = np.arange(3.0)
+    assert main(["info", str(foreign)]) == 0
+    assert "not written by profilometry" in capsys.readouterr().out
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    assert main(["info", str(text)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not an HDF5 file" in err[0] and str(text) in err[0]
+    assert main(["info", str(tmp_path / "missing.h5")]) == 2
