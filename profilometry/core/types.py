@@ -32,6 +32,10 @@ class ProfileSet:
         Stripe peak above background in grey levels (NaN where no line).
     attrs : dict
         Root attributes: ``source``, ``rig`` (JSON text), experiment metadata.
+    h_std_stat, h_std_sys : ndarray of shape (nt, nx), float32, or None
+        Statistical (the stripe centre's scatter, per frame) and systematic
+        (the calibration's, correlated between frames) 1-sigma of ``h`` in mm
+        (:mod:`profilometry.extract.uncertainty`); None when not known.
     """
 
     x: np.ndarray
@@ -40,6 +44,8 @@ class ProfileSet:
     y: np.ndarray
     amplitude: np.ndarray
     attrs: dict = field(default_factory=dict)
+    h_std_stat: np.ndarray | None = None
+    h_std_sys: np.ndarray | None = None
 
     def __post_init__(self):
         self.x = np.asarray(self.x, dtype=np.float64)
@@ -47,6 +53,18 @@ class ProfileSet:
         self.h = np.asarray(self.h, dtype=np.float32).reshape(len(self.time), len(self.x))
         self.y = np.asarray(self.y, dtype=np.float64).reshape(len(self.time))
         self.amplitude = np.asarray(self.amplitude, dtype=np.float32).reshape(self.h.shape)
+        for name in ("h_std_stat", "h_std_sys"):
+            v = getattr(self, name)
+            if v is not None:
+                setattr(self, name, np.asarray(v, dtype=np.float32).reshape(self.h.shape))
+
+    @property
+    def h_std(self) -> np.ndarray | None:
+        """Total 1-sigma of ``h`` (mm): the root sum of squares of the two parts (None when neither is known)."""
+        if self.h_std_stat is None and self.h_std_sys is None:
+            return None
+        parts = [p.astype(np.float64) for p in (self.h_std_stat, self.h_std_sys) if p is not None]
+        return np.sqrt(sum(p**2 for p in parts)).astype(np.float32)
 
 
 @dataclass

@@ -343,8 +343,8 @@ def _put_rows(output, ex: LineExtractor, clock, item, failed: list[int]) -> None
             failed.append(index)
             output.put(ProfileRow(clock(index), nan, ex.sheet_y(off), nan))
         else:
-            h, a, y = res
-            output.put(ProfileRow(clock(index), h, y, a))
+            h, a, y, h_std_stat, h_std_sys = res
+            output.put(ProfileRow(clock(index), h, y, a, h_std_stat, h_std_sys))
 
 
 def _keep_finished(pending: deque, output, ex: LineExtractor, clock, failed: list[int]) -> None:

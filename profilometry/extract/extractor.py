@@ -10,6 +10,7 @@ it caches) and turns a frame into a profile in named steps::
     points = self.triangulate(fit, band, y)   # undistorted rays on the (shifted) laser sheet
     points = drop_blade_points(points)        # not the line on the blade face
     h, a   = self.smooth(points, fit)         # edge-preserving speckle smoothing onto the x grid
+    s, S   = self.height_std(points, h)       # its 1-sigma: the line's scatter, the calibration's (extract.uncertainty)
 
 Input units are pixels and grey levels; output units are mm.  The batch
 driver (:mod:`profilometry.extract.batch`) runs one extractor over any
@@ -31,6 +32,7 @@ from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
+from profilometry.extract.uncertainty import Perturbation, calibration_perturbations, height_std_stat, height_std_sys
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
@@ -240,6 +242,7 @@ class LineExtractor:
         self._masks: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
+        self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
 
     def __getstate__(self):
         """Pickled for a worker process: options, reference and search bands; the per-thread and per-pixel caches are rebuilt there."""
@@ -309,14 +312,33 @@ class LineExtractor:
         amp[c0:c1] = fit.amplitude
         return P, amp
 
-    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
+    def smoothing(self, P: np.ndarray) -> tuple[float, int]:
+        """The smoothing window (mm) and polynomial degree used for the points ``P`` (n, 3)."""
         window, degree = self.smooth_mm, self.smooth_degree
         if self.smooth_auto:
             window = auto_smooth_mm(P[:, 0], P[:, 2])
             degree = smooth_degree_for(window, self.smooth_degree_option)
+        return window, degree
+
+    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
+        window, degree = self.smoothing(P)
         h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
         return h.astype(np.float32), a.astype(np.float32)
+
+    def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`)."""
+        window, degree = self.smoothing(P)
+        stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree)
+        if self._perturbations is None:
+            centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
+            self._perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
+                                                            board={"cols": self.rig.board.cols, "rows": self.rig.board.rows, "square_mm": self.rig.board.square_mm},
+                                                            centre_xy=centre)
+        moved = [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in self._perturbations]
+        sys = height_std_sys(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), P, self.x_grid, moved)
+        nan = ~np.isfinite(h)
+        return np.where(nan, np.nan, stat).astype(np.float32), np.where(nan, np.nan, sys).astype(np.float32)
 
     def sheet_y(self, y_offset: float = 0.0) -> float:
         """World y (mm) where the sheet, shifted by the traverse, meets z = 0 at x = 0."""
@@ -338,13 +360,22 @@ class LineExtractor:
         h, a = self.smooth(drop_blade_points(P), amp)
         return h, a, self.sheet_y(y_offset)
 
-    def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = "") -> tuple[np.ndarray, np.ndarray, float] | None:
-        """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, processed; None if undecodable."""
+    def measure(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+        """:meth:`process` with the heights' uncertainty: ``(h, amplitude, y, h_std_stat, h_std_sys)`` (mm, per point)."""
+        P, amp = self.line_points(frame, y_offset)
+        P = drop_blade_points(P)
+        h, a = self.smooth(P, amp)
+        stat, sys = self.height_std(P, h, y_offset)
+        return h, a, self.sheet_y(y_offset), stat, sys
+
+    def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = ""
+                      ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray] | None:
+        """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, measured (:meth:`measure`); None if undecodable."""
         img = fr.image if fr.image is not None or fr.encoded is None else self.decode(fr.encoded, y_offset)
         if img is None:
             return None
         self.check_frame(img, f"{source} ({fr.name})" if source else fr.name)
-        return self.process(img, y_offset)
+        return self.measure(img, y_offset)
 
     def prepare(self, frame: np.ndarray, y_offset: float = 0.0) -> None:
         """Estimate the stripe's sigma from one frame (when not given)."""

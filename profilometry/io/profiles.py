@@ -35,20 +35,31 @@ PROFILES_VARIABLES: dict[str, tuple[str, ...]] = {
     "h": ("mm", "surface height above the layer (NaN where the laser line was not seen)"),
     "y": ("mm", "world y where the laser sheet meets z = 0 at x = 0", "projection_y_coordinate"),
     "amplitude": ("1", "laser stripe peak above background, grey levels"),
+    "h_std": ("mm", "1-sigma uncertainty of h (statistical and systematic parts in quadrature)"),
+    "h_std_stat": ("mm", "statistical 1-sigma of h: the stripe centre's scatter in this frame (independent between frames)"),
+    "h_std_sys": ("mm", "systematic 1-sigma of h: the calibration's uncertainty (correlated along the line and between frames)"),
 }
+#: the uncertainty variables of h (SPEC.md section 8)
+STD_VARIABLES = ("h_std", "h_std_stat", "h_std_sys")
 
 
 def _profiles_var_attrs(names) -> dict[str, dict]:
-    return described({k: PROFILES_VARIABLES[k] for k in names})
+    out = described({k: PROFILES_VARIABLES[k] for k in names})
+    if "h_std" in names:
+        out["h"]["ancillary_variables"] = " ".join(STD_VARIABLES)
+    return out
 
 
 class ProfileRow(NamedTuple):
-    """One frame's row of the profiles file: ``time`` (s), ``h`` (nx,) mm, ``y`` mm, ``amplitude`` (nx,) grey levels."""
+    """One frame's row of the profiles file: ``time`` (s), ``h`` (nx,) mm, ``y`` mm, ``amplitude`` (nx,) grey levels,
+    and the 1-sigma parts of h (nx,) mm (None: not known, NaN in the file)."""
 
     time: float
     h: np.ndarray
     y: float
     amplitude: np.ndarray
+    h_std_stat: np.ndarray | None = None
+    h_std_sys: np.ndarray | None = None
 
 
 def profiles_dataset(p: ProfileSet) -> Dataset:
@@ -57,6 +68,11 @@ def profiles_dataset(p: ProfileSet) -> Dataset:
     attrs.update(p.attrs)
     attrs["format"] = PROFILES_FORMAT
     data_vars = {"h": (("time", "x"), p.h), "y": (("time",), p.y), "amplitude": (("time", "x"), p.amplitude)}
+    if p.h_std is not None:
+        nan = np.full(p.h.shape, np.nan, np.float32)
+        data_vars["h_std"] = (("time", "x"), p.h_std)
+        data_vars["h_std_stat"] = (("time", "x"), nan if p.h_std_stat is None else p.h_std_stat)
+        data_vars["h_std_sys"] = (("time", "x"), nan if p.h_std_sys is None else p.h_std_sys)
     return Dataset(coords={"x": p.x, "time": p.time}, data_vars=data_vars, attrs=attrs,
                    var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
 
@@ -72,17 +88,20 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
     Checked: the format attribute; ``x`` and ``time`` present, finite and
     increasing; ``h`` of shape (time, x) and ``y`` of shape (time,) present,
     without infinite values (NaN is "not seen"); ``amplitude`` of shape
-    (time, x) if present (NaN when absent).
+    (time, x) if present (NaN when absent); ``h_std_stat``, ``h_std_sys`` of
+    shape (time, x) if present (None when absent).
     """
     ds = read_dataset(path, expect_format=PROFILES_FORMAT, what="profiles file")
     check_layout(ds, path, coords={"x": "increasing", "time": "increasing"},
-                 variables={"h": ("time", "x"), "y": ("time",)}, optional={"amplitude": ("time", "x")}, finite=("h", "y"))
+                 variables={"h": ("time", "x"), "y": ("time",)},
+                 optional={"amplitude": ("time", "x"), **{k: ("time", "x") for k in STD_VARIABLES}}, finite=("h", "y", *STD_VARIABLES))
     if len(ds["x"]) < 2:
         raise InputError(f"{path}: x has {len(ds['x'])} point(s); a profile needs at least 2")
     h = np.asarray(ds["h"], dtype=np.float64)
     amplitude = ds["amplitude"] if "amplitude" in ds else np.full(h.shape, np.nan, dtype=np.float32)
     return ProfileSet(np.asarray(ds["x"], dtype=np.float64), np.asarray(ds["time"], dtype=np.float64), h,
-                      np.asarray(ds["y"], dtype=np.float64), amplitude, dict(ds.attrs))
+                      np.asarray(ds["y"], dtype=np.float64), amplitude, dict(ds.attrs),
+                      h_std_stat=ds["h_std_stat"] if "h_std_stat" in ds else None, h_std_sys=ds["h_std_sys"] if "h_std_sys" in ds else None)
 
 
 class ProfileWriter:
@@ -132,8 +151,9 @@ class ProfileWriter:
             if fp != self.fingerprint or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
                 f.close()
                 raise ParameterError("resume", f"{self.partial}: made from other inputs or options; delete it or start afresh")
-            n = min(f[k].shape[0] for k in ("time", "h", "y", "amplitude"))
-            for k in ("time", "h", "y", "amplitude"):
+            rows = [k for k in ("time", "h", "y", "amplitude", *STD_VARIABLES) if k in f]
+            n = min(f[k].shape[0] for k in rows)
+            for k in rows:
                 f[k].resize(n, axis=0)
             self._f = f
         else:
@@ -144,7 +164,8 @@ class ProfileWriter:
             base["extract_fingerprint"] = self.fingerprint
             nx = len(self.x)
             data_vars = {"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
-                         "amplitude": (("time", "x"), np.zeros((0, nx), np.float32))}
+                         "amplitude": (("time", "x"), np.zeros((0, nx), np.float32)),
+                         **{k: (("time", "x"), np.zeros((0, nx), np.float32)) for k in STD_VARIABLES}}
             ds = Dataset(coords={"x": self.x, "time": np.zeros(0)}, data_vars=data_vars, attrs=base,
                          var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
             f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
@@ -167,10 +188,14 @@ class ProfileWriter:
         """Write the rows that :meth:`put` holds."""
         if self._rows:
             rows, self._rows = self._rows, []
-            self.append([r.time for r in rows], [r.h for r in rows], [r.y for r in rows], [r.amplitude for r in rows])
+            nan = np.full(len(self.x), np.nan, np.float32)
+            self.append([r.time for r in rows], [r.h for r in rows], [r.y for r in rows], [r.amplitude for r in rows],
+                        h_std_stat=[nan if r.h_std_stat is None else r.h_std_stat for r in rows],
+                        h_std_sys=[nan if r.h_std_sys is None else r.h_std_sys for r in rows])
 
-    def append(self, time, h, y, amplitude) -> None:
-        """Append k rows: ``time`` (k,), ``h`` (k, nx), ``y`` (k,), ``amplitude`` (k, nx); flushed to disk."""
+    def append(self, time, h, y, amplitude, *, h_std_stat=None, h_std_sys=None) -> None:
+        """Append k rows: ``time`` (k,), ``h`` (k, nx), ``y`` (k,), ``amplitude`` (k, nx), the 1-sigma parts of h (k, nx)
+        (None: NaN); flushed to disk."""
         t = np.atleast_1d(np.asarray(time, dtype=np.float64))
         k = len(t)
         if k == 0:
@@ -180,7 +205,15 @@ class ProfileWriter:
         yy = np.atleast_1d(np.asarray(y, dtype=np.float64)).reshape(k)
         f = self._f
         n = f["time"].shape[0]
-        for name, arr in (("time", t), ("y", yy), ("h", h), ("amplitude", a)):
+        shape = (k, len(self.x))
+        stat = np.full(shape, np.nan, np.float32) if h_std_stat is None else np.asarray(h_std_stat, dtype=np.float32).reshape(shape)
+        sys_ = np.full(shape, np.nan, np.float32) if h_std_sys is None else np.asarray(h_std_sys, dtype=np.float32).reshape(shape)
+        total = np.sqrt(np.where(np.isfinite(stat), stat, 0.0) ** 2 + np.where(np.isfinite(sys_), sys_, 0.0) ** 2)
+        total[~(np.isfinite(stat) | np.isfinite(sys_))] = np.nan
+        columns = [("time", t), ("y", yy), ("h", h), ("amplitude", a), ("h_std", total), ("h_std_stat", stat), ("h_std_sys", sys_)]
+        for name, arr in columns:
+            if name not in f:  # a partial file of an older version, resumed
+                continue
             d = f[name]
             d.resize(n + k, axis=0)
             d[n:] = arr
