@@ -1,0 +1,152 @@
+"""Per-point height uncertainty (issue 17): the stated 1-sigma against the errors of rendered frames with known truth."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from profilometry.core.geometry import Camera, Plane, look_at_pose
+from profilometry.core.rig import Rig
+from profilometry.extract.extractor import LineExtractor
+from profilometry.extract.triangulate import smooth_resample
+from profilometry.extract.uncertainty import calibration_perturbations, correlation_length, height_std_stat
+from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height
+
+#: noise levels of the coverage table (README): a clean line and a speckled, noisy one
+NOISE = {"low": dict(speckle_contrast=0.3, read_noise=1.0), "high": dict(speckle_contrast=0.7, read_noise=3.0)}
+COMMON = dict(speckle_px=1.2, ambient=40.0, ambient_bgr=(0.9, 1.0, 1.15), shot_noise=0.3, jpeg_quality=90)
+
+
+def _rig_a():
+    """Red laser, vertical sheet, ~0.6 mm of height per px of line shift."""
+    rvec, tvec = look_at_pose([60.0, -400.0, 450.0], [60.0, 200.0, 0.0])
+    cam = Camera([[1400.0, 0, 320.0], [0, 1400.0, 240.0], [0, 0, 1]], (-0.12, 0.05, 0.0005, -0.0005, 0.0), rvec, tvec, (640, 480))
+    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
+
+
+def _rig_b():
+    """Green laser, tilted sheet, camera rolled by 90 degrees (the line runs down the image)."""
+    rvec, tvec = look_at_pose([30.0, -380.0, 420.0], [65.0, 190.0, 5.0], up=(1.0, 0.0, 0.3))
+    cam = Camera([[1350.0, 0, 330.0], [0, 1340.0, 250.0], [0, 0, 1]], (0.06, -0.02, -0.0006, 0.0004, 0.0), rvec, tvec, (640, 480))
+    return Rig(cam, Plane([0.06, 1.0, -0.1], 190.0), "green")
+
+
+def _rig_c():
+    """A wider field (300 mm of x on 660x300 px, the extraction benchmark's camera cropped)."""
+    rvec, tvec = look_at_pose([150.0, -400.0, 450.0], [150.0, 200.0, 0.0])
+    cam = Camera([[1400.0, 0, 330.0], [0, 1400.0, 270.0], [0, 0, 1]], (-0.1, 0.05, 0.0, 0.0, 0.0), rvec, tvec, (660, 300))
+    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
+
+
+#: name -> (rig, dune, x grid, x range rendered)
+GEOMETRIES = {
+    "a": (_rig_a, wedge_height(35.0, 0.6, front_radius=1.5), np.arange(0.0, 120.01, 0.5), (0.0, 130.0)),
+    "b": (_rig_b, wedge_height(30.0, 0.5, front_radius=3.0), np.arange(0.0, 120.01, 0.5), (0.0, 130.0)),
+    "c": (_rig_c, wedge_height(60.0, 0.6, front_radius=3.0), np.arange(0.0, 300.01, 0.5), (0.0, 320.0)),
+}
+
+
+def coverage(geometry: str, noise: str, *, frames: int = 4, seed: int = 0) -> tuple[float, float, float]:
+    """Fraction of the heights whose error is within the stated 1-sigma and 2-sigma, and the RMS error (mm)."""
+    make, dune, x, x_range = GEOMETRIES[geometry]
+    rig = make()
+    rng = np.random.default_rng(seed)
+    r = LaserRenderer(rig.camera, colour=rig.laser_colour, stripe_fwhm_px=4.0, power=180.0)
+    tex = GrainTexture(rng, centre=(float(np.mean(x_range)), -300.0), contrast=0.3, extent_mm=650.0)
+    ex = LineExtractor(rig, x)
+    z = []
+    err = []
+    for i in range(frames):
+        f, truth = r.render(rig.laser_plane, dune, rng=rng, texture=tex, table_angle=0.01 * i, x_range=x_range, **COMMON, **NOISE[noise])
+        if i == 0:
+            ex.prepare(f)
+        h, _, _, stat, sys = ex.measure(f)
+        assert np.all(sys[np.isfinite(sys)] == 0)  # an exact rig (no quality): no systematic part
+        e = h - truth.height_on_grid(x)
+        ok = np.isfinite(e) & np.isfinite(stat)
+        assert ok.mean() > 0.8
+        z.append(np.abs(e[ok]) / stat[ok])
+        err.append(e[ok])
+    z = np.concatenate(z)
+    return float(np.mean(z <= 1)), float(np.mean(z <= 2)), float(np.sqrt(np.mean(np.concatenate(err) ** 2)))
+
+
+def test_correlation_length_of_white_and_smoothed_noise():
+    rng = np.random.default_rng(1)
+    assert abs(correlation_length(rng.normal(size=20000)) - 1.0) < 0.1
+    e = np.convolve(rng.normal(size=20000), np.ones(5) / 5, mode="same")
+    assert 4.3 < correlation_length(e) < 5.7
+
+
+def test_stated_sigma_of_a_smoothed_noisy_line_matches_its_scatter_over_seeds():
+    """White noise of 0.2 mm on a sloping line: the stated sigma of the smoothed height is its actual scatter (+-30 %;
+    the correction for what the fit absorbs, needed for speckle's correlated errors, states white noise ~20 % high)."""
+    x = np.arange(0.0, 100.0, 0.5)
+    xg = np.arange(20.0, 80.0, 0.5)
+    hs, ss = [], []
+    for seed in range(60):
+        z = 0.3 * x + np.random.default_rng(seed).normal(0.0, 0.2, x.size)
+        h, _ = smooth_resample(x, z, xg, window_mm=10.0, degree=1)
+        hs.append(h - 0.3 * xg)
+        ss.append(height_std_stat(x, z, xg, h, window_mm=10.0, degree=1))
+    actual = np.std(np.array(hs), axis=0).mean()
+    stated = np.sqrt(np.mean(np.array(ss) ** 2))
+    assert 0.9 < stated / actual < 1.3, (stated, actual)
+    # and a noisier stretch of line gets a larger sigma
+    z = 0.3 * x + np.random.default_rng(0).normal(0.0, np.where(x < 50, 0.1, 0.4))
+    h, _ = smooth_resample(x, z, xg, window_mm=10.0, degree=1)
+    s = height_std_stat(x, z, xg, h, window_mm=10.0, degree=1)
+    assert np.median(s[xg > 60]) > 2.5 * np.median(s[xg < 40])
+
+
+@pytest.fixture(scope="module")
+def table():
+    """(geometry, noise) -> (1-sigma coverage, 2-sigma coverage, RMS error): the README's coverage table."""
+    return {(g, n): coverage(g, n) for g in sorted(GEOMETRIES) for n in sorted(NOISE)}
+
+
+@pytest.mark.slow
+def test_stated_one_sigma_covers_60_to_76_percent_of_the_errors(table):
+    """Three geometries, two noise levels, 4 rendered frames each (1-sigma should hold 68 % of gaussian errors)."""
+    for cell, (c1, c2, _) in table.items():
+        assert 0.58 <= c1 <= 0.78, (cell, c1)  # one cell: 4 frames of errors correlated along the line
+        assert c2 >= 0.85, (cell, c2)
+    pooled = float(np.mean([c[0] for c in table.values()]))
+    assert 0.60 <= pooled <= 0.76, pooled
+
+
+def test_systematic_sigma_is_the_scatter_of_heights_over_rigs_drawn_from_the_stated_errors():
+    """Sheets drawn with offsets of the stated 1-sigma move the extracted heights by the stated h_std_sys."""
+    make, dune, x, x_range = GEOMETRIES["a"]
+    rig = dataclasses.replace(make(), quality={"laser_plane_error_mm": 0.3})
+    rng = np.random.default_rng(3)
+    f, _ = LaserRenderer(rig.camera, colour="red", stripe_fwhm_px=4.0, power=180.0).render(rig.laser_plane, dune, rng=rng,
+                                                                                          x_range=x_range, **COMMON, **NOISE["low"])
+    ex = LineExtractor(rig, x, line_sigma_px=1.7)
+    h0, _, _, _, sys = ex.measure(f)
+    hs = []
+    for d in rng.normal(rig.laser_plane.d, 0.3, 40):
+        other = Rig(rig.camera, Plane(rig.laser_plane.normal, d), "red")
+        hs.append(LineExtractor(other, x, line_sigma_px=1.7).process(f)[0])
+    actual = np.nanstd(np.array(hs), axis=0)
+    ok = np.isfinite(actual) & np.isfinite(sys) & (x > 5) & (x < 110)
+    assert np.median(sys[ok]) > 0.05
+    assert abs(np.median(sys[ok]) / np.median(actual[ok]) - 1) < 0.25
+
+
+def test_perturbations_follow_the_quality_figures():
+    rig = _rig_a()
+    assert calibration_perturbations(rig.camera, rig.laser_plane, {}) == []
+    q = {"intrinsics_std": {"fx": 0.5, "fy": 0.5, "cx": 0.3, "cy": 0.3, "k1": 0.001}, "table_rms_px": 0.2, "laser_plane_error_mm": 0.1}
+    names = [p.name for p in calibration_perturbations(rig.camera, rig.laser_plane, q, board={"cols": 9, "rows": 6, "square_mm": 25.0},
+                                                       centre_xy=(60.0, 200.0))]
+    assert names[:5] == ["fx", "fy", "cx", "cy", "k1"] and len([n for n in names if n.startswith("pose_")]) == 6
+    assert names[-1] == "sheet_offset"
+
+
+if __name__ == "__main__":  # the README's coverage table: python tests/profilometry/test_uncertainty.py
+    print("| geometry | noise | 1σ coverage | 2σ coverage | RMS error (mm) |\n|---|---|---|---|---|")
+    for g in sorted(GEOMETRIES):
+        for n in sorted(NOISE):
+            c1, c2, rms = coverage(g, n)
+            print(f"| {g} | {n} | {100 * c1:.0f} % | {100 * c2:.0f} % | {rms:.3f} |")
