@@ -92,6 +92,8 @@ __all__ = [
     "DepthSeries",
     "auto_window_start",
     "master_curve",
+    "master_uncertainty",
+    "MASTER_RESULTS",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -501,6 +503,85 @@ def _omega(attrs) -> float | None:
     return v if math.isfinite(v) and v > 0 else None
 
 
+#: the master curve's scalar results that carry an uncertainty (master.h5 attributes NAME_std, NAME_std_stat, NAME_std_sys)
+MASTER_RESULTS = ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "H_mean_mm")
+#: bootstrap resamples of the profiles for the statistical part
+BOOTSTRAP = 200
+
+
+def _results(s_grid, hs, H) -> dict:
+    """The results of :data:`MASTER_RESULTS` of scaled profiles ``hs`` (n, ns) with depths ``H`` (n,) (core.measures' rules)."""
+    mean, _, _ = scaled_statistics(hs)
+    out = master_measures(s_grid, mean)
+    out["H_mean_mm"] = float(np.mean(H))
+    return {k: float(out[k]) for k in MASTER_RESULTS}
+
+
+def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTRAP, seed: int = 0, window_mm: float = 20.0,
+                       degree: int = 2) -> dict:
+    """Statistical and systematic 1-sigma of the master curve's results (:data:`MASTER_RESULTS`).
+
+    Statistical: the standard deviation over ``n_boot`` bootstrap resamples
+    (seeded) of the profiles, each resample's curve measured with the same
+    rules (:func:`~profilometry.core.measures.master_measures`).
+    Systematic: the calibration's height error is correlated between
+    frames, so it does not average away: every profile is moved by its
+    ``h_std_sys`` at once (the 1-sigma shift), its depth at the blade taken
+    again (:func:`blade_depth`), and the change of each result is its
+    systematic 1-sigma (linearisation; NaN without ``h_std_sys``).
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,), mm
+    h : ndarray of shape (n, nx)
+        The profiles used, mm.
+    H : ndarray of shape (n,)
+        Their depths at the blade, mm.
+    s_grid : ndarray of shape (ns,)
+    h_std_sys : ndarray of shape (n, nx), optional
+        Systematic 1-sigma of h, mm.
+    n_boot, seed : int
+        Bootstrap resamples and the seed of their generator.
+    window_mm, degree :
+        As for :func:`blade_depth`.
+
+    Returns
+    -------
+    dict
+        ``NAME_std_stat``, ``NAME_std_sys``, ``NAME_std`` (their root sum of
+        squares, or the statistical part alone without a systematic one) for
+        every NAME of :data:`MASTER_RESULTS`.
+    """
+    h = np.atleast_2d(np.asarray(h, dtype=np.float64))
+    H = np.asarray(H, dtype=np.float64)
+    hs = resample_scaled(x, h, H, s_grid)
+    base = _results(s_grid, hs, H)
+    n = len(H)
+    rng = np.random.default_rng(seed)
+    boots = {k: [] for k in MASTER_RESULTS}
+    for _ in range(int(n_boot) if n >= 2 else 0):
+        pick = rng.integers(0, n, n)
+        for k, v in _results(s_grid, hs[pick], H[pick]).items():
+            boots[k].append(v)
+    out = {}
+    sys = {k: math.nan for k in MASTER_RESULTS}
+    if h_std_sys is not None:
+        d = np.nan_to_num(np.atleast_2d(np.asarray(h_std_sys, dtype=np.float64)), nan=0.0)
+        h1 = h + d
+        H1 = blade_depths(x, h1, window_mm=window_mm, degree=degree)
+        if np.all(np.isfinite(H1) & (H1 > 0)):
+            moved = _results(s_grid, resample_scaled(x, h1, H1, s_grid), H1)
+            sys = {k: abs(moved[k] - base[k]) for k in MASTER_RESULTS}
+    for k in MASTER_RESULTS:
+        b = np.asarray(boots[k], dtype=np.float64)
+        b = b[np.isfinite(b)]
+        stat = float(np.std(b, ddof=1)) if len(b) >= 10 else math.nan
+        out[f"{k}_std_stat"] = stat
+        out[f"{k}_std_sys"] = sys[k]
+        out[f"{k}_std"] = float(np.hypot(stat, sys[k])) if math.isfinite(sys[k]) else stat
+    return out
+
+
 def master_curve(
     ps,
     *,
@@ -602,6 +683,11 @@ def master_curve(
     for key in ("mass_g", "r0_mm", "omega_rad_s", "delta_mm", "rig_sha256", "rig_file", "fps"):
         if key in ps.attrs:
             attrs[key] = ps.attrs[key]
+    attrs["H_mean_mm"] = float(np.mean(H))
+    sys_h = None if ps.h_std_sys is None else ps.h_std_sys[idx]
+    attrs.update(master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree))
+    attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0); NAME_std_sys: "
+                            "every profile moved by its h_std_sys at once (the calibration's error, correlated between frames)")
     fr = np.full(len(H), np.nan)
     omega = _omega(ps.attrs)
     if omega is not None:

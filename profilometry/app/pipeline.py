@@ -535,8 +535,9 @@ def _fmt(v, spec=".3g") -> str:
 
 #: The rows of summary.md: (label, field of ExperimentNumbers.as_dict(), format, field of its uncertainty)
 SUMMARY_ROWS = [
-    ("θ_M (deg)", "theta_M_deg", ".2f", None), ("s_tip = x_tip/H", "s_tip", ".3g", None), ("slope at the blade", "slope_blade", ".3g", None),
-    ("slope at the front", "slope_front", ".3g", None), ("Froude number", "froude", ".3g", None),
+    ("θ_M (deg)", "theta_M_deg", ".2f", "theta_M_deg_std"), ("s_tip = x_tip/H", "s_tip", ".3g", "s_tip_std"),
+    ("slope at the blade", "slope_blade", ".3g", "slope_blade_std"), ("slope at the front", "slope_front", ".3g", "slope_front_std"),
+    ("Froude number", "froude", ".3g", None),
     ("profiles in the master curve", "n_profiles", ".3g", None),
     ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", None), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", None), ("C = μδ/H0", "C", ".3g", None),
     ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
@@ -553,13 +554,16 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
 
     flat = numbers.as_dict()
     lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
-             "| quantity | value |", "|---|---|"]
+             "| quantity | value ± 1σ (statistical, systematic) |", "|---|---|"]
     for label, key, spec, err in SUMMARY_ROWS:
         if key not in flat:
             continue
         value = _fmt(flat[key], spec)
         if err is not None and err in flat:
             value += f" ± {_fmt(flat[err], '.2g')}"
+            parts = [f"{what} {_fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
+            if parts:
+                value += f" ({', '.join(parts)})"
         lines.append(f"| {label} | {value} |")
     if flat.get("verdict"):
         lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]

@@ -89,12 +89,27 @@ class MasterNumbers:
     slope_front: float | None = None
     froude: float | None = None
     n_profiles: int | None = None
+    #: 1-sigma of the results (total, statistical, systematic; master.h5's NAME_std attributes, SPEC section 8)
+    theta_M_deg_std: float | None = None
+    theta_M_deg_std_stat: float | None = None
+    theta_M_deg_std_sys: float | None = None
+    s_tip_std: float | None = None
+    s_tip_std_stat: float | None = None
+    s_tip_std_sys: float | None = None
+    slope_blade_std: float | None = None
+    slope_blade_std_stat: float | None = None
+    slope_blade_std_sys: float | None = None
+    slope_front_std: float | None = None
+    slope_front_std_stat: float | None = None
+    slope_front_std_sys: float | None = None
 
     @classmethod
     def from_master(cls, mc) -> MasterNumbers:
         a = mc.attrs
+        stds = {f"{n}{suf}": _number(a.get(f"{n}{suf}")) for n in ("theta_M_deg", "s_tip", "slope_blade", "slope_front")
+                for suf in ("_std", "_std_stat", "_std_sys")}
         return cls(theta_M_deg=_number(a.get("theta_M_deg")), s_tip=_number(a.get("s_tip")), slope_blade=_number(a.get("slope_blade")),
-                   slope_front=_number(a.get("slope_front")), froude=_number(a.get("froude")), n_profiles=len(mc.H))
+                   slope_front=_number(a.get("slope_front")), froude=_number(a.get("froude")), n_profiles=len(mc.H), **stds)
 
 
 @dataclass

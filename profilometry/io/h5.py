@@ -101,7 +101,10 @@ def _clean_attr(value):
     if value is None:
         return "none"
     if isinstance(value, Path):
-        return str(value)
+        value = str(value)
+    if isinstance(value, str):
+        # text read from a damaged file may hold undecodable bytes (surrogates): HDF5 stores UTF-8 only
+        return value.encode("utf-8", "replace").decode("utf-8")
     return value
 
 

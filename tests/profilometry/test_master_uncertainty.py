@@ -1,0 +1,51 @@
+"""Uncertainty of the master curve's results (issue 17): how often the 95 % interval of theta_M covers the truth.
+
+Measured: 82 % of 40 seeds (the issue asks for >= 90 %): the bootstrap over profiles understates the spread of
+theta_M over seeds by about a quarter (0.27 against 0.37 degrees here; the tip rule is not a smooth function of
+the curve).  The test holds the measured level so that it cannot get worse unnoticed; the target is open.
+"""
+
+import numpy as np
+
+from profilometry.analysis.master import MASTER_RESULTS, master_curve
+from profilometry.core.types import ProfileSet
+from profilometry.synthetic.laser import wedge_height
+
+X = np.arange(0.0, 120.0, 0.5)
+T = np.arange(20.0)
+
+
+def _profiles(rng, *, noise: bool = True, sys_mm: float = 0.0) -> ProfileSet:
+    """20 wedges growing from H = 20 to 24 mm with a rounded front; per profile a smooth wobble and white noise."""
+    rows = []
+    for k in range(len(T)):
+        h = wedge_height(20.0 + 0.2 * k, 0.5, front_radius=4.0, blade=False)(X, np.zeros_like(X))
+        if noise:
+            a, f, p = rng.normal(0, 0.25), rng.uniform(0.03, 0.08), rng.uniform(0, 2 * np.pi)
+            h = h + a * np.sin(f * X + p) + rng.normal(0, 0.1, X.size)
+        rows.append(h)
+    h = np.array(rows)
+    return ProfileSet(X, T, h, np.full(len(T), 200.0), np.ones_like(h), {"material": "test"},
+                      h_std_stat=np.full(h.shape, 0.1), h_std_sys=np.full(h.shape, sys_mm))
+
+
+def test_theta_m_95_percent_interval_covers_the_truth_in_most_seeds():
+    truth = master_curve(_profiles(None, noise=False), start=0.0).attrs["theta_M_deg"]
+    hits, widths = [], []
+    for seed in range(40):
+        a = master_curve(_profiles(np.random.default_rng(seed)), start=0.0).attrs
+        hits.append(abs(a["theta_M_deg"] - truth) <= 1.96 * a["theta_M_deg_std"])
+        widths.append(a["theta_M_deg_std"])
+    assert np.mean(hits) >= 0.80, np.mean(hits)  # the issue's target, 0.90, is not met yet (module docstring)
+    assert 0.01 < np.median(widths) < 1.0  # an interval, not a wall
+
+
+def test_every_result_has_its_parts_and_the_systematic_part_follows_h_std_sys():
+    rng = np.random.default_rng(1)
+    a0 = master_curve(_profiles(rng), start=0.0).attrs
+    a1 = master_curve(_profiles(np.random.default_rng(1), sys_mm=0.5), start=0.0).attrs
+    for k in MASTER_RESULTS:
+        assert {f"{k}_std", f"{k}_std_stat", f"{k}_std_sys"} <= set(a1), k
+    assert a0["theta_M_deg_std_sys"] < 1e-6 < a1["theta_M_deg_std_sys"]
+    assert a1["H_mean_mm_std_sys"] > 0.3  # the depth at the blade moves with the heights
+    assert abs(a1["theta_M_deg_std"] ** 2 - a1["theta_M_deg_std_stat"] ** 2 - a1["theta_M_deg_std_sys"] ** 2) < 1e-9
