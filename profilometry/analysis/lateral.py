@@ -48,6 +48,7 @@ import logging
 import math
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from profilometry.analysis.master import blade_depths
 from profilometry.core.errors import InputError, ParameterError
@@ -64,6 +65,8 @@ __all__ = [
     "grid_profile",
     "despike",
     "lateral_profiles",
+    "sweep_uncertainty",
+    "blade_depth_std",
     # the rules shared with the models and the DEM (profilometry.core.measures and
     # profilometry.core.scales), re-exported for this module's users
     "profile_maximum",
@@ -175,6 +178,82 @@ def despike(values, *, n_sigma: float = 4.0, floor: float = 1.0, max_fraction: f
     return v
 
 
+#: parametric bootstrap draws per sweep for the tracks' statistical part
+SWEEP_DRAWS = 100
+
+
+def _tracks(y_frames, H_frames, y_grid, edge_mm: float) -> np.ndarray:
+    """(y_minus, y_plus, y_max, H_max) of one sweep's depths at the frames (core.measures' rules)."""
+    Hg = grid_profile(y_frames, H_frames, y_grid)
+    ym, hm = profile_maximum(y_grid, Hg)
+    lo, hi = profile_edges(y_grid, Hg, threshold=edge_mm, y_max=ym)
+    return np.array([lo, hi, ym, hm], dtype=np.float64)
+
+
+def blade_depth_std(x, h_std, *, window_mm: float = 20.0) -> np.ndarray:
+    """1-sigma (mm) of each frame's depth at the blade: the median 1-sigma of its heights within ``window_mm`` of the blade.
+
+    Parameters
+    ----------
+    x : ndarray of shape (nx,), mm
+    h_std : ndarray of shape (n, nx), mm
+
+    Returns
+    -------
+    ndarray of shape (n,); NaN where no height there has one
+    """
+    near = (np.asarray(x) >= 0) & (np.asarray(x) <= window_mm)
+    s = np.asarray(h_std, dtype=np.float64)[:, near]
+    out = np.full(s.shape[0], np.nan)
+    ok = np.isfinite(s).any(axis=1)
+    out[ok] = np.nanmedian(s[ok], axis=1)
+    return out
+
+
+def sweep_uncertainty(y_frames, H_frames, y_grid, *, edge_mm: float, H_std_stat=None, H_sys=None, draws: int = SWEEP_DRAWS,
+                      seed: int = 0) -> dict:
+    """Statistical and systematic 1-sigma of one sweep's y_minus, y_plus, y_max and H_max (mm).
+
+    Statistical: a parametric bootstrap (seeded): the frames' depths redrawn
+    with their 1-sigma ``H_std_stat`` (independent between frames) about the
+    sweep's shape (a running median of 5 frames), the tracks measured again
+    with the same rules; their standard deviation.
+    Systematic: the tracks of ``H_sys`` (the depths of the heights moved by
+    their calibration 1-sigma, :func:`~profilometry.analysis.master.blade_depths`)
+    minus those of ``H_frames``, in absolute value.
+
+    Returns
+    -------
+    dict
+        ``NAME_std_stat``, ``NAME_std_sys``, ``NAME_std`` (floats; NaN where not known).
+    """
+    names = ("y_minus", "y_plus", "y_max", "H_max")
+    base = _tracks(y_frames, H_frames, y_grid, edge_mm)
+    stat = np.full(4, np.nan)
+    if H_std_stat is not None and np.isfinite(H_std_stat).any():
+        rng = np.random.default_rng(seed)
+        sig = np.nan_to_num(np.asarray(H_std_stat, dtype=np.float64), nan=0.0)
+        # the draws scatter about the sweep's noise-free shape (a running median of 5 frames), not about its noisy values:
+        # the maximum and the edges are not linear in the depths, and noise added to noise would overstate them
+        Hf = np.asarray(H_frames, dtype=np.float64)
+        fin = np.isfinite(Hf)
+        shape = Hf.copy()
+        if fin.sum() >= 5:
+            shape[fin] = median_filter(Hf[fin], size=5, mode="nearest")
+        runs = np.array([_tracks(y_frames, shape + rng.normal(0.0, 1.0, len(sig)) * sig, y_grid, edge_mm) for _ in range(int(draws))])
+        for k in range(4):
+            v = runs[:, k][np.isfinite(runs[:, k])]
+            if len(v) >= 10:
+                stat[k] = float(np.std(v, ddof=1))
+    sys = np.abs(_tracks(y_frames, H_sys, y_grid, edge_mm) - base) if H_sys is not None else np.full(4, np.nan)
+    out = {}
+    for k, name in enumerate(names):
+        out[f"{name}_std_stat"] = float(stat[k])
+        out[f"{name}_std_sys"] = float(sys[k])
+        out[f"{name}_std"] = float(np.hypot(stat[k], sys[k])) if np.isfinite(sys[k]) else float(stat[k])
+    return out
+
+
 def _float_attr(attrs, key):
     v = attrs.get(key)
     try:
@@ -258,6 +337,7 @@ def lateral_profiles(
     n = len(sweeps)
     Hgrid = np.full((n, len(y_grid)), np.nan)
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
+    std: dict[str, np.ndarray] = {}
     for k, idx in enumerate(sweeps):
         Hf = despike(blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
@@ -272,6 +352,15 @@ def lateral_profiles(
                 yplus[k] = np.nan
         ref = ym[k] if np.isfinite(ym[k]) else float(np.mean(ps.y[idx]))
         times[k] = ps.time[idx][int(np.argmin(np.abs(ps.y[idx] - ref)))]
+        if ps.h_std_stat is not None:
+            H_sys = None
+            if ps.h_std_sys is not None:
+                moved = ps.h[idx] + np.nan_to_num(ps.h_std_sys[idx], nan=0.0)
+                H_sys = np.where(np.isfinite(Hf), blade_depths(ps.x, moved, window_mm=window_mm, degree=degree), np.nan)
+            u = sweep_uncertainty(ps.y[idx], Hf, y_grid, edge_mm=edge_mm, H_std_stat=blade_depth_std(ps.x, ps.h_std_stat[idx]),
+                                  H_sys=H_sys, seed=k)
+            for name, v in u.items():
+                std.setdefault(name, np.full(n, np.nan))[k] = v
     if not np.isfinite(Hgrid).any():
         raise ParameterError("ps", f"none of the {n} sweeps has a measurable depth at the blade (every height NaN or flat?)")
     empty = [k for k in range(n) if not np.isfinite(Hgrid[k]).any()]
@@ -318,4 +407,11 @@ def lateral_profiles(
         V = material.volume_mm3(mass)
         attrs["volume_mm3"] = V
         attrs.update(paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0), omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"), delta_mm=_float_attr(ps.attrs, "delta_mm")))
-    return LateralSet(y=y_grid, time=times, H=Hgrid, y_minus=yminus, y_plus=yplus, y_max=ym, H_max=hm, attrs=attrs)
+    if std:
+        attrs["uncertainty"] = (f"NAME_std_stat: parametric bootstrap of each frame's depth at the blade ({SWEEP_DRAWS} draws per sweep, "
+                                "seeded by the sweep's index); NAME_std_sys: the heights moved by their h_std_sys")
+        # an edge the sweep did not measure has no uncertainty
+        for name in ("y_minus", "y_plus"):
+            for part in ("_std", "_std_stat", "_std_sys"):
+                std[name + part][~np.isfinite(yminus if name == "y_minus" else yplus)] = np.nan
+    return LateralSet(y=y_grid, time=times, H=Hgrid, y_minus=yminus, y_plus=yplus, y_max=ym, H_max=hm, attrs=attrs, std=std)

@@ -550,7 +550,8 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
     dict
         ``NAME_std_stat``, ``NAME_std_sys``, ``NAME_std`` (their root sum of
         squares, or the statistical part alone without a systematic one) for
-        every NAME of :data:`MASTER_RESULTS`.
+        every NAME of :data:`MASTER_RESULTS`, and ``mean_std_stat``,
+        ``mean_std_sys`` (ns,): the same for the mean curve on ``s_grid``.
     """
     h = np.atleast_2d(np.asarray(h, dtype=np.float64))
     H = np.asarray(H, dtype=np.float64)
@@ -559,19 +560,27 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
     n = len(H)
     rng = np.random.default_rng(seed)
     boots = {k: [] for k in MASTER_RESULTS}
+    curves = []
     for _ in range(int(n_boot) if n >= 2 else 0):
         pick = rng.integers(0, n, n)
         for k, v in _results(s_grid, hs[pick], H[pick]).items():
             boots[k].append(v)
-    out = {}
+        curves.append(scaled_statistics(hs[pick])[0])
+    out = {"mean_std_stat": np.full(len(s_grid), np.nan), "mean_std_sys": np.full(len(s_grid), np.nan)}
+    if len(curves) >= 10:
+        c = np.array(curves)
+        enough = np.isfinite(c).sum(axis=0) >= 10
+        out["mean_std_stat"][enough] = [float(np.std(col[np.isfinite(col)], ddof=1)) for col in c[:, enough].T]
     sys = {k: math.nan for k in MASTER_RESULTS}
     if h_std_sys is not None:
         d = np.nan_to_num(np.atleast_2d(np.asarray(h_std_sys, dtype=np.float64)), nan=0.0)
         h1 = h + d
         H1 = blade_depths(x, h1, window_mm=window_mm, degree=degree)
         if np.all(np.isfinite(H1) & (H1 > 0)):
-            moved = _results(s_grid, resample_scaled(x, h1, H1, s_grid), H1)
+            hs1 = resample_scaled(x, h1, H1, s_grid)
+            moved = _results(s_grid, hs1, H1)
             sys = {k: abs(moved[k] - base[k]) for k in MASTER_RESULTS}
+            out["mean_std_sys"] = np.abs(scaled_statistics(hs1)[0] - scaled_statistics(hs)[0])
     for k in MASTER_RESULTS:
         b = np.asarray(boots[k], dtype=np.float64)
         b = b[np.isfinite(b)]
@@ -685,7 +694,9 @@ def master_curve(
             attrs[key] = ps.attrs[key]
     attrs["H_mean_mm"] = float(np.mean(H))
     sys_h = None if ps.h_std_sys is None else ps.h_std_sys[idx]
-    attrs.update(master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree))
+    unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree)
+    mean_std_stat, mean_std_sys = unc.pop("mean_std_stat"), unc.pop("mean_std_sys")
+    attrs.update(unc)
     attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0); NAME_std_sys: "
                             "every profile moved by its h_std_sys at once (the calibration's error, correlated between frames)")
     fr = np.full(len(H), np.nan)
@@ -693,4 +704,5 @@ def master_curve(
     if omega is not None:
         fr = froude_number(ps.y[idx], H, omega)
         attrs["froude"] = float(np.nanmean(fr))
-    return MasterCurve(s=s_grid, mean=mean, std=std, count=cnt, H=H, time=t, y=ps.y[idx], froude=fr, attrs=attrs, scaled=hs[:, keep])
+    return MasterCurve(s=s_grid, mean=mean, std=std, count=cnt, H=H, time=t, y=ps.y[idx], froude=fr, attrs=attrs, scaled=hs[:, keep],
+                       mean_std_stat=mean_std_stat, mean_std_sys=mean_std_sys if sys_h is not None else None)

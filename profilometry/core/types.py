@@ -92,6 +92,10 @@ class MasterCurve:
         (mean, when Omega is known), ``material`` and the selection used.
     scaled : ndarray of shape (np, ns), optional
         The scaled profiles on the s grid (kept in memory for figures; written as ``scaled``).
+    mean_std_stat, mean_std_sys : ndarray of shape (ns,), optional
+        The measurement's 1-sigma of ``mean`` (not the spread ``std`` of the
+        profiles): statistical (bootstrap over the profiles) and systematic
+        (the calibration's, through ``h_std_sys``).
     """
 
     s: np.ndarray
@@ -104,6 +108,8 @@ class MasterCurve:
     froude: np.ndarray
     attrs: dict = field(default_factory=dict)
     scaled: np.ndarray | None = None
+    mean_std_stat: np.ndarray | None = None
+    mean_std_sys: np.ndarray | None = None
 
     @property
     def theta_M_deg(self) -> float:
@@ -132,6 +138,10 @@ class LateralSet:
     attrs : dict
         ``edge_mm``, ``y0_mm`` and, where known, ``H0_mm``, ``t0_s``, ``C``,
         ``mu``, ``omega_rad_s``, ``delta_mm``, ``kind`` ("experiment"/"model").
+    std : dict of str to ndarray of shape (nsweep,)
+        1-sigma of the tracks, mm: ``NAME_std``, ``NAME_std_stat``,
+        ``NAME_std_sys`` for NAME in y_minus, y_plus, y_max, H_max (empty
+        when not known, e.g. a model).
     """
 
     y: np.ndarray
@@ -142,6 +152,7 @@ class LateralSet:
     y_max: np.ndarray
     H_max: np.ndarray
     attrs: dict = field(default_factory=dict)
+    std: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.y = np.asarray(self.y, dtype=np.float64)

@@ -31,6 +31,11 @@ LATERAL_VARIABLES: dict[str, tuple[str, ...]] = {
     "y_max": ("mm", "world y of the lateral profile's maximum"),
     "H_max": ("mm", "maximum of the lateral profile"),
 }
+#: the tracks with an uncertainty (variables NAME_std, NAME_std_stat, NAME_std_sys on sweep)
+TRACKS = ("y_minus", "y_plus", "y_max", "H_max")
+_PARTS = {"_std": "1-sigma uncertainty of {} (both parts in quadrature)",
+          "_std_stat": "statistical 1-sigma of {} (parametric bootstrap of the depths' scatter, seeded)",
+          "_std_sys": "systematic 1-sigma of {} (the heights moved by their calibration error)"}
 
 
 def write_lateral(path: str | os.PathLike, lat: LateralSet) -> Path:
@@ -51,6 +56,13 @@ def write_lateral(path: str | os.PathLike, lat: LateralSet) -> Path:
         attrs=attrs,
         var_attrs=described(LATERAL_VARIABLES),
     )
+    for name, values in lat.std.items():
+        base = next((t for t in TRACKS if name.startswith(t + "_std")), None)
+        if base is None:
+            raise ValueError(f"std: {name!r} is not the uncertainty of a track ({', '.join(TRACKS)})")
+        ds.data_vars[name] = (("sweep",), np.asarray(values, dtype=np.float64))
+        ds.var_attrs[name] = {"units": "mm", "long_name": _PARTS[name[len(base):]].format(base)}
+        ds.var_attrs[base]["ancillary_variables"] = " ".join(k for k in lat.std if k.startswith(base + "_std"))
     return write_dataset(path, ds)
 
 
@@ -63,6 +75,9 @@ def read_lateral(path: str | os.PathLike) -> LateralSet:
     """
     ds = read_dataset(path, expect_format=LATERAL_FORMAT, what="lateral file")
     tracks = ("time", "y_minus", "y_plus", "y_max", "H_max")
+    stds = [f"{t}{part}" for t in TRACKS for part in _PARTS]
     check_layout(ds, path, coords={"y": "increasing", "sweep": "index"},
-                 variables={"H": ("sweep", "y"), **{k: ("sweep",) for k in tracks}}, finite=("H", *tracks))
-    return LateralSet(ds["y"], ds["time"], ds["H"], ds["y_minus"], ds["y_plus"], ds["y_max"], ds["H_max"], dict(ds.attrs))
+                 variables={"H": ("sweep", "y"), **{k: ("sweep",) for k in tracks}}, optional={k: ("sweep",) for k in stds},
+                 finite=("H", *tracks, *stds))
+    return LateralSet(ds["y"], ds["time"], ds["H"], ds["y_minus"], ds["y_plus"], ds["y_max"], ds["H_max"], dict(ds.attrs),
+                      std={k: ds[k] for k in stds if k in ds})

@@ -27,6 +27,9 @@ MASTER_VARIABLES: dict[str, tuple[str, ...]] = {
     "y": ("mm", "world y of the profile (where the laser sheet meets the blade)", "projection_y_coordinate"),
     "froude": ("1", "Froude number of the profile, (omega y)^2 / (g H)"),
     "scaled": ("1", "the profile's h/H on the s grid"),
+    "mean_std": ("1", "measurement 1-sigma of mean (statistical and systematic parts in quadrature; not the spread std)"),
+    "mean_std_stat": ("1", "statistical 1-sigma of mean: bootstrap over the profiles (seeded)"),
+    "mean_std_sys": ("1", "systematic 1-sigma of mean: the profiles moved by their calibration error h_std_sys"),
 }
 
 
@@ -47,8 +50,16 @@ def write_master(path: str | os.PathLike, mc: MasterCurve) -> Path:
     }
     if mc.scaled is not None:
         data_vars["scaled"] = (("profile", "s"), np.asarray(mc.scaled, dtype=np.float32))
+    parts = {k: np.asarray(v, dtype=np.float64) for k, v in (("mean_std_stat", mc.mean_std_stat), ("mean_std_sys", mc.mean_std_sys))
+             if v is not None}
+    if parts:
+        data_vars["mean_std"] = (("s",), np.sqrt(sum(np.nan_to_num(v, nan=0.0) ** 2 for v in parts.values())))
+        data_vars["mean_std"][1][~np.isfinite(parts.get("mean_std_stat", next(iter(parts.values()))))] = np.nan
+        data_vars.update({k: (("s",), v) for k, v in parts.items()})
     ds = Dataset(coords={"s": np.asarray(mc.s, dtype=np.float64), "profile": np.arange(n)}, data_vars=data_vars, attrs=attrs,
                  var_attrs=described({k: MASTER_VARIABLES[k] for k in ("s", "profile", *data_vars)}))
+    if "mean_std" in data_vars:
+        ds.var_attrs["mean"]["ancillary_variables"] = " ".join(k for k in ("mean_std", "mean_std_stat", "mean_std_sys") if k in data_vars)
     return write_dataset(path, ds)
 
 
@@ -61,10 +72,13 @@ def read_master(path: str | os.PathLike) -> MasterCurve:
     ds = read_dataset(path, expect_format=MASTER_FORMAT, what="master-curve file")
     check_layout(ds, path, coords={"s": "increasing", "profile": "index"},
                  variables={"mean": ("s",), "std": ("s",), "count": ("s",), "H": ("profile",), "time": ("profile",)},
-                 optional={"y": ("profile",), "froude": ("profile",), "scaled": ("profile", "s")}, finite=("mean", "std", "H", "time"))
+                 optional={"y": ("profile",), "froude": ("profile",), "scaled": ("profile", "s"), "mean_std": ("s",),
+                           "mean_std_stat": ("s",), "mean_std_sys": ("s",)}, finite=("mean", "std", "H", "time"))
     n = len(ds["H"])
     get = lambda k: ds[k] if k in ds else np.full(n, np.nan)  # noqa: E731
     return MasterCurve(
         s=ds["s"], mean=ds["mean"], std=ds["std"], count=ds["count"], H=ds["H"], time=ds["time"],
         y=get("y"), froude=get("froude"), attrs=dict(ds.attrs), scaled=ds["scaled"] if "scaled" in ds else None,
+        mean_std_stat=ds["mean_std_stat"] if "mean_std_stat" in ds else None,
+        mean_std_sys=ds["mean_std_sys"] if "mean_std_sys" in ds else None,
     )

@@ -39,7 +39,7 @@ def _theta_line(ax, s_tip: float, theta: float, **kw):
 
 
 def plot_master_curve(mc, path: str | os.PathLike, *, show_profiles: bool = True, title: str | None = None) -> Path:
-    """Scaled profiles, mean, grey std band and the dashed theta_M line.
+    """Scaled profiles, mean, grey std band (the profiles' spread), red band (the mean's measurement uncertainty) and the dashed theta_M line.
 
     Parameters
     ----------
@@ -58,6 +58,12 @@ def plot_master_curve(mc, path: str | os.PathLike, *, show_profiles: bool = True
         for row in np.asarray(mc.scaled):
             ax.plot(s, row, color="0.45", lw=0.4, alpha=0.6)
     ax.plot(s, mean, "k-", lw=1.5, label=f"mean of {len(mc.H)} profiles")
+    parts = [np.asarray(p, dtype=np.float64) for p in (mc.mean_std_stat, mc.mean_std_sys) if p is not None]
+    if parts:
+        # the measurement's own uncertainty of the mean, beside (not instead of) the profiles' spread
+        u = np.sqrt(sum(np.nan_to_num(p, nan=0.0) ** 2 for p in parts))
+        u[~np.isfinite(parts[0])] = np.nan
+        ax.fill_between(s, mean - u, mean + u, color="C3", alpha=0.5, lw=0, label="±1σ of the mean (measurement: stat, sys)")
     _theta_line(ax, mc.s_tip, mc.theta_M_deg)
     ax.set_xlabel("$x/H$")
     ax.set_ylabel("$h/H$")

@@ -6,9 +6,13 @@ the curve).  The test holds the measured level so that it cannot get worse unnot
 """
 
 import numpy as np
+import xarray as xr
 
+from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import MASTER_RESULTS, master_curve
 from profilometry.core.types import ProfileSet
+from profilometry.io.master import read_master, write_master
+from profilometry.plots.figures import plot_master_curve
 from profilometry.synthetic.laser import wedge_height
 
 X = np.arange(0.0, 120.0, 0.5)
@@ -49,3 +53,34 @@ def test_every_result_has_its_parts_and_the_systematic_part_follows_h_std_sys():
     assert a0["theta_M_deg_std_sys"] < 1e-6 < a1["theta_M_deg_std_sys"]
     assert a1["H_mean_mm_std_sys"] > 0.3  # the depth at the blade moves with the heights
     assert abs(a1["theta_M_deg_std"] ** 2 - a1["theta_M_deg_std_stat"] ** 2 - a1["theta_M_deg_std_sys"] ** 2) < 1e-9
+
+
+def test_master_file_holds_the_measurement_band_beside_the_spread(tmp_path):
+    mc = master_curve(_profiles(np.random.default_rng(2), sys_mm=0.2), start=0.0)
+    write_master(tmp_path / "m.h5", mc)
+    with xr.open_dataset(tmp_path / "m.h5", engine="h5netcdf") as ds:
+        assert ds["mean"].attrs["ancillary_variables"] == "mean_std mean_std_stat mean_std_sys"
+        band, spread = ds["mean_std"].values, ds["std"].values
+        ok = np.isfinite(band) & (ds["s"].values < 1.5)
+        # the mean of 20 profiles is known about sqrt(20) times better than one profile
+        assert 0 < np.median(band[ok]) < 0.6 * np.median(spread[ok])
+        assert {"theta_M_deg_std", "theta_M_deg_std_stat", "theta_M_deg_std_sys"} <= set(ds.attrs)
+    assert plot_master_curve(read_master(tmp_path / "m.h5"), tmp_path / "m.png").stat().st_size > 0
+
+
+def _sweep(rng, sigma):
+    """One traverse sweep over a parabolic lateral profile; every frame's heights off by one N(0, sigma) offset."""
+    y = np.arange(0.0, 400.0, 4.0)
+    H = np.clip(20.0 * (1 - ((y - 200.0) / 150.0) ** 2), 0.0, None)
+    h = np.clip(H[:, None] - 0.5 * X[None, :], 0.0, None) + rng.normal(0, sigma, (len(y), 1))
+    return ProfileSet(X, np.arange(len(y), dtype=float), h, y, np.ones_like(h), {}, h_std_stat=np.full(h.shape, sigma),
+                      h_std_sys=np.zeros(h.shape))
+
+
+def test_lateral_tracks_stated_sigma_matches_their_scatter_over_seeds():
+    runs = [lateral_profiles(_sweep(np.random.default_rng(seed), 0.4), edge_mm=2.0) for seed in range(30)]
+    for name in ("y_minus", "y_plus", "H_max"):
+        actual = np.std([getattr(r, name)[0] for r in runs], ddof=1)
+        stated = np.sqrt(np.mean([r.std[f"{name}_std_stat"][0] ** 2 for r in runs]))
+        assert 0.7 < stated / actual < 1.4, (name, stated, actual)
+        assert all(r.std[f"{name}_std_sys"][0] == 0 for r in runs)
