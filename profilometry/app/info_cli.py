@@ -51,8 +51,7 @@ KINDS = {
 _NUMBERS = {
     "profilometry-master/1": ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "H_mean_mm", "froude", "window_start_s",
                               "window_end_s"),
-    "profilometry-lateral/1": ("H_max_mm", "y_max_mm", "y_minus_mm", "y_plus_mm", "H0_mm", "t0_s", "C", "mu", "y0_mm",
-                               "volume_mm3", "edge_mm"),
+    "profilometry-lateral/1": ("H0_mm", "t0_s", "C", "mu", "y0_mm", "volume_mm3", "edge_mm"),
     "profilometry-piv/1": ("window_px", "overlap_px", "dt_frames", "passes", "fps"),
     "profilometry-dem/1": ("speed", "froude", "H", "s_tip", "theta_deg", "slope_blade", "slope_front", "M_w", "mu_x", "mu_z",
                            "particles", "A_X", "p_X", "A_Y", "p_Y", "Y_ratio", "mu_eff"),
@@ -162,6 +161,25 @@ def _facts(fmt: str, ds: Dataset) -> list[str]:
     return []
 
 
+def _last_sweep(ds: Dataset) -> list[dict]:
+    """The tracks of the last sweep that crossed both edges, with their 1-sigma variables (``y_max_std``...)."""
+    both = np.flatnonzero(np.isfinite(np.asarray(ds["y_minus"], float)) & np.isfinite(np.asarray(ds["y_plus"], float)))
+    if not len(both):
+        return []
+    k = int(both[-1])
+    values = {f"{t}_mm": float(np.asarray(ds[t])[k]) for t in ("y_minus", "y_plus", "y_max", "H_max")}
+    for t in ("y_minus", "y_plus", "y_max", "H_max"):
+        for part in ("_std", "_std_stat", "_std_sys"):
+            if f"{t}{part}" in ds:
+                values[f"{t}_mm{part}"] = float(np.asarray(ds[f"{t}{part}"])[k])
+    out = []
+    for t in ("y_minus", "y_plus", "y_max", "H_max"):
+        n = _number(values, f"{t}_mm")
+        n["name"] = f"{t}_mm (sweep {k}, t = {float(np.asarray(ds['time'])[k]):.4g} s)"
+        out.append(n)
+    return out
+
+
 def _rig_info(p: Path, d: dict) -> dict:
     q = d.get("quality") or {}
     numbers = [{"name": k, "value": float(v)} for k, v in q.items() if isinstance(v, int | float) and not isinstance(v, bool)]
@@ -211,6 +229,8 @@ def file_info(path: str | os.PathLike) -> dict:
     if "experiment" in a:
         inputs["experiment"] = _check(a.get("experiment_sha256"), str(a["experiment"]), base)
     numbers = [n for n in (_number(a, k) for k in _NUMBERS.get(fmt, ())) if n is not None]
+    if fmt == "profilometry-lateral/1":
+        numbers = _last_sweep(ds) + numbers
     if not package:
         kind = (f"an HDF5 file not written by profilometry (format {fmt!r})" if fmt
                 else "an HDF5 file not written by profilometry (no format attribute)")

@@ -57,6 +57,7 @@ from profilometry.app.results import (
     ComparisonResult,
     ExperimentNumbers,
     FitNumbers,
+    LateralNumbers,
     MasterNumbers,
     Scales,
 )
@@ -537,8 +538,12 @@ def _fmt(v, spec=".3g") -> str:
 SUMMARY_ROWS = [
     ("θ_M (deg)", "theta_M_deg", ".2f", "theta_M_deg_std"), ("s_tip = x_tip/H", "s_tip", ".3g", "s_tip_std"),
     ("slope at the blade", "slope_blade", ".3g", "slope_blade_std"), ("slope at the front", "slope_front", ".3g", "slope_front_std"),
+    ("H at the blade, mean of the master profiles (mm)", "H_mean_mm", ".3g", "H_mean_mm_std"),
     ("Froude number", "froude", ".3g", None),
     ("profiles in the master curve", "n_profiles", ".3g", None),
+    ("last complete sweep: time (s)", "lateral_time_s", ".3g", None),
+    ("  y− (mm)", "lateral_y_minus_mm", ".4g", "lateral_y_minus_mm_std"), ("  y+ (mm)", "lateral_y_plus_mm", ".4g", "lateral_y_plus_mm_std"),
+    ("  y_max (mm)", "lateral_y_max_mm", ".4g", "lateral_y_max_mm_std"), ("  H_max (mm)", "lateral_H_max_mm", ".3g", "lateral_H_max_mm_std"),
     ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", None), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", None), ("C = μδ/H0", "C", ".3g", None),
     ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
     ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
@@ -559,7 +564,7 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
         if key not in flat:
             continue
         value = _fmt(flat[key], spec)
-        if err is not None and err in flat:
+        if err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
             value += f" ± {_fmt(flat[err], '.2g')}"
             parts = [f"{what} {_fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
             if parts:
@@ -637,7 +642,9 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
         sweep = _step_extract(run, "sweep", rig_path, out / "sweep_profiles.h5")
         lateral = _step_lateral(run, sweep, master)
 
-        la = read_lateral(lateral).attrs
+        lat = read_lateral(lateral)
+        la = lat.attrs
+        numbers.lateral = LateralNumbers.from_lateral(lat)
         numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"))
     models = _step_models(run, master, lateral)
     if "fit" in models:

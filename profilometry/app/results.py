@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
+import numpy as np
+
 from profilometry.core.files import json_safe
 
-__all__ = ["CalibrationNumbers", "Scales", "MasterNumbers", "FitNumbers", "ComparisonResult", "ExperimentNumbers", "json_ready"]
+__all__ = ["CalibrationNumbers", "Scales", "MasterNumbers", "LateralNumbers", "FitNumbers", "ComparisonResult", "ExperimentNumbers",
+           "json_ready"]
 
 
 def json_ready(obj):
@@ -102,14 +105,60 @@ class MasterNumbers:
     slope_front_std: float | None = None
     slope_front_std_stat: float | None = None
     slope_front_std_sys: float | None = None
+    H_mean_mm: float | None = None
+    H_mean_mm_std: float | None = None
+    H_mean_mm_std_stat: float | None = None
+    H_mean_mm_std_sys: float | None = None
 
     @classmethod
     def from_master(cls, mc) -> MasterNumbers:
         a = mc.attrs
-        stds = {f"{n}{suf}": _number(a.get(f"{n}{suf}")) for n in ("theta_M_deg", "s_tip", "slope_blade", "slope_front")
+        stds = {f"{n}{suf}": _number(a.get(f"{n}{suf}")) for n in ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "H_mean_mm")
                 for suf in ("_std", "_std_stat", "_std_sys")}
         return cls(theta_M_deg=_number(a.get("theta_M_deg")), s_tip=_number(a.get("s_tip")), slope_blade=_number(a.get("slope_blade")),
-                   slope_front=_number(a.get("slope_front")), froude=_number(a.get("froude")), n_profiles=len(mc.H), **stds)
+                   slope_front=_number(a.get("slope_front")), froude=_number(a.get("froude")), n_profiles=len(mc.H),
+                   H_mean_mm=_number(a.get("H_mean_mm")), **stds)
+
+
+_TRACKS = ("y_minus", "y_plus", "y_max", "H_max")
+
+
+@dataclass
+class LateralNumbers:
+    """The lateral tracks of the last sweep that crossed both edges (``lateral.h5``), with their 1-sigma, mm."""
+
+    lateral_time_s: float | None = None
+    lateral_y_minus_mm: float | None = None
+    lateral_y_plus_mm: float | None = None
+    lateral_y_max_mm: float | None = None
+    lateral_H_max_mm: float | None = None
+    lateral_y_minus_mm_std: float | None = None
+    lateral_y_minus_mm_std_stat: float | None = None
+    lateral_y_minus_mm_std_sys: float | None = None
+    lateral_y_plus_mm_std: float | None = None
+    lateral_y_plus_mm_std_stat: float | None = None
+    lateral_y_plus_mm_std_sys: float | None = None
+    lateral_y_max_mm_std: float | None = None
+    lateral_y_max_mm_std_stat: float | None = None
+    lateral_y_max_mm_std_sys: float | None = None
+    lateral_H_max_mm_std: float | None = None
+    lateral_H_max_mm_std_stat: float | None = None
+    lateral_H_max_mm_std_sys: float | None = None
+
+    @classmethod
+    def from_lateral(cls, lat) -> LateralNumbers | None:
+        """From a :class:`~profilometry.core.types.LateralSet`; None when no sweep crossed both edges."""
+        done = np.flatnonzero(np.isfinite(lat.y_minus) & np.isfinite(lat.y_plus))
+        if not len(done):
+            return None
+        k = int(done[-1])
+        kw = {"lateral_time_s": _number(lat.time[k])}
+        for t in _TRACKS:
+            kw[f"lateral_{t}_mm"] = _number(getattr(lat, t)[k])
+            for part in ("_std", "_std_stat", "_std_sys"):
+                if f"{t}{part}" in lat.std:
+                    kw[f"lateral_{t}_mm{part}"] = _number(lat.std[f"{t}{part}"][k])
+        return cls(**kw)
 
 
 @dataclass
@@ -193,6 +242,7 @@ class ExperimentNumbers:
     calibration: CalibrationNumbers = field(default_factory=CalibrationNumbers)
     scales: Scales = field(default_factory=Scales)
     master: MasterNumbers | None = None
+    lateral: LateralNumbers | None = None
     fit: FitNumbers | None = None
     comparison: ComparisonResult | None = None
 
@@ -201,6 +251,8 @@ class ExperimentNumbers:
         out = {**_present(self.calibration), **_present(self.scales)}
         if self.master is not None:
             out.update(_present(self.master))
+        if self.lateral is not None:
+            out.update(_present(self.lateral))
         if self.fit is not None:
             out.update({"fit_mu": self.fit.mu, "fit_mu_err": self.fit.mu_err, "fit_delta_mm": self.fit.delta_mm,
                         "fit_delta_err_mm": self.fit.delta_err_mm})

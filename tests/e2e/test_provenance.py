@@ -68,6 +68,25 @@ def test_info_says_what_each_output_is_and_that_its_inputs_match(demo, name, cap
     if name == "master.h5":
         th = [n for n in info["numbers"] if n["name"] == "theta_M_deg"][0]
         assert abs(th["value"] - json.loads((demo / "numbers.json").read_text())["theta_M_deg"]) < 1e-6
+        assert 0 < th["sys"] < th["std"] and 0 < th["stat"] < 1.0
+        assert "theta_M_deg = " in out and " ± " in out
+    if name == "lateral.h5":
+        hm = [n for n in info["numbers"] if n["name"].startswith("H_max_mm")][0]
+        assert hm["std"] > 0 and "stat" in hm and "sys" in hm
+    if name.endswith("profiles.h5"):
+        assert "median 1-sigma of h: h_std" in out
+
+
+def test_summary_gives_numbers_with_their_uncertainty(demo):
+    summary = (demo / "summary.md").read_text()
+    numbers = json.loads((demo / "numbers.json").read_text())
+    row = [line for line in summary.splitlines() if line.startswith("| θ_M (deg) |")][0]
+    assert f"{numbers['theta_M_deg']:.2f} ± {numbers['theta_M_deg_std']:.2g} (stat " in row and ", sys " in row
+    assert any(line.startswith("|   H_max (mm) |") and " ± " in line for line in summary.splitlines())
+    with xr.open_dataset(demo / "profiles.h5", engine="h5netcdf") as ds:
+        assert ds["h"].attrs["ancillary_variables"] == "h_std h_std_stat h_std_sys"
+        ok = np.isfinite(ds["h"].values)
+        assert np.isfinite(ds["h_std"].values[ok]).mean() > 0.95 and float(ds["h_std_sys"].median()) > 0
 
 
 def test_info_on_rig_dem_and_piv_kinds(demo, capsys):
