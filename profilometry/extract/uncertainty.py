@@ -49,8 +49,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from profilometry.core.geometry import Camera, Plane, project_points
-from profilometry.extract.triangulate import pixels_to_sheet
+from profilometry.core.geometry import Camera, Plane, intersect_rays_plane, pixels_to_normalized, project_points
 
 __all__ = ["KAPPA", "correlation_length", "local_mean_square", "height_std_stat", "Perturbation", "calibration_perturbations",
            "height_std_sys", "combine_std"]
@@ -312,7 +311,7 @@ def calibration_perturbations(camera: Camera, sheet: Plane, quality: dict, *, bo
 
 
 def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.ndarray,
-                   perturbations: list[Perturbation]) -> np.ndarray:
+                   perturbations: list[Perturbation], *, max_points: int = 64) -> np.ndarray:
     """Systematic 1-sigma (mm) of the heights on ``x_grid`` of a line whose world points are ``points``.
 
     The points' pixels (where ``camera`` sees them) are triangulated again
@@ -327,6 +326,11 @@ def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.
         World points of the line (mm; NaN rows where none).
     x_grid : ndarray of shape (m,), mm
     perturbations : list of Perturbation (:func:`calibration_perturbations`)
+    max_points : int
+        At most this many of the points (evenly spaced along the line) are
+        triangulated again: the calibration's error varies slowly along the
+        line, so a subsample gives it (at an eighth of the cost on a
+        1000-column line).
 
     Returns
     -------
@@ -340,6 +344,9 @@ def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.
         return np.full(len(xg), np.nan)
     P = P[ok]
     inside = (xg >= P[:, 0].min()) & (xg <= P[:, 0].max())
+    if len(P) > max_points:
+        # evenly along the line, both ends kept
+        P = P[np.unique(np.linspace(0, len(P) - 1, int(max_points)).round().astype(int))]
     if not perturbations:
         return np.where(inside, 0.0, np.nan)
     uv = project_points(camera, P)
@@ -350,8 +357,13 @@ def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.
 
     base = on_grid(P)
     var = np.zeros(len(xg))
+    normalized: dict[bytes, np.ndarray] = {}  # the undistortion (the cost) once per distinct set of intrinsics
     for p in perturbations:
-        Q = pixels_to_sheet(p.camera, uv, p.sheet)
+        key = np.asarray(p.camera.camera_matrix, np.float64).tobytes() + np.asarray(p.camera.dist_coeffs, np.float64).tobytes()
+        if key not in normalized:
+            normalized[key] = pixels_to_normalized(p.camera, uv)
+        xy = normalized[key]
+        Q = intersect_rays_plane(p.camera.centre, np.column_stack([xy, np.ones(len(xy))]) @ p.camera.R, p.sheet)
         good = np.isfinite(Q).all(axis=1)
         if good.sum() < 2:
             continue

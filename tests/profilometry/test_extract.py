@@ -390,10 +390,12 @@ def test_worker_processes_compute_what_the_calling_thread_does(scene_a):
         got = pool.submit([(Frame(i, f, f"f{i}"), 0.0) for i, f in enumerate(frames)]).result()
     finally:
         pool.shutdown()
-    for (h, a, y), f in zip(got, frames):
-        h0, a0, y0 = ex.process(f)
+    for (h, a, y, stat, sys), f in zip(got, frames):
+        h0, a0, y0, stat0, sys0 = ex.measure(f)
         np.testing.assert_array_equal(h, h0)
         np.testing.assert_array_equal(a, a0)
+        np.testing.assert_array_equal(stat, stat0)
+        np.testing.assert_array_equal(sys, sys0)
         assert y == y0
 
 
