@@ -14,6 +14,7 @@ from profilometry.app.info_cli import file_info
 from profilometry.io.dem import bundled_paths, bundled_spread_paths
 from profilometry.io.h5 import file_sha256
 from profilometry.io.master import read_master, write_master
+from profilometry.io.piv import PivSet, write_piv
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data"
 KINDS = {"profiles.h5": "profilometry-profiles/1", "sweep_profiles.h5": "profilometry-profiles/1", "master.h5": "profilometry-master/1",
@@ -96,6 +97,16 @@ def test_info_on_rig_dem_and_piv_kinds(demo, capsys):
         assert main(["info", str(p)]) == 0
         out = capsys.readouterr().out
         assert "profilometry-dem/1" in out and "DEM result" in out
+
+
+def test_info_on_a_piv_file(tmp_path, capsys):
+    nt, ny, nx = 2, 3, 4
+    f = np.ones((nt, ny, nx))
+    p = write_piv(tmp_path / "piv.h5", PivSet(np.arange(nx), np.arange(ny), np.arange(nt), np.ones(nt), np.arange(nt), f, f, f, 2 * f,
+                                              f, f, f, f, np.ones((nt, ny, nx), bool), attrs={"window_px": 32, "overlap_px": 16}))
+    assert main(["info", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "profilometry-piv/1" in out and "100.0 % valid vectors; median speed 2 mm/s" in out and "window_px = 32" in out
 
 
 def test_info_notices_a_changed_or_missing_source(demo, tmp_path):
