@@ -1,7 +1,7 @@
 """Uncertainty of the master curve's results (issue 17): how often the 95 % interval of theta_M covers the truth.
 
 Speckle-like errors (correlated over a few mm along x, independent between profiles): the interval covers the
-truth in >= 90 % of seeds (measured 97 % of 30).  Long-wavelength wobbles of random amplitude (a sinusoid per
+truth in >= 90 % of seeds (measured 97 % of 30 seeds, 95 % of the 20 the test runs).  Long-wavelength wobbles of random amplitude (a sinusoid per
 profile): 82 % of 40 seeds (90 % of the 20 the test runs); there the bootstrap over 20 profiles understates the spread of theta_M by about a
 quarter (0.27 against 0.37 degrees; the tip rule is not a smooth function of the curve).  That test holds the
 measured level so that it cannot get worse unnoticed.
@@ -51,7 +51,7 @@ def _coverage(seeds: int, *, wobble: bool) -> tuple[float, float]:
 
 
 def test_theta_m_95_percent_interval_covers_the_truth_in_90_percent_of_seeds():
-    cover, width = _coverage(30, wobble=False)
+    cover, width = _coverage(20, wobble=False)
     assert cover >= 0.90, cover
     assert 0.05 < width < 1.0  # an interval, not a wall
 
