@@ -61,6 +61,7 @@ from profilometry.app.results import (
     ComparisonResult,
     ExperimentNumbers,
     FitNumbers,
+    LateralNumbers,
     MasterNumbers,
     Scales,
 )
@@ -74,6 +75,7 @@ from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
+from profilometry.io.h5 import file_sha256, recording_provenance
 from profilometry.io.lateral import read_lateral, write_lateral
 from profilometry.io.master import read_master, write_master
 from profilometry.io.profiles import read_profiles
@@ -289,6 +291,7 @@ def _step_master(run: _Run, profiles: Path) -> Path:
         ps = read_profiles(profiles)
         with run.exp.reworded("master-curve"), data_from(profiles, "ps"):
             mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+        mc.attrs["source"] = str(profiles)
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
         plot_master_curve(mc, figs[0], title=title)
@@ -318,6 +321,7 @@ def _step_lateral(run: _Run, sweep_profiles: Path, master: Path | None) -> Path:
         sweeps = read_profiles(sweep_profiles)
         with run.exp.reworded("lateral"), data_from(sweep_profiles, "ps"):
             lat = lateral_profiles(sweeps, edge_mm=edge, mu=mu, y0=p.get("y0_mm"))
+        lat.attrs["source"] = str(sweep_profiles)
         write_lateral(out, lat)
         plot_lateral(lat, figs[0], title=f"{run.exp.name}: lateral profiles H(y, t)")
         plot_edge_tracks([lat], figs[1], labels=[run.exp.name])
@@ -621,9 +625,14 @@ def _fmt(v, spec=".3g") -> str:
 
 #: The rows of summary.md: (label, field of ExperimentNumbers.as_dict(), format, field of its uncertainty)
 SUMMARY_ROWS = [
-    ("θ_M (deg)", "theta_M_deg", ".2f", None), ("s_tip = x_tip/H", "s_tip", ".3g", None), ("slope at the blade", "slope_blade", ".3g", None),
-    ("slope at the front", "slope_front", ".3g", None), ("Froude number", "froude", ".3g", None),
+    ("θ_M (deg)", "theta_M_deg", ".2f", "theta_M_deg_std"), ("s_tip = x_tip/H", "s_tip", ".3g", "s_tip_std"),
+    ("slope at the blade", "slope_blade", ".3g", "slope_blade_std"), ("slope at the front", "slope_front", ".3g", "slope_front_std"),
+    ("H at the blade, mean of the master profiles (mm)", "H_mean_mm", ".3g", "H_mean_mm_std"),
+    ("Froude number", "froude", ".3g", None),
     ("profiles in the master curve", "n_profiles", ".3g", None),
+    ("last complete sweep: time (s)", "lateral_time_s", ".3g", None),
+    ("  y− (mm)", "lateral_y_minus_mm", ".4g", "lateral_y_minus_mm_std"), ("  y+ (mm)", "lateral_y_plus_mm", ".4g", "lateral_y_plus_mm_std"),
+    ("  y_max (mm)", "lateral_y_max_mm", ".4g", "lateral_y_max_mm_std"), ("  H_max (mm)", "lateral_H_max_mm", ".3g", "lateral_H_max_mm_std"),
     ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", None), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", None), ("C = μδ/H0", "C", ".3g", None),
     ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
     ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
@@ -639,13 +648,16 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
 
     flat = numbers.as_dict()
     lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
-             "| quantity | value |", "|---|---|"]
+             "| quantity | value ± 1σ (statistical, systematic) |", "|---|---|"]
     for label, key, spec, err in SUMMARY_ROWS:
         if key not in flat:
             continue
         value = _fmt(flat[key], spec)
-        if err is not None and err in flat:
+        if err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
             value += f" ± {_fmt(flat[err], '.2g')}"
+            parts = [f"{what} {_fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
+            if parts:
+                value += f" ({', '.join(parts)})"
         lines.append(f"| {label} | {value} |")
     if (run.out / "surface.h5").exists() and "sweep" in run.exp.sections:
         lines += [""] + surface_summary(run.out / "surface.h5", experiment_parameters(run.exp).get("mass_g"))
@@ -730,7 +742,8 @@ def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool
     check_run_paths(exp, out)
     check_choices(exp)
     # one run at a time in a folder: a second one exits naming the first one's pid
-    with output_lock(out):
+    exp_sha = file_sha256(exp.path) if exp.path.is_file() else None
+    with output_lock(out), recording_provenance(experiment=exp.path, experiment_sha256=exp_sha):
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -755,7 +768,9 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
         lateral = _step_lateral(run, sweep, master)
         _step_surface(run, sweep)
 
-        la = read_lateral(lateral).attrs
+        lat = read_lateral(lateral)
+        la = lat.attrs
+        numbers.lateral = LateralNumbers.from_lateral(lat)
         numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"))
     models = _step_models(run, master, lateral)
     if "fit" in models:
