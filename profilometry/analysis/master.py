@@ -11,9 +11,12 @@ Depth at the blade, H = h(0)
     least-squares polynomial (degree 2 by default: a straight line would
     overestimate H by a fraction of a percent on curves that flatten at the
     blade) fitted to the near-blade points and evaluated at x = 0.  The
-    window starts at the first valid point at least 3 mm from the blade (the
-    corner, where the blade's own laser line meets the dune's, is left out)
-    and spans 20 mm on a large dune, 50 % of its visible extent (at least
+    window starts at the first valid point at least 3 mm from the blade, or
+    as far as the stripe's blur reaches along the line there (the corner,
+    where the blade's own laser line meets the dune's, is left out; see
+    :func:`blade_skip_mm`)
+    and spans 20 mm (or 36 pixels along the line, whichever is longer:
+    :func:`blade_window_mm`) on a large dune, 50 % of its visible extent (at least
     5 mm) on a small one, so the fit
     never reaches the front; short windows use a straight line, a profile
     with no dune above the noise a constant (see :func:`blade_depth`).
@@ -50,6 +53,7 @@ Automatic window
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -57,6 +61,7 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
+from profilometry.core.geometry import BLUR_SIGMAS, blur_reach_mm
 from profilometry.core.measures import (
     layer_level,
     local_slopes,
@@ -66,6 +71,7 @@ from profilometry.core.measures import (
     theta_from_tip,
     tip_position,
 )
+from profilometry.core.rig import rig_from_dict
 from profilometry.core.scales import G_MM_S2
 from profilometry.core.scales import froude_number as froude_number_of_speed
 from profilometry.core.types import MasterCurve
@@ -83,6 +89,10 @@ __all__ = [
     # the experiment's own rules
     "blade_depth",
     "blade_depths",
+    "blade_skip_mm",
+    "blade_window_mm",
+    "BLADE_WINDOW_PX",
+    "BLADE_SKIP_MM",
     "froude_number",
     "switch_time",
     "shape_settled_time",
@@ -96,7 +106,69 @@ __all__ = [
 
 # ----------------------------------------------------------------------------------------------
 # depth at the blade
-def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = 3.0) -> float:
+#: the least blade skip, mm (see blade_depth and blade_skip_mm)
+BLADE_SKIP_MM = 3.0
+#: the least largest fit window of blade_depth, mm, and the same in pixels along the line (see blade_window_mm)
+BLADE_WINDOW_MM = 20.0
+BLADE_WINDOW_PX = 36.0
+#: stripe sigma (px) assumed when a profiles file does not say
+_SIGMA_PX = 1.7
+
+
+def _line_scale(attrs: dict, z_mm: float) -> tuple[float, float] | None:
+    """``(mm per pixel along the line at the blade, stripe sigma px)`` from a profiles file's rig, or None."""
+    text = attrs.get("rig") if isinstance(attrs, dict) else None
+    if not text:
+        return None
+    try:
+        rig = rig_from_dict(json.loads(text) if isinstance(text, str) else dict(text))
+    except (ValueError, TypeError, KeyError, ParameterError):
+        return None
+    try:
+        sigma = float(attrs.get("extract_line_sigma_px", _SIGMA_PX))
+    except (TypeError, ValueError):
+        sigma = _SIGMA_PX
+    if not (math.isfinite(sigma) and sigma > 0):
+        sigma = _SIGMA_PX
+    along = blur_reach_mm(rig.camera, rig.laser_plane, 1.0 / BLUR_SIGMAS, z=float(z_mm) if math.isfinite(z_mm) else 0.0)
+    return (along, sigma) if math.isfinite(along) and along > 0 else None
+
+
+def blade_skip_mm(attrs: dict, H_mm: float = 0.0) -> float:
+    """The blade skip of :func:`blade_depth` for profiles extracted with a known rig, mm.
+
+    The points nearer the blade than the stripe blur's reach (three stripe
+    sigmas of ``attrs["extract_line_sigma_px"]`` times the mm per pixel along
+    the line at the blade, from the rig in ``attrs["rig"]``;
+    :func:`~profilometry.core.geometry.blur_reach_mm`) mix the blade's line
+    with the dune's; ``BLADE_SKIP_MM`` is the least.  Without a rig,
+    ``BLADE_SKIP_MM``.
+
+    Parameters
+    ----------
+    attrs : dict
+        A profiles file's root attributes.
+    H_mm : float
+        The height of the line at the blade (where the scale is taken), mm.
+    """
+    sc = _line_scale(attrs, H_mm)
+    return BLADE_SKIP_MM if sc is None else max(BLADE_SKIP_MM, BLUR_SIGMAS * sc[1] * sc[0])
+
+
+def blade_window_mm(attrs: dict, H_mm: float = 0.0, window_mm: float = BLADE_WINDOW_MM) -> float:
+    """The largest fit window of :func:`blade_depth` for profiles extracted with a known rig, mm.
+
+    ``BLADE_WINDOW_PX`` pixels along the line at the blade (the rig in
+    ``attrs["rig"]``), at least ``window_mm``: a coarse camera has fewer
+    points per mm, and its H, extrapolated over a longer skip, needs as
+    many pixels as a fine one's (on rendered 640x480 webcam frames, 20 mm
+    gave H errors of 1.7 mm rms per frame, 42 mm 1.0 mm, without bias).
+    """
+    sc = _line_scale(attrs, H_mm)
+    return float(window_mm) if sc is None else max(float(window_mm), BLADE_WINDOW_PX * sc[0])
+
+
+def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> float:
     """Depth at the blade ``H = h(x = 0)`` by extrapolating the near-blade points.
 
     The noise ``sigma`` of the line is estimated from second differences
@@ -125,7 +197,8 @@ def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degre
         Points closer than this to the blade are left out of the fit: there
         the blade's own laser line meets the dune's, the stripe is cut by the
         corner and smoothing windows are one-sided (on rendered frames with
-        speckle, leaving out 3 mm halved the RMS error of H).
+        speckle, leaving out 3 mm halved the RMS error of H); scale it to
+        the rig with :func:`blade_skip_mm`.
 
     Returns
     -------
@@ -434,6 +507,12 @@ class DepthSeries:
     index: np.ndarray
 
 
+def _near_blade_height(ps) -> float:
+    """The typical height of the lines of a ProfileSet near the blade (x <= 20 mm), mm (0 if none)."""
+    h_near = ps.h[:, (ps.x >= 0) & (ps.x <= 20.0)]
+    return float(np.nanmedian(h_near)) if np.isfinite(h_near).any() else 0.0
+
+
 def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw) -> DepthSeries:
     """H(y0, t) from the frames of ``ps`` (a ProfileSet) taken at the fixed position y0.
 
@@ -453,6 +532,10 @@ def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw
     if len(idx) == 0:
         raise ParameterError("y0", f"no frame at y = {y0:g} mm")
     idx = idx[np.argsort(ps.time[idx], kind="stable")]
+    z0 = _near_blade_height(ps)
+    if blade_kw.get("skip_mm") is None:
+        blade_kw["skip_mm"] = blade_skip_mm(ps.attrs, z0)
+    blade_kw["window_mm"] = blade_window_mm(ps.attrs, z0, blade_kw.get("window_mm", BLADE_WINDOW_MM))
     H = blade_depths(ps.x, ps.h[idx], **blade_kw)
     return DepthSeries(ps.time[idx], H, y0, switch_time(ps.time[idx], H), idx)
 
@@ -512,6 +595,7 @@ def master_curve(
     ds: float = 0.005,
     window_mm: float = 20.0,
     degree: int = 2,
+    skip_mm: float | None = None,
 ):
     """Master curve of the perpendicular profiles at the fixed laser position.
 
@@ -530,7 +614,12 @@ def master_curve(
     ds : float
         Step of the common s grid.
     window_mm, degree : float, int
-        Near-blade extrapolation (see :func:`blade_depth`).
+        Near-blade extrapolation (see :func:`blade_depth`); with a rig in
+        ``ps.attrs`` the window is at least ``BLADE_WINDOW_PX`` pixels long
+        (:func:`blade_window_mm`).
+    skip_mm : float, optional
+        Blade skip of :func:`blade_depth`; default from the rig in
+        ``ps.attrs`` (:func:`blade_skip_mm`).
 
     Returns
     -------
@@ -539,7 +628,9 @@ def master_curve(
 
     if not (math.isfinite(ds) and 0 < ds <= 1.0):
         raise ParameterError("ds", f"must be a step of x/H in (0, 1], got {ds:g}")
-    series = depth_series(ps, y0=y0, tol_mm=tol_mm, window_mm=window_mm, degree=degree)
+    skip_mm = blade_skip_mm(ps.attrs, _near_blade_height(ps)) if skip_mm is None else float(skip_mm)
+    window_used = blade_window_mm(ps.attrs, _near_blade_height(ps), window_mm)
+    series = depth_series(ps, y0=y0, tol_mm=tol_mm, window_mm=window_mm, degree=degree, skip_mm=skip_mm)
     t_all, H_all, idx_all = series.time, series.H, series.index
     good = np.isfinite(H_all) & (H_all > 0)
     if good.sum() == 0:
@@ -595,7 +686,7 @@ def master_curve(
         "window_start_s": float(t[0]),
         "window_end_s": float(t[-1]),
         "switch_time_s": t_switch,
-        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points {skip_mm:.3g} mm or more from the blade, window <= {window_used:.3g} mm or 50% of the dune), evaluated at x = 0",
     }
     if np.isfinite(t_settled):
         attrs["shape_settled_s"] = t_settled

@@ -27,6 +27,10 @@ __all__ = [
     "world_to_camera_points",
     "rotation_matrix",
     "look_at_pose",
+    "SheetScales",
+    "sheet_scales",
+    "BLUR_SIGMAS",
+    "blur_reach_mm",
 ]
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
@@ -215,3 +219,84 @@ def look_at_pose(centre, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.nda
     R = np.vstack([x, y, z])
     rvec, _ = cv2.Rodrigues(R)
     return rvec.ravel(), -R @ c
+
+
+@dataclass(frozen=True)
+class SheetScales:
+    """The local scales of a camera looking at a laser sheet, at points of the sheet (see :func:`sheet_scales`).
+
+    Attributes
+    ----------
+    along_mm_per_px : ndarray of shape (n,)
+        mm of x along the line per pixel of the image (the line at constant height).
+    height_mm_per_px : ndarray of shape (n,)
+        mm of height per pixel of line shift across the line's image (the
+        height resolution of a one-pixel error in the stripe's centre).
+    ray_angle_deg : ndarray of shape (n,)
+        Angle between the camera ray and the sheet, degrees (0: the camera
+        lies in the sheet and sees no height at all; 90: it looks straight at it).
+    """
+
+    along_mm_per_px: np.ndarray
+    height_mm_per_px: np.ndarray
+    ray_angle_deg: np.ndarray
+
+
+def sheet_scales(camera: Camera, sheet: Plane, x, z, *, step_mm: float = 0.5) -> SheetScales:
+    """Local scales of the image of a laser sheet at world points ``(x, z)`` on it (lens distortion included).
+
+    The point of the sheet at ``(x, z)`` (y from the sheet's equation) and its
+    neighbours ``step_mm`` away in x and in z are projected; the image's
+    derivatives give the pixels per mm along the line and, across the line's
+    image direction, per mm of height.
+
+    Parameters
+    ----------
+    camera : Camera
+    sheet : Plane
+        Its normal must not be horizontal-free along y (``normal[1] != 0``; a sheet across the blade).
+    x, z : array_like, broadcast together, shape (n,)
+        World mm.
+    step_mm : float
+        Finite-difference step, mm.
+
+    Returns
+    -------
+    SheetScales
+        NaN where a point is behind the camera.
+    """
+    x, z = np.broadcast_arrays(np.asarray(x, dtype=np.float64).ravel(), np.asarray(z, dtype=np.float64).ravel())
+    n = np.asarray(sheet.normal, dtype=np.float64)
+
+    def on_sheet(xx, zz):
+        return np.column_stack([xx, (sheet.d - n[0] * xx - n[2] * zz) / n[1], zz])
+
+    P = on_sheet(x, z)
+    h = float(step_mm)
+    uv_x = (project_points(camera, on_sheet(x + h, z)) - project_points(camera, on_sheet(x - h, z))) / (2 * h)
+    uv_z = (project_points(camera, on_sheet(x, z + h)) - project_points(camera, on_sheet(x, z - h))) / (2 * h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        along = np.linalg.norm(uv_x, axis=1)
+        t = uv_x / along[:, None]
+        across = np.abs(uv_z[:, 0] * t[:, 1] - uv_z[:, 1] * t[:, 0])  # px of the height step normal to the line's image
+        D = P - camera.centre
+        D /= np.linalg.norm(D, axis=1, keepdims=True)
+        angle = np.degrees(np.arcsin(np.clip(np.abs(D @ n) / np.linalg.norm(n), 0.0, 1.0)))
+        return SheetScales(1.0 / along, 1.0 / across, angle)
+
+
+#: how far (in stripe sigmas) the blur of a line's end, or of the corner where it meets another line, reaches
+BLUR_SIGMAS = 3.0
+
+
+def blur_reach_mm(camera: Camera, sheet: Plane, sigma_px: float, *, x: float = 0.0, z: float = 0.0) -> float:
+    """mm along the line that the stripe's blur reaches past an end or a corner: ``BLUR_SIGMAS * sigma_px`` pixels
+    times the mm per pixel along the line at world ``(x, z)`` on the sheet (the blade's corner by default).
+
+    Returns
+    -------
+    float
+        mm; NaN when the point is behind the camera.
+    """
+    sc = sheet_scales(camera, sheet, [float(x)], [float(z)])
+    return float(BLUR_SIGMAS * float(sigma_px) * sc.along_mm_per_px[0])

@@ -25,17 +25,18 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.geometry import intersect_rays_plane, project_points
+from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, project_points, sheet_scales
 from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
-from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma
+from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
-           "DEFAULT_Z_RANGE"]
+           "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
+           "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX"]
 
 #: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
 DEFAULT_METHOD = "com"
@@ -50,6 +51,14 @@ AUTO_SMOOTH_MIN_MM = 4.0
 #: PARABOLA_MIN_MM, straight lines (1) for shorter ones (a parabola over a few mm is only noisier)
 DEFAULT_SMOOTH_DEGREE = None
 PARABOLA_MIN_MM = 12.0
+#: the same three in pixels along the line (their values at the benchmark's 0.53 mm per pixel): on a coarser image a
+#: window needs as many pixels, so the millimetre values are the least, and the pixels times the rig's mm per pixel rule
+MAX_SMOOTH_PX = 60.0
+AUTO_SMOOTH_MIN_PX = 8.0
+PARABOLA_MIN_PX = 22.0
+#: the blade-point filter's least zone (mm) and tolerance (mm) (see drop_blade_points; scaled to the rig by LineExtractor)
+BLADE_NEAR_MM = 2.5
+BLADE_TOLERANCE_MM = 1.0
 #: expected heights (mm) that set the search band
 DEFAULT_Z_RANGE = (-5.0, 150.0)
 #: stripe sigma (px) assumed until one is estimated
@@ -57,7 +66,7 @@ _DEFAULT_SIGMA_PX = 1.7
 
 
 def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
-                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0) -> float:
+                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0, mm_per_px: float | None = None) -> float:
     """The automatic smoothing window for one profile, mm.
 
     A fixed window in mm is too wide for a small dune (it rounds the front
@@ -65,18 +74,25 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     window is ``fraction`` of the dune's visible extent (from the first point
     to the last one above a tenth of the profile's height), clipped to
     ``[lo, hi]``; a profile with nothing above ``flat_mm`` (the flat layer)
-    gets ``hi``.
+    gets ``hi``.  With ``mm_per_px`` (the rig's mm per pixel along the line)
+    the bounds are at least ``AUTO_SMOOTH_MIN_PX`` and ``MAX_SMOOTH_PX``
+    pixels: a coarse image has fewer points per mm.
 
     Parameters
     ----------
     x, z : ndarray of shape (n,)
         Raw line points in world mm (NaN where none).
+    mm_per_px : float, optional
+        mm per pixel along the line.
 
     Returns
     -------
     float
         Window, mm.
     """
+    if mm_per_px is not None and np.isfinite(mm_per_px) and mm_per_px > 0:
+        lo = max(lo, AUTO_SMOOTH_MIN_PX * mm_per_px)
+        hi = max(hi, MAX_SMOOTH_PX * mm_per_px)
     x = np.asarray(x, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
     ok = np.isfinite(x) & np.isfinite(z)
@@ -92,20 +108,30 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     return float(np.clip(fraction * extent, lo, hi))
 
 
-def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None) -> int:
-    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for ``smooth_mm >= PARABOLA_MIN_MM``, else 1."""
+def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None, mm_per_px: float | None = None) -> int:
+    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for windows of at least
+    ``PARABOLA_MIN_MM`` (and ``PARABOLA_MIN_PX`` times ``mm_per_px``, when given), else 1."""
     if smooth_degree is None:
-        return 2 if float(smooth_mm) >= PARABOLA_MIN_MM else 1
+        least = PARABOLA_MIN_MM
+        if mm_per_px is not None and np.isfinite(mm_per_px) and mm_per_px > 0:
+            least = max(least, PARABOLA_MIN_PX * mm_per_px)
+        return 2 if float(smooth_mm) >= least else 1
     return int(smooth_degree)
 
 
-def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10.0, tolerance_mm: float = 1.0) -> np.ndarray:
+def drop_blade_points(P: np.ndarray, *, near_mm: float = BLADE_NEAR_MM, fit_mm: float | None = None,
+                      tolerance_mm: float = BLADE_TOLERANCE_MM) -> np.ndarray:
     """Set to NaN the points of the short line on the blade face (x ~ 0, above the dune's surface).
 
     Columns (or rows) near the blade can catch the sheet's line on the blade
-    face instead of the dune.  Such points sit at x < ``near_mm`` and above
-    the straight line fitted to the dune points in ``[near_mm, fit_mm]``,
-    extrapolated, by more than ``tolerance_mm``.
+    face instead of the dune, or both blurred together.  Such points sit at
+    x < ``near_mm`` and above the straight line fitted to the dune points in
+    ``[near_mm, fit_mm]`` (default ``near_mm + 7.5`` mm), extrapolated, by more
+    than ``tolerance_mm``; where there are any, all the points at x < ``near_mm``
+    are dropped (the blade's line, blurred, pulls them all up, and keeping
+    only the low ones would bias the dune low).  :class:`LineExtractor` scales ``near_mm`` and
+    ``tolerance_mm`` to the rig (the blur's reach at the blade and half the
+    height per pixel, these defaults as the least).
 
     Parameters
     ----------
@@ -118,6 +144,7 @@ def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10
         A copy with the blade points set to NaN.
     """
     P = np.array(P, dtype=np.float64, copy=True)
+    fit_mm = near_mm + 7.5 if fit_mm is None else fit_mm
     x, z = P[:, 0], P[:, 2]
     ok = np.isfinite(x) & np.isfinite(z)
     near = ok & (x < near_mm)
@@ -129,8 +156,11 @@ def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10
         expect = a * x[near] + b
     else:
         expect = np.full(near.sum(), np.nanmedian(z[near]))
-    bad = np.flatnonzero(near)[z[near] > expect + tolerance_mm]
-    P[bad] = np.nan
+    above = z[near] > expect + tolerance_mm
+    if above.any():
+        # the blade's line is there: every column within the zone sees it blurred into the dune's (a selection of
+        # the low ones would bias the dune low), so the whole zone goes
+        P[np.flatnonzero(near)] = np.nan
     return P
 
 
@@ -238,6 +268,7 @@ class LineExtractor:
         self._undistort_table = UndistortTable(self.camera)
         self._bands: dict[float, SearchBand] = {}
         self._masks: dict = {}
+        self._scales: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
 
@@ -296,8 +327,12 @@ class LineExtractor:
     def detect(self, S: np.ndarray, b: SearchBand) -> LineFit:
         """The line's peak and sub-pixel centre in every column of the band (band coordinates)."""
         c0, c1 = _span(b)
-        return detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
-                           smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+        fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
+                          smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+        # the blurred ends of a line that fades out (a dropout, a shadow) are neither its position nor data
+        fit.pos = trim_line_ends(fit.pos, fit.amplitude, self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX)
+        fit.amplitude = np.where(np.isfinite(fit.pos), fit.amplitude, np.nan)
+        return fit
 
     def triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) of the line and their amplitudes (n,), one per column (or row), NaN where none."""
@@ -313,8 +348,9 @@ class LineExtractor:
         """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
         window, degree = self.smooth_mm, self.smooth_degree
         if self.smooth_auto:
-            window = auto_smooth_mm(P[:, 0], P[:, 2])
-            degree = smooth_degree_for(window, self.smooth_degree_option)
+            along = self.scales()[0]
+            window = auto_smooth_mm(P[:, 0], P[:, 2], mm_per_px=along)
+            degree = smooth_degree_for(window, self.smooth_degree_option, along)
         h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
         return h.astype(np.float32), a.astype(np.float32)
 
@@ -335,8 +371,35 @@ class LineExtractor:
     def process(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
         """One frame (H, W, 3) -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
         P, amp = self.line_points(frame, y_offset)
-        h, a = self.smooth(drop_blade_points(P), amp)
+        h, a = self.smooth(self.drop_blade_points(P, y_offset), amp)
         return h, a, self.sheet_y(y_offset)
+
+    def scales(self, y_offset: float = 0.0, z: float = 0.0) -> tuple[float, float]:
+        """The rig's local scales over the x grid at height ``z``: median mm per pixel along the line and of height."""
+        key = (round(float(y_offset), 3), float(z))
+        sc = self._scales.get(key)
+        if sc is None:
+            xs = np.linspace(self.x_range[0], self.x_range[1], 25)
+            s = sheet_scales(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), xs, np.full_like(xs, z))
+            sc = (float(np.nanmedian(s.along_mm_per_px)), float(np.nanmedian(s.height_mm_per_px)))
+            self._scales[key] = sc
+        return sc
+
+    def drop_blade_points(self, P: np.ndarray, y_offset: float = 0.0) -> np.ndarray:
+        """:func:`drop_blade_points` with its zone and tolerance scaled to the rig and the stripe.
+
+        The zone is the stripe blur's reach along the line at the blade
+        (:func:`~profilometry.core.geometry.blur_reach_mm`, at the height of the
+        nearest points), at least ``BLADE_NEAR_MM``; the tolerance is half the
+        height of a pixel, at least ``BLADE_TOLERANCE_MM``.
+        """
+        ok = np.isfinite(P).all(axis=1) & (P[:, 0] < 20.0)
+        z0 = float(np.median(P[ok, 2])) if ok.any() else 0.0
+        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0)
+        near = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
+        tol = max(BLADE_TOLERANCE_MM, 0.5 * self.scales(y_offset)[1])
+        return drop_blade_points(P, near_mm=near, tolerance_mm=tol)
 
     def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = "") -> tuple[np.ndarray, np.ndarray, float] | None:
         """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, processed; None if undecodable."""

@@ -65,9 +65,11 @@ from scipy.ndimage import median_filter
 from profilometry.core.errors import ParameterError
 
 __all__ = ["METHODS", "LineFit", "band_mask", "column_peaks", "consistent_peaks", "subpixel_com", "subpixel_gauss",
-           "subpixel_steger", "estimate_sigma", "detect_line"]
+           "subpixel_steger", "estimate_sigma", "detect_line", "trim_line_ends", "END_LEVEL"]
 
 METHODS = ("steger", "gauss", "com")
+#: a line's end is where its stripe has fallen to this fraction of the amplitude just inside it (see trim_line_ends)
+END_LEVEL = 0.5
 
 
 class LineFit:
@@ -385,3 +387,69 @@ def detect_line(
     amp = np.maximum.reduce([S[np.clip(i0 - 1, 0, H - 1), j], S[i0, j], S[np.clip(i0 + 1, 0, H - 1), j]]).astype(np.float64)
     amp = np.where(np.isfinite(pos), amp, np.nan).astype(np.float64)
     return LineFit(pos.astype(np.float64), amp, np.where(ok, idx, -1))
+
+
+def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each run of True in a 1-D boolean array."""
+    d = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def trim_line_ends(pos: np.ndarray, amplitude: np.ndarray, sigma_px: float, *, step: float = 0.25) -> np.ndarray:
+    """Set to NaN the columns past the true end of a line that fades out (a dropout, a shadow, the line's end).
+
+    A stripe of sigma ``sigma_px`` that ends at column ``e`` is blurred past
+    it: column ``e + d`` still shows it, ``exp(-d**2 / (2 sigma**2))`` as
+    bright, at the *end's* position, so it would be triangulated as a point
+    at the wrong x with the end's height (a bias of the line's slope times
+    the blur) and it fills a dropout.  At every end of a run of detected
+    columns, the end is found by least squares: the amplitudes of the outer
+    ``6 sigma`` columns, divided by the run's amplitude just inside (median
+    from 6 to 12 sigma), against a plateau that ends at ``e`` with a Gaussian
+    cap of ``sigma_px`` beyond it (``e`` in steps of ``step`` px, over the
+    outer ``4 sigma``; speckle makes single columns too noisy to threshold).
+    The columns past ``e`` are dropped.  An end that does not fade (the
+    band's or the image's edge, an occluding ridge, the blade's corner) fits
+    best with ``e`` at its outermost column and is kept as it is.
+
+    Parameters
+    ----------
+    pos : ndarray of shape (W,)
+        Sub-pixel positions per column, NaN where no line.
+    amplitude : ndarray of shape (W,)
+        Stripe peaks per column (grey levels).
+    sigma_px : float
+        Stripe sigma across the line, px (the blur along it is the same).
+    step : float
+        Resolution of the end's position, px.
+
+    Returns
+    -------
+    ndarray of shape (W,)
+        A copy of ``pos`` with the columns past faded ends set to NaN.
+    """
+    pos = np.array(pos, dtype=np.float64, copy=True)
+    amp = np.asarray(amplitude, dtype=np.float64)
+    s = float(max(sigma_px, 0.5))
+    m = int(np.ceil(6.0 * s))  # columns of the end's fit
+    ok = np.isfinite(pos) & np.isfinite(amp)
+    t = np.arange(m, dtype=np.float64)
+    ends = np.arange(0.0, 4.0 * s + 1e-9, step)
+    d = np.maximum(ends[:, None] - t[None, :], 0.0)  # how far each column lies past each candidate end
+    model = np.exp(-0.5 * (d / s) ** 2)
+    for a, b in _runs(ok):
+        n = b - a
+        if n < 2 * m:
+            continue
+        for forward in (True, False):
+            outer = amp[a:b] if forward else amp[a:b][::-1]  # from this end inward
+            A = float(np.median(outer[m:2 * m]))
+            if not A > 0:
+                continue
+            r = np.sum((outer[None, :m] / A - model) ** 2, axis=1)
+            k = int(np.ceil(float(ends[int(np.argmin(r))]) - 1e-9))  # columns wholly past the end
+            if k > 0:
+                pos[a:a + k] = np.nan if forward else pos[a:a + k]
+                if not forward:
+                    pos[b - k:b] = np.nan
+    return pos

@@ -393,13 +393,16 @@ def _not_outliers(z, window_mm: float, spacing: float, outlier_mad: float, outli
     return np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
 
 
-def _near_data(x, xg, gap: float) -> np.ndarray:
-    """Grid points with data near: within ``gap`` of a point, not inside a hole wider than ``gap``, not beyond the ends."""
+def _near_data(x, xg, gap: float, reach: float | None = None) -> np.ndarray:
+    """Grid points with data near: within ``gap`` of a point, not past the data's ends by more than ``gap / 2``,
+    and not inside a hole wider than ``gap`` by more than ``reach`` (default ``gap / 2``) from the nearest point
+    (a dropout is not filled)."""
+    reach = gap / 2 if reach is None else min(reach, gap / 2)
     j = np.clip(np.searchsorted(x, xg), 1, len(x) - 1)
     near = np.minimum(np.abs(xg - x[j - 1]), np.abs(x[j] - xg))
     inside = (xg >= x[0] - gap / 2) & (xg <= x[-1] + gap / 2)
-    # a grid point inside a hole in the data: farther than gap/2 from both neighbours
-    hole = (x[j] - x[j - 1] > gap) & (near > gap / 2)
+    # a grid point inside a hole in the data: farther than reach from both neighbours
+    hole = (x[j] - x[j - 1] > gap) & (near > reach)
     return inside & ~hole & (near <= gap)
 
 
@@ -491,7 +494,8 @@ def smooth_resample(
         keep = _not_outliers(z, window_mm, spacing, outlier_mad, outlier_floor_mm)
         x, z, wt = x[keep], z[keep], wt[keep]
         v = None if v is None else v[keep]
-    valid = _near_data(x, xg, gap)
+    # into a hole (a dropout), a grid point is kept only within half a point spacing (or grid step) of the data
+    valid = _near_data(x, xg, gap, 0.5 * max(spacing, step) + 1e-9)
     vg = None
     if v is not None:
         vg = np.where(valid, np.interp(xg, x, v), np.nan)
