@@ -19,7 +19,7 @@ from calibration.corners import BoardView, find_board
 from calibration.figures import plot_corner_residuals, plot_intrinsics_crossval, plot_laser_points, plot_sheet_crossval
 from calibration.intrinsics import MIN_VIEWS, OUTLIER_FLOOR_PX, IntrinsicsCrossValidation, calibrate_intrinsics, crossvalidate_intrinsics
 from calibration.plan import PoseLine, SheetPlan, plan_sheet_poses, pose_line
-from calibration.quality import verdict
+from calibration.quality import sensitivity, sensitivity_warnings, verdict
 from calibration.sheet import (
     DEFAULT_MARGIN_FRACTION,
     SheetCrossValidation,
@@ -416,7 +416,11 @@ def calibrate(
         if abs(tline.offset_mm) > 0.3:
             logger.warning(f"{reference}: the laser line on the table lies {tline.offset_mm:+.2f} mm from where the sheet meets z = 0")
     quality = _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline)
+    quality.update(sensitivity(cam, sheet.plane))  # the set-up's, not the calibration's: mm of height per pixel, ray angle
     quality = {k: _finite_or_none(v) for k, v in quality.items()}
+    quality["sensitivity_warnings"] = sensitivity_warnings(quality)
+    for text in quality["sensitivity_warnings"]:
+        logger.warning(f"set-up sensitivity: {text}")
     level, reason, _ = verdict(quality, limits=limits)
     quality["verdict"] = level
     quality["verdict_reason"] = reason

@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["LIMITS", "verdict", "LEVELS"]
+import numpy as np
+
+from profilometry.core.geometry import Camera, Plane, project_points, sheet_scales
+
+__all__ = ["LIMITS", "verdict", "LEVELS", "SENSITIVITY_LIMITS", "sensitivity", "sensitivity_warnings"]
 
 LEVELS = ("good", "usable", "redo")
 
@@ -28,6 +32,71 @@ LIMITS = {
     "laser_plane_cv_mm": (0.4, 1.5),
     "table_line_offset_mm": (0.3, 1.0),
 }
+
+
+#: the set-up's sensitivity (not the calibration's accuracy): warn when the camera sees the sheet at less than this
+#: angle (deg) somewhere in the field, or when a pixel of line shift is more than this many mm of height (median over
+#: the field): a 0.2 px centre error is then 0.4 mm, and the chain's windows, blade skip and corner zone grow
+SENSITIVITY_LIMITS = {"ray_sheet_angle_deg_min": 15.0, "height_mm_per_px_median": 2.0}
+
+
+def sensitivity(camera: Camera, sheet: Plane, *, x_range=(0.0, 300.0), z_range=(0.0, 100.0), n: int = 31) -> dict:
+    """The set-up's sensitivity over the field: mm of height per pixel and the angle of the camera rays to the sheet.
+
+    The part of the sheet with ``x`` in ``x_range`` and ``z`` in ``z_range``
+    (world mm) that the camera sees (inside the image) is sampled on an
+    ``n`` x 5 grid; :func:`profilometry.core.geometry.sheet_scales` gives,
+    at each point, the mm of height per pixel of line shift, the mm per
+    pixel along the line and the angle between the camera ray and the sheet.
+
+    Returns
+    -------
+    dict
+        ``height_mm_per_px_median``, ``height_mm_per_px_max``,
+        ``along_mm_per_px_median``, ``ray_sheet_angle_deg_min``,
+        ``ray_sheet_angle_deg_median`` and ``sensitivity_field_mm``
+        (``[x0, x1, z0, z1]`` of the sampled points in view); None values when
+        the sheet is not in view.
+    """
+    xs, zs = np.meshgrid(np.linspace(float(x_range[0]), float(x_range[1]), n), np.linspace(float(z_range[0]), float(z_range[1]), 5))
+    xs, zs = xs.ravel(), zs.ravel()
+    nrm = np.asarray(sheet.normal, dtype=np.float64)
+    P = np.column_stack([xs, (sheet.d - nrm[0] * xs - nrm[2] * zs) / nrm[1], zs])
+    uv = project_points(camera, P)
+    W, H = camera.image_size
+    seen = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+    keys = ("height_mm_per_px_median", "height_mm_per_px_max", "along_mm_per_px_median", "ray_sheet_angle_deg_min",
+            "ray_sheet_angle_deg_median", "sensitivity_field_mm")
+    if not seen.any():
+        return dict.fromkeys(keys)
+    sc = sheet_scales(camera, sheet, xs[seen], zs[seen])
+    h, a, ang = sc.height_mm_per_px, sc.along_mm_per_px, sc.ray_angle_deg
+    ok = np.isfinite(h) & np.isfinite(a) & np.isfinite(ang)
+    if not ok.any():
+        return dict.fromkeys(keys)
+    return {
+        "height_mm_per_px_median": float(np.median(h[ok])),
+        "height_mm_per_px_max": float(np.max(h[ok])),
+        "along_mm_per_px_median": float(np.median(a[ok])),
+        "ray_sheet_angle_deg_min": float(np.min(ang[ok])),
+        "ray_sheet_angle_deg_median": float(np.median(ang[ok])),
+        "sensitivity_field_mm": [float(xs[seen].min()), float(xs[seen].max()), float(zs[seen].min()), float(zs[seen].max())],
+    }
+
+
+def sensitivity_warnings(quality: dict, *, limits: dict | None = None) -> list[str]:
+    """One line per weak point of the set-up's sensitivity (figures of :func:`sensitivity` in ``quality``); [] if none."""
+    lim = {**SENSITIVITY_LIMITS, **(limits or {})}
+    out = []
+    ang = _num(quality, "ray_sheet_angle_deg_min")
+    if ang is not None and ang < lim["ray_sheet_angle_deg_min"]:
+        out.append(f"the camera sees the laser sheet at {ang:.1f} deg (< {lim['ray_sheet_angle_deg_min']:g}) somewhere in the field: "
+                   "heights there are coarse; look at the sheet more squarely")
+    hpx = _num(quality, "height_mm_per_px_median")
+    if hpx is not None and hpx > lim["height_mm_per_px_median"]:
+        out.append(f"one pixel of line shift is {hpx:.2f} mm of height (median over the field; > {lim['height_mm_per_px_median']:g} mm): "
+                   "a coarse set-up (move the camera closer, use a longer lens or a larger angle to the sheet)")
+    return out
 
 
 def _num(q: dict, key: str) -> float | None:

@@ -48,6 +48,10 @@ class CalibrationNumbers:
     laser_points: int | None = None
     laser_poses: int | None = None
     laser_max_board_angle_deg: float | None = None
+    #: the set-up's sensitivity over the field (calibration.quality.sensitivity)
+    height_mm_per_px_median: float | None = None
+    along_mm_per_px_median: float | None = None
+    ray_sheet_angle_deg_min: float | None = None
     #: the calibration's verdict without ground truth (good / usable / redo) and its reason
     verdict: str | None = None
     verdict_reason: str | None = None

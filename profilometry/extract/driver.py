@@ -30,10 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
+import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, progress, require_file
+from profilometry.core.log import get_logger
 from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
@@ -54,6 +56,8 @@ from profilometry.io.frames import read_traverse
 from profilometry.io.profiles import ProfileWriter
 from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source
+
+logger = get_logger(__name__)
 
 __all__ = ["extract", "ExtractResult", "x_grid_for"]
 
@@ -194,6 +198,14 @@ def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock
     return attrs
 
 
+def _warn_precision(ex: LineExtractor, path) -> None:
+    """Log :meth:`LineExtractor.precision_warning` of the heights written (a weak set-up for this dune)."""
+    with h5py.File(path, "r") as f:
+        text = ex.precision_warning(f["h"])
+    if text:
+        logger.warning(f"{Path(path).name}: {text}")
+
+
 def _until(frames: Iterator[Frame], stop: int | None) -> Iterator[Frame]:
     """The frames before index ``stop`` (all when None)."""
     for fr in frames:
@@ -294,5 +306,6 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise InputError(f"{src.name}: the laser line was found in none of its {n} frames: nothing measured "
                          f"(check the laser sheet and the laser colour in {rig_name}, and the z range searched)")
     path = writer.finish({"failed_frames": [int(i) for i in failed] if failed else "none"})
+    _warn_precision(ex, path)
     return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
 

@@ -36,7 +36,8 @@ from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
            "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
-           "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX"]
+           "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX",
+           "CENTRE_ERROR_PX", "PRECISION_FRACTION"]
 
 #: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
 DEFAULT_METHOD = "com"
@@ -56,6 +57,12 @@ PARABOLA_MIN_MM = 12.0
 MAX_SMOOTH_PX = 60.0
 AUTO_SMOOTH_MIN_PX = 8.0
 PARABOLA_MIN_PX = 22.0
+#: the expected centre error of one column (px): speckle and grain albedo move the stripe's centre by 0.3 to 0.5 px rms
+#: per column on rendered frames (see profilometry.extract.line), before the smoothing along the line
+CENTRE_ERROR_PX = 0.3
+#: extract warns when that error, in mm of height, exceeds this fraction of the dune's height (a 2 % error of H moves
+#: theta_M by about 0.4 deg)
+PRECISION_FRACTION = 0.02
 #: the blade-point filter's least zone (mm) and tolerance (mm) (see drop_blade_points; scaled to the rig by LineExtractor)
 BLADE_NEAR_MM = 2.5
 BLADE_TOLERANCE_MM = 1.0
@@ -384,6 +391,33 @@ class LineExtractor:
             sc = (float(np.nanmedian(s.along_mm_per_px)), float(np.nanmedian(s.height_mm_per_px)))
             self._scales[key] = sc
         return sc
+
+    def precision_warning(self, h, *, fraction: float = PRECISION_FRACTION) -> str | None:
+        """A warning when the expected height precision is worse than ``fraction`` of the dune's height, else None.
+
+        The expected precision of one column is ``CENTRE_ERROR_PX`` times the
+        rig's mm of height per pixel over the x grid at the dune's height
+        (:meth:`scales`); the dune's height is the 99th percentile of the
+        measured heights.
+
+        Parameters
+        ----------
+        h : array_like of shape (n, nx)
+            Heights, mm (an h5py dataset is read 256 rows at a time).
+        """
+        tops = [float(np.nanpercentile(np.asarray(h[i:i + 256], dtype=np.float64), 99)) for i in range(0, len(h), 256)
+                if np.isfinite(np.asarray(h[i:i + 256])).any()]
+        if not tops:
+            return None
+        top = max(tops)
+        if not top > 0:
+            return None
+        sigma = CENTRE_ERROR_PX * self.scales(z=0.5 * top)[1]
+        if sigma <= fraction * top:
+            return None
+        return (f"expected height precision {sigma:.2f} mm per column ({CENTRE_ERROR_PX:g} px of line shift at "
+                f"{sigma / CENTRE_ERROR_PX:.2f} mm of height per pixel) is {100 * sigma / top:.1f} % of the dune's height "
+                f"({top:.1f} mm; > {100 * fraction:g} %): a weak set-up for this dune (theta_M and H are noisy)")
 
     def drop_blade_points(self, P: np.ndarray, y_offset: float = 0.0) -> np.ndarray:
         """:func:`drop_blade_points` with its zone and tolerance scaled to the rig and the stripe.
