@@ -1,0 +1,164 @@
+"""Issue 20, any camera: rendered set-ups through the real chain, line ends, scales from the rig, sensitivity."""
+
+import glob
+import json
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from calibration.driver import calibrate
+from calibration.quality import sensitivity, sensitivity_warnings
+from profilometry.analysis.master import BLADE_SKIP_MM, blade_skip_mm, blade_window_mm
+from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose, sheet_scales
+from profilometry.core.rig import Board, Rig
+from profilometry.extract.driver import extract
+from profilometry.extract.extractor import LineExtractor, auto_smooth_mm, smooth_degree_for
+from profilometry.extract.line import trim_line_ends
+from profilometry.extract.triangulate import smooth_resample
+from profilometry.io.rig import rig_json
+from profilometry.synthetic.boards import camera_from_dict
+from profilometry.synthetic.laser import LaserRenderer, wedge_height
+from profilometry.synthetic.setups import measure_setup, setup
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+# -- the rendered set-ups, through extraction (true rig) and the master curve --------------------------------------
+@pytest.mark.parametrize("name", ["webcam", "low_angle"])
+def test_coarse_setups_meet_the_issue_targets(name):
+    """640x480 webcam (fx 600, k1 -0.3, JPEG 80) and a low-angle camera (0.39 px per mm of height)."""
+    r = measure_setup(name, frames=5, seed=0)
+    assert abs(r.theta_error_deg) <= 0.5, r.row()
+    assert r.height_rms_mm <= 0.5, r.row()
+    assert r.coverage >= 0.95, r.row()
+    assert r.dropout_nan >= 0.9, r.row()
+    assert abs(r.H_error) <= 0.02, r.row()
+    # the dropout's NaN extent matches it within one stripe width (FWHM in mm along the line)
+    st = setup(name)
+    along = sheet_scales(st.rig.camera, st.rig.laser_plane, [np.mean(r.dropout_mm)], [20.0]).along_mm_per_px[0]
+    fwhm_mm = st.stripe_fwhm_px * along
+    nan = ~np.isfinite(r.h[-1]) & np.isfinite(r.truth[0]) & (r.x > r.dropout_mm[0] - 3 * fwhm_mm) & (r.x < r.dropout_mm[1] + 3 * fwhm_mm)
+    lo, hi = r.x[nan].min(), r.x[nan].max()
+    assert abs(lo - r.dropout_mm[0]) <= fwhm_mm and abs(hi - r.dropout_mm[1]) <= fwhm_mm
+
+
+@pytest.mark.slow
+def test_fine_camera_does_not_get_worse():
+    """1600x1200: the issue's figures (0.15 mm, theta_M within 0.3 deg) hold, and the dropout is not filled."""
+    r = measure_setup("hires", frames=3, seed=0)
+    assert r.height_rms_mm <= 0.15, r.row()
+    assert abs(r.theta_error_deg) <= 0.3, r.row()
+    assert r.coverage >= 0.97 and r.dropout_nan >= 0.9, r.row()
+
+
+# -- the line's ends ---------------------------------------------------------------------------------------------
+def test_trim_line_ends_finds_a_blurred_end():
+    rng = np.random.default_rng(3)
+    sigma = 2.4
+    cols = np.arange(200.0)
+    end = 120.3  # the line ends here; past it the stripe fades as a Gaussian cap
+    amp = 180.0 * np.where(cols <= end, 1.0, np.exp(-0.5 * ((cols - end) / sigma) ** 2)) * (1 + 0.1 * rng.standard_normal(200))
+    pos = np.where(amp > 20.0, 50.0, np.nan)  # detected down to 11 % of the amplitude
+    out = trim_line_ends(pos, amp, sigma)
+    last = np.flatnonzero(np.isfinite(out))[-1]
+    assert np.isfinite(pos[int(end) + 3])  # the detector had reached past the end ...
+    assert end - 1.5 <= last <= end + 0.5  # ... the trimmed line stops at it
+    assert np.isfinite(out[:100]).all()  # the interior and the start (the band's edge, no fade) are kept
+
+
+def test_trim_line_ends_keeps_a_hard_end():
+    amp = np.full(100, 150.0)
+    pos = np.full(100, 10.0)
+    pos[60:] = np.nan  # an occluding ridge: the line stops without a fade
+    np.testing.assert_array_equal(np.isfinite(trim_line_ends(pos, amp, 2.0)), np.isfinite(pos))
+
+
+def test_smooth_resample_does_not_fill_a_dropout():
+    x = np.arange(0.0, 100.0, 1.2)  # a coarse camera: 1.2 mm per column
+    z = 20.0 - 0.2 * x
+    keep = (x < 40.0) | (x > 55.0)
+    xg = np.arange(0.0, 100.0, 0.5)
+    zg, _ = smooth_resample(x[keep], z[keep], xg, window_mm=20.0, degree=2)
+    hole = (xg > x[keep][x[keep] < 40].max() + 0.6) & (xg < x[keep][x[keep] > 55].min() - 0.6)
+    assert np.isnan(zg[hole]).all()
+    inside = (xg > 2) & (xg < 38)
+    np.testing.assert_allclose(zg[inside], 20.0 - 0.2 * xg[inside], atol=1e-6)
+
+
+# -- scales from the rig -----------------------------------------------------------------------------------------
+def _straight_rig(angle_deg: float, distance: float = 800.0, f: float = 1000.0) -> tuple[Camera, Plane]:
+    """A distortion-free camera in the plane x = 100 looking at the sheet y = 200 from ``angle_deg`` off it."""
+    a = np.deg2rad(angle_deg)
+    target = np.array([100.0, 200.0, 0.0])
+    centre = target + distance * np.array([0.0, -np.sin(a), np.cos(a)])
+    rvec, tvec = look_at_pose(centre, target, up=(0.0, 1.0, 0.0))
+    return Camera([[f, 0, 320.0], [0, f, 240.0], [0, 0, 1]], np.zeros(5), rvec, tvec, (640, 480)), Plane([0.0, 1.0, 0.0], 200.0)
+
+
+@pytest.mark.parametrize("angle", [10.0, 30.0, 60.0])
+def test_sheet_scales_match_the_pinhole_geometry(angle):
+    cam, sheet = _straight_rig(angle)
+    sc = sheet_scales(cam, sheet, [100.0], [0.0])
+    np.testing.assert_allclose(sc.ray_angle_deg, angle, atol=1e-6)
+    np.testing.assert_allclose(sc.along_mm_per_px, 800.0 / 1000.0, rtol=1e-4)  # x is across the view: distance / f
+    # a height step seen from `angle` off the sheet moves the line by sin(angle) of it, foreshortened
+    np.testing.assert_allclose(sc.height_mm_per_px, 800.0 / 1000.0 / np.sin(np.deg2rad(angle)), rtol=2e-3)
+    assert blur_reach_mm(cam, sheet, 2.0, x=100.0) == pytest.approx(3 * 2.0 * 0.8, rel=1e-3)
+
+
+def test_windows_and_blade_margins_scale_with_the_rig():
+    x = np.linspace(0.0, 60.0, 200)
+    z = np.clip(30.0 - 0.5 * x, 0.0, None)
+    # the millimetre values are the bounds: a fine image keeps them, a coarse one scales them up
+    assert auto_smooth_mm(x, z, mm_per_px=0.3) == auto_smooth_mm(x, z)
+    assert auto_smooth_mm(x, z, lo=4.0, mm_per_px=2.0) >= 16.0
+    assert smooth_degree_for(14.0, None, 0.3) == 2 and smooth_degree_for(14.0, None, 1.2) == 1
+    webcam = setup("webcam").rig
+    attrs = {"rig": rig_json(webcam), "extract_line_sigma_px": 2.4}
+    reach = blur_reach_mm(webcam.camera, webcam.laser_plane, 2.4, z=50.0)
+    assert blade_skip_mm(attrs, 50.0) == pytest.approx(reach) and reach > 2 * BLADE_SKIP_MM
+    assert blade_window_mm(attrs, 50.0) > 35.0
+    assert blade_skip_mm({}) == BLADE_SKIP_MM and blade_window_mm({}) == 20.0
+
+
+# -- sensitivity: calibrate reports it, extract warns --------------------------------------------------------------
+def test_sensitivity_figures_and_warnings():
+    good = sensitivity(*_straight_rig(45.0))
+    low = sensitivity(*_straight_rig(8.0))
+    assert good["ray_sheet_angle_deg_min"] > 40.0 and sensitivity_warnings(good) == []
+    assert low["ray_sheet_angle_deg_min"] < 10.0 and low["height_mm_per_px_median"] > 2.0
+    w = sensitivity_warnings(low)
+    assert len(w) == 2 and "deg" in w[0] and "mm of height" in w[1]
+    coarse = setup("low_angle").rig
+    assert any("mm of height" in t for t in sensitivity_warnings(sensitivity(coarse.camera, coarse.laser_plane)))
+
+
+def test_calibrate_writes_the_sensitivity_into_quality():
+    cal = SAMPLE / "cal"
+    truth = json.loads((SAMPLE / "truth.json").read_text())
+    rep = calibrate(board=Board(9, 6, 30.0), intrinsics=sorted(glob.glob(str(cal / "intrinsics" / "*.jpg"))), table=cal / "table.jpg",
+                    origin_xy=(20.0, 160.0), laser_on=sorted(glob.glob(str(cal / "laser" / "*_on.jpg"))),
+                    laser_off=sorted(glob.glob(str(cal / "laser" / "*_off.jpg"))))
+    q = rep.rig.quality
+    true = sensitivity(camera_from_dict(truth["camera"]), Plane(truth["sheet"]["normal"], truth["sheet"]["d"]))
+    for key in ("height_mm_per_px_median", "along_mm_per_px_median", "ray_sheet_angle_deg_min"):
+        assert q[key] == pytest.approx(true[key], rel=0.02), key
+    assert q["sensitivity_warnings"] == []
+
+
+def test_extract_warns_when_the_precision_is_poor_for_the_dune(tmp_path, caplog):
+    st = setup("low_angle")
+    r = LaserRenderer(st.rig.camera, stripe_fwhm_px=4.0)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k, H in enumerate((12.0, 12.0)):  # a small dune for a coarse camera: 0.3 px is 0.75 mm, > 2 % of 12 mm
+        img, _ = r.render(st.rig.laser_plane, wedge_height(H, 0.6), x_range=(0.0, 150.0))
+        cv2.imwrite(str(frames / f"f{k}.png"), img)
+    with caplog.at_level(logging.WARNING, logger="profilometry"):
+        extract(str(frames), st.rig, tmp_path / "p.h5", fps=1.0, x_range=(0.0, 150.0), quiet=True, threads=1)
+    assert any("expected height precision" in rec.getMessage() and "% of the dune's height" in rec.getMessage() for rec in caplog.records)
+    fine = LineExtractor(Rig(*_straight_rig(60.0, 400.0, 1400.0), "red"), np.arange(0.0, 200.0, 0.5))  # 0.33 mm per px
+    assert fine.precision_warning(np.full((2, 5), 12.0)) is None
