@@ -49,7 +49,7 @@ import math
 
 import numpy as np
 
-from profilometry.analysis.master import blade_depths
+from profilometry.analysis.master import blade_depths, blade_options
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.materials import get_material
@@ -218,7 +218,8 @@ def lateral_profiles(
     min_frames : int
         Smallest sweep kept.
     window_mm, degree : float, int
-        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`).
+        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`); skip and window scaled to the
+        rig in ``ps.attrs`` (:func:`profilometry.analysis.master.blade_options`).
 
     Returns
     -------
@@ -258,8 +259,9 @@ def lateral_profiles(
     n = len(sweeps)
     Hgrid = np.full((n, len(y_grid)), np.nan)
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
+    blade = blade_options(ps, window_mm)  # skip and window scaled to the rig's pixels (issue 20)
     for k, idx in enumerate(sweeps):
-        Hf = despike(blade_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
+        Hf = despike(blade_depths(ps.x, ps.h[idx], degree=degree, **blade), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
         ym[k], hm[k] = profile_maximum(y_grid, Hgrid[k])
         yminus[k], yplus[k] = profile_edges(y_grid, Hgrid[k], threshold=edge_mm, y_max=ym[k])
@@ -290,7 +292,7 @@ def lateral_profiles(
         "source": str(ps.attrs.get("source", "")),
         "edge_mm": float(edge_mm),
         "sweep_time": "time of the sweep's frame nearest to y_max",
-        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points {blade['skip_mm']:.3g} mm or more from the blade, window <= {blade['window_mm']:.3g} mm or 50% of the dune), evaluated at x = 0",
     }
     for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm"):
         if key in ps.attrs:

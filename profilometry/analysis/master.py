@@ -91,6 +91,7 @@ __all__ = [
     "blade_depths",
     "blade_skip_mm",
     "blade_window_mm",
+    "blade_options",
     "BLADE_WINDOW_PX",
     "BLADE_SKIP_MM",
     "froude_number",
@@ -513,6 +514,18 @@ def _near_blade_height(ps) -> float:
     return float(np.nanmedian(h_near)) if np.isfinite(h_near).any() else 0.0
 
 
+def blade_options(ps, window_mm: float = BLADE_WINDOW_MM, skip_mm: float | None = None) -> dict:
+    """``skip_mm`` and ``window_mm`` of :func:`blade_depth` for the profiles of ``ps`` (a ProfileSet), from its rig.
+
+    :func:`blade_skip_mm` (unless ``skip_mm`` is given) and :func:`blade_window_mm`
+    at the typical height of the lines near the blade; the master curve and the
+    lateral profiles both take H this way.
+    """
+    z0 = _near_blade_height(ps)
+    return {"skip_mm": blade_skip_mm(ps.attrs, z0) if skip_mm is None else float(skip_mm),
+            "window_mm": blade_window_mm(ps.attrs, z0, window_mm)}
+
+
 def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw) -> DepthSeries:
     """H(y0, t) from the frames of ``ps`` (a ProfileSet) taken at the fixed position y0.
 
@@ -532,10 +545,7 @@ def depth_series(ps, *, y0: float | None = None, tol_mm: float = 1.0, **blade_kw
     if len(idx) == 0:
         raise ParameterError("y0", f"no frame at y = {y0:g} mm")
     idx = idx[np.argsort(ps.time[idx], kind="stable")]
-    z0 = _near_blade_height(ps)
-    if blade_kw.get("skip_mm") is None:
-        blade_kw["skip_mm"] = blade_skip_mm(ps.attrs, z0)
-    blade_kw["window_mm"] = blade_window_mm(ps.attrs, z0, blade_kw.get("window_mm", BLADE_WINDOW_MM))
+    blade_kw.update(blade_options(ps, blade_kw.get("window_mm", BLADE_WINDOW_MM), blade_kw.get("skip_mm")))
     H = blade_depths(ps.x, ps.h[idx], **blade_kw)
     return DepthSeries(ps.time[idx], H, y0, switch_time(ps.time[idx], H), idx)
 
@@ -628,8 +638,8 @@ def master_curve(
 
     if not (math.isfinite(ds) and 0 < ds <= 1.0):
         raise ParameterError("ds", f"must be a step of x/H in (0, 1], got {ds:g}")
-    skip_mm = blade_skip_mm(ps.attrs, _near_blade_height(ps)) if skip_mm is None else float(skip_mm)
-    window_used = blade_window_mm(ps.attrs, _near_blade_height(ps), window_mm)
+    blade = blade_options(ps, window_mm, skip_mm)
+    skip_mm, window_used = blade["skip_mm"], blade["window_mm"]
     series = depth_series(ps, y0=y0, tol_mm=tol_mm, window_mm=window_mm, degree=degree, skip_mm=skip_mm)
     t_all, H_all, idx_all = series.time, series.H, series.index
     good = np.isfinite(H_all) & (H_all > 0)

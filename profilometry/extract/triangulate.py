@@ -502,19 +502,29 @@ def smooth_resample(
     if window_mm <= 0:
         zg = np.interp(xg, x, z)
         return np.where(valid, zg, np.nan), vg
-    # x centred on the data's mean, z on its mean (conditioning of the moment sums)
-    x_ref = float(x.mean())
-    z_ref = float(np.mean(z))
-    xc = x - x_ref
-    g = xg - x_ref
-    wt = wt / np.mean(wt)
+    # no window reaches across a hole wider than the gap (a dropout, a shadow): each run of points between holes is
+    # smoothed on its own, its ends as ends (one-sided windows), onto the grid points nearer to it than to the next run
+    breaks = np.flatnonzero(np.diff(x) > gap) + 1
+    run_of = np.searchsorted(0.5 * (x[breaks - 1] + x[breaks]), xg) if len(breaks) else np.zeros(m, dtype=np.int64)
+    best_z = np.full(m, np.nan)
     w = float(window_mm)
-    if degree == 1:
-        best_z, _ = _edge_preserving(xc, z - z_ref, wt, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
-                                     min_points=min_points, scales=scales, small_penalty=small_penalty)
-    else:
-        best_z = _parabolas_with_kinks(xc, z - z_ref, wt, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
-    best_z = best_z + z_ref
+    for k, idx in enumerate(np.split(np.arange(len(x)), breaks)):
+        on = valid & (run_of == k)
+        if len(idx) < 2 or not on.any():
+            continue
+        xr, zr, wr = x[idx], z[idx], wt[idx]
+        # x centred on the run's mean, z on its mean (conditioning of the moment sums)
+        x_ref = float(xr.mean())
+        z_ref = float(np.mean(zr))
+        xc = xr - x_ref
+        g = xg[on] - x_ref
+        wr = wr / np.mean(wr)
+        if degree == 1:
+            est, _ = _edge_preserving(xc, zr - z_ref, wr, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
+                                      min_points=min_points, scales=scales, small_penalty=small_penalty)
+        else:
+            est = _parabolas_with_kinks(xc, zr - z_ref, wr, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
+        best_z[on] = est + z_ref
     # too few points for a fit (sparse data): interpolate
     fill = valid & ~np.isfinite(best_z)
     if fill.any():
