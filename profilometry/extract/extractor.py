@@ -6,10 +6,19 @@ it caches) and turns a frame into a profile in named steps::
 
     band   = self.band(y_offset)              # where the line can be (from the rig)
     signal = self.signal(frame, band)         # laser signal in the band, backgrounds removed
-    fit    = self.detect(signal, band)        # peak and sub-pixel centre per column (or row)
+    fit    = self.detect(signal, band)        # peak and sub-pixel centre per column (or row), faded ends trimmed
     points = self.triangulate(fit, band, y)   # undistorted rays on the (shifted) laser sheet
-    points = drop_blade_points(points)        # not the line on the blade face
+    points = self.drop_blade_points(points)   # not the line on the blade face, nor the corner's blur
     h, a   = self.smooth(points, fit)         # edge-preserving speckle smoothing onto the x grid
+
+Windows and margins follow the rig's local scale (issue 20): the stripe's
+blur along the line past a faded end (:func:`~profilometry.extract.line.trim_line_ends`)
+and at the blade's corner is three stripe sigmas of pixels
+(:func:`~profilometry.core.geometry.blur_reach_mm`), the automatic smoothing
+window's bounds and the parabola threshold are pixels along the line
+(``AUTO_SMOOTH_MIN_PX``, ``MAX_SMOOTH_PX``, ``PARABOLA_MIN_PX``) times the
+rig's mm per pixel (:meth:`LineExtractor.scales`), and the millimetre
+constants are the least values.
 
 Input units are pixels and grey levels; output units are mm.  The batch
 driver (:mod:`profilometry.extract.batch`) runs one extractor over any

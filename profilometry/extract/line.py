@@ -54,6 +54,12 @@ Peaks: the brightest pixel of the smoothed signal inside a search band per
 column; a column whose peak is far from the running median of its neighbours
 (a reflection, the blade face, a second peak) is searched again near that
 median and left NaN if nothing bright enough is there.
+
+Ends: where the line fades out (a dropout, a shadow, its far end) the stripe
+is blurred past its end by the same sigma as across it, and those columns
+show the end's position at the wrong x; :func:`trim_line_ends` fits the fade
+and drops them (on a rendered 640x480 webcam a 15 mm dropout went from 7 %
+to 97 % NaN).
 """
 
 from __future__ import annotations

@@ -44,7 +44,11 @@ quarter window) exceeds ``kink_factor`` = 2 times its median along the
 profile: there the window with the smallest residual mean square is used, a
 one-sided one only if it fits better by the factor ``side_penalty`` = 3.
 
-In both, outliers (a speckle spike, a stray peak) are removed first by a
+In both, no window reaches across a hole in the points wider than the gap
+(``max_gap_mm``; a dropout, a shadow): each run of points is smoothed on its
+own, with one-sided windows at its ends, and the grid points in a hole stay
+NaN beyond half a point spacing from its edges (the line's outer ends, half
+the gap).  Outliers (a speckle spike, a stray peak) are removed first by a
 running median (over at most 10 mm) and MAD test, and all window sums come
 from cumulative sums of moments, so a profile costs about a millisecond.
 Measured on the benchmark scene (``benchmarks/extract.py``, 8 frames, height
