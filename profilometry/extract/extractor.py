@@ -77,6 +77,8 @@ BLADE_NEAR_MM = 2.5
 BLADE_TOLERANCE_MM = 1.0
 #: expected heights (mm) that set the search band
 DEFAULT_Z_RANGE = (-5.0, 150.0)
+#: the widest stripe accepted, sigma in px
+MAX_LINE_SIGMA_PX = 100.0
 #: stripe sigma (px) assumed until one is estimated
 _DEFAULT_SIGMA_PX = 1.7
 
@@ -252,8 +254,9 @@ class LineExtractor:
         span = float(np.ptp(np.asarray(x_grid, dtype=np.float64))) if len(x_grid) else 0.0
         if not isinstance(smooth_mm, str) and smooth_mm > span:
             raise ParameterError("smooth_mm", f"must not exceed the x range ({span:g} mm), got {smooth_mm:g}")
-        if line_sigma_px is not None and not line_sigma_px > 0:
-            raise ParameterError("line_sigma_px", f"must be positive, got {line_sigma_px}")
+        if line_sigma_px is not None and not 0 < line_sigma_px <= MAX_LINE_SIGMA_PX:
+            # (the blur's reach and the end fits are pixels: an infinite stripe has none)
+            raise ParameterError("line_sigma_px", f"must be a stripe sigma in (0, {MAX_LINE_SIGMA_PX:g}] px, got {line_sigma_px}")
         if smooth_degree not in (None, 1, 2):
             raise ParameterError("smooth_degree", f"must be 1 or 2, got {smooth_degree!r}")
         if not (np.isfinite(float(z_range[0])) and np.isfinite(float(z_range[1]))):

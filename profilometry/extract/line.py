@@ -436,6 +436,8 @@ def trim_line_ends(pos: np.ndarray, amplitude: np.ndarray, sigma_px: float, *, s
     """
     pos = np.array(pos, dtype=np.float64, copy=True)
     amp = np.asarray(amplitude, dtype=np.float64)
+    if not np.isfinite(sigma_px):
+        return pos
     s = float(max(sigma_px, 0.5))
     m = int(np.ceil(6.0 * s))  # columns of the end's fit
     ok = np.isfinite(pos) & np.isfinite(amp)
