@@ -16,7 +16,7 @@ import numpy as np
 
 from calibration.boards import board_from_dict, board_to_dict, is_charuco
 from calibration.corners import BoardView, find_board
-from calibration.figures import plot_corner_residuals, plot_intrinsics_crossval, plot_laser_points, plot_sheet_crossval
+from calibration.figures import plot_corner_residuals, plot_intrinsics_crossval, plot_laser_points, plot_sensitivity, plot_sheet_crossval
 from calibration.intrinsics import MIN_VIEWS, OUTLIER_FLOOR_PX, IntrinsicsCrossValidation, calibrate_intrinsics, crossvalidate_intrinsics
 from calibration.plan import PoseLine, SheetPlan, plan_sheet_poses, pose_line
 from calibration.quality import sensitivity, sensitivity_warnings, verdict
@@ -434,6 +434,9 @@ def calibrate(
     if figures is not None:
         _figures(Path(figures), intr, used_files, size, obj, img_pts, fig_image, poses, sheet, icv, scv, pts_world, tline,
                  f"{level}: {reason}")
+        hpx, ang = quality.get("height_mm_per_px_median"), quality.get("ray_sheet_angle_deg_min")
+        plot_sensitivity(cam, sheet.plane, Path(figures) / "sensitivity.png",
+                         title=None if hpx is None else f"sensitivity: {hpx:.2f} mm of height per pixel (median), rays at {ang:.0f}° or more to the sheet")
     return CalibrationReport(
         rig, intr, [str(p) for p in used_files], skips.files, table_rms, sheet, [p.uv_used for p in poses], [p.file for p in poses], pts_world,
         skip_reasons=dict(skips.reasons), intrinsics_cv=icv, sheet_cv=scv, table_line=tline, verdict=level, verdict_reason=reason, laser_normals=normals,

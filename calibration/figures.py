@@ -7,8 +7,9 @@ import os
 import numpy as np
 
 from profilometry.core.files import atomic_path
+from profilometry.core.geometry import Camera, Plane, project_points, sheet_scales
 
-__all__ = ["plot_corner_residuals", "plot_laser_points", "plot_intrinsics_crossval", "plot_sheet_crossval"]
+__all__ = ["plot_corner_residuals", "plot_laser_points", "plot_intrinsics_crossval", "plot_sheet_crossval", "plot_sensitivity"]
 
 
 def _fig():
@@ -131,6 +132,38 @@ def plot_sheet_crossval(cv, plane, points, path: str | os.PathLike, *, table_lin
     a2.set_title(f"leave-one-pose-out {cv.loo_rms_mm:.3f} mm RMS", fontsize=9)
     if verdict:
         fig.suptitle(verdict, fontsize=9)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_sensitivity(camera: Camera, sheet: Plane, path: str | os.PathLike, *, x_range=(0.0, 300.0), z_range=(0.0, 100.0),
+                     title: str | None = None):
+    """mm of height per pixel of line shift over the sheet (x, z in world mm), the ray-sheet angle as contours (deg).
+
+    Blank where the camera does not see the sheet (outside the image).
+    """
+    plt = _fig()
+    xs = np.linspace(float(x_range[0]), float(x_range[1]), 121)
+    zs = np.linspace(float(z_range[0]), float(z_range[1]), 41)
+    X, Z = np.meshgrid(xs, zs)
+    sc = sheet_scales(camera, sheet, X.ravel(), Z.ravel())
+    n = np.asarray(sheet.normal, dtype=np.float64)
+    P = np.column_stack([X.ravel(), (sheet.d - n[0] * X.ravel() - n[2] * Z.ravel()) / n[1], Z.ravel()])
+    uv = project_points(camera, P)
+    W, H = camera.image_size
+    seen = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+    hpx = np.where(seen, sc.height_mm_per_px, np.nan).reshape(X.shape)
+    ang = np.where(seen, sc.ray_angle_deg, np.nan).reshape(X.shape)
+    fig, ax = plt.subplots(figsize=(8, 4), dpi=100)
+    im = ax.pcolormesh(X, Z, hpx, shading="auto", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="mm of height per pixel")
+    if np.isfinite(ang).sum() > 4:
+        cs = ax.contour(X, Z, ang, colors="white", linewidths=0.8)
+        ax.clabel(cs, fmt="%.0f°", fontsize=8)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_title(title or "set-up sensitivity on the laser sheet (contours: angle of the camera rays to the sheet)", fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight")
     plt.close(fig)

@@ -136,12 +136,13 @@ def test_sensitivity_figures_and_warnings():
     assert any("mm of height" in t for t in sensitivity_warnings(sensitivity(coarse.camera, coarse.laser_plane)))
 
 
-def test_calibrate_writes_the_sensitivity_into_quality():
+def test_calibrate_writes_the_sensitivity_into_quality(tmp_path):
     cal = SAMPLE / "cal"
     truth = json.loads((SAMPLE / "truth.json").read_text())
     rep = calibrate(board=Board(9, 6, 30.0), intrinsics=sorted(glob.glob(str(cal / "intrinsics" / "*.jpg"))), table=cal / "table.jpg",
                     origin_xy=(20.0, 160.0), laser_on=sorted(glob.glob(str(cal / "laser" / "*_on.jpg"))),
-                    laser_off=sorted(glob.glob(str(cal / "laser" / "*_off.jpg"))))
+                    laser_off=sorted(glob.glob(str(cal / "laser" / "*_off.jpg"))), figures=tmp_path)
+    assert (tmp_path / "sensitivity.png").stat().st_size > 10_000
     q = rep.rig.quality
     true = sensitivity(camera_from_dict(truth["camera"]), Plane(truth["sheet"]["normal"], truth["sheet"]["d"]))
     for key in ("height_mm_per_px_median", "along_mm_per_px_median", "ray_sheet_angle_deg_min"):

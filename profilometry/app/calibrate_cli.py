@@ -171,7 +171,9 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"{args.output}: intrinsics {q['intrinsics_rms_px']:.3f} px RMS over {q['intrinsics_views']} views"
             + (f" (halves agree to {q['intrinsics_cv_p90_px']:.3f} px, {100 * q['intrinsics_coverage']:.0f}% covered)" if q.get("intrinsics_cv_p90_px") is not None else "")
-            + f"; table {q['table_rms_px']:.3f} px; laser sheet {sheet}",
+            + f"; table {q['table_rms_px']:.3f} px; laser sheet {sheet}"
+            + (f"; {q['height_mm_per_px_median']:.2f} mm of height per pixel, camera rays at {q['ray_sheet_angle_deg_min']:.0f} deg or more "
+               "to the sheet" if q.get("height_mm_per_px_median") is not None and q.get("ray_sheet_angle_deg_min") is not None else ""),
             file=sys.stderr,
         )  # the verdict line comes from calibration.driver's log
     return 0
