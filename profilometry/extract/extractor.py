@@ -394,12 +394,19 @@ class LineExtractor:
         return h, a, self.sheet_y(y_offset)
 
     def scales(self, y_offset: float = 0.0, z: float = 0.0) -> tuple[float, float]:
-        """The rig's local scales over the x grid at height ``z``: median mm per pixel along the line and of height."""
+        """The rig's local scales over the x grid (its part in view) at height ``z``: median mm per pixel along the
+        line and of height (:func:`~profilometry.core.geometry.sheet_scales`; cached per traverse offset and height)."""
         key = (round(float(y_offset), 3), float(z))
         sc = self._scales.get(key)
         if sc is None:
+            sheet = shifted_sheet(self.rig.laser_plane, y_offset)
             xs = np.linspace(self.x_range[0], self.x_range[1], 25)
-            s = sheet_scales(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), xs, np.full_like(xs, z))
+            n = sheet.normal
+            uv = project_points(self.camera, np.column_stack([xs, (sheet.d - n[0] * xs - n[2] * z) / n[1], np.full_like(xs, z)]))
+            W, H = self.camera.image_size
+            seen = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+            xs = xs[seen] if seen.sum() >= 3 else xs  # the part of the x grid in view
+            s = sheet_scales(self.camera, sheet, xs, np.full_like(xs, z))
             sc = (float(np.nanmedian(s.along_mm_per_px)), float(np.nanmedian(s.height_mm_per_px)))
             self._scales[key] = sc
         return sc
