@@ -60,7 +60,7 @@ import math
 import numpy as np
 from scipy.ndimage import median_filter
 
-from profilometry.analysis.master import blade_depths
+from profilometry.analysis.master import BLADE_SKIP_MM, blade_depths, blade_options
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.materials import get_material
@@ -254,7 +254,7 @@ def sweep_shape(x, h, H, *, deep: float = 0.5, min_depth: float = 5.0, min_profi
     return s_grid[:end], g[:end]
 
 
-def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2) -> np.ndarray:
+def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> np.ndarray:
     """Depth at the blade of each of a sweep's cross-sections, from the whole cross-section.
 
     The sweep's own shape (:func:`sweep_shape`, from the near-blade
@@ -271,8 +271,10 @@ def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2) -> n
         Uniform x grid, mm.
     h : ndarray of shape (n, nx)
         Cross-sections, mm (NaN where not seen).
-    window_mm, degree : float, int
-        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`).
+    window_mm, degree, skip_mm : float, int, float
+        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`;
+        :func:`~profilometry.analysis.master.blade_options` scales the window and
+        the skip to the rig's pixels).
 
     Returns
     -------
@@ -280,7 +282,7 @@ def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2) -> n
         mm; 0 where the dune is too thin to be seen, NaN where nothing was seen.
     """
     h = np.atleast_2d(np.asarray(h, dtype=np.float64))
-    H_blade = blade_depths(x, h, window_mm=window_mm, degree=degree)
+    H_blade = blade_depths(x, h, window_mm=window_mm, degree=degree, skip_mm=skip_mm)
     shape = sweep_shape(x, h, H_blade)
     if shape is None:
         return H_blade
@@ -476,7 +478,8 @@ def lateral_profiles(
     min_frames : int
         Smallest sweep kept.
     window_mm, degree : float, int
-        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`).
+        Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`); skip and window scaled to the
+        rig in ``ps.attrs`` (:func:`profilometry.analysis.master.blade_options`).
 
     Returns
     -------
@@ -518,8 +521,9 @@ def lateral_profiles(
     times, ym, hm, yminus, yplus = (np.full(n, np.nan) for _ in range(5))
     seen_range = np.full((n, 2), np.nan)
     std: dict[str, np.ndarray] = {}
+    blade = blade_options(ps, window_mm)  # skip and window scaled to the rig's pixels (issue 20)
     for k, idx in enumerate(sweeps):
-        Hf = despike(cross_section_depths(ps.x, ps.h[idx], window_mm=window_mm, degree=degree), floor=max(1.0, 2.0 * edge_mm))
+        Hf = despike(cross_section_depths(ps.x, ps.h[idx], degree=degree, **blade), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
         ym[k], hm[k] = profile_maximum(y_grid, Hgrid[k])
         times[k] = _sweep_time(ps.y[idx], ps.time[idx], ym[k])
@@ -530,7 +534,7 @@ def lateral_profiles(
             H_sys = None
             if ps.h_std_sys is not None:
                 moved = ps.h[idx] + np.nan_to_num(ps.h_std_sys[idx], nan=0.0)
-                H_sys = np.where(np.isfinite(Hf), cross_section_depths(ps.x, moved, window_mm=window_mm, degree=degree), np.nan)
+                H_sys = np.where(np.isfinite(Hf), cross_section_depths(ps.x, moved, degree=degree, **blade), np.nan)
             u = sweep_uncertainty(ps.y[idx], Hf, y_grid, edge_mm=edge_mm, H_std_stat=blade_depth_std(ps.x, ps.h_std_stat[idx]),
                                   H_sys=H_sys, seed=k)
             for name, v in u.items():
@@ -566,7 +570,7 @@ def lateral_profiles(
         "sweep_time": "time of the sweep's frame nearest to y_max",
         "maximum_rule": "cubic fitted to the top (H >= 0.9 H_max) of the profile brought to the sweep time with the H_max track's rate",
         "H_rule": "fit of the sweep's own master shape (its deep cross-sections scaled by the near-blade extrapolation) to each whole cross-section; 0 where too thin to be seen",
-        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points 3 mm or more from the blade, window <= {window_mm:g} mm or 50% of the dune), evaluated at x = 0",
+        "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points {blade['skip_mm']:.3g} mm or more from the blade, window <= {blade['window_mm']:.3g} mm or 50% of the dune), evaluated at x = 0",
     }
     for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm", "rig_sha256", "rig_file"):
         if key in ps.attrs:

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
+import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
@@ -56,6 +57,8 @@ from profilometry.io.h5 import file_sha256
 from profilometry.io.profiles import ProfileWriter
 from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source, source_sha256
+
+logger = get_logger(__name__)
 
 __all__ = ["extract", "ExtractResult", "x_grid_for"]
 
@@ -223,6 +226,14 @@ def _check_traverse(offsets: TraverseOffsets | None, traverse, src: FrameSource)
         raise InputError(f"{what}: lists frames {f0} to {f1}, none of the {src.count} frames of {src.name} (0 to {src.count - 1})")
 
 
+def _warn_precision(ex: LineExtractor, path) -> None:
+    """Log :meth:`LineExtractor.precision_warning` of the heights written (a weak set-up for this dune)."""
+    with h5py.File(path, "r") as f:
+        text = ex.precision_warning(f["h"])
+    if text:
+        logger.warning(f"{Path(path).name}: {text}")
+
+
 def _until(frames: Iterator[Frame], stop: int | None) -> Iterator[Frame]:
     """The frames before index ``stop`` (all when None)."""
     for fr in frames:
@@ -329,5 +340,6 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise InputError(f"{src.name}: the laser line was found in none of its {n} frames: nothing measured "
                          f"(check the laser sheet and the laser colour in {rig_name}, and the z range searched)")
     path = writer.finish({"failed_frames": [int(i) for i in failed] if failed else "none"})
+    _warn_precision(ex, path)
     return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
 

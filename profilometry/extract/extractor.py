@@ -6,11 +6,20 @@ it caches) and turns a frame into a profile in named steps::
 
     band   = self.band(y_offset)              # where the line can be (from the rig)
     signal = self.signal(frame, band)         # laser signal in the band, backgrounds removed
-    fit    = self.detect(signal, band)        # peak and sub-pixel centre per column (or row)
+    fit    = self.detect(signal, band)        # peak and sub-pixel centre per column (or row), faded ends trimmed
     points = self.triangulate(fit, band, y)   # undistorted rays on the (shifted) laser sheet
-    points = drop_blade_points(points)        # not the line on the blade face
+    points = self.drop_blade_points(points)   # not the line on the blade face, nor the corner's blur
     h, a   = self.smooth(points, fit)         # edge-preserving speckle smoothing onto the x grid
     s, S   = self.height_std(points, h)       # its 1-sigma: the line's scatter, the calibration's (extract.uncertainty)
+
+Windows and margins follow the rig's local scale (issue 20): the stripe's
+blur along the line past a faded end (:func:`~profilometry.extract.line.trim_line_ends`)
+and at the blade's corner is three stripe sigmas of pixels
+(:func:`~profilometry.core.geometry.blur_reach_mm`), the automatic smoothing
+window's bounds and the parabola threshold are pixels along the line
+(``AUTO_SMOOTH_MIN_PX``, ``MAX_SMOOTH_PX``, ``PARABOLA_MIN_PX``) times the
+rig's mm per pixel (:meth:`LineExtractor.scales`), and the millimetre
+constants are the least values.
 
 Input units are pixels and grey levels; output units are mm.  The batch
 driver (:mod:`profilometry.extract.batch`) runs one extractor over any
@@ -26,10 +35,10 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.geometry import intersect_rays_plane, project_points
+from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, project_points, sheet_scales
 from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
-from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma
+from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 from profilometry.extract.uncertainty import Perturbation, calibration_perturbations, height_std_stat, height_std_sys
@@ -37,7 +46,9 @@ from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
-           "DEFAULT_Z_RANGE"]
+           "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
+           "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX",
+           "CENTRE_ERROR_PX", "PRECISION_FRACTION"]
 
 #: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
 DEFAULT_METHOD = "com"
@@ -52,14 +63,30 @@ AUTO_SMOOTH_MIN_MM = 4.0
 #: PARABOLA_MIN_MM, straight lines (1) for shorter ones (a parabola over a few mm is only noisier)
 DEFAULT_SMOOTH_DEGREE = None
 PARABOLA_MIN_MM = 12.0
+#: the same three in pixels along the line (their values at the benchmark's 0.53 mm per pixel): on a coarser image a
+#: window needs as many pixels, so the millimetre values are the least, and the pixels times the rig's mm per pixel rule
+MAX_SMOOTH_PX = 60.0
+AUTO_SMOOTH_MIN_PX = 8.0
+PARABOLA_MIN_PX = 22.0
+#: the expected centre error of one column (px): speckle and grain albedo move the stripe's centre by 0.3 to 0.5 px rms
+#: per column on rendered frames (see profilometry.extract.line), before the smoothing along the line
+CENTRE_ERROR_PX = 0.3
+#: extract warns when that error, in mm of height, exceeds this fraction of the dune's height (a 2 % error of H moves
+#: theta_M by about 0.4 deg)
+PRECISION_FRACTION = 0.02
+#: the blade-point filter's least zone (mm) and tolerance (mm) (see drop_blade_points; scaled to the rig by LineExtractor)
+BLADE_NEAR_MM = 2.5
+BLADE_TOLERANCE_MM = 1.0
 #: expected heights (mm) that set the search band
 DEFAULT_Z_RANGE = (-5.0, 150.0)
+#: the widest stripe accepted, sigma in px
+MAX_LINE_SIGMA_PX = 100.0
 #: stripe sigma (px) assumed until one is estimated
 _DEFAULT_SIGMA_PX = 1.7
 
 
 def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
-                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0) -> float:
+                   hi: float = MAX_SMOOTH_MM, flat_mm: float = 2.0, mm_per_px: float | None = None) -> float:
     """The automatic smoothing window for one profile, mm.
 
     A fixed window in mm is too wide for a small dune (it rounds the front
@@ -67,18 +94,25 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     window is ``fraction`` of the dune's visible extent (from the first point
     to the last one above a tenth of the profile's height), clipped to
     ``[lo, hi]``; a profile with nothing above ``flat_mm`` (the flat layer)
-    gets ``hi``.
+    gets ``hi``.  With ``mm_per_px`` (the rig's mm per pixel along the line)
+    the bounds are at least ``AUTO_SMOOTH_MIN_PX`` and ``MAX_SMOOTH_PX``
+    pixels: a coarse image has fewer points per mm.
 
     Parameters
     ----------
     x, z : ndarray of shape (n,)
         Raw line points in world mm (NaN where none).
+    mm_per_px : float, optional
+        mm per pixel along the line.
 
     Returns
     -------
     float
         Window, mm.
     """
+    if mm_per_px is not None and np.isfinite(mm_per_px) and mm_per_px > 0:
+        lo = max(lo, AUTO_SMOOTH_MIN_PX * mm_per_px)
+        hi = max(hi, MAX_SMOOTH_PX * mm_per_px)
     x = np.asarray(x, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
     ok = np.isfinite(x) & np.isfinite(z)
@@ -94,20 +128,30 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     return float(np.clip(fraction * extent, lo, hi))
 
 
-def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None) -> int:
-    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for ``smooth_mm >= PARABOLA_MIN_MM``, else 1."""
+def smooth_degree_for(smooth_mm: float, smooth_degree: int | None = None, mm_per_px: float | None = None) -> int:
+    """The smoothing's polynomial degree: ``smooth_degree`` if given, else 2 for windows of at least
+    ``PARABOLA_MIN_MM`` (and ``PARABOLA_MIN_PX`` times ``mm_per_px``, when given), else 1."""
     if smooth_degree is None:
-        return 2 if float(smooth_mm) >= PARABOLA_MIN_MM else 1
+        least = PARABOLA_MIN_MM
+        if mm_per_px is not None and np.isfinite(mm_per_px) and mm_per_px > 0:
+            least = max(least, PARABOLA_MIN_PX * mm_per_px)
+        return 2 if float(smooth_mm) >= least else 1
     return int(smooth_degree)
 
 
-def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10.0, tolerance_mm: float = 1.0) -> np.ndarray:
+def drop_blade_points(P: np.ndarray, *, near_mm: float = BLADE_NEAR_MM, fit_mm: float | None = None,
+                      tolerance_mm: float = BLADE_TOLERANCE_MM) -> np.ndarray:
     """Set to NaN the points of the short line on the blade face (x ~ 0, above the dune's surface).
 
     Columns (or rows) near the blade can catch the sheet's line on the blade
-    face instead of the dune.  Such points sit at x < ``near_mm`` and above
-    the straight line fitted to the dune points in ``[near_mm, fit_mm]``,
-    extrapolated, by more than ``tolerance_mm``.
+    face instead of the dune, or both blurred together.  Such points sit at
+    x < ``near_mm`` and above the straight line fitted to the dune points in
+    ``[near_mm, fit_mm]`` (default ``near_mm + 7.5`` mm), extrapolated, by more
+    than ``tolerance_mm``; where there are any, all the points at x < ``near_mm``
+    are dropped (the blade's line, blurred, pulls them all up, and keeping
+    only the low ones would bias the dune low).  :class:`LineExtractor` scales ``near_mm`` and
+    ``tolerance_mm`` to the rig (the blur's reach at the blade and half the
+    height per pixel, these defaults as the least).
 
     Parameters
     ----------
@@ -120,6 +164,7 @@ def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10
         A copy with the blade points set to NaN.
     """
     P = np.array(P, dtype=np.float64, copy=True)
+    fit_mm = near_mm + 7.5 if fit_mm is None else fit_mm
     x, z = P[:, 0], P[:, 2]
     ok = np.isfinite(x) & np.isfinite(z)
     near = ok & (x < near_mm)
@@ -131,8 +176,11 @@ def drop_blade_points(P: np.ndarray, *, near_mm: float = 2.5, fit_mm: float = 10
         expect = a * x[near] + b
     else:
         expect = np.full(near.sum(), np.nanmedian(z[near]))
-    bad = np.flatnonzero(near)[z[near] > expect + tolerance_mm]
-    P[bad] = np.nan
+    above = z[near] > expect + tolerance_mm
+    if above.any():
+        # the blade's line is there: every column within the zone sees it blurred into the dune's (a selection of
+        # the low ones would bias the dune low), so the whole zone goes
+        P[np.flatnonzero(near)] = np.nan
     return P
 
 
@@ -208,8 +256,9 @@ class LineExtractor:
         span = float(np.ptp(np.asarray(x_grid, dtype=np.float64))) if len(x_grid) else 0.0
         if not isinstance(smooth_mm, str) and smooth_mm > span:
             raise ParameterError("smooth_mm", f"must not exceed the x range ({span:g} mm), got {smooth_mm:g}")
-        if line_sigma_px is not None and not line_sigma_px > 0:
-            raise ParameterError("line_sigma_px", f"must be positive, got {line_sigma_px}")
+        if line_sigma_px is not None and not 0 < line_sigma_px <= MAX_LINE_SIGMA_PX:
+            # (the blur's reach and the end fits are pixels: an infinite stripe has none)
+            raise ParameterError("line_sigma_px", f"must be a stripe sigma in (0, {MAX_LINE_SIGMA_PX:g}] px, got {line_sigma_px}")
         if smooth_degree not in (None, 1, 2):
             raise ParameterError("smooth_degree", f"must be 1 or 2, got {smooth_degree!r}")
         if not (np.isfinite(float(z_range[0])) and np.isfinite(float(z_range[1]))):
@@ -242,6 +291,7 @@ class LineExtractor:
         self._undistort_table = UndistortTable(self.camera)
         self._bands: dict[float, SearchBand] = {}
         self._masks: dict = {}
+        self._scales: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
         self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
@@ -301,8 +351,12 @@ class LineExtractor:
     def detect(self, S: np.ndarray, b: SearchBand) -> LineFit:
         """The line's peak and sub-pixel centre in every column of the band (band coordinates)."""
         c0, c1 = _span(b)
-        return detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
-                           smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+        fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
+                          smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+        # the blurred ends of a line that fades out (a dropout, a shadow) are neither its position nor data
+        fit.pos = trim_line_ends(fit.pos, fit.amplitude, self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX)
+        fit.amplitude = np.where(np.isfinite(fit.pos), fit.amplitude, np.nan)
+        return fit
 
     def triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) of the line and their amplitudes (n,), one per column (or row), NaN where none."""
@@ -318,8 +372,9 @@ class LineExtractor:
         """The smoothing window (mm) and polynomial degree used for the points ``P`` (n, 3)."""
         window, degree = self.smooth_mm, self.smooth_degree
         if self.smooth_auto:
-            window = auto_smooth_mm(P[:, 0], P[:, 2])
-            degree = smooth_degree_for(window, self.smooth_degree_option)
+            along = self.scales()[0]
+            window = auto_smooth_mm(P[:, 0], P[:, 2], mm_per_px=along)
+            degree = smooth_degree_for(window, self.smooth_degree_option, along)
         return window, degree
 
     def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,16 +414,77 @@ class LineExtractor:
     def process(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
         """One frame (H, W, 3) -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
         P, amp = self.line_points(frame, y_offset)
-        h, a = self.smooth(drop_blade_points(P), amp)
+        h, a = self.smooth(self.drop_blade_points(P, y_offset), amp)
         return h, a, self.sheet_y(y_offset)
 
     def measure(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
         """:meth:`process` with the heights' uncertainty: ``(h, amplitude, y, h_std_stat, h_std_sys)`` (mm, per point)."""
         P, amp = self.line_points(frame, y_offset)
-        P = drop_blade_points(P)
+        P = self.drop_blade_points(P, y_offset)
         h, a = self.smooth(P, amp)
         stat, sys = self.height_std(P, h, y_offset)
         return h, a, self.sheet_y(y_offset), stat, sys
+
+    def scales(self, y_offset: float = 0.0, z: float = 0.0) -> tuple[float, float]:
+        """The rig's local scales over the x grid (its part in view) at height ``z``: median mm per pixel along the
+        line and of height (:func:`~profilometry.core.geometry.sheet_scales`; cached per traverse offset and height)."""
+        key = (round(float(y_offset), 3), float(z))
+        sc = self._scales.get(key)
+        if sc is None:
+            sheet = shifted_sheet(self.rig.laser_plane, y_offset)
+            xs = np.linspace(self.x_range[0], self.x_range[1], 25)
+            n = sheet.normal
+            uv = project_points(self.camera, np.column_stack([xs, (sheet.d - n[0] * xs - n[2] * z) / n[1], np.full_like(xs, z)]))
+            W, H = self.camera.image_size
+            seen = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+            xs = xs[seen] if seen.sum() >= 3 else xs  # the part of the x grid in view
+            s = sheet_scales(self.camera, sheet, xs, np.full_like(xs, z))
+            sc = (float(np.nanmedian(s.along_mm_per_px)), float(np.nanmedian(s.height_mm_per_px)))
+            self._scales[key] = sc
+        return sc
+
+    def precision_warning(self, h, *, fraction: float = PRECISION_FRACTION) -> str | None:
+        """A warning when the expected height precision is worse than ``fraction`` of the dune's height, else None.
+
+        The expected precision of one column is ``CENTRE_ERROR_PX`` times the
+        rig's mm of height per pixel over the x grid at the dune's height
+        (:meth:`scales`); the dune's height is the 99th percentile of the
+        measured heights.
+
+        Parameters
+        ----------
+        h : array_like of shape (n, nx)
+            Heights, mm (an h5py dataset is read 256 rows at a time).
+        """
+        tops = [float(np.nanpercentile(np.asarray(h[i:i + 256], dtype=np.float64), 99)) for i in range(0, len(h), 256)
+                if np.isfinite(np.asarray(h[i:i + 256])).any()]
+        if not tops:
+            return None
+        top = max(tops)
+        if not top > 0:
+            return None
+        sigma = CENTRE_ERROR_PX * self.scales(z=0.5 * top)[1]
+        if sigma <= fraction * top:
+            return None
+        return (f"expected height precision {sigma:.2f} mm per column ({CENTRE_ERROR_PX:g} px of line shift at "
+                f"{sigma / CENTRE_ERROR_PX:.2f} mm of height per pixel) is {100 * sigma / top:.1f} % of the dune's height "
+                f"({top:.1f} mm; > {100 * fraction:g} %): a weak set-up for this dune (theta_M and H are noisy)")
+
+    def drop_blade_points(self, P: np.ndarray, y_offset: float = 0.0) -> np.ndarray:
+        """:func:`drop_blade_points` with its zone and tolerance scaled to the rig and the stripe.
+
+        The zone is the stripe blur's reach along the line at the blade
+        (:func:`~profilometry.core.geometry.blur_reach_mm`, at the height of the
+        nearest points), at least ``BLADE_NEAR_MM``; the tolerance is half the
+        height of a pixel, at least ``BLADE_TOLERANCE_MM``.
+        """
+        ok = np.isfinite(P).all(axis=1) & (P[:, 0] < 20.0)
+        z0 = float(np.median(P[ok, 2])) if ok.any() else 0.0
+        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0)
+        near = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
+        tol = max(BLADE_TOLERANCE_MM, 0.5 * self.scales(y_offset)[1])
+        return drop_blade_points(P, near_mm=near, tolerance_mm=tol)
 
     def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = ""
                       ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray] | None:

@@ -44,7 +44,11 @@ quarter window) exceeds ``kink_factor`` = 2 times its median along the
 profile: there the window with the smallest residual mean square is used, a
 one-sided one only if it fits better by the factor ``side_penalty`` = 3.
 
-In both, outliers (a speckle spike, a stray peak) are removed first by a
+In both, no window reaches across a hole in the points wider than the gap
+(``max_gap_mm``; a dropout, a shadow): each run of points is smoothed on its
+own, with one-sided windows at its ends, and the grid points in a hole stay
+NaN beyond half a point spacing from its edges (the line's outer ends, half
+the gap).  Outliers (a speckle spike, a stray peak) are removed first by a
 running median (over at most 10 mm) and MAD test, and all window sums come
 from cumulative sums of moments, so a profile costs about a millisecond.
 Measured on the benchmark scene (``benchmarks/extract.py``, 8 frames, height
@@ -393,13 +397,16 @@ def _not_outliers(z, window_mm: float, spacing: float, outlier_mad: float, outli
     return np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
 
 
-def _near_data(x, xg, gap: float) -> np.ndarray:
-    """Grid points with data near: within ``gap`` of a point, not inside a hole wider than ``gap``, not beyond the ends."""
+def _near_data(x, xg, gap: float, reach: float | None = None) -> np.ndarray:
+    """Grid points with data near: within ``gap`` of a point, not past the data's ends by more than ``gap / 2``,
+    and not inside a hole wider than ``gap`` by more than ``reach`` (default ``gap / 2``) from the nearest point
+    (a dropout is not filled)."""
+    reach = gap / 2 if reach is None else min(reach, gap / 2)
     j = np.clip(np.searchsorted(x, xg), 1, len(x) - 1)
     near = np.minimum(np.abs(xg - x[j - 1]), np.abs(x[j] - xg))
     inside = (xg >= x[0] - gap / 2) & (xg <= x[-1] + gap / 2)
-    # a grid point inside a hole in the data: farther than gap/2 from both neighbours
-    hole = (x[j] - x[j - 1] > gap) & (near > gap / 2)
+    # a grid point inside a hole in the data: farther than reach from both neighbours
+    hole = (x[j] - x[j - 1] > gap) & (near > reach)
     return inside & ~hole & (near <= gap)
 
 
@@ -491,26 +498,37 @@ def smooth_resample(
         keep = _not_outliers(z, window_mm, spacing, outlier_mad, outlier_floor_mm)
         x, z, wt = x[keep], z[keep], wt[keep]
         v = None if v is None else v[keep]
-    valid = _near_data(x, xg, gap)
+    # into a hole (a dropout), a grid point is kept only within half a point spacing (or grid step) of the data
+    valid = _near_data(x, xg, gap, 0.5 * max(spacing, step) + 1e-9)
     vg = None
     if v is not None:
         vg = np.where(valid, np.interp(xg, x, v), np.nan)
     if window_mm <= 0:
         zg = np.interp(xg, x, z)
         return np.where(valid, zg, np.nan), vg
-    # x centred on the data's mean, z on its mean (conditioning of the moment sums)
-    x_ref = float(x.mean())
-    z_ref = float(np.mean(z))
-    xc = x - x_ref
-    g = xg - x_ref
-    wt = wt / np.mean(wt)
+    # no window reaches across a hole wider than the gap (a dropout, a shadow): each run of points between holes is
+    # smoothed on its own, its ends as ends (one-sided windows), onto the grid points nearer to it than to the next run
+    breaks = np.flatnonzero(np.diff(x) > gap) + 1
+    run_of = np.searchsorted(0.5 * (x[breaks - 1] + x[breaks]), xg) if len(breaks) else np.zeros(m, dtype=np.int64)
+    best_z = np.full(m, np.nan)
     w = float(window_mm)
-    if degree == 1:
-        best_z, _ = _edge_preserving(xc, z - z_ref, wt, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
-                                     min_points=min_points, scales=scales, small_penalty=small_penalty)
-    else:
-        best_z = _parabolas_with_kinks(xc, z - z_ref, wt, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
-    best_z = best_z + z_ref
+    for k, idx in enumerate(np.split(np.arange(len(x)), breaks)):
+        on = valid & (run_of == k)
+        if len(idx) < 2 or not on.any():
+            continue
+        xr, zr, wr = x[idx], z[idx], wt[idx]
+        # x centred on the run's mean, z on its mean (conditioning of the moment sums)
+        x_ref = float(xr.mean())
+        z_ref = float(np.mean(zr))
+        xc = xr - x_ref
+        g = xg[on] - x_ref
+        wr = wr / np.mean(wr)
+        if degree == 1:
+            est, _ = _edge_preserving(xc, zr - z_ref, wr, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
+                                      min_points=min_points, scales=scales, small_penalty=small_penalty)
+        else:
+            est = _parabolas_with_kinks(xc, zr - z_ref, wr, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
+        best_z[on] = est + z_ref
     # too few points for a fit (sparse data): interpolate
     fill = valid & ~np.isfinite(best_z)
     if fill.any():

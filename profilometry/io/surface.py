@@ -20,19 +20,19 @@ import numpy as np
 
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.h5 import Dataset, check_layout, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, check_layout, described, read_dataset, write_dataset
 
 __all__ = ["SURFACE_FORMAT", "SurfaceSet", "read_surface", "write_surface", "SURFACE_VARIABLES"]
 
 SURFACE_FORMAT = "profilometry-surface/1"
 
-#: ``name -> (units, long_name)`` of every coordinate and variable of the file.
+#: ``name -> (units, long_name[, standard_name])`` of every coordinate and variable of the file.
 SURFACE_VARIABLES = {
-    "x": ("mm", "distance from the blade face along the table (world x)"),
-    "y": ("mm", "position along the blade (world y)"),
+    "x": ("mm", "distance from the blade face along the table (world x)", "projection_x_coordinate"),
+    "y": ("mm", "position along the blade (world y)", "projection_y_coordinate"),
     "sweep": ("1", "traverse sweep index"),
     "h": ("mm", "height of the surface above the layer (NaN: not seen)"),
-    "time": ("s", "time of the sweep's frame nearest to the maximum depth"),
+    "time": ("s", "time of the sweep's frame nearest to the maximum depth", "time"),
     "volume_mm3": ("mm3", "volume of the dune under the surface, blind zone at the blade filled"),
     "mass_loose_g": ("g", "mass of the volume at table 1's loose density"),
     "mass_compacted_g": ("g", "mass of the volume at table 1's compacted density"),
@@ -101,7 +101,7 @@ def write_surface(path: str | os.PathLike, surf: SurfaceSet) -> Path:
             "mass_compacted_g": (("sweep",), surf.mass_compacted_g),
         },
         attrs=attrs,
-        var_attrs={name: {"units": u, "long_name": ln} for name, (u, ln) in SURFACE_VARIABLES.items()},
+        var_attrs=described(SURFACE_VARIABLES),
     )
     return write_dataset(path, ds)
 
