@@ -128,7 +128,10 @@ def test_systematic_sigma_is_the_scatter_of_heights_over_rigs_drawn_from_the_sta
     for d in rng.normal(rig.laser_plane.d, 0.3, 40):
         other = Rig(rig.camera, Plane(rig.laser_plane.normal, d), "red")
         hs.append(LineExtractor(other, x, line_sigma_px=1.7).process(f)[0])
-    actual = np.nanstd(np.array(hs), axis=0)
+    hs = np.array(hs)
+    seen = np.isfinite(hs).sum(axis=0) >= 2  # columns seen in at least two of the rigs (the line's ends may be trimmed)
+    actual = np.full(hs.shape[1], np.nan)
+    actual[seen] = np.nanstd(hs[:, seen], axis=0)
     ok = np.isfinite(actual) & np.isfinite(sys) & (x > 5) & (x < 110)
     assert np.median(sys[ok]) > 0.05
     assert abs(np.median(sys[ok]) / np.median(actual[ok]) - 1) < 0.25
