@@ -61,7 +61,7 @@ import numpy as np
 from openpiv import filters as piv_filters
 from openpiv import pyprocess, validation
 from scipy.interpolate import RectBivariateSpline
-from scipy.ndimage import distance_transform_edt, map_coordinates
+from scipy.ndimage import distance_transform_edt, map_coordinates, uniform_filter1d
 
 from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import ParameterError
@@ -80,6 +80,7 @@ __all__ = [
     "rays_to_surface",
     "pixels_to_world_on_surface",
     "window_velocities",
+    "window_footprint_mm",
     "world_velocity",
     "default_world_grid",
     "in_surface_components",
@@ -201,6 +202,25 @@ class HeightGrid:
     def __call__(self, x, y) -> np.ndarray:
         """Height (mm) at world points ``(x, y)`` (mm, any broadcastable shapes); 0 outside the grid."""
         return self._sample(self.h, x, y)
+
+    def smoothed(self, width_mm: float) -> HeightGrid:
+        """The surface averaged over ``width_mm`` (a running mean along x, and y where the grid has rows).
+
+        What a PIV window sees: its displacement is the mean over its footprint,
+        so it is mapped onto the surface as smooth as the footprint (the noise of
+        measured heights on the scale of a displacement would otherwise enter the
+        velocity: a 0.3 mm ripple over the 2 mm a grain moves between frames tilts
+        the mapped step by several per cent).  A width below two grid steps
+        returns the grid itself.
+        """
+        out = self.h
+        for axis, coords in ((1, self.x), (0, self.y)):
+            if len(coords) < 3:
+                continue
+            n = int(round(width_mm / float(np.median(np.diff(coords))))) | 1  # odd: centred on each sample
+            if n >= 3:
+                out = uniform_filter1d(out, size=n, axis=axis, mode="nearest")
+        return self if out is self.h else HeightGrid(self.x, self.y, out)
 
     def slopes(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         """``(dh/dx, dh/dy)`` at world points (central differences on the grid, bilinear in between)."""
@@ -1034,6 +1054,8 @@ def window_velocities(field: PivField, camera: Camera, height: HeightGrid, *, dt
 
     ``S`` and ``E`` are the surface points of the centre minus and plus half the
     displacement (the displacement is that of the centre, half-way in time).
+    Measured heights are best given smoothed over the windows' footprint
+    (:func:`window_footprint_mm`, :meth:`HeightGrid.smoothed`).
 
     Returns
     -------
@@ -1052,6 +1074,22 @@ def window_velocities(field: PivField, camera: Camera, height: HeightGrid, *, dt
     E = pixels_to_world_on_surface(camera, c + 0.5 * d, height)
     shape = X.shape + (3,)
     return M.reshape(shape), ((E - S) / dt_s).reshape(shape)
+
+
+def window_footprint_mm(field: PivField, camera: Camera, height: HeightGrid) -> float:
+    """The size of an interrogation window on the surface, mm (median over the windows; NaN if none is seen).
+
+    The spacing of neighbouring window centres' surface points times
+    ``window_px / (window_px - overlap_px)``.
+    """
+    X, Y = np.meshgrid(field.x, field.y)
+    M = pixels_to_world_on_surface(camera, np.column_stack([X.ravel(), Y.ravel()]), height).reshape(X.shape + (3,))
+    with np.errstate(invalid="ignore"):
+        steps = [np.linalg.norm(np.diff(M, axis=a), axis=2).ravel() for a in (0, 1) if M.shape[a] > 1]
+    steps = np.concatenate(steps) if steps else np.array([np.nan])
+    if not np.isfinite(steps).any():
+        return math.nan
+    return float(np.nanmedian(steps)) * field.window_px / max(field.window_px - field.overlap_px, 1)
 
 
 def _barycentric(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -1167,7 +1205,9 @@ def heights_from_profiles(x, time, h, y, *, t: float) -> HeightGrid:
     A single laser position (all y within 1e-6 mm): the profile nearest in
     time, taken as uniform along y.  A traverse: for every distinct y (bins of
     half the median step) the profile nearest in time to ``t``, 0 outside the
-    swept y range.  NaN heights count as 0.
+    swept y range.  A gap inside a profile (the line lost over a few grains)
+    is bridged linearly along x; NaN heights beyond a profile's first and last
+    seen points count as 0 (the layer).
 
     Parameters
     ----------
@@ -1190,7 +1230,7 @@ def heights_from_profiles(x, time, h, y, *, t: float) -> HeightGrid:
     time, h, y = time[ok], h[ok], y[ok]
     if np.ptp(y) <= 1e-6:
         k = int(np.argmin(np.abs(time - t)))
-        return HeightGrid(x, np.array([float(y[k])]), h[k][None, :])
+        return HeightGrid(x, np.array([float(y[k])]), _bridge_gaps(x, h[k])[None, :])
     steps = np.abs(np.diff(y))
     steps = steps[steps > 1e-6]
     bin_mm = 0.5 * float(np.median(steps)) if len(steps) else 1.0
@@ -1200,6 +1240,18 @@ def heights_from_profiles(x, time, h, y, *, t: float) -> HeightGrid:
         idx = np.flatnonzero(keys == key)
         k = idx[np.argmin(np.abs(time[idx] - t))]
         rows_y.append(y[k])
-        rows_h.append(h[k])
+        rows_h.append(_bridge_gaps(x, h[k]))
     order = np.argsort(rows_y)
     return HeightGrid(x, np.asarray(rows_y)[order], np.asarray(rows_h)[order])
+
+
+def _bridge_gaps(x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``h`` (nx,) with its NaN between the first and last finite values interpolated linearly along ``x``."""
+    seen = np.isfinite(h)
+    if seen.sum() < 2:
+        return h
+    first, last = np.flatnonzero(seen)[[0, -1]]
+    out = h.copy()
+    inner = ~seen & (np.arange(len(h)) > first) & (np.arange(len(h)) < last)
+    out[inner] = np.interp(x[inner], x[seen], h[seen])
+    return out

@@ -17,7 +17,8 @@ every pair afresh).  The laser stripe is masked: by its colour, or for a
 white laser as what stays bright in the minimum of the last nine frames.  The surface
 the image is mapped onto comes from ``--profiles`` (the profile nearest in
 time; one laser line is taken as uniform along y) or ``--surface`` (the
-sweep nearest in time), z = 0 without either.  Give the same ``--t0`` as to
+sweep nearest in time), z = 0 without either, averaged over the windows'
+footprint on it (``surface_averaged_mm``).  Give the same ``--t0`` as to
 ``profilometry extract`` so that the times match.
 """
 
@@ -45,6 +46,7 @@ from profilometry.analysis.piv import (
     heights_from_profiles,
     laser_line_mask,
     piv_pair,
+    window_footprint_mm,
     world_velocity,
 )
 from profilometry.core.errors import InputError, ParameterError, reword
@@ -55,12 +57,15 @@ from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import ImageSequence, VideoSource, open_source
 from profilometry.plots.piv import piv_figure
 
-__all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "frame_pairs", "PairVelocity", "PivRun", "FLAGS"]
+__all__ = ["add_arguments", "run", "piv_from_files", "compute_piv", "frame_pairs", "PairVelocity", "PivRun", "FLAGS", "piv_numbers"]
 
 logger = logging.getLogger(__name__)
 
 #: a pair refined from the previous pair's field is computed afresh when more of its vectors than this fail validation
 REUSE_MAX_INVALID = 0.1
+
+#: the measured surface is averaged over this many windows' footprints before the displacements are mapped onto it
+SMOOTH_FOOTPRINTS = 1.0
 
 #: frames whose minimum shows a white laser's stripe (the grains move, the stripe stays); renewed every as many frames
 WHITE_MASK_FRAMES = 9
@@ -222,7 +227,8 @@ class PairVelocity:
     The previous pair's field is the predictor of the next (one deformed pass; afresh
     with ``passes`` passes when more than REUSE_MAX_INVALID of its vectors fail); the
     blade mask is kept while the surface does not change by more than 1 mm; the world
-    grid is chosen on the first pair.
+    grid and the windows' footprint on the surface are found on the first pair, and the
+    displacements are mapped onto the surface averaged over that footprint (:meth:`mean_surface`).
     """
 
     def __init__(self, camera, *, window_px: int, overlap_px: int, passes: int, reuse: bool, step_mm=None,
@@ -232,6 +238,7 @@ class PairVelocity:
         self.previous = None
         self.afresh = 0
         self.grid: tuple[np.ndarray, np.ndarray] | None = None
+        self.footprint_mm: float | None = None
         self._blade: tuple[HeightGrid | None, np.ndarray | None] = (None, None)
 
     def blade(self, hg: HeightGrid) -> np.ndarray:
@@ -273,9 +280,23 @@ class PairVelocity:
             self.grid = (dx, dy)
         return world_velocity(field, self.camera, hg, dt_s=dt_s, x_mm=self.grid[0], y_mm=self.grid[1])
 
+    def mean_surface(self, field, hg: HeightGrid) -> HeightGrid:
+        """The measured surface averaged over SMOOTH_FOOTPRINTS windows' footprint (found on the first pair).
+
+        What a window sees: its displacement is the mean over its footprint.  On heights
+        measured by the laser line over black-and-white grains (0.3 mm RMS), the
+        rotating table's speed error falls from 4.7 % to 2.2 % (1.3 % to 1.5 % on the true heights).
+        """
+        if self.footprint_mm is None:
+            self.footprint_mm = window_footprint_mm(field, self.camera, hg)
+        return hg.smoothed(SMOOTH_FOOTPRINTS * self.footprint_mm) if math.isfinite(self.footprint_mm) else hg
+
     def __call__(self, pair: _Pair, hg: HeightGrid, dt_s: float) -> SurfaceVelocity:
         mask = self.blade(hg) | pair.laser
-        return self.world(self.field(pair, mask), hg, dt_s)
+        field = self.field(pair, mask)
+        sv = self.world(field, self.mean_surface(field, hg), dt_s)
+        sv.h = hg(*np.meshgrid(sv.x, sv.y))  # the file keeps the surface as measured
+        return sv
 
 
 def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
@@ -321,6 +342,7 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
     attrs = _piv_attrs(src, rig_obj, rig_path, surface_from, window_px=window_px, overlap_px=overlap_px, dt_frames=dt_frames,
                        passes=passes, every=every, rate=rate, t0=t0, skipped=len(skipped), afresh=velocity.afresh,
                        reuse=reuse, command=command)
+    attrs["surface_averaged_mm"] = SMOOTH_FOOTPRINTS * velocity.footprint_mm if velocity.footprint_mm is not None else math.nan
     for f in height_files:
         attrs[("profiles" if profiles is not None else "surface") + "_sha256"] = _sha256_file(Path(f)).hexdigest()
     st = {name: np.stack([getattr(f, name) for f in fields]) for name in
@@ -348,6 +370,30 @@ def _piv_attrs(src, rig_obj, rig_path, surface_from, *, window_px, overlap_px, d
         else f"each pair afresh ({passes} passes)",
         "command": command or "piv_from_files",
     }
+
+
+def piv_numbers(ps: PivSet) -> dict:
+    """The key numbers of a PIV run: what ``profilometry piv`` prints and ``summary.md`` reports.
+
+    Parameters
+    ----------
+    ps : PivSet
+        A read or computed ``piv.h5`` (fields of shape (time, y, x)).
+
+    Returns
+    -------
+    dict
+        ``piv_pairs``; ``piv_valid_fraction``, the fraction of all grid nodes of
+        all pairs that passed validation; ``piv_mean_speed_mm_s`` and
+        ``piv_median_speed_mm_s``, the mean and median speed over those valid
+        nodes, mm/s (NaN when none is valid).
+    """
+    valid = np.asarray(ps.valid, dtype=bool)
+    speed = np.asarray(ps.speed, dtype=np.float64)[valid]
+    speed = speed[np.isfinite(speed)]
+    return {"piv_pairs": int(len(ps.time)), "piv_valid_fraction": float(valid.mean()) if valid.size else 0.0,
+            "piv_mean_speed_mm_s": float(speed.mean()) if speed.size else math.nan,
+            "piv_median_speed_mm_s": float(np.median(speed)) if speed.size else math.nan}
 
 
 def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
@@ -478,10 +524,8 @@ def run(args: argparse.Namespace) -> int:
         raise reword(exc, FLAGS) from None
     if not args.quiet:
         ps = res.piv
-        valid = ps.valid
-        frac = float(valid.mean()) if valid.size else 0.0
-        with np.errstate(invalid="ignore"):
-            spd = float(np.nanmedian(np.where(valid, ps.speed, np.nan))) if valid.any() else math.nan
+        nums = piv_numbers(ps)
+        frac, spd = nums["piv_valid_fraction"], nums["piv_median_speed_mm_s"]
         bad = f", {len(res.skipped)} left out (undecodable frames)" if res.skipped else ""
         print(f"profilometry piv: {res.pairs} pairs{bad}, grid {len(ps.x)} x {len(ps.y)} at {ps.x[1] - ps.x[0] if len(ps.x) > 1 else 0:g} mm, "
               f"{100 * frac:.0f} % of nodes valid, median speed {spd:.3g} mm/s -> {res.path}", file=sys.stderr)

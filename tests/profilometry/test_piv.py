@@ -324,9 +324,25 @@ def test_heights_from_profiles():
     ys = np.array([200.0, 210.0, 220.0, 200.0, 210.0, 220.0])
     hs = np.vstack([np.full(11, v) for v in (1.0, 2.0, 3.0, 10.0, 20.0, 30.0)])
     hs[4, 3] = np.nan
+    hs[4, 3:6] = np.nan  # the line lost over a few grains...
+    hs[4, 5] = 26.0
+    hs[5, 8:] = np.nan  # ... and beyond the dune's front
     g = piv.heights_from_profiles(x, np.arange(6.0), hs, ys, t=4.0)  # the second sweep
-    assert g(np.array([50.0, 50.0, 50.0]), np.array([205.0, 230.0, 215.0])).tolist() == pytest.approx([15.0, 0.0, 25.0])
-    assert g(np.array([30.0]), np.array([210.0]))[0] == 0.0  # NaN counts as the layer
+    assert g(np.array([80.0, 80.0, 80.0]), np.array([205.0, 230.0, 215.0])).tolist() == pytest.approx([15.0, 0.0, 10.0])
+    assert g(np.array([30.0, 40.0]), np.array([210.0, 210.0])).tolist() == pytest.approx([22.0, 24.0])  # bridged along x
+    assert g(np.array([90.0]), np.array([220.0]))[0] == 0.0  # NaN beyond the last seen point counts as the layer
+
+
+def test_measured_surface_is_averaged_over_the_windows_footprint():
+    x = np.arange(0.0, 200.0, 1.0)
+    rng = np.random.default_rng(SEED)
+    ramp = 50.0 - 0.4 * x
+    g = piv.HeightGrid(x, np.array([250.0]), ramp + rng.normal(0.0, 0.3, len(x)))
+    s = g.smoothed(16.0)
+    inner = (x > 10) & (x < 190)
+    assert np.std((s.h[0] - ramp)[inner]) < 0.3 / np.sqrt(16) * 1.5  # the noise averaged over 16 samples...
+    assert abs(np.mean((s.h[0] - ramp)[inner])) < 0.05  # ... a linear surface kept
+    assert g.smoothed(1.0) is g and piv.HeightGrid.flat().smoothed(20.0).h.tolist() == [[0.0, 0.0]]
 
 
 # ---------------------------------------------------------------------------
