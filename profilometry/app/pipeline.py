@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from calibration.boards import parse_board
 from calibration.driver import calibrate, expand_paths
 from models.fit import fit_rotating
 from models.lateral import rotating_model_for_experiment
@@ -52,6 +53,7 @@ from models.perpendicular import perpendicular_profile_for
 from profilometry.analysis.compare import lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
+from profilometry.app.piv_cli import piv_from_files, piv_numbers
 from profilometry.app.results import (
     CalibrationNumbers,
     ComparisonResult,
@@ -64,7 +66,6 @@ from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
-from profilometry.core.rig import Board
 from profilometry.core.scales import paper_scales
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
@@ -72,6 +73,7 @@ from profilometry.io.dem import load_bundled
 from profilometry.io.experiment import Experiment, load_experiment
 from profilometry.io.lateral import read_lateral, write_lateral
 from profilometry.io.master import read_master, write_master
+from profilometry.io.piv import read_piv
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, save_rig
 from profilometry.io.tables import read_table
@@ -139,14 +141,14 @@ def data_from(path, *params: str) -> Iterator[None]:
 RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
                "sweep_profiles.h5", "sweep_profiles.h5.partial", "lateral.h5", "lateral.png", "edge_tracks.png",
                "perpendicular_model.csv", "lateral_model.h5", "fit.json", "compare.json", "compare_master.png",
-               "compare_lateral.png", "numbers.json", "summary.md", ".steps.json")
+               "compare_lateral.png", "piv.h5", "piv.png", "numbers.json", "summary.md", ".steps.json")
 
 
 def experiment_inputs(exp: Experiment) -> list[tuple[str, str]]:
     """``([section] key, path)`` of every file, folder or glob an experiment reads (its own file first)."""
     out = [("experiment file", str(exp.path))]
-    keys = {"calibration": ("rig", "intrinsics", "table", "laser_on", "laser_off"),
-            "video": ("source", "reference", "traverse"), "sweep": ("source", "reference", "traverse")}
+    keys = {"calibration": ("rig", "intrinsics", "table", "laser_on", "laser_off", "reference", "reference_off"),
+            "video": ("source", "reference", "traverse"), "sweep": ("source", "reference", "traverse"), "piv": ("source",)}
     for sec, names in keys.items():
         for k in names:
             v = exp.get(sec, k)
@@ -220,9 +222,10 @@ def _step_rig(run: _Run) -> Path:
         return rig_path
 
     with run.exp.reworded("calibrate"):
-        board = Board.parse(cal.get("board", "9x6"), cal.get("square_mm", 25.0))
-    params = {k: cal.get(k) for k in ("board", "square_mm", "origin_mm", "yaw_deg", "laser_colour")}
-    inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + ([cal["laser_off"]] if "laser_off" in cal else [])
+        # a chessboard or a ChArUco board ("charuco:9x6[:DICT]", marker_mm): the same parser as calibrate --board
+        board = parse_board(cal.get("board", "9x6"), cal.get("square_mm", 25.0), cal.get("marker_mm"))
+    params = {k: cal.get(k) for k in ("board", "square_mm", "marker_mm", "origin_mm", "yaw_deg", "laser_colour")}
+    inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + [cal[k] for k in ("laser_off", "reference", "reference_off") if k in cal]
 
     def do():
         with run.exp.reworded("calibrate"):
@@ -235,6 +238,8 @@ def _step_rig(run: _Run) -> Path:
                 laser_on=expand_paths(cal["laser_on"], "laser_on"),
                 laser_off=expand_paths(cal["laser_off"], "laser_off") if "laser_off" in cal else None,
                 laser_colour=cal.get("laser_colour", "red"),
+                reference=cal.get("reference"),
+                reference_off=cal.get("reference_off"),
                 figures=run.out / "calibration",
                 quiet=run.quiet,
             )
@@ -427,6 +432,32 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
     return out
 
 
+def _step_piv(run: _Run, rig_path: Path, profiles: Path | None) -> Path:
+    """Surface velocity by PIV (``[piv]``): ``piv.h5`` and ``piv.png`` from the PIV source, default the video.
+
+    The options are those of ``profilometry piv`` (:data:`~profilometry.io.experiment.STEP_KEYS`);
+    the surface heights come from the run's ``profiles.h5`` when there is one (z = 0 without).
+    A source other than the video keeps its own ``[piv]`` fps and t0_s ([experiment]'s otherwise).
+    """
+    own = "source" in run.exp.sections["piv"]
+    section = "piv" if own else "video"
+    kw = run.exp.step_values("piv", source=section)
+    source = kw.pop("source")
+    for k in ("x_range", "y_range"):
+        if k in kw:
+            kw[k] = tuple(kw[k])
+    out, png = run.out / "piv.h5", run.out / "piv.png"
+
+    def do():
+        with run.exp.reworded("piv", source=section):
+            piv_from_files(source, rig_path, profiles=profiles, out=out, plot=png, quiet=run.quiet,
+                           command=f"profilometry run {run.exp.path} ([piv])", **kw)
+
+    inputs = [source, rig_path] + ([profiles] if profiles is not None else [])
+    run.step("piv", {**kw, "source": source, "profiles": str(profiles)}, inputs, [out, png], do)
+    return out
+
+
 @dataclass
 class DemCurve:
     """A bundled DEM run's steady master curve, to compare with.
@@ -545,8 +576,8 @@ SUMMARY_ROWS = [
 ]
 
 
-def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> Path:
-    """``summary.md``: the key numbers and the figures of one experiment."""
+def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, piv: dict | None = None) -> Path:
+    """``summary.md``: the key numbers and the figures of one experiment (``piv``: :func:`piv_numbers`, a line of its own)."""
 
     flat = numbers.as_dict()
     lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
@@ -560,6 +591,9 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str]) -> 
         lines.append(f"| {label} | {value} |")
     if flat.get("verdict"):
         lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]
+    if piv:
+        lines += ["", f"Surface velocity (PIV, `piv.h5`): {piv['piv_pairs']} pairs, mean speed {_fmt(piv['piv_mean_speed_mm_s'])} mm/s "
+                      f"(median {_fmt(piv['piv_median_speed_mm_s'])}) over the valid nodes, {100 * piv['piv_valid_fraction']:.0f} % of the nodes valid"]
     lines.append("")
     if run.result.missing:
         lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]
@@ -619,7 +653,7 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
 
     numbers = ExperimentNumbers(calibration=CalibrationNumbers.from_quality(load_rig(rig_path).quality),
                                 scales=_scales(experiment_parameters(exp)))
-    master = lateral = None
+    master = lateral = profiles = None
     if "video" in exp.sections:
         profiles = _step_extract(run, "video", rig_path, out / "profiles.h5")
         master = _step_master(run, profiles)
@@ -646,11 +680,14 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
     run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
     numbers.comparison = ComparisonResult.from_json(json.loads(cmp_json.read_text()))
     figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "compare_master.png", "compare_lateral.png"]
+    piv = _step_piv(run, rig_path, profiles) if "piv" in exp.sections else None
+    piv_nums = piv_numbers(read_piv(piv)) if piv is not None else {}
 
-    write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict()})
-    summary = write_summary(run, numbers, figures)
+    write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict(), **piv_nums})
+    summary = write_summary(run, numbers, figures + (["piv.png"] if piv is not None else []), piv=piv_nums)
     run.result.numbers = numbers
-    run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models}
+    run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models,
+                        **({"piv": piv} if piv is not None else {})}
     return run.result
 
 

@@ -22,7 +22,7 @@ A library function that rejects a value taken from the file raises a
     [calibration]                   # either an existing rig ...
     rig = "rig.json"
     # ... or the board images (then the rig is calibrated and cached)
-    board = "9x6"
+    board = "9x6"                   # or "charuco:9x6[:DICT_5X5_100]" (then marker_mm, default 0.75 squares)
     square_mm = 25.0
     intrinsics = "cal/intrinsics/*.png"
     table = "cal/table.png"
@@ -31,6 +31,8 @@ A library function that rejects a value taken from the file raises a
     laser_on = "cal/laser/*_on.png"
     laser_off = "cal/laser/*_off.png"
     laser_colour = "red"
+    reference = "cal/bare_table_on.png"   # optional: the bare table with the laser on; the sheet must meet z = 0
+    reference_off = "cal/bare_table_off.png"   # on the line seen there (and the same frame with the laser off)
 
     [video]                         # perpendicular profiles at a fixed laser position
     source = "dune.avi"             # a video, a folder of images or a glob
@@ -51,6 +53,14 @@ A library function that rejects a value taken from the file raises a
     master_every_s = 2.0
     edge_mm = 1.0
     smooth_mm = 6.0                 # optional: speckle-smoothing window (mm); default automatic
+
+    [piv]                           # optional: surface velocity by PIV -> piv.h5, piv.png
+    # source = "grains.avi"         # default: [video] source (its fps and t0_s too)
+    window_px = 32                  # the options of `profilometry piv`: --window, --overlap, ...
+    overlap_px = 16
+    dt_frames = 1
+    every = 5                       # frames between the pairs' starts; start, count, passes
+    # x_range_mm = [0.0, 150.0]  y_range_mm = [150.0, 350.0]  step_mm = 5.0  fps = 25.0  t0_s = 1.2
 """
 
 from __future__ import annotations
@@ -139,6 +149,10 @@ _PAIR = Pair()
 #: Most points of an x grid (x_range_mm over dx_mm): a 0.01 mm step over 10 m.
 MAX_X_POINTS = 1_000_000
 
+#: Largest PIV window (px) and most correlation passes an experiment file may ask for.
+MAX_PIV_WINDOW_PX = 4096
+MAX_PIV_PASSES = 10
+
 #: section -> key -> kind: a Python type, a :class:`Num` range, a :class:`Pair`, or one of "path", "glob"; None = free.
 #: Quantities that cannot be zero, negative, non-finite or beyond any lab's table fail here, before any step runs.
 SCHEMA: dict[str, dict[str, object]] = {
@@ -151,6 +165,7 @@ SCHEMA: dict[str, dict[str, object]] = {
     "calibration": {
         "rig": _PATH, "board": str, "square_mm": Num(0, 1e4, lo_open=True), "intrinsics": _GLOB, "table": _PATH,
         "origin_mm": Pair(LENGTH_MM), "yaw_deg": Num(-360.0, 360.0), "laser_on": _GLOB, "laser_off": _GLOB, "laser_colour": str,
+        "marker_mm": Num(0, 1e4, lo_open=True), "reference": _PATH, "reference_off": _PATH,
     },
     "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": Pair(LENGTH_MM, increasing=True), "dx_mm": Num(0, 1e4, lo_open=True),
               "traverse": _PATH, "t0_s": Num(-TIME_S, TIME_S), "fps": Num(0, 1e6, lo_open=True)},
@@ -160,6 +175,14 @@ SCHEMA: dict[str, dict[str, object]] = {
         "master_start_s": Num(-TIME_S, TIME_S), "master_count": Num(1, 1e6, integer=True), "master_every_s": Num(0, TIME_S, lo_open=True),
         "edge_mm": Num(0, 1e4, lo_open=True), "smooth_mm": Num(0, 1e4), "method": str, "mu1_deg": Num(0, 90, lo_open=True, hi_open=True),
         "mu2_deg": Num(0, 90, lo_open=True, hi_open=True), "I0": Num(0, 1e3, lo_open=True),
+    },
+    # the options of ``profilometry piv`` (app.piv_cli); the window within what any camera's image holds
+    "piv": {
+        "source": _GLOB, "window_px": Num(8, MAX_PIV_WINDOW_PX, integer=True), "overlap_px": Num(0, MAX_PIV_WINDOW_PX, integer=True),
+        "dt_frames": Num(1, 1e6, integer=True), "passes": Num(1, MAX_PIV_PASSES, integer=True), "every": Num(1, 1e6, integer=True),
+        "start": Num(0, 1e9, integer=True), "count": Num(1, 1e9, integer=True), "x_range_mm": Pair(LENGTH_MM, increasing=True),
+        "y_range_mm": Pair(LENGTH_MM, increasing=True), "step_mm": Num(0, 1e4, lo_open=True), "t0_s": Num(-TIME_S, TIME_S),
+        "fps": Num(0, 1e6, lo_open=True),
     },
     "camera": None,  # free-form: what the camera reported during acquisition
     "acquisition": None,  # free-form: acquisition log summary
@@ -182,6 +205,9 @@ STEP_KEYS: dict[str, dict[str, tuple[tuple[str, str], ...]]] = {
         "laser_off": (("calibration", "laser_off"),),
         "laser_colour": (("calibration", "laser_colour"),),
         "rig": (("calibration", "rig"),),
+        "marker_mm": (("calibration", "marker_mm"),),
+        "reference": (("calibration", "reference"),),
+        "reference_off": (("calibration", "reference_off"),),
     },
     "extract": {
         "source": (("{source}", "source"),),
@@ -202,6 +228,22 @@ STEP_KEYS: dict[str, dict[str, tuple[tuple[str, str], ...]]] = {
     "lateral": {
         "edge_mm": (("analysis", "edge_mm"),),
         "y0": (("experiment", "y0_mm"), ("experiment", "r0_mm")),
+    },
+    # a PIV source other than the video keeps its own fps and t0 ([piv]'s, else [experiment]'s)
+    "piv": {
+        "source": (("piv", "source"), ("video", "source")),
+        "window_px": (("piv", "window_px"),),
+        "overlap_px": (("piv", "overlap_px"),),
+        "dt_frames": (("piv", "dt_frames"),),
+        "passes": (("piv", "passes"),),
+        "every": (("piv", "every"),),
+        "start": (("piv", "start"),),
+        "count": (("piv", "count"),),
+        "x_range": (("piv", "x_range_mm"),),
+        "y_range": (("piv", "y_range_mm"),),
+        "step_mm": (("piv", "step_mm"),),
+        "fps": (("piv", "fps"), ("{source}", "fps"), ("experiment", "fps")),
+        "t0": (("piv", "t0_s"), ("{source}", "t0_s"), ("experiment", "t0_s")),
     },
     "model-perpendicular": {
         "mu1_deg": (("analysis", "mu1_deg"),),
@@ -340,6 +382,9 @@ def _check_together(path: Path, sections: dict, raw: dict) -> None:
         except InputError as exc:
             problem = str(exc).split(": ", 1)[-1]
             raise ConfigError(f"{where('experiment', 'material')}: {problem}") from None
+    pv = sections.get("piv", {})
+    if "overlap_px" in pv and not pv["overlap_px"] < pv.get("window_px", 32):  # piv's default window
+        raise ConfigError(f"{where('piv', 'overlap_px')}: must be below window_px ({pv.get('window_px', 32)})")
     an = sections.get("analysis", {})
     if "mu1_deg" in an and "mu2_deg" in an and an["mu2_deg"] < an["mu1_deg"]:
         raise ConfigError(f"{where('analysis', 'mu2_deg')}: must be >= mu1_deg ({an['mu1_deg']:g})")
@@ -383,6 +428,8 @@ def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
     for sec in ("video", "sweep"):
         if sec in sections and "source" not in sections[sec]:
             raise ConfigError(f"{path}: [{sec}] source is missing")
+    if "piv" in sections and "source" not in sections["piv"] and not video:
+        raise ConfigError(f"{path}: [piv] source is missing (and there is no [video] source to default to)")
     if sweep is not None and "traverse" not in sweep:
         raise ConfigError(f"{path}: [sweep] traverse is missing (a CSV frame,y_offset_mm)")
     _check_together(path, sections, data)
