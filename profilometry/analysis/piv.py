@@ -4,7 +4,8 @@ Pure functions on arrays.  Input units are pixels and frames; output units
 are mm and mm/s in the world frame (SPEC.md section 1).
 
 Image side (:func:`piv_pair`), built on OpenPIV's array functions
-(``openpiv.pyprocess.fft_correlate_images`` and ``find_all_first_peaks``,
+(``openpiv.pyprocess.find_all_first_peaks``, the correlation of
+``fft_correlate_images`` in place,
 ``openpiv.validation``, ``openpiv.filters.replace_outliers``) in plain
 keyword arguments, without its settings object:
 
@@ -60,6 +61,7 @@ import cv2
 import numpy as np
 from openpiv import filters as piv_filters
 from openpiv import pyprocess, validation
+from scipy import fft as sp_fft
 from scipy.interpolate import RectBivariateSpline
 from scipy.ndimage import distance_transform_edt, map_coordinates, uniform_filter1d
 
@@ -423,19 +425,23 @@ def _fill_masked(frames: list[np.ndarray], mask: np.ndarray, size: int) -> list[
     """Masked pixels replaced by the mean of the unmasked ones in a ``size`` box around them.
 
     Pixels with no unmasked neighbour in the box (deep inside a masked area,
-    where no window is used) take the frame's mean.
+    where no window is used) take the frame's mean.  (The boxes' counts are
+    the mask's, computed once for all frames; only the masked pixels are written.)
     """
     keep = (~mask).astype(np.float32)
     k = (max(int(size), 3),) * 2
-    den = cv2.boxFilter(keep, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT)
+    masked = np.flatnonzero(mask)
+    den = cv2.boxFilter(keep, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT).ravel()[masked]
     near = den > 0.5
-    inv = np.where(near, 1.0 / np.maximum(den, 0.5), 0.0).astype(np.float32)
+    inv = 1.0 / np.maximum(den, 0.5)
+    kept_count = max(float(keep.sum()), 1.0)
     out = []
     for img in frames:
         kept = img * keep
-        num = cv2.boxFilter(kept, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT)
-        mean = float(kept.sum() / max(keep.sum(), 1.0))
-        out.append(np.where(mask, np.where(near, num * inv, np.float32(mean)), img).astype(np.float32))
+        num = cv2.boxFilter(kept, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT).ravel()[masked]
+        filled = np.array(img, dtype=np.float32, copy=True)
+        filled.ravel()[masked] = np.where(near, num * inv, np.float32(kept.sum() / kept_count))
+        out.append(filled)
     return out
 
 
@@ -508,7 +514,7 @@ def _windows(img: np.ndarray, window: int, step: int, use: np.ndarray) -> tuple[
 
 
 def _peak_to_peak(corr: np.ndarray, i: np.ndarray, j: np.ndarray, width: int = 2) -> np.ndarray:
-    """Peak-to-peak signal-to-noise ratio of correlation maps (N, n, m) with first peaks at (i, j).
+    """Peak-to-peak signal-to-noise ratio of correlation maps (N, n, m) with first peaks at (i, j); ``corr`` is overwritten.
 
     The rules of ``openpiv.pyprocess.sig2noise_ratio`` (the loop version):
     the second peak is the largest value outside the (2 width + 1)^2 square
@@ -516,15 +522,18 @@ def _peak_to_peak(corr: np.ndarray, i: np.ndarray, j: np.ndarray, width: int = 2
     border, or when the second lies on the border and exceeds half the first.
     (OpenPIV's ``vectorized_sig2noise_ratio`` also zeroes every ratio whose
     second peak merely lies on the border, which rejects a tenth of good
-    vectors on textured grains; this is the loop version's rule, vectorized.)
+    vectors on textured grains; this is the loop version's rule, vectorized:
+    the square is blanked in place, its indices clipped to the map, which
+    keeps them inside the square.)
     """
     N, n, m = corr.shape
     k = np.arange(N)
-    p1 = corr[k, i, j]
-    ii = np.arange(n)[None, :, None]
-    jj = np.arange(m)[None, None, :]
-    near = (np.abs(ii - i[:, None, None]) <= width) & (np.abs(jj - j[:, None, None]) <= width)
-    rest = np.where(near, -np.inf, corr).reshape(N, -1)
+    p1 = corr[k, i, j].copy()
+    for di in range(-width, width + 1):
+        ii = np.clip(i + di, 0, n - 1)
+        for dj in range(-width, width + 1):
+            corr[k, ii, np.clip(j + dj, 0, m - 1)] = -np.inf
+    rest = corr.reshape(N, -1)
     flat = rest.argmax(axis=1)
     p2 = rest[k, flat]
     i2, j2 = flat // m, flat % m
@@ -533,6 +542,33 @@ def _peak_to_peak(corr: np.ndarray, i: np.ndarray, j: np.ndarray, width: int = 2
     fail = (p1 < 1e-3) | (i == 0) | (i == n - 1) | (j == 0) | (j == m - 1)
     fail |= ((i2 == 0) | (i2 == n - 1) | (j2 == 0) | (j2 == m - 1)) & (p2 > 0.5 * p1)
     return np.where(fail, 0.0, s2n)
+
+
+@functools.lru_cache(maxsize=8)
+def _centring(n: int, m: int) -> np.ndarray:
+    """``(-1)^(k1 + k2)`` on the half spectrum of an (n, m) real FFT (float32): the correlation's zero lag moved to (n // 2, m // 2)."""
+    out = np.where((np.arange(n)[:, None] + np.arange(m // 2 + 1)[None, :]) % 2 == 0, 1.0, -1.0).astype(np.float32)
+    out.flags.writeable = False
+    return out
+
+
+def _cross_correlation(wa: np.ndarray, wb: np.ndarray) -> np.ndarray:
+    """Circular cross-correlation maps (N, n, m) of windows (N, n, m), zero lag at (n // 2, m // 2).
+
+    What ``openpiv.pyprocess.fft_correlate_images(wa, wb, "circular",
+    normalized_correlation=False)`` computes (n and m even), in place and with
+    its ``fftshift`` done on the spectrum (a sign per frequency: one product less
+    than the shift's copy).
+    """
+    n, m = wa.shape[-2:]
+    fa = sp_fft.rfft2(wa, axes=(-2, -1))
+    fb = sp_fft.rfft2(wb, axes=(-2, -1))
+    np.conjugate(fa, out=fa)
+    fa *= fb
+    if n % 2 == 0 and m % 2 == 0:
+        fa *= _centring(n, m)
+        return sp_fft.irfft2(fa, s=(n, m), axes=(-2, -1), overwrite_x=True)
+    return np.fft.fftshift(sp_fft.irfft2(fa, s=(n, m), axes=(-2, -1), overwrite_x=True), axes=(-2, -1))
 
 
 def _correlate(a: np.ndarray, b: np.ndarray, window: int, step: int, skip: np.ndarray | None = None
@@ -549,7 +585,7 @@ def _correlate(a: np.ndarray, b: np.ndarray, window: int, step: int, skip: np.nd
     if not use.any():
         return u, v, s2n, ok
     (wa, sa), (wb, sb) = _windows(a, window, step, use), _windows(b, window, step, use)
-    corr = pyprocess.fft_correlate_images(wa, wb, correlation_method="circular", normalized_correlation=False)
+    corr = _cross_correlation(wa, wb)
     norm = sa * sb * (window * window)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(norm > 1e-9, 1.0 / norm, 0.0).astype(corr.dtype)
@@ -713,22 +749,32 @@ def _spline(yc: np.ndarray, xc: np.ndarray, field: np.ndarray) -> RectBivariateS
     return RectBivariateSpline(y, x, f, kx=3, ky=3)
 
 
-def _resample(yc: np.ndarray, xc: np.ndarray, field: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """A field on the window grid evaluated on the grid ``rows x cols`` (px)."""
-    spline = _spline(yc, xc, field)
+def _resample(yc: np.ndarray, xc: np.ndarray, field: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+              spline: RectBivariateSpline | None = None) -> np.ndarray:
+    """A field on the window grid evaluated on the grid ``rows x cols`` (px) (``spline``: its :func:`_spline`, if made)."""
+    spline = spline if spline is not None else _spline(yc, xc, field)
     if spline is None:
         return np.full((len(rows), len(cols)), float(np.mean(field)))
     return spline(rows, cols)
 
 
-def _dense(yc: np.ndarray, xc: np.ndarray, field: np.ndarray, shape: tuple[int, int], *, every: int = 4) -> np.ndarray:
-    """A field on the window grid at every pixel (float32): the splines on every 4th pixel, bilinear in between."""
+def _dense(yc: np.ndarray, xc: np.ndarray, field: np.ndarray, shape: tuple[int, int], *, every: int = 4,
+           spline: RectBivariateSpline | None = None, regions: list[tuple[slice, slice]] | None = None) -> np.ndarray:
+    """A field on the window grid at every pixel (float32): the splines on every 4th pixel, bilinear in between.
+
+    With ``regions`` ((rows, columns) each, :func:`_strips`) only there; 0 elsewhere.
+    """
     H, W = shape
     rows = np.arange(0, H + every, every, dtype=np.float64)
     cols = np.arange(0, W + every, every, dtype=np.float64)
-    coarse = _resample(yc, xc, field, rows, cols).astype(np.float32)
+    coarse = _resample(yc, xc, field, rows, cols, spline).astype(np.float32)
     X, Y = _pixel_grid(shape, every)
-    return cv2.remap(coarse, X, Y, cv2.INTER_LINEAR)
+    if regions is None:
+        return cv2.remap(coarse, X, Y, cv2.INTER_LINEAR)
+    out = np.zeros(shape, dtype=np.float32)
+    for rs, cs in regions:
+        out[rs, cs] = cv2.remap(coarse, X[rs, cs], Y[rs, cs], cv2.INTER_LINEAR)
+    return out
 
 
 @functools.lru_cache(maxsize=8)
@@ -740,32 +786,47 @@ def _pixel_grid(shape: tuple[int, int], every: int = 1) -> tuple[np.ndarray, np.
     return X, Y
 
 
-def _region(off: np.ndarray, shape: tuple[int, int], window: int, step: int) -> tuple[slice, slice]:
-    """The rows and columns covered by the grid's windows that are not ``off``."""
+def _strips(off: np.ndarray, shape: tuple[int, int], window: int, step: int) -> list[tuple[slice, slice]]:
+    """The pixels the grid's windows that are not ``off`` cover, as bands of rows with their columns (rows, columns) each.
+
+    One band per ``step`` rows of the grid, from the first to the last column
+    of the windows overlapping it (the deformation is computed there only:
+    next to the blade a quarter of the frame is no window's).
+    """
     ny, nx, oy, ox = _grid(shape, window, step)
-    R, C = np.nonzero(~off)
-    if len(R) == 0:
-        return slice(0, 0), slice(0, 0)
-    return slice(oy + R.min() * step, oy + R.max() * step + window), slice(ox + C.min() * step, ox + C.max() * step + window)
+    used = ~off
+    if not used.any():
+        return []
+    out = []
+    top, bottom = oy, oy + (ny - 1) * step + window
+    for r0 in range(top, bottom, step):
+        r1 = min(r0 + step, bottom)
+        rows = [i for i in range(ny) if oy + i * step < r1 and oy + i * step + window > r0]
+        cols = np.flatnonzero(used[rows].any(axis=0)) if rows else np.array([], dtype=int)
+        if len(cols):
+            out.append((slice(r0, r1), slice(ox + int(cols[0]) * step, ox + int(cols[-1]) * step + window)))
+    return out
 
 
 def _deform(a: np.ndarray, b: np.ndarray, U: np.ndarray, V: np.ndarray, *, final: bool = True,
-            region: tuple[slice, slice] | None = None) -> tuple[np.ndarray, np.ndarray]:
+            regions: list[tuple[slice, slice]] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric window deformation: ``a`` sampled half a displacement back, ``b`` half forwards.
 
     The final pass interpolates with Lanczos (8 x 8) kernels, earlier ones
     bilinearly.  (On a shifted random texture OpenCV's bicubic kernel leaves a
-    bias of 0.05 px, bilinear 0.03 px, Lanczos 0.01 px.)  Only ``region``
-    (rows, columns) is computed; the rest of the output is 0.
+    bias of 0.05 px, bilinear 0.03 px, Lanczos 0.01 px.)  Only the ``regions``
+    ((rows, columns) each, :func:`_strips`) are computed; the rest of the output is 0.
     """
     X, Y = _pixel_grid(a.shape)
     how = cv2.INTER_LANCZOS4 if final else cv2.INTER_LINEAR
-    rs, cs = region if region is not None else (slice(0, a.shape[0]), slice(0, a.shape[1]))
-    X, Y, U, V = X[rs, cs], Y[rs, cs], U[rs, cs], V[rs, cs]
+    if regions is None:
+        regions = [(slice(0, a.shape[0]), slice(0, a.shape[1]))]
     a2, b2 = np.zeros_like(a), np.zeros_like(b)
-    if X.size:
-        a2[rs, cs] = cv2.remap(a, X - 0.5 * U, Y - 0.5 * V, how, borderMode=cv2.BORDER_REFLECT)
-        b2[rs, cs] = cv2.remap(b, X + 0.5 * U, Y + 0.5 * V, how, borderMode=cv2.BORDER_REFLECT)
+    for rs, cs in regions:
+        x, y, hu, hv = X[rs, cs], Y[rs, cs], 0.5 * U[rs, cs], 0.5 * V[rs, cs]
+        if x.size:
+            a2[rs, cs] = cv2.remap(a, x - hu, y - hv, how, borderMode=cv2.BORDER_REFLECT)
+            b2[rs, cs] = cv2.remap(b, x + hu, y + hv, how, borderMode=cv2.BORDER_REFLECT)
     return a2, b2
 
 
@@ -875,10 +936,12 @@ def piv_pair(frame_a: np.ndarray, frame_b: np.ndarray, *, window_px: int = 32, o
     # deformed passes at the final window
     for p in range(1, passes):
         off = _masked_windows(mask, a.shape, window_px, step, max_masked_fraction)
-        a2, b2 = _deform(a, b, _dense(yc, xc, u, a.shape), _dense(yc, xc, v, a.shape), final=(p == passes - 1),
-                         region=_region(off, a.shape, window_px, step))
+        su, sv = _spline(yc, xc, u), _spline(yc, xc, v)
+        strips = _strips(off, a.shape, window_px, step)
+        a2, b2 = _deform(a, b, _dense(yc, xc, u, a.shape, spline=su, regions=strips),
+                         _dense(yc, xc, v, a.shape, spline=sv, regions=strips), final=(p == passes - 1), regions=strips)
         xn, yn = _centres(a.shape, window_px, step)
-        u_pre, v_pre = _resample(yc, xc, u, yn, xn), _resample(yc, xc, v, yn, xn)
+        u_pre, v_pre = _resample(yc, xc, u, yn, xn, su), _resample(yc, xc, v, yn, xn, sv)
         du, dv, s2n, ok = _correlate(a2, b2, window_px, step, skip=off)
         xc, yc = xn, yn
         u, v = u_pre + du, v_pre + dv
