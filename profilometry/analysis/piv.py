@@ -425,22 +425,30 @@ def _fill_masked(frames: list[np.ndarray], mask: np.ndarray, size: int) -> list[
     """Masked pixels replaced by the mean of the unmasked ones in a ``size`` box around them.
 
     Pixels with no unmasked neighbour in the box (deep inside a masked area,
-    where no window is used) take the frame's mean.  (The boxes' counts are
-    the mask's, computed once for all frames; only the masked pixels are written.)
+    where no window is used) take the frame's mean.  (The box sums are
+    computed over the mask's bounding box grown by the box, once per frame;
+    only the masked pixels are written.)
     """
-    keep = (~mask).astype(np.float32)
-    k = (max(int(size), 3),) * 2
     masked = np.flatnonzero(mask)
-    den = cv2.boxFilter(keep, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT).ravel()[masked]
+    if len(masked) == 0:
+        return [np.array(img, dtype=np.float32, copy=True) for img in frames]
+    H, W = mask.shape
+    k = max(int(size), 3)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    sub = (slice(max(rows[0] - k, 0), min(rows[-1] + k + 1, H)), slice(max(cols[0] - k, 0), min(cols[-1] + k + 1, W)))
+    inside = mask[sub]
+    keep = (~inside).astype(np.float32)
+    den = cv2.boxFilter(keep, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)[inside]
     near = den > 0.5
     inv = 1.0 / np.maximum(den, 0.5)
-    kept_count = max(float(keep.sum()), 1.0)
+    kept_count = max(float(H * W - len(masked)), 1.0)
     out = []
     for img in frames:
-        kept = img * keep
-        num = cv2.boxFilter(kept, -1, k, normalize=False, borderType=cv2.BORDER_REFLECT).ravel()[masked]
         filled = np.array(img, dtype=np.float32, copy=True)
-        filled.ravel()[masked] = np.where(near, num * inv, np.float32(kept.sum() / kept_count))
+        part = filled[sub]
+        num = cv2.boxFilter(part * keep, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)[inside]
+        mean = (float(filled.sum(dtype=np.float64)) - float(filled.ravel()[masked].sum(dtype=np.float64))) / kept_count
+        part[inside] = np.where(near, num * inv, np.float32(mean))
         out.append(filled)
     return out
 
