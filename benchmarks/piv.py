@@ -38,14 +38,19 @@ machine's changing load falls on both).
 
 Usage::
 
-    python benchmarks/piv.py [--pairs 6] [--repeat 5] [--supersample 2] [--openpiv] [--json out.json]
+    python benchmarks/piv.py [--pairs 6] [--repeat 5] [--supersample 2] [--openpiv] [--before OLD_PIV_PY] [--json out.json]
+
+``--before`` times another version of ``profilometry/analysis/piv.py`` in the
+video mode beside this one, in the same run (the before/after ratio).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
+import sys
 import time
 
 import cv2
@@ -120,20 +125,24 @@ def true_displacements(scene, xc, yc, *, centred: bool) -> np.ndarray:
 
 
 class Sequence:
-    """The driver's way through a series: the first pair afresh (3 passes), each later one from the previous field (1 pass)."""
+    """The driver's way through a series: the first pair afresh (3 passes), each later one from the previous field (1 pass).
 
-    def __init__(self, mask):
+    ``module``: the ``profilometry.analysis.piv`` to time (``--before`` loads another version of it).
+    """
+
+    def __init__(self, mask, module=piv):
         self.mask = mask
         self.prev = None
+        self.piv = module
 
     def reset(self):
         self.prev = None
 
     def __call__(self, a, b):
         if self.prev is None:
-            f = piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=self.mask)
+            f = self.piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=self.mask)
         else:
-            f = piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=self.mask, predictor=self.prev)
+            f = self.piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=self.mask, predictor=self.prev)
         self.prev = f
         return f
 
@@ -159,6 +168,15 @@ def timings(methods: dict, pairs, repeat: int) -> dict:
     return runs
 
 
+def _load_module(path: str):
+    """Another version of ``profilometry.analysis.piv`` from its file, as the module ``piv_before``."""
+    spec = importlib.util.spec_from_file_location("piv_before", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["piv_before"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=6, help="distinct frame pairs (default 6)")
@@ -167,6 +185,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
     ap.add_argument("--openpiv", action="store_true", help="also time OpenPIV's extended_search_area_piv (slow)")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    ap.add_argument("--before", default=None, metavar="PIV_PY",
+                    help="also time the video mode of another version of profilometry/analysis/piv.py in the same run "
+                         "(e.g. git show main:profilometry/analysis/piv.py > /tmp/piv_before.py)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
 
@@ -196,6 +217,8 @@ def main():
         "matchTemplate": (lambda a, b: match_template(a, b), False),
         "matchTemplate int": (lambda a, b: match_template(a, b, subpixel=False), False),
     }
+    if args.before:
+        methods["before (sequence)"] = (Sequence(bm, _load_module(args.before)), True)
     if args.openpiv:
         methods["openpiv esa"] = (openpiv_esa, False)
     results = {}
@@ -209,7 +232,7 @@ def main():
             fn.reset()
         for a, b in pairs:
             out = fn(a, b)
-            if isinstance(out, piv.PivField):
+            if not isinstance(out, tuple):  # a PivField (of this module or of --before's)
                 field = out
             else:
                 u, v = out
@@ -224,7 +247,7 @@ def main():
             sv = piv.world_velocity(field, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
             X, Y = np.meshgrid(x, y)
             Ut, Vt = sc.velocity(X, Y)
-            ok = sv.valid if isinstance(out, piv.PivField) else np.isfinite(sv.U_x)
+            ok = sv.valid if not isinstance(out, tuple) else np.isfinite(sv.U_x)
             world_err.append(np.hypot(sv.U_x - Ut, sv.U_y - Vt)[ok] / sc.table_speed_mm_s)
             valid.append(float(field.valid[~off].mean()))
         px = np.concatenate(px_err)
@@ -242,6 +265,9 @@ def main():
         print(f"{name:24s} {r['cpu_ms_per_pair']:11.1f} {r['cpu_ms_per_pair_median']:8.1f} {r['pairs_per_s']:8.1f} "
               f"{r['speed_vs_matchtemplate']:5.2f}x {r['rms_px']:7.3f} "
               f"{r['p95_px']:7.3f} {r['rms_world_pct']:7.2f} {r['p95_world_pct']:7.2f} {100 * r['valid_windows']:5.1f}%")
+    if args.before:
+        gain = float(np.median(np.asarray(runs["before (sequence)"]) / np.asarray(runs["profilometry (sequence)"])))
+        print(f"video mode against {args.before}: {gain:.2f}x its speed (median over the repeats of the ratio of the same repeat)")
     t = time.process_time()
     field = piv.piv_pair(*pairs[0], window_px=WINDOW, overlap_px=OVERLAP, mask=bm)
     t_piv = time.process_time() - t
