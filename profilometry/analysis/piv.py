@@ -1277,8 +1277,9 @@ def heights_from_profiles(x, time, h, y, *, t: float) -> HeightGrid:
     time, taken as uniform along y.  A traverse: for every distinct y (bins of
     half the median step) the profile nearest in time to ``t``, 0 outside the
     swept y range.  A gap inside a profile (the line lost over a few grains)
-    is bridged linearly along x; NaN heights beyond a profile's first and last
-    seen points count as 0 (the layer).
+    is bridged linearly along x, the unseen strip between the blade (x = 0) and
+    a profile's first seen point is held at that point's height; NaN heights
+    beyond a profile's last seen point (and behind the blade) count as 0 (the layer).
 
     Parameters
     ----------
@@ -1317,12 +1318,22 @@ def heights_from_profiles(x, time, h, y, *, t: float) -> HeightGrid:
 
 
 def _bridge_gaps(x: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """``h`` (nx,) with its NaN between the first and last finite values interpolated linearly along ``x``."""
+    """``h`` (nx,) with its NaN between the first and last finite values interpolated linearly along ``x``, and
+    those between the blade face (x = 0) and the first finite value held at that value.
+
+    The extraction leaves the few mm at the blade unmeasured where the blade's
+    own line and the stripe's blur meet (issue 20): the dune fills them, and
+    counting them as the layer would put a cliff beside the blade that the
+    windows' footprint averaging (:meth:`HeightGrid.smoothed`) spreads over the
+    first windows.
+    """
     seen = np.isfinite(h)
     if seen.sum() < 2:
         return h
     first, last = np.flatnonzero(seen)[[0, -1]]
     out = h.copy()
-    inner = ~seen & (np.arange(len(h)) > first) & (np.arange(len(h)) < last)
+    k = np.arange(len(h))
+    inner = ~seen & (k > first) & (k < last)
     out[inner] = np.interp(x[inner], x[seen], h[seen])
+    out[(k < first) & (x >= 0.0)] = h[first]
     return out

@@ -100,14 +100,6 @@ def _digest(*arrays) -> str:
     return hashlib.sha1(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest()
 
 
-def _file_digest(p: Path) -> str:
-    h = hashlib.sha1()
-    with open(p, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _rig_digest(rig: Rig) -> str:
     """Digest of the rig's geometry (not of its creation time)."""
     cam = rig.camera
@@ -145,7 +137,7 @@ def _load_reference(reference) -> tuple[np.ndarray | None, str]:
     img = cv2.imread(str(rp), cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"{rp}: reference image cannot be decoded")
-    return img, _file_digest(rp)
+    return img, file_sha256(rp)
 
 
 def _load_traverse(traverse) -> tuple[TraverseOffsets | None, str]:

@@ -566,3 +566,16 @@ def test_docstring_examples_run():
         res = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert res.failed == 0
     assert doctest.testmod(piv).attempted >= 2
+
+
+def test_heights_from_profiles_hold_the_first_seen_height_over_the_blind_strip_at_the_blade():
+    """The strip the extraction leaves unmeasured at the blade is dune, not the layer: no cliff beside the blade."""
+    from profilometry.analysis.piv import heights_from_profiles
+
+    x = np.arange(-2.0, 40.0, 1.0)
+    h = np.clip(40.0 - x, 0.0, None)
+    h[(x >= -2) & (x < 4)] = np.nan  # behind the blade and the blind strip
+    h[x > 35] = np.nan  # beyond the last seen point
+    grid = heights_from_profiles(x, np.array([0.0]), h[None, :], np.array([100.0]), t=0.0)
+    at = grid(np.array([-1.0, 0.0, 2.0, 4.0, 10.0, 38.0]), np.full(6, 100.0))
+    np.testing.assert_allclose(at, [0.0, 36.0, 36.0, 36.0, 30.0, 0.0])
