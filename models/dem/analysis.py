@@ -44,6 +44,7 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -54,7 +55,7 @@ from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
 
 from models.dem import inputs as I
-from models.dem.parse import iter_dump, parse_series_text
+from models.dem.parse import iter_dump, parse_series_text, parse_throughput
 from models.similarity import planar_extent, planar_hmax
 from profilometry.core.measures import master_measures, profile_edges, resample_scaled
 from profilometry.core.scales import froude_number
@@ -64,6 +65,7 @@ __all__ = [
     "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
     "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
+    "steady_window", "STEADY_RULE", "steady_attrs", "size_attrs", "throughput_attrs",
 ]
 
 #: The s = x / H grid of the steady master curves.
@@ -254,6 +256,68 @@ def wedge_mass(vx_sum: np.ndarray, n_mobile: int, speed: float) -> np.ndarray:
     return (np.asarray(vx_sum, float) + n_mobile * speed) / speed
 
 
+#: how :func:`steady_window` finds the steady part (stated in the files)
+STEADY_RULE = ("models.dem.analysis.steady_window on M_w(t): the longest tail of the run in which every window of "
+               "{window:g} passes (sliding by a quarter window) drifts by less than {tol:g} of the tail's mean "
+               "(least-squares slope x window), at least {min_windows:g} windows long")
+
+
+def steady_window(t: np.ndarray, y: np.ndarray, *, window: float, tol: float = 0.05,
+                  min_windows: float = 2.0) -> tuple[float, float]:
+    """The steady part ``[t_start, t_end]`` of a series: from where it stops trending to its end.
+
+    Windows of length ``window`` slide back from the end by ``window / 4``;
+    a window *trends* when the least-squares slope of ``y`` over it, times
+    ``window``, exceeds ``tol`` times the mean of ``y`` over the last window.
+    The steady part starts at the earliest window of the unbroken run of
+    non-trending windows that ends at the end of the series, and must be at
+    least ``min_windows * window`` long.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Times, increasing.
+    y : ndarray of shape (n,)
+        The series (the wedge mass M_w, say); NaNs are ignored.
+    window : float
+        Window length, in the units of ``t`` (> 0).
+    tol : float
+        Relative drift allowed over one window.
+    min_windows : float
+        Shortest steady part, in windows.
+
+    Returns
+    -------
+    (float, float)
+        ``(t_start, t_end)``; ``t_start`` is NaN when the series never stops
+        trending (or is too short to tell).
+    """
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    ok = np.isfinite(t) & np.isfinite(y)
+    t, y = t[ok], y[ok]
+    if not window > 0:
+        raise ValueError(f"window must be > 0, got {window}")
+    if t.size < 4:
+        return math.nan, float(t[-1]) if t.size else math.nan
+    t_end = float(t[-1])
+    last = t >= t_end - window
+    ref = abs(float(np.mean(y[last])))
+    start = math.nan
+    a = t_end - window
+    while a >= t[0] - 1e-9 * window:
+        m = (t >= a) & (t <= a + window)
+        if m.sum() < 4:
+            break
+        slope = np.polyfit(t[m] - a, y[m], 1)[0]
+        if abs(slope) * window > tol * ref:
+            break
+        start = a
+        a -= window / 4.0
+    if not np.isfinite(start) or t_end - start < min_windows * window * (1 - 1e-9):
+        return math.nan, t_end
+    return float(max(start, t[0])), t_end
+
+
 def blade_friction(fx: float, fz: float, m_w: float) -> tuple[float, float]:
     """``(mu_x, mu_z) = (|F_x|, |F_z|) / (g M_w)`` (g = 1, unit mass)."""
     if not m_w > 0:
@@ -423,8 +487,12 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
         raise ValueError(f"{wd}: no series data")
     dt = p.contact.dt
     step_end = series[-1, 0]
-    step0 = step_end * (1.0 - steady_fraction)
-    steady = series[:, 0] > step0
+    m_w = wedge_mass(series[:, 4], p.particles, p.speed)
+    pass_time = p.length / p.speed
+    t0, t1 = steady_window(series[:, 0] * dt, m_w, window=STEADY_WINDOW_PASSES * pass_time, tol=STEADY_TOL)
+    found = bool(np.isfinite(t0))
+    step0 = t0 / dt if found else step_end * (1.0 - steady_fraction)
+    steady = series[:, 0] >= step0
     box = I.slot_box(p)
     x_edges = np.arange(box[0], box[1] + 1e-9, dx)
     if abs(x_edges[-1] - box[1]) > 1e-6:
@@ -436,7 +504,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     for k, f in enumerate(dumps):
         later = [d for d in dfirst[k + 1:] if d is not None]
         stop = min(later) if later else np.inf
-        for fr in iter_dump(f, every=frame_every, min_step=int(step0) + 1):
+        for fr in iter_dump(f, every=frame_every, min_step=int(math.ceil(step0 - 1e-6))):
             if fr.step >= stop:
                 break
             acc.add(fr["x"], fr["z"], fr["vx"], fr["vz"])
@@ -449,7 +517,6 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     hl = layer_level(x, h, x_end=box[1], layer=p.layer)
     s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
     H = measured["H"]
-    m_w = wedge_mass(series[:, 4], p.particles, p.speed)
     fx, fz = series[:, 1], series[:, 3]
     mw_mean = float(np.mean(m_w[steady]))
     mu_x, mu_z = blade_friction(float(np.mean(fx[steady])), float(np.mean(fz[steady])), mw_mean)
@@ -464,6 +531,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
         "F_x": float(np.mean(fx[steady])), "F_z": float(np.mean(fz[steady])), "mu_x": mu_x, "mu_z": mu_z,
         "steps_run": int(step_end), "time_run": float(step_end * dt), "passes_run": float(step_end * dt * p.speed / p.length),
         "steady_from_time": float(step0 * dt), "frames_averaged": acc.frames,
+        **steady_attrs(t0, t1, speed=p.speed, length=p.length), **size_attrs(p),
         "bulk_phi": float(np.median(phi[phi > 0.5 * np.nanmax(phi)])),
         **measured, "measures": MEASURES,
     }
@@ -472,7 +540,61 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     attrs["params"] = p.as_dict()
     attrs["lammps_inputs"] = {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))}
     attrs["lammps_version"] = _log_version(wd / "log.0.lammps")
+    attrs.update(throughput_attrs(wd))
     return SlotResult(x, z, phi, u, w, h, s, hs, series[:, 0] * dt, fx, fz, m_w, stations, u_dem, u_bag, attrs)
+
+
+#: window of :func:`steady_window` on a slot's M_w(t), in passes of the base, and the drift allowed per window
+STEADY_WINDOW_PASSES = 0.5
+STEADY_TOL = 0.05
+
+
+def steady_attrs(t0: float, t1: float, *, speed: float, length: float) -> dict:
+    """The attributes that state a slot run's steady window (found by :func:`steady_window` on M_w(t)).
+
+    ``steady_from_data`` is False when the run never stopped trending (the
+    averages are then over a fixed last fraction and are not steady values).
+    """
+    found = bool(np.isfinite(t0))
+    return {
+        "steady_from_data": found,
+        "steady_window_time": [float(t0), float(t1)],
+        "steady_window_passes": float((t1 - t0) * speed / length) if found else 0.0,
+        "steady_rule": STEADY_RULE.format(window=STEADY_WINDOW_PASSES, tol=STEADY_TOL, min_windows=2.0),
+    }
+
+
+def size_attrs(p) -> dict:
+    """The size of a slot run as the files state it: grains, slot (DELTA and radii), blade gap."""
+    return {
+        "slot_nx": int(p.nx), "slot_ny": int(p.ny), "slot_length": float(p.length), "slot_width": float(p.width),
+        "slot": f"{p.nx} x {p.ny} DELTA ({p.length:.1f} x {p.width:.1f} radii), {p.particles} grains, "
+                + (f"blade {p.gap:g} radii up" if p.layer else "blade at the plane"),
+    }
+
+
+def throughput_attrs(workdir: str | os.PathLike) -> dict:
+    """Steps, wall time, MPI ranks and atom-steps/s of a run folder's logs (settling included, stated apart).
+
+    Ranks are those of the last part; ``atom_steps_per_s`` is over all parts of the run (not the settling).
+    """
+    wd = Path(workdir)
+    logs = sorted(wd.glob("log.*.lammps"), key=lambda f: int(f.name.split(".")[1]) if f.name.split(".")[1].isdigit() else -1)
+    parts = [parse_throughput(f.read_text()) for f in logs if f.name.split(".")[1].isdigit()]
+    steps = sum(x["steps"] for x in parts)
+    secs = sum(x["seconds"] for x in parts)
+    work = sum(x["steps"] * x["atoms"] for x in parts)
+    out = {"run_steps": int(steps), "run_seconds": float(secs), "ranks": int(parts[-1]["ranks"]) if parts else 1,
+           "atom_steps_per_s": float(work / secs) if secs > 0 else math.nan,
+           "run_finished": bool(parts and parts[-1]["finished"] and (wd / "restart.slot.final").exists())}
+    settle = wd / "settle" / "log.settle.lammps"
+    info = wd / "run.json"
+    meta = json.loads(info.read_text()) if info.exists() else {}
+    out["settle_steps"] = int(meta.get("settle_steps", 0))
+    if settle.exists():
+        st = parse_throughput(settle.read_text())
+        out["settle_steps"], out["settle_seconds"] = st["steps"], st["seconds"]
+    return out
 
 
 def _log_version(log: Path) -> str:

@@ -191,7 +191,7 @@ def slot_input_text(p: SlotParams, *, data_file: str = "slot.data", restart_file
                     dump_file: str = "dump.slot", series_file: str = "series.txt",
                     restart_prefix: str = "restart.slot", restart_every: int | None = None,
                     dump: bool = True, tiled: bool = False, balance_every: int = 0,
-                    reset_time: bool = False) -> str:
+                    reset_time: bool = False, settle: bool = False) -> str:
     """The LAMMPS input of a slot run (fresh from ``data_file`` or resumed from ``restart_file``).
 
     Outputs: every ``p.sample_every`` steps one line in ``series_file`` (step,
@@ -210,6 +210,10 @@ def slot_input_text(p: SlotParams, *, data_file: str = "slot.data", restart_file
     tiled : bool
         ``comm_style tiled`` with recursive-bisection ``fix balance`` every
         ``balance_every`` steps (for several MPI ranks).
+    settle : bool
+        The settling stage: the base does not move (no ``fix move``), no dump;
+        the grains fall and pack under gravity for ``p.steps`` steps, then
+        ``{restart_prefix}.final`` is written (the evolved state the run starts from).
 
     Returns
     -------
@@ -240,7 +244,7 @@ def slot_input_text(p: SlotParams, *, data_file: str = "slot.data", restart_file
         "group frozen union base blade",
         "fix grav mobile gravity 1.0 vector 0 0 -1",
         "fix integ mobile nve/sphere",
-        f"fix {_move_id(p.speed) + ('_r' if reset_time else '')} base move linear {-p.speed:.10g} 0 0 units box",
+        *([] if settle else [f"fix {_move_id(p.speed) + ('_r' if reset_time else '')} base move linear {-p.speed:.10g} 0 0 units box"]),
         "fix bforce blade setforce 0 0 0",
         "fix frz frozen freeze",
         "compute vxsum mobile reduce sum vx",
@@ -250,7 +254,7 @@ def slot_input_text(p: SlotParams, *, data_file: str = "slot.data", restart_file
     ]
     if tiled and balance_every:
         L.append(f"fix bal all balance {balance_every} 1.1 rcb")
-    if dump:
+    if dump and not settle:
         L += [f"dump pos mobile custom {n} {dump_file} id x y z vx vz",
               "dump_modify pos format float %.5g"]
     L += [

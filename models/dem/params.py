@@ -24,13 +24,21 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["PAIR_STYLES", "DELTA", "ContactParams", "SlotParams", "collision_time"]
+__all__ = ["PAIR_STYLES", "DELTA", "PAPER_NX", "PAPER_PARTICLES", "PAPER_SETTLE_STEPS", "ContactParams", "SlotParams", "collision_time"]
 
 #: LAMMPS pair styles of the contact law (see ContactParams.style)
 PAIR_STYLES = ("gran/hooke", "granular")
 
 #: spacing of the immobile (blade and base) particles, in radii: 3 (2 + sqrt 3) / 5
 DELTA = 3.0 * (2.0 + math.sqrt(3.0)) / 5.0
+
+
+#: the paper's narrow slot (section 4.3): 150 x 5 DELTA ...
+PAPER_NX = 150
+#: ... with 20 000 mobile grains with the layer (blade base 20 radii up), 10 000 without
+PAPER_PARTICLES = (20_000, 10_000)
+#: steps of settling (base at rest) before a paper-size run: t = 44, several free-fall times of its packing
+PAPER_SETTLE_STEPS = 20_000
 
 
 def collision_time(k_n: float, *, m_eff: float = 0.5) -> float:

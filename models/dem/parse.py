@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Frame", "parse_dump_text", "iter_dump", "parse_series_text", "parse_performance", "parse_loop_time",
-           "parse_section_times"]
+           "parse_section_times", "parse_throughput"]
 
 
 @dataclass
@@ -148,3 +148,50 @@ def parse_section_times(text: str) -> dict:
     for m in _SECTION.finditer(text):
         out[m.group(1)] = float(m.group(3))
     return out
+
+
+_GRID = re.compile(r"^\s*(\d+) by (\d+) by (\d+) MPI processor grid", re.M)
+_THERMO = re.compile(r"^\s*Step\s+Atoms\s+KinEng\s+CPU\s*$")
+
+
+def parse_throughput(text: str) -> dict:
+    """Steps, wall seconds, atoms and MPI ranks of one log, finished or still running.
+
+    A finished run has a ``Loop time of T on P procs for S steps with N atoms``
+    line; a run still going (or stopped) is read from its thermo lines
+    (``step atoms ke cpu``, CPU being the seconds since the run began).
+    Several runs in one log are summed.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``seconds``, ``atoms`` (of the last run), ``ranks``,
+        ``atom_steps_per_s`` (``steps * atoms / seconds``; NaN when nothing
+        ran) and ``finished`` (bool).
+    """
+    loops = parse_loop_time(text)
+    grid = _GRID.search(text)
+    ranks = int(np.prod([int(g) for g in grid.groups()])) if grid else None
+    if loops:
+        steps, secs = sum(x["steps"] for x in loops), sum(x["seconds"] for x in loops)
+        atoms, ranks, finished = loops[-1]["atoms"], loops[-1]["procs"], True
+    else:
+        rows, on = [], False
+        for line in text.splitlines():
+            if _THERMO.match(line):
+                on = True
+                continue
+            if on:
+                parts = line.split()
+                try:
+                    rows.append([float(v) for v in parts[:4]]) if len(parts) >= 4 else None
+                except ValueError:
+                    on = False
+        if len(rows) < 2:
+            return {"steps": 0, "seconds": 0.0, "atoms": 0, "ranks": ranks or 1, "atom_steps_per_s": float("nan"),
+                    "finished": False}
+        a = np.asarray(rows)
+        steps, secs, atoms, finished = int(a[-1, 0] - a[0, 0]), float(a[-1, 3] - a[0, 3]), int(a[-1, 1]), False
+    rate = steps * atoms / secs if secs > 0 else float("nan")
+    return {"steps": int(steps), "seconds": float(secs), "atoms": int(atoms), "ranks": int(ranks or 1),
+            "atom_steps_per_s": float(rate), "finished": finished}

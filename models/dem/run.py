@@ -33,7 +33,7 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import progress
 
 __all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
-           "newest_restart"]
+           "newest_restart", "settle_slot", "settled_restart"]
 
 _THERMO_STEP = re.compile(r"^\s*(\d+)\s+\d+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s*$")
 
@@ -204,9 +204,45 @@ def slot_data_text(p: SlotParams) -> str:
     })
 
 
+SETTLE_DIR = "settle"
+SETTLED = "restart.settle.final"
+
+
+def settled_restart(workdir: str | os.PathLike) -> Path | None:
+    """The settled state of a run folder (``settle/restart.settle.final``), None if it was not settled."""
+    f = Path(workdir) / SETTLE_DIR / SETTLED
+    return f if f.exists() else None
+
+
+def settle_slot(p: SlotParams, workdir: str | os.PathLike, *, steps: int, np: int = 1, in_process: bool = False,
+                quiet: bool = False) -> Path:
+    """Settle the initial packing of ``p`` under gravity with the base at rest (``workdir/settle/``).
+
+    The loose lattice of :func:`models.dem.inputs.initial_positions` falls and packs for ``steps``
+    steps; the settled state (``settle/restart.settle.final``) is what the run then starts from
+    (its clock reset to 0).  Returns that restart file.
+    """
+    wd = Path(workdir) / SETTLE_DIR
+    wd.mkdir(parents=True, exist_ok=True)
+    q = p.replace(steps=steps, sample_every=min(p.sample_every, steps))
+    try:
+        files = {"slot.data": slot_data_text(q)}
+    except ValueError as exc:
+        raise InputError(f"--{exc}") from None
+    text = I.slot_input_text(q, settle=True, series_file="series.settle.txt", restart_prefix="restart.settle",
+                             restart_every=10 ** 9, tiled=np > 1, balance_every=q.sample_every if np > 1 else 0)
+    if in_process:
+        run_in_process(text, wd, files=files)
+        (wd / "log.lammps").replace(wd / "log.settle.lammps")
+    else:
+        run_lammps(text, wd, files=files, np=np, input_name="in.settle", log_name="log.settle.lammps",
+                   total_steps=steps, quiet=quiet, desc="settle")
+    return wd / SETTLED
+
+
 def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: bool = False,
              start_from: str | os.PathLike | None = None, in_process: bool = False, quiet: bool = False,
-             tiled: bool | None = None) -> SlotRun:
+             tiled: bool | None = None, settle_steps: int = 0, restart_every: int | None = None) -> SlotRun:
     """Run (or resume) a narrow-slot simulation in ``workdir``.
 
     Parameters
@@ -222,6 +258,12 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
         clock is reset to 0 and the base starts moving from where it is.
     in_process : bool
         Run with the ``lammps`` module in this process (one rank).
+    settle_steps : int
+        A fresh run first settles its initial packing for this many steps with the base at rest
+        (:func:`settle_slot`) and starts from the settled state, clock reset to 0 (0: no settling).
+        A resume that finds no restart file of the run yet starts from the settled state.
+    restart_every : int, optional
+        Steps between restart files (``restart.slot.a``/``.b`` alternately; default a tenth of the run).
 
     Returns
     -------
@@ -231,21 +273,31 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
     k = _parts(wd)
+    info = wd / "run.json"
+    meta = json.loads(info.read_text()) if info.exists() else {}
+    if resume and newest_restart(wd) is None and settled_restart(wd) is not None:
+        resume, start_from = False, settled_restart(wd)  # stopped before its first restart file: start again
+    elif not resume:
+        meta = {}
+    meta.setdefault("settle_steps", settle_steps)
+    meta.setdefault("parts", [])
     if not resume:
         for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
             old.unlink()
-        k = 0
+        k, meta["parts"] = 0, []
+        if start_from is None and settle_steps > 0:
+            start_from = settle_slot(p, wd, steps=settle_steps, np=np, in_process=in_process, quiet=quiet)
     restart = None
     files = {}
     if resume:
         restart = newest_restart(wd)
         if restart is None:
             raise InputError(f"--resume: no restart file in {wd}")
-    elif start_from is not None:
+    if not resume and start_from is not None:
         restart = Path(start_from)
         if not restart.exists():
             raise InputError(f"{restart}: restart file not found")
-    else:
+    elif not resume:
         try:
             files["slot.data"] = slot_data_text(p)
         except ValueError as exc:
@@ -255,7 +307,9 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
     text = I.slot_input_text(p, restart_file=str(restart.resolve()) if restart else None,
                              reset_time=start_from is not None and not resume,
                              dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt",
-                             tiled=tiled, balance_every=p.sample_every if tiled else 0)
+                             tiled=tiled, balance_every=p.sample_every if tiled else 0, restart_every=restart_every)
+    meta["parts"].append({"part": k, "ranks": np, "restart_every": restart_every, "started_from": str(restart.resolve()) if restart else None})
+    info.write_text(json.dumps(meta, indent=1))
     log = f"log.{k}.lammps"
     if in_process:
         run_in_process(text, wd, files=files)

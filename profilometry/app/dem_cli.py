@@ -2,8 +2,9 @@
 
 ::
 
-    profilometry dem slot --speed 1 [--no-layer] [--particles N] [--passes P | --steps S] [--np 2]
-                          [--workdir DIR] [--resume] [--start-from RESTART] -o dem.h5
+    profilometry dem slot --speed 1 [--no-layer] [--paper] [--particles N] [--passes P | --steps S] [--np 2]
+                          [--workdir DIR] [--resume] [--start-from RESTART] [--settle-steps S]
+                          [--restart-every S] [--analyse-only] -o dem.h5
     profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N]
                           [--workdir DIR] -o spread.h5
     profilometry dem bundled [--plot DIR]
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from models.dem.analysis import analyse_slot, analyse_spread
 from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
-from models.dem.params import ContactParams, SlotParams
+from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import json_text
@@ -34,8 +35,11 @@ FLAGS = {"style": "--pair-style", "from_dir": "--from"}
 def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
     p.add_argument("--no-layer", action="store_true", help="no underlying layer: the blade reaches the plane")
-    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without)")
-    p.add_argument("--nx", type=int, default=60, help="slot length in DELTA = 3(2+sqrt3)/5 radii (paper: 150)")
+    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without; "
+                                                  "--paper: 20000, 10000)")
+    p.add_argument("--paper", action="store_true", help="the paper's slot: --nx 150 and 20000 particles with the layer, "
+                                                        "10000 without (unless given)")
+    p.add_argument("--nx", type=int, help="slot length in DELTA = 3(2+sqrt3)/5 radii (default 60; paper: 150)")
     p.add_argument("--ny", type=int, default=5, help="slot width in DELTA (paper: 5)")
     p.add_argument("--gap", type=float, default=20.0, help="height of the blade's base above the plane with a layer (20)")
     p.add_argument("--blade-height", type=float, default=160.0, help="height of the blade's top (160 radii)")
@@ -61,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--steps", type=int, help="time steps")
     s.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
     s.add_argument("--start-from", help="restart file of an evolved run (another speed) to start from")
+    s.add_argument("--settle-steps", type=int,
+                   help="a fresh run first settles its packing this many steps with the base at rest, then starts "
+                        "from the settled state (default 0: none; --paper: 20000)")
+    s.add_argument("--restart-every", type=int, help="steps between restart files (default a tenth of the run)")
+    s.add_argument("--analyse-only", action="store_true",
+                   help="no LAMMPS: analyse what the run in --workdir has written so far (a long run still going)")
     s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
     s.add_argument("-o", "--output", required=True, help="output HDF5 file")
     s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
@@ -89,8 +99,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _params(args, **extra):
 
     layer = not args.no_layer
-    n = args.particles if args.particles is not None else (6500 if layer else 2500)
-    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=args.nx, ny=args.ny, gap=args.gap,
+    paper = getattr(args, "paper", False)
+    default_n = (PAPER_PARTICLES if paper else (6500, 2500))[0 if layer else 1]
+    n = args.particles if args.particles is not None else default_n
+    nx = args.nx if args.nx is not None else (PAPER_NX if paper else 60)
+    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=nx, ny=args.ny, gap=args.gap,
                    blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed,
                    contact=ContactParams(style=args.pair_style), **extra)
     try:
@@ -118,7 +131,18 @@ def _run_slot(args) -> int:
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
     if args.start_from and args.resume:
         raise InputError("--resume and --start-from exclude each other")
-    run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet)
+    settle = args.settle_steps if args.settle_steps is not None else (PAPER_SETTLE_STEPS if args.paper else 0)
+    if settle < 0:
+        raise InputError(f"--settle-steps must be >= 0, got {settle}")
+    if args.restart_every is not None and args.restart_every < 1:
+        raise InputError(f"--restart-every must be >= 1, got {args.restart_every}")
+    if args.analyse_only:
+        if not (wd / "params.json").is_file() or not list(wd.glob("series.*.txt")):
+            raise InputError(f"--analyse-only: {wd} holds no slot run (params.json and series)")
+        p = load_run_params(wd)
+    else:
+        run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet,
+                 settle_steps=settle, restart_every=args.restart_every)
     res = analyse_slot(wd, p, steady_fraction=args.steady_fraction)
     write_slot(args.output, res)
     if not args.quiet:

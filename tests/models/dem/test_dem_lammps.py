@@ -154,3 +154,36 @@ def test_gran_hooke_is_the_same_contact_law(tmp_path):
     np.testing.assert_allclose(b[:, 1:6], a[:, 1:6], rtol=0, atol=1e-3)
     with pytest.raises(ValueError, match="style"):
         dataclasses.replace(C, style="hertz").validate()
+
+
+def _by_id(frame, key):
+    return frame[key][np.argsort(frame["id"])]
+
+
+def test_settled_run_stopped_and_resumed_matches_an_uninterrupted_one(tmp_path):
+    # the paper-size runner on a miniature: settle (base at rest), run, "stop" (the final restart file is
+    # removed, as if killed after the periodic one), resume; against the same run uninterrupted
+    p = SlotParams(speed=2.0, layer=True, gap=4.0, particles=300, nx=16, ny=3, behind=3, blade_height=40.0,
+                   steps=1200, sample_every=200, seed=5)
+    run_slot(p, tmp_path / "full", settle_steps=400, restart_every=200, in_process=True)
+    run_slot(p.replace(steps=600), tmp_path / "part", settle_steps=400, restart_every=200, in_process=True)
+    (tmp_path / "part" / "restart.slot.final").unlink()
+    run = run_slot(p, tmp_path / "part", resume=True, restart_every=200, in_process=True)
+    assert len(run.series) == 2
+    full = {f.step: f for f in iter_dump(tmp_path / "full" / "dump.0.slot")}
+    resumed = {f.step: f for f in iter_dump(run.dumps[1])}
+    assert sorted(resumed) == [600, 800, 1000, 1200]
+    a, b = full[1200], resumed[1200]
+    assert len(b) == p.particles and np.array_equal(np.sort(a["id"]), np.sort(b["id"]))
+    moved = np.abs(_by_id(a, "x") - _by_id(full[1000], "x")).max()  # ~0.5 radii in 200 steps
+    # LAMMPS recomputes the forces from the full-step velocities on reading a restart (the damping saw the
+    # half-step ones): a one-off kick of order dt; measured 0.014 radii after 600 steps, no exponential growth
+    for key in ("x", "z"):
+        assert np.abs(_by_id(a, key) - _by_id(b, key)).max() < 0.1 * moved
+    sf = parse_series_text((tmp_path / "full" / "series.0.txt").read_text())
+    sr = parse_series_text(run.series[1].read_text())
+    np.testing.assert_allclose(sr[:, 4], sf[sf[:, 0] > 600, 4], rtol=5e-3)  # sum of vx: M_w(t)
+    # the settled state was the start: the grains had packed before the base moved
+    assert (tmp_path / "part" / "settle" / "restart.settle.final").exists()
+    settle = parse_series_text((tmp_path / "part" / "settle" / "series.settle.txt").read_text())
+    assert abs(settle[-1, 4]) < 0.05 * abs(sf[0, 4])
