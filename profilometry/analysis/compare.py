@@ -14,6 +14,7 @@ __all__ = [
     "curve_gap",
     "master_gaps",
     "lateral_gaps",
+    "interpolate_by_froude",
 ]
 
 
@@ -51,6 +52,64 @@ def curve_gap(s_a, f_a, s_b, f_b, *, s_max: float | None = None) -> float:
         return math.nan
     fb = np.interp(s_a[m], s_b, f_b, right=0.0)
     return float(np.sqrt(np.mean((f_a[m] - fb) ** 2)))
+
+
+def _on_grid(s, s_c, f_c):
+    """A master curve on the grid ``s``: NaN before its first point, 0 beyond its tip (no material)."""
+    s_c, f_c = np.asarray(s_c, float), np.asarray(f_c, float)
+    ok = np.isfinite(s_c) & np.isfinite(f_c)
+    if ok.sum() < 2:
+        return np.full(len(s), np.nan), math.nan
+    order = np.argsort(s_c[ok])
+    sc, fc = s_c[ok][order], f_c[ok][order]
+    return np.interp(s, sc, fc, left=np.nan, right=0.0), float(sc[-1])
+
+
+def interpolate_by_froude(froude: float, runs: list[dict]) -> dict | None:
+    """A DEM master curve at the Froude number ``froude``, interpolated linearly in Fr between two runs.
+
+    The two runs whose Froude numbers bracket ``froude`` are weighted
+    ``(1 - w, w)`` with ``w = (Fr - Fr_lo) / (Fr_hi - Fr_lo)``, point by point
+    in ``s = x/H`` (a curve is 0 beyond its tip), and so are their wedge depths
+    ``H``.  Outside the runs' range the nearest end run is returned as it is
+    (``inside`` False): nothing is extrapolated.
+
+    Parameters
+    ----------
+    froude : float
+        The experiment's Froude number (:func:`profilometry.core.scales.froude_number`).
+    runs : list of dict
+        Each with ``name``, ``froude``, ``s`` and ``h_over_H`` (ndarrays of shape (n,)) and ``H``
+        (wedge depth, radii); the runs' Froude numbers must come from the same function.
+
+    Returns
+    -------
+    dict or None
+        ``s``, ``h_over_H`` (on the first run's ``s`` grid, NaN beyond the
+        longer tip), ``froude``, ``H`` (radii), ``H_grains`` (``H / 2``: grain
+        diameters), ``weights`` (run name to weight), ``inside`` (bool); None
+        without runs of finite Froude number.
+    """
+    rs = sorted((r for r in runs if np.isfinite(r["froude"])), key=lambda r: r["froude"])
+    if not rs or not np.isfinite(froude):
+        return None
+    s = np.asarray(rs[0]["s"], float)
+    if froude <= rs[0]["froude"] or froude >= rs[-1]["froude"] or len(rs) == 1:
+        r = rs[0] if froude <= rs[0]["froude"] else rs[-1]
+        inside = bool(froude == r["froude"])
+        f, _ = _on_grid(s, r["s"], r["h_over_H"])
+        pairs = [(r, 1.0)]
+    else:
+        k = int(np.searchsorted([r["froude"] for r in rs], froude))
+        lo, hi = rs[k - 1], rs[k]
+        w = (froude - lo["froude"]) / (hi["froude"] - lo["froude"])
+        (f_lo, tip_lo), (f_hi, tip_hi) = _on_grid(s, lo["s"], lo["h_over_H"]), _on_grid(s, hi["s"], hi["h_over_H"])
+        f = (1.0 - w) * f_lo + w * f_hi
+        f[s > max(tip_lo, tip_hi)] = np.nan
+        pairs, inside = [(lo, 1.0 - w), (hi, w)], True
+    H = float(sum(wt * float(r["H"]) for r, wt in pairs))
+    return {"s": s, "h_over_H": f, "froude": float(froude) if inside else float(pairs[0][0]["froude"]), "H": H,
+            "H_grains": H / 2.0, "weights": {r["name"]: float(wt) for r, wt in pairs}, "inside": bool(inside)}
 
 
 def master_gaps(s, mean, curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, float]:

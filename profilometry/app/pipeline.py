@@ -49,7 +49,7 @@ from calibration.driver import calibrate, expand_paths
 from models.fit import fit_rotating
 from models.lateral import rotating_model_for_experiment
 from models.perpendicular import perpendicular_profile_for
-from profilometry.analysis.compare import lateral_gaps, master_gaps
+from profilometry.analysis.compare import interpolate_by_froude, lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
 from profilometry.app.results import (
@@ -429,7 +429,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
 
 @dataclass
 class DemCurve:
-    """A bundled DEM run's steady master curve, to compare with.
+    """A DEM steady master curve to compare with (a bundled run, or runs interpolated in Froude number).
 
     Attributes
     ----------
@@ -438,11 +438,14 @@ class DemCurve:
     s, h_over_H : ndarray
         The curve, x/H and h/H.
     speed, froude : float
-        |U_b| (sqrt(g r)) and its Froude number.
+        |U_b| (sqrt(g r); NaN for an interpolated curve) and its Froude number.
     layer : bool
-        Run with the underlying layer.
+        Run(s) with the underlying layer.
     nearest : bool
-        The run with a layer nearest in Froude number to the experiment (the DEM gap of the summary).
+        The curve the summary's DEM gap is measured against: the runs with the layer interpolated
+        at the experiment's Froude number (:func:`profilometry.analysis.compare.interpolate_by_froude`).
+    H_grains : float
+        The DEM wedge depth H in grain diameters.
     """
 
     label: str
@@ -452,28 +455,39 @@ class DemCurve:
     froude: float
     layer: bool
     nearest: bool = False
+    H_grains: float = float("nan")
 
 
 def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
     """Bundled DEM master curves to compare with (empty if none are bundled).
 
-    The run with the layer nearest in Froude number to ``froude`` (the
-    slowest one when it is unknown; ``nearest`` set) and every run without the layer.
+    The runs with the layer interpolated linearly in Froude number at ``froude``
+    (:func:`profilometry.analysis.compare.interpolate_by_froude`; the slowest run
+    when it is unknown, the nearest end run outside their range; ``nearest`` set;
+    the runs of one slot size, the one with the most such runs) and every run without the layer.  Both Froude numbers are
+    :func:`profilometry.core.scales.froude_number`'s.
     """
     runs = load_bundled()
-    chosen = [r for r in runs if not r["layer"]]
-    with_layer = [r for r in runs if r["layer"]]
-    near = None
+    out = []
+    # interpolate within one slot size: the size with the most runs with the layer (the larger on a tie)
+    sizes = sorted({r["slot_nx"] for r in runs if r["layer"]}, key=lambda n: (sum(r["slot_nx"] == n and r["layer"] for r in runs), n))
+    with_layer = [r for r in runs if r["layer"] and r["slot_nx"] == sizes[-1]] if sizes else []
     if with_layer:
-        target = froude if froude is not None and np.isfinite(froude) else 0.0
-        near = min(with_layer, key=lambda r: abs(r["froude"] - target))
-        chosen.insert(0, near)
-    return [
-        DemCurve(label=f"DEM |U_b|={r['speed']:g}" + ("" if r["layer"] else " no layer") + f", Fr={r['froude']:.2f}",
+        target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in with_layer)
+        it = interpolate_by_froude(target, with_layer)
+        if it is not None:
+            how = (" + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
+                   else f"outside the runs' Fr range: {next(iter(it['weights']))}")
+            out.append(DemCurve(label=f"DEM at Fr={it['froude']:.2f} (interpolated: {how}), H = {it['H_grains']:.0f} grains",
+                                s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=True,
+                                nearest=True, H_grains=it["H_grains"]))
+    out += [
+        DemCurve(label=f"DEM |U_b|={r['speed']:g} no layer, Fr={r['froude']:.2f}, H = {r['H'] / 2:.0f} grains",
                  s=np.asarray(r["s"]), h_over_H=np.asarray(r["h_over_H"]), speed=float(r["speed"]), froude=float(r["froude"]),
-                 layer=bool(r["layer"]), nearest=r is near)
-        for r in chosen
+                 layer=False, H_grains=float(r["H"]) / 2)
+        for r in runs if not r["layer"]
     ]
+    return out
 
 
 MODEL_LABEL = "μ(I) model"
@@ -540,7 +554,7 @@ SUMMARY_ROWS = [
     ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
     ("laser-sheet RMS (mm)", "laser_plane_rms_mm", ".3g", None), ("laser points", "laser_points", ".3g", None),
     ("master curve vs μ(I) model, RMS of h/H", "gap_model", ".3g", None),
-    ("master curve vs DEM (nearest Fr), RMS of h/H", "gap_dem", ".3g", None),
+    ("master curve vs DEM (interpolated at the Fr), RMS of h/H", "gap_dem", ".3g", None),
     ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm", ".3g", None), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm", ".3g", None),
 ]
 

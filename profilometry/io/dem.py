@@ -136,7 +136,7 @@ def load_bundled() -> list[dict]:
         (|U_b|), ``froude``, ``layer`` (bool), ``s`` and ``h_over_H`` (the
         steady master curve, NaN beyond the data), ``x``, ``h`` (radii),
         ``H``, ``theta_deg``, ``M_w``, ``mu_x``, ``mu_z``, ``particles``,
-        ``passes_run``, ``path`` and ``attrs`` (all file attributes).
+        ``passes_run``, ``slot_nx`` (slot length in DELTA), ``path`` and ``attrs`` (all file attributes).
     """
     out = []
     for path in bundled_paths():
@@ -147,6 +147,7 @@ def load_bundled() -> list[dict]:
             "layer": bool(a["layer"]), "s": ds["s"], "h_over_H": ds["master"], "x": ds["x"], "h": ds["h"],
             "H": float(a["H"]), "theta_deg": float(a["theta_deg"]), "M_w": float(a["M_w"]), "mu_x": float(a["mu_x"]),
             "mu_z": float(a["mu_z"]), "particles": int(a["particles"]), "passes_run": float(a["passes_run"]),
+            "slot_nx": int(a["slot_nx"]) if "slot_nx" in a else int(a["params"]["nx"]),
             "path": path, "attrs": a,
         })
     out.sort(key=lambda d: (not d["layer"], d["speed"]))

@@ -1,0 +1,54 @@
+"""The experiment against the DEM at its Froude number: DEM master curves interpolated between runs."""
+
+import numpy as np
+import pytest
+
+from profilometry.analysis.compare import interpolate_by_froude
+from profilometry.app.pipeline import dem_curves
+from profilometry.core.scales import froude_number
+from profilometry.io.dem import load_bundled
+
+
+def _run(name, fr, H, slope):
+    s = np.round(np.arange(0.0, 6.0 + 1e-9, 0.05), 10)
+    f = np.where(s < 1.0 / slope, 1.0 - slope * s, np.nan)  # a straight wedge of tip 1/slope
+    return {"name": name, "froude": fr, "H": H, "s": s, "h_over_H": f}
+
+
+def test_interpolation_at_the_middle_froude_number_gives_the_middle_curve():
+    lo, hi = _run("a", 0.2, 20.0, 0.5), _run("b", 0.4, 40.0, 0.25)  # tips at s = 2 and 4
+    it = interpolate_by_froude(0.3, [hi, lo])
+    assert it["inside"] and it["weights"] == pytest.approx({"a": 0.5, "b": 0.5})
+    s = it["s"]
+    m = s < 2.0
+    np.testing.assert_allclose(it["h_over_H"][m], 1.0 - 0.375 * s[m], atol=1e-12)  # mean of the two lines
+    beyond = (s > 2.0) & (s < 4.0)  # the shorter curve counts as 0 beyond its tip
+    np.testing.assert_allclose(it["h_over_H"][beyond], 0.5 * (1.0 - 0.25 * s[beyond]), atol=1e-12)
+    assert np.isnan(it["h_over_H"][s > 4.0]).all()
+    assert it["H"] == pytest.approx(30.0) and it["H_grains"] == pytest.approx(15.0)
+    # a quarter of the way: weights 3/4, 1/4 (not the nearest run)
+    q = interpolate_by_froude(0.25, [lo, hi])
+    assert q["weights"] == pytest.approx({"a": 0.75, "b": 0.25})
+    assert q["h_over_H"][10] == pytest.approx(0.75 * lo["h_over_H"][10] + 0.25 * hi["h_over_H"][10])
+
+
+def test_no_extrapolation_outside_the_runs_range():
+    lo, hi = _run("a", 0.2, 20.0, 0.5), _run("b", 0.4, 40.0, 0.25)
+    out = interpolate_by_froude(0.9, [lo, hi])
+    assert not out["inside"] and out["weights"] == {"b": 1.0} and out["froude"] == 0.4
+    np.testing.assert_allclose(out["h_over_H"][:40], hi["h_over_H"][:40])
+    assert interpolate_by_froude(float("nan"), [lo, hi]) is None
+
+
+def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_number():
+    runs = [r for r in load_bundled() if r["layer"]]
+    frs = sorted(r["froude"] for r in runs)
+    target = 0.5 * (frs[0] + frs[1])
+    curves = dem_curves(froude=target)
+    used = [c for c in curves if c.nearest]
+    assert len(used) == 1 and used[0].froude == pytest.approx(target)
+    assert "interpolated" in used[0].label and "grains" in used[0].label
+    assert np.isfinite(used[0].H_grains) and 3 < used[0].H_grains < 60
+    # the bundled Froude numbers are froude_number's of the file's speed and depth
+    for r in runs:
+        assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], g=1.0))
