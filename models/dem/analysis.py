@@ -65,7 +65,8 @@ __all__ = [
     "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
     "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
-    "steady_window", "STEADY_RULE", "steady_attrs", "size_attrs", "throughput_attrs",
+    "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
+    "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs",
 ]
 
 #: The s = x / H grid of the steady master curves.
@@ -857,6 +858,95 @@ def similarity_ratios(t: np.ndarray, Y: np.ndarray, H: np.ndarray, *, V: float, 
     return out
 
 
+def copies_rms_offset(ids: np.ndarray, positions: np.ndarray, *, n_per_copy: int, width: float) -> float:
+    """RMS distance (radii) between each grain of side-by-side slot copies and its twin in copy 0.
+
+    Copies made by :func:`models.dem.inputs.replicate_y` are identical (0); after an
+    evolution stage that decorrelates them the twins have moved apart (of order a
+    grain or more).  y is compared modulo the copy's ``width``.
+
+    Parameters
+    ----------
+    ids : ndarray of int, shape (n,)
+        Atom ids, 1-based, copy-major (``copy * n_per_copy + j + 1``).
+    positions : ndarray of shape (n, >=3)
+        x, y, z of each id.
+    """
+    ids = np.asarray(ids, int) - 1
+    pos = np.asarray(positions, float)
+    order = np.argsort(ids)
+    ids, pos = ids[order], pos[order]
+    copies = len(ids) // n_per_copy
+    if copies < 2 or not np.array_equal(ids, np.arange(copies * n_per_copy)):
+        raise ValueError("ids must be 1..copies * n_per_copy")
+    pos = pos[:, :3].reshape(copies, n_per_copy, 3)
+    d = pos[1:] - pos[:1]
+    d[..., 1] = (d[..., 1] + 0.5 * width) % width - 0.5 * width
+    return float(np.sqrt(np.mean(np.sum(d ** 2, axis=-1))))
+
+
+def joint_spread_fit(t: np.ndarray, Y: np.ndarray, X: np.ndarray, H: np.ndarray, *, speed: float,
+                     t_min: float = 50.0) -> dict:
+    """The paper's joint fit of a spreading run (figure dem-similarity): five parameters for three series.
+
+    ``Y = Y0 (1 + t/t0)^p1``, ``X(0, t) = X0 (1 + t/t0)^p2``, ``H(0, t) = mu X(0, t)``
+    with ``t0 = Y0^2 / (5 X0 |U_b|)`` (the theory's time scale), fitted by least
+    squares on the logarithms of the three series over ``t > t_min`` (the paper: 50).
+    The paper finds p1 = 0.34, p2 = -0.19 without a layer and 0.26, -0.22 with one
+    (mu = 0.41); the similarity solution has p1 = 2/5, p2 = -1/5.
+
+    Parameters
+    ----------
+    t, Y, X, H : ndarray of shape (n,)
+        Time and the half-width, run-out and depth at the blade (radii); NaNs are left out.
+    speed : float
+        |U_b|.
+
+    Returns
+    -------
+    dict
+        ``Y0``, ``X0``, ``mu``, ``p1``, ``p2``, ``t0``, ``rms_log`` and ``n`` (points used);
+        NaN when fewer than 4 times have all three series or the fit fails.
+    """
+    t, Y, X, H = (np.asarray(a, float) for a in (t, Y, X, H))
+    m = (t > t_min) & np.isfinite(t) & (Y > 0) & (X > 0) & (H > 0)
+    out = {k: math.nan for k in ("Y0", "X0", "mu", "p1", "p2", "t0", "rms_log")} | {"n": int(m.sum())}
+    if m.sum() < 4:
+        return out
+    t, lY, lX, lH = t[m], np.log(Y[m]), np.log(X[m]), np.log(H[m])
+
+    def model(q):
+        lY0, lX0, lmu, p1, p2 = q
+        t0 = math.exp(2 * lY0 - lX0) / (5.0 * speed)
+        g = np.log1p(t / t0)
+        return lY0 + p1 * g, lX0 + p2 * g, lmu + lX0 + p2 * g
+
+    def res(q):
+        a, b, c = model(q)
+        return np.concatenate([a - lY, b - lX, c - lH])
+
+    q0 = [lY[0], lX[0], float(np.mean(lH - lX)), 0.4, -0.2]
+    try:
+        r = least_squares(res, q0, bounds=([-np.inf, -np.inf, -np.inf, -2.0, -2.0], [np.inf, np.inf, np.inf, 2.0, 2.0]))
+    except ValueError:
+        return out
+    lY0, lX0, lmu, p1, p2 = r.x
+    return {"Y0": float(math.exp(lY0)), "X0": float(math.exp(lX0)), "mu": float(math.exp(lmu)), "p1": float(p1),
+            "p2": float(p2), "t0": float(math.exp(2 * lY0 - lX0) / (5.0 * speed)),
+            "rms_log": float(np.sqrt(np.mean(r.fun ** 2))), "n": int(m.sum())}
+
+
+def wedge_mass_series(workdir: str | os.PathLike, n_mobile: int, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(time, M_w)`` of a run folder's series parts (a resumed part supersedes earlier rows); :func:`wedge_mass`."""
+    wd = Path(workdir)
+    parts = [parse_series_text(f.read_text()) for f in sorted(wd.glob("series.*.txt"),
+                                                               key=lambda f: int(f.name.split(".")[1]))]
+    parts = [p_ for p_ in parts if p_.size]
+    keep = [p_[p_[:, 0] < (parts[k + 1][0, 0] if k + 1 < len(parts) else np.inf)] for k, p_ in enumerate(parts)]
+    ser = np.concatenate(keep) if keep else np.zeros((0, 5))
+    return ser[:, 0] * dt, wedge_mass(ser[:, 4], n_mobile, speed)
+
+
 def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_layer: float, cell: float = 4.0,
                    t_min: float = 0.0, edge_level: float = 2.0) -> tuple[dict, dict]:
     """H(0, t), Y(t), X(0, t) of a spreading run folder, their power laws and the similarity comparison.
@@ -881,6 +971,8 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
         frames.extend(iter_dump(wd / f"dump.{k}.slot"))
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
                         dt=params.contact.dt, edge_level=edge_level)
+    tm, mw = wedge_mass_series(wd, params.particles, params.speed, params.contact.dt)
+    ser["M_w"] = np.interp(ser["time"], tm, mw, left=np.nan, right=np.nan) if tm.size else np.full(len(ser["time"]), np.nan)
     return ser, spread_fits(ser, speed=params.speed, t_min=t_min, edge_level=edge_level, h_layer=h_layer)
 
 
@@ -916,4 +1008,31 @@ def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: f
     mu = float(np.nanmean(ser["mu_eff"][late])) if late.any() else math.nan
     fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "h_layer": h_layer, "t_min": t_min, "measures": MEASURES})
     fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=speed, t_min=t_min))
+    fits.update(spread_extra_fits(ser, speed=speed, t_min=t_min))
     return fits
+
+
+#: the paper's exponents of spreading (figure dem-similarity) and the planar similarity solution's
+PAPER_SPREAD = {"p_Y_nolayer": 0.34, "p_X_nolayer": -0.19, "p_Y_layer": 0.26, "p_X_layer": -0.22, "p_M_layer": -0.14}
+SIMILARITY_SPREAD = {"p_Y": 0.4, "p_X": -0.2, "p_H": -0.2}
+
+
+def spread_extra_fits(ser: dict, *, speed: float, t_min: float = 0.0, joint_t_min: float = 50.0) -> dict:
+    """The joint fit (:func:`joint_spread_fit`, over t > max(joint_t_min, t_min)) and the wedge mass's power law.
+
+    ``M_w`` (when the series has it): ``M_w = A (t - t_v)^p`` (:func:`power_law_origin_fit`) as
+    ``A_M, p_M, t_v_M``, and ``M_w_ratio``, its last value over its first.  The keys of the joint
+    fit are prefixed ``joint_``; the paper's and the similarity solution's exponents ride along
+    (``paper_*``, ``similarity_*``).
+    """
+    out = {f"joint_{k}": v for k, v in joint_spread_fit(ser["time"], ser["Y"], ser["X"], ser["H"], speed=speed,
+                                                        t_min=max(joint_t_min, t_min)).items()}
+    out["joint_t_min"] = max(joint_t_min, t_min)
+    if "M_w" in ser and np.isfinite(ser["M_w"]).sum() >= 4:
+        mw = np.asarray(ser["M_w"], float)
+        f = power_law_origin_fit(ser["time"], mw, t_min=t_min)
+        ok = np.isfinite(mw)
+        out.update({"A_M": f["A"], "p_M": f["p"], "t_v_M": f["t_v"], "M_w_ratio": float(mw[ok][-1] / mw[ok][0])})
+    out.update({f"paper_{k}": v for k, v in PAPER_SPREAD.items()})
+    out.update({f"similarity_{k}": v for k, v in SIMILARITY_SPREAD.items()})
+    return out

@@ -26,14 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from models.dem import inputs as I
-from models.dem.analysis import analyse_slot
+from models.dem.analysis import analyse_slot, copies_rms_offset
 from models.dem.params import SlotParams
 from models.dem.parse import iter_dump
 from profilometry.core.errors import InputError
 from profilometry.core.files import progress
 
 __all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
-           "newest_restart", "settle_slot", "settled_restart"]
+           "newest_restart", "settle_slot", "settled_restart", "decorrelate_copies"]
 
 _THERMO_STEP = re.compile(r"^\s*(\d+)\s+\d+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s*$")
 
@@ -347,11 +347,66 @@ def last_frame(workdir: str | os.PathLike):
     raise InputError(f"{wd}: no dump frames (run the slot first)")
 
 
+def _by_id(fr) -> np.ndarray:
+    """``x y z vx vz`` of a dump frame, rows in the order of the atom ids."""
+    o = np.argsort(fr["id"])
+    return np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])[o]
+
+
+def decorrelate_copies(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
+                       steps: int, noise: float = 0.05, seed: int = 0, ranks: int = 1, in_process: bool = False,
+                       quiet: bool = False) -> tuple[np.ndarray, float, float]:
+    """Evolve ``copies`` side-by-side copies of an evolved slot before the half-cone is cut (the paper's stage).
+
+    The slot's last frame, replicated along y (:func:`models.dem.inputs.replicate_y`), runs as one
+    wide slot (base moving, as before) for ``steps`` steps from velocities perturbed by a Gaussian of
+    standard deviation ``noise`` (sqrt(g r); ``seed``), so that the copies stop being identical
+    (``workdir/decorrelate/``).
+
+    Returns
+    -------
+    positions : ndarray of shape (n, 5)
+        ``x y z vx vz`` of the wide slot's last frame, copy-major (the order of the ids).
+    before, after : float
+        :func:`models.dem.analysis.copies_rms_offset` of the copies before (0) and after (radii).
+    """
+    pos = _by_id(last_frame(slot_dir))
+    n = len(pos)
+    W = slot.width
+    big = I.replicate_y(pos, W, copies)
+    before = copies_rms_offset(np.arange(1, len(big) + 1), big, n_per_copy=n, width=W)
+    wide = slot.replace(ny=slot.ny * copies, particles=int(len(big)), steps=steps, sample_every=max(1, steps // 2))
+    box = I.slot_box(wide)
+    rng = np.random.default_rng(seed)
+    vel = np.column_stack([big[:, 3], np.zeros(len(big)), big[:, 4]]) + rng.normal(0.0, noise, (len(big), 3))
+    data = I.data_file_text(box, {
+        I.MOBILE: big[:, :3], I.BASE: I.base_grid(box),
+        I.BLADE: I.blade_grid(box, bottom=slot.gap if slot.layer else 0.0, top=slot.blade_height),
+    }, velocities={I.MOBILE: vel}, title="profilometry DEM: slot copies, decorrelating")
+    wd = Path(workdir) / "decorrelate"
+    for old in list(wd.glob("dump.*.slot")) + list(wd.glob("series.*.txt")):
+        old.unlink()
+    text = I.slot_input_text(wide, data_file="wide.data", dump_file="dump.0.slot", series_file="series.0.txt",
+                             restart_prefix="restart.decorrelate", restart_every=10 ** 9, tiled=ranks > 1,
+                             balance_every=wide.sample_every if ranks > 1 else 0)
+    if in_process:
+        run_in_process(text, wd, files={"wide.data": data})
+    else:
+        run_lammps(text, wd, files={"wide.data": data}, np=ranks, input_name="in.decorrelate", log_name="log.decorrelate.lammps",
+                   total_steps=steps, quiet=quiet, desc="decorrelate")
+    evolved = _by_id(last_frame(wd))
+    if len(evolved) != len(big):
+        raise RuntimeError(f"{wd}: {len(big) - len(evolved)} grains lost while decorrelating")
+    after = copies_rms_offset(np.arange(1, len(evolved) + 1), evolved, n_per_copy=n, width=W)
+    return evolved, before, after
+
+
 def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
-                 speed: float | None = None, blade_height: float | None = None):
+                 speed: float | None = None, blade_height: float | None = None, wide: np.ndarray | None = None):
     """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
 
-    ``copies`` copies of the slot's last frame side by side along y; the
+    ``copies`` copies of the slot's last frame side by side along y (or ``wide``, the copies
+    already evolved by :func:`decorrelate_copies`, ``x y z vx vz`` per grain); the
     steady mid-line profile of the slot (from :func:`models.dem.analysis.analyse_slot`)
     rotated about (0, y_centre) cuts a half-cone mound against the blade
     (:func:`models.dem.inputs.half_cone_clip`); velocities are kept (v_y = 0).
@@ -360,10 +415,14 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     """
 
     res = analyse_slot(slot_dir, slot)
-    fr = last_frame(slot_dir)
-    pos = np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])
     W = slot.width
-    big = I.replicate_y(pos, W, copies)
+    if wide is None:
+        fr = last_frame(slot_dir)
+        pos = np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])
+        big = I.replicate_y(pos, W, copies)
+    else:
+        big = np.array(wide, dtype=float, copy=True)
+        big[:, 1] %= copies * W
     yc = copies * W / 2.0
     m = res.x >= 0
     keep = I.half_cone_clip(big, res.x[m], res.h[m], res.attrs["h_layer"] if slot.layer else 0.0, y_centre=yc)
@@ -382,15 +441,28 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
 
 def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
                steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
-               resume: bool = False, blade_height: float | None = None):
+               resume: bool = False, blade_height: float | None = None, decorrelate_steps: int = 0,
+               in_process: bool = False):
     """Set up (from ``slot_dir``) and run a lateral-spreading simulation in ``workdir``.
+
+    ``decorrelate_steps`` > 0 first evolves the side-by-side copies (:func:`decorrelate_copies`);
+    the RMS offsets of the copies before and after go to ``workdir/decorrelate.json``.
 
     Returns ``(SlotRun, slot_result, y_centre)``.
     """
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
+    wide = None
+    if decorrelate_steps > 0 and not resume:
+        wide, before, after = decorrelate_copies(slot_dir, slot, wd, copies=copies, steps=decorrelate_steps, ranks=np,
+                                                 in_process=in_process, quiet=quiet)
+        (wd / "decorrelate.json").write_text(json.dumps({"decorrelate_steps": decorrelate_steps,
+                                                         "copies_rms_offset_before": before,
+                                                         "copies_rms_offset_after": after}, indent=1))
+    if resume and decorrelate_steps > 0:
+        wide = _by_id(last_frame(wd / "decorrelate"))
     p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed,
-                                    blade_height=blade_height)
+                                    blade_height=blade_height, wide=wide)
     if resume:
         return run_slot(p, wd, np=np, resume=True, quiet=quiet), res, yc
     for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
@@ -400,6 +472,10 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     (wd / "params.json").write_text(json.dumps(p.as_dict(), indent=1))
     inp = I.slot_input_text(p, dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt", tiled=tiled,
                             balance_every=p.sample_every if tiled else 0)
-    run_lammps(inp, wd, files={"slot.data": text}, np=np, input_name=f"in.{k}.slot", log_name=f"log.{k}.lammps",
-               total_steps=p.steps, quiet=quiet, desc="spread")
+    if in_process:
+        run_in_process(inp, wd, files={"slot.data": text})
+        (wd / "log.lammps").replace(wd / f"log.{k}.lammps")
+    else:
+        run_lammps(inp, wd, files={"slot.data": text}, np=np, input_name=f"in.{k}.slot", log_name=f"log.{k}.lammps",
+                   total_steps=p.steps, quiet=quiet, desc="spread")
     return SlotRun(wd, [wd / "series.0.txt"], [wd / "dump.0.slot"], [wd / "log.0.lammps"], p, lammps_version()), res, yc

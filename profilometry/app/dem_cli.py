@@ -5,7 +5,7 @@
     profilometry dem slot --speed 1 [--no-layer] [--paper] [--particles N] [--passes P | --steps S] [--np 2]
                           [--workdir DIR] [--resume] [--start-from RESTART] [--settle-steps S]
                           [--restart-every S] [--analyse-only] -o dem.h5
-    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N]
+    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N] [--decorrelate-steps S]
                           [--workdir DIR] -o spread.h5
     profilometry dem bundled [--plot DIR]
 
@@ -15,10 +15,11 @@ Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
-from models.dem.analysis import analyse_slot, analyse_spread
+from models.dem.analysis import analyse_slot, analyse_spread, throughput_attrs
 from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
@@ -81,6 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--steps", type=int, default=50_000)
     r.add_argument("--sample-every", type=int, default=2500, help="steps between dumps")
     r.add_argument("--blade-height", type=float, help="blade top above the plane, radii (default: the slot's)")
+    r.add_argument("--decorrelate-steps", type=int, default=0,
+                   help="first evolve the side-by-side copies this many steps (velocities perturbed) so that they "
+                        "stop being identical, then cut the half-cone (the paper's stage; default 0: none)")
     r.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
     r.add_argument("--analyse-only", action="store_true", help="only analyse the finished run in --workdir")
     r.add_argument("--np", type=int, default=1, help="MPI ranks")
@@ -164,6 +168,8 @@ def _run_spread(args) -> int:
         raise InputError(f"--speed must be > 0, got {args.speed}")
     if args.steps < 1 or args.sample_every < 1:
         raise InputError("--steps and --sample-every must be >= 1")
+    if args.decorrelate_steps < 0:
+        raise InputError(f"--decorrelate-steps must be >= 0, got {args.decorrelate_steps}")
     if not args.edge_level > 0:
         raise InputError(f"--edge-level must be > 0, got {args.edge_level}")
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
@@ -179,19 +185,24 @@ def _run_spread(args) -> int:
     else:
         run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
                                   speed=args.speed, np=args.np, quiet=args.quiet, resume=args.resume,
-                                  blade_height=args.blade_height)
+                                  blade_height=args.blade_height, decorrelate_steps=args.decorrelate_steps)
         params, h_layer, version, copies = run.params, res.attrs["h_layer"] if slot.layer else 0.0, run.lammps, args.copies
     ser, fits = analyse_spread(wd, params, y_centre=yc, h_layer=h_layer, t_min=args.t_min, edge_level=args.edge_level)
     attrs = {"speed": params.speed, "layer": params.layer, "particles": params.particles,
              "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
              "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
              "lammps_version": version, "source_run": src.resolve().name}
+    dec = wd / "decorrelate.json"
+    attrs.update(json.loads(dec.read_text()) if dec.exists() else {"decorrelate_steps": 0})
+    attrs.update(throughput_attrs(wd))
     write_spread(args.output, ser, attrs)
     if args.figure:
 
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
         print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} (similarity: -0.2, 0.4); "
+              f"joint fit p1 = {fits['joint_p1']:.3f}, p2 = {fits['joint_p2']:.3f} (paper without a layer 0.34, -0.19); "
+              f"M_w: p = {fits.get('p_M', float('nan')):.3f} (paper with a layer -0.14); "
               f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
               file=sys.stderr)
     return 0

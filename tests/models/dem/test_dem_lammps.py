@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from models.dem import inputs as I
-from models.dem.analysis import analyse_slot, analyse_spread
+from models.dem.analysis import analyse_slot, analyse_spread, copies_rms_offset
 from models.dem.params import ContactParams, SlotParams
 from models.dem.parse import iter_dump, parse_series_text
-from models.dem.run import run_in_process, run_lammps, run_slot, run_spread
+from models.dem.run import decorrelate_copies, run_in_process, run_lammps, run_slot, run_spread, spread_setup
 from profilometry.app.cli import main
 from profilometry.io.dem import read_slot
 
@@ -187,3 +187,16 @@ def test_settled_run_stopped_and_resumed_matches_an_uninterrupted_one(tmp_path):
     assert (tmp_path / "part" / "settle" / "restart.settle.final").exists()
     settle = parse_series_text((tmp_path / "part" / "settle" / "series.settle.txt").read_text())
     assert abs(settle[-1, 4]) < 0.05 * abs(sf[0, 4])
+
+
+def test_copies_decorrelate_before_the_half_cone_cut(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    wide, before, after = decorrelate_copies(wd, p, tmp_path, copies=3, steps=1000, in_process=True)
+    assert before < 1e-9  # replicate_y: identical copies
+    assert after > 0.5  # measured 1.6 radii (0.0003 without the velocity noise)
+    assert len(wide) == 3 * p.particles
+    q, text, res, yc = spread_setup(wd, p, copies=3, steps=100, sample_every=50, wide=wide)
+    assert 0.1 * 3 * p.particles < q.particles < 3 * p.particles and yc == pytest.approx(q.width / 2)
+    n_atoms = int(text.splitlines()[2].split()[0])
+    assert n_atoms > q.particles  # plus the base and the blade
+    assert copies_rms_offset(np.arange(1, len(wide) + 1), wide, n_per_copy=p.particles, width=p.width) == after
