@@ -14,6 +14,13 @@ settled for ``--settle`` steps first, so that the timings are on a dense packing
    loop time;
 3. two ranks (``comm_style tiled`` + ``fix balance rcb``): speed-up over (1).
 
+With ``--paper`` the paper-size slot instead (150 x 5 DELTA, 20 000 grains, blade 20 radii up:
+``models.dem.params.PAPER_NX``, ``PAPER_PARTICLES``): a short throughput measurement (``--steps``, e.g. 200)
+on one rank (and two unless ``--no-mpi``), from ``--restart`` (a restart file of a paper-size run, e.g.
+``/work/dem_runs/paper_layer_U1/restart.slot.a``) or from a packing settled for ``--settle`` steps::
+
+    python benchmarks/dem.py --paper --steps 200 [--restart RESTART] [--no-mpi]
+
 The machine is shared: numbers vary with the load; run it on a quiet machine.
 """
 
@@ -30,9 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from models.dem import inputs as I  # noqa: E402
 from models.dem.analysis import analyse_slot  # noqa: E402
-from models.dem.params import ContactParams, SlotParams  # noqa: E402
+from models.dem.params import PAPER_NX, PAPER_PARTICLES, ContactParams, SlotParams  # noqa: E402
 from models.dem.parse import parse_loop_time, parse_performance, parse_section_times  # noqa: E402
-from models.dem.run import run_lammps, run_slot  # noqa: E402
+from models.dem.run import run_lammps, run_slot, settle_slot  # noqa: E402
 
 
 def _timed(p, wd: Path, restart: Path, *, np_: int, dump: bool, sample_every: int) -> dict:
@@ -55,6 +62,25 @@ def _timed(p, wd: Path, restart: Path, *, np_: int, dump: bool, sample_every: in
             "atom_steps_per_s_per_core": perf.get("atom_steps_per_s", float("nan")) / np_}
 
 
+def _paper(a, wd: Path) -> int:
+    """Throughput of the paper-size slot over ``a.steps`` steps (no outputs), 1 (and 2) ranks."""
+    p = SlotParams(speed=1.0, layer=True, particles=PAPER_PARTICLES[0], nx=PAPER_NX, ny=5, steps=a.steps,
+                   contact=ContactParams(style=a.pair_style))
+    restart = Path(a.restart).resolve() if a.restart else settle_slot(p, wd / "paper_settle", steps=a.settle, quiet=True)
+    out = {"host_cpus": os.cpu_count(), "load_avg": os.getloadavg(), "pair_style": a.pair_style,
+           "slot": f"{p.nx} x {p.ny} DELTA, {p.particles} grains, blade {p.gap:g} radii up", "from": str(restart),
+           "steps_per_pass_U1": p.length / p.contact.dt}
+    out["one_rank"] = _timed(p, wd / "paper_r1", restart, np_=1, dump=False, sample_every=max(1, a.steps // 2))
+    if not a.no_mpi:
+        out["two_ranks"] = _timed(p, wd / "paper_r2", restart, np_=2, dump=False, sample_every=max(1, a.steps // 2))
+        out["speedup_2_ranks"] = out["one_rank"]["loop_s"] / out["two_ranks"]["loop_s"]
+    r = out["one_rank"]
+    out["hours_per_pass_U1_one_rank"] = out["steps_per_pass_U1"] / (r["steps"] / r["loop_s"]) / 3600
+    out["load_avg_after"] = os.getloadavg()
+    print(json.dumps(out, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--restart", help="restart file of an evolved slot (the bundled layer_U1 run, say)")
@@ -65,8 +91,12 @@ def main(argv=None) -> int:
     ap.add_argument("--pair-style", choices=("granular", "gran/hooke"), default="gran/hooke",
                     help="kernel of the contact law timed (default gran/hooke, the package's); the other one is "
                          "timed on one rank too, as the baseline (the same law: models.dem.params.ContactParams)")
+    ap.add_argument("--paper", action="store_true", help="the paper-size slot (150 x 5 DELTA, 20 000 grains): "
+                                                        "throughput only")
     a = ap.parse_args(argv)
     wd = Path(a.workdir)
+    if a.paper:
+        return _paper(a, wd)
     p = SlotParams(speed=1.0, layer=True, particles=6500, nx=60, ny=5, steps=a.steps,
                    contact=ContactParams(style=a.pair_style))
     if a.restart:

@@ -185,6 +185,23 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
         if ok.any() and np.isfinite(A) and np.isfinite(p):
             tt = np.geomspace((t[ok] - tv).min(), (t[ok] - tv).max(), 50)
             ax[1, 0].loglog(tt, A * tt**p, "-", lw=1, label=f"fit: p = {p:.3f} (similarity {p_sim:g})")
+        # the paper's joint fit Y0 (1 + t/t0)^p1, X0 (1 + t/t0)^p2, H = mu X (dashed), on the same axis
+        j = {k: float(a.get(f"joint_{k}", np.nan)) for k in ("Y0", "X0", "mu", "p1", "p2", "t0")}
+        if ok.any() and all(np.isfinite(v) for v in j.values()):
+            tj = np.geomspace(max(float(a.get("joint_t_min", 0.0)), t[ok].min()), t[ok].max(), 50)
+            vj = (j["Y0"] * (1 + tj / j["t0"]) ** j["p1"] if key == "Y"
+                  else j["mu"] * j["X0"] * (1 + tj / j["t0"]) ** j["p2"])
+            pj = j["p1"] if key == "Y" else j["p2"]
+            ax[1, 0].loglog(tj - tv, vj, "--", color="grey", lw=1,
+                            label=f"joint fit (1 + t/t0)$^{{{pj:.2f}}}$ (paper {0.34 if key == 'Y' else -0.19:g} no layer)")
+    if "M_w" in ds and np.isfinite(np.asarray(ds["M_w"], float)).sum() > 1:
+        mw = np.asarray(ds["M_w"], float)
+        ins = ax[1, 0].inset_axes([0.62, 0.08, 0.35, 0.3])
+        ok = np.isfinite(mw) & (t > 0)
+        ins.loglog(t[ok], mw[ok] / mw[ok][0], "k.", ms=2)
+        pm = float(a.get("p_M", np.nan))
+        ins.set_title(f"M_w / M_w(0); p = {pm:.2f} (paper -0.14)", fontsize=6)
+        ins.tick_params(labelsize=5)
     ax[1, 0].set_xlabel("t - t$_v$ (virtual origin of each fit)")
     ax[1, 0].set_ylabel("radii")
     ax[1, 0].legend(fontsize=7)
@@ -194,7 +211,9 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     ax[1, 1].set_ylim(-0.05, 1.3)
     lay = "with layer" if a.get("layer") else "no layer"
     note = (f"DEM lateral spreading, {lay}, |U_b| = {float(a['speed']):g}: {int(a['particles'])} particles, "
-            f"{int(a['copies'])} copies of the slot (reduced; the paper: 1.2 M / 180 000)")
+            f"{int(a['copies'])} copies of the slot (reduced; the paper: 1.2 M / 180 000)"
+            + (f", copies decorrelated {int(a['decorrelate_steps'])} steps" if int(a.get("decorrelate_steps", 0)) else
+               ", copies not decorrelated"))
     if np.isfinite(float(a.get("Y_ratio", np.nan))):
         note += (f"\nY / similarity {float(a['Y_ratio']):.2f}, H / similarity {float(a['H_ratio']):.2f} "
                  f"(V = {float(a['V']):.0f} r$^3$, mu_eff = {float(a['mu_eff']):.3f})")

@@ -6,6 +6,12 @@ Run it as::
                                                   # ~21 min of lateral spreading on two)
     python -m profilometry.app.dem_bundle write WORKDIR     # analysis -> models/dem/data/slot_*.h5, spread_*.h5
     python -m profilometry.app.dem_bundle remeasure         # re-derive the bundled files' measures (no LAMMPS runs)
+    python -m profilometry.app.dem_bundle run WORKDIR --only paper_layer_U1   # a paper-size run (hours on one
+                                                  # rank; resumes from its restart files when run again)
+
+The paper-size runs (``PAPER_RUNS``: 150 x 5 DELTA, 20 000 grains with the layer, 10 000 without) settle
+first with the base at rest, then run 4 passes writing restart files every 10 000 steps; ``write`` bundles
+them as far as they ran (``run_finished``, ``passes_run`` and the steady window say how far).
 
 The runs are reduced from the paper's (20 000 particles in 150 x 5 DELTA, hundreds of passes):
 a slot of 60 x 5 DELTA with 6 500 particles (layer; blade base 20 radii above the plane) or
@@ -36,16 +42,29 @@ import sys
 from pathlib import Path
 
 from models.dem import DATA_DIR
-from models.dem.analysis import MEASURES, analyse_slot, spread_edges, spread_fits, steady_measures
-from models.dem.params import ContactParams, SlotParams
-from models.dem.run import newest_restart, run_slot
+from models.dem.analysis import (
+    MEASURES,
+    STEADY_TOL,
+    STEADY_WINDOW_PASSES,
+    analyse_slot,
+    size_attrs,
+    spread_edges,
+    spread_extra_fits,
+    spread_fits,
+    steady_attrs,
+    steady_measures,
+    steady_window,
+)
+from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
+from models.dem.run import load_run_params, newest_restart, run_slot, settled_restart
 from profilometry.app.cli import main as cli
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
 from profilometry.io.dem import read_slot, write_slot
 from profilometry.io.h5 import write_dataset
 
-__all__ = ["RUNS", "SPREADS", "run_all", "write_all", "remeasure_slot", "remeasure_spread", "remeasure_all"]
+__all__ = ["RUNS", "PAPER_RUNS", "SPREADS", "run_all", "write_all", "remeasure_slot", "remeasure_spread", "remeasure_all",
+           "window_attrs"]
 
 # the bundled runs were made with pair_style granular (the same law as the default gran/hooke kernel)
 _C = ContactParams(style="granular")
@@ -61,6 +80,24 @@ RUNS: dict[str, tuple[SlotParams, str | None]] = {
     "layer_U2": (_LAYER.replace(speed=2.0, steps=60_000), "layer_U1"),
     "layer_U3.5": (_LAYER.replace(speed=3.5, steps=50_000), "layer_U1"),
     "layer_U0.5": (_LAYER.replace(speed=0.5, steps=70_000), "layer_U1"),
+}
+
+
+#: The paper's narrow slot (150 x 5 DELTA; 20 000 grains with the layer, blade 20 radii up; 10 000 without, blade
+#: at the plane), settled first (base at rest, PAPER_SETTLE_STEPS), then 4 passes, restart files every 10 000 steps.
+#: name -> (params, settle steps, restart interval).  Each is the same as
+#: ``profilometry dem slot --paper --speed U [--no-layer] --passes 4 --restart-every 10000 --workdir WORKDIR/NAME``.
+_PAPER = SlotParams(speed=1.0, layer=True, particles=PAPER_PARTICLES[0], nx=PAPER_NX, ny=5, sample_every=2000, seed=1)
+
+
+def _paper(speed: float, layer: bool, passes: float = 4.0) -> SlotParams:
+    p = _PAPER.replace(speed=speed, layer=layer, particles=PAPER_PARTICLES[0 if layer else 1])
+    return p.replace(steps=int(round(passes * p.length / (p.speed * p.contact.dt))))
+
+
+PAPER_RUNS: dict[str, tuple[SlotParams, int, int]] = {
+    f"paper_{'layer' if layer else 'nolayer'}_U{u:g}": (_paper(u, layer), PAPER_SETTLE_STEPS, 10_000)
+    for layer, u in ((True, 1.0), (True, 0.5), (True, 2.0), (True, 3.5), (False, 1.0), (False, 2.0))
 }
 
 
@@ -95,6 +132,16 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
         run_slot(p, out, start_from=None if resume else start, resume=resume, quiet=quiet)
         print(f"{name}: done", file=sys.stderr)
 
+    for name, (p, settle, every) in PAPER_RUNS.items():
+        if names is None or name not in names:  # hours each on one rank: only when named
+            continue
+        out = wd / name
+        if (out / "restart.slot.final").exists():
+            continue
+        resume = newest_restart(out) is not None or settled_restart(out) is not None
+        run_slot(p, out, resume=resume, settle_steps=settle, restart_every=every, quiet=quiet)
+        print(f"{name}: done", file=sys.stderr)
+
     for name in SPREADS:
         if names and f"spread_{name}" not in names:
             continue
@@ -118,6 +165,17 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
         res = analyse_slot(wd / name, p)
         res.attrs["run_name"] = name
         res.attrs["started_from"] = parent or "loose wedge (initial_positions)"
+        out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
+
+    for name in PAPER_RUNS:
+        if names and name not in names or not (wd / name / "params.json").exists():
+            continue
+        # bundled as far as it ran: the file states the steps, passes, steady window and whether it finished
+        res = analyse_slot(wd / name, load_run_params(wd / name))
+        res.attrs["run_name"] = name
+        res.attrs["started_from"] = "settled packing (settle/restart.settle.final: base at rest)"
+        if not res.attrs["run_finished"]:
+            print(f"{name}: unfinished ({res.attrs['passes_run']:.2f} passes), bundled as far as it ran", file=sys.stderr)
         out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
 
     for name in SPREADS:
@@ -148,8 +206,22 @@ def remeasure_slot(path: str | Path, dest: str | Path | None = None) -> Path:
     s, hs, measured = steady_measures(ds["x"], ds["h"], h_layer=float(a["h_layer"]), speed=float(a["speed"]), s_grid=ds["s"])
     ds.data_vars["master"] = (("s",), hs)
     a.update(measured)
+    a.update(window_attrs(ds))
+    if "atom_steps_per_s" not in a:  # runs bundled before their throughput was recorded: their logs were not kept
+        a.update({"atom_steps_per_s": float("nan"), "ranks": 1, "run_steps": int(a["steps_run"]),
+                  "throughput_note": "not recorded (the run's logs were not kept); one rank"})
     a.update({"measures": MEASURES, **_provenance()})
     return write_dataset(path if dest is None else dest, ds)
+
+
+def window_attrs(ds) -> dict:
+    """The steady window of a slot file found from its stored M_w(t) (:func:`models.dem.analysis.steady_window`),
+    with its size (:func:`models.dem.analysis.size_attrs`) and the window its stored fields were averaged over."""
+    a = ds.attrs
+    p = SlotParams.from_dict(a["params"])
+    t0, t1 = steady_window(ds["time"], ds["m_w"], window=STEADY_WINDOW_PASSES * p.length / p.speed, tol=STEADY_TOL)
+    return {**steady_attrs(t0, t1, speed=p.speed, length=p.length), **size_attrs(p),
+            "averaged_over_time": [float(a["steady_from_time"]), float(a["time_run"])]}
 
 
 def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
@@ -172,6 +244,7 @@ def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
     fits = spread_fits(series, speed=float(a["speed"]), t_min=t_min, edge_level=edge_level, h_layer=h_layer)
     # only what the edges feed: the fits of H, V and mu_eff do not depend on them and keep their stored values
     a.update({k: fits[k] for k in _EDGE_FITS})
+    a.update(spread_extra_fits(series | ({"M_w": ds["M_w"]} if "M_w" in ds else {}), speed=float(a["speed"]), t_min=t_min))
     a.update(_provenance())
     return write_dataset(path if dest is None else dest, ds)
 

@@ -42,7 +42,8 @@ def test_bundled_predictions(tmp_path, capsys):
         assert r["s"].shape == r["h_over_H"].shape
         assert r["h_over_H"][0] == pytest.approx(1.0)
         assert r["H"] > 5 and 0 < r["theta_deg"] < 60 and r["mu_x"] > 0
-        assert "pair_style granular" in "".join(r["attrs"]["lammps_inputs"].values())
+        style = r["attrs"]["params"]["contact"].get("style", "granular")
+        assert f"pair_style {style}" in "".join(r["attrs"]["lammps_inputs"].values())
     assert main(["dem", "bundled", "--plot", str(tmp_path), "-q"]) == 0
     assert (tmp_path / "summary.png").stat().st_size > 1000 and (tmp_path / "profiles.png").exists()
     assert (tmp_path / "flow.png").stat().st_size > 1000

@@ -1,0 +1,65 @@
+"""The bundled DEM files state their size, passes, steady window and throughput; DEM and experiment share measures."""
+
+import math
+
+import numpy as np
+import pytest
+
+import models.dem.analysis as dem_analysis
+import profilometry.analysis.master as exp_master
+import profilometry.core.measures as measures
+from models.dem.analysis import STEADY_TOL, STEADY_WINDOW_PASSES, steady_window
+from models.dem.params import DELTA, SlotParams
+from profilometry.io.dem import bundled_paths, bundled_spread_paths, read_slot
+
+
+@pytest.mark.parametrize("path", bundled_paths(), ids=lambda p: p.stem)
+def test_bundled_slot_file_states_size_passes_and_steady_window(path):
+    ds = read_slot(path)
+    a = ds.attrs
+    p = SlotParams.from_dict(a["params"])
+    # size: grains and slot, as run
+    assert int(a["particles"]) == p.particles and int(a["slot_nx"]) == p.nx and int(a["slot_ny"]) == p.ny
+    assert float(a["slot_length"]) == pytest.approx(p.nx * DELTA)
+    assert a["slot"].startswith(f"{p.nx} x {p.ny} DELTA") and f"{p.particles} grains" in a["slot"]
+    # passes: what the clock of the stored series says
+    t = np.asarray(ds["time"])
+    assert float(a["passes_run"]) == pytest.approx(t[-1] * p.speed / p.length, rel=1e-6)
+    # the steady window is steady_window's on the stored M_w(t), and it lies inside the run
+    t0, t1 = steady_window(t, ds["m_w"], window=STEADY_WINDOW_PASSES * p.length / p.speed, tol=STEADY_TOL)
+    w = np.asarray(a["steady_window_time"], float)
+    assert w[1] == pytest.approx(t1) and (math.isnan(w[0]) if math.isnan(t0) else w[0] == pytest.approx(t0))
+    assert bool(a["steady_from_data"]) == np.isfinite(t0)
+    if a["steady_from_data"]:
+        assert 0 <= w[0] < w[1] <= t[-1] + 1e-9
+        assert float(a["steady_window_passes"]) >= 2 * STEADY_WINDOW_PASSES - 1e-9
+        assert float(a["steady_window_passes"]) == pytest.approx((w[1] - w[0]) * p.speed / p.length)
+    else:
+        assert float(a["steady_window_passes"]) == 0.0
+    assert "steady_window" in a["steady_rule"]
+    # throughput: stated (NaN with a note for the runs whose logs were not kept)
+    assert int(a["ranks"]) >= 1 and "atom_steps_per_s" in a
+    assert np.isfinite(float(a["atom_steps_per_s"])) or "not recorded" in a["throughput_note"]
+
+
+def test_the_short_runs_are_not_called_steady():
+    # |U_b| = 0.5 ran under half a pass: no steady window can be found in it
+    (u05,) = [p for p in bundled_paths() if p.stem == "slot_layer_U0.5"]
+    a = read_slot(u05).attrs
+    assert float(a["passes_run"]) < 0.5 and not a["steady_from_data"]
+
+
+def test_bundled_spread_file_states_the_joint_fit_against_the_paper():
+    (path,) = bundled_spread_paths()
+    a = read_slot(path).attrs
+    assert float(a["joint_t_min"]) == 50.0 and int(a["joint_n"]) > 10
+    assert 0.2 < float(a["joint_p1"]) < 0.45 and -0.3 < float(a["joint_p2"]) < -0.1  # measured 0.28, -0.17
+    assert 0.3 < float(a["joint_mu"]) < 0.5  # measured 0.41 (the paper: 0.41)
+    assert float(a["paper_p_Y_nolayer"]) == 0.34 and float(a["similarity_p_Y"]) == 0.4
+
+
+def test_dem_and_experiment_use_the_same_measuring_functions():
+    for name in ("master_measures", "resample_scaled"):
+        f = getattr(measures, name)
+        assert getattr(dem_analysis, name) is f and getattr(exp_master, name) is f
+    assert dem_analysis.profile_edges is measures.profile_edges
