@@ -214,15 +214,21 @@ def _run_bundled(args) -> int:
     if not runs:
         raise InputError("no bundled DEM predictions found in models/dem/data")
     if args.json:
-        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run")
-        print(json_text([{k: r[k] for k in keys} for r in runs]))  # valid JSON: null for a number not measured
+        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run",
+                "slot_nx")
+        print(json_text([{k: r[k] for k in keys} | {"steady_window_time": [float(v) for v in r["attrs"]["steady_window_time"]],
+                                                     "steady_window_passes": float(r["attrs"]["steady_window_passes"])}
+                         for r in runs]))  # valid JSON: null for a number not measured
     else:
-        print(f"{'name':<12} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
-              f"{'N':>6} {'passes':>6}")
+        print(f"{'name':<16} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
+              f"{'N':>6} {'nx':>4} {'passes':>6} {'steady':>8}")
         for r in runs:
-            print(f"{r['name']:<12} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
+            a = r["attrs"]
+            steady = f"{float(a['steady_window_passes']):.2f}" if a.get("steady_from_data") else "none"
+            print(f"{r['name']:<16} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
                   f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
-                  f"{r['passes_run']:6.2f}")
+                  f"{r['slot_nx']:4d} {r['passes_run']:6.2f} {steady:>8}")
+        print("steady: passes of the steady window found from M_w(t) (none: the run never stopped trending)")
     spreads = [read_slot(p) for p in bundled_spread_paths()]
     for ds in spreads:
         a = ds.attrs

@@ -89,3 +89,14 @@ def test_bundled_files_are_measured_by_the_experiments_rules():
                      h_layer=float(ds.attrs["h_layer"]))
     for key, v in e.items():
         np.testing.assert_array_equal(ds[key], v)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--paper", "--settle-steps", "-1"], "--settle-steps"),
+    (["--paper", "--restart-every", "0"], "--restart-every"),
+    (["--analyse-only", "--workdir", "/nonexistent/run"], "--analyse-only"),
+])
+def test_dem_slot_paper_options_bad_input(argv, flag, capsys):
+    assert main(["dem", "slot", *argv, "-o", "/tmp/never.h5"]) == 2
+    err = capsys.readouterr().err
+    assert flag in err and len(err.strip().splitlines()) == 1

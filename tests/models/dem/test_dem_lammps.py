@@ -200,3 +200,13 @@ def test_copies_decorrelate_before_the_half_cone_cut(tiny_slot, tmp_path):
     n_atoms = int(text.splitlines()[2].split()[0])
     assert n_atoms > q.particles  # plus the base and the blade
     assert copies_rms_offset(np.arange(1, len(wide) + 1), wide, n_per_copy=p.particles, width=p.width) == after
+
+
+def test_dem_slot_analyse_only_states_size_window_and_throughput(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    out = tmp_path / "a.h5"
+    assert main(["dem", "slot", "--analyse-only", "--workdir", str(wd), "-q", "-o", str(out)]) == 0
+    a = read_slot(out).attrs
+    assert a["slot"].startswith("16 x 3 DELTA") and int(a["particles"]) == p.particles
+    assert int(a["steps_run"]) == 6000 and int(a["ranks"]) == 1 and float(a["atom_steps_per_s"]) > 1e5
+    assert len(a["steady_window_time"]) == 2 and "steady_window" in a["steady_rule"]
