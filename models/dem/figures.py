@@ -29,11 +29,23 @@ def _save(plt, fig, path) -> Path:
     return path
 
 
+def _nx(r: dict) -> int:
+    return int(r.get("slot_nx", r.get("attrs", {}).get("slot_nx", 60)))
+
+
+def _steady(r: dict) -> bool:
+    return bool(r.get("attrs", {}).get("steady_from_data", True))
+
+
 def _scale_note(runs: list[dict]) -> str:
-    parts = sorted({(r["particles"], r["layer"]) for r in runs}, key=lambda t: not t[1])
-    txt = ", ".join(f"{n} particles ({'layer' if lay else 'no layer'})" for n, lay in parts)
-    passes = ", ".join(f"{r['passes_run']:.1f}" for r in runs)
-    return f"reduced runs: {txt}; passes {passes}"
+    """Sizes (slot length, grains), passes and which runs reached a steady window."""
+    sizes = []
+    for nx in sorted({_nx(r) for r in runs}):
+        parts = sorted({(r["particles"], r["layer"]) for r in runs if _nx(r) == nx}, key=lambda t: not t[1])
+        txt = ", ".join(f"{n} ({'layer' if lay else 'no layer'})" for n, lay in parts)
+        sizes.append(f"{nx} x 5 DELTA{' (the paper)' if nx == 150 else ' (reduced)'}: {txt} grains")
+    passes = ", ".join(f"{r['passes_run']:.1f}{'' if _steady(r) else '*'}" for r in runs)
+    return "; ".join(sizes) + f"\npasses {passes} (*: no steady window found in M_w(t); dashed)"
 
 
 def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
@@ -43,12 +55,13 @@ def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
     """
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(9, 7))
-    for lay, mk in ((True, "s"), (False, "^")):
-        rr = sorted([r for r in runs if r["layer"] == lay], key=lambda r: r["speed"])
+    for (lay, nx), mk in zip([(lay, nx) for lay in (True, False) for nx in sorted({_nx(r) for r in runs})],
+                             ("s", "D", "^", "v")):
+        rr = sorted([r for r in runs if r["layer"] == lay and _nx(r) == nx], key=lambda r: r["speed"])
         if not rr:
             continue
         U = [r["speed"] for r in rr]
-        lab = "with layer" if lay else "no layer"
+        lab = ("with layer" if lay else "no layer") + f", {nx} DELTA"
         ax[0, 0].plot(U, [r["H"] for r in rr], mk + "-", label=lab)
         ax[0, 1].plot(U, [r["theta_deg"] for r in rr], mk + "-", label=lab)
         ax[1, 0].plot(U, [r["M_w"] for r in rr], mk + "-", label=lab)
@@ -59,7 +72,8 @@ def summary_figure(runs: list[dict], path: str | os.PathLike) -> Path:
         a.set_ylabel(t)
         if a.lines:
             a.legend(fontsize=8)
-    fig.suptitle("DEM narrow slot, steady state\n" + _scale_note(runs), fontsize=9)
+    fig.suptitle("DEM narrow slot: averages over the steady window (the last half where none)\n" + _scale_note(runs),
+                 fontsize=9)
     return _save(plt, fig, path)
 
 
@@ -69,9 +83,10 @@ def profiles_figure(runs: list[dict], path: str | os.PathLike) -> Path:
     fig, ax = plt.subplots(2, 2, figsize=(10, 7))
     for col, lay in enumerate((True, False)):
         for r in sorted([r for r in runs if r["layer"] == lay], key=lambda r: r["speed"]):
-            lab = f"|U_b|={r['speed']:g}, Fr={r['froude']:.2f}"
-            ax[0, col].plot(r["x"], r["h"], label=lab)
-            ax[1, col].plot(r["s"], r["h_over_H"], label=lab)
+            lab = f"|U_b|={r['speed']:g}, Fr={r['froude']:.2f}, {_nx(r)} DELTA, {r['passes_run']:.1f} passes"
+            ls = "-" if _steady(r) else "--"
+            ax[0, col].plot(r["x"], r["h"], ls, label=lab)
+            ax[1, col].plot(r["s"], r["h_over_H"], ls, label=lab)
         ax[0, col].set_title("with layer" if lay else "no layer", fontsize=9)
         ax[0, col].set_xlabel("x (radii)")
         ax[0, col].set_ylabel("h (radii)")
@@ -119,7 +134,8 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
         row[0].set_xlim(0, x[keep][-1])
         lay = "with layer" if a.get("layer") else "no layer"
         row[0].set_title(f"{lay}, |U_b| = {float(a['speed']):g}, Fr = {float(a['froude']):.2f} "
-                         f"({int(a['particles'])} particles, {float(a['passes_run']):.1f} passes)", fontsize=9)
+                         f"({int(a['particles'])} particles, {int(a.get('slot_nx', 60))} DELTA, "
+                         f"{float(a['passes_run']):.1f} passes)", fontsize=9)
         row[0].set_xlabel("x (radii)")
         row[0].set_ylabel("z (radii)")
         row[0].legend(fontsize=7, loc="upper right")
@@ -131,7 +147,7 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
         row[1].set_ylabel("z (radii)")
         row[1].set_ylim(0, top + 6)
         row[1].legend(fontsize=7)
-    fig.suptitle("DEM narrow slot: packing fraction, streamlines, u(z) against Bagnold (reduced runs)", fontsize=9)
+    fig.suptitle("DEM narrow slot: packing fraction, streamlines, u(z) against Bagnold", fontsize=9)
     return _save(plt, fig, path)
 
 

@@ -235,7 +235,10 @@ def _run_bundled(args) -> int:
         print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
               f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}; p_Y = {float(a['p_Y']):.3f}, "
               f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
-              f"H / similarity {float(a['H_ratio']):.2f}", file=sys.stderr if args.json else sys.stdout)
+              f"H / similarity {float(a['H_ratio']):.2f}; joint fit Y0(1 + t/t0)^p (t > {float(a.get('joint_t_min', 50)):g}): "
+              f"p_Y = {float(a.get('joint_p1', float('nan'))):.3f}, p_X = {float(a.get('joint_p2', float('nan'))):.3f}, "
+              f"mu = {float(a.get('joint_mu', float('nan'))):.2f} (paper without a layer 0.34, -0.19, 0.41)",
+              file=sys.stderr if args.json else sys.stdout)
     if args.plot:
 
         d = Path(args.plot)

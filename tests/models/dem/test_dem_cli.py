@@ -41,7 +41,9 @@ def test_bundled_predictions(tmp_path, capsys):
     for r in runs:
         assert r["s"].shape == r["h_over_H"].shape
         assert r["h_over_H"][0] == pytest.approx(1.0)
-        assert r["H"] > 5 and 0 < r["theta_deg"] < 60 and r["mu_x"] > 0
+        assert r["H"] > 5 and r["mu_x"] > 0
+        # a run bundled unfinished (a paper-size run, as far as it ran) may have no master-curve angle yet
+        assert 0 < r["theta_deg"] < 60 or not r["attrs"].get("run_finished", True)
         style = r["attrs"]["params"]["contact"].get("style", "granular")
         assert f"pair_style {style}" in "".join(r["attrs"]["lammps_inputs"].values())
     assert main(["dem", "bundled", "--plot", str(tmp_path), "-q"]) == 0
@@ -81,7 +83,7 @@ def test_bundled_files_are_measured_by_the_experiments_rules():
         s, hs, m = steady_measures(r["x"], r["h"], h_layer=float(a["h_layer"]), speed=r["speed"], s_grid=r["s"])
         np.testing.assert_array_equal(r["h_over_H"], hs)
         for key in ("H", "froude", "s_tip", "theta_deg", "slope_blade", "slope_front"):
-            assert float(a[key]) == m[key], (r["name"], key)
+            np.testing.assert_equal(float(a[key]), m[key], err_msg=f"{r['name']} {key}")  # NaN == NaN: not measured in both
         assert "profilometry.core.measures" in a["measures"]
     (path,) = bundled_spread_paths()
     ds = read_slot(path)
