@@ -119,6 +119,10 @@ def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
     assert len(ser["time"]) == len(frames) and np.isfinite(ser["H"]).all() and (ser["H"] > 2).all()
     assert {f"{a}_{k}" for a in ("A", "p", "t_v") for k in "HXY"} <= set(fits)
     assert fits["V"] > 0 and np.isfinite(ser["V"]).all()
+    # the wedge mass M_w(t) of the series (no layer: every grain rides with the blade, M_w about the grains)
+    mw = ser["M_w"][1:]  # block averages: none yet at step 0
+    assert np.isfinite(mw).all() and np.all(np.abs(mw - q.particles) < 0.5 * q.particles)
+    assert {"joint_p1", "joint_p2", "joint_mu"} <= set(fits)  # (p_M needs 4 samples of M_w: tested without LAMMPS)
     # grains are conserved, and the mound's volume with them (to the surface's resolution)
     assert np.ptp(ser["V"]) < 0.2 * np.mean(ser["V"])
 
