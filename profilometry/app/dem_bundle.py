@@ -60,7 +60,7 @@ from models.dem.run import load_run_params, newest_restart, run_slot, settled_re
 from profilometry.app.cli import main as cli
 from profilometry.core.errors import InputError
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.dem import read_slot, write_slot
+from profilometry.io.dem import describe_dem, read_slot, write_slot
 from profilometry.io.h5 import write_dataset
 
 __all__ = ["RUNS", "PAPER_RUNS", "SPREADS", "run_all", "write_all", "remeasure_slot", "remeasure_spread", "remeasure_all",
@@ -211,7 +211,7 @@ def remeasure_slot(path: str | Path, dest: str | Path | None = None) -> Path:
         a.update({"atom_steps_per_s": float("nan"), "ranks": 1, "run_steps": int(a["steps_run"]),
                   "throughput_note": "not recorded (the run's logs were not kept); one rank"})
     a.update({"measures": MEASURES, **_provenance()})
-    return write_dataset(path if dest is None else dest, ds)
+    return write_dataset(path if dest is None else dest, describe_dem(ds))
 
 
 def window_attrs(ds) -> dict:
@@ -246,7 +246,7 @@ def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
     a.update({k: fits[k] for k in _EDGE_FITS})
     a.update(spread_extra_fits(series | ({"M_w": ds["M_w"]} if "M_w" in ds else {}), speed=float(a["speed"]), t_min=t_min))
     a.update(_provenance())
-    return write_dataset(path if dest is None else dest, ds)
+    return write_dataset(path if dest is None else dest, describe_dem(ds))
 
 
 def remeasure_all(*, source: str | Path | None = None, dest: str | Path | None = None) -> list[Path]:

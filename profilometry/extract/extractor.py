@@ -10,6 +10,7 @@ it caches) and turns a frame into a profile in named steps::
     points = self.triangulate(fit, band, y)   # undistorted rays on the (shifted) laser sheet
     points = drop_blade_points(points)        # not the line on the blade face
     h, a   = self.smooth(points, fit)         # edge-preserving speckle smoothing onto the x grid
+    s, S   = self.height_std(points, h)       # its 1-sigma: the line's scatter, the calibration's (extract.uncertainty)
 
 Input units are pixels and grey levels; output units are mm.  The batch
 driver (:mod:`profilometry.extract.batch`) runs one extractor over any
@@ -31,6 +32,7 @@ from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
+from profilometry.extract.uncertainty import Perturbation, calibration_perturbations, height_std_stat, height_std_sys
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
@@ -229,6 +231,8 @@ class LineExtractor:
         self.background = background
         self.margin_px = int(margin_px)
         self.line_sigma_px = line_sigma_px
+        #: greyscale frames (:meth:`use_grey_if`): the line is found by brightness, not by the rig's laser colour
+        self.grey = False
         self.reference = None
         if reference is not None:
             W, H = self.camera.image_size
@@ -240,6 +244,7 @@ class LineExtractor:
         self._masks: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
+        self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
 
     def __getstate__(self):
         """Pickled for a worker process: options, reference and search bands; the per-thread and per-pixel caches are rebuilt there."""
@@ -281,7 +286,7 @@ class LineExtractor:
         """The laser signal in the band's rectangle, reference and local background removed, search axis first."""
         roi = _crop(frame, b)
         u8 = roi.dtype == np.uint8
-        S = laser_signal(roi, self.rig.laser_colour, dtype=np.uint8 if u8 else np.float32)
+        S = laser_signal(roi, self.colour, dtype=np.uint8 if u8 else np.float32)
         length = int(2 * np.ceil(6 * (self.smooth_px if smooth_px is None else smooth_px)) + 1)
         if self.reference is not None:
             bg = _crop(self._reference_signal(b.axis, length), b)
@@ -309,14 +314,33 @@ class LineExtractor:
         amp[c0:c1] = fit.amplitude
         return P, amp
 
-    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
+    def smoothing(self, P: np.ndarray) -> tuple[float, int]:
+        """The smoothing window (mm) and polynomial degree used for the points ``P`` (n, 3)."""
         window, degree = self.smooth_mm, self.smooth_degree
         if self.smooth_auto:
             window = auto_smooth_mm(P[:, 0], P[:, 2])
             degree = smooth_degree_for(window, self.smooth_degree_option)
+        return window, degree
+
+    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
+        window, degree = self.smoothing(P)
         h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
         return h.astype(np.float32), a.astype(np.float32)
+
+    def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`)."""
+        window, degree = self.smoothing(P)
+        stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree)
+        if self._perturbations is None:
+            centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
+            self._perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
+                                                            board={"cols": self.rig.board.cols, "rows": self.rig.board.rows, "square_mm": self.rig.board.square_mm},
+                                                            centre_xy=centre)
+        moved = [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in self._perturbations]
+        sys = height_std_sys(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), P, self.x_grid, moved)
+        nan = ~np.isfinite(h)
+        return np.where(nan, np.nan, stat).astype(np.float32), np.where(nan, np.nan, sys).astype(np.float32)
 
     def sheet_y(self, y_offset: float = 0.0) -> float:
         """World y (mm) where the sheet, shifted by the traverse, meets z = 0 at x = 0."""
@@ -338,13 +362,22 @@ class LineExtractor:
         h, a = self.smooth(drop_blade_points(P), amp)
         return h, a, self.sheet_y(y_offset)
 
-    def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = "") -> tuple[np.ndarray, np.ndarray, float] | None:
-        """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, processed; None if undecodable."""
+    def measure(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+        """:meth:`process` with the heights' uncertainty: ``(h, amplitude, y, h_std_stat, h_std_sys)`` (mm, per point)."""
+        P, amp = self.line_points(frame, y_offset)
+        P = drop_blade_points(P)
+        h, a = self.smooth(P, amp)
+        stat, sys = self.height_std(P, h, y_offset)
+        return h, a, self.sheet_y(y_offset), stat, sys
+
+    def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = ""
+                      ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray] | None:
+        """One :class:`~profilometry.io.sources.Frame`: decoded if compressed (only down to the band), checked, measured (:meth:`measure`); None if undecodable."""
         img = fr.image if fr.image is not None or fr.encoded is None else self.decode(fr.encoded, y_offset)
         if img is None:
             return None
         self.check_frame(img, f"{source} ({fr.name})" if source else fr.name)
-        return self.process(img, y_offset)
+        return self.measure(img, y_offset)
 
     def prepare(self, frame: np.ndarray, y_offset: float = 0.0) -> None:
         """Estimate the stripe's sigma from one frame (when not given)."""
@@ -357,6 +390,41 @@ class LineExtractor:
         fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method="com", smooth_px=1.5, smoothed=sm)
         s = estimate_sigma(sm, fit.peak, fit.peak >= 0, 1.5)
         self.line_sigma_px = float(s) if s is not None else _DEFAULT_SIGMA_PX
+
+    @property
+    def colour(self) -> str:
+        """The colour whose excess is the laser signal: the rig's laser colour, or ``"white"`` (the grey level) for grey frames."""
+        return "white" if self.grey else self.rig.laser_colour
+
+    def use_grey_if(self, frame: np.ndarray, *, tolerance: int = 2) -> bool:
+        """Switch to the grey level as the signal if ``frame`` is greyscale (2-D, or channels within ``tolerance``); whether it is.
+
+        A grey camera's frames have no colour excess at all (every channel the
+        same): the laser line is then the brightest stripe, found on the grey
+        level like a white laser's.  Decided once, on the first frame, for the
+        whole source (a colour frame's noise alone exceeds the tolerance).
+
+        Parameters
+        ----------
+        frame : ndarray of uint8, shape (H, W, 3) BGR or (H, W)
+            The source's first decodable frame.
+        tolerance : int
+            Largest difference between channels (grey levels) of a grey frame
+            (a JPEG's chroma rounding).
+
+        Returns
+        -------
+        bool
+            Whether the frame is grey (:attr:`grey` is then set).
+        """
+        f = np.asarray(frame)
+        if f.ndim == 3 and f.shape[2] >= 3:
+            c = [np.ascontiguousarray(f[..., k]).astype(np.int16) for k in range(3)]
+            grey = max(int(np.abs(c[0] - c[1]).max()), int(np.abs(c[1] - c[2]).max())) <= tolerance
+        else:
+            grey = f.ndim == 2
+        self.grey = self.grey or grey
+        return grey
 
     def rows_needed(self, y_offset: float = 0.0) -> int:
         """How many rows from the top of a frame the extraction reads (the search band's last row + 1)."""
@@ -399,8 +467,8 @@ class LineExtractor:
         """
         bg = self._ref_bg.get((axis, length))
         if bg is None:
-            raw = laser_signal(self.reference, self.rig.laser_colour)
-            env = reference_background(self.reference, self.rig.laser_colour, axis=axis, length=length)
+            raw = laser_signal(self.reference, self.colour)
+            env = reference_background(self.reference, self.colour, axis=axis, length=length)
             W, H = self.camera.image_size
             xs = np.linspace(self.x_range[0], self.x_range[1], 400)
             n = self.rig.laser_plane.normal
