@@ -63,3 +63,14 @@ def test_dem_and_experiment_use_the_same_measuring_functions():
         f = getattr(measures, name)
         assert getattr(dem_analysis, name) is f and getattr(exp_master, name) is f
     assert dem_analysis.profile_edges is measures.profile_edges
+
+
+def test_the_paper_size_run_is_bundled_finished_and_steady():
+    (path,) = [p for p in bundled_paths() if p.stem == "slot_paper_layer_U1"]
+    a = read_slot(path).attrs
+    assert int(a["slot_nx"]) == 150 and int(a["slot_ny"]) == 5 and int(a["particles"]) == 20_000
+    assert float(a["params"]["gap"]) == 20.0 and a["layer"]
+    assert a["run_finished"] and int(a["settle_steps"]) == 20_000 and float(a["passes_run"]) > 3.9
+    assert a["steady_from_data"] and float(a["steady_window_passes"]) >= 3.0  # measured 3.37 of 3.99
+    assert int(a["ranks"]) == 1 and float(a["atom_steps_per_s"]) > 1e6  # measured 3.97 M on a shared machine
+    assert 20 < float(a["H"]) / 2 < 35  # wedge depth in grains: 25.6 (the paper: about 30)
