@@ -44,6 +44,7 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -54,7 +55,7 @@ from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
 
 from models.dem import inputs as I
-from models.dem.parse import iter_dump, parse_series_text
+from models.dem.parse import iter_dump, parse_series_text, parse_throughput
 from models.similarity import planar_extent, planar_hmax
 from profilometry.core.measures import master_measures, profile_edges, resample_scaled
 from profilometry.core.scales import froude_number
@@ -64,6 +65,8 @@ __all__ = [
     "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
     "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
+    "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
+    "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs",
 ]
 
 #: The s = x / H grid of the steady master curves.
@@ -254,6 +257,68 @@ def wedge_mass(vx_sum: np.ndarray, n_mobile: int, speed: float) -> np.ndarray:
     return (np.asarray(vx_sum, float) + n_mobile * speed) / speed
 
 
+#: how :func:`steady_window` finds the steady part (stated in the files)
+STEADY_RULE = ("models.dem.analysis.steady_window on M_w(t): the longest tail of the run in which every window of "
+               "{window:g} passes (sliding by a quarter window) drifts by less than {tol:g} of the tail's mean "
+               "(least-squares slope x window), at least {min_windows:g} windows long")
+
+
+def steady_window(t: np.ndarray, y: np.ndarray, *, window: float, tol: float = 0.05,
+                  min_windows: float = 2.0) -> tuple[float, float]:
+    """The steady part ``[t_start, t_end]`` of a series: from where it stops trending to its end.
+
+    Windows of length ``window`` slide back from the end by ``window / 4``;
+    a window *trends* when the least-squares slope of ``y`` over it, times
+    ``window``, exceeds ``tol`` times the mean of ``y`` over the last window.
+    The steady part starts at the earliest window of the unbroken run of
+    non-trending windows that ends at the end of the series, and must be at
+    least ``min_windows * window`` long.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Times, increasing.
+    y : ndarray of shape (n,)
+        The series (the wedge mass M_w, say); NaNs are ignored.
+    window : float
+        Window length, in the units of ``t`` (> 0).
+    tol : float
+        Relative drift allowed over one window.
+    min_windows : float
+        Shortest steady part, in windows.
+
+    Returns
+    -------
+    (float, float)
+        ``(t_start, t_end)``; ``t_start`` is NaN when the series never stops
+        trending (or is too short to tell).
+    """
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    ok = np.isfinite(t) & np.isfinite(y)
+    t, y = t[ok], y[ok]
+    if not window > 0:
+        raise ValueError(f"window must be > 0, got {window}")
+    if t.size < 4:
+        return math.nan, float(t[-1]) if t.size else math.nan
+    t_end = float(t[-1])
+    last = t >= t_end - window
+    ref = abs(float(np.mean(y[last])))
+    start = math.nan
+    a = t_end - window
+    while a >= t[0] - 1e-9 * window:
+        m = (t >= a) & (t <= a + window)
+        if m.sum() < 4:
+            break
+        slope = np.polyfit(t[m] - a, y[m], 1)[0]
+        if abs(slope) * window > tol * ref:
+            break
+        start = a
+        a -= window / 4.0
+    if not np.isfinite(start) or t_end - start < min_windows * window * (1 - 1e-9):
+        return math.nan, t_end
+    return float(max(start, t[0])), t_end
+
+
 def blade_friction(fx: float, fz: float, m_w: float) -> tuple[float, float]:
     """``(mu_x, mu_z) = (|F_x|, |F_z|) / (g M_w)`` (g = 1, unit mass)."""
     if not m_w > 0:
@@ -423,8 +488,12 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
         raise ValueError(f"{wd}: no series data")
     dt = p.contact.dt
     step_end = series[-1, 0]
-    step0 = step_end * (1.0 - steady_fraction)
-    steady = series[:, 0] > step0
+    m_w = wedge_mass(series[:, 4], p.particles, p.speed)
+    pass_time = p.length / p.speed
+    t0, t1 = steady_window(series[:, 0] * dt, m_w, window=STEADY_WINDOW_PASSES * pass_time, tol=STEADY_TOL)
+    found = bool(np.isfinite(t0))
+    step0 = t0 / dt if found else step_end * (1.0 - steady_fraction)
+    steady = series[:, 0] >= step0
     box = I.slot_box(p)
     x_edges = np.arange(box[0], box[1] + 1e-9, dx)
     if abs(x_edges[-1] - box[1]) > 1e-6:
@@ -436,7 +505,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     for k, f in enumerate(dumps):
         later = [d for d in dfirst[k + 1:] if d is not None]
         stop = min(later) if later else np.inf
-        for fr in iter_dump(f, every=frame_every, min_step=int(step0) + 1):
+        for fr in iter_dump(f, every=frame_every, min_step=int(math.ceil(step0 - 1e-6))):
             if fr.step >= stop:
                 break
             acc.add(fr["x"], fr["z"], fr["vx"], fr["vz"])
@@ -449,7 +518,6 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     hl = layer_level(x, h, x_end=box[1], layer=p.layer)
     s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
     H = measured["H"]
-    m_w = wedge_mass(series[:, 4], p.particles, p.speed)
     fx, fz = series[:, 1], series[:, 3]
     mw_mean = float(np.mean(m_w[steady]))
     mu_x, mu_z = blade_friction(float(np.mean(fx[steady])), float(np.mean(fz[steady])), mw_mean)
@@ -464,6 +532,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
         "F_x": float(np.mean(fx[steady])), "F_z": float(np.mean(fz[steady])), "mu_x": mu_x, "mu_z": mu_z,
         "steps_run": int(step_end), "time_run": float(step_end * dt), "passes_run": float(step_end * dt * p.speed / p.length),
         "steady_from_time": float(step0 * dt), "frames_averaged": acc.frames,
+        **steady_attrs(t0, t1, speed=p.speed, length=p.length), **size_attrs(p),
         "bulk_phi": float(np.median(phi[phi > 0.5 * np.nanmax(phi)])),
         **measured, "measures": MEASURES,
     }
@@ -472,7 +541,61 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     attrs["params"] = p.as_dict()
     attrs["lammps_inputs"] = {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))}
     attrs["lammps_version"] = _log_version(wd / "log.0.lammps")
+    attrs.update(throughput_attrs(wd))
     return SlotResult(x, z, phi, u, w, h, s, hs, series[:, 0] * dt, fx, fz, m_w, stations, u_dem, u_bag, attrs)
+
+
+#: window of :func:`steady_window` on a slot's M_w(t), in passes of the base, and the drift allowed per window
+STEADY_WINDOW_PASSES = 0.5
+STEADY_TOL = 0.05
+
+
+def steady_attrs(t0: float, t1: float, *, speed: float, length: float) -> dict:
+    """The attributes that state a slot run's steady window (found by :func:`steady_window` on M_w(t)).
+
+    ``steady_from_data`` is False when the run never stopped trending (the
+    averages are then over a fixed last fraction and are not steady values).
+    """
+    found = bool(np.isfinite(t0))
+    return {
+        "steady_from_data": found,
+        "steady_window_time": [float(t0), float(t1)],
+        "steady_window_passes": float((t1 - t0) * speed / length) if found else 0.0,
+        "steady_rule": STEADY_RULE.format(window=STEADY_WINDOW_PASSES, tol=STEADY_TOL, min_windows=2.0),
+    }
+
+
+def size_attrs(p) -> dict:
+    """The size of a slot run as the files state it: grains, slot (DELTA and radii), blade gap."""
+    return {
+        "slot_nx": int(p.nx), "slot_ny": int(p.ny), "slot_length": float(p.length), "slot_width": float(p.width),
+        "slot": f"{p.nx} x {p.ny} DELTA ({p.length:.1f} x {p.width:.1f} radii), {p.particles} grains, "
+                + (f"blade {p.gap:g} radii up" if p.layer else "blade at the plane"),
+    }
+
+
+def throughput_attrs(workdir: str | os.PathLike) -> dict:
+    """Steps, wall time, MPI ranks and atom-steps/s of a run folder's logs (settling included, stated apart).
+
+    Ranks are those of the last part; ``atom_steps_per_s`` is over all parts of the run (not the settling).
+    """
+    wd = Path(workdir)
+    logs = sorted(wd.glob("log.*.lammps"), key=lambda f: int(f.name.split(".")[1]) if f.name.split(".")[1].isdigit() else -1)
+    parts = [parse_throughput(f.read_text()) for f in logs if f.name.split(".")[1].isdigit()]
+    steps = sum(x["steps"] for x in parts)
+    secs = sum(x["seconds"] for x in parts)
+    work = sum(x["steps"] * x["atoms"] for x in parts)
+    out = {"run_steps": int(steps), "run_seconds": float(secs), "ranks": int(parts[-1]["ranks"]) if parts else 1,
+           "atom_steps_per_s": float(work / secs) if secs > 0 else math.nan,
+           "run_finished": bool(parts and parts[-1]["finished"] and (wd / "restart.slot.final").exists())}
+    settle = wd / "settle" / "log.settle.lammps"
+    info = wd / "run.json"
+    meta = json.loads(info.read_text()) if info.exists() else {}
+    out["settle_steps"] = int(meta.get("settle_steps", 0))
+    if settle.exists():
+        st = parse_throughput(settle.read_text())
+        out["settle_steps"], out["settle_seconds"] = st["steps"], st["seconds"]
+    return out
 
 
 def _log_version(log: Path) -> str:
@@ -735,6 +858,95 @@ def similarity_ratios(t: np.ndarray, Y: np.ndarray, H: np.ndarray, *, V: float, 
     return out
 
 
+def copies_rms_offset(ids: np.ndarray, positions: np.ndarray, *, n_per_copy: int, width: float) -> float:
+    """RMS distance (radii) between each grain of side-by-side slot copies and its twin in copy 0.
+
+    Copies made by :func:`models.dem.inputs.replicate_y` are identical (0); after an
+    evolution stage that decorrelates them the twins have moved apart (of order a
+    grain or more).  y is compared modulo the copy's ``width``.
+
+    Parameters
+    ----------
+    ids : ndarray of int, shape (n,)
+        Atom ids, 1-based, copy-major (``copy * n_per_copy + j + 1``).
+    positions : ndarray of shape (n, >=3)
+        x, y, z of each id.
+    """
+    ids = np.asarray(ids, int) - 1
+    pos = np.asarray(positions, float)
+    order = np.argsort(ids)
+    ids, pos = ids[order], pos[order]
+    copies = len(ids) // n_per_copy
+    if copies < 2 or not np.array_equal(ids, np.arange(copies * n_per_copy)):
+        raise ValueError("ids must be 1..copies * n_per_copy")
+    pos = pos[:, :3].reshape(copies, n_per_copy, 3)
+    d = pos[1:] - pos[:1]
+    d[..., 1] = (d[..., 1] + 0.5 * width) % width - 0.5 * width
+    return float(np.sqrt(np.mean(np.sum(d ** 2, axis=-1))))
+
+
+def joint_spread_fit(t: np.ndarray, Y: np.ndarray, X: np.ndarray, H: np.ndarray, *, speed: float,
+                     t_min: float = 50.0) -> dict:
+    """The paper's joint fit of a spreading run (figure dem-similarity): five parameters for three series.
+
+    ``Y = Y0 (1 + t/t0)^p1``, ``X(0, t) = X0 (1 + t/t0)^p2``, ``H(0, t) = mu X(0, t)``
+    with ``t0 = Y0^2 / (5 X0 |U_b|)`` (the theory's time scale), fitted by least
+    squares on the logarithms of the three series over ``t > t_min`` (the paper: 50).
+    The paper finds p1 = 0.34, p2 = -0.19 without a layer and 0.26, -0.22 with one
+    (mu = 0.41); the similarity solution has p1 = 2/5, p2 = -1/5.
+
+    Parameters
+    ----------
+    t, Y, X, H : ndarray of shape (n,)
+        Time and the half-width, run-out and depth at the blade (radii); NaNs are left out.
+    speed : float
+        |U_b|.
+
+    Returns
+    -------
+    dict
+        ``Y0``, ``X0``, ``mu``, ``p1``, ``p2``, ``t0``, ``rms_log`` and ``n`` (points used);
+        NaN when fewer than 4 times have all three series or the fit fails.
+    """
+    t, Y, X, H = (np.asarray(a, float) for a in (t, Y, X, H))
+    m = (t > t_min) & np.isfinite(t) & (Y > 0) & (X > 0) & (H > 0)
+    out = {k: math.nan for k in ("Y0", "X0", "mu", "p1", "p2", "t0", "rms_log")} | {"n": int(m.sum())}
+    if m.sum() < 4:
+        return out
+    t, lY, lX, lH = t[m], np.log(Y[m]), np.log(X[m]), np.log(H[m])
+
+    def model(q):
+        lY0, lX0, lmu, p1, p2 = q
+        t0 = math.exp(2 * lY0 - lX0) / (5.0 * speed)
+        g = np.log1p(t / t0)
+        return lY0 + p1 * g, lX0 + p2 * g, lmu + lX0 + p2 * g
+
+    def res(q):
+        a, b, c = model(q)
+        return np.concatenate([a - lY, b - lX, c - lH])
+
+    q0 = [lY[0], lX[0], float(np.mean(lH - lX)), 0.4, -0.2]
+    try:
+        r = least_squares(res, q0, bounds=([-np.inf, -np.inf, -np.inf, -2.0, -2.0], [np.inf, np.inf, np.inf, 2.0, 2.0]))
+    except ValueError:
+        return out
+    lY0, lX0, lmu, p1, p2 = r.x
+    return {"Y0": float(math.exp(lY0)), "X0": float(math.exp(lX0)), "mu": float(math.exp(lmu)), "p1": float(p1),
+            "p2": float(p2), "t0": float(math.exp(2 * lY0 - lX0) / (5.0 * speed)),
+            "rms_log": float(np.sqrt(np.mean(r.fun ** 2))), "n": int(m.sum())}
+
+
+def wedge_mass_series(workdir: str | os.PathLike, n_mobile: int, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(time, M_w)`` of a run folder's series parts (a resumed part supersedes earlier rows); :func:`wedge_mass`."""
+    wd = Path(workdir)
+    parts = [parse_series_text(f.read_text()) for f in sorted(wd.glob("series.*.txt"),
+                                                               key=lambda f: int(f.name.split(".")[1]))]
+    parts = [p_ for p_ in parts if p_.size]
+    keep = [p_[p_[:, 0] < (parts[k + 1][0, 0] if k + 1 < len(parts) else np.inf)] for k, p_ in enumerate(parts)]
+    ser = np.concatenate(keep) if keep else np.zeros((0, 5))
+    return ser[:, 0] * dt, wedge_mass(ser[:, 4], n_mobile, speed)
+
+
 def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_layer: float, cell: float = 4.0,
                    t_min: float = 0.0, edge_level: float = 2.0) -> tuple[dict, dict]:
     """H(0, t), Y(t), X(0, t) of a spreading run folder, their power laws and the similarity comparison.
@@ -759,6 +971,8 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
         frames.extend(iter_dump(wd / f"dump.{k}.slot"))
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
                         dt=params.contact.dt, edge_level=edge_level)
+    tm, mw = wedge_mass_series(wd, params.particles, params.speed, params.contact.dt)
+    ser["M_w"] = np.interp(ser["time"], tm, mw, left=np.nan, right=np.nan) if tm.size else np.full(len(ser["time"]), np.nan)
     return ser, spread_fits(ser, speed=params.speed, t_min=t_min, edge_level=edge_level, h_layer=h_layer)
 
 
@@ -794,4 +1008,31 @@ def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: f
     mu = float(np.nanmean(ser["mu_eff"][late])) if late.any() else math.nan
     fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "h_layer": h_layer, "t_min": t_min, "measures": MEASURES})
     fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=speed, t_min=t_min))
+    fits.update(spread_extra_fits(ser, speed=speed, t_min=t_min))
     return fits
+
+
+#: the paper's exponents of spreading (figure dem-similarity) and the planar similarity solution's
+PAPER_SPREAD = {"p_Y_nolayer": 0.34, "p_X_nolayer": -0.19, "p_Y_layer": 0.26, "p_X_layer": -0.22, "p_M_layer": -0.14}
+SIMILARITY_SPREAD = {"p_Y": 0.4, "p_X": -0.2, "p_H": -0.2}
+
+
+def spread_extra_fits(ser: dict, *, speed: float, t_min: float = 0.0, joint_t_min: float = 50.0) -> dict:
+    """The joint fit (:func:`joint_spread_fit`, over t > max(joint_t_min, t_min)) and the wedge mass's power law.
+
+    ``M_w`` (when the series has it): ``M_w = A (t - t_v)^p`` (:func:`power_law_origin_fit`) as
+    ``A_M, p_M, t_v_M``, and ``M_w_ratio``, its last value over its first.  The keys of the joint
+    fit are prefixed ``joint_``; the paper's and the similarity solution's exponents ride along
+    (``paper_*``, ``similarity_*``).
+    """
+    out = {f"joint_{k}": v for k, v in joint_spread_fit(ser["time"], ser["Y"], ser["X"], ser["H"], speed=speed,
+                                                        t_min=max(joint_t_min, t_min)).items()}
+    out["joint_t_min"] = max(joint_t_min, t_min)
+    if "M_w" in ser and np.isfinite(ser["M_w"]).sum() >= 4:
+        mw = np.asarray(ser["M_w"], float)
+        f = power_law_origin_fit(ser["time"], mw, t_min=t_min)
+        ok = np.isfinite(mw)
+        out.update({"A_M": f["A"], "p_M": f["p"], "t_v_M": f["t_v"], "M_w_ratio": float(mw[ok][-1] / mw[ok][0])})
+    out.update({f"paper_{k}": v for k, v in PAPER_SPREAD.items()})
+    out.update({f"similarity_{k}": v for k, v in SIMILARITY_SPREAD.items()})
+    return out

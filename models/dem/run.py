@@ -26,14 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from models.dem import inputs as I
-from models.dem.analysis import analyse_slot
+from models.dem.analysis import analyse_slot, copies_rms_offset
 from models.dem.params import SlotParams
 from models.dem.parse import iter_dump
 from profilometry.core.errors import InputError
 from profilometry.core.files import progress
 
 __all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
-           "newest_restart"]
+           "newest_restart", "settle_slot", "settled_restart", "decorrelate_copies"]
 
 _THERMO_STEP = re.compile(r"^\s*(\d+)\s+\d+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s*$")
 
@@ -204,9 +204,45 @@ def slot_data_text(p: SlotParams) -> str:
     })
 
 
+SETTLE_DIR = "settle"
+SETTLED = "restart.settle.final"
+
+
+def settled_restart(workdir: str | os.PathLike) -> Path | None:
+    """The settled state of a run folder (``settle/restart.settle.final``), None if it was not settled."""
+    f = Path(workdir) / SETTLE_DIR / SETTLED
+    return f if f.exists() else None
+
+
+def settle_slot(p: SlotParams, workdir: str | os.PathLike, *, steps: int, np: int = 1, in_process: bool = False,
+                quiet: bool = False) -> Path:
+    """Settle the initial packing of ``p`` under gravity with the base at rest (``workdir/settle/``).
+
+    The loose lattice of :func:`models.dem.inputs.initial_positions` falls and packs for ``steps``
+    steps; the settled state (``settle/restart.settle.final``) is what the run then starts from
+    (its clock reset to 0).  Returns that restart file.
+    """
+    wd = Path(workdir) / SETTLE_DIR
+    wd.mkdir(parents=True, exist_ok=True)
+    q = p.replace(steps=steps, sample_every=min(p.sample_every, steps))
+    try:
+        files = {"slot.data": slot_data_text(q)}
+    except ValueError as exc:
+        raise InputError(f"--{exc}") from None
+    text = I.slot_input_text(q, settle=True, series_file="series.settle.txt", restart_prefix="restart.settle",
+                             restart_every=10 ** 9, tiled=np > 1, balance_every=q.sample_every if np > 1 else 0)
+    if in_process:
+        run_in_process(text, wd, files=files)
+        (wd / "log.lammps").replace(wd / "log.settle.lammps")
+    else:
+        run_lammps(text, wd, files=files, np=np, input_name="in.settle", log_name="log.settle.lammps",
+                   total_steps=steps, quiet=quiet, desc="settle")
+    return wd / SETTLED
+
+
 def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: bool = False,
              start_from: str | os.PathLike | None = None, in_process: bool = False, quiet: bool = False,
-             tiled: bool | None = None) -> SlotRun:
+             tiled: bool | None = None, settle_steps: int = 0, restart_every: int | None = None) -> SlotRun:
     """Run (or resume) a narrow-slot simulation in ``workdir``.
 
     Parameters
@@ -222,6 +258,12 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
         clock is reset to 0 and the base starts moving from where it is.
     in_process : bool
         Run with the ``lammps`` module in this process (one rank).
+    settle_steps : int
+        A fresh run first settles its initial packing for this many steps with the base at rest
+        (:func:`settle_slot`) and starts from the settled state, clock reset to 0 (0: no settling).
+        A resume that finds no restart file of the run yet starts from the settled state.
+    restart_every : int, optional
+        Steps between restart files (``restart.slot.a``/``.b`` alternately; default a tenth of the run).
 
     Returns
     -------
@@ -231,21 +273,31 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
     k = _parts(wd)
+    info = wd / "run.json"
+    meta = json.loads(info.read_text()) if info.exists() else {}
+    if resume and newest_restart(wd) is None and settled_restart(wd) is not None:
+        resume, start_from = False, settled_restart(wd)  # stopped before its first restart file: start again
+    elif not resume:
+        meta = {}
+    meta.setdefault("settle_steps", settle_steps)
+    meta.setdefault("parts", [])
     if not resume:
         for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
             old.unlink()
-        k = 0
+        k, meta["parts"] = 0, []
+        if start_from is None and settle_steps > 0:
+            start_from = settle_slot(p, wd, steps=settle_steps, np=np, in_process=in_process, quiet=quiet)
     restart = None
     files = {}
     if resume:
         restart = newest_restart(wd)
         if restart is None:
             raise InputError(f"--resume: no restart file in {wd}")
-    elif start_from is not None:
+    if not resume and start_from is not None:
         restart = Path(start_from)
         if not restart.exists():
             raise InputError(f"{restart}: restart file not found")
-    else:
+    elif not resume:
         try:
             files["slot.data"] = slot_data_text(p)
         except ValueError as exc:
@@ -255,7 +307,9 @@ def run_slot(p: SlotParams, workdir: str | os.PathLike, *, np: int = 1, resume: 
     text = I.slot_input_text(p, restart_file=str(restart.resolve()) if restart else None,
                              reset_time=start_from is not None and not resume,
                              dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt",
-                             tiled=tiled, balance_every=p.sample_every if tiled else 0)
+                             tiled=tiled, balance_every=p.sample_every if tiled else 0, restart_every=restart_every)
+    meta["parts"].append({"part": k, "ranks": np, "restart_every": restart_every, "started_from": str(restart.resolve()) if restart else None})
+    info.write_text(json.dumps(meta, indent=1))
     log = f"log.{k}.lammps"
     if in_process:
         run_in_process(text, wd, files=files)
@@ -293,11 +347,66 @@ def last_frame(workdir: str | os.PathLike):
     raise InputError(f"{wd}: no dump frames (run the slot first)")
 
 
+def _by_id(fr) -> np.ndarray:
+    """``x y z vx vz`` of a dump frame, rows in the order of the atom ids."""
+    o = np.argsort(fr["id"])
+    return np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])[o]
+
+
+def decorrelate_copies(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
+                       steps: int, noise: float = 0.05, seed: int = 0, ranks: int = 1, in_process: bool = False,
+                       quiet: bool = False) -> tuple[np.ndarray, float, float]:
+    """Evolve ``copies`` side-by-side copies of an evolved slot before the half-cone is cut (the paper's stage).
+
+    The slot's last frame, replicated along y (:func:`models.dem.inputs.replicate_y`), runs as one
+    wide slot (base moving, as before) for ``steps`` steps from velocities perturbed by a Gaussian of
+    standard deviation ``noise`` (sqrt(g r); ``seed``), so that the copies stop being identical
+    (``workdir/decorrelate/``).
+
+    Returns
+    -------
+    positions : ndarray of shape (n, 5)
+        ``x y z vx vz`` of the wide slot's last frame, copy-major (the order of the ids).
+    before, after : float
+        :func:`models.dem.analysis.copies_rms_offset` of the copies before (0) and after (radii).
+    """
+    pos = _by_id(last_frame(slot_dir))
+    n = len(pos)
+    W = slot.width
+    big = I.replicate_y(pos, W, copies)
+    before = copies_rms_offset(np.arange(1, len(big) + 1), big, n_per_copy=n, width=W)
+    wide = slot.replace(ny=slot.ny * copies, particles=int(len(big)), steps=steps, sample_every=max(1, steps // 2))
+    box = I.slot_box(wide)
+    rng = np.random.default_rng(seed)
+    vel = np.column_stack([big[:, 3], np.zeros(len(big)), big[:, 4]]) + rng.normal(0.0, noise, (len(big), 3))
+    data = I.data_file_text(box, {
+        I.MOBILE: big[:, :3], I.BASE: I.base_grid(box),
+        I.BLADE: I.blade_grid(box, bottom=slot.gap if slot.layer else 0.0, top=slot.blade_height),
+    }, velocities={I.MOBILE: vel}, title="profilometry DEM: slot copies, decorrelating")
+    wd = Path(workdir) / "decorrelate"
+    for old in list(wd.glob("dump.*.slot")) + list(wd.glob("series.*.txt")):
+        old.unlink()
+    text = I.slot_input_text(wide, data_file="wide.data", dump_file="dump.0.slot", series_file="series.0.txt",
+                             restart_prefix="restart.decorrelate", restart_every=10 ** 9, tiled=ranks > 1,
+                             balance_every=wide.sample_every if ranks > 1 else 0)
+    if in_process:
+        run_in_process(text, wd, files={"wide.data": data})
+    else:
+        run_lammps(text, wd, files={"wide.data": data}, np=ranks, input_name="in.decorrelate", log_name="log.decorrelate.lammps",
+                   total_steps=steps, quiet=quiet, desc="decorrelate")
+    evolved = _by_id(last_frame(wd))
+    if len(evolved) != len(big):
+        raise RuntimeError(f"{wd}: {len(big) - len(evolved)} grains lost while decorrelating")
+    after = copies_rms_offset(np.arange(1, len(evolved) + 1), evolved, n_per_copy=n, width=W)
+    return evolved, before, after
+
+
 def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
-                 speed: float | None = None, blade_height: float | None = None):
+                 speed: float | None = None, blade_height: float | None = None, wide: np.ndarray | None = None):
     """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
 
-    ``copies`` copies of the slot's last frame side by side along y; the
+    ``copies`` copies of the slot's last frame side by side along y (or ``wide``, the copies
+    already evolved by :func:`decorrelate_copies`, ``x y z vx vz`` per grain); the
     steady mid-line profile of the slot (from :func:`models.dem.analysis.analyse_slot`)
     rotated about (0, y_centre) cuts a half-cone mound against the blade
     (:func:`models.dem.inputs.half_cone_clip`); velocities are kept (v_y = 0).
@@ -306,10 +415,14 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     """
 
     res = analyse_slot(slot_dir, slot)
-    fr = last_frame(slot_dir)
-    pos = np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])
     W = slot.width
-    big = I.replicate_y(pos, W, copies)
+    if wide is None:
+        fr = last_frame(slot_dir)
+        pos = np.column_stack([fr["x"], fr["y"], fr["z"], fr["vx"], fr["vz"]])
+        big = I.replicate_y(pos, W, copies)
+    else:
+        big = np.array(wide, dtype=float, copy=True)
+        big[:, 1] %= copies * W
     yc = copies * W / 2.0
     m = res.x >= 0
     keep = I.half_cone_clip(big, res.x[m], res.h[m], res.attrs["h_layer"] if slot.layer else 0.0, y_centre=yc)
@@ -328,15 +441,28 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
 
 def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
                steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
-               resume: bool = False, blade_height: float | None = None):
+               resume: bool = False, blade_height: float | None = None, decorrelate_steps: int = 0,
+               in_process: bool = False):
     """Set up (from ``slot_dir``) and run a lateral-spreading simulation in ``workdir``.
+
+    ``decorrelate_steps`` > 0 first evolves the side-by-side copies (:func:`decorrelate_copies`);
+    the RMS offsets of the copies before and after go to ``workdir/decorrelate.json``.
 
     Returns ``(SlotRun, slot_result, y_centre)``.
     """
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
+    wide = None
+    if decorrelate_steps > 0 and not resume:
+        wide, before, after = decorrelate_copies(slot_dir, slot, wd, copies=copies, steps=decorrelate_steps, ranks=np,
+                                                 in_process=in_process, quiet=quiet)
+        (wd / "decorrelate.json").write_text(json.dumps({"decorrelate_steps": decorrelate_steps,
+                                                         "copies_rms_offset_before": before,
+                                                         "copies_rms_offset_after": after}, indent=1))
+    if resume and decorrelate_steps > 0:
+        wide = _by_id(last_frame(wd / "decorrelate"))
     p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed,
-                                    blade_height=blade_height)
+                                    blade_height=blade_height, wide=wide)
     if resume:
         return run_slot(p, wd, np=np, resume=True, quiet=quiet), res, yc
     for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
@@ -346,6 +472,10 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     (wd / "params.json").write_text(json.dumps(p.as_dict(), indent=1))
     inp = I.slot_input_text(p, dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt", tiled=tiled,
                             balance_every=p.sample_every if tiled else 0)
-    run_lammps(inp, wd, files={"slot.data": text}, np=np, input_name=f"in.{k}.slot", log_name=f"log.{k}.lammps",
-               total_steps=p.steps, quiet=quiet, desc="spread")
+    if in_process:
+        run_in_process(inp, wd, files={"slot.data": text})
+        (wd / "log.lammps").replace(wd / f"log.{k}.lammps")
+    else:
+        run_lammps(inp, wd, files={"slot.data": text}, np=np, input_name=f"in.{k}.slot", log_name=f"log.{k}.lammps",
+                   total_steps=p.steps, quiet=quiet, desc="spread")
     return SlotRun(wd, [wd / "series.0.txt"], [wd / "dump.0.slot"], [wd / "log.0.lammps"], p, lammps_version()), res, yc

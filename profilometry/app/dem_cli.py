@@ -2,9 +2,10 @@
 
 ::
 
-    profilometry dem slot --speed 1 [--no-layer] [--particles N] [--passes P | --steps S] [--np 2]
-                          [--workdir DIR] [--resume] [--start-from RESTART] -o dem.h5
-    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N]
+    profilometry dem slot --speed 1 [--no-layer] [--paper] [--particles N] [--passes P | --steps S] [--np 2]
+                          [--workdir DIR] [--resume] [--start-from RESTART] [--settle-steps S]
+                          [--restart-every S] [--analyse-only] -o dem.h5
+    profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N] [--decorrelate-steps S]
                           [--workdir DIR] -o spread.h5
     profilometry dem bundled [--plot DIR]
 
@@ -14,12 +15,13 @@ Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
-from models.dem.analysis import analyse_slot, analyse_spread
+from models.dem.analysis import analyse_slot, analyse_spread, throughput_attrs
 from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
-from models.dem.params import ContactParams, SlotParams
+from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import json_text
@@ -34,8 +36,11 @@ FLAGS = {"style": "--pair-style", "from_dir": "--from"}
 def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
     p.add_argument("--no-layer", action="store_true", help="no underlying layer: the blade reaches the plane")
-    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without)")
-    p.add_argument("--nx", type=int, default=60, help="slot length in DELTA = 3(2+sqrt3)/5 radii (paper: 150)")
+    p.add_argument("--particles", type=int, help="mobile particles (default 6500 with a layer, 2500 without; "
+                                                  "--paper: 20000, 10000)")
+    p.add_argument("--paper", action="store_true", help="the paper's slot: --nx 150 and 20000 particles with the layer, "
+                                                        "10000 without (unless given)")
+    p.add_argument("--nx", type=int, help="slot length in DELTA = 3(2+sqrt3)/5 radii (default 60; paper: 150)")
     p.add_argument("--ny", type=int, default=5, help="slot width in DELTA (paper: 5)")
     p.add_argument("--gap", type=float, default=20.0, help="height of the blade's base above the plane with a layer (20)")
     p.add_argument("--blade-height", type=float, default=160.0, help="height of the blade's top (160 radii)")
@@ -61,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--steps", type=int, help="time steps")
     s.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
     s.add_argument("--start-from", help="restart file of an evolved run (another speed) to start from")
+    s.add_argument("--settle-steps", type=int,
+                   help="a fresh run first settles its packing this many steps with the base at rest, then starts "
+                        "from the settled state (default 0: none; --paper: 20000)")
+    s.add_argument("--restart-every", type=int, help="steps between restart files (default a tenth of the run)")
+    s.add_argument("--analyse-only", action="store_true",
+                   help="no LAMMPS: analyse what the run in --workdir has written so far (a long run still going)")
     s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
     s.add_argument("-o", "--output", required=True, help="output HDF5 file")
     s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
@@ -71,6 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--steps", type=int, default=50_000)
     r.add_argument("--sample-every", type=int, default=2500, help="steps between dumps")
     r.add_argument("--blade-height", type=float, help="blade top above the plane, radii (default: the slot's)")
+    r.add_argument("--decorrelate-steps", type=int, default=0,
+                   help="first evolve the side-by-side copies this many steps (velocities perturbed) so that they "
+                        "stop being identical, then cut the half-cone (the paper's stage; default 0: none)")
     r.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
     r.add_argument("--analyse-only", action="store_true", help="only analyse the finished run in --workdir")
     r.add_argument("--np", type=int, default=1, help="MPI ranks")
@@ -89,8 +103,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _params(args, **extra):
 
     layer = not args.no_layer
-    n = args.particles if args.particles is not None else (6500 if layer else 2500)
-    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=args.nx, ny=args.ny, gap=args.gap,
+    paper = getattr(args, "paper", False)
+    default_n = (PAPER_PARTICLES if paper else (6500, 2500))[0 if layer else 1]
+    n = args.particles if args.particles is not None else default_n
+    nx = args.nx if args.nx is not None else (PAPER_NX if paper else 60)
+    p = SlotParams(speed=args.speed, layer=layer, particles=n, nx=nx, ny=args.ny, gap=args.gap,
                    blade_height=args.blade_height, sample_every=args.sample_every, seed=args.seed,
                    contact=ContactParams(style=args.pair_style), **extra)
     try:
@@ -118,7 +135,18 @@ def _run_slot(args) -> int:
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
     if args.start_from and args.resume:
         raise InputError("--resume and --start-from exclude each other")
-    run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet)
+    settle = args.settle_steps if args.settle_steps is not None else (PAPER_SETTLE_STEPS if args.paper else 0)
+    if settle < 0:
+        raise InputError(f"--settle-steps must be >= 0, got {settle}")
+    if args.restart_every is not None and args.restart_every < 1:
+        raise InputError(f"--restart-every must be >= 1, got {args.restart_every}")
+    if args.analyse_only:
+        if not (wd / "params.json").is_file() or not list(wd.glob("series.*.txt")):
+            raise InputError(f"--analyse-only: {wd} holds no slot run (params.json and series)")
+        p = load_run_params(wd)
+    else:
+        run_slot(p, wd, np=args.np, resume=args.resume, start_from=args.start_from, quiet=args.quiet,
+                 settle_steps=settle, restart_every=args.restart_every)
     res = analyse_slot(wd, p, steady_fraction=args.steady_fraction)
     write_slot(args.output, res)
     if not args.quiet:
@@ -140,6 +168,8 @@ def _run_spread(args) -> int:
         raise InputError(f"--speed must be > 0, got {args.speed}")
     if args.steps < 1 or args.sample_every < 1:
         raise InputError("--steps and --sample-every must be >= 1")
+    if args.decorrelate_steps < 0:
+        raise InputError(f"--decorrelate-steps must be >= 0, got {args.decorrelate_steps}")
     if not args.edge_level > 0:
         raise InputError(f"--edge-level must be > 0, got {args.edge_level}")
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
@@ -155,19 +185,24 @@ def _run_spread(args) -> int:
     else:
         run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
                                   speed=args.speed, np=args.np, quiet=args.quiet, resume=args.resume,
-                                  blade_height=args.blade_height)
+                                  blade_height=args.blade_height, decorrelate_steps=args.decorrelate_steps)
         params, h_layer, version, copies = run.params, res.attrs["h_layer"] if slot.layer else 0.0, run.lammps, args.copies
     ser, fits = analyse_spread(wd, params, y_centre=yc, h_layer=h_layer, t_min=args.t_min, edge_level=args.edge_level)
     attrs = {"speed": params.speed, "layer": params.layer, "particles": params.particles,
              "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
              "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
              "lammps_version": version, "source_run": src.resolve().name}
+    dec = wd / "decorrelate.json"
+    attrs.update(json.loads(dec.read_text()) if dec.exists() else {"decorrelate_steps": 0})
+    attrs.update(throughput_attrs(wd))
     write_spread(args.output, ser, attrs)
     if args.figure:
 
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
         print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} (similarity: -0.2, 0.4); "
+              f"joint fit p1 = {fits['joint_p1']:.3f}, p2 = {fits['joint_p2']:.3f} (paper without a layer 0.34, -0.19); "
+              f"M_w: p = {fits.get('p_M', float('nan')):.3f} (paper with a layer -0.14); "
               f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
               file=sys.stderr)
     return 0
@@ -179,22 +214,31 @@ def _run_bundled(args) -> int:
     if not runs:
         raise InputError("no bundled DEM predictions found in models/dem/data")
     if args.json:
-        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run")
-        print(json_text([{k: r[k] for k in keys} for r in runs]))  # valid JSON: null for a number not measured
+        keys = ("name", "speed", "froude", "layer", "H", "theta_deg", "M_w", "mu_x", "mu_z", "particles", "passes_run",
+                "slot_nx")
+        print(json_text([{k: r[k] for k in keys} | {"steady_window_time": [float(v) for v in r["attrs"]["steady_window_time"]],
+                                                     "steady_window_passes": float(r["attrs"]["steady_window_passes"])}
+                         for r in runs]))  # valid JSON: null for a number not measured
     else:
-        print(f"{'name':<12} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
-              f"{'N':>6} {'passes':>6}")
+        print(f"{'name':<16} {'|U_b|':>6} {'Fr':>6} {'layer':>5} {'H':>6} {'theta':>6} {'M_w':>7} {'mu_x':>6} {'mu_z':>6} "
+              f"{'N':>6} {'nx':>4} {'passes':>6} {'steady':>8}")
         for r in runs:
-            print(f"{r['name']:<12} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
+            a = r["attrs"]
+            steady = f"{float(a['steady_window_passes']):.2f}" if a.get("steady_from_data") else "none"
+            print(f"{r['name']:<16} {r['speed']:6.2f} {r['froude']:6.3f} {str(r['layer']):>5} {r['H']:6.1f} "
                   f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
-                  f"{r['passes_run']:6.2f}")
+                  f"{r['slot_nx']:4d} {r['passes_run']:6.2f} {steady:>8}")
+        print("steady: passes of the steady window found from M_w(t) (none: the run never stopped trending)")
     spreads = [read_slot(p) for p in bundled_spread_paths()]
     for ds in spreads:
         a = ds.attrs
         print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
               f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}; p_Y = {float(a['p_Y']):.3f}, "
               f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
-              f"H / similarity {float(a['H_ratio']):.2f}", file=sys.stderr if args.json else sys.stdout)
+              f"H / similarity {float(a['H_ratio']):.2f}; joint fit Y0(1 + t/t0)^p (t > {float(a.get('joint_t_min', 50)):g}): "
+              f"p_Y = {float(a.get('joint_p1', float('nan'))):.3f}, p_X = {float(a.get('joint_p2', float('nan'))):.3f}, "
+              f"mu = {float(a.get('joint_mu', float('nan'))):.2f} (paper without a layer 0.34, -0.19, 0.41)",
+              file=sys.stderr if args.json else sys.stdout)
     if args.plot:
 
         d = Path(args.plot)

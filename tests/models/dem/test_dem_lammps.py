@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from models.dem import inputs as I
-from models.dem.analysis import analyse_slot, analyse_spread
+from models.dem.analysis import analyse_slot, analyse_spread, copies_rms_offset
 from models.dem.params import ContactParams, SlotParams
 from models.dem.parse import iter_dump, parse_series_text
-from models.dem.run import run_in_process, run_lammps, run_slot, run_spread
+from models.dem.run import decorrelate_copies, run_in_process, run_lammps, run_slot, run_spread, spread_setup
 from profilometry.app.cli import main
 from profilometry.io.dem import read_slot
 
@@ -119,6 +119,10 @@ def test_tiny_spread_from_the_slot(tiny_slot, tmp_path):
     assert len(ser["time"]) == len(frames) and np.isfinite(ser["H"]).all() and (ser["H"] > 2).all()
     assert {f"{a}_{k}" for a in ("A", "p", "t_v") for k in "HXY"} <= set(fits)
     assert fits["V"] > 0 and np.isfinite(ser["V"]).all()
+    # the wedge mass M_w(t) of the series (no layer: every grain rides with the blade, M_w about the grains)
+    mw = ser["M_w"][1:]  # block averages: none yet at step 0
+    assert np.isfinite(mw).all() and np.all(np.abs(mw - q.particles) < 0.5 * q.particles)
+    assert {"joint_p1", "joint_p2", "joint_mu"} <= set(fits)  # (p_M needs 4 samples of M_w: tested without LAMMPS)
     # grains are conserved, and the mound's volume with them (to the surface's resolution)
     assert np.ptp(ser["V"]) < 0.2 * np.mean(ser["V"])
 
@@ -154,3 +158,59 @@ def test_gran_hooke_is_the_same_contact_law(tmp_path):
     np.testing.assert_allclose(b[:, 1:6], a[:, 1:6], rtol=0, atol=1e-3)
     with pytest.raises(ValueError, match="style"):
         dataclasses.replace(C, style="hertz").validate()
+
+
+def _by_id(frame, key):
+    return frame[key][np.argsort(frame["id"])]
+
+
+def test_settled_run_stopped_and_resumed_matches_an_uninterrupted_one(tmp_path):
+    # the paper-size runner on a miniature: settle (base at rest), run, "stop" (the final restart file is
+    # removed, as if killed after the periodic one), resume; against the same run uninterrupted
+    p = SlotParams(speed=2.0, layer=True, gap=4.0, particles=300, nx=16, ny=3, behind=3, blade_height=40.0,
+                   steps=1200, sample_every=200, seed=5)
+    run_slot(p, tmp_path / "full", settle_steps=400, restart_every=200, in_process=True)
+    run_slot(p.replace(steps=600), tmp_path / "part", settle_steps=400, restart_every=200, in_process=True)
+    (tmp_path / "part" / "restart.slot.final").unlink()
+    run = run_slot(p, tmp_path / "part", resume=True, restart_every=200, in_process=True)
+    assert len(run.series) == 2
+    full = {f.step: f for f in iter_dump(tmp_path / "full" / "dump.0.slot")}
+    resumed = {f.step: f for f in iter_dump(run.dumps[1])}
+    assert sorted(resumed) == [600, 800, 1000, 1200]
+    a, b = full[1200], resumed[1200]
+    assert len(b) == p.particles and np.array_equal(np.sort(a["id"]), np.sort(b["id"]))
+    moved = np.abs(_by_id(a, "x") - _by_id(full[1000], "x")).max()  # ~0.5 radii in 200 steps
+    # LAMMPS recomputes the forces from the full-step velocities on reading a restart (the damping saw the
+    # half-step ones): a one-off kick of order dt; measured 0.014 radii after 600 steps, no exponential growth
+    for key in ("x", "z"):
+        assert np.abs(_by_id(a, key) - _by_id(b, key)).max() < 0.1 * moved
+    sf = parse_series_text((tmp_path / "full" / "series.0.txt").read_text())
+    sr = parse_series_text(run.series[1].read_text())
+    np.testing.assert_allclose(sr[:, 4], sf[sf[:, 0] > 600, 4], rtol=5e-3)  # sum of vx: M_w(t)
+    # the settled state was the start: the grains had packed before the base moved
+    assert (tmp_path / "part" / "settle" / "restart.settle.final").exists()
+    settle = parse_series_text((tmp_path / "part" / "settle" / "series.settle.txt").read_text())
+    assert abs(settle[-1, 4]) < 0.05 * abs(sf[0, 4])
+
+
+def test_copies_decorrelate_before_the_half_cone_cut(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    wide, before, after = decorrelate_copies(wd, p, tmp_path, copies=3, steps=1000, in_process=True)
+    assert before < 1e-9  # replicate_y: identical copies
+    assert after > 0.5  # measured 1.6 radii (0.0003 without the velocity noise)
+    assert len(wide) == 3 * p.particles
+    q, text, res, yc = spread_setup(wd, p, copies=3, steps=100, sample_every=50, wide=wide)
+    assert 0.1 * 3 * p.particles < q.particles < 3 * p.particles and yc == pytest.approx(q.width / 2)
+    n_atoms = int(text.splitlines()[2].split()[0])
+    assert n_atoms > q.particles  # plus the base and the blade
+    assert copies_rms_offset(np.arange(1, len(wide) + 1), wide, n_per_copy=p.particles, width=p.width) == after
+
+
+def test_dem_slot_analyse_only_states_size_window_and_throughput(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    out = tmp_path / "a.h5"
+    assert main(["dem", "slot", "--analyse-only", "--workdir", str(wd), "-q", "-o", str(out)]) == 0
+    a = read_slot(out).attrs
+    assert a["slot"].startswith("16 x 3 DELTA") and int(a["particles"]) == p.particles
+    assert int(a["steps_run"]) == 6000 and int(a["ranks"]) == 1 and float(a["atom_steps_per_s"]) > 1e5
+    assert len(a["steady_window_time"]) == 2 and "steady_window" in a["steady_rule"]
