@@ -72,7 +72,7 @@ from profilometry.core.measures import (
     shape_depths,
     tip_position,
 )
-from profilometry.core.scales import paper_scales
+from profilometry.core.scales import paper_scales, paper_scales_std
 from profilometry.core.types import LateralSet
 
 logger = logging.getLogger(__name__)
@@ -597,7 +597,13 @@ def lateral_profiles(
     if mu is not None and y0 is not None and mass is not None and material is not None:
         V = material.volume_mm3(mass)
         attrs["volume_mm3"] = V
-        attrs.update(paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0), omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"), delta_mm=_float_attr(ps.attrs, "delta_mm")))
+        sc = paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0), omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"),
+                          delta_mm=_float_attr(ps.attrs, "delta_mm"))
+        attrs.update(sc)
+        # table 1's theta_M error (for a mu taken from it) and density range, propagated (all systematic)
+        mu_std = material.mu_M_std if attrs["mu_source"].startswith("tan(theta_M)") else 0.0
+        attrs["volume_mm3_std"] = material.volume_std_mm3(mass)
+        attrs.update(paper_scales_std(sc, mu=float(mu), mu_std=mu_std, volume_mm3=V, volume_std_mm3=attrs["volume_mm3_std"]))
     if std:
         attrs["uncertainty"] = (f"NAME_std_stat: parametric bootstrap of each frame's depth at the blade ({SWEEP_DRAWS} draws per sweep, "
                                 "seeded by the sweep's index); NAME_std_sys: the heights moved by their h_std_sys")

@@ -71,7 +71,7 @@ from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
-from profilometry.core.scales import G_MM_S2, froude_number, paper_scales
+from profilometry.core.scales import G_MM_S2, froude_number, paper_scales, paper_scales_std
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
@@ -213,6 +213,11 @@ def experiment_parameters(exp: Experiment) -> dict:
         sc = paper_scales(mu=p["mu"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], omega_rad_s=p["omega_rad_s"],
                           delta_mm=p["delta_mm"] or 0.0)
         p["H0_mm"], p["C"], p["t0_scale_s"] = sc["H0_mm"], sc["C"], sc.get("t0_s")
+        if mat is not None:  # table 1's errors (a mu or density the experiment file gives is taken as exact)
+            std = paper_scales_std(sc, mu=p["mu"], mu_std=0.0 if "mu" in e else mat.mu_M_std, volume_mm3=p["volume_mm3"],
+                                   volume_std_mm3=0.0 if "rho_g_cm3" in e else p["volume_mm3"] * mat.rho_std_g_cm3 / mat.rho_g_cm3)
+            p["H0_mm_std"], p["C_std"], p["t0_scale_s_std"] = std["H0_mm_std"], std["C_std"], std.get("t0_s_std")
+            p["H0_mm_std_sys"], p["C_std_sys"], p["t0_scale_s_std_sys"] = std["H0_mm_std"], std["C_std"], std.get("t0_s_std")
     return p
 
 
@@ -678,7 +683,8 @@ SUMMARY_ROWS = [
     ("last complete sweep: time (s)", "lateral_time_s", ".3g", None),
     ("  y− (mm)", "lateral_y_minus_mm", ".4g", "lateral_y_minus_mm_std"), ("  y+ (mm)", "lateral_y_plus_mm", ".4g", "lateral_y_plus_mm_std"),
     ("  y_max (mm)", "lateral_y_max_mm", ".4g", "lateral_y_max_mm_std"), ("  H_max (mm)", "lateral_H_max_mm", ".3g", "lateral_H_max_mm_std"),
-    ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", None), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", None), ("C = μδ/H0", "C", ".3g", None),
+    ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", "H0_mm_std"), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", "t0_scale_s_std"),
+    ("C = μδ/H0", "C", ".3g", "C_std"),
     ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
     ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
     ("laser-sheet RMS (mm)", "laser_plane_rms_mm", ".3g", None), ("laser points", "laser_points", ".3g", None),
@@ -762,7 +768,8 @@ def model_section(out: Path) -> list[str]:
 
 
 def _scales(p: dict) -> Scales:
-    return Scales(p.get("H0_mm"), p.get("t0_scale_s"), p.get("C"))
+    return Scales(**{k: p.get(k) for k in ("H0_mm", "t0_scale_s", "C", "H0_mm_std", "t0_scale_s_std", "C_std",
+                                            "H0_mm_std_sys", "t0_scale_s_std_sys", "C_std_sys")})
 
 
 def run_experiment(experiment, *, out_dir=None, quiet: bool = False, force: bool = False, with_dem: bool = True) -> ExperimentResult:
@@ -822,7 +829,10 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
         lat = read_lateral(lateral)
         la = lat.attrs
         numbers.lateral = LateralNumbers.from_lateral(lat)
-        numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"))
+        numbers.scales = numbers.scales.updated(H0_mm=la.get("H0_mm"), t0_scale_s=la.get("t0_s"), C=la.get("C"),
+                                                H0_mm_std=la.get("H0_mm_std"), t0_scale_s_std=la.get("t0_s_std"), C_std=la.get("C_std"),
+                                                H0_mm_std_sys=la.get("H0_mm_std_sys"), t0_scale_s_std_sys=la.get("t0_s_std_sys"),
+                                                C_std_sys=la.get("C_std_sys"))
     models = _step_models(run, master, lateral)
     if "fit" in models:
         numbers.fit = FitNumbers.from_json(json.loads(Path(models["fit"]).read_text()))

@@ -7,7 +7,7 @@ display text (:attr:`ComparisonResult.curve_gaps`), the numbers have names.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -79,11 +79,17 @@ class Scales:
     H0_mm: float | None = None
     t0_scale_s: float | None = None
     C: float | None = None
+    #: 1-sigma of each (systematic: table 1's theta_M error and density range, core.scales.paper_scales_std)
+    H0_mm_std: float | None = None
+    t0_scale_s_std: float | None = None
+    C_std: float | None = None
+    H0_mm_std_sys: float | None = None
+    t0_scale_s_std_sys: float | None = None
+    C_std_sys: float | None = None
 
-    def updated(self, *, H0_mm=None, t0_scale_s=None, C=None) -> Scales:
-        """These scales with the given ones (not None) in their place."""
-        return Scales(H0_mm if H0_mm is not None else self.H0_mm, t0_scale_s if t0_scale_s is not None else self.t0_scale_s,
-                      C if C is not None else self.C)
+    def updated(self, **given) -> Scales:
+        """These scales with the given ones (not None) in their place (keywords: the field names)."""
+        return replace(self, **{k: v for k, v in given.items() if v is not None})
 
 
 @dataclass

@@ -78,6 +78,20 @@ class Material:
         """Leading-order perpendicular slope ``tan(theta_M)``."""
         return math.tan(math.radians(self.theta_M_deg))
 
+    @property
+    def mu_M_std(self) -> float:
+        """1-sigma of :attr:`mu_M` from ``theta_M_err_deg`` (``sec^2 theta_M`` times it, in radians)."""
+        return math.radians(self.theta_M_err_deg) / math.cos(math.radians(self.theta_M_deg)) ** 2
+
+    @property
+    def rho_std_g_cm3(self) -> float:
+        """1-sigma of :attr:`rho_g_cm3`: the loose-to-compacted range taken as uniform (half-range / sqrt 3), g/cm^3."""
+        return 0.5 * abs(self.rho_compacted_g_cm3 - self.rho_loose_g_cm3) / math.sqrt(3.0)
+
+    def volume_std_mm3(self, mass_g: float) -> float:
+        """1-sigma of :meth:`volume_mm3` from :attr:`rho_std_g_cm3` (the mass taken as exact), mm^3."""
+        return self.volume_mm3(mass_g) * self.rho_std_g_cm3 / self.rho_g_cm3
+
     def volume_mm3(self, mass_g: float) -> float:
         """Volume ``V = m / rho`` of ``mass_g`` grams of this material, mm^3."""
         return float(mass_g) / self.rho_g_cm3 * 1000.0

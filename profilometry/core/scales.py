@@ -40,7 +40,7 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 
-__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales"]
+__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales", "paper_scales_std"]
 
 #: Gravity, mm/s^2.
 G_MM_S2 = 9810.0
@@ -149,6 +149,50 @@ def advection_number(*, mu: float, delta_mm: float, H0_mm: float) -> float:
     if not math.isfinite(delta):
         raise ParameterError("delta_mm", f"must be finite, got {delta_mm!r}")
     return mu * delta / H0
+
+
+def paper_scales_std(scales: dict, *, mu: float, mu_std: float, volume_mm3: float, volume_std_mm3: float) -> dict:
+    """1-sigma of the scales of :func:`paper_scales` from those of mu and V (linear propagation, mm, s, 1).
+
+    ``H0 = sqrt(2 mu V / y0)`` goes as ``mu**0.5 V**0.5``, ``t0 = mu y0 / (Omega H0)``
+    and ``C = mu delta / H0`` as ``mu**0.5 V**-0.5``: each has the relative
+    1-sigma ``0.5 * hypot(mu_std / mu, volume_std_mm3 / volume_mm3)`` (y0,
+    Omega and delta taken as exact).  Both parts come from table 1 (the
+    material's theta_M and its density range): they are systematic, the same
+    for every sweep and experiment of a material.
+
+    Parameters
+    ----------
+    scales : dict
+        What :func:`paper_scales` returned (``H0_mm``, ``t0_s``, ``C``, those present).
+    mu, mu_std : float
+        tan(theta_M) and its 1-sigma.
+    volume_mm3, volume_std_mm3 : float
+        The pile's volume and its 1-sigma, mm^3.
+
+    Returns
+    -------
+    dict
+        ``NAME_std`` and ``NAME_std_sys`` (equal) for each scale of ``scales``.
+
+    Examples
+    --------
+    >>> sc = paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)
+    >>> round(paper_scales_std(sc, mu=0.5, mu_std=0.05, volume_mm3=6.0e5, volume_std_mm3=0.0)["H0_mm_std"] / sc["H0_mm"], 3)
+    0.05
+    """
+    for name, v in (("mu", mu), ("volume_mm3", volume_mm3)):
+        if not (np.isfinite(v) and v > 0):
+            raise ParameterError(name, f"must be a positive number, got {v!r}")
+    for name, v in (("mu_std", mu_std), ("volume_std_mm3", volume_std_mm3)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ParameterError(name, f"must be a finite number >= 0, got {v!r}")
+    rel = 0.5 * float(np.hypot(mu_std / mu, volume_std_mm3 / volume_mm3))
+    out = {}
+    for key in ("H0_mm", "t0_s", "C"):
+        if key in scales:
+            out[f"{key}_std"] = out[f"{key}_std_sys"] = rel * abs(float(scales[key]))
+    return out
 
 
 def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: float | None = None,

@@ -31,6 +31,9 @@ def test_demo_recovers_the_sample_truth(demo):
     assert abs(numbers["s_tip"] / truth["s_tip"] - 1) < 0.03
     # the lateral fit of the rotating-bulldozer model finds the dune's slope within its error bars (3 sigma)
     assert abs(numbers["fit_mu"] - truth["mu"]) < 3 * numbers["fit_mu_err"] + 0.02
+    # the rescaling's scales carry table 1's errors (theta_M +- 0.5 deg, the density range): about 1 % for the sample
+    for key in ("H0_mm", "t0_scale_s", "C"):
+        assert 0.003 < numbers[f"{key}_std"] / numbers[key] < 0.05, key
 
 
 def test_demo_writes_every_file_and_figure(demo):

@@ -7,7 +7,7 @@ from profilometry.analysis import lateral as L
 from profilometry.analysis.lateral import despike
 from profilometry.analysis.master import blade_depths
 from profilometry.app.cli import main
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.io.lateral import read_lateral
 from profilometry.io.profiles import write_profiles
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
@@ -185,3 +185,24 @@ def test_despike_removes_an_isolated_misread_frame_only():
     keep = np.arange(21) != 8
     np.testing.assert_array_equal(out[keep], bad[keep])
     assert np.isfinite(despike(H)).all()
+
+
+def test_paper_scales_std_is_the_linear_propagation_of_table_1s_errors():
+    """H0 ~ mu^1/2 V^1/2, t0 and C ~ mu^1/2 V^-1/2: a finite-difference check of the stated 1-sigma."""
+    from profilometry.core.materials import get_material
+    from profilometry.core.scales import paper_scales, paper_scales_std
+
+    mat = get_material("ballotini_1mm")
+    mu, V = mat.mu_M, mat.volume_mm3(250.0)
+    mu_s, V_s = mat.mu_M_std, mat.volume_std_mm3(250.0)
+    assert 0.0 < mu_s < 0.05 * mu and 0.0 < V_s < 0.05 * V
+    kw = {"y0_mm": 250.0, "omega_rad_s": 0.2, "delta_mm": 20.0}
+    sc = paper_scales(mu=mu, volume_mm3=V, **kw)
+    std = paper_scales_std(sc, mu=mu, mu_std=mu_s, volume_mm3=V, volume_std_mm3=V_s)
+    for key in ("H0_mm", "t0_s", "C"):
+        d_mu = (paper_scales(mu=mu + 1e-6, volume_mm3=V, **kw)[key] - sc[key]) / 1e-6 * mu_s
+        d_V = (paper_scales(mu=mu, volume_mm3=V + 1e-3, **kw)[key] - sc[key]) / 1e-3 * V_s
+        assert std[f"{key}_std"] == pytest.approx(np.hypot(d_mu, d_V), rel=1e-3)
+        assert std[f"{key}_std_sys"] == std[f"{key}_std"]
+    with pytest.raises(ParameterError, match="mu_std"):
+        paper_scales_std(sc, mu=mu, mu_std=-1.0, volume_mm3=V, volume_std_mm3=V_s)
