@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from profilometry.core.geometry import Camera, Plane, intersect_rays_plane, pixels_to_normalized, project_points
+from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, project_points
 
 __all__ = ["KAPPA", "correlation_length", "local_mean_square", "height_std_stat", "Perturbation", "calibration_perturbations",
            "height_std_sys", "combine_std"]
@@ -357,17 +357,32 @@ def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.
 
     base = on_grid(P)
     var = np.zeros(len(xg))
-    normalized: dict[bytes, np.ndarray] = {}  # the undistortion (the cost) once per distinct set of intrinsics
-    for p in perturbations:
+    # every perturbed rig's rays at once: the undistortion (the cost) once per distinct set of intrinsics,
+    # then the rays and their intersections with the perturbed sheets as (perturbation, point) arrays
+    m = len(perturbations)
+    xy = np.empty((m, len(uv), 2))
+    groups: dict[bytes, list[int]] = {}
+    for i, p in enumerate(perturbations):
         key = np.asarray(p.camera.camera_matrix, np.float64).tobytes() + np.asarray(p.camera.dist_coeffs, np.float64).tobytes()
-        if key not in normalized:
-            normalized[key] = pixels_to_normalized(p.camera, uv)
-        xy = normalized[key]
-        Q = intersect_rays_plane(p.camera.centre, np.column_stack([xy, np.ones(len(xy))]) @ p.camera.R, p.sheet)
-        good = np.isfinite(Q).all(axis=1)
+        groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        xy[idx] = pixels_to_normalized(perturbations[idx[0]].camera, uv)
+    R = np.stack([p.camera.R for p in perturbations])
+    C = np.stack([p.camera.centre for p in perturbations])
+    N = np.stack([p.sheet.normal for p in perturbations])
+    d = np.array([p.sheet.d for p in perturbations])
+    D = np.einsum("mnj,mjk->mnk", np.concatenate([xy, np.ones((m, len(uv), 1))], axis=2), R)  # row @ R: R.T @ ray
+    denom = np.einsum("mnk,mk->mn", D, N)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (d - np.einsum("mk,mk->m", C, N))[:, None] / denom
+    bad = ~np.isfinite(t) | (t <= 0) | (np.abs(denom) < 1e-12)  # as core.geometry.intersect_rays_plane
+    Q = C[:, None, :] + t[..., None] * D
+    Q[bad] = np.nan
+    for Qm in Q:
+        good = np.isfinite(Qm).all(axis=1)
         if good.sum() < 2:
             continue
-        var += (on_grid(Q[good]) - base) ** 2
+        var += (on_grid(Qm[good]) - base) ** 2
     return np.where(inside, np.sqrt(var), np.nan)
 
 
