@@ -133,3 +133,58 @@ def test_surface_cli(whole, tmp_path, capsys):
     assert surf.volume_mm3 == pytest.approx(m.volume_mm3, rel=0.03) and png.is_file()
     assert main(["surface", str(prof), "--edge", "-1", "-o", str(tmp_path / "bad.h5")]) == 2
     assert "--edge" in capsys.readouterr().err and not (tmp_path / "bad.h5").exists()
+
+
+def _sample_generator():
+    """sample_data/make_sample_data.py as a module: the sample's camera, sheet and dune (the truth it was rendered from)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "sample_data" / "make_sample_data.py"
+    spec = importlib.util.spec_from_file_location("make_sample_data", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("t, step_mm, y_start, y_end, seed", [(10.0, 10.0, 40.0, 560.0, 7), (6.0, 8.0, 70.0, 490.0, 8)])
+def test_volume_of_a_rendered_sweep_within_3_percent(t, step_mm, y_start, y_end, seed):
+    """Frames rendered with the sample's camera and speckle, the laser swept across the whole dune (frozen at time t),
+    extracted and gridded: the volume within 3 % of the rendered dune's (integrated on a 0.25 x 0.5 mm grid).
+    Measured: -0.73 % and +0.07 %."""
+    from profilometry.core.geometry import Plane
+    from profilometry.core.rig import Rig
+    from profilometry.core.types import ProfileSet
+    from profilometry.extract.extractor import LineExtractor
+    from profilometry.synthetic.laser import GrainTexture, LaserRenderer
+
+    M = _sample_generator()
+    rng = np.random.default_rng(seed)
+    cam, sheet = M.rig_truth()
+    dune = DuneModel(**M.DUNE)
+    surf = dune.surface(t)
+    renderer = LaserRenderer(cam, colour="red", stripe_fwhm_px=3.5, power=190.0, supersample=1)
+    texture = GrainTexture(rng, grain_mm=1.0, contrast=0.2, mean=0.6, extent_mm=600.0, centre=(-dune.delta_mm, 0.0))
+    x = np.arange(0.0, 160.0, 0.5)
+    ex = LineExtractor(Rig(cam, sheet, "red"), x)
+    ys = np.arange(y_start, y_end + 1e-9, step_mm)
+    H, Y = [], []
+    for k, yv in enumerate(ys):
+        dy = yv - dune.y0_mm
+        frame, _ = renderer.render(Plane(sheet.normal, sheet.d + sheet.normal[1] * dy), surf, rng=rng, x_range=(0.0, 160.0),
+                                   table_angle=dune.omega_rad_s * t, texture=texture, speckle_contrast=0.5, speckle_px=1.3,
+                                   ambient=30.0, ambient_gradient=(0.25, -0.2), read_noise=1.0, shot_noise=0.2, blade_height=70.0)
+        if k == 0:
+            ex.prepare(frame, dy)
+        h, _, y_sheet = ex.process(frame, dy)
+        H.append(h)
+        Y.append(y_sheet)
+    H = np.array(H)
+    ps = ProfileSet(x, t + 0.01 * np.arange(len(ys)), H, np.array(Y), np.ones_like(H), {"material": "ballotini_1mm", "mass_g": 250.0})
+    s = surface_from_profiles(ps)
+    xf, yf = np.arange(0.0, 400.0, 0.25), np.arange(-200.0, 900.0, 0.5)
+    Xf, Yf = np.meshgrid(xf, yf)
+    truth = float(np.nansum(np.clip(surf(Xf, Yf), 0.0, None))) * 0.25 * 0.5
+    assert s.complete.tolist() == [True]
+    assert abs(float(s.volume_mm3[0]) / truth - 1) < 0.03, (float(s.volume_mm3[0]), truth)
