@@ -587,20 +587,38 @@ class DemCurve:
     H_grains: float = float("nan")
 
 
+def dem_slot_size(runs: list[dict], froude: float | None) -> int | None:
+    """The slot length (``slot_nx``) whose runs with the layer a comparison at ``froude`` interpolates between.
+
+    The largest slot (the paper's 150 DELTA before the reduced 60) whose
+    runs bracket ``froude``; when none does (or it is unknown), the slot with
+    the most runs with the layer (the larger on a tie), whose nearest end run
+    is then used.  None without runs with the layer.
+    """
+    sizes = sorted({int(r["slot_nx"]) for r in runs if r["layer"]})
+    if not sizes:
+        return None
+    if froude is not None and np.isfinite(froude):
+        for n in reversed(sizes):
+            frs = [float(r["froude"]) for r in runs if r["layer"] and int(r["slot_nx"]) == n]
+            if len(frs) >= 2 and min(frs) <= froude <= max(frs):
+                return n
+    return max(sizes, key=lambda n: (sum(int(r["slot_nx"]) == n and r["layer"] for r in runs), n))
+
+
 def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
     """Bundled DEM master curves to compare with (empty if none are bundled).
 
     The runs with the layer interpolated linearly in Froude number at ``froude``
     (:func:`profilometry.analysis.compare.interpolate_by_froude`; the slowest run
     when it is unknown, the nearest end run outside their range; ``nearest`` set;
-    the runs of one slot size, the one with the most such runs) and every run without the layer.  Both Froude numbers are
+    the runs of one slot size, :func:`dem_slot_size`) and every run without the layer.  Both Froude numbers are
     :func:`profilometry.core.scales.froude_number`'s.
     """
     runs = load_bundled()
     out = []
-    # interpolate within one slot size: the size with the most runs with the layer (the larger on a tie)
-    sizes = sorted({r["slot_nx"] for r in runs if r["layer"]}, key=lambda n: (sum(r["slot_nx"] == n and r["layer"] for r in runs), n))
-    with_layer = [r for r in runs if r["layer"] and r["slot_nx"] == sizes[-1]] if sizes else []
+    size = dem_slot_size(runs, froude)
+    with_layer = [r for r in runs if r["layer"] and r["slot_nx"] == size]
     if with_layer:
         target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in with_layer)
         it = interpolate_by_froude(target, with_layer)

@@ -52,3 +52,21 @@ def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_nu
     # the bundled Froude numbers are froude_number's of the file's speed and depth
     for r in runs:
         assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], g=1.0))
+
+
+def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
+    """Between the bundled paper-size runs (150 DELTA: |U_b| = 1 and 2 with the layer) the comparison interpolates
+    between those, not between the reduced 60 DELTA slot's; elsewhere the slot with the most runs."""
+    from profilometry.app.pipeline import dem_slot_size
+
+    runs = load_bundled()
+    paper = sorted(r["froude"] for r in runs if r["layer"] and r["slot_nx"] == 150)
+    assert len(paper) >= 2
+    mid = 0.5 * (paper[0] + paper[1])
+    assert dem_slot_size(runs, mid) == 150
+    used = [c for c in dem_curves(froude=mid) if c.nearest][0]
+    assert used.froude == pytest.approx(mid) and "paper_layer_U" in used.label
+    assert 20 < used.H_grains < 35  # the paper's wedges: about 30 grains deep (the reduced slot's: 13-15)
+    reduced = sum(r["layer"] and r["slot_nx"] == 60 for r in runs)
+    assert dem_slot_size(runs, 0.01) == (60 if reduced > len(paper) else 150)  # below every run: the most runs
+    assert dem_slot_size(runs, None) == dem_slot_size(runs, 0.01)
