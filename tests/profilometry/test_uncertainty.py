@@ -11,24 +11,14 @@ from profilometry.extract.extractor import LineExtractor
 from profilometry.extract.triangulate import smooth_resample
 from profilometry.extract.uncertainty import calibration_perturbations, correlation_length, height_std_stat
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height
+from tests.profilometry.conftest import rig_a, rig_b
 
 #: noise levels of the coverage table (README): a clean line and a speckled, noisy one
 NOISE = {"low": dict(speckle_contrast=0.3, read_noise=1.0), "high": dict(speckle_contrast=0.7, read_noise=3.0)}
 COMMON = dict(speckle_px=1.2, ambient=40.0, ambient_bgr=(0.9, 1.0, 1.15), shot_noise=0.3, jpeg_quality=90)
 
 
-def _rig_a():
-    """Red laser, vertical sheet, ~0.6 mm of height per px of line shift."""
-    rvec, tvec = look_at_pose([60.0, -400.0, 450.0], [60.0, 200.0, 0.0])
-    cam = Camera([[1400.0, 0, 320.0], [0, 1400.0, 240.0], [0, 0, 1]], (-0.12, 0.05, 0.0005, -0.0005, 0.0), rvec, tvec, (640, 480))
-    return Rig(cam, Plane([0.0, 1.0, 0.0], 200.0), "red")
-
-
-def _rig_b():
-    """Green laser, tilted sheet, camera rolled by 90 degrees (the line runs down the image)."""
-    rvec, tvec = look_at_pose([30.0, -380.0, 420.0], [65.0, 190.0, 5.0], up=(1.0, 0.0, 0.3))
-    cam = Camera([[1350.0, 0, 330.0], [0, 1340.0, 250.0], [0, 0, 1]], (0.06, -0.02, -0.0006, 0.0004, 0.0), rvec, tvec, (640, 480))
-    return Rig(cam, Plane([0.06, 1.0, -0.1], 190.0), "green")
+_rig_a, _rig_b = rig_a, rig_b  # shared with the other extraction tests (tests/profilometry/conftest.py)
 
 
 def _rig_c():
