@@ -43,6 +43,7 @@ KINDS = {
     "profilometry-master/1": "master curve h/H against x/H with theta_M (SPEC.md section 5)",
     "profilometry-lateral/1": "lateral profiles H(sweep, y) with edge tracks (SPEC.md section 6)",
     "profilometry-piv/1": "surface velocity fields by PIV (SPEC.md section 8)",
+    "profilometry-surface/1": "swept surface h(sweep, y, x) with each sweep's volume and mass check (SPEC.md section 8)",
     "profilometry-dem/1": "DEM result of the planar bulldozer (dimensionless)",
     "profilometry-rig/1": "rig: camera, world pose and laser sheet (SPEC.md section 3)",
 }
@@ -156,6 +157,15 @@ def _facts(fmt: str, ds: Dataset) -> list[str]:
         med = f"{np.median(speed):.4g} mm/s" if speed.size else "none valid"
         return [f"{len(ds['time'])} frame pairs on {len(ds['y'])} x {len(ds['x'])} points (y x x); "
                 f"{100 * valid.mean() if valid.size else 0:.1f} % valid vectors; median speed {med}"]
+    if fmt == "profilometry-surface/1":
+        complete = np.asarray(a.get("complete", []), dtype=bool).reshape(-1)
+        lines = [f"{len(ds['time'])} sweeps on {len(ds['y'])} x {len(ds['x'])} points (y x x), y {_span(ds['y'], 'mm')}, "
+                 f"x {_span(ds['x'], 'mm')}"]
+        for k, (t, v) in enumerate(zip(np.asarray(ds["time"], float), np.asarray(ds["volume_mm3"], float))):
+            full = "complete" if k < len(complete) and complete[k] else "partial (did not cross both edges)"
+            lines.append(f"sweep {k}: t = {t:.4g} s, volume {v / 1000.0:.4g} cm3, mass at table 1's densities "
+                         f"{float(np.asarray(ds['mass_loose_g'])[k]):.4g}-{float(np.asarray(ds['mass_compacted_g'])[k]):.4g} g; {full}")
+        return lines
     if fmt == "profilometry-dem/1":
         return [f"{a.get('kind', '?')} run {a.get('run_name', '')}".rstrip() + f"; variables {', '.join(ds.data_vars)}"]
     return []

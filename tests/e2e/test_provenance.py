@@ -136,3 +136,12 @@ def test_info_on_foreign_and_non_hdf5_files(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not an HDF5 file" in err[0] and str(text) in err[0]
     assert main(["info", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_info_on_the_swept_surface_gives_each_sweeps_volume(demo, capsys):
+    assert main(["info", str(demo / "surface.h5")]) == 0
+    out = capsys.readouterr().out
+    assert "swept surface h(sweep, y, x)" in out and "not written by profilometry" not in out
+    assert "sweep 0: t = " in out and " cm3, mass at table 1's densities " in out
+    info = file_info(demo / "surface.h5")
+    assert info["package"] and info["inputs"]["source"]["state"] == "matches"
