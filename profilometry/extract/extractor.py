@@ -295,6 +295,7 @@ class LineExtractor:
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
         self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
+        self._moved: tuple = (None, [])  # (traverse offset, the perturbations with their sheets shifted to it)
 
     def __getstate__(self):
         """Pickled for a worker process: options, reference and search bands; the per-thread and per-pixel caches are rebuilt there."""
@@ -377,22 +378,27 @@ class LineExtractor:
             degree = smooth_degree_for(window, self.smooth_degree_option, along)
         return window, degree
 
-    def smooth(self, P: np.ndarray, amp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points."""
-        window, degree = self.smoothing(P)
+    def smooth(self, P: np.ndarray, amp: np.ndarray, smoothing: tuple[float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points
+        (``smoothing``: :meth:`smoothing` of ``P`` when already known)."""
+        window, degree = smoothing or self.smoothing(P)
         h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
         return h.astype(np.float32), a.astype(np.float32)
 
-    def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`)."""
-        window, degree = self.smoothing(P)
+    def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0,
+                   smoothing: tuple[float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`;
+        ``smoothing``: :meth:`smoothing` of ``P`` when already known)."""
+        window, degree = smoothing or self.smoothing(P)
         stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree)
         if self._perturbations is None:
             centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
             self._perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
                                                             board={"cols": self.rig.board.cols, "rows": self.rig.board.rows, "square_mm": self.rig.board.square_mm},
                                                             centre_xy=centre)
-        moved = [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in self._perturbations]
+        if self._moved[0] != y_offset:  # the perturbed sheets at this traverse offset (the last offset's kept)
+            self._moved = (y_offset, [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in self._perturbations])
+        moved = self._moved[1]
         sys = height_std_sys(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), P, self.x_grid, moved)
         nan = ~np.isfinite(h)
         return np.where(nan, np.nan, stat).astype(np.float32), np.where(nan, np.nan, sys).astype(np.float32)
@@ -421,8 +427,9 @@ class LineExtractor:
         """:meth:`process` with the heights' uncertainty: ``(h, amplitude, y, h_std_stat, h_std_sys)`` (mm, per point)."""
         P, amp = self.line_points(frame, y_offset)
         P = self.drop_blade_points(P, y_offset)
-        h, a = self.smooth(P, amp)
-        stat, sys = self.height_std(P, h, y_offset)
+        sm = self.smoothing(P)  # once: the heights and their uncertainty use the same window
+        h, a = self.smooth(P, amp, sm)
+        stat, sys = self.height_std(P, h, y_offset, sm)
         return h, a, self.sheet_y(y_offset), stat, sys
 
     def scales(self, y_offset: float = 0.0, z: float = 0.0) -> tuple[float, float]:
