@@ -386,7 +386,13 @@ def _in_child(fn, p: Path):
         sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
         how = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else f"exit {os.WEXITSTATUS(status)}"
         raise InputError(f"{p}: damaged HDF5 file: the HDF5 library crashes reading it ({how})")
-    ok, value = pickle.loads(data)
+    if os.WEXITSTATUS(status) != 0:  # the child failed while sending its result (out of memory pickling it)
+        raise InputError(f"{p}: damaged HDF5 file: reading it fails (exit {os.WEXITSTATUS(status)}): what it holds does not fit "
+                         "in the memory its size allows")
+    try:
+        ok, value = pickle.loads(data)
+    except Exception:  # noqa: BLE001 - a result cut short
+        raise InputError(f"{p}: damaged HDF5 file: cannot be read (truncated or overwritten?)") from None
     if not ok:
         raise InputError(value)
     return value
@@ -423,8 +429,26 @@ def readable_hdf5(path: str | os.PathLike) -> bool:
         return False
 
 
+def quiet_nans(a):
+    """``a`` with every signalling NaN made a quiet one (other values and non-float data unchanged).
+
+    A flipped byte can leave a signalling NaN in float data; numpy then warns
+    ("invalid value encountered") on every cast or sum of it.  Quiet NaN is
+    what the formats mean by "not measured".
+    """
+    if isinstance(a, np.ndarray) and a.dtype.kind in "fc":
+        nan = np.isnan(a)
+        if nan.any():
+            a = a.copy()
+            a[nan] = np.nan
+    elif isinstance(a, np.floating) and np.isnan(a):
+        a = a.dtype.type(np.nan)
+    return a
+
+
 def attr_value(v):
     """Decode an HDF5 attribute into a plain Python value."""
+    v = quiet_nans(v)
     if isinstance(v, bytes):
         v = v.decode()
     if isinstance(v, np.ndarray) and v.ndim == 0:
@@ -482,12 +506,12 @@ def _load(p: Path) -> Dataset:
                                      "more than the file can hold")
             for name, obj in items:
                 if obj.is_scale or (obj.ndim == 1 and obj.dims[0] and obj.dims[0][0].name == obj.name):
-                    ds.coords[name] = obj[()]
+                    ds.coords[name] = quiet_nans(obj[()])
             for name, obj in items:
                 if name in ds.coords:
                     continue
                 dims = tuple(obj.dims[k][0].name.lstrip("/") if len(obj.dims[k]) else f"dim_{k}" for k in range(obj.ndim))
-                ds.data_vars[name] = (dims, obj[()])
+                ds.data_vars[name] = (dims, quiet_nans(obj[()]))
             for name, obj in items:
                 a = {k: attr_value(v) for k, v in obj.attrs.items() if k not in _INTERNAL_ATTRS}
                 if a:

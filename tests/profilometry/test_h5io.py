@@ -1,5 +1,6 @@
 import hashlib
 
+import h5py
 import numpy as np
 import pytest
 import xarray as xr
@@ -203,3 +204,21 @@ def test_dem_and_piv_files_are_described(tmp_path):
                 assert x[name].attrs.get("units") and x[name].attrs.get("long_name"), (p.name, name)
     with xr.open_dataset(piv, engine="h5netcdf") as x:
         assert x["valid"].dtype == bool and x["U_x"].attrs["units"] == "mm s-1"
+
+
+def test_signalling_nans_read_back_as_quiet_nans(tmp_path):
+    """A flipped byte can leave a signalling NaN in float data: it reads back as NaN that casts and sums without a warning
+    (warnings are errors in this suite)."""
+    p = write_dataset(tmp_path / "a.h5", _ds())
+    bits = np.array([0x7F800001, 0xFF800123], dtype=np.uint32).view(np.float32)
+    with h5py.File(p, "r+") as f:
+        f["h"][0, :2] = bits
+        f.attrs["mass_g"] = bits.astype(np.float32)[0]
+    raw = h5py.File(p, "r")["h"][0, :2]
+    with pytest.warns(RuntimeWarning):
+        np.asarray(raw, dtype=np.float64)  # the trap this guards against
+    back = read_dataset(p)
+    h = np.asarray(back["h"], dtype=np.float64)
+    assert np.isnan(h[0, :2]).all() and np.isnan(h[1, 2])
+    assert_array_equal(h[2:], _ds()["h"][2:])
+    assert np.isnan(float(back.attrs["mass_g"]))
