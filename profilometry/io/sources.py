@@ -32,6 +32,7 @@ import numpy as np
 from profilometry.core.errors import InputError
 from profilometry.core.log import get_logger
 from profilometry.io.frames import FRAME_LOG, read_frames_csv
+from profilometry.io.keyframes import key_frames
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
            "FRAME_LOG", "decode_jpeg", "AviIndex", "avi_index",
@@ -542,7 +543,10 @@ class VideoSource(FrameSource):
     in the file's index, otherwise the frame's timestamp
     (``CAP_PROP_POS_MSEC`` times the frame rate).  A frame lost to damaged
     bytes (a chunk header too) is a frame with ``image=None`` at its own
-    number, and the frames after it keep theirs.
+    number, and the frames after it keep theirs.  In a video whose codec
+    predicts frames from earlier ones, the frames after a lost one up to the
+    next key frame (the container's table, :func:`~profilometry.io.keyframes.key_frames`)
+    decode from a reference FFmpeg does not have: they are lost too.
     """
 
     max_consecutive_failures = 25
@@ -562,6 +566,8 @@ class VideoSource(FrameSource):
         self.encoded = bool(encoded)
         #: where each frame lies in an MJPG AVI file (None: frames read with OpenCV)
         self.index = self._jpeg_index()
+        #: the key frames' numbers where the container lists them (None: every frame decodes on its own)
+        self.keys = key_frames(self.path, self.fps) if self.index is None else None
         if self.index is not None:
             self.count = len(self.index.offsets)
             lost = int((self.index.offsets < 0).sum())
@@ -644,6 +650,9 @@ class VideoSource(FrameSource):
                     cap, raw = self._open()
             i = start  # the next number handed out
             failures, last, timed = 0, None, self.fps is not None
+            keys = None if self.keys is None else set(self.keys.tolist())
+            broken = None  # the last lost frame while the frames after it decode from it (no key frame since)
+            dependent: list[int] = []
             while failures < self.max_consecutive_failures:
                 if not cap.grab():
                     failures += 1  # a lost frame: its number follows from the next frame's timestamp
@@ -658,20 +667,38 @@ class VideoSource(FrameSource):
                     continue  # before ``start``
                 while i < j:
                     yield self._lost(i)
+                    broken = i if broken is None else broken
                     i += 1
+                if broken is not None and keys is not None and i not in keys:
+                    dependent.append(i)  # decoded from a lost reference: concealed, not the scene
+                    yield self._lost(i)
+                    i += 1
+                    continue
+                if dependent:
+                    self._report_dependent(dependent, broken)
+                    dependent = []
+                broken = None
                 ok, img = cap.retrieve()
                 if not ok or img is None or img.size == 0:
                     yield self._lost(i)
+                    broken = i if broken is None else broken
                 elif raw:
                     yield Frame(i, None, f"frame {i}", encoded=img.reshape(-1))
                 else:
                     yield Frame(i, img, f"frame {i}")
                 i += 1
+            if dependent:
+                self._report_dependent(dependent, broken)
             while self.count is not None and i < self.count:  # lost at the end
                 yield self._lost(i)
                 i += 1
         finally:
             cap.release()
+
+    def _report_dependent(self, frames: list[int], lost: int | None) -> None:
+        which = ", ".join(map(str, frames)) if len(frames) <= 8 else f"{len(frames)} from {frames[0]} to {frames[-1]}"
+        logger.warning("%s: frame%s %s come after lost frame %s before the next key frame: they decode from a missing "
+                       "reference (stored as NaN)", self.path.name, "" if len(frames) == 1 else "s", which, lost)
 
 
 def _frame_number(path: Path, position: int) -> int:
