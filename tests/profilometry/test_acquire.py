@@ -21,6 +21,7 @@ from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Rig
 from profilometry.io.experiment import load_experiment
 from profilometry.io.frames import read_frames_csv
+from profilometry.io.keyframes import key_frames
 from profilometry.io.meta import parse_meta
 from profilometry.io.rig import save_rig
 from profilometry.synthetic.virtual_camera import DuneScene, bars_index, bars_pattern
@@ -135,17 +136,19 @@ def test_png_writer_is_lossless_and_leaves_no_partial_file(tmp_path, monkeypatch
 
 def test_ffv1_writer_is_lossless_and_falls_back_to_png(tmp_path, monkeypatch):
     rng = np.random.default_rng(4)
-    frames = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(3)]
+    frames = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(15)]
     w, src = open_writer(tmp_path / "a", "ffv1", fps=25.0, size=(32, 24))
     assert src == "video.mkv" and w.kind == "ffv1"
     for i, f in enumerate(frames):
         w.write(i, f)
     w.close()
     cap = cv2.VideoCapture(str(tmp_path / "a" / "video.mkv"))
-    back = [cap.read()[1] for _ in range(3)]
+    back = [cap.read()[1] for _ in range(15)]
     cap.release()
     for a, b in zip(frames, back):
         np.testing.assert_array_equal(a, b)
+    # every frame a key frame: a damaged frame loses only itself
+    assert key_frames(tmp_path / "a" / "video.mkv", 25.0) is None
 
     def unavailable(*a, **k):
         raise writers.WriterUnavailable("no FFV1 encoder here")
