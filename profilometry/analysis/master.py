@@ -58,6 +58,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
@@ -104,6 +105,7 @@ __all__ = [
     "auto_window_start",
     "master_curve",
     "master_uncertainty",
+    "bootstrap_std_factor",
     "MASTER_RESULTS",
 ]
 
@@ -600,6 +602,36 @@ def _omega(attrs) -> float | None:
 MASTER_RESULTS = ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "H_mean_mm")
 #: bootstrap resamples of the profiles for the statistical part
 BOOTSTRAP = 200
+#: the normal distribution's two-sided 95 % quantile: a result's 95 % interval is +-Z95 NAME_std
+Z95 = 1.959963984540054
+
+
+def bootstrap_std_factor(n: int) -> float:
+    """The small-sample factor of a bootstrap over ``n`` profiles: ``sqrt(n / (n - 1)) t_{0.975, n-1} / Z95``.
+
+    The standard deviation over resamples of ``n`` profiles is the plug-in
+    one, ``(n - 1) / n`` of the unbiased variance, and it is itself estimated
+    from ``n`` profiles, so the 95 % interval of a result is Student's
+    ``t_{0.975, n-1}`` of it, not 1.96.  The stated 1-sigma is the bootstrap
+    standard deviation times this factor, so that ``+-1.96 NAME_std`` is that
+    interval (1.096 for 20 profiles, 1.58 for 5; NaN below 2).  On the
+    synthetic sets of ``tests/profilometry/test_master_uncertainty.py`` (20
+    profiles), theta_M's interval covered the truth in 92.5 % of 120 seeds
+    with long wobbles (90.8 % with the bare bootstrap standard deviation) and
+    99 % with speckle-like errors (95 %).
+
+    Parameters
+    ----------
+    n : int
+        Number of profiles resampled.
+
+    Returns
+    -------
+    float
+    """
+    if n < 2:
+        return math.nan
+    return math.sqrt(n / (n - 1.0)) * float(student_t.ppf(0.975, n - 1)) / Z95
 
 
 def _results(s_grid, hs, H) -> dict:
@@ -616,7 +648,9 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
 
     Statistical: the standard deviation over ``n_boot`` bootstrap resamples
     (seeded) of the profiles, each resample's curve measured with the same
-    rules (:func:`~profilometry.core.measures.master_measures`).
+    rules (:func:`~profilometry.core.measures.master_measures`), times the
+    small-sample factor :func:`bootstrap_std_factor` (so that +-1.96 of it is
+    the 95 % interval with Student's t for ``n`` profiles).
     Systematic: the calibration's height error is correlated between
     frames, so it does not average away: every profile is moved by its
     ``h_std_sys`` at once (the 1-sigma shift), its depth at the blade taken
@@ -660,10 +694,11 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
             boots[k].append(v)
         curves.append(scaled_statistics(hs[pick])[0])
     out = {"mean_std_stat": np.full(len(s_grid), np.nan), "mean_std_sys": np.full(len(s_grid), np.nan)}
+    factor = bootstrap_std_factor(n)
     if len(curves) >= 10:
         c = np.array(curves)
         enough = np.isfinite(c).sum(axis=0) >= 10
-        out["mean_std_stat"][enough] = [float(np.std(col[np.isfinite(col)], ddof=1)) for col in c[:, enough].T]
+        out["mean_std_stat"][enough] = [factor * float(np.std(col[np.isfinite(col)], ddof=1)) for col in c[:, enough].T]
     sys = {k: math.nan for k in MASTER_RESULTS}
     if h_std_sys is not None:
         d = np.nan_to_num(np.atleast_2d(np.asarray(h_std_sys, dtype=np.float64)), nan=0.0)
@@ -677,7 +712,7 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
     for k in MASTER_RESULTS:
         b = np.asarray(boots[k], dtype=np.float64)
         b = b[np.isfinite(b)]
-        stat = float(np.std(b, ddof=1)) if len(b) >= 10 else math.nan
+        stat = factor * float(np.std(b, ddof=1)) if len(b) >= 10 else math.nan
         out[f"{k}_std_stat"] = stat
         out[f"{k}_std_sys"] = sys[k]
         out[f"{k}_std"] = float(np.hypot(stat, sys[k])) if math.isfinite(sys[k]) else stat
@@ -798,7 +833,8 @@ def master_curve(
     unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree)
     mean_std_stat, mean_std_sys = unc.pop("mean_std_stat"), unc.pop("mean_std_sys")
     attrs.update(unc)
-    attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0); NAME_std_sys: "
+    attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0), its standard deviation "
+                            f"times {bootstrap_std_factor(len(H)):.4g} (sqrt(n/(n-1)) t_0.975,n-1 / 1.96: +-1.96 NAME_std is the 95 % interval); NAME_std_sys: "
                             "every profile moved by its h_std_sys at once (the calibration's error, correlated between frames)")
     fr = np.full(len(H), np.nan)
     omega = _omega(ps.attrs)
