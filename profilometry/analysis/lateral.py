@@ -58,7 +58,7 @@ import logging
 import math
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import median_filter, uniform_filter1d
 
 from profilometry.analysis.master import BLADE_SKIP_MM, blade_depths, blade_options
 from profilometry.core.errors import InputError, ParameterError
@@ -397,7 +397,8 @@ def sweep_uncertainty(y_frames, H_frames, y_grid, *, edge_mm: float, H_std_stat=
 
     Statistical: a parametric bootstrap (seeded): the frames' depths redrawn
     with their 1-sigma ``H_std_stat`` (independent between frames) about the
-    sweep's shape (a running median of 5 frames), the tracks measured again
+    sweep's shape (a running median of 5 frames, then a running mean of 5),
+    the tracks measured again
     with the same rules; their standard deviation.
     Systematic: the tracks of ``H_sys`` (the depths of the heights moved by
     their calibration 1-sigma, :func:`~profilometry.analysis.master.blade_depths`)
@@ -414,13 +415,15 @@ def sweep_uncertainty(y_frames, H_frames, y_grid, *, edge_mm: float, H_std_stat=
     if H_std_stat is not None and np.isfinite(H_std_stat).any():
         rng = np.random.default_rng(seed)
         sig = np.nan_to_num(np.asarray(H_std_stat, dtype=np.float64), nan=0.0)
-        # the draws scatter about the sweep's noise-free shape (a running median of 5 frames), not about its noisy values:
-        # the maximum and the edges are not linear in the depths, and noise added to noise would overstate them
+        # the draws scatter about the sweep's noise-free shape (a running median of 5 frames, then a running mean of 5),
+        # not about its noisy values: the maximum and the edges are not linear in the depths, and noise added to noise
+        # overstates them (the median alone keeps about half the noise: on the parabolic sweeps of
+        # tests/profilometry/test_master_uncertainty.py the tracks' sigma was 1.12-1.29x their scatter, 1.05-1.13x with the mean)
         Hf = np.asarray(H_frames, dtype=np.float64)
         fin = np.isfinite(Hf)
         shape = Hf.copy()
         if fin.sum() >= 5:
-            shape[fin] = median_filter(Hf[fin], size=5, mode="nearest")
+            shape[fin] = uniform_filter1d(median_filter(Hf[fin], size=5, mode="nearest"), 5, mode="nearest")
         runs = np.array([_tracks(y_frames, shape + rng.normal(0.0, 1.0, len(sig)) * sig, y_grid, edge_mm) for _ in range(int(draws))])
         for k in range(4):
             v = runs[:, k][np.isfinite(runs[:, k])]

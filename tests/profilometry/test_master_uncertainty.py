@@ -1,18 +1,24 @@
 """Uncertainty of the master curve's results (issue 17): how often the 95 % interval of theta_M covers the truth.
 
-Speckle-like errors (correlated over a few mm along x, independent between profiles): the interval covers the
-truth in >= 90 % of seeds (measured 97 % of 30 seeds, 95 % of the 20 the test runs).  Long-wavelength wobbles of random amplitude (a sinusoid per
-profile): 82 % of 40 seeds (90 % of the 20 the test runs); there the bootstrap over 20 profiles understates the spread of theta_M by about a
-quarter (0.27 against 0.37 degrees; the tip rule is not a smooth function of the curve).  That test holds the
-measured level so that it cannot get worse unnoticed.
+The stated 1-sigma is the bootstrap standard deviation over the 20 profiles times the small-sample factor
+sqrt(n/(n-1)) t_0.975,n-1 / 1.96 = 1.096 (analysis.master.bootstrap_std_factor), so that +-1.96 sigma is Student's
+interval.  Measured with master_curve on seeds 0-119 of these sets:
+speckle-like errors (correlated over a few mm along x, independent between profiles): 99 % of 120 seeds (95 % with the
+bare bootstrap standard deviation), median sigma 0.42 degrees (0.38) against an actual spread of 0.35; long-wavelength
+wobbles of random amplitude (a sinusoid per profile): 92.5 % of 120 seeds (90.8 % bare), median sigma 0.29 degrees
+(0.26) against an actual spread of 0.31.  The 82 % of seeds 0-39 reported before was those seeds' bad luck (their spread
+0.37 against 0.31 over 120 seeds; 97.5 % and 97.5 % of seeds 40-79 and 80-119): the bootstrap understates the spread of
+theta_M by about a tenth, not a quarter.  Seeds 0-19, which the tests run: 100 % and 90 %.
 """
 
 import numpy as np
+import pytest
 import xarray as xr
 from scipy.ndimage import gaussian_filter1d
 
-from profilometry.analysis.lateral import lateral_profiles
-from profilometry.analysis.master import MASTER_RESULTS, master_curve
+from profilometry.analysis.lateral import cross_section_depths, lateral_profiles
+from profilometry.analysis.master import MASTER_RESULTS, bootstrap_std_factor, master_curve
+from profilometry.core.measures import profile_edges, profile_maximum
 from profilometry.core.types import ProfileSet
 from profilometry.io.master import read_master, write_master
 from profilometry.plots.figures import plot_master_curve
@@ -58,8 +64,15 @@ def test_theta_m_95_percent_interval_covers_the_truth_in_90_percent_of_seeds():
 
 def test_theta_m_interval_with_long_wobbles_holds_its_measured_coverage():
     cover, width = _coverage(20, wobble=True)
-    assert cover >= 0.75, cover  # measured 82 % of 40 seeds, 90 % of these 20: below the issue's 90 % for this kind of error
-    assert 0.05 < width < 1.0
+    assert cover >= 0.90, cover  # measured 92.5 % of 120 seeds, 90 % of these 20
+    assert 0.05 < width < 0.6  # median 0.29 degrees
+
+
+def test_bootstrap_std_factor_is_students_for_the_number_of_profiles():
+    # t_0.975 with 19 and 4 degrees of freedom: 2.093024 and 2.776445
+    assert bootstrap_std_factor(20) == pytest.approx(np.sqrt(20 / 19) * 2.093024 / 1.959964, rel=1e-6)
+    assert bootstrap_std_factor(5) == pytest.approx(np.sqrt(5 / 4) * 2.776445 / 1.959964, rel=1e-6)
+    assert np.isnan(bootstrap_std_factor(1))
 
 
 def test_every_result_has_its_parts_and_the_systematic_part_follows_h_std_sys():
@@ -95,12 +108,46 @@ def _sweep(rng, sigma):
                       h_std_sys=np.zeros(h.shape))
 
 
-def test_lateral_tracks_stated_sigma_matches_their_scatter_over_seeds():
-    runs = [lateral_profiles(_sweep(np.random.default_rng(seed), 0.4), edge_mm=2.0) for seed in range(30)]
-    for name in ("y_minus", "y_plus", "H_max"):
-        actual = np.std([getattr(r, name)[0] for r in runs], ddof=1)
-        stated = np.sqrt(np.mean([r.std[f"{name}_std_stat"][0] ** 2 for r in runs]))
-        # conservative since the depths come from a fit of the whole cross-section (issue 15): the bootstrap redraws each
-        # frame's depth with the near-blade 1-sigma, which the fit beats near the edges (measured: y- 1.47, y+ 1.39, H_max 1.23)
-        assert 0.7 < stated / actual < 1.6, (name, stated, actual)
-        assert all(r.std[f"{name}_std_sys"][0] == 0 for r in runs)
+def _track_scatter(sigma, draws, seed=7):
+    """The population scatter of the tracks of _sweep's profile: its true depths plus N(0, sigma) per frame, through
+    core.measures' rules (profile_maximum, then profile_edges from y_max), over ``draws`` draws."""
+    y = np.arange(0.0, 400.0, 4.0)
+    H = np.clip(20.0 * (1 - ((y - 200.0) / 150.0) ** 2), 0.0, None)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(draws):
+        Hd = H + rng.normal(0, sigma, len(y))
+        ym, hm = profile_maximum(y, Hd)
+        out.append((*profile_edges(y, Hd, threshold=2.0, y_max=ym), ym, hm))
+    return dict(zip(("y_minus", "y_plus", "y_max", "H_max"), np.std(out, axis=0, ddof=1)))
+
+
+def test_lateral_tracks_stated_sigma_matches_their_scatter():
+    """The stated 1-sigma of the tracks against their scatter (issue 17).
+
+    A frame's offset moves its fitted depth one to one (slope 1.018 over 120 seeds), so the depths' stated 1-sigma
+    (0.4 mm) is right, and the tracks scatter as the true depths plus the offsets through the same rules: over 2000
+    draws y- 2.17, y+ 2.29, y_max 5.40, H_max 0.159 mm.  The 1.47x/1.39x of y-/y+ reported before compared with the
+    scatter of seeds 0-29 alone (1.74/1.91 mm: those seeds' offsets through the rules give the same, bad luck);
+    against the population it was 1.22x/1.18x (y_max 1.12x, H_max 1.29x, rms over 120 seeds), the draws scattering
+    about a running median of the depths that keeps about half their noise.  With a running mean after the median:
+    1.13x/1.09x (y_max 1.05x, H_max 1.10x) over 120 seeds, 1.16x/1.07x/1.02x/1.10x over the 20 seeds run here.
+    """
+    ref = _track_scatter(0.4, 2000)
+    depth_err, offsets, stated = [], [], {k: [] for k in ref}
+    for seed in range(20):
+        ps = _sweep(np.random.default_rng(seed), 0.4)
+        r = lateral_profiles(ps, edge_mm=2.0)
+        for name in ref:
+            stated[name].append(r.std[f"{name}_std_stat"][0])
+            assert r.std[f"{name}_std_sys"][0] == 0
+        if seed < 5:  # the fitted depths follow the frames' offsets (frames with a dune of at least 5 mm)
+            H = np.clip(20.0 * (1 - ((ps.y - 200.0) / 150.0) ** 2), 0.0, None)
+            deep = H >= 5.0
+            depth_err.append(cross_section_depths(ps.x, ps.h)[deep] - H[deep])
+            offsets.append(ps.h[deep, -1])  # the layer at the far end is the frame's offset
+    slope = np.polyfit(np.concatenate(offsets), np.concatenate(depth_err), 1)[0]
+    assert 0.95 < slope < 1.08, slope
+    for name, actual in ref.items():
+        ratio = np.sqrt(np.mean(np.square(stated[name]))) / actual
+        assert 0.8 < ratio < 1.25, (name, ratio)
