@@ -94,7 +94,8 @@ class MasterCurve:
         The scaled profiles on the s grid (kept in memory for figures; written as ``scaled``).
     mean_std_stat, mean_std_sys : ndarray of shape (ns,), optional
         The measurement's 1-sigma of ``mean`` (not the spread ``std`` of the
-        profiles): statistical (bootstrap over the profiles) and systematic
+        profiles): statistical (bootstrap over the profiles, with the
+        small-sample factor of analysis.master.bootstrap_std_factor) and systematic
         (the calibration's, through ``h_std_sys``).
     """
 

@@ -28,7 +28,7 @@ MASTER_VARIABLES: dict[str, tuple[str, ...]] = {
     "froude": ("1", "Froude number of the profile, (omega y)^2 / (g H)"),
     "scaled": ("1", "the profile's h/H on the s grid"),
     "mean_std": ("1", "measurement 1-sigma of mean (statistical and systematic parts in quadrature; not the spread std)"),
-    "mean_std_stat": ("1", "statistical 1-sigma of mean: bootstrap over the profiles (seeded)"),
+    "mean_std_stat": ("1", "statistical 1-sigma of mean: bootstrap over the profiles (seeded), times sqrt(n/(n-1)) t_0.975,n-1 / 1.96"),
     "mean_std_sys": ("1", "systematic 1-sigma of mean: the profiles moved by their calibration error h_std_sys"),
 }
 

@@ -97,7 +97,12 @@ def table():
 
 @pytest.mark.slow
 def test_stated_one_sigma_covers_60_to_76_percent_of_the_errors(table):
-    """Three geometries, two noise levels, 4 rendered frames each (1-sigma should hold 68 % of gaussian errors)."""
+    """Three geometries, two noise levels, 4 rendered frames each (1-sigma should hold 68 % of gaussian errors).
+
+    Seed 0 (this test): 60-76 % per cell, 71 % pooled.  Over seeds 0-5 the cells' means are 68-74 % and each cell
+    scatters by about +-6 % between seeds (59-81 %; 4 frames of errors correlated along the line), pooled 71 %: the
+    76-77 % of geometry c, high noise, is that seed's draw (its mean over the six seeds is 71 %), and a coverage above
+    68 % is a sigma on the safe side, not an overstated precision."""
     for cell, (c1, c2, _) in table.items():
         assert 0.58 <= c1 <= 0.78, (cell, c1)  # one cell: 4 frames of errors correlated along the line
         assert c2 >= 0.85, (cell, c2)
