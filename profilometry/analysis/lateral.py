@@ -37,10 +37,12 @@ Maximum and edges
     ``edge_mm``: walking outward from y_max, the first grid points where H
     falls below it.  Because a dune thinner than about ``x_1 / s_tip`` (x_1
     the first x the laser sees near the blade) is invisible, the crossing is
-    taken on a quadratic fitted to the flank between 3 times the threshold
-    and max(9 times the threshold, 0.4 H_max), extrapolated outward to the
-    threshold; the plain linear interpolation between the grid points when
-    the flank has fewer than three points.  NaN when the sweep ends before H
+    taken on a cubic fitted to the whole seen flank, between 3 times the
+    threshold and 0.95 H_max (many points: on the long, shallow flank of a
+    flat-topped profile a fit of its foot alone turns the depths' noise into
+    millimetres of edge), extrapolated outward to the threshold; the plain
+    linear interpolation between the grid points when the flank has fewer
+    than three points.  NaN when the sweep ends before H
     falls below the threshold, or when the edge lies more than two traverse
     steps beyond the frames that saw the dune.  The continuum models and the
     DEM measure their edges with the same function (without the flank fit:

@@ -47,8 +47,8 @@ Edges at a threshold
     Walking outward from the maximum, the first points where H falls below
     the threshold, the crossing interpolated linearly; optionally (the
     experiment's measured profiles, whose thin edges hide in the laser's
-    blind zone) the crossing of a quadratic fitted to the flank
-    (:func:`profile_edges`).  Where H stays above the threshold to the end of
+    blind zone) the crossing of a cubic fitted to the whole seen flank, from
+    3 times the threshold up to 0.95 of the maximum (:func:`profile_edges`).  Where H stays above the threshold to the end of
     the data the edge is unknown (NaN), or, at the wall that ends a model's
     domain, the end itself (``at_end="end"``).
 Depth at the blade from the whole cross-section
@@ -460,7 +460,7 @@ def profile_edges(
     *,
     threshold: float,
     y_max: float | None = None,
-    flank: tuple[float, float] | None = (3.0, 9.0),
+    flank: tuple[float, float] | None = (3.0, 0.95),
     at_end: str = "nan",
 ) -> tuple[float, float]:
     """Inner and outer edges, where H falls below ``threshold`` on either side of the maximum.
@@ -468,12 +468,21 @@ def profile_edges(
     Walking outward from the maximum to the first point below the threshold
     gives the crossing by linear interpolation.  A small dune hides in the
     laser's blind zone at the blade (H < mu x_1 is not seen at all), so by
-    default the crossing is taken on a polynomial fitted to the flank where
-    ``flank[0] * threshold <= H <= max(flank[1] * threshold, 0.4 H_max)``,
-    which the laser sees well (a quadratic with six points or more, else a
-    straight line), extrapolated outward to the threshold; the plain
-    crossing is used when fewer than three flank points exist or ``flank``
-    is None (profiles without a blind zone: models, DEM).
+    default the crossing is taken on a polynomial fitted to the whole seen
+    flank, ``flank[0] * threshold <= H <= flank[1] * H_max`` (a cubic with
+    eight points or more, a quadratic with six or seven, else a straight
+    line), extrapolated outward to the threshold; the plain crossing is used
+    when fewer than three flank points exist, the polynomial does not reach
+    the threshold outward, or ``flank`` is None (profiles without a blind
+    zone: models, DEM).
+
+    The whole flank, not only its foot: the extrapolation's error is the
+    depth error at the threshold divided by the flank's slope, and on the
+    long, shallow outer flank of a spreading, flat-topped dune (slopes of
+    0.04-0.09) a quadratic through its foot alone (3 to 9 thresholds) turns
+    the 0.05-0.1 mm noise of each depth into 1-4 mm of edge.  Over the whole
+    flank a cubic follows both the parabolic profiles (exactly) and the
+    flat-topped ones, with many more points (benchmarks/lateral_edges.py).
 
     Parameters
     ----------
@@ -486,7 +495,8 @@ def profile_edges(
     y_max : float, optional
         Where to start walking outward (default: the largest value).
     flank : (float, float) or None
-        Range of H used for the flank fit, in units of the threshold.
+        Range of H used for the flank fit: from ``flank[0]`` thresholds up to
+        ``flank[1]`` times the largest value.
     at_end : {"nan", "end"}
         The edge where H stays above the threshold up to the end of the data:
         unknown (``"nan"``: the data stop there) or the last grid point
@@ -536,22 +546,22 @@ def _walk(y, H, k, step, threshold, flank, hmax, at_end) -> float:
     crossing = float(y[a] + (H[a] - threshold) / (H[a] - H[b]) * (y[b] - y[a]))
     if flank is None:
         return crossing
-    lo, hi = flank[0] * threshold, max(flank[1] * threshold, 0.4 * hmax)
+    lo, hi = flank[0] * threshold, flank[1] * hmax
     # the flank: points between k and the crossing with lo <= H <= hi
     seg = np.arange(k, nxt + step, step)
     pick = seg[(H[seg] >= lo) & (H[seg] <= hi)]
     if hi > lo and len(pick) >= 3:
-        deg = 2 if len(pick) >= 6 else 1
-        yc = float(np.mean(y[pick]))
-        c = np.polynomial.polynomial.polyfit(y[pick] - yc, H[pick], deg)
-        c = c.copy()
+        deg = 3 if len(pick) >= 8 else 2 if len(pick) >= 6 else 1
+        yp = y[pick]
+        yc, scale = float(np.mean(yp)), max(float(np.ptp(yp)) / 2.0, 1e-300)
+        c = np.polynomial.polynomial.polyfit((yp - yc) / scale, H[pick], deg)
         c[0] -= threshold
         roots = np.roots(c[::-1])
-        roots = roots[np.isreal(roots)].real + yc
+        roots = roots[np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, np.abs(roots.real))].real * scale + yc
         # a root outward of the flank points, nearest to them
-        edge_side = roots[(roots - y[pick][-1]) * step >= -1e-9]
+        edge_side = roots[(roots - yp[-1]) * step >= -1e-9 * scale]
         if len(edge_side):
-            return float(edge_side[np.argmin(np.abs(edge_side - y[pick][-1]))])
+            return float(edge_side[np.argmin(np.abs(edge_side - yp[-1]))])
     return crossing
 
 

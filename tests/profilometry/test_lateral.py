@@ -51,21 +51,22 @@ def test_edges_and_maximum_within_targets(seed, kw):
 
 
 #: (seed, DuneModel options, traverse ends mm, edge tolerance mm): every sweep covers the whole dune.  The
-#: flat-topped lateral profile of the rotating model has a long thin outer tail (H falls from 3 mm, the
-#: least depth the laser sees beside its blind zone, to 1 mm over some 20 mm), so its edges are
-#: extrapolated further than those of the parabolic profiles.
+#: flat-topped lateral profile of the rotating model has a long, shallow outer flank (slopes 0.04-0.09), so that
+#: the 0.05-0.1 mm noise of each depth becomes millimetres of edge; the cubic over the whole seen flank
+#: (core.measures.profile_edges) brings it to the issue's 1.5 mm here (RMS 0.63 mm, largest 2.2 mm over 12 seeds
+#: x 4 sweeps x 2 edges, against 0.95 and 4.0 mm with the quadratic over the flank's foot).
 GEOMETRIES = [
     (10, {}, (60.0, 700.0), 1.5),
     (11, dict(material="sand", mass_g=750.0), (60.0, 700.0), 1.5),
     (12, dict(material="grit", mass_g=1500.0, r0_mm=350.0), (100.0, 700.0), 1.5),
-    (13, dict(lateral="model", mass_g=250.0), (20.0, 900.0), 2.5),
+    (13, dict(lateral="model", mass_g=250.0), (20.0, 900.0), 1.5),
 ]
 
 
 @pytest.mark.parametrize("seed, kw, ends, edge_tol", GEOMETRIES)
 def test_edges_at_1_mm_and_maximum_on_several_geometries(seed, kw, ends, edge_tol):
-    """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (benchmarks/lateral_edges.py: before, up
-    to 1.4 and 0.7 mm on the parabolic geometries, 35 and 11 mm on the flat-topped one; after 0.24, 0.06, 2.1, 0.8 mm)."""
+    """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (benchmarks/lateral_edges.py, 3 seeds:
+    y+- at most 0.09, 0.07, 0.07 mm on the parabolic geometries and 1.45 mm on the flat-topped one; y_max 0.8 mm)."""
     m = DuneModel(**kw)
     t, y = traverse_frames(12.0, y_start=ends[0], y_end=ends[1], speed_mm_s=250.0, fps=100.0, n_sweeps=4, pause_s=10.0)
     ps = synthetic_profiles(m, t, y, noise_mm=0.3, dropout_fraction=0.2, rng=np.random.default_rng(seed))
