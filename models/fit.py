@@ -256,6 +256,12 @@ class MuIFit:
     I_max : float
         The largest inertia number (B.8) on the fitted profiles: I0 is
         determined only if the curves reach I of order I0.
+    depth_scale, depth_scale_err : ndarray of shape (ncurves,) or None
+        The fitted ratio of each curve's true depth at the blade to its
+        measured one, and its standard error (None when not fitted).
+    correlation_points : float
+        Integrated autocorrelation length of the normalised residuals along s,
+        in points: the covariance is multiplied by it (1 for independent points).
     """
 
     mu1_deg: float
@@ -277,6 +283,9 @@ class MuIFit:
     dmu_dI: float = math.nan
     dmu_dI_err: float = math.nan
     I_max: float = math.nan
+    depth_scale: np.ndarray | None = None
+    depth_scale_err: np.ndarray | None = None
+    correlation_points: float = 1.0
 
     def as_dict(self) -> dict:
         """JSON-ready numbers (no model curves)."""
@@ -284,7 +293,10 @@ class MuIFit:
                 "I0": self.I0, "I0_err": self.I0_err, "fit_I0": self.fit_I0, "covariance": self.covariance.tolist(),
                 "chi2_reduced": self.chi2_reduced, "n_points": self.n_points, "b_mm": self.b_mm, "d_mm": self.d_mm,
                 "H_mm": self.H_mm.tolist(), "speed_mm_s": self.speed_mm_s.tolist(), "froude": self.froude.tolist(),
-                "dmu_dI": self.dmu_dI, "dmu_dI_err": self.dmu_dI_err, "I_max": self.I_max}
+                "dmu_dI": self.dmu_dI, "dmu_dI_err": self.dmu_dI_err, "I_max": self.I_max,
+                "depth_scale": None if self.depth_scale is None else self.depth_scale.tolist(),
+                "depth_scale_err": None if self.depth_scale_err is None else self.depth_scale_err.tolist(),
+                "correlation_points": self.correlation_points}
 
 
 #: Depth (over H) down to which :func:`master_model` follows a layer-less skirt.
@@ -348,6 +360,7 @@ def fit_mu_i(
     mu2_start_deg: float = 30.0,
     I0: float = 0.3,
     fit_I0: bool = False,
+    fit_depth: bool = True,
     speeds_mm_s=None,
     sigma_floor: float = 0.005,
     g_mm_s2: float = G_MM_S2,
@@ -360,7 +373,26 @@ def fit_mu_i(
     are (model - mean) / sigma on the curve's s grid, sigma = std / sqrt(count)
     (at least ``sigma_floor``), minimised by :func:`scipy.optimize.least_squares`
     over mu1 and mu2 - mu1 >= 0 (and ln I0).  The uncertainties come from the
-    Jacobian at the optimum, (J^T J)^-1 scaled by the reduced chi-square.
+    Jacobian at the optimum, (J^T J)^-1 scaled by the reduced chi-square and
+    by the residuals' correlation length.
+
+    Two things a measured master curve has that a model-made one has not, and
+    that the uncertainties must carry (a virtual-rig experiment, extracted
+    from rendered frames, put mu1 20 standard errors from its truth without
+    them):
+
+    * Its points are not independent: the s grid is much finer than the
+      extraction's smoothing and the speckle's correlation, so neighbouring
+      residuals move together (over some 50-120 points of ds = 0.005).  The
+      covariance is multiplied by the integrated autocorrelation length of the
+      normalised residuals along s (``1 + 2 sum rho_k`` up to the first
+      negative lag, averaged over the curves by their points).
+    * Its depth at the blade H is extrapolated from the points the laser sees
+      beside the blade, a few tenths of a percent off, alike for every point
+      of the curve.  With ``fit_depth`` each curve's true depth is a fitted
+      multiple ``a`` of the measured one (``h/H = a g(s / a)`` at depth
+      ``a H``; ``a`` within 0.8-1.25), which the law's slope does not trade
+      against: the intercept at the blade fixes ``a``, the slope mu1.
 
     At the small inertia numbers of bulldozing on a layer (I < 0.05 up to Fr ~ 0.5) the
     law is nearly mu1 + (mu2 - mu1) I / I0: mu1 is well determined, mu2 (with
@@ -381,6 +413,9 @@ def fit_mu_i(
         Starting values (I0: the held value unless ``fit_I0``).
     fit_I0 : bool
         Fit I0 too.
+    fit_depth : bool
+        Fit each curve's depth at the blade as a multiple of the measured one
+        (off for master curves whose H is exact, e.g. a model's own).
     speeds_mm_s : sequence of float, optional
         |U_b| of each curve (overrides what the curves say).
     sigma_floor : float
@@ -411,35 +446,41 @@ def fit_mu_i(
         data.append((s[ok], mean[ok], np.maximum(np.nan_to_num(sig[ok], nan=sigma_floor), sigma_floor)))
     n_pts = sum(len(d[0]) for d in data)
     k_par = 3 if fit_I0 else 2
-    if n_pts <= k_par:
-        raise InputError(f"curves: only {n_pts} finite master-curve points, need more than {k_par}")
+    n_depth = len(data) if fit_depth else 0
+    if n_pts <= k_par + n_depth:
+        raise InputError(f"curves: only {n_pts} finite master-curve points, need more than {k_par + n_depth}")
 
     def unpack(p):
         mu1 = float(p[0])
         mu2 = min(mu1 + float(p[1]), 89.9)
         i0 = math.exp(float(p[2])) if fit_I0 else I0
-        return mu1, mu2, i0
+        scale = np.exp(np.asarray(p[k_par:], dtype=float)) if fit_depth else np.ones(len(data))
+        return mu1, mu2, i0, scale
 
     def models(p):
-        mu1, mu2, i0 = unpack(p)
-        return [master_model(s, H_mm=h, speed_mm_s=u, mu1_deg=mu1, mu2_deg=mu2, I0=i0, d_mm=d_mm, b_mm=b_mm, g_mm_s2=g_mm_s2)
-                for (s, _, _), h, u in zip(data, H, U, strict=True)]
+        mu1, mu2, i0, scale = unpack(p)
+        return [a * master_model(s / a, H_mm=a * h, speed_mm_s=u, mu1_deg=mu1, mu2_deg=mu2, I0=i0, d_mm=d_mm, b_mm=b_mm, g_mm_s2=g_mm_s2)
+                for (s, _, _), h, u, a in zip(data, H, U, scale, strict=True)]
 
     def residuals(p):
         return np.concatenate([(m - mean) / sig for m, (_, mean, sig) in zip(models(p), data, strict=True)])
 
-    p0 = [mu1_start_deg, mu2_start_deg - mu1_start_deg] + ([math.log(I0)] if fit_I0 else [])
-    lo = [0.5, 0.0] + ([math.log(1e-4)] if fit_I0 else [])
-    hi = [85.0, 60.0] + ([math.log(1e2)] if fit_I0 else [])
+    p0 = [mu1_start_deg, mu2_start_deg - mu1_start_deg] + ([math.log(I0)] if fit_I0 else []) + [0.0] * n_depth
+    lo = [0.5, 0.0] + ([math.log(1e-4)] if fit_I0 else []) + [math.log(0.8)] * n_depth
+    hi = [85.0, 60.0] + ([math.log(1e2)] if fit_I0 else []) + [math.log(1.25)] * n_depth
     p0 = np.clip(p0, np.array(lo) + 1e-6, np.array(hi) - 1e-6)
     res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4, xtol=1e-10, ftol=1e-10)
-    dof = max(n_pts - k_par, 1)
+    dof = max(n_pts - k_par - n_depth, 1)
     chi2 = float(np.sum(res.fun**2) / dof)
+    # the residuals' correlation length along s (points), averaged over the curves by their points
+    bounds = np.cumsum([0] + [len(d[0]) for d in data])
+    tau = float(sum(_correlation_length(res.fun[a:b]) * (b - a) for a, b in zip(bounds[:-1], bounds[1:])) / max(n_pts, 1))
     try:
-        cov_p = np.linalg.inv(res.jac.T @ res.jac) * chi2
+        cov_full = np.linalg.inv(res.jac.T @ res.jac) * chi2 * tau
     except np.linalg.LinAlgError:
-        cov_p = np.full((k_par, k_par), np.nan)
-    mu1, mu2, i0 = unpack(res.x)
+        cov_full = np.full((k_par + n_depth, k_par + n_depth), np.nan)
+    cov_p = cov_full[:k_par, :k_par]
+    mu1, mu2, i0, scale = unpack(res.x)
     # (mu1, mu2 - mu1, ln I0) -> (mu1, mu2, I0)
     T = np.eye(k_par)
     T[1, 0] = 1.0
@@ -447,16 +488,34 @@ def fit_mu_i(
         T[2, 2] = i0
     cov = T @ cov_p @ T.T
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    scale_err = scale * np.sqrt(np.clip(np.diag(cov_full)[k_par:], 0.0, None)) if fit_depth else None
     t1, t2, rad = math.tan(math.radians(mu1)), math.tan(math.radians(mu2)), math.pi / 180.0
     slope = (t2 - t1) / i0
     grad = np.array([-(1 + t1**2) * rad / i0, (1 + t2**2) * rad / i0] + ([-slope / i0] if fit_I0 else []))
     slope_err = float(math.sqrt(max(float(grad @ cov @ grad), 0.0))) if np.all(np.isfinite(cov)) else math.nan
     i_max = 0.0
-    for h, u in zip(H, U, strict=True):
+    for h, u in zip(H * scale, U, strict=True):
         lo = SKIRT_FLOOR * h if b_mm == 0 else 0.0
         hh = np.linspace(lo, h, 2001)
         i_max = max(i_max, float(np.max(inertia_number(hh, speed=u, b=b_mm, d=d_mm, g=g_mm_s2))))
     return MuIFit(mu1_deg=mu1, mu1_err_deg=float(err[0]), mu2_deg=mu2, mu2_err_deg=float(err[1]), I0=i0,
                   I0_err=float(err[2]) if fit_I0 else math.nan, covariance=cov, chi2_reduced=chi2, n_points=n_pts,
                   b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=U / np.sqrt(g_mm_s2 * H),
-                  model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max)
+                  model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max,
+                  depth_scale=scale if fit_depth else None, depth_scale_err=scale_err, correlation_points=tau)
+
+
+def _correlation_length(r) -> float:
+    """Integrated autocorrelation length of a residual series, in points: ``1 + 2 sum rho_k`` up to the first negative lag (>= 1)."""
+    r = np.asarray(r, dtype=float)
+    if len(r) < 3:
+        return 1.0
+    r = r - r.mean()
+    var = float(np.dot(r, r))
+    if var <= 0:
+        return 1.0
+    f = np.fft.rfft(r, 2 * len(r))
+    rho = np.fft.irfft(f * np.conj(f))[: len(r)] / var
+    neg = np.flatnonzero(rho[1:] < 0)
+    m = int(neg[0]) + 1 if len(neg) else len(r)
+    return max(1.0, 1.0 + 2.0 * float(np.sum(rho[1:m])))

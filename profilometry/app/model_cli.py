@@ -7,7 +7,7 @@ Sub-commands::
     profilometry model lateral --geometry rotating --mu 0.73 --omega 0.05 --delta 20 \\
         --initial limited-sandpile (--volume MM3 | --mass G --density G_CM3) --y0 250 \\
         --t-end 100 --snapshots 21 -o lateral_model.h5
-    profilometry model fit-mu-i master1.h5 master2.h5 ... [--material M] [--b 15] [--d 1] [--fit-I0] \\
+    profilometry model fit-mu-i master1.h5 master2.h5 ... [--material M] [--b 15] [--d 1] [--fit-I0] [--hold-depth] \\
         -o fit.json [--figure fit.png]
     profilometry model figures --out DIR [--which 14,15,16,17] [--lateral lateral.h5] [--material aquarium_sand --mass 1000]
 
@@ -110,6 +110,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--mu2", type=float, default=None, help="starting mu2, degrees (default: the material's)")
     r.add_argument("--I0", type=float, default=None, help="I0: held (or the start with --fit-I0; default: the material's)")
     r.add_argument("--fit-I0", action="store_true", help="fit I0 too (poorly determined unless the curves reach I ~ I0)")
+    r.add_argument("--hold-depth", action="store_true",
+                   help="take each curve's depth at the blade as exact (default: fit it as a multiple of the measured one, "
+                        "which is extrapolated beside the blade)")
     r.add_argument("-o", "--output", required=True, help="output JSON: the fitted values, their errors and covariance")
     r.add_argument("--figure", default=None, help="PNG of the fitted model against every master curve")
 
@@ -292,7 +295,7 @@ def _run_fit_mu_i(args) -> int:
     curves = [read_master(p) for p in args.masters]
     try:
         fit = fit_mu_i(curves, d_mm=mp.d_mm, b_mm=mp.b_mm, mu1_start_deg=mp.mu1_deg, mu2_start_deg=mp.mu2_deg, I0=mp.I0,
-                       fit_I0=args.fit_I0)
+                       fit_I0=args.fit_I0, fit_depth=not args.hold_depth)
     except InputError as exc:
         k = str(exc).split("]", 1)[0].removeprefix("curves[")
         raise InputError(f"{args.masters[int(k)]}: {str(exc).split(': ', 1)[-1]}" if k.isdigit() else str(exc)) from None
@@ -304,7 +307,9 @@ def _run_fit_mu_i(args) -> int:
     if not args.quiet:
         i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} held"
         print(f"mu1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g} deg, mu2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g} deg, {i0} "
-              f"(b = {fit.b_mm:g} mm, {len(curves)} curves, chi2/dof = {fit.chi2_reduced:.2f}) -> {args.output}", file=sys.stderr)
+              f"(b = {fit.b_mm:g} mm, {len(curves)} curves, depths {'held' if fit.depth_scale is None else 'fitted'}, "
+              f"chi2/dof = {fit.chi2_reduced:.2f}, residuals correlated over {fit.correlation_points:.2g} points) -> {args.output}",
+              file=sys.stderr)
     return 0
 
 

@@ -1,4 +1,8 @@
-"""mu(I) fitted to master curves: known parameters recovered within the stated uncertainty, the figure, the CLI."""
+"""mu(I) fitted to master curves: known parameters recovered within the stated uncertainty, the figure, the CLI.
+
+Two sources of curves: the model's own (exact H, white noise on h/H) and a virtual-rig experiment (frames of the
+model's dune rendered with speckle and sensor noise, extracted, made into master curves by the pipeline's rule).
+"""
 
 import json
 
@@ -7,10 +11,14 @@ import pytest
 
 from models.figures import figure_mu_i_fit
 from models.fit import fit_mu_i, master_model
+from profilometry.analysis.master import master_curve
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
-from profilometry.core.types import MasterCurve
+from profilometry.core.types import MasterCurve, ProfileSet
+from profilometry.extract.extractor import LineExtractor
 from profilometry.io.master import write_master
+from profilometry.synthetic.laser import GrainTexture, LaserRenderer
+from tests.profilometry.conftest import rig_a
 
 TRUE = dict(mu1_deg=21.0, mu2_deg=30.0, I0=0.3)
 OMEGAS = (0.05, 0.4, 1.0, 1.5)  # rad/s at y = 250 mm: Fr from 0.02 to 0.54
@@ -46,12 +54,15 @@ def test_recovers_known_parameters_within_the_stated_uncertainty(b_mm, fit_I0):
 
 
 def test_what_the_curves_cannot_tell_is_a_large_error_not_a_precise_value():
-    """With a layer I stays below 0.05: mu1 and the law's slope at I = 0 are pinned, I0 is not (and the errors say so)."""
+    """With a layer I stays below 0.05: mu1 and the law's slope at I = 0 are pinned, I0 is not (and the errors say so).
+
+    The model's own curves have their exact H: the depths are held (``fit_depth=False``), as for any curve whose H is known.
+    """
     true_slope = (np.tan(np.radians(30.0)) - np.tan(np.radians(21.0))) / 0.3
     for seed in range(4):
         curves = synthetic_curves(np.random.default_rng(seed), b_mm=15.0)
-        fixed = fit_mu_i(curves, d_mm=1.0, b_mm=15.0)
-        free = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, fit_I0=True)
+        fixed = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, fit_depth=False)
+        free = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, fit_I0=True, fit_depth=False)
         assert fixed.mu1_err_deg < 0.05 and abs(fixed.mu1_deg - 21.0) < 4 * fixed.mu1_err_deg and fixed.mu2_err_deg < 1.0
         assert free.I_max < 0.05 and free.I0_err > 0.5 * free.I0  # I never reaches I0: no I0 to speak of
         assert abs(free.dmu_dI - true_slope) < 3.5 * free.dmu_dI_err and free.dmu_dI_err < 0.2 * true_slope
@@ -82,4 +93,75 @@ def test_cli_fits_master_files_and_draws_the_figure(tmp_path, capsys):
     assert abs(got["mu1_deg"] - 21.0) < 3 * got["mu1_err_deg"] and abs(got["mu2_deg"] - 30.0) < 3 * got["mu2_err_deg"]
     assert got["b_mm"] == 15.0 and got["d_mm"] == 1.0 and np.isnan(got["I0_err"] if got["I0_err"] is not None else np.nan)
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "mu1 = 20.99 ± 0.012 deg, mu2 = 30.01 ± 0.24 deg, I0 = 0.3 held (b = 15 mm, 4 curves" in capsys.readouterr().err
+    assert "mu1 = 20.99 ± 0.024 deg, mu2 = 30.09 ± 0.45 deg, I0 = 0.3 held (b = 15 mm, 4 curves, depths fitted" in capsys.readouterr().err
+    # the model's own curves have their exact H: held, the errors are those of mu1 and mu2 alone
+    assert main(["model", "fit-mu-i", *map(str, files), "--material", "ballotini_1mm", "--b", "15", "--hold-depth", "-o", str(out)]) == 0
+    assert "mu1 = 20.99 ± 0.012 deg, mu2 = 30.01 ± 0.24 deg, I0 = 0.3 held (b = 15 mm, 4 curves, depths held" in capsys.readouterr().err
+    assert json.loads(out.read_text())["depth_scale"] is None
+
+
+def _model_dune(H_mm, speed_mm_s, b_mm):
+    """The perpendicular model's cross-section h(x) = H g(x / H) at its own H and |U_b| (the blade at x = 0), as a surface."""
+    s = np.linspace(0.0, 4.0, 801)
+    g = master_model(s, H_mm=H_mm, speed_mm_s=speed_mm_s, d_mm=1.0, b_mm=b_mm, **TRUE)
+
+    def height(x, y):
+        x = np.asarray(x, dtype=float)
+        return np.where(x >= 0, H_mm * np.interp(x / H_mm, s, g, right=0.0), 0.0) * np.ones_like(np.asarray(y, dtype=float))
+
+    return height
+
+
+def virtual_rig_curves(seed, *, b_mm=15.0, omegas=(0.3, 1.0, 1.5), frames=4):
+    """Master curves of rendered frames: at y = 200 mm, Omega 0.3, 1.0, 1.5 rad/s give |U_b| = 60, 200, 300 mm/s
+    (Fr 0.10, 0.34, 0.51 at H ~ 35 mm, below sqrt(g b) = 384 mm/s: no overturning); H grows 35 -> 35.6 mm over the frames.
+    The true depths are returned beside the curves."""
+    rig = rig_a()  # red laser, vertical sheet at y = 200 mm, ~0.6 mm of height per pixel
+    rng = np.random.default_rng(seed)
+    renderer = LaserRenderer(rig.camera, colour=rig.laser_colour, stripe_fwhm_px=4.0, power=180.0)
+    texture = GrainTexture(rng, centre=(60.0, -300.0), contrast=0.3, extent_mm=650.0)
+    x = np.arange(0.0, 120.01, 0.5)
+    ex = LineExtractor(rig, x)
+    y0 = ex.sheet_y()  # 200 mm
+    curves, truth = [], []
+    for om in omegas:
+        Hs = 35.0 + 0.2 * np.arange(frames)
+        rows = []
+        for k, H in enumerate(Hs):
+            frame, _ = renderer.render(rig.laser_plane, _model_dune(H, om * y0, b_mm), rng=rng, texture=texture, table_angle=0.01 * k,
+                                       speckle_contrast=0.7, speckle_px=1.2, read_noise=1.5, x_range=(0.0, 130.0), blade_height=60.0)
+            if k == 0:
+                ex.prepare(frame)
+            rows.append(ex.process(frame)[0])
+        h = np.array(rows)
+        ps = ProfileSet(x, np.arange(frames, dtype=float), h, np.full(frames, y0), np.ones_like(h),
+                        {"omega_rad_s": om, "material": "ballotini_1mm"})
+        curves.append(master_curve(ps, start=0.0))
+        truth.append(float(np.median(Hs)))
+    return curves, np.array(truth)
+
+
+def test_virtual_rig_experiment_recovers_mu1_and_mu2_within_the_stated_uncertainty():
+    """Issue 15: the fit on a virtual-rig experiment (b = 15 mm, three Froude numbers, extraction -> master curve -> fit).
+
+    With I0 held at its true value mu1 and mu2 are determined; with I0 free, I stays below 0.05 with the layer, so I0
+    is not (its error says so) while mu1 and the law's slope at I = 0 still are.  The measured curves' points are
+    correlated along s and their extrapolated H is a few tenths of a percent off: without the fit's correlation length
+    and depth factors mu1 came out 14-20 standard errors from its truth (20.88 +- 0.006 deg on another seed).
+    Seeds 0-4: |z| of mu1 at most 1.47, of mu2 at most 1.31 (I0 held); of mu1 at most 1.16 and of the slope at
+    I = 0 at most 0.66 (I0 free).
+    """
+    curves, H_true = virtual_rig_curves(3)
+    f = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, mu1_start_deg=25.0, mu2_start_deg=35.0)
+    assert abs(f.mu1_deg - 21.0) < 3 * f.mu1_err_deg and f.mu1_err_deg < 0.2
+    assert abs(f.mu2_deg - 30.0) < 3 * f.mu2_err_deg and f.mu2_err_deg < 2.0
+    assert f.correlation_points > 5  # the residuals are correlated: the covariance is inflated by that many points
+    # the fitted depth factors follow the truth's ratio to the measured depth at the blade to within 1 % (a nuisance
+    # parameter: it also takes up the extraction's other errors near the blade, 1-5 of its sigmas over seeds 0-4)
+    ratio = H_true / np.array([np.nanmedian(c.H) for c in curves])
+    assert np.all(np.abs(f.depth_scale - ratio) < 0.01) and np.all(np.abs(ratio - 1.0) < 0.01)
+    assert f.froude == pytest.approx([0.10, 0.34, 0.51], abs=0.01) and f.I_max < 0.05
+    free = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, mu1_start_deg=25.0, mu2_start_deg=35.0, fit_I0=True)
+    true_slope = (np.tan(np.radians(30.0)) - np.tan(np.radians(21.0))) / 0.3
+    assert free.I0_err > 0.5 * free.I0  # not determined
+    assert abs(free.mu1_deg - 21.0) < 3 * free.mu1_err_deg and abs(free.dmu_dI - true_slope) < 3 * free.dmu_dI_err
