@@ -37,7 +37,8 @@ Maximum and edges
     ``edge_mm``: walking outward from y_max, the first grid points where H
     falls below it.  Because a dune thinner than about ``x_1 / s_tip`` (x_1
     the first x the laser sees near the blade) is invisible, the crossing is
-    taken on a cubic fitted to the whole seen flank, between 3 times the
+    taken on a quadratic (a cubic where its cubic term is significant at 4
+    standard errors) fitted to the whole seen flank, between 3 times the
     threshold and 0.95 H_max (many points: on the long, shallow flank of a
     flat-topped profile a fit of its foot alone turns the depths' noise into
     millimetres of edge), extrapolated outward to the threshold; the plain

@@ -47,9 +47,11 @@ Edges at a threshold
     Walking outward from the maximum, the first points where H falls below
     the threshold, the crossing interpolated linearly; optionally (the
     experiment's measured profiles, whose thin edges hide in the laser's
-    blind zone) the crossing of a cubic fitted to the whole seen flank, from
-    3 times the threshold up to 0.95 of the maximum (:func:`profile_edges`).  Where H stays above the threshold to the end of
-    the data the edge is unknown (NaN), or, at the wall that ends a model's
+    blind zone) the crossing of a quadratic, or a cubic where the data make
+    its cubic term significant, fitted to the whole seen flank from 3 times
+    the threshold up to 0.95 of the maximum (:func:`profile_edges`).  Where
+    H stays above the threshold to the end of the data the edge is unknown
+    (NaN), or, at the wall that ends a model's
     domain, the end itself (``at_end="end"``).
 Depth at the blade from the whole cross-section
     The H for which ``H g(x / H)`` (g a known master shape) best fits every
@@ -469,9 +471,10 @@ def profile_edges(
     gives the crossing by linear interpolation.  A small dune hides in the
     laser's blind zone at the blade (H < mu x_1 is not seen at all), so by
     default the crossing is taken on a polynomial fitted to the whole seen
-    flank, ``flank[0] * threshold <= H <= flank[1] * H_max`` (a cubic with
-    eight points or more, a quadratic with six or seven, else a straight
-    line), extrapolated outward to the threshold; the plain crossing is used
+    flank, ``flank[0] * threshold <= H <= flank[1] * H_max`` (a quadratic
+    with six points or more, a cubic where eight points or more make its
+    cubic term significant at :data:`FLANK_CUBIC_T` standard errors, else a
+    straight line), extrapolated outward to the threshold; the plain crossing is used
     when fewer than three flank points exist, the polynomial does not reach
     the threshold outward, or ``flank`` is None (profiles without a blind
     zone: models, DEM).
@@ -480,9 +483,11 @@ def profile_edges(
     depth error at the threshold divided by the flank's slope, and on the
     long, shallow outer flank of a spreading, flat-topped dune (slopes of
     0.04-0.09) a quadratic through its foot alone (3 to 9 thresholds) turns
-    the 0.05-0.1 mm noise of each depth into 1-4 mm of edge.  Over the whole
-    flank a cubic follows both the parabolic profiles (exactly) and the
-    flat-topped ones, with many more points (benchmarks/lateral_edges.py).
+    the 0.05-0.1 mm noise of each depth into 1-4 mm of edge.  The whole
+    flank has many more points; a parabolic profile is a quadratic over it,
+    and a flat-topped one needs (and shows, significantly) the cubic term.  A
+    cubic where the data do not ask for one only adds variance (on a noisy
+    parabolic sweep, 1.3-1.5 mm of edge scatter became 2.8-4.9 mm with it).
 
     Parameters
     ----------
@@ -551,10 +556,9 @@ def _walk(y, H, k, step, threshold, flank, hmax, at_end) -> float:
     seg = np.arange(k, nxt + step, step)
     pick = seg[(H[seg] >= lo) & (H[seg] <= hi)]
     if hi > lo and len(pick) >= 3:
-        deg = 3 if len(pick) >= 8 else 2 if len(pick) >= 6 else 1
         yp = y[pick]
         yc, scale = float(np.mean(yp)), max(float(np.ptp(yp)) / 2.0, 1e-300)
-        c = np.polynomial.polynomial.polyfit((yp - yc) / scale, H[pick], deg)
+        c = _flank_polynomial((yp - yc) / scale, H[pick])
         c[0] -= threshold
         roots = np.roots(c[::-1])
         roots = roots[np.abs(roots.imag) <= 1e-9 * np.maximum(1.0, np.abs(roots.real))].real * scale + yc
@@ -563,6 +567,30 @@ def _walk(y, H, k, step, threshold, flank, hmax, at_end) -> float:
         if len(edge_side):
             return float(edge_side[np.argmin(np.abs(edge_side - yp[-1]))])
     return crossing
+
+
+#: t-statistic the cubic term of a flank fit must exceed to be kept (else the quadratic)
+FLANK_CUBIC_T = 4.0
+
+
+def _flank_polynomial(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Coefficients (increasing powers of u) of the flank's polynomial: a line below 6 points, a quadratic, or a cubic
+    when 8 points or more make its cubic term significant (``|c3| > FLANK_CUBIC_T`` standard errors)."""
+    n = len(u)
+    if n < 6:
+        return np.polynomial.polynomial.polyfit(u, v, 1)
+    if n >= 8:
+        V = np.vander(u, 4, increasing=True)
+        c, *_ = np.linalg.lstsq(V, v, rcond=None)
+        r = v - V @ c
+        s2 = float(r @ r) / (n - 4)
+        try:
+            var3 = s2 * float(np.linalg.inv(V.T @ V)[3, 3])
+        except np.linalg.LinAlgError:
+            var3 = math.inf
+        if abs(c[3]) > FLANK_CUBIC_T * math.sqrt(max(var3, 0.0)):
+            return c
+    return np.polynomial.polynomial.polyfit(u, v, 2)
 
 
 # ----------------------------------------------------------------------------------------------

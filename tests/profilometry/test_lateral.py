@@ -52,8 +52,8 @@ def test_edges_and_maximum_within_targets(seed, kw):
 
 #: (seed, DuneModel options, traverse ends mm, edge tolerance mm): every sweep covers the whole dune.  The
 #: flat-topped lateral profile of the rotating model has a long, shallow outer flank (slopes 0.04-0.09), so that
-#: the 0.05-0.1 mm noise of each depth becomes millimetres of edge; the cubic over the whole seen flank
-#: (core.measures.profile_edges) brings it to the issue's 1.5 mm here (RMS 0.63 mm, largest 2.2 mm over 12 seeds
+#: the 0.05-0.1 mm noise of each depth becomes millimetres of edge; the fit over the whole seen flank (a cubic there,
+#: core.measures.profile_edges) brings it to the issue's 1.5 mm here (RMS 0.63 mm, largest 2.2 mm over 12 seeds
 #: x 4 sweeps x 2 edges, against 0.95 and 4.0 mm with the quadratic over the flank's foot).
 GEOMETRIES = [
     (10, {}, (60.0, 700.0), 1.5),
@@ -66,7 +66,7 @@ GEOMETRIES = [
 @pytest.mark.parametrize("seed, kw, ends, edge_tol", GEOMETRIES)
 def test_edges_at_1_mm_and_maximum_on_several_geometries(seed, kw, ends, edge_tol):
     """Issue 15: y+- within 1.5 mm at a 1 mm threshold and y_max within 3 mm (benchmarks/lateral_edges.py, 3 seeds:
-    y+- at most 0.09, 0.07, 0.07 mm on the parabolic geometries and 1.45 mm on the flat-topped one; y_max 0.8 mm)."""
+    y+- at most 0.06, 0.05, 0.07 mm on the parabolic geometries and 1.45 mm on the flat-topped one; y_max 0.8 mm)."""
     m = DuneModel(**kw)
     t, y = traverse_frames(12.0, y_start=ends[0], y_end=ends[1], speed_mm_s=250.0, fps=100.0, n_sweeps=4, pause_s=10.0)
     ps = synthetic_profiles(m, t, y, noise_mm=0.3, dropout_fraction=0.2, rng=np.random.default_rng(seed))

@@ -101,6 +101,6 @@ def test_lateral_tracks_stated_sigma_matches_their_scatter_over_seeds():
         actual = np.std([getattr(r, name)[0] for r in runs], ddof=1)
         stated = np.sqrt(np.mean([r.std[f"{name}_std_stat"][0] ** 2 for r in runs]))
         # conservative since the depths come from a fit of the whole cross-section (issue 15): the bootstrap redraws each
-        # frame's depth with the near-blade 1-sigma, which the fit beats near the edges (measured: y- 1.47, y+ 1.39, H_max 1.23)
+        # frame's depth with the near-blade 1-sigma, which the fit beats near the edges (measured: y- 1.26, y+ 1.24, H_max 1.23)
         assert 0.7 < stated / actual < 1.6, (name, stated, actual)
         assert all(r.std[f"{name}_std_sys"][0] == 0 for r in runs)
