@@ -14,6 +14,8 @@ figures and ``summary.md``::
     perpendicular_model.csv  the mu(I) perpendicular profile at the experiment's Froude number
     perpendicular_model.json its b, mu1, mu2, I0 (and where each came from), its front
     lateral_model.h5         the rotating-bulldozer model with the experiment's parameters
+    figure17_three_shapes.png  the paper's figure 17 for this experiment: the rotating model from three initial
+                             shapes against its edge tracks (with the table's rim)      [sweep]
     compare.json, compare_master.png, compare_lateral.png
     summary.md               the figures and a table of the key numbers
 
@@ -49,6 +51,7 @@ import pandas as pd
 
 from calibration.boards import parse_board
 from calibration.driver import calibrate, expand_paths
+from models.figures import FIGURE17, figure_three_shapes
 from models.fit import fit_rotating
 from models.lateral import rotating_model_for_experiment
 from models.perpendicular import perpendicular_profile_for
@@ -72,6 +75,7 @@ from profilometry.core.errors import ConfigError, InputError, ParameterError, re
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.scales import G_MM_S2, froude_number, paper_scales, paper_scales_std
+from profilometry.core.types import LateralSet
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
 from profilometry.io.dem import load_bundled
@@ -145,10 +149,14 @@ def data_from(path, *params: str) -> Iterator[None]:
         raise reword(exc, {p: str(path) for p in params}) from None
 
 
+#: The run's figure 17 (the paper's number: the rotating model from three initial shapes against the edge tracks).
+FIGURE17_FILE = "figure17_three_shapes.png"
+
 #: Files and folders a run writes in its output folder (besides figures of the calibration in ``calibration/``).
 RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
                "sweep_profiles.h5", "sweep_profiles.h5.partial", "lateral.h5", "lateral.png", "edge_tracks.png",
                "surface.h5", "surface.png", "perpendicular_model.csv", "perpendicular_model.json", "lateral_model.h5", "fit.json",
+               FIGURE17_FILE,
                "compare.json", "compare_master.png",
                "compare_lateral.png", "piv.h5", "piv.png", "numbers.json", "summary.md", ".steps.json")
 
@@ -530,6 +538,69 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
     return out
 
 
+def figure17_parameters(exp: Experiment, lateral: LateralSet) -> dict | None:
+    """The rotating model's parameters of an experiment's figure 17 and where each came from (None: not enough to run it).
+
+    mu: the lateral tracks' (tan theta_M); delta: ``[experiment] delta_mm`` when
+    given and positive, else the paper's 2 cm (its figure 17); the initial cone's
+    slope mu_s: tan theta_stop of the material (table 1; the paper takes 33 deg
+    for aquarium sand, theta_stop 33.7 deg), else mu; Omega, y0 and V = m / rho as for
+    the lateral model; the table radius of :func:`model_parameters_of`; from t = 0
+    to the last sweep (snapshots every twelfth of it).
+    """
+    p = experiment_parameters(exp)
+    mu = lateral.attrs.get("mu", p.get("mu"))
+    t_last = float(np.nanmax(lateral.time)) if np.isfinite(lateral.time).any() else math.nan
+    if not (p.get("volume_mm3") and p.get("omega_rad_s") and p.get("y0_mm") and mu and t_last > 0):
+        return None
+    mat = _material(exp)
+    given_delta = p.get("delta_mm") or 0.0
+    rim = model_parameters_of(exp)
+    return {
+        "mu": float(mu), "omega_rad_s": float(p["omega_rad_s"]), "y0_mm": float(p["y0_mm"]), "volume_mm3": float(p["volume_mm3"]),
+        "delta_mm": float(given_delta) if given_delta > 0 else float(FIGURE17["delta_mm"]),
+        "mu_s": math.tan(math.radians(mat.theta_stop_deg)) if mat is not None else float(mu),
+        "table_radius_mm": rim.table_radius_mm, "t_end_s": t_last * 1.05, "every_s": t_last * 1.05 / 12.0,
+        "origin": {"delta_mm": "[experiment] delta_mm" if given_delta > 0 else "the paper's 2 cm (its figure 17; no [experiment] delta_mm)",
+                   "mu_s": f"tan θ_stop of {mat.key} (table 1)" if mat is not None else "μ (no material)",
+                   "table_radius_mm": rim.origin["table_radius_mm"]},
+    }
+
+
+def _step_figure17(run: _Run, lateral: Path) -> dict | None:
+    """Figure 17 of the run: the rotating model from the three initial shapes against the experiment's edge tracks."""
+    lat = read_lateral(lateral)
+    par = figure17_parameters(run.exp, lat)
+    if par is None:
+        _skip(run, "no figure 17: it needs the mass, Omega, y0 and mu of the experiment, and a sweep after t = 0")
+        return None
+    out = run.out / FIGURE17_FILE
+    kw = {k: v for k, v in par.items() if k not in ("origin", "volume_mm3")}
+
+    def do():
+        with _model_values(run, "figure-17", "figure 17"):
+            figure_three_shapes(out, volume_mm3=par["volume_mm3"], measured=read_lateral(lateral),
+                                edge_mm=float(lat.attrs.get("edge_mm", 1.0)), **kw)
+
+    try:
+        run.step("figure-17", {k: v for k, v in par.items() if k != "origin"}, [lateral], [out], do)
+    except _ModelSkipped as exc:
+        _skip(run, str(exc))
+        return None
+    return par
+
+
+def figure17_lines(par: dict | None) -> list[str]:
+    """The caption of figure 17 in ``summary.md``: its parameters and where each came from."""
+    if not par:
+        return []
+    o = par["origin"]
+    return [f"Figure 17 (`{FIGURE17_FILE}`): the rotating model from three initial shapes (triangle, rearranged and "
+            f"slope-limited sandpile) against the edge tracks: μ = {par['mu']:.3g}, δ = {par['delta_mm']:.3g} mm ({o['delta_mm']}), "
+            f"μ_s = {par['mu_s']:.3g} ({o['mu_s']}), Ω = {par['omega_rad_s']:.3g} rad/s, y0 = {par['y0_mm']:.4g} mm, "
+            f"table radius {par['table_radius_mm']:.4g} mm ({o['table_radius_mm']}).", ""]
+
+
 def _step_piv(run: _Run, rig_path: Path, profiles: Path | None) -> Path:
     """Surface velocity by PIV (``[piv]``): ``piv.h5`` and ``piv.png`` from the PIV source, default the video.
 
@@ -715,8 +786,10 @@ SUMMARY_ROWS = [
 ]
 
 
-def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, piv: dict | None = None) -> Path:
-    """``summary.md``: the key numbers and the figures of one experiment (``piv``: :func:`piv_numbers`, a line of its own)."""
+def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, piv: dict | None = None,
+                  figure17: dict | None = None) -> Path:
+    """``summary.md``: the key numbers and the figures of one experiment (``piv``: :func:`piv_numbers`, a line of its own;
+    ``figure17``: :func:`figure17_parameters`, the caption of figure 17)."""
 
     flat = numbers.as_dict()
     lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
@@ -740,6 +813,8 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, 
                       f"(median {_fmt(piv['piv_median_speed_mm_s'])}) over the valid nodes, {100 * piv['piv_valid_fraction']:.0f} % of the nodes valid"]
     lines.append("")
     lines += model_section(run.out)
+    if (run.out / FIGURE17_FILE).exists():
+        lines += figure17_lines(figure17)
     if run.result.missing:
         lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]
     for f in figures:
@@ -852,6 +927,7 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
                                                 H0_mm_std_sys=la.get("H0_mm_std_sys"), t0_scale_s_std_sys=la.get("t0_s_std_sys"),
                                                 C_std_sys=la.get("C_std_sys"))
     models = _step_models(run, master, lateral)
+    fig17 = _step_figure17(run, lateral) if lateral is not None else None
     if "fit" in models:
         numbers.fit = FitNumbers.from_json(json.loads(Path(models["fit"]).read_text()))
     cmp_json = out / "compare.json"
@@ -865,12 +941,13 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
     inputs = [p for p in (master, lateral, models.get("perpendicular"), models.get("lateral_model")) if p is not None]
     run.step("compare", {"with_dem": with_dem}, inputs, [cmp_json], do_compare)
     numbers.comparison = ComparisonResult.from_json(json.loads(cmp_json.read_text()))
-    figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "surface.png", "compare_master.png", "compare_lateral.png"]
+    figures = ["master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "surface.png", "compare_master.png", "compare_lateral.png",
+               FIGURE17_FILE]
     piv = _step_piv(run, rig_path, profiles) if "piv" in exp.sections else None
     piv_nums = piv_numbers(read_piv(piv)) if piv is not None else {}
 
     write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict(), **piv_nums})
-    summary = write_summary(run, numbers, figures + (["piv.png"] if piv is not None else []), piv=piv_nums)
+    summary = write_summary(run, numbers, figures + (["piv.png"] if piv is not None else []), piv=piv_nums, figure17=fig17)
     run.result.numbers = numbers
     run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models,
                         **({"piv": piv} if piv is not None else {})}

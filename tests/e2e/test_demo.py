@@ -42,10 +42,13 @@ def test_demo_writes_every_file_and_figure(demo):
         assert (demo / name).is_file(), name
     summary = (demo / "summary.md").read_text()
     for fig in ("master.png", "depth_series.png", "lateral.png", "edge_tracks.png", "surface.png", "compare_master.png",
-                "compare_lateral.png"):
+                "compare_lateral.png", "figure17_three_shapes.png"):
         assert (demo / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
         assert f"]({fig})" in summary
     assert "θ_M (deg)" in summary and "fitted μ" in summary
+    # figure 17 of the paper for this experiment: its parameters and where each came from (the sample gives delta_mm = 5)
+    caption = next(ln for ln in summary.splitlines() if ln.startswith("Figure 17 (`figure17_three_shapes.png`)"))
+    assert "δ = 5 mm ([experiment] delta_mm)" in caption and "tan θ_stop of ballotini_1mm" in caption and "table radius" in caption
     with xr.open_dataset(demo / "profiles.h5", engine="h5netcdf") as ds:
         assert ds["h"].dims == ("time", "x") and ds.attrs["format"] == "profilometry-profiles/1"
         assert np.isfinite(ds["h"].values).mean() > 0.9
