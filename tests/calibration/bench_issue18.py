@@ -4,6 +4,7 @@
     python -m tests.calibration.bench_issue18 reject                   # seconds to reject board-less 1600x1200 views
     python -m tests.calibration.bench_issue18 outliers                 # views dropped by the old and the new rule
     python -m tests.calibration.bench_issue18 sheetcv lab|webcam SEED0 SEED1   # cross-validated vs true sheet error
+    python -m tests.calibration.bench_issue18 sysval lab|webcam SEED0 SEED1    # stated h_std_sys vs the heights' true calibration error
 
 All on rendered sets (profilometry.synthetic.boards), on whatever CPU runs it.
 """
@@ -23,6 +24,8 @@ from calibration.corners import find_board
 from calibration.driver import expand_paths
 from calibration.intrinsics import calibrate_intrinsics
 from calibration.sheet import plane_distance_on
+from profilometry.core.geometry import pixels_to_world_on_plane, project_points
+from profilometry.extract.uncertainty import calibration_perturbations, height_std_sys
 from profilometry.synthetic import boards as B
 from tests.calibration.conftest import BOARD, CHARUCO, RIGS, big_rig, hard_views, plain_opencv, plain_sb, rms_any_order, webcam_rig
 
@@ -122,6 +125,69 @@ def sheetcv(name: str, seed0: int, seed1: int) -> None:
         print(f"geometric mean of the ratios {np.exp(np.mean(np.log(ratios))):.2f}; within 2x: {sum(0.5 <= r <= 2 for r in ratios)} of {len(ratios)}")
 
 
+def _calibrated(name: str, seed: int, d: Path):
+    """Render one calibration set of rig ``name`` into ``d`` and calibrate it: (report, true camera, true sheet)."""
+    spec = RIGS[name]
+    cam, sheet = spec["rig"]()
+    truth = B.render_calibration_set(
+        d, cam, sheet, BOARD, origin_xy=spec["origin"], yaw_deg=spec["yaw"], laser_colour=spec["colour"], n_intrinsics=16, n_laser=6,
+        rng=np.random.default_rng(seed), intrinsics_kw=dict(max_tilt_deg=55.0, min_tilt_deg=20.0), laser_kw=dict(height_range_mm=(5.0, 110.0)),
+        supersample=4, reference=True, **spec["kw"],
+    )
+    rep = calibrate(
+        board=BOARD, intrinsics=expand_paths([str(d / "intrinsics" / "*.png")], "x"), table=d / "table.png", origin_xy=truth["origin_xy"],
+        yaw_deg=truth["yaw_deg"], laser_on=expand_paths([str(d / "laser" / "*_on.png")], "x"),
+        laser_off=expand_paths([str(d / "laser" / "*_off.png")], "x"), laser_colour=truth["laser_colour"], reference=d / "reference.png",
+    )
+    return rep, cam, sheet
+
+
+def sysval(name: str, seed0: int, seed1: int) -> None:
+    """Issue 17: the stated systematic 1-sigma of h (extract.uncertainty) against the heights' true error from the calibration.
+
+    For each rendered and calibrated set, flat lines at heights 0, 15, 30 and 45 mm on the true sheet are
+    seen by the true camera and triangulated with the calibrated rig: the height error at each pixel is the
+    calibration's alone (no line noise).  Their RMS per set is compared with the RMS stated ``h_std_sys``.
+    """
+    logging.disable(logging.WARNING)
+    ratios, hits = [], []
+    for seed in range(seed0, seed1):
+        d = Path(tempfile.mkdtemp())
+        try:
+            rep, cam, sheet = _calibrated(name, seed, d)
+        finally:
+            shutil.rmtree(d)
+        rig = rep.rig
+        region = rep.sheet_cv.region
+        x = np.linspace(np.percentile(region[:, 0], 10), np.percentile(region[:, 0], 90), 121)
+        n = sheet.normal
+        errs, sigmas = [], []
+        for z in (0.0, 15.0, 30.0, 45.0):
+            y = (sheet.d - n[0] * x - n[2] * z) / n[1]
+            P = np.column_stack([x, y, np.full_like(x, z)])
+            uv = project_points(cam, P)
+            Q = pixels_to_world_on_plane(rig.camera, uv, rig.laser_plane)
+            err = Q[:, 2] - z
+            board = {"cols": rig.board.cols, "rows": rig.board.rows, "square_mm": rig.board.square_mm}
+            pert = calibration_perturbations(rig.camera, rig.laser_plane, rig.quality, board=board,
+                                             centre_xy=(float(np.mean(x)), float(np.mean(y))))
+            order = np.argsort(Q[:, 0])
+            grid = np.linspace(Q[:, 0].min() + 2, Q[:, 0].max() - 2, 80)
+            sig = height_std_sys(rig.camera, rig.laser_plane, Q[order], grid, pert)
+            errs.append(np.interp(grid, Q[order, 0], err[order]))
+            sigmas.append(sig)
+        e, s = np.concatenate(errs), np.concatenate(sigmas)
+        r = float(np.sqrt(np.mean(e**2)) / np.sqrt(np.mean(s**2)))
+        ratios.append(r)
+        hits.append(float(np.mean(np.abs(e) <= s)))
+        print(f"{name} seed {seed}: true RMS {np.sqrt(np.mean(e**2)):.4f} mm, stated sys RMS {np.sqrt(np.mean(s**2)):.4f} mm, "
+              f"ratio {r:.2f}, within 1 sigma {hits[-1]:.0%}", flush=True)
+    if ratios:
+        pooled = float(np.sqrt(np.mean(np.square(ratios))))
+        print(f"{name}: RMS of the ratios {pooled:.2f} (1 = honest), geometric mean {np.exp(np.mean(np.log(ratios))):.2f}, "
+              f"points within 1 sigma {np.mean(hits):.0%}, sets within 2x {sum(0.5 <= r <= 2 for r in ratios)} of {len(ratios)}")
+
+
 if __name__ == "__main__":
     cmd, *rest = sys.argv[1:] or ["detect"]
     if cmd == "detect":
@@ -132,5 +198,7 @@ if __name__ == "__main__":
         outliers()
     elif cmd == "sheetcv":
         sheetcv(rest[0], int(rest[1]), int(rest[2]))
+    elif cmd == "sysval":
+        sysval(rest[0], int(rest[1]), int(rest[2]))
     else:
         raise SystemExit(__doc__)
