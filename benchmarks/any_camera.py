@@ -27,12 +27,18 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=5)
     args = ap.parse_args()
     for name in args.setups.split(","):
-        errs = []
+        rs = []
         for seed in (int(s) for s in args.seeds.split(",")):
             r = measure_setup(name, frames=args.frames, seed=seed)
-            errs.append(r.theta_error_deg)
+            rs.append(r)
             print(f"seed {seed}: {r.row()}", flush=True)
-        print(f"{name}: theta_M error {np.mean(errs):+.2f} +- {np.std(errs):.2f} deg over {len(errs)} seeds\n", flush=True)
+        errs = np.array([r.theta_error_deg for r in rs])
+        line = np.array([r.theta_line_error_deg for r in rs])
+        cov = np.array([r.coverage for r in rs])
+        print(f"{name}: theta_M error {errs.mean():+.2f} +- {errs.std():.2f} deg (worst {errs[np.argmax(np.abs(errs))]:+.2f}), "
+              f"against the true line's {line.mean():+.2f} +- {line.std():.2f} (worst {line[np.argmax(np.abs(line))]:+.2f}); "
+              f"rms {np.mean([r.height_rms_mm for r in rs]):.3f} mm; coverage {100 * cov.mean():.1f} % ({100 * cov.min():.1f}-{100 * cov.max():.1f}); "
+              f"dropout NaN {100 * np.mean([r.dropout_nan for r in rs]):.0f} % over {len(rs)} seeds\n", flush=True)
 
 
 if __name__ == "__main__":

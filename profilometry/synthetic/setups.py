@@ -28,6 +28,7 @@ import numpy as np
 
 from profilometry.analysis.master import master_curve
 from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose
+from profilometry.core.measures import master_measures, resample_scaled, scaled_statistics
 from profilometry.core.rig import Rig
 from profilometry.core.types import ProfileSet
 from profilometry.extract.extractor import LineExtractor
@@ -114,16 +115,31 @@ class SetupResult:
     h: np.ndarray | None = None
     truth: np.ndarray | None = None
     dropout_mm: tuple[float, float] | None = None
+    #: the stripe sigma the extractor estimated, px, and the depths at the blade: the master curve's and the truth (frames,), mm
+    line_sigma_px: float = math.nan
+    H: np.ndarray | None = None
+    H_truth: np.ndarray | None = None
+    #: the tip and theta_M of the true line (the renderer's heights along the sheet, each scaled by its true H, by the
+    #: same rules): the sheet is tilted (6 deg about x, 0.02 towards x) and the dune's depth varies along y, so its
+    #: line does not lie at one y and its tip is 1.0 % longer than the dune's master shape's (s_tip, theta_M_truth_deg)
+    s_tip_line: float = math.nan
+    theta_M_line_deg: float = math.nan
 
     @property
     def theta_error_deg(self) -> float:
+        """theta_M against the dune's master shape, degrees (the sheet's tilt included)."""
         return self.theta_M_deg - self.theta_M_truth_deg
+
+    @property
+    def theta_line_error_deg(self) -> float:
+        """theta_M against the true line's, degrees (the error of the measuring chain alone)."""
+        return self.theta_M_deg - self.theta_M_line_deg
 
     def row(self) -> str:
         return (f"{self.name:10s} rms {self.height_rms_mm:.3f} mm  coverage {100 * self.coverage:.1f} % "
                 f"({100 * self.coverage_outside_corner:.1f} % past {self.corner_mm:.1f} mm)  "
-                f"theta_M {self.theta_M_deg:.2f} ({self.theta_error_deg:+.2f}) deg  s_tip {self.s_tip:.3f} "
-                f"(truth {self.s_tip_truth:.3f})  H {100 * self.H_error:+.2f} %  dropout NaN {100 * self.dropout_nan:.0f} %")
+                f"theta_M {self.theta_M_deg:.2f} ({self.theta_error_deg:+.2f}; line {self.theta_line_error_deg:+.2f}) deg  "
+                f"s_tip {self.s_tip:.3f} (truth {self.s_tip_truth:.3f}, line {self.s_tip_line:.3f})  H {100 * self.H_error:+.2f} %  dropout NaN {100 * self.dropout_nan:.0f} %")
 
 
 def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5, x_max: float = 200.0,
@@ -187,8 +203,10 @@ def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5,
     ps = ProfileSet(x=x, time=times, h=hs[:frames].astype(np.float32), y=np.full(frames, dune.y0_mm),
                     amplitude=np.where(np.isfinite(hs[:frames]), 100.0, np.nan).astype(np.float32), attrs=attrs)
     mc = master_curve(ps, start=float(times[0]), count=frames, every=10.0)
+    line = master_measures(mc.s, scaled_statistics(resample_scaled(x, truths[:frames], H_true, mc.s))[0])
     theta = float(mc.attrs["theta_M_deg"])
     s_tip = float(mc.attrs["s_tip"])
     H_err = float(np.mean(mc.H / H_true[: len(mc.H)] - 1.0)) if len(mc.H) == frames else math.nan
     return SetupResult(name, rms, coverage, coverage_out, zone, theta, dune.theta_M_deg, s_tip, dune.s_tip, H_err, dropout_nan, dropout_mm,
-                        x, hs, truths, (drop_a, drop_a + dropout_mm))
+                        x, hs, truths, (drop_a, drop_a + dropout_mm), float(ex.line_sigma_px), np.asarray(mc.H), H_true,
+                        float(line["s_tip"]), float(line["theta_M_deg"]))
