@@ -58,6 +58,27 @@ def test_fine_camera_does_not_get_worse():
     assert r.coverage >= 0.97 and r.dropout_nan >= 0.9, r.row()
 
 
+def test_outlier_floor_is_a_pixel_of_height_so_speckle_leaves_no_holes():
+    """A low-angle camera's speckle (0.35 px of centre error, heavy-tailed, correlated over a few columns) is 1 mm of
+    height and more: with a fixed 1 mm outlier floor the smoothing drops such points and leaves holes in the line;
+    with the rig's floor (one pixel of line shift in mm of height) it keeps them."""
+    rng = np.random.default_rng(1)
+    x = np.arange(0.0, 200.0, 0.73)
+    xg = np.arange(0.0, 200.0, 0.5)
+    holes = {1.0: 0, 2.6: 0}
+    for _ in range(3):
+        px = gaussian_filter1d(rng.standard_t(3, len(x)), 2.0)
+        z = np.clip(50.0 - 0.43 * x, 0.0, None) + 2.6 * 0.35 * px / px.std()
+        for floor in holes:
+            h, _ = smooth_resample(x, z, xg, window_mm=30.0, degree=2, outlier_floor_mm=floor)
+            holes[floor] += int((~np.isfinite(h)).sum())
+    assert holes[1.0] >= 20 and holes[2.6] == 0, holes
+    grid = np.arange(0.0, 200.0, 0.5)
+    low = LineExtractor(setup("low_angle").rig, grid, line_sigma_px=2.0)
+    assert low.outlier_floor_mm() == pytest.approx(low.scales()[1]) and low.outlier_floor_mm() > 2.0
+    assert LineExtractor(setup("hires").rig, grid, line_sigma_px=2.0).outlier_floor_mm() == 1.0  # the mm value is the least
+
+
 # -- the tip rule on rendered truth ------------------------------------------------------------------------------
 def _true_line_tips(sheet, times):
     """The tip rule on the renderer's true line along ``sheet`` (each profile scaled by its own depth at the blade)."""

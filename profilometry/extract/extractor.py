@@ -48,7 +48,7 @@ __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_p
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
            "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
            "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX",
-           "CENTRE_ERROR_PX", "PRECISION_FRACTION"]
+           "CENTRE_ERROR_PX", "PRECISION_FRACTION", "OUTLIER_FLOOR_MM", "OUTLIER_FLOOR_PX"]
 
 #: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
 DEFAULT_METHOD = "com"
@@ -74,6 +74,12 @@ CENTRE_ERROR_PX = 0.3
 #: extract warns when that error, in mm of height, exceeds this fraction of the dune's height (a 2 % error of H moves
 #: theta_M by about 0.4 deg)
 PRECISION_FRACTION = 0.02
+#: the smoothing's outlier floor: a point is an outlier only if farther than this from the running median (mm), and
+#: than this many pixels of line shift in mm of height (the rig's height per pixel): speckle moves the stripe's centre
+#: by 0.3 to 0.5 px, which on a low-angle camera (2.6 mm of height per pixel) is 1 mm and more; a fixed 1 mm floor
+#: dropped those points as outliers and left holes in the line (3 % of it) and a noisier profile
+OUTLIER_FLOOR_MM = 1.0
+OUTLIER_FLOOR_PX = 1.0
 #: the blade-point filter's least zone (mm) and tolerance (mm) (see drop_blade_points; scaled to the rig by LineExtractor)
 BLADE_NEAR_MM = 2.5
 BLADE_TOLERANCE_MM = 1.0
@@ -382,15 +388,22 @@ class LineExtractor:
         """Heights and amplitudes (nx,) on the x grid: the edge-preserving speckle smoothing of the points
         (``smoothing``: :meth:`smoothing` of ``P`` when already known)."""
         window, degree = smoothing or self.smoothing(P)
-        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp)
+        h, a = smooth_resample(P[:, 0], P[:, 2], self.x_grid, window_mm=window, degree=degree, values=amp,
+                               outlier_floor_mm=self.outlier_floor_mm())
         return h.astype(np.float32), a.astype(np.float32)
+
+    def outlier_floor_mm(self, y_offset: float = 0.0) -> float:
+        """The smoothing's outlier floor, mm: ``OUTLIER_FLOOR_PX`` pixels of line shift in mm of height
+        (:meth:`scales`), at least ``OUTLIER_FLOOR_MM``."""
+        return max(OUTLIER_FLOOR_MM, OUTLIER_FLOOR_PX * self.scales(y_offset)[1])
 
     def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0,
                    smoothing: tuple[float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`;
         ``smoothing``: :meth:`smoothing` of ``P`` when already known)."""
         window, degree = smoothing or self.smoothing(P)
-        stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree)
+        stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree,
+                               outlier_floor_mm=self.outlier_floor_mm(y_offset))
         if self._perturbations is None:
             centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
             self._perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
