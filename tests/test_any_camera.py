@@ -12,8 +12,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from calibration.driver import calibrate
 from calibration.quality import sensitivity, sensitivity_warnings
-from profilometry.analysis.master import BLADE_SKIP_MM, blade_skip_mm, blade_window_mm, tip_corner
-from profilometry.core.errors import ParameterError
+from profilometry.analysis.master import BLADE_SKIP_MM, blade_skip_mm, blade_window_mm
 from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose, sheet_scales
 from profilometry.core.measures import tip_position
 from profilometry.core.rig import Board, Rig
@@ -23,7 +22,7 @@ from profilometry.extract.line import trim_line_ends
 from profilometry.extract.triangulate import smooth_resample
 from profilometry.io.rig import rig_json
 from profilometry.synthetic.boards import camera_from_dict
-from profilometry.synthetic.dune import DuneModel, master_shape
+from profilometry.synthetic.dune import DuneModel
 from profilometry.synthetic.laser import LaserRenderer, sheet_surface_curve, wedge_height
 from profilometry.synthetic.setups import DUNE, measure_setup, setup
 
@@ -102,31 +101,6 @@ def test_tip_rule_is_exact_on_the_true_line_and_the_tilted_sheet_explains_the_lo
     np.testing.assert_allclose(at_one_y, dune.s_tip, rtol=2e-4)
     tilted, _ = _true_line_tips(setup("webcam").rig.laser_plane, times)
     assert 0.007 < np.mean(tilted) / dune.s_tip - 1.0 < 0.013
-
-
-@pytest.mark.parametrize("reach_mm", [4.7, 8.5])
-def test_tip_corner_undoes_a_toe_rounded_over_the_blur_reach(reach_mm):
-    """A master shape whose toe is rounded (Gaussian of half the blur's reach, the smoothing's and the stripe's
-    blur together): the rule leaves the rounded corner out with ``corner = reach / H`` and finds the tip again."""
-    dune = DuneModel(**DUNE)
-    s = np.arange(0.0, 4.0, 0.005)
-    H = 50.0
-    g = master_shape(s, mu=1.0 / dune.s_tip, bend=0.15)
-    assert tip_position(s, g, corner=reach_mm / H) == pytest.approx(dune.s_tip, rel=1e-4)  # an exact curve: no change
-    rounded = gaussian_filter1d(g, 0.5 * reach_mm / H / 0.005, mode="nearest")
-    plain = tip_position(s, rounded) / dune.s_tip - 1.0
-    fixed = tip_position(s, rounded, corner=reach_mm / H) / dune.s_tip - 1.0
-    assert abs(fixed) < 0.4 * abs(plain) and abs(fixed) < 1e-3, (plain, fixed)
-    with pytest.raises(ParameterError, match="corner"):
-        tip_position(s, g, corner=-1.0)
-
-
-def test_master_curve_takes_the_tip_corner_from_the_rig():
-    webcam = setup("webcam").rig
-    attrs = {"rig": rig_json(webcam), "extract_line_sigma_px": 2.4}
-    reach = blur_reach_mm(webcam.camera, webcam.laser_plane, 2.4, x=2.3 * 50.0)
-    assert tip_corner(attrs, 50.0, 2.3) == pytest.approx(reach / 50.0)
-    assert tip_corner({}, 50.0, 2.3) == 0.0 and tip_corner(attrs, 50.0, float("nan")) == 0.0
 
 
 # -- the line's ends ---------------------------------------------------------------------------------------------

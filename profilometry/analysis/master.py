@@ -27,10 +27,7 @@ Scaling and statistics, layer level, tip, theta_M (table 1), local slopes
     to ``h / H`` against ``s = x / H`` on a common grid (NaN where it has no
     data), mean, standard deviation and count over the profiles; the tip
     where the mean curve reaches the layer (the zero of a quadratic fitted to
-    the front where 0.03 <= mean <= 0.3; with a rig in the profiles' attributes
-    the front points within the stripe blur's reach along the line of that
-    tip, where the toe is rounded, are left out and the quadratic refitted:
-    :func:`tip_corner`), theta_M the angle of the straight
+    the front where 0.03 <= mean <= 0.3), theta_M the angle of the straight
     line from (0, 1) to the tip, and ``-d(h/H)/d(x/H)`` from quadratic fits
     over the first and the last quarter of the curve.
 Froude number
@@ -94,7 +91,6 @@ __all__ = [
     "blade_depths",
     "blade_skip_mm",
     "blade_window_mm",
-    "tip_corner",
     "blade_options",
     "BLADE_WINDOW_PX",
     "BLADE_SKIP_MM",
@@ -122,8 +118,8 @@ BLADE_WINDOW_PX = 36.0
 _SIGMA_PX = 1.7
 
 
-def _rig_sigma(attrs: dict):
-    """``(rig, stripe sigma px)`` of a profiles file's attributes, or None without a readable rig."""
+def _line_scale(attrs: dict, z_mm: float) -> tuple[float, float] | None:
+    """``(mm per pixel along the line at the blade, stripe sigma px)`` from a profiles file's rig, or None."""
     text = attrs.get("rig") if isinstance(attrs, dict) else None
     if not text:
         return None
@@ -137,46 +133,8 @@ def _rig_sigma(attrs: dict):
         sigma = _SIGMA_PX
     if not (math.isfinite(sigma) and sigma > 0):
         sigma = _SIGMA_PX
-    return rig, sigma
-
-
-def _line_scale(attrs: dict, z_mm: float, x_mm: float = 0.0) -> tuple[float, float] | None:
-    """``(mm per pixel along the line at world (x_mm, z_mm), stripe sigma px)`` from a profiles file's rig, or None."""
-    rs = _rig_sigma(attrs)
-    if rs is None:
-        return None
-    rig, sigma = rs
-    along = blur_reach_mm(rig.camera, rig.laser_plane, 1.0 / BLUR_SIGMAS, x=float(x_mm) if math.isfinite(x_mm) else 0.0,
-                          z=float(z_mm) if math.isfinite(z_mm) else 0.0)
+    along = blur_reach_mm(rig.camera, rig.laser_plane, 1.0 / BLUR_SIGMAS, z=float(z_mm) if math.isfinite(z_mm) else 0.0)
     return (along, sigma) if math.isfinite(along) and along > 0 else None
-
-
-def tip_corner(attrs: dict, H_mm: float, s_tip: float) -> float:
-    """The toe's rounded corner of a master curve, units of s (the ``corner`` of :func:`~profilometry.core.measures.tip_position`).
-
-    The stripe blur's reach along the line at the toe (three stripe sigmas
-    of ``attrs["extract_line_sigma_px"]`` times the mm per pixel along the
-    line at world ``x = s_tip H``, z = 0, from the rig in ``attrs["rig"]``),
-    over ``H_mm``; 0 without a rig or a tip.
-
-    Parameters
-    ----------
-    attrs : dict
-        A profiles file's root attributes.
-    H_mm : float
-        The mean depth at the blade of the profiles, mm.
-    s_tip : float
-        A first estimate of the tip (x/H).
-
-    Returns
-    -------
-    float
-        Dimensionless (x/H).
-    """
-    if not (math.isfinite(H_mm) and H_mm > 0 and math.isfinite(s_tip) and s_tip > 0):
-        return 0.0
-    sc = _line_scale(attrs, 0.0, s_tip * H_mm)
-    return 0.0 if sc is None else BLUR_SIGMAS * sc[1] * sc[0] / H_mm
 
 
 def blade_skip_mm(attrs: dict, H_mm: float = 0.0) -> float:
@@ -644,17 +602,16 @@ MASTER_RESULTS = ("theta_M_deg", "s_tip", "slope_blade", "slope_front", "H_mean_
 BOOTSTRAP = 200
 
 
-def _results(s_grid, hs, H, corner: float = 0.0) -> dict:
-    """The results of :data:`MASTER_RESULTS` of scaled profiles ``hs`` (n, ns) with depths ``H`` (n,) (core.measures' rules;
-    ``corner``: the toe's, :func:`tip_corner`)."""
+def _results(s_grid, hs, H) -> dict:
+    """The results of :data:`MASTER_RESULTS` of scaled profiles ``hs`` (n, ns) with depths ``H`` (n,) (core.measures' rules)."""
     mean, _, _ = scaled_statistics(hs)
-    out = master_measures(s_grid, mean, corner=corner)
+    out = master_measures(s_grid, mean)
     out["H_mean_mm"] = float(np.mean(H))
     return {k: float(out[k]) for k in MASTER_RESULTS}
 
 
 def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTRAP, seed: int = 0, window_mm: float = 20.0,
-                       degree: int = 2, corner: float = 0.0) -> dict:
+                       degree: int = 2) -> dict:
     """Statistical and systematic 1-sigma of the master curve's results (:data:`MASTER_RESULTS`).
 
     Statistical: the standard deviation over ``n_boot`` bootstrap resamples
@@ -680,8 +637,6 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
         Bootstrap resamples and the seed of their generator.
     window_mm, degree :
         As for :func:`blade_depth`.
-    corner : float
-        The toe's rounded corner, units of s (:func:`tip_corner`).
 
     Returns
     -------
@@ -694,14 +649,14 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
     h = np.atleast_2d(np.asarray(h, dtype=np.float64))
     H = np.asarray(H, dtype=np.float64)
     hs = resample_scaled(x, h, H, s_grid)
-    base = _results(s_grid, hs, H, corner)
+    base = _results(s_grid, hs, H)
     n = len(H)
     rng = np.random.default_rng(seed)
     boots = {k: [] for k in MASTER_RESULTS}
     curves = []
     for _ in range(int(n_boot) if n >= 2 else 0):
         pick = rng.integers(0, n, n)
-        for k, v in _results(s_grid, hs[pick], H[pick], corner).items():
+        for k, v in _results(s_grid, hs[pick], H[pick]).items():
             boots[k].append(v)
         curves.append(scaled_statistics(hs[pick])[0])
     out = {"mean_std_stat": np.full(len(s_grid), np.nan), "mean_std_sys": np.full(len(s_grid), np.nan)}
@@ -716,7 +671,7 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
         H1 = blade_depths(x, h1, window_mm=window_mm, degree=degree)
         if np.all(np.isfinite(H1) & (H1 > 0)):
             hs1 = resample_scaled(x, h1, H1, s_grid)
-            moved = _results(s_grid, hs1, H1, corner)
+            moved = _results(s_grid, hs1, H1)
             sys = {k: abs(moved[k] - base[k]) for k in MASTER_RESULTS}
             out["mean_std_sys"] = np.abs(scaled_statistics(hs1)[0] - scaled_statistics(hs)[0])
     for k in MASTER_RESULTS:
@@ -815,9 +770,7 @@ def master_curve(
     last = np.flatnonzero(cnt > 0)
     keep = slice(0, int(last[-1]) + 1 if len(last) else len(s_grid))
     s_grid, mean, std, cnt = s_grid[keep], mean[keep], std[keep], cnt[keep]
-    # the toe is rounded over the stripe blur's reach along the line: a first tip gives where, the rig how far
-    corner = tip_corner(ps.attrs, float(np.mean(H)), master_measures(s_grid, mean)["s_tip"])
-    measures = master_measures(s_grid, mean, corner=corner)
+    measures = master_measures(s_grid, mean)
     s_tip, theta, sb, sf = (measures[k] for k in ("s_tip", "theta_M_deg", "slope_blade", "slope_front"))
     attrs = {
         "software": software_string(),
@@ -833,7 +786,6 @@ def master_curve(
         "window_start_s": float(t[0]),
         "window_end_s": float(t[-1]),
         "switch_time_s": t_switch,
-        "tip_corner_s": corner,
         "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points {skip_mm:.3g} mm or more from the blade, window <= {window_used:.3g} mm or 50% of the dune), evaluated at x = 0",
     }
     if np.isfinite(t_settled):
@@ -843,7 +795,7 @@ def master_curve(
             attrs[key] = ps.attrs[key]
     attrs["H_mean_mm"] = float(np.mean(H))
     sys_h = None if ps.h_std_sys is None else ps.h_std_sys[idx]
-    unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree, corner=corner)
+    unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree)
     mean_std_stat, mean_std_sys = unc.pop("mean_std_stat"), unc.pop("mean_std_sys")
     attrs.update(unc)
     attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0); NAME_std_sys: "

@@ -25,10 +25,7 @@ Tip and theta_M (table 1)
     fitted to the front where 0.03 <= curve - level <= 0.3 (it interpolates
     through the noise and the rounded corner at h = 0), or the first zero
     crossing by linear interpolation when the front has fewer than five
-    points (:func:`tip_position`).  A measured curve's toe is rounded over
-    the stripe blur's reach along the line: given that reach (over H, the
-    ``corner``), the points less than it before the tip are left out and the
-    quadratic refitted.  theta_M is the angle of the straight line
+    points (:func:`tip_position`).  theta_M is the angle of the straight line
     from the curve's value at the blade (1, by construction of H) to the tip
     (:func:`theta_from_tip`).
 Local slopes
@@ -202,7 +199,7 @@ def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
     return level if abs(level) < below else 0.0
 
 
-def tip_position(s, mean, *, front=(0.03, 0.3), corner: float = 0.0) -> float:
+def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
     """Tip of a master curve: where the curve reaches the layer (:func:`layer_level`, about 0).
 
     The mean is noisy and rounded where it meets 0 (noise, and the corner
@@ -218,13 +215,6 @@ def tip_position(s, mean, *, front=(0.03, 0.3), corner: float = 0.0) -> float:
         The s grid (x/H, increasing) and the curve h/H (NaN where no data).
     front : (float, float)
         Range of the curve (above the layer) used for the front fit.
-    corner : float
-        Half-width of the toe's rounded corner, in units of s: the front
-        points less than ``corner`` before the fitted tip are left out and
-        the quadratic refitted (with five points or more), once.  A measured
-        profile's toe is rounded over the stripe blur's reach along the
-        line, which lifts the lower front and lengthens the tip; the
-        analysis passes that reach over H, a model's exact curve 0.
 
     Returns
     -------
@@ -240,8 +230,6 @@ def tip_position(s, mean, *, front=(0.03, 0.3), corner: float = 0.0) -> float:
     lo, hi = (float(v) for v in front)
     if not lo < hi:
         raise ParameterError("front", f"must be an increasing pair of levels, got {front!r}")
-    if not (math.isfinite(corner) and corner >= 0):
-        raise ParameterError("corner", f"must be a finite width of s >= 0, got {corner!r}")
     fin = np.isfinite(m)
     if fin.sum() < 2:
         return math.nan
@@ -258,17 +246,6 @@ def tip_position(s, mean, *, front=(0.03, 0.3), corner: float = 0.0) -> float:
     sel = np.zeros(len(m), bool)
     sel[k_hi:kc] = True
     sel &= fin & (m >= lo) & (m <= hi)
-    tip = _front_zero(s, m, sel, lo, hi)
-    if corner > 0 and math.isfinite(tip):
-        # the rounded toe left out: the points less than ``corner`` before the tip, refitted (five points at least)
-        cut = sel & (s < tip - corner)
-        if cut.sum() >= 5:
-            tip = _front_zero(s, m, cut, lo, hi)
-    return tip if math.isfinite(tip) else crossing
-
-
-def _front_zero(s, m, sel, lo, hi) -> float:
-    """The tip from the front points ``sel`` (see :func:`tip_position`): the zero of their quadratic, NaN if none."""
     if sel.sum() >= 5:
         c = np.polynomial.polynomial.polyfit(s[sel], m[sel], 2)
         roots = np.roots(c[::-1])
@@ -286,7 +263,7 @@ def _front_zero(s, m, sel, lo, hi) -> float:
             c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
             if c1[1] < 0:
                 return float(-c1[0] / c1[1])
-    return math.nan
+    return crossing
 
 
 def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
@@ -351,7 +328,7 @@ def local_slopes(s, mean, s_tip: float, *, fraction: float = 0.25) -> tuple[floa
     return out[0], out[1]
 
 
-def master_measures(s, mean, *, corner: float = 0.0) -> dict:
+def master_measures(s, mean) -> dict:
     """The tip, theta_M and the local slopes of a master curve.
 
     Parameters
@@ -359,9 +336,6 @@ def master_measures(s, mean, *, corner: float = 0.0) -> dict:
     s, mean : ndarray of shape (ns,)
         The s grid (x/H) and the curve h/H (NaN where no data), 1 at the
         blade by construction.
-    corner : float
-        The toe's rounded corner, units of s (see :func:`tip_position`; 0 for
-        an exact curve).
 
     Returns
     -------
@@ -370,7 +344,7 @@ def master_measures(s, mean, *, corner: float = 0.0) -> dict:
         (:func:`theta_from_tip`), ``slope_blade`` and ``slope_front``
         (:func:`local_slopes`); NaN where the curve does not give them.
     """
-    s_tip = tip_position(s, mean, corner=corner)
+    s_tip = tip_position(s, mean)
     blade, front = local_slopes(s, mean, s_tip)
     return {"s_tip": s_tip, "theta_M_deg": theta_from_tip(s_tip, 1.0), "slope_blade": blade, "slope_front": front}
 
