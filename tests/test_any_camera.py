@@ -39,13 +39,6 @@ def test_coarse_setups_meet_the_issue_targets(name):
     assert r.coverage >= 0.95, r.row()
     assert r.dropout_nan >= 0.9, r.row()
     assert abs(r.H_error) <= 0.02, r.row()
-    # the blade's corner zone (3 stripe sigmas along the line) is measured past 1.5 sigmas (CORNER_SIGMAS)
-    zone = np.isfinite(r.truth[:-1]) & (r.x[None, :] < r.corner_mm)
-    kept = zone & np.isfinite(r.h[:-1])
-    err = (r.h[:-1] - r.truth[:-1])[kept]
-    assert kept.sum() >= 0.35 * zone.sum(), (kept.sum(), zone.sum())
-    # (unbiased; noisier than the rest of the line where its first points are smoothed one-sided: 0.5-0.9 mm rms)
-    assert abs(err.mean()) <= 0.3 and np.sqrt(np.mean(err**2)) <= 1.25, (err.mean(), np.sqrt(np.mean(err**2)))
     # the dropout's NaN extent matches it within one stripe width (FWHM in mm along the line)
     st = setup(name)
     along = sheet_scales(st.rig.camera, st.rig.laser_plane, [np.mean(r.dropout_mm)], [20.0]).along_mm_per_px[0]

@@ -30,7 +30,6 @@ __all__ = [
     "SheetScales",
     "sheet_scales",
     "BLUR_SIGMAS",
-    "CORNER_SIGMAS",
     "blur_reach_mm",
 ]
 
@@ -288,17 +287,10 @@ def sheet_scales(camera: Camera, sheet: Plane, x, z, *, step_mm: float = 0.5) ->
 
 #: how far (in stripe sigmas) the blur of a line's end, or of the corner where it meets another line, reaches
 BLUR_SIGMAS = 3.0
-#: how far (in stripe sigmas) along the dune's line the blade's own line, blurred, moves the dune's detected centres:
-#: on the rendered any-camera set-ups (issue 20, three seeds, three frames each) the heights kept past 1.5 sigmas of
-#: the corner are within 0.1-0.25 mm of the truth, as good as past 3 sigmas (where the cut end's one-sided smoothing
-#: was noisier: webcam 6-8 mm from the blade rms 1.1 mm with a 3-sigma zone, 0.4 mm with 1.5)
-CORNER_SIGMAS = 1.5
 
 
-def blur_reach_mm(camera: Camera, sheet: Plane, sigma_px: float, *, x: float = 0.0, z: float = 0.0,
-                  sigmas: float = BLUR_SIGMAS) -> float:
-    """mm along the line that the stripe's blur reaches past an end or a corner: ``sigmas * sigma_px`` pixels
-    (``BLUR_SIGMAS`` by default; ``CORNER_SIGMAS`` for what the blade's line does to the dune's centres)
+def blur_reach_mm(camera: Camera, sheet: Plane, sigma_px: float, *, x: float = 0.0, z: float = 0.0) -> float:
+    """mm along the line that the stripe's blur reaches past an end or a corner: ``BLUR_SIGMAS * sigma_px`` pixels
     times the mm per pixel along the line at world ``(x, z)`` on the sheet (the blade's corner by default).
 
     Returns
@@ -307,4 +299,4 @@ def blur_reach_mm(camera: Camera, sheet: Plane, sigma_px: float, *, x: float = 0
         mm; NaN when the point is behind the camera.
     """
     sc = sheet_scales(camera, sheet, [float(x)], [float(z)])
-    return float(float(sigmas) * float(sigma_px) * sc.along_mm_per_px[0])
+    return float(BLUR_SIGMAS * float(sigma_px) * sc.along_mm_per_px[0])

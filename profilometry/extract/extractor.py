@@ -14,9 +14,8 @@ it caches) and turns a frame into a profile in named steps::
 
 Windows and margins follow the rig's local scale (issue 20): the stripe's
 blur along the line past a faded end (:func:`~profilometry.extract.line.trim_line_ends`)
-is three stripe sigmas of pixels, and the blade's line moves the dune's
-centres over 1.5 stripe sigmas from the corner
-(:func:`~profilometry.core.geometry.blur_reach_mm`, ``CORNER_SIGMAS``), the automatic smoothing
+and at the blade's corner is three stripe sigmas of pixels
+(:func:`~profilometry.core.geometry.blur_reach_mm`), the automatic smoothing
 window's bounds and the parabola threshold are pixels along the line
 (``AUTO_SMOOTH_MIN_PX``, ``MAX_SMOOTH_PX``, ``PARABOLA_MIN_PX``) times the
 rig's mm per pixel (:meth:`LineExtractor.scales`), and the millimetre
@@ -36,7 +35,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.geometry import CORNER_SIGMAS, blur_reach_mm, intersect_rays_plane, project_points, sheet_scales
+from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, project_points, sheet_scales
 from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
@@ -494,16 +493,15 @@ class LineExtractor:
     def drop_blade_points(self, P: np.ndarray, y_offset: float = 0.0) -> np.ndarray:
         """:func:`drop_blade_points` with its zone and tolerance scaled to the rig and the stripe.
 
-        The zone is how far the blade's blurred line moves the dune's centres
-        along the line at the blade (``CORNER_SIGMAS`` stripe sigmas:
-        :func:`~profilometry.core.geometry.blur_reach_mm`, at the height of the
+        The zone is the stripe blur's reach along the line at the blade
+        (:func:`~profilometry.core.geometry.blur_reach_mm`, at the height of the
         nearest points), at least ``BLADE_NEAR_MM``; the tolerance is half the
         height of a pixel, at least ``BLADE_TOLERANCE_MM``.
         """
         ok = np.isfinite(P).all(axis=1) & (P[:, 0] < 20.0)
         z0 = float(np.median(P[ok, 2])) if ok.any() else 0.0
         sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
-        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0, sigmas=CORNER_SIGMAS)
+        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0)
         near = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
         tol = max(BLADE_TOLERANCE_MM, 0.5 * self.scales(y_offset)[1])
         return drop_blade_points(P, near_mm=near, tolerance_mm=tol)
