@@ -37,6 +37,8 @@ def test_coarse_setups_meet_the_issue_targets(name):
     assert abs(r.theta_error_deg) <= 0.5, r.row()
     assert r.height_rms_mm <= 0.5, r.row()
     assert r.coverage >= 0.95, r.row()
+    # past the blade's corner zone the line has no holes (speckle is not dropped as outliers: 99.0 / 99.4 % before)
+    assert r.coverage_outside_corner >= 0.995, r.row()
     assert r.dropout_nan >= 0.9, r.row()
     assert abs(r.H_error) <= 0.02, r.row()
     # the dropout's NaN extent matches it within one stripe width (FWHM in mm along the line)
