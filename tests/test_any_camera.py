@@ -8,11 +8,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter1d
 
 from calibration.driver import calibrate
 from calibration.quality import sensitivity, sensitivity_warnings
 from profilometry.analysis.master import BLADE_SKIP_MM, blade_skip_mm, blade_window_mm
 from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose, sheet_scales
+from profilometry.core.measures import tip_position
 from profilometry.core.rig import Board, Rig
 from profilometry.extract.driver import extract
 from profilometry.extract.extractor import LineExtractor, auto_smooth_mm, smooth_degree_for
@@ -20,8 +22,9 @@ from profilometry.extract.line import trim_line_ends
 from profilometry.extract.triangulate import smooth_resample
 from profilometry.io.rig import rig_json
 from profilometry.synthetic.boards import camera_from_dict
-from profilometry.synthetic.laser import LaserRenderer, wedge_height
-from profilometry.synthetic.setups import measure_setup, setup
+from profilometry.synthetic.dune import DuneModel
+from profilometry.synthetic.laser import LaserRenderer, sheet_surface_curve, wedge_height
+from profilometry.synthetic.setups import DUNE, measure_setup, setup
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 
@@ -34,6 +37,8 @@ def test_coarse_setups_meet_the_issue_targets(name):
     assert abs(r.theta_error_deg) <= 0.5, r.row()
     assert r.height_rms_mm <= 0.5, r.row()
     assert r.coverage >= 0.95, r.row()
+    # past the blade's corner zone the line has no holes (speckle is not dropped as outliers: 99.0 / 99.4 % before)
+    assert r.coverage_outside_corner >= 0.995, r.row()
     assert r.dropout_nan >= 0.9, r.row()
     assert abs(r.H_error) <= 0.02, r.row()
     # the dropout's NaN extent matches it within one stripe width (FWHM in mm along the line)
@@ -52,6 +57,52 @@ def test_fine_camera_does_not_get_worse():
     assert r.height_rms_mm <= 0.15, r.row()
     assert abs(r.theta_error_deg) <= 0.3, r.row()
     assert r.coverage >= 0.97 and r.dropout_nan >= 0.9, r.row()
+
+
+def test_outlier_floor_is_a_pixel_of_height_so_speckle_leaves_no_holes():
+    """A low-angle camera's speckle (0.35 px of centre error, heavy-tailed, correlated over a few columns) is 1 mm of
+    height and more: with a fixed 1 mm outlier floor the smoothing drops such points and leaves holes in the line;
+    with the rig's floor (one pixel of line shift in mm of height) it keeps them."""
+    rng = np.random.default_rng(1)
+    x = np.arange(0.0, 200.0, 0.73)
+    xg = np.arange(0.0, 200.0, 0.5)
+    holes = {1.0: 0, 2.6: 0}
+    for _ in range(3):
+        px = gaussian_filter1d(rng.standard_t(3, len(x)), 2.0)
+        z = np.clip(50.0 - 0.43 * x, 0.0, None) + 2.6 * 0.35 * px / px.std()
+        for floor in holes:
+            h, _ = smooth_resample(x, z, xg, window_mm=30.0, degree=2, outlier_floor_mm=floor)
+            holes[floor] += int((~np.isfinite(h)).sum())
+    assert holes[1.0] >= 20 and holes[2.6] == 0, holes
+    grid = np.arange(0.0, 200.0, 0.5)
+    low = LineExtractor(setup("low_angle").rig, grid, line_sigma_px=2.0)
+    assert low.outlier_floor_mm() == pytest.approx(low.scales()[1]) and low.outlier_floor_mm() > 2.0
+    assert LineExtractor(setup("hires").rig, grid, line_sigma_px=2.0).outlier_floor_mm() == 1.0  # the mm value is the least
+
+
+# -- the tip rule on rendered truth ------------------------------------------------------------------------------
+def _true_line_tips(sheet, times):
+    """The tip rule on the renderer's true line along ``sheet`` (each profile scaled by its own depth at the blade)."""
+    dune = DuneModel(**DUNE)
+    x = np.arange(0.0, 200.0 + 1e-9, 0.05)
+    tips = []
+    for t in times:
+        P = sheet_surface_curve(sheet, dune.surface(t), x)
+        tips.append(tip_position(P[:, 0] / P[0, 2], P[:, 2] / P[0, 2]))
+    return np.array(tips), dune
+
+
+def test_tip_rule_is_exact_on_the_true_line_and_the_tilted_sheet_explains_the_long_tip():
+    """The s_tip about 1 % long on every set-up is the sheet's tilt, not the rule: along a sheet at one y the rule
+    gives the dune's tip; along the set-ups' sheet (6 deg about x, 0.02 towards x) the line crosses y where the
+    spreading dune is deeper near its tip than at the blade, and its true tip is 1.0 % longer."""
+    dune = DuneModel(**DUNE)
+    times = dune.T_i + 10.0 + 10.0 * np.arange(5)
+    y0 = dune.y0_mm
+    at_one_y, _ = _true_line_tips(Plane.from_point_normal([0.0, y0, 0.0], [0.0, 1.0, 0.0]).oriented(1), times)
+    np.testing.assert_allclose(at_one_y, dune.s_tip, rtol=2e-4)
+    tilted, _ = _true_line_tips(setup("webcam").rig.laser_plane, times)
+    assert 0.007 < np.mean(tilted) / dune.s_tip - 1.0 < 0.013
 
 
 # -- the line's ends ---------------------------------------------------------------------------------------------
