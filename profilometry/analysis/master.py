@@ -643,7 +643,7 @@ def _results(s_grid, hs, H) -> dict:
 
 
 def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTRAP, seed: int = 0, window_mm: float = 20.0,
-                       degree: int = 2) -> dict:
+                       degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> dict:
     """Statistical and systematic 1-sigma of the master curve's results (:data:`MASTER_RESULTS`).
 
     Statistical: the standard deviation over ``n_boot`` bootstrap resamples
@@ -669,8 +669,9 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
         Systematic 1-sigma of h, mm.
     n_boot, seed : int
         Bootstrap resamples and the seed of their generator.
-    window_mm, degree :
-        As for :func:`blade_depth`.
+    window_mm, degree, skip_mm :
+        As for :func:`blade_depth`: those that gave ``H`` (:func:`blade_options`
+        of the profiles' rig in :func:`master_curve`).
 
     Returns
     -------
@@ -703,7 +704,7 @@ def master_uncertainty(x, h, H, s_grid, *, h_std_sys=None, n_boot: int = BOOTSTR
     if h_std_sys is not None:
         d = np.nan_to_num(np.atleast_2d(np.asarray(h_std_sys, dtype=np.float64)), nan=0.0)
         h1 = h + d
-        H1 = blade_depths(x, h1, window_mm=window_mm, degree=degree)
+        H1 = blade_depths(x, h1, window_mm=window_mm, degree=degree, skip_mm=skip_mm)
         if np.all(np.isfinite(H1) & (H1 > 0)):
             hs1 = resample_scaled(x, h1, H1, s_grid)
             moved = _results(s_grid, hs1, H1)
@@ -830,7 +831,8 @@ def master_curve(
             attrs[key] = ps.attrs[key]
     attrs["H_mean_mm"] = float(np.mean(H))
     sys_h = None if ps.h_std_sys is None else ps.h_std_sys[idx]
-    unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_mm, degree=degree)
+    # the moved profiles' depths taken as H was (the rig's skip and window)
+    unc = master_uncertainty(ps.x, ps.h[idx], H, s_grid, h_std_sys=sys_h, window_mm=window_used, degree=degree, skip_mm=skip_mm)
     mean_std_stat, mean_std_sys = unc.pop("mean_std_stat"), unc.pop("mean_std_sys")
     attrs.update(unc)
     attrs["uncertainty"] = (f"NAME_std_stat: bootstrap over the {len(H)} profiles ({BOOTSTRAP} resamples, seed 0), its standard deviation "

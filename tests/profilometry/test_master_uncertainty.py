@@ -155,3 +155,11 @@ def test_lateral_tracks_stated_sigma_matches_their_scatter():
     for name, actual in ref.items():
         ratio = np.sqrt(np.mean(np.square(stated[name]))) / actual
         assert 0.8 < ratio < (1.5 if name == "y_minus" else 1.25), (name, ratio)
+
+
+def test_systematic_part_takes_the_depths_as_h_was_taken():
+    """The moved profiles' depths at the blade use the same skip and window as H (the rig's, or the caller's): with
+    h_std_sys = 0 nothing moves, so every systematic part is 0 whatever the skip."""
+    for skip in (3.0, 6.0):
+        a = master_curve(_profiles(np.random.default_rng(3), sys_mm=0.0), start=0.0, skip_mm=skip).attrs
+        assert a["theta_M_deg_std_sys"] < 1e-9 and a["H_mean_mm_std_sys"] < 1e-9, (skip, a["theta_M_deg_std_sys"])
