@@ -94,52 +94,41 @@ def outliers() -> None:
                 print(f"    view {i}: {why}")
 
 
-def sheetcv(name: str, seed0: int, seed1: int) -> None:
+def _calibrated(name: str, seed: int):
+    """Render one calibration set of rig ``name`` (in a temporary folder) and calibrate it: (report, true camera, true sheet)."""
     spec = RIGS[name]
     cam, sheet = spec["rig"]()
+    d = Path(tempfile.mkdtemp())
+    try:
+        truth = B.render_calibration_set(
+            d, cam, sheet, BOARD, origin_xy=spec["origin"], yaw_deg=spec["yaw"], laser_colour=spec["colour"], n_intrinsics=16, n_laser=6,
+            rng=np.random.default_rng(seed), intrinsics_kw=dict(max_tilt_deg=55.0, min_tilt_deg=20.0), laser_kw=dict(height_range_mm=(5.0, 110.0)),
+            supersample=4, reference=True, **spec["kw"],
+        )
+        rep = calibrate(
+            board=BOARD, intrinsics=expand_paths([str(d / "intrinsics" / "*.png")], "x"), table=d / "table.png", origin_xy=truth["origin_xy"],
+            yaw_deg=truth["yaw_deg"], laser_on=expand_paths([str(d / "laser" / "*_on.png")], "x"),
+            laser_off=expand_paths([str(d / "laser" / "*_off.png")], "x"), laser_colour=truth["laser_colour"], reference=d / "reference.png",
+        )
+    finally:
+        shutil.rmtree(d)
+    return rep, cam, sheet
+
+
+def sheetcv(name: str, seed0: int, seed1: int) -> None:
     logging.disable(logging.WARNING)
     ratios = []
     for seed in range(seed0, seed1):
-        d = Path(tempfile.mkdtemp())
-        try:
-            truth = B.render_calibration_set(
-                d, cam, sheet, BOARD, origin_xy=spec["origin"], yaw_deg=spec["yaw"], laser_colour=spec["colour"], n_intrinsics=16, n_laser=6,
-                rng=np.random.default_rng(seed), intrinsics_kw=dict(max_tilt_deg=55.0, min_tilt_deg=20.0), laser_kw=dict(height_range_mm=(5.0, 110.0)),
-                supersample=4, reference=True, **spec["kw"],
-            )
-            rep = calibrate(
-                board=BOARD, intrinsics=expand_paths([str(d / "intrinsics" / "*.png")], "x"), table=d / "table.png", origin_xy=truth["origin_xy"],
-                yaw_deg=truth["yaw_deg"], laser_on=expand_paths([str(d / "laser" / "*_on.png")], "x"),
-                laser_off=expand_paths([str(d / "laser" / "*_off.png")], "x"), laser_colour=truth["laser_colour"], reference=d / "reference.png",
-            )
-            q = rep.rig.quality
-            true = float(np.sqrt(np.mean(plane_distance_on(rep.sheet_cv.region, rep.rig.laser_plane, sheet) ** 2)))
-            r = q["laser_plane_error_mm"] / true
-            ratios.append(r)
-            print(f"{name} seed {seed}: {q['laser_poses']} poses, cross-validated {q['laser_plane_error_mm']:.4f} mm, true {true:.4f} mm, "
-                  f"ratio {r:.2f}; leave-one-out {q['laser_plane_cv_mm']:.3f} mm; table line {q['table_line_offset_mm']:+.3f} mm; "
-                  f"dropped {len(q['intrinsics_dropped'])}; verdict {q['verdict']}", flush=True)
-        finally:
-            shutil.rmtree(d)
+        rep, _, sheet = _calibrated(name, seed)
+        q = rep.rig.quality
+        true = float(np.sqrt(np.mean(plane_distance_on(rep.sheet_cv.region, rep.rig.laser_plane, sheet) ** 2)))
+        r = q["laser_plane_error_mm"] / true
+        ratios.append(r)
+        print(f"{name} seed {seed}: {q['laser_poses']} poses, cross-validated {q['laser_plane_error_mm']:.4f} mm, true {true:.4f} mm, "
+              f"ratio {r:.2f}; leave-one-out {q['laser_plane_cv_mm']:.3f} mm; table line {q['table_line_offset_mm']:+.3f} mm; "
+              f"dropped {len(q['intrinsics_dropped'])}; verdict {q['verdict']}", flush=True)
     if ratios:
         print(f"geometric mean of the ratios {np.exp(np.mean(np.log(ratios))):.2f}; within 2x: {sum(0.5 <= r <= 2 for r in ratios)} of {len(ratios)}")
-
-
-def _calibrated(name: str, seed: int, d: Path):
-    """Render one calibration set of rig ``name`` into ``d`` and calibrate it: (report, true camera, true sheet)."""
-    spec = RIGS[name]
-    cam, sheet = spec["rig"]()
-    truth = B.render_calibration_set(
-        d, cam, sheet, BOARD, origin_xy=spec["origin"], yaw_deg=spec["yaw"], laser_colour=spec["colour"], n_intrinsics=16, n_laser=6,
-        rng=np.random.default_rng(seed), intrinsics_kw=dict(max_tilt_deg=55.0, min_tilt_deg=20.0), laser_kw=dict(height_range_mm=(5.0, 110.0)),
-        supersample=4, reference=True, **spec["kw"],
-    )
-    rep = calibrate(
-        board=BOARD, intrinsics=expand_paths([str(d / "intrinsics" / "*.png")], "x"), table=d / "table.png", origin_xy=truth["origin_xy"],
-        yaw_deg=truth["yaw_deg"], laser_on=expand_paths([str(d / "laser" / "*_on.png")], "x"),
-        laser_off=expand_paths([str(d / "laser" / "*_off.png")], "x"), laser_colour=truth["laser_colour"], reference=d / "reference.png",
-    )
-    return rep, cam, sheet
 
 
 def sysval(name: str, seed0: int, seed1: int) -> None:
@@ -152,11 +141,7 @@ def sysval(name: str, seed0: int, seed1: int) -> None:
     logging.disable(logging.WARNING)
     ratios, hits = [], []
     for seed in range(seed0, seed1):
-        d = Path(tempfile.mkdtemp())
-        try:
-            rep, cam, sheet = _calibrated(name, seed, d)
-        finally:
-            shutil.rmtree(d)
+        rep, cam, sheet = _calibrated(name, seed)
         rig = rep.rig
         region = rep.sheet_cv.region
         x = np.linspace(np.percentile(region[:, 0], 10), np.percentile(region[:, 0], 90), 121)
