@@ -12,7 +12,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from calibration.driver import calibrate
 from calibration.quality import sensitivity, sensitivity_warnings
-from profilometry.analysis.master import BLADE_SKIP_MM, blade_skip_mm, blade_window_mm
+from profilometry.analysis.master import BLADE_SKIP_MM, blade_depth, blade_skip_mm, blade_window_mm
 from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose, sheet_scales
 from profilometry.core.measures import tip_position
 from profilometry.core.rig import Board, Rig
@@ -214,3 +214,33 @@ def test_extract_warns_when_the_precision_is_poor_for_the_dune(tmp_path, caplog)
     assert any("expected height precision" in rec.getMessage() and "% of the dune's height" in rec.getMessage() for rec in caplog.records)
     fine = LineExtractor(Rig(*_straight_rig(60.0, 400.0, 1400.0), "red"), np.arange(0.0, 200.0, 0.5))  # 0.33 mm per px
     assert fine.precision_warning(np.full((2, 5), 12.0)) is None
+
+
+def test_blade_window_of_80_pixels_halves_the_coarse_cameras_H_noise():
+    """H extrapolated from a low-angle camera's line (2.6 mm of height per pixel, 0.71 mm per pixel along it):
+    the true line along the set-up's sheet with speckle-like noise (0.35 px of centre error, heavy-tailed,
+    correlated over a few columns), smoothed as the extractor does, then :func:`blade_depth` with the rig's skip.
+    With the window of 36 pixels (25 mm) H scattered by 2.6 % rms per frame on the rendered set-up, with 80 pixels
+    (limited to half the dune) by 1.2 %; here the longer window must cut the scatter by a third, without bias."""
+    rng = np.random.default_rng(3)
+    st = setup("low_angle")
+    dune = DuneModel(**DUNE)
+    attrs = {"rig": rig_json(st.rig), "extract_line_sigma_px": 2.0}
+    truth = sheet_surface_curve(st.rig.laser_plane, dune.surface(dune.T_i + 30.0), np.arange(0.0, 200.0, 0.71))
+    xp, zp = truth[:, 0], truth[:, 2]
+    H = float(zp[0])
+    skip = blade_skip_mm(attrs, H)
+    win = blade_window_mm(attrs, H)
+    assert win > 40.0
+    xg = np.arange(0.0, 200.0 + 1e-9, 0.5)
+    errs = {25.0: [], win: []}
+    for _ in range(40):
+        px = gaussian_filter1d(rng.standard_t(3, len(xp)), 2.0)
+        z = zp + 2.6 * 0.35 * px / px.std()
+        keep = xp >= skip
+        h, _ = smooth_resample(xp[keep], z[keep], xg, window_mm=29.0, degree=2, outlier_floor_mm=2.6)
+        for w in errs:
+            errs[w].append(blade_depth(xg, h, window_mm=w, skip_mm=skip) / H - 1.0)
+    rms = {w: float(np.sqrt(np.mean(np.square(e)))) for w, e in errs.items()}
+    assert rms[win] < 0.67 * rms[25.0], rms
+    assert abs(np.mean(errs[win])) < 0.005, np.mean(errs[win])

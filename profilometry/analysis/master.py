@@ -15,7 +15,7 @@ Depth at the blade, H = h(0)
     as far as the stripe's blur reaches along the line there (the corner,
     where the blade's own laser line meets the dune's, is left out; see
     :func:`blade_skip_mm`)
-    and spans 20 mm (or 36 pixels along the line, whichever is longer:
+    and spans 20 mm (or 80 pixels along the line, whichever is longer:
     :func:`blade_window_mm`) on a large dune, 50 % of its visible extent (at least
     5 mm) on a small one, so the fit
     never reaches the front; short windows use a straight line, a profile
@@ -113,9 +113,10 @@ __all__ = [
 # depth at the blade
 #: the least blade skip, mm (see blade_depth and blade_skip_mm)
 BLADE_SKIP_MM = 3.0
-#: the least largest fit window of blade_depth, mm, and the same in pixels along the line (see blade_window_mm)
+#: the least largest fit window of blade_depth, mm, and the same in pixels along the line (see blade_window_mm; 36 px
+#: left the coarse cameras' H 2.3-2.6 % rms per frame, 80 px 1.2-1.8 %)
 BLADE_WINDOW_MM = 20.0
-BLADE_WINDOW_PX = 36.0
+BLADE_WINDOW_PX = 80.0
 #: stripe sigma (px) assumed when a profiles file does not say
 _SIGMA_PX = 1.7
 
@@ -168,6 +169,12 @@ def blade_window_mm(attrs: dict, H_mm: float = 0.0, window_mm: float = BLADE_WIN
     points per mm, and its H, extrapolated over a longer skip, needs as
     many pixels as a fine one's (on rendered 640x480 webcam frames, 20 mm
     gave H errors of 1.7 mm rms per frame, 42 mm 1.0 mm, without bias).
+    80 pixels: over six seeds of the rendered coarse set-ups, 36 pixels gave
+    H errors of 2.3 % (webcam) and 2.6 % (low angle) rms per frame, 80 pixels
+    (on both, then limited by ``rel_window``, half the dune) 1.8 % and 1.2 %,
+    mean -0.1 %, and theta_M -0.23 +- 0.23 / -0.35 +- 0.27 deg -> -0.14 +- 0.19
+    / -0.24 +- 0.19 deg; at 1600x1200 (20 -> 42 mm) -0.20 +- 0.08 -> -0.19 +-
+    0.04 deg, and the demo's theta_M is unchanged (23.29 deg).
     """
     sc = _line_scale(attrs, H_mm)
     return float(window_mm) if sc is None else max(float(window_mm), BLADE_WINDOW_PX * sc[0])
