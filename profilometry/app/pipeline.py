@@ -579,7 +579,7 @@ def _step_figure17(run: _Run, lateral: Path) -> dict | None:
 
     def do():
         with _model_values(run, "figure-17", "figure 17"):
-            figure_three_shapes(out, volume_mm3=par["volume_mm3"], measured=read_lateral(lateral),
+            figure_three_shapes(out, volume_mm3=par["volume_mm3"], measured=lat,
                                 edge_mm=float(lat.attrs.get("edge_mm", 1.0)), **kw)
 
     try:
