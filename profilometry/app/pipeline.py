@@ -658,53 +658,54 @@ class DemCurve:
     H_grains: float = float("nan")
 
 
-def dem_slot_size(runs: list[dict], froude: float | None) -> int | None:
-    """The slot length (``slot_nx``) whose runs with the layer a comparison at ``froude`` interpolates between.
+def dem_slot_size(runs: list[dict], froude: float | None, *, layer: bool = True) -> int | None:
+    """The slot length (``slot_nx``) whose runs with (``layer``) or without the layer a comparison at ``froude``
+    interpolates between.
 
     The largest slot (the paper's 150 DELTA before the reduced 60) whose
     runs bracket ``froude``; when none does (or it is unknown), the slot with
-    the most runs with the layer (the larger on a tie), whose nearest end run
-    is then used.  None without runs with the layer.
+    the most runs of that kind (the larger on a tie), whose nearest end run
+    is then used.  None without runs of that kind.
     """
-    sizes = sorted({int(r["slot_nx"]) for r in runs if r["layer"]})
+    kind = [r for r in runs if bool(r["layer"]) == layer]
+    sizes = sorted({int(r["slot_nx"]) for r in kind})
     if not sizes:
         return None
     if froude is not None and np.isfinite(froude):
         for n in reversed(sizes):
-            frs = [float(r["froude"]) for r in runs if r["layer"] and int(r["slot_nx"]) == n]
+            frs = [float(r["froude"]) for r in kind if int(r["slot_nx"]) == n]
             if len(frs) >= 2 and min(frs) <= froude <= max(frs):
                 return n
-    return max(sizes, key=lambda n: (sum(int(r["slot_nx"]) == n and r["layer"] for r in runs), n))
+    return max(sizes, key=lambda n: (sum(int(r["slot_nx"]) == n for r in kind), n))
 
 
 def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
     """Bundled DEM master curves to compare with (empty if none are bundled).
 
-    The runs with the layer interpolated linearly in Froude number at ``froude``
-    (:func:`profilometry.analysis.compare.interpolate_by_froude`; the slowest run
-    when it is unknown, the nearest end run outside their range; ``nearest`` set;
-    the runs of one slot size, :func:`dem_slot_size`) and every run without the layer.  Both Froude numbers are
+    The runs with the layer, and those without, each interpolated linearly in
+    Froude number at ``froude`` (:func:`profilometry.analysis.compare.interpolate_by_froude`;
+    the slowest run when it is unknown, the nearest end run outside their range;
+    the runs of one slot size, :func:`dem_slot_size`).  The layer's curve is the
+    one the gap is measured against (``nearest``).  Both Froude numbers are
     :func:`profilometry.core.scales.froude_number`'s.
     """
     runs = load_bundled()
     out = []
-    size = dem_slot_size(runs, froude)
-    with_layer = [r for r in runs if r["layer"] and r["slot_nx"] == size]
-    if with_layer:
-        target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in with_layer)
-        it = interpolate_by_froude(target, with_layer)
-        if it is not None:
-            how = (" + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
-                   else f"outside the runs' Fr range: {next(iter(it['weights']))}")
-            out.append(DemCurve(label=f"DEM at Fr={it['froude']:.2f} (interpolated: {how}), H = {it['H_grains']:.0f} grains",
-                                s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=True,
-                                nearest=True, H_grains=it["H_grains"]))
-    out += [
-        DemCurve(label=f"DEM |U_b|={r['speed']:g} no layer, Fr={r['froude']:.2f}, H = {r['H'] / 2:.0f} grains",
-                 s=np.asarray(r["s"]), h_over_H=np.asarray(r["h_over_H"]), speed=float(r["speed"]), froude=float(r["froude"]),
-                 layer=False, H_grains=float(r["H"]) / 2)
-        for r in runs if not r["layer"]
-    ]
+    for layer in (True, False):
+        size = dem_slot_size(runs, froude, layer=layer)
+        kind = [r for r in runs if bool(r["layer"]) == layer and r["slot_nx"] == size]
+        if not kind:
+            continue
+        target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in kind)
+        it = interpolate_by_froude(target, kind)
+        if it is None:
+            continue
+        how = ("interpolated: " + " + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
+               else f"nearest run {next(iter(it['weights']))}")
+        what = "DEM" if layer else "DEM no layer"
+        out.append(DemCurve(label=f"{what} at Fr={it['froude']:.2f} ({how}), H = {it['H_grains']:.0f} grains",
+                            s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=layer,
+                            nearest=layer, H_grains=it["H_grains"]))
     return out
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from profilometry.analysis.compare import interpolate_by_froude
-from profilometry.app.pipeline import dem_curves
+from profilometry.app.pipeline import dem_curves, dem_slot_size
 from profilometry.core.scales import froude_number
 from profilometry.io.dem import load_bundled
 
@@ -57,8 +57,6 @@ def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_nu
 def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
     """Between the bundled paper-size runs (150 DELTA: |U_b| = 1 and 2 with the layer) the comparison interpolates
     between those, not between the reduced 60 DELTA slot's; elsewhere the slot with the most runs."""
-    from profilometry.app.pipeline import dem_slot_size
-
     runs = load_bundled()
     paper = sorted(r["froude"] for r in runs if r["layer"] and r["slot_nx"] == 150)
     assert len(paper) >= 2
@@ -70,3 +68,19 @@ def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
     reduced = sum(r["layer"] and r["slot_nx"] == 60 for r in runs)
     assert dem_slot_size(runs, 0.01) == (60 if reduced > len(paper) else 150)  # below every run: the most runs
     assert dem_slot_size(runs, None) == dem_slot_size(runs, 0.01)
+
+
+def test_runs_without_the_layer_are_interpolated_at_the_froude_number_too():
+    """The paper-size runs without the layer (|U_b| = 1 and 2) give one curve at the experiment's Fr, like the layer's;
+    the gap is measured against the layer's curve."""
+    runs = load_bundled()
+    paper = sorted(r["froude"] for r in runs if not r["layer"] and r["slot_nx"] == 150)
+    assert len(paper) >= 2
+    mid = 0.5 * (paper[0] + paper[1])
+    assert dem_slot_size(runs, mid, layer=False) == 150
+    curves = dem_curves(froude=mid)
+    bare = [c for c in curves if not c.layer]
+    assert len(bare) == 1 and bare[0].froude == pytest.approx(mid) and not bare[0].nearest
+    assert "interpolated" in bare[0].label and "paper_nolayer_U" in bare[0].label
+    assert 20 < bare[0].H_grains < 40
+    assert sum(c.nearest for c in curves) == 1 and [c for c in curves if c.nearest][0].layer
