@@ -20,8 +20,9 @@ a slot of 60 x 5 DELTA with 6 500 particles (layer; blade base 20 radii above th
 from its final state (as in the paper, from an evolved solution at another speed).
 
 The lateral-spreading run is reduced too: 60 side-by-side copies of the evolved no-layer slot
-(a domain 672 radii wide), cut to a half-cone mound of 19 238 grains (the paper: 180 000
-without a layer, 1.2 million with one), run for t = 393 (250 000 steps) on two MPI ranks.
+(a domain 672 radii wide), decorrelated for 15 000 steps (velocities perturbed; the copies' RMS
+offset 0 -> 1.79 radii), cut to a half-cone mound of 19 257 grains (the paper: 180 000 without a
+layer, 1.2 million with one), run for t = 597 (380 000 steps) on one rank: Y grows 2.9-fold.
 
 ``remeasure`` recomputes, in place, what the files derive from their stored profiles with the
 experiment's rules (:mod:`profilometry.core.measures`, through :func:`models.dem.analysis.steady_measures`
@@ -103,8 +104,8 @@ PAPER_RUNS: dict[str, tuple[SlotParams, int, int]] = {
 
 #: name -> options of ``profilometry dem spread`` (``--from`` the named slot run)
 SPREADS: dict[str, dict] = {
-    "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 250_000, "sample_every": 5000, "blade_height": 70.0,
-                   "np": 2},
+    "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 380_000, "sample_every": 5000, "blade_height": 70.0,
+                   "np": 1, "decorrelate_steps": 15_000},
 }
 
 
@@ -112,7 +113,8 @@ def _spread_args(wd: Path, name: str, out: Path, *, analyse_only: bool, quiet: b
     o = SPREADS[name]
     args = ["dem", "spread", "--from", str(wd / o["from"]), "--workdir", str(wd / f"spread_{name}"),
             "--copies", str(o["copies"]), "--steps", str(o["steps"]), "--sample-every", str(o["sample_every"]),
-            "--blade-height", str(o["blade_height"]), "--np", str(o["np"]), "-o", str(out)]
+            "--blade-height", str(o["blade_height"]), "--np", str(o["np"]),
+            "--decorrelate-steps", str(o.get("decorrelate_steps", 0)), "-o", str(out)]
     return args + (["--analyse-only"] if analyse_only else []) + (["-q"] if quiet else [])
 
 
