@@ -132,11 +132,12 @@ def _mp4_key_frames(fh, size: int, fps: float | None) -> np.ndarray | None:
 def _runs(moov: bytes, box, signed: bool) -> np.ndarray:
     """The per-sample values of a run-length table (``stts``: durations, ``ctts``: composition offsets)."""
     (n,) = struct.unpack_from(">I", moov, box[0] + 4)
-    table = np.frombuffer(moov, ">i4" if signed else ">u4", count=2 * n, offset=box[0] + 8).reshape(n, 2).astype(np.int64)
-    counts = np.frombuffer(moov, ">u4", count=2 * n, offset=box[0] + 8).reshape(n, 2)[:, 0].astype(np.int64)
+    table = np.frombuffer(moov, ">u4", count=2 * n, offset=box[0] + 8).reshape(n, 2)
+    counts = table[:, 0].astype(np.int64)
+    values = (table[:, 1].astype(np.int32) if signed else table[:, 1]).astype(np.int64)  # signed: the same bits as int32
     if counts.sum() > MAX_BLOCKS:
         raise ValueError("table too long")
-    return np.repeat(table[:, 1], counts)
+    return np.repeat(values, counts)
 
 
 def _presentation_numbers(moov: bytes, stbl, mdhd, sync: np.ndarray, fps: float | None) -> np.ndarray:
