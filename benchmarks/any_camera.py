@@ -8,7 +8,7 @@ theta_M error over the seeds.
 
 Usage::
 
-    python benchmarks/any_camera.py [--setups webcam,low_angle,hires] [--seeds 0,1,2,3] [--frames 5]
+    python benchmarks/any_camera.py [--setups webcam,low_angle,hires] [--seeds 0,1,2,3] [--frames 5] [--every 10]
 """
 
 from __future__ import annotations
@@ -25,11 +25,12 @@ def main() -> None:
     ap.add_argument("--setups", default=",".join(SETUPS))
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--every", type=float, default=10.0, help="time between the frames, s")
     args = ap.parse_args()
     for name in args.setups.split(","):
         rs = []
         for seed in (int(s) for s in args.seeds.split(",")):
-            r = measure_setup(name, frames=args.frames, seed=seed)
+            r = measure_setup(name, frames=args.frames, seed=seed, every_s=args.every)
             rs.append(r)
             print(f"seed {seed}: {r.row()}", flush=True)
         errs = np.array([r.theta_error_deg for r in rs])

@@ -12,7 +12,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from calibration.driver import calibrate
 from calibration.quality import sensitivity, sensitivity_warnings
-from profilometry.analysis.master import BLADE_SKIP_MM, blade_depth, blade_skip_mm, blade_window_mm
+from profilometry.analysis.master import BLADE_SKIP_MM, VISIBLE_EXTENT_MM, blade_depth, blade_skip_mm, blade_window_mm, visible_extent_mm
 from profilometry.core.geometry import Camera, Plane, blur_reach_mm, look_at_pose, sheet_scales
 from profilometry.core.measures import tip_position
 from profilometry.core.rig import Board, Rig
@@ -48,6 +48,17 @@ def test_coarse_setups_meet_the_issue_targets(name):
     nan = ~np.isfinite(r.h[-1]) & np.isfinite(r.truth[0]) & (r.x > r.dropout_mm[0] - 3 * fwhm_mm) & (r.x < r.dropout_mm[1] + 3 * fwhm_mm)
     lo, hi = r.x[nan].min(), r.x[nan].max()
     assert abs(lo - r.dropout_mm[0]) <= fwhm_mm and abs(hi - r.dropout_mm[1]) <= fwhm_mm
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, seed", [("low_angle", 4), ("low_angle", 14), ("webcam", 6)])
+def test_coarse_setups_theta_M_over_a_longer_average(name, seed):
+    """The seeds that miss 0.5 deg with five frames 10 s apart (low angle -0.65 and -0.52 deg against the dune, webcam
+    +0.53 against the true line; within their stated sigma of 0.37-0.39 deg) meet it over 15 frames 3 s apart: the
+    miss is the scatter of a short average (0.19 deg over seeds), not a bias (mean over 20 seeds -0.00 / +0.04 deg)."""
+    r = measure_setup(name, frames=15, seed=seed, every_s=3.0)
+    assert abs(r.theta_error_deg) <= 0.5 and abs(r.theta_line_error_deg) <= 0.5, r.row()
+    assert r.height_rms_mm <= 0.5 and r.coverage >= 0.95, r.row()
 
 
 @pytest.mark.slow
@@ -173,6 +184,11 @@ def test_windows_and_blade_margins_scale_with_the_rig():
     assert blade_skip_mm(attrs, 50.0) == pytest.approx(reach) and reach > 2 * BLADE_SKIP_MM
     assert blade_window_mm(attrs, 50.0) > 35.0
     assert blade_skip_mm({}) == BLADE_SKIP_MM and blade_window_mm({}) == 20.0
+    # the least visible extent of a dune in edge finding: two pixels along the line, 1 mm the least
+    along = blur_reach_mm(webcam.camera, webcam.laser_plane, 1.0 / 3.0, z=50.0)
+    assert visible_extent_mm(attrs, 50.0) == pytest.approx(2.0 * along) and visible_extent_mm(attrs, 50.0) > 2.0
+    assert VISIBLE_EXTENT_MM <= visible_extent_mm({"rig": rig_json(setup("hires").rig)}, 50.0) < 1.1  # 0.52 mm per px
+    assert visible_extent_mm({}) == VISIBLE_EXTENT_MM
 
 
 # -- sensitivity: calibrate reports it, extract warns --------------------------------------------------------------

@@ -63,7 +63,14 @@ import math
 import numpy as np
 from scipy.ndimage import median_filter, uniform_filter1d
 
-from profilometry.analysis.master import BLADE_SKIP_MM, blade_depths, blade_options
+from profilometry.analysis.master import (
+    BLADE_SKIP_MM,
+    VISIBLE_EXTENT_MM,
+    blade_depths,
+    blade_options,
+    near_blade_height,
+    visible_extent_mm,
+)
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.materials import get_material
@@ -257,7 +264,8 @@ def sweep_shape(x, h, H, *, deep: float = 0.5, min_depth: float = 5.0, min_profi
     return s_grid[:end], g[:end]
 
 
-def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> np.ndarray:
+def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2, skip_mm: float = BLADE_SKIP_MM,
+                         min_extent_mm: float = VISIBLE_EXTENT_MM) -> np.ndarray:
     """Depth at the blade of each of a sweep's cross-sections, from the whole cross-section.
 
     The sweep's own shape (:func:`sweep_shape`, from the near-blade
@@ -278,6 +286,11 @@ def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2, skip
         Near-blade extrapolation (:func:`profilometry.analysis.master.blade_depth`;
         :func:`~profilometry.analysis.master.blade_options` scales the window and
         the skip to the rig's pixels).
+    min_extent_mm : float
+        Least extent of a dune beyond the first seen point (``min_extent`` of
+        :func:`~profilometry.core.measures.shape_depths`;
+        :func:`~profilometry.analysis.master.visible_extent_mm` scales it to the
+        rig's pixels).
 
     Returns
     -------
@@ -293,7 +306,7 @@ def cross_section_depths(x, h, *, window_mm: float = 20.0, degree: int = 2, skip
         top = np.nanmax(np.where(np.isfinite(h), h, -np.inf), axis=1)
     top = np.where(np.isfinite(top), top, np.nan)
     H_hi = 1.3 * np.fmax(H_blade, top) + 2.0
-    return shape_depths(x, h, *shape, H_hi=H_hi)
+    return shape_depths(x, h, *shape, H_hi=H_hi, min_extent=min_extent_mm)
 
 
 def _sweep_time(y_frames, t_frames, y_ref: float) -> float:
@@ -528,6 +541,7 @@ def lateral_profiles(
     seen_range = np.full((n, 2), np.nan)
     std: dict[str, np.ndarray] = {}
     blade = blade_options(ps, window_mm)  # skip and window scaled to the rig's pixels (issue 20)
+    blade["min_extent_mm"] = visible_extent_mm(ps.attrs, near_blade_height(ps))
     for k, idx in enumerate(sweeps):
         Hf = despike(cross_section_depths(ps.x, ps.h[idx], degree=degree, **blade), floor=max(1.0, 2.0 * edge_mm))
         Hgrid[k] = grid_profile(ps.y[idx], Hf, y_grid)
@@ -575,7 +589,8 @@ def lateral_profiles(
         "edge_mm": float(edge_mm),
         "sweep_time": "time of the sweep's frame nearest to y_max",
         "maximum_rule": "cubic fitted to the top (H >= 0.9 H_max) of the profile brought to the sweep time with the H_max track's rate",
-        "H_rule": "fit of the sweep's own master shape (its deep cross-sections scaled by the near-blade extrapolation) to each whole cross-section; 0 where too thin to be seen",
+        "H_rule": ("fit of the sweep's own master shape (its deep cross-sections scaled by the near-blade extrapolation) to each whole cross-section; 0 where too thin to be seen "
+                  f"(its tip within {blade['min_extent_mm']:.3g} mm of the first seen point, two pixels along the line, or not told from noise)"),
         "H_extrapolation": f"degree-{degree} polynomial fit to the near-blade points (points {blade['skip_mm']:.3g} mm or more from the blade, window <= {blade['window_mm']:.3g} mm or 50% of the dune), evaluated at x = 0",
     }
     for key in ("material", "mass_g", "r0_mm", "omega_rad_s", "delta_mm", "rig_sha256", "rig_file"):

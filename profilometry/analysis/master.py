@@ -93,6 +93,8 @@ __all__ = [
     "blade_skip_mm",
     "blade_window_mm",
     "blade_options",
+    "visible_extent_mm",
+    "near_blade_height",
     "BLADE_WINDOW_PX",
     "BLADE_SKIP_MM",
     "froude_number",
@@ -117,6 +119,10 @@ BLADE_SKIP_MM = 3.0
 #: left the coarse cameras' H 2.3-2.6 % rms per frame, 80 px 1.2-1.8 %)
 BLADE_WINDOW_MM = 20.0
 BLADE_WINDOW_PX = 80.0
+#: the least extent of a dune beyond the first seen point of its line for its depth to be measured, mm, and the same in
+#: pixels along the line (see visible_extent_mm)
+VISIBLE_EXTENT_MM = 1.0
+VISIBLE_EXTENT_PX = 2.0
 #: stripe sigma (px) assumed when a profiles file does not say
 _SIGMA_PX = 1.7
 
@@ -178,6 +184,26 @@ def blade_window_mm(attrs: dict, H_mm: float = 0.0, window_mm: float = BLADE_WIN
     """
     sc = _line_scale(attrs, H_mm)
     return float(window_mm) if sc is None else max(float(window_mm), BLADE_WINDOW_PX * sc[0])
+
+
+def visible_extent_mm(attrs: dict, H_mm: float = 0.0) -> float:
+    """The least extent of a dune beyond the first seen point of its line, for a fit of its depth, mm.
+
+    ``VISIBLE_EXTENT_PX`` pixels along the line at the blade (the rig in
+    ``attrs["rig"]``), at least ``VISIBLE_EXTENT_MM``: a dune whose tip lies
+    nearer the first seen point than two pixels has no slope in the image
+    (the ``min_extent`` of :func:`profilometry.core.measures.shape_depths`).
+    Without a rig, ``VISIBLE_EXTENT_MM``.
+
+    Parameters
+    ----------
+    attrs : dict
+        A profiles file's root attributes.
+    H_mm : float
+        The height of the line at the blade (where the scale is taken), mm.
+    """
+    sc = _line_scale(attrs, H_mm)
+    return VISIBLE_EXTENT_MM if sc is None else max(VISIBLE_EXTENT_MM, VISIBLE_EXTENT_PX * sc[0])
 
 
 def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> float:
@@ -519,8 +545,19 @@ class DepthSeries:
     index: np.ndarray
 
 
-def _near_blade_height(ps) -> float:
-    """The typical height of the lines of a ProfileSet near the blade (x <= 20 mm), mm (0 if none)."""
+def near_blade_height(ps) -> float:
+    """The typical height of the lines of a profile set near the blade, where the rig's scales are taken.
+
+    Parameters
+    ----------
+    ps : ProfileSet
+        Profiles on the x grid ``ps.x`` (nx,), heights ``ps.h`` (n, nx), mm.
+
+    Returns
+    -------
+    float
+        The median of the seen heights at 0 <= x <= 20 mm, mm (0 if none).
+    """
     h_near = ps.h[:, (ps.x >= 0) & (ps.x <= 20.0)]
     return float(np.nanmedian(h_near)) if np.isfinite(h_near).any() else 0.0
 
@@ -532,7 +569,7 @@ def blade_options(ps, window_mm: float = BLADE_WINDOW_MM, skip_mm: float | None 
     at the typical height of the lines near the blade; the master curve and the
     lateral profiles both take H this way.
     """
-    z0 = _near_blade_height(ps)
+    z0 = near_blade_height(ps)
     return {"skip_mm": blade_skip_mm(ps.attrs, z0) if skip_mm is None else float(skip_mm),
             "window_mm": blade_window_mm(ps.attrs, z0, window_mm)}
 

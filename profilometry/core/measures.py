@@ -57,8 +57,9 @@ Depth at the blade from the whole cross-section
     The H for which ``H g(x / H)`` (g a known master shape) best fits every
     seen point of a cross-section, the flat layer beyond its tip included
     (least squares, golden-section search); 0 where the dune's tip lies
-    within 1 mm of the first seen point or the fit beats the bare layer by
-    less than 5 noise standard deviations (:func:`shape_depths`).
+    within ``min_extent`` of the first seen point (the experiment: two pixels
+    along the line, at least 1 mm) or the fit beats the bare layer by less
+    than 5 noise standard deviations (:func:`shape_depths`).
 """
 
 from __future__ import annotations

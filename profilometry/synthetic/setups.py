@@ -142,7 +142,7 @@ class SetupResult:
                 f"s_tip {self.s_tip:.3f} (truth {self.s_tip_truth:.3f}, line {self.s_tip_line:.3f})  H {100 * self.H_error:+.2f} %  dropout NaN {100 * self.dropout_nan:.0f} %")
 
 
-def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5, x_max: float = 200.0,
+def measure_setup(name: str, *, frames: int = 5, seed: int = 0, every_s: float = 10.0, dx: float = 0.5, x_max: float = 200.0,
                   dropout_mm: float = 15.0, speckle: float = 0.5, extractor_options: dict | None = None) -> SetupResult:
     """Render set-up ``name``, extract with the true rig, build the master curve and compare with the truth.
 
@@ -151,10 +151,12 @@ def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5,
     name : str
         See :func:`setup`.
     frames : int
-        Frames in the quasi-steady phase (10 s apart); one more frame with a
-        dropout of ``dropout_mm`` in the middle of the dune's slope.
+        Frames in the quasi-steady phase (``every_s`` apart); one more frame
+        with a dropout of ``dropout_mm`` in the middle of the dune's slope.
     seed : int
         Seed of the renderer's noise, speckle and texture.
+    every_s : float
+        Time between the frames, s (the dune shrinks by about 3.5 % per 10 s).
     dx, x_max : float
         x grid of the profiles, mm.
 
@@ -168,7 +170,7 @@ def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5,
     renderer = LaserRenderer(st.rig.camera, colour="red", stripe_fwhm_px=st.stripe_fwhm_px, power=st.power, supersample=3)
     texture = GrainTexture(rng, grain_mm=1.0, contrast=0.2, mean=0.6, extent_mm=600.0, centre=(-dune.delta_mm, 0.0))
     x = np.arange(0.0, x_max + 1e-9, dx)
-    times = dune.T_i + 10.0 + 10.0 * np.arange(frames)
+    times = dune.T_i + 10.0 + float(every_s) * np.arange(frames)
     H_0 = dune.depth_at_blade(dune.y0_mm, times)
     drop_a = 0.5 * float(np.min(H_0)) * dune.s_tip - 0.5 * dropout_mm
     render_times = np.concatenate([times, times[:1]])
@@ -202,7 +204,7 @@ def measure_setup(name: str, *, frames: int = 5, seed: int = 0, dx: float = 0.5,
     dropout_nan = float(np.mean(~np.isfinite(hs[frames][inside])))
     ps = ProfileSet(x=x, time=times, h=hs[:frames].astype(np.float32), y=np.full(frames, dune.y0_mm),
                     amplitude=np.where(np.isfinite(hs[:frames]), 100.0, np.nan).astype(np.float32), attrs=attrs)
-    mc = master_curve(ps, start=float(times[0]), count=frames, every=10.0)
+    mc = master_curve(ps, start=float(times[0]), count=frames, every=float(every_s))
     line = master_measures(mc.s, scaled_statistics(resample_scaled(x, truths[:frames], H_true, mc.s))[0])
     theta = float(mc.attrs["theta_M_deg"])
     s_tip = float(mc.attrs["s_tip"])
