@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import importlib.metadata
 import json
+import math
 import os
 import re
 import shutil
@@ -402,11 +403,14 @@ def decorrelate_copies(slot_dir: str | os.PathLike, slot: SlotParams, workdir: s
 
 
 def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
-                 speed: float | None = None, blade_height: float | None = None, wide: np.ndarray | None = None):
+                 speed: float | None = None, blade_height: float | None = None, wide: np.ndarray | None = None,
+                 band_copies: int | None = None):
     """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
 
     ``copies`` copies of the slot's last frame side by side along y (or ``wide``, the copies
-    already evolved by :func:`decorrelate_copies`, ``x y z vx vz`` per grain); the
+    already evolved by :func:`decorrelate_copies`, ``x y z vx vz`` per grain: ``band_copies``
+    of them, default all, placed in the middle of the ``copies`` wide domain, which must hold
+    the half-cone); the
     steady mid-line profile of the slot (from :func:`models.dem.analysis.analyse_slot`)
     rotated about (0, y_centre) cuts a half-cone mound against the blade
     (:func:`models.dem.inputs.half_cone_clip`); velocities are kept (v_y = 0).
@@ -422,7 +426,23 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
         big = I.replicate_y(pos, W, copies)
     else:
         big = np.array(wide, dtype=float, copy=True)
-        big[:, 1] %= copies * W
+        band = copies if band_copies is None else int(band_copies)
+        if not 2 <= band <= copies:
+            raise InputError(f"--decorrelate-copies must lie in [2, --copies], got {band}")
+        if band < copies:
+            # the band must hold the whole half-cone, and nothing outside it is kept (no layer to extend)
+            h_cut = np.where(res.x >= 0, np.nan_to_num(res.h, nan=0.0), 0.0)
+            above = res.x[h_cut > (res.attrs["h_layer"] if slot.layer else 0.0) + 1.0]
+            X = float(above.max()) if len(above) else 0.0
+            if slot.layer:
+                raise InputError("--decorrelate-copies: a run with a layer needs all its copies decorrelated (the layer "
+                                 "covers the whole domain)")
+            if band * W < 2.0 * X + 2.0 * W:
+                need = math.ceil((2.0 * X + 2.0 * W) / W)
+                raise InputError(f"--decorrelate-copies: {band} copies ({band * W:.0f} radii) do not hold the half-cone "
+                                 f"(radius {X:.0f} radii): use at least {need}")
+        # the evolved band of copies (periodic over its own width), centred in the wider domain
+        big[:, 1] = big[:, 1] % (band * W) + (copies - band) * W / 2.0
     yc = copies * W / 2.0
     m = res.x >= 0
     keep = I.half_cone_clip(big, res.x[m], res.h[m], res.attrs["h_layer"] if slot.layer else 0.0, y_centre=yc)
@@ -442,36 +462,44 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
 def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
                steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
                resume: bool = False, blade_height: float | None = None, decorrelate_steps: int = 0,
-               in_process: bool = False):
+               decorrelate_copies_n: int | None = None, restart_every: int | None = None, in_process: bool = False):
     """Set up (from ``slot_dir``) and run a lateral-spreading simulation in ``workdir``.
 
-    ``decorrelate_steps`` > 0 first evolves the side-by-side copies (:func:`decorrelate_copies`);
+    ``decorrelate_steps`` > 0 first evolves the side-by-side copies (:func:`decorrelate_copies`):
+    ``decorrelate_copies_n`` of them (default all ``copies``; fewer is cheaper when the half-cone
+    covers only the middle of the domain, as at the paper's size), placed in the middle of the domain;
     the RMS offsets of the copies before and after go to ``workdir/decorrelate.json``.
+    ``restart_every``: steps between restart files (default a tenth of the run), from which
+    ``resume`` continues.
 
     Returns ``(SlotRun, slot_result, y_centre)``.
     """
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
     wide = None
+    band = copies if decorrelate_copies_n is None else int(decorrelate_copies_n)
+    if not 2 <= band <= copies:
+        raise InputError(f"--decorrelate-copies must lie in [2, --copies ({copies})], got {band}")
     if decorrelate_steps > 0 and not resume:
-        wide, before, after = decorrelate_copies(slot_dir, slot, wd, copies=copies, steps=decorrelate_steps, ranks=np,
+        wide, before, after = decorrelate_copies(slot_dir, slot, wd, copies=band, steps=decorrelate_steps, ranks=np,
                                                  in_process=in_process, quiet=quiet)
         (wd / "decorrelate.json").write_text(json.dumps({"decorrelate_steps": decorrelate_steps,
+                                                         "decorrelate_copies": band,
                                                          "copies_rms_offset_before": before,
                                                          "copies_rms_offset_after": after}, indent=1))
     if resume and decorrelate_steps > 0:
         wide = _by_id(last_frame(wd / "decorrelate"))
     p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed,
-                                    blade_height=blade_height, wide=wide)
+                                    blade_height=blade_height, wide=wide, band_copies=band if wide is not None else None)
     if resume:
-        return run_slot(p, wd, np=np, resume=True, quiet=quiet), res, yc
+        return run_slot(p, wd, np=np, resume=True, quiet=quiet, restart_every=restart_every), res, yc
     for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):
         old.unlink()
     tiled = np > 1
     k = 0
     (wd / "params.json").write_text(json.dumps(p.as_dict(), indent=1))
     inp = I.slot_input_text(p, dump_file=f"dump.{k}.slot", series_file=f"series.{k}.txt", tiled=tiled,
-                            balance_every=p.sample_every if tiled else 0)
+                            balance_every=p.sample_every if tiled else 0, restart_every=restart_every)
     if in_process:
         run_in_process(inp, wd, files={"slot.data": text})
         (wd / "log.lammps").replace(wd / f"log.{k}.lammps")

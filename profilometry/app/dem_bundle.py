@@ -106,6 +106,12 @@ PAPER_RUNS: dict[str, tuple[SlotParams, int, int]] = {
 SPREADS: dict[str, dict] = {
     "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 380_000, "sample_every": 5000, "blade_height": 70.0,
                    "np": 1, "decorrelate_steps": 15_000},
+    # the paper's size: the half-cone (radius X = 163 radii, about 170 000 grains; the paper's 180 000) cut from 72 copies
+    # of the paper-size no-layer slot (806 radii wide), of which the 31 under the cone are decorrelated; hours on one
+    # rank, restart files every 10 000 steps (``run`` resumes; ``write`` bundles it as far as it ran)
+    "paper_nolayer_U1": {"from": "paper_nolayer_U1", "copies": 72, "steps": 760_000, "sample_every": 10_000,
+                         "blade_height": 130.0, "np": 1, "decorrelate_steps": 15_000, "decorrelate_copies": 31,
+                         "restart_every": 10_000, "when_named": True},
 }
 
 
@@ -115,6 +121,11 @@ def _spread_args(wd: Path, name: str, out: Path, *, analyse_only: bool, quiet: b
             "--copies", str(o["copies"]), "--steps", str(o["steps"]), "--sample-every", str(o["sample_every"]),
             "--blade-height", str(o["blade_height"]), "--np", str(o["np"]),
             "--decorrelate-steps", str(o.get("decorrelate_steps", 0)), "-o", str(out)]
+    for key in ("decorrelate_copies", "restart_every"):
+        if key in o:
+            args += [f"--{key.replace('_', '-')}", str(o[key])]
+    if not analyse_only and (wd / f"spread_{name}" / "params.json").exists() and list((wd / f"spread_{name}").glob("restart.slot.[ab]")):
+        args.append("--resume")
     return args + (["--analyse-only"] if analyse_only else []) + (["-q"] if quiet else [])
 
 
@@ -144,8 +155,8 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
         run_slot(p, out, resume=resume, settle_steps=settle, restart_every=every, quiet=quiet)
         print(f"{name}: done", file=sys.stderr)
 
-    for name in SPREADS:
-        if names and f"spread_{name}" not in names:
+    for name, o in SPREADS.items():
+        if names and f"spread_{name}" not in names or o.get("when_named") and not names:
             continue
         if (wd / f"spread_{name}" / "restart.slot.final").exists():
             continue
@@ -180,12 +191,16 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
             print(f"{name}: unfinished ({res.attrs['passes_run']:.2f} passes), bundled as far as it ran", file=sys.stderr)
         out.append(write_slot(dest / f"slot_{name}.h5", res, compact=True))
 
-    for name in SPREADS:
-        if names and f"spread_{name}" not in names:
+    for name, o in SPREADS.items():
+        if names and f"spread_{name}" not in names or o.get("when_named") and not names:
             continue
-        if not (wd / f"spread_{name}" / "restart.slot.final").exists():
-            print(f"spread_{name}: not finished, skipped", file=sys.stderr)
-            continue
+        run_dir = wd / f"spread_{name}"
+        if not (run_dir / "restart.slot.final").exists():
+            if not o.get("when_named") or not list(run_dir.glob("dump.*.slot")):
+                print(f"spread_{name}: not finished, skipped", file=sys.stderr)
+                continue
+            # a run of hours: bundled as far as it ran (the file's run_finished, steps_run and time_run say how far)
+            print(f"spread_{name}: unfinished, bundled as far as it ran", file=sys.stderr)
         if cli(_spread_args(wd, name, dest / f"spread_{name}.h5", analyse_only=True, quiet=True)) == 0:
             out.append(dest / f"spread_{name}.h5")
     return out

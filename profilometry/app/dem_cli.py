@@ -85,8 +85,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--decorrelate-steps", type=int, default=0,
                    help="first evolve the side-by-side copies this many steps (velocities perturbed) so that they "
                         "stop being identical, then cut the half-cone (the paper's stage; default 0: none)")
+    r.add_argument("--decorrelate-copies", type=int,
+                   help="evolve only this many copies (the middle of the domain, where the half-cone is cut; "
+                        "default all --copies): cheaper at the paper's size")
+    r.add_argument("--restart-every", type=int, help="steps between restart files (default a tenth of the run)")
     r.add_argument("--resume", action="store_true", help="continue from the newest restart file in --workdir")
-    r.add_argument("--analyse-only", action="store_true", help="only analyse the finished run in --workdir")
+    r.add_argument("--analyse-only", action="store_true",
+                   help="only analyse the run in --workdir (as far as it ran: the file says whether it finished)")
     r.add_argument("--np", type=int, default=1, help="MPI ranks")
     r.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
     r.add_argument("--t-min", type=float, default=0.0, help="fit power laws over t > T_MIN")
@@ -170,6 +175,10 @@ def _run_spread(args) -> int:
         raise InputError("--steps and --sample-every must be >= 1")
     if args.decorrelate_steps < 0:
         raise InputError(f"--decorrelate-steps must be >= 0, got {args.decorrelate_steps}")
+    if args.decorrelate_copies is not None and not 2 <= args.decorrelate_copies <= args.copies:
+        raise InputError(f"--decorrelate-copies must lie in [2, --copies ({args.copies})], got {args.decorrelate_copies}")
+    if args.restart_every is not None and args.restart_every < 1:
+        raise InputError(f"--restart-every must be >= 1, got {args.restart_every}")
     if not args.edge_level > 0:
         raise InputError(f"--edge-level must be > 0, got {args.edge_level}")
     wd = Path(args.workdir) if args.workdir else Path(str(args.output) + ".run")
@@ -185,13 +194,18 @@ def _run_spread(args) -> int:
     else:
         run, res, yc = run_spread(src, slot, wd, copies=args.copies, steps=args.steps, sample_every=args.sample_every,
                                   speed=args.speed, np=args.np, quiet=args.quiet, resume=args.resume,
-                                  blade_height=args.blade_height, decorrelate_steps=args.decorrelate_steps)
+                                  blade_height=args.blade_height, decorrelate_steps=args.decorrelate_steps,
+                                  decorrelate_copies_n=args.decorrelate_copies, restart_every=args.restart_every)
         params, h_layer, version, copies = run.params, res.attrs["h_layer"] if slot.layer else 0.0, run.lammps, args.copies
     ser, fits = analyse_spread(wd, params, y_centre=yc, h_layer=h_layer, t_min=args.t_min, edge_level=args.edge_level)
     attrs = {"speed": params.speed, "layer": params.layer, "particles": params.particles,
              "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
              "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
-             "lammps_version": version, "source_run": src.resolve().name}
+             "lammps_version": version, "source_run": src.resolve().name,
+             # how far it ran: a run stopped early is analysed up to its last complete dump
+             "run_finished": (wd / "restart.slot.final").exists(), "steps_planned": int(params.steps),
+             "steps_run": int(round(float(ser["time"][-1]) / params.contact.dt)) if len(ser["time"]) else 0,
+             "time_run": float(ser["time"][-1]) if len(ser["time"]) else 0.0}
     dec = wd / "decorrelate.json"
     attrs.update(json.loads(dec.read_text()) if dec.exists() else {"decorrelate_steps": 0})
     attrs.update(throughput_attrs(wd))
@@ -229,11 +243,13 @@ def _run_bundled(args) -> int:
                   f"{r['theta_deg']:6.1f} {r['M_w']:7.0f} {r['mu_x']:6.3f} {r['mu_z']:6.3f} {r['particles']:6d} "
                   f"{r['slot_nx']:4d} {r['passes_run']:6.2f} {steady:>8}")
         print("steady: passes of the steady window found from M_w(t) (none: the run never stopped trending)")
-    spreads = [read_slot(p) for p in bundled_spread_paths()]
+    spread_paths = bundled_spread_paths()
+    spreads = [read_slot(p) for p in spread_paths]
     for ds in spreads:
         a = ds.attrs
+        far = "" if a.get("run_finished", True) else f" (unfinished: {int(a['steps_run'])} of {int(a['steps_planned'])} steps)"
         print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
-              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}; p_Y = {float(a['p_Y']):.3f}, "
+              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}{far}; p_Y = {float(a['p_Y']):.3f}, "
               f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
               f"H / similarity {float(a['H_ratio']):.2f}; joint fit Y0(1 + t/t0)^p (t > {float(a.get('joint_t_min', 50)):g}): "
               f"p_Y = {float(a.get('joint_p1', float('nan'))):.3f}, p_X = {float(a.get('joint_p2', float('nan'))):.3f}, "
@@ -246,9 +262,8 @@ def _run_bundled(args) -> int:
         at_one = [read_slot(r["path"]) for r in runs if r["speed"] == 1.0]
         if at_one:
             written.append(flow_figure(at_one, d / "flow.png"))
-        for ds in spreads:
-            name = f"spread_{'layer' if ds.attrs['layer'] else 'nolayer'}_U{float(ds.attrs['speed']):g}.png"
-            written.append(spread_figure(ds, d / name))
+        for path, ds in zip(spread_paths, spreads):
+            written.append(spread_figure(ds, d / f"{path.stem}.png"))
         if not args.quiet:
             print("figures -> " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0

@@ -50,7 +50,7 @@ def test_the_short_runs_are_not_called_steady():
 
 
 def test_bundled_spread_file_states_the_joint_fit_against_the_paper():
-    (path,) = bundled_spread_paths()
+    (path,) = [p for p in bundled_spread_paths() if p.stem == "spread_nolayer_U1"]
     a = read_slot(path).attrs
     assert float(a["joint_t_min"]) == 50.0 and int(a["joint_n"]) > 10
     assert 0.2 < float(a["joint_p1"]) < 0.45 and -0.3 < float(a["joint_p2"]) < -0.1  # measured 0.28, -0.17

@@ -55,9 +55,9 @@ def test_bundled_predictions(tmp_path, capsys):
 
 
 def test_bundled_spreading_run_is_self_similar():
-    """The bundled lateral-spreading run: what the README claims of it."""
+    """The bundled lateral-spreading run from the reduced slot: what the README claims of it."""
 
-    (path,) = bundled_spread_paths()
+    (path,) = [p for p in bundled_spread_paths() if p.stem == "spread_nolayer_U1"]
     ds = read_slot(path)
     t, H, Y, V = (np.asarray(ds[k]) for k in ("time", "H", "Y", "V"))
     assert ds.attrs["kind"] == "spread" and not ds.attrs["layer"] and ds.attrs["particles"] > 10_000
@@ -87,12 +87,12 @@ def test_bundled_files_are_measured_by_the_experiments_rules():
         for key in ("H", "froude", "s_tip", "theta_deg", "slope_blade", "slope_front"):
             np.testing.assert_equal(float(a[key]), m[key], err_msg=f"{r['name']} {key}")  # NaN == NaN: not measured in both
         assert "profilometry.core.measures" in a["measures"]
-    (path,) = bundled_spread_paths()
-    ds = read_slot(path)
-    e = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=float(ds.attrs["edge_level"]),
-                     h_layer=float(ds.attrs["h_layer"]))
-    for key, v in e.items():
-        np.testing.assert_array_equal(ds[key], v)
+    for path in bundled_spread_paths():
+        ds = read_slot(path)
+        e = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=float(ds.attrs["edge_level"]),
+                         h_layer=float(ds.attrs["h_layer"]))
+        for key, v in e.items():
+            np.testing.assert_array_equal(ds[key], v, err_msg=f"{path.stem} {key}")
 
 
 @pytest.mark.parametrize("argv, flag", [

@@ -3,6 +3,7 @@
 
 import dataclasses
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from models.dem.params import ContactParams, SlotParams
 from models.dem.parse import iter_dump, parse_series_text
 from models.dem.run import decorrelate_copies, run_in_process, run_lammps, run_slot, run_spread, spread_setup
 from profilometry.app.cli import main
+from profilometry.core.errors import InputError
 from profilometry.io.dem import read_slot
 
 C = ContactParams()
@@ -138,6 +140,35 @@ def test_dem_spread_cli(tiny_slot, tmp_path):
     assert ds["h_centre"].shape == (len(ds["time"]), len(ds["x"])) and "y_plus" in ds
     assert ds["H_lateral"].shape == (len(ds["time"]), len(ds["y"]))
     assert main(["dem", "spread", "--from", str(tmp_path / "nothing"), "-o", str(out)]) == 2
+    # how far it ran: finished here; a run stopped early is analysed to its last dump and says so
+    assert ds.attrs["run_finished"] and int(ds.attrs["steps_run"]) == int(ds.attrs["steps_planned"]) == 1000
+    (Path(str(out) + ".run") / "restart.slot.final").unlink()
+    part = tmp_path / "part.h5"
+    assert main(["dem", "spread", "--from", str(wd), "--copies", "3", "--steps", "1000", "--analyse-only",
+                 "--workdir", str(out) + ".run", "-q", "-o", str(part)]) == 0
+    assert not read_slot(part).attrs["run_finished"] and float(read_slot(part).attrs["time_run"]) == pytest.approx(1000 * p.contact.dt)
+    for bad in (["--decorrelate-copies", "1"], ["--decorrelate-copies", "4"], ["--restart-every", "0"]):
+        assert main(["dem", "spread", "--from", str(wd), "--copies", "3", "-q", "-o", str(tmp_path / "x.h5"), *bad]) == 2
+
+
+def test_a_band_of_decorrelated_copies_is_centred_in_the_wider_domain(tiny_slot, tmp_path):
+    """The paper-size spreading decorrelates only the copies under the half-cone (31 of 72)."""
+    wd, p = tiny_slot
+    band, copies = 11, 14
+    wide, _, after = decorrelate_copies(wd, p, tmp_path, copies=band, steps=300, in_process=True)
+    q, text, res, yc = spread_setup(wd, p, copies=copies, steps=100, sample_every=50, wide=wide, band_copies=band)
+    full, *_ = spread_setup(wd, p, copies=copies, steps=100, sample_every=50)
+    assert q.ny == copies * p.ny and yc == pytest.approx(q.width / 2)
+    assert q.particles == pytest.approx(full.particles, rel=0.1)  # the same half-cone, cut from the evolved band
+    lines = text.splitlines()
+    start = lines.index("Atoms # sphere") + 2
+    end = lines.index("", start)
+    atoms = np.array([[float(v) for v in ln.split()[:7]] for ln in lines[start:end]])  # id type diameter density x y z
+    mobile = atoms[atoms[:, 1] == I.MOBILE]
+    assert len(mobile) == q.particles and np.abs(mobile[:, 5] - yc).max() <= band * p.width / 2
+    assert abs(np.mean(mobile[:, 5]) - yc) < 3.0
+    with pytest.raises(InputError, match="--decorrelate-copies: 3 copies"):
+        spread_setup(wd, p, copies=copies, steps=100, sample_every=50, wide=wide[: 3 * p.particles], band_copies=3)
 
 
 def test_gran_hooke_is_the_same_contact_law(tmp_path):
