@@ -94,6 +94,7 @@ __all__ = [
     "blade_window_mm",
     "blade_options",
     "visible_extent_mm",
+    "line_pixels_mm",
     "near_blade_height",
     "BLADE_WINDOW_PX",
     "BLADE_SKIP_MM",
@@ -156,15 +157,35 @@ def blade_skip_mm(attrs: dict, H_mm: float = 0.0) -> float:
     with the dune's; ``BLADE_SKIP_MM`` is the least.  Without a rig,
     ``BLADE_SKIP_MM``.
 
+    ``attrs`` and ``H_mm`` as in :func:`line_pixels_mm`.
+    """
+    return line_pixels_mm(attrs, H_mm, BLUR_SIGMAS, BLADE_SKIP_MM, in_sigmas=True)
+
+
+def line_pixels_mm(attrs: dict, H_mm: float, pixels: float, least_mm: float, *, in_sigmas: bool = False) -> float:
+    """A length of ``pixels`` pixels along the laser line at the blade, in mm, at least ``least_mm``.
+
+    The one rule of the scales taken from the rig (issue 20): the mm per pixel
+    along the line where it meets the blade at height ``H_mm``, from the rig in
+    ``attrs["rig"]`` (:func:`~profilometry.core.geometry.blur_reach_mm`), the
+    millimetre value a bound.  Without a rig, ``least_mm``.
+
     Parameters
     ----------
     attrs : dict
         A profiles file's root attributes.
     H_mm : float
         The height of the line at the blade (where the scale is taken), mm.
+    pixels : float
+        The length in pixels (in stripe sigmas of ``attrs["extract_line_sigma_px"]``
+        with ``in_sigmas``).
+    least_mm : float
+        The least length, mm.
     """
     sc = _line_scale(attrs, H_mm)
-    return BLADE_SKIP_MM if sc is None else max(BLADE_SKIP_MM, BLUR_SIGMAS * sc[1] * sc[0])
+    if sc is None:
+        return float(least_mm)
+    return max(float(least_mm), float(pixels) * (sc[1] if in_sigmas else 1.0) * sc[0])
 
 
 def blade_window_mm(attrs: dict, H_mm: float = 0.0, window_mm: float = BLADE_WINDOW_MM) -> float:
@@ -180,10 +201,10 @@ def blade_window_mm(attrs: dict, H_mm: float = 0.0, window_mm: float = BLADE_WIN
     (on both, then limited by ``rel_window``, half the dune) 1.8 % and 1.2 %,
     mean -0.1 %, and theta_M -0.23 +- 0.23 / -0.35 +- 0.27 deg -> -0.14 +- 0.19
     / -0.24 +- 0.19 deg; at 1600x1200 (20 -> 42 mm) -0.20 +- 0.08 -> -0.19 +-
-    0.04 deg, and the demo's theta_M is unchanged (23.29 deg).
+    0.04 deg, and the demo's theta_M is unchanged (23.29 deg).  ``attrs`` and
+    ``H_mm`` as in :func:`line_pixels_mm`.
     """
-    sc = _line_scale(attrs, H_mm)
-    return float(window_mm) if sc is None else max(float(window_mm), BLADE_WINDOW_PX * sc[0])
+    return line_pixels_mm(attrs, H_mm, BLADE_WINDOW_PX, window_mm)
 
 
 def visible_extent_mm(attrs: dict, H_mm: float = 0.0) -> float:
@@ -193,17 +214,10 @@ def visible_extent_mm(attrs: dict, H_mm: float = 0.0) -> float:
     ``attrs["rig"]``), at least ``VISIBLE_EXTENT_MM``: a dune whose tip lies
     nearer the first seen point than two pixels has no slope in the image
     (the ``min_extent`` of :func:`profilometry.core.measures.shape_depths`).
-    Without a rig, ``VISIBLE_EXTENT_MM``.
-
-    Parameters
-    ----------
-    attrs : dict
-        A profiles file's root attributes.
-    H_mm : float
-        The height of the line at the blade (where the scale is taken), mm.
+    Without a rig, ``VISIBLE_EXTENT_MM``.  ``attrs`` and ``H_mm`` as in
+    :func:`line_pixels_mm`.
     """
-    sc = _line_scale(attrs, H_mm)
-    return VISIBLE_EXTENT_MM if sc is None else max(VISIBLE_EXTENT_MM, VISIBLE_EXTENT_PX * sc[0])
+    return line_pixels_mm(attrs, H_mm, VISIBLE_EXTENT_PX, VISIBLE_EXTENT_MM)
 
 
 def blade_depth(x, h, *, window_mm: float = 20.0, rel_window: float = 0.5, degree: int = 2, skip_mm: float = BLADE_SKIP_MM) -> float:
