@@ -261,6 +261,8 @@ def _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet
         "intrinsics_dropped": [str(used_files[i]) for i in intr.dropped],
         "intrinsics_dropped_reasons": {str(used_files[i]): intr.drop_reasons[i] for i in intr.dropped},
         "intrinsics_std": intr.std,
+        # the full covariance (fx fy cx cy k1 k2 p1 p2 k3): extract's systematic sigma moves the intrinsics along its axes
+        "intrinsics_cov": intr.cov.tolist() if intr.cov is not None else None,
         "intrinsics_partial_views": int(sum(not views[i].complete(board) for i in intr.used)),
         "intrinsics_cv_median_px": icv.median_px if icv else None,
         "intrinsics_cv_p90_px": icv.p90_px if icv else None,

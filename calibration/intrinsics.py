@@ -19,9 +19,13 @@ __all__ = [
     "crossvalidate_intrinsics",
     "projection_difference",
     "coverage_map",
+    "intrinsics_covariance",
+    "INTRINSIC_NAMES",
 ]
 
 MIN_VIEWS = 6
+#: the order of the intrinsic parameters in ``IntrinsicsResult.std`` and ``IntrinsicsResult.cov`` (OpenCV's)
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 #: A view is an outlier only above this reprojection RMS (px), however good the others are.
 OUTLIER_FLOOR_PX = 0.3
 
@@ -48,6 +52,11 @@ class IntrinsicsResult:
         One-sigma uncertainties of fx, fy, cx, cy (px) and k1, k2, p1, p2, k3.
     rvecs, tvecs : list of ndarray (3,)
         Board-to-camera poses of the kept views.
+    cov : ndarray (9, 9) or None
+        Covariance of the intrinsics in the order of ``INTRINSIC_NAMES``
+        (:func:`intrinsics_covariance`; its diagonal is ``std`` squared): the
+        distortion coefficients are strongly correlated, so moving each by its
+        own sigma overstates what their uncertainty does to a ray.
     """
 
     camera_matrix: np.ndarray
@@ -60,6 +69,7 @@ class IntrinsicsResult:
     std: dict = field(default_factory=dict)
     rvecs: list = field(default_factory=list)
     tvecs: list = field(default_factory=list)
+    cov: np.ndarray | None = None
 
 
 def _run(obj, img, size):
@@ -76,6 +86,51 @@ def _per_view_rms(obj, img, K, dist, rvecs, tvecs):
         uv, _ = cv2.projectPoints(o.astype(np.float64), r, t, K, dist)
         out.append(np.sqrt(np.mean(np.sum((uv.reshape(-1, 2) - p.reshape(-1, 2)) ** 2, axis=1))))
     return np.asarray(out)
+
+
+def intrinsics_covariance(object_points, image_points, camera_matrix, dist_coeffs, rvecs, tvecs) -> np.ndarray:
+    """Covariance of the 9 intrinsics of a calibration, the views' poses marginalised.
+
+    Gauss-Newton at the solution: the Jacobian of every corner's reprojection
+    (:func:`cv2.projectPoints`) with respect to the intrinsics (shared) and each
+    view's pose (6 parameters of its own); the intrinsics' block of the inverse
+    normal matrix is the inverse of its Schur complement, scaled by the
+    residual variance ``sum r^2 / (2 N - 9 - 6 V)``.  Its diagonal is what
+    OpenCV's ``calibrateCameraExtended`` gives as standard deviations; the
+    off-diagonal terms are the correlations it does not give.
+
+    Parameters
+    ----------
+    object_points, image_points : list of ndarray (N_k, 3) and (N_k, 2)
+        The views used (board mm, detected px).
+    camera_matrix : ndarray (3, 3)
+    dist_coeffs : ndarray (5,)
+    rvecs, tvecs : list of ndarray (3,)
+        The views' poses from the calibration.
+
+    Returns
+    -------
+    ndarray (9, 9)
+        In the order of ``INTRINSIC_NAMES`` (px for fx, fy, cx, cy).
+    """
+    K = np.asarray(camera_matrix, dtype=np.float64)
+    D = np.ravel(np.asarray(dist_coeffs, dtype=np.float64))[:5]
+    A = np.zeros((9, 9))
+    schur = np.zeros((9, 9))
+    ss, n_obs = 0.0, 0
+    for o, p, r, t in zip(object_points, image_points, rvecs, tvecs):
+        uv, jac = cv2.projectPoints(np.asarray(o, np.float64).reshape(-1, 3), np.ravel(r), np.ravel(t), K, D)
+        res = uv.reshape(-1, 2) - np.asarray(p, np.float64).reshape(-1, 2)
+        ss += float(np.sum(res**2))
+        n_obs += res.size
+        J_e, J_i = jac[:, :6], jac[:, 6:15]  # rvec, tvec | fx, fy, cx, cy, k1, k2, p1, p2, k3
+        B = J_i.T @ J_e
+        A += J_i.T @ J_i
+        schur += B @ np.linalg.solve(J_e.T @ J_e, B.T)
+    dof = n_obs - 9 - 6 * len(rvecs)
+    if dof <= 0:
+        raise ParameterError("image_points", f"{n_obs} coordinates cannot fix 9 intrinsics and {len(rvecs)} poses")
+    return ss / dof * np.linalg.inv(A - schur)
 
 
 def calibrate_intrinsics(
@@ -130,7 +185,12 @@ def calibrate_intrinsics(
         used = [i for i in range(n) if i not in bad]
         rms, K, dist, rvecs, tvecs, std, _ = _run([object_points[i] for i in used], [image_points[i] for i in used], image_size)
         per = _per_view_rms([object_points[i] for i in used], [image_points[i] for i in used], K, dist, rvecs, tvecs)
-    names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]
+    names = list(INTRINSIC_NAMES)
+    kept_obj, kept_img = [object_points[i] for i in used], [image_points[i] for i in used]
+    try:
+        cov = intrinsics_covariance(kept_obj, kept_img, K, dist, rvecs, tvecs)
+    except (np.linalg.LinAlgError, ParameterError):
+        cov = None  # degenerate views: the marginal sigmas alone
     return IntrinsicsResult(
         camera_matrix=K,
         dist_coeffs=dist,
@@ -142,6 +202,7 @@ def calibrate_intrinsics(
         std={k: float(v) for k, v in zip(names, std[: len(names)])},
         rvecs=[np.asarray(r).ravel() for r in rvecs],
         tvecs=[np.asarray(t).ravel() for t in tvecs],
+        cov=cov,
     )
 
 

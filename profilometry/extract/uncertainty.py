@@ -29,8 +29,11 @@ averages away over frames.
 linearisation: every parameter is moved by its 1-sigma (a principal axis
 of a covariance), the line's pixels are triangulated again, and the height
 changes on the grid add in quadrature.  The parameters
-(:func:`calibration_perturbations`) are the intrinsics (``intrinsics_std``:
-fx, fy, cx, cy, k1, k2, p1, p2, k3), each with the world pose re-solved
+(:func:`calibration_perturbations`) are the intrinsics (fx, fy, cx, cy, k1,
+k2, p1, p2, k3 along the principal axes of their covariance
+``intrinsics_cov``, or, in a rig.json without it, each by its own
+``intrinsics_std``, which ignores their strong correlations and overstates
+the error), each with the world pose re-solved
 from the table board (a change of focal length is mostly absorbed by the
 pose, as in the calibration itself), the world pose (the table board's
 reprojection RMS ``table_rms_px`` through the pose's Gauss-Newton
@@ -259,6 +262,21 @@ def _num(q: dict, key: str) -> float | None:
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) and v > 0 else None
 
 
+def _intrinsics_axes(cov) -> np.ndarray | None:
+    """The principal axes of a 9 x 9 intrinsics covariance, each scaled by its sigma (rows); None unless valid."""
+    try:
+        C = np.asarray(cov, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if C.shape != (9, 9) or not np.isfinite(C).all() or not np.allclose(C, C.T, rtol=1e-6, atol=0.0):
+        return None
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    if w.min() < -1e-9 * max(w.max(), 0.0) or w.max() <= 0:
+        return None  # not a covariance
+    keep = w > 1e-12 * w.max()
+    return (V[:, keep] * np.sqrt(w[keep])).T
+
+
 def calibration_perturbations(camera: Camera, sheet: Plane, quality: dict, *, board: dict | None = None,
                               centre_xy=(0.0, 0.0)) -> list[Perturbation]:
     """The calibration's parameters each moved by 1-sigma (module docstring), from ``rig.json``'s quality.
@@ -267,9 +285,11 @@ def calibration_perturbations(camera: Camera, sheet: Plane, quality: dict, *, bo
     ----------
     camera, sheet : the rig's camera and laser sheet
     quality : dict
-        ``rig.json``'s quality: ``intrinsics_std`` (dict of 1-sigma of fx, fy,
-        cx, cy in px and k1...k3), ``table_rms_px``, ``laser_plane_error_mm``;
-        absent figures contribute nothing.
+        ``rig.json``'s quality: ``intrinsics_cov`` (the 9 x 9 covariance of fx,
+        fy, cx, cy, k1, k2, p1, p2, k3: the intrinsics move along its principal
+        axes), else ``intrinsics_std`` (dict of 1-sigma of fx, fy, cx, cy in px
+        and k1...k3, each moved alone), ``table_rms_px``,
+        ``laser_plane_error_mm``; absent figures contribute nothing.
     board : dict, optional
         ``rig.json``'s board (cols, rows, square_mm): the table board whose
         pose fixed the world frame.
@@ -287,7 +307,16 @@ def calibration_perturbations(camera: Camera, sheet: Plane, quality: dict, *, bo
     D0 = np.zeros(5)
     d_in = np.ravel(np.asarray(camera.dist_coeffs, dtype=np.float64))
     D0[:min(5, d_in.size)] = d_in[:5]
-    if isinstance(std, dict):
+    axes = _intrinsics_axes(quality.get("intrinsics_cov"))
+    if axes is not None:
+        # along the principal axes of the full covariance: the correlated distortion coefficients move together
+        for j, move in enumerate(axes):
+            K, D = K0.copy(), D0.copy()
+            K[(0, 1, 0, 1), (0, 1, 2, 2)] += move[:4]
+            D += move[4:]
+            rvec, tvec = _resolve_pose(camera, K, D, corners)
+            out.append(Perturbation(f"intrinsics_axis_{j}", _with_camera(camera, K=K, dist=D, rvec=rvec, tvec=tvec), sheet))
+    elif isinstance(std, dict):
         for k, name in enumerate(_INTRINSICS):
             s = _num(std, name)
             if s is None:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from calibration.intrinsics import calibrate_intrinsics, coverage_map, crossvalidate_intrinsics, projection_difference
+from calibration.intrinsics import INTRINSIC_NAMES, calibrate_intrinsics, coverage_map, crossvalidate_intrinsics, projection_difference
 from calibration.plan import PoseLine, plan_sheet_poses, pose_line
 from calibration.quality import verdict
 from calibration.sheet import check_table_line, crossvalidate_sheet, fit_sheet, plane_distance_on, sheet_region
@@ -199,3 +199,27 @@ def test_pose_line_summary():
     ln = pose_line(pts[0], normals[0], sheet, cam.centre)
     assert abs(ln.slope_deg) > 10 and min(ln.z) < 40 < max(ln.z) and ln.h[0] < ln.h[1]
     assert np.all(np.isfinite(project_points(cam, pts[0][:3])))
+
+
+def test_intrinsics_covariance_matches_opencv_and_the_scatter_of_repeated_calibrations(views):
+    """Issue 17's leftover: the full covariance of the intrinsics (their correlations), not only OpenCV's sigmas."""
+    cam, img = views
+    obj = [BOARD.object_points()] * len(img)
+    rng = np.random.default_rng(11)
+    fits = [calibrate_intrinsics(obj, [c + 0.1 * rng.standard_normal(c.shape) for c in img], cam.image_size) for _ in range(40)]
+    res = fits[0]
+    sd = np.sqrt(np.diag(res.cov))
+    np.testing.assert_allclose(sd, [res.std[k] for k in INTRINSIC_NAMES], rtol=1e-3)  # its diagonal is OpenCV's
+    corr = res.cov / np.outer(sd, sd)
+    assert abs(corr[4, 5]) > 0.8  # k1 and k2 strongly correlated: marginal sigmas alone overstate a ray's error
+    # the scatter of 40 calibrations of the same views with new noise: the stated covariance is its size and shape
+    est = np.array([[f.camera_matrix[0, 0], f.camera_matrix[1, 1], f.camera_matrix[0, 2], f.camera_matrix[1, 2], *f.dist_coeffs[:5]]
+                    for f in fits])
+    emp = np.cov(est.T)
+    np.testing.assert_allclose(np.sqrt(np.diag(emp)), sd, rtol=0.35)
+    emp_corr = emp / np.outer(np.sqrt(np.diag(emp)), np.sqrt(np.diag(emp)))
+    assert np.sign(emp_corr[4, 5]) == np.sign(corr[4, 5]) and abs(emp_corr[4, 5] - corr[4, 5]) < 0.2
+    # the covariance along its principal axes: each axis's variance of the estimates, in units of its eigenvalue
+    w, V = np.linalg.eigh(res.cov)
+    ratio = np.var((est - est.mean(axis=0)) @ V, axis=0, ddof=1) / w
+    assert 0.6 < np.median(ratio) < 1.5  # measured 0.88 (0.68-1.13 over the 9 axes)

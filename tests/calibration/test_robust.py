@@ -70,6 +70,10 @@ def test_quality_without_ground_truth_on_the_standard_sets(results, name):
     d = json.loads((folder / "rig18.json").read_text())
     assert d["quality"]["verdict"] == "good" and d["board_detail"]["kind"] == "chessboard"
     assert len(d["laser_pose_lines"]) == q["laser_poses"]
+    # the intrinsics' full covariance is in rig.json, its diagonal the stated sigmas
+    cov = np.asarray(d["quality"]["intrinsics_cov"])
+    sd = [d["quality"]["intrinsics_std"][k] for k in ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")]
+    assert cov.shape == (9, 9) and np.allclose(cov, cov.T) and np.allclose(np.sqrt(np.diag(cov)), sd, rtol=1e-3)
     for f in ("corners_worst.png", "laser_points.png", "intrinsics_crossval.png", "sheet_crossval.png"):
         assert (folder / "fig18" / f).stat().st_size > 10_000
 

@@ -5,11 +5,18 @@ import dataclasses
 import numpy as np
 import pytest
 
-from profilometry.core.geometry import Camera, Plane, look_at_pose
+import profilometry.extract.uncertainty as U
+from profilometry.core.geometry import Camera, Plane, look_at_pose, pixels_to_world_on_plane, project_points
 from profilometry.core.rig import Rig
 from profilometry.extract.extractor import LineExtractor
 from profilometry.extract.triangulate import smooth_resample
-from profilometry.extract.uncertainty import calibration_perturbations, correlation_length, height_std_stat
+from profilometry.extract.uncertainty import (
+    Perturbation,
+    calibration_perturbations,
+    correlation_length,
+    height_std_stat,
+    height_std_sys,
+)
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, wedge_height
 from tests.profilometry.conftest import rig_a, rig_b
 
@@ -140,6 +147,58 @@ def test_perturbations_follow_the_quality_figures():
                                                        centre_xy=(60.0, 200.0))]
     assert names[:5] == ["fx", "fy", "cx", "cy", "k1"] and len([n for n in names if n.startswith("pose_")]) == 6
     assert names[-1] == "sheet_offset"
+
+
+def test_intrinsics_move_along_the_axes_of_their_covariance():
+    """With ``intrinsics_cov`` the intrinsics move along its principal axes: a diagonal covariance gives the marginal
+    sigmas' result, and correlated parameters (fx with fy, k1 with k2 and k3) the linear propagation of the whole
+    covariance, checked against 300 rigs drawn from it (where moving each parameter alone overstates the error)."""
+    rig = _rig_a()
+    board, centre = {"cols": 9, "rows": 6, "square_mm": 25.0}, (60.0, 200.0)
+    names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+    sd = np.array([0.8, 0.8, 0.6, 0.6, 0.004, 0.01, 2e-4, 2e-4, 0.008])
+    corr = np.eye(9)
+    for (i, j), r in {(0, 1): 0.95, (4, 5): -0.95, (4, 8): 0.85, (5, 8): -0.9}.items():  # fx-fy dominate on this rig
+        corr[i, j] = corr[j, i] = r
+    cov = corr * np.outer(sd, sd)
+    x = np.linspace(10.0, 110.0, 60)
+    P = np.column_stack([x, np.full_like(x, 200.0), 30.0 - 0.25 * x])
+    grid = np.linspace(12.0, 108.0, 40)
+
+    def stated(q):
+        return height_std_sys(rig.camera, rig.laser_plane, P, grid, calibration_perturbations(rig.camera, rig.laser_plane, q, board=board,
+                                                                                                centre_xy=centre))
+
+    marginal = stated({"intrinsics_std": dict(zip(names, sd))})
+    diagonal = stated({"intrinsics_cov": np.diag(sd**2).tolist()})
+    np.testing.assert_allclose(diagonal, marginal, rtol=1e-6)
+    full = stated({"intrinsics_cov": cov.tolist()})
+    assert np.median(full) < 0.5 * np.median(marginal)  # measured 0.25: the correlated parameters' effects largely cancel
+    # against rigs drawn from the covariance (each with the pose re-solved, as a calibration would)
+    rng = np.random.default_rng(5)
+    L = np.linalg.cholesky(cov)
+    moves = [Perturbation("draw", *_drawn_rig(rig, L @ rng.standard_normal(9), board, centre)) for _ in range(300)]
+    Q0 = np.interp(grid, P[:, 0], P[:, 2])
+    uv = project_points(rig.camera, P)
+    dh = []
+    for m in moves:
+        Q = pixels_to_world_on_plane(m.camera, uv, m.sheet)
+        o = np.argsort(Q[:, 0])
+        dh.append(np.interp(grid, Q[o, 0], Q[o, 2]) - Q0)
+    actual = np.std(np.array(dh), axis=0)
+    assert abs(np.median(full) / np.median(actual) - 1) < 0.1  # measured 1.03
+    assert calibration_perturbations(rig.camera, rig.laser_plane, {"intrinsics_cov": [[1.0, 2.0], [2.0, 1.0]]}) == []  # not 9 x 9
+
+
+def _drawn_rig(rig, move, board, centre):
+    """The rig with intrinsics moved by ``move`` (fx fy cx cy k1 k2 p1 p2 k3) and the pose re-solved from the table board."""
+    K = np.asarray(rig.camera.camera_matrix, float).copy()
+    D = np.zeros(5)
+    D[: len(np.ravel(rig.camera.dist_coeffs))] = np.ravel(rig.camera.dist_coeffs)[:5]
+    K[(0, 1, 0, 1), (0, 1, 2, 2)] += move[:4]
+    D += move[4:]
+    rvec, tvec = U._resolve_pose(rig.camera, K, D, U._table_corners(board, centre))
+    return U._with_camera(rig.camera, K=K, dist=D, rvec=rvec, tvec=tvec), rig.laser_plane
 
 
 if __name__ == "__main__":  # the README's coverage table: python tests/profilometry/test_uncertainty.py
