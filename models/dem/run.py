@@ -459,6 +459,16 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     return p, text, res, yc
 
 
+def _decorrelated(wd: Path, steps: int, band: int) -> bool:
+    """Whether ``wd`` holds a finished decorrelation of ``band`` copies over ``steps`` steps (``decorrelate.json``)."""
+    try:
+        info = json.loads((wd / "decorrelate.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(info, dict) and info.get("decorrelate_steps") == steps and info.get("decorrelate_copies", band) == band
+            and (wd / "decorrelate" / "dump.0.slot").exists())
+
+
 def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.PathLike, *, copies: int,
                steps: int, sample_every: int, speed: float | None = None, np: int = 1, quiet: bool = False,
                resume: bool = False, blade_height: float | None = None, decorrelate_steps: int = 0,
@@ -470,7 +480,8 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     covers only the middle of the domain, as at the paper's size), placed in the middle of the domain;
     the RMS offsets of the copies before and after go to ``workdir/decorrelate.json``.
     ``restart_every``: steps between restart files (default a tenth of the run), from which
-    ``resume`` continues.
+    ``resume`` continues.  A set-up started again (not resumed) over a finished decorrelation of
+    the same steps and copies reuses it.
 
     Returns ``(SlotRun, slot_result, y_centre)``.
     """
@@ -480,7 +491,9 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     band = copies if decorrelate_copies_n is None else int(decorrelate_copies_n)
     if not 2 <= band <= copies:
         raise InputError(f"--decorrelate-copies must lie in [2, --copies ({copies})], got {band}")
-    if decorrelate_steps > 0 and not resume:
+    if decorrelate_steps > 0 and not resume and _decorrelated(wd, decorrelate_steps, band):
+        wide = _by_id(last_frame(wd / "decorrelate"))  # a set-up started again: the same decorrelation, already run
+    elif decorrelate_steps > 0 and not resume:
         wide, before, after = decorrelate_copies(slot_dir, slot, wd, copies=band, steps=decorrelate_steps, ranks=np,
                                                  in_process=in_process, quiet=quiet)
         (wd / "decorrelate.json").write_text(json.dumps({"decorrelate_steps": decorrelate_steps,

@@ -108,10 +108,10 @@ SPREADS: dict[str, dict] = {
                    "np": 1, "decorrelate_steps": 15_000},
     # the paper's size: the half-cone (radius X = 163 radii, about 170 000 grains; the paper's 180 000) cut from 72 copies
     # of the paper-size no-layer slot (806 radii wide), of which the 31 under the cone are decorrelated; hours on one
-    # rank, restart files every 10 000 steps (``run`` resumes; ``write`` bundles it as far as it ran)
-    "paper_nolayer_U1": {"from": "paper_nolayer_U1", "copies": 72, "steps": 760_000, "sample_every": 10_000,
+    # rank, restart files every 5000 steps (``run`` resumes; ``write`` bundles it as far as it ran)
+    "paper_nolayer_U1": {"from": "paper_nolayer_U1", "copies": 72, "steps": 760_000, "sample_every": 2500,
                          "blade_height": 130.0, "np": 1, "decorrelate_steps": 15_000, "decorrelate_copies": 31,
-                         "restart_every": 10_000, "when_named": True},
+                         "restart_every": 5000, "when_named": True},
 }
 
 

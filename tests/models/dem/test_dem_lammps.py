@@ -245,3 +245,15 @@ def test_dem_slot_analyse_only_states_size_window_and_throughput(tiny_slot, tmp_
     assert a["slot"].startswith("16 x 3 DELTA") and int(a["particles"]) == p.particles
     assert int(a["steps_run"]) == 6000 and int(a["ranks"]) == 1 and float(a["atom_steps_per_s"]) > 1e5
     assert len(a["steady_window_time"]) == 2 and "steady_window" in a["steady_rule"]
+
+
+def test_a_spreading_set_up_started_again_reuses_its_decorrelation(tiny_slot, tmp_path):
+    wd, p = tiny_slot
+    kw = dict(copies=4, steps=200, sample_every=100, quiet=True, decorrelate_steps=200, in_process=True)
+    run_spread(wd, p, tmp_path / "s", **kw)
+    dump = tmp_path / "s" / "decorrelate" / "dump.0.slot"
+    stamp = dump.stat().st_mtime_ns
+    run, _, _ = run_spread(wd, p, tmp_path / "s", **kw | {"sample_every": 50})  # started again with denser dumps
+    assert dump.stat().st_mtime_ns == stamp and len(list(iter_dump(run.dumps[0]))) == 5
+    run_spread(wd, p, tmp_path / "s", **kw | {"decorrelate_steps": 100})  # another decorrelation: run anew
+    assert dump.stat().st_mtime_ns != stamp
