@@ -34,7 +34,7 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import progress
 
 __all__ = ["load_run_params", "last_frame", "spread_setup", "run_spread", "slot_data_text", "lammps_version", "lmp_executable", "run_lammps", "run_in_process", "preload_mpi", "SlotRun", "run_slot",
-           "newest_restart", "settle_slot", "settled_restart", "decorrelate_copies"]
+           "newest_restart", "settle_slot", "settled_restart", "decorrelate_copies", "check_band"]
 
 _THERMO_STEP = re.compile(r"^\s*(\d+)\s+\d+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s*$")
 
@@ -402,9 +402,31 @@ def decorrelate_copies(slot_dir: str | os.PathLike, slot: SlotParams, workdir: s
     return evolved, before, after
 
 
+def check_band(res, slot: SlotParams, band: int, copies: int) -> None:
+    """Refuse (:class:`InputError` naming ``--decorrelate-copies``) a band of decorrelated copies that cannot be used.
+
+    ``band`` of the ``copies`` must lie in [2, copies]; fewer than all only without a layer (the
+    layer covers the whole domain) and when the band holds the half-cone cut from ``res`` (the slot's
+    :func:`models.dem.analysis.analyse_slot`): ``band`` slot widths at least its diameter plus two widths.
+    """
+    if not 2 <= band <= copies:
+        raise InputError(f"--decorrelate-copies must lie in [2, --copies ({copies})], got {band}")
+    if band == copies:
+        return
+    if slot.layer:
+        raise InputError("--decorrelate-copies: a run with a layer needs all its copies decorrelated (the layer "
+                         "covers the whole domain)")
+    h_cut = np.where(res.x >= 0, np.nan_to_num(res.h, nan=0.0), 0.0)
+    above = res.x[h_cut > 1.0]
+    X, W = (float(above.max()) if len(above) else 0.0), slot.width
+    if band * W < 2.0 * X + 2.0 * W:
+        raise InputError(f"--decorrelate-copies: {band} copies ({band * W:.0f} radii) do not hold the half-cone "
+                         f"(radius {X:.0f} radii): use at least {math.ceil((2.0 * X + 2.0 * W) / W)}")
+
+
 def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, steps: int, sample_every: int,
                  speed: float | None = None, blade_height: float | None = None, wide: np.ndarray | None = None,
-                 band_copies: int | None = None):
+                 band_copies: int | None = None, slot_result=None):
     """Build the spreading set-up from an evolved slot run: returns ``(params, data_text, kept, y_centre)``.
 
     ``copies`` copies of the slot's last frame side by side along y (or ``wide``, the copies
@@ -418,7 +440,7 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     to save immobile particles: it must stay well above the mound.
     """
 
-    res = analyse_slot(slot_dir, slot)
+    res = analyse_slot(slot_dir, slot) if slot_result is None else slot_result
     W = slot.width
     if wide is None:
         fr = last_frame(slot_dir)
@@ -427,20 +449,7 @@ def spread_setup(slot_dir: str | os.PathLike, slot: SlotParams, *, copies: int, 
     else:
         big = np.array(wide, dtype=float, copy=True)
         band = copies if band_copies is None else int(band_copies)
-        if not 2 <= band <= copies:
-            raise InputError(f"--decorrelate-copies must lie in [2, --copies], got {band}")
-        if band < copies:
-            # the band must hold the whole half-cone, and nothing outside it is kept (no layer to extend)
-            h_cut = np.where(res.x >= 0, np.nan_to_num(res.h, nan=0.0), 0.0)
-            above = res.x[h_cut > (res.attrs["h_layer"] if slot.layer else 0.0) + 1.0]
-            X = float(above.max()) if len(above) else 0.0
-            if slot.layer:
-                raise InputError("--decorrelate-copies: a run with a layer needs all its copies decorrelated (the layer "
-                                 "covers the whole domain)")
-            if band * W < 2.0 * X + 2.0 * W:
-                need = math.ceil((2.0 * X + 2.0 * W) / W)
-                raise InputError(f"--decorrelate-copies: {band} copies ({band * W:.0f} radii) do not hold the half-cone "
-                                 f"(radius {X:.0f} radii): use at least {need}")
+        check_band(res, slot, band, copies)
         # the evolved band of copies (periodic over its own width), centred in the wider domain
         big[:, 1] = big[:, 1] % (band * W) + (copies - band) * W / 2.0
     yc = copies * W / 2.0
@@ -489,8 +498,8 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     wd.mkdir(parents=True, exist_ok=True)
     wide = None
     band = copies if decorrelate_copies_n is None else int(decorrelate_copies_n)
-    if not 2 <= band <= copies:
-        raise InputError(f"--decorrelate-copies must lie in [2, --copies ({copies})], got {band}")
+    res = analyse_slot(slot_dir, slot)
+    check_band(res, slot, band, copies)  # before hours of decorrelation
     if decorrelate_steps > 0 and not resume and _decorrelated(wd, decorrelate_steps, band):
         wide = _by_id(last_frame(wd / "decorrelate"))  # a set-up started again: the same decorrelation, already run
     elif decorrelate_steps > 0 and not resume:
@@ -503,7 +512,8 @@ def run_spread(slot_dir: str | os.PathLike, slot: SlotParams, workdir: str | os.
     if resume and decorrelate_steps > 0:
         wide = _by_id(last_frame(wd / "decorrelate"))
     p, text, res, yc = spread_setup(slot_dir, slot, copies=copies, steps=steps, sample_every=sample_every, speed=speed,
-                                    blade_height=blade_height, wide=wide, band_copies=band if wide is not None else None)
+                                    blade_height=blade_height, wide=wide, band_copies=band if wide is not None else None,
+                                    slot_result=res)
     if resume:
         return run_slot(p, wd, np=np, resume=True, quiet=quiet, restart_every=restart_every), res, yc
     for old in list(wd.glob("series.*.txt")) + list(wd.glob("dump.*.slot")) + list(wd.glob("restart.slot.*")):

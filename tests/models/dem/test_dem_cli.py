@@ -49,7 +49,8 @@ def test_bundled_predictions(tmp_path, capsys):
     assert main(["dem", "bundled", "--plot", str(tmp_path), "-q"]) == 0
     assert (tmp_path / "summary.png").stat().st_size > 1000 and (tmp_path / "profiles.png").exists()
     assert (tmp_path / "flow.png").stat().st_size > 1000
-    assert (tmp_path / "spread_nolayer_U1.png").stat().st_size > 1000
+    for path in bundled_spread_paths():  # each spreading file its own figure
+        assert (tmp_path / f"{path.stem}.png").stat().st_size > 1000
     out = capsys.readouterr().out
     assert "layer_U1" in out and "spreading no layer" in out
 
