@@ -966,9 +966,12 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
     box = I.slot_box(params)
     x_edges = np.arange(0.0, box[1] - 1e-9, cell)
     y_edges = np.linspace(box[2], box[3], max(2, int(round((box[3] - box[2]) / cell))) + 1)
+    parts = [list(iter_dump(wd / f"dump.{k}.slot")) for k in range(len(list(wd.glob("dump.*.slot"))))]
     frames = []
-    for k in range(len(list(wd.glob("dump.*.slot")))):
-        frames.extend(iter_dump(wd / f"dump.{k}.slot"))
+    for k, part in enumerate(parts):
+        # a resumed part supersedes the frames of earlier parts from its restart step on (as the series do)
+        nxt = next((p_[0].step for p_ in parts[k + 1:] if p_), None)
+        frames.extend(f for f in part if nxt is None or f.step < nxt)
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
                         dt=params.contact.dt, edge_level=edge_level)
     tm, mw = wedge_mass_series(wd, params.particles, params.speed, params.contact.dt)

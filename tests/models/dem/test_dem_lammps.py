@@ -257,3 +257,17 @@ def test_a_spreading_set_up_started_again_reuses_its_decorrelation(tiny_slot, tm
     assert dump.stat().st_mtime_ns == stamp and len(list(iter_dump(run.dumps[0]))) == 5
     run_spread(wd, p, tmp_path / "s", **kw | {"decorrelate_steps": 100})  # another decorrelation: run anew
     assert dump.stat().st_mtime_ns != stamp
+
+
+def test_a_resumed_spreading_part_supersedes_the_frames_it_repeats(tiny_slot, tmp_path):
+    """A spreading run resumed from a restart file writes its dumps again from that step (dump.1.slot)."""
+    wd, p = tiny_slot
+    run, _, yc = run_spread(wd, p, tmp_path / "s", copies=4, steps=400, sample_every=100, quiet=True, in_process=True)
+    q = run.params
+    whole, _ = analyse_spread(tmp_path / "s", q, y_centre=yc, h_layer=0.0)
+    text = (tmp_path / "s" / "dump.0.slot").read_text()
+    frames = text.split("ITEM: TIMESTEP\n")[1:]
+    (tmp_path / "s" / "dump.1.slot").write_text("".join("ITEM: TIMESTEP\n" + f for f in frames[2:]))  # from step 200 on
+    again, _ = analyse_spread(tmp_path / "s", q, y_centre=yc, h_layer=0.0)
+    np.testing.assert_array_equal(again["time"], whole["time"])
+    np.testing.assert_allclose(again["Y"], whole["Y"])
