@@ -782,9 +782,22 @@ SUMMARY_ROWS = [
     ("mm per pixel along the line, median over the field", "along_mm_per_px_median", ".3g", None),
     ("smallest angle of the camera rays to the sheet (deg)", "ray_sheet_angle_deg_min", ".3g", None),
     ("master curve vs μ(I) model, RMS of h/H", "gap_model", ".3g", None),
-    ("master curve vs DEM (interpolated at the Fr), RMS of h/H", "gap_dem", ".3g", None),
+    ("master curve vs DEM with the layer at the experiment's Fr, RMS of h/H", "gap_dem", ".3g", None),
     ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm", ".3g", None), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm", ".3g", None),
 ]
+
+
+def compared_curves_lines(path: Path) -> list[str]:
+    """``summary.md``'s list of the curves the master curve was compared with (``compare.json``), each labelled with
+    how it was taken: the DEM interpolated in Fr between the runs that bracket the experiment's, or the nearest run."""
+    try:
+        gaps = json.loads(Path(path).read_text())["master"]["rms_gap_h_over_H"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if not isinstance(gaps, dict) or not gaps:
+        return []
+    return ["", "The master curve against (RMS of h/H on the common s range):"] + [
+        f"- {label}: {_fmt(v, '.3g')}" for label, v in gaps.items() if isinstance(v, int | float)]
 
 
 def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, piv: dict | None = None,
@@ -805,6 +818,7 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, 
             if parts:
                 value += f" ({', '.join(parts)})"
         lines.append(f"| {label} | {value} |")
+    lines += compared_curves_lines(run.out / "compare.json")
     if (run.out / "surface.h5").exists() and "sweep" in run.exp.sections:
         lines += [""] + surface_summary(run.out / "surface.h5", experiment_parameters(run.exp).get("mass_g"))
     if flat.get("verdict"):

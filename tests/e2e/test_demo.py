@@ -46,6 +46,10 @@ def test_demo_writes_every_file_and_figure(demo):
         assert (demo / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
         assert f"]({fig})" in summary
     assert "θ_M (deg)" in summary and "fitted μ" in summary
+    # the DEM curves compared are named with how each was taken (the demo's Fr 0.028 lies below every bundled run)
+    listed = summary.split("The master curve against (RMS of h/H on the common s range):")[1].split("\n\n")[0]
+    assert "μ(I) model" in listed and "DEM at Fr=" in listed and "DEM no layer at Fr=" in listed
+    assert all(("nearest run" in ln or "interpolated" in ln) for ln in listed.splitlines() if "DEM" in ln)
     # figure 17 of the paper for this experiment: its parameters and where each came from (the sample gives delta_mm = 5)
     caption = next(ln for ln in summary.splitlines() if ln.startswith("Figure 17 (`figure17_three_shapes.png`)"))
     assert "δ = 5 mm ([experiment] delta_mm)" in caption and "tan θ_stop of ballotini_1mm" in caption and "table radius" in caption
