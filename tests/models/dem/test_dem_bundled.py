@@ -74,3 +74,21 @@ def test_the_paper_size_run_is_bundled_finished_and_steady():
     assert a["steady_from_data"] and float(a["steady_window_passes"]) >= 3.0  # measured 3.37 of 3.99
     assert int(a["ranks"]) == 1 and float(a["atom_steps_per_s"]) > 1e6  # measured 3.97 M on a shared machine
     assert 20 < float(a["H"]) / 2 < 35  # wedge depth in grains: 25.6 (the paper: about 30)
+
+
+def test_the_paper_size_spreading_run_states_its_size_and_how_far_it_ran():
+    """Issue 16: spreading from the paper-size no-layer slot, bundled as far as it ran (hours on one rank)."""
+    (path,) = [p for p in bundled_spread_paths() if p.stem == "spread_paper_nolayer_U1"]
+    ds = read_slot(path)
+    a = ds.attrs
+    p = SlotParams.from_dict(a["params"])
+    assert a["source_run"] == "paper_nolayer_U1" and int(a["copies"]) == 72 and p.ny == 72 * 5
+    assert 150_000 < int(a["particles"]) < 200_000  # the paper: 180 000 without a layer
+    assert int(a["decorrelate_copies"]) == 31 and float(a["copies_rms_offset_after"]) > 1.0 > float(a["copies_rms_offset_before"])
+    t = np.asarray(ds["time"])
+    assert float(a["time_run"]) == pytest.approx(t[-1]) and int(a["steps_run"]) == round(t[-1] / p.contact.dt)
+    assert int(a["steps_run"]) <= int(a["steps_planned"]) == p.steps
+    assert bool(a["run_finished"]) == (int(a["steps_run"]) == p.steps)
+    Y, H = np.asarray(ds["Y"]), np.asarray(ds["H"])
+    assert Y[-1] > Y[0] and H[-1] < H[0]  # it spreads and flattens from the start
+    assert 140 < Y[0] < 190  # the half-cone's radius, 163 radii
