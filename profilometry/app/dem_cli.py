@@ -175,8 +175,6 @@ def _run_spread(args) -> int:
         raise InputError("--steps and --sample-every must be >= 1")
     if args.decorrelate_steps < 0:
         raise InputError(f"--decorrelate-steps must be >= 0, got {args.decorrelate_steps}")
-    if args.decorrelate_copies is not None and not 2 <= args.decorrelate_copies <= args.copies:
-        raise InputError(f"--decorrelate-copies must lie in [2, --copies ({args.copies})], got {args.decorrelate_copies}")
     if args.restart_every is not None and args.restart_every < 1:
         raise InputError(f"--restart-every must be >= 1, got {args.restart_every}")
     if not args.edge_level > 0:
@@ -202,8 +200,8 @@ def _run_spread(args) -> int:
              "copies": copies, "params": params.as_dict(), "y_centre": yc, **fits,
              "lammps_inputs": {f.name: f.read_text() for f in sorted(wd.glob("in.*.slot"))},
              "lammps_version": version, "source_run": src.resolve().name,
-             # how far it ran: a run stopped early is analysed up to its last complete dump
-             "run_finished": (wd / "restart.slot.final").exists(), "steps_planned": int(params.steps),
+             # how far it ran: a run stopped early is analysed up to its last complete dump (throughput_attrs: run_finished)
+             "steps_planned": int(params.steps),
              "steps_run": int(round(float(ser["time"][-1]) / params.contact.dt)) if len(ser["time"]) else 0,
              "time_run": float(ser["time"][-1]) if len(ser["time"]) else 0.0}
     dec = wd / "decorrelate.json"

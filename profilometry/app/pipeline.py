@@ -787,14 +787,11 @@ SUMMARY_ROWS = [
 ]
 
 
-def compared_curves_lines(path: Path) -> list[str]:
-    """``summary.md``'s list of the curves the master curve was compared with (``compare.json``), each labelled with
-    how it was taken: the DEM interpolated in Fr between the runs that bracket the experiment's, or the nearest run."""
-    try:
-        gaps = json.loads(Path(path).read_text())["master"]["rms_gap_h_over_H"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return []
-    if not isinstance(gaps, dict) or not gaps:
+def compared_curves_lines(comparison: ComparisonResult | None) -> list[str]:
+    """``summary.md``'s list of the curves the master curve was compared with, each labelled with how it was taken:
+    the DEM interpolated in Fr between the runs that bracket the experiment's, or the nearest run."""
+    gaps = comparison.curve_gaps if comparison is not None else {}
+    if not gaps:
         return []
     return ["", "The master curve against (RMS of h/H on the common s range):"] + [
         f"- {label}: {_fmt(v, '.3g')}" for label, v in gaps.items() if isinstance(v, int | float)]
@@ -818,7 +815,7 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, 
             if parts:
                 value += f" ({', '.join(parts)})"
         lines.append(f"| {label} | {value} |")
-    lines += compared_curves_lines(run.out / "compare.json")
+    lines += compared_curves_lines(numbers.comparison)
     if (run.out / "surface.h5").exists() and "sweep" in run.exp.sections:
         lines += [""] + surface_summary(run.out / "surface.h5", experiment_parameters(run.exp).get("mass_g"))
     if flat.get("verdict"):

@@ -307,27 +307,22 @@ def calibration_perturbations(camera: Camera, sheet: Plane, quality: dict, *, bo
     D0 = np.zeros(5)
     d_in = np.ravel(np.asarray(camera.dist_coeffs, dtype=np.float64))
     D0[:min(5, d_in.size)] = d_in[:5]
+    # the intrinsics' moves (fx fy cx cy k1 k2 p1 p2 k3): along the principal axes of their covariance, where
+    # rig.json has it (the correlated parameters move together), else each by its own sigma
     axes = _intrinsics_axes(quality.get("intrinsics_cov"))
     if axes is not None:
-        # along the principal axes of the full covariance: the correlated distortion coefficients move together
-        for j, move in enumerate(axes):
-            K, D = K0.copy(), D0.copy()
-            K[(0, 1, 0, 1), (0, 1, 2, 2)] += move[:4]
-            D += move[4:]
-            rvec, tvec = _resolve_pose(camera, K, D, corners)
-            out.append(Perturbation(f"intrinsics_axis_{j}", _with_camera(camera, K=K, dist=D, rvec=rvec, tvec=tvec), sheet))
+        moves = [(f"intrinsics_axis_{j}", move) for j, move in enumerate(axes)]
     elif isinstance(std, dict):
-        for k, name in enumerate(_INTRINSICS):
-            s = _num(std, name)
-            if s is None:
-                continue
-            K, D = K0.copy(), D0.copy()
-            if k < 4:
-                K[(0, 1, 0, 1)[k], (0, 1, 2, 2)[k]] += s
-            else:
-                D[(0, 1, 2, 3, 4)[k - 4]] += s
-            rvec, tvec = _resolve_pose(camera, K, D, corners)
-            out.append(Perturbation(name, _with_camera(camera, K=K, dist=D, rvec=rvec, tvec=tvec), sheet))
+        sig = {name: _num(std, name) for name in _INTRINSICS}
+        moves = [(name, sig[name] * np.eye(len(_INTRINSICS))[k]) for k, name in enumerate(_INTRINSICS) if sig[name] is not None]
+    else:
+        moves = []
+    for name, move in moves:
+        K, D = K0.copy(), D0.copy()
+        K[(0, 1, 0, 1), (0, 1, 2, 2)] += move[:4]
+        D += move[4:]
+        rvec, tvec = _resolve_pose(camera, K, D, corners)
+        out.append(Perturbation(name, _with_camera(camera, K=K, dist=D, rvec=rvec, tvec=tvec), sheet))
     s_px = _num(quality, "table_rms_px")
     if s_px is not None:
         for k, move in enumerate(_pose_axes(camera, corners, s_px)):
