@@ -66,7 +66,7 @@ __all__ = [
     "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
     "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
-    "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs",
+    "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs", "superseded_from",
 ]
 
 #: The s = x / H grid of the steady master curves.
@@ -464,6 +464,12 @@ class SlotResult:
     attrs: dict
 
 
+def superseded_from(firsts: list) -> list[float]:
+    """For each output part of a run (series or dump, in order), the step from which a later, resumed part supersedes
+    it: the smallest first step of the parts after it (``inf`` if none; ``None`` marks an empty part)."""
+    return [min((f for f in firsts[k + 1:] if f is not None), default=math.inf) for k in range(len(firsts))]
+
+
 def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float = 0.5, dx: float = 2.0, dz: float = 1.0,
                  frame_every: int = 1) -> SlotResult:
     """Analyse a finished slot run folder (series and dumps from :func:`models.dem.run.run_slot`).
@@ -475,14 +481,9 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     p = params
     nparts = len(list(wd.glob("series.*.txt")))
     parts = [parse_series_text((wd / f"series.{k}.txt").read_text()) for k in range(nparts)]
-    firsts = [int(s[0, 0]) if s.size else None for s in parts]
     # a resumed part supersedes the rows of earlier parts from its restart step on
-    keep = []
-    for k, s in enumerate(parts):
-        if not s.size:
-            continue
-        later = [f for f in firsts[k + 1:] if f is not None]
-        keep.append(s[s[:, 0] < min(later)] if later else s)
+    ends = superseded_from([int(s[0, 0]) if s.size else None for s in parts])
+    keep = [s[s[:, 0] < end] for s, end in zip(parts, ends) if s.size]
     series = np.concatenate(keep) if keep else np.zeros((0, 5))
     if series.size == 0:
         raise ValueError(f"{wd}: no series data")
@@ -501,10 +502,8 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     z_edges = np.arange(0.0, p.blade_height + dz / 2, dz)
     acc = FieldAccumulator(x_edges, z_edges, p.width)
     dumps = [wd / f"dump.{k}.slot" for k in range(nparts) if (wd / f"dump.{k}.slot").exists()]
-    dfirst = [next((fr.step for fr in iter_dump(f)), None) for f in dumps]
-    for k, f in enumerate(dumps):
-        later = [d for d in dfirst[k + 1:] if d is not None]
-        stop = min(later) if later else np.inf
+    stops = superseded_from([next((fr.step for fr in iter_dump(f)), None) for f in dumps])
+    for f, stop in zip(dumps, stops):
         for fr in iter_dump(f, every=frame_every, min_step=int(math.ceil(step0 - 1e-6))):
             if fr.step >= stop:
                 break
@@ -941,8 +940,8 @@ def wedge_mass_series(workdir: str | os.PathLike, n_mobile: int, speed: float, d
     wd = Path(workdir)
     parts = [parse_series_text(f.read_text()) for f in sorted(wd.glob("series.*.txt"),
                                                                key=lambda f: int(f.name.split(".")[1]))]
-    parts = [p_ for p_ in parts if p_.size]
-    keep = [p_[p_[:, 0] < (parts[k + 1][0, 0] if k + 1 < len(parts) else np.inf)] for k, p_ in enumerate(parts)]
+    ends = superseded_from([p_[0, 0] if p_.size else None for p_ in parts])
+    keep = [p_[p_[:, 0] < end] for p_, end in zip(parts, ends) if p_.size]
     ser = np.concatenate(keep) if keep else np.zeros((0, 5))
     return ser[:, 0] * dt, wedge_mass(ser[:, 4], n_mobile, speed)
 
@@ -967,11 +966,9 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
     x_edges = np.arange(0.0, box[1] - 1e-9, cell)
     y_edges = np.linspace(box[2], box[3], max(2, int(round((box[3] - box[2]) / cell))) + 1)
     parts = [list(iter_dump(wd / f"dump.{k}.slot")) for k in range(len(list(wd.glob("dump.*.slot"))))]
-    frames = []
-    for k, part in enumerate(parts):
-        # a resumed part supersedes the frames of earlier parts from its restart step on (as the series do)
-        nxt = next((p_[0].step for p_ in parts[k + 1:] if p_), None)
-        frames.extend(f for f in part if nxt is None or f.step < nxt)
+    # a resumed part supersedes the frames of earlier parts from its restart step on (as the series do)
+    ends = superseded_from([part[0].step if part else None for part in parts])
+    frames = [f for part, end in zip(parts, ends) for f in part if f.step < end]
     ser = spread_series(frames, y_centre=y_centre, h_layer=h_layer, x_edges=x_edges, y_edges=y_edges,
                         dt=params.contact.dt, edge_level=edge_level)
     tm, mw = wedge_mass_series(wd, params.particles, params.speed, params.contact.dt)
