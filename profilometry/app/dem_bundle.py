@@ -10,7 +10,8 @@ Run it as::
                                                   # rank; resumes from its restart files when run again)
 
 The paper-size runs (``PAPER_RUNS``: 150 x 5 DELTA, 20 000 grains with the layer, 10 000 without) settle
-first with the base at rest, then run 4 passes writing restart files every 10 000 steps; ``write`` bundles
+first with the base at rest, then run 4 passes (|U_b| = 0.5, which settles longest, 6) writing restart files
+every 10 000 steps; a finished run planned longer since is continued from its end; ``write`` bundles
 them as far as they ran (``run_finished``, ``passes_run`` and the steady window say how far).
 
 The runs are reduced from the paper's (20 000 particles in 150 x 5 DELTA, hundreds of passes):
@@ -96,9 +97,12 @@ def _paper(speed: float, layer: bool, passes: float = 4.0) -> SlotParams:
     return p.replace(steps=int(round(passes * p.length / (p.speed * p.contact.dt))))
 
 
+#: The slowest run settles longest (steady only from 2.4 passes): it runs 6 passes, so that at least 3 follow settling
+#: (it was run to 4 and then continued from its restart file: ``run`` continues a finished run planned longer).
 PAPER_RUNS: dict[str, tuple[SlotParams, int, int]] = {
-    f"paper_{'layer' if layer else 'nolayer'}_U{u:g}": (_paper(u, layer), PAPER_SETTLE_STEPS, 10_000)
-    for layer, u in ((True, 1.0), (True, 0.5), (True, 2.0), (True, 3.5), (False, 1.0), (False, 2.0))
+    f"paper_{'layer' if layer else 'nolayer'}_U{u:g}": (_paper(u, layer, passes), PAPER_SETTLE_STEPS, 10_000)
+    for layer, u, passes in ((True, 1.0, 4.0), (True, 0.5, 6.0), (True, 2.0, 4.0), (True, 3.5, 4.0), (False, 1.0, 4.0),
+                             (False, 2.0, 4.0))
 }
 
 
@@ -149,8 +153,8 @@ def run_all(workdir: str | Path, *, names: list[str] | None = None, quiet: bool 
         if names is None or name not in names:  # hours each on one rank: only when named
             continue
         out = wd / name
-        if (out / "restart.slot.final").exists():
-            continue
+        if (out / "restart.slot.final").exists() and load_run_params(out).steps >= p.steps:
+            continue  # finished as planned (a finished run planned longer since is continued from its end)
         resume = newest_restart(out) is not None or settled_restart(out) is not None
         run_slot(p, out, resume=resume, settle_steps=settle, restart_every=every, quiet=quiet)
         print(f"{name}: done", file=sys.stderr)

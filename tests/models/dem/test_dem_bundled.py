@@ -1,5 +1,6 @@
 """The bundled DEM files state their size, passes, steady window and throughput; DEM and experiment share measures."""
 
+import json
 import math
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 
 import models.dem.analysis as dem_analysis
 import profilometry.analysis.master as exp_master
+import profilometry.app.dem_bundle as dem_bundle
 import profilometry.core.measures as measures
 from models.dem.analysis import STEADY_TOL, STEADY_WINDOW_PASSES, steady_window
 from models.dem.params import DELTA, SlotParams
@@ -76,6 +78,27 @@ def test_the_paper_size_run_is_bundled_finished_and_steady():
     assert 20 < float(a["H"]) / 2 < 35  # wedge depth in grains: 25.6 (the paper: about 30)
 
 
+_PAPER_SLOTS = [p for p in bundled_paths() if p.stem.startswith("slot_paper_")]
+
+
+def test_all_six_paper_size_slot_runs_are_bundled():
+    names = {p.stem for p in _PAPER_SLOTS}
+    assert names == {f"slot_paper_layer_U{u}" for u in ("0.5", "1", "2", "3.5")} | {"slot_paper_nolayer_U1", "slot_paper_nolayer_U2"}
+
+
+@pytest.mark.parametrize("path", _PAPER_SLOTS, ids=lambda p: p.stem)
+def test_every_paper_size_slot_run_has_three_steady_passes_after_settling(path):
+    """Issue 16: at least 3 passes after settling, the window found from M_w(t) (the file's steady window)."""
+    a = read_slot(path).attrs
+    p = SlotParams.from_dict(a["params"])
+    assert int(a["slot_nx"]) == 150 and int(a["particles"]) == (20_000 if p.layer else 10_000)
+    assert a["run_finished"] and 0 <= p.steps - int(a["steps_run"]) < p.sample_every  # to its last sample
+    assert a["steady_from_data"] and float(a["steady_window_passes"]) >= 3.0  # measured 3.1-3.4 (U = 0.5: after 6 passes)
+    w = np.asarray(a["steady_window_time"], float)
+    assert w[1] == pytest.approx(float(a["time_run"]))  # steady to the end of the run
+    assert float(a["passes_run"]) - float(a["steady_window_passes"]) > 0.3  # settling is left out, not counted
+
+
 def test_the_paper_size_spreading_run_states_its_size_and_how_far_it_ran():
     """Issue 16: spreading from the paper-size no-layer slot, bundled as far as it ran (hours on one rank)."""
     (path,) = [p for p in bundled_spread_paths() if p.stem == "spread_paper_nolayer_U1"]
@@ -92,3 +115,22 @@ def test_the_paper_size_spreading_run_states_its_size_and_how_far_it_ran():
     Y, H = np.asarray(ds["Y"]), np.asarray(ds["H"])
     assert Y[-1] > Y[0] and H[-1] < H[0]  # it spreads and flattens from the start
     assert 140 < Y[0] < 190  # the half-cone's radius, 163 radii
+
+
+def _fake_run_folder(wd, name, steps, finished=True):
+    out = wd / name
+    out.mkdir(parents=True)
+    p = dem_bundle.PAPER_RUNS[name][0]
+    (out / "params.json").write_text(json.dumps(p.replace(steps=steps).as_dict()))
+    (out / ("restart.slot.final" if finished else "restart.slot.a")).write_text("")
+    return p
+
+
+def test_run_all_continues_a_finished_paper_run_that_is_planned_longer(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(dem_bundle, "run_slot", lambda p, out, **kw: calls.append((out.name, p.steps, kw["resume"])))
+    p = _fake_run_folder(tmp_path, "paper_layer_U0.5", steps=1_710_646)  # run to 4 passes, planned 6 since
+    _fake_run_folder(tmp_path, "paper_layer_U1", steps=dem_bundle.PAPER_RUNS["paper_layer_U1"][0].steps)  # as planned
+    dem_bundle.run_all(tmp_path, names=["paper_layer_U0.5", "paper_layer_U1"], quiet=True)
+    assert calls == [("paper_layer_U0.5", p.steps, True)]  # continued from its end; U1 left alone
+    assert p.steps == round(6 * p.length / (p.speed * p.contact.dt))
