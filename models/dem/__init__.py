@@ -17,15 +17,16 @@ Cluster job script (SLURM; the same input as here, only more ranks)::
     source ~/venvs/profilometry/bin/activate      # pip install 'profilometry[dem]'
     # the paper's slot: 150 x 5 DELTA, 20 000 grains (layer; blade 20 radii up), settled 20 000 steps with
     # the base at rest, then 4 passes; restart files every 10 000 steps:
-    profilometry dem slot --paper --speed 1 --passes 4 --restart-every 10000 \
+    profilometry dem slot --paper --speed 1 --passes 4 --restart-every 10000 \\
         --np $SLURM_NTASKS --workdir $SCRATCH/paper_layer_U1 -o slot_paper_layer_U1.h5
     # after a time-out, resubmit the same line with --resume (continues from restart.slot.a/b, or from
     # the settled state if it stopped before its first restart file); no layer: --no-layer (10 000 grains)
     # lateral spreading with the layer (~1.2 M grains: 60 copies of the paper's slot), the copies
     # decorrelated first (an evolution stage of the replicated slot with perturbed velocities):
-    # profilometry dem spread --from $SCRATCH/paper_layer_U1 --copies 60 --decorrelate-steps 50000 \
+    # profilometry dem spread --from $SCRATCH/paper_layer_U1 --copies 60 --decorrelate-steps 50000 \\
     #     --steps 1300000 --np $SLURM_NTASKS -o spread_paper_layer_U1.h5
-    # (its miniature: tests/models/dem/test_dem_lammps.py::test_copies_decorrelate_before_the_half_cone_cut)
+    # (its miniature, this line with 3 copies of 300 grains: tests/models/dem/test_dem_lammps.py::
+    # test_the_cluster_jobs_layered_spreading_line_runs_as_a_miniature)
 
 or by hand: ``mpirun -np 64 lmp -in in.0.slot -log log.0.lammps`` in the run folder.
 """

@@ -111,10 +111,11 @@ SPREADS: dict[str, dict] = {
     "nolayer_U1": {"from": "nolayer_U1", "copies": 60, "steps": 380_000, "sample_every": 5000, "blade_height": 70.0,
                    "np": 1, "decorrelate_steps": 15_000},
     # the paper's size: the half-cone (radius X = 163 radii, about 170 000 grains; the paper's 180 000) cut from 72 copies
-    # of the paper-size no-layer slot (806 radii wide), of which the 31 under the cone are decorrelated; hours on one
-    # rank, restart files every 5000 steps (``run`` resumes; ``write`` bundles it as far as it ran)
+    # of the paper-size no-layer slot (806 radii wide), of which the 31 under the cone are decorrelated; hours on two
+    # ranks (24 steps/s here, 1.9x one rank's 13), restart files every 5000 steps (``run`` resumes; ``write``
+    # bundles it as far as it ran)
     "paper_nolayer_U1": {"from": "paper_nolayer_U1", "copies": 72, "steps": 760_000, "sample_every": 2500,
-                         "blade_height": 130.0, "np": 1, "decorrelate_steps": 15_000, "decorrelate_copies": 31,
+                         "blade_height": 130.0, "np": 2, "decorrelate_steps": 15_000, "decorrelate_copies": 31,
                          "restart_every": 5000, "when_named": True},
 }
 

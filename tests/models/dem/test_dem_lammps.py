@@ -271,3 +271,33 @@ def test_a_resumed_spreading_part_supersedes_the_frames_it_repeats(tiny_slot, tm
     again, _ = analyse_spread(tmp_path / "s", q, y_centre=yc, h_layer=0.0)
     np.testing.assert_array_equal(again["time"], whole["time"])
     np.testing.assert_allclose(again["Y"], whole["Y"])
+
+
+def _job_script_spread_line() -> list[str]:
+    """The layered spreading line of the cluster job script (``models.dem``'s docstring), as argv."""
+    import models.dem
+
+    lines = [ln.strip().lstrip("#").strip() for ln in models.dem.__doc__.splitlines()]
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("profilometry dem spread"))
+    text = " ".join(ln.rstrip("\\").strip() for ln in lines[i:i + 2])
+    return text.split()[1:]
+
+
+def test_the_cluster_jobs_layered_spreading_line_runs_as_a_miniature(tmp_path):
+    """Issue 16: the job script's layered spreading (about 1.2 M grains on a cluster), run with its own options
+    on a miniature layered slot (2 copies of 300 grains instead of 60 of 20 000, hundreds of steps)."""
+    slot = tmp_path / "paper_layer_U1"
+    p = SlotParams(speed=2.0, layer=True, gap=4.0, particles=300, nx=16, ny=3, behind=3, blade_height=40.0,
+                   steps=1200, sample_every=200, seed=5)
+    run_slot(p, slot, settle_steps=200, in_process=True)
+    argv = _job_script_spread_line()
+    assert argv[:2] == ["dem", "spread"] and "--decorrelate-steps" in argv and "--decorrelate-copies" not in argv
+    small = {"$SCRATCH/paper_layer_U1": str(slot), "60": "3", "50000": "200", "1300000": "300", "$SLURM_NTASKS": "1",
+             "spread_paper_layer_U1.h5": str(tmp_path / "spread.h5")}
+    argv = [small.get(a, a) for a in argv]
+    assert set(small.values()) <= set(argv)  # every option of the line was found and shrunk
+    assert main(argv + ["--sample-every", "100", "-q"]) == 0
+    a = read_slot(tmp_path / "spread.h5").attrs
+    assert a["layer"] and float(a["h_layer"]) > 0 and int(a["copies"]) == 3 and a["source_run"] == "paper_layer_U1"
+    assert int(a["decorrelate_steps"]) == 200 and float(a["copies_rms_offset_after"]) > float(a["copies_rms_offset_before"])
+    assert a["run_finished"] and int(a["steps_run"]) == 300
