@@ -730,7 +730,10 @@ def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) ->
     -------
     dict
         ``A``, ``p``, ``t_v`` and ``rms_log`` (residual RMS of log v); NaN when
-        fewer than 4 usable points or the fit fails.
+        fewer than 4 usable points or the fit fails, and ``A``, ``p``, ``t_v`` NaN
+        when the origin lies more than 10 spans of the data before them (or ``|p|``
+        reaches its bound 5): over the data ``log(t - t_v)`` is then linear in t within
+        0.005, and only the slope ``p / (min(t) - t_v)`` of log v is measured, not ``p``.
     """
 
     t, v = np.asarray(t, float), np.asarray(v, float)
@@ -757,7 +760,10 @@ def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) ->
     if best is None:
         return out
     a, p, tv = best.x
-    return {"A": float(math.exp(a)), "p": float(p), "t_v": float(tv), "rms_log": float(np.sqrt(np.mean(best.fun**2)))}
+    rms = float(np.sqrt(np.mean(best.fun**2)))
+    if t.min() - tv > 10.0 * span or abs(p) > 5.0 - 1e-6:
+        return out | {"rms_log": rms}  # a straight line over the data: no power law identified
+    return {"A": float(math.exp(a)), "p": float(p), "t_v": float(tv), "rms_log": rms}
 
 
 def spread_series(frames, *, y_centre: float, h_layer: float, x_edges: np.ndarray, y_edges: np.ndarray,

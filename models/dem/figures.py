@@ -196,8 +196,9 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
         tv = float(a.get(f"t_v_{key}", np.nan))
         tv = tv if np.isfinite(tv) else 0.0
         ok = np.isfinite(vals) & (t - tv > 0)
-        ax[1, 0].loglog(t[ok] - tv, vals[ok], mk, ms=4, mfc="none", label=f"{key} (DEM)")
         A, p = float(a.get(f"A_{key}", np.nan)), float(a.get(f"p_{key}", np.nan))
+        ax[1, 0].loglog(t[ok] - tv, vals[ok], mk, ms=4, mfc="none",
+                        label=f"{key} (DEM)" + ("" if np.isfinite(p) else ": no free power law identified"))
         if ok.any() and np.isfinite(A) and np.isfinite(p):
             tt = np.geomspace((t[ok] - tv).min(), (t[ok] - tv).max(), 50)
             ax[1, 0].loglog(tt, A * tt**p, "-", lw=1, label=f"fit: p = {p:.3f} (similarity {p_sim:g})")
@@ -212,7 +213,7 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
                             label=f"joint fit (1 + t/t0)$^{{{pj:.2f}}}$ (paper {0.34 if key == 'Y' else -0.19:g} no layer)")
     if "M_w" in ds and np.isfinite(np.asarray(ds["M_w"], float)).sum() > 1:
         mw = np.asarray(ds["M_w"], float)
-        ins = ax[1, 0].inset_axes([0.62, 0.08, 0.35, 0.3])
+        ins = ax[1, 1].inset_axes([0.64, 0.6, 0.33, 0.33])  # the empty top right of h(x, 0)/H (x/H > 3)
         ok = np.isfinite(mw) & (t > 0)
         ins.loglog(t[ok], mw[ok] / mw[ok][0], "k.", ms=2)
         pm = float(a.get("p_M", np.nan))
@@ -226,12 +227,15 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     ax[1, 1].set_xlim(0, 4)
     ax[1, 1].set_ylim(-0.05, 1.3)
     lay = "with layer" if a.get("layer") else "no layer"
+    paper_n = 1_200_000 if a.get("layer") else 180_000
+    size = "the paper's size" if int(a["particles"]) > 0.5 * paper_n else "reduced"
+    far = "" if a.get("run_finished", True) else f"unfinished at t = {float(t[-1]):.0f}, "
     note = (f"DEM lateral spreading, {lay}, |U_b| = {float(a['speed']):g}: {int(a['particles'])} particles, "
-            f"{int(a['copies'])} copies of the slot (reduced; the paper: 1.2 M / 180 000)"
-            + (f", copies decorrelated {int(a['decorrelate_steps'])} steps" if int(a.get("decorrelate_steps", 0)) else
-               ", copies not decorrelated"))
+            f"{int(a['copies'])} copies of the slot ({size}; the paper: {paper_n:,} {lay})\n{far}"
+            + (f"copies decorrelated {int(a['decorrelate_steps'])} steps" if int(a.get("decorrelate_steps", 0)) else
+               "copies not decorrelated"))
     if np.isfinite(float(a.get("Y_ratio", np.nan))):
-        note += (f"\nY / similarity {float(a['Y_ratio']):.2f}, H / similarity {float(a['H_ratio']):.2f} "
+        note += (f"; Y / similarity {float(a['Y_ratio']):.2f}, H / similarity {float(a['H_ratio']):.2f} "
                  f"(V = {float(a['V']):.0f} r$^3$, mu_eff = {float(a['mu_eff']):.3f})")
     fig.suptitle(note, fontsize=9)
     return _save(plt, fig, path)

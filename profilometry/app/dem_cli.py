@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -32,6 +33,10 @@ __all__ = ["add_arguments", "run", "FLAGS"]
 #: Fields of models.dem.params whose option has another name (the others: see profilometry.app.cli).
 FLAGS = {"style": "--pair-style", "from_dir": "--from"}
 
+
+def _exponent(p) -> str:
+    """A free power law's exponent as printed: NaN is a fit that identified none (``power_law_origin_fit``)."""
+    return f"{float(p):.3f}" if math.isfinite(float(p)) else "none identified"
 
 def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
@@ -212,7 +217,8 @@ def _run_spread(args) -> int:
 
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
-        print(f"p_H = {fits['p_H']:.3f}, p_X = {fits['p_X']:.3f}, p_Y = {fits['p_Y']:.3f} (similarity: -0.2, 0.4); "
+        print(f"p_H = {_exponent(fits['p_H'])}, p_X = {_exponent(fits['p_X'])}, p_Y = {_exponent(fits['p_Y'])} "
+              "(similarity: -0.2, -0.2, 0.4); "
               f"joint fit p1 = {fits['joint_p1']:.3f}, p2 = {fits['joint_p2']:.3f} (paper without a layer 0.34, -0.19); "
               f"M_w: p = {fits.get('p_M', float('nan')):.3f} (paper with a layer -0.14); "
               f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
@@ -247,8 +253,8 @@ def _run_bundled(args) -> int:
         a = ds.attrs
         far = "" if a.get("run_finished", True) else f" (unfinished: {int(a['steps_run'])} of {int(a['steps_planned'])} steps)"
         print(f"spreading {'layer' if a['layer'] else 'no layer'}, |U_b| = {float(a['speed']):g}: "
-              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}{far}; p_Y = {float(a['p_Y']):.3f}, "
-              f"p_H = {float(a['p_H']):.3f} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
+              f"{int(a['particles'])} particles, t = 0..{float(ds['time'][-1]):.0f}{far}; p_Y = {_exponent(a['p_Y'])}, "
+              f"p_H = {_exponent(a['p_H'])} (similarity 0.4, -0.2); Y / similarity {float(a['Y_ratio']):.2f}, "
               f"H / similarity {float(a['H_ratio']):.2f}; joint fit Y0(1 + t/t0)^p (t > {float(a.get('joint_t_min', 50)):g}): "
               f"p_Y = {float(a.get('joint_p1', float('nan'))):.3f}, p_X = {float(a.get('joint_p2', float('nan'))):.3f}, "
               f"mu = {float(a.get('joint_mu', float('nan'))):.2f} (paper without a layer 0.34, -0.19, 0.41)",

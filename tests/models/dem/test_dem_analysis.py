@@ -207,6 +207,15 @@ def test_power_law_with_a_virtual_origin():
     assert abs(plain - 0.4) > abs(f["p"] - 0.4)
 
 
+def test_power_law_with_a_virtual_origin_is_not_reported_for_a_straight_decline():
+    # a near-linear decline (the paper-size spreading's H over t = 0-322: 48 -> 42.5 radii) pins no power law:
+    # the origin runs off to many spans before the data and p to the linear limit (-3.3 with t_v = -6 358 there)
+    rng = np.random.default_rng(5)
+    t = np.linspace(20.0, 320.0, 70)
+    f = A.power_law_origin_fit(t, (48.0 - 0.018 * (t - 20.0)) * np.exp(rng.normal(0, 0.002, t.size)))
+    assert math.isnan(f["p"]) and math.isnan(f["t_v"]) and math.isnan(f["A"]) and f["rms_log"] < 0.01
+
+
 def test_planar_similarity_matches_the_continuum_module_and_conserves_volume():
 
     t = np.array([10.0, 100.0, 1000.0])

@@ -115,6 +115,12 @@ def test_the_paper_size_spreading_run_states_its_size_and_how_far_it_ran():
     Y, H = np.asarray(ds["Y"]), np.asarray(ds["H"])
     assert Y[-1] > Y[0] and H[-1] < H[0]  # it spreads and flattens from the start
     assert 140 < Y[0] < 190  # the half-cone's radius, 163 radii
+    # run until Y has at least doubled (the criterion; the median of the last 5 samples against noise of
+    # a few radii): measured 2.02x at t = 306-322, step 205 000
+    assert np.median(Y[-5:]) >= 2.0 * Y[0]
+    # the paper's joint fit Y0 (1 + t/t0)^p over t > 50: measured p_Y 0.284, p_X -0.149, mu 0.38 (paper 0.34, -0.19, 0.41)
+    assert float(a["joint_t_min"]) == 50.0 and int(a["joint_n"]) > 50
+    assert 0.2 < float(a["joint_p1"]) < 0.4 and -0.25 < float(a["joint_p2"]) < -0.1 and 0.3 < float(a["joint_mu"]) < 0.5
 
 
 def _fake_run_folder(wd, name, steps, finished=True):
