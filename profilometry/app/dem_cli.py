@@ -38,6 +38,7 @@ def _exponent(p) -> str:
     """A free power law's exponent as printed: NaN is a fit that identified none (``power_law_origin_fit``)."""
     return f"{float(p):.3f}" if math.isfinite(float(p)) else "none identified"
 
+
 def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="|U_b|, base speed in sqrt(g r) (default 1)")
     p.add_argument("--no-layer", action="store_true", help="no underlying layer: the blade reaches the plane")

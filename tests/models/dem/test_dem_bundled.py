@@ -100,7 +100,7 @@ def test_every_paper_size_slot_run_has_three_steady_passes_after_settling(path):
 
 
 def test_the_paper_size_spreading_run_states_its_size_and_how_far_it_ran():
-    """Issue 16: spreading from the paper-size no-layer slot, bundled as far as it ran (hours on one rank)."""
+    """Issue 16: spreading from the paper-size no-layer slot, bundled as far as it ran (hours on two ranks)."""
     (path,) = [p for p in bundled_spread_paths() if p.stem == "spread_paper_nolayer_U1"]
     ds = read_slot(path)
     a = ds.attrs

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import models.dem as dem_package
 from models.dem import inputs as I
 from models.dem.analysis import analyse_slot, analyse_spread, copies_rms_offset
 from models.dem.params import ContactParams, SlotParams
@@ -275,9 +276,7 @@ def test_a_resumed_spreading_part_supersedes_the_frames_it_repeats(tiny_slot, tm
 
 def _job_script_spread_line() -> list[str]:
     """The layered spreading line of the cluster job script (``models.dem``'s docstring), as argv."""
-    import models.dem
-
-    lines = [ln.strip().lstrip("#").strip() for ln in models.dem.__doc__.splitlines()]
+    lines = [ln.strip().lstrip("#").strip() for ln in dem_package.__doc__.splitlines()]
     i = next(k for k, ln in enumerate(lines) if ln.startswith("profilometry dem spread"))
     text = " ".join(ln.rstrip("\\").strip() for ln in lines[i:i + 2])
     return text.split()[1:]
