@@ -720,6 +720,10 @@ def parabola_fit(y: np.ndarray, H: np.ndarray, *, level: float) -> dict:
     return {"H_max": float(hm), "y_c": float(yc), "Y": float(math.sqrt(hm / -c2)) if hm > 0 else math.nan}
 
 
+#: the bound on the exponent of :func:`power_law_origin_fit`
+_P_BOUND = 5.0
+
+
 def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) -> dict:
     """Fit ``v = A (t - t_v)^p`` with a virtual origin ``t_v < min(t)`` (least squares on log v).
 
@@ -752,7 +756,7 @@ def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) ->
     for tv0 in (t.min() - 0.1 * span, t.min() - span, t.min() - 5 * span):
         p0, a0 = np.polyfit(np.log(t - tv0), lv, 1)
         try:
-            r = least_squares(res, [a0, p0, tv0], bounds=([-np.inf, -5.0, lo_tv], [np.inf, 5.0, t.min() - 1e-6 * span]))
+            r = least_squares(res, [a0, p0, tv0], bounds=([-np.inf, -_P_BOUND, lo_tv], [np.inf, _P_BOUND, t.min() - 1e-6 * span]))
         except ValueError:
             continue
         if best is None or r.cost < best.cost:
@@ -761,7 +765,7 @@ def power_law_origin_fit(t: np.ndarray, v: np.ndarray, *, t_min: float = 0.0) ->
         return out
     a, p, tv = best.x
     rms = float(np.sqrt(np.mean(best.fun**2)))
-    if t.min() - tv > 10.0 * span or abs(p) > 5.0 - 1e-6:
+    if t.min() - tv > 10.0 * span or abs(p) > _P_BOUND - 1e-6:
         return out | {"rms_log": rms}  # a straight line over the data: no power law identified
     return {"A": float(math.exp(a)), "p": float(p), "t_v": float(tv), "rms_log": rms}
 

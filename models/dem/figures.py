@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models.dem.params import PAPER_NX, PAPER_SPREAD_PARTICLES
 from profilometry.core.files import save_figure
 
 __all__ = ["summary_figure", "profiles_figure", "flow_figure", "spread_figure"]
@@ -43,7 +44,7 @@ def _scale_note(runs: list[dict]) -> str:
     for nx in sorted({_nx(r) for r in runs}):
         parts = sorted({(r["particles"], r["layer"]) for r in runs if _nx(r) == nx}, key=lambda t: not t[1])
         txt = ", ".join(f"{n} ({'layer' if lay else 'no layer'})" for n, lay in parts)
-        sizes.append(f"{nx} x 5 DELTA{' (the paper)' if nx == 150 else ' (reduced)'}: {txt} grains")
+        sizes.append(f"{nx} x 5 DELTA{' (the paper)' if nx == PAPER_NX else ' (reduced)'}: {txt} grains")
     passes = ", ".join(f"{r['passes_run']:.1f}{'' if _steady(r) else '*'}" for r in runs)
     return "; ".join(sizes) + f"\npasses {passes} (*: no steady window found in M_w(t); dashed)"
 
@@ -227,7 +228,7 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     ax[1, 1].set_xlim(0, 4)
     ax[1, 1].set_ylim(-0.05, 1.3)
     lay = "with layer" if a.get("layer") else "no layer"
-    paper_n = 1_200_000 if a.get("layer") else 180_000
+    paper_n = PAPER_SPREAD_PARTICLES[0 if a.get("layer") else 1]
     size = "the paper's size" if int(a["particles"]) > 0.5 * paper_n else "reduced"
     far = "" if a.get("run_finished", True) else f"unfinished at t = {float(t[-1]):.0f}, "
     note = (f"DEM lateral spreading, {lay}, |U_b| = {float(a['speed']):g}: {int(a['particles'])} particles, "

@@ -24,7 +24,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["PAIR_STYLES", "DELTA", "PAPER_NX", "PAPER_PARTICLES", "PAPER_SETTLE_STEPS", "ContactParams", "SlotParams", "collision_time"]
+__all__ = ["PAIR_STYLES", "DELTA", "PAPER_NX", "PAPER_PARTICLES", "PAPER_SPREAD_PARTICLES", "PAPER_SETTLE_STEPS", "ContactParams", "SlotParams", "collision_time"]
 
 #: LAMMPS pair styles of the contact law (see ContactParams.style)
 PAIR_STYLES = ("gran/hooke", "granular")
@@ -37,6 +37,8 @@ DELTA = 3.0 * (2.0 + math.sqrt(3.0)) / 5.0
 PAPER_NX = 150
 #: ... with 20 000 mobile grains with the layer (blade base 20 radii up), 10 000 without
 PAPER_PARTICLES = (20_000, 10_000)
+#: the paper's lateral-spreading runs: about 1.2 million grains with the layer, 180 000 without
+PAPER_SPREAD_PARTICLES = (1_200_000, 180_000)
 #: steps of settling (base at rest) before a paper-size run: t = 44, several free-fall times of its packing
 PAPER_SETTLE_STEPS = 20_000
 
