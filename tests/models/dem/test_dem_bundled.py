@@ -14,6 +14,9 @@ from models.dem.analysis import STEADY_TOL, STEADY_WINDOW_PASSES, steady_window
 from models.dem.params import DELTA, SlotParams
 from profilometry.io.dem import bundled_paths, bundled_spread_paths, read_slot
 
+# recomputes what another machine stored: steady windows, passes, fits
+pytestmark = pytest.mark.numerics
+
 
 @pytest.mark.parametrize("path", bundled_paths(), ids=lambda p: p.stem)
 def test_bundled_slot_file_states_size_passes_and_steady_window(path):

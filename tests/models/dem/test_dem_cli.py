@@ -7,6 +7,7 @@ import pytest
 from models.dem.analysis import spread_edges, steady_measures
 from profilometry.app.cli import main
 from profilometry.io.dem import FORMAT, bundled_spread_paths, load_bundled, read_slot
+from tests.numerics import assert_close_across_machines
 
 
 def test_dem_slot_cli_tiny(tmp_path, capsys):
@@ -78,22 +79,28 @@ def test_bundled_spreading_run_is_self_similar():
     assert -0.3 < ds.attrs["p_H"] < -0.1 and 0.2 < ds.attrs["p_Y"] < 0.45
 
 
+@pytest.mark.numerics
 def test_bundled_files_are_measured_by_the_experiments_rules():
     """The bundled master curves, tips, angles, slopes and edges are what profilometry.core.measures gives
-    on the files' own stored profiles (python -m profilometry.app.dem_bundle remeasure)."""
+    on the files' own stored profiles (python -m profilometry.app.dem_bundle remeasure).
+
+    The files were measured on another machine: the recomputation agrees to a few ulps per
+    profile sample (tests.numerics), not bit for bit."""
     for r in load_bundled():
         a = r["attrs"]
         s, hs, m = steady_measures(r["x"], r["h"], h_layer=float(a["h_layer"]), speed=r["speed"], s_grid=r["s"])
-        np.testing.assert_array_equal(r["h_over_H"], hs)
+        n = len(r["x"])
+        assert_close_across_machines(hs, r["h_over_H"], n_terms=n, err_msg=f"{r['name']} h_over_H")
         for key in ("H", "froude", "s_tip", "theta_deg", "slope_blade", "slope_front"):
-            np.testing.assert_equal(float(a[key]), m[key], err_msg=f"{r['name']} {key}")  # NaN == NaN: not measured in both
+            assert_close_across_machines(m[key], float(a[key]), n_terms=n, err_msg=f"{r['name']} {key}")  # NaN == NaN: not measured in both
         assert "profilometry.core.measures" in a["measures"]
     for path in bundled_spread_paths():
         ds = read_slot(path)
         e = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=float(ds.attrs["edge_level"]),
                          h_layer=float(ds.attrs["h_layer"]))
+        n = ds["H_lateral"].shape[-1] + len(ds["x"])
         for key, v in e.items():
-            np.testing.assert_array_equal(ds[key], v, err_msg=f"{path.stem} {key}")
+            assert_close_across_machines(v, ds[key], n_terms=n, err_msg=f"{path.stem} {key}")
 
 
 @pytest.mark.parametrize("argv, flag", [
