@@ -145,3 +145,22 @@ def test_info_on_the_swept_surface_gives_each_sweeps_volume(demo, capsys):
     assert "sweep 0: t = " in out and " cm3, mass at table 1's densities " in out
     info = file_info(demo / "surface.h5")
     assert info["package"] and info["inputs"]["source"]["state"] == "matches"
+
+
+SPEC = Path(__file__).resolve().parents[2] / "docs" / "spec.md"
+
+
+def test_the_specification_lists_every_variable_the_demo_writes(demo):
+    """docs/spec.md is the file-format contract: every variable of every HDF5 output of a demo run is in it
+    (by name, or as the NAME_std family of a listed variable), and every format string the files carry."""
+    spec = SPEC.read_text(encoding="utf-8")
+    missing = []
+    for p in sorted(demo.glob("*.h5")):
+        with h5py.File(p, "r") as f:
+            if f"`\"{f.attrs['format']}\"`" not in spec and f"\"{f.attrs['format']}\"" not in spec:
+                missing.append(f"{p.name}: format {f.attrs['format']}")
+            for name in f:
+                base = name.split("_std")[0]
+                if f"`{name}`" not in spec and not (name != base and f"`{base}`" in spec and "_std_stat" in spec):
+                    missing.append(f"{p.name}: {name}")
+    assert not missing, "docs/spec.md does not describe: " + ", ".join(missing)
