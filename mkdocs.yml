@@ -39,8 +39,23 @@ validation:
   anchors: warn
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
+  - Tutorials:
+      - Calibrate a rig: tutorials/calibrate.md
+      - One experiment: tutorials/experiment.md
+      - A campaign: tutorials/campaign.md
+      - Models and DEM: tutorials/models.md
+      - Surface velocity by PIV: tutorials/piv.md
+      - Record an experiment: tutorials/acquire.md
+  - User guide: guide.md
+  - How-to: howto.md
   - Specification: spec.md
+  - Validation: validation.md
   - Reliability: reliability.md
   - Command line: cli.md
   - API reference:
       - Foundation: api/core.md
+      - File formats: api/io.md
+      - Algorithms: api/algorithms.md
+      - Calibration: api/calibration.md
+      - Models: api/models.md
