@@ -1,11 +1,17 @@
 """Cameras and frame sources of a recording: open ``--camera SPEC``, read its settings, yield its frames.
 
-``SPEC`` is a device index, a video file, a stream URL or ``virtual:...``
-(the virtual rig, :mod:`profilometry.synthetic.virtual_camera`).
-:func:`open_camera` opens it as an object with ``read()`` and ``get(prop)``
-(``cv2.VideoCapture`` or the virtual camera), :func:`camera_settings` records
-what it reports, and :func:`captured_frames` turns it into the frames of the
-recording pipeline, each with the host's and the camera's time.
+``SPEC`` is a device index, a video file, a stream URL, ``virtual:...``
+(the virtual rig, :mod:`profilometry.synthetic.virtual_camera`) or
+``pylon:...`` (a machine-vision camera through Basler's pylon SDK,
+:mod:`~profilometry.acquire.pylon_camera`).
+
+Every source is a :class:`Camera`, the one interface the recorder uses:
+``frames()`` yields :class:`Captured` frames (the image, the host's time, the
+camera's time and, for a machine-vision camera, its frame id and clock ticks),
+``settings()`` what it reports, ``features()`` every feature it has,
+``stats()`` its counters and ``release()``.  :class:`OpenCvCamera` wraps
+anything with OpenCV's ``read()``/``get(prop)`` (``cv2.VideoCapture``, the
+virtual camera); :func:`open_camera` opens a ``SPEC`` as a :class:`Camera`.
 """
 
 from __future__ import annotations
@@ -15,26 +21,154 @@ import math
 import os
 import re
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import cv2
 import numpy as np
 
+from profilometry.acquire import pylon_camera
 from profilometry.core.errors import ParameterError
 from profilometry.synthetic.virtual_camera import DEFAULTS, load_virtual_config, open_virtual, parse_virtual_options
 
-__all__ = ["Captured", "captured_frames", "camera_settings", "open_camera", "source_kind", "virtual_fps"]
+__all__ = ["Captured", "Camera", "OpenCvCamera", "PylonCamera", "as_camera", "captured_frames", "camera_settings", "opencv_settings", "open_camera",
+           "source_kind", "virtual_fps"]
 
 
 class Captured(NamedTuple):
-    """One frame as the camera delivered it: the image, the host's monotonic time (s) when ``read()`` returned,
-    and the camera's own time (s, ``CAP_PROP_POS_MSEC``; NaN where it reports none)."""
+    """One frame as the camera delivered it: the image, the host's monotonic time (s) when it arrived, the camera's
+    own time (s: ``CAP_PROP_POS_MSEC``, or a machine-vision camera's clock; NaN where it reports none), and a
+    machine-vision camera's frame (block) id and timestamp in device ticks (-1 where there are none)."""
 
     image: np.ndarray
     t_host: float
     t_camera: float
+    block_id: int = -1
+    device_timestamp: int = -1
+
+
+class Camera:
+    """The interface of a recording's source (what :func:`~profilometry.acquire.recorder.record` uses).
+
+    Attributes
+    ----------
+    kind : str
+        ``device, file, url, virtual`` or ``pylon``.
+    frame_ids : bool
+        The frames carry the camera's frame ids (drops are counted from their gaps).
+    free_running : bool
+        The camera exposes at its own rate (False under a hardware trigger:
+        gaps in time are then not drops).
+    end_is_normal : bool
+        The source ending ends the recording normally (files, a finite virtual
+        camera); for a camera it means the camera was lost.
+    rig, truth, metadata, n_frames
+        What a virtual camera knows of its scene (None otherwise).
+    """
+
+    kind = "device"
+    frame_ids = False
+    free_running = True
+    end_is_normal = False
+    rig = None
+    truth = None
+    metadata = None
+    n_frames = None
+
+    def frames(self, *, clock: Callable[[], float] = time.monotonic) -> Iterator[Captured]:
+        """The frames until the source ends."""
+        raise NotImplementedError
+
+    def settings(self) -> dict:
+        """What the camera reports about itself (``camera.json`` ``reported``; ``width``, ``height``, ``fps`` where known)."""
+        return {}
+
+    def features(self) -> dict:
+        """Every readable feature, by name (``camera.json`` ``features``); empty where the camera has no feature tree."""
+        return {}
+
+    def requested_features(self) -> dict:
+        """The features set on the command line, as read back from the camera."""
+        return {}
+
+    def stats(self) -> dict:
+        """Counters for the ``[acquisition]`` table (e.g. frames the camera dropped)."""
+        return {}
+
+    def release(self) -> None:
+        """Close the camera."""
+
+
+class OpenCvCamera(Camera):
+    """A :class:`Camera` over anything with OpenCV's ``read() -> (ok, frame)`` and ``get(prop)``.
+
+    Parameters
+    ----------
+    cap : object
+        ``cv2.VideoCapture``, the virtual camera or a test source.
+    kind : str
+        What ``SPEC`` named (:func:`source_kind`).
+    """
+
+    def __init__(self, cap, kind: str = "device"):
+        self.cap = cap
+        self.kind = kind
+        self.end_is_normal = kind in ("file", "virtual")
+        for name in ("rig", "truth", "metadata", "n_frames"):
+            setattr(self, name, getattr(cap, name, None))
+
+    def frames(self, *, clock: Callable[[], float] = time.monotonic) -> Iterator[Captured]:
+        return captured_frames(self.cap, clock=clock)
+
+    def settings(self) -> dict:
+        return opencv_settings(self.cap)
+
+    def stats(self) -> dict:
+        stats = getattr(self.cap, "stats", None)
+        return dict(stats()) if callable(stats) else {}
+
+    def release(self) -> None:
+        self.cap.release()
+
+
+class PylonCamera(Camera):
+    """A machine-vision camera through Basler's pylon SDK (:class:`~profilometry.acquire.pylon_camera.PylonDevice`).
+
+    Its frames carry the camera's block ids and device timestamps; it runs
+    free or under a trigger (``free_running`` False under a hardware trigger).
+    """
+
+    kind = "pylon"
+    frame_ids = True
+
+    def __init__(self, device: pylon_camera.PylonDevice):
+        self.device = device
+        self.free_running = device.free_running
+
+    def frames(self, *, clock: Callable[[], float] = time.monotonic) -> Iterator[Captured]:
+        for image, t_host, t_cam, block_id, ticks in self.device.grab(clock=clock):
+            yield Captured(image, t_host, t_cam, block_id, ticks)
+
+    def settings(self) -> dict:
+        return self.device.settings()
+
+    def features(self) -> dict:
+        return self.device.features()
+
+    def requested_features(self) -> dict:
+        return dict(self.device.requested)
+
+    def stats(self) -> dict:
+        return self.device.stats()
+
+    def release(self) -> None:
+        self.device.release()
+
+
+def as_camera(source, kind: str = "device") -> Camera:
+    """``source`` as a :class:`Camera` (an OpenCV-like source is wrapped in :class:`OpenCvCamera`)."""
+    return source if isinstance(source, Camera) else OpenCvCamera(source, kind)
 
 
 def captured_frames(cap, *, clock: Callable[[], float] = time.monotonic) -> Iterator[Captured]:
@@ -78,7 +212,12 @@ _PROPS = {
 }
 
 
-def camera_settings(cap) -> dict:
+def camera_settings(camera) -> dict:
+    """What a camera (a :class:`Camera` or an OpenCV-like source) reports about itself."""
+    return as_camera(camera).settings()
+
+
+def opencv_settings(cap) -> dict:
     """What a VideoCapture-like source reports about itself (unsupported properties left out)."""
     out: dict = {}
     with contextlib.suppress(Exception):
@@ -108,10 +247,12 @@ def camera_settings(cap) -> dict:
 
 
 def source_kind(spec: str) -> str:
-    """``"device"``, ``"file"``, ``"url"`` or ``"virtual"``: what ``--camera SPEC`` names."""
+    """``"device"``, ``"file"``, ``"url"``, ``"virtual"`` or ``"pylon"``: what ``--camera SPEC`` names."""
     s = spec.strip()
     if s.startswith("virtual:") or s == "virtual":
         return "virtual"
+    if s.startswith("pylon:") or s == "pylon":
+        return "pylon"
     if re.fullmatch(r"\d+", s):
         return "device"
     if "://" in s:
@@ -127,27 +268,39 @@ def open_camera(
     height: int | None = None,
     virtual_config: str | os.PathLike | None = None,
     virtual_frames: int | None = None,
+    features: Sequence[tuple[str, str]] = (),
+    trigger: str = "free",
     quiet: bool = True,
-):
-    """Open ``--camera SPEC``; returns ``(capture, kind)``.
+) -> tuple[Camera, str]:
+    """Open ``--camera SPEC``; returns ``(camera, kind)``.
 
-    ``SPEC`` is a device index (``"0"``), a video file, a stream URL, or
+    ``SPEC`` is a device index (``"0"``), a video file, a stream URL,
     ``virtual:[key=value,...]`` for :class:`~profilometry.synthetic.virtual_camera.VirtualCamera`
-    (options merged over ``virtual_config``, a JSON file).  ``kind`` is one of
-    ``device, file, url, virtual``.  Requested ``fps``/``width``/``height`` are
-    set on devices and the virtual camera (a camera may ignore them: its
-    reported settings are what :func:`camera_settings` records).
+    (options merged over ``virtual_config``, a JSON file), or ``pylon:emulation``,
+    ``pylon:SERIAL`` or ``pylon:`` (the first Basler camera found) for
+    :class:`~profilometry.acquire.pylon_camera.PylonCamera`.  ``kind`` is one of
+    ``device, file, url, virtual, pylon``.  Requested ``fps``/``width``/``height`` are
+    set on devices, machine-vision cameras and the virtual camera (a camera may ignore them: its
+    reported settings are what :meth:`Camera.settings` records).
     ``virtual_frames`` is the virtual camera's stream length when its options
     do not give ``frames`` (the recorder's limit, so that it can prerender).
+    ``features`` (GenICam ``(name, value)`` pairs, set in order) and ``trigger``
+    (``free``, ``software`` or a line such as ``Line1``) are for machine-vision cameras only.
 
     Raises
     ------
     ParameterError
-        ``spec`` (the camera): it cannot be opened.
+        ``camera``: it cannot be opened; ``feature``, ``trigger``: a bad feature or trigger.
     """
     kind = source_kind(spec)
+    if kind == "pylon":
+        serial = spec.split(":", 1)[1].strip() if ":" in spec else ""
+        return PylonCamera(pylon_camera.open_pylon(serial, features=features, fps=fps, width=width, height=height, trigger=trigger)), kind
+    if features:
+        raise ParameterError("feature", f"GenICam features are set on machine-vision cameras (pylon:...), not on {spec}")
+    if trigger != "free":
+        raise ParameterError("trigger", f"a trigger is set on machine-vision cameras (pylon:...), not on {spec}")
     if kind == "virtual":
-
         opts = spec.split(":", 1)[1] if ":" in spec else ""
         overrides = {}
         if fps is not None:
@@ -157,12 +310,11 @@ def open_camera(
         if height is not None:
             overrides["height"] = height
         if virtual_frames is not None and "frames=" not in opts:
-
             if virtual_config is None or load_virtual_config(virtual_config).get("frames") is None:
                 overrides["frames"] = int(virtual_frames)
-        return open_virtual(opts, config=virtual_config, overrides=overrides, quiet=quiet), kind
+        return OpenCvCamera(open_virtual(opts, config=virtual_config, overrides=overrides, quiet=quiet), kind), kind
     if kind == "file" and not Path(spec).exists():
-        raise ParameterError("camera", f"{spec}: no such file, and not a device index, URL or virtual:")
+        raise ParameterError("camera", f"{spec}: no such file, and not a device index, URL, virtual: or pylon:")
     cap = cv2.VideoCapture(int(spec) if kind == "device" else spec)
     if not cap.isOpened():
         cap.release()
@@ -175,7 +327,7 @@ def open_camera(
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, int(height))
         if fps:
             cap.set(cv2.CAP_PROP_FPS, float(fps))
-    return cap, kind
+    return OpenCvCamera(cap, kind), kind
 
 
 def virtual_fps(camera: str, virtual_config=None) -> float:

@@ -27,8 +27,14 @@ def check_run_dir(run_dir: Path) -> None:
             raise ParameterError("run_dir", f"{run_dir}: exists and is not empty (an older recording is never overwritten; choose a new folder)")
 
 
-def experiment_sections(*, meta: dict, source: str, rig: str | None, traverse: str | None, camera: dict, acquisition: dict) -> dict:
-    """The sections of ``experiment.toml`` for a recording (paths relative to RUN_DIR)."""
+def experiment_sections(*, meta: dict, source: str, rig: str | None, traverse: str | None, camera: dict, acquisition: dict,
+                        camera_features: dict | None = None) -> dict:
+    """The sections of ``experiment.toml`` for a recording (paths relative to RUN_DIR).
+
+    ``camera_features`` (a machine-vision camera's features set for the
+    recording, as read back) become ``[camera.features]``, which
+    ``profilometry acquire --features-from`` reads to set the next recording up the same way.
+    """
     sections: dict = {"experiment": dict(meta)}
     if rig:
         sections["calibration"] = {"rig": rig}
@@ -37,6 +43,8 @@ def experiment_sections(*, meta: dict, source: str, rig: str | None, traverse: s
         video["traverse"] = traverse
     sections["video"] = video
     sections["camera"] = {k: v for k, v in camera.items() if isinstance(v, (str, int, float, bool))}
+    if camera_features:
+        sections["camera.features"] = {k: v for k, v in camera_features.items() if isinstance(v, (str, int, float, bool))}
     sections["acquisition"] = dict(acquisition)
     return sections
 

@@ -5,15 +5,17 @@ The recording folder (``RUN_DIR``) holds everything that the later steps need::
     RUN_DIR/
       frames/000000.png ...   lossless frames (``--format png``, the default), or
       video.mkv               one FFV1 (lossless) video (``--format ffv1``)
-      frames.csv              frame, t_capture_s, dropped, t_host_s (one row per stored frame)
-      camera.json             the source's reported settings (and the requested ones)
+      frames.csv              frame, t_capture_s, dropped, t_host_s (one row per stored frame);
+                              a machine-vision camera adds block_id, device_timestamp
+      camera.json             the source's reported settings, the requested ones and every
+                              feature of a machine-vision camera
       rig.json                a copy of ``--rig`` (or the virtual camera's true rig)
       traverse.csv            frame, y_offset_mm (SPEC section 7), when a traverse log is given
       experiment.toml         what ``profilometry run`` reads (``profilometry.io.experiment``)
 
 A recording is a pipeline, frames -> sink::
 
-    frames = captured_frames(camera)            # cameras: image, host and camera time
+    frames = camera.frames()                     # cameras: image, host and camera time (and frame ids)
     record(camera, WriterSink(...))              # this module: clock, drops, limits -> sink.put(index, frame, row)
     sink = WriterSink(PngWriter(...), FrameLog)  # writers: stores the frame, then its frames.csv row
 
@@ -37,7 +39,18 @@ the stream time of a file or URL, the exposure schedule of the virtual camera)
 when it reports increasing values, else from the host's monotonic clock at the
 moment ``read()`` returned.  Frames are *dropped* where the gap between two
 stored frames exceeds 1.5 expected periods (1/fps); ``dropped`` on a row is the
-number of frames missing just before it (0 for none).
+number of frames missing just before it (0 for none).  A machine-vision camera
+numbers its frames: there the gaps in its frame (block) ids count the missing
+frames, and so do gaps in its own clock when it runs free; the host clock (the
+emulated camera's, whose device timestamps are 0) is then too jittery to judge
+drops by.
+
+Sustained recording: the writer (PNG or FFV1) runs in its own thread behind a
+bounded queue (``buffer_mb``).  When the disk cannot keep up and the queue is
+full, a camera that numbers its frames keeps being drained and the frames that
+find no room are dropped (a warning says so; the next stored frame's
+``dropped`` counts them and ``[acquisition] writer_dropped`` totals them); for
+other sources the loop waits, so the driver drops them (the timestamps show it).
 
 Messages go to this package's loggers (the command line shows them).
 """
@@ -58,10 +71,10 @@ from pathlib import Path
 import numpy as np
 
 from profilometry.acquire import serial_traverse
-from profilometry.acquire.cameras import Captured, camera_settings, captured_frames, open_camera, virtual_fps
+from profilometry.acquire.cameras import Camera, Captured, as_camera, camera_settings, open_camera, virtual_fps
 from profilometry.acquire.live import LiveView
 from profilometry.acquire.metadata import check_run_dir, experiment_sections, write_experiment_toml
-from profilometry.acquire.timestamps import FrameLog, TimingReport, analyse_timestamps, dropped_before
+from profilometry.acquire.timestamps import FrameLog, TimingReport, analyse_timestamps, dropped_before, ids_missing_before
 from profilometry.acquire.traverse import traverse_for_recording, write_traverse_csv
 from profilometry.acquire.writers import FORMATS, WriterSink, describe_write_error, open_writer
 from profilometry.core.errors import InputError, ParameterError
@@ -108,6 +121,10 @@ class RecordResult:
         Stopped by Ctrl-C (or SIGTERM through the command line).
     host_monotonic_start : float
         Host monotonic time (s) at the first stored frame.
+    dropped : ndarray of int, shape (N,)
+        Frames missing just before each stored frame (the ``dropped`` column).
+    writer_dropped : int
+        Frames dropped because the writer's queue was full (the disk could not keep up).
     """
 
     frames: list = field(default_factory=list)
@@ -120,20 +137,38 @@ class RecordResult:
     size: tuple | None = None
     interrupted: bool = False
     host_monotonic_start: float = float("nan")
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    writer_dropped: int = 0
 
 
 class _Clock:
     """The recording's times: which clock gives ``t_capture_s`` (decided at the second frame for ``auto``), and the rows."""
 
-    def __init__(self, fps: float, mode: str):
+    def __init__(self, fps: float, mode: str, *, frame_ids: bool = False, free_running: bool = True):
         self.fps = fps
         self.mode = mode
+        self.frame_ids = frame_ids
+        self.free_running = free_running
         self.cam0 = self.host0 = float("nan")
         self.t_cap: list[float] = []
         self.t_host: list[float] = []
+        self.drops: list[int] = []
+        self.last_id: int | None = None
 
-    def row(self, index: int, c: Captured) -> tuple[int, float, int, float]:
-        """``(frame, t_capture_s, dropped, t_host_s)`` of frame ``index``."""
+    def _dropped(self, tc: float, c: Captured) -> int:
+        """Frames missing before this one: from the gap in time (a free-running source; with frame ids, only on the
+        camera's clock) and from the gap in the frame ids."""
+        by_time = self.t_cap and self.free_running and not (self.frame_ids and self.mode != "camera")
+        dropped = int(dropped_before([self.t_cap[-1], tc], self.fps)[1]) if by_time else 0
+        if self.frame_ids and self.last_id is not None and c.block_id >= 0:
+            try:
+                dropped = max(dropped, int(ids_missing_before([self.last_id, c.block_id])[1]))
+            except ParameterError as exc:
+                logger.warning("%s; no drops counted there", exc)
+        return dropped
+
+    def row(self, index: int, c: Captured) -> tuple:
+        """``(frame, t_capture_s, dropped, t_host_s)`` of frame ``index`` (and ``block_id, device_timestamp`` with frame ids)."""
         if index == 0:
             self.cam0, self.host0 = c.t_camera, c.t_host
         elif index == 1 and self.mode == "auto":
@@ -145,12 +180,37 @@ class _Clock:
             tc = c.t_camera - self.cam0
             if not math.isfinite(tc):
                 raise ParameterError("timestamps", "camera: the source reports no timestamps (CAP_PROP_POS_MSEC)")
-        dropped = int(dropped_before([self.t_cap[-1], tc], self.fps)[1]) if self.t_cap else 0
+        dropped = self._dropped(tc, c)
+        if self.frame_ids:
+            return index, tc, dropped, th, int(c.block_id), int(c.device_timestamp)
         return index, tc, dropped, th
 
-    def stored(self, row: tuple[int, float, int, float]) -> None:
+    def stored(self, row: tuple) -> None:
         self.t_cap.append(row[1])
         self.t_host.append(row[3])
+        self.drops.append(row[2])
+        if self.frame_ids:
+            self.last_id = row[4]
+
+
+class _Overflow:
+    """Frames dropped because the writer's queue was full, and the warnings about them (the first at once, then every 5 s)."""
+
+    def __init__(self, clock: Callable[[], float]):
+        self.clock = clock
+        self.count = 0
+        self._said = -math.inf
+
+    def __call__(self, sink) -> None:
+        self.count += 1
+        now = self.clock()
+        if now - self._said >= 5.0:
+            self._said = now
+            q = getattr(sink, "q", None)
+            size = f" ({q.maxsize} frames)" if q is not None else ""
+            logger.warning("the disk cannot keep up with the camera: the writer's queue%s is full and %d frame(s) were dropped so far "
+                           "(counted in frames.csv's dropped column); lower the frame rate or the ROI, or record to a faster disk",
+                           size, self.count)
 
 
 def _started(frames: Iterator[Captured], *, total: int | None, quiet: bool) -> Iterable[Captured]:
@@ -191,9 +251,9 @@ def record(
 
     Parameters
     ----------
-    source : object
-        Anything with ``read() -> (ok, frame)`` and ``get(prop)`` (cv2.VideoCapture,
-        the virtual camera), read through :func:`~profilometry.acquire.cameras.captured_frames`.
+    source : Camera or object
+        A :class:`~profilometry.acquire.cameras.Camera`, or anything with ``read() -> (ok, frame)``
+        and ``get(prop)`` (cv2.VideoCapture, the virtual camera; :func:`~profilometry.acquire.cameras.as_camera`).
     open_sink : callable
         ``open_sink(first_frame) -> sink`` with ``put(index, frame, row)``,
         ``close() -> error or None`` and ``written`` (the indices stored), opened
@@ -225,13 +285,16 @@ def record(
     if timestamps not in TIMESTAMPS:
         raise ParameterError("timestamps", f"must be auto, camera or host, got {timestamps!r}")
     period = 1.0 / fps
+    camera: Camera = as_camera(source)
     res = RecordResult()
-    times = _Clock(fps, timestamps)
+    times = _Clock(fps, timestamps, frame_ids=camera.frame_ids, free_running=camera.free_running)
+    overflow = _Overflow(clock)
     total = max_frames if max_frames else (int(round(duration_s * fps)) if duration_s else None)
     sink = None
     err: BaseException | None = None
+    index = 0
     try:
-        for index, c in enumerate(_started(captured_frames(source, clock=clock), total=total, quiet=quiet)):
+        for c in _started(camera.frames(clock=clock), total=total, quiet=quiet):
             if index == 0:
                 res.host_monotonic_start, res.host_start = c.t_host, time.time()
                 res.size = (int(c.image.shape[1]), int(c.image.shape[0]))
@@ -243,11 +306,17 @@ def record(
             if free_bytes is not None and min_free_bytes and free_bytes() < min_free_bytes:
                 res.stopped, res.complete = f"disk nearly full (less than {min_free_bytes / 1e6:.0f} MB free)", False
                 break
-            sink.put(index, c.image, row)
+            if camera.frame_ids:
+                if not sink.put(index, c.image, row, block=False):
+                    overflow(sink)
+                    continue
+            else:
+                sink.put(index, c.image, row)
             times.stored(row)
             if on_frame is not None:
                 on_frame(index, row[1], c.image)
-            if max_frames is not None and index + 1 >= max_frames:
+            index += 1
+            if max_frames is not None and index >= max_frames:
                 res.stopped = f"{max_frames} frames recorded"
                 break
         else:
@@ -265,6 +334,8 @@ def record(
     res.frames = list(range(n))
     res.t_capture_s = np.asarray(times.t_cap[:n], dtype=np.float64)
     res.t_host_s = np.asarray(times.t_host[:n], dtype=np.float64)
+    res.dropped = np.asarray(times.drops[:n], dtype=np.int64)
+    res.writer_dropped = overflow.count
     res.clock = "camera" if times.mode == "camera" and not (timestamps == "auto" and n < 2) else "host"
     return res
 
@@ -304,7 +375,7 @@ class _SinkOpener:
         return self.hook(sink) if self.hook is not None else sink
 
 
-def _check_options(*, duration_s, max_frames, fps, fmt, traverse_clock, live) -> None:
+def _check_options(*, duration_s, max_frames, fps, fmt, traverse_clock, live, buffer_mb=512.0) -> None:
     if duration_s is not None and not duration_s > 0:
         raise ParameterError("duration_s", f"must be positive, got {duration_s}")
     if max_frames is not None and max_frames < 1:
@@ -317,6 +388,8 @@ def _check_options(*, duration_s, max_frames, fps, fmt, traverse_clock, live) ->
         raise ParameterError("traverse_clock", f"must be epoch or run, got {traverse_clock!r}")
     if live is not None and live < 1:
         raise ParameterError("live", f"must be a positive frame count, got {live}")
+    if not buffer_mb > 0:
+        raise ParameterError("buffer_mb", f"must be positive, got {buffer_mb}")
 
 
 def _meta_table(meta, toml_path: Path) -> dict:
@@ -335,7 +408,7 @@ def _camera_fps(camera: str, kind: str, reported: dict, fps: float | None) -> fl
         if not cam_fps > 0:
             raise ParameterError("fps", f"the camera {camera} reports no frame rate; give one")
         return cam_fps
-    if kind == "device" and cam_fps > 0 and abs(cam_fps - fps) > 1e-3 * fps:
+    if kind in ("device", "pylon") and reported.get("trigger", "free") == "free" and cam_fps > 0 and abs(cam_fps - fps) > 1e-3 * fps:
         logger.warning("a frame rate of %g fps was requested but the camera reports %g fps; drops are judged against %g", fps, cam_fps, fps)
     return float(fps)
 
@@ -368,13 +441,14 @@ def _traverse_csv(run_dir: Path, traverse: str, res: RecordResult, *, fps: float
     return "traverse.csv"
 
 
-def _acquisition_summary(started: str, res: RecordResult, timing: TimingReport, writer_kind: str, cap) -> dict:
+def _acquisition_summary(started: str, res: RecordResult, timing: TimingReport, writer_kind: str, cap: Camera) -> dict:
     """The final ``[acquisition]`` table."""
     acq = {"started": started, "stopped": res.stopped, "complete": bool(res.complete), "software": software_string(),
            "format": writer_kind, "timestamps": res.clock, **timing.to_dict()}
-    stats = getattr(cap, "stats", None)
-    if callable(stats):
-        acq.update(stats())
+    if cap.frame_ids:
+        acq["drops_from"] = "frame ids" + (" and the camera clock" if res.clock == "camera" and cap.free_running else "")
+        acq["writer_dropped"] = int(res.writer_dropped)
+    acq.update(cap.stats())
     if len(acq.get("dropped_at", [])) > 1000:
         acq["dropped_at"] = acq["dropped_at"][:1000]
         acq["dropped_at_truncated"] = True
@@ -388,7 +462,7 @@ class _Session:
     """What a recording needs once its camera is open (set up by :func:`_begin`)."""
 
     run_dir: Path
-    cap: object
+    cap: Camera
     kind: str
     fps: float
     meta: dict
@@ -396,32 +470,43 @@ class _Session:
     rig_rel: str | None
     camera_info: dict
     started: str
+    camera_features: dict = field(default_factory=dict)
 
 
-def _begin(camera: str, run_dir: Path, cap, kind: str, *, fps, width, height, fmt, meta: dict, rig_path, rig_obj) -> _Session:
+def _begin(camera: str, run_dir: Path, cap: Camera, kind: str, *, fps, width, height, fmt, meta: dict, rig_path, rig_obj,
+           features=(), trigger: str = "free") -> _Session:
     """The camera's settings, the frame rate, the rig and metadata, and the files written before the first frame."""
-    if kind == "virtual" and getattr(cap, "n_frames", 0) is None:
+    if kind == "virtual" and cap.n_frames is None:
         logger.warning("an endless virtual camera renders slower than real time and will drop frames; "
                        "give a duration or a number of frames so that it renders them all first")
     reported = camera_settings(cap)
     rate = _camera_fps(camera, kind, reported, fps)
-    if rig_obj is None and kind == "virtual" and getattr(cap, "rig", None) is not None:
+    if rig_obj is None and kind == "virtual" and cap.rig is not None:
         rig_obj = cap.rig
         logger.info("no rig given; using the virtual camera's true rig")
-    if kind == "virtual" and getattr(cap, "metadata", None):
+    if kind == "virtual" and cap.metadata:
         meta = {**{k: v for k, v in cap.metadata.items() if v is not None}, **meta}
     meta = {"fps": rate, **meta} if "fps" not in meta else meta
     run_dir.mkdir(parents=True, exist_ok=True)
     rig_rel = _store_rig(run_dir, rig_path, rig_obj)
-    if kind == "virtual" and getattr(cap, "truth", None):
+    if kind == "virtual" and cap.truth:
         write_json(run_dir / "virtual_truth.json", cap.truth)
     s = _Session(run_dir, cap, kind, rate, meta, rig_obj, rig_rel, {"source": camera, "kind": kind, **reported}, utc_now())
-    write_json(run_dir / "camera.json", {"source": camera, "kind": kind, "reported": reported,
-                                         "requested": {"fps": fps, "width": width, "height": height}, "started": s.started})
+    requested = {"fps": fps, "width": width, "height": height}
+    doc = {"source": camera, "kind": kind, "reported": reported, "requested": requested, "started": s.started}
+    if kind == "pylon":
+        requested.update(trigger=trigger, features=dict(features))
+        doc["read_back"] = cap.requested_features()
+        doc["features"] = cap.features()
+        s.camera_features = doc["read_back"]
+        logger.info("%s %s (%s): %dx%d %s, %s fps, trigger %s", reported.get("vendor", ""), reported.get("model", ""),
+                    reported.get("serial", ""), reported.get("width", 0), reported.get("height", 0), reported.get("pixel_format", ""),
+                    reported.get("fps", "?"), trigger)
+    write_json(run_dir / "camera.json", doc)
     acq = {"started": s.started, "complete": False, "software": software_string(), "format": fmt, "fps_expected": rate}
     write_experiment_toml(run_dir / "experiment.toml", experiment_sections(meta=meta, source="video.mkv" if fmt == "ffv1" else "frames",
                                                                            rig=rig_rel, traverse=None, camera=s.camera_info,
-                                                                           acquisition=acq))
+                                                                           acquisition=acq, camera_features=s.camera_features))
     if rig_rel is None:
         logger.info("no rig given; add a [calibration] section to %s before 'profilometry run'", run_dir / "experiment.toml")
     return s
@@ -439,7 +524,7 @@ def _capture(s: _Session, opener: _SinkOpener, *, duration_s, max_frames, timest
         serial_source.start()
     try:
         return record(s.cap, opener, fps=s.fps, duration_s=duration_s, max_frames=max_frames, timestamps=timestamps,
-                      end_is_normal=s.kind in ("file", "virtual"), free_bytes=functools.partial(_free_bytes, s.run_dir),
+                      end_is_normal=s.cap.end_is_normal, free_bytes=functools.partial(_free_bytes, s.run_dir),
                       min_free_bytes=int(min_free_mb * 1e6), on_frame=viewer, quiet=quiet)
     finally:
         opener.log.close()
@@ -469,6 +554,8 @@ def acquire(
     timestamps: str = "auto",
     buffer_mb: float = 512.0,
     min_free_mb: float = 100.0,
+    features: Sequence[tuple[str, str]] = (),
+    trigger: str = "free",
     quiet: bool = False,
     _open_sink_hook: Callable | None = None,
 ) -> AcquireResult:
@@ -477,7 +564,8 @@ def acquire(
     Parameters
     ----------
     camera : str
-        Device index, video file, URL or ``virtual:...`` (:func:`~profilometry.acquire.cameras.open_camera`).
+        Device index, video file, URL, ``virtual:...`` or ``pylon:emulation`` / ``pylon:SERIAL``
+        (:func:`~profilometry.acquire.cameras.open_camera`).
     run_dir : path-like
         New or empty folder (an older recording is never overwritten).
     duration_s, max_frames : optional
@@ -511,6 +599,12 @@ def acquire(
         Memory for frames waiting to be written.
     min_free_mb : float
         Stop cleanly when less disk space than this is left.
+    features : sequence of (str, str)
+        GenICam features of a machine-vision camera, ``(name, value)``, set in
+        order (:func:`~profilometry.acquire.pylon_camera.apply_features`).
+    trigger : str
+        ``free`` (the camera's own rate), ``software`` or a trigger line
+        (``Line1``) of a machine-vision camera.
     quiet : bool
         No progress bar.
 
@@ -524,7 +618,8 @@ def acquire(
         A bad option, naming its parameter; nothing is written then.
     """
     run_dir = Path(run_dir)
-    _check_options(duration_s=duration_s, max_frames=max_frames, fps=fps, fmt=fmt, traverse_clock=traverse_clock, live=live)
+    _check_options(duration_s=duration_s, max_frames=max_frames, fps=fps, fmt=fmt, traverse_clock=traverse_clock, live=live,
+                   buffer_mb=buffer_mb)
     check_run_dir(run_dir)
     meta_table = _meta_table(meta, run_dir / "experiment.toml")
     rig_obj = load_rig(rig) if rig is not None else None
@@ -535,12 +630,12 @@ def acquire(
         int(round(duration_s * (fps or virtual_fps(camera, virtual_config)))) + 1 if duration_s is not None else None)
     try:
         cap, kind = open_camera(camera, fps=fps, width=width, height=height, virtual_config=virtual_config, virtual_frames=n_virtual,
-                                quiet=quiet)
+                                features=features, trigger=trigger, quiet=quiet)
         try:
             s = _begin(camera, run_dir, cap, kind, fps=fps, width=width, height=height, fmt=fmt, meta=meta_table, rig_path=rig,
-                       rig_obj=rig_obj)
-            opener = _SinkOpener(run_dir, fmt, fps=s.fps, log=FrameLog(run_dir / "frames.csv"), buffer_mb=buffer_mb, rig=s.rig,
-                                 hook=_open_sink_hook)
+                       rig_obj=rig_obj, features=features, trigger=trigger)
+            opener = _SinkOpener(run_dir, fmt, fps=s.fps, log=FrameLog(run_dir / "frames.csv", device=cap.frame_ids), buffer_mb=buffer_mb,
+                                 rig=s.rig, hook=_open_sink_hook)
             res = _capture(s, opener, duration_s=duration_s, max_frames=max_frames, timestamps=timestamps, live=live,
                            min_free_mb=min_free_mb, serial_source=serial_source, quiet=quiet)
         finally:
@@ -549,13 +644,14 @@ def acquire(
     finally:
         if serial_source is not None:
             serial_source.stop()  # (already stopped after a recording; this is for a failed start)
-    timing = analyse_timestamps(res.t_capture_s, s.fps)
+    timing = analyse_timestamps(res.t_capture_s, s.fps, dropped=res.dropped)
     trav_rel = None
     if traverse is not None and res.frames:
         trav_rel = _traverse_csv(run_dir, traverse, res, fps=s.fps, clock=traverse_clock, zero_mm=traverse_zero_mm,
                                  serial_source=serial_source)
     acq = _acquisition_summary(s.started, res, timing, opener.kind, cap)
     write_experiment_toml(run_dir / "experiment.toml", experiment_sections(meta=s.meta, source=opener.source, rig=s.rig_rel,
-                                                                           traverse=trav_rel, camera=s.camera_info, acquisition=acq))
+                                                                           traverse=trav_rel, camera=s.camera_info, acquisition=acq,
+                                                                           camera_features=s.camera_features))
     logger.info("recorded %s: %s; stopped: %s", run_dir, timing.summary(), res.stopped)
     return AcquireResult(run_dir, timing, res, opener.source, trav_rel)

@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from profilometry.core.errors import ParameterError
-from profilometry.io.frames import FRAME_LOG_COLUMNS
+from profilometry.io.frames import FRAME_LOG_COLUMNS, FRAME_LOG_DEVICE_COLUMNS
 
-__all__ = ["DROP_THRESHOLD", "LATE_THRESHOLD", "TimingReport", "dropped_before", "analyse_timestamps", "FrameLog", "FRAMES_HEADER"]
+__all__ = ["DROP_THRESHOLD", "LATE_THRESHOLD", "BLOCK_ID_WRAP", "TimingReport", "dropped_before", "ids_missing_before", "analyse_timestamps",
+           "FrameLog", "FRAMES_HEADER"]
 
 #: A gap longer than this many expected periods marks frames as dropped.
 DROP_THRESHOLD = 1.5
@@ -53,6 +54,47 @@ def dropped_before(t_s, fps: float, *, threshold: float = DROP_THRESHOLD) -> np.
     gaps = np.diff(t) * fps
     missing = np.where(gaps > threshold, np.maximum(np.rint(gaps) - 1, 1), 0)
     out[1:] = missing.astype(np.int64)
+    return out
+
+
+#: GigE Vision 1.x block ids are 16 bits and skip 0: after 65535 comes 1
+BLOCK_ID_WRAP = 65535
+
+
+def ids_missing_before(ids, *, wrap: int = BLOCK_ID_WRAP) -> np.ndarray:
+    """Number of frames missing just before each stored frame, from the camera's frame (block) ids.
+
+    Parameters
+    ----------
+    ids : array_like of int, shape (N,)
+        The frame ids of the stored frames, in the order stored (each one more
+        than the last when nothing is lost).
+    wrap : int
+        The largest id of a counter that wraps (16-bit GigE Vision ids run
+        1..65535): an id lower than the one before it is taken as a wrap when
+        the one before it lies in the top half of the counter.
+
+    Returns
+    -------
+    ndarray of int64, shape (N,)
+        0 for the first frame and wherever the ids follow on.
+
+    Raises
+    ------
+    ParameterError
+        ``ids``: an id repeats or goes back (the camera restarted its counter).
+    """
+    a = np.asarray(ids, dtype=np.int64).ravel()
+    out = np.zeros(a.size, dtype=np.int64)
+    if a.size < 2:
+        return out
+    step = np.diff(a)
+    wrapped = (step <= 0) & (a[:-1] > wrap // 2) & (a[:-1] <= wrap)
+    step = np.where(wrapped, step + wrap, step)
+    if np.any(step <= 0):
+        k = int(np.flatnonzero(step <= 0)[0]) + 1
+        raise ParameterError("ids", f"the camera's frame id went from {a[k - 1]} to {a[k]} at stored frame {k} (counter restarted?)")
+    out[1:] = step - 1
     return out
 
 
@@ -112,8 +154,9 @@ class TimingReport:
         return {k: v for k, v in d.items() if not (isinstance(v, float) and not math.isfinite(v))}
 
 
-def analyse_timestamps(t_s, fps: float, *, threshold: float = DROP_THRESHOLD, late_threshold: float = LATE_THRESHOLD) -> TimingReport:
-    """Dropped and late frames of a recording from its capture times.
+def analyse_timestamps(t_s, fps: float, *, threshold: float = DROP_THRESHOLD, late_threshold: float = LATE_THRESHOLD,
+                       dropped=None) -> TimingReport:
+    """Dropped and late frames of a recording from its capture times (or the drops it counted).
 
     Parameters
     ----------
@@ -123,13 +166,19 @@ def analyse_timestamps(t_s, fps: float, *, threshold: float = DROP_THRESHOLD, la
         Expected frame rate.
     threshold, late_threshold : float
         Gaps (in periods) above which frames count as dropped, resp. late.
+    dropped : array_like of int, shape (N,), optional
+        Frames missing before each stored frame as the recording counted them
+        (the ``dropped`` column of ``frames.csv``, e.g. from the camera's frame
+        ids); default: from the gaps in ``t_s``.
 
     Returns
     -------
     TimingReport
     """
     t = np.asarray(t_s, dtype=np.float64).ravel()
-    drops = dropped_before(t, fps, threshold=threshold)
+    drops = dropped_before(t, fps, threshold=threshold) if dropped is None else np.asarray(dropped, dtype=np.int64).ravel()
+    if drops.size != t.size:
+        raise ParameterError("dropped", f"has {drops.size} values for {t.size} frames")
     gaps = np.diff(t) * fps if t.size > 1 else np.zeros(0)
     late = int(np.count_nonzero((gaps > late_threshold) & (gaps <= threshold)))
     duration = float(t[-1] - t[0]) if t.size > 1 else 0.0
@@ -151,17 +200,25 @@ FRAMES_HEADER = ",".join(FRAME_LOG_COLUMNS)
 
 
 class FrameLog:
-    """``frames.csv``, appended and flushed row by row (a crash keeps every row written)."""
+    """``frames.csv``, appended and flushed row by row (a crash keeps every row written).
 
-    def __init__(self, path: str | os.PathLike):
+    With ``device=True`` (a camera that numbers its frames) the rows carry two
+    more columns, :data:`~profilometry.io.frames.FRAME_LOG_DEVICE_COLUMNS`: the
+    camera's frame (block) id and its timestamp in device ticks.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, device: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.device = bool(device)
         self._fh = open(self.path, "w", newline="")
-        self._fh.write(FRAMES_HEADER + "\n")
+        self._fh.write(FRAMES_HEADER + ("," + ",".join(FRAME_LOG_DEVICE_COLUMNS) if self.device else "") + "\n")
         self._fh.flush()
 
-    def append(self, frame: int, t_capture_s: float, dropped: int, t_host_s: float) -> None:
-        self._fh.write(f"{int(frame)},{t_capture_s:.6f},{int(dropped)},{t_host_s:.6f}\n")
+    def append(self, frame: int, t_capture_s: float, dropped: int, t_host_s: float, block_id: int = -1, device_timestamp: int = -1) -> None:
+        """One row; ``block_id`` and ``device_timestamp`` are written only by a ``device`` log."""
+        extra = f",{int(block_id)},{int(device_timestamp)}" if self.device else ""
+        self._fh.write(f"{int(frame)},{t_capture_s:.6f},{int(dropped)},{t_host_s:.6f}{extra}\n")
         self._fh.flush()
 
     def close(self) -> None:

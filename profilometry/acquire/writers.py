@@ -167,8 +167,11 @@ class WriterSink:
     """The writer and the frames log in a background thread, behind a bounded queue.
 
     ``put`` blocks when the queue is full (the camera then drops frames, which the
-    timestamps show) and raises the writer's error once it has failed.  A frame's
-    row reaches ``frames.csv`` only after the frame is stored.
+    timestamps show; a warning says once that the disk cannot keep up), or with
+    ``block=False`` returns False at once (the caller drops the frame), and raises
+    the writer's error once it has failed.  A frame's row reaches ``frames.csv``
+    only after the frame is stored.  (OpenCV's encoders release the GIL, so the
+    writer thread encodes while the capture loop grabs.)
     """
 
     def __init__(self, writer, log: FrameLog, maxsize: int):
@@ -178,6 +181,7 @@ class WriterSink:
         self.q: queue.Queue = queue.Queue(maxsize=max(1, int(maxsize)))
         self.error: BaseException | None = None
         self.written: list[int] = []
+        self._full_said = False
         self._thread = threading.Thread(target=self._work, name="acquire-writer", daemon=True)
         self._thread.start()
 
@@ -196,16 +200,27 @@ class WriterSink:
             except BaseException as exc:  # noqa: BLE001 - reported to the capture loop
                 self.error = exc
 
-    def put(self, index: int, frame: np.ndarray, row: tuple) -> None:
+    def put(self, index: int, frame: np.ndarray, row: tuple, *, block: bool = True) -> bool:
+        """Queue frame ``index`` and its ``frames.csv`` row; False (with ``block=False``) when the queue is full."""
         if self.error is not None:
             raise self.error
+        if not block:
+            try:
+                self.q.put_nowait((index, frame, row))
+                return True
+            except queue.Full:
+                return False
         while True:
             try:
                 self.q.put((index, frame, row), timeout=0.5)
-                return
+                return True
             except queue.Full:
                 if self.error is not None:
                     raise self.error from None
+                if not self._full_said:
+                    self._full_said = True
+                    logger.warning("the disk cannot keep up: the writer's queue (%d frames) is full and the capture waits; "
+                                   "the camera drops frames meanwhile (frames.csv's dropped column counts them)", self.q.maxsize)
 
     def close(self) -> BaseException | None:
         self.q.put(None)

@@ -8,6 +8,7 @@ import logging
 import signal
 import sys
 
+from profilometry.acquire.pylon_camera import features_from_toml, parse_feature
 from profilometry.acquire.recorder import acquire
 from profilometry.core.errors import ParameterError, reword
 from profilometry.core.log import log_to_stderr
@@ -21,6 +22,7 @@ FLAGS = {
     "height": "--height", "fmt": "--format", "meta": "--meta", "rig": "--rig", "traverse": "--traverse",
     "traverse_clock": "--traverse-clock", "traverse_zero_mm": "--traverse-zero", "live": "--live", "every": "--live",
     "timestamps": "--timestamps", "virtual_config": "--virtual-config", "buffer_mb": "--buffer-mb", "min_free_mb": "--min-free-mb",
+    "feature": "--feature", "trigger": "--trigger",
 }
 
 EPILOG = """\
@@ -29,8 +31,20 @@ examples:
       --meta name=sand_m1000 material=aquarium_sand mass_g=1000 r0_mm=250 omega_rad_s=0.05 -o runs/sand_m1000
   profilometry acquire --camera virtual:fps=25 --duration 20 -o runs/virtual   # no hardware
   profilometry acquire --camera cam.avi --format ffv1 -o runs/copy            # re-record a file losslessly
+  profilometry acquire --camera pylon:40012345 --format ffv1 --fps 100 --frames 6000 \
+      --feature PixelFormat=BayerRG8 --feature ExposureTime=2000 --feature Gain=0 \
+      --feature Width=1600 --feature Height=600 --feature OffsetY=300 --rig rig.json -o runs/basler
+  profilometry acquire --camera pylon:40012345 --trigger Line1 --fps 50 --features-from runs/basler/experiment.toml -o runs/trig
+  profilometry acquire --camera pylon:emulation --frames 100 -o runs/emu    # Basler's emulated camera, no hardware
 
-RUN_DIR gets frames/ (or video.mkv), frames.csv (frame,t_capture_s,dropped,t_host_s),
+A machine-vision camera (Basler, through pypylon: pip install 'profilometry[pylon]') is set
+by its GenICam features, in the order given (Width before OffsetX); they are read back
+into camera.json (with every feature the camera has) and into experiment.toml's
+[camera.features], which --features-from reads for the next recording. Its frames.csv
+adds block_id and device_timestamp (the camera's frame id and clock ticks); drops are
+counted from the gaps in the ids.
+
+RUN_DIR gets frames/ (or video.mkv), frames.csv (frame,t_capture_s,dropped,t_host_s[,block_id,device_timestamp]),
 camera.json, rig.json, traverse.csv and experiment.toml (for 'profilometry run').
 Exit status: 0 complete; 2 bad input; 1 stopped early (disk full, camera lost), with
 everything recorded so far kept; 130 interrupted (Ctrl-C), the same.
@@ -51,13 +65,21 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
 
 
-PATHS = {"inputs": ["camera", "rig", "traverse", "virtual_config"], "output_folders": ["out"]}  # checked by app.cli
+PATHS = {"inputs": ["camera", "rig", "traverse", "virtual_config", "features_from"], "output_folders": ["out"]}  # checked by app.cli
+
+
+def _feature(text: str) -> tuple[str, str]:
+    try:
+        return parse_feature(text)
+    except Exception as exc:  # noqa: BLE001 - argparse reports it against --feature
+        raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = EPILOG
-    parser.add_argument("--camera", required=True, metavar="SRC", help="device index (0), video file, stream URL, or virtual:[key=value,...] for the virtual rig")
+    parser.add_argument("--camera", required=True, metavar="SRC", help="device index (0), video file, stream URL, virtual:[key=value,...] for the virtual rig, "
+                        "or pylon:SERIAL / pylon:emulation for a Basler machine-vision camera")
     parser.add_argument("-o", "--out", required=True, metavar="RUN_DIR", help="new (or empty) folder for the recording; an older recording is never overwritten")
     parser.add_argument("--duration", type=_float, metavar="S", help="seconds to record (default: until the source ends or Ctrl-C)")
     parser.add_argument("--frames", type=_int, metavar="N", help="frames to record (instead of or with --duration)")
@@ -75,6 +97,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--virtual-config", metavar="JSON", help="options of the virtual camera (see profilometry.synthetic.virtual_camera.DEFAULTS)")
     parser.add_argument("--buffer-mb", type=_float, default=512.0, metavar="MB", help="memory for frames waiting to be written (default 512)")
     parser.add_argument("--min-free-mb", type=_float, default=100.0, metavar="MB", help="stop cleanly when less disk space is left (default 100)")
+    parser.add_argument("--feature", type=_feature, action="append", default=[], metavar="NAME=VALUE",
+                        help="a GenICam feature of a machine-vision camera, e.g. ExposureTime=2000 (us), Gain=0, PixelFormat=Mono8, "
+                             "AcquisitionFrameRate=100, Width/Height/OffsetX/OffsetY (the ROI); repeat it, set in order")
+    parser.add_argument("--features-from", metavar="TOML", help="GenICam features from the [camera.features] table of a TOML file "
+                        "(an earlier recording's experiment.toml); --feature wins")
+    parser.add_argument("--trigger", default="free", metavar="MODE", help="machine-vision cameras: free (default, the camera's own rate), "
+                        "Line1 (a hardware trigger on input line 1; Line2 ...) or software (fired at --fps)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -134,5 +163,15 @@ def _acquire(args: argparse.Namespace, quiet: bool):
         timestamps=args.timestamps,
         buffer_mb=args.buffer_mb,
         min_free_mb=args.min_free_mb,
+        features=_features(args),
+        trigger=args.trigger,
         quiet=quiet,
     )
+
+
+def _features(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """``--features-from`` then ``--feature`` (a feature given on both is set once, to ``--feature``'s value, in the file's place)."""
+    pairs = dict(features_from_toml(args.features_from)) if getattr(args, "features_from", None) else {}
+    for name, value in getattr(args, "feature", None) or []:
+        pairs[name] = value
+    return list(pairs.items())

@@ -17,12 +17,14 @@ import numpy as np
 from profilometry.core.errors import InputError
 from profilometry.core.files import require_file
 
-__all__ = ["read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS"]
+__all__ = ["read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS", "FRAME_LOG_DEVICE_COLUMNS"]
 
 #: name of the frames log written by ``profilometry acquire``
 FRAME_LOG = "frames.csv"
 #: its columns, in order: frame number, capture time (s since the first frame), frames missing just before, host time (s)
 FRAME_LOG_COLUMNS = ("frame", "t_capture_s", "dropped", "t_host_s")
+#: the columns a machine-vision camera adds: its frame (block) id and its own timestamp (device ticks, as it reports them)
+FRAME_LOG_DEVICE_COLUMNS = ("block_id", "device_timestamp")
 
 
 def read_frame_csv(path: str | os.PathLike, columns: Sequence[str], *, what: str, optional: Sequence[str] = (),
@@ -89,7 +91,8 @@ def read_frames_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     Returns
     -------
     dict of str to ndarray of shape (n,)
-        ``frame`` (int64), ``t_capture_s`` (s), and where present ``dropped`` (int64) and ``t_host_s`` (s).
+        ``frame`` (int64), ``t_capture_s`` (s), and where present ``dropped`` (int64), ``t_host_s`` (s),
+        ``block_id`` and ``device_timestamp`` (int64, a machine-vision camera's frame id and clock ticks).
 
     Raises
     ------
@@ -98,7 +101,8 @@ def read_frames_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
         row, lists a frame twice or has a time that is not finite.
     """
     p = Path(path)
-    log = read_frame_csv(p, FRAME_LOG_COLUMNS[1:2], optional=FRAME_LOG_COLUMNS[2:], what="a frames log", integer=("frame", "dropped"))
+    log = read_frame_csv(p, FRAME_LOG_COLUMNS[1:2], optional=FRAME_LOG_COLUMNS[2:] + FRAME_LOG_DEVICE_COLUMNS, what="a frames log",
+                         integer=("frame", "dropped", *FRAME_LOG_DEVICE_COLUMNS))
     f, t = log["frame"], log["t_capture_s"]
     if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
         raise InputError(f"{p}: a frame is listed twice or a time is not finite")
