@@ -1,6 +1,7 @@
 """Recording an experiment (``profilometry acquire``), one module per concern.
 
-- :mod:`~profilometry.acquire.cameras`: open ``--camera SPEC``, its settings, its frames with their times;
+- :mod:`~profilometry.acquire.cameras`: open ``--camera SPEC`` as a :class:`~profilometry.acquire.cameras.Camera`, its settings, its frames with their times;
+- :mod:`~profilometry.acquire.pylon_camera`: machine-vision cameras through Basler's pylon SDK: GenICam features, frame ids, triggers;
 - :mod:`~profilometry.acquire.timestamps`: dropped and late frames, the frames log ``frames.csv``;
 - :mod:`~profilometry.acquire.writers`: the lossless writers (PNG, FFV1) and the sink that feeds them;
 - :mod:`~profilometry.acquire.traverse`: the traverse position log joined to the frames -> ``traverse.csv``;
@@ -12,4 +13,4 @@
 
 import lazy_loader as _lazy
 
-__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=['cameras', 'live', 'metadata', 'recorder', 'serial_traverse', 'timestamps', 'traverse', 'writers'], submod_attrs={'recorder': ['acquire']})
+__getattr__, __dir__, __all__ = _lazy.attach(__name__, submodules=['cameras', 'live', 'metadata', 'pylon_camera', 'recorder', 'serial_traverse', 'timestamps', 'traverse', 'writers'], submod_attrs={'recorder': ['acquire']})

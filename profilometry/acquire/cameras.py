@@ -145,9 +145,11 @@ class PylonCamera(Camera):
     def __init__(self, device: pylon_camera.PylonDevice):
         self.device = device
         self.free_running = device.free_running
+        self._grabbing = None
 
     def frames(self, *, clock: Callable[[], float] = time.monotonic) -> Iterator[Captured]:
-        for image, t_host, t_cam, block_id, ticks in self.device.grab(clock=clock):
+        self._grabbing = self.device.grab(clock=clock)
+        for image, t_host, t_cam, block_id, ticks in self._grabbing:
             yield Captured(image, t_host, t_cam, block_id, ticks)
 
     def settings(self) -> dict:
@@ -163,6 +165,9 @@ class PylonCamera(Camera):
         return self.device.stats()
 
     def release(self) -> None:
+        if self._grabbing is not None:  # stop the grab (and its trigger thread) before the camera closes
+            with contextlib.suppress(Exception):
+                self._grabbing.close()
         self.device.release()
 
 

@@ -71,6 +71,8 @@ PIXEL_FORMATS = {
 TRIGGERS = ("free", "software")
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: memory for the SDK's grab buffers, bytes (frames the camera may get ahead of the capture loop)
+SDK_BUFFER_BYTES = 256e6
 #: how long a free-running camera may stay silent before it counts as lost, s (at least; also 10 frame periods)
 LOST_AFTER_S = 2.0
 
@@ -267,7 +269,8 @@ class PylonDevice:
     requested : dict, optional
         The features set, read back.
     buffers : int
-        Grab buffers of the SDK (frames the camera may get ahead of the recorder).
+        Grab buffers of the SDK (frames the camera may get ahead of the recorder), at
+        most :data:`SDK_BUFFER_BYTES` of them and at least 8.
     """
 
     def __init__(self, camera, pylon, genicam, *, trigger: str = "free", fps: float | None = None, requested: dict | None = None,
@@ -276,14 +279,16 @@ class PylonDevice:
         self.trigger = trigger
         self.free_running = trigger in TRIGGERS  # a hardware trigger may stay silent: the lab decides when frames come
         self.requested = dict(requested or {})
-        self.buffers = int(buffers)
         nm = camera.GetNodeMap()
+        payload = _first(nm, genicam, ["PayloadSize"]) or 0
+        # the SDK's buffers: up to ``buffers``, within SDK_BUFFER_BYTES (the writer's queue holds the rest), at least 8
+        self.buffers = max(8, min(int(buffers), int(SDK_BUFFER_BYTES // payload) if payload > 0 else int(buffers)))
         self.pixel_format = str(nm.GetNode("PixelFormat").ToString())
         tick = _first(nm, genicam, ["GevTimestampTickFrequency", "TimestampTickFrequency"])
         self.tick_hz = float(tick) if tick else 1e9
         self.fps = float(fps) if fps else None
         self.failed = 0
-        self.triggers_fired = 0
+        self.triggers_fired = self.triggers_missed = 0
         self._stop = threading.Event()
         self._trigger_thread: threading.Thread | None = None
 
@@ -308,10 +313,11 @@ class PylonDevice:
         return walk_features(self.camera.GetNodeMap(), self._genicam)
 
     def stats(self) -> dict:
-        """Frames that failed in the camera or its link, and software triggers fired."""
+        """Frames that failed in the camera or its link, and software triggers fired (and not, the camera being busy)."""
         out = {"camera_failed_frames": self.failed}
         if self.trigger == "software":
             out["software_triggers"] = self.triggers_fired
+            out["software_triggers_missed"] = self.triggers_missed
         return out
 
     def grab(self, *, clock: Callable[[], float] = time.monotonic) -> Iterator[tuple[np.ndarray, float, float, int, int]]:
@@ -387,6 +393,8 @@ class PylonDevice:
                 if cam.WaitForFrameTriggerReady(1000, pylon.TimeoutHandling_Return):
                     cam.ExecuteSoftwareTrigger()
                     self.triggers_fired += 1
+                else:
+                    self.triggers_missed += 1  # the camera was still busy: no exposure, so no frame is missing
             except Exception as exc:  # noqa: BLE001 - the grab loop sees the camera go silent
                 logger.warning("software trigger: %s", _short(exc))
                 return

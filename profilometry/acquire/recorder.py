@@ -158,7 +158,7 @@ class _Clock:
     def _dropped(self, tc: float, c: Captured) -> int:
         """Frames missing before this one: from the gap in time (a free-running source; with frame ids, only on the
         camera's clock) and from the gap in the frame ids."""
-        by_time = self.t_cap and self.free_running and not (self.frame_ids and self.mode != "camera")
+        by_time = bool(self.t_cap) and self.free_running and not (self.frame_ids and self.mode != "camera")
         dropped = int(dropped_before([self.t_cap[-1], tc], self.fps)[1]) if by_time else 0
         if self.frame_ids and self.last_id is not None and c.block_id >= 0:
             try:
@@ -179,7 +179,7 @@ class _Clock:
         if self.mode == "camera":
             tc = c.t_camera - self.cam0
             if not math.isfinite(tc):
-                raise ParameterError("timestamps", "camera: the source reports no timestamps (CAP_PROP_POS_MSEC)")
+                raise ParameterError("timestamps", "camera: the source reports no timestamps (CAP_PROP_POS_MSEC, or a device timestamp)")
         dropped = self._dropped(tc, c)
         if self.frame_ids:
             return index, tc, dropped, th, int(c.block_id), int(c.device_timestamp)

@@ -25,6 +25,7 @@ from profilometry.acquire.recorder import record
 from profilometry.acquire.timestamps import FrameLog, analyse_timestamps, ids_missing_before
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError, ParameterError
+from profilometry.io.experiment import load_experiment
 from profilometry.io.frames import read_frames_csv
 from profilometry.io.profiles import read_profiles
 from profilometry.synthetic.virtual_camera import DuneScene
@@ -232,6 +233,26 @@ def test_a_hardware_trigger_waits_for_its_line_until_stopped():
     assert got == [] and 0.9 < time.monotonic() - t0 < 10
 
 
+@needs_pylon
+@pytest.mark.parametrize("pixel_format", ["BayerRG8", "BayerBG8", "BayerGR8", "BayerGB8", "RGB8Packed"])
+def test_colour_pixel_formats_come_out_as_bgr(tmp_path, pixel_format):
+    """The emulator mosaics a smooth colour image in each Bayer layout: demosaiced, it is the image again (channels in BGR order)."""
+    yy, xx = np.mgrid[0:48, 0:64]
+    bgr = np.dstack([40 + 2 * xx, 60 + 3 * yy, 200 - 2 * xx]).astype(np.uint8)
+    (tmp_path / "img").mkdir()
+    cv2.imwrite(str(tmp_path / "img" / "a.png"), bgr)
+    cam, _ = open_camera("pylon:emulation", features=[("Width", "64"), ("Height", "48"), ("PixelFormat", pixel_format),
+                                                      ("TestImageSelector", "Off"), ("ImageFileMode", "On"),
+                                                      ("ImageFilename", str(tmp_path / "img"))])
+    try:
+        frame = next(iter(cam.frames())).image
+    finally:
+        cam.release()
+    assert frame.shape == (48, 64, 3)
+    err = np.abs(frame[4:-4, 4:-4].astype(float) - bgr[4:-4, 4:-4]).mean(axis=(0, 1))
+    assert np.all(err < 4.0), err  # swapped red and blue would be off by 100 grey levels
+
+
 def _render_rig_frames(tmp_path, n, capsys):
     """The virtual rig's laser frames at 640x480 (the dune 3 s after the collision), recorded as PNG with its rig and truth."""
     virt = tmp_path / "virt"
@@ -247,8 +268,9 @@ def _through_the_emulator(tmp_path, virt, frames, capsys, *extra):
                    "--rig", str(virt / "rig.json"), "--feature", "Width=640", "--feature", "Height=480",
                    "--feature", "PixelFormat=BGR8Packed", "--feature", "TestImageSelector=Off", "--feature", "ImageFileMode=On",
                    "--feature", f"ImageFilename={virt / 'frames'}", *extra, "--quiet", "-o", str(emu)])
-    assert status == 0, capsys.readouterr().err
-    return emu
+    err = capsys.readouterr().err
+    assert status == 0, err
+    return emu, err
 
 
 def _check_against_the_rig(tmp_path, virt, emu, n_rendered, frames, capsys, *, every=1):
@@ -257,6 +279,7 @@ def _check_against_the_rig(tmp_path, virt, emu, n_rendered, frames, capsys, *, e
     assert not fc["dropped"].any()
     exp = tomllib.loads((emu / "experiment.toml").read_text())
     assert exp["acquisition"]["dropped"] == 0 and exp["acquisition"]["frames"] == frames
+    assert load_experiment(emu / "experiment.toml").get("video", "source") == str((emu / "video.mkv").resolve())  # what 'run' reads
     # what the SDK delivered is what the rig rendered, bit for bit (integers, lossless all the way)
     rendered = [cv2.imread(str(virt / "frames" / f"{k:06d}.png")) for k in range(n_rendered)]
     cap = cv2.VideoCapture(str(emu / "video.mkv"))
@@ -287,7 +310,9 @@ def _check_against_the_rig(tmp_path, virt, emu, n_rendered, frames, capsys, *, e
 def test_a_recording_through_the_sdk_extracts_to_the_rig_truth(tmp_path, capsys):
     """Three rendered frames, shown twice over by the emulated camera: ids, bits and heights (RMS < 0.2 mm)."""
     virt = _render_rig_frames(tmp_path, 3, capsys)
-    emu = _through_the_emulator(tmp_path, virt, 6, capsys)
+    emu, err = _through_the_emulator(tmp_path, virt, 6, capsys, "--live", "3")
+    live = [ln for ln in err.splitlines() if ln.startswith("live")]
+    assert live and all(" max " in ln for ln in live), err  # the live view extracts heights with the rig while running free
     _check_against_the_rig(tmp_path, virt, emu, 3, 6, capsys)
 
 
@@ -296,5 +321,6 @@ def test_a_recording_through_the_sdk_extracts_to_the_rig_truth(tmp_path, capsys)
 def test_500_frames_through_the_sdk_with_none_dropped(tmp_path, capsys):
     """Issue 30's check: 500 frames of the virtual rig through the emulated camera, 0 dropped, heights within 0.2 mm."""
     virt = _render_rig_frames(tmp_path, 25, capsys)
-    emu = _through_the_emulator(tmp_path, virt, 500, capsys)
-    _check_against_the_rig(tmp_path, virt, emu, 25, 500, capsys, every=5)
+    emu, _ = _through_the_emulator(tmp_path, virt, 500, capsys)
+    rms = _check_against_the_rig(tmp_path, virt, emu, 25, 500, capsys, every=5)
+    print(f"500 frames through the SDK: heights rms {rms:.3f} mm against the rig's truth")
