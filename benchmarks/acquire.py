@@ -8,7 +8,9 @@ round and round.  Three figures per size and format:
 - ``camera alone``: frames per second that the emulated camera delivers with
   nothing written (the source's own ceiling on this machine);
 - ``writer alone``: frames per second that the lossless writer (FFV1 or PNG)
-  stores from memory, without a camera (the plain baseline);
+  stores from memory, without a camera (the plain baseline), and its CPU time
+  a frame (what a free core would sustain: on a shared machine the wall-clock
+  rates depend on the load, which is printed);
 - ``acquire``: ``profilometry acquire`` through the SDK at each requested
   frame rate (``AcquisitionFrameRate``), with a writer queue of ``--buffer-mb``
   (much smaller than the recording, so that the queue cannot hide a writer
@@ -74,14 +76,15 @@ def camera_alone(size, folder, frames: int) -> float:
         dev.release()
 
 
-def writer_alone(fmt: str, frames: list[np.ndarray], n: int, out: Path) -> float:
+def writer_alone(fmt: str, frames: list[np.ndarray], n: int, out: Path) -> tuple[float, float]:
+    """Frames per second (wall clock) and CPU seconds per frame of the writer storing ``n`` frames from memory."""
     size = (frames[0].shape[1], frames[0].shape[0])
     writer, _ = open_writer(out, fmt, fps=25.0, size=size, is_color=False)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(n):
         writer.write(k, frames[k % len(frames)])
     writer.close()
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), (time.process_time() - c0) / n
 
 
 def main() -> None:
@@ -93,6 +96,7 @@ def main() -> None:
     ap.add_argument("--rendered", type=int, default=4, help="distinct rendered frames (the emulator shows them round and round)")
     ap.add_argument("--buffer-mb", type=float, default=64.0)
     ap.add_argument("--dir", default=None, help="where to write (default: a temporary folder)")
+    ap.add_argument("--writer-only", action="store_true", help="only the camera's and the writer's own rates")
     args = ap.parse_args()
     root = Path(args.dir or tempfile.mkdtemp(prefix="bench-acquire-"))
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start; writing to {root}", flush=True)
@@ -102,8 +106,11 @@ def main() -> None:
         frames = render(src, size, args.rendered)
         print(f"{text}: camera alone {camera_alone(size, src, args.frames):.1f} fps (emulated, image-file mode)", flush=True)
         for fmt in args.formats.split(","):
-            w = writer_alone(fmt, frames, args.frames, root / f"writer-{text}-{fmt}")
-            print(f"{text} {fmt}: writer alone {w:.1f} fps ({w * size[0] * size[1] / 1e6:.0f} MB/s of pixels)", flush=True)
+            w, cpu = writer_alone(fmt, frames, args.frames, root / f"writer-{text}-{fmt}")
+            print(f"{text} {fmt}: writer alone {w:.1f} fps ({w * size[0] * size[1] / 1e6:.0f} MB/s of pixels); {1e3 * cpu:.0f} ms of CPU "
+                  f"a frame, i.e. {1 / cpu:.0f} fps on one free core", flush=True)
+            if args.writer_only:
+                continue
             sustained = 0.0
             for rate in (float(r) for r in args.rates.split(",")):
                 run = root / f"run-{text}-{fmt}-{rate:g}"
