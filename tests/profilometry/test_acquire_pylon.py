@@ -262,12 +262,19 @@ def _render_rig_frames(tmp_path, n, capsys):
 
 
 def _through_the_emulator(tmp_path, virt, frames, capsys, *extra):
-    """Record ``frames`` frames through pypylon's emulated camera showing the rendered frames (round and round)."""
+    """Record ``frames`` frames through pypylon's emulated camera showing the rendered frames (round and round).
+
+    The emulator is given them as BMP files (lossless too), which it reads fast enough to keep its 25 fps.
+    """
+    shown = tmp_path / "shown"
+    shown.mkdir()
+    for png in sorted((virt / "frames").glob("*.png")):
+        cv2.imwrite(str(shown / f"{png.stem}.bmp"), cv2.imread(str(png)))
     emu = tmp_path / "emu"
     status = main(["acquire", "--camera", "pylon:emulation", "--fps", "25", "--frames", str(frames), "--format", "ffv1",
                    "--rig", str(virt / "rig.json"), "--feature", "Width=640", "--feature", "Height=480",
                    "--feature", "PixelFormat=BGR8Packed", "--feature", "TestImageSelector=Off", "--feature", "ImageFileMode=On",
-                   "--feature", f"ImageFilename={virt / 'frames'}", *extra, "--quiet", "-o", str(emu)])
+                   "--feature", f"ImageFilename={shown}", *extra, "--quiet", "-o", str(emu)])
     err = capsys.readouterr().err
     assert status == 0, err
     return emu, err
@@ -279,6 +286,8 @@ def _check_against_the_rig(tmp_path, virt, emu, n_rendered, frames, capsys, *, e
     assert not fc["dropped"].any()
     exp = tomllib.loads((emu / "experiment.toml").read_text())
     assert exp["acquisition"]["dropped"] == 0 and exp["acquisition"]["frames"] == frames
+    if frames >= 100:
+        assert exp["acquisition"]["fps_measured"] > 0.9 * 25, exp["acquisition"]  # the camera kept its rate
     assert load_experiment(emu / "experiment.toml").get("video", "source") == str((emu / "video.mkv").resolve())  # what 'run' reads
     # what the SDK delivered is what the rig rendered, bit for bit (integers, lossless all the way)
     rendered = [cv2.imread(str(virt / "frames" / f"{k:06d}.png")) for k in range(n_rendered)]
