@@ -212,10 +212,10 @@ def test_software_trigger_with_the_live_view(tmp_path, capsys):
                    *SMALL, "--format", "ffv1", "--quiet", "-o", str(out)])
     err = capsys.readouterr().err
     assert status == 0, err
-    assert len([ln for ln in err.splitlines() if ln.startswith("live")]) >= 2
+    assert any(ln.startswith("live") for ln in err.splitlines())  # (a busy live view skips frames, never the recording)
     fc = read_frames_csv(out / "frames.csv")
     np.testing.assert_array_equal(fc["block_id"], np.arange(12))
-    assert fc["t_host_s"][-1] == pytest.approx(11 / 40.0, rel=0.5)  # paced by the trigger, not the camera's 100 fps
+    assert fc["t_host_s"][-1] > 0.8 * 11 / 40.0  # paced by the trigger (0.275 s), not by the camera's 100 fps (0.11 s)
     exp = tomllib.loads((out / "experiment.toml").read_text())
     assert exp["camera"]["trigger_mode"] == "On" and exp["camera"]["trigger_source"] == "Software"
     assert exp["acquisition"]["software_triggers"] >= 12 and exp["video"]["source"] == "video.mkv"
