@@ -84,6 +84,11 @@ class CharucoBoard(Board):
     dictionary: str = DEFAULT_DICTIONARY
     marker_mm: float | None = None
 
+    @property
+    def symmetric(self) -> bool:
+        """Never: the markers' ids name every corner."""
+        return False
+
     def __post_init__(self):
         d = aruco_dictionary(self.dictionary)
         object.__setattr__(self, "dictionary", str(self.dictionary).upper())

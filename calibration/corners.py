@@ -38,6 +38,7 @@ import numpy as np
 from scipy import ndimage
 
 from calibration.boards import CharucoBoard, charuco_spec_index, is_charuco, opencv_charuco_board, square_is_black
+from profilometry.core.errors import ParameterError
 from profilometry.core.rig import Board
 
 __all__ = [
@@ -49,6 +50,11 @@ __all__ = [
     "detect_raw_corners",
     "detect_chessboard",
     "detect_charuco",
+    "detect_partial_chessboard",
+    "orient_corner0",
+    "check_corner0",
+    "CORNER0_NAMES",
+    "MIN_PARTIAL",
     "DETECT_MAX_SIDE",
     "MIN_CHARUCO_CORNERS",
 ]
@@ -111,15 +117,21 @@ def _grid_ok(c: np.ndarray, board: Board) -> bool:
     """A detector's grid (rows*cols, 2) is a plausible board: finite, rows and columns smooth and evenly spaced."""
     if c is None or len(c) != board.cols * board.rows or not np.all(np.isfinite(c)):
         return False
-    G = c.reshape(board.rows, board.cols, 2)
+    return _grid_regular(c.reshape(board.rows, board.cols, 2))
+
+
+def _grid_regular(G: np.ndarray) -> bool:
+    """A grid (r, k, 2), px, with rows and columns smooth and evenly spaced."""
+    if not np.all(np.isfinite(G)) or G.shape[0] < 2 or G.shape[1] < 2:
+        return False
     d1 = np.linalg.norm(np.diff(G, axis=1), axis=2)
     d2 = np.linalg.norm(np.diff(G, axis=0), axis=2)
     sp = np.median(np.concatenate([d1.ravel(), d2.ravel()]))
     if not sp > 2.0 or d1.min() < 0.3 * sp or d2.min() < 0.3 * sp:
         return False
     # second differences along rows and columns: perspective and distortion bend a grid only slowly
-    s1 = np.linalg.norm(np.diff(G, 2, axis=1), axis=2) if board.cols > 2 else np.zeros(1)
-    s2 = np.linalg.norm(np.diff(G, 2, axis=0), axis=2) if board.rows > 2 else np.zeros(1)
+    s1 = np.linalg.norm(np.diff(G, 2, axis=1), axis=2) if G.shape[1] > 2 else np.zeros(1)
+    s2 = np.linalg.norm(np.diff(G, 2, axis=0), axis=2) if G.shape[0] > 2 else np.zeros(1)
     return bool(max(s1.max(), s2.max()) < 0.35 * sp)
 
 
@@ -394,6 +406,13 @@ def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.n
     level near the centre of every interior square, so a board whose outer
     squares are cut by the image border, or lie in glare, is still ordered.
 
+    A symmetric board (:attr:`Board.symmetric`: a half turn maps it onto
+    itself) has no unique corner 0: the colours only check that the squares
+    alternate, and of the two half-turn orders the one whose corner 0 lies
+    nearest the image's bottom-left is returned (any of the two serves for
+    intrinsics and laser poses; :func:`orient_corner0` fixes it for the
+    table board).
+
     Returns
     -------
     ndarray of shape (rows*cols, 2), or None if the colours do not decide.
@@ -403,6 +422,7 @@ def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.n
     a, b = np.meshgrid(np.arange(board.cols - 1), np.arange(board.rows - 1))
     black = square_is_black(board, a, b)
     h, w = grey.shape[:2]
+    sym = board.symmetric
     for fr in (False, True):
         for fc in (False, True):
             g = G[::-1] if fr else G
@@ -415,6 +435,9 @@ def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.n
                 return None
             m = _square_means(grey, g)
             score = float(np.mean(m[~black]) - np.mean(m[black]))
+            if sym:
+                # either colouring is this board (which corner is 0 is a convention): prefer corner 0 at the bottom-left
+                score = abs(score) + 1e-9 * float(g[0, 0, 1] - g[0, 0, 0])
             if score > best_score:
                 best, best_score = g, score
     if best is None or not best_score > 0:
@@ -424,6 +447,204 @@ def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.n
     if best_score < 0.2 * max(spread, 1.0):
         return None
     return np.ascontiguousarray(best.reshape(-1, 2))
+
+
+#: The names ``--corner0`` takes: where the table board's corner 0 lies in the table image, as (du, dv) directions.
+CORNER0_NAMES = {"top-left": (-1.0, -1.0), "top-right": (1.0, -1.0), "bottom-left": (-1.0, 1.0), "bottom-right": (1.0, 1.0)}
+
+
+def _image_corner_name(d: np.ndarray) -> str:
+    return ("top" if d[1] < 0 else "bottom") + "-" + ("left" if d[0] < 0 else "right")
+
+
+def check_corner0(board: Board, corner0: str | None) -> str | None:
+    """``corner0`` normalized (one of :data:`CORNER0_NAMES`, or None), before any image is read.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``corner0``: not one of the names, or missing for a symmetric
+        chessboard (the table board that defines the world frame needs a unique corner 0).
+    """
+    names = " | ".join(CORNER0_NAMES)
+    if corner0 is None:
+        if board.symmetric:
+            raise ParameterError(
+                "corner0",
+                f"a {board.cols}x{board.rows} chessboard ({board.cols + 1}x{board.rows + 1} squares) has no unique corner 0, and the table "
+                f"board defines the world frame: say where its corner 0 lies in the table image ({names})",
+            )
+        return None
+    key = str(corner0).strip().lower()
+    if key not in CORNER0_NAMES:
+        raise ParameterError("corner0", f"must be one of {names}, got {corner0!r}")
+    return key
+
+
+def orient_corner0(view: BoardView, board: Board, corner0: str | None = None) -> BoardView:
+    """The table board's view with corner 0 where ``corner0`` says, or where the board's pattern puts it.
+
+    Parameters
+    ----------
+    view : BoardView
+        The table board as :func:`find_board` found it.
+    board : Board
+    corner0 : str, optional
+        One of :data:`CORNER0_NAMES`: the corner of the table image nearest
+        which the board's corner 0 lies.  Needed for a symmetric board
+        (:attr:`Board.symmetric`), whose two half-turn orders the pattern
+        cannot tell apart; for a unique board (or a ChArUco board) it is
+        checked against the pattern.
+
+    Returns
+    -------
+    BoardView
+        ``view`` itself, or, for a symmetric board, its half turn (corner ``k``
+        becomes ``cols*rows - 1 - k``).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``corner0``: missing for a symmetric board, not one of the
+        names, not a corner where corner 0 can lie, or against the pattern.
+    """
+    key = check_corner0(board, corner0)
+    if key is None:
+        return view
+    sym = board.symmetric
+    # where the board's corner 0 and the opposite corner are in the image (a homography: partial views too)
+    obj = view.object_points(board)[:, :2]
+    Hm, _ = cv2.findHomography(obj, np.asarray(view.corners, np.float64), 0)
+    ends = np.array([[0.0, 0.0], [(board.cols - 1) * board.square_mm, (board.rows - 1) * board.square_mm]])
+    p = cv2.perspectiveTransform(ends.reshape(-1, 1, 2), Hm).reshape(2, 2)
+    c = p.mean(axis=0)
+    want = np.asarray(CORNER0_NAMES[key]) / np.sqrt(2.0)
+    dirs = [(q - c) / max(np.linalg.norm(q - c), 1e-9) for q in p]
+    score = [float(d @ want) for d in dirs]
+    if max(score) < 0.5:
+        raise ParameterError(
+            "corner0",
+            f"{key}: corner 0 of the {board.cols}x{board.rows} board can only lie at the {_image_corner_name(dirs[0])} or the "
+            f"{_image_corner_name(dirs[1])} of the table image (x along its {board.cols + 1} squares, z towards the camera)",
+        )
+    if score[1] <= score[0]:
+        return view
+    if not sym:
+        raise ParameterError(
+            "corner0",
+            f"{key}: the board's pattern puts its corner 0 at the {_image_corner_name(dirs[0])} of the table image "
+            "(its corner 0 is unique); leave corner0 out",
+        )
+    n = board.cols * board.rows
+    ids = n - 1 - np.asarray(view.ids, dtype=np.int64)
+    o = np.argsort(ids)
+    return BoardView(np.asarray(view.corners)[o], ids[o], view.method + "+corner0")
+
+
+#: The pattern OpenCV's detector is first asked for in a chessboard partly out of view, (columns, rows).
+MIN_PARTIAL = (4, 3)
+#: Fewest inner corners of a chessboard partly out of view that make an intrinsics view.
+MIN_PARTIAL_CORNERS = 8
+
+
+def _x_junctions(grey: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Which corners of a grid (r, k, 2) are X-junctions (r, k): opposite quadrants alike, neighbouring ones unlike.
+
+    OpenCV's detector for boards larger than the view also lines up the
+    outer squares' edge against the paper margin as a row of corners; there
+    the quadrants outside are both white, so opposite quadrants differ.
+    """
+    ex = np.gradient(G, axis=1)
+    ey = np.gradient(G, axis=0)
+    sp = float(np.median(np.linalg.norm(np.concatenate([ex.reshape(-1, 2), ey.reshape(-1, 2)]), axis=1)))
+    img = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), max(0.6, 0.06 * sp))
+    q = []
+    for a, b in ((0.3, 0.3), (0.3, -0.3), (-0.3, -0.3), (-0.3, 0.3)):
+        q.append(_sample(img, (G + a * ex + b * ey).reshape(-1, 2)[None]).reshape(G.shape[:2]))
+    i1, i2, i3, i4 = q
+    contrast = np.abs((i1 + i3) - (i2 + i4)) / 2
+    asym = np.maximum(np.abs(i1 - i3), np.abs(i2 - i4))
+    allq = np.concatenate([v.ravel() for v in q])
+    rng = float(np.percentile(allq, 95) - np.percentile(allq, 5))
+    return (contrast > 0.3 * rng) & (asym < 0.5 * contrast)
+
+
+def _peel(G: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
+    """Drop boundary rows and columns of a grid (r, k, 2) holding failed corners or set off by an uneven step.
+
+    None if a failure is inside the grid (not a chessboard) or fewer than two rows or columns are left.
+    """
+    while True:
+        if min(G.shape[:2]) < 2:
+            return None
+        sp = float(np.median(np.concatenate([np.linalg.norm(np.diff(G, axis=a), axis=2).ravel() for a in (0, 1)])))
+        lines = [(ok[0], G[1] - G[0], lambda g: g[1:]), (ok[-1], G[-1] - G[-2], lambda g: g[:-1]),
+                 (ok[:, 0], G[:, 1] - G[:, 0], lambda g: g[:, 1:]), (ok[:, -1], G[:, -1] - G[:, -2], lambda g: g[:, :-1])]
+        # a boundary line one square too far (the detector skipped a row) or failing the X-junction test
+        bad = [int((~o).sum()) + len(o) * int(not 0.6 * sp < float(np.median(np.linalg.norm(st, axis=1))) < 1.5 * sp)
+               for o, st, _ in lines]
+        if max(bad) == 0:
+            return G if ok.all() else None  # what fails now lies inside the grid
+        cut = lines[int(np.argmax(bad))][2]
+        G, ok = cut(G), cut(ok)
+
+
+def detect_partial_chessboard(grey: np.ndarray, board: Board, *, min_size: tuple[int, int] = MIN_PARTIAL) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """A chessboard partly out of view: corners (N, 2) px, their indices (N,) and the stage; or None.
+
+    OpenCV's ``findChessboardCornersSBWithMeta`` with ``CALIB_CB_LARGER``
+    (the board may be larger than the pattern asked for: the corners in view
+    come back as a grid), its corners checked to be X-junctions (rows along
+    the paper's margin dropped) and the grid checked to be regular and no
+    larger than the board.  A plain chessboard's squares do not say which
+    part of it is in view, so the grid is numbered from corner 0, oriented
+    with z towards the camera (transposed where only that fits) and shifted
+    by one square where that makes its colours those of the printed board:
+    a planar grid's translation within the board is absorbed by the view's
+    pose, so the intrinsics do not depend on it.  (``CALIB_CB_MARKER`` boards,
+    whose three circles fix the origin, are not a board kind here.)
+    """
+    small, f = _reduced(grey, DETECT_MAX_SIDE)
+    G = None
+    for img in (small, _clahe(small)):
+        for size in (tuple(int(v) for v in min_size), (3, 3)):
+            ok, c, meta = cv2.findChessboardCornersSBWithMeta(img, size, cv2.CALIB_CB_LARGER)
+            if not (ok and c is not None and meta is not None and c.size == 2 * meta.size):
+                continue
+            g = _to_full(c.reshape(meta.shape[0], meta.shape[1], 2).astype(np.float64), f)
+            g = _peel(g, _x_junctions(grey, g))
+            if g is not None and _grid_regular(g) and (G is None or g.size > G.size):
+                G = g
+        if G is not None:
+            break
+    if G is None:
+        return None
+    ex, ey = G[0, 1] - G[0, 0], G[1, 0] - G[0, 0]
+    if ex[0] * ey[1] - ex[1] * ey[0] >= 0:
+        G = G[::-1]  # z towards the camera
+    r, k = G.shape[:2]
+    if not (k <= board.cols and r <= board.rows):
+        if r <= board.cols and k <= board.rows:
+            G = G.transpose(1, 0, 2)[::-1]  # a transpose mirrors: flip the rows back
+            r, k = k, r
+        else:
+            return None
+    if k * r < MIN_PARTIAL_CORNERS:
+        return None
+    # the printed colours: square (a, b) black where a + b is even; a one-square shift fixes a grid of the other parity
+    i0 = j0 = 0
+    if r >= 2 and k >= 2:
+        a, b = np.meshgrid(np.arange(k - 1), np.arange(r - 1))
+        m = _square_means(grey, G)
+        parity_ok = float(np.mean(m[((a + b) % 2) == 1]) - np.mean(m[((a + b) % 2) == 0])) > 0
+        if not parity_ok and not board.symmetric:
+            if k < board.cols:
+                i0 = 1
+            elif r < board.rows:
+                j0 = 1
+    jj, ii = np.meshgrid(np.arange(r) + j0, np.arange(k) + i0, indexing="ij")
+    ids = (jj * board.cols + ii).ravel()
+    return np.ascontiguousarray(G.reshape(-1, 2)), ids.astype(np.int64), "sb-larger"
 
 
 def _symmetric_radius(board: Board, spacing: np.ndarray) -> np.ndarray:
@@ -451,7 +672,8 @@ def _spacing_from_ids(corners: np.ndarray, ids: np.ndarray, board: Board) -> np.
     return out
 
 
-def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corners: int = MIN_CHARUCO_CORNERS) -> BoardView | None:
+def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corners: int = MIN_CHARUCO_CORNERS,
+               partial: bool = False) -> BoardView | None:
     """Find a board's inner corners, in canonical order.
 
     Parameters
@@ -463,11 +685,14 @@ def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corn
         Apply :func:`refine_corners_symmetric` after the detector.
     min_corners : int
         ChArUco: fewest corners that make a view.
+    partial : bool
+        Chessboard: where the whole board is not found, look for part of it
+        (:func:`detect_partial_chessboard`, for intrinsics views).
 
     Returns
     -------
     BoardView or None
-        A chessboard is found whole or not at all; a ChArUco board may be partial.
+        A chessboard is found whole, or (``partial``) in part; a ChArUco board may be partial.
     """
     grey = _grey(image)
     if is_charuco(board):
@@ -478,18 +703,27 @@ def find_board(image: np.ndarray, board: Board, *, refine: bool = True, min_corn
         sp = _spacing_from_ids(c, ids, board)
     else:
         got = detect_chessboard(grey, board)
-        if got is None:
+        c = None
+        if got is not None:
+            raw, method = got
+            c = canonical_order(raw, grey, board)
+            if c is None:
+                logger.debug(f"{method}: the squares' colours do not decide the board's orientation")
+        if c is not None:
+            sp = _local_spacing(c.reshape(board.rows, board.cols, 2)).ravel()
+            c = _subpix(grey, c, float(np.median(sp)))
+            ids = np.arange(board.cols * board.rows)
+        elif partial:
+            part = detect_partial_chessboard(grey, board)
+            if part is None:
+                return None
+            c, ids, method = part
+            sp = _spacing_from_ids(c, ids, board)
+            c = _subpix(grey, c, float(np.median(sp)))
+        else:
             return None
-        raw, method = got
-        c = canonical_order(raw, grey, board)
-        if c is None:
-            logger.debug(f"{method}: the squares' colours do not decide the board's orientation")
-            return None
-        sp = _local_spacing(c.reshape(board.rows, board.cols, 2)).ravel()
-        c = _subpix(grey, c, float(np.median(sp)))
-        ids = np.arange(board.cols * board.rows)
     radius = _symmetric_radius(board, sp)
-    if is_charuco(board):
+    if is_charuco(board) or len(ids) < board.cols * board.rows:
         # a corner whose refinement window leaves the image cannot be refined symmetrically: not used
         h, w = grey.shape
         pad = radius + 2.0

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from calibration.boards import board_from_dict, board_to_dict, is_charuco
-from calibration.corners import BoardView, find_board
+from calibration.corners import BoardView, check_corner0, find_board, orient_corner0
 from calibration.figures import plot_corner_residuals, plot_intrinsics_crossval, plot_laser_points, plot_sensitivity, plot_sheet_crossval
 from calibration.intrinsics import MIN_VIEWS, OUTLIER_FLOOR_PX, IntrinsicsCrossValidation, calibrate_intrinsics, crossvalidate_intrinsics
 from calibration.plan import PoseLine, SheetPlan, plan_sheet_poses, pose_line
@@ -32,6 +32,8 @@ from calibration.sheet import (
     laser_points_on_board,
     laser_signal,
     line_centres,
+    reject_outlier_poses,
+    sheet_margins,
     table_line_points,
 )
 from calibration.world import board_pose, world_pose_from_table
@@ -84,21 +86,26 @@ def _board_name(board: Board) -> str:
     return f"{board.cols}x{board.rows} {'ChArUco board' if is_charuco(board) else 'chessboard'}"
 
 
-def _not_found(board: Board) -> str:
+def _not_found(board: Board, partial: bool = False) -> str:
     if is_charuco(board):
         return f"no {_board_name(board)} found (fewer than 8 corners over two rows and columns)"
-    return f"no whole {_board_name(board)} found (missing, or partly out of view: a ChArUco board can be used partly out of view)"
+    if partial:
+        return f"no {_board_name(board)} found, whole or in part (fewer than 8 of its corners in a regular grid)"
+    return f"no whole {_board_name(board)} found (missing, or partly out of view: only intrinsics views may show part of a chessboard)"
 
 
 @dataclass
 class LaserPose:
-    """One laser pose as measured: its file, laser points and board."""
+    """One laser pose as measured: its file(s), laser points, board, its corners' RMS (px) and the paper's margins (mm)."""
 
     file: str
     points_world: np.ndarray
     board_normal: np.ndarray
     uv_used: np.ndarray
     uv_rejected: np.ndarray
+    corner_rms_px: float = 0.0
+    margins_mm: np.ndarray | None = None
+    off_file: str | None = None
 
 
 @dataclass
@@ -151,12 +158,18 @@ def _finite_or_none(v):
     return v
 
 
-def _board_pose_in(path, what: str, size, board: Board, K, D):
-    """The pose (rvec, tvec, corner RMS px) of the board in one image; its absence is an error."""
+def _board_pose_in(path, what: str, size, board: Board, K, D, corner0: str | None = None, table: bool = False):
+    """The pose (rvec, tvec, corner RMS px) of the board in one image; its absence is an error.
+
+    ``table``: the board defines the world frame, so its corner 0 must be
+    unique (by the board, or ``corner0``: :func:`calibration.corners.orient_corner0`).
+    """
     path = Path(path)
     view = find_board(read_image(path, size, what), board)
     if view is None:
         raise InputError(f"{path}: {_not_found(board)} in the {what}")
+    if table:
+        view = orient_corner0(view, board, corner0)
     return board_pose(view.corners, board, K, D, ids=view.ids)
 
 
@@ -167,16 +180,17 @@ def _intrinsics_views(board: Board, files: list[Path], quiet: bool, skips: _Skip
     used: list[Path] = []
     for p in progress(files, desc="corners", quiet=quiet, unit="view"):
         im = first if p == files[0] else read_image(p, size, "intrinsics image")
-        v = find_board(im, board)
+        v = find_board(im, board, partial=True)
         if v is None:
-            skips.add(p, _not_found(board))
+            skips.add(p, _not_found(board, partial=True))
             continue
         views.append(v)
         used.append(p)
     return size, views, used
 
 
-def _laser_poses(cam: Camera, board: Board, laser_on, laser_off, size, colour: str, margin: float, quiet: bool, skips: _Skips):
+def _laser_poses(cam: Camera, board: Board, laser_on, laser_off, size, colour: str, margin, quiet: bool, skips: _Skips):
+    """Laser points of every pose, world mm; ``margin`` (mm beyond the outer squares) None: the paper found in each image."""
     K, D = cam.camera_matrix, cam.dist_coeffs
     R_wc = cam.R
     poses: list[LaserPose] = []
@@ -189,18 +203,30 @@ def _laser_poses(cam: Camera, board: Board, laser_on, laser_off, size, colour: s
         if view is None:
             skips.add(p_on, _not_found(board) + (f" in {laser_off[k]}" if off is not None else ""), "laser pose skipped")
             continue
-        rb, tb, _ = board_pose(view.corners, board, K, D, ids=view.ids)
+        rb, tb, crms = board_pose(view.corners, board, K, D, ids=view.ids)
         # the raw laser-on minus laser-off difference; cross-sections where a square's
         # edge runs through the stripe are rejected using the laser-off image
         sig = laser_signal(on, off, colour=colour, normalize=False)
-        mask = board_region_mask(cam, board, rb, tb, margin_mm=margin)
-        albedo = cv2.cvtColor(off, cv2.COLOR_BGR2GRAY) if off is not None else None
+        grey_src = cv2.cvtColor(src, cv2.COLOR_BGR2GRAY)
+        found = margin is None
+        m = sheet_margins(grey_src, cam, board, rb, tb) if found else np.full(4, float(margin))
+        mask = board_region_mask(cam, board, rb, tb, margin_mm=m)
+        albedo = grey_src if off is not None else None
         uv = line_centres(sig, mask, albedo=albedo)
-        Xc, keep = laser_points_on_board(uv, cam, board, rb, tb, margin_mm=margin)
+        Xc, keep = laser_points_on_board(uv, cam, board, rb, tb, margin_mm=m)
         if len(Xc) < 10:
-            skips.add(p_on, "fewer than 10 usable laser-line points on the board's squares (no line, or it runs along square edges)", "laser pose skipped")
+            where = (f"the board's sheet (its squares and the paper found beyond them, {', '.join(f'{v:.0f}' for v in m)} mm on its "
+                     "x-, x+, y-, y+ sides)" if found else f"the board's squares and {float(margin):g} mm of margin (--margin)")
+            full = line_centres(sig, np.ones(sig.shape[:2], bool))
+            if len(full) < 10:
+                why = f"no {colour} laser line found in the image (check --laser-colour; give --laser-off images)"
+            else:
+                why = (f"the {colour} laser line misses {where}: only {len(Xc)} usable points there (move the board into the line"
+                       + (", or pass --margin SQUARES if the paper reaches farther)" if found else ", or widen --margin)"))
+            skips.add(p_on, why, "laser pose skipped")
             continue
-        poses.append(LaserPose(str(p_on), (Xc - cam.tvec) @ R_wc, R_wc.T @ rotation_matrix(rb)[:, 2], uv[keep], uv[~keep]))
+        poses.append(LaserPose(str(p_on), (Xc - cam.tvec) @ R_wc, R_wc.T @ rotation_matrix(rb)[:, 2], uv[keep], uv[~keep], float(crms), m,
+                               str(laser_off[k]) if laser_off is not None else None))
         if first_image is None:
             first_image = on
     return poses, first_image
@@ -226,34 +252,70 @@ def _line_record(pose: LaserPose) -> dict:
     return {
         "file": pose.file,
         "points": int(len(P)),
+        "sheet_margins_mm": None if pose.margins_mm is None else [float(v) for v in pose.margins_mm],
         "line_world_mm": [(c + lo * vt[0]).tolist(), (c + hi * vt[0]).tolist()],
         "board_normal": (pose.board_normal / np.linalg.norm(pose.board_normal)).tolist(),
     }
 
 
-def _sheet_from_poses(cam, board, size, sheet_board, poses, pts_world, normals):
-    """The laser sheet (fit and leave-one-pose-out cross-validation), or the plane of a board placed in it."""
+def _drop_bad_views(poses: list[LaserPose], intr, used_files, outlier_floor_px: float) -> tuple[list[LaserPose], dict]:
+    """Laser poses whose board is an outlier view, like the intrinsics': the same file dropped there, or corners as far off."""
+    dropped_views = {str(used_files[i]): intr.drop_reasons[i] for i in intr.dropped}
+    med = float(np.median(intr.per_view_rms)) if len(intr.per_view_rms) else 0.0
+    limit = max(3.0 * med, outlier_floor_px)
+    kept, dropped = [], {}
+    for p in poses:
+        same = [f for f in (p.file, p.off_file) if f is not None and f in dropped_views]
+        if same:
+            dropped[p.file] = f"its view {same[0]} was dropped from the intrinsics ({dropped_views[same[0]]})"
+        elif p.corner_rms_px > limit:
+            dropped[p.file] = (f"its board's corners reproject to {p.corner_rms_px:.3f} px RMS, above the intrinsics views' outlier limit "
+                               f"max(3 x median {med:.3f} px, {outlier_floor_px:g} px) = {limit:.3f} px")
+        else:
+            kept.append(p)
+    return kept, dropped
+
+
+def _sheet_from_poses(cam, board, size, sheet_board, poses, n_given: int, reasons: dict):
+    """The laser sheet (fit, outlier poses dropped, leave-one-pose-out cross-validation), or the plane of a board placed in it.
+
+    ``reasons``: why each laser pose given but not among ``poses`` was left out (for the error when too few are left).
+
+    Returns
+    -------
+    sheet : SheetFit
+    scv : SheetCrossValidation or None
+    poses : list of LaserPose
+        Those kept.
+    dropped : dict
+        ``{file: reason}`` of the poses dropped as outliers of the sheet.
+    """
     K, D, tvec, R_wc = cam.camera_matrix, cam.dist_coeffs, cam.tvec, cam.R
-    scv = None
     if sheet_board is not None:
         rb, tb, _ = _board_pose_in(sheet_board, "sheet-board image", size, board, K, D)
         Rb_w = R_wc.T @ rotation_matrix(rb)
         centre_w = R_wc.T @ (tb - tvec)
         plane = Plane.from_point_normal(centre_w, Rb_w[:, 2]).oriented(1)
-        sheet = SheetFit(plane, 0.0, 0, 0, np.zeros(0, bool), 0.0)
-    else:
-        try:
-            sheet = fit_sheet(pts_world, normals)
-        except ParameterError as exc:  # the points came from the laser-on images
-            raise ParameterError("laser_on", exc.problem) from None
-        if len(poses) >= 3:
-            scv = crossvalidate_sheet(pts_world, normals, fit=sheet)
-            for k in scv.failed_folds:
-                logger.warning(f"{poses[k].file}: without this pose the others fit no plane; the sheet rests on it alone")
-    return sheet, scv
+        return SheetFit(plane, 0.0, 0, 0, np.zeros(0, bool), 0.0), None, poses, {}
+    if len(poses) < 2:
+        shown = "; ".join(f"{Path(f).name}: {why}" for f, why in list(reasons.items())[:2])
+        more = f" (and {len(reasons) - 2} more, in the log)" if len(reasons) > 2 else ""
+        raise ParameterError("laser_on", f"laser points on only {len(poses)} of {n_given} laser pose(s), need 2: {shown}{more}")
+    try:
+        rej = reject_outlier_poses([p.points_world for p in poses], [p.board_normal for p in poses])
+    except ParameterError as exc:  # the points came from the laser-on images
+        raise ParameterError("laser_on", exc.problem) from None
+    dropped = {poses[k].file: why for k, why in rej.dropped.items()}
+    for f, why in dropped.items():
+        logger.warning(f"{f}: {why}; laser pose dropped")
+    kept = [poses[k] for k in rej.kept]
+    if rej.cv is not None:
+        for k in rej.cv.failed_folds:
+            logger.warning(f"{kept[k].file}: without this pose the others fit no plane; the sheet rests on it alone")
+    return rej.fit, rej.cv, kept, dropped
 
 
-def _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline) -> dict:
+def _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline, dropped) -> dict:
     """``rig.json``'s quality: the fits' residuals, the cross-validations, the table-line check, what was skipped."""
     return {
         "intrinsics_rms_px": intr.rms,
@@ -274,6 +336,7 @@ def _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet
         "laser_plane_method": "laser-line fit" if sheet_board is None else "board in the sheet",
         "laser_points": sheet.n_points,
         "laser_poses": len(pts_world),
+        "laser_poses_dropped": dict(dropped),
         "laser_max_board_angle_deg": sheet.max_board_angle_deg,
         "laser_plane_cv_mm": scv.loo_rms_mm if scv else None,
         "laser_plane_error_mm": scv.error_mm if scv else None,
@@ -316,13 +379,14 @@ def calibrate(
     laser_off: list | None = None,
     sheet_board=None,
     laser_colour: str = "red",
-    margin_fraction: float = DEFAULT_MARGIN_FRACTION,
+    margin_fraction: float | None = DEFAULT_MARGIN_FRACTION,
     figures: str | os.PathLike | None = None,
     quiet: bool = True,
     reference=None,
     reference_off=None,
     outlier_floor_px: float = OUTLIER_FLOOR_PX,
     limits: dict | None = None,
+    corner0: str | None = None,
 ) -> CalibrationReport:
     """Calibrate camera, world frame and laser sheet from image files, and judge the result.
 
@@ -347,11 +411,12 @@ def calibrate(
         (its printed face aligned with the laser light); the sheet is then that
         board's plane, i.e. the direct image-to-sheet map some labs use.
     laser_colour : str
-    margin_fraction : float
+    margin_fraction : float, optional
         Where laser points are taken, relative to the outline of the board's
-        outer squares, in squares: negative insets it (default -0.1: the
-        board's own squares only, off its printed margin), positive trusts
-        that much of the margin to be flat.
+        outer squares, in squares.  Default None: the whole sheet of paper,
+        squares and white margin, as far as it is found to reach in each
+        image (:func:`calibration.sheet.sheet_margins`); a number overrides
+        it (negative insets the outline: -0.1 keeps to the squares).
     figures : path, optional
         Folder for ``corners_worst.png``, ``laser_points.png``,
         ``intrinsics_crossval.png`` and ``sheet_crossval.png``.
@@ -365,6 +430,17 @@ def calibrate(
         An intrinsics view is dropped only above this RMS (and 3x the median).
     limits : dict, optional
         Overrides of :data:`calibration.quality.LIMITS` for the verdict.
+    corner0 : str, optional
+        Where the table board's corner 0 lies in the table image (``top-left``,
+        ``top-right``, ``bottom-left``, ``bottom-right``): needed for a
+        symmetric chessboard (odd x odd or even x even squares), checked
+        against the pattern of any other.
+
+    Laser poses are dropped like intrinsics views (``laser_poses_dropped``
+    in the quality, with the reasons): a pose whose image was dropped from
+    the intrinsics, whose board's corners are as far off as such a view's,
+    or that, held out, lies off the sheet of the others
+    (:func:`calibration.sheet.reject_outlier_poses`); the verdict comes after.
 
     Returns
     -------
@@ -384,6 +460,7 @@ def calibrate(
         raise ParameterError("reference_off", "given without reference (the laser-on frame of the bare table)")
     if not intrinsics:
         raise ParameterError("intrinsics", "no images given")
+    corner0 = check_corner0(board, corner0)
     skips = _Skips()
     size, views, used_files = _intrinsics_views(board, intrinsics, quiet, skips)
     if len(views) < MIN_VIEWS:
@@ -402,22 +479,28 @@ def calibrate(
         logger.info(f"intrinsics not cross-validated: {exc.problem}")
         icv = None
     # world frame
-    r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D)
+    r_bc, t_bc, table_rms = _board_pose_in(table, "table image", size, board, K, D, corner0=corner0, table=True)
     rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
     cam = Camera(K, D, rvec, tvec, size)
     # laser sheet
-    margin = margin_fraction * board.square_mm
+    margin = None if margin_fraction is None else margin_fraction * board.square_mm
     poses, fig_image = _laser_poses(cam, board, laser_on, laser_off, size, laser_colour, margin, quiet, skips)
+    poses, dropped = _drop_bad_views(poses, intr, used_files, outlier_floor_px)
+    for f, why in dropped.items():
+        logger.warning(f"{f}: {why}; laser pose dropped")
+    reasons = {f: why for f, why in skips.reasons.items() if f in {str(p) for p in laser_on}} | dropped
+    sheet, scv, poses, dropped_sheet = _sheet_from_poses(cam, board, size, sheet_board, poses, len(laser_on), reasons)
+    dropped.update(dropped_sheet)
     pts_world = [p.points_world for p in poses]
     normals = [p.board_normal for p in poses]
-    sheet, scv = _sheet_from_poses(cam, board, size, sheet_board, poses, pts_world, normals)
+    fig_image = read_image(poses[0].file, size) if poses and figures is not None else None
     tline = None
     if reference is not None:
         _, ref_pts = _reference_line(cam, reference, reference_off, size, laser_colour)
         tline = check_table_line(sheet.plane, ref_pts)
         if abs(tline.offset_mm) > 0.3:
             logger.warning(f"{reference}: the laser line on the table lies {tline.offset_mm:+.2f} mm from where the sheet meets z = 0")
-    quality = _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline)
+    quality = _quality(intr, icv, views, board, used_files, skips, table_rms, sheet, sheet_board, pts_world, scv, poses, tline, dropped)
     quality.update(sensitivity(cam, sheet.plane))  # the set-up's, not the calibration's: mm of height per pixel, ray angle
     quality = {k: _finite_or_none(v) for k, v in quality.items()}
     quality["sensitivity_warnings"] = sensitivity_warnings(quality)
@@ -428,7 +511,8 @@ def calibrate(
     quality["verdict_reason"] = reason
     (logger.warning if level == "redo" else logger.info)(f"calibration verdict: {level} ({reason})")
     extra = {
-        "world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg)},
+        "world_frame": {"origin_xy": [float(origin_xy[0]), float(origin_xy[1])], "yaw_deg": float(yaw_deg),
+                        **({"corner0": str(corner0)} if corner0 is not None else {})},
         "board_detail": board_to_dict(board),
         "laser_pose_lines": [_line_record(p) for p in poses],
     }
@@ -474,6 +558,7 @@ def check_rig(rig: Rig, images: list, *, table=None, origin_xy=None, yaw_deg=Non
             _, _, rms = board_pose(v.corners, board, cam.camera_matrix, cam.dist_coeffs, ids=v.ids)
             row["pose_rms_px"] = rms
             if is_table:
+                v = orient_corner0(v, board, wf.get("corner0"))
                 a = np.deg2rad(yw)
                 Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
                 Xw = v.object_points(board) @ Rz.T + np.array([ox[0], ox[1], 0.0])
@@ -506,10 +591,11 @@ def plan_calibration(
     laser_on: list | None = None,
     laser_off: list | None = None,
     laser_colour: str | None = None,
-    margin_fraction: float = DEFAULT_MARGIN_FRACTION,
+    margin_fraction: float | None = DEFAULT_MARGIN_FRACTION,
     height_range: tuple[float, float] = (0.0, 100.0),
     target_mm: float = 0.05,
     quiet: bool = True,
+    corner0: str | None = None,
 ) -> tuple[SheetPlan, list[str]]:
     """Which laser poses are still missing: from a rig (camera and sheet) and/or the current views.
 
@@ -555,7 +641,7 @@ def plan_calibration(
         if len(views) < MIN_VIEWS:
             raise ParameterError("intrinsics", f"found a usable {_board_name(board)} in only {len(views)} of {len(intrinsics)} image(s); need at least {MIN_VIEWS}")
         intr = calibrate_intrinsics([v.object_points(board) for v in views], [v.corners for v in views], size)
-        r_bc, t_bc, _ = _board_pose_in(table, "table image", size, board, intr.camera_matrix, intr.dist_coeffs)
+        r_bc, t_bc, _ = _board_pose_in(table, "table image", size, board, intr.camera_matrix, intr.dist_coeffs, corner0=corner0, table=True)
         rvec, tvec = world_pose_from_table(r_bc, t_bc, origin_xy=origin_xy, yaw_deg=yaw_deg)
         cam = Camera(intr.camera_matrix, intr.dist_coeffs, rvec, tvec, size)
         sheet = None
@@ -568,7 +654,8 @@ def plan_calibration(
         laser_off = [Path(p) for p in laser_off] if laser_off else None
         if laser_off is not None and len(laser_off) != len(laser_on):
             raise ParameterError("laser_off", f"{len(laser_off)} files but {len(laser_on)} laser-on files; they pair in sorted order")
-        new, _ = _laser_poses(cam, board, laser_on, laser_off, cam.image_size, colour, margin_fraction * board.square_mm, quiet, skips)
+        margin = None if margin_fraction is None else margin_fraction * board.square_mm
+        new, _ = _laser_poses(cam, board, laser_on, laser_off, cam.image_size, colour, margin, quiet, skips)
     if sheet is None:
         if len(new) >= 2:
             try:

@@ -2,9 +2,10 @@
 
 Per pose: the board's plane (from its corners), the laser pixels (by colour,
 laser-on minus laser-off when a pair is given), a sub-pixel centre across the
-line, only on the board's own squares (by default a tenth of a square in
-from their outline: never the printed margin, nor the table where the line
-runs off the board), back-projected onto the board plane.  Over all poses:
+line, only on the board's sheet of paper -- its squares and the white
+margin around them, as far as the paper is found to reach in the image
+(:func:`sheet_margins`), never beyond its edge onto the frame, the table or
+whatever lies behind -- back-projected onto the board plane.  Over all poses:
 RANSAC, then least squares.  Checks without ground truth: leave-one-pose-out
 cross-validation (:func:`crossvalidate_sheet`) and the line seen on the bare
 table (:func:`check_table_line`).  Pure functions on arrays; world and camera
@@ -38,12 +39,19 @@ __all__ = [
     "table_line_points",
     "check_table_line",
     "DEFAULT_MARGIN_FRACTION",
+    "MAX_MARGIN_SQUARES",
+    "sheet_margins",
+    "reject_outlier_poses",
+    "PoseRejection",
+    "LOO_FLOOR_MM",
 ]
 
-#: Default paper trusted beyond the outer squares, in squares: negative, an inset.  Laser points come from the
-#: board's own squares only, a tenth of a square in from their outline (a real board's margin may curl, or be
-#: narrower than assumed, and the line leaving the squares is blurred against whatever lies beyond).
-DEFAULT_MARGIN_FRACTION = -0.1
+#: Default paper trusted beyond the outer squares, in squares: None, found in the image (:func:`sheet_margins`).
+#: A number overrides it (negative: an inset, e.g. -0.1 keeps to the squares, a tenth of a square in from their outline).
+DEFAULT_MARGIN_FRACTION = None
+#: The farthest, in squares, the paper is looked for beyond the outer squares (a margin as bright as the
+#: background with no visible edge is taken to end there).
+MAX_MARGIN_SQUARES = 2.0
 
 
 def laser_signal(on: np.ndarray, off: np.ndarray | None = None, *, colour: str = "red", normalize: bool = True) -> np.ndarray:
@@ -79,10 +87,17 @@ def laser_signal(on: np.ndarray, off: np.ndarray | None = None, *, colour: str =
     return (on[:, :, m] - on[:, :, others].mean(axis=2)).astype(np.float32)
 
 
-def _board_outline_px(camera: Camera, board: Board, rvec_bc, tvec_bc, margin_mm: float, n: int = 40) -> np.ndarray:
+def _margins4(margin_mm) -> np.ndarray:
+    """Per-side margins (4,) mm beyond the outer squares: ``[x-, x+, y-, y+]`` from one number or four."""
+    m = np.asarray(margin_mm, dtype=np.float64).ravel()
+    return np.repeat(m, 4) if m.size == 1 else m[:4]
+
+
+def _board_outline_px(camera: Camera, board: Board, rvec_bc, tvec_bc, margin_mm, n: int = 40) -> np.ndarray:
     s = board.square_mm
-    x0, x1 = -s - margin_mm, board.cols * s + margin_mm
-    y0, y1 = -s - margin_mm, board.rows * s + margin_mm
+    mx0, mx1, my0, my1 = _margins4(margin_mm)
+    x0, x1 = -s - mx0, board.cols * s + mx1
+    y0, y1 = -s - my0, board.rows * s + my1
     t = np.linspace(0, 1, n, endpoint=False)
     edges = [
         np.column_stack([x0 + t * (x1 - x0), np.full(n, y0)]),
@@ -96,15 +111,106 @@ def _board_outline_px(camera: Camera, board: Board, rvec_bc, tvec_bc, margin_mm:
     return uv.reshape(-1, 2)
 
 
-def board_region_mask(camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm: float) -> np.ndarray:
+def board_region_mask(camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm) -> np.ndarray:
     """Boolean mask (H, W) of the board's paper seen in the image: squares plus ``margin_mm``.
 
     ``camera`` supplies intrinsics and image size; the pose is board-to-camera.
+    ``margin_mm``: one margin for every side, or four ``[x-, x+, y-, y+]``
+    (:func:`sheet_margins`).
     """
     uv = _board_outline_px(camera, board, rvec_bc, tvec_bc, margin_mm)
     mask = np.zeros((camera.height, camera.width), np.uint8)
     cv2.fillPoly(mask, [np.round(uv * 16).astype(np.int32).reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
+
+
+def sheet_margins(grey: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, max_margin_mm: float | None = None,
+                  n_profiles: int = 24) -> np.ndarray:
+    """How far the board's paper reaches beyond its outer squares, side by side, as seen in the image: (4,) mm.
+
+    Along ``n_profiles`` lines across each side of the squares' outline
+    (board frame, outwards), the image is sampled every half pixel.  The
+    paper is what stays brighter than halfway between the outer squares'
+    black and white and changes by less than 12 % of that contrast over two
+    pixels: it ends where it meets the frame, the table or the background
+    (darker, or a step), at the image's edge, or at ``max_margin_mm``.
+    Each profile's run, less 2.5 px (the edge's blur), is its margin; a
+    side's margin is the lower quartile of its profiles' (a clip or a finger
+    on the paper shortens a few), never less than a tenth of a square
+    inside the squares.
+
+    Parameters
+    ----------
+    grey : ndarray (H, W)
+        The pose's image (laser off where there is one), grey levels.
+    camera : Camera
+        Intrinsics and image size.
+    board : Board
+    rvec_bc, tvec_bc : array (3,)
+        Board-to-camera pose.
+    max_margin_mm : float, optional
+        Default :data:`MAX_MARGIN_SQUARES` squares.
+
+    Returns
+    -------
+    ndarray (4,)
+        Margins, mm, beyond the outer squares: ``[x-, x+, y-, y+]``
+        (x- the side at ``x = -square``, y+ the one at ``y = rows * square``).
+    """
+    s = float(board.square_mm)
+    mmax = MAX_MARGIN_SQUARES * s if max_margin_mm is None else float(max_margin_mm)
+    img = cv2.GaussianBlur(np.asarray(grey, dtype=np.float32), (0, 0), 0.7)
+    H, W = img.shape[:2]
+    K, D = camera.camera_matrix, camera.dist_coeffs
+    rv, tv = np.asarray(rvec_bc, float), np.asarray(tvec_bc, float)
+    x_lo, x_hi, y_lo, y_hi = -s, board.cols * s, -s, board.rows * s
+    # (edge point at t, outward unit vector) per side
+    sides = [
+        (lambda t: np.column_stack([np.full_like(t, x_lo), t]), np.array([-1.0, 0.0]), (y_lo, y_hi)),
+        (lambda t: np.column_stack([np.full_like(t, x_hi), t]), np.array([1.0, 0.0]), (y_lo, y_hi)),
+        (lambda t: np.column_stack([t, np.full_like(t, y_lo)]), np.array([0.0, -1.0]), (x_lo, x_hi)),
+        (lambda t: np.column_stack([t, np.full_like(t, y_hi)]), np.array([0.0, 1.0]), (x_lo, x_hi)),
+    ]
+    out = np.full(4, -0.1 * s)
+
+    def project(P2):
+        P = np.column_stack([P2, np.zeros(len(P2))])
+        uv, _ = cv2.projectPoints(P, rv, tv, K, D)
+        return uv.reshape(-1, 2)
+
+    for k, (edge, nrm, (a, b)) in enumerate(sides):
+        t = np.linspace(a + 0.25 * s, b - 0.25 * s, n_profiles)
+        mid = edge(np.array([0.5 * (a + b)]))
+        px_per_mm = float(np.linalg.norm(np.diff(project(np.vstack([mid, mid + nrm])), axis=0)))
+        if not np.isfinite(px_per_mm) or px_per_mm <= 1e-3:
+            continue
+        step = 0.5 / px_per_mm
+        d = np.arange(-0.45 * s, mmax + step, step)[:4000]
+        E = edge(t)
+        P2 = E[:, None, :] + d[None, :, None] * nrm[None, None, :]
+        uv = project(P2.reshape(-1, 2)).reshape(len(t), len(d), 2)
+        inside = (uv[..., 0] >= 0) & (uv[..., 0] <= W - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= H - 1) & np.isfinite(uv).all(axis=2)
+        m = np.ascontiguousarray(np.where(inside[..., None], uv, -10.0), dtype=np.float32)
+        v = cv2.remap(img, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        v = np.where(inside, v, np.nan)
+        sq = v[:, (d < -0.1 * s)]
+        if not np.isfinite(sq).any():
+            continue
+        white, black = np.nanpercentile(sq, 90), np.nanpercentile(sq, 10)
+        contrast = white - black
+        if not contrast > 10.0:
+            continue
+        thr = black + 0.5 * contrast
+        lag = 4  # two pixels
+        i0 = int(np.searchsorted(d, 3.0 / px_per_mm))
+        margins = []
+        for row in v:
+            j = i0
+            while j < len(d) and np.isfinite(row[j]) and row[j] > thr and abs(row[j] - row[j - lag]) < 0.12 * contrast:
+                j += 1
+            margins.append(d[min(j, len(d) - 1)] - 2.5 / px_per_mm if j > i0 else -0.1 * s)
+        out[k] = max(float(np.percentile(margins, 25)), -0.1 * s)
+    return out
 
 
 def line_centres(
@@ -232,8 +338,10 @@ def line_centres(
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 
-def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
+def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm) -> tuple[np.ndarray, np.ndarray]:
     """Back-project line pixels (M, 2) onto the board's plane; keep those on the paper.
+
+    ``margin_mm``: the paper beyond the outer squares, one number or four ``[x-, x+, y-, y+]``.
 
     Returns
     -------
@@ -253,10 +361,11 @@ def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc,
     X = s[:, None] * d
     b = (X - t) @ R
     sq = board.square_mm
+    mx0, mx1, my0, my1 = _margins4(margin_mm)
     keep = (
         np.isfinite(s) & (s > 0)
-        & (b[:, 0] >= -sq - margin_mm) & (b[:, 0] <= board.cols * sq + margin_mm)
-        & (b[:, 1] >= -sq - margin_mm) & (b[:, 1] <= board.rows * sq + margin_mm)
+        & (b[:, 0] >= -sq - mx0) & (b[:, 0] <= board.cols * sq + mx1)
+        & (b[:, 1] >= -sq - my0) & (b[:, 1] <= board.rows * sq + my1)
     )
     return X[keep], keep
 
@@ -344,7 +453,9 @@ def fit_sheet(
     for i in range(len(N)):
         for j in range(i + 1, len(N)):
             ang = max(ang, float(np.degrees(np.arccos(np.clip(abs(N[i] @ N[j]), -1, 1)))))
-    if len(N) < 2 or ang < min_board_angle_deg:
+    if len(N) < 2:
+        raise ParameterError("board_normals", f"laser points on {len(N)} board pose(s); the sheet needs at least 2 (tilted differently)")
+    if ang < min_board_angle_deg:
         raise ParameterError(
             "board_normals",
             f"the laser boards are all parallel (largest angle between them {ang:.1f} deg, need {min_board_angle_deg:g}); tilt the board differently between poses"
@@ -609,3 +720,93 @@ def check_table_line(plane: Plane, points: np.ndarray) -> TableLineCheck:
         raise ParameterError("plane", "the sheet is horizontal: it never meets the table")
     off = plane.signed_distance(P) / nh
     return TableLineCheck(float(np.mean(off)), float(np.sqrt(np.mean(off**2))), len(P), P)
+
+
+#: A laser pose is an outlier only if, held out, it lies farther than this (mm RMS) off the sheet of the others.
+LOO_FLOOR_MM = 0.5
+
+
+@dataclass
+class PoseRejection:
+    """Result of :func:`reject_outlier_poses`.
+
+    Attributes
+    ----------
+    kept : list of int
+        Indices of the poses kept.
+    dropped : dict
+        ``{index: reason}`` of the poses dropped, in the order dropped.
+    fit : SheetFit
+        The sheet fitted to the poses kept.
+    cv : SheetCrossValidation or None
+        Its leave-one-pose-out cross-validation (None with fewer than 3 poses).
+    """
+
+    kept: list
+    dropped: dict
+    fit: SheetFit
+    cv: SheetCrossValidation | None
+
+
+def reject_outlier_poses(
+    points: list[np.ndarray],
+    board_normals: list[np.ndarray],
+    *,
+    floor_mm: float = LOO_FLOOR_MM,
+    factor: float = 5.0,
+    min_poses: int = 3,
+    **fit_kw,
+) -> PoseRejection:
+    """Drop laser poses that the others do not predict, one at a time, worst first.
+
+    Held out (:func:`crossvalidate_sheet`), a pose is an outlier when its
+    robust RMS distance from the sheet of the other poses exceeds both
+    ``floor_mm`` and the other poses' median plus ``factor`` times their
+    MAD (1.4826-scaled): on clean poses, which lie a few hundredths of a
+    millimetre off, no pose is "far above the others" enough; a pose whose
+    board was misplaced by centimetres is.  After each drop the sheet and
+    the cross-validation are redone; at least ``min_poses`` are kept.
+
+    Parameters
+    ----------
+    points, board_normals :
+        As for :func:`fit_sheet` (world mm).
+    floor_mm, factor : float
+    min_poses : int
+    **fit_kw
+        Passed to :func:`fit_sheet`.
+
+    Returns
+    -------
+    PoseRejection
+
+    Raises
+    ------
+    ParameterError
+        From :func:`fit_sheet`, when all the poses fit no sheet.
+    """
+    kept = list(range(len(points)))
+    dropped: dict[int, str] = {}
+    while True:
+        P = [points[i] for i in kept]
+        N = [board_normals[i] for i in kept]
+        fit = fit_sheet(P, N, **fit_kw)
+        cv = crossvalidate_sheet(P, N, fit=fit, **fit_kw) if len(kept) >= 3 else None
+        if cv is None or len(kept) <= min_poses:
+            return PoseRejection(kept, dropped, fit, cv)
+        r = cv.per_pose_rms_mm
+        if not np.isfinite(r).any():
+            return PoseRejection(kept, dropped, fit, cv)
+        worst = int(np.nanargmax(r))
+        others = np.delete(r, worst)
+        others = others[np.isfinite(others)]
+        if len(others) < 2:
+            return PoseRejection(kept, dropped, fit, cv)
+        med = float(np.median(others))
+        mad = 1.4826 * float(np.median(np.abs(others - med)))
+        limit = max(floor_mm, med + factor * mad)
+        if not r[worst] > limit:
+            return PoseRejection(kept, dropped, fit, cv)
+        dropped[kept[worst]] = (f"held out, it lies {r[worst]:.2f} mm RMS off the sheet of the other poses (limit max({floor_mm:g} mm, "
+                                f"median {med:.3f} + {factor:g} x MAD {mad:.3f}) = {limit:.3f} mm)")
+        del kept[worst]

@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--intrinsics", nargs="+", metavar="GLOB", help="views of the board for the intrinsics (files or quoted globs)")
     parser.add_argument("--table", metavar="IMAGE", help="the table board lying on z = 0 (world frame)")
     parser.add_argument("--origin", default="0,0", metavar="X,Y", help="world x,y in mm of the table board's corner 0")
+    parser.add_argument("--corner0", metavar="CORNER",
+                        help="where the table board's corner 0 lies in the table image: top-left, top-right, bottom-left or bottom-right "
+                             "(needed for a chessboard with odd x odd or even x even squares, which has no unique corner 0)")
     parser.add_argument("--yaw", type=float, default=0.0, metavar="DEG", help="table board x axis from world x, degrees")
     parser.add_argument("--laser-on", nargs="+", metavar="GLOB", help="boards crossed by the laser line")
     parser.add_argument("--laser-off", nargs="+", metavar="GLOB", help="the same poses with the laser off (paired in sorted order)")
@@ -66,8 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--laser-colour", "--laser-color", default=None, choices=LASER_COLOURS, help="default red (with --plan --rig: the rig's)")
     parser.add_argument(
         "--margin", type=float, default=DEFAULT_MARGIN_FRACTION, metavar="SQUARES",
-        help=f"where laser points are taken, from the outline of the outer squares, in squares: negative insets "
-             f"(default {DEFAULT_MARGIN_FRACTION:g}: the squares only), positive trusts that much printed margin",
+        help="where laser points are taken, from the outline of the outer squares, in squares (default: the whole sheet, squares "
+             "and white margin, as far as the paper is found to reach in each image); negative insets (-0.1: the squares only), "
+             "positive trusts that much printed margin",
     )
     parser.add_argument("--outlier-floor", type=float, default=OUTLIER_FLOOR_PX, metavar="PX",
                         help=f"drop an intrinsics view only above this RMS as well as 3x the median (default {OUTLIER_FLOOR_PX:g})")
@@ -124,6 +128,7 @@ def _run_plan(args) -> int:
         height_range=_pair(args.heights, "--heights", "0,100"),
         target_mm=args.target,
         quiet=args.quiet,
+        corner0=args.corner0,
     )
     for n in notes:
         print(f"# {n}")
@@ -161,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
         reference=expand_paths([args.reference], "reference")[0] if args.reference else None,
         reference_off=expand_paths([args.reference_off], "reference_off")[0] if args.reference_off else None,
         outlier_floor_px=args.outlier_floor,
+        corner0=args.corner0,
     )
     save_rig(rep.rig, args.output)
     if not args.quiet:

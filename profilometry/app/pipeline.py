@@ -248,6 +248,8 @@ def _step_rig(run: _Run) -> Path:
         # a chessboard or a ChArUco board ("charuco:9x6[:DICT]", marker_mm): the same parser as calibrate --board
         board = parse_board(cal.get("board", "9x6"), cal.get("square_mm", 25.0), cal.get("marker_mm"))
     params = {k: cal.get(k) for k in ("board", "square_mm", "marker_mm", "origin_mm", "yaw_deg", "laser_colour")}
+    if "corner0" in cal:  # only when given: an earlier run's fingerprint stays valid
+        params["corner0"] = cal["corner0"]
     inputs = [cal["intrinsics"], cal["table"], cal["laser_on"]] + [cal[k] for k in ("laser_off", "reference", "reference_off") if k in cal]
 
     def do():
@@ -265,6 +267,7 @@ def _step_rig(run: _Run) -> Path:
                 reference_off=cal.get("reference_off"),
                 figures=run.out / "calibration",
                 quiet=run.quiet,
+                corner0=cal.get("corner0"),
             )
         save_rig(rep.rig, rig_path)
 

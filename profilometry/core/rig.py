@@ -24,6 +24,15 @@ class Board:
     rows: int = 6
     square_mm: float = 25.0
 
+    @property
+    def symmetric(self) -> bool:
+        """True when a half turn maps the printed pattern onto itself (COLS+1 and ROWS+1 squares both odd or both even).
+
+        Such a board has no unique corner 0: fine for intrinsics and laser poses, but
+        the table board that defines the world frame then needs corner 0 stated.
+        """
+        return (self.cols + self.rows) % 2 == 0
+
     def object_points(self) -> np.ndarray:
         """Board-frame corner positions (cols*rows, 3) in mm, canonical order: index = j*cols + i."""
         i, j = np.meshgrid(np.arange(self.cols), np.arange(self.rows))
@@ -41,8 +50,6 @@ class Board:
             raise ParameterError("board", f"expected COLSxROWS such as 9x6, got {board!r}") from None
         if c < 2 or r < 2:
             raise ParameterError("board", f"need at least 2x2 inner corners, got {board!r}")
-        if (c + r) % 2 == 0:
-            raise ParameterError("board", f"{board} has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd")
         if not square_mm > 0:
             raise ParameterError("square_mm", f"must be positive, got {square_mm}")
         return cls(c, r, float(square_mm))

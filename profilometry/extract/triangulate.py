@@ -62,6 +62,7 @@ lines over 10 mm, with a bias at the kink of 0.1 to 0.2 mm for both.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -69,7 +70,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, median_filter, uniform_filter1d
 
 from profilometry.core.errors import ParameterError
-from profilometry.core.geometry import Camera, Plane, pixels_to_world_on_plane, project_points
+from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, pixels_to_world_on_plane, project_points
 
 __all__ = ["SearchBand", "line_axis", "search_band", "line_pixels", "pixels_to_sheet", "shifted_sheet",
            "sheet_y_at_origin", "smooth_resample"]
@@ -135,13 +136,37 @@ def line_axis(camera: Camera, sheet: Plane, x_range=(0.0, 300.0)) -> int:
     return 0 if d[0] >= d[1] else 1
 
 
+#: Pixel step of the grid of camera rays :func:`search_band` casts onto the sheet (the band is dilated by as much).
+BAND_RAY_STEP_PX = 4
+
+
+@functools.lru_cache(maxsize=4)
+def _ray_grid(K_bytes: bytes, d_bytes: bytes, w: int, h: int, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel columns (nx,), rows (ny,) and their undistorted normalized coordinates (ny, nx, 2) every ``step`` px."""
+    K = np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3)
+    dist = np.frombuffer(d_bytes, dtype=np.float64)
+    cam = Camera(K, dist, np.zeros(3), np.zeros(3), (w, h))
+    us = np.unique(np.r_[np.arange(0, w, step), w - 1]).astype(np.float64)
+    vs = np.unique(np.r_[np.arange(0, h, step), h - 1]).astype(np.float64)
+    uu, vv = np.meshgrid(us, vs)
+    xy = pixels_to_normalized(cam, np.column_stack([uu.ravel(), vv.ravel()])).reshape(len(vs), len(us), 2)
+    for a in (us, vs, xy):
+        a.setflags(write=False)
+    return us, vs, xy
+
+
 def search_band(camera: Camera, sheet: Plane, *, x_range=(0.0, 300.0), z_range=(-5.0, 150.0), margin_px: int = 8,
                 axis: int | None = None, samples: int = 400) -> SearchBand:
     """Image region where the sheet can show a surface with heights in ``z_range`` over ``x_range``.
 
-    The quadrilateral ``x in x_range, z in z_range`` on the sheet is projected
-    (its edges sampled densely, so distortion bends them correctly), filled,
-    and dilated by ``margin_px``.
+    Camera rays through a grid of pixels (every :data:`BAND_RAY_STEP_PX`,
+    the image's last row and column included) are intersected with the
+    sheet; the band is where a ray meets it in front of the camera with
+    ``x`` in ``x_range`` and ``z`` in ``z_range``, dilated by ``margin_px``
+    plus the grid step.  Going from the pixels to the sheet (rather than
+    projecting the sheet's quadrilateral) keeps the band right however wide
+    ``z_range`` is: parts of the sheet behind the camera, or beyond the
+    field where the lens model folds back, are never in it.
 
     Parameters
     ----------
@@ -153,32 +178,41 @@ def search_band(camera: Camera, sheet: Plane, *, x_range=(0.0, 300.0), z_range=(
         Extra pixels on every side (stripe half width, calibration error).
     axis : int, optional
         Force the search axis (default: :func:`line_axis`).
+    samples : int
+        Unused (kept for callers of the earlier outline-projecting band).
 
     Returns
     -------
     SearchBand
+
+    Raises
+    ------
+    ParameterError
+        Naming ``z_range`` when no pixel sees that part of the sheet.
     """
     W, H = camera.image_size
     if axis is None:
         axis = line_axis(camera, sheet, x_range)
-    xa, xb = float(x_range[0]), float(x_range[1])
-    za, zb = float(z_range[0]), float(z_range[1])
-    t = np.linspace(0.0, 1.0, samples)
-    edges = np.concatenate([
-        _sheet_points(sheet, xa + t * (xb - xa), za),
-        _sheet_points(sheet, xb, za + t * (zb - za)),
-        _sheet_points(sheet, xb - t * (xb - xa), zb),
-        _sheet_points(sheet, xa, zb - t * (zb - za)),
-    ])
-    uv = project_points(camera, edges)
-    uv = uv[np.isfinite(uv).all(axis=1)]
+    xa, xb = sorted((float(x_range[0]), float(x_range[1])))
+    za, zb = sorted((float(z_range[0]), float(z_range[1])))
+    step = BAND_RAY_STEP_PX
+    us, vs, xy = _ray_grid(np.ascontiguousarray(camera.camera_matrix, dtype=np.float64).tobytes(),
+                           np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64).ravel().tobytes(), int(W), int(H), step)
+    d = np.concatenate([xy, np.ones(xy.shape[:2] + (1,))], axis=2) @ camera.R  # world directions (ny, nx, 3)
+    c = camera.centre
+    n = sheet.normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (sheet.d - float(n @ c)) / (d @ n)
+        X = c + t[..., None] * d
+    hit = np.isfinite(t) & (t > 0) & (X[..., 0] >= xa) & (X[..., 0] <= xb) & (X[..., 2] >= za) & (X[..., 2] <= zb)
+    if not hit.any():
+        raise ParameterError("z_range", f"no pixel sees the sheet in front of the camera at heights {za:g} to {zb:g} mm over x {xa:g} to "
+                                        f"{xb:g} mm; give the heights the surface can have (default -5,150)")
     mask = np.zeros((H, W), np.uint8)
-    if len(uv) >= 3:
-        # clip far-away points so that cv2's fixed-point arithmetic stays valid
-        uv = np.clip(uv, -4 * max(W, H), 5 * max(W, H))
-        cv2.fillPoly(mask, [np.rint(uv * 16).astype(np.int32).reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=4)
-    if margin_px > 0:
-        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * margin_px + 1, 2 * margin_px + 1)))
+    iv, iu = np.nonzero(hit)
+    mask[vs[iv].astype(np.int64), us[iu].astype(np.int64)] = 1
+    r = int(margin_px) + step
+    mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1)))
     m = mask.astype(bool)
     if axis == 1:
         m = m.T
@@ -186,10 +220,7 @@ def search_band(camera: Camera, sheet: Plane, *, x_range=(0.0, 300.0), z_range=(
     any_ = m.any(axis=0)
     lo = np.where(any_, np.argmax(m, axis=0), 0)
     hi = np.where(any_, n_search - 1 - np.argmax(m[::-1], axis=0), -1)
-    if any_.any():
-        start, stop = int(lo[any_].min()), int(hi[any_].max()) + 1
-    else:
-        start, stop = 0, 0
+    start, stop = int(lo[any_].min()), int(hi[any_].max()) + 1
     return SearchBand(int(axis), lo.astype(np.int64), hi.astype(np.int64), start, stop)
 
 

@@ -30,6 +30,7 @@ A library function that rejects a value taken from the file raises a
     table = "cal/table.png"
     origin_mm = [30.0, 175.0]
     yaw_deg = 0.0
+    # corner0 = "bottom-left"       # a board with no unique corner 0 (odd x odd squares): where it lies in the table image
     laser_on = "cal/laser/*_on.png"
     laser_off = "cal/laser/*_off.png"
     laser_colour = "red"
@@ -171,7 +172,7 @@ SCHEMA: dict[str, dict[str, object]] = {
     "calibration": {
         "rig": _PATH, "board": str, "square_mm": Num(0, 1e4, lo_open=True), "intrinsics": _GLOB, "table": _PATH,
         "origin_mm": Pair(LENGTH_MM), "yaw_deg": Num(-360.0, 360.0), "laser_on": _GLOB, "laser_off": _GLOB, "laser_colour": str,
-        "marker_mm": Num(0, 1e4, lo_open=True), "reference": _PATH, "reference_off": _PATH,
+        "marker_mm": Num(0, 1e4, lo_open=True), "reference": _PATH, "reference_off": _PATH, "corner0": str,
     },
     "video": {"source": _GLOB, "reference": _PATH, "x_range_mm": Pair(LENGTH_MM, increasing=True), "dx_mm": Num(0, 1e4, lo_open=True),
               "traverse": _PATH, "t0_s": Num(-TIME_S, TIME_S), "fps": Num(0, 1e6, lo_open=True)},
@@ -214,6 +215,7 @@ STEP_KEYS: dict[str, dict[str, tuple[tuple[str, str], ...]]] = {
         "marker_mm": (("calibration", "marker_mm"),),
         "reference": (("calibration", "reference"),),
         "reference_off": (("calibration", "reference_off"),),
+        "corner0": (("calibration", "corner0"),),
     },
     "extract": {
         "source": (("{source}", "source"),),

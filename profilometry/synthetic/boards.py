@@ -58,6 +58,8 @@ __all__ = [
     "random_laser_poses",
     "partial_board_poses",
     "render_calibration_set",
+    "render_photo_set",
+    "image_corner_of_corner0",
     "camera_to_dict",
     "camera_from_dict",
     "example_camera",
@@ -760,6 +762,7 @@ def random_laser_poses(
     margin_mm: float | None = None,
     border_px: float = 8.0,
     max_tries: int = 20000,
+    line_at_mm: float | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Board poses for the laser calibration: boards at several tilts and heights crossed by the sheet.
 
@@ -781,6 +784,10 @@ def random_laser_poses(
         ``[xmin, xmax]`` (default: around where the sheet crosses the view).
     tilt_range_deg, height_range_mm : (float, float)
         Tilt of the board normal from z and height of the board centre.
+    line_at_mm : float, optional
+        Put the laser line along the board's x axis at board ``y = line_at_mm``
+        (e.g. ``-square - margin/2``: on the printed margin only, off the squares).
+        Default: the line crosses the board's centre, its x axis roughly across the sheet.
 
     Returns
     -------
@@ -827,8 +834,12 @@ def random_laser_poses(
         ex = np.array([nrm[0], nrm[1], 0.0]) * np.cos(np.deg2rad(rng.uniform(-35, 35))) + line_dir * rng.uniform(-0.5, 0.5)
         if rng.uniform() < 0.5:
             ex = np.cross([0.0, 0.0, 1.0], ex)  # sometimes rows across the sheet instead
+        if line_at_mm is not None:
+            ex = np.cross(ez, nrm)  # x along the line where the sheet meets the board
         rvec, tvec = _pose_from_axes(ex, ez, p, board)
         R = rotation_matrix(rvec)
+        if line_at_mm is not None:
+            tvec = tvec + R[:, 1] * ((board.rows - 1) * board.square_mm / 2 - float(line_at_mm))
         # the paper must stay above the table and face the camera well enough
         outline = _outline_dense(board, rvec, tvec, margin_mm)
         if outline[:, 2].min() < 0.5:
@@ -1022,3 +1033,84 @@ def example_camera(kind: str = "lab") -> tuple[Camera, Plane]:
         raise ValueError(f"kind: must be 'lab' or 'webcam', got {kind!r}")
     return cam, sheet.oriented(1)
 
+
+
+def image_corner_of_corner0(camera: Camera, board: Board, board_rvec, board_tvec) -> str:
+    """Where a board's corner 0 lies in the image, as ``calibrate --corner0`` names it (``"top-left"`` ...)."""
+    c = project_board_corners(camera, board, board_rvec, board_tvec)
+    d = c[0] - 0.5 * (c[0] + c[-1])
+    return ("top" if d[1] < 0 else "bottom") + "-" + ("left" if d[0] < 0 else "right")
+
+
+def render_photo_set(
+    folder: str | os.PathLike,
+    camera: Camera,
+    sheet: Plane,
+    board: Board,
+    *,
+    rng: np.random.Generator,
+    origin_xy=(30.0, 150.0),
+    yaw_deg: float = 0.0,
+    laser_colour: str = "red",
+    n_intrinsics: int = 10,
+    n_partial: int = 4,
+    n_laser: int = 5,
+    n_margin: int = 2,
+    displaced_mm: float = 30.0,
+    margin_mm: float | None = None,
+    laser_kw: dict | None = None,
+    **kw,
+) -> dict:
+    """A calibration set as labs shoot it (issue 25): :func:`render_calibration_set` plus what real sets hold.
+
+    Besides ``n_intrinsics`` whole views, ``n_partial`` views of the board
+    partly out of view; ``n_laser`` laser poses whose line crosses the board
+    and runs off the paper onto the table, then ``n_margin`` poses whose line
+    runs along the printed margin only (``laser/pose_XX`` numbered on); and,
+    with ``displaced_mm``, the first pose's laser-on image re-rendered with
+    the sheet moved that far along its normal (as if the board had been
+    bumped between the laser-on and laser-off shots: a pose the others do
+    not predict).  The paper's margin defaults to one square.  ``kw`` go to
+    :func:`render_calibration_set` (noise, scene, supersample ...).
+
+    Returns
+    -------
+    dict
+        The truth (also in ``truth.json``), with ``files["margin"]`` (the
+        margin-only laser-on images), ``files["displaced"]`` (the displaced
+        pose's laser-on image or None), ``corner0`` (where the table board's
+        corner 0 lies in the table image) and ``board["margin_mm"]``.
+    """
+    folder = Path(folder)
+    margin = board.square_mm if margin_mm is None else float(margin_mm)
+    lkw = dict(laser_kw or {})
+    truth = render_calibration_set(folder, camera, sheet, board, origin_xy=origin_xy, yaw_deg=yaw_deg, laser_colour=laser_colour,
+                                   n_intrinsics=n_intrinsics, n_partial=n_partial, n_laser=n_laser, rng=rng, margin_mm=margin,
+                                   laser_kw=lkw, **kw)
+    noise = {k: kw[k] for k in ("read_noise", "shot_noise", "jpeg_quality", "supersample", "scene", "blur_px") if k in kw}
+    laser = {k: kw[k] for k in ("laser_power", "laser_sigma_px") if k in kw}
+    extra = random_laser_poses(camera, board, sheet, n_margin, rng, margin_mm=margin, line_at_mm=-board.square_mm - margin / 2,
+                               **lkw) if n_margin else []
+    truth["files"]["margin"] = []
+    for k, (rv, tv) in enumerate(extra, start=n_laser):
+        on = render_board_image(camera, board, rv, tv, sheet=sheet, laser_colour=laser_colour, rng=rng, margin_mm=margin, **noise, **laser)
+        off = render_board_image(camera, board, rv, tv, rng=rng, margin_mm=margin, **noise)
+        _write_image(folder / f"laser/pose_{k:02d}_on.png", on)
+        _write_image(folder / f"laser/pose_{k:02d}_off.png", off)
+        truth["files"]["laser_on"].append(f"laser/pose_{k:02d}_on.png")
+        truth["files"]["laser_off"].append(f"laser/pose_{k:02d}_off.png")
+        truth["files"]["margin"].append(f"laser/pose_{k:02d}_on.png")
+        truth["laser_poses"].append({"rvec": rv.tolist(), "tvec": tv.tolist()})
+    truth["files"]["displaced"] = None
+    if displaced_mm and n_laser:
+        p = truth["laser_poses"][0]
+        moved = Plane(sheet.normal, sheet.d + float(displaced_mm))
+        on = render_board_image(camera, board, np.asarray(p["rvec"]), np.asarray(p["tvec"]), sheet=moved, laser_colour=laser_colour, rng=rng,
+                                margin_mm=margin, **noise, **laser)
+        _write_image(folder / truth["files"]["laser_on"][0], on)
+        truth["files"]["displaced"] = truth["files"]["laser_on"][0]
+    tp = truth["table_pose"]
+    truth["corner0"] = image_corner_of_corner0(camera, board, np.asarray(tp["rvec"]), np.asarray(tp["tvec"]))
+    with atomic_path(folder / "truth.json") as tmp:
+        tmp.write_text(json.dumps(truth, indent=2) + "\n")
+    return truth

@@ -104,8 +104,8 @@ def test_charuco_calibration_with_partial_views(results):
 
 @pytest.mark.slow
 def test_hard_1600(results):
-    """1600x1200, blur 1.6 px, glare, JPEG: partial chessboards and empty views skipped with reasons, nothing
-    good dropped, board-less views rejected fast, detection at least plain OpenCV's on the same images.
+    """1600x1200, blur 1.6 px, glare, JPEG: empty views skipped with reasons, partial chessboards used where found
+    (issue 25), nothing good dropped, board-less views rejected fast, detection at least plain OpenCV's on the same images.
 
     Measured: intrinsics 0.10 px over 14 views, f within 3e-4, principal point 0.43 px; sheet 0.043 deg,
     0.055 mm; cross-validated sheet error 0.075 mm against 0.038 mm true (1.96); the two halves of the
@@ -114,9 +114,9 @@ def test_hard_1600(results):
     rep, cam, sheet, folder, truth, board = results("hard1600")
     q = rep.rig.quality
     skipped = {k.split("/")[-1] for k in q["skipped"]}
-    assert {f.split("/")[-1] for f in truth["files"]["partial"] + truth["files"]["empty"]} <= skipped
-    assert all("no whole 9x6 chessboard" in why for f, why in q["skipped"].items() if "intrinsics" in f)
-    assert q["intrinsics_dropped"] == [] and q["intrinsics_views"] == 14
+    assert {f.split("/")[-1] for f in truth["files"]["empty"]} <= skipped
+    assert all("no 9x6 chessboard found, whole or in part" in why for f, why in q["skipped"].items() if "intrinsics" in f)
+    assert q["intrinsics_dropped"] == [] and q["intrinsics_views"] == 14 + q["intrinsics_partial_views"]
     K, Kt = rep.rig.camera.camera_matrix, cam.camera_matrix
     assert abs(K[0, 0] / Kt[0, 0] - 1) < 1e-3 and np.hypot(K[0, 2] - Kt[0, 2], K[1, 2] - Kt[1, 2]) < 1.0
     n = rep.rig.laser_plane.normal
@@ -141,19 +141,23 @@ def test_hard_1600(results):
         assert time.perf_counter() - t < 1.0
 
 
-def test_laser_points_only_from_the_squares(calsets, results):
-    """Point 5: with the default margin no laser point lies on the printed margin or beyond it."""
+def test_laser_points_only_from_the_paper(calsets, results):
+    """Point 5 (and issue 25): by default laser points come from the squares and the printed margin, never beyond the paper."""
     rep, cam, sheet, folder, truth, board = results("lab")
     s = BOARD.square_mm
+    m = truth["board"]["margin_mm"]
     assert rep.laser_files
+    on_margin = 0
     for f, P in zip(rep.laser_files, rep.laser_points_world):
         # board coordinates of the pose's points, through its true pose
         pose = truth["laser_poses"][truth["files"]["laser_on"].index(f.split(str(folder) + "/")[-1])]
         R = cv2.Rodrigues(np.asarray(pose["rvec"]))[0]
         b = (P - np.asarray(pose["tvec"])) @ R
-        assert b[:, 0].min() > -s + 0.05 * s and b[:, 0].max() < BOARD.cols * s - 0.05 * s
-        assert b[:, 1].min() > -s + 0.05 * s and b[:, 1].max() < BOARD.rows * s - 0.05 * s
+        assert b[:, 0].min() > -s - m and b[:, 0].max() < BOARD.cols * s + m
+        assert b[:, 1].min() > -s - m and b[:, 1].max() < BOARD.rows * s + m
         assert np.abs(b[:, 2]).max() < 0.5
+        on_margin += int(np.sum((b[:, 0] < -s) | (b[:, 0] > BOARD.cols * s) | (b[:, 1] < -s) | (b[:, 1] > BOARD.rows * s)))
+    assert on_margin > 20
 
 
 def test_moved_sheet_fails_the_table_line_check(results, tmp_path):

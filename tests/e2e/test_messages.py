@@ -56,7 +56,7 @@ CAL = ["--intrinsics", str(SAMPLE / "cal" / "intrinsics" / "*.jpg"), "--table", 
 
 
 @pytest.mark.parametrize("argv,line", [
-    (["--board", "8x6"], "--board: 8x6 has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd"),
+    (["--board", "1x6"], "--board: need at least 2x2 inner corners, got '1x6'"),
     (["--square", "0"], "--square: must be positive, got 0.0"),
     (["--laser-off", str(SAMPLE / "cal" / "table.jpg")], "--laser-off: 1 files but 6 laser-on files; they pair in sorted order"),
 ])
@@ -100,7 +100,7 @@ def test_a_parameter_error_of_extract_is_named_by_the_key_that_gave_the_value(tm
 
 
 @pytest.mark.parametrize("key,value,problem", [
-    ("board", "8x6", "8x6 has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd"),
+    ("board", "1x6", "need at least 2x2 inner corners, got '1x6'"),
     ("laser_colour", "purple", "must be one of red, green, blue, white, got 'purple'"),
 ])
 def test_calibration_keys_are_named_with_the_file(tmp_path, capsys, key, value, problem):
