@@ -51,6 +51,16 @@ def test_extract_dx_is_named_by_its_flag(tmp_path, rig, capsys):
     assert _error(capsys) == "profilometry extract: error: --dx: must be positive and below the x range, got 0.0"
 
 
+def test_extract_z_range_no_pixel_sees_is_named_by_its_flag(tmp_path, capsys):
+    """Issue 25: heights the camera never sees (above it): one line naming --z-range, no output."""
+    out = tmp_path / "p.h5"
+    rig = save_rig(Rig(*example_camera("webcam")), tmp_path / "rig.json")  # the sample video's 640x480
+    code = main(["extract", str(SAMPLE / "dune.avi"), "--rig", str(rig), "--z-range", "5000,6000", "-o", str(out), "-q"])
+    assert code == 2
+    assert _error(capsys).startswith("profilometry extract: error: --z-range: no pixel sees the sheet in front of the camera")
+    assert not out.exists()
+
+
 CAL = ["--intrinsics", str(SAMPLE / "cal" / "intrinsics" / "*.jpg"), "--table", str(SAMPLE / "cal" / "table.jpg"),
        "--laser-on", str(SAMPLE / "cal" / "laser" / "*_on.jpg")]
 
