@@ -569,6 +569,26 @@ def _x_junctions(grey: np.ndarray, G: np.ndarray) -> np.ndarray:
     return (contrast > 0.3 * rng) & (asym < 0.5 * contrast)
 
 
+def _cells_alternate(grey: np.ndarray, G: np.ndarray) -> bool:
+    """The cells of a grid (r, k, 2) are single squares of alternating colour (a grid that skipped a row has cells of two)."""
+    if G.shape[0] < 2 or G.shape[1] < 2:
+        return False
+    img = cv2.GaussianBlur(grey.astype(np.float32), (0, 0), 1.0)
+    vals = []
+    for wa, wb in ((0.3, 0.3), (0.7, 0.3), (0.3, 0.7), (0.7, 0.7)):
+        p = ((1 - wa) * (1 - wb) * G[:-1, :-1] + wa * (1 - wb) * G[:-1, 1:] + (1 - wa) * wb * G[1:, :-1] + wa * wb * G[1:, 1:])
+        vals.append(_sample(img, p.reshape(-1, 2)[None]).reshape(p.shape[:2]))
+    V = np.stack(vals, axis=2)
+    cell = V.mean(axis=2)
+    spread = V.max(axis=2) - V.min(axis=2)
+    contrast = float(np.percentile(V, 95) - np.percentile(V, 5))
+    if not contrast > 10.0:
+        return False
+    steps = [np.abs(np.diff(cell, axis=a)).ravel() for a in (0, 1) if cell.shape[a] > 1]
+    alternate = all(st.min() > 0.3 * contrast for st in steps) if steps else True
+    return bool(alternate and spread.max() < 0.4 * contrast)
+
+
 def _peel(G: np.ndarray, ok: np.ndarray) -> np.ndarray | None:
     """Drop boundary rows and columns of a grid (r, k, 2) holding failed corners or set off by an uneven step.
 
@@ -595,8 +615,10 @@ def detect_partial_chessboard(grey: np.ndarray, board: Board, *, min_size: tuple
     OpenCV's ``findChessboardCornersSBWithMeta`` with ``CALIB_CB_LARGER``
     (the board may be larger than the pattern asked for: the corners in view
     come back as a grid), its corners checked to be X-junctions (rows along
-    the paper's margin dropped) and the grid checked to be regular and no
-    larger than the board.  A plain chessboard's squares do not say which
+    the paper's margin dropped), the grid checked to be regular, its cells
+    single squares of alternating colour (the detector may skip a row, which
+    a tilted board's foreshortening hides from the spacing) and no larger
+    than the board.  A plain chessboard's squares do not say which
     part of it is in view, so the grid is numbered from corner 0, oriented
     with z towards the camera (transposed where only that fits) and shifted
     by one square where that makes its colours those of the printed board:
@@ -613,7 +635,7 @@ def detect_partial_chessboard(grey: np.ndarray, board: Board, *, min_size: tuple
                 continue
             g = _to_full(c.reshape(meta.shape[0], meta.shape[1], 2).astype(np.float64), f)
             g = _peel(g, _x_junctions(grey, g))
-            if g is not None and _grid_regular(g) and (G is None or g.size > G.size):
+            if g is not None and _grid_regular(g) and _cells_alternate(grey, g) and (G is None or g.size > G.size):
                 G = g
         if G is not None:
             break

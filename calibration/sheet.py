@@ -44,6 +44,7 @@ __all__ = [
     "reject_outlier_poses",
     "PoseRejection",
     "LOO_FLOOR_MM",
+    "STRAIGHT_TOL_MM",
 ]
 
 #: Default paper trusted beyond the outer squares, in squares: None, found in the image (:func:`sheet_margins`).
@@ -133,11 +134,13 @@ def sheet_margins(grey: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_
     paper is what stays brighter than halfway between the outer squares'
     black and white and changes by less than 12 % of that contrast over two
     pixels: it ends where it meets the frame, the table or the background
-    (darker, or a step), at the image's edge, or at ``max_margin_mm``.
-    Each profile's run, less 2.5 px (the edge's blur), is its margin; a
-    side's margin is the lower quartile of its profiles' (a clip or a finger
-    on the paper shortens a few), never less than a tenth of a square
-    inside the squares.
+    (darker, or a step) or at the image's edge.  Each profile's run, less
+    2.5 px (the edge's blur), is its margin; a side's margin is the lower
+    quartile of its profiles' (a clip or a finger on the paper shortens a
+    few), never less than a tenth of a square inside the squares.  A side
+    whose paper shows no edge before ``max_margin_mm`` (a background as
+    bright as the paper) gets that inset too: where its paper ends is not
+    known, so only the squares are trusted there.
 
     Parameters
     ----------
@@ -206,10 +209,12 @@ def sheet_margins(grey: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_
         margins = []
         for row in v:
             j = i0
-            while j < len(d) and np.isfinite(row[j]) and row[j] > thr and abs(row[j] - row[j - lag]) < 0.12 * contrast:
+            while j < len(d) and np.isfinite(row[j]) and row[j] > thr and abs(row[j] - row[max(j - lag, i0)]) < 0.12 * contrast:
                 j += 1
             margins.append(d[min(j, len(d) - 1)] - 2.5 / px_per_mm if j > i0 else -0.1 * s)
-        out[k] = max(float(np.percentile(margins, 25)), -0.1 * s)
+        m_side = float(np.percentile(margins, 25))
+        # no edge seen before max_margin_mm (a background as bright as the paper): where the paper ends is not known
+        out[k] = -0.1 * s if m_side >= d[-1] - 3.0 / px_per_mm else max(m_side, -0.1 * s)
     return out
 
 
@@ -338,10 +343,37 @@ def line_centres(
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 
-def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm) -> tuple[np.ndarray, np.ndarray]:
+#: Laser points farther than this (mm, in the board's plane) from the straight line through the others are dropped.
+STRAIGHT_TOL_MM = 0.5
+
+
+def _straight(b: np.ndarray, trusted: np.ndarray, tol_mm: float) -> np.ndarray:
+    """Points (N, 2) of board coordinates, mm, on one straight line: bool (N,) (fit first to ``trusted`` where 10 or more)."""
+    ok = trusted.copy() if trusted.sum() >= 10 else np.ones(len(b), bool)
+    for _ in range(5):
+        if ok.sum() < 2:
+            return ok
+        c = b[ok].mean(axis=0)
+        _, _, vt = np.linalg.svd(b[ok] - c, full_matrices=False)
+        r = np.abs((b - c) @ vt[1])
+        sig = 1.4826 * float(np.median(r[ok]))
+        new = r < max(tol_mm, 4.0 * sig)
+        if np.array_equal(new, ok):
+            break
+        ok = new
+    return ok
+
+
+def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc, tvec_bc, *, margin_mm,
+                          straight_tol_mm: float | None = STRAIGHT_TOL_MM) -> tuple[np.ndarray, np.ndarray]:
     """Back-project line pixels (M, 2) onto the board's plane; keep those on the paper.
 
     ``margin_mm``: the paper beyond the outer squares, one number or four ``[x-, x+, y-, y+]``.
+    ``straight_tol_mm``: on a flat sheet the laser line is straight; points
+    farther than this (or 4 robust sigmas) from the line through the others
+    -- the line on whatever lies beyond the paper's edge, back-projected onto
+    the wrong plane, or on a curled margin -- are dropped (the line is fitted
+    to the points on the squares first, where there are 10).  None: not checked.
 
     Returns
     -------
@@ -367,6 +399,10 @@ def laser_points_on_board(uv: np.ndarray, camera: Camera, board: Board, rvec_bc,
         & (b[:, 0] >= -sq - mx0) & (b[:, 0] <= board.cols * sq + mx1)
         & (b[:, 1] >= -sq - my0) & (b[:, 1] <= board.rows * sq + my1)
     )
+    if straight_tol_mm is not None and keep.sum() >= 3:
+        on_squares = (b[:, 0] >= -sq) & (b[:, 0] <= board.cols * sq) & (b[:, 1] >= -sq) & (b[:, 1] <= board.rows * sq)
+        idx = np.flatnonzero(keep)
+        keep[idx[~_straight(b[idx, :2], on_squares[idx], float(straight_tol_mm))]] = False
     return X[keep], keep
 
 

@@ -7,12 +7,17 @@ table, 2 whose line runs on the printed margin only, the first pose displaced by
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
-from calibration.corners import BoardView, find_board, orient_corner0
-from calibration.driver import calibrate, expand_paths
+from calibration.corners import BoardView, _cells_alternate, find_board, orient_corner0
+from calibration.driver import LaserPose, _drop_bad_views, calibrate, expand_paths
+from calibration.intrinsics import IntrinsicsResult
+from calibration.sheet import board_region_mask, laser_points_on_board, laser_signal, line_centres, sheet_margins
+from calibration.world import board_pose
 from profilometry.app.cli import main
 from profilometry.core.errors import ParameterError
 from profilometry.core.geometry import project_points
@@ -169,3 +174,68 @@ def test_wide_z_range_band_stays_on_the_sheet_in_view():
     with pytest.raises(ParameterError) as e:
         search_band(cam, sheet, x_range=(0, 300), z_range=(5000, 6000))
     assert e.value.param == "z_range"
+
+
+def test_bright_table_beyond_the_paper_never_used():
+    """A table nearly as bright as the paper (no edge to see): the straight-line rule keeps the line on the table out."""
+    cam, sheet = webcam_rig()
+    rng = np.random.default_rng(11)
+    scene = B.Scene(table_albedo=0.8, table_texture=0.03)
+    s, m = ODD.square_mm, 20.0
+    n_points = 0
+    for rv, tv in B.random_laser_poses(cam, ODD, sheet, 2, rng, margin_mm=m, height_range_mm=(30.0, 90.0)):
+        kw = dict(margin_mm=m, scene=scene, supersample=2, rng=rng, read_noise=2.0)
+        on = B.render_board_image(cam, ODD, rv, tv, sheet=sheet, laser_colour="red", **kw)
+        off = B.render_board_image(cam, ODD, rv, tv, **kw)
+        # the board's true pose (finding it on a bright table is not what is tested here)
+        rb = cv2.Rodrigues(cam.R @ cv2.Rodrigues(np.asarray(rv))[0])[0].ravel()
+        tb = cam.R @ np.asarray(tv) + cam.tvec
+        grey = cv2.cvtColor(off, cv2.COLOR_BGR2GRAY)
+        margins = sheet_margins(grey, cam, ODD, rb, tb)
+        uv = line_centres(laser_signal(on, off, colour="red", normalize=False), board_region_mask(cam, ODD, rb, tb, margin_mm=margins),
+                          albedo=grey)
+        X, _ = laser_points_on_board(uv, cam, ODD, rb, tb, margin_mm=margins)
+        b = ((X - cam.tvec) @ cam.R - tv) @ cv2.Rodrigues(np.asarray(rv))[0]
+        assert b[:, 0].min() > -s - m and b[:, 0].max() < ODD.cols * s + m
+        assert b[:, 1].min() > -s - m and b[:, 1].max() < ODD.rows * s + m
+        n_points += len(X)
+    assert n_points > 60
+
+
+def test_margins_found_on_a_dark_table():
+    """The paper's margin (20 mm) found on every side, a few pixels short of its edge, never beyond it."""
+    cam, sheet = webcam_rig()
+    rng = np.random.default_rng(12)
+    rv, tv = B.random_laser_poses(cam, ODD, sheet, 1, rng, margin_mm=20.0, height_range_mm=(30.0, 90.0))[0]
+    off = B.render_board_image(cam, ODD, rv, tv, margin_mm=20.0, supersample=2, rng=rng, read_noise=2.0)
+    v = find_board(off, ODD)
+    rb, tb, _ = board_pose(v.corners, ODD, cam.camera_matrix, cam.dist_coeffs, ids=v.ids)
+    m = sheet_margins(cv2.cvtColor(off, cv2.COLOR_BGR2GRAY), cam, ODD, rb, tb)
+    assert np.all(m > 14.0) and np.all(m < 20.0), m
+
+
+def test_a_pose_whose_view_failed_the_intrinsics_is_dropped():
+    """The laser-off image of a pose was an intrinsics view dropped as an outlier: the pose goes too, with the reason;
+    so does a pose whose board's corners are as far off as such a view's."""
+    intr = IntrinsicsResult(np.eye(3), np.zeros(5), 0.1, np.array([0.1, 0.12, 0.09]), used=[0, 1, 3], dropped=[2],
+                            drop_reasons={2: "reprojection RMS 2.000 px above max(3 x median 0.100 px, 0.3 px) = 0.300 px"})
+    used_files = [Path("intr/a.png"), Path("intr/b.png"), Path("laser/p0_off.png"), Path("intr/c.png")]
+
+    def pose(k, rms):
+        return LaserPose(f"laser/p{k}_on.png", np.zeros((20, 3)), np.array([0, 0, 1.0]), np.zeros((20, 2)), np.zeros((0, 2)), rms, None,
+                         f"laser/p{k}_off.png")
+
+    kept, dropped = _drop_bad_views([pose(0, 0.1), pose(1, 0.1), pose(2, 0.9)], intr, used_files, 0.3)
+    assert [p.file for p in kept] == ["laser/p1_on.png"]
+    assert "its view laser/p0_off.png was dropped from the intrinsics (reprojection RMS 2.000 px" in dropped["laser/p0_on.png"]
+    assert "reproject to 0.900 px RMS, above the intrinsics views' outlier limit" in dropped["laser/p2_on.png"]
+
+
+def test_a_grid_that_skips_a_row_is_not_a_chessboard():
+    """OpenCV's detector for boards larger than the view may skip a row; on a tilted board the spacing hides it, the cells do not."""
+    cam, _ = webcam_rig()
+    rv, tv = B.random_board_poses(cam, ODD, 1, np.random.default_rng(3), max_tilt_deg=50, min_tilt_deg=40)[0]
+    img = cv2.cvtColor(B.render_board_image(cam, ODD, rv, tv, supersample=2), cv2.COLOR_BGR2GRAY)
+    G = B.project_board_corners(cam, ODD, rv, tv).reshape(ODD.rows, ODD.cols, 2)
+    assert _cells_alternate(img, G[1:4, 1:5])
+    assert not _cells_alternate(img, G[[1, 3, 4], 1:5]) and not _cells_alternate(img, G[1:4][:, [1, 2, 4, 5]])
