@@ -627,18 +627,22 @@ def detect_partial_chessboard(grey: np.ndarray, board: Board, *, min_size: tuple
     whose three circles fix the origin, are not a board kind here.)
     """
     small, f = _reduced(grey, DETECT_MAX_SIDE)
+    eq = _clahe(small)
+    size0 = tuple(int(v) for v in min_size)
+    # the gate, as for whole boards: OpenCV's fast check for a small patch of squares (an empty view costs no search)
+    if not (cv2.checkChessboard(small, size0) or cv2.checkChessboard(eq, size0)):
+        return None
     G = None
-    for img in (small, _clahe(small)):
-        for size in (tuple(int(v) for v in min_size), (3, 3)):
-            ok, c, meta = cv2.findChessboardCornersSBWithMeta(img, size, cv2.CALIB_CB_LARGER)
-            if not (ok and c is not None and meta is not None and c.size == 2 * meta.size):
-                continue
-            g = _to_full(c.reshape(meta.shape[0], meta.shape[1], 2).astype(np.float64), f)
-            g = _peel(g, _x_junctions(grey, g))
-            if g is not None and _grid_regular(g) and _cells_alternate(grey, g) and (G is None or g.size > G.size):
-                G = g
-        if G is not None:
-            break
+    for img, size in ((small, size0), (small, (3, 3)), (eq, size0), (eq, (3, 3))):
+        ok, c, meta = cv2.findChessboardCornersSBWithMeta(img, size, cv2.CALIB_CB_LARGER)
+        if not (ok and c is not None and meta is not None and c.size == 2 * meta.size):
+            continue
+        g = _to_full(c.reshape(meta.shape[0], meta.shape[1], 2).astype(np.float64), f)
+        g = _peel(g, _x_junctions(grey, g))
+        if g is not None and _grid_regular(g) and _cells_alternate(grey, g) and (G is None or g.size > G.size):
+            G = g
+            if g.shape[0] * g.shape[1] >= 12:
+                break
     if G is None:
         return None
     ex, ey = G[0, 1] - G[0, 0], G[1, 0] - G[0, 0]

@@ -219,7 +219,8 @@ def _laser_poses(cam: Camera, board: Board, laser_on, laser_off, size, colour: s
                      "x-, x+, y-, y+ sides)" if found else f"the board's squares and {float(margin):g} mm of margin (--margin)")
             full = line_centres(sig, np.ones(sig.shape[:2], bool))
             if len(full) < 10:
-                why = f"no {colour} laser line found in the image (check --laser-colour; give --laser-off images)"
+                why = (f"no {colour} laser line found in the image (check the laser colour, --laser-colour or laser_colour; "
+                       "give the laser-off images, --laser-off or laser_off)")
             else:
                 why = (f"the {colour} laser line misses {where}: only {len(Xc)} usable points there (move the board into the line"
                        + (", or pass --margin SQUARES if the paper reaches farther)" if found else ", or widen --margin)"))

@@ -823,10 +823,10 @@ def reject_outlier_poses(
     """
     kept = list(range(len(points)))
     dropped: dict[int, str] = {}
+    fit = fit_sheet(points, board_normals, **fit_kw)
     while True:
         P = [points[i] for i in kept]
         N = [board_normals[i] for i in kept]
-        fit = fit_sheet(P, N, **fit_kw)
         cv = crossvalidate_sheet(P, N, fit=fit, **fit_kw) if len(kept) >= 3 else None
         if cv is None or len(kept) <= min_poses:
             return PoseRejection(kept, dropped, fit, cv)
@@ -843,6 +843,11 @@ def reject_outlier_poses(
         limit = max(floor_mm, med + factor * mad)
         if not r[worst] > limit:
             return PoseRejection(kept, dropped, fit, cv)
+        rest = kept[:worst] + kept[worst + 1:]
+        try:
+            fit = fit_sheet([points[i] for i in rest], [board_normals[i] for i in rest], **fit_kw)
+        except ParameterError:  # without it the others fit no sheet: it stays (the cross-validation shows it)
+            return PoseRejection(kept, dropped, fit, cv)
         dropped[kept[worst]] = (f"held out, it lies {r[worst]:.2f} mm RMS off the sheet of the other poses (limit max({floor_mm:g} mm, "
                                 f"median {med:.3f} + {factor:g} x MAD {mad:.3f}) = {limit:.3f} mm)")
-        del kept[worst]
+        kept = rest

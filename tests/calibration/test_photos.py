@@ -16,7 +16,7 @@ import pytest
 from calibration.corners import BoardView, _cells_alternate, find_board, orient_corner0
 from calibration.driver import LaserPose, _drop_bad_views, calibrate, expand_paths
 from calibration.intrinsics import IntrinsicsResult
-from calibration.sheet import board_region_mask, laser_points_on_board, laser_signal, line_centres, sheet_margins
+from calibration.sheet import board_region_mask, laser_points_on_board, laser_signal, line_centres, reject_outlier_poses, sheet_margins
 from calibration.world import board_pose
 from profilometry.app.cli import main
 from profilometry.core.errors import ParameterError
@@ -156,7 +156,8 @@ def test_every_pose_skipped_says_why(photo_set):
     with pytest.raises(ParameterError) as e:
         _calibrate(folder, truth, corner0=truth["corner0"], laser_on=expand_paths([str(folder / "laser" / "*_off.png")], "x"), laser_off=None)
     assert e.value.param == "laser_on" and "laser points on only 0 of 6 laser pose(s)" in e.value.problem
-    assert "no green laser line found in the image (check --laser-colour" in e.value.problem and "parallel" not in e.value.problem
+    assert "no green laser line found in the image (check the laser colour, --laser-colour" in e.value.problem
+    assert "parallel" not in e.value.problem
 
 
 def test_wide_z_range_band_stays_on_the_sheet_in_view():
@@ -239,3 +240,34 @@ def test_a_grid_that_skips_a_row_is_not_a_chessboard():
     G = B.project_board_corners(cam, ODD, rv, tv).reshape(ODD.rows, ODD.cols, 2)
     assert _cells_alternate(img, G[1:4, 1:5])
     assert not _cells_alternate(img, G[[1, 3, 4], 1:5]) and not _cells_alternate(img, G[1:4][:, [1, 2, 4, 5]])
+
+
+def _poses_on(sheet, rng, n=6, noise=0.02):
+    """Line points (40, 3) on ``sheet`` of ``n`` boards tilted differently, with their normals."""
+    e_h = np.cross(sheet.normal, [0.0, 0.0, 1.0])
+    e_h /= np.linalg.norm(e_h)
+    e_v = np.cross(e_h, sheet.normal)
+    pts, normals = [], []
+    for k in range(n):
+        z = 10.0 + 15.0 * k
+        a = np.deg2rad(rng.uniform(-20, 20))
+        t = np.linspace(-80, 80, 40)
+        p0 = sheet.normal * sheet.d + z * e_v
+        P = p0 + t[:, None] * (np.cos(a) * e_h + np.sin(a) * e_v)[None] + rng.normal(0, noise, (40, 1)) * sheet.normal
+        pts.append(P)
+        tilt = np.deg2rad(20 + 5 * k)
+        normals.append(np.cos(tilt) * np.array([0, 0, 1.0]) + np.sin(tilt) * (sheet.normal if k % 2 else -sheet.normal))
+    return pts, normals
+
+
+@pytest.mark.parametrize("shift_mm, dropped", [(0.0, []), (0.3, []), (20.0, [2])])
+def test_reject_outlier_poses_floor_and_spread(shift_mm, dropped):
+    """A pose centimetres off is dropped; clean poses, and one a few tenths of a mm off (under the 0.5 mm floor), are kept."""
+    _, sheet = webcam_rig()
+    pts, normals = _poses_on(sheet, np.random.default_rng(4))
+    pts[2] = pts[2] + shift_mm * sheet.normal
+    rej = reject_outlier_poses(pts, normals)
+    assert list(rej.dropped) == dropped
+    assert rej.kept == [k for k in range(6) if k not in dropped] and rej.cv is not None
+    if dropped:
+        assert "held out, it lies 20.0" in rej.dropped[2] and rej.cv.loo_rms_mm < 0.1

@@ -63,6 +63,9 @@ def test_run_calibrates_with_the_charuco_board_and_checks_the_reference_line(cha
         ({"board": "charuco:nine"}, '[calibration] board = "charuco:nine"'),
         ({"marker_mm": -1.0}, "[calibration] marker_mm = -1.0: must be positive"),
         ({"reference": ""}, "[calibration] reference"),
+        # issue 25: a table board without a unique corner 0 needs corner0, one of four names
+        ({"board": "8x6"}, "[calibration] corner0"),
+        ({"board": "8x6", "corner0": "middle"}, '[calibration] corner0 = "middle": must be one of top-left'),
     ],
 )
 def test_bad_board_keys_are_exit_2_naming_them(charuco_set, tmp_path, capsys, calibration, needle):
