@@ -64,7 +64,7 @@ def test_run_calibrates_with_the_charuco_board_and_checks_the_reference_line(cha
         ({"marker_mm": -1.0}, "[calibration] marker_mm = -1.0: must be positive"),
         ({"reference": ""}, "[calibration] reference"),
         # issue 25: a table board without a unique corner 0 needs corner0, one of four names
-        ({"board": "8x6"}, "[calibration] corner0"),
+        ({"board": "8x6"}, "corner0: a 8x6 chessboard (9x7 squares) has no unique corner 0"),  # a key not given keeps its name
         ({"board": "8x6", "corner0": "middle"}, '[calibration] corner0 = "middle": must be one of top-left'),
     ],
 )
