@@ -51,12 +51,22 @@ def test_extract_dx_is_named_by_its_flag(tmp_path, rig, capsys):
     assert _error(capsys) == "profilometry extract: error: --dx: must be positive and below the x range, got 0.0"
 
 
+def test_extract_z_range_no_pixel_sees_is_named_by_its_flag(tmp_path, capsys):
+    """Issue 25: heights the camera never sees (above it): one line naming --z-range, no output."""
+    out = tmp_path / "p.h5"
+    rig = save_rig(Rig(*example_camera("webcam")), tmp_path / "rig.json")  # the sample video's 640x480
+    code = main(["extract", str(SAMPLE / "dune.avi"), "--rig", str(rig), "--z-range", "5000,6000", "-o", str(out), "-q"])
+    assert code == 2
+    assert _error(capsys).startswith("profilometry extract: error: --z-range: no pixel sees the sheet in front of the camera")
+    assert not out.exists()
+
+
 CAL = ["--intrinsics", str(SAMPLE / "cal" / "intrinsics" / "*.jpg"), "--table", str(SAMPLE / "cal" / "table.jpg"),
        "--laser-on", str(SAMPLE / "cal" / "laser" / "*_on.jpg")]
 
 
 @pytest.mark.parametrize("argv,line", [
-    (["--board", "8x6"], "--board: 8x6 has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd"),
+    (["--board", "1x6"], "--board: need at least 2x2 inner corners, got '1x6'"),
     (["--square", "0"], "--square: must be positive, got 0.0"),
     (["--laser-off", str(SAMPLE / "cal" / "table.jpg")], "--laser-off: 1 files but 6 laser-on files; they pair in sorted order"),
 ])
@@ -100,7 +110,7 @@ def test_a_parameter_error_of_extract_is_named_by_the_key_that_gave_the_value(tm
 
 
 @pytest.mark.parametrize("key,value,problem", [
-    ("board", "8x6", "8x6 has no unique corner 0; one of COLS+1, ROWS+1 squares must be even and the other odd"),
+    ("board", "1x6", "need at least 2x2 inner corners, got '1x6'"),
     ("laser_colour", "purple", "must be one of red, green, blue, white, got 'purple'"),
 ])
 def test_calibration_keys_are_named_with_the_file(tmp_path, capsys, key, value, problem):
