@@ -1,4 +1,4 @@
-"""Speed and accuracy of ``profilometry.analysis.piv`` against a plain ``cv2.matchTemplate`` baseline (issue 19).
+"""Speed and accuracy of ``profilometry.analysis.piv.pair.piv_pair`` against a plain ``cv2.matchTemplate`` baseline (issue 19).
 
 The scene: black-and-white sand carried by the rotating table in rigid
 rotation (0.2 rad/s, axis 20 mm behind the blade), a 50 mm dune at rest in it,
@@ -9,7 +9,7 @@ works on the same pairs of consecutive frames, the same 32 px windows on the
 same grid (16 px overlap), the same blade mask (windows more than a quarter
 masked are left out of every statistic), one thread (``cv2.setNumThreads(1)``):
 
-- ``profilometry (N passes)``: :func:`profilometry.analysis.piv.piv_pair`
+- ``profilometry (N passes)``: :func:`profilometry.analysis.piv.pair.piv_pair`
   (OpenPIV's FFT correlation, a predictor pass on 64 px windows, N - 1 passes
   on symmetrically deformed frames, validation and replacement), every pair
   afresh;
@@ -28,7 +28,7 @@ Errors against the truth, over the windows every method measured: in the
 image (px, RMS of the vector difference from the true displacement of the
 window's centre: centred in time for the deformed passes, forward from the
 first frame for the single passes), and on the world grid after
-:func:`profilometry.analysis.piv.world_velocity` (RMS of the vector error in %
+:func:`profilometry.analysis.piv.world.world_velocity` (RMS of the vector error in %
 of the table's speed at the dune, valid nodes).  Times: CPU milliseconds per pair
 (``time.process_time``, the least and the median of ``--repeat`` runs over
 the pairs; the methods take turns in every repeat), the pairs per second of
@@ -40,7 +40,7 @@ Usage::
 
     python benchmarks/piv.py [--pairs 6] [--repeat 5] [--supersample 2] [--openpiv] [--before OLD_PIV_PY] [--json out.json]
 
-``--before`` times another version of ``profilometry/analysis/piv.py`` in the
+``--before`` times another version of ``profilometry/analysis/piv/pair.py`` in the
 video mode beside this one, in the same run (the before/after ratio).
 """
 
@@ -57,7 +57,12 @@ import cv2
 import numpy as np
 from openpiv import pyprocess
 
-from profilometry.analysis import piv
+from profilometry.analysis.piv import pair as pair_module
+from profilometry.analysis.piv.correlation import masked_windows, window_centres, window_grid
+from profilometry.analysis.piv.heights import HeightGrid, pixels_to_world_on_surface
+from profilometry.analysis.piv.images import blade_mask, grey_for_piv
+from profilometry.analysis.piv.pair import PivField, piv_pair
+from profilometry.analysis.piv.world import default_world_grid, world_velocity
 from profilometry.core.geometry import project_points
 from profilometry.synthetic.flow import rotating_table_scene
 
@@ -67,7 +72,7 @@ WINDOW, OVERLAP, MARGIN = 32, 16, 8
 def match_template(a: np.ndarray, b: np.ndarray, *, window: int = WINDOW, step: int = WINDOW - OVERLAP, margin: int = MARGIN,
                    subpixel: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The plain baseline: per window, TM_CCORR_NORMED over +-margin, integer peak (+ 3-point parabola)."""
-    ny, nx, oy, ox = piv._grid(a.shape, window, step)
+    ny, nx, oy, ox = window_grid(a.shape, window, step)
     H, W = a.shape
     u = np.full((ny, nx), np.nan)
     v = np.full((ny, nx), np.nan)
@@ -110,7 +115,7 @@ def true_displacements(scene, xc, yc, *, centred: bool) -> np.ndarray:
     """
     X, Y = np.meshgrid(xc, yc)
     uv = np.column_stack([X.ravel(), Y.ravel()])
-    P = piv.pixels_to_world_on_surface(scene.camera, uv, scene.height, z_max_mm=60.0)
+    P = pixels_to_world_on_surface(scene.camera, uv, scene.height, z_max_mm=60.0)
     dt = 1.0 / scene.fps
 
     def at(t):  # where the material at P (time 0) is at time t
@@ -127,10 +132,10 @@ def true_displacements(scene, xc, yc, *, centred: bool) -> np.ndarray:
 class Sequence:
     """The driver's way through a series: the first pair afresh (3 passes), each later one from the previous field (1 pass).
 
-    ``module``: the ``profilometry.analysis.piv`` to time (``--before`` loads another version of it).
+    ``module``: the module of ``piv_pair`` to time, :mod:`profilometry.analysis.piv.pair` (``--before`` loads another version of it).
     """
 
-    def __init__(self, mask, module=piv):
+    def __init__(self, mask, module=pair_module):
         self.mask = mask
         self.prev = None
         self.piv = module
@@ -169,7 +174,7 @@ def timings(methods: dict, pairs, repeat: int) -> dict:
 
 
 def _load_module(path: str):
-    """Another version of ``profilometry.analysis.piv`` from its file, as the module ``piv_before``."""
+    """Another version of ``piv_pair``'s module (``profilometry/analysis/piv/pair.py``, or the single ``piv.py`` of before) from its file."""
     spec = importlib.util.spec_from_file_location("piv_before", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules["piv_before"] = module  # its dataclasses look their module up
@@ -186,23 +191,23 @@ def main():
     ap.add_argument("--openpiv", action="store_true", help="also time OpenPIV's extended_search_area_piv (slow)")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
     ap.add_argument("--before", default=None, metavar="PIV_PY",
-                    help="also time the video mode of another version of profilometry/analysis/piv.py in the same run "
-                         "(e.g. git show main:profilometry/analysis/piv.py > /tmp/piv_before.py)")
+                    help="also time the video mode of another version of profilometry/analysis/piv/pair.py in the same run "
+                         "(e.g. git show main:profilometry/analysis/piv/pair.py > /tmp/piv_before.py)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
 
     t = time.perf_counter()
     sc = rotating_table_scene(supersample=args.supersample, seed=args.seed)
-    frames = [piv.grey_for_piv(sc.frame(k), sc.rig.laser_colour) for k in range(args.pairs + 1)]
+    frames = [grey_for_piv(sc.frame(k), sc.rig.laser_colour) for k in range(args.pairs + 1)]
     pairs = list(zip(frames[:-1], frames[1:]))
     print(f"scene: {sc.camera.width}x{sc.camera.height}, {args.pairs} pairs, table speed at the dune {sc.table_speed_mm_s:.1f} mm/s, "
           f"rendered in {time.perf_counter() - t:.1f} s")
     xs, ys = np.arange(-10.0, 320.0, 1.0), np.arange(0.0, 620.0, 1.0)
-    heights = piv.HeightGrid(xs, ys, sc.height_grid(xs, ys))
-    bm = piv.blade_mask(sc.camera, heights)
+    heights = HeightGrid(xs, ys, sc.height_grid(xs, ys))
+    bm = blade_mask(sc.camera, heights)
     step = WINDOW - OVERLAP
-    xc, yc = piv._centres(bm.shape, WINDOW, step)
-    off = piv._masked_windows(bm, bm.shape, WINDOW, step, 0.25)
+    xc, yc = window_centres(bm.shape, WINDOW, step)
+    off = masked_windows(bm, bm.shape, WINDOW, step, 0.25)
     d_centred = true_displacements(sc, xc, yc, centred=True)
     d_forward = true_displacements(sc, xc, yc, centred=False)
     typical = float(np.median(np.hypot(*d_centred[~off].T)))
@@ -211,9 +216,9 @@ def main():
     seq = Sequence(bm)
     methods = {
         "profilometry (sequence)": (seq, True),
-        "profilometry (3 passes)": (lambda a, b: piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=bm), True),
-        "profilometry (2 passes)": (lambda a, b: piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=bm), True),
-        "profilometry (1 pass)": (lambda a, b: piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=1, mask=bm), False),
+        "profilometry (3 passes)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=bm), True),
+        "profilometry (2 passes)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=bm), True),
+        "profilometry (1 pass)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=1, mask=bm), False),
         "matchTemplate": (lambda a, b: match_template(a, b), False),
         "matchTemplate int": (lambda a, b: match_template(a, b, subpixel=False), False),
     }
@@ -238,13 +243,13 @@ def main():
                 u, v = out
                 if u.shape != off.shape:  # OpenPIV's own grid (its windows start at the image corner)
                     u = v = np.full(off.shape, np.nan)
-                field = piv.PivField(xc, yc, np.where(off, np.nan, u), np.where(off, np.nan, v), np.full(off.shape, np.inf),
+                field = PivField(xc, yc, np.where(off, np.nan, u), np.where(off, np.nan, v), np.full(off.shape, np.inf),
                                      ~off & np.isfinite(u), off, WINDOW, OVERLAP)
             truth = d_centred if centred else d_forward
             e = np.hypot(field.u - truth[..., 0], field.v - truth[..., 1])[~off]
             px_err.append(e[np.isfinite(e)])
-            x, y = piv.default_world_grid(field, sc.camera, heights, step_mm=9.0)
-            sv = piv.world_velocity(field, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
+            x, y = default_world_grid(field, sc.camera, heights, step_mm=9.0)
+            sv = world_velocity(field, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
             X, Y = np.meshgrid(x, y)
             Ut, Vt = sc.velocity(X, Y)
             ok = sv.valid if not isinstance(out, tuple) else np.isfinite(sv.U_x)
@@ -269,11 +274,11 @@ def main():
         gain = float(np.median(np.asarray(runs["before (sequence)"]) / np.asarray(runs["profilometry (sequence)"])))
         print(f"video mode against {args.before}: {gain:.2f}x its speed (median over the repeats of the ratio of the same repeat)")
     t = time.process_time()
-    field = piv.piv_pair(*pairs[0], window_px=WINDOW, overlap_px=OVERLAP, mask=bm)
+    field = piv_pair(*pairs[0], window_px=WINDOW, overlap_px=OVERLAP, mask=bm)
     t_piv = time.process_time() - t
     t = time.process_time()
-    x, y = piv.default_world_grid(field, sc.camera, heights)
-    piv.world_velocity(field, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
+    x, y = default_world_grid(field, sc.camera, heights)
+    world_velocity(field, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
     print(f"world mapping of one pair ({len(x)} x {len(y)} nodes): {1e3 * (time.process_time() - t):.0f} ms CPU "
           f"(image side {1e3 * t_piv:.0f} ms); cores: {os.cpu_count()}, OpenCV threads: {cv2.getNumThreads()}")
     if args.json:

@@ -59,8 +59,9 @@ from models.rheology import model_parameters
 from profilometry.analysis.compare import interpolate_by_froude, lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
+from profilometry.analysis.piv.driver import compute_piv, piv_numbers
 from profilometry.analysis.surface import surface_from_profiles
-from profilometry.app.piv_cli import piv_from_files, piv_numbers
+from profilometry.app.piv_cli import save_piv_figure
 from profilometry.app.results import (
     CalibrationNumbers,
     ComparisonResult,
@@ -619,8 +620,9 @@ def _step_piv(run: _Run, rig_path: Path, profiles: Path | None) -> Path:
 
     def do():
         with run.exp.reworded("piv", source=section):
-            piv_from_files(source, rig_path, profiles=profiles, out=out, plot=png, quiet=run.quiet,
-                           command=f"profilometry run {run.exp.path} ([piv])", **kw)
+            res = compute_piv(source, rig_path, profiles=profiles, out=out, quiet=run.quiet,
+                              command=f"profilometry run {run.exp.path} ([piv])", **kw)
+        save_piv_figure(res, png)
 
     inputs = [source, rig_path] + ([profiles] if profiles is not None else [])
     run.step("piv", {**kw, "source": source, "profiles": str(profiles)}, inputs, [out, png], do)

@@ -11,10 +11,13 @@ All functions take and return plain arrays; nothing here reads files.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
+from profilometry.core.errors import ParameterError
 
 __all__ = [
     "Camera",
@@ -24,6 +27,8 @@ __all__ = [
     "pixel_rays",
     "intersect_rays_plane",
     "pixels_to_world_on_plane",
+    "rays_to_surface",
+    "HeightFn",
     "world_to_camera_points",
     "rotation_matrix",
     "look_at_pose",
@@ -32,6 +37,9 @@ __all__ = [
     "BLUR_SIGMAS",
     "blur_reach_mm",
 ]
+
+#: a vectorised surface ``height(x, y) -> z`` (world mm in, mm out)
+HeightFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
 
@@ -199,6 +207,78 @@ def pixels_to_world_on_plane(camera: Camera, uv, plane: Plane) -> np.ndarray:
     """Back-project pixels (N, 2) onto a world plane: world points (N, 3) in mm (NaN if none)."""
     o, D = pixel_rays(camera, uv)
     return intersect_rays_plane(o, D, plane)
+
+
+def rays_to_surface(origin, directions, height: HeightFn, *, z_max_mm: float, z_min_mm: float = 0.0, steps: int = 16,
+                    iterations: int = 8) -> np.ndarray:
+    """First intersection of rays with the surface ``z = height(x, y)``, known to lie in ``z_min <= z <= z_max``.
+
+    Marches each ray in ``steps`` equal steps from the plane ``z = z_max_mm``
+    down to ``z = z_min_mm`` (the first sample below the surface brackets the
+    hit: a surface that hides another is found first), then refines the
+    bracket by ``iterations`` steps of regula falsi (Illinois variant), exact
+    in one step on a plane and to far below a micrometre on smooth surfaces.
+
+    Parameters
+    ----------
+    origin : ndarray of shape (3,)
+        The rays' common origin (the camera centre), above ``z_max_mm``.
+    directions : ndarray of shape (N, 3)
+    height : callable
+        Vectorised ``height(x, y) -> z`` in mm.
+    z_max_mm, z_min_mm : float
+        Bounds of the surface, mm.
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+        World points, mm; NaN for rays that do not go down.
+    """
+    C = np.asarray(origin, dtype=np.float64).reshape(3)
+    D = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    out = np.full(D.shape, np.nan)
+    if not z_max_mm >= z_min_mm:
+        raise ParameterError("z_max_mm", f"must be >= z_min_mm ({z_min_mm:g}), got {z_max_mm:g}")
+    if C[2] <= z_max_mm:
+        raise ParameterError("origin", f"the camera must be above the surface (z_max_mm = {z_max_mm:g}), got z = {C[2]:g}")
+    down = D[:, 2] < -1e-9
+    if not down.any():
+        return out
+    Dx, Dy, Dz = (np.ascontiguousarray(D[down, k]) for k in range(3))
+    s_top = (z_max_mm + 1e-6 - C[2]) / Dz
+    s_bot = (z_min_mm - 1e-6 - C[2]) / Dz
+
+    def gap(s):  # height of the ray above the surface at parameter s, mm
+        return C[2] + s * Dz - np.asarray(height(C[0] + s * Dx, C[1] + s * Dy), dtype=np.float64)
+
+    s_lo, f_lo = s_top.copy(), gap(s_top)
+    s_hi, f_hi = s_bot.copy(), gap(s_bot)
+    found = np.zeros(len(Dz), dtype=bool)
+    for k in range(1, steps + 1):
+        s = s_top + (s_bot - s_top) * (k / steps)
+        f = gap(s) if k < steps else f_hi
+        hit = ~found & (f <= 0.0)
+        s_hi[hit], f_hi[hit] = s[hit], f[hit]
+        found |= hit
+        above = ~found
+        s_lo[above], f_lo[above] = s[above], f[above]
+    side = np.zeros(len(Dz), dtype=np.int8)
+    for _ in range(iterations):
+        denom = f_lo - f_hi
+        s = np.where(denom > 0, (s_lo * -f_hi + s_hi * f_lo) / np.where(denom > 0, denom, 1.0), 0.5 * (s_lo + s_hi))
+        f = gap(s)
+        below = f <= 0.0
+        s_hi, f_hi = np.where(below, s, s_hi), np.where(below, f, f_hi)
+        s_lo, f_lo = np.where(below, s_lo, s), np.where(below, f_lo, f)
+        # Illinois: halve the end kept twice in a row, so that neither end stalls
+        f_lo = np.where(below & (side == 1), 0.5 * f_lo, f_lo)
+        f_hi = np.where(~below & (side == -1), 0.5 * f_hi, f_hi)
+        side = np.where(below, 1, -1).astype(np.int8)
+    denom = f_lo - f_hi
+    s = np.where(denom > 0, (s_lo * -f_hi + s_hi * f_lo) / np.where(denom > 0, denom, 1.0), 0.5 * (s_lo + s_hi))
+    s = np.where(found, s, np.nan)
+    out[down] = np.column_stack([C[0] + s * Dx, C[1] + s * Dy, C[2] + s * Dz])
+    return out
 
 
 def look_at_pose(centre, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:

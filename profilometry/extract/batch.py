@@ -58,7 +58,7 @@ from profilometry.extract.extractor import LineExtractor
 from profilometry.io.profiles import ProfileRow
 from profilometry.io.sources import Frame
 
-__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
+__all__ = ["batch", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
            "PARALLEL"]
 
 logger = get_logger(__name__)
@@ -70,20 +70,6 @@ PROCESS_MIN_FRAMES = 120
 PROCESS_BATCH = 4
 #: the ways of running the frames
 PARALLEL = ("auto", "serial", "threads", "processes")
-
-
-@dataclass(frozen=True)
-class FrameClock:
-    """Frame index -> time (s since t = 0): ``times[index] - t0`` where a frames log gives capture times, else ``index / fps - t0``."""
-
-    fps: float
-    t0: float = 0.0
-    times: np.ndarray | None = None
-
-    def __call__(self, index: int) -> float:
-        if self.times is not None and index < len(self.times):
-            return float(self.times[index]) - self.t0
-        return index / self.fps - self.t0
 
 
 def traverse_offsets(indices, traverse: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
@@ -372,7 +358,7 @@ def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable
     output : object with ``put(ProfileRow)``
         The sink, e.g. :class:`~profilometry.io.profiles.ProfileWriter`.
     clock : callable, optional
-        Frame index -> time (s) (:class:`FrameClock`); default: the index.
+        Frame index -> time (s) (:class:`~profilometry.io.frames.FrameClock`); default: the index.
     offsets : callable, optional
         Frame index -> the sheet's traverse offset along y (mm) (:class:`TraverseOffsets`); default 0.
     workers : int

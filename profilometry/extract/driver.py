@@ -40,7 +40,7 @@ from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
 from profilometry.extract.baseline import plain_baseline  # noqa: F401
-from profilometry.extract.batch import FrameClock, TraverseOffsets, batch, traverse_offsets  # noqa: F401
+from profilometry.extract.batch import TraverseOffsets, batch, traverse_offsets  # noqa: F401
 from profilometry.extract.extractor import (  # noqa: F401
     AUTO_SMOOTH_FRACTION,
     DEFAULT_METHOD,
@@ -52,7 +52,7 @@ from profilometry.extract.extractor import (  # noqa: F401
     drop_blade_points,
     smooth_degree_for,
 )
-from profilometry.io.frames import read_traverse
+from profilometry.io.frames import FrameClock, read_traverse
 from profilometry.io.h5 import file_sha256
 from profilometry.io.profiles import ProfileWriter
 from profilometry.io.rig import load_rig, rig_json
@@ -116,15 +116,6 @@ def _open_frames(source, threads: int) -> FrameSource:
     if isinstance(src, VideoSource) and threads >= 2 and (os.cpu_count() or 1) >= 2:
         src.encoded = True
     return src
-
-
-def _frame_clock(src: FrameSource, fps: float | None, t0: float) -> FrameClock:
-    rate = fps if fps is not None else src.fps
-    if rate is None:
-        raise ParameterError("fps", f"{src.name}: an image folder or glob has no frame rate; give one")
-    if not rate > 0:
-        raise ParameterError("fps", f"must be positive, got {rate}")
-    return FrameClock(float(rate), float(t0), src.times)
 
 
 def _load_reference(reference) -> tuple[np.ndarray | None, str]:
@@ -303,7 +294,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     rig_sha256 = hashlib.sha256(rig_json(rig).encode()).hexdigest() if rig_name == "the rig" else file_sha256(rig_name)
     src = _open_frames(source, int(threads))
     x_grid = x_grid_for(x_range, dx)
-    clock = _frame_clock(src, fps, t0)
+    clock = FrameClock.of(src, fps, t0)
     ref_img, ref_digest = _load_reference(reference)
     offsets, trav_digest = _load_traverse(traverse)
     _check_traverse(offsets, traverse, src)

@@ -1,28 +1,77 @@
-"""Frame-indexed CSV files: ``frames.csv`` (capture times), ``traverse.csv`` (sheet offsets).
+"""Frame-indexed CSV files: ``frames.csv`` (capture times), ``traverse.csv`` (sheet offsets); the frame clock.
 
 One reader, :func:`read_frame_csv`, reads both (and any CSV file with a
 ``frame`` column); :func:`read_frames_csv` and :func:`read_traverse` add what
-each file must satisfy.
+each file must satisfy.  :class:`FrameClock` turns a frame index into its time
+(the one rule of ``extract`` and ``piv``).
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import require_file
 
-__all__ = ["read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS"]
+__all__ = ["FrameClock", "read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS"]
 
 #: name of the frames log written by ``profilometry acquire``
 FRAME_LOG = "frames.csv"
 #: its columns, in order: frame number, capture time (s since the first frame), frames missing just before, host time (s)
 FRAME_LOG_COLUMNS = ("frame", "t_capture_s", "dropped", "t_host_s")
+
+
+
+@dataclass(frozen=True)
+class FrameClock:
+    """Frame index -> time (s since t = 0): ``times[index] - t0`` where a frames log gives capture times, else ``index / fps - t0``.
+
+    Attributes
+    ----------
+    fps : float
+        Frame rate, frames/s.
+    t0 : float
+        Time (s into the source) of t = 0.
+    times : ndarray of shape (n,), optional
+        Capture times of the frames (s since the first), from a frames log.
+    """
+
+    fps: float
+    t0: float = 0.0
+    times: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, src, fps: float | None = None, t0: float = 0.0) -> FrameClock:
+        """The clock of a frame source (its ``fps`` and ``times``); ``fps`` given overrides the source's rate.
+
+        A source with capture times (a frames log) needs no rate: its clock's
+        ``fps`` is then NaN (and so is the time of a frame beyond the log).
+
+        Raises
+        ------
+        ParameterError
+            ``fps``: none given and the source has neither a rate nor capture times (an image folder or glob), or not positive.
+        """
+        rate = fps if fps is not None else src.fps
+        if rate is None and src.times is None:
+            raise ParameterError("fps", f"{src.name}: an image folder or glob has no frame rate; give one")
+        if rate is not None and not rate > 0:
+            raise ParameterError("fps", f"must be positive, got {rate}")
+        if not math.isfinite(float(t0)):
+            raise ParameterError("t0", f"must be finite, got {t0}")
+        return cls(float(rate) if rate is not None else math.nan, float(t0), src.times)
+
+    def __call__(self, index: int) -> float:
+        if self.times is not None and index < len(self.times):
+            return float(self.times[index]) - self.t0
+        return index / self.fps - self.t0
 
 
 def read_frame_csv(path: str | os.PathLike, columns: Sequence[str], *, what: str, optional: Sequence[str] = (),

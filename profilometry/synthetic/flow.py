@@ -23,7 +23,7 @@ up in a grain texture fixed to the table at t = 0
 mixture :class:`BlackWhiteSand`).
 
 :class:`SurfaceRenderer` intersects every (supersampled) pixel ray with the
-surface once (:func:`~profilometry.analysis.piv.rays_to_surface`: the first
+surface once (:func:`~profilometry.core.geometry.rays_to_surface`: the first
 hit, so the dune hides what lies behind it), then renders frames by
 texture look-up, box filtering, a uniform light, an optional laser stripe
 (the :class:`~profilometry.synthetic.laser.LaserRenderer`'s, to test the
@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,9 +47,8 @@ import cv2
 import numpy as np
 from scipy.ndimage import map_coordinates
 
-from profilometry.analysis.piv import rays_to_surface
 from profilometry.core.colours import laser_bgr
-from profilometry.core.geometry import Camera, Plane, look_at_pose, pixel_rays, pixels_to_normalized
+from profilometry.core.geometry import Camera, HeightFn, Plane, look_at_pose, pixel_rays, pixels_to_normalized, rays_to_surface
 from profilometry.core.rig import Rig
 from profilometry.synthetic._sensor import box_downsample, expose, jpeg_roundtrip
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer, write_frames
@@ -64,8 +63,6 @@ __all__ = [
     "rotating_table_scene",
     "avalanche_scene",
 ]
-
-HeightFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 # ---------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from profilometry.core.rig import Rig
 from profilometry.extract.baseline import plain_baseline
 from profilometry.extract.driver import extract
 from profilometry.extract.extractor import AUTO_SMOOTH_FRACTION, MAX_SMOOTH_MM, LineExtractor, auto_smooth_mm
-from profilometry.io.frames import read_traverse
+from profilometry.io.frames import FrameClock, read_traverse
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import save_rig
 from profilometry.io.sources import Frame, ImageSequence, open_source
@@ -356,7 +356,7 @@ def test_batch_takes_any_iterable_of_frames_and_puts_rows_in_order(scene_a):
     ex = LineExtractor(rig, X_GRID)
     ex.prepare(frames[0])
     serial = _ListSink()
-    assert B.batch(iter(frames), ex, serial, clock=B.FrameClock(10.0, t0=0.1), parallel="serial") == []
+    assert B.batch(iter(frames), ex, serial, clock=FrameClock(10.0, t0=0.1), parallel="serial") == []
     assert [r.time for r in serial.rows] == pytest.approx(np.arange(4) / 10.0 - 0.1)
     for row, f in zip(serial.rows, frames):
         np.testing.assert_array_equal(row.h, ex.process(f)[0])

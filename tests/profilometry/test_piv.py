@@ -28,10 +28,16 @@ import xarray as xr
 from openpiv import validation
 from scipy.ndimage import fourier_shift
 
-from profilometry.analysis import piv
-from profilometry.app import piv_cli
+from profilometry.analysis.piv import pair as piv_pair_module
+from profilometry.analysis.piv import world as piv_world_module
+from profilometry.analysis.piv.driver import piv_from_files
+from profilometry.analysis.piv.heights import HeightGrid, heights_from_profiles, pixels_to_world_on_surface
+from profilometry.analysis.piv.images import blade_mask, grey_for_piv, laser_line_mask
+from profilometry.analysis.piv.pair import PivField, piv_pair
+from profilometry.analysis.piv.sequence import REUSE_MAX_INVALID
+from profilometry.analysis.piv.validation import normalized_median_test, replace_outliers, validate_displacements
+from profilometry.analysis.piv.world import default_world_grid, world_velocity
 from profilometry.app.cli import main
-from profilometry.app.piv_cli import piv_from_files
 from profilometry.core.errors import ParameterError
 from profilometry.core.files import save_figure
 from profilometry.core.geometry import Camera, Plane, intersect_rays_plane, look_at_pose, pixel_rays, project_points
@@ -71,16 +77,16 @@ def avalanche():
 def _truth_heights(scene, step=1.0):
     xs = np.arange(-10.0, 320.0, step)
     ys = np.arange(0.0, 620.0, step)
-    return piv.HeightGrid(xs, ys, scene.height_grid(xs, ys))
+    return HeightGrid(xs, ys, scene.height_grid(xs, ys))
 
 
 def _measure(scene, fa, fb, heights, **options):
     colour = scene.rig.laser_colour
-    ga, gb = piv.grey_for_piv(fa, colour), piv.grey_for_piv(fb, colour)
-    mask = piv.blade_mask(scene.camera, heights) | piv.laser_line_mask(fa, colour) | piv.laser_line_mask(fb, colour)
-    field = piv.piv_pair(ga, gb, mask=mask, **options)
-    x, y = piv.default_world_grid(field, scene.camera, heights)
-    sv = piv.world_velocity(field, scene.camera, heights, dt_s=1.0 / scene.fps, x_mm=x, y_mm=y)
+    ga, gb = grey_for_piv(fa, colour), grey_for_piv(fb, colour)
+    mask = blade_mask(scene.camera, heights) | laser_line_mask(fa, colour) | laser_line_mask(fb, colour)
+    field = piv_pair(ga, gb, mask=mask, **options)
+    x, y = default_world_grid(field, scene.camera, heights)
+    sv = world_velocity(field, scene.camera, heights, dt_s=1.0 / scene.fps, x_mm=x, y_mm=y)
     X, Y = np.meshgrid(x, y)
     return field, sv, X, Y
 
@@ -129,20 +135,20 @@ def test_known_subpixel_shift_is_recovered(shift):
     a = _texture(rng)
     du, dv = shift
     b = np.fft.ifft2(fourier_shift(np.fft.fft2(a), (dv, du))).real.astype(np.float32)  # exact band-limited shift
-    f = piv.piv_pair(a, b, window_px=32, overlap_px=16)
+    f = piv_pair(a, b, window_px=32, overlap_px=16)
     assert f.valid.mean() > 0.95
     inner = f.valid.copy()
     inner[[0, -1], :] = inner[:, [0, -1]] = False
     err = np.hypot(f.u[inner] - du, f.v[inner] - dv)
     assert np.sqrt(np.mean(err**2)) < 0.03 and err.max() < 0.08
-    one = piv.piv_pair(a, b, window_px=32, overlap_px=16, passes=1)  # plain FFT: peak locking, larger errors
+    one = piv_pair(a, b, window_px=32, overlap_px=16, passes=1)  # plain FFT: peak locking, larger errors
     assert np.sqrt(np.mean(np.hypot(one.u - du, one.v - dv)[one.valid] ** 2)) > np.sqrt(np.mean(err**2))
 
 
 def test_window_centres_follow_the_opencv_pixel_convention():
     rng = np.random.default_rng(SEED)
     a = _texture(rng, (128, 160))
-    f = piv.piv_pair(a, a, window_px=32, overlap_px=16)
+    f = piv_pair(a, a, window_px=32, overlap_px=16)
     # windows [k*16, k*16 + 31] centred on the image: centres at half-integers
     assert np.allclose(np.diff(f.x), 16) and np.allclose(np.diff(f.y), 16)
     assert f.x[0] == pytest.approx(((160 - (len(f.x) - 1) * 16 - 32) // 2) + 15.5)
@@ -154,7 +160,7 @@ def test_normalized_median_test_is_openpivs_formula():
     u, v = rng.normal(size=(12, 15)), rng.normal(size=(12, 15))
     u[3, 4] = v[3, 4] = np.nan
     u[0, :3] = v[0, :3] = np.nan
-    r = piv.normalized_median_test(u, v, eps_px=0.1)
+    r = normalized_median_test(u, v, eps_px=0.1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for thr in (0.5, 1.0, 2.0, 3.0):
@@ -171,12 +177,12 @@ def test_validation_flags_planted_outliers_and_replaces_them():
     for i, j in planted:
         u[i, j] += 3.0
     s2n[10, 15] = 1.0  # a weak peak
-    bad = piv.validate_displacements(u, v, s2n)
+    bad = validate_displacements(u, v, s2n)
     expected = np.zeros(u.shape, bool)
     for i, j in planted + [(10, 15)]:
         expected[i, j] = True
     assert np.array_equal(bad, expected)
-    uf, vf = piv._replace(u, v, bad, np.zeros_like(bad))
+    uf, vf = replace_outliers(u, v, bad, np.zeros_like(bad))
     for i, j in planted:
         assert uf[i, j] == pytest.approx(2.0 + 0.05 * j, abs=0.05)
 
@@ -184,24 +190,24 @@ def test_validation_flags_planted_outliers_and_replaces_them():
 def test_grey_comes_from_the_channel_with_least_laser_light():
     rng = np.random.default_rng(SEED)
     img = rng.integers(0, 255, (8, 9, 3), dtype=np.uint8)
-    assert np.array_equal(piv.grey_for_piv(img, "red"), img[..., 0].astype(np.float32))  # blue sees least red
-    assert np.array_equal(piv.grey_for_piv(img, "green"), img[..., 2].astype(np.float32))
-    assert np.array_equal(piv.grey_for_piv(img, "blue"), img[..., 2].astype(np.float32))
-    assert np.array_equal(piv.grey_for_piv(img, "white"), cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32))
+    assert np.array_equal(grey_for_piv(img, "red"), img[..., 0].astype(np.float32))  # blue sees least red
+    assert np.array_equal(grey_for_piv(img, "green"), img[..., 2].astype(np.float32))
+    assert np.array_equal(grey_for_piv(img, "blue"), img[..., 2].astype(np.float32))
+    assert np.array_equal(grey_for_piv(img, "white"), cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32))
     with pytest.raises(ParameterError, match="laser_colour"):
-        piv.grey_for_piv(img, "purple")
+        grey_for_piv(img, "purple")
 
 
 def test_mask_excludes_the_laser_line(table_scene):
     sc = dataclasses.replace(table_scene, laser=True)
     frame = sc.frame(0)
     stripe = sc.stripe()
-    mask = piv.laser_line_mask(frame, sc.rig.laser_colour)
+    mask = laser_line_mask(frame, sc.rig.laser_colour)
     line = stripe > 0.2
     assert line.sum() > 500
     assert mask[line].mean() > 0.99  # the line is masked...
     assert mask.mean() < 4.0 * (stripe > 0.05).mean() + 0.005  # ...and little else
-    assert not piv.laser_line_mask(table_scene.frame(0), "red").any()  # no line, no mask
+    assert not laser_line_mask(table_scene.frame(0), "red").any()  # no line, no mask
     # no valid vector next to the line, on the world grid either
     heights = _truth_heights(sc)
     field, sv, X, Y = _measure(sc, frame, sc.frame(1), heights)
@@ -222,16 +228,16 @@ def test_white_laser_line_is_masked_from_the_minimum_of_frames(white, table_scen
     sc, frames = white
     frames = frames[:9]
     stripe = sc.stripe()
-    mask = piv.laser_line_mask(frames, "white")
+    mask = laser_line_mask(frames, "white")
     assert mask[stripe > 0.2].mean() > 0.99
     assert mask.mean() < 2.0 * (stripe > 0.05).mean() + 0.005
-    assert piv.laser_line_mask(frames[0], "white").mean() > 0.2  # a single frame: the white grains too
-    assert not piv.laser_line_mask(table_scene.frames(9), "white").any()  # no line, no mask
+    assert laser_line_mask(frames[0], "white").mean() > 0.2  # a single frame: the white grains too
+    assert not laser_line_mask(table_scene.frames(9), "white").any()  # no line, no mask
 
 
 def test_blade_mask_is_what_lies_at_x_below_the_margin(table_scene):
     cam = table_scene.camera
-    m = piv.blade_mask(cam, piv.HeightGrid.flat(), margin_mm=2.0)
+    m = blade_mask(cam, HeightGrid.flat(), margin_mm=2.0)
     W, H = cam.image_size
     rng = np.random.default_rng(SEED)
     uv = np.column_stack([rng.uniform(0, W - 1, 400), rng.uniform(0, H - 1, 400)])
@@ -257,14 +263,14 @@ def test_rays_meet_a_tilted_plane_where_geometry_says():
     a, b, c = -0.45, 0.12, 30.0  # z = a x + b y + c
     xs, ys = np.arange(-200.0, 500.0, 10.0), np.arange(-200.0, 700.0, 10.0)
     X, Y = np.meshgrid(xs, ys)
-    grid = piv.HeightGrid(xs, ys, a * X + b * Y + c)  # bilinear: exact on a plane
+    grid = HeightGrid(xs, ys, a * X + b * Y + c)  # bilinear: exact on a plane
     plane = Plane.from_point_normal([0.0, 0.0, c], [-a, -b, 1.0])
     rng = np.random.default_rng(SEED)
     uv = np.column_stack([rng.uniform(0, 639, 500), rng.uniform(0, 479, 500)])
     o, D = pixel_rays(cam, uv)
     P = intersect_rays_plane(o, D, plane)
     inside = (P[:, 0] > xs[0]) & (P[:, 0] < xs[-1]) & (P[:, 1] > ys[0]) & (P[:, 1] < ys[-1])
-    Q = piv.pixels_to_world_on_surface(cam, uv, grid)
+    Q = pixels_to_world_on_surface(cam, uv, grid)
     np.testing.assert_allclose(Q[inside], P[inside], atol=1e-6)
 
 
@@ -274,7 +280,7 @@ def test_world_mapping_of_a_known_displacement_on_a_tilted_plane():
     a, b, c = -0.5, 0.2, 25.0
     xs, ys = np.arange(-300.0, 600.0, 5.0), np.arange(-300.0, 800.0, 5.0)
     X, Y = np.meshgrid(xs, ys)
-    grid = piv.HeightGrid(xs, ys, a * X + b * Y + c)
+    grid = HeightGrid(xs, ys, a * X + b * Y + c)
     Vh = np.array([-35.0, 12.0])
     V = np.array([Vh[0], Vh[1], a * Vh[0] + b * Vh[1]])  # stays on the plane
     dt = 0.08
@@ -282,16 +288,16 @@ def test_world_mapping_of_a_known_displacement_on_a_tilted_plane():
     CX, CY = np.meshgrid(cx, cy)
     centres = np.column_stack([CX.ravel(), CY.ravel()])
     # S, E on the plane with E - S = V dt and the mean of their pixels at the window centre (fixed point)
-    M = piv.pixels_to_world_on_surface(cam, centres, grid)
+    M = pixels_to_world_on_surface(cam, centres, grid)
     for _ in range(30):
         pS, pE = project_points(cam, M - 0.5 * V * dt), project_points(cam, M + 0.5 * V * dt)
-        M = M + piv.pixels_to_world_on_surface(cam, centres, grid) - piv.pixels_to_world_on_surface(cam, 0.5 * (pS + pE), grid)
+        M = M + pixels_to_world_on_surface(cam, centres, grid) - pixels_to_world_on_surface(cam, 0.5 * (pS + pE), grid)
     np.testing.assert_allclose(0.5 * (pS + pE), centres, atol=1e-9)
     d = (pE - pS).reshape(CX.shape + (2,))
-    field = piv.PivField(cx, cy, d[..., 0], d[..., 1], np.full(CX.shape, 9.0), np.ones(CX.shape, bool),
+    field = PivField(cx, cy, d[..., 0], d[..., 1], np.full(CX.shape, 9.0), np.ones(CX.shape, bool),
                          np.zeros(CX.shape, bool), 32, 16)
-    x, y = piv.default_world_grid(field, cam, grid, step_mm=10.0)
-    sv = piv.world_velocity(field, cam, grid, dt_s=dt, x_mm=x, y_mm=y)
+    x, y = default_world_grid(field, cam, grid, step_mm=10.0)
+    sv = world_velocity(field, cam, grid, dt_s=dt, x_mm=x, y_mm=y)
     ok = sv.valid
     assert ok.sum() > 300
     np.testing.assert_allclose(sv.U_x[ok], V[0], atol=1e-6)
@@ -307,11 +313,11 @@ def test_nodes_hidden_behind_the_dune_are_not_valid():
     xs, ys = np.arange(-50.0, 400.0, 2.0), np.arange(-100.0, 600.0, 2.0)
     X, Y = np.meshgrid(xs, ys)
     wall = np.where((Y > 150) & (Y < 170) & (X > 0) & (X < 250), 150.0, 0.0)
-    grid = piv.HeightGrid(xs, ys, wall)
+    grid = HeightGrid(xs, ys, wall)
     cx, cy = np.arange(24.0, 616.0, 16.0), np.arange(24.0, 456.0, 16.0)
     shape = (len(cy), len(cx))
-    field = piv.PivField(cx, cy, np.ones(shape), np.zeros(shape), np.full(shape, 9.0), np.ones(shape, bool), np.zeros(shape, bool), 32, 16)
-    sv = piv.world_velocity(field, cam, grid, dt_s=0.04, x_mm=np.arange(20.0, 230.0, 10.0), y_mm=np.array([185.0, 400.0]))
+    field = PivField(cx, cy, np.ones(shape), np.zeros(shape), np.full(shape, 9.0), np.ones(shape, bool), np.zeros(shape, bool), 32, 16)
+    sv = world_velocity(field, cam, grid, dt_s=0.04, x_mm=np.arange(20.0, 230.0, 10.0), y_mm=np.array([185.0, 400.0]))
     assert not sv.valid[0].any()  # just behind the wall: hidden
     assert sv.valid[1].mean() > 0.8
 
@@ -319,7 +325,7 @@ def test_nodes_hidden_behind_the_dune_are_not_valid():
 def test_heights_from_profiles():
     x = np.linspace(0.0, 100.0, 11)
     h1 = np.tile(np.linspace(40.0, 0.0, 11), (3, 1))
-    g = piv.heights_from_profiles(x, np.array([0.0, 1.0, 2.0]), h1 * [[1.0], [2.0], [3.0]], np.full(3, 250.0), t=1.2)
+    g = heights_from_profiles(x, np.array([0.0, 1.0, 2.0]), h1 * [[1.0], [2.0], [3.0]], np.full(3, 250.0), t=1.2)
     assert g(np.array([0.0]), np.array([-1e4]))[0] == pytest.approx(80.0)  # nearest in time, uniform along y
     ys = np.array([200.0, 210.0, 220.0, 200.0, 210.0, 220.0])
     hs = np.vstack([np.full(11, v) for v in (1.0, 2.0, 3.0, 10.0, 20.0, 30.0)])
@@ -327,7 +333,7 @@ def test_heights_from_profiles():
     hs[4, 3:6] = np.nan  # the line lost over a few grains...
     hs[4, 5] = 26.0
     hs[5, 8:] = np.nan  # ... and beyond the dune's front
-    g = piv.heights_from_profiles(x, np.arange(6.0), hs, ys, t=4.0)  # the second sweep
+    g = heights_from_profiles(x, np.arange(6.0), hs, ys, t=4.0)  # the second sweep
     assert g(np.array([80.0, 80.0, 80.0]), np.array([205.0, 230.0, 215.0])).tolist() == pytest.approx([15.0, 0.0, 10.0])
     assert g(np.array([30.0, 40.0]), np.array([210.0, 210.0])).tolist() == pytest.approx([22.0, 24.0])  # bridged along x
     assert g(np.array([90.0]), np.array([220.0]))[0] == 0.0  # NaN beyond the last seen point counts as the layer
@@ -337,12 +343,12 @@ def test_measured_surface_is_averaged_over_the_windows_footprint():
     x = np.arange(0.0, 200.0, 1.0)
     rng = np.random.default_rng(SEED)
     ramp = 50.0 - 0.4 * x
-    g = piv.HeightGrid(x, np.array([250.0]), ramp + rng.normal(0.0, 0.3, len(x)))
+    g = HeightGrid(x, np.array([250.0]), ramp + rng.normal(0.0, 0.3, len(x)))
     s = g.smoothed(16.0)
     inner = (x > 10) & (x < 190)
     assert np.std((s.h[0] - ramp)[inner]) < 0.3 / np.sqrt(16) * 1.5  # the noise averaged over 16 samples...
     assert abs(np.mean((s.h[0] - ramp)[inner])) < 0.05  # ... a linear surface kept
-    assert g.smoothed(1.0) is g and piv.HeightGrid.flat().smoothed(20.0).h.tolist() == [[0.0, 0.0]]
+    assert g.smoothed(1.0) is g and HeightGrid.flat().smoothed(20.0).h.tolist() == [[0.0, 0.0]]
 
 
 # ---------------------------------------------------------------------------
@@ -449,27 +455,27 @@ def test_cli_writes_piv_h5_that_opens_in_xarray_with_units(run_dir, table_scene,
 def test_the_previous_field_as_predictor_is_as_accurate(table_scene, table_pair):
     sc = table_scene
     heights = _truth_heights(sc)
-    mask = piv.blade_mask(sc.camera, heights)
-    fa, fb = (piv.grey_for_piv(f) for f in table_pair)
-    fc = piv.grey_for_piv(sc.frame(2))
-    first = piv.piv_pair(fa, fb, mask=mask)
-    again = piv.piv_pair(fb, fc, mask=mask)
-    reused = piv.piv_pair(fb, fc, mask=mask, passes=2, predictor=first)  # one deformed pass
+    mask = blade_mask(sc.camera, heights)
+    fa, fb = (grey_for_piv(f) for f in table_pair)
+    fc = grey_for_piv(sc.frame(2))
+    first = piv_pair(fa, fb, mask=mask)
+    again = piv_pair(fb, fc, mask=mask)
+    reused = piv_pair(fb, fc, mask=mask, passes=2, predictor=first)  # one deformed pass
     errs = []
     for f in (again, reused):
-        x, y = piv.default_world_grid(f, sc.camera, heights, step_mm=9.0)
-        sv = piv.world_velocity(f, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
+        x, y = default_world_grid(f, sc.camera, heights, step_mm=9.0)
+        sv = world_velocity(f, sc.camera, heights, dt_s=1.0 / sc.fps, x_mm=x, y_mm=y)
         X, Y = np.meshgrid(x, y)
         Ut, Vt = sc.velocity(X, Y)
         errs.append(np.sqrt(np.mean((np.hypot(sv.U_x - Ut, sv.U_y - Vt)[sv.valid] / sc.table_speed_mm_s) ** 2)))
     assert errs[1] < 0.02 and errs[1] < 1.2 * errs[0]
     with pytest.raises(ParameterError, match="passes"):
-        piv.piv_pair(fb, fc, passes=1, predictor=first)
+        piv_pair(fb, fc, passes=1, predictor=first)
     # a predictor that is wrong from window to window leaves many outliers (the driver then starts afresh)
     rng = np.random.default_rng(SEED)
     wrong = dataclasses.replace(first, u=first.u + rng.normal(0.0, 6.0, first.u.shape), v=first.v + rng.normal(0.0, 6.0, first.v.shape))
-    bad = piv.piv_pair(fb, fc, mask=mask, passes=2, predictor=wrong)
-    assert bad.valid[~bad.masked].mean() < 1.0 - piv_cli.REUSE_MAX_INVALID
+    bad = piv_pair(fb, fc, mask=mask, passes=2, predictor=wrong)
+    assert bad.valid[~bad.masked].mean() < 1.0 - REUSE_MAX_INVALID
 
 
 def test_driver_is_one_call_with_every_option(run_dir):
@@ -562,16 +568,14 @@ def test_figure_is_a_matplotlib_figure_on_agg(run_dir, tmp_path):
 
 
 def test_docstring_examples_run():
-    for module in (piv, flow):
+    for module in (piv_pair_module, piv_world_module, flow):
         res = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert res.failed == 0
-    assert doctest.testmod(piv).attempted >= 2
+    assert doctest.testmod(piv_pair_module).attempted + doctest.testmod(piv_world_module).attempted >= 2
 
 
 def test_heights_from_profiles_hold_the_first_seen_height_over_the_blind_strip_at_the_blade():
     """The strip the extraction leaves unmeasured at the blade is dune, not the layer: no cliff beside the blade."""
-    from profilometry.analysis.piv import heights_from_profiles
-
     x = np.arange(-2.0, 40.0, 1.0)
     h = np.clip(40.0 - x, 0.0, None)
     h[(x >= -2) & (x < 4)] = np.nan  # behind the blade and the blind strip
