@@ -7,7 +7,7 @@ The command line only parses and calls: the work is
 
     profilometry piv SOURCE --rig rig.json [--fps F] [--t0 T] [--profiles P | --surface S]
         [--window PX] [--overlap PX] [--dt-frames N] [--passes N] [--no-reuse] [--every N] [--start K] [--count N]
-        [--x-range X0,X1] [--y-range Y0,Y1] [--step MM] [--plot piv.png] -o piv.h5
+        [--x-range X0,X1] [--y-range Y0,Y1] [--step MM] [--resume] [--plot piv.png] -o piv.h5
 """
 
 from __future__ import annotations
@@ -65,6 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step", type=float, default=None, metavar="MM", help="world grid step, mm (default: the windows' spacing)")
     parser.add_argument("--no-reuse", action="store_true",
                         help="compute every pair afresh (default: refine the previous pair's field by one deformed pass)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the partial file (piv.h5.partial) of an interrupted run with the same inputs and options")
     parser.add_argument("--plot", default=None, metavar="PNG", help="figure: speed map with arrows, U_x and U_y along x")
 
 
@@ -79,6 +81,8 @@ def _command_line(args: argparse.Namespace) -> str:
             parts += [flag, str(v)]
     if getattr(args, "no_reuse", False):
         parts.append("--no-reuse")
+    if getattr(args, "resume", False):
+        parts.append("--resume")
     return shlex.join(parts)
 
 
@@ -90,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         res = compute_piv(args.source, args.rig, profiles=args.profiles, surface=args.surface, window_px=args.window,
                           overlap_px=args.overlap, dt_frames=args.dt_frames, passes=args.passes, fps=args.fps, t0=args.t0,
                           start=args.start, count=args.count, every=args.every, x_range=x_range, y_range=y_range,
-                          step_mm=args.step, reuse=not args.no_reuse, out=args.output, quiet=args.quiet,
+                          step_mm=args.step, reuse=not args.no_reuse, out=args.output, resume=args.resume, quiet=args.quiet,
                           command=_command_line(args))
     except ParameterError as exc:
         raise reword(exc, FLAGS) from None
@@ -101,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         nums = piv_numbers(ps)
         frac, spd = nums["piv_valid_fraction"], nums["piv_median_speed_mm_s"]
         bad = f", {len(res.skipped)} left out (undecodable frames)" if res.skipped else ""
+        bad += f", {res.resumed} of them from the partial file resumed" if res.resumed else ""
         print(f"profilometry piv: {res.pairs} pairs{bad}, grid {len(ps.x)} x {len(ps.y)} at {ps.x[1] - ps.x[0] if len(ps.x) > 1 else 0:g} mm, "
               f"{100 * frac:.0f} % of nodes valid, median speed {spd:.3g} mm/s -> {res.path}", file=sys.stderr)
     return 0

@@ -46,11 +46,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file, software_string, utc_now
+from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.files import atomic_path, available_memory, format_bytes, output_lock, require_file, software_string, utc_now
+from profilometry.core.log import get_logger
 
 __all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5",
-           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS"]
+           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "PartialWriter", "ROWS_ATTR"]
+
+logger = get_logger(__name__)
 
 #: Attributes every variable of an output file carries (CF conventions; SPEC.md section 8).
 VARIABLE_ATTRS = ("units", "long_name")
@@ -597,3 +600,203 @@ def check_layout(ds: Dataset, path: str | os.PathLike, *, coords: dict[str, str]
             raise InputError(f"{p}: {name} must hold numbers, got {v.dtype}")
         if name in finite and v.dtype.kind == "f" and np.isinf(v).any():
             raise InputError(f"{p}: {name} holds infinite values")
+
+
+# ----------------------------------------------------------------------------------------------
+# the resumable sink: rows along an extendable first dimension, renamed into place when complete
+#: the partial file's attribute counting the rows completely written (a crash in the middle of a write leaves fewer)
+ROWS_ATTR = "rows_written"
+
+
+class PartialWriter:
+    """Rows written to ``<path>.partial`` as they come, resumable, sealed and renamed onto ``path`` when complete.
+
+    The common part of the sinks of ``extract`` (:class:`~profilometry.io.profiles.ProfileWriter`)
+    and ``piv`` (:class:`~profilometry.io.piv.PivWriter`).  A subclass gives the empty
+    layout (:meth:`_layout`: a :class:`Dataset` whose ``rows_dim`` coordinate and the variables
+    along it are empty), the check of a partial file to resume (:meth:`_check`) and
+    the writing of rows (:meth:`_write`).  :meth:`put` collects rows and writes them
+    ``chunk`` at a time; the partial file is a valid layout of its own after every
+    write (its ``rows_dim`` extendable); :meth:`finish` seals it
+    (:func:`seal`) and renames it onto ``path``, so the final name never holds a
+    half-written file and an older file survives a failed run.  The writer holds
+    the output's lock (:func:`~profilometry.core.files.output_lock`) from its
+    creation to :meth:`finish`, :meth:`close` or :meth:`discard`: a second
+    writer of the same output (another process) is refused.
+
+    A writer with ``resume=True`` and the same ``fingerprint`` continues after
+    the rows already there (:meth:`close` keeps every row put); a partial file
+    that does not read back (truncated, a disk that filled up in the middle of a
+    write) is started afresh, with a warning.  With ``defer=True`` the new file is
+    created by the first :meth:`_open_new` (a layout known only from the first row).
+
+    Raises
+    ------
+    InputError
+        The output is being written by another process.
+    ParameterError
+        ``resume``: the partial file was made from other inputs or options (raised by :meth:`_check`).
+    """
+
+    #: the root attribute holding the fingerprint
+    fingerprint_attr = "fingerprint"
+    #: the extendable dimension
+    rows_dim = "time"
+
+    def __init__(self, path: str | os.PathLike, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = "",
+                 chunk: int = 32, defer: bool = False):
+        self.chunk = max(1, int(chunk))
+        self._rows: list = []
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.fingerprint = str(fingerprint)
+        self.attrs = dict(attrs or {})
+        self._f = None
+        self._lock = contextlib.ExitStack()
+        self._lock.enter_context(output_lock(self.path))
+        try:
+            self._f = self._resumed() if resume and self.partial.exists() else None
+            if self._f is None and not defer:
+                self._open_new()
+        except BaseException:
+            self._lock.close()
+            raise
+
+    # -- what a subclass gives
+    def _layout(self) -> Dataset:
+        """The empty layout of a new partial file (the attributes are :attr:`attrs`)."""
+        raise NotImplementedError
+
+    def _check(self, f: h5py.File, fingerprint: str) -> tuple[str, ...]:
+        """Check a partial file to resume (``fingerprint``: its own); the names of its variables along :attr:`rows_dim`.
+
+        Raise :class:`~profilometry.core.errors.ParameterError` (``resume``) where it was made from other
+        inputs or options, ``OSError``, ``KeyError`` or ``ValueError`` where it is damaged.
+        """
+        raise NotImplementedError
+
+    def _write(self, rows: list) -> None:
+        """Write rows that :meth:`put` collected (with :meth:`_extend`)."""
+        raise NotImplementedError
+
+    # -- the common part
+    def _resumed(self):
+        """The partial file opened to continue it; None (with a warning) where it is damaged and must be started afresh."""
+        if not readable_hdf5(self.partial):  # checked in a child process: a damaged file can crash the HDF5 library
+            logger.warning("%s: the partial file does not read back (truncated, or the disk filled up); starting afresh", self.partial)
+            return None
+        f = h5py.File(self.partial, "a")
+        try:
+            fp = f.attrs.get(self.fingerprint_attr, "")
+            names = self._check(f, fp.decode() if isinstance(fp, bytes) else str(fp))
+            n = min(f[k].shape[0] for k in names)
+            n = min(n, int(f.attrs.get(ROWS_ATTR, n)))
+            for k in names:
+                f[k].resize(n, axis=0)
+        except ParameterError:
+            f.close()
+            raise
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            f.close()
+            logger.warning("%s: the partial file is damaged (%s); starting afresh", self.partial, exc)
+            return None
+        return f
+
+    def _open_new(self) -> None:
+        """Create the new, empty partial file (replacing any there)."""
+        ds = self._layout()
+        attrs = {"software": software_string(), "created": utc_now()}
+        attrs.update(ds.attrs)
+        attrs[self.fingerprint_attr] = self.fingerprint
+        ds = Dataset(coords=ds.coords, data_vars=ds.data_vars, attrs=attrs, var_attrs=ds.var_attrs)
+        self.partial.unlink(missing_ok=True)
+        f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
+        write_h5_layout(f, ds, chunked={self.rows_dim})
+        f.attrs[ROWS_ATTR] = 0
+        f.flush()
+        self._f = f
+
+    @property
+    def rows_done(self) -> int:
+        """Rows already written (not counting those :meth:`put` still holds)."""
+        return int(self._f[self.rows_dim].shape[0]) if self._f is not None else 0
+
+    def _extend(self, columns) -> None:
+        """Append rows: ``columns`` is ``[(name, array of k rows), ...]``, one for every variable along :attr:`rows_dim`; flushed to disk."""
+        f = self._f
+        n = f[self.rows_dim].shape[0]
+        k = None
+        for name, arr in columns:
+            if name not in f:  # a partial file of an older version, resumed
+                continue
+            k = len(arr)
+            d = f[name]
+            d.resize(n + k, axis=0)
+            d[n:] = arr
+        if k:
+            f.attrs[ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
+        f.flush()
+
+    def put(self, row) -> None:
+        """Take one row; written with the next ``chunk - 1`` (or by :meth:`flush`, :meth:`close`, :meth:`finish`)."""
+        self._rows.append(row)
+        if len(self._rows) >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the rows that :meth:`put` holds."""
+        if self._rows:
+            rows, self._rows = self._rows, []
+            self._write(rows)
+
+    def discard(self) -> None:
+        """Close and delete the partial file (nothing to keep or resume); the output's lock is released."""
+        try:
+            if self._f is not None:
+                self._f.close()
+                self._f = None
+            self._rows = []
+            self.partial.unlink(missing_ok=True)
+        finally:
+            self._lock.close()
+
+    def _close_file(self) -> None:
+        if self._f is not None:
+            try:
+                self.flush()
+            finally:
+                self._f.close()
+                self._f = None
+
+    def close(self) -> None:
+        """Write the rows held, close the partial file (kept for ``resume``); the output's lock is released."""
+        try:
+            self._close_file()
+        finally:
+            self._lock.close()
+
+    def finish(self, attrs: dict | None = None) -> Path:
+        """Write the rows held, add final attributes, close, seal and rename the partial file onto ``path``."""
+        try:
+            self.flush()
+            if self._f is None:
+                raise ValueError(f"{self.partial}: nothing was written")
+            for k, v in (attrs or {}).items():
+                self._f.attrs[k] = _clean_attr(v)
+            if ROWS_ATTR in self._f.attrs:  # the partial file's bookkeeping
+                del self._f.attrs[ROWS_ATTR]
+            sealable = self._f.userblock_size == USERBLOCK  # a partial file of an older version has no room for the seal
+            self._close_file()
+            if sealable:
+                seal(self.partial)
+            os.replace(self.partial, self.path)
+        finally:
+            self._lock.close()
+        return self.path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

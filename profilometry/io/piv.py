@@ -10,8 +10,14 @@ as booleans), and per pair ``dt`` (s) and ``frame`` (the first frame's
 index).  Every float variable has ``units`` and ``long_name``; root
 attributes ``format``, ``window_px``, ``overlap_px``, ``dt_frames``,
 ``passes``, ``software``, ``created`` and the provenance the driver gives
-(``source``, ``rig``, ``rig_sha256``, ``source_sha256``, ``command``).
+(``source``, ``rig``, ``rig_sha256``, ``source_sha256``, ``command``), and how the pairs were
+computed (``predictor``, ``pairs_afresh``, ``pairs_skipped``, ``footprint_mm`` of a window on
+the surface, ``surface_averaged_mm``).
 It opens with ``xarray.open_dataset(path, engine="h5netcdf")``.
+
+One layout (:func:`piv_dataset`) for both ways of writing it: at once
+(:func:`write_piv`) and pair by pair as the fields come (:class:`PivWriter`,
+the sink of ``profilometry piv``, resumable like the profiles' writer).
 """
 
 from __future__ import annotations
@@ -19,14 +25,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
+import h5py
 import numpy as np
 
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
-from profilometry.io.h5 import Dataset, described, read_dataset, write_dataset
+from profilometry.io.h5 import Dataset, PartialWriter, _clean_attr, described, read_dataset, write_dataset
 
-__all__ = ["PIV_FORMAT", "PivSet", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
+__all__ = ["PIV_FORMAT", "PivSet", "PivRow", "PivWriter", "piv_dataset", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
 
 PIV_FORMAT = "profilometry-piv/1"
 
@@ -101,8 +109,8 @@ class PivSet:
         self.valid = np.asarray(self.valid, dtype=bool).reshape(shape)
 
 
-def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
-    """Write ``piv.h5`` atomically (a temporary name renamed when complete)."""
+def piv_dataset(ps: PivSet) -> Dataset:
+    """The :class:`~profilometry.io.h5.Dataset` layout of a set of PIV fields (the one layout of ``piv.h5``)."""
     attrs = {"software": software_string(), "created": utc_now()}
     attrs.update(ps.attrs)
     attrs["format"] = PIV_FORMAT
@@ -115,8 +123,124 @@ def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
     var_attrs["valid"]["dtype"] = "bool"  # xarray decodes int8 with this attribute as booleans
     var_attrs["U_x"]["ancillary_variables"] = "valid s2n"
     var_attrs["U_y"]["ancillary_variables"] = "valid s2n"
-    ds = Dataset(coords={"time": ps.time, "y": ps.y, "x": ps.x}, data_vars=data_vars, attrs=attrs, var_attrs=var_attrs)
-    return write_dataset(path, ds)
+    return Dataset(coords={"time": ps.time, "y": ps.y, "x": ps.x}, data_vars=data_vars, attrs=attrs, var_attrs=var_attrs)
+
+
+def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
+    """Write ``piv.h5`` atomically (a temporary name renamed when complete)."""
+    return write_dataset(path, piv_dataset(ps))
+
+
+class PivRow(NamedTuple):
+    """One frame pair's field for :class:`PivWriter`: ``time``, ``dt`` (s), ``frame`` (the first frame's index) and
+    the fields of :data:`PIV_VARIABLES`, each (ny, nx) (``valid`` bool)."""
+
+    time: float
+    dt: float
+    frame: int
+    U_x: np.ndarray
+    U_y: np.ndarray
+    U_z: np.ndarray
+    speed: np.ndarray
+    U_x_surface: np.ndarray
+    U_y_surface: np.ndarray
+    h: np.ndarray
+    s2n: np.ndarray
+    valid: np.ndarray
+
+
+class PivWriter(PartialWriter):
+    """Write ``piv.h5`` pair by pair as the fields come, resumable, renamed into place when complete.
+
+    The sink of ``profilometry piv`` (:class:`~profilometry.io.h5.PartialWriter`):
+    :meth:`put` takes one :class:`PivRow` per frame pair and writes them
+    ``chunk`` at a time to ``<path>.partial`` (a valid ``piv.h5`` layout with an
+    extendable ``time``); :meth:`finish` seals it and renames it onto ``path``.
+    The world grid is known from the first field: the partial file is created
+    by :meth:`start` (or found, with its grid, when resumed: :attr:`grid`).
+
+    Parameters
+    ----------
+    path : path-like
+        Final output path.
+    attrs : dict
+        Root attributes (options, provenance).
+    resume : bool
+        Continue an existing partial file made with the same ``fingerprint``
+        (:attr:`frames` then lists the pairs already there).
+    fingerprint : str
+        Text identifying the inputs and options (JSON); a partial file with
+        another one is not resumed (:class:`~profilometry.core.errors.ParameterError` naming ``resume``).
+    chunk : int
+        Pairs that :meth:`put` collects before writing them.
+    """
+
+    fingerprint_attr = "piv_fingerprint"
+    rows_dim = "time"
+
+    def __init__(self, path: str | os.PathLike, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = "",
+                 chunk: int = 8):
+        self.x = self.y = None
+        #: the root attributes of the partial file resumed (empty when started afresh)
+        self.resumed_attrs: dict = {}
+        super().__init__(path, attrs, resume=resume, fingerprint=fingerprint, chunk=chunk, defer=True)
+
+    @property
+    def grid(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The world grid ``(x, y)`` (mm) of the file: set by :meth:`start` or read from the partial file resumed; None before."""
+        return None if self.x is None else (self.x, self.y)
+
+    @property
+    def frames(self) -> np.ndarray:
+        """First-frame indices of the pairs already written."""
+        return np.asarray(self._f["frame"][()], dtype=np.int64) if self._f is not None else np.zeros(0, dtype=np.int64)
+
+    def start(self, x, y) -> None:
+        """Create the partial file on the world grid ``x`` (nx,), ``y`` (ny,) mm (nothing when it was resumed on that grid)."""
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        if self._f is not None:
+            if self.x.shape != x.shape or self.y.shape != y.shape or not (np.allclose(self.x, x) and np.allclose(self.y, y)):
+                raise ParameterError("resume", f"{self.partial} has another world grid; drop --resume to start over")
+            return
+        self.x, self.y = x, y
+        self._open_new()
+
+    def set_attrs(self, **attrs) -> None:
+        """Root attributes written into the partial file now (counts a resumed run adds to)."""
+        self.attrs.update(attrs)
+        if self._f is not None:
+            for k, v in attrs.items():
+                self._f.attrs[k] = _clean_attr(v)
+
+    def _layout(self) -> Dataset:
+        nx, ny = len(self.x), len(self.y)
+        empty = np.zeros((0, ny, nx), np.float32)
+        return piv_dataset(PivSet(self.x, self.y, np.zeros(0), np.zeros(0), np.zeros(0, np.int64), *([empty] * len(_FIELDS)),
+                                  np.zeros((0, ny, nx), bool), attrs=self.attrs))
+
+    def _check(self, f, fingerprint: str) -> tuple[str, ...]:
+        if fingerprint != self.fingerprint:
+            raise ParameterError("resume", f"{self.partial} was made from other inputs or options; "
+                                           f"drop --resume to start over (the partial file is then replaced)")
+        names = ("time", "dt", "frame", "valid", *_FIELDS)
+        if not all(k in f and isinstance(f[k], h5py.Dataset) for k in (*names, "x", "y")):
+            raise OSError("not a piv.h5 layout")
+        x, y = f["x"][()], f["y"][()]
+        if any(f[k].shape[1:] != (len(y), len(x)) for k in ("valid", *_FIELDS)):
+            raise OSError("fields not on the file's grid")
+        self.x, self.y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        self.resumed_attrs = dict(f.attrs)
+        return names
+
+    def _write(self, rows: list[PivRow]) -> None:
+        if self._f is None:
+            raise ValueError("PivWriter: start(x, y) before the first rows")
+        shape = (len(rows), len(self.y), len(self.x))
+        columns = [("time", np.array([r.time for r in rows], np.float64)), ("dt", np.array([r.dt for r in rows], np.float64)),
+                   ("frame", np.array([r.frame for r in rows], np.int64)),
+                   ("valid", np.asarray([r.valid for r in rows], dtype=bool).reshape(shape).astype(np.int8))]
+        columns += [(name, np.asarray([getattr(r, name) for r in rows], dtype=np.float32).reshape(shape)) for name in _FIELDS]
+        self._extend(columns)
 
 
 def read_piv(path: str | os.PathLike) -> PivSet:

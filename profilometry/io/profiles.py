@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from pathlib import Path
@@ -12,27 +11,21 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import output_lock, software_string, utc_now
-from profilometry.core.log import get_logger
+from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
 from profilometry.io.h5 import (
-    USERBLOCK,
     Dataset,
-    _clean_attr,
+    PartialWriter,
     check_layout,
     described,
     read_dataset,
-    readable_hdf5,
-    seal,
     write_dataset,
-    write_h5_layout,
 )
 
 __all__ = ["PROFILES_FORMAT", "PROFILES_VARIABLES", "ProfileRow", "ProfileWriter", "read_profiles", "write_profiles", "profiles_dataset"]
 
 PROFILES_FORMAT = "profilometry-profiles/1"
 
-logger = get_logger(__name__)
 
 #: name -> (units, long_name[, standard_name]) of every variable of profiles.h5
 PROFILES_VARIABLES: dict[str, tuple[str, ...]] = {
@@ -114,8 +107,6 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
 _FINGERPRINT_WORDS = {"source": "the source's path", "count": "the source's frame count",
                       "source_files": "the source's size, modification time or content", "rig": "the rig", "x": "the x grid",
                       "reference": "the reference image", "traverse": "the traverse", "times": "the frames log"}
-#: the partial file's attribute counting the rows completely written (a crash in the middle of a write leaves fewer)
-_ROWS_ATTR = "rows_written"
 
 
 def _what_differs(old: str, new: str, source: str) -> str:
@@ -133,10 +124,10 @@ def _what_differs(old: str, new: str, source: str) -> str:
     return ", ".join(words)
 
 
-class ProfileWriter:
+class ProfileWriter(PartialWriter):
     """Write ``profiles.h5`` in chunks of frames, resumable, renamed into place when complete.
 
-    A sink: :meth:`put` takes one :class:`ProfileRow` per frame and writes
+    A sink (:class:`~profilometry.io.h5.PartialWriter`): :meth:`put` takes one :class:`ProfileRow` per frame and writes
     them ``chunk`` at a time (:meth:`append` writes rows at once).  Rows go to
     ``<path>.partial`` (a valid profiles layout with an extendable ``time``
     dimension); :meth:`finish` seals it (:func:`~profilometry.io.h5.seal`) and
@@ -176,96 +167,47 @@ class ProfileWriter:
         ``resume``: the partial file was made from other inputs or options.
     """
 
+    fingerprint_attr = "extract_fingerprint"
+    rows_dim = "time"
+
     def __init__(self, path: str | os.PathLike, x, attrs: dict | None = None, *, resume: bool = False, fingerprint: str = "",
                  chunk: int = 32):
-        self.chunk = max(1, int(chunk))
-        self._rows: list[ProfileRow] = []
-        self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + ".partial")
         self.x = np.asarray(x, dtype=np.float64)
-        self.fingerprint = str(fingerprint)
-        self._f = None
-        self._lock = contextlib.ExitStack()
-        self._lock.enter_context(output_lock(self.path))
-        try:
-            self._f = self._resumed(attrs or {}) if resume and self.partial.exists() else None
-            if self._f is None:
-                self._f = self._create(attrs or {})
-        except BaseException:
-            self._lock.close()
-            raise
+        super().__init__(path, attrs, resume=resume, fingerprint=fingerprint, chunk=chunk)
 
-    def _resumed(self, attrs: dict):
-        """The partial file opened to continue it; None (with a warning) where it is damaged and must be started afresh."""
-        if not readable_hdf5(self.partial):  # checked in a child process: a damaged file can crash the HDF5 library
-            logger.warning("%s: the partial file does not read back (truncated, or the disk filled up); starting afresh",
-                           self.partial)
-            return None
-        f = h5py.File(self.partial, "a")
-        try:
-            fp = f.attrs.get("extract_fingerprint", "")
-            fp = fp.decode() if isinstance(fp, bytes) else str(fp)
-            if fp != self.fingerprint or "x" not in f or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
-                what = _what_differs(fp, self.fingerprint, str(attrs.get("source", "the source"))) or "the x grid"
-                raise ParameterError("resume", f"{self.partial} was made from other inputs or options ({what}); "
-                                               f"drop --resume to start over (the partial file is then replaced)")
-            names = ("time", "h", "y", "amplitude")
-            shapes_ok = all(k in f and isinstance(f[k], h5py.Dataset) for k in names) and all(
-                f[k].ndim == 2 and f[k].shape[1] == len(self.x) for k in ("h", "amplitude"))
-            if not shapes_ok:
-                raise OSError("not a profiles layout")
-            names = names + tuple(k for k in STD_VARIABLES if k in f)
-            n = min(f[k].shape[0] for k in names)
-            n = min(n, int(f.attrs.get(_ROWS_ATTR, n)))
-            for k in names:
-                f[k].resize(n, axis=0)
-        except ParameterError:
-            f.close()
-            raise
-        except (OSError, KeyError, ValueError, TypeError) as exc:
-            f.close()
-            logger.warning("%s: the partial file is damaged (%s); starting afresh", self.partial, exc)
-            return None
-        return f
+    def _check(self, f, fingerprint: str) -> tuple[str, ...]:
+        if fingerprint != self.fingerprint or "x" not in f or f["x"].shape != self.x.shape or not np.allclose(f["x"][()], self.x):
+            what = _what_differs(fingerprint, self.fingerprint, str(self.attrs.get("source", "the source"))) or "the x grid"
+            raise ParameterError("resume", f"{self.partial} was made from other inputs or options ({what}); "
+                                           f"drop --resume to start over (the partial file is then replaced)")
+        names = ("time", "h", "y", "amplitude")
+        shapes_ok = all(k in f and isinstance(f[k], h5py.Dataset) for k in names) and all(
+            f[k].ndim == 2 and f[k].shape[1] == len(self.x) for k in ("h", "amplitude"))
+        if not shapes_ok:
+            raise OSError("not a profiles layout")
+        return names + tuple(k for k in STD_VARIABLES if k in f)
 
-    def _create(self, attrs: dict):
-        """A new, empty partial file (replacing any there)."""
-        base = {"software": software_string(), "created": utc_now(), "source": ""}
-        base.update(attrs)
+    def _layout(self) -> Dataset:
+        base = {"source": ""}
+        base.update(self.attrs)
         base["format"] = PROFILES_FORMAT
-        base["extract_fingerprint"] = self.fingerprint
         nx = len(self.x)
         data_vars = {"h": (("time", "x"), np.zeros((0, nx), np.float32)), "y": (("time",), np.zeros(0)),
                      "amplitude": (("time", "x"), np.zeros((0, nx), np.float32)),
                      **{k: (("time", "x"), np.zeros((0, nx), np.float32)) for k in STD_VARIABLES}}
-        ds = Dataset(coords={"x": self.x, "time": np.zeros(0)}, data_vars=data_vars, attrs=base,
-                     var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
-        self.partial.unlink(missing_ok=True)
-        f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
-        write_h5_layout(f, ds, chunked={"time"})
-        f.attrs[_ROWS_ATTR] = 0
-        f.flush()
-        return f
+        return Dataset(coords={"x": self.x, "time": np.zeros(0)}, data_vars=data_vars, attrs=base,
+                       var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
 
     @property
     def frames_done(self) -> int:
         """Rows already written (not counting those :meth:`put` still holds)."""
-        return int(self._f["time"].shape[0])
+        return self.rows_done
 
-    def put(self, row: ProfileRow) -> None:
-        """Take one frame's row; written with the next ``chunk - 1`` (or by :meth:`flush`, :meth:`close`, :meth:`finish`)."""
-        self._rows.append(row)
-        if len(self._rows) >= self.chunk:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write the rows that :meth:`put` holds."""
-        if self._rows:
-            rows, self._rows = self._rows, []
-            nan = np.full(len(self.x), np.nan, np.float32)
-            self.append([r.time for r in rows], [r.h for r in rows], [r.y for r in rows], [r.amplitude for r in rows],
-                        h_std_stat=[nan if r.h_std_stat is None else r.h_std_stat for r in rows],
-                        h_std_sys=[nan if r.h_std_sys is None else r.h_std_sys for r in rows])
+    def _write(self, rows: list[ProfileRow]) -> None:
+        nan = np.full(len(self.x), np.nan, np.float32)
+        self.append([r.time for r in rows], [r.h for r in rows], [r.y for r in rows], [r.amplitude for r in rows],
+                    h_std_stat=[nan if r.h_std_stat is None else r.h_std_stat for r in rows],
+                    h_std_sys=[nan if r.h_std_sys is None else r.h_std_sys for r in rows])
 
     def append(self, time, h, y, amplitude, *, h_std_stat=None, h_std_sys=None) -> None:
         """Append k rows: ``time`` (k,), ``h`` (k, nx), ``y`` (k,), ``amplitude`` (k, nx), the 1-sigma parts of h (k, nx)
@@ -277,74 +219,14 @@ class ProfileWriter:
         h = np.asarray(h, dtype=np.float32).reshape(k, len(self.x))
         a = np.asarray(amplitude, dtype=np.float32).reshape(k, len(self.x))
         yy = np.atleast_1d(np.asarray(y, dtype=np.float64)).reshape(k)
-        f = self._f
-        n = f["time"].shape[0]
         shape = (k, len(self.x))
         stat = np.full(shape, np.nan, np.float32) if h_std_stat is None else np.asarray(h_std_stat, dtype=np.float32).reshape(shape)
         sys_ = np.full(shape, np.nan, np.float32) if h_std_sys is None else np.asarray(h_std_sys, dtype=np.float32).reshape(shape)
         total = np.sqrt(np.where(np.isfinite(stat), stat, 0.0) ** 2 + np.where(np.isfinite(sys_), sys_, 0.0) ** 2)
         total[~(np.isfinite(stat) | np.isfinite(sys_))] = np.nan
-        columns = [("time", t), ("y", yy), ("h", h), ("amplitude", a), ("h_std", total), ("h_std_stat", stat), ("h_std_sys", sys_)]
-        for name, arr in columns:
-            if name not in f:  # a partial file of an older version, resumed
-                continue
-            d = f[name]
-            d.resize(n + k, axis=0)
-            d[n:] = arr
-        f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
-        f.flush()
+        self._extend([("time", t), ("y", yy), ("h", h), ("amplitude", a), ("h_std", total), ("h_std_stat", stat), ("h_std_sys", sys_)])
 
     def heights_measured(self) -> int:
         """Heights measured so far (finite values of ``h`` in the rows written)."""
         h = self._f["h"]
         return int(sum(np.isfinite(h[i:i + 256]).sum() for i in range(0, h.shape[0], 256)))
-
-    def discard(self) -> None:
-        """Close and delete the partial file (nothing to keep or resume); the output's lock is released."""
-        try:
-            if self._f is not None:
-                self._f.close()
-                self._f = None
-            self._rows = []
-            self.partial.unlink(missing_ok=True)
-        finally:
-            self._lock.close()
-
-    def _close_file(self) -> None:
-        if self._f is not None:
-            try:
-                self.flush()
-            finally:
-                self._f.close()
-                self._f = None
-
-    def close(self) -> None:
-        """Write the rows held, close the partial file (kept for ``resume``); the output's lock is released."""
-        try:
-            self._close_file()
-        finally:
-            self._lock.close()
-
-    def finish(self, attrs: dict | None = None) -> Path:
-        """Write the rows held, add final attributes, close, seal and rename the partial file onto ``path``."""
-        try:
-            self.flush()
-            for k, v in (attrs or {}).items():
-                self._f.attrs[k] = _clean_attr(v)
-            if _ROWS_ATTR in self._f.attrs:  # the partial file's bookkeeping
-                del self._f.attrs[_ROWS_ATTR]
-            sealable = self._f.userblock_size == USERBLOCK  # a partial file of an older version has no room for the seal
-            self._close_file()
-            if sealable:
-                seal(self.partial)
-            os.replace(self.partial, self.path)
-        finally:
-            self._lock.close()
-        return self.path
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False

@@ -583,3 +583,39 @@ def test_heights_from_profiles_hold_the_first_seen_height_over_the_blind_strip_a
     grid = heights_from_profiles(x, np.array([0.0]), h[None, :], np.array([100.0]), t=0.0)
     at = grid(np.array([-1.0, 0.0, 2.0, 4.0, 10.0, 38.0]), np.full(6, 100.0))
     np.testing.assert_allclose(at, [0.0, 36.0, 36.0, 36.0, 30.0, 0.0])
+
+
+def test_fields_are_written_as_they_come_and_an_interrupted_run_resumes(run_dir, monkeypatch):
+    """The writer gets every pair's field when it is computed; a run stopped after its first pair resumes to the same file."""
+    from profilometry.analysis.piv import driver
+    from profilometry.io.piv import PivWriter
+
+    kw = dict(fps=25.0, profiles=run_dir / "profiles.h5", quiet=True)
+    whole = read_piv(piv_from_files(run_dir / "frames", run_dir / "rig.json", out=run_dir / "whole.h5", **kw))
+    out = run_dir / "resumed.h5"
+    put = PivWriter.put
+
+    def put_then_stop(self, row):
+        put(self, row)
+        self.flush()  # what a chunk does: the pair is on disk
+        if row.frame == 0:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(PivWriter, "put", put_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        driver.compute_piv(run_dir / "frames", run_dir / "rig.json", out=out, **kw)
+    monkeypatch.setattr(PivWriter, "put", put)
+    partial = out.with_name(out.name + ".partial")
+    assert not out.exists() and partial.exists()
+    with pytest.raises(ParameterError, match="resume"):  # other options: not the same run
+        driver.compute_piv(run_dir / "frames", run_dir / "rig.json", out=out, window_px=24, overlap_px=12, resume=True, **kw)
+    res = driver.compute_piv(run_dir / "frames", run_dir / "rig.json", out=out, resume=True, **kw)
+    assert res.resumed == 1 and res.pairs == 2 and not partial.exists()
+    ps = res.piv
+    assert ps.frame.tolist() == whole.frame.tolist() == [0, 1]
+    np.testing.assert_allclose(ps.time, whole.time)
+    np.testing.assert_array_equal(ps.x, whole.x)
+    np.testing.assert_allclose(ps.U_x[0], whole.U_x[0], equal_nan=True)  # the pair written before the stop
+    ok = ps.valid[1] & whole.valid[1]  # the pair after the resume, computed afresh (the whole run refined the previous field)
+    diff = np.hypot(ps.U_x[1] - whole.U_x[1], ps.U_y[1] - whole.U_y[1])[ok] / np.median(whole.speed[1][ok])
+    assert ok.sum() > 500 and np.median(diff) < 0.01 and np.percentile(diff, 99) < 0.05

@@ -5,7 +5,7 @@ line (:mod:`profilometry.app.piv_cli`) is a thin layer over it that also draws t
 
     profilometry piv SOURCE --rig rig.json [--fps F] [--t0 T] [--profiles P | --surface S]
         [--window PX] [--overlap PX] [--dt-frames N] [--passes N] [--no-reuse] [--every N] [--start K] [--count N]
-        [--x-range X0,X1] [--y-range Y0,Y1] [--step MM] [--plot piv.png] -o piv.h5
+        [--x-range X0,X1] [--y-range Y0,Y1] [--step MM] [--resume] [--plot piv.png] -o piv.h5
 
 Frames ``k`` and ``k + dt_frames`` make a pair, for ``k = start, start +
 every, ...``; each pair gives one field of ``piv.h5`` at its mid time
@@ -24,6 +24,8 @@ footprint on it (``surface_averaged_mm``).  Give the same ``--t0`` as to
 
 from __future__ import annotations
 
+import functools
+import json
 import logging
 import math
 from collections.abc import Callable
@@ -38,7 +40,7 @@ from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import require_file
 from profilometry.io.frames import FrameClock
 from profilometry.io.h5 import file_sha256
-from profilometry.io.piv import PivSet, read_surface_heights, write_piv
+from profilometry.io.piv import PivRow, PivSet, PivWriter, read_piv, read_surface_heights
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import open_source, source_sha256
@@ -52,20 +54,26 @@ FLAGS = {
     "source": "SOURCE", "rig": "--rig", "profiles": "--profiles", "surface": "--surface", "window_px": "--window",
     "overlap_px": "--overlap", "dt_frames": "--dt-frames", "passes": "--passes", "fps": "--fps", "t0": "--t0",
     "every": "--every", "start": "--start", "count": "--count", "x_range": "--x-range", "y_range": "--y-range",
-    "step_mm": "--step", "out": "--output",
+    "step_mm": "--step", "out": "--output", "resume": "--resume",
 }
 
 
 @dataclass
 class PivRun:
-    """What :func:`compute_piv` did: the output, its data, the pairs left out, the first frame (BGR, for a figure)."""
+    """What :func:`compute_piv` did: the output, the pairs in it, the pairs left out (undecodable frames) in this run,
+    where the heights came from, the first frame computed (BGR, for a figure), the pairs found in a resumed partial file."""
 
     path: Path
-    piv: PivSet
     pairs: int
     skipped: list
     surface_from: str
     first_frame: np.ndarray | None = None
+    resumed: int = 0
+
+    @functools.cached_property
+    def piv(self) -> PivSet:
+        """The fields written (read back from :attr:`path`)."""
+        return read_piv(self.path)
 
 
 def _heights(profiles, surface) -> tuple[Callable[[float], HeightGrid], str, list[str]]:
@@ -114,65 +122,105 @@ def _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t
 
 def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
                 passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None, every: int = 1,
-                x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5",
+                x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5", resume: bool = False,
                 quiet: bool = False, command: str | None = None) -> PivRun:
-    """:func:`piv_from_files`, returning what it did (:class:`PivRun`): pairs -> :class:`PairVelocity` -> ``piv.h5``."""
+    """:func:`piv_from_files`, returning what it did (:class:`PivRun`).
+
+    Composes, like ``extract``::
+
+        frames   = open_source(source)                        # profilometry.io.sources
+        clock    = FrameClock.of(frames, fps, t0)             # profilometry.io.frames: index -> time
+        velocity = PairVelocity(camera, ...)                  # one pair -> SurfaceVelocity, the state a sequence carries
+        writer   = PivWriter(out, ..., resume=resume)         # profilometry.io.piv: the sink, resumable
+        for pair in frame_pairs(frames, ...): writer.put(velocity(pair, heights(t), dt))
+
+    Every field is written as it comes (in chunks to ``out.partial``, renamed
+    onto ``out`` when complete); ``resume=True`` continues a partial file made
+    from the same inputs and options after its last pair, on its world grid
+    (the first pair after the resume is computed afresh).
+    """
     _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t0, x_range, y_range, step_mm)
     rig_path = require_file(rig, "rig file")
     rig_obj = load_rig(rig_path)
     heights_at, surface_from, height_files = _heights(profiles, surface)
     src = open_source(source)
-    time_of = FrameClock.of(src, fps, t0)
-
-    window_px, overlap_px, dt_frames, passes = int(window_px), int(overlap_px), int(dt_frames), int(passes)
-    velocity = PairVelocity(rig_obj.camera, window_px=window_px, overlap_px=overlap_px, passes=passes, reuse=reuse,
-                            step_mm=step_mm, x_range=x_range, y_range=y_range)
-    fields, times, frames_used, skipped, first_frame = [], [], [], [], None
-    for pair in frame_pairs(src, start=start, dt_frames=dt_frames, every=int(every), laser_colour=rig_obj.laser_colour,
-                            size=rig_obj.camera.image_size, quiet=quiet):
-        if pair.complete:
-            ta, tb = time_of(pair.k), time_of(pair.j)
-            fields.append(velocity(pair, heights_at(0.5 * (ta + tb)), tb - ta))
-            times.append(0.5 * (ta + tb))
-            frames_used.append(pair.k)
-            first_frame = pair.image_a if first_frame is None else first_frame
-            logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", pair.k, pair.j, times[-1],
-                        int(fields[-1].valid.sum()), fields[-1].valid.size)
-        else:
-            skipped.append(pair.k)
-            logger.warning("%s: pair %d-%d left out (a frame could not be decoded)", src.name, pair.k, pair.j)
-        if count is not None and len(fields) + len(skipped) >= count:
-            break
-    if not fields:
-        raise InputError(f"{src.name}: no frame pair (frames {start} and {start + dt_frames} onwards) could be read")
-    attrs = _piv_attrs(src, rig_obj, rig_path, surface_from, window_px=window_px, overlap_px=overlap_px, dt_frames=dt_frames,
-                       passes=passes, every=every, rate=time_of.fps, t0=t0, skipped=len(skipped), afresh=velocity.afresh,
-                       reuse=reuse, command=command)
-    attrs["surface_averaged_mm"] = SMOOTH_FOOTPRINTS * velocity.footprint_mm if velocity.footprint_mm is not None else math.nan
+    clock = FrameClock.of(src, fps, t0)
+    window_px, overlap_px, dt_frames, passes, every = int(window_px), int(overlap_px), int(dt_frames), int(passes), int(every)
+    options = {"window_px": window_px, "overlap_px": overlap_px, "dt_frames": dt_frames, "passes": passes, "every": every,
+               "start": int(start), "count": count, "x_range": x_range, "y_range": y_range, "step_mm": step_mm, "reuse": bool(reuse)}
+    attrs = _piv_attrs(src, rig_obj, rig_path, surface_from, rate=clock.fps, t0=t0, command=command, **options)
     for f in height_files:
         attrs[("profiles" if profiles is not None else "surface") + "_sha256"] = file_sha256(f)
-    st = {name: np.stack([getattr(f, name) for f in fields]) for name in
-          ("U_x", "U_y", "U_z", "speed", "U_x_surface", "U_y_surface", "h", "s2n", "valid")}
-    grid = velocity.grid
-    ps = PivSet(grid[0], grid[1], times, [f.dt_s for f in fields], frames_used, st["U_x"], st["U_y"], st["U_z"], st["speed"],
-                st["U_x_surface"], st["U_y_surface"], st["h"], st["s2n"], st["valid"], attrs=attrs)
-    path = write_piv(out, ps)
-    return PivRun(Path(path), ps, len(fields), skipped, surface_from, first_frame)
+    fingerprint = _fingerprint(src, clock, attrs, options)
+    velocity = PairVelocity(rig_obj.camera, window_px=window_px, overlap_px=overlap_px, passes=passes, reuse=reuse,
+                            step_mm=step_mm, x_range=x_range, y_range=y_range)
+    writer = PivWriter(out, attrs, resume=resume, fingerprint=fingerprint)
+    done = writer.frames
+    before = writer.resumed_attrs
+    skipped_before, afresh_before = int(before.get("pairs_skipped", 0)), int(before.get("pairs_afresh", 0))
+    if writer.grid is not None:
+        velocity.grid = writer.grid
+        fp = float(before.get("footprint_mm", math.nan))
+        velocity.footprint_mm = fp if math.isfinite(fp) else None
+    first = int(done.max()) + every if len(done) else int(start)
+    left = None if count is None else int(count) - len(done) - skipped_before
+    written, skipped, first_frame = 0, [], None
+    try:
+        pairs = frame_pairs(src, start=first, dt_frames=dt_frames, every=every, laser_colour=rig_obj.laser_colour,
+                            size=rig_obj.camera.image_size, quiet=quiet) if left is None or left > 0 else ()
+        for pair in pairs:
+            if pair.complete:
+                ta, tb = clock(pair.k), clock(pair.j)
+                sv = velocity(pair, heights_at(0.5 * (ta + tb)), tb - ta)
+                writer.start(*velocity.grid)
+                writer.set_attrs(footprint_mm=velocity.footprint_mm if velocity.footprint_mm is not None else math.nan,
+                                 pairs_afresh=afresh_before + velocity.afresh)
+                writer.put(PivRow(0.5 * (ta + tb), sv.dt_s, pair.k, sv.U_x, sv.U_y, sv.U_z, sv.speed, sv.U_x_surface,
+                                  sv.U_y_surface, sv.h, sv.s2n, sv.valid))
+                written += 1
+                first_frame = pair.image_a if first_frame is None else first_frame
+                logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", pair.k, pair.j, 0.5 * (ta + tb),
+                            int(sv.valid.sum()), sv.valid.size)
+            else:
+                skipped.append(pair.k)
+                writer.set_attrs(pairs_skipped=skipped_before + len(skipped))
+                logger.warning("%s: pair %d-%d left out (a frame could not be decoded)", src.name, pair.k, pair.j)
+            if left is not None and written + len(skipped) >= left:
+                break
+    except BaseException:
+        writer.close()  # the pairs already written stay in the partial file, for resume
+        raise
+    if written + len(done) == 0:
+        writer.discard()
+        raise InputError(f"{src.name}: no frame pair (frames {start} and {start + dt_frames} onwards) could be read")
+    afresh = afresh_before + velocity.afresh
+    path = writer.finish({
+        "pairs_skipped": skipped_before + len(skipped), "pairs_afresh": afresh,
+        "surface_averaged_mm": SMOOTH_FOOTPRINTS * velocity.footprint_mm if velocity.footprint_mm is not None else math.nan,
+        "predictor": (f"the previous pair's field, refined by one deformed pass (afresh with {passes} passes when more than "
+                      f"{100 * REUSE_MAX_INVALID:.0f} % of the vectors fail: {afresh} pairs)") if reuse and passes >= 2
+        else f"each pair afresh ({passes} passes)"})
+    return PivRun(Path(path), written + len(done), skipped, surface_from, first_frame, resumed=len(done))
 
 
-def _piv_attrs(src, rig_obj, rig_path, surface_from, *, window_px, overlap_px, dt_frames, passes, every, rate, t0, skipped,
-               afresh, reuse, command) -> dict:
-    """Root attributes of ``piv.h5``: the options, the provenance, how each pair was computed."""
+def _fingerprint(src, clock: FrameClock, attrs: dict, options: dict) -> str:
+    """What a partial file must have been made from to be resumed: the source, the rig, the heights, the clock, the options."""
+    src_path = Path(src.name)
+    return json.dumps({
+        "source": str(src_path.resolve()) if src_path.exists() else src.name, "count": src.count, "source_files": src.identity(),
+        "rig": attrs["rig_sha256"], "heights": attrs.get("profiles_sha256", attrs.get("surface_sha256", "")),
+        "fps": clock.fps, "t0": clock.t0, "times": src.times_from or "", **options}, sort_keys=True, default=str)
+
+
+def _piv_attrs(src, rig_obj, rig_path, surface_from, *, rate, t0, command, window_px, overlap_px, dt_frames, passes, every,
+               **_) -> dict:
+    """Root attributes of ``piv.h5``: the options and the provenance (how each pair was computed: added by :func:`compute_piv`)."""
     return {
         "window_px": window_px, "overlap_px": overlap_px, "dt_frames": dt_frames, "passes": passes, "every": int(every),
         "source": str(src.name), "source_sha256": source_sha256(src), "rig": rig_json(rig_obj),
         "rig_sha256": file_sha256(rig_path), "surface_from": surface_from,
         "fps": float(rate), "t0_s": float(t0), "frame_times": src.times_from or "index / fps - t0",
-        "laser_colour": rig_obj.laser_colour, "pairs_skipped": skipped,
-        "predictor": (f"the previous pair's field, refined by one deformed pass (afresh with {passes} passes when more than "
-                      f"{100 * REUSE_MAX_INVALID:.0f} % of the vectors fail: {afresh} pairs)") if reuse and passes >= 2
-        else f"each pair afresh ({passes} passes)",
-        "command": command or "piv_from_files",
+        "laser_colour": rig_obj.laser_colour, "command": command or "piv_from_files",
     }
 
 
@@ -203,7 +251,7 @@ def piv_numbers(ps: PivSet) -> dict:
 def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
                    passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None,
                    every: int = 1, x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5",
-                   quiet: bool = False, command: str | None = None) -> Path:
+                   resume: bool = False, quiet: bool = False, command: str | None = None) -> Path:
     """Surface velocity of a video or image folder by PIV, written to ``piv.h5``.
 
     Parameters
@@ -236,7 +284,9 @@ def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int =
         or slowly changing flow); a pair where more than 10 % of the vectors
         then fail validation is computed afresh.
     out : str or path
-        Output ``piv.h5`` (written atomically).
+        Output ``piv.h5``: written pair by pair to ``out.partial``, renamed onto ``out`` when complete.
+    resume : bool
+        Continue the partial file of an interrupted run with the same inputs and options.
     quiet : bool
         No progress bar.
     command : str, optional
@@ -256,4 +306,5 @@ def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int =
     """
     return compute_piv(source, rig, profiles=profiles, surface=surface, window_px=window_px, overlap_px=overlap_px,
                        dt_frames=dt_frames, passes=passes, fps=fps, t0=t0, start=start, count=count, every=every, x_range=x_range,
-                       y_range=y_range, step_mm=step_mm, reuse=reuse, out=out, quiet=quiet, command=command).path
+                       y_range=y_range, step_mm=step_mm, reuse=reuse, out=out, resume=resume, quiet=quiet,
+                       command=command).path
