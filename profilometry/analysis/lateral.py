@@ -82,7 +82,7 @@ from profilometry.core.measures import (
     shape_depths,
     tip_position,
 )
-from profilometry.core.scales import paper_scales, paper_scales_std
+from profilometry.core.scales import experiment_scales
 from profilometry.core.types import LateralSet
 
 logger = logging.getLogger(__name__)
@@ -98,11 +98,6 @@ __all__ = [
     "lateral_profiles",
     "sweep_uncertainty",
     "blade_depth_std",
-    # the rules shared with the models and the DEM (profilometry.core.measures and
-    # profilometry.core.scales), re-exported for this module's users
-    "profile_maximum",
-    "profile_edges",
-    "paper_scales",
 ]
 
 
@@ -607,24 +602,15 @@ def lateral_profiles(
             material = get_material(str(ps.attrs["material"]))
         except InputError:
             material = None
-    if mu is None and material is not None:
-        mu = material.mu_M
-        attrs["mu_source"] = f"tan(theta_M) of {material.key} in table 1"
-    elif mu is not None:
-        attrs["mu_source"] = "given"
-    if mu is not None:
-        attrs["mu"] = float(mu)
     mass = _float_attr(ps.attrs, "mass_g")
-    if mu is not None and y0 is not None and mass is not None and material is not None:
-        V = material.volume_mm3(mass)
-        attrs["volume_mm3"] = V
-        sc = paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0), omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"),
-                          delta_mm=_float_attr(ps.attrs, "delta_mm"))
+    sc = experiment_scales(mass_g=mass, y0_mm=y0, material=material, mu=mu, omega_rad_s=_float_attr(ps.attrs, "omega_rad_s"),
+                           delta_mm=_float_attr(ps.attrs, "delta_mm")) if material is not None else {}
+    if sc:
         attrs.update(sc)
-        # table 1's theta_M error (for a mu taken from it) and density range, propagated (all systematic)
-        mu_std = material.mu_M_std if attrs["mu_source"].startswith("tan(theta_M)") else 0.0
-        attrs["volume_mm3_std"] = material.volume_std_mm3(mass)
-        attrs.update(paper_scales_std(sc, mu=float(mu), mu_std=mu_std, volume_mm3=V, volume_std_mm3=attrs["volume_mm3_std"]))
+    elif mu is not None:
+        attrs["mu"], attrs["mu_source"] = float(mu), "given"
+    elif material is not None:
+        attrs["mu"], attrs["mu_source"] = material.mu_M, f"tan(theta_M) of {material.key} in table 1"
     if std:
         attrs["uncertainty"] = (f"NAME_std_stat: parametric bootstrap of each frame's depth at the blade ({SWEEP_DRAWS} draws per sweep, "
                                 "seeded by the sweep's index); NAME_std_sys: the heights moved by their h_std_sys")

@@ -64,30 +64,16 @@ from profilometry.core.errors import ParameterError
 from profilometry.core.files import check_allocation, software_string, utc_now
 from profilometry.core.geometry import BLUR_SIGMAS, blur_reach_mm
 from profilometry.core.measures import (
-    layer_level,
-    local_slopes,
     master_measures,
     resample_scaled,
     scaled_statistics,
-    theta_from_tip,
-    tip_position,
 )
 from profilometry.core.rig import rig_from_dict
-from profilometry.core.scales import G_MM_S2
 from profilometry.core.scales import froude_number as froude_number_of_speed
 from profilometry.core.types import MasterCurve
 
 __all__ = [
-    # the rules shared with the models and the DEM live in profilometry.core.measures and
-    # profilometry.core.scales; these names are theirs, re-exported for this module's users
-    "G_MM_S2",
-    "resample_scaled",
-    "scaled_statistics",
-    "layer_level",
-    "tip_position",
-    "theta_from_tip",
-    "local_slopes",
-    # the experiment's own rules
+    # the experiment's own rules (those shared with the models and the DEM: profilometry.core.measures, profilometry.core.scales)
     "blade_depth",
     "blade_depths",
     "blade_skip_mm",

@@ -75,7 +75,7 @@ from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
-from profilometry.core.scales import G_MM_S2, froude_number, paper_scales, paper_scales_std
+from profilometry.core.scales import G_MM_S2, experiment_scales, froude_number
 from profilometry.core.types import LateralSet
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
@@ -214,19 +214,14 @@ def experiment_parameters(exp: Experiment) -> dict:
         "rho_g_cm3": e.get("rho_g_cm3", mat.rho_g_cm3 if mat else None),
         "d_mm": e.get("d_mm", getattr(mat, "d_mm", None) if mat else None),
     }
-    if p["mass_g"] and p["rho_g_cm3"]:
-        p["volume_mm3"] = p["mass_g"] / p["rho_g_cm3"] * 1000.0
-    else:
-        p["volume_mm3"] = None
-    if p["volume_mm3"] and p["mu"] and p["y0_mm"]:
-        sc = paper_scales(mu=p["mu"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"], omega_rad_s=p["omega_rad_s"],
-                          delta_mm=p["delta_mm"] or 0.0)
+    sc = experiment_scales(mass_g=p["mass_g"], y0_mm=p["y0_mm"], material=mat, mu=e.get("mu"), rho_g_cm3=e.get("rho_g_cm3"),
+                           omega_rad_s=p["omega_rad_s"], delta_mm=p["delta_mm"] or 0.0)
+    p["volume_mm3"] = sc.get("volume_mm3")
+    if "H0_mm" in sc:
         p["H0_mm"], p["C"], p["t0_scale_s"] = sc["H0_mm"], sc["C"], sc.get("t0_s")
-        if mat is not None:  # table 1's errors (a mu or density the experiment file gives is taken as exact)
-            std = paper_scales_std(sc, mu=p["mu"], mu_std=0.0 if "mu" in e else mat.mu_M_std, volume_mm3=p["volume_mm3"],
-                                   volume_std_mm3=0.0 if "rho_g_cm3" in e else p["volume_mm3"] * mat.rho_std_g_cm3 / mat.rho_g_cm3)
-            p["H0_mm_std"], p["C_std"], p["t0_scale_s_std"] = std["H0_mm_std"], std["C_std"], std.get("t0_s_std")
-            p["H0_mm_std_sys"], p["C_std_sys"], p["t0_scale_s_std_sys"] = std["H0_mm_std"], std["C_std"], std.get("t0_s_std")
+    if "H0_mm_std" in sc:
+        for part in ("_std", "_std_sys"):
+            p["H0_mm" + part], p["C" + part], p["t0_scale_s" + part] = sc["H0_mm" + part], sc["C" + part], sc.get("t0_s" + part)
     return p
 
 

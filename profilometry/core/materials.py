@@ -93,8 +93,8 @@ class Material:
         return self.volume_mm3(mass_g) * self.rho_std_g_cm3 / self.rho_g_cm3
 
     def volume_mm3(self, mass_g: float) -> float:
-        """Volume ``V = m / rho`` of ``mass_g`` grams of this material, mm^3."""
-        return float(mass_g) / self.rho_g_cm3 * 1000.0
+        """Volume ``V = m / rho`` of ``mass_g`` grams of this material, mm^3 (:func:`volume_mm3` at its :attr:`rho_g_cm3`)."""
+        return volume_mm3(mass_g, self.rho_g_cm3)
 
     def to_dict(self) -> dict:
         """Plain dict (aliases as a list) plus ``rho_g_cm3`` and ``mu_M``."""
@@ -103,6 +103,17 @@ class Material:
         d["rho_g_cm3"] = self.rho_g_cm3
         d["mu_M"] = self.mu_M
         return d
+
+
+def volume_mm3(mass_g: float, rho_g_cm3: float) -> float:
+    """Volume ``V = m / rho`` of ``mass_g`` grams at the bulk density ``rho_g_cm3`` (g/cm^3), mm^3: the one rule.
+
+    Examples
+    --------
+    >>> volume_mm3(1.5, 1.5)
+    1000.0
+    """
+    return float(mass_g) / float(rho_g_cm3) * 1000.0
 
 
 def normalise_name(name: str) -> str:

@@ -39,8 +39,10 @@ import math
 import numpy as np
 
 from profilometry.core.errors import ParameterError
+from profilometry.core.materials import Material, volume_mm3
 
-__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales", "paper_scales_std"]
+__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales", "paper_scales_std",
+           "experiment_scales"]
 
 #: Gravity, mm/s^2.
 G_MM_S2 = 9810.0
@@ -229,4 +231,60 @@ def paper_scales(*, mu: float, volume_mm3: float, y0_mm: float, omega_rad_s: flo
         out["t0_s"] = time_scale(mu=mu, y0_mm=y0_mm, omega_rad_s=omega_rad_s, H0_mm=H0)
     if delta_mm is not None and np.isfinite(delta_mm):
         out["C"] = advection_number(mu=mu, delta_mm=delta_mm, H0_mm=H0)
+    return out
+
+
+def experiment_scales(*, mass_g: float | None, y0_mm: float | None, material: Material | None = None, mu: float | None = None,
+                      rho_g_cm3: float | None = None, omega_rad_s: float | None = None, delta_mm: float | None = None) -> dict:
+    """An experiment's volume and scales of lateral spreading with their 1-sigma: the one assembly of them.
+
+    ``mu`` and ``rho_g_cm3`` given are taken as exact; those left out come from
+    the table-1 ``material`` (tan(theta_M) and the middle of the loose-compacted
+    density range) with its errors (:attr:`Material.mu_M_std`, :attr:`Material.rho_std_g_cm3`).
+    ``V = m / rho`` (:func:`~profilometry.core.materials.volume_mm3`), then
+    :func:`paper_scales` and, where a material is known, :func:`paper_scales_std`.
+
+    Parameters
+    ----------
+    mass_g : float or None
+        Mass of the pile, g.
+    y0_mm : float or None
+        Lateral position where the pile hit the blade, mm.
+    material : Material, optional
+    mu, rho_g_cm3 : float, optional
+        tan(theta_M) and the bulk density (g/cm^3), overriding the material's.
+    omega_rad_s, delta_mm : float, optional
+        As for :func:`paper_scales`.
+
+    Returns
+    -------
+    dict
+        Empty when the mass, y0, mu or the density is unknown; else ``mu``,
+        ``mu_source`` ("given" or the table-1 material), ``volume_mm3`` and
+        :func:`paper_scales`'s ``H0_mm`` (and ``t0_s``, ``C``); with a material
+        also ``volume_mm3_std`` and :func:`paper_scales_std`'s ``NAME_std``,
+        ``NAME_std_sys`` (mm^3, mm, s, 1).
+
+    Examples
+    --------
+    >>> from profilometry.core.materials import get_material
+    >>> sc = experiment_scales(mass_g=900.0, y0_mm=250.0, material=get_material("sand"), omega_rad_s=0.2, delta_mm=20.0)
+    >>> sorted(k for k in sc if not k.endswith(("_std", "_sys")))
+    ['C', 'H0_mm', 'mu', 'mu_source', 't0_s', 'volume_mm3']
+    """
+    mu_given, rho_given = mu is not None, rho_g_cm3 is not None
+    if not mu_given and material is not None:
+        mu = material.mu_M
+    if not rho_given and material is not None:
+        rho_g_cm3 = material.rho_g_cm3
+    if not mass_g or not y0_mm or mu is None or rho_g_cm3 is None:
+        return {}
+    V = volume_mm3(mass_g, rho_g_cm3)
+    out = {"mu": float(mu), "mu_source": "given" if mu_given else f"tan(theta_M) of {material.key} in table 1", "volume_mm3": V}
+    sc = paper_scales(mu=float(mu), volume_mm3=V, y0_mm=float(y0_mm), omega_rad_s=omega_rad_s, delta_mm=delta_mm)
+    out.update(sc)
+    if material is not None:  # table 1's errors (a mu or density given is taken as exact)
+        out["volume_mm3_std"] = 0.0 if rho_given else material.volume_std_mm3(mass_g)
+        out.update(paper_scales_std(sc, mu=float(mu), mu_std=0.0 if mu_given else material.mu_M_std, volume_mm3=V,
+                                    volume_std_mm3=out["volume_mm3_std"]))
     return out

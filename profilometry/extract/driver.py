@@ -37,20 +37,9 @@ from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation, progress, require_file
 from profilometry.core.log import get_logger
 from profilometry.core.rig import Rig
-
-# the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
-from profilometry.extract.baseline import plain_baseline  # noqa: F401
-from profilometry.extract.batch import TraverseOffsets, batch, traverse_offsets  # noqa: F401
-from profilometry.extract.extractor import (  # noqa: F401
-    AUTO_SMOOTH_FRACTION,
-    DEFAULT_METHOD,
-    DEFAULT_SMOOTH_DEGREE,
-    DEFAULT_SMOOTH_MM,
-    MAX_SMOOTH_MM,
+from profilometry.extract.batch import TraverseOffsets, batch
+from profilometry.extract.extractor import (
     LineExtractor,
-    auto_smooth_mm,
-    drop_blade_points,
-    smooth_degree_for,
 )
 from profilometry.io.frames import FrameClock, read_traverse
 from profilometry.io.h5 import file_sha256

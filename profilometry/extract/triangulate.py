@@ -21,7 +21,7 @@ line, without rounding off kinks (the dune's toe on the layer, the corner at
 the blade) or fronts.  Two smoothers, by ``degree``:
 
 ``degree=2`` (the driver's default, ``window_mm`` = 32 mm,
-``profilometry.extract.driver.DEFAULT_SMOOTH_MM``): a least-squares parabola over the
+``profilometry.extract.extractor.DEFAULT_SMOOTH_MM``): a least-squares parabola over the
 centred window at every grid point.  A symmetric window's parabola is
 unbiased for quadratic and cubic profiles, so the curved front near the toe
 is not rounded off (a straight line over a window ``w`` is off by about

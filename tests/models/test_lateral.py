@@ -23,8 +23,8 @@ from models.lateral import (
     rotating_model,
     solve,
 )
-from profilometry.analysis import lateral as L
 from profilometry.core.errors import InputError
+from profilometry.core.measures import profile_edges, profile_maximum
 
 
 def _power_law_exponent(t, v, guess):
@@ -202,8 +202,8 @@ def test_model_edges_and_maximum_are_the_experiments():
     lo, hi = edge_positions(y, H, EDGE)
     ym, hm = maximum_position(y, H)
     for k, row in enumerate(H):
-        assert (lo[k], hi[k]) == L.profile_edges(y, row, threshold=EDGE, flank=None, at_end="end")
-        assert (ym[k], hm[k]) == L.profile_maximum(y, row, top=0.0, min_points=3, points=3)
+        assert (lo[k], hi[k]) == profile_edges(y, row, threshold=EDGE, flank=None, at_end="end")
+        assert (ym[k], hm[k]) == profile_maximum(y, row, top=0.0, min_points=3, points=3)
     # the last dune reaches the wall at y = 0: the model's inner edge is the wall, a measured one is unknown
-    assert lo[2] == y[0] and math.isnan(L.profile_edges(y, H[2], threshold=EDGE, flank=None)[0])
+    assert lo[2] == y[0] and math.isnan(profile_edges(y, H[2], threshold=EDGE, flank=None)[0])
     assert hi[0] == pytest.approx(2.1, abs=1e-3) and ym[1] == pytest.approx(2.2, abs=1e-9)

@@ -8,6 +8,8 @@ from profilometry.analysis.lateral import despike
 from profilometry.analysis.master import blade_depths
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError, ParameterError
+from profilometry.core.measures import profile_edges, profile_maximum
+from profilometry.core.scales import paper_scales
 from profilometry.io.lateral import read_lateral
 from profilometry.io.profiles import write_profiles
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles, traverse_frames
@@ -99,9 +101,9 @@ def test_the_top_is_brought_to_the_sweep_time():
     y = np.arange(0.0, 200.0, 2.5)
     t_seen = 10.0 + y / 250.0
     H = 30.0 - 1e-4 * (y - 100.0) ** 2 - 0.2 * (t_seen - 10.4)  # a flat top decaying at 0.2 mm/s while swept
-    assert abs(L.profile_maximum(y, H)[0] - 100.0) > 2.0
+    assert abs(profile_maximum(y, H)[0] - 100.0) > 2.0
     Hc = L.top_at_sweep_time(y, H, t_seen, 10.4, L.sweep_rate([0.0, 10.4, 20.8], [32.08, 30.0, 27.92], 1))
-    assert L.profile_maximum(y, Hc)[0] == pytest.approx(100.0, abs=1e-6)
+    assert profile_maximum(y, Hc)[0] == pytest.approx(100.0, abs=1e-6)
     assert L.sweep_rate([0.0, 10.0], [5.0, np.nan], 0) == 0.0
 
 
@@ -115,14 +117,14 @@ def test_scales_from_table_1(ballotini):
 
 
 def test_paper_scales_formulae():
-    d = L.paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0)
+    d = paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0)
     H0 = math.sqrt(2 * 0.5 * 6.0e5 / 250.0)
     assert d["H0_mm"] == pytest.approx(H0)
     assert d["t0_s"] == pytest.approx(0.5 * 250.0 / (0.05 * H0))
     assert d["C"] == pytest.approx(0.5 * 20.0 / H0)
-    assert set(L.paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)) == {"H0_mm"}
+    assert set(paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)) == {"H0_mm"}
     with pytest.raises(InputError, match="mu"):
-        L.paper_scales(mu=-1.0, volume_mm3=1.0, y0_mm=1.0)
+        paper_scales(mu=-1.0, volume_mm3=1.0, y0_mm=1.0)
 
 
 def test_split_sweeps():
@@ -137,11 +139,11 @@ def test_split_sweeps():
 def test_profile_edges_plain_and_flank():
     y = np.arange(0.0, 101.0, 1.0)
     H = np.clip(20.0 - 0.5 * np.abs(y - 50.0), 0.0, None)  # edges at H = 1 mm: 12 and 88
-    assert L.profile_edges(y, H, threshold=1.0, flank=None) == pytest.approx((12.0, 88.0))
-    assert L.profile_edges(y, H, threshold=1.0) == pytest.approx((12.0, 88.0))
-    ym, yp = L.profile_edges(y, np.where(y < 30, np.nan, H), threshold=1.0)
+    assert profile_edges(y, H, threshold=1.0, flank=None) == pytest.approx((12.0, 88.0))
+    assert profile_edges(y, H, threshold=1.0) == pytest.approx((12.0, 88.0))
+    ym, yp = profile_edges(y, np.where(y < 30, np.nan, H), threshold=1.0)
     assert np.isnan(ym) and yp == pytest.approx(88.0)
-    assert L.profile_maximum(y, 30.0 - 0.01 * (y - 42.3) ** 2) == pytest.approx((42.3, 30.0))
+    assert profile_maximum(y, 30.0 - 0.01 * (y - 42.3) ** 2) == pytest.approx((42.3, 30.0))
 
 
 def test_no_sweep_is_an_input_error():

@@ -7,6 +7,7 @@ import pytest
 from profilometry.analysis import master as M
 from profilometry.app.cli import main
 from profilometry.core.errors import InputError
+from profilometry.core.measures import resample_scaled, scaled_statistics, theta_from_tip, tip_position
 from profilometry.io.master import read_master, write_master
 from profilometry.io.profiles import write_profiles
 from profilometry.synthetic.dune import DuneModel, fixed_frames, synthetic_profiles
@@ -69,22 +70,22 @@ def test_blade_depth_extrapolates_over_the_blind_zone():
 
 def test_scaled_statistics_gaps_contribute_where_they_have_data():
     hs = np.array([[1.0, 0.5, np.nan], [1.0, 0.7, 0.2], [np.nan, 0.6, 0.4]])
-    mean, std, count = M.scaled_statistics(hs)
+    mean, std, count = scaled_statistics(hs)
     assert count.tolist() == [2, 3, 2]
     assert mean == pytest.approx([1.0, 0.6, 0.3])
     assert std[1] == pytest.approx(0.1) and std[0] == 0.0
     x = np.arange(0.0, 10.0, 1.0)
     h = np.array([10.0 - x])
     h[0, 4] = np.nan
-    r = M.resample_scaled(x, h, [10.0], np.array([0.0, 0.35, 0.5, 0.95]))
+    r = resample_scaled(x, h, [10.0], np.array([0.0, 0.35, 0.5, 0.95]))
     assert r[0, 0] == pytest.approx(1.0) and np.isnan(r[0, 1]) and r[0, 2] == pytest.approx(0.5) and np.isnan(r[0, 3])
 
 
 def test_tip_theta_and_froude():
     s = np.linspace(0, 3, 601)
     mean = np.clip(1 - s / 2.0, 0, None)
-    assert M.tip_position(s, mean) == pytest.approx(2.0, abs=1e-9)
-    assert M.theta_from_tip(2.0) == pytest.approx(np.degrees(np.arctan(0.5)))
+    assert tip_position(s, mean) == pytest.approx(2.0, abs=1e-9)
+    assert theta_from_tip(2.0) == pytest.approx(np.degrees(np.arctan(0.5)))
     # Fr = y Omega / sqrt(g H): y = 250 mm, Omega = 0.05, H = 50 mm
     assert M.froude_number(250.0, 50.0, 0.05) == pytest.approx(0.25 * 0.05 / np.sqrt(9.81 * 0.05))
 

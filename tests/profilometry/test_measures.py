@@ -117,8 +117,10 @@ def test_scales():
 
 
 def test_the_scales_have_one_home():
-    assert MP.G_MM_S2 == M.G_MM_S2 == G_MM_S2 and MP.froude_number is froude_number
-    assert L.paper_scales is paper_scales and L.profile_edges is R.profile_edges and L.profile_maximum is R.profile_maximum
+    assert MP.G_MM_S2 == G_MM_S2 and MP.froude_number is froude_number
+    # the analyses use the rules of core, and no longer hand them out under a second address
+    assert not {"G_MM_S2", "resample_scaled", "layer_level", "tip_position"} & set(M.__all__)
+    assert not {"paper_scales", "profile_edges", "profile_maximum"} & set(L.__all__)
     m = DuneModel()
     sc = ML.rescaling(mu=m.mu, omega_rad_s=m.omega_rad_s, delta_mm=m.delta_mm, volume_mm3=m.volume_mm3, y0_mm=m.y0_mm)
     d = paper_scales(mu=m.mu, volume_mm3=m.volume_mm3, y0_mm=m.y0_mm, omega_rad_s=m.omega_rad_s, delta_mm=m.delta_mm)

@@ -7,8 +7,6 @@ import pytest
 
 from models import similarity as S
 from models.dem import analysis as A
-from profilometry.analysis import lateral as L
-from profilometry.analysis import master as M
 from profilometry.core import measures
 from profilometry.core.measures import master_measures
 from profilometry.core.scales import froude_number
@@ -113,8 +111,6 @@ def _rounded_dune(rng, *, layer=20.0, H=26.0):
 
 def test_dem_is_measured_by_the_experiments_functions():
     """The DEM's master curve, tip, theta_M and slopes are the experiment's functions on the same curve."""
-    assert M.tip_position is measures.tip_position and M.local_slopes is measures.local_slopes
-    assert M.theta_from_tip is measures.theta_from_tip and M.resample_scaled is measures.resample_scaled
     rng = np.random.default_rng(11)
     x, h = _rounded_dune(rng)
     hl = A.layer_level(x, h, x_end=x[-1] + 1.0)
@@ -123,12 +119,12 @@ def test_dem_is_measured_by_the_experiments_functions():
     # the curve: the experiment's resampling of the profile (the first column stands for the blade)
     keep = x >= 0
     xs, hv = np.r_[0.0, x[keep]], np.r_[h[keep][0], h[keep]] - hl
-    np.testing.assert_array_equal(hs, M.resample_scaled(xs, hv, H, s)[0])
+    np.testing.assert_array_equal(hs, measures.resample_scaled(xs, hv, H, s)[0])
     assert hs[0] == 1.0
     # exactly what the experiment's functions give on it
-    s_tip = M.tip_position(s, hs)
-    assert got["s_tip"] == s_tip and got["theta_deg"] == M.theta_from_tip(s_tip, 1.0)
-    assert (got["slope_blade"], got["slope_front"]) == M.local_slopes(s, hs, s_tip)
+    s_tip = measures.tip_position(s, hs)
+    assert got["s_tip"] == s_tip and got["theta_deg"] == measures.theta_from_tip(s_tip, 1.0)
+    assert (got["slope_blade"], got["slope_front"]) == measures.local_slopes(s, hs, s_tip)
     assert got["froude"] == froude_number(1.0, H, g=1.0) == 1.0 / math.sqrt(H)
     assert 2.0 < s_tip < 3.2 and got["slope_blade"] > 0 and got["slope_front"] > 0
 
@@ -138,14 +134,14 @@ def test_dem_edges_are_the_experiments():
     y = np.arange(-100.0, 100.0, 4.0) + 2.0
     rng = np.random.default_rng(5)
     H = np.clip(10.0 * (1 - ((y - 6.0) / 50.0) ** 2), 0, None) + rng.normal(0, 0.2, y.size)
-    assert A.lateral_edges(y, H, level=2.0) == L.profile_edges(y, H, threshold=2.0, flank=None)
+    assert A.lateral_edges(y, H, level=2.0) == measures.profile_edges(y, H, threshold=2.0, flank=None)
     empty = np.where(H > 0.5, H, np.nan)  # columns with no grains
-    assert A.lateral_edges(y, empty, level=2.0) == L.profile_edges(y, np.nan_to_num(empty), threshold=2.0, flank=None)
-    assert A.lateral_edges(y, empty, level=2.0, bare=-3.0) == L.profile_edges(y, np.where(H > 0.5, H, -3.0),
+    assert A.lateral_edges(y, empty, level=2.0) == measures.profile_edges(y, np.nan_to_num(empty), threshold=2.0, flank=None)
+    assert A.lateral_edges(y, empty, level=2.0, bare=-3.0) == measures.profile_edges(y, np.where(H > 0.5, H, -3.0),
                                                                                 threshold=2.0, flank=None)
     # spread_edges applies it frame by frame, and X is the outer edge of the centre row
     e = A.spread_edges(y, np.stack([H, empty]), y, np.stack([H, H]), edge_level=2.0)
-    ym, yp = L.profile_edges(y, H, threshold=2.0, flank=None)
+    ym, yp = measures.profile_edges(y, H, threshold=2.0, flank=None)
     assert e["y_minus"][0] == ym and e["y_plus"][0] == yp and e["Y"][0] == 0.5 * (yp - ym) and e["X"][1] == yp
 
 
