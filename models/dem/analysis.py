@@ -62,7 +62,7 @@ from profilometry.core.scales import froude_number
 
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
-    "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
+    "incoming_layer_height", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
     "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
     "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
@@ -326,8 +326,18 @@ def blade_friction(fx: float, fz: float, m_w: float) -> tuple[float, float]:
     return abs(fx) / m_w, abs(fz) / m_w
 
 
-def layer_level(x: np.ndarray, h: np.ndarray, *, x_end: float, far: float = 15.0, layer: bool = True) -> float:
-    """Level of the incoming layer: the median of ``h`` over ``x_end - far < x < x_end`` (0 without a layer)."""
+def incoming_layer_height(x: np.ndarray, h: np.ndarray, *, x_end: float, far: float = 15.0, layer: bool = True) -> float:
+    """Height of the incoming layer above the plane: the median of ``h`` over ``x_end - far < x < x_end`` (0 without a layer), radii.
+
+    The datum a DEM profile's depth is measured from: the slot's free surface
+    where the layer enters, far ahead of the dune, in the run's own units.  Not
+    the experiment's :func:`profilometry.core.measures.layer_level`, which
+    measures something else: the small residual offset (a fraction of H, at
+    most 3 %) of the flat layer ahead of the front in an already scaled master
+    curve h/H, left by the laser sheet's calibration, and which is 0 when the
+    curve does not show one.  The DEM knows where its layer comes in and how
+    thick it is (tens of radii), so it takes that height directly.
+    """
     if not layer:
         return 0.0
     m = (x > x_end - far) & (x < x_end) & np.isfinite(h)
@@ -348,7 +358,7 @@ def master_curve(x: np.ndarray, h: np.ndarray, *, h_layer: float, s_grid: np.nda
     x, h : ndarray of shape (nx,)
         Column centres and free surface above the plane (radii).
     h_layer : float
-        Level of the incoming layer (:func:`layer_level`).
+        Level of the incoming layer (:func:`incoming_layer_height`).
     s_grid : ndarray of shape (ns,), optional
 
     Returns
@@ -514,7 +524,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     if not p.layer:
         # no layer: a column that never reaches half the bulk fraction is the bare plane, h = 0 (a measurement)
         h[np.isnan(h)] = 0.0
-    hl = layer_level(x, h, x_end=box[1], layer=p.layer)
+    hl = incoming_layer_height(x, h, x_end=box[1], layer=p.layer)
     s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
     H = measured["H"]
     fx, fz = series[:, 1], series[:, 3]

@@ -84,7 +84,7 @@ def test_wedge_mass_and_friction():
 def test_master_curve_tip_and_angle_on_a_straight_wedge():
     x = np.arange(0.5, 100, 1.0)
     h = 5.0 + np.clip(30.0 - 0.5 * x, 0, None)  # layer 5, wedge 30 high at the blade, slope 1/2
-    hl = A.layer_level(x, h, x_end=100.0)
+    hl = A.incoming_layer_height(x, h, x_end=100.0)
     assert hl == pytest.approx(5.0)
     H, s, hs = A.master_curve(x, h, h_layer=hl, s_grid=np.arange(0, 4, 0.01))
     assert H == pytest.approx(29.75)
@@ -96,7 +96,7 @@ def test_master_curve_tip_and_angle_on_a_straight_wedge():
     # SPEC's sign, -d(h/H)/d(x/H) (the former rule gave d(h/H)/d(x/H) = -0.5); at the blade 3 % low because
     # H is the first column's height, 0.25 below the wedge's h(0), and the fit passes through (0, 1)
     assert tip["slope_blade"] == pytest.approx(0.5, rel=0.04) and tip["slope_front"] == pytest.approx(0.5, rel=0.05)
-    assert A.layer_level(x, h, x_end=100.0, layer=False) == 0.0
+    assert A.incoming_layer_height(x, h, x_end=100.0, layer=False) == 0.0
 
 
 def _rounded_dune(rng, *, layer=20.0, H=26.0):
@@ -113,7 +113,7 @@ def test_dem_is_measured_by_the_experiments_functions():
     """The DEM's master curve, tip, theta_M and slopes are the experiment's functions on the same curve."""
     rng = np.random.default_rng(11)
     x, h = _rounded_dune(rng)
-    hl = A.layer_level(x, h, x_end=x[-1] + 1.0)
+    hl = A.incoming_layer_height(x, h, x_end=x[-1] + 1.0)
     s, hs, got = A.steady_measures(x, h, h_layer=hl, speed=1.0)
     H = got["H"]
     # the curve: the experiment's resampling of the profile (the first column stands for the blade)
