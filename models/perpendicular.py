@@ -43,6 +43,8 @@ from profilometry.core.files import check_allocation
 from profilometry.core.scales import G_MM_S2, froude_number
 
 __all__ = [
+    "FRONT_BAND",
+    "perpendicular_summary",
     "G_MM_S2",
     "OverturningError",
     "PerpendicularProfile",
@@ -336,3 +338,26 @@ def _check_inputs(*, H_mm, speed_mm_s, mu1_deg, mu2_deg, I0, d_mm, b_mm, froude,
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
         raise ParameterError("n", f"must be a whole number >= 2, got {n!r}")
     check_allocation(float(n) * BYTES_PER_PANEL, "n", what=f"a profile of {n} points")
+
+
+#: Depth band of the front (a fraction of H above the profile's last point) over which its angle is measured.
+FRONT_BAND = 0.1
+
+
+def perpendicular_summary(x_mm, h_mm, *, H_mm: float, speed_mm_s: float, y_mm: float, parameters) -> dict:
+    """What ``perpendicular_model.json`` says of the model's profile: its parameters, with their origins, and its front.
+
+    ``front_angle_deg`` is the mean slope angle of the profile over its lowest
+    :data:`FRONT_BAND` H (a skirt at b = 0 gives a small angle, a front that
+    steepens with b > 0 one above mu2); ``overturned`` is True when the profile
+    stops where the front becomes vertical (b > 0, |U_b| near or above sqrt(g b)).
+    """
+    x, h = np.asarray(x_mm, float), np.asarray(h_mm, float)
+    band = h <= h[-1] + FRONT_BAND * H_mm
+    x_a = float(np.interp(h[-1] + FRONT_BAND * H_mm, h[::-1], x[::-1])) if band.any() else float(x[-1])
+    run_mm = float(x[-1]) - x_a
+    angle = math.degrees(math.atan2(FRONT_BAND * H_mm, run_mm))
+    b = parameters.b_mm
+    return {"H_mm": H_mm, "speed_mm_s": speed_mm_s, "y_mm": y_mm, "froude": float(froude_number(speed_mm_s, H_mm)),
+            "sqrt_g_b_mm_s": math.sqrt(G_MM_S2 * b), "front_x_mm": float(x[-1]), "front_h_mm": float(h[-1]),
+            "front_angle_deg": angle, "overturned": bool(b > 0 and h[-1] > 0), **parameters.as_dict()}

@@ -1,12 +1,13 @@
-"""Experiment against the continuum models and DEM: gaps as numbers, and figures.
+"""Experiment against the continuum models and DEM: gaps as numbers, the DEM curves to compare with, and figures.
 
-Pure functions on arrays; the figures are drawn by :func:`plot_master_comparison`
+Pure functions on arrays (the DEM runs are given, e.g. :func:`profilometry.io.dem.load_bundled`'s); the figures are drawn by :func:`plot_master_comparison`
 and :func:`plot_lateral_comparison` (matplotlib ``Figure`` objects, no pyplot state).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,6 +16,9 @@ __all__ = [
     "master_gaps",
     "lateral_gaps",
     "interpolate_by_froude",
+    "DemCurve",
+    "dem_slot_size",
+    "dem_curves",
 ]
 
 
@@ -139,3 +143,82 @@ def lateral_gaps(exp, model) -> dict[str, float]:
     }
 
 
+@dataclass
+class DemCurve:
+    """A DEM steady master curve to compare with (a bundled run, or runs interpolated in Froude number).
+
+    Attributes
+    ----------
+    label : str
+        Legend text (display only: numbers are picked by the fields below).
+    s, h_over_H : ndarray
+        The curve, x/H and h/H.
+    speed, froude : float
+        |U_b| (sqrt(g r); NaN for an interpolated curve) and its Froude number.
+    layer : bool
+        Run(s) with the underlying layer.
+    nearest : bool
+        The curve the summary's DEM gap is measured against: the runs with the layer interpolated
+        at the experiment's Froude number (:func:`interpolate_by_froude`).
+    H_grains : float
+        The DEM wedge depth H in grain diameters.
+    """
+
+    label: str
+    s: np.ndarray
+    h_over_H: np.ndarray
+    speed: float
+    froude: float
+    layer: bool
+    nearest: bool = False
+    H_grains: float = float("nan")
+
+
+def dem_slot_size(runs: list[dict], froude: float | None, *, layer: bool = True) -> int | None:
+    """The slot length (``slot_nx``) whose runs with (``layer``) or without the layer a comparison at ``froude``
+    interpolates between.
+
+    The largest slot (the paper's 150 DELTA before the reduced 60) whose
+    runs bracket ``froude``; when none does (or it is unknown), the slot with
+    the most runs of that kind (the larger on a tie), whose nearest end run
+    is then used.  None without runs of that kind.
+    """
+    kind = [r for r in runs if bool(r["layer"]) == layer]
+    sizes = sorted({int(r["slot_nx"]) for r in kind})
+    if not sizes:
+        return None
+    if froude is not None and np.isfinite(froude):
+        for n in reversed(sizes):
+            frs = [float(r["froude"]) for r in kind if int(r["slot_nx"]) == n]
+            if len(frs) >= 2 and min(frs) <= froude <= max(frs):
+                return n
+    return max(sizes, key=lambda n: (sum(int(r["slot_nx"]) == n for r in kind), n))
+
+
+def dem_curves(runs: list[dict], *, froude: float | None = None) -> list[DemCurve]:
+    """The DEM master curves to compare with, from ``runs`` (:func:`profilometry.io.dem.load_bundled`; empty: none).
+
+    The runs with the layer, and those without, each interpolated linearly in
+    Froude number at ``froude`` (:func:`interpolate_by_froude`;
+    the slowest run when it is unknown, the nearest end run outside their range;
+    the runs of one slot size, :func:`dem_slot_size`).  The layer's curve is the
+    one the gap is measured against (``nearest``).  Both Froude numbers are
+    :func:`profilometry.core.scales.froude_number`'s.
+    """
+    out = []
+    for layer in (True, False):
+        size = dem_slot_size(runs, froude, layer=layer)
+        kind = [r for r in runs if bool(r["layer"]) == layer and r["slot_nx"] == size]
+        if not kind:
+            continue
+        target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in kind)
+        it = interpolate_by_froude(target, kind)
+        if it is None:
+            continue
+        how = ("interpolated: " + " + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
+               else f"nearest run {next(iter(it['weights']))}")
+        what = "DEM" if layer else "DEM no layer"
+        out.append(DemCurve(label=f"{what} at Fr={it['froude']:.2f} ({how}), H = {it['H_grains']:.0f} grains",
+                            s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=layer,
+                            nearest=layer, H_grains=it["H_grains"]))
+    return out

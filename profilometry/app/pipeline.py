@@ -54,14 +54,15 @@ from calibration.driver import calibrate, expand_paths
 from models.figures import FIGURE17, figure_three_shapes
 from models.fit import fit_rotating
 from models.lateral import rotating_model_for_experiment
-from models.perpendicular import perpendicular_profile_for
+from models.perpendicular import perpendicular_profile_for, perpendicular_summary
 from models.rheology import model_parameters
-from profilometry.analysis.compare import interpolate_by_froude, lateral_gaps, master_gaps
+from profilometry.analysis.compare import dem_curves, lateral_gaps, master_gaps
 from profilometry.analysis.lateral import lateral_profiles
 from profilometry.analysis.master import depth_series, master_curve
 from profilometry.analysis.piv.driver import compute_piv, piv_numbers
 from profilometry.analysis.surface import surface_from_profiles
 from profilometry.app.piv_cli import save_piv_figure
+from profilometry.app.report import FIGURE17_FILE, write_numbers, write_summary
 from profilometry.app.results import (
     CalibrationNumbers,
     ComparisonResult,
@@ -73,9 +74,9 @@ from profilometry.app.results import (
 )
 from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
-from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
+from profilometry.core.files import atomic_path, output_lock, refuse_collisions, write_json
 from profilometry.core.materials import get_material
-from profilometry.core.scales import G_MM_S2, experiment_scales, froude_number
+from profilometry.core.scales import experiment_scales
 from profilometry.core.types import LateralSet
 from profilometry.extract.driver import extract
 from profilometry.extract.line import METHODS
@@ -87,14 +88,13 @@ from profilometry.io.master import read_master, write_master
 from profilometry.io.piv import read_piv
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, save_rig
-from profilometry.io.surface import read_surface, write_surface
+from profilometry.io.surface import write_surface
 from profilometry.io.tables import read_table
 from profilometry.plots.compare import plot_lateral_comparison, plot_master_comparison
 from profilometry.plots.figures import plot_depth_series, plot_edge_tracks, plot_lateral, plot_master_curve, plot_master_curves
 from profilometry.plots.surface import plot_surface
 
-__all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths", "compare_files", "dem_curves",
-           "DemCurve", "write_campaign"]
+__all__ = ["run_experiment", "run_many", "ExperimentResult", "expand_experiment_paths", "compare_files", "write_campaign"]
 
 logger = logging.getLogger(__name__)
 
@@ -149,9 +149,6 @@ def data_from(path, *params: str) -> Iterator[None]:
     except ParameterError as exc:
         raise reword(exc, {p: str(path) for p in params}) from None
 
-
-#: The run's figure 17 (the paper's number: the rotating model from three initial shapes against the edge tracks).
-FIGURE17_FILE = "figure17_three_shapes.png"
 
 #: Files and folders a run writes in its output folder (besides figures of the calibration in ``calibration/``).
 RUN_OUTPUTS = ("rig.json", "profiles.h5", "profiles.h5.partial", "master.h5", "master.png", "depth_series.png",
@@ -365,29 +362,6 @@ def model_parameters_of(exp: Experiment):
     return mp
 
 
-#: Depth band of the front (a fraction of H above the profile's last point) over which its angle is measured.
-FRONT_BAND = 0.1
-
-
-def perpendicular_summary(x_mm, h_mm, *, H_mm: float, speed_mm_s: float, y_mm: float, parameters) -> dict:
-    """What ``perpendicular_model.json`` says of the model's profile: its parameters, with their origins, and its front.
-
-    ``front_angle_deg`` is the mean slope angle of the profile over its lowest
-    :data:`FRONT_BAND` H (a skirt at b = 0 gives a small angle, a front that
-    steepens with b > 0 one above mu2); ``overturned`` is True when the profile
-    stops where the front becomes vertical (b > 0, |U_b| near or above sqrt(g b)).
-    """
-    x, h = np.asarray(x_mm, float), np.asarray(h_mm, float)
-    band = h <= h[-1] + FRONT_BAND * H_mm
-    x_a = float(np.interp(h[-1] + FRONT_BAND * H_mm, h[::-1], x[::-1])) if band.any() else float(x[-1])
-    run_mm = float(x[-1]) - x_a
-    angle = math.degrees(math.atan2(FRONT_BAND * H_mm, run_mm))
-    b = parameters.b_mm
-    return {"H_mm": H_mm, "speed_mm_s": speed_mm_s, "y_mm": y_mm, "froude": float(froude_number(speed_mm_s, H_mm)),
-            "sqrt_g_b_mm_s": math.sqrt(G_MM_S2 * b), "front_x_mm": float(x[-1]), "front_h_mm": float(h[-1]),
-            "front_angle_deg": angle, "overturned": bool(b > 0 and h[-1] > 0), **parameters.as_dict()}
-
-
 def _step_surface(run: _Run, sweep_profiles: Path) -> Path:
     """The surface h(x, y) of each sweep, its volume and the mass check (``surface.h5``, ``surface.png``)."""
     edge = run.exp.sections.get("analysis", {}).get("edge_mm", 1.0)
@@ -404,26 +378,6 @@ def _step_surface(run: _Run, sweep_profiles: Path) -> Path:
 
     run.step("surface", {"edge_mm": edge}, [sweep_profiles], [out, fig], do)
     return out
-
-
-def surface_summary(path: Path, mass_g: float | None) -> list[str]:
-    """Lines of ``summary.md``: each sweep's volume, the mass it implies with table 1's densities, against the weighed mass."""
-    surf = read_surface(path)
-    m = f"{mass_g:.4g} g" if mass_g else "not given"
-    lines = ["## Volume and mass check", "",
-             f"Volume under the measured surface times table 1's loose–compacted densities, against the pile's mass ({m}). "
-             "A partial sweep did not cross both edges of the dune: its volume is that of the part seen.", "",
-             "| sweep | t (s) | V (cm³) | mass at loose–compacted density (g) | mass within | coverage |", "|---|---|---|---|---|---|"]
-    for k in range(len(surf.time)):
-        lo, hi = surf.mass_loose_g[k], surf.mass_compacted_g[k]
-        rng = f"{lo:.4g}–{hi:.4g}" if np.isfinite(lo) and np.isfinite(hi) else "— (no table-1 material)"
-        if not surf.complete[k] or not (mass_g and np.isfinite(lo)):
-            within = "—"
-        else:
-            within = "yes" if lo <= mass_g <= hi else f"no ({100.0 * (mass_g / (0.5 * (lo + hi)) - 1.0):+.1f} % from the mid-range)"
-        lines.append(f"| {k} | {_fmt(float(surf.time[k]), '.1f')} | {_fmt(float(surf.volume_mm3[k]) / 1000.0, '.4g')} | {rng} | {within} | "
-                     f"{'complete' if surf.complete[k] else '**partial**'} |")
-    return lines + [""]
 
 
 def _model_defaults(run: _Run) -> dict:
@@ -586,17 +540,6 @@ def _step_figure17(run: _Run, lateral: Path) -> dict | None:
     return par
 
 
-def figure17_lines(par: dict | None) -> list[str]:
-    """The caption of figure 17 in ``summary.md``: its parameters and where each came from."""
-    if not par:
-        return []
-    o = par["origin"]
-    return [f"Figure 17 (`{FIGURE17_FILE}`): the rotating model from three initial shapes (triangle, rearranged and "
-            f"slope-limited sandpile) against the edge tracks: μ = {par['mu']:.3g}, δ = {par['delta_mm']:.3g} mm ({o['delta_mm']}), "
-            f"μ_s = {par['mu_s']:.3g} ({o['mu_s']}), Ω = {par['omega_rad_s']:.3g} rad/s, y0 = {par['y0_mm']:.4g} mm, "
-            f"table radius {par['table_radius_mm']:.4g} mm ({o['table_radius_mm']}).", ""]
-
-
 def _step_piv(run: _Run, rig_path: Path, profiles: Path | None) -> Path:
     """Surface velocity by PIV (``[piv]``): ``piv.h5`` and ``piv.png`` from the PIV source, default the video.
 
@@ -621,88 +564,6 @@ def _step_piv(run: _Run, rig_path: Path, profiles: Path | None) -> Path:
 
     inputs = [source, rig_path] + ([profiles] if profiles is not None else [])
     run.step("piv", {**kw, "source": source, "profiles": str(profiles)}, inputs, [out, png], do)
-    return out
-
-
-@dataclass
-class DemCurve:
-    """A DEM steady master curve to compare with (a bundled run, or runs interpolated in Froude number).
-
-    Attributes
-    ----------
-    label : str
-        Legend text (display only: numbers are picked by the fields below).
-    s, h_over_H : ndarray
-        The curve, x/H and h/H.
-    speed, froude : float
-        |U_b| (sqrt(g r); NaN for an interpolated curve) and its Froude number.
-    layer : bool
-        Run(s) with the underlying layer.
-    nearest : bool
-        The curve the summary's DEM gap is measured against: the runs with the layer interpolated
-        at the experiment's Froude number (:func:`profilometry.analysis.compare.interpolate_by_froude`).
-    H_grains : float
-        The DEM wedge depth H in grain diameters.
-    """
-
-    label: str
-    s: np.ndarray
-    h_over_H: np.ndarray
-    speed: float
-    froude: float
-    layer: bool
-    nearest: bool = False
-    H_grains: float = float("nan")
-
-
-def dem_slot_size(runs: list[dict], froude: float | None, *, layer: bool = True) -> int | None:
-    """The slot length (``slot_nx``) whose runs with (``layer``) or without the layer a comparison at ``froude``
-    interpolates between.
-
-    The largest slot (the paper's 150 DELTA before the reduced 60) whose
-    runs bracket ``froude``; when none does (or it is unknown), the slot with
-    the most runs of that kind (the larger on a tie), whose nearest end run
-    is then used.  None without runs of that kind.
-    """
-    kind = [r for r in runs if bool(r["layer"]) == layer]
-    sizes = sorted({int(r["slot_nx"]) for r in kind})
-    if not sizes:
-        return None
-    if froude is not None and np.isfinite(froude):
-        for n in reversed(sizes):
-            frs = [float(r["froude"]) for r in kind if int(r["slot_nx"]) == n]
-            if len(frs) >= 2 and min(frs) <= froude <= max(frs):
-                return n
-    return max(sizes, key=lambda n: (sum(int(r["slot_nx"]) == n for r in kind), n))
-
-
-def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
-    """Bundled DEM master curves to compare with (empty if none are bundled).
-
-    The runs with the layer, and those without, each interpolated linearly in
-    Froude number at ``froude`` (:func:`profilometry.analysis.compare.interpolate_by_froude`;
-    the slowest run when it is unknown, the nearest end run outside their range;
-    the runs of one slot size, :func:`dem_slot_size`).  The layer's curve is the
-    one the gap is measured against (``nearest``).  Both Froude numbers are
-    :func:`profilometry.core.scales.froude_number`'s.
-    """
-    runs = load_bundled()
-    out = []
-    for layer in (True, False):
-        size = dem_slot_size(runs, froude, layer=layer)
-        kind = [r for r in runs if bool(r["layer"]) == layer and r["slot_nx"] == size]
-        if not kind:
-            continue
-        target = froude if froude is not None and np.isfinite(froude) else min(r["froude"] for r in kind)
-        it = interpolate_by_froude(target, kind)
-        if it is None:
-            continue
-        how = ("interpolated: " + " + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
-               else f"nearest run {next(iter(it['weights']))}")
-        what = "DEM" if layer else "DEM no layer"
-        out.append(DemCurve(label=f"{what} at Fr={it['froude']:.2f} ({how}), H = {it['H_grains']:.0f} grains",
-                            s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=layer,
-                            nearest=layer, H_grains=it["H_grains"]))
     return out
 
 
@@ -731,7 +592,7 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
             if not Hm > 0:
                 raise InputError(f"{perpendicular_csv}: the first row's h_mm (the depth at the blade) must be positive, got {Hm:g}")
             model = (xh[:, 0] / Hm, xh[:, 1] / Hm)
-        dem = dem_curves(froude=fr) if with_dem else []
+        dem = dem_curves(load_bundled(), froude=fr) if with_dem else []
         curves = ({MODEL_LABEL: model} if model is not None else {}) | {c.label: (c.s, c.h_over_H) for c in dem}
         gaps = master_gaps(mc.s, mc.mean, curves)
         result.has_master = True
@@ -750,123 +611,6 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         result.gap_y_max_mm, result.gap_H_max_mm = gaps.get("y_max_rms_mm"), gaps.get("H_max_rms_mm")
         plot_lateral_comparison(out_dir / "compare_lateral.png", exp_l, mod_l, title=f"{name}: edge tracks against the rotating-bulldozer model")
     return result
-
-
-def _fmt(v, spec=".3g") -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return "—" if not np.isfinite(v) else format(v, spec)
-    return str(v)
-
-
-#: The rows of summary.md: (label, field of ExperimentNumbers.as_dict(), format, field of its uncertainty)
-SUMMARY_ROWS = [
-    ("θ_M (deg)", "theta_M_deg", ".2f", "theta_M_deg_std"), ("s_tip = x_tip/H", "s_tip", ".3g", "s_tip_std"),
-    ("slope at the blade", "slope_blade", ".3g", "slope_blade_std"), ("slope at the front", "slope_front", ".3g", "slope_front_std"),
-    ("H at the blade, mean of the master profiles (mm)", "H_mean_mm", ".3g", "H_mean_mm_std"),
-    ("Froude number", "froude", ".3g", None),
-    ("profiles in the master curve", "n_profiles", ".3g", None),
-    ("last complete sweep: time (s)", "lateral_time_s", ".3g", None),
-    ("  y− (mm)", "lateral_y_minus_mm", ".4g", "lateral_y_minus_mm_std"), ("  y+ (mm)", "lateral_y_plus_mm", ".4g", "lateral_y_plus_mm_std"),
-    ("  y_max (mm)", "lateral_y_max_mm", ".4g", "lateral_y_max_mm_std"), ("  H_max (mm)", "lateral_H_max_mm", ".3g", "lateral_H_max_mm_std"),
-    ("H0 = √(2μV/y0) (mm)", "H0_mm", ".3g", "H0_mm_std"), ("t0 = μ y0/(Ω H0) (s)", "t0_scale_s", ".3g", "t0_scale_s_std"),
-    ("C = μδ/H0", "C", ".3g", "C_std"),
-    ("fitted μ", "fit_mu", ".3g", "fit_mu_err"), ("fitted δ (mm)", "fit_delta_mm", ".3g", "fit_delta_err_mm"),
-    ("intrinsics RMS (px)", "intrinsics_rms_px", ".3g", None), ("table RMS (px)", "table_rms_px", ".3g", None),
-    ("laser-sheet RMS (mm)", "laser_plane_rms_mm", ".3g", None), ("laser points", "laser_points", ".3g", None),
-    ("height per pixel of line shift, median over the field (mm)", "height_mm_per_px_median", ".3g", None),
-    ("mm per pixel along the line, median over the field", "along_mm_per_px_median", ".3g", None),
-    ("smallest angle of the camera rays to the sheet (deg)", "ray_sheet_angle_deg_min", ".3g", None),
-    ("master curve vs μ(I) model, RMS of h/H", "gap_model", ".3g", None),
-    ("master curve vs DEM with the layer at the experiment's Fr, RMS of h/H", "gap_dem", ".3g", None),
-    ("y+ vs rotating model, RMS (mm)", "gap_y_plus_mm", ".3g", None), ("H_max vs rotating model, RMS (mm)", "gap_H_max_mm", ".3g", None),
-]
-
-
-def compared_curves_lines(comparison: ComparisonResult | None) -> list[str]:
-    """``summary.md``'s list of the curves the master curve was compared with, each labelled with how it was taken:
-    the DEM interpolated in Fr between the runs that bracket the experiment's, or the nearest run."""
-    gaps = comparison.curve_gaps if comparison is not None else {}
-    if not gaps:
-        return []
-    return ["", "The master curve against (RMS of h/H on the common s range):"] + [
-        f"- {label}: {_fmt(v, '.3g')}" for label, v in gaps.items() if isinstance(v, int | float)]
-
-
-def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, piv: dict | None = None,
-                  figure17: dict | None = None) -> Path:
-    """``summary.md``: the key numbers and the figures of one experiment (``piv``: :func:`piv_numbers`, a line of its own;
-    ``figure17``: :func:`figure17_parameters`, the caption of figure 17)."""
-
-    flat = numbers.as_dict()
-    lines = [f"# {run.exp.name}", "", f"Experiment file: `{run.exp.path}`  ", f"Made by {software_string()}.", "",
-             "| quantity | value ± 1σ (statistical, systematic) |", "|---|---|"]
-    for label, key, spec, err in SUMMARY_ROWS:
-        if key not in flat:
-            continue
-        value = _fmt(flat[key], spec)
-        if err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
-            value += f" ± {_fmt(flat[err], '.2g')}"
-            parts = [f"{what} {_fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
-            if parts:
-                value += f" ({', '.join(parts)})"
-        lines.append(f"| {label} | {value} |")
-    lines += compared_curves_lines(numbers.comparison)
-    if (run.out / "surface.h5").exists() and "sweep" in run.exp.sections:
-        lines += [""] + surface_summary(run.out / "surface.h5", experiment_parameters(run.exp).get("mass_g"))
-    if flat.get("verdict"):
-        lines += ["", f"Calibration verdict (without ground truth): **{flat['verdict']}**, {flat.get('verdict_reason') or ''}"]
-    if piv:
-        lines += ["", f"Surface velocity (PIV, `piv.h5`): {piv['piv_pairs']} pairs, mean speed {_fmt(piv['piv_mean_speed_mm_s'])} mm/s "
-                      f"(median {_fmt(piv['piv_median_speed_mm_s'])}) over the valid nodes, {100 * piv['piv_valid_fraction']:.0f} % of the nodes valid"]
-    lines.append("")
-    lines += model_section(run.out)
-    if (run.out / FIGURE17_FILE).exists():
-        lines += figure17_lines(figure17)
-    if run.result.missing:
-        lines += ["Not computed:", ""] + [f"- {m}" for m in run.result.missing] + [""]
-    for f in figures:
-        if (run.out / f).exists():
-            lines += [f"![{f}]({f})", ""]
-    lines.append("Files: " + ", ".join(f"`{p.name}`" for p in sorted(run.out.iterdir()) if p.is_file() and not p.name.startswith(".")))
-    path = run.out / "summary.md"
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
-    return path
-
-
-#: The model parameters stated in summary.md: (label, key of perpendicular_model.json, unit).
-MODEL_ROWS = (("b (layer depth)", "b_mm", "layer_mm", " mm"), ("μ1", "mu1_deg", "mu1_deg", "°"), ("μ2", "mu2_deg", "mu2_deg", "°"),
-              ("I0", "I0", "I0", ""), ("d (grain diameter)", "d_mm", "d_mm", " mm"))
-
-
-def model_section(out: Path) -> list[str]:
-    """The comparison section of ``summary.md``: the models' parameters, where each came from, and what they predict."""
-    lines: list[str] = []
-    perp = out / "perpendicular_model.json"
-    if perp.exists():
-        m = json.loads(perp.read_text())
-        origin = m.get("origin", {})
-        lines += ["## Comparison with the models", "", "Perpendicular μ(I) model, eq. (B.10):", "",
-                  "| parameter | value | from |", "|---|---|---|"]
-        for label, key, okey, unit in MODEL_ROWS:
-            lines.append(f"| {label} | {_fmt(m.get(key), '.4g')}{unit} | {origin.get(okey, '—')} |")
-        front = ("overturns: the front is vertical at h = " + _fmt(m.get("front_h_mm"), ".3g") + " mm"
-                 if m.get("overturned") else f"front angle {_fmt(m.get('front_angle_deg'), '.3g')}° over its lowest "
-                 f"{FRONT_BAND * 100:g} % of H")
-        lines += ["", f"At H = {_fmt(m.get('H_mm'), '.3g')} mm, |U_b| = {_fmt(m.get('speed_mm_s'), '.4g')} mm/s "
-                  f"(Fr = {_fmt(m.get('froude'), '.3g')}, √(g b) = {_fmt(m.get('sqrt_g_b_mm_s'), '.4g')} mm/s): {front}; "
-                  f"front at x = {_fmt(m.get('front_x_mm'), '.4g')} mm.", ""]
-    lat = out / "lateral_model.h5"
-    if lat.exists():
-        a = read_lateral(lat).attrs
-        if "table_radius_mm" in a:
-            lines += [f"Rotating lateral model: table radius {_fmt(float(a['table_radius_mm']), '.4g')} mm "
-                      f"({a.get('table_radius_origin', '—')}); volume lost over the rim by t = "
-                      f"{_fmt(float(a.get('t_lost_s', math.nan)), '.3g')} s: {_fmt(float(a.get('volume_lost_mm3', math.nan)), '.3g')} mm³ "
-                      f"of {_fmt(float(a.get('volume_mm3', math.nan)), '.3g')} mm³.", ""]
-    return lines
 
 
 def _scales(p: dict) -> Scales:
@@ -955,8 +699,10 @@ def _run_experiment(exp: Experiment, out: Path, *, quiet: bool, force: bool, wit
     piv = _step_piv(run, rig_path, profiles) if "piv" in exp.sections else None
     piv_nums = piv_numbers(read_piv(piv)) if piv is not None else {}
 
-    write_json(out / "numbers.json", {"name": exp.name, **experiment_parameters(exp), **numbers.as_dict(), **piv_nums})
-    summary = write_summary(run, numbers, figures + (["piv.png"] if piv is not None else []), piv=piv_nums, figure17=fig17)
+    params = experiment_parameters(exp)
+    write_numbers(out, exp.name, params, numbers, piv_nums)
+    summary = write_summary(out, exp, numbers, figures + (["piv.png"] if piv is not None else []), mass_g=params.get("mass_g"),
+                            missing=run.result.missing, piv=piv_nums, figure17=fig17)
     run.result.numbers = numbers
     run.result.files = {"summary": summary, "rig": rig_path, "master": master, "lateral": lateral, **models,
                         **({"piv": piv} if piv is not None else {})}

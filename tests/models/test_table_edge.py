@@ -10,7 +10,7 @@ from models.figures import FIGURE17, figure_three_shapes, three_shapes_runs
 from models.initial import parabola
 from models.lateral import Grid, SpreadingEquation, rotating_equation, rotating_model, solve
 from profilometry.app.cli import main
-from profilometry.app.pipeline import model_section
+from profilometry.app.report import model_section
 from profilometry.core.errors import ParameterError
 from profilometry.core.materials import get_material
 from profilometry.io.lateral import read_lateral, write_lateral

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from profilometry.analysis.compare import interpolate_by_froude
-from profilometry.app.pipeline import dem_curves, dem_slot_size
+from profilometry.analysis.compare import dem_curves, dem_slot_size, interpolate_by_froude
 from profilometry.core.scales import froude_number
 from profilometry.io.dem import load_bundled
 
@@ -44,7 +43,7 @@ def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_nu
     runs = [r for r in load_bundled() if r["layer"]]
     frs = sorted(r["froude"] for r in runs)
     target = 0.5 * (frs[0] + frs[1])
-    curves = dem_curves(froude=target)
+    curves = dem_curves(load_bundled(), froude=target)
     used = [c for c in curves if c.nearest]
     assert len(used) == 1 and used[0].froude == pytest.approx(target)
     assert "interpolated" in used[0].label and "grains" in used[0].label
@@ -62,7 +61,7 @@ def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
     assert len(paper) >= 2
     mid = 0.5 * (paper[0] + paper[1])
     assert dem_slot_size(runs, mid) == 150
-    used = [c for c in dem_curves(froude=mid) if c.nearest][0]
+    used = [c for c in dem_curves(load_bundled(), froude=mid) if c.nearest][0]
     assert used.froude == pytest.approx(mid) and "paper_layer_U" in used.label
     assert 20 < used.H_grains < 35  # the paper's wedges: about 30 grains deep (the reduced slot's: 13-15)
     reduced = sum(r["layer"] and r["slot_nx"] == 60 for r in runs)
@@ -78,7 +77,7 @@ def test_runs_without_the_layer_are_interpolated_at_the_froude_number_too():
     assert len(paper) >= 2
     mid = 0.5 * (paper[0] + paper[1])
     assert dem_slot_size(runs, mid, layer=False) == 150
-    curves = dem_curves(froude=mid)
+    curves = dem_curves(load_bundled(), froude=mid)
     bare = [c for c in curves if not c.layer]
     assert len(bare) == 1 and bare[0].froude == pytest.approx(mid) and not bare[0].nearest
     assert "interpolated" in bare[0].label and "paper_nolayer_U" in bare[0].label
