@@ -55,8 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", type=int, default=32, metavar="PX", help="interrogation window, px (default 32)")
     parser.add_argument("--overlap", type=int, default=16, metavar="PX", help="overlap of neighbouring windows, px (default 16)")
     parser.add_argument("--dt-frames", type=int, default=1, metavar="N", help="frames between the two frames of a pair (default 1)")
-    parser.add_argument("--passes", type=int, default=3, metavar="N",
-                        help="correlation passes: 1 plain FFT, N a predictor and N-1 deformed passes (default 3)")
+    parser.add_argument("--passes", type=int, default=4, metavar="N",
+                        help="correlation passes of a pair computed afresh: 1 plain FFT, N a predictor and N-1 deformed passes (default 4: windows of 4, 2, 1, 1 x --window)")
     parser.add_argument("--every", type=int, default=1, metavar="N", help="frames between the starts of successive pairs (default 1)")
     parser.add_argument("--start", type=int, default=0, metavar="K", help="first frame of the first pair (default 0)")
     parser.add_argument("--count", type=int, default=None, metavar="N", help="number of pairs (default: all)")

@@ -474,12 +474,12 @@ def _scene_camera(width: int, height: int, y0: float, focal_px: float | None, ce
 
 def _scene(flow, height: HeightFn, *, width: int, height_px: int, fps: float, y0_mm: float, seed: int, supersample: int,
            laser: bool, laser_colour: str, noise: float, jpeg_quality: int | None, focal_px, camera_centre, camera_target,
-           z_max_mm: float) -> FlowScene:
+           z_max_mm: float, grain_mm: float = 1.0) -> FlowScene:
     cam = _scene_camera(width, height_px, y0_mm, focal_px, camera_centre, camera_target)
     table = flow.table if isinstance(flow, AvalancheFlow) else flow
     rig = Rig(cam, Plane([0.0, 1.0, 0.0], y0_mm), laser_colour, quality={"virtual": "truth"}, extra={"virtual_truth": True})
     # the texture must cover every visible point at every angle the table turns through (radius from the axis)
-    texture = BlackWhiteSand(np.random.default_rng([seed, 1 << 20]), extent_mm=y0_mm + 260.0, centre=(-table.delta_mm, 0.0))
+    texture = BlackWhiteSand(np.random.default_rng([seed, 1 << 20]), grain_mm=grain_mm, extent_mm=y0_mm + 260.0, centre=(-table.delta_mm, 0.0))
     renderer = SurfaceRenderer(cam, height, z_max_mm=z_max_mm, supersample=supersample)
     return FlowScene(rig, height, flow, texture, float(fps), renderer, laser=laser, noise=noise, seed=seed,
                      jpeg_quality=jpeg_quality, y0_mm=y0_mm)
@@ -489,8 +489,8 @@ def rotating_table_scene(*, omega_rad_s: float = 0.2, delta_mm: float = 20.0, y0
                          mu: float = 0.6, half_width_mm: float = 120.0, lateral: bool = True, width: int = 640, height: int = 480, fps: float = 25.0,
                          seed: int = 0, supersample: int = 2, laser: bool = False, laser_colour: str = "red", noise: float = 1.0,
                          jpeg_quality: int | None = None, focal_px: float | None = None, camera_centre=None,
-                         camera_target=None) -> FlowScene:
-    """Black-and-white sand carried by the table in rigid rotation, a dune at rest in it.
+                         camera_target=None, grain_mm: float = 1.0) -> FlowScene:
+    """Black-and-white sand carried by the table in rigid rotation, a dune at rest in it (grains ``grain_mm`` across).
 
     The dune (:func:`dune_height`, ``H_mm = 0``: the flat layer alone) moves with
     the table like the rest: every surface grain has the horizontal velocity
@@ -499,7 +499,8 @@ def rotating_table_scene(*, omega_rad_s: float = 0.2, delta_mm: float = 20.0, y0
     h = dune_height(H_mm, mu, y_centre_mm=y0_mm, half_width_mm=half_width_mm, lateral=lateral) if H_mm > 0 else (lambda x, y: np.zeros(np.broadcast(x, y).shape))
     return _scene(TableRotation(omega_rad_s, delta_mm), h, width=width, height_px=height, fps=fps, y0_mm=y0_mm, seed=seed,
                   supersample=supersample, laser=laser, laser_colour=laser_colour, noise=noise, jpeg_quality=jpeg_quality,
-                  focal_px=focal_px, camera_centre=camera_centre, camera_target=camera_target, z_max_mm=max(H_mm, 0.0) + 5.0)
+                  focal_px=focal_px, camera_centre=camera_centre, camera_target=camera_target, z_max_mm=max(H_mm, 0.0) + 5.0,
+                  grain_mm=grain_mm)
 
 
 def avalanche_scene(*, omega_rad_s: float = 0.2, delta_mm: float = 20.0, y0_mm: float = 250.0, H_mm: float = 50.0, mu: float = 0.6,

@@ -619,3 +619,38 @@ def test_fields_are_written_as_they_come_and_an_interrupted_run_resumes(run_dir,
     ok = ps.valid[1] & whole.valid[1]  # the pair after the resume, computed afresh (the whole run refined the previous field)
     diff = np.hypot(ps.U_x[1] - whole.U_x[1], ps.U_y[1] - whole.U_y[1])[ok] / np.median(whole.speed[1][ok])
     assert ok.sum() > 500 and np.median(diff) < 0.01 and np.percentile(diff, 99) < 0.05
+
+
+@pytest.fixture(scope="module")
+def turning_table():
+    """A flat table of 2 mm black-and-white grains (about 10 px) turning under a camera looking down, 6-24 px per frame."""
+    return flow.rotating_table_scene(H_mm=0.0, omega_rad_s=0.35, width=1024, height=768, focal_px=2400.0,
+                                     camera_centre=[110.0, 160.0, 500.0], camera_target=[130.0, 160.0, 0.0], grain_mm=2.0,
+                                     supersample=1, seed=SEED)
+
+
+def test_large_displacements_of_a_turning_table_keep_their_vectors(turning_table, tmp_path, capsys):
+    """`profilometry piv` with its defaults, 6-24 px per frame on grains of 10 px: >= 90 % of the nodes valid, median error <= 1 %.
+
+    (Before the predictor on four-times windows and the signal to noise taken outside the peak's own lobe: 40 % valid.)
+    """
+    sc = turning_table
+    sc.write_frames(tmp_path / "frames", 3)
+    save_rig(sc.rig, tmp_path / "rig.json")
+    out = tmp_path / "piv.h5"
+    assert main(["piv", str(tmp_path / "frames"), "--rig", str(tmp_path / "rig.json"), "--fps", "25", "-o", str(out), "--quiet"]) == 0, \
+        capsys.readouterr().err
+    ps = read_piv(out)
+    X, Y = np.meshgrid(ps.x, ps.y)
+    Ut, Vt = sc.velocity(X, Y)
+    # the true image displacement of every node over one frame: 6 to 24 px
+    P = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    Q = np.column_stack([X.ravel() + Ut.ravel() / sc.fps, Y.ravel() + Vt.ravel() / sc.fps, np.zeros(X.size)])
+    seen = np.isfinite(ps.U_x[0])
+    px = np.hypot(*(project_points(sc.camera, Q) - project_points(sc.camera, P)).T).reshape(X.shape)[seen]
+    assert px.min() < 8.0 and px.max() > 20.0 and seen.mean() > 0.9
+    for k in range(len(ps.time)):
+        ok = ps.valid[k]
+        err = np.hypot(ps.U_x[k] - Ut, ps.U_y[k] - Vt)[ok] / sc.table_speed_mm_s
+        assert ok[seen].mean() >= 0.9 and ok.mean() >= 0.85, (k, ok[seen].mean(), ok.mean())
+        assert np.median(err) <= 0.01, (k, np.median(err))

@@ -29,16 +29,22 @@ keyword arguments, without its settings object:
    lies behind it (:func:`blade_mask`); masked pixels are replaced by the
    local mean of the unmasked ones, and windows more than
    ``max_masked_fraction`` masked give no vector (nor are they correlated);
-2. a predictor: an FFT cross-correlation pass on windows twice as large, side
-   by side (or a given field, e.g. the previous pair's), then ``passes - 1``
-   passes at ``window_px`` on frames deformed symmetrically by the current
-   displacement field (half backwards in the first frame, half forwards in
-   the second; Lanczos interpolation in the last pass), so that each
+2. a predictor: an FFT cross-correlation pass on windows four times as large
+   (twice with two passes, or on frames that do not hold four), side by side
+   (or a given field, e.g. the previous pair's), then ``passes - 1`` passes on
+   frames deformed symmetrically by the current displacement field (half
+   backwards in the first frame, half forwards in the second; Lanczos
+   interpolation in the last pass), the windows halved pass by pass down to
+   ``window_px`` (128, 64, 32 px by default): a displacement up to half the
+   predictor's window (64 px) is found, and every later pass measures only
+   what the previous one left (the window offset by the field), so that each
    displacement is that of the window's centre half-way in time and the
    residual that the correlation measures is sub-pixel; the peak's position
    to a fraction of a pixel by three-point Gaussian fits;
 3. after every pass the standard validation: peak-to-peak signal-to-noise
-   (``validation.sig2noise_val``), a global test (the largest displacement
+   (``validation.sig2noise_val``; the second peak sought outside the first
+   peak's own lobe, so that the broad peak of large grains is not taken for
+   two), a global test (the largest displacement
    and ``validation.global_std``) and the normalized median test of
    Westerweel and Scarano (:func:`normalized_median_test`, the formula of
    ``validation.local_norm_median_val``, vectorized); outliers are replaced by

@@ -118,23 +118,30 @@ def _windows(img: np.ndarray, window: int, step: int, use: np.ndarray) -> tuple[
 def _peak_to_peak(corr: np.ndarray, i: np.ndarray, j: np.ndarray, width: int = 2) -> np.ndarray:
     """Peak-to-peak signal-to-noise ratio of correlation maps (N, n, m) with first peaks at (i, j); ``corr`` is overwritten.
 
-    The rules of ``openpiv.pyprocess.sig2noise_ratio`` (the loop version):
-    the second peak is the largest value outside the (2 width + 1)^2 square
-    around the first; 0 when the first peak is weak (< 1e-3) or on the map's
-    border, or when the second lies on the border and exceeds half the first.
-    (OpenPIV's ``vectorized_sig2noise_ratio`` also zeroes every ratio whose
-    second peak merely lies on the border, which rejects a tenth of good
-    vectors on textured grains; this is the loop version's rule, vectorized:
-    the square is blanked in place, its indices clipped to the map, which
-    keeps them inside the square.)
+    The rules of ``openpiv.pyprocess.sig2noise_ratio`` (the loop version): the
+    second peak is the largest value outside the square around the first; 0
+    when the first peak is weak (< 1e-3) or on the map's border, or when the
+    second lies on the border and exceeds half the first.  One change: the
+    square's half-side is the first peak's own reach, not a fixed ``width``
+    (OpenPIV's 2 px): :func:`_peak_reach`, the distance along the row and the
+    column through the peak to where the correlation falls below half of it,
+    plus one (at least ``width``).  Grains of many pixels make a broad
+    peak whose shoulder, 3 px out, still holds most of its height; a fixed
+    square takes that shoulder for a second peak, and the ratio of a correct
+    vector falls to about 1.05, below every threshold (2 % of the vectors
+    valid on grains of 14 px).  (OpenPIV's ``vectorized_sig2noise_ratio`` also
+    zeroes every ratio whose second peak merely lies on the border, which
+    rejects a tenth of good vectors on textured grains: the loop version's rule
+    is kept.)
     """
     N, n, m = corr.shape
     k = np.arange(N)
     p1 = corr[k, i, j].copy()
-    for di in range(-width, width + 1):
-        ii = np.clip(i + di, 0, n - 1)
-        for dj in range(-width, width + 1):
-            corr[k, ii, np.clip(j + dj, 0, m - 1)] = -np.inf
+    reach = np.maximum(_peak_reach(corr, i, j, p1), width)
+    rows = np.arange(n)[None, :, None]
+    cols = np.arange(m)[None, None, :]
+    lobe = (np.abs(rows - i[:, None, None]) <= reach[:, None, None]) & (np.abs(cols - j[:, None, None]) <= reach[:, None, None])
+    corr[lobe] = -np.inf
     rest = corr.reshape(N, -1)
     flat = rest.argmax(axis=1)
     p2 = rest[k, flat]
@@ -144,6 +151,26 @@ def _peak_to_peak(corr: np.ndarray, i: np.ndarray, j: np.ndarray, width: int = 2
     fail = (p1 < 1e-3) | (i == 0) | (i == n - 1) | (j == 0) | (j == m - 1)
     fail |= ((i2 == 0) | (i2 == n - 1) | (j2 == 0) | (j2 == m - 1)) & (p2 > 0.5 * p1)
     return np.where(fail, 0.0, s2n)
+
+
+def _peak_reach(corr: np.ndarray, i: np.ndarray, j: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Per map (N, n, m): the distance (px) from the peak (i, j) to where the correlation along its row and column
+    first falls below half the peak ``p1``, the largest of the four directions, plus one (a quarter of the map at most)."""
+    N, n, m = corr.shape
+    k = np.arange(N)
+    most = max(min(n, m) // 4, 1)
+    reach = np.full(N, most)
+    open_ = np.ones((N, 4), dtype=bool)  # still above half the peak in each direction
+    half = 0.5 * p1
+    for d in range(1, most + 1):
+        vals = np.stack([corr[k, np.clip(i - d, 0, n - 1), j], corr[k, np.clip(i + d, 0, n - 1), j],
+                         corr[k, i, np.clip(j - d, 0, m - 1)], corr[k, i, np.clip(j + d, 0, m - 1)]], axis=1)
+        open_ &= vals >= half[:, None]
+        done = ~open_.any(axis=1) & (reach == most)
+        reach[done] = d
+        if not open_.any():
+            break
+    return reach + 1
 
 
 @functools.lru_cache(maxsize=8)

@@ -121,7 +121,7 @@ def _check(window_px, overlap_px, dt_frames, passes, every, start, count, fps, t
 
 
 def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
-                passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None, every: int = 1,
+                passes: int = 4, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None, every: int = 1,
                 x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5", resume: bool = False,
                 quiet: bool = False, command: str | None = None) -> PivRun:
     """:func:`piv_from_files`, returning what it did (:class:`PivRun`).
@@ -249,7 +249,7 @@ def piv_numbers(ps: PivSet) -> dict:
 
 
 def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int = 32, overlap_px: int = 16, dt_frames: int = 1,
-                   passes: int = 3, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None,
+                   passes: int = 4, fps: float | None = None, t0: float = 0.0, start: int = 0, count: int | None = None,
                    every: int = 1, x_range=None, y_range=None, step_mm: float | None = None, reuse: bool = True, out="piv.h5",
                    resume: bool = False, quiet: bool = False, command: str | None = None) -> Path:
     """Surface velocity of a video or image folder by PIV, written to ``piv.h5``.
@@ -267,7 +267,8 @@ def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int =
     dt_frames : int
         Frames between the two frames of a pair.
     passes : int
-        Correlation passes of a pair computed afresh (1: plain FFT; n: a predictor pass and n - 1 deformed passes).
+        Correlation passes of a pair computed afresh (1: plain FFT; n: a predictor pass and n - 1 deformed passes;
+        4: windows of 4, 2, 1 and 1 times ``window_px``).
     fps : float, optional
         Frame rate (default: the video's own; needed for images without a frames log).
     t0 : float

@@ -160,10 +160,12 @@ def piv_pair(frame_a: np.ndarray, frame_b: np.ndarray, *, window_px: int = 32, o
              median_threshold: float = 2.0, max_displacement_px: float | None = None, predictor: PivField | None = None) -> PivField:
     """Displacement field between two grey frames by multi-pass cross-correlation with window deformation.
 
-    Composes: mask fill -> predictor (a pass on windows of ``2 * window_px``,
-    or the ``predictor`` given) -> validate and replace -> ``passes - 1``
-    times (deform both frames symmetrically -> correlate at ``window_px`` ->
-    add the residual -> validate and replace).  See the module docstring.
+    Composes: mask fill -> predictor (a pass on windows of ``4 * window_px``
+    where the frames hold them and ``passes >= 3``, else ``2 * window_px``, or
+    the ``predictor`` given) -> validate and replace -> ``passes - 1`` times
+    (deform both frames symmetrically by the field so far -> correlate on
+    windows halved from the predictor's, the last at ``window_px`` -> add the
+    residual -> validate and replace).  See :mod:`profilometry.analysis.piv`.
 
     Parameters
     ----------
@@ -176,7 +178,7 @@ def piv_pair(frame_a: np.ndarray, frame_b: np.ndarray, *, window_px: int = 32, o
         step is ``window_px - overlap_px``.
     passes : int
         1: a single FFT pass at ``window_px`` (no predictor, no deformation);
-        n >= 2: the predictor pass then n - 1 deformed passes.
+        n >= 2: the predictor pass then n - 1 deformed passes (3: windows of 4, 2 and 1 ``window_px``).
     mask : ndarray of bool, shape (H, W), optional
         Pixels not to correlate (laser stripe, blade): :func:`laser_line_mask`, :func:`blade_mask`.
     max_masked_fraction : float
@@ -223,7 +225,11 @@ def piv_pair(frame_a: np.ndarray, frame_b: np.ndarray, *, window_px: int = 32, o
         raise ParameterError("max_masked_fraction", f"must lie in (0, 1], got {max_masked_fraction}")
     H, W = a.shape
     step = window_px - overlap_px
-    first = 2 * window_px if passes > 1 and 2 * window_px <= min(H, W) // 2 else window_px
+    first = window_px
+    for grow in (4, 2):  # the predictor's windows: four times the final ones where the frames hold them and passes allow
+        if passes > (2 if grow == 4 else 1) and grow * window_px <= min(H, W) // 2:
+            first = grow * window_px
+            break
     if window_px > min(H, W):
         raise ParameterError("window_px", f"must fit in the image ({W}x{H}), got {window_px}")
     if mask is not None:
@@ -258,21 +264,24 @@ def piv_pair(frame_a: np.ndarray, frame_b: np.ndarray, *, window_px: int = 32, o
         logger.debug("PIV predictor pass (%d px): %d of %d vectors replaced", first, int(bad.sum()), bad.size)
         if passes > 1:
             u, v = replace_outliers(u, v, bad, off)
-    # deformed passes at the final window
+    # deformed passes, the windows halved down to the final one
     for p in range(1, passes):
-        off = masked_windows(mask, a.shape, window_px, step, max_masked_fraction)
+        # halve the windows pass by pass down to window_px (the last pass at window_px), the overlap in proportion
+        wp = max(window_px, first >> p) if p < passes - 1 else window_px
+        sp = max(step * wp // window_px, 1)
+        off = masked_windows(mask, a.shape, wp, sp, max_masked_fraction)
         su, sv = _spline(yc, xc, u), _spline(yc, xc, v)
-        strips = _strips(off, a.shape, window_px, step)
+        strips = _strips(off, a.shape, wp, sp)
         a2, b2 = _deform(a, b, _dense(yc, xc, u, a.shape, spline=su, regions=strips),
                          _dense(yc, xc, v, a.shape, spline=sv, regions=strips), final=(p == passes - 1), regions=strips)
-        xn, yn = window_centres(a.shape, window_px, step)
+        xn, yn = window_centres(a.shape, wp, sp)
         u_pre, v_pre = _resample(yc, xc, u, yn, xn, su), _resample(yc, xc, v, yn, xn, sv)
-        du, dv, s2n, ok = correlate(a2, b2, window_px, step, skip=off)
+        du, dv, s2n, ok = correlate(a2, b2, wp, sp, skip=off)
         xc, yc = xn, yn
         u, v = u_pre + du, v_pre + dv
         u[off | ~ok], v[off | ~ok] = np.nan, np.nan
         bad = validate_displacements(u, v, s2n, **tests)
-        logger.debug("PIV pass %d (%d px): %d of %d vectors replaced", p + 1, window_px, int(bad.sum()), bad.size)
+        logger.debug("PIV pass %d (%d px): %d of %d vectors replaced", p + 1, wp, int(bad.sum()), bad.size)
         u, v = replace_outliers(u, v, bad, off)
     if passes == 1:
         u, v = replace_outliers(u, v, bad, off)
