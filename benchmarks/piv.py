@@ -1,10 +1,14 @@
 """Speed and accuracy of ``profilometry.analysis.piv.pair.piv_pair`` against a plain ``cv2.matchTemplate`` baseline (issue 19).
 
-The scene: black-and-white sand carried by the rotating table in rigid
-rotation (0.2 rad/s, axis 20 mm behind the blade), a 50 mm dune at rest in it,
-filmed by a 640 x 480 camera at 25 frames/s (about 4 px of motion per frame),
-supersampled 2 x 2, read noise 1 grey level
-(:func:`profilometry.synthetic.flow.rotating_table_scene`).  Every method
+The scene (``--scene dune``, the default): black-and-white sand carried by the
+rotating table in rigid rotation (0.2 rad/s, axis 20 mm behind the blade), a
+50 mm dune at rest in it, filmed by a 640 x 480 camera at 25 frames/s (about
+4 px of motion per frame), supersampled 2 x 2, read noise 1 grey level
+(:func:`profilometry.synthetic.flow.rotating_table_scene`).  ``--scene table``:
+large displacements (issue 29), a flat table of 2 mm grains (about 10 px)
+turning at 0.35 rad/s under a 1024 x 768 camera looking down, 6-24 px per
+frame (the scene of ``tests/profilometry/test_piv.py``), matchTemplate
+searching +-28 px.  Every method
 works on the same pairs of consecutive frames, the same 32 px windows on the
 same grid (16 px overlap), the same blade mask (windows more than a quarter
 masked are left out of every statistic), one thread (``cv2.setNumThreads(1)``):
@@ -14,12 +18,15 @@ masked are left out of every statistic), one thread (``cv2.setNumThreads(1)``):
   on symmetrically deformed frames, validation and replacement), every pair
   afresh;
 - ``profilometry (sequence)``: what ``profilometry piv`` does through a
-  video: the first pair with 3 passes, every later one from the previous
+  video: the first pair with 4 passes, every later one from the previous
   pair's field refined by one deformed pass;
 - ``matchTemplate``: for every window of the first frame,
   ``cv2.matchTemplate(TM_CCORR_NORMED)`` in the second frame over +-8 px, the
   integer peak, then a three-point parabola in x and y (and the integer peak
   alone, ``matchTemplate int``); no validation;
+- ``phaseCorrelate 128 px``: the plain large-window baseline of issue 29,
+  ``cv2.phaseCorrelate`` (Hann-windowed) of a 128 px window of both frames
+  around every window centre of the grid; no validation;
 - ``openpiv esa`` (with ``--openpiv``): OpenPIV's own single-pass
   ``pyprocess.extended_search_area_piv`` (its per-window Python loops), for
   reference.
@@ -38,7 +45,8 @@ machine's changing load falls on both).
 
 Usage::
 
-    python benchmarks/piv.py [--pairs 6] [--repeat 5] [--supersample 2] [--openpiv] [--before OLD_PIV_PY] [--json out.json]
+    python benchmarks/piv.py [--scene dune|table] [--pairs 6] [--repeat 5] [--supersample 2] [--openpiv] [--before OLD_PIV_PY]
+        [--json out.json]
 
 ``--before`` times another version of ``profilometry/analysis/piv/pair.py`` in the
 video mode beside this one, in the same run (the before/after ratio).
@@ -100,6 +108,31 @@ def match_template(a: np.ndarray, b: np.ndarray, *, window: int = WINDOW, step: 
     return u, v
 
 
+def phase_correlate(a: np.ndarray, b: np.ndarray, *, size: int = 128, window: int = WINDOW, step: int = WINDOW - OVERLAP
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The plain large-window baseline: ``cv2.phaseCorrelate`` of a ``size`` px window around every window centre of the grid."""
+    ny, nx, oy, ox = window_grid(a.shape, window, step)
+    H, W = a.shape
+    hann = cv2.createHanningWindow((size, size), cv2.CV_32F)
+    u = np.full((ny, nx), np.nan)
+    v = np.full((ny, nx), np.nan)
+    for i in range(ny):
+        r0 = min(max(oy + i * step + window // 2 - size // 2, 0), H - size)
+        for j in range(nx):
+            c0 = min(max(ox + j * step + window // 2 - size // 2, 0), W - size)
+            (du, dv), _ = cv2.phaseCorrelate(np.ascontiguousarray(a[r0:r0 + size, c0:c0 + size]),
+                                             np.ascontiguousarray(b[r0:r0 + size, c0:c0 + size]), hann)
+            u[i, j], v[i, j] = du, dv
+    return u, v
+
+
+def table_scene(seed: int, supersample: int):
+    """``--scene table``: the turning table of issue 29, 6-24 px per frame (as ``tests/profilometry/test_piv.py``)."""
+    return rotating_table_scene(H_mm=0.0, omega_rad_s=0.35, width=1024, height=768, focal_px=2400.0,
+                                camera_centre=[110.0, 160.0, 500.0], camera_target=[130.0, 160.0, 0.0], grain_mm=2.0,
+                                supersample=supersample, seed=seed)
+
+
 def openpiv_esa(a, b):
     u, v, s2n = pyprocess.extended_search_area_piv(a, b, window_size=WINDOW, overlap=OVERLAP, search_area_size=WINDOW,
                                                    sig2noise_method="peak2peak")
@@ -145,7 +178,7 @@ class Sequence:
 
     def __call__(self, a, b):
         if self.prev is None:
-            f = self.piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=self.mask)
+            f = self.piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=4, mask=self.mask)
         else:
             f = self.piv.piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=self.mask, predictor=self.prev)
         self.prev = f
@@ -184,6 +217,8 @@ def _load_module(path: str):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", choices=("dune", "table"), default="dune",
+                    help="dune: 4 px per frame on a dune (default); table: 6-24 px per frame on a turning table")
     ap.add_argument("--pairs", type=int, default=6, help="distinct frame pairs (default 6)")
     ap.add_argument("--repeat", type=int, default=5, help="timing runs over the pairs; the median is reported (default 5)")
     ap.add_argument("--supersample", type=int, default=2, help="renderer samples per pixel side (default 2)")
@@ -197,10 +232,11 @@ def main():
     cv2.setNumThreads(1)
 
     t = time.perf_counter()
-    sc = rotating_table_scene(supersample=args.supersample, seed=args.seed)
+    sc = rotating_table_scene(supersample=args.supersample, seed=args.seed) if args.scene == "dune" else table_scene(args.seed, args.supersample)
+    margin = MARGIN if args.scene == "dune" else 28
     frames = [grey_for_piv(sc.frame(k), sc.rig.laser_colour) for k in range(args.pairs + 1)]
     pairs = list(zip(frames[:-1], frames[1:]))
-    print(f"scene: {sc.camera.width}x{sc.camera.height}, {args.pairs} pairs, table speed at the dune {sc.table_speed_mm_s:.1f} mm/s, "
+    print(f"scene {args.scene}: {sc.camera.width}x{sc.camera.height}, {args.pairs} pairs, table speed at the dune {sc.table_speed_mm_s:.1f} mm/s, "
           f"rendered in {time.perf_counter() - t:.1f} s")
     xs, ys = np.arange(-10.0, 320.0, 1.0), np.arange(0.0, 620.0, 1.0)
     heights = HeightGrid(xs, ys, sc.height_grid(xs, ys))
@@ -216,11 +252,13 @@ def main():
     seq = Sequence(bm)
     methods = {
         "profilometry (sequence)": (seq, True),
+        "profilometry (4 passes)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=4, mask=bm), True),
         "profilometry (3 passes)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=3, mask=bm), True),
         "profilometry (2 passes)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=2, mask=bm), True),
         "profilometry (1 pass)": (lambda a, b: piv_pair(a, b, window_px=WINDOW, overlap_px=OVERLAP, passes=1, mask=bm), False),
-        "matchTemplate": (lambda a, b: match_template(a, b), False),
-        "matchTemplate int": (lambda a, b: match_template(a, b, subpixel=False), False),
+        "matchTemplate": (lambda a, b: match_template(a, b, margin=margin), False),
+        "matchTemplate int": (lambda a, b: match_template(a, b, margin=margin, subpixel=False), False),
+        "phaseCorrelate 128 px": (lambda a, b: phase_correlate(a, b), False),
     }
     if args.before:
         methods["before (sequence)"] = (Sequence(bm, _load_module(args.before)), True)
@@ -232,7 +270,7 @@ def main():
     for name, (fn, centred) in methods.items():
         cpu, cpu_med = float(np.min(runs[name])), float(np.median(runs[name]))
         ratio = float(np.median(base_runs / np.asarray(runs[name])))  # same repeat, same load
-        px_err, world_err, valid = [], [], []
+        px_err, world_err, valid, valid_nodes = [], [], [], []
         if hasattr(fn, "reset"):
             fn.reset()
         for a, b in pairs:
@@ -255,6 +293,7 @@ def main():
             ok = sv.valid if not isinstance(out, tuple) else np.isfinite(sv.U_x)
             world_err.append(np.hypot(sv.U_x - Ut, sv.U_y - Vt)[ok] / sc.table_speed_mm_s)
             valid.append(float(field.valid[~off].mean()))
+            valid_nodes.append(float(ok[np.isfinite(sv.U_x)].mean()))
         px = np.concatenate(px_err)
         we = np.concatenate(world_err)
         results[name] = {
@@ -262,14 +301,16 @@ def main():
             "speed_vs_matchtemplate": ratio,
             "rms_px": float(np.sqrt(np.mean(px**2))), "p95_px": float(np.percentile(px, 95)),
             "rms_world_pct": 100 * float(np.sqrt(np.mean(we**2))), "p95_world_pct": 100 * float(np.percentile(we, 95)),
-            "valid_windows": float(np.mean(valid)),
+            "valid_windows": float(np.mean(valid)), "valid_nodes": float(np.mean(valid_nodes)),
+            "median_world_pct": 100 * float(np.median(we)),
         }
     print(f"{'method':24s} {'CPU ms/pair':>11s} {'(median)':>8s} {'pairs/s':>8s} {'vs mT':>6s} {'RMS px':>7s} {'p95 px':>7s} "
-          f"{'RMS %U':>7s} {'p95 %U':>7s} {'valid':>6s}")
+          f"{'RMS %U':>7s} {'p95 %U':>7s} {'med %U':>7s} {'valid':>6s} {'nodes':>6s}")
     for name, r in results.items():
         print(f"{name:24s} {r['cpu_ms_per_pair']:11.1f} {r['cpu_ms_per_pair_median']:8.1f} {r['pairs_per_s']:8.1f} "
               f"{r['speed_vs_matchtemplate']:5.2f}x {r['rms_px']:7.3f} "
-              f"{r['p95_px']:7.3f} {r['rms_world_pct']:7.2f} {r['p95_world_pct']:7.2f} {100 * r['valid_windows']:5.1f}%")
+              f"{r['p95_px']:7.3f} {r['rms_world_pct']:7.2f} {r['p95_world_pct']:7.2f} {r['median_world_pct']:7.2f} "
+              f"{100 * r['valid_windows']:5.1f}% {100 * r['valid_nodes']:5.1f}%")
     if args.before:
         gain = float(np.median(np.asarray(runs["before (sequence)"]) / np.asarray(runs["profilometry (sequence)"])))
         print(f"video mode against {args.before}: {gain:.2f}x its speed (median over the repeats of the ratio of the same repeat)")

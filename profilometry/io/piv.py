@@ -25,7 +25,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
 
 import h5py
 import numpy as np
@@ -34,7 +33,7 @@ from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.io.h5 import Dataset, PartialWriter, _clean_attr, described, read_dataset, write_dataset
 
-__all__ = ["PIV_FORMAT", "PivSet", "PivRow", "PivWriter", "piv_dataset", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
+__all__ = ["PIV_FORMAT", "PivSet", "PivWriter", "piv_dataset", "write_piv", "read_piv", "read_surface_heights", "PIV_VARIABLES"]
 
 PIV_FORMAT = "profilometry-piv/1"
 
@@ -131,29 +130,11 @@ def write_piv(path: str | os.PathLike, ps: PivSet) -> Path:
     return write_dataset(path, piv_dataset(ps))
 
 
-class PivRow(NamedTuple):
-    """One frame pair's field for :class:`PivWriter`: ``time``, ``dt`` (s), ``frame`` (the first frame's index) and
-    the fields of :data:`PIV_VARIABLES`, each (ny, nx) (``valid`` bool)."""
-
-    time: float
-    dt: float
-    frame: int
-    U_x: np.ndarray
-    U_y: np.ndarray
-    U_z: np.ndarray
-    speed: np.ndarray
-    U_x_surface: np.ndarray
-    U_y_surface: np.ndarray
-    h: np.ndarray
-    s2n: np.ndarray
-    valid: np.ndarray
-
-
 class PivWriter(PartialWriter):
     """Write ``piv.h5`` pair by pair as the fields come, resumable, renamed into place when complete.
 
     The sink of ``profilometry piv`` (:class:`~profilometry.io.h5.PartialWriter`):
-    :meth:`put` takes one :class:`PivRow` per frame pair and writes them
+    :meth:`put` takes one field per frame pair and writes them
     ``chunk`` at a time to ``<path>.partial`` (a valid ``piv.h5`` layout with an
     extendable ``time``); :meth:`finish` seals it and renames it onto ``path``.
     The world grid is known from the first field: the partial file is created
@@ -232,14 +213,32 @@ class PivWriter(PartialWriter):
         self.resumed_attrs = dict(f.attrs)
         return names
 
-    def _write(self, rows: list[PivRow]) -> None:
+    def put(self, field, *, time: float, frame: int) -> None:
+        """Take one frame pair's field, written with the next ``chunk - 1``.
+
+        Parameters
+        ----------
+        field : SurfaceVelocity or alike
+            Its attributes ``U_x``, ``U_y``, ``U_z``, ``speed``, ``U_x_surface``,
+            ``U_y_surface``, ``h``, ``s2n``, ``valid`` of shape (ny, nx) on :attr:`grid`
+            (:data:`PIV_VARIABLES`) and ``dt_s``, the time between the pair's frames (s)
+            (:class:`~profilometry.analysis.piv.world.SurfaceVelocity`).
+        time : float
+            The pair's mid time, s.
+        frame : int
+            Index of the pair's first frame.
+        """
+        super().put((float(time), int(frame), field))
+
+    def _write(self, rows: list) -> None:
         if self._f is None:
             raise ValueError("PivWriter: start(x, y) before the first rows")
         shape = (len(rows), len(self.y), len(self.x))
-        columns = [("time", np.array([r.time for r in rows], np.float64)), ("dt", np.array([r.dt for r in rows], np.float64)),
-                   ("frame", np.array([r.frame for r in rows], np.int64)),
-                   ("valid", np.asarray([r.valid for r in rows], dtype=bool).reshape(shape).astype(np.int8))]
-        columns += [(name, np.asarray([getattr(r, name) for r in rows], dtype=np.float32).reshape(shape)) for name in _FIELDS]
+        fields = [f for _, _, f in rows]
+        columns = [("time", np.array([t for t, _, _ in rows], np.float64)), ("dt", np.array([f.dt_s for f in fields], np.float64)),
+                   ("frame", np.array([k for _, k, _ in rows], np.int64)),
+                   ("valid", np.asarray([f.valid for f in fields], dtype=bool).reshape(shape).astype(np.int8))]
+        columns += [(name, np.asarray([getattr(f, name) for f in fields], dtype=np.float32).reshape(shape)) for name in _FIELDS]
         self._extend(columns)
 
 

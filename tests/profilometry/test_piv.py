@@ -595,10 +595,10 @@ def test_fields_are_written_as_they_come_and_an_interrupted_run_resumes(run_dir,
     out = run_dir / "resumed.h5"
     put = PivWriter.put
 
-    def put_then_stop(self, row):
-        put(self, row)
+    def put_then_stop(self, field, *, time, frame):
+        put(self, field, time=time, frame=frame)
         self.flush()  # what a chunk does: the pair is on disk
-        if row.frame == 0:
+        if frame == 0:
             raise KeyboardInterrupt
 
     monkeypatch.setattr(PivWriter, "put", put_then_stop)

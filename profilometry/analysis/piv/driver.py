@@ -40,7 +40,7 @@ from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import require_file
 from profilometry.io.frames import FrameClock
 from profilometry.io.h5 import file_sha256
-from profilometry.io.piv import PivRow, PivSet, PivWriter, read_piv, read_surface_heights
+from profilometry.io.piv import PivSet, PivWriter, read_piv, read_surface_heights
 from profilometry.io.profiles import read_profiles
 from profilometry.io.rig import load_rig, rig_json
 from profilometry.io.sources import open_source, source_sha256
@@ -175,8 +175,7 @@ def compute_piv(source, rig, *, profiles=None, surface=None, window_px: int = 32
                 writer.start(*velocity.grid)
                 writer.set_attrs(footprint_mm=velocity.footprint_mm if velocity.footprint_mm is not None else math.nan,
                                  pairs_afresh=afresh_before + velocity.afresh)
-                writer.put(PivRow(0.5 * (ta + tb), sv.dt_s, pair.k, sv.U_x, sv.U_y, sv.U_z, sv.speed, sv.U_x_surface,
-                                  sv.U_y_surface, sv.h, sv.s2n, sv.valid))
+                writer.put(sv, time=0.5 * (ta + tb), frame=pair.k)
                 written += 1
                 first_frame = pair.image_a if first_frame is None else first_frame
                 logger.info("pair %d-%d at t = %.3f s: %d of %d nodes valid", pair.k, pair.j, 0.5 * (ta + tb),
