@@ -437,6 +437,8 @@ def calibrate(
         symmetric chessboard (odd x odd or even x even squares), checked
         against the pattern of any other.
 
+    Notes
+    -----
     Laser poses are dropped like intrinsics views (``laser_poses_dropped``
     in the quality, with the reasons): a pose whose image was dropped from
     the intrinsics, whose board's corners are as far off as such a view's,
