@@ -35,13 +35,19 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, project_points, sheet_scales
+from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, pixels_to_normalized, project_points, sheet_scales
 from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
-from profilometry.extract.uncertainty import Perturbation, calibration_perturbations, height_std_stat, height_std_sys
+from profilometry.extract.uncertainty import (
+    Perturbation,
+    calibration_perturbations,
+    height_std_stat,
+    height_std_sys_mapped,
+    systematic_map,
+)
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
@@ -301,6 +307,7 @@ class LineExtractor:
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
         self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
+        self._sys_map = None  # their undistortion over the image (extract.uncertainty.systematic_map), with them
         self._moved: tuple = (None, [])  # (traverse offset, the perturbations with their sheets shifted to it)
 
     def __getstate__(self):
@@ -367,13 +374,19 @@ class LineExtractor:
 
     def triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) of the line and their amplitudes (n,), one per column (or row), NaN where none."""
+        return self._triangulate(fit, b, y_offset)[:2]
+
+    def _triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0):
+        """:meth:`triangulate` with the points' pixels and normalized undistorted coordinates (n, 2) (NaN where none)."""
         c0, c1 = _span(b)
         n = len(b.lo)
         P = np.full((n, 3), np.nan)
         amp = np.full(n, np.nan)
-        P[c0:c1] = self._to_sheet(fit.pos, b, shifted_sheet(self.rig.laser_plane, y_offset))
+        uv = np.full((n, 2), np.nan)
+        xy = np.full((n, 2), np.nan)
+        P[c0:c1], uv[c0:c1], xy[c0:c1] = self._to_sheet(fit.pos, b, shifted_sheet(self.rig.laser_plane, y_offset))
         amp[c0:c1] = fit.amplitude
-        return P, amp
+        return P, amp, uv, xy
 
     def smoothing(self, P: np.ndarray) -> tuple[float, int]:
         """The smoothing window (mm) and polynomial degree used for the points ``P`` (n, 3)."""
@@ -397,22 +410,37 @@ class LineExtractor:
         (:meth:`scales`), at least ``OUTLIER_FLOOR_MM``."""
         return max(OUTLIER_FLOOR_MM, OUTLIER_FLOOR_PX * self.scales(y_offset)[1])
 
+    def calibration(self) -> tuple[list[Perturbation], object]:
+        """The calibration's 1-sigma moves (:func:`~profilometry.extract.uncertainty.calibration_perturbations`) and their
+        :func:`~profilometry.extract.uncertainty.systematic_map`: made once per rig (by :meth:`prepare`, so that worker
+        processes receive them), whatever the traverse offset."""
+        if self._perturbations is None or self._sys_map is None:
+            centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
+            perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
+                                                      board={"cols": self.rig.board.cols, "rows": self.rig.board.rows,
+                                                             "square_mm": self.rig.board.square_mm}, centre_xy=centre)
+            self._sys_map = systematic_map(self.camera, perturbations)
+            self._perturbations = perturbations
+        return self._perturbations, self._sys_map
+
     def height_std(self, P: np.ndarray, h: np.ndarray, y_offset: float = 0.0,
-                   smoothing: tuple[float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   smoothing: tuple[float, int] | None = None, uv: np.ndarray | None = None,
+                   xy: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Statistical and systematic 1-sigma (nx,) of the heights ``h`` smoothed from ``P`` (:mod:`profilometry.extract.uncertainty`;
-        ``smoothing``: :meth:`smoothing` of ``P`` when already known)."""
+        ``smoothing``: :meth:`smoothing` of ``P`` when already known; ``uv``, ``xy``: the points' pixels (n, 2) and
+        normalized undistorted coordinates, when known).  The systematic part comes from the rig's map
+        (:meth:`calibration`): no pixel is undistorted again per frame."""
         window, degree = smoothing or self.smoothing(P)
         stat = height_std_stat(P[:, 0], P[:, 2], self.x_grid, h, window_mm=window, degree=degree,
                                outlier_floor_mm=self.outlier_floor_mm(y_offset))
-        if self._perturbations is None:
-            centre = (float(np.mean(self.x_range)), sheet_y_at_origin(self.rig.laser_plane))
-            self._perturbations = calibration_perturbations(self.camera, self.rig.laser_plane, self.rig.quality,
-                                                            board={"cols": self.rig.board.cols, "rows": self.rig.board.rows, "square_mm": self.rig.board.square_mm},
-                                                            centre_xy=centre)
+        perturbations, sys_map = self.calibration()
         if self._moved[0] != y_offset:  # the perturbed sheets at this traverse offset (the last offset's kept)
-            self._moved = (y_offset, [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in self._perturbations])
-        moved = self._moved[1]
-        sys = height_std_sys(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), P, self.x_grid, moved)
+            self._moved = (y_offset, [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in perturbations])
+        if uv is None or xy is None:
+            uv = project_points(self.camera, np.where(np.isfinite(P).all(axis=1)[:, None], P, 0.0))
+            uv[~np.isfinite(P).all(axis=1)] = np.nan
+            xy = pixels_to_normalized(self.camera, uv)
+        sys = height_std_sys_mapped(sys_map, P, uv, xy, self.x_grid, self._moved[1])
         nan = ~np.isfinite(h)
         return np.where(nan, np.nan, stat).astype(np.float32), np.where(nan, np.nan, sys).astype(np.float32)
 
@@ -423,12 +451,17 @@ class LineExtractor:
     # -- one frame ----------------------------------------------------------------------
     def line_points(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) of the line (one per column or row; NaN where none) and their amplitudes (n,)."""
+        return self._line(frame, y_offset)[:2]
+
+    def _line(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`line_points` with the points' pixels (n, 2) and normalized undistorted coordinates (n, 2)."""
         b = self.band(y_offset)
         c0, c1 = _span(b)
         if c1 <= c0:
-            return np.full((len(b.lo), 3), np.nan), np.full(len(b.lo), np.nan)
+            n = len(b.lo)
+            return np.full((n, 3), np.nan), np.full(n, np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan)
         fit = self.detect(self.signal(frame, b), b)
-        return self.triangulate(fit, b, y_offset)
+        return self._triangulate(fit, b, y_offset)
 
     def process(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
         """One frame (H, W, 3) -> ``(h (nx,), amplitude (nx,), y)``: heights in mm on the x grid (NaN where no line)."""
@@ -438,11 +471,11 @@ class LineExtractor:
 
     def measure(self, frame: np.ndarray, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
         """:meth:`process` with the heights' uncertainty: ``(h, amplitude, y, h_std_stat, h_std_sys)`` (mm, per point)."""
-        P, amp = self.line_points(frame, y_offset)
+        P, amp, uv, xy = self._line(frame, y_offset)
         P = self.drop_blade_points(P, y_offset)
         sm = self.smoothing(P)  # once: the heights and their uncertainty use the same window
         h, a = self.smooth(P, amp, sm)
-        stat, sys = self.height_std(P, h, y_offset, sm)
+        stat, sys = self.height_std(P, h, y_offset, sm, uv, xy)
         return h, a, self.sheet_y(y_offset), stat, sys
 
     def scales(self, y_offset: float = 0.0, z: float = 0.0) -> tuple[float, float]:
@@ -516,7 +549,8 @@ class LineExtractor:
         return self.measure(img, y_offset)
 
     def prepare(self, frame: np.ndarray, y_offset: float = 0.0) -> None:
-        """Estimate the stripe's sigma from one frame (when not given)."""
+        """Estimate the stripe's sigma from one frame (when not given); make the calibration's map (:meth:`calibration`)."""
+        self.calibration()
         if self.line_sigma_px is not None:
             return
         b = self.band(y_offset)
@@ -633,13 +667,16 @@ class LineExtractor:
         """Normalized undistorted coordinates (n, 2) of pixels at ``i`` (search axis, sub-pixel) and integer ``j`` (across it)."""
         return self._undistort_table(axis, i, j)
 
-    def _to_sheet(self, pos: np.ndarray, b: SearchBand, sheet) -> np.ndarray:
-        """World points (n, 3) of per-column positions ``pos`` (band coordinates, NaN where none) of the span."""
+    def _to_sheet(self, pos: np.ndarray, b: SearchBand, sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World points (n, 3) of per-column positions ``pos`` (band coordinates, NaN where none) of the span, their
+        pixels (n, 2) and normalized undistorted coordinates (n, 2)."""
         c0, _ = _span(b)
         out = np.full((len(pos), 3), np.nan)
+        uv = np.full((len(pos), 2), np.nan)
+        xy_all = np.full((len(pos), 2), np.nan)
         ok = np.isfinite(pos)
         if not ok.any():
-            return out
+            return out, uv, xy_all
         W, H = self.camera.image_size
         n_search = H if b.axis == 0 else W
         j = np.flatnonzero(ok) + c0
@@ -647,4 +684,6 @@ class LineExtractor:
         xy = self._undistort(b.axis, i, j)
         D = np.column_stack([xy, np.ones(len(xy))]) @ self.camera.R
         out[ok] = intersect_rays_plane(self.camera.centre, D, sheet)
-        return out
+        uv[ok] = np.column_stack([j, i]) if b.axis == 0 else np.column_stack([i, j])
+        xy_all[ok] = xy
+        return out, uv, xy_all

@@ -55,7 +55,7 @@ import numpy as np
 from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, project_points
 
 __all__ = ["KAPPA", "correlation_length", "local_mean_square", "height_std_stat", "Perturbation", "calibration_perturbations",
-           "height_std_sys", "combine_std"]
+           "height_std_sys", "SystematicMap", "systematic_map", "height_std_sys_mapped", "SYS_MAP_STEP_PX", "combine_std"]
 
 #: variance factor of a local polynomial fit's value at its window's centre (uniform points), by degree
 KAPPA = {0: 1.0, 1: 1.0, 2: 9.0 / 4.0}
@@ -368,46 +368,191 @@ def height_std_sys(camera: Camera, sheet: Plane, points: np.ndarray, x_grid: np.
         return np.full(len(xg), np.nan)
     P = P[ok]
     inside = (xg >= P[:, 0].min()) & (xg <= P[:, 0].max())
-    if len(P) > max_points:
-        # evenly along the line, both ends kept
-        P = P[np.unique(np.linspace(0, len(P) - 1, int(max_points)).round().astype(int))]
+    P = P[_subsample(P, max_points)]  # evenly along the line, both ends kept
     if not perturbations:
         return np.where(inside, 0.0, np.nan)
     uv = project_points(camera, P)
-
-    def on_grid(Q):
-        o = np.argsort(Q[:, 0], kind="stable")
-        return np.interp(xg, Q[o, 0], Q[o, 2])
-
-    base = on_grid(P)
-    var = np.zeros(len(xg))
     # every perturbed rig's rays at once: the undistortion (the cost) once per distinct set of intrinsics,
     # then the rays and their intersections with the perturbed sheets as (perturbation, point) arrays
     m = len(perturbations)
     xy = np.empty((m, len(uv), 2))
     groups: dict[bytes, list[int]] = {}
     for i, p in enumerate(perturbations):
-        key = np.asarray(p.camera.camera_matrix, np.float64).tobytes() + np.asarray(p.camera.dist_coeffs, np.float64).tobytes()
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(_intrinsics_key(p.camera), []).append(i)
     for idx in groups.values():
         xy[idx] = pixels_to_normalized(perturbations[idx[0]].camera, uv)
+    return np.where(inside, np.sqrt(_perturbed_variance(P, xy, perturbations, xg)), np.nan)
+
+
+def _intrinsics_key(cam: Camera) -> bytes:
+    """What the undistortion of a camera depends on (its matrix and distortion), as bytes."""
+    return np.asarray(cam.camera_matrix, np.float64).tobytes() + np.asarray(cam.dist_coeffs, np.float64).tobytes()
+
+
+def _subsample(P: np.ndarray, max_points: int) -> np.ndarray:
+    """Indices of at most ``max_points`` of the rows of ``P``, evenly along the line, both ends kept."""
+    if len(P) <= max_points:
+        return np.arange(len(P))
+    return np.unique(np.linspace(0, len(P) - 1, int(max_points)).round().astype(int))
+
+
+def _on_grid(xg: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Heights (k, m) of point sets ``Q`` (k, n, 3) linearly interpolated onto the grid ``xg`` (m,), each sorted along x.
+
+    One :func:`numpy.interp` for all sets: set ``i`` is shifted by ``i`` times a span longer than all of them, and
+    the grid clipped to each set's range (as ``np.interp`` holds the end values beyond it).
+    """
+    o = np.argsort(Q[..., 0], axis=1, kind="stable")
+    X = np.take_along_axis(Q[..., 0], o, axis=1)
+    Z = np.take_along_axis(Q[..., 2], o, axis=1)
+    lo, hi = min(float(X.min()), float(xg.min())), max(float(X.max()), float(xg.max()))
+    shift = (2.0 * (hi - lo) + 1.0) * np.arange(len(Q))[:, None]
+    xq = np.clip(xg[None, :], X[:, :1], X[:, -1:]) + shift
+    return np.interp(xq.ravel(), (X + shift).ravel(), Z.ravel()).reshape(len(Q), len(xg))
+
+
+def _perturbed_variance(P: np.ndarray, xy: np.ndarray, perturbations: list[Perturbation], xg: np.ndarray) -> np.ndarray:
+    """Sum over the perturbed rigs of the squared height changes on the grid (m,) of the points ``P`` (n, 3) whose
+    pixels the rigs undistort to ``xy`` (k, n, 2): the rays of every rig at once, their intersections with its sheet."""
+    k = len(perturbations)
     R = np.stack([p.camera.R for p in perturbations])
     C = np.stack([p.camera.centre for p in perturbations])
     N = np.stack([p.sheet.normal for p in perturbations])
     d = np.array([p.sheet.d for p in perturbations])
-    D = np.einsum("mnj,mjk->mnk", np.concatenate([xy, np.ones((m, len(uv), 1))], axis=2), R)  # row @ R: R.T @ ray
+    D = np.einsum("mnj,mjk->mnk", np.concatenate([xy, np.ones((k, xy.shape[1], 1))], axis=2), R)  # row @ R: R.T @ ray
     denom = np.einsum("mnk,mk->mn", D, N)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (d - np.einsum("mk,mk->m", C, N))[:, None] / denom
     bad = ~np.isfinite(t) | (t <= 0) | (np.abs(denom) < 1e-12)  # as core.geometry.intersect_rays_plane
     Q = C[:, None, :] + t[..., None] * D
     Q[bad] = np.nan
-    for Qm in Q:
+    base = _on_grid(xg, P[None])[0]
+    var = np.zeros(len(xg))
+    whole = ~bad.any(axis=1)
+    if whole.any():  # (the usual case: every ray meets its sheet)
+        var += np.sum((_on_grid(xg, Q[whole]) - base) ** 2, axis=0)
+    for Qm in Q[~whole]:
         good = np.isfinite(Qm).all(axis=1)
-        if good.sum() < 2:
+        if good.sum() >= 2:
+            var += (_on_grid(xg, Qm[good][None])[0] - base) ** 2
+    return var
+
+
+#: node spacing (px) of :func:`systematic_map`: the perturbed rigs' undistortion differs from the nominal one by a
+#: field that varies over hundreds of pixels, which bilinear interpolation over 16 px follows to 1e-4 of itself (tested)
+SYS_MAP_STEP_PX = 16
+
+
+@dataclass(frozen=True)
+class SystematicMap:
+    """How every perturbed rig undistorts the pixels, relative to the nominal camera, on a grid of nodes over the image.
+
+    Attributes
+    ----------
+    group : ndarray of int, shape (k,)
+        Per perturbation: its row of ``delta``, or -1 where its intrinsics are the nominal ones (a pose, the sheet).
+    u, v : ndarray of shape (nu,), (nv,)
+        The nodes' pixel coordinates (px), every ``step`` px over the image.
+    delta : ndarray of shape (g, nv, nu, 2)
+        Normalized undistorted coordinates of each node by each distinct perturbed camera minus the nominal camera's.
+    """
+
+    group: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    delta: np.ndarray
+    step: float
+
+    def at(self, uv: np.ndarray) -> np.ndarray:
+        """``delta`` bilinearly interpolated at pixels ``uv`` (n, 2): shape (g, n, 2)."""
+        fu = np.clip((uv[:, 0] - self.u[0]) / self.step, 0.0, len(self.u) - 1.000001)
+        fv = np.clip((uv[:, 1] - self.v[0]) / self.step, 0.0, len(self.v) - 1.000001)
+        iu, iv = fu.astype(np.int64), fv.astype(np.int64)
+        tu, tv = (fu - iu)[None, :, None], (fv - iv)[None, :, None]
+        T = self.delta
+        return ((1 - tv) * ((1 - tu) * T[:, iv, iu] + tu * T[:, iv, iu + 1])
+                + tv * ((1 - tu) * T[:, iv + 1, iu] + tu * T[:, iv + 1, iu + 1]))
+
+
+def systematic_map(camera: Camera, perturbations: list[Perturbation], *, step: float = SYS_MAP_STEP_PX) -> SystematicMap:
+    """The :class:`SystematicMap` of a rig's perturbations (built once per rig: about 8 000 nodes per distinct camera).
+
+    Parameters
+    ----------
+    camera : Camera
+        The nominal camera.
+    perturbations : list of Perturbation (:func:`calibration_perturbations`)
+    step : float
+        Node spacing, px.
+
+    Returns
+    -------
+    SystematicMap
+    """
+    W, H = camera.image_size
+    u = np.arange(0.0, W - 1 + step, step)
+    v = np.arange(0.0, H - 1 + step, step)
+    uu, vv = np.meshgrid(u, v)
+    nodes = np.column_stack([uu.ravel(), vv.ravel()])
+    nominal = _intrinsics_key(camera)
+    keys: dict[bytes, int] = {}
+    group = np.full(len(perturbations), -1, dtype=np.int64)
+    cams = []
+    for i, p in enumerate(perturbations):
+        key = _intrinsics_key(p.camera)
+        if key == nominal:
             continue
-        var += (on_grid(Qm[good]) - base) ** 2
-    return np.where(inside, np.sqrt(var), np.nan)
+        if key not in keys:
+            keys[key] = len(cams)
+            cams.append(p.camera)
+        group[i] = keys[key]
+    delta = np.zeros((len(cams), len(v), len(u), 2))
+    if cams:
+        xy0 = pixels_to_normalized(camera, nodes)
+        for g, cam in enumerate(cams):
+            delta[g] = (pixels_to_normalized(cam, nodes) - xy0).reshape(len(v), len(u), 2)
+    return SystematicMap(group, u, v, delta, float(step))
+
+
+def height_std_sys_mapped(sys_map: SystematicMap, points: np.ndarray, uv: np.ndarray, xy: np.ndarray, x_grid: np.ndarray,
+                          perturbations: list[Perturbation], *, max_points: int = 64) -> np.ndarray:
+    """:func:`height_std_sys` from a :class:`SystematicMap`: the perturbed rigs' undistortion of the line's pixels is
+    the nominal one plus the map's change there, so no pixel is undistorted again per frame.
+
+    Parameters
+    ----------
+    sys_map : SystematicMap
+        Of the nominal camera and ``perturbations`` (their sheets may be shifted: a traverse).
+    points : ndarray of shape (n, 3)
+        World points of the line (mm; NaN rows where none).
+    uv : ndarray of shape (n, 2)
+        Their pixels (px).
+    xy : ndarray of shape (n, 2)
+        Their nominal normalized undistorted coordinates (the rays they were triangulated on).
+    x_grid : ndarray of shape (m,), mm
+    perturbations : list of Perturbation
+
+    Returns
+    -------
+    ndarray of shape (m,)
+        As :func:`height_std_sys` (within 1e-3 of it, tested).
+    """
+    xg = np.asarray(x_grid, dtype=np.float64)
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    ok = np.isfinite(P).all(axis=1)
+    if ok.sum() < 2:
+        return np.full(len(xg), np.nan)
+    P, uv, xy = P[ok], np.asarray(uv, np.float64)[ok], np.asarray(xy, np.float64)[ok]
+    inside = (xg >= P[:, 0].min()) & (xg <= P[:, 0].max())
+    keep = _subsample(P, max_points)
+    P, uv, xy = P[keep], uv[keep], xy[keep]
+    if not perturbations:
+        return np.where(inside, 0.0, np.nan)
+    moved = np.broadcast_to(xy, (len(perturbations), *xy.shape)).copy()
+    g = sys_map.group
+    if (g >= 0).any():
+        moved[g >= 0] += sys_map.at(uv)[g[g >= 0]]
+    return np.where(inside, np.sqrt(_perturbed_variance(P, moved, perturbations, xg)), np.nan)
 
 
 def combine_std(*parts: np.ndarray) -> np.ndarray:

@@ -1,0 +1,33 @@
+"""The per-frame shortcuts of the extractor (issue 31) against the exact computations they replace."""
+
+import dataclasses
+
+import numpy as np
+
+from profilometry.extract.extractor import LineExtractor
+from profilometry.extract.uncertainty import height_std_sys
+from tests.profilometry.conftest import rig_a, rig_b
+from tests.profilometry.test_extract import X_GRID, _render
+
+#: a calibration's quality figures (rig.json): every kind of perturbation, intrinsics each moved alone
+QUALITY = {"intrinsics_std": {"fx": 0.8, "fy": 0.8, "cx": 0.6, "cy": 0.6, "k1": 0.004, "k2": 0.01, "p1": 2e-4, "p2": 2e-4, "k3": 0.008},
+           "table_rms_px": 0.2, "laser_plane_error_mm": 0.1}
+
+
+def test_systematic_sigma_from_the_map_is_the_per_frame_computation():
+    """On rendered frames of two rigs (the second's line runs down the image), with a traverse offset: the systematic
+    1-sigma from the rig's precomputed map is the exact re-triangulation of the frame's line (rtol 1e-2; measured 3e-5)."""
+    for make in (rig_a, rig_b):
+        rig = dataclasses.replace(make(), quality=QUALITY)
+        frames, _ = _render(rig, 2, 5, dropouts=[(75.0, 95.0)], blade_height=60.0)
+        ex = LineExtractor(rig, X_GRID)
+        ex.prepare(frames[0])
+        for frame, offset in zip(frames, (0.0, 1.5)):
+            h, _, _, _, fast = ex.measure(frame, offset)
+            P = ex.drop_blade_points(ex.line_points(frame, offset)[0], offset)
+            exact = height_std_sys(ex.camera, rig.laser_plane, P, X_GRID, ex._moved[1])
+            exact = np.where(np.isfinite(h), exact, np.nan)
+            ok = np.isfinite(exact)
+            assert ok.mean() > 0.7 and np.array_equal(ok, np.isfinite(fast))
+            assert np.median(exact[ok]) > 0.05  # a sigma worth comparing
+            np.testing.assert_allclose(fast[ok], exact[ok], rtol=1e-2)
