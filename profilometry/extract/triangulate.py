@@ -230,14 +230,70 @@ def _moment_sums(x, z, wt, degree, scale):
     return CX, CZ, CZZ
 
 
-def _local_fits(x, sums, xg, lo, hi, degree, scale, return_rss=False):
-    """Least-squares polynomial of ``degree`` (1 or 2) over the points in ``[xg + lo, xg + hi]``, per grid point.
+@dataclass(frozen=True)
+class _Runs:
+    """The runs of points between holes, smoothed each on its own but all in the same array operations.
 
-    Window sums come from cumulative sums of the moments of the (globally
-    centred and scaled) abscissa (:func:`_moment_sums`); they are shifted to
-    each grid point with the binomial theorem and the small normal equations
-    are solved in closed form, so that a whole profile costs a few array
-    operations.
+    The points are sorted along x, so a run is a block ``[start, stop)`` of them; every grid point smoothed belongs to
+    one run, and a window's points are those of its run only (the searches are clipped to the block).  Abscissae are
+    centred on their run's mean (the moment sums' conditioning, as for a run alone).
+    """
+
+    x: np.ndarray  # (n,) sorted abscissae of the points, mm
+    xc: np.ndarray  # (n,) the same, centred on their run's mean
+    xg: np.ndarray  # (m,) the grid points smoothed, mm
+    g: np.ndarray  # (m,) the same, centred on their run's mean
+    start: np.ndarray  # (m,) first point of the grid point's run
+    stop: np.ndarray  # (m,) one past its last point
+    gid: np.ndarray  # (m,) rank of the grid point's run among those smoothed (non-decreasing)
+    k: int  # runs smoothed
+
+    def take(self, sel: np.ndarray) -> _Runs:
+        """The same runs with only the grid points ``sel``."""
+        return _Runs(self.x, self.xc, self.xg[sel], self.g[sel], self.start[sel], self.stop[sel], self.gid[sel], self.k)
+
+
+def _group_median(values: np.ndarray, gid: np.ndarray, k: int, use: np.ndarray) -> np.ndarray:
+    """Median (k,) of ``values[use]`` per group ``gid`` (0..k-1; NaN for an empty group), as :func:`numpy.median`."""
+    v, gr = values[use], gid[use]
+    out = np.full(k, np.nan)
+    if not len(v):
+        return out
+    o = np.lexsort((v, gr))
+    v, gr = v[o], gr[o]
+    count = np.bincount(gr, minlength=k)
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    has = count > 0
+    lo = first[has] + (count[has] - 1) // 2
+    hi = first[has] + count[has] // 2
+    out[has] = 0.5 * (v[lo] + v[hi])
+    return out
+
+
+def _filter_runs(values: np.ndarray, gid: np.ndarray, size: int, fn) -> np.ndarray:
+    """A 1-D filter ``fn(array, size)`` of ``mode="nearest"`` applied to each group's block of ``values`` on its own:
+    the blocks are laid out with ``size`` copies of their end values between them."""
+    if not len(values) or gid[0] == gid[-1]:
+        return fn(values, size)
+    ends = np.flatnonzero(np.diff(gid)) + 1  # where each block after the first begins
+    shift = np.zeros(len(values), dtype=np.int64)
+    shift[ends] = 2 * size
+    pos = np.arange(len(values)) + np.cumsum(shift)
+    laid = np.empty(len(values) + 2 * size * len(ends))
+    laid[pos] = values
+    pad = np.arange(2 * size)
+    laid[(pos[ends] - 2 * size)[:, None] + pad] = np.where(pad < size, values[ends - 1][:, None], values[ends][:, None])
+    return fn(laid, size)[pos]
+
+
+def _local_fits(runs: _Runs, sums, lo, hi, degree, scale, return_rss=False):
+    """Least-squares polynomial of ``degree`` (1 or 2) over the points of its run in ``[xg + lo, xg + hi]``, per grid point.
+
+    Window sums come from cumulative sums of the moments of the (centred and
+    scaled) abscissa (:func:`_moment_sums`); they are shifted to each grid
+    point with the binomial theorem and the small normal equations are
+    solved in closed form, so that a whole profile costs a few array
+    operations.  ``lo``, ``hi`` broadcast against the grid points (m,).
 
     Returns ``est`` (value at ``xg``), ``rms`` (residual mean square per degree
     of freedom) and ``n`` (points in the window), each of shape (m,).
@@ -245,14 +301,14 @@ def _local_fits(x, sums, xg, lo, hi, degree, scale, return_rss=False):
     CX, CZ, CZZ = sums
     p = degree + 1
     CX, CZ = CX[:2 * p - 1], CZ[:p]
-    a = np.searchsorted(x, xg + lo, side="left")
-    b = np.searchsorted(x, xg + hi, side="right")
+    a = np.clip(np.searchsorted(runs.x, runs.xg + lo, side="left"), runs.start, runs.stop)
+    b = np.clip(np.searchsorted(runs.x, runs.xg + hi, side="right"), runs.start, runs.stop)
     n = (b - a).astype(np.float64)
     Sx = CX[:, b] - CX[:, a]
     Sz = CZ[:, b] - CZ[:, a]
     Szz = CZZ[b] - CZZ[a]
     # moments about the grid point: sum w (xs - g)^k = sum_j C(k, j) (-g)^(k - j) sum w xs^j
-    G = (-xg / scale)[None, :] ** np.arange(2 * p - 1)[:, None]
+    G = (-runs.g / scale)[None, :] ** np.arange(2 * p - 1)[:, None]
     m = [sum(_BINOM[k, j] * G[k - j] * Sx[j] for j in range(k + 1)) for k in range(2 * p - 1)]
     r = [sum(_BINOM[k, j] * G[k - j] * Sz[j] for j in range(k + 1)) for k in range(p)]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -281,88 +337,105 @@ def _local_fits(x, sums, xg, lo, hi, degree, scale, return_rss=False):
     return np.where(good, c0, np.nan), np.where(good, rms, np.inf), n
 
 
-def _edge_preserving(xc, z, wt, g, w, *, step, side_penalty, kink_factor, min_points, scales, small_penalty):
+def _edge_preserving(runs: _Runs, z, wt, w, *, step, side_penalty, kink_factor, min_points, scales, small_penalty):
     """Straight-line fits over a centred and two one-sided windows of length ``w``; see :func:`smooth_resample`.
 
-    Returns the estimate on the grid ``g`` (NaN where no window fits) and
+    Returns the estimate on the grid points of ``runs`` (NaN where no window fits) and
     where the centred window was kept (False: a kink or front was detected).
     """
-    m = len(g)
+    m = len(runs.g)
     scale = max(w / 2, 1e-6)
     candidates = [(-w / 2, w / 2, 1.0), (-w, 0.0, side_penalty), (0.0, w, side_penalty)]
     if scales > 1:
         q = w / 2
         candidates += [(-q / 2, q / 2, small_penalty), (-q, 0.0, small_penalty * side_penalty), (0.0, q, small_penalty * side_penalty)]
-    sums = _moment_sums(xc, z, wt, 1, scale)
-    ests, rmss = [], []
-    for a_off, b_off, pen in candidates:
-        est, rms, n = _local_fits(xc, sums, g, a_off, b_off, 1, scale)
-        good = (n >= max(min_points, 3)) & np.isfinite(est)
-        ests.append(np.where(good, est, np.nan))
-        rmss.append(np.where(good, rms * pen, np.inf))
-    E = np.array(ests)
-    R = np.array(rmss)
-    # the centred window unless it fits clearly worse than is usual along this profile (a kink, a front):
+    sums = _moment_sums(runs.xc, z, wt, 1, scale)
+    lo = np.array([[c[0]] for c in candidates])
+    hi = np.array([[c[1]] for c in candidates])
+    pen = np.array([[c[2]] for c in candidates])
+    E, R, n = _local_fits(runs, sums, lo, hi, 1, scale)  # every candidate window in one call: (candidates, m)
+    good = (n >= max(min_points, 3)) & np.isfinite(E)
+    E = np.where(good, E, np.nan)
+    R = np.where(good, R * pen, np.inf)
+    # the centred window unless it fits clearly worse than is usual along this run (a kink, a front):
     # choosing by residuals everywhere would let their noise pick one-sided windows, which are noisier
     rc = R[0]
     finite = np.isfinite(rc)
-    level = float(np.median(rc[finite])) if finite.any() else np.inf
+    level = _group_median(rc, runs.gid, runs.k, finite)
+    level = np.where(np.isfinite(level), level, np.inf)[runs.gid]  # (a run without a fit: inf, as np.median of none)
     # the centred residual, averaged over a quarter window: a kink raises it over a whole window, noise does not
     span = max(int(round(w / 4 / max(step, 1e-9))), 1)
-    rc_s = uniform_filter1d(np.where(finite, rc, level), span, mode="nearest") if span > 1 else rc
+    # (a run with no finite residual keeps none of it: 0 stands in, its points are not centred whatever it gives)
+    filler = np.where(np.isfinite(level), level, 0.0)
+    rc_s = _filter_runs(np.where(finite, rc, filler), runs.gid, span, lambda a, size: uniform_filter1d(a, size, mode="nearest")) \
+        if span > 1 else rc
     k = np.argmin(R, axis=0)
     best_z = E[k, np.arange(m)]
     centred = finite & (rc_s <= kink_factor * level)
     return np.where(centred, E[0], best_z), centred | ~finite
 
 
-def _parabolas_with_kinks(xc, z, wt, g, w, *, step, kink_ratio, min_points):
+def _parabolas_with_kinks(runs: _Runs, z, wt, w, *, step, kink_ratio, min_points):
     """Centred local parabolas over ``w``, with windows cut at kinks; see :func:`smooth_resample`."""
     scale = max(w / 2, 1e-6)
-    s2 = _moment_sums(xc, z, wt, 2, scale)
+    s2 = _moment_sums(runs.xc, z, wt, 2, scale)
     s1 = (s2[0][:3], s2[1][:2], s2[2])  # the straight lines' sums are among the parabolas'
-    quad, _, n, rss_q = _local_fits(xc, s2, g, -w / 2, w / 2, 2, scale, return_rss=True)
+    quad, _, n, rss_q = _local_fits(runs, s2, -w / 2, w / 2, 2, scale, return_rss=True)
     # the straight lines over the half windows on either side, in one call
-    _, _, nlr, rss_lr = _local_fits(xc, s1, g, np.array([[-w / 2], [0.0]]), np.array([[0.0], [w / 2]]), 1, scale, return_rss=True)
+    _, _, nlr, rss_lr = _local_fits(runs, s1, np.array([[-w / 2], [0.0]]), np.array([[0.0], [w / 2]]), 1, scale, return_rss=True)
     nl, nr = nlr
     rss_l, rss_r = rss_lr
     # kink score: how much better two straight lines meeting at g fit than one parabola across g.  A smooth
     # curve (even a strongly curved front) is fitted better by the parabola; a kink by the two lines.  It is
-    # compared with its median along the profile, which scales like the noise whatever its correlation.
+    # compared with its median along the run, which scales like the noise whatever its correlation.
     gain = rss_q - rss_l - rss_r
     ok = np.isfinite(gain) & (nl >= 4) & (nr >= 4)
-    kinks = np.empty(0)
-    if ok.sum() >= 5:
-        # (floor: a noise-free profile's gains are rounding errors, (1e-5 mm)^2 per point)
-        level = max(float(np.median(np.abs(gain[ok]))), 1e-10 * float(np.median(n[ok])))
-        score = np.where(ok, gain, -np.inf)
-        half = max(int(round(w / 4 / max(step, 1e-9))), 1)
-        peak = ok & (score >= maximum_filter1d(score, 2 * half + 1, mode="nearest")) & (score > kink_ratio * level)
-        # the kink itself: where the two lines fit best, near the peak of the gain
-        two = np.where(ok, rss_l + rss_r, np.inf)
-        at = [max(i - half, 0) + int(np.argmin(two[max(i - half, 0):i + half + 1])) for i in np.flatnonzero(peak)]
-        kinks = np.unique(g[at])
+    g = runs.xg
     best = np.where(n >= max(min_points, 4), quad, np.nan)
-    if len(kinks):
-        # windows of length w that do not cross a kink: cut at the kink, extended on the other side
-        ib = np.searchsorted(kinks, g)
-        lo_b = np.where(ib > 0, kinks[np.clip(ib - 1, 0, len(kinks) - 1)], -np.inf)
-        hi_b = np.where(ib < len(kinks), kinks[np.clip(ib, 0, len(kinks) - 1)], np.inf)
-        lo = np.maximum(g - w / 2, lo_b)
-        hi = np.minimum(g + w / 2, hi_b)
-        cut = (lo > g - w / 2) | (hi < g + w / 2)
-        hi2 = np.minimum(np.where(lo > g - w / 2, lo + w, hi), hi_b)
-        lo2 = np.maximum(np.where(hi < g + w / 2, hi - w, lo), lo_b)
-        # near the kink the cut window's far end is w away: a parabola extrapolated to its end is noisy,
-        # so within w/4 of a kink a straight line over the cut window's nearer half is used
-        est_q, _, nq = _local_fits(xc, s2, g, lo2 - g, hi2 - g, 2, scale)
-        d = np.minimum(g - lo_b, hi_b - g)
-        lo3 = np.where(g - lo_b < hi_b - g, lo_b, np.maximum(hi_b - w / 2, lo_b))
-        hi3 = np.where(g - lo_b < hi_b - g, np.minimum(lo_b + w / 2, hi_b), hi_b)
-        est_l, _, nl3 = _local_fits(xc, s1, g, lo3 - g, hi3 - g, 1, scale)
-        alt = np.where((d < w / 4) & (nl3 >= max(min_points, 3)) & np.isfinite(est_l), est_l,
-                       np.where(nq >= max(min_points, 4), est_q, np.nan))
-        best = np.where(cut, alt, best)
+    tested = (np.bincount(runs.gid[ok], minlength=runs.k) >= 5)[runs.gid]  # runs with enough points to tell
+    if not (ok & tested).any():
+        return best
+    # (floor: a noise-free profile's gains are rounding errors, (1e-5 mm)^2 per point)
+    level = np.maximum(_group_median(np.abs(gain), runs.gid, runs.k, ok), 1e-10 * _group_median(n, runs.gid, runs.k, ok))[runs.gid]
+    score = np.where(ok, gain, -np.inf)
+    half = max(int(round(w / 4 / max(step, 1e-9))), 1)
+    peak_level = _filter_runs(score, runs.gid, 2 * half + 1, lambda a, size: maximum_filter1d(a, size, mode="nearest"))
+    peak = np.flatnonzero(ok & tested & (score >= peak_level) & (score > kink_ratio * level))
+    if not len(peak):
+        return best
+    # the kink itself: where the two lines fit best, near the peak of the gain (within the peak's run)
+    two = np.where(ok, rss_l + rss_r, np.inf)
+    first = np.searchsorted(runs.gid, runs.gid[peak], side="left")
+    last = np.searchsorted(runs.gid, runs.gid[peak], side="right") - 1
+    near = peak[:, None] + np.arange(-half, half + 1)[None, :]
+    inside = (near >= np.maximum(peak - half, first)[:, None]) & (near <= last[:, None])
+    at = near[np.arange(len(peak)), np.argmin(np.where(inside, two[np.clip(near, 0, len(two) - 1)], np.inf), axis=1)]
+    kinks, where_ = np.unique(g[at], return_index=True)
+    kink_run = runs.gid[at][where_]
+    # windows of length w that do not cross a kink of their run: cut at the kink, extended on the other side
+    ib = np.searchsorted(kinks, g)
+    before = np.clip(ib - 1, 0, len(kinks) - 1)
+    after = np.clip(ib, 0, len(kinks) - 1)
+    lo_b = np.where((ib > 0) & (kink_run[before] == runs.gid), kinks[before], -np.inf)
+    hi_b = np.where((ib < len(kinks)) & (kink_run[after] == runs.gid), kinks[after], np.inf)
+    cut = np.flatnonzero((np.maximum(g - w / 2, lo_b) > g - w / 2) | (np.minimum(g + w / 2, hi_b) < g + w / 2))
+    if not len(cut):
+        return best
+    sub = runs.take(cut)
+    g, lo_b, hi_b = g[cut], lo_b[cut], hi_b[cut]
+    lo = np.maximum(g - w / 2, lo_b)
+    hi = np.minimum(g + w / 2, hi_b)
+    hi2 = np.minimum(np.where(lo > g - w / 2, lo + w, hi), hi_b)
+    lo2 = np.maximum(np.where(hi < g + w / 2, hi - w, lo), lo_b)
+    # near the kink the cut window's far end is w away: a parabola extrapolated to its end is noisy,
+    # so within w/4 of a kink a straight line over the cut window's nearer half is used
+    est_q, _, nq = _local_fits(sub, s2, lo2 - g, hi2 - g, 2, scale)
+    d = np.minimum(g - lo_b, hi_b - g)
+    lo3 = np.where(g - lo_b < hi_b - g, lo_b, np.maximum(hi_b - w / 2, lo_b))
+    hi3 = np.where(g - lo_b < hi_b - g, np.minimum(lo_b + w / 2, hi_b), hi_b)
+    est_l, _, nl3 = _local_fits(sub, s1, lo3 - g, hi3 - g, 1, scale)
+    best[cut] = np.where((d < w / 4) & (nl3 >= max(min_points, 3)) & np.isfinite(est_l), est_l,
+                         np.where(nq >= max(min_points, 4), est_q, np.nan))
     return best
 
 
@@ -507,28 +580,32 @@ def smooth_resample(
         zg = np.interp(xg, x, z)
         return np.where(valid, zg, np.nan), vg
     # no window reaches across a hole wider than the gap (a dropout, a shadow): each run of points between holes is
-    # smoothed on its own, its ends as ends (one-sided windows), onto the grid points nearer to it than to the next run
+    # smoothed on its own, its ends as ends (one-sided windows), onto the grid points nearer to it than to the next run;
+    # all runs in the same array operations (_Runs)
     breaks = np.flatnonzero(np.diff(x) > gap) + 1
     run_of = np.searchsorted(0.5 * (x[breaks - 1] + x[breaks]), xg) if len(breaks) else np.zeros(m, dtype=np.int64)
+    bounds = np.concatenate([[0], breaks, [len(x)]])
+    length = np.diff(bounds)
+    of_point = np.repeat(np.arange(len(length)), length)
+    # x centred on the run's mean, z on its mean (conditioning of the moment sums); weights of mean 1 per run
+    x_ref = np.bincount(of_point, x) / length
+    z_ref = np.bincount(of_point, z) / length
+    wr = wt / (np.bincount(of_point, wt) / length)[of_point]
+    on = np.flatnonzero(valid & (length[run_of] >= 2))
     best_z = np.full(m, np.nan)
     w = float(window_mm)
-    for k, idx in enumerate(np.split(np.arange(len(x)), breaks)):
-        on = valid & (run_of == k)
-        if len(idx) < 2 or not on.any():
-            continue
-        xr, zr, wr = x[idx], z[idx], wt[idx]
-        # x centred on the run's mean, z on its mean (conditioning of the moment sums)
-        x_ref = float(xr.mean())
-        z_ref = float(np.mean(zr))
-        xc = xr - x_ref
-        g = xg[on] - x_ref
-        wr = wr / np.mean(wr)
+    if len(on):
+        r = run_of[on]
+        used = np.unique(r)
+        runs = _Runs(x, x - x_ref[of_point], xg[on], xg[on] - x_ref[r], bounds[r], bounds[r + 1],
+                     np.searchsorted(used, r), len(used))
+        zc = z - z_ref[of_point]
         if degree == 1:
-            est, _ = _edge_preserving(xc, zr - z_ref, wr, g, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
+            est, _ = _edge_preserving(runs, zc, wr, w, step=step, side_penalty=side_penalty, kink_factor=kink_factor,
                                       min_points=min_points, scales=scales, small_penalty=small_penalty)
         else:
-            est = _parabolas_with_kinks(xc, zr - z_ref, wr, g, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
-        best_z[on] = est + z_ref
+            est = _parabolas_with_kinks(runs, zc, wr, w, step=step, kink_ratio=kink_ratio, min_points=min_points)
+        best_z[on] = est + z_ref[r]
     # too few points for a fit (sparse data): interpolate
     fill = valid & ~np.isfinite(best_z)
     if fill.any():

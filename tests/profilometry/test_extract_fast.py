@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 
 from profilometry.extract.extractor import LineExtractor
+from profilometry.extract.triangulate import smooth_resample
 from profilometry.extract.uncertainty import height_std_sys
 from tests.profilometry.conftest import rig_a, rig_b
 from tests.profilometry.test_extract import X_GRID, _render
@@ -31,3 +32,23 @@ def test_systematic_sigma_from_the_map_is_the_per_frame_computation():
             assert ok.mean() > 0.7 and np.array_equal(ok, np.isfinite(fast))
             assert np.median(exact[ok]) > 0.05  # a sigma worth comparing
             np.testing.assert_allclose(fast[ok], exact[ok], rtol=1e-2)
+
+
+def test_runs_between_holes_are_smoothed_each_on_its_own_in_one_pass():
+    """smooth_resample smooths all the runs of points between holes in the same array operations: each run's heights
+    are those of the run smoothed alone (straight lines and parabolas, a kink in one run, a run too short to fit; the
+    outlier test, made over all the points, off)."""
+    rng = np.random.default_rng(4)
+    x = np.arange(0.0, 200.0, 0.19)
+    z = np.where(x < 60, 20.0 + 0.5 * x, 50.0 - 0.4 * (x - 60)) + 0.02 * (x - 120) ** 2 * (x > 120) + rng.normal(0, 0.3, x.size)
+    keep = ~(((x > 90) & (x < 100)) | ((x > 150) & (x < 152)) | ((x > 152.6) & (x < 160)))  # 3 holes, a 3-point run
+    x, z = x[keep], z[keep]
+    xg = np.arange(0.0, 200.01, 0.5)
+    for window, degree in ((10.0, 1), (32.0, 2), (20.0, 2)):
+        whole, _ = smooth_resample(x, z, xg, window_mm=window, degree=degree, outlier_mad=0.0, max_gap_mm=2.0)
+        for lo, hi in ((0.0, 90.0), (100.0, 150.0), (160.0, 200.0)):  # the runs of 3 or more points
+            part = (x >= lo) & (x <= hi)
+            on = (xg > lo + 1) & (xg < hi - 1)
+            alone, _ = smooth_resample(x[part], z[part], xg, window_mm=window, degree=degree, outlier_mad=0.0, max_gap_mm=2.0)
+            np.testing.assert_allclose(whole[on], alone[on], rtol=0, atol=1e-9)
+        assert np.isfinite(whole[(xg > 10) & (xg < 85)]).all() and np.isnan(whole[(xg > 92) & (xg < 98)]).all()
