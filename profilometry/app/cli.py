@@ -55,10 +55,14 @@ import sys
 import traceback
 from collections.abc import Callable, Iterator, Mapping
 
+import lazy_loader as lazy
+
 from profilometry import __version__
 from profilometry.core.errors import InputError, ParameterError, reword
 from profilometry.core.files import final_name, output_lock, refuse_collisions
-from profilometry.io.h5 import recording_provenance
+
+# loaded when a command runs, not for --help (h5py)
+h5 = lazy.load("profilometry.io.h5", suppress_warning=True)
 
 __all__ = ["main", "COMMANDS", "LOGGERS", "flag_namer"]
 
@@ -312,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(rest)
         stop_logging = _start_logging(f"profilometry {name}", bool(getattr(args, "quiet", False)))
         with contextlib.ExitStack() as held:
-            held.enter_context(recording_provenance(command=shlex.join(["profilometry", *argv])))
+            held.enter_context(h5.recording_provenance(command=shlex.join(["profilometry", *argv])))
             guard_paths(parser, module, args, held)
             status = module.run(args)
         return int(status or 0)

@@ -6,12 +6,15 @@ import argparse
 import logging
 import sys
 
+import lazy_loader as lazy
+
 from profilometry.core.errors import InputError, ParameterError, reword
 from profilometry.core.log import log_to_stderr
-from profilometry.extract.driver import extract
-from profilometry.extract.extractor import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM
-from profilometry.extract.line import METHODS
-from profilometry.io import meta
+from profilometry.extract.defaults import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM, METHODS
+
+# loaded when the command runs, not for its --help (OpenCV, SciPy, h5py: most of the start-up)
+driver = lazy.load("profilometry.extract.driver", suppress_warning=True)
+meta = lazy.load("profilometry.io.meta", suppress_warning=True)
 
 __all__ = ["add_arguments", "run", "parse_meta", "FLAGS"]
 
@@ -75,6 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--background", choices=("local", "none"), default="local", help="remove each profile's lower envelope (default local)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run from OUTPUT.partial")
     parser.add_argument("--threads", type=int, default=2, help="workers (processes for long sources, threads for short ones; default 2)")
+    parser.add_argument("--profile", action="store_true",
+                        help="also print a profile of one frame (cProfile, one thread, the top entries) on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,11 +93,13 @@ def run(args: argparse.Namespace) -> int:
         extra = f", resumed after {res.resumed_from}" if res.resumed_from else ""
         bad = f", {len(res.failed)} undecodable (NaN)" if res.failed else ""
         print(f"profilometry extract: {res.frames} frames{extra}{bad} -> {res.path} ({res.seconds:.1f} s)", file=sys.stderr)
+    if res.profile:
+        print(res.profile, file=sys.stderr, end="")
     return 0
 
 
 def _extract(args: argparse.Namespace):
-    return extract(
+    return driver.extract(
         args.source,
         args.rig,
         args.output,
@@ -112,4 +119,5 @@ def _extract(args: argparse.Namespace):
         resume=args.resume,
         quiet=args.quiet,
         threads=args.threads,
+        profile=args.profile,
     )

@@ -11,11 +11,18 @@ import ctypes
 import multiprocessing as mp
 import os
 
+if "forkserver" in mp.get_all_start_methods():
+    from multiprocessing import forkserver
+
 import cv2
 
 from profilometry.extract.extractor import LineExtractor
 
-__all__ = ["frames_of", "init_worker", "work_in_process", "worker_ready", "worker_context", "keep_freed_memory"]
+__all__ = ["frames_of", "init_worker", "work_in_process", "worker_ready", "worker_context", "start_server", "keep_freed_memory"]
+
+#: what the fork server imports before it forks a worker: the lazily loaded modules the frames use first (so that no
+#: worker imports them again), then this module and with it the extractor
+PRELOAD = ["scipy.ndimage", __name__]
 
 _WORKER: dict = {}
 #: glibc's mallopt parameters
@@ -70,6 +77,13 @@ def worker_context():
     """
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload([__name__])
+        ctx.set_forkserver_preload(PRELOAD)
         return ctx
     return mp.get_context("spawn")
+
+
+def start_server() -> None:
+    """Start the fork server of :func:`worker_context` now (where the platform has one): it imports :data:`PRELOAD`
+    in the background, and the workers forked from it later start at once."""
+    if worker_context().get_start_method() == "forkserver":
+        forkserver.ensure_running()

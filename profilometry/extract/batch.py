@@ -10,21 +10,19 @@ Frames are read in the calling thread and processed
   release the GIL, the per-profile work does not: about 1.2 of 2 cores);
 - ``"processes"``: in worker processes, forked from a server that imported
   the extractor once (:mod:`profilometry.extract._workers`), a few frames per
-  task.  They start in the background (about half a second of CPU: the
-  server's imports) while threads process the first frames, so a short clip
-  does not wait for them; once a worker has answered, frames go to the
-  workers, and the calling thread takes one itself whenever every worker has
-  a task running and one queued.
+  task.  The server is started as soon as the source is known
+  (:func:`start_workers_early`, by the driver: it imports while the rig is
+  read and the first frame prepared), so that its start-up is paid once and
+  in parallel; until the workers answer, threads process the first frames,
+  then frames go to the workers, and the calling thread takes one itself
+  whenever every worker has a task running and one queued.
 
-``"auto"`` takes threads for sources shorter than :data:`PROCESS_MIN_FRAMES`
-frames, and inside a daemonic process (e.g. a Dask worker, which may not
-start processes); for longer ones it measures, while threads take the first
-frames (:data:`PROBE_S`), how many cores the rest of the machine leaves, and
-starts the worker processes where the cores free pay for their start-up
-(about 1.5 cores for a clip of a few seconds of CPU, 1.2 for long ones), or
-where the frames left would take more than :data:`LONG_WORK_S` of CPU (on a
-shared machine whose cores are taken, processes add their start-up to a
-short clip, and win a larger share of the cores on a long one).  A compressed frame (an MJPG
+``"auto"`` takes worker processes for sources of at least
+:data:`PROCESS_MIN_FRAMES` frames, threads for shorter (or unknown)
+ones and inside a daemonic process (e.g. a Dask worker, which may not start
+processes).  Processes beat threads on a short clip too (the per-profile work
+holds the GIL: threads reach about 1.2 of 2 cores), and on a machine shared
+with other jobs they get a larger share of the cores.  A compressed frame (an MJPG
 video's, :attr:`~profilometry.io.sources.Frame.encoded`) is decoded by
 whoever processes it, only down to the search band.  A bounded number of
 frames is in flight, so memory stays at a few frames whatever the source's
@@ -53,19 +51,20 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.log import get_logger
-from profilometry.extract._workers import frames_of, init_worker, work_in_process, worker_context, worker_ready
+from profilometry.extract._workers import frames_of, init_worker, start_server, work_in_process, worker_context, worker_ready
 from profilometry.extract.extractor import LineExtractor
 from profilometry.io.profiles import ProfileRow
 from profilometry.io.sources import Frame
 
-__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "PROCESS_MIN_FRAMES", "PROCESS_BATCH",
-           "PARALLEL"]
+__all__ = ["batch", "FrameClock", "TraverseOffsets", "traverse_offsets", "choose_parallel", "start_workers_early", "PROCESS_MIN_FRAMES",
+           "PROCESS_BATCH", "PARALLEL"]
 
 logger = get_logger(__name__)
 
-#: sources with at least this many frames may be processed in worker processes (true parallelism); shorter ones in threads.
-#: The processes start while threads work, so this only keeps short clips from starting processes for nothing.
-PROCESS_MIN_FRAMES = 120
+#: sources with at least this many frames are processed in worker processes (true parallelism); shorter ones in threads.
+#: The processes start while threads work (from a server started early), so this only keeps a clip of a second or
+#: less from starting them for nothing
+PROCESS_MIN_FRAMES = 48
 #: frames per task handed to a worker process (fewer, larger messages between the processes)
 PROCESS_BATCH = 4
 #: the ways of running the frames
@@ -165,92 +164,18 @@ class _Threads(_Serial):
         self._threads.shutdown(wait=True, cancel_futures=cancel)
 
 
-def _machine_busy_s() -> float | None:
-    """CPU seconds the whole machine has spent busy or stolen by the hypervisor (Linux ``/proc/stat``), or None."""
-    try:
-        with open("/proc/stat") as fh:
-            v = [int(x) for x in fh.readline().split()[1:9]]
-    except (OSError, ValueError):
-        return None
-    user, nice, system, _idle, _iowait, irq, softirq, steal = (v + [0] * 8)[:8]
-    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
-
-
-class _LoadProbe:
-    """How many cores other programs took while the first frames ran: worker processes only pay off with cores to run on."""
-
-    def __init__(self):
-        self.t0, self.cpu0, self.busy0 = time.perf_counter(), time.process_time(), _machine_busy_s()
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.t0
-
-    def cpu_s(self) -> float:
-        """CPU seconds this process has used since the start (all its threads)."""
-        return time.process_time() - self.cpu0
-
-    def others(self) -> float | None:
-        """Cores used by the rest of the machine since the start (None where it cannot be told)."""
-        busy, wall = _machine_busy_s(), self.elapsed()
-        if busy is None or self.busy0 is None or wall <= 0:
-            return None
-        return max(0.0, (busy - self.busy0 - self.cpu_s()) / wall)
-
-
-#: frames processed in threads, and seconds at least, while the machine's load is measured (``parallel="auto"``)
-PROBE_FRAMES, PROBE_S = 8, 0.15
-#: CPU seconds a pool of worker processes takes to start (the fork server's imports), and the cores threads reach at
-#: best (the per-profile work holds the GIL): processes pay off where ``free cores >= THREADS_CORES * (work + BOOT) / work``
-PROCESS_BOOT_S, THREADS_CORES = 0.5, 1.2
-#: CPU seconds of work left above which worker processes start even on a busy machine: there they get a larger share
-#: of the cores than threads, which pays for their start-up
-LONG_WORK_S = 4.0
-
-
 class _Processes(_Threads):
-    """Frames processed in worker processes that start in the background, in threads until they have (module docstring).
+    """Frames processed in worker processes that start in the background, in threads until they have (module docstring)."""
 
-    With ``probe``, while threads take the first frames, the cores that
-    other programs leave and the CPU time of a frame are measured; the
-    processes start only where the cores free pay for their start-up
-    (:data:`PROCESS_BOOT_S`, :data:`THREADS_CORES`: 1.5 cores for this
-    benchmark's 300-frame clip, 1.2 for long ones), or the frames left
-    (``n_frames`` in all, None: unknown) would take more than
-    :data:`LONG_WORK_S` of CPU.
-    """
-
-    def __init__(self, ex: LineExtractor, source: str, workers: int, *, probe: bool = False, n_frames: int | None = None):
+    def __init__(self, ex: LineExtractor, source: str, workers: int):
         super().__init__(ex, source, workers)
         self.workers = workers
         self._ready = threading.Event()
         self._pool: ProcessPoolExecutor | None = None
         self._error: BaseException | None = None
         self._running: list[Future] = []
-        self._probe = _LoadProbe() if probe else None
-        self._probed = 0
-        self._n_frames = n_frames
         self._t_start = time.perf_counter()
         self._starter = threading.Thread(target=self._start, name="extract-pool-start", daemon=True)
-        if self._probe is None:
-            self._starter.start()
-
-    def _decide(self, frames: int) -> None:
-        """After the probe: start the processes, or stay in threads."""
-        self._probed += frames
-        if self._probed < PROBE_FRAMES or self._probe.elapsed() < PROBE_S:
-            return
-        others = self._probe.others()
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        left = float("inf") if self._n_frames is None else max(self._n_frames - self._probed, 0) * self._probe.cpu_s() / self._probed
-        self._probe = None
-        needed = THREADS_CORES * (left + PROCESS_BOOT_S) / max(left, 1e-9)
-        if others is not None and cores - others < needed and left < LONG_WORK_S:
-            self._error = RuntimeError(f"other programs use {others:.1f} of {cores} cores")
-            self._ready.set()
-            logger.debug("worker processes not started: other programs use %.1f of %d cores and %.1f s of CPU are left; "
-                         "extracting in threads", others, cores, left)
-            return
-        self._t_start = time.perf_counter()
         self._starter.start()
 
     def _start(self) -> None:
@@ -289,8 +214,6 @@ class _Processes(_Threads):
 
     def dispatch(self, group) -> tuple[Future, str]:
         """To the worker processes; in the threads while they start; here when every worker is busy."""
-        if self._probe is not None:
-            self._decide(len(group))
         if not self.ready:
             return super().dispatch(group)
         if self._all_busy():
@@ -305,8 +228,6 @@ class _Processes(_Threads):
 
     def shutdown(self, cancel: bool = False) -> None:
         super().shutdown(cancel)
-        if not self._starter.is_alive() and not self._ready.is_set():  # never started
-            return
         if not self._ready.is_set():
             # a clip shorter than the pool's start: do not wait for it
             threading.Thread(target=self._shutdown_when_started, daemon=True).start()
@@ -320,10 +241,22 @@ class _Processes(_Threads):
             self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _open_pool(kind: str, ex: LineExtractor, workers: int, source: str, *, probe: bool = False, n_frames: int | None = None) -> _Serial:
-    """The one place pools are made: ``kind`` from :func:`choose_parallel`; ``probe``: processes only where they pay (:class:`_Processes`)."""
+def start_workers_early(workers: int, n_frames: int | None, parallel: str = "auto") -> bool:
+    """Start the worker processes' server now if :func:`batch` will use them (its imports then overlap the caller's
+    preparation); whether it will."""
+    if choose_parallel(parallel, int(workers), n_frames) != "processes":
+        return False
+    try:
+        start_server()
+    except OSError as exc:  # batch falls back to threads when its pool does not start
+        logger.debug("worker server not started early: %s", exc)
+    return True
+
+
+def _open_pool(kind: str, ex: LineExtractor, workers: int, source: str) -> _Serial:
+    """The one place pools are made: ``kind`` from :func:`choose_parallel`."""
     if kind == "processes":
-        return _Processes(ex, source, workers, probe=probe, n_frames=n_frames)
+        return _Processes(ex, source, workers)
     if kind == "threads":
         return _Threads(ex, source, workers)
     return _Serial(ex, source)
@@ -401,7 +334,7 @@ def batch(frames: Iterable, extractor: LineExtractor, output, *, clock: Callable
     cv_threads = cv2.getNumThreads()
     if kind != "serial":
         cv2.setNumThreads(1)  # our workers run the frames in parallel: OpenCV's own threads would only compete with them
-    pool = _open_pool(kind, extractor, int(workers), source, probe=parallel == "auto", n_frames=n_frames)
+    pool = _open_pool(kind, extractor, int(workers), source)
     in_flight = 4 * max(1, int(workers)) + 2  # tasks queued, being processed or done but not yet in order
     pending: deque = deque()
     group: list = []

@@ -21,9 +21,12 @@ naming this function's parameters (the command line rewords them to its flags).
 
 from __future__ import annotations
 
+import cProfile
 import hashlib
+import io
 import json
 import os
+import pstats
 import time as _time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -40,7 +43,7 @@ from profilometry.core.rig import Rig
 
 # the per-frame names (and plain_baseline, traverse_offsets) stay importable from here, as before the split
 from profilometry.extract.baseline import plain_baseline  # noqa: F401
-from profilometry.extract.batch import FrameClock, TraverseOffsets, batch, traverse_offsets  # noqa: F401
+from profilometry.extract.batch import FrameClock, TraverseOffsets, batch, start_workers_early, traverse_offsets  # noqa: F401
 from profilometry.extract.extractor import (  # noqa: F401
     AUTO_SMOOTH_FRACTION,
     DEFAULT_METHOD,
@@ -60,7 +63,7 @@ from profilometry.io.sources import Frame, FrameSource, VideoSource, open_source
 
 logger = get_logger(__name__)
 
-__all__ = ["extract", "ExtractResult", "x_grid_for"]
+__all__ = ["extract", "ExtractResult", "x_grid_for", "profile_frame"]
 
 logger = get_logger(__name__)
 
@@ -78,6 +81,8 @@ class ExtractResult:
     resumed_from: int = 0
     seconds: float = 0.0
     line_sigma_px: float = float("nan")
+    #: with ``profile=True``: the profile of one frame (:func:`profile_frame`), else ""
+    profile: str = ""
 
 
 def x_grid_for(x_range, dx: float) -> np.ndarray:
@@ -171,6 +176,34 @@ def _prepare(ex: LineExtractor, src: FrameSource, offsets) -> None:
     src.failed.clear()
 
 
+def profile_frame(ex: LineExtractor, src: FrameSource, offsets=None, *, repeat: int = 20, top: int = 25) -> str:
+    """A profile (:mod:`cProfile`, sorted by cumulative time, the ``top`` entries) of the first decodable frame of
+    ``src`` processed ``repeat`` times in this thread as the workers do (decoding included, :meth:`LineExtractor.process_frame`),
+    with its CPU time per frame; "" when no frame decodes."""
+    frames = src.frames(0)
+    try:
+        fr = next((f for f in frames if f.image is not None or f.encoded is not None), None)
+    finally:
+        frames.close()
+    src.failed.clear()
+    if fr is None:
+        return ""
+    off = offsets(fr.index) if offsets is not None else 0.0
+    if ex.process_frame(fr, off, source=src.name) is None:  # (and the per-offset caches filled)
+        return ""
+    prof = cProfile.Profile()
+    cpu = _time.process_time()
+    prof.enable()
+    for _ in range(int(repeat)):
+        ex.process_frame(fr, off, source=src.name)
+    prof.disable()
+    ms = 1000.0 * (_time.process_time() - cpu) / int(repeat)
+    text = io.StringIO()
+    pstats.Stats(prof, stream=text).sort_stats("cumulative").print_stats(int(top))
+    return (f"profile of one frame ({fr.name} of {src.name}), processed {repeat} times in one thread, decoding included: "
+            f"{ms:.2f} ms of CPU per frame under the profiler\n" + text.getvalue())
+
+
 def _fingerprint(src: FrameSource, rig: Rig, x_grid, dx: float, clock: FrameClock, ex: LineExtractor, ref_digest: str,
                  trav_digest: str, options: dict) -> str:
     """What a partial file must have been made from to be resumed."""
@@ -236,7 +269,7 @@ def _until(frames: Iterator[Frame], stop: int | None) -> Iterator[Frame]:
 
 def extract(source, rig, output, *, reference=None, fps: float | None = None, t0: float = 0.0, x_range=(0.0, 300.0), dx: float = 0.5,
             traverse=None, meta: dict | None = None, resume: bool = False, quiet: bool = False, chunk: int = 32, threads: int = 2,
-            max_frames: int | None = None, **options) -> ExtractResult:
+            max_frames: int | None = None, profile: bool = False, **options) -> ExtractResult:
     """Extract height profiles from a video, image folder or glob into ``profiles.h5``.
 
     Parameters
@@ -278,6 +311,8 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         decoded by the workers too.
     max_frames : int, optional
         Stop after this many frames.
+    profile : bool
+        Also profile one frame (:func:`profile_frame`, before the extraction): :attr:`ExtractResult.profile`.
     **options
         The per-frame options of :class:`~profilometry.extract.extractor.LineExtractor`:
         ``z_range``, ``method``, ``smooth_mm``, ``smooth_degree``, ``line_sigma_px``,
@@ -302,6 +337,8 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     # of the rig file's bytes (SPEC section 8); a Rig object given in code: of its JSON text
     rig_sha256 = hashlib.sha256(rig_json(rig).encode()).hexdigest() if rig_name == "the rig" else file_sha256(rig_name)
     src = _open_frames(source, int(threads))
+    # the worker processes' server imports while the rig's map and the first frame are prepared here
+    start_workers_early(int(threads), src.count if max_frames is None else min(src.count or int(max_frames), int(max_frames)))
     x_grid = x_grid_for(x_range, dx)
     clock = _frame_clock(src, fps, t0)
     ref_img, ref_digest = _load_reference(reference)
@@ -310,11 +347,12 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     ex = LineExtractor(rig, x_grid, reference=ref_img, **options)
     fingerprint = _fingerprint(src, rig, x_grid, dx, clock, ex, ref_digest, trav_digest, options)
     _prepare(ex, src, offsets)
+    profiled = profile_frame(ex, src, offsets) if profile else ""
     writer = ProfileWriter(output, x_grid, _attributes(src, rig, ex, clock, meta, rig_sha256, "" if rig_name == "the rig" else rig_name), resume=resume, fingerprint=fingerprint, chunk=chunk)
     start = writer.frames_done
     total = src.count if max_frames is None else min(src.count or int(max_frames), int(max_frames))
     if total is not None and start >= total:
-        return ExtractResult(writer.finish(), start, [], start, _time.perf_counter() - t_start, ex.line_sigma_px)
+        return ExtractResult(writer.finish(), start, [], start, _time.perf_counter() - t_start, ex.line_sigma_px, profiled)
     remaining = None if total is None else total - start
     frames = progress(_until(src.frames(start), max_frames), total=remaining, desc="extract", quiet=quiet, unit="frame")
     try:
@@ -333,5 +371,5 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
                          f"(check the laser sheet and the laser colour in {rig_name}, and the z range searched)")
     path = writer.finish({"failed_frames": [int(i) for i in failed] if failed else "none"})
     _warn_precision(ex, path)
-    return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px)
+    return ExtractResult(path, n, failed, start, _time.perf_counter() - t_start, ex.line_sigma_px, profiled)
 

@@ -31,13 +31,14 @@ from __future__ import annotations
 import threading
 
 import cv2
+import lazy_loader as lazy
 import numpy as np
-from scipy.ndimage import median_filter
 
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, pixels_to_normalized, project_points, sheet_scales
 from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
+from profilometry.extract.defaults import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM  # (defined there)
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
@@ -50,24 +51,18 @@ from profilometry.extract.uncertainty import (
 )
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
+# loaded on first use, not with the command line's --help (a third of the extractor's imports)
+ndimage = lazy.load("scipy.ndimage", suppress_warning=True)
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
            "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
            "MAX_SMOOTH_PX", "AUTO_SMOOTH_MIN_PX", "PARABOLA_MIN_PX",
            "CENTRE_ERROR_PX", "PRECISION_FRACTION", "OUTLIER_FLOOR_MM", "OUTLIER_FLOOR_PX"]
 
-#: default sub-pixel detector, chosen by the error measured on rendered speckled frames (see profilometry.extract.line)
-DEFAULT_METHOD = "com"
-#: default speckle-smoothing window along the line: "auto" = 0.3 of the dune's visible extent in x,
-#: between AUTO_SMOOTH_MIN_MM and MAX_SMOOTH_MM (edge-preserving; see triangulate.smooth_resample)
-DEFAULT_SMOOTH_MM = "auto"
 #: the largest automatic window, mm: on the benchmark's large dune, parabolas over 32 mm gave the lowest error
 MAX_SMOOTH_MM = 32.0
 AUTO_SMOOTH_FRACTION = 0.3
 AUTO_SMOOTH_MIN_MM = 4.0
-#: degree of the local polynomials of the speckle smoothing: None = automatic, parabolas (2) for windows of at least
-#: PARABOLA_MIN_MM, straight lines (1) for shorter ones (a parabola over a few mm is only noisier)
-DEFAULT_SMOOTH_DEGREE = None
 PARABOLA_MIN_MM = 12.0
 #: the same three in pixels along the line (their values at the benchmark's 0.53 mm per pixel): on a coarser image a
 #: window needs as many pixels, so the millimetre values are the least, and the pixels times the rig's mm per pixel rule
@@ -133,7 +128,7 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     order = np.argsort(x[ok])
     xx, zz = x[ok][order], z[ok][order]
 
-    top = float(np.max(median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
+    top = float(np.max(ndimage.median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
     if top < flat_mm:
         return float(hi)
     extent = float(xx[zz > 0.1 * top].max() - max(xx.min(), 0.0))

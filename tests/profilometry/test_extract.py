@@ -1,4 +1,3 @@
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -399,23 +398,18 @@ class _ThreadsAsProcesses(ThreadPoolExecutor):
         _ThreadsAsProcesses.made.append(self)
 
 
-def test_auto_starts_worker_processes_only_where_cores_are_free(scene_a, monkeypatch):
-    """parallel="auto": while threads take the first frames, the load of the rest of the machine is measured; worker
-    processes start only if it leaves them cores."""
+def test_auto_starts_worker_processes_for_all_but_the_shortest_sources(scene_a, monkeypatch):
+    """parallel="auto": worker processes for sources of PROCESS_MIN_FRAMES frames or more (a short clip too: the
+    server started early pays the start-up once), threads for shorter ones; the same rows either way."""
     rig = _rig_a()
     frames = scene_a[0] * 3
     ex = LineExtractor(rig, X_GRID)
     ex.prepare(frames[0])
-    monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", 1)
-    monkeypatch.setattr(B, "PROBE_FRAMES", 2)
-    monkeypatch.setattr(B, "PROBE_S", 0.0)
-    monkeypatch.setattr(B, "PROCESS_BOOT_S", 0.0)  # a clip of 12 frames could never pay for the real start-up
     monkeypatch.setattr(B, "ProcessPoolExecutor", _ThreadsAsProcesses)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     rows = {}
-    for others, started in ((cores - 1.0, False), (0.0, True)):
+    for least, started in ((len(frames) + 1, False), (len(frames), True)):
         _ThreadsAsProcesses.made.clear()
-        monkeypatch.setattr(B._LoadProbe, "others", lambda self, v=others: v)
+        monkeypatch.setattr(B, "PROCESS_MIN_FRAMES", least)
         sink = _ListSink()
         assert B.batch(frames, ex, sink, workers=2, n_frames=len(frames)) == []
         assert bool(_ThreadsAsProcesses.made) == started

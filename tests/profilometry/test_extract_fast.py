@@ -4,9 +4,13 @@ import dataclasses
 
 import numpy as np
 
+from profilometry.app.cli import main
 from profilometry.extract.extractor import LineExtractor
 from profilometry.extract.triangulate import smooth_resample
 from profilometry.extract.uncertainty import height_std_sys
+from profilometry.io.profiles import read_profiles
+from profilometry.io.rig import save_rig
+from profilometry.synthetic.laser import write_video
 from tests.profilometry.conftest import rig_a, rig_b
 from tests.profilometry.test_extract import X_GRID, _render
 
@@ -52,3 +56,16 @@ def test_runs_between_holes_are_smoothed_each_on_its_own_in_one_pass():
             alone, _ = smooth_resample(x[part], z[part], xg, window_mm=window, degree=degree, outlier_mad=0.0, max_gap_mm=2.0)
             np.testing.assert_allclose(whole[on], alone[on], rtol=0, atol=1e-9)
         assert np.isfinite(whole[(xg > 10) & (xg < 85)]).all() and np.isnan(whole[(xg > 92) & (xg < 98)]).all()
+
+
+def test_extract_profile_prints_a_profile_of_one_frame(tmp_path, capsys):
+    """``profilometry extract --profile``: the profile of one frame (cProfile, top entries) on stderr, --quiet or not."""
+    rig = rig_a()
+    frames, _ = _render(rig, 2, 3)
+    video = write_video(tmp_path / "run.avi", frames, fps=20.0)
+    assert main(["extract", str(video), "--rig", str(save_rig(rig, tmp_path / "rig.json")), "-o", str(tmp_path / "p.h5"),
+                 "--x-range", "0,120", "--profile", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "profile of one frame" in err and "ms of CPU per frame" in err
+    assert "cumulative" in err and "process_frame" in err
+    assert read_profiles(tmp_path / "p.h5").h.shape[0] == 2
