@@ -20,9 +20,8 @@ from profilometry.extract.extractor import LineExtractor
 
 __all__ = ["frames_of", "init_worker", "work_in_process", "worker_ready", "worker_context", "start_server", "keep_freed_memory"]
 
-#: what the fork server imports before it forks a worker: the lazily loaded modules the frames use first (so that no
-#: worker imports them again), then this module and with it the extractor
-PRELOAD = ["scipy.ndimage", __name__]
+#: what the fork server imports before it forks a worker: this module, and with it the extractor
+PRELOAD = [__name__]
 
 _WORKER: dict = {}
 #: glibc's mallopt parameters

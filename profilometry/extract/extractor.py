@@ -31,12 +31,12 @@ from __future__ import annotations
 import threading
 
 import cv2
-import lazy_loader as lazy
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.geometry import blur_reach_mm, intersect_rays_plane, pixels_to_normalized, project_points, sheet_scales
 from profilometry.core.rig import Rig
+from profilometry.extract._filters import running_median
 from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.defaults import DEFAULT_METHOD, DEFAULT_SMOOTH_DEGREE, DEFAULT_SMOOTH_MM  # (defined there)
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
@@ -51,8 +51,6 @@ from profilometry.extract.uncertainty import (
 )
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
 
-# loaded on first use, not with the command line's --help (a third of the extractor's imports)
-ndimage = lazy.load("scipy.ndimage", suppress_warning=True)
 __all__ = ["LineExtractor", "auto_smooth_mm", "smooth_degree_for", "drop_blade_points", "DEFAULT_METHOD", "DEFAULT_SMOOTH_MM",
            "DEFAULT_SMOOTH_DEGREE", "MAX_SMOOTH_MM", "AUTO_SMOOTH_FRACTION", "AUTO_SMOOTH_MIN_MM", "PARABOLA_MIN_MM",
            "DEFAULT_Z_RANGE", "BLADE_NEAR_MM", "BLADE_TOLERANCE_MM",
@@ -128,7 +126,7 @@ def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = 
     order = np.argsort(x[ok])
     xx, zz = x[ok][order], z[ok][order]
 
-    top = float(np.max(ndimage.median_filter(zz, size=5, mode="nearest")))  # a robust maximum: lone outliers do not count
+    top = float(np.max(running_median(zz, 5)))  # a robust maximum: lone outliers do not count
     if top < flat_mm:
         return float(hi)
     extent = float(xx[zz > 0.1 * top].max() - max(xx.min(), 0.0))

@@ -65,14 +65,12 @@ to 97 % NaN).
 from __future__ import annotations
 
 import cv2
-import lazy_loader as lazy
 import numpy as np
 
 from profilometry.core.errors import ParameterError
+from profilometry.extract._filters import running_median
 from profilometry.extract.defaults import METHODS  # (defined there)
 
-# loaded on first use, not with the command line's --help (a third of the extractor's imports)
-ndimage = lazy.load("scipy.ndimage", suppress_warning=True)
 __all__ = ["METHODS", "LineFit", "band_mask", "column_peaks", "consistent_peaks", "subpixel_com", "subpixel_gauss",
            "subpixel_steger", "estimate_sigma", "detect_line", "trim_line_ends", "END_LEVEL"]
 
@@ -150,7 +148,7 @@ def consistent_peaks(smoothed: np.ndarray, idx: np.ndarray, val: np.ndarray, ok:
         return idx, val, ok
     cols = np.arange(len(idx))
     track = np.interp(cols, cols[ok], idx[ok].astype(np.float64))
-    med = ndimage.median_filter(track, size=window, mode="nearest")
+    med = running_median(track, window)
     bad = ok & (np.abs(idx - med) > tolerance)
     H = smoothed.shape[0]
     for j in np.flatnonzero(bad):

@@ -65,14 +65,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
-import lazy_loader as lazy
 import numpy as np
 
 from profilometry.core.errors import ParameterError
 from profilometry.core.geometry import Camera, Plane, pixels_to_world_on_plane, project_points
+from profilometry.extract._filters import running_max, running_mean, running_median
 
-# loaded on first use, not with the command line's --help (a third of the extractor's imports)
-ndimage = lazy.load("scipy.ndimage", suppress_warning=True)
 __all__ = ["SearchBand", "line_axis", "search_band", "line_pixels", "pixels_to_sheet", "shifted_sheet",
            "sheet_y_at_origin", "smooth_resample"]
 
@@ -369,7 +367,7 @@ def _edge_preserving(runs: _Runs, z, wt, w, *, step, side_penalty, kink_factor, 
     span = max(int(round(w / 4 / max(step, 1e-9))), 1)
     # (a run with no finite residual keeps none of it: 0 stands in, its points are not centred whatever it gives)
     filler = np.where(np.isfinite(level), level, 0.0)
-    rc_s = _filter_runs(np.where(finite, rc, filler), runs.gid, span, lambda a, size: ndimage.uniform_filter1d(a, size, mode="nearest")) \
+    rc_s = _filter_runs(np.where(finite, rc, filler), runs.gid, span, running_mean) \
         if span > 1 else rc
     k = np.argmin(R, axis=0)
     best_z = E[k, np.arange(m)]
@@ -401,7 +399,7 @@ def _parabolas_with_kinks(runs: _Runs, z, wt, w, *, step, kink_ratio, min_points
     level = np.maximum(_group_median(np.abs(gain), runs.gid, runs.k, ok), 1e-10 * _group_median(n, runs.gid, runs.k, ok))[runs.gid]
     score = np.where(ok, gain, -np.inf)
     half = max(int(round(w / 4 / max(step, 1e-9))), 1)
-    peak_level = _filter_runs(score, runs.gid, 2 * half + 1, lambda a, size: ndimage.maximum_filter1d(a, size, mode="nearest"))
+    peak_level = _filter_runs(score, runs.gid, 2 * half + 1, running_max)
     peak = np.flatnonzero(ok & tested & (score >= peak_level) & (score > kink_ratio * level))
     if not len(peak):
         return best
@@ -467,7 +465,7 @@ def _not_outliers(z, window_mm: float, spacing: float, outlier_mad: float, outli
     taken over at most 10 mm (a longer one would cut across fronts)."""
     wm = min(window_mm, 10.0) if window_mm > 0 else 0.0
     k = int(max(5, 2 * (round(max(wm, 3 * spacing) / max(spacing, 1e-9)) // 2) + 1))
-    r = z - ndimage.median_filter(z, size=k, mode="nearest")
+    r = z - running_median(z, k)
     mad = 1.4826 * np.median(np.abs(r))
     return np.abs(r) <= max(outlier_mad * mad, outlier_floor_mm)
 

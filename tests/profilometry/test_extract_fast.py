@@ -3,8 +3,10 @@
 import dataclasses
 
 import numpy as np
+from scipy import ndimage
 
 from profilometry.app.cli import main
+from profilometry.extract._filters import running_max, running_mean, running_median
 from profilometry.extract.extractor import LineExtractor
 from profilometry.extract.triangulate import smooth_resample
 from profilometry.extract.uncertainty import height_std_sys
@@ -69,3 +71,15 @@ def test_extract_profile_prints_a_profile_of_one_frame(tmp_path, capsys):
     assert "profile of one frame" in err and "ms of CPU per frame" in err
     assert "cumulative" in err and "process_frame" in err
     assert read_profiles(tmp_path / "p.h5").h.shape[0] == 2
+
+
+def test_running_filters_are_scipy_ndimage_s():
+    """The extractor's 1-D running median, maximum and mean (no SciPy import at start-up) are ndimage's, mode nearest."""
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 7, 100, 1601):
+        a = rng.normal(size=n)
+        for size in (1, 3, 5, 21, 31):
+            np.testing.assert_array_equal(running_median(a, size), ndimage.median_filter(a, size=size, mode="nearest"))
+        for size in (1, 2, 3, 4, 33, 64):
+            np.testing.assert_array_equal(running_max(a, size), ndimage.maximum_filter1d(a, size, mode="nearest"))
+            np.testing.assert_allclose(running_mean(a, size), ndimage.uniform_filter1d(a, size, mode="nearest"), rtol=0, atol=1e-12)
