@@ -47,6 +47,7 @@ from profilometry.extract.uncertainty import (
     calibration_perturbations,
     height_std_stat,
     height_std_sys_mapped,
+    stack_rigs,
     systematic_map,
 )
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
@@ -88,6 +89,8 @@ DEFAULT_Z_RANGE = (-5.0, 150.0)
 MAX_LINE_SIGMA_PX = 100.0
 #: stripe sigma (px) assumed until one is estimated
 _DEFAULT_SIGMA_PX = 1.7
+#: height step (mm) of the table of the blur's reach at the blade (it varies by 1e-3 of itself per mm of height)
+_REACH_STEP_MM = 1.0
 
 
 def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
@@ -297,11 +300,12 @@ class LineExtractor:
         self._bands: dict[float, SearchBand] = {}
         self._masks: dict = {}
         self._scales: dict = {}
+        self._reaches: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
         self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
         self._sys_map = None  # their undistortion over the image (extract.uncertainty.systematic_map), with them
-        self._moved: tuple = (None, [])  # (traverse offset, the perturbations with their sheets shifted to it)
+        self._moved: tuple = (None, [], None)  # (traverse offset, the perturbations with their sheets shifted to it, stacked)
 
     def __getstate__(self):
         """Pickled for a worker process: options, reference and search bands; the per-thread and per-pixel caches are rebuilt there."""
@@ -428,12 +432,13 @@ class LineExtractor:
                                outlier_floor_mm=self.outlier_floor_mm(y_offset))
         perturbations, sys_map = self.calibration()
         if self._moved[0] != y_offset:  # the perturbed sheets at this traverse offset (the last offset's kept)
-            self._moved = (y_offset, [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in perturbations])
+            moved = [Perturbation(p.name, p.camera, shifted_sheet(p.sheet, y_offset)) for p in perturbations]
+            self._moved = (y_offset, moved, stack_rigs(moved) if moved else None)
         if uv is None or xy is None:
             uv = project_points(self.camera, np.where(np.isfinite(P).all(axis=1)[:, None], P, 0.0))
             uv[~np.isfinite(P).all(axis=1)] = np.nan
             xy = pixels_to_normalized(self.camera, uv)
-        sys = height_std_sys_mapped(sys_map, P, uv, xy, self.x_grid, self._moved[1])
+        sys = height_std_sys_mapped(sys_map, P, uv, xy, self.x_grid, self._moved[1], stacked=self._moved[2])
         nan = ~np.isfinite(h)
         return np.where(nan, np.nan, stat).astype(np.float32), np.where(nan, np.nan, sys).astype(np.float32)
 
@@ -526,11 +531,22 @@ class LineExtractor:
         """
         ok = np.isfinite(P).all(axis=1) & (P[:, 0] < 20.0)
         z0 = float(np.median(P[ok, 2])) if ok.any() else 0.0
-        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
-        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0)
+        reach = float(np.interp(z0, *self._reach(y_offset)))
         near = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
         tol = max(BLADE_TOLERANCE_MM, 0.5 * self.scales(y_offset)[1])
         return drop_blade_points(P, near_mm=near, tolerance_mm=tol)
+
+    def _reach(self, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`~profilometry.core.geometry.blur_reach_mm` at the blade over the heights searched (every
+        ``_REACH_STEP_MM``, cached per traverse offset and stripe sigma): ``(z, reach)``, interpolated per frame."""
+        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        key = (round(float(y_offset), 3), float(sigma))
+        table = self._reaches.get(key)
+        if table is None:
+            sheet = shifted_sheet(self.rig.laser_plane, y_offset)
+            z = np.arange(self.z_range[0] - 10.0, self.z_range[1] + 10.0 + _REACH_STEP_MM, _REACH_STEP_MM)
+            table = self._reaches[key] = (z, np.array([blur_reach_mm(self.camera, sheet, sigma, z=float(v)) for v in z]))
+        return table
 
     def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = ""
                       ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray] | None:

@@ -149,22 +149,30 @@ def consistent_peaks(smoothed: np.ndarray, idx: np.ndarray, val: np.ndarray, ok:
     cols = np.arange(len(idx))
     track = np.interp(cols, cols[ok], idx[ok].astype(np.float64))
     med = running_median(track, window)
-    bad = ok & (np.abs(idx - med) > tolerance)
+    bad = np.flatnonzero(ok & (np.abs(idx - med) > tolerance))
+    if not len(bad):
+        return idx, val, ok
+    # every stray column searched again at once: rows a..b-1 around its median track (a window of the same length for
+    # all, the rows past b or outside the image masked)
     H = smoothed.shape[0]
-    for j in np.flatnonzero(bad):
-        a = int(max(0, np.floor(med[j] - tolerance)))
-        b = int(min(H, np.ceil(med[j] + tolerance) + 1))
-        col = smoothed[a:b, j]
-        if mask is not None:
-            col = np.where(mask[a:b, j] != 0, col.astype(np.float64), -np.inf)
-        if col.size == 0:
-            ok[j] = False
-            continue
-        k = int(np.argmax(col))
-        if col[k] > threshold:
-            idx[j], val[j] = a + k, col[k]
-        else:
-            ok[j] = False
+    a = np.maximum(0, np.floor(med[bad] - tolerance)).astype(np.int64)
+    b = np.minimum(H, np.ceil(med[bad] + tolerance) + 1).astype(np.int64)
+    rows = a[None, :] + np.arange(int(np.max(b - a)) if len(b) else 0)[:, None]
+    inside = rows < b[None, :]
+    rows = np.minimum(rows, H - 1)
+    col = smoothed[rows, bad[None, :]].astype(np.float64)
+    if mask is not None:
+        inside &= mask[rows, bad[None, :]] != 0
+    col = np.where(inside, col, -np.inf)
+    if col.shape[0] == 0:
+        ok[bad] = False
+        return idx, val, ok
+    k = np.argmax(col, axis=0)
+    best = col[k, np.arange(len(bad))]
+    found = best > threshold
+    idx[bad[found]] = a[found] + k[found]
+    val[bad[found]] = best[found]
+    ok[bad[~found]] = False
     return idx, val, ok
 
 
@@ -191,8 +199,11 @@ def subpixel_com(signal: np.ndarray, idx: np.ndarray, *, half: int = 6, recentre
         if pos is not None:
             idx = np.where(np.isfinite(pos), np.clip(np.rint(np.nan_to_num(pos)), 0, H - 1), idx).astype(np.int64)
         rows, vals = _window(signal, idx, half)
-        w = vals - np.nanmin(vals, axis=0, keepdims=True)
-        w = np.where(np.isfinite(w), w, np.float32(0.0))
+        if vals.dtype == np.float32 and rows.min() >= 0 and rows.max() < H:  # no window past the image: no NaN
+            w = vals - vals.min(axis=0, keepdims=True)
+        else:
+            w = vals - np.nanmin(vals, axis=0, keepdims=True)
+            w = np.where(np.isfinite(w), w, np.float32(0.0))
         s = w.sum(axis=0, dtype=np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
             pos = np.where(s > 0, (w * rows).sum(axis=0, dtype=np.float64) / s, np.nan)
@@ -286,6 +297,16 @@ def estimate_sigma(smoothed: np.ndarray, idx: np.ndarray, ok: np.ndarray, smooth
     return float(np.sqrt(s2)) if s2 > 0.04 else 0.2
 
 
+def _percentile(a: np.ndarray, q: float) -> float:
+    """``np.percentile(a, q)`` (linear) of a 1-D array by a partition (without np.percentile's overhead and imports)."""
+    pos = (len(a) - 1) * q / 100.0
+    lo = int(np.floor(pos))
+    hi = min(lo + 1, len(a) - 1)
+    v = np.partition(a, [lo, hi])
+    t = pos - lo
+    return float(v[lo] + t * (v[hi] - v[lo])) if t < 0.5 else float(v[hi] - (v[hi] - v[lo]) * (1.0 - t))
+
+
 def detect_line(
     signal: np.ndarray,
     *,
@@ -361,7 +382,7 @@ def detect_line(
         mask = band_mask((H, W), lo, hi)
     idx, val = column_peaks(smoothed, mask)
     good_val = val[np.isfinite(val)]
-    top = float(np.percentile(good_val, 90)) if good_val.size else 0.0
+    top = _percentile(good_val, 90.0) if good_val.size else 0.0
     # noise of the smoothed signal inside the band (a sparse sample), robust
     sample = smoothed[::3, ::7] if mask is None else smoothed[::3, ::7][mask[::3, ::7] != 0]
     if sample.size > 20:

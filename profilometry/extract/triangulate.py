@@ -211,6 +211,8 @@ def pixels_to_sheet(camera: Camera, uv: np.ndarray, sheet: Plane) -> np.ndarray:
 
 
 _BINOM = np.array([[1, 0, 0, 0, 0], [1, 1, 0, 0, 0], [1, 2, 1, 0, 0], [1, 3, 3, 1, 0], [1, 4, 6, 4, 1]], dtype=np.float64)
+#: the power of the shift in _BINOM's term (k, j): k - j (0 where the term is 0)
+_SHIFT = np.clip(np.arange(5)[:, None] - np.arange(5)[None, :], 0, None)
 
 
 def _moment_sums(x, z, wt, degree, scale):
@@ -308,9 +310,11 @@ def _local_fits(runs: _Runs, sums, lo, hi, degree, scale, return_rss=False):
     Sz = CZ[:, b] - CZ[:, a]
     Szz = CZZ[b] - CZZ[a]
     # moments about the grid point: sum w (xs - g)^k = sum_j C(k, j) (-g)^(k - j) sum w xs^j
-    G = (-runs.g / scale)[None, :] ** np.arange(2 * p - 1)[:, None]
-    m = [sum(_BINOM[k, j] * G[k - j] * Sx[j] for j in range(k + 1)) for k in range(2 * p - 1)]
-    r = [sum(_BINOM[k, j] * G[k - j] * Sz[j] for j in range(k + 1)) for k in range(p)]
+    K = 2 * p - 1
+    G = (-runs.g / scale)[None, :] ** np.arange(K)[:, None]
+    T = _BINOM[:K, :K, None] * G[_SHIFT[:K, :K]]  # (k, j, m): C(k, j) (-g)^(k - j), 0 for j > k
+    m = np.einsum("kjm,j...m->k...m", T, Sx)
+    r = np.einsum("kjm,j...m->k...m", T[:p, :p], Sz)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         if degree == 1:
             det = m[0] * m[2] - m[1] * m[1]

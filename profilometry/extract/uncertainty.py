@@ -55,7 +55,7 @@ import numpy as np
 from profilometry.core.geometry import Camera, Plane, pixels_to_normalized, project_points
 
 __all__ = ["KAPPA", "correlation_length", "local_mean_square", "height_std_stat", "Perturbation", "calibration_perturbations",
-           "height_std_sys", "SystematicMap", "systematic_map", "height_std_sys_mapped", "SYS_MAP_STEP_PX", "combine_std"]
+           "height_std_sys", "SystematicMap", "systematic_map", "height_std_sys_mapped", "stack_rigs", "SYS_MAP_STEP_PX", "combine_std"]
 
 #: variance factor of a local polynomial fit's value at its window's centre (uniform points), by degree
 KAPPA = {0: 1.0, 1: 1.0, 2: 9.0 / 4.0}
@@ -411,18 +411,27 @@ def _on_grid(xg: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return np.interp(xq.ravel(), (X + shift).ravel(), Z.ravel()).reshape(len(Q), len(xg))
 
 
-def _perturbed_variance(P: np.ndarray, xy: np.ndarray, perturbations: list[Perturbation], xg: np.ndarray) -> np.ndarray:
-    """Sum over the perturbed rigs of the squared height changes on the grid (m,) of the points ``P`` (n, 3) whose
-    pixels the rigs undistort to ``xy`` (k, n, 2): the rays of every rig at once, their intersections with its sheet."""
-    k = len(perturbations)
+def stack_rigs(perturbations: list[Perturbation]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The perturbed rigs as arrays: rotations (k, 3, 3), camera centres (k, 3), sheet normals (k, 3) and the sheets'
+    ``d - C . n`` (k,) (what :func:`height_std_sys` intersects; made once per rig and traverse offset by the extractor)."""
     R = np.stack([p.camera.R for p in perturbations])
     C = np.stack([p.camera.centre for p in perturbations])
     N = np.stack([p.sheet.normal for p in perturbations])
-    d = np.array([p.sheet.d for p in perturbations])
-    D = np.einsum("mnj,mjk->mnk", np.concatenate([xy, np.ones((k, xy.shape[1], 1))], axis=2), R)  # row @ R: R.T @ ray
-    denom = np.einsum("mnk,mk->mn", D, N)
+    d = np.array([p.sheet.d for p in perturbations]) - np.einsum("mk,mk->m", C, N)
+    return R, C, N, d
+
+
+def _perturbed_variance(P: np.ndarray, xy: np.ndarray, perturbations: list[Perturbation], xg: np.ndarray,
+                        stacked: tuple | None = None) -> np.ndarray:
+    """Sum over the perturbed rigs of the squared height changes on the grid (m,) of the points ``P`` (n, 3) whose
+    pixels the rigs undistort to ``xy`` (k, n, 2): the rays of every rig at once, their intersections with its sheet
+    (``stacked``: :func:`stack_rigs` of ``perturbations``, when known)."""
+    k = len(perturbations)
+    R, C, N, dc = stacked if stacked is not None else stack_rigs(perturbations)
+    D = np.matmul(np.concatenate([xy, np.ones((k, xy.shape[1], 1))], axis=2), R)  # row @ R: R.T @ ray
+    denom = np.matmul(D, N[:, :, None])[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (d - np.einsum("mk,mk->m", C, N))[:, None] / denom
+        t = dc[:, None] / denom
     bad = ~np.isfinite(t) | (t <= 0) | (np.abs(denom) < 1e-12)  # as core.geometry.intersect_rays_plane
     Q = C[:, None, :] + t[..., None] * D
     Q[bad] = np.nan
@@ -515,7 +524,7 @@ def systematic_map(camera: Camera, perturbations: list[Perturbation], *, step: f
 
 
 def height_std_sys_mapped(sys_map: SystematicMap, points: np.ndarray, uv: np.ndarray, xy: np.ndarray, x_grid: np.ndarray,
-                          perturbations: list[Perturbation], *, max_points: int = 64) -> np.ndarray:
+                          perturbations: list[Perturbation], *, max_points: int = 64, stacked: tuple | None = None) -> np.ndarray:
     """:func:`height_std_sys` from a :class:`SystematicMap`: the perturbed rigs' undistortion of the line's pixels is
     the nominal one plus the map's change there, so no pixel is undistorted again per frame.
 
@@ -531,6 +540,8 @@ def height_std_sys_mapped(sys_map: SystematicMap, points: np.ndarray, uv: np.nda
         Their nominal normalized undistorted coordinates (the rays they were triangulated on).
     x_grid : ndarray of shape (m,), mm
     perturbations : list of Perturbation
+    stacked : tuple, optional
+        :func:`stack_rigs` of ``perturbations`` (made once).
 
     Returns
     -------
@@ -552,7 +563,7 @@ def height_std_sys_mapped(sys_map: SystematicMap, points: np.ndarray, uv: np.nda
     g = sys_map.group
     if (g >= 0).any():
         moved[g >= 0] += sys_map.at(uv)[g[g >= 0]]
-    return np.where(inside, np.sqrt(_perturbed_variance(P, moved, perturbations, xg)), np.nan)
+    return np.where(inside, np.sqrt(_perturbed_variance(P, moved, perturbations, xg, stacked)), np.nan)
 
 
 def combine_std(*parts: np.ndarray) -> np.ndarray:
