@@ -323,13 +323,13 @@ def _cpu_per_stage(video: Path, rig: Rig, first: np.ndarray) -> None:
     exq = LineExtractor(rig, X_GRID)
     exq.prepare(first)
     imdec_band = cpu_ms(lambda: exq.decode(pkt))  # down to the search band's last row, as the workers do
-    proc = cpu_ms(lambda: exq.process(first))
+    proc = cpu_ms(lambda: exq.measure(first))  # heights and their 1-sigma, as extract's workers
     base_proc = cpu_ms(lambda: plain_baseline(first, rig, X_GRID))
     cv2.setNumThreads(cv_threads)
     print(f"CPU ms per frame: decode (FFmpeg) {dec:.1f}, packet read {raw:.2f} + decode in the workers "
           f"{imdec_band:.1f} down to the band's last row (row {exq.rows_needed()} of {rig.camera.height}; whole frame "
           f"{imdec:.1f}, {'simplejpeg, fast' if _simplejpeg is not None else 'cv2.imdecode'}; cv2.imdecode {imdec_cv:.1f}), "
-          f"extract processing {proc:.1f}, baseline processing {base_proc:.1f}")
+          f"extract processing {proc:.1f} (heights and their 1-sigma), baseline processing {base_proc:.1f}")
     fb = 1000 / (dec + base_proc)
     fo = 2000 / (raw + imdec_band + proc)  # both cores decode and process
     ff = 1000 / max(dec, proc)  # one decoding thread, processing on the other core
