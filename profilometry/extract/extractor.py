@@ -89,8 +89,6 @@ DEFAULT_Z_RANGE = (-5.0, 150.0)
 MAX_LINE_SIGMA_PX = 100.0
 #: stripe sigma (px) assumed until one is estimated
 _DEFAULT_SIGMA_PX = 1.7
-#: height step (mm) of the table of the blur's reach at the blade (it varies by 1e-3 of itself per mm of height)
-_REACH_STEP_MM = 1.0
 
 
 def auto_smooth_mm(x, z, *, fraction: float = AUTO_SMOOTH_FRACTION, lo: float = AUTO_SMOOTH_MIN_MM,
@@ -300,7 +298,6 @@ class LineExtractor:
         self._bands: dict[float, SearchBand] = {}
         self._masks: dict = {}
         self._scales: dict = {}
-        self._reaches: dict = {}
         self._ref_bg: dict = {}
         self._decode_buffers = threading.local()
         self._perturbations = None  # the calibration's 1-sigma moves, made on first use (height_std)
@@ -531,22 +528,11 @@ class LineExtractor:
         """
         ok = np.isfinite(P).all(axis=1) & (P[:, 0] < 20.0)
         z0 = float(np.median(P[ok, 2])) if ok.any() else 0.0
-        reach = float(np.interp(z0, *self._reach(y_offset)))
+        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        reach = blur_reach_mm(self.camera, shifted_sheet(self.rig.laser_plane, y_offset), sigma, z=z0)
         near = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
         tol = max(BLADE_TOLERANCE_MM, 0.5 * self.scales(y_offset)[1])
         return drop_blade_points(P, near_mm=near, tolerance_mm=tol)
-
-    def _reach(self, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`~profilometry.core.geometry.blur_reach_mm` at the blade over the heights searched (every
-        ``_REACH_STEP_MM``, cached per traverse offset and stripe sigma): ``(z, reach)``, interpolated per frame."""
-        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
-        key = (round(float(y_offset), 3), float(sigma))
-        table = self._reaches.get(key)
-        if table is None:
-            sheet = shifted_sheet(self.rig.laser_plane, y_offset)
-            z = np.arange(self.z_range[0] - 10.0, self.z_range[1] + 10.0 + _REACH_STEP_MM, _REACH_STEP_MM)
-            table = self._reaches[key] = (z, np.array([blur_reach_mm(self.camera, sheet, sigma, z=float(v)) for v in z]))
-        return table
 
     def process_frame(self, fr: Frame, y_offset: float = 0.0, *, source: str = ""
                       ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray] | None:
