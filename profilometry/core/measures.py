@@ -21,13 +21,16 @@ Layer level
     :func:`layer_level`.  It absorbs a small offset of the layer (a laser
     sheet's calibration error; the DEM's granular layer surface).
 Tip and theta_M (table 1)
-    The tip is where the curve reaches the layer: the zero of a quadratic
-    fitted to the front where 0.03 <= curve - level <= 0.3 (it interpolates
-    through the noise and the rounded corner at h = 0), or the first zero
-    crossing by linear interpolation when the front has fewer than five
-    points (:func:`tip_position`).  theta_M is the angle of the straight line
-    from the curve's value at the blade (1, by construction of H) to the tip
-    (:func:`theta_from_tip`).
+    The tip is where the fitted front meets the layer: the zero of a
+    quadratic fitted to the front between 0.05 and 0.8 above the layer's
+    level, the fitted points chosen by their s (a window placed by the
+    previous pass's fit, three passes), never by their noisy values, so that
+    its expectation does not move with the noise; its 1-sigma from the fit's
+    residuals and their correlation; the first zero crossing when the front
+    has fewer than five points (:func:`tip_fit`, :func:`tip_position`).
+    theta_M is the angle of the straight line from the curve's value at the
+    blade (1, by construction of H) to the tip (:func:`theta_from_tip`, its
+    1-sigma :func:`theta_std_from_tip`).
 Local slopes
     ``-d(h/H)/d(x/H)`` (positive for a dune that falls away from the blade)
     from quadratic fits over the first and the last quarter of the curve
@@ -74,8 +77,11 @@ __all__ = [
     "resample_scaled",
     "scaled_statistics",
     "layer_level",
+    "TIP_FRONT",
+    "tip_fit",
     "tip_position",
     "theta_from_tip",
+    "theta_std_from_tip",
     "local_slopes",
     "master_measures",
     "profile_maximum",
@@ -202,22 +208,200 @@ def layer_level(mean, *, below: float = 0.03, min_points: int = 10) -> float:
     return level if abs(level) < below else 0.0
 
 
-def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
-    """Tip of a master curve: where the curve reaches the layer (:func:`layer_level`, about 0).
+#: levels (above the layer, units of H) between which the front is fitted for the tip
+TIP_FRONT = (0.05, 0.8)
+#: passes of the tip fit (each places the fitted window from the previous pass's line)
+TIP_PASSES = 3
 
-    The mean is noisy and rounded where it meets 0 (noise, and the corner
-    blurred by the x sampling), so the front between ``front[0]`` and
-    ``front[1]`` (descending, before the first zero crossing) is fitted with
-    a quadratic whose zero, an interpolation through the noise, is the tip.
-    With fewer than five points there, the first zero crossing by linear
-    interpolation between grid points.
+
+def _smooth(m: np.ndarray, width: int) -> np.ndarray:
+    """Running mean of ``m`` over ``width`` samples, NaN-aware (NaN where no finite sample)."""
+    if width <= 1:
+        return m.copy()
+    fin = np.isfinite(m)
+    k = np.ones(int(width))
+    num = np.convolve(np.where(fin, m, 0.0), k, mode="same")
+    den = np.convolve(fin.astype(np.float64), k, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / den, np.nan)
+
+
+def _correlation_sum(r: np.ndarray) -> np.ndarray:
+    """Autocorrelation of residuals ``r`` up to the first lag where it falls to 0 (at most a quarter of them), lag 0 first."""
+    r = r - r.mean()
+    n = len(r)
+    v = float(r @ r) / n
+    if not v > 0:
+        return np.ones(1)
+    rho = [1.0]
+    for k in range(1, max(n // 4, 1)):
+        c = float(r[:-k] @ r[k:]) / n / v
+        if c <= 0:
+            break
+        rho.append(c)
+    return np.asarray(rho)
+
+
+def _correlate(rho: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``R @ X`` for the correlation matrix R of a stationary series with autocorrelation ``rho`` (0 beyond its end), X (n, k)."""
+    kernel = np.r_[rho[:0:-1], rho]
+    return np.column_stack([np.convolve(X[:, j], kernel, mode="same") for j in range(X.shape[1])])
+
+
+def tip_fit(s, mean, *, front=TIP_FRONT, below: float = 0.03, passes: int = TIP_PASSES) -> dict:
+    """Tip of a master curve and its 1-sigma from a fit of the front: where the fitted front meets the layer.
+
+    The front between ``front[0]`` and ``front[1]`` above the layer is
+    fitted with a quadratic (least squares) and the tip is its zero nearest
+    the front's lower end.  The fitted points are chosen by their *s*, never
+    by their noisy values: a first pass takes the window where a running mean
+    of the curve lies between the two levels; each later pass takes the
+    window ``[t - front[1] / p, t - front[0] / p]`` of the previous pass's tip
+    ``t`` and front slope ``p``, and the layer's level as the median of the
+    curve beyond ``t`` (:func:`layer_level` in the first pass).  A rule that
+    selects points by their value (``front[0] <= curve <= front[1]``, or the
+    first crossing of the layer) keeps the points that noise lifts and drops
+    those it lowers, so its tip grows with the noise (about 3 % at a noise of
+    5 % of H); a window in s does not (tests/profilometry/test_tip.py).
+
+    The 1-sigma propagates the residuals of the fit with their measured
+    autocorrelation (up to its first zero) through the coefficients, and the
+    level's (the median of the curve beyond the tip, ``pi / 2`` times the
+    variance of its correlated mean) to the zero.
 
     Parameters
     ----------
     s, mean : ndarray of shape (ns,)
         The s grid (x/H, increasing) and the curve h/H (NaN where no data).
     front : (float, float)
-        Range of the curve (above the layer) used for the front fit.
+        Levels above the layer between which the front is fitted, units of H.
+    below : float
+        Where the layer starts and the largest level believed (:func:`layer_level`).
+    passes : int
+        Passes of the fit (at least 1).
+
+    Returns
+    -------
+    dict
+        ``s_tip`` and ``s_tip_std`` (x/H), ``level`` (the layer, units of H),
+        ``slope`` (``-d(h/H)/d(x/H)`` of the fit at the tip) and ``points``
+        (fitted); NaN (0 points) where the curve has no descending front, and
+        the first crossing of the layer (``s_tip_std`` NaN) where the front
+        has fewer than five points.
+
+    Raises
+    ------
+    ParameterError
+        If the shapes differ or ``front`` is not an increasing pair.
+    """
+    s, m0 = _curve("s", s, "mean", mean)
+    lo, hi = (float(v) for v in front)
+    if not lo < hi:
+        raise ParameterError("front", f"must be an increasing pair of levels, got {front!r}")
+    out = {"s_tip": math.nan, "s_tip_std": math.nan, "level": math.nan, "slope": math.nan, "points": 0}
+    fin = np.isfinite(m0)
+    if fin.sum() < 2:
+        return out
+    level = layer_level(m0, below=below)
+    m = m0 - level
+    # first pass: a straight line through the front between the running mean's first crossings of 0.8 and 0.2
+    # (high levels, far above the noise), which only places the window of the next passes
+    ms = _smooth(m, max(3, int(round(0.02 * fin.sum()))))
+    k0 = int(np.argmax(fin))
+    okm = np.isfinite(ms)
+    below0 = np.flatnonzero(okm[k0:] & (ms[k0:] <= 0.0))
+    kc = k0 + int(below0[0]) if len(below0) else len(m)
+    # the first crossing of the layer by linear interpolation (the rule for a front too short to fit)
+    crossing = math.nan
+    raw = np.flatnonzero(fin[1:] & fin[:-1] & (m[:-1] > 0) & (m[1:] <= 0))
+    if len(raw):
+        k = int(raw[0]) + 1
+        crossing = float(s[k - 1] + (s[k] - s[k - 1]) * m[k - 1] / (m[k - 1] - m[k]))
+    k_a = k0 + int(np.argmax(okm[k0:] & (ms[k0:] < 0.8)))
+    k_b = k0 + int(np.argmax(okm[k0:] & (ms[k0:] < 0.2)))
+    sel = np.zeros(len(m), bool)
+    sel[k_a:k_b + 1] = True
+    sel &= fin
+    if sel.sum() >= 5 and ms[k_a] < 0.8 and ms[k_b] < 0.2:
+        c1 = np.polynomial.polynomial.polyfit(s[sel], m[sel], 1)
+        if c1[1] < 0:
+            t0, p0 = -c1[0] / c1[1], -c1[1]
+            sel = fin & (s >= t0 - hi / p0) & (s <= t0 - lo / p0)
+        else:
+            sel[:] = False
+    else:
+        # a short front: the points between the levels (before the first crossing)
+        above = np.flatnonzero(okm[:kc] & (ms[:kc] > hi))
+        k_hi = int(above[-1]) + 1 if len(above) else k0
+        sel = np.zeros(len(m), bool)
+        sel[k_hi:kc] = True
+        sel &= fin & (m >= lo) & (m <= hi)
+    tip, slope, cov, coef, lev_var, rho_tail = math.nan, math.nan, None, None, 0.0, np.ones(1)
+    for p in range(max(int(passes), 1)):
+        if sel.sum() < 5:
+            break
+        X = np.vander(s[sel], 3, increasing=True)
+        coef, *_ = np.linalg.lstsq(X, m[sel], rcond=None)
+        roots = np.roots(coef[::-1]) if abs(coef[2]) > 1e-14 * max(abs(coef[1]), 1e-300) else np.array([-coef[0] / coef[1]])
+        roots = roots[np.isreal(roots)].real
+        s_lo = s[sel][0]
+        roots = np.sort(roots[roots >= s_lo])
+        if len(roots):
+            t = float(roots[0])
+        elif coef[1] + 2 * coef[2] * s[sel][-1] < 0:
+            # a parabola that never reaches the layer: the tangent at the front's lower end
+            e = s[sel][-1]
+            t = float(e - np.polyval(coef[::-1], e) / (coef[1] + 2 * coef[2] * e))
+        else:
+            break
+        d = float(coef[1] + 2.0 * coef[2] * t)
+        if not d < 0:
+            break
+        tip, slope = t, -d
+        resid = m[sel] - X @ coef
+        cov = (X, resid)
+        if p == max(int(passes), 1) - 1:
+            break
+        # the next window: fixed in s by this pass's line, and the layer beyond this tip
+        beyond = fin & (s > tip + hi / slope * 0.25)
+        tail = m0[beyond]
+        if len(tail) >= 10 and abs(float(np.median(tail))) < below:
+            level = float(np.median(tail))
+            rho_tail = _correlation_sum(tail - level)
+            lev_var = 0.5 * math.pi * float(np.var(tail)) * float(2.0 * rho_tail.sum() - 1.0) / len(tail)
+        m = m0 - level
+        sel = fin & (s >= tip - hi / slope) & (s <= tip - lo / slope)
+    if not math.isfinite(tip):
+        out.update(s_tip=crossing, level=level)
+        return out
+    X, resid = cov
+    n = len(resid)
+    # the noise's correlation: the longer of the residuals' and the layer's (a long series, so a better estimate)
+    rho = _correlation_sum(resid)
+    if rho_tail.sum() > rho.sum():
+        rho = rho_tail
+    rho = rho[: (n + 1) // 2]  # the kernel no longer than the window
+    XtX_inv = np.linalg.inv(X.T @ X)
+    XtRX = X.T @ _correlate(rho, X)
+    # the fit absorbs part of correlated noise: E[RSS] = sigma^2 (n - tr(hat R)), tr(hat R) = tr((X'X)^-1 X'RX)
+    absorbed = float(np.trace(XtX_inv @ XtRX))
+    sigma2 = float(resid @ resid) / max(n - absorbed, 1.0)
+    C = sigma2 * XtX_inv @ XtRX @ XtX_inv
+    g = -np.array([1.0, tip, tip * tip]) / (-slope)
+    var = float(g @ C @ g) + lev_var / slope**2
+    out.update(s_tip=tip, s_tip_std=math.sqrt(max(var, 0.0)), level=level, slope=slope, points=int(n))
+    return out
+
+
+def tip_position(s, mean, *, front=TIP_FRONT) -> float:
+    """Tip of a master curve: where its fitted front meets the layer (:func:`tip_fit`).
+
+    Parameters
+    ----------
+    s, mean : ndarray of shape (ns,)
+        The s grid (x/H, increasing) and the curve h/H (NaN where no data).
+    front : (float, float)
+        Levels above the layer between which the front is fitted.
 
     Returns
     -------
@@ -229,44 +413,7 @@ def tip_position(s, mean, *, front=(0.03, 0.3)) -> float:
     ParameterError
         If the shapes differ or ``front`` is not an increasing pair.
     """
-    s, m = _curve("s", s, "mean", mean)
-    lo, hi = (float(v) for v in front)
-    if not lo < hi:
-        raise ParameterError("front", f"must be an increasing pair of levels, got {front!r}")
-    fin = np.isfinite(m)
-    if fin.sum() < 2:
-        return math.nan
-    m = m - layer_level(m, below=lo)
-    k0 = int(np.argmax(fin))
-    kc, crossing = len(m), math.nan
-    for k in range(k0 + 1, len(m)):
-        if fin[k] and fin[k - 1] and m[k - 1] > 0 >= m[k]:
-            kc = k
-            crossing = float(s[k - 1] + (s[k] - s[k - 1]) * m[k - 1] / (m[k - 1] - m[k]))
-            break
-    above = np.flatnonzero(fin[:kc] & (m[:kc] > hi))
-    k_hi = int(above[-1]) + 1 if len(above) else k0
-    sel = np.zeros(len(m), bool)
-    sel[k_hi:kc] = True
-    sel &= fin & (m >= lo) & (m <= hi)
-    if sel.sum() >= 5:
-        c = np.polynomial.polynomial.polyfit(s[sel], m[sel], 2)
-        roots = np.roots(c[::-1])
-        roots = roots[np.isreal(roots)].real
-        s_lo = s[sel][0]
-        roots = np.sort(roots[roots >= s_lo])
-        if len(roots):
-            # the first zero past the fitted points; the second root of a parabola that
-            # bends back up beyond the toe is not a tip (a long, slightly positive skirt
-            # must not push the tip out to the first noisy zero crossing)
-            return float(roots[0])
-        # a parabola that never reaches the layer: extrapolate the lower front linearly
-        lower = sel & (m <= 0.5 * (lo + hi))
-        if lower.sum() >= 3:
-            c1 = np.polynomial.polynomial.polyfit(s[lower], m[lower], 1)
-            if c1[1] < 0:
-                return float(-c1[0] / c1[1])
-    return crossing
+    return float(tip_fit(s, mean, front=front)["s_tip"])
 
 
 def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
@@ -287,6 +434,26 @@ def theta_from_tip(s_tip: float, value_at_blade: float = 1.0) -> float:
     if not (np.isfinite(s_tip) and s_tip > 0):
         return math.nan
     return math.degrees(math.atan2(value_at_blade, s_tip))
+
+
+def theta_std_from_tip(s_tip: float, s_tip_std: float, value_at_blade: float = 1.0) -> float:
+    """1-sigma of theta_M (degrees) from that of the tip: ``|d theta / d s_tip| s_tip_std`` (:func:`theta_from_tip`).
+
+    Parameters
+    ----------
+    s_tip, s_tip_std : float
+        The tip and its 1-sigma, x/H.
+    value_at_blade : float
+        The curve's value at s = 0.
+
+    Returns
+    -------
+    float
+        Degrees; NaN unless both are finite and ``s_tip`` is positive.
+    """
+    if not (np.isfinite(s_tip) and s_tip > 0 and np.isfinite(s_tip_std)):
+        return math.nan
+    return math.degrees(value_at_blade / (s_tip**2 + value_at_blade**2) * abs(s_tip_std))
 
 
 def local_slopes(s, mean, s_tip: float, *, fraction: float = 0.25) -> tuple[float, float]:
@@ -343,13 +510,18 @@ def master_measures(s, mean) -> dict:
     Returns
     -------
     dict
-        ``s_tip`` (:func:`tip_position`), ``theta_M_deg``
+        ``s_tip`` (:func:`tip_fit`), ``theta_M_deg``
         (:func:`theta_from_tip`), ``slope_blade`` and ``slope_front``
-        (:func:`local_slopes`); NaN where the curve does not give them.
+        (:func:`local_slopes`), and the 1-sigma of the tip and of theta_M
+        from the fit of the one curve, ``s_tip_fit_std`` and
+        ``theta_M_fit_std_deg`` (:func:`theta_std_from_tip`; the scatter
+        between profiles is not in them); NaN where the curve does not give them.
     """
-    s_tip = tip_position(s, mean)
+    tip = tip_fit(s, mean)
+    s_tip = float(tip["s_tip"])
     blade, front = local_slopes(s, mean, s_tip)
-    return {"s_tip": s_tip, "theta_M_deg": theta_from_tip(s_tip, 1.0), "slope_blade": blade, "slope_front": front}
+    return {"s_tip": s_tip, "theta_M_deg": theta_from_tip(s_tip, 1.0), "slope_blade": blade, "slope_front": front,
+            "s_tip_fit_std": float(tip["s_tip_std"]), "theta_M_fit_std_deg": theta_std_from_tip(s_tip, float(tip["s_tip_std"]))}
 
 
 # ----------------------------------------------------------------------------------------------
