@@ -24,7 +24,7 @@ from profilometry.io.rig import rig_json
 from profilometry.synthetic.boards import camera_from_dict
 from profilometry.synthetic.dune import DuneModel
 from profilometry.synthetic.laser import LaserRenderer, sheet_surface_curve, wedge_height
-from profilometry.synthetic.setups import DUNE, measure_setup, setup
+from profilometry.synthetic.setups import COARSE, DUNE, calibrated_rig, measure_setup, plain_heights, setup
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 
@@ -68,6 +68,54 @@ def test_fine_camera_does_not_get_worse():
     assert r.height_rms_mm <= 0.15, r.row()
     assert abs(r.theta_error_deg) <= 0.3, r.row()
     assert r.coverage >= 0.97 and r.dropout_nan >= 0.9, r.row()
+
+
+# -- issue 26: coarse set-ups under strong speckle -----------------------------------------------------------------
+def test_coarse_speckle_family_spans_the_issue():
+    """Speckle contrast 0.2-0.6 and 1-2.5 px, stripe sigma 1-3 px, JPEG 4:2:0 (OpenCV's default), a reddish texture,
+    steep (33 deg) and shallow dunes, 640x480 and 1600x1200."""
+    sts = [setup(n) for n in COARSE]
+    assert min(s.speckle for s in sts) == 0.2 and max(s.speckle for s in sts) == 0.6
+    assert min(s.speckle_px for s in sts) == 1.0 and max(s.speckle_px for s in sts) == 2.5
+    sig = [s.stripe_fwhm_px / 2.3548 for s in sts]
+    assert min(sig) == pytest.approx(1.0, abs=1e-3) and max(sig) == pytest.approx(3.0, abs=1e-3)
+    assert {s.theta_M_deg for s in sts} == {None, 33.0} and all(s.jpeg_quality for s in sts)
+    assert all(s.ambient_bgr[2] > s.ambient_bgr[1] > s.ambient_bgr[0] for s in sts)  # reddish grains
+    assert {s.rig.camera.image_size for s in sts} == {(640, 480), (1600, 1200)}
+
+
+def test_plain_extractor_is_a_fair_baseline_on_a_clean_frame():
+    """The plain extractor of issue 26 (centre of mass on red - (green + blue) / 2, median of 9) is accurate where
+    there is no speckle: what it loses on the speckled set-ups is the speckle's."""
+    st = setup("speckle_webcam")
+    r = LaserRenderer(st.rig.camera, stripe_fwhm_px=st.stripe_fwhm_px)
+    img, truth = r.render(st.rig.laser_plane, wedge_height(50.0, 0.65), x_range=(0.0, 150.0))
+    x = np.arange(10.0, 140.0, 0.5)
+    h = plain_heights(img, st.rig, x)
+    t = truth.height_on_grid(x)
+    ok = np.isfinite(h) & np.isfinite(t) & (np.abs(x - 50.0 / 0.65) > 5.0)  # away from the wedge's corner
+    assert ok.mean() > 0.9
+    assert np.sqrt(np.mean((h[ok] - t[ok]) ** 2)) < 0.25
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in COARSE if setup(n).rig.camera.image_size == (640, 480)])
+def test_coarse_speckle_setups_beat_the_plain_extractor(name):
+    """Height RMS at most 0.7 of the plain extractor's on the same frames (3 frames, the true rig); measured 0.40-0.60."""
+    r = measure_setup(name, frames=3, seed=0, plain=True)
+    assert r.height_rms_mm <= 0.7 * r.plain_rms_mm, r.row()
+    assert r.coverage >= 0.95, r.row()
+
+
+@pytest.mark.slow
+def test_speckle_webcam_calibrated_by_the_package(tmp_path):
+    """The issue's webcam (speckle 0.45 / 1.6 px, sigma 2 px, JPEG 80, theta_M 33 deg), its rig calibrated by the package
+    from rendered boards: heights at most 0.7 of the plain extractor's and theta_M within 0.5 deg of the true line's."""
+    rig = calibrated_rig("speckle_webcam", tmp_path)
+    r = measure_setup("speckle_webcam", frames=5, seed=0, plain=True, rig=rig)
+    assert r.rig_used == "calibrated"
+    assert r.height_rms_mm <= 0.7 * r.plain_rms_mm, r.row()
+    assert abs(r.theta_line_error_deg) <= 0.5, r.row()
 
 
 def test_outlier_floor_is_a_pixel_of_height_so_speckle_leaves_no_holes():

@@ -40,6 +40,7 @@ from profilometry.core.rig import Rig
 from profilometry.extract._undistort import UndistortTable
 from profilometry.extract.line import METHODS, LineFit, band_mask, detect_line, estimate_sigma, trim_line_ends
 from profilometry.extract.signal import laser_signal, reference_background, remove_local_background
+from profilometry.extract.speckle import along_line_centre, along_line_sigma_px
 from profilometry.extract.triangulate import SearchBand, search_band, sheet_y_at_origin, shifted_sheet, smooth_resample
 from profilometry.extract.uncertainty import Perturbation, calibration_perturbations, height_std_stat, height_std_sys
 from profilometry.io.sources import Frame, decode_jpeg, decode_jpeg_rows
@@ -360,10 +361,25 @@ class LineExtractor:
         c0, c1 = _span(b)
         fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
                           smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
+        if self.method == "com":  # under speckle: the stripe's energy across the blobs of the neighbouring columns (issue 26)
+            fit.pos = self._along_line(S, fit, b)
         # the blurred ends of a line that fades out (a dropout, a shadow) are neither its position nor data
         fit.pos = trim_line_ends(fit.pos, fit.amplitude, self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX)
         fit.amplitude = np.where(np.isfinite(fit.pos), fit.amplitude, np.nan)
         return fit
+
+    def _along_line(self, S: np.ndarray, fit: LineFit, b: SearchBand) -> np.ndarray:
+        """:func:`~profilometry.extract.speckle.along_line_centre` of the fit, the blade's corner left out (its blur's
+        reach plus the along-line sum's, mm along the line)."""
+        sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
+        along = along_line_sigma_px(sigma)
+        P = self._to_sheet(fit.pos, b, self.rig.laser_plane)
+        x = P[:, 0]
+        near = np.isfinite(x) & (x < 20.0)
+        reach = blur_reach_mm(self.camera, self.rig.laser_plane, sigma + along, z=float(np.median(P[near, 2])) if near.any() else 0.0)
+        zone = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
+        return along_line_centre(S, fit.peak, fit.pos, sigma_px=along, half=max(3, int(np.ceil(3 * self.smooth_px))),
+                                 exclude=~(x >= zone))
 
     def triangulate(self, fit: LineFit, b: SearchBand, y_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) of the line and their amplitudes (n,), one per column (or row), NaN where none."""
