@@ -19,11 +19,20 @@ Usage::
     python benchmarks/any_camera.py [--setups webcam,low_angle,hires] [--seeds 0,1,2,3] [--frames 5] [--every 10]
     python benchmarks/any_camera.py --coarse --plain --calibrate --seeds 0 --frames 3   # issue 26's family
 
-Measured (issue 26; 3 frames 10 s apart + 1 dropout frame, seed 0, calibrated rigs, a shared 2-core machine)::
+Measured (issue 26; 5 frames 10 s apart + 1 dropout frame, seed 0, each rig calibrated by the package from its
+rendered boards; theta_M against the dune's master shape and against the true line's, see the README)::
 
-    python benchmarks/any_camera.py --coarse --plain --calibrate --seeds 0 --frames 3
+    python benchmarks/any_camera.py --coarse --plain --calibrate --seeds 0 --frames 5
 
-see the table in the commit message that added this text.
+    set-up                 RMS package  plain     ratio  theta_M - dune  - true line  H error
+    speckle_webcam         0.371 mm     0.659 mm  0.56   -0.37 deg       +0.07 deg    -0.3 %
+    speckle_steep_wide     0.845 mm     1.623 mm  0.52   +0.28 deg       +0.72 deg    +2.3 %
+    speckle_shallow_thin   0.243 mm     0.597 mm  0.41   -0.25 deg       -0.05 deg    -0.3 %
+    speckle_low_angle      0.560 mm     0.992 mm  0.56   -0.64 deg       -0.20 deg    -0.7 %
+    speckle_low_angle_hd   0.403 mm     0.800 mm  0.50   -0.24 deg       +0.20 deg    +0.3 %
+
+Over seeds 1-3 (5 frames, the true rig) theta_M scatters by 0.4-0.9 deg per seed on the coarse cameras (the depth at
+the blade, extrapolated over the blade's corner zone: 1-4 % rms per frame), so one seed's 0.5 deg is not a bias.
 """
 
 from __future__ import annotations

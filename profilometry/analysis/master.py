@@ -26,8 +26,10 @@ Scaling and statistics, layer level, tip, theta_M (table 1), local slopes
     :func:`scaled_statistics`, :func:`master_measures`): each profile scaled
     to ``h / H`` against ``s = x / H`` on a common grid (NaN where it has no
     data), mean, standard deviation and count over the profiles; the tip
-    where the mean curve reaches the layer (the zero of a quadratic fitted to
-    the front where 0.03 <= mean <= 0.3), theta_M the angle of the straight
+    where the fitted front meets the layer (the zero of a quadratic fitted to
+    the front between 0.05 and 0.8 above the layer, the points chosen by
+    their s, so that noise does not lengthen it: :func:`~profilometry.core.measures.tip_fit`),
+    theta_M the angle of the straight
     line from (0, 1) to the tip, and ``-d(h/H)/d(x/H)`` from quadratic fits
     over the first and the last quarter of the curve.
 Froude number

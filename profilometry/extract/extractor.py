@@ -369,14 +369,14 @@ class LineExtractor:
         return fit
 
     def _along_line(self, S: np.ndarray, fit: LineFit, b: SearchBand) -> np.ndarray:
-        """:func:`~profilometry.extract.speckle.along_line_centre` of the fit, the blade's corner left out (its blur's
-        reach plus the along-line sum's, mm along the line)."""
+        """:func:`~profilometry.extract.speckle.along_line_centre` of the fit, the blade's corner (the stripe blur's reach
+        along the line) left out: its columns neither change nor weigh in their neighbours' centres."""
         sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
         along = along_line_sigma_px(sigma)
         P = self._to_sheet(fit.pos, b, self.rig.laser_plane)
         x = P[:, 0]
         near = np.isfinite(x) & (x < 20.0)
-        reach = blur_reach_mm(self.camera, self.rig.laser_plane, sigma + along, z=float(np.median(P[near, 2])) if near.any() else 0.0)
+        reach = blur_reach_mm(self.camera, self.rig.laser_plane, sigma, z=float(np.median(P[near, 2])) if near.any() else 0.0)
         zone = max(BLADE_NEAR_MM, reach) if np.isfinite(reach) else BLADE_NEAR_MM
         return along_line_centre(S, fit.peak, fit.pos, sigma_px=along, half=max(3, int(np.ceil(3 * self.smooth_px))),
                                  exclude=~(x >= zone))

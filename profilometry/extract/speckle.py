@@ -5,24 +5,29 @@ Under strong, fully developed-looking speckle (contrast 0.2-0.6, grains of
 centre of mass sees only the one or two blobs that cross it: its error is
 the blobs' (about 0.3-0.5 px on a 640x480 webcam), not the sensor's.  The
 blobs of neighbouring columns are independent draws of the same stripe, so
-the signal is summed along the line with a Gaussian of about the speckle's
-length before the centre of mass across it (:func:`along_line_centre`): each
-column's centre then uses the stripe's energy in its neighbours too, weighted
-by their brightness (a bright blob counts for more than a dark gap), which a
-smoothing of the per-column centres afterwards cannot do.  The sum runs along
-the image axis that the line follows; where the line slopes in the image,
-its neighbours' centres are offset by the slope, which the sum averages to
-the column's own (a bias only from the line's curvature, below 0.01 px for
-the dunes' curvature at these sigmas).
+each column's centre is taken from a straight line through its neighbours'
+centres of mass, weighted by a Gaussian along the line (about the speckle's
+length: 1.3 stripe sigmas) and by each column's stripe energy
+(:func:`along_line_centre`): the centre of mass of the signal summed along
+the line, with the line's slope in the image taken out (a bias only from its
+curvature).  A bright column counts for more than a dark gap between blobs,
+which the later smoothing of the heights along the line
+(:func:`~profilometry.extract.triangulate.smooth_resample`, unweighted) does
+not do.  Columns far from their neighbours' line (the blade face's line, a
+reflection) and the blade's corner take no part.
 
 Measured on the rendered coarse set-ups of :mod:`profilometry.synthetic.setups`
-(3 frames, seed 0, the true rig, height RMS of the smoothed profile past
-12 mm): webcam with speckle 0.45 / 1.6 px 0.401 -> 0.343 mm, low-angle camera
-0.544 -> 0.477 mm, speckle 0.6 / 2.5 px with a 3 px stripe 0.979 -> 0.925 mm
-(an along-line sigma of 2 speckle lengths); a matched filter across the line
-(Gaussian of the stripe's sigma, parabola at its peak) and centres weighted by
-the expected stripe profile were worse than the plain centre of mass
-(0.46-1.06 mm).
+(5 frames, seeds 1-3, the true rig, height RMS over the visible line; per-column
+centre of mass -> this): webcam with speckle 0.45 / 1.6 px 0.467 -> 0.391 mm,
+low-angle camera 0.658 -> 0.611 mm, speckle 0.6 / 2.5 px with a 3 px stripe
+0.928 -> 0.855 mm; theta_M and H unchanged within their scatter.  Tried and
+dropped (3 frames, webcam / low angle / wide stripe, RMS past 12 mm): a matched
+filter across the line (Gaussian of the stripe's sigma, parabola at its peak;
+0.48 / 0.61 / 1.06 mm against 0.40 / 0.54 / 0.98 for the column centre) and
+centres weighted by the expected stripe profile (0.46 / 0.59 / 1.00 mm).  The
+colour of the background counts for little under this speckle: red - max(green,
+blue), red - (green + blue) / 2, red - a green - b blue fitted to the
+background, and red alone gave 0.357-0.361 mm on the speckled webcam.
 """
 
 from __future__ import annotations
