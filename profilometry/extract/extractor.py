@@ -374,7 +374,7 @@ class LineExtractor:
         along the line) left out: its columns neither change nor weigh in their neighbours' centres."""
         sigma = self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX
         along = along_line_sigma_px(sigma)
-        P = self._to_sheet(fit.pos, b, self.rig.laser_plane)
+        P = self._to_sheet(fit.pos, b, self.rig.laser_plane)[0]
         x = P[:, 0]
         near = np.isfinite(x) & (x < 20.0)
         reach = blur_reach_mm(self.camera, self.rig.laser_plane, sigma, z=float(np.median(P[near, 2])) if near.any() else 0.0)
