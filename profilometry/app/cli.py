@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import importlib
 import logging
 import os
@@ -56,8 +57,16 @@ import traceback
 from collections.abc import Callable, Iterator, Mapping
 
 from profilometry import __version__
-from profilometry.core.errors import InputError, ParameterError, reword
-from profilometry.core.files import final_name, output_lock, refuse_collisions
+from profilometry.core.errors import InputError, ParameterError, printable, reword
+from profilometry.core.files import (
+    all_or_nothing,
+    check_figure,
+    check_output,
+    final_name,
+    must_end_without_exit_handlers,
+    output_lock,
+    refuse_collisions,
+)
 from profilometry.io.h5 import recording_provenance
 
 __all__ = ["main", "COMMANDS", "LOGGERS", "flag_namer"]
@@ -219,7 +228,7 @@ class _OneLine(logging.Formatter):
         self.prog = prog
 
     def format(self, record: logging.LogRecord) -> str:
-        msg = " ".join(record.getMessage().split("\n"))
+        msg = printable(" ".join(record.getMessage().split("\n")))  # text from a file never starts a line or sends an escape
         if record.levelno >= logging.WARNING:
             return f"{self.prog}: {record.levelname.lower()}: {msg}"
         return msg
@@ -272,12 +281,28 @@ def guard_paths(parser: argparse.ArgumentParser, module, args: argparse.Namespac
     for name, out in outputs:
         if os.path.isdir(out):
             raise InputError(f"{name}: {out} is a folder; give a file name")
+        check_output(out, name)  # a device, FIFO or socket is never replaced (-o /dev/null as root)
+    for dest in paths.get("figures", ()):
+        for v in _values(args, dest):
+            check_figure(v, label(dest))  # an unknown format fails now, not after the work
     for name, folder in folders:
         if os.path.exists(folder) and not os.path.isdir(folder):
             raise InputError(f"{name}: {folder} exists and is not a folder")
     refuse_collisions(inputs, outputs, output_folders=folders)
     for _, out in outputs:
         stack.enter_context(output_lock(out))
+
+
+def _error(name: str, text: str) -> None:
+    """The one error line, its text escaped (a file name or value from a file never starts a line or sends an escape)."""
+    with contextlib.suppress(OSError):
+        print(f"profilometry {name}: error: {printable(text)}", file=sys.stderr)
+
+
+def _flush_stdout() -> None:
+    """Flush stdout inside the command's handlers (a closed pipe is then a BrokenPipeError there, not at exit)."""
+    if sys.stdout is not None:
+        sys.stdout.flush()
 
 
 def _internal_error(name: str) -> int:
@@ -287,8 +312,24 @@ def _internal_error(name: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """Entry point of the console script; returns the exit status.
+
+    Run as the console script (``argv`` None), a process whose HDF5 library was left
+    broken by a failed write (a full disk) ends with :func:`os._exit` after its error
+    line: the library's exit handlers would crash it (SIGSEGV).
+    """
+    if argv is None:
+        status = _main(list(sys.argv[1:]))
+        if must_end_without_exit_handlers():
+            with contextlib.suppress(OSError, ValueError):
+                sys.stdout.flush()
+                sys.stderr.flush()
+            os._exit(status)
+        return status
+    return _main(list(argv))
+
+
+def _main(argv: list[str]) -> int:
     names = [n for n, _, _ in COMMANDS]
     if not argv or argv[0] not in names:
         top = _top_parser()
@@ -314,19 +355,32 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.ExitStack() as held:
             held.enter_context(recording_provenance(command=shlex.join(["profilometry", *argv])))
             guard_paths(parser, module, args, held)
+            if getattr(module, "ALL_OR_NOTHING", False):
+                held.enter_context(all_or_nothing())  # its outputs appear together, or none of them
             status = module.run(args)
+            _flush_stdout()
         return int(status or 0)
     except InputError as exc:
         if isinstance(exc, ParameterError) and parser is not None:
             exc = reword(exc, flag_namer(parser, getattr(module, "FLAGS", None), args, getattr(module, "FILES", None)))
-        print(f"profilometry {name}: error: {exc}", file=sys.stderr)
+        _error(name, str(exc))
         return 2
+    except BrokenPipeError:
+        # stdout piped to ``head``, which has read what it wanted: a quiet end, as ``cat`` has
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:
         if not getattr(exc, "filename", None):
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+                _error(name, f"{os.strerror(exc.errno)}: the output was not written (older outputs kept)")
+                return 2
             return _internal_error(name)
         # a hidden temporary file of an output is shown as the output
-        print(f"profilometry {name}: error: {final_name(exc.filename)}: {exc.strerror or 'cannot read or write the file'}",
-              file=sys.stderr)
+        _error(name, f"{final_name(exc.filename)}: {exc.strerror or 'cannot read or write the file'}")
+        return 2
+    except RecursionError:
+        _error(name, "an input is nested too deep to be read (a crafted or damaged file?)")
         return 2
     except KeyboardInterrupt:
         print(f"profilometry {name}: interrupted", file=sys.stderr)

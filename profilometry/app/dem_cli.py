@@ -59,7 +59,7 @@ def _slot_options(p: argparse.ArgumentParser) -> None:
                         "(the same law, as in the bundled runs)")
 
 
-PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"]}
+PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"], "figures": ["figure"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from profilometry.core.errors import InputError
-from profilometry.core.files import require_file
+from profilometry.core.errors import InputError, printable
+from profilometry.core.files import json_text, read_text, require_file
 from profilometry.io.h5 import Dataset, file_sha256, read_dataset, seal_state
 from profilometry.io.sources import open_source, source_sha256
 
@@ -68,11 +68,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``info``; returns the exit status."""
     info = file_info(args.file)
-    print(json.dumps(info, indent=2, default=str) if args.json else format_info(info))
+    print(json_text(info, indent=2) if args.json else format_info(info))  # valid JSON: NaN is null
     return 0
 
 
 # ----------------------------------------------------------------------------------------------
+#: Most files of a recorded glob or folder source that ``info`` hashes to check it (a recording has thousands).
+MAX_SOURCE_FILES = 200_000
+
+#: Folders of the kernel's and devices' files: a path recorded in a file that lies there is never read
+#: (``/proc/kmsg`` blocks, ``/dev/zero`` never ends).
+_SYSTEM = ("/proc", "/sys", "/dev")
+
+
+def _system_path(p: Path) -> bool:
+    real = os.path.realpath(p)
+    return any(real == s or real.startswith(s + "/") for s in _SYSTEM)
+
+
 def _check(recorded: str | None, path: str | None, base: Path, *, source: bool = False) -> dict:
     """The state of an input: its recorded hash against the file's bytes now."""
     out = {"path": path or None, "sha256": recorded or None, "state": "not recorded"}
@@ -81,11 +94,19 @@ def _check(recorded: str | None, path: str | None, base: Path, *, source: bool =
     p = Path(path)
     if not p.is_absolute() and not p.exists() and (base / p).exists():
         p = base / p
+    if _system_path(p):
+        out["state"] = "not checked (a system path)"
+        return out
     try:
         if p.is_file():
             now = file_sha256(p)
-        elif source and (p.is_dir() or glob.glob(str(p))):
-            now = source_sha256(open_source(p))
+        elif source and (p.is_dir() or glob.has_magic(str(p))):
+            src = open_source(p)  # image files only: a glob of '/' does not hash the file system
+            paths = getattr(src, "paths", None) or [getattr(src, "path", p)]
+            if len(paths) > MAX_SOURCE_FILES or any(_system_path(Path(q)) for q in paths):
+                out["state"] = f"not checked (more than {MAX_SOURCE_FILES} files or system files)"
+                return out
+            now = source_sha256(src)
         else:
             out["state"] = "missing"
             return out
@@ -217,11 +238,12 @@ def file_info(path: str | os.PathLike) -> dict:
         If the file is missing, empty, neither HDF5 nor a rig file, or damaged.
     """
     p = require_file(path, "file")
-    head = p.read_bytes()[:4096] if p.stat().st_size else b""
-    if head.lstrip().startswith(b"{"):
+    with open(p, "rb") as fh:
+        head = fh.read(4096)
+    if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{"):
         try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError):
+            d = json.loads(read_text(p, "rig file"))
+        except (ValueError, RecursionError, InputError):
             d = None
         if isinstance(d, dict) and d.get("format") == "profilometry-rig/1":
             return _rig_info(p, d)
@@ -284,4 +306,5 @@ def format_info(info: dict) -> str:
         lines += [f"    {_value(n)}" for n in info["numbers"]]
     if info.get("variables") and not info.get("package"):
         lines.append("  variables: " + ", ".join(f"{k} [{u}]" for k, u in info["variables"].items()))
-    return "\n".join(lines)
+    # what the file says is data: a newline or an escape sequence in an attribute is shown, never obeyed
+    return "\n".join(printable(ln) for ln in lines)

@@ -14,7 +14,9 @@ from profilometry.plots.figures import plot_depth_series, plot_master_curve
 __all__ = ["add_arguments", "run"]
 
 
-PATHS = {"inputs": ["profiles"], "outputs": ["output", "plot", "series_plot"]}
+PATHS = {"inputs": ["profiles"], "outputs": ["output", "plot", "series_plot"], "figures": ["plot", "series_plot"]}
+#: The result and its figures appear together, or none of them (app.cli, core.files.all_or_nothing).
+ALL_OR_NOTHING = True
 #: ``ps`` (the profile set) is read from the file given as ``profiles``: its errors name that file.
 FILES = {"ps": "profiles"}
 

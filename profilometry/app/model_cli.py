@@ -51,7 +51,9 @@ def _sub(parser: argparse.ArgumentParser, name: str, help_text: str):
     return sub
 
 
-PATHS = {"inputs": ["lateral", "masters"], "outputs": ["output", "figure"], "output_folders": ["out"]}
+PATHS = {"inputs": ["lateral", "masters"], "outputs": ["output", "figure"], "output_folders": ["out"], "figures": ["figure"]}
+#: The result and its figures appear together, or none of them (app.cli, core.files.all_or_nothing).
+ALL_OR_NOTHING = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

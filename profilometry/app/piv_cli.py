@@ -70,6 +70,9 @@ SMOOTH_FOOTPRINTS = 1.0
 #: frames whose minimum shows a white laser's stripe (the grains move, the stripe stays); renewed every as many frames
 WHITE_MASK_FRAMES = 9
 
+#: checked and locked by app.cli (an output that is an input, a device, a figure of an unknown format)
+PATHS = {"inputs": ["source", "rig", "profiles", "surface"], "outputs": ["output", "plot"], "figures": ["plot"]}
+
 #: Python parameter -> command-line flag (for error messages)
 FLAGS = {
     "source": "SOURCE", "rig": "--rig", "profiles": "--profiles", "surface": "--surface", "window_px": "--window",

@@ -22,18 +22,21 @@ __all__ = ["fingerprint", "readable", "StepCache"]
 
 def _file_stamp(path: str) -> list:
     st = os.stat(path)
-    return [os.path.abspath(path), st.st_size, st.st_mtime_ns]
+    return [os.path.abspath(path), os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
 
 
 def fingerprint(params: dict, files: list[str | os.PathLike] = ()) -> str:
-    """SHA-256 of a step's parameters and of its input files (path, size, mtime).
+    """SHA-256 of a step's parameters and of its input files (path, real path, size, mtime, inode, ctime).
 
-    Globs among ``files`` are expanded; folders contribute every file inside.
+    A path that names a file or folder is that file or folder, whatever characters its
+    name holds (a folder ``run[2]`` is not a glob); only a path that names nothing is
+    expanded as a glob.  Folders contribute every file inside.  A file replaced by
+    another (copied over, renamed onto, a symlink turned) changes its stamp.
     """
     stamps = []
     for f in files:
         f = os.fspath(f)
-        paths = sorted(glob.glob(f)) if any(c in f for c in "*?[") else [f]
+        paths = sorted(glob.glob(f)) if not os.path.lexists(f) and glob.has_magic(f) else [f]
         for p in paths:
             if os.path.isdir(p):
                 for q in sorted(Path(p).rglob("*")):

@@ -16,7 +16,9 @@ from profilometry.plots.surface import plot_surface
 __all__ = ["add_arguments", "run"]
 
 
-PATHS = {"inputs": ["profiles"], "outputs": ["output", "plot"]}
+PATHS = {"inputs": ["profiles"], "outputs": ["output", "plot"], "figures": ["plot"]}
+#: The result and its figures appear together, or none of them (app.cli, core.files.all_or_nothing).
+ALL_OR_NOTHING = True
 #: ``ps`` (the profile set) is read from the file given as ``profiles``: its errors name that file.
 FILES = {"ps": "profiles"}
 

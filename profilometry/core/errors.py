@@ -16,9 +16,36 @@ and the file (``experiment.toml: [video] dx_mm = 0: must be positive, got 0``).
 from __future__ import annotations
 
 import copy
+import unicodedata
 from collections.abc import Callable, Mapping
 
-__all__ = ["InputError", "ConfigError", "BoardNotFoundError", "ParameterError", "reword"]
+__all__ = ["InputError", "ConfigError", "BoardNotFoundError", "ParameterError", "reword", "printable"]
+
+
+def printable(text) -> str:
+    """``text`` safe to show on a terminal in one line: control and format characters escaped.
+
+    Text read from a file (an HDF5 attribute, a TOML string, a file name) is
+    data: a newline in it must not start a fake line, an escape sequence must
+    not hide text or set the window title, a right-to-left mark must not turn
+    what follows.  Every character of Unicode category C (control, format,
+    surrogate, private, unassigned) and the line and paragraph separators is
+    written as an escape (``\\x1b``, ``\\x0a``, ``\\u202e``).
+
+    >>> printable("ok\\nprofilometry: error: fake\\x1b]0;title\\x07")
+    'ok\\\\x0aprofilometry: error: fake\\\\x1b]0;title\\\\x07'
+    """
+    s = str(text)
+    if s.isprintable():
+        return s
+    out = []
+    for ch in s:
+        if ch == " " or not (unicodedata.category(ch)[0] == "C" or unicodedata.category(ch) in ("Zl", "Zp")):
+            out.append(ch)
+        else:
+            o = ord(ch)
+            out.append(f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}" if o < 0x10000 else f"\\U{o:08x}")
+    return "".join(out)
 
 
 class InputError(ValueError):

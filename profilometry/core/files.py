@@ -25,10 +25,13 @@ import errno as _errno
 import fcntl
 import fnmatch
 import glob
+import hashlib
 import json
 import math
 import os
+import re
 import resource
+import stat
 import sys
 import tempfile
 import threading
@@ -44,6 +47,17 @@ from profilometry.core.errors import InputError, ParameterError
 
 __all__ = [
     "atomic_path",
+    "all_or_nothing",
+    "os_errno",
+    "FULL_DISK",
+    "free_space",
+    "check_free_space",
+    "end_without_exit_handlers",
+    "must_end_without_exit_handlers",
+    "check_output",
+    "read_text",
+    "FIGURE_SUFFIXES",
+    "check_figure",
     "output_lock",
     "lock_file",
     "TEMP_MARK",
@@ -72,10 +86,110 @@ _HELD: dict[str, list] = {}  # real path -> [fd, depth]
 _HELD_GUARD = threading.Lock()
 
 
+#: Longest file name (bytes) of the file systems in use (ext4, XFS, APFS, NTFS: 255).
+NAME_MAX = 255
+
+
+def _short(name: str, room: int) -> str:
+    """``name``, or its start and a hash of it, in at most ``room`` bytes of UTF-8 (a hidden name beside a long output)."""
+    if len(name.encode()) <= room:
+        return name
+    tag = hashlib.sha256(name.encode()).hexdigest()[:8]
+    head = name.encode()[: max(room - 9, 1)].decode("utf-8", "ignore")
+    return f"{head}~{tag}"
+
+
 def lock_file(path: str | os.PathLike) -> Path:
-    """The lock file of output ``path``: ``.NAME.lock`` beside it (the real path, so every spelling shares it)."""
+    """The lock file of output ``path``: ``.NAME.lock`` beside it (the real path, so every spelling shares it).
+
+    A name too long for the lock's 6 more characters is shortened (its start and a hash):
+    any name the file system takes can be an output.
+    """
     real = Path(os.path.realpath(path))
-    return real.parent / f".{real.name}.lock"
+    return real.parent / f".{_short(real.name, NAME_MAX - 6)}.lock"
+
+
+def check_output(path: str | os.PathLike, label: str | None = None) -> None:
+    """Refuse an output that exists and is not a regular file (a device, FIFO, socket or folder).
+
+    Writing an output replaces it by renaming a new file onto it: ``-o /dev/null``
+    would replace the system's null device with a regular file (as root), and a
+    FIFO would lose whoever reads it.  A symlink to a regular file is followed
+    (the file it names is replaced).
+
+    Raises
+    ------
+    InputError
+        ``LABEL: PATH is a character device, not a regular file; choose a file name``.
+    """
+    p = os.fspath(path)
+    try:
+        mode = os.stat(p).st_mode
+    except OSError:
+        return  # not there yet (or a dangling link): written as a new file
+    if stat.S_ISREG(mode):
+        return
+    kind = ("a folder" if stat.S_ISDIR(mode) else "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+            else "a FIFO (named pipe)" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+    who = f"{label}: " if label else ""
+    raise InputError(f"{who}{p} is {kind}, not a regular file; give a file name (an output replaces what is there)")
+
+
+#: Suffixes of the figure formats matplotlib writes (its Agg, PDF, PS, SVG and PGF backends, Pillow's JPEG/TIFF/WebP).
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".pgf")
+
+
+def check_figure(path: str | os.PathLike, label: str) -> None:
+    """Refuse a figure file whose suffix is not a format the figures are written in (before any work is done).
+
+    Raises
+    ------
+    InputError
+        ``LABEL: PATH: unknown figure format '.xyz' (use .png, .pdf, ...)``.
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix and suffix not in FIGURE_SUFFIXES:
+        raise InputError(f"{label}: {os.fspath(path)}: unknown figure format {suffix!r} (use {', '.join(FIGURE_SUFFIXES)})")
+
+
+#: Byte-order marks of text encodings other than UTF-8 (longest first).
+_BOMS = ((b"\xff\xfe\x00\x00", "UTF-32"), (b"\x00\x00\xfe\xff", "UTF-32"), (b"\xff\xfe", "UTF-16"), (b"\xfe\xff", "UTF-16"))
+
+
+def read_text(path: str | os.PathLike, what: str = "file", *, max_bytes: int = 64 * 2**20) -> str:
+    """The text of a UTF-8 file (a byte-order mark, as Excel and Notepad write it, dropped).
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        What the file is, for messages (``"experiment file"``).
+    max_bytes : int
+        Largest file read: a configuration file is kB; a huge one is not one.
+
+    Raises
+    ------
+    InputError
+        Naming the file: missing, too large, binary (a NUL byte), UTF-16 or UTF-32
+        text, or not UTF-8 (with the first byte that is not, as Latin-1 text has).
+    """
+    p = require_file(path, what)
+    size = p.stat().st_size
+    if size > max_bytes:
+        raise InputError(f"{p}: {format_bytes(size)} is too large for a {what}")
+    raw = p.read_bytes()
+    for bom, enc in _BOMS:
+        if raw.startswith(bom):
+            raise InputError(f"{p}: {enc} text; save the {what} as UTF-8")
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise InputError(f"{p}: binary data (a NUL byte at offset {nul}), not a text {what}")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(f"{p}: line {line}: byte 0x{raw[exc.start]:02X} is not UTF-8 (Latin-1 or Windows text?); "
+                         f"save the {what} as UTF-8") from None
 
 
 def _holder(fd: int) -> str:
@@ -152,8 +266,9 @@ def output_lock(path: str | os.PathLike) -> Iterator[Path]:
         if same:
             break
         os.close(fd)
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    with contextlib.suppress(OSError):  # the pid is for messages only: a full disk must not leave the lock file behind
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     with _HELD_GUARD:
         _HELD[key] = [fd, 1]
     try:
@@ -181,6 +296,70 @@ def final_name(path: str | os.PathLike) -> str:
         if "." in stem:
             return str(p.with_name(stem.rsplit(".", 1)[0]))
     return str(path)
+
+
+#: errno values of a full disk or quota (ENOSPC, EDQUOT, EFBIG).
+FULL_DISK = (_errno.ENOSPC, _errno.EDQUOT, _errno.EFBIG)
+
+
+def os_errno(exc: BaseException) -> int | None:
+    """The errno of an ``OSError``, also where a library gives it only in its text (HDF5: ``errno = 28``, in a ``RuntimeError`` too)."""
+    if getattr(exc, "errno", None):
+        return exc.errno
+    m = re.search(r"errno = (\d+)", str(exc))
+    return int(m.group(1)) if m else None
+
+
+def free_space(path: str | os.PathLike) -> int:
+    """Bytes an unprivileged writer may still write on the file system holding ``path`` (its folder if it does not exist)."""
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    st = os.statvfs(p)
+    return int(st.f_bavail) * int(st.f_frsize)
+
+
+#: Bytes kept free beyond a write's own (the HDF5 library's metadata when it closes a file, a lock file, a rename).
+FREE_RESERVE = 1 << 20
+
+
+def check_free_space(path: str | os.PathLike, n_bytes: float, *, what: str = "the next rows") -> None:
+    """Refuse a write of ``n_bytes`` to ``path`` that would fill its disk (:data:`FREE_RESERVE` kept free).
+
+    A file kept open across writes (the extraction's partial file) must stop
+    *before* its disk is full: the HDF5 library, failing a write in the middle,
+    leaves its cache dirty and can crash the process when it closes the file.
+
+    Raises
+    ------
+    InputError
+        ``PATH: the disk is full (N MiB free, WHAT need M MiB)``.
+    """
+    try:
+        free = free_space(path)
+    except OSError:
+        return  # no statvfs here: the write itself will say
+    if free < n_bytes + FREE_RESERVE:
+        need = f"{what} need {format_bytes(n_bytes)} and " if n_bytes > 0 else ""
+        raise InputError(f"{final_name(path)}: the disk is full ({format_bytes(free)} free; {need}{format_bytes(FREE_RESERVE)} "
+                         "is kept free)")
+
+
+_END_HARD: list[str] = []
+
+
+def end_without_exit_handlers(reason: str) -> None:
+    """Mark the process as one whose exit handlers must not run (a library's state broken: a failed HDF5 write).
+
+    The command line then ends the process with :func:`os._exit` once its error
+    line is written (never inside a library caller's own process: a test, a notebook).
+    """
+    _END_HARD.append(reason)
+
+
+def must_end_without_exit_handlers() -> bool:
+    """Whether :func:`end_without_exit_handlers` was called in this process."""
+    return bool(_END_HARD)
 
 
 @contextlib.contextmanager
@@ -215,11 +394,15 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
     final = Path(path)
     if final.is_dir():
         raise InputError(f"{final}: is a folder, not a file")
+    check_output(final)
     with output_lock(final):
         parent = _make_parent(final)
         ext = suffix if suffix is not None else final.suffix
+        tail = TEMP_MARK + ext
+        # ".NAME." + 8 random characters + tail within NAME_MAX: a long legal name is not refused for its temporary's
+        stem = _short(final.name, NAME_MAX - 10 - len(tail.encode()))
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=TEMP_MARK + ext, dir=parent)
+            fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=tail, dir=parent)
         except OSError as exc:
             raise InputError(f"{final}: cannot write in {parent} ({exc.strerror or exc})") from None
         os.close(fd)
@@ -229,18 +412,63 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
         os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual permissions
         try:
             yield tmp_path
-            os.replace(tmp_path, final)
+            if _PENDING:
+                _PENDING[-1].append((tmp_path, final))  # renamed when the all-or-nothing block ends
+            else:
+                os.replace(tmp_path, final)
         except OSError as exc:
             with contextlib.suppress(OSError):
                 tmp_path.unlink()
             if exc.filename in (None, str(tmp_path), str(final)):
                 # name the output, never the hidden temporary file (nor a library's raw text)
-                raise OSError(exc.errno or _errno.EIO, exc.strerror or "cannot write the file", str(final)) from exc
+                code = os_errno(exc)
+                kept = f"; the older {final.name} is kept" if final.exists() else ""
+                why = (f"{os.strerror(code)} (nothing written{kept})" if code in FULL_DISK
+                       else exc.strerror if exc.errno and exc.strerror else os.strerror(code) if code else "cannot write the file")
+                raise OSError(code or _errno.EIO, why, str(final)) from exc
             raise
         except BaseException:
             with contextlib.suppress(OSError):
                 tmp_path.unlink()
             raise
+
+
+#: Outputs of the open :func:`all_or_nothing` blocks waiting for their rename: [(temporary, final)], innermost last.
+_PENDING: list[list[tuple[Path, Path]]] = []
+
+
+@contextlib.contextmanager
+def all_or_nothing() -> Iterator[None]:
+    """Outputs written in the block (by :func:`atomic_path`) appear together when it ends, or none of them.
+
+    A command writing a result and its figure (``model fit-mu-i -o fit.json --figure
+    fit.png``) that fails on the figure leaves no ``fit.json`` either: never half of
+    an output set.  The outputs are renamed onto their names at the end of the block;
+    on an error every temporary file is removed and older outputs are kept.  An output
+    written in the block cannot be read back under its name inside it (use it for
+    commands whose outputs are written last).  Locks of the outputs are held by the
+    caller (the command line holds every declared output's for the whole command).
+    """
+    _PENDING.append([])
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        pending = _PENDING.pop()
+        if ok:
+            for k, (tmp, final) in enumerate(pending):
+                try:
+                    os.replace(tmp, final)
+                except OSError as exc:
+                    for t, _ in pending[k:]:
+                        with contextlib.suppress(OSError):
+                            t.unlink()
+                    raise OSError(exc.errno or _errno.EIO, exc.strerror or "cannot write the file", str(final)) from exc
+        else:
+            for tmp, _ in pending:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
 
 
 def save_figure(fig, path, *, dpi: int = 120) -> Path:
@@ -332,6 +560,15 @@ def refuse_collisions(inputs: Sequence[tuple[str, str | os.PathLike]], outputs: 
     for label, folder in [(lb, os.fspath(p)) for lb, p in output_folders if p is not None]:
         for in_label, inp in ins:
             if not os.path.lexists(inp):
+                if _is_glob(inp):
+                    # the folders a glob's files lie in are input folders too (calibrate --figures cal/intrinsics
+                    # with --intrinsics 'cal/intrinsics/*.png' would write its PNGs among the boards')
+                    dirs = {os.path.dirname(m) or "." for m in glob.glob(inp)}
+                    pattern_dir = os.path.dirname(inp) or "."
+                    if (any(_same(folder, d) or _inside(folder, d) for d in dirs)
+                            or any(_matches(os.path.join(*Path(folder).parts[:k]), pattern_dir)
+                                   for k in range(1, len(Path(folder).parts) + 1))):
+                        refuse(label, f"{folder} is in the folder of the {in_label} input {inp!r}; choose another folder")
                 continue
             if os.path.isfile(inp) and _same(folder, inp):
                 refuse(label, f"{folder} is the {in_label} input ({inp}), not a folder")

@@ -121,7 +121,7 @@ def _open_frames(source, threads: int) -> FrameSource:
 def _frame_clock(src: FrameSource, fps: float | None, t0: float) -> FrameClock:
     rate = fps if fps is not None else src.fps
     if rate is None:
-        raise ParameterError("fps", f"{src.name}: an image folder or glob has no frame rate; give one")
+        raise ParameterError("fps", src.fps_problem or f"{src.name}: an image folder or glob has no frame rate; give one")
     if not rate > 0:
         raise ParameterError("fps", f"must be positive, got {rate}")
     return FrameClock(float(rate), float(t0), src.times)
@@ -194,7 +194,8 @@ def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock
              "rig_file": rig_file, "extract_method": opts["method"], "extract_smooth_mm": opts["smooth_mm"],
              "extract_smooth_degree": opts["smooth_degree"], "extract_line_sigma_px": float(ex.line_sigma_px or np.nan),
              "fps": clock.fps, "t0_s": clock.t0, "frame_times": src.times_from or "index / fps"}
-    attrs.update(meta or {})
+    recorded = ("source", "source_sha256", "rig", "rig_sha256", "rig_file", "frame_times")
+    attrs.update({k: v for k, v in (meta or {}).items() if k not in recorded})  # metadata never replaces the provenance
     return attrs
 
 
@@ -319,10 +320,10 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     frames = progress(_until(src.frames(start), max_frames), total=remaining, desc="extract", quiet=quiet, unit="frame")
     try:
         failed = batch(frames, ex, writer, clock=clock, offsets=offsets, workers=int(threads), n_frames=remaining, source=str(src.name))
+        writer.flush()
     except BaseException:
         writer.close()  # the rows already done stay in the partial file, for resume
         raise
-    writer.flush()
     n = writer.frames_done
     if n == 0 or len(failed) >= n:
         writer.discard()

@@ -79,7 +79,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
+from profilometry.core.errors import ConfigError, InputError, ParameterError, printable, reword
+from profilometry.core.files import read_text
 from profilometry.core.materials import get_material
 
 __all__ = ["SCHEMA", "STEP_KEYS", "Experiment", "load_experiment", "format_experiment_toml", "experiment_from_dict"]
@@ -357,6 +358,10 @@ def _check_value(value, kind, where: str):
         return
     if kind is str or kind in (_PATH, _GLOB):
         ok = isinstance(value, str) and (kind is str or value.strip() != "")
+        if ok and "\0" in value:
+            raise ConfigError(f"{where}: holds a NUL character")
+        if ok and kind in (_PATH, _GLOB) and not value.isprintable():
+            raise ConfigError(f"{where}: holds control characters; a path is printable text")
     elif kind is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif kind == _NUM:
@@ -403,6 +408,32 @@ def _check_together(path: Path, sections: dict, raw: dict) -> None:
         raise ConfigError(f"{where('analysis', 'mu2_deg')}: must be >= mu1_deg ({an['mu1_deg']:g})")
 
 
+#: Largest experiment file read (bytes): one is a few kB.
+MAX_TOML_BYTES = 4 * 2**20
+
+#: Longest experiment name (bytes of UTF-8): it names the results folder, with room for what goes in it.
+MAX_NAME_BYTES = 200
+
+
+def _check_name(name: str, where: str) -> None:
+    """An experiment's name names its results folder: one plain folder name, never a path out of the results.
+
+    ``../../escaped``, ``/etc``, ``a/b``, ``.``, ``..``, a hidden name, a control
+    character or a name longer than :data:`MAX_NAME_BYTES` would write the
+    run's outputs outside the results folder (or outside a campaign's ``--out``).
+    """
+    if not name.strip():
+        raise ConfigError(f"{where}: an empty name; it names the results folder")
+    if "/" in name or "\\" in name or os.sep in name or (os.altsep and os.altsep in name):
+        raise ConfigError(f"{where}: must be a plain folder name (no '/' or '\\'): it names the results folder")
+    if name in (".", "..") or name.startswith("."):
+        raise ConfigError(f"{where}: must not start with '.': it names the results folder")
+    if not name.isprintable():
+        raise ConfigError(f"{where}: holds control characters; it names the results folder")
+    if len(name.encode()) > MAX_NAME_BYTES:
+        raise ConfigError(f"{where}: longer than {MAX_NAME_BYTES} bytes; it names the results folder")
+
+
 def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
     """Validate a parsed TOML mapping; resolve paths relative to ``path``'s folder."""
     path = Path(path)
@@ -446,6 +477,8 @@ def experiment_from_dict(data: dict, path: str | os.PathLike) -> Experiment:
     if sweep is not None and "traverse" not in sweep:
         raise ConfigError(f"{path}: [sweep] traverse is missing (a CSV frame,y_offset_mm)")
     _check_together(path, sections, data)
+    if "name" in sections.get("experiment", {}):
+        _check_name(sections["experiment"]["name"], f"{path}: [experiment] name = {_toml_value(data['experiment']['name'])}")
     cal = sections.get("calibration", {})
     if "rig" not in cal:
         missing = [k for k in ("intrinsics", "table", "origin_mm") if k not in cal]
@@ -461,12 +494,16 @@ def load_experiment(path: str | os.PathLike) -> Experiment:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: experiment file not found")
+    text = read_text(p, "experiment file", max_bytes=MAX_TOML_BYTES)  # a byte-order mark dropped; UTF-16, Latin-1 named
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text file") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML (tables or arrays nested too deep)") from None
+    except ValueError as exc:  # Python's limit on the digits of an integer (4300)
+        why = "an integer of more than 4300 digits" if "digits" in str(exc) else str(exc).splitlines()[0]
+        raise ConfigError(f"{p}: not valid TOML ({why})") from None
     return experiment_from_dict(data, p)
 
 
@@ -481,7 +518,7 @@ def _toml_value(v) -> str:
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, os.PathLike):
         v = os.fspath(v)
-    s = str(v).replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    s = printable(str(v).replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n"))
     return f'"{s}"'
 
 

@@ -15,9 +15,12 @@ from pathlib import Path
 import numpy as np
 
 from profilometry.core.errors import InputError
-from profilometry.core.files import require_file
+from profilometry.core.files import read_text
 
 __all__ = ["read_frame_csv", "read_frames_csv", "read_traverse", "FRAME_LOG", "FRAME_LOG_COLUMNS"]
+
+#: Largest frame CSV read (bytes): a day's frames at 1000 fps is about 3 GB; a log of a few hours is MB.
+MAX_CSV_BYTES = 1 << 30
 
 #: name of the frames log written by ``profilometry acquire``
 FRAME_LOG = "frames.csv"
@@ -55,13 +58,13 @@ def read_frame_csv(path: str | os.PathLike, columns: Sequence[str], *, what: str
     InputError
         Naming the file: missing, a required column missing, or a bad cell (with its line).
     """
-    p = require_file(path, what.removeprefix("a ").removeprefix("an "))
+    p = Path(path)
+    # a byte-order mark (Excel's "CSV UTF-8") dropped; UTF-16, Latin-1 and binary files named
+    text = read_text(p, what.removeprefix("a ").removeprefix("an "), max_bytes=MAX_CSV_BYTES)
     try:
-        with open(p, newline="", encoding="utf-8") as fh:
-            text = fh.read()
-    except UnicodeDecodeError:
-        raise InputError(f"{p}: not a text CSV file ({what})") from None
-    rows = list(csv.reader(text.splitlines()))
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise InputError(f"{p}: not a CSV file ({what}: {exc})") from None
     header = [c.strip() for c in rows[0]] if rows else []
     wanted = ["frame", *columns]
     if any(c not in header for c in wanted):
@@ -95,13 +98,22 @@ def read_frames_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
     ------
     InputError
         If the file lacks the columns ``frame`` and ``t_capture_s``, has a bad
-        row, lists a frame twice or has a time that is not finite.
+        row, lists a frame twice, has a time that is not finite, or a time that
+        repeats or goes back from one frame to the next.
     """
     p = Path(path)
     log = read_frame_csv(p, FRAME_LOG_COLUMNS[1:2], optional=FRAME_LOG_COLUMNS[2:], what="a frames log", integer=("frame", "dropped"))
     f, t = log["frame"], log["t_capture_s"]
     if len(f) and (len(np.unique(f)) != len(f) or not np.all(np.isfinite(t))):
         raise InputError(f"{p}: a frame is listed twice or a time is not finite")
+    order = np.argsort(f, kind="stable")
+    bad = np.flatnonzero(np.diff(t[order]) <= 0)
+    if len(bad):
+        k = int(bad[0])
+        a, b = order[k], order[k + 1]
+        how = "repeats" if t[b] == t[a] else "goes back"
+        raise InputError(f"{p}: t_capture_s {how} at frame {int(f[b])} ({t[b]:.6g} s after {t[a]:.6g} s at frame {int(f[a])}): "
+                         "a frame's capture time must follow the frame before it (a clock reset? times of another recording?)")
     return log
 
 

@@ -16,13 +16,21 @@ a file is never parsed in-process before it is known to read:
 * a file is read in a forked child process whose memory is limited, and its
   arrays are sent back pickled: if the library crashes there, the file is
   refused as damaged and the command goes on to its one error line;
-* a file whose bytes are known to be those written is read in-process (no
-  fork, no copy): every file :func:`write_dataset` makes is *sealed*, a
-  512-byte HDF5 user block (ignored by every HDF5 reader, xarray included)
-  holding the length and SHA-256 of the rest (:func:`seal`,
-  :func:`seal_state`).  A file edited since (with h5py, say) is simply read
-  the safe way.  Another writer adopts it by creating its file with
-  ``userblock_size=USERBLOCK`` and calling :func:`seal` once it is complete.
+* a file whose bytes are known to be those this user's profilometry wrote
+  is read in-process (no fork, no copy): every file :func:`write_dataset`
+  makes is *sealed*, a 512-byte HDF5 user block (ignored by every HDF5
+  reader, xarray included) holding the length and SHA-256 of the rest and
+  an HMAC of it keyed with a secret of this user (:func:`seal`,
+  :func:`seal_state`, :func:`seal_key_file`).  The SHA-256 proves integrity;
+  the HMAC origin: a seal recomputed by someone else over crashing bytes
+  lacks it, so that file, like one edited since (with h5py, say) or made by
+  another user, is simply read the safe way.  Another writer adopts it by
+  creating its file with ``userblock_size=USERBLOCK`` and calling
+  :func:`seal` once it is complete.
+
+Inputs are data, never directions: a variable that is an external link,
+keeps its bytes in external raw files or is a virtual dataset is refused
+before any data is read (:func:`outside_storage`).
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import faulthandler
 import hashlib
+import hmac
 import json
 import os
 import pickle
@@ -50,7 +59,7 @@ from profilometry.core.errors import InputError
 from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file, software_string, utc_now
 
 __all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5",
-           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS"]
+           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "outside_storage", "seal_key_file"]
 
 #: Attributes every variable of an output file carries (CF conventions; SPEC.md section 8).
 VARIABLE_ATTRS = ("units", "long_name")
@@ -253,53 +262,126 @@ def write_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
 # seals and probes: a damaged file never reaches the HDF5 library in-process
 #: Size of the user block holding the seal (bytes; HDF5 looks for its superblock at 0, 512, 1024, ...).
 USERBLOCK = 512
-_SEAL_MAGIC = b"profilometry-seal/1 sha256 "
+_SEAL_MAGIC = b"profilometry-seal/2 "
+_OLD_SEAL_MAGIC = b"profilometry-seal/1 sha256 "
+
+#: The file holding this user's seal key (32 random bytes, mode 0600), made on first use; ``PROFILOMETRY_SEAL_KEY``
+#: names another.  Without one (a read-only home), a key for this process only: its files are then read in a child later.
+SEAL_KEY_ENV = "PROFILOMETRY_SEAL_KEY"
+_KEY: list[bytes] = []
 
 
-def _digest(path: Path, start: int) -> tuple[int, str]:
+def seal_key_file() -> Path:
+    """Where this user's seal key is kept: ``$PROFILOMETRY_SEAL_KEY``, else ``$XDG_CONFIG_HOME/profilometry/seal.key``
+    (``~/.config/profilometry/seal.key``)."""
+    if os.environ.get(SEAL_KEY_ENV):
+        return Path(os.environ[SEAL_KEY_ENV])
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    return Path(base) / "profilometry" / "seal.key"
+
+
+def _read_key(p: Path) -> bytes | None:
+    """The key in ``p`` if it is this user's own, private, 32-byte file (else None: another user could forge seals)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not (hasattr(os, "getuid") and st.st_uid == os.getuid()) or st.st_mode & 0o077 or st.st_size != 32:
+            return None
+        key = os.read(fd, 32)
+        return key if len(key) == 32 else None
+    finally:
+        os.close(fd)
+
+
+def _seal_key() -> bytes:
+    """This user's seal key (:func:`seal_key_file`), made on first use; a key for this process if none can be kept."""
+    if _KEY:
+        return _KEY[0]
+    p = seal_key_file()
+    key = _read_key(p)
+    if key is None and not p.exists():
+        with contextlib.suppress(OSError):
+            p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(os.urandom(32))
+        key = _read_key(p)  # another process may have made it first: read what is there
+    _KEY.append(key if key is not None else os.urandom(32))
+    return _KEY[0]
+
+
+def _digest(path: Path, start: int) -> tuple[int, str, str]:
+    """Length, SHA-256 and keyed HMAC-SHA256 (:func:`_seal_key`) of the bytes of ``path`` from ``start``."""
     h = hashlib.sha256()
+    m = hmac.new(_seal_key(), digestmod=hashlib.sha256)
     n = 0
     with open(path, "rb") as fh:
         fh.seek(start)
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
+            m.update(chunk)
             n += len(chunk)
-    return n, h.hexdigest()
+    return n, h.hexdigest(), m.hexdigest()
 
 
 def seal(path: str | os.PathLike) -> None:
-    """Write the length and SHA-256 of a complete HDF5 file's bytes after :data:`USERBLOCK` into its user block.
+    """Write the length, SHA-256 and keyed HMAC of a complete HDF5 file's bytes after :data:`USERBLOCK` into its user block.
 
+    The SHA-256 says whether the bytes are those written (``info`` shows it to
+    anyone); the HMAC, keyed with this user's secret key (:func:`seal_key_file`),
+    says that this user's profilometry wrote them: only then is the file parsed
+    in-process.  A seal recomputed by someone else over bytes that crash the
+    HDF5 library cannot carry the HMAC, so such a file is read in a child.
     The file must have been created with ``h5py.File(path, "w", userblock_size=USERBLOCK)`` and be closed.
     """
     p = Path(path)
-    n, digest = _digest(p, USERBLOCK)
-    text = _SEAL_MAGIC + f"{n} {digest}\n".encode()
+    n, digest, mac = _digest(p, USERBLOCK)
+    text = _SEAL_MAGIC + f"{n} sha256={digest} hmac-sha256={mac}\n".encode()
     with open(p, "r+b") as fh:
         fh.write(text.ljust(USERBLOCK, b"\0"))
 
 
 def seal_state(path: str | os.PathLike) -> str:
-    """``"intact"``, ``"truncated"`` or ``"damaged"`` (a sealed file that changed), or ``"unsealed"``."""
+    """What a file's seal says.
+
+    Returns
+    -------
+    str
+        ``"intact"`` (bytes as this user's profilometry wrote them: read in-process),
+        ``"intact, sealed elsewhere"`` (bytes as written, by another user, machine or an
+        older version: read in a child process, like any other file), ``"truncated"`` or
+        ``"damaged"`` (a sealed file that changed), or ``"unsealed"``.
+    """
     p = Path(path)
     try:
         with open(p, "rb") as fh:
             head = fh.read(USERBLOCK)
     except OSError:
         return "unsealed"
-    if not head.startswith(_SEAL_MAGIC):
-        return "unsealed"
     try:
-        n_text, digest = head[len(_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+        if head.startswith(_SEAL_MAGIC):
+            n_text, d_text, m_text = head[len(_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+            digest, mac = d_text.removeprefix("sha256="), m_text.removeprefix("hmac-sha256=")
+        elif head.startswith(_OLD_SEAL_MAGIC):
+            n_text, digest = head[len(_OLD_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+            mac = None
+        else:
+            return "unsealed"
         n = int(n_text)
     except ValueError:
         return "damaged"
     size = p.stat().st_size - USERBLOCK
     if size < n:
         return "truncated"
-    if size != n or _digest(p, USERBLOCK) != (n, digest):
+    if size != n:
         return "damaged"
-    return "intact"
+    n_now, digest_now, mac_now = _digest(p, USERBLOCK)
+    if digest_now != digest:
+        return "damaged"
+    return "intact" if mac is not None and hmac.compare_digest(mac_now, mac) else "intact, sealed elsewhere"
 
 
 #: Seconds a child reading a file may take (plus one per 20 MB of file).  Reading an intact file of a
@@ -408,10 +490,43 @@ def _budget(p: Path) -> int:
     return int(min(available_memory(), max(16 * p.stat().st_size, 2**30)))
 
 
+def outside_storage(f: h5py.File) -> str | None:
+    """What of an open file's top-level variables lies outside it (None: nothing).
+
+    An HDF5 variable can be an *external link* to a dataset of another file,
+    keep its bytes in *external raw files* (``dataset.external``), or be a
+    *virtual dataset* mapping other files: a crafted input would then read
+    ``/etc/passwd`` (or a private file) as heights and copy it into an output.
+    An input's data is in the input; such a file is refused (issue 32).
+    Soft links to another variable of the same file are left (they point at it).
+    """
+    for name in f.keys():
+        link = f.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            return f"variable {name} is an external link to {link.filename!r}:{link.path}"
+        obj = f.get(name)
+        if isinstance(obj, h5py.Dataset):
+            if obj.external:
+                files = ", ".join(repr(os.fsdecode(e[0])) for e in obj.external[:3])
+                return f"variable {name} keeps its data in external file(s) {files}"
+            if obj.is_virtual:
+                srcs = ", ".join(sorted({repr(m.file_name) for m in obj.virtual_sources()})[:3])
+                return f"variable {name} is a virtual dataset of {srcs}"
+    return None
+
+
+def _outside_problem(p: Path, f: h5py.File) -> None:
+    """:class:`InputError` naming the file and the variable whose data lies outside it (:func:`outside_storage`)."""
+    what = outside_storage(f)
+    if what is not None:
+        raise InputError(f"{p}: {what}; refused: an input's data must be in the file itself (it could read any file)")
+
+
 def _holds_datasets(p: Path) -> bool:
     try:
         with h5py.File(p, "r") as f:
-            return len(f.keys()) > 0 and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f)
+            return (len(f.keys()) > 0 and outside_storage(f) is None
+                    and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f))
     except (OSError, ValueError, KeyError, RuntimeError):
         return False
 
@@ -495,6 +610,7 @@ def _load(p: Path) -> Dataset:
     name = None
     try:
         with f:
+            _outside_problem(p, f)  # before any of its data is read
             ds = Dataset(attrs={k: attr_value(v) for k, v in f.attrs.items()})
             budget = _budget(p)
             items = [(n, obj) for n, obj in f.items() if isinstance(obj, h5py.Dataset)]
@@ -593,7 +709,7 @@ def check_layout(ds: Dataset, path: str | os.PathLike, *, coords: dict[str, str]
         if v.shape != want:
             shape = lambda t: "x".join(map(str, t)) or "scalar"  # noqa: E731
             raise InputError(f"{p}: {name} has shape {shape(v.shape)}, expected {shape(want)} ({', '.join(dims)})")
-        if v.dtype.kind not in "iufb":
-            raise InputError(f"{p}: {name} must hold numbers, got {v.dtype}")
+        if v.dtype.kind not in "iuf":  # a boolean h (true/false) is not heights
+            raise InputError(f"{p}: {name} must hold numbers, got {'booleans' if v.dtype.kind == 'b' else v.dtype}")
         if name in finite and v.dtype.kind == "f" and np.isinf(v).any():
             raise InputError(f"{p}: {name} holds infinite values")

@@ -19,8 +19,10 @@ from profilometry.io.experiment import SCHEMA, experiment_from_dict
 
 __all__ = ["parse_meta", "check_experiment_meta", "RESERVED_KEYS"]
 
-#: root attributes of the output files that metadata may not replace
-RESERVED_KEYS = ("format", "source", "rig", "software", "created")
+#: root attributes of the output files that metadata may not replace: the format and the provenance
+#: (SPEC.md section 8; :func:`profilometry.io.h5.provenance`), and any ``*_sha256``
+RESERVED_KEYS = ("format", "source", "rig", "software", "created", "command", "source_sha256", "rig_file", "rig_sha256",
+                 "experiment", "experiment_sha256", "reference", "traverse", "frames_log")
 
 
 def _number(text: str) -> int | float | None:
@@ -82,8 +84,10 @@ def parse_meta(items: Iterable[str] | None, *, toml_path: str | os.PathLike | No
         key, value = (s.strip() for s in item.split("=", 1))
         if not key or not key.replace("_", "").isalnum():
             raise ParameterError("meta", f"bad key {key!r} in {item!r} (letters, digits, _)")
-        if key in RESERVED_KEYS:
-            raise ParameterError("meta", f"key {key!r} is reserved")
+        if key in RESERVED_KEYS or key.endswith("_sha256"):
+            raise ParameterError("meta", f"key {key!r} is reserved (the file records it from the inputs themselves)")
+        if not value.isprintable():
+            raise ParameterError("meta", f"the value of {key!r} holds control characters (a newline, an escape, a NUL)")
         out[key] = _typed(key, value)
     if toml_path is not None:
         check_experiment_meta(out, toml_path)

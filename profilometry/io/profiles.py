@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import output_lock, software_string, utc_now
+from profilometry.core.files import check_free_space, end_without_exit_handlers, os_errno, output_lock, software_string, utc_now
 from profilometry.core.log import get_logger
 from profilometry.core.types import ProfileSet
 from profilometry.io.h5 import (
@@ -133,6 +133,10 @@ def _what_differs(old: str, new: str, source: str) -> str:
     return ", ".join(words)
 
 
+#: HDF5 files left open after a failed write (closing them would crash the process: :meth:`ProfileWriter._abandon`).
+_ABANDONED: list = []
+
+
 class ProfileWriter:
     """Write ``profiles.h5`` in chunks of frames, resumable, renamed into place when complete.
 
@@ -241,6 +245,7 @@ class ProfileWriter:
         ds = Dataset(coords={"x": self.x, "time": np.zeros(0)}, data_vars=data_vars, attrs=base,
                      var_attrs=_profiles_var_attrs(["x", "time", *data_vars]))
         self.partial.unlink(missing_ok=True)
+        check_free_space(self.path, 0, what="a new file")  # never open an HDF5 file on a full disk (see :meth:`append`)
         f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
         write_h5_layout(f, ds, chunked={"time"})
         f.attrs[_ROWS_ATTR] = 0
@@ -285,14 +290,49 @@ class ProfileWriter:
         total = np.sqrt(np.where(np.isfinite(stat), stat, 0.0) ** 2 + np.where(np.isfinite(sys_), sys_, 0.0) ** 2)
         total[~(np.isfinite(stat) | np.isfinite(sys_))] = np.nan
         columns = [("time", t), ("y", yy), ("h", h), ("amplitude", a), ("h_std", total), ("h_std_stat", stat), ("h_std_sys", sys_)]
-        for name, arr in columns:
-            if name not in f:  # a partial file of an older version, resumed
-                continue
-            d = f[name]
-            d.resize(n + k, axis=0)
-            d[n:] = arr
-        f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
-        f.flush()
+        # stop before the disk is full: a write failing inside the HDF5 library can crash the process when it closes the file
+        need = 2 * sum(arr.nbytes for _, arr in columns)
+        try:
+            check_free_space(self.partial, need, what=f"{k} more rows")
+        except InputError as exc:
+            raise InputError(f"{self.path}: {str(exc).split(': ', 1)[1]}: the {n} rows written are kept in {self.partial.name} "
+                             "(free some space, then extract again with --resume)") from None
+        opened = []  # kept open after a failed write: releasing them makes the library write (and fail) again
+        try:
+            for name, arr in columns:
+                if name not in f:  # a partial file of an older version, resumed
+                    continue
+                d = f[name]
+                opened.append(d)
+                d.resize(n + k, axis=0)
+                d[n:] = arr
+            f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
+            f.flush()
+        except (OSError, RuntimeError) as exc:
+            # the disk filled up meanwhile (another writer): close without another write, the partial file as it is
+            self._rows = []
+            _ABANDONED.extend(opened)
+            self._abandon()
+            code = os_errno(exc)
+            why = os.strerror(code) if code else "cannot write the file"
+            raise InputError(f"{self.path}: {why} while writing rows {n} to {n + k - 1}; the rows before are kept in "
+                             f"{self.partial.name} for --resume") from None
+
+    def _abandon(self) -> None:
+        """Drop the HDF5 file after a failed write, never closing it.
+
+        A write failing inside the HDF5 library (a disk filled by another process
+        after :func:`~profilometry.core.files.check_free_space`) leaves it in a state
+        where closing the file, now or at exit, crashes the process (SIGSEGV).  The
+        file stays open, and the command line ends the process without the
+        library's exit handlers (:func:`~profilometry.core.files.end_without_exit_handlers`);
+        the partial file holds the rows of every complete write, checked in a child
+        process when resumed.
+        """
+        f, self._f = self._f, None
+        if f is not None:
+            _ABANDONED.append(f)
+        end_without_exit_handlers(f"{self.partial}: a write failed inside the HDF5 library")
 
     def heights_measured(self) -> int:
         """Heights measured so far (finite values of ``h`` in the rows written)."""
@@ -315,8 +355,15 @@ class ProfileWriter:
             try:
                 self.flush()
             finally:
-                self._f.close()
-                self._f = None
+                if self._f is not None:
+                    try:
+                        self._f.close()
+                        self._f = None
+                    except (OSError, RuntimeError) as exc:
+                        self._abandon()
+                        code = os_errno(exc)
+                        raise InputError(f"{self.path}: {os.strerror(code) if code else 'cannot write the file'} while "
+                                         f"closing {self.partial.name}") from None
 
     def close(self) -> None:
         """Write the rows held, close the partial file (kept for ``resume``); the output's lock is released."""

@@ -32,11 +32,12 @@ import numpy as np
 from profilometry.core.errors import InputError
 from profilometry.core.log import get_logger
 from profilometry.io.frames import FRAME_LOG, read_frames_csv
+from profilometry.io.imagecheck import MAX_IMAGE_PIXELS, ORIENTATIONS, avi_stream_rate, image_header
 from profilometry.io.keyframes import key_frames
 
 __all__ = ["decode_jpeg_rows", "Frame", "FrameSource", "VideoSource", "ImageSequence", "open_source", "IMAGE_SUFFIXES", "frame_times",
            "FRAME_LOG", "decode_jpeg", "AviIndex", "avi_index",
-           "file_identity", "files_listing", "source_sha256"]
+           "file_identity", "files_listing", "source_sha256", "check_images"]
 
 logger = get_logger(__name__)
 
@@ -209,6 +210,8 @@ class FrameSource:
     failed: list = field(default_factory=list)
     times: np.ndarray | None = None
     times_from: str | None = None
+    #: why there is no frame rate, where the source could have had one (an AVI header of 0 fps)
+    fps_problem: str | None = None
 
     def frames(self, start: int = 0) -> Iterator[Frame]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -296,7 +299,7 @@ class ImageSequence(FrameSource):
                 data = np.fromfile(p, dtype=np.uint8)
                 if data.size:
                     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-            except OSError:
+            except (OSError, cv2.error):  # cv2.error: a header too large to allocate (a decompression bomb)
                 img = None
             if img is None:
                 self.failed.append(i)
@@ -558,8 +561,19 @@ class VideoSource(FrameSource):
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         fps = float(cap.get(cv2.CAP_PROP_FPS))
         code = int(cap.get(cv2.CAP_PROP_FOURCC))
+        rotation = float(cap.get(cv2.CAP_PROP_ORIENTATION_META))
         cap.release()
+        if np.isfinite(rotation) and round(rotation) % 360:
+            # FFmpeg turns every frame by the track's display matrix: not the pixels the rig was calibrated on
+            raise InputError(f"{path}: has a display-rotation tag of {round(rotation) % 360}° (a phone's recording?): its frames "
+                             "would be turned from what the camera stored; remove the tag (re-mux with rotation 0) and "
+                             "calibrate on frames read the same way")
         super().__init__(name=str(path), count=n if n > 0 else None, fps=fps if np.isfinite(fps) and fps > 0 else None)
+        rate = avi_stream_rate(path)
+        if rate is not None and (rate[0] == 0 or rate[1] == 0):
+            # FFmpeg reports 25 fps for such a header: a frame rate nobody gave
+            self.fps = None
+            self.fps_problem = f"{path}: its AVI header gives {rate[0]}/{rate[1]} frames per second (none); give the frame rate"
         self.path = Path(path)
         self.fourcc = "".join(chr((code >> (8 * k)) & 0xFF) for k in range(4))
         #: hand out compressed JPEG frames (MJPG videos only) for decoding in worker threads
@@ -736,6 +750,46 @@ def _times_from_log(folder: Path, paths: list[Path]) -> tuple[np.ndarray | None,
     return times, str(log)
 
 
+def _is_frame(q: Path) -> bool:
+    """An image file of a folder or glob: an image suffix, a regular file, not hidden (macOS's ``._frame_001.png``
+    resource forks, a temporary ``.frame.png.part.png``)."""
+    return q.suffix.lower() in IMAGE_SUFFIXES and not q.name.startswith(".") and q.is_file()
+
+
+def check_images(paths: list[Path]) -> None:
+    """Refuse, by the first image's header, frames a decoder would turn, shrink to nothing or not fit in memory.
+
+    Raises
+    ------
+    InputError
+        Naming the image: more than :data:`~profilometry.io.imagecheck.MAX_IMAGE_PIXELS`
+        pixels (checked before decoding), an EXIF orientation other than 1 (OpenCV would
+        turn the picture), or a 16-bit PNG holding data of 12 bits or fewer (decoded to
+        8 bits, it keeps 4 of them).
+    """
+    first = paths[0]
+    try:
+        head = image_header(first)
+    except OSError:
+        return  # unreadable: a NaN row at its time, as any frame that does not decode
+    if head is None:
+        return
+    if head.width * head.height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{first}: a {head.width} x {head.height} image ({head.width * head.height:.3g} pixels; at most "
+                         f"{MAX_IMAGE_PIXELS:.3g} are decoded): a damaged header or a decompression bomb")
+    if head.orientation != 1:
+        raise InputError(f"{first}: its EXIF orientation tag is {head.orientation} ({ORIENTATIONS[head.orientation]}): the decoder "
+                         "would turn the picture from what the camera stored; remove the tag (exiftool -Orientation=1 -n) "
+                         "and calibrate on images read the same way")
+    if head.kind == "png" and head.bit_depth == 16:
+        img = cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
+        top = int(img.max()) if img is not None and img.size else 0
+        if 0 < top < 4096:
+            raise InputError(f"{first}: a 16-bit PNG whose largest value is {top} of 65535 ({top.bit_length()}-bit data): "
+                             f"decoded to 8 bits it keeps the values 0 to {top >> 8}; scale it to the full 16-bit range "
+                             "or save 8-bit frames")
+
+
 def open_source(source: str | os.PathLike) -> FrameSource:
     """A video file, a folder of images or a glob pattern -> :class:`FrameSource`.
 
@@ -747,9 +801,10 @@ def open_source(source: str | os.PathLike) -> FrameSource:
     s = str(source)
     p = Path(s)
     if p.is_dir():
-        paths = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and q.is_file()), key=lambda q: _natural_key(q.name))
+        paths = sorted((q for q in p.iterdir() if _is_frame(q)), key=lambda q: _natural_key(q.name))
         if not paths:
             raise InputError(f"{s}: folder has no images ({', '.join(IMAGE_SUFFIXES)})")
+        check_images(paths)
         seq = ImageSequence(s, paths)
         seq.times, seq.times_from = _times_from_log(p, paths)
         if seq.times is not None and len(seq.times) > 1:
@@ -760,12 +815,14 @@ def open_source(source: str | os.PathLike) -> FrameSource:
         return seq
     if p.is_file():
         if p.suffix.lower() in IMAGE_SUFFIXES:
+            check_images([p])
             return ImageSequence(s, [p])
         return VideoSource(p)
     if glob.has_magic(s):
-        paths = sorted((Path(q) for q in glob.glob(s) if Path(q).is_file()), key=lambda q: _natural_key(str(q)))
+        paths = sorted((Path(q) for q in glob.glob(s) if _is_frame(Path(q))), key=lambda q: _natural_key(str(q)))
         if not paths:
-            raise InputError(f"{s}: no files match this pattern")
+            raise InputError(f"{s}: no files match this pattern (no images: {', '.join(IMAGE_SUFFIXES)})")
+        check_images(paths)
         return ImageSequence(s, paths)
     raise InputError(f"{s}: source not found (a video file, a folder of images or a quoted glob)")
 

@@ -200,5 +200,5 @@ def test_an_os_error_names_the_output_not_its_temporary_file(monkeypatch, capsys
     _paths_command(monkeypatch, run)
     (tmp_path / "in.h5").write_text("x")
     assert main(["fake", str(tmp_path / "in.h5"), "-o", str(tmp_path / "o.h5")]) == 2
-    assert capsys.readouterr().err.strip() == f"profilometry fake: error: {tmp_path / 'o.h5'}: No space left on device"
+    assert capsys.readouterr().err.strip() == f"profilometry fake: error: {tmp_path / 'o.h5'}: No space left on device (nothing written)"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.h5"]
