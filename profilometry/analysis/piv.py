@@ -67,9 +67,11 @@ from scipy.ndimage import distance_transform_edt, map_coordinates, uniform_filte
 
 from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import ParameterError
+from profilometry.core.files import check_allocation
 from profilometry.core.geometry import Camera, pixel_rays, project_points
 
 __all__ = [
+    "check_grid",
     "PivField",
     "HeightGrid",
     "SurfaceVelocity",
@@ -1115,9 +1117,37 @@ def default_world_grid(field: PivField, camera: Camera, height: HeightGrid, *, s
     if len(pts) == 0:
         raise ParameterError("field", f"no unmasked window sees the surface at x >= {x_min_mm:g} mm")
     x0 = max(x_min_mm, step_mm * math.ceil(pts[:, 0].min() / step_mm))
+    y0 = step_mm * math.ceil(pts[:, 1].min() / step_mm)
+    check_grid((x0, float(pts[:, 0].max())), (y0, float(pts[:, 1].max())), step_mm, "step_mm")
     x = np.arange(x0, pts[:, 0].max() + 1e-9, step_mm)
-    y = np.arange(step_mm * math.ceil(pts[:, 1].min() / step_mm), pts[:, 1].max() + 1e-9, step_mm)
+    y = np.arange(y0, pts[:, 1].max() + 1e-9, step_mm)
     return x, y
+
+
+#: Bytes a world-grid node costs while the velocities are mapped onto it (its arrays and temporaries).
+GRID_NODE_BYTES = 256
+
+
+def check_grid(x_range, y_range, step_mm: float, param: str) -> None:
+    """Refuse a world grid whose extent over its step would not fit in memory, before it is made.
+
+    Parameters
+    ----------
+    x_range, y_range : (float, float)
+        The grid's extent (mm).
+    step_mm : float
+        Its spacing (mm).
+    param : str
+        The parameter to name (``step_mm``, ``x_range``...).
+
+    Raises
+    ------
+    ParameterError
+        ``PARAM: a world grid of NX x NY points would need ... of memory``.
+    """
+    nx = (float(x_range[1]) - float(x_range[0])) / step_mm + 1
+    ny = (float(y_range[1]) - float(y_range[0])) / step_mm + 1
+    check_allocation(nx * ny * GRID_NODE_BYTES, param, what=f"a world grid of {nx:.3g} x {ny:.3g} points at {step_mm:g} mm")
 
 
 def window_velocities(field: PivField, camera: Camera, height: HeightGrid, *, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

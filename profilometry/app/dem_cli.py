@@ -140,6 +140,9 @@ def _run_slot(args) -> int:
         if not passes > 0:
             raise InputError(f"--passes must be > 0, got {passes}")
         steps = int(round(passes * p.length / (p.speed * p.contact.dt)))
+        if steps < 2 * p.sample_every:  # the steps follow from the speed and the passes: name what the user gave
+            raise InputError(f"--speed: {p.speed:g} crosses the slot {passes:g} times in {steps} time steps, fewer than "
+                             f"2 * --sample-every ({2 * p.sample_every}); give a lower --speed, more --passes or --steps")
     if steps < 2 * p.sample_every:
         raise InputError(f"--steps: at least 2 * --sample-every ({2 * p.sample_every}) steps needed, got {steps}")
     p = p.replace(steps=steps)

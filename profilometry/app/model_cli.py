@@ -30,7 +30,7 @@ from models.initial import SHAPES
 from models.lateral import planar_model, rotating_model
 from models.perpendicular import OverturningError, perpendicular_profile_for
 from models.rheology import LAYER_MM, TABLE_RADIUS_MM, model_parameters
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, write_json
 from profilometry.core.materials import get_material
 from profilometry.core.scales import G_MM_S2
@@ -319,5 +319,23 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen model sub-command; returns the exit status."""
     if not hasattr(args, "quiet"):
         args.quiet = False
-    return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "fit-mu-i": _run_fit_mu_i,
-            "figures": _run_figures}[args.model_command](args)
+    try:
+        return {"perpendicular": _run_perpendicular, "lateral": _run_lateral, "fit-mu-i": _run_fit_mu_i,
+                "figures": _run_figures}[args.model_command](args)
+    except ParameterError as exc:
+        named = _given_as(args, exc.param)
+        if named is None:
+            raise
+        if exc.param == "volume_mm3":
+            raise InputError(f"{named}: the volume it gives (mm^3, at the density) {exc.problem.removeprefix('volume_mm3: ')}") from None
+        raise reword(exc, {exc.param: named}) from None
+
+
+def _given_as(args: argparse.Namespace, param: str) -> str | None:
+    """The option a derived parameter came from: the volume from ``--mass`` (over the density), figure 17's snapshots
+    from ``--t-end`` (its snapshot count is not an option there); None where :data:`FLAGS` names it."""
+    if param == "volume_mm3" and getattr(args, "mass", None) is not None:
+        return "--mass"
+    if param in ("n_snapshots", "t_end_s") and args.model_command == "figures":
+        return "--t-end"
+    return None

@@ -1026,7 +1026,10 @@ def run_many(paths, *, out_root=None, jobs: int = 1, scheduler: str | None = Non
     outs = [str(Path(out_root) / e.name) if out_root is not None else None for e in exps]
     args = [(str(f), o, quiet or len(files) > 1, force, with_dem) for f, o in zip(files, outs)]
     if scheduler:
-        from distributed import Client, LocalCluster
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise InputError("--scheduler: needs the optional package dask.distributed (pip install distributed)") from None
 
         cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True, dashboard_address=None) if scheduler == "local" else None
         try:

@@ -41,6 +41,7 @@ from profilometry.analysis.piv import (
     HeightGrid,
     SurfaceVelocity,
     blade_mask,
+    check_grid,
     default_world_grid,
     grey_for_piv,
     heights_from_profiles,
@@ -263,6 +264,9 @@ class PairVelocity:
         if self.grid is None:
             dx, dy = default_world_grid(field, self.camera, hg, step_mm=self.step_mm)
             step = float(dx[1] - dx[0]) if len(dx) > 1 else float(self.step_mm or 5.0)
+            xr = self.x_range if self.x_range is not None else (dx[0], dx[-1])
+            yr = self.y_range if self.y_range is not None else (dy[0], dy[-1])
+            check_grid(xr, yr, step, "x_range" if self.x_range is not None else "y_range")
             if self.x_range is not None:
                 dx = np.arange(self.x_range[0], self.x_range[1] + 1e-9, step)
             if self.y_range is not None:

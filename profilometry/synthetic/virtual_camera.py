@@ -45,6 +45,7 @@ from profilometry.core.colours import laser_bgr
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.geometry import Camera, Plane, look_at_pose
 from profilometry.core.rig import Rig
+from profilometry.io.imagecheck import MAX_IMAGE_PIXELS
 from profilometry.synthetic.dune import DuneModel
 from profilometry.synthetic.laser import GrainTexture, LaserRenderer
 
@@ -534,6 +535,9 @@ def open_virtual(options: str = "", *, config: str | os.PathLike | dict | None =
         raise ParameterError("options", f"bad option value ({exc})") from None
     if not fps > 0 or W < 16 or H < 16 or (frames is not None and frames < 1) or buffer < 1:
         raise ParameterError("options", "need fps > 0, width and height >= 16, frames >= 1, buffer >= 1")
+    if W * H > MAX_IMAGE_PIXELS:  # checked before anything is rendered (a 100000 x 100000 frame is 75 GB of floats)
+        raise ParameterError("width", f"a {W} x {H} frame ({W * H:.3g} pixels) is more than the {MAX_IMAGE_PIXELS:.3g} "
+                                      "pixels a frame may have")
     pre = c["prerender"]
     if pre == "auto" or pre is None:
         pre = frames if frames is not None else int(2 * fps)
