@@ -231,7 +231,9 @@ def figure_mu_i_fit(path: str | os.PathLike, curves, fit, *, labels=None, compar
         s, mean, std = np.asarray(mc.s), np.asarray(mc.mean), np.asarray(mc.std)
         ax.fill_between(s, mean - std, mean + std, color="0.85", label="measured ± std")
         ax.plot(s, mean, "k-", lw=1.2, label="measured")
-        ax.plot(s, fit.model[k], "r-", lw=1.2, label="fitted μ(I) model")
+        # the fit's model is on the curve's finite points (models.fit.fit_mu_i leaves out the NaN ones)
+        s_fit = s if len(fit.model[k]) == len(s) else s[np.isfinite(mean) & np.isfinite(s)]
+        ax.plot(s_fit, fit.model[k], "r-", lw=1.2, label="fitted μ(I) model")
         if compare is not None:
             ax.plot(s, master_model(s, H_mm=float(fit.H_mm[k]), speed_mm_s=float(fit.speed_mm_s[k]), d_mm=fit.d_mm, b_mm=fit.b_mm,
                                     **compare), "b--", lw=1, label="μ1 = {mu1_deg:g}°, μ2 = {mu2_deg:g}°, I0 = {I0:g}".format(**compare))

@@ -234,9 +234,23 @@ class _OneLine(logging.Formatter):
         return msg
 
 
+def _quiet_library_destructors(unraisable) -> None:
+    """``sys.unraisablehook`` for a command: h5py's objects that cannot be closed (a full disk) are not reported.
+
+    On a failed write, h5py reports every object it then fails to free as an ignored exception with a
+    traceback; the command's one error line says what happened.  Anything else is reported as usual.
+    """
+    if "h5py" in type(unraisable.object).__module__ or "h5py" in repr(unraisable.object):
+        logging.getLogger("profilometry").debug("ignored in %r: %s", unraisable.object, unraisable.exc_value)
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def _start_logging(prog: str, quiet: bool) -> Callable[[], None]:
     """Install the command's stderr handler on :data:`LOGGERS`; returns the function that removes it."""
     handler = _Stderr()
+    saved_hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_library_destructors
     handler.setFormatter(_OneLine(prog))
     saved = []
     for name in LOGGERS:
@@ -246,6 +260,7 @@ def _start_logging(prog: str, quiet: bool) -> Callable[[], None]:
         log.setLevel(logging.ERROR if quiet else logging.INFO)
 
     def stop() -> None:
+        sys.unraisablehook = saved_hook
         for log, level in saved:
             log.removeHandler(handler)
             log.setLevel(level)

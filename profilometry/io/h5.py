@@ -39,6 +39,7 @@ import contextlib
 import faulthandler
 import hashlib
 import hmac
+import io
 import json
 import os
 import pickle
@@ -56,10 +57,21 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError
-from profilometry.core.files import atomic_path, available_memory, format_bytes, require_file, software_string, utc_now
+from profilometry.core.files import (
+    atomic_path,
+    available_memory,
+    check_free_space,
+    end_without_exit_handlers,
+    format_bytes,
+    os_errno,
+    require_file,
+    software_string,
+    utc_now,
+)
 
 __all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5",
-           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "outside_storage", "seal_key_file"]
+           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "outside_storage", "seal_key_file",
+           "library_noise_dropped_on_failure"]
 
 #: Attributes every variable of an output file carries (CF conventions; SPEC.md section 8).
 VARIABLE_ATTRS = ("units", "long_name")
@@ -249,11 +261,51 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
         f.attrs[k] = _clean_attr(v)
 
 
+@contextlib.contextmanager
+def library_noise_dropped_on_failure():
+    """Hold what is printed on ``sys.stderr`` in the block; show it if the block succeeds, drop it if it fails.
+
+    A write failing inside the HDF5 library (a full disk) makes h5py print a traceback for
+    every object it then cannot free; the command's one error line says what happened.
+    """
+    saved, buf = sys.stderr, io.StringIO()
+    sys.stderr = buf
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        sys.stderr = saved
+        if ok and buf.getvalue():
+            saved.write(buf.getvalue())
+
+
+#: Failed writes whose HDF5 objects must never be freed (:func:`write_dataset`).
+_BROKEN: list[BaseException] = []
+
+
 def write_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
-    """Write ``ds`` to ``path`` atomically (a temporary file renamed when complete), sealed (:func:`seal`)."""
+    """Write ``ds`` to ``path`` atomically (a temporary file renamed when complete), sealed (:func:`seal`).
+
+    The disk must hold the arrays (and :data:`~profilometry.core.files.FREE_RESERVE` more): a write
+    failing inside the HDF5 library can leave it broken (closing the file then crashes the process).
+    A failed write is an ``OSError`` naming ``path`` (an older file there is kept).
+    """
+    need = sum(np.asarray(v).nbytes for v in ds.coords.values()) + sum(np.asarray(v).nbytes for _, v in ds.data_vars.values())
+    check_free_space(path, 1.1 * need + 65536, what="its arrays")
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
-            write_h5_layout(f, ds)
+        try:
+            with library_noise_dropped_on_failure(), h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
+                write_h5_layout(f, ds)
+        except (OSError, RuntimeError) as exc:
+            code = os_errno(exc)
+            if code is None:
+                raise
+            # the library reports a failed write (its errno in its text, sometimes as a RuntimeError); its objects are
+            # kept alive (freeing them makes the library write again, and crash): the process ends without exit handlers
+            _BROKEN.append(exc)
+            end_without_exit_handlers(f"{tmp}: a write failed inside the HDF5 library")
+            raise OSError(code, os.strerror(code), str(tmp)) from None
         seal(tmp)
     return Path(path)
 

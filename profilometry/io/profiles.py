@@ -21,6 +21,7 @@ from profilometry.io.h5 import (
     _clean_attr,
     check_layout,
     described,
+    library_noise_dropped_on_failure,
     read_dataset,
     readable_hdf5,
     seal,
@@ -299,24 +300,30 @@ class ProfileWriter:
                              "(free some space, then extract again with --resume)") from None
         opened = []  # kept open after a failed write: releasing them makes the library write (and fail) again
         try:
-            for name, arr in columns:
-                if name not in f:  # a partial file of an older version, resumed
-                    continue
-                d = f[name]
-                opened.append(d)
-                d.resize(n + k, axis=0)
-                d[n:] = arr
-            f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
-            f.flush()
+            with library_noise_dropped_on_failure():
+                self._write_rows(f, columns, opened, n, k)
         except (OSError, RuntimeError) as exc:
             # the disk filled up meanwhile (another writer): close without another write, the partial file as it is
             self._rows = []
-            _ABANDONED.extend(opened)
+            _ABANDONED.extend([*opened, exc])
             self._abandon()
             code = os_errno(exc)
             why = os.strerror(code) if code else "cannot write the file"
             raise InputError(f"{self.path}: {why} while writing rows {n} to {n + k - 1}; the rows before are kept in "
                              f"{self.partial.name} for --resume") from None
+
+    @staticmethod
+    def _write_rows(f, columns, opened: list, n: int, k: int) -> None:
+        """Write ``k`` rows after the ``n`` there (each opened dataset appended to ``opened``), then flush."""
+        for name, arr in columns:
+            if name not in f:  # a partial file of an older version, resumed
+                continue
+            d = f[name]
+            opened.append(d)
+            d.resize(n + k, axis=0)
+            d[n:] = arr
+        f.attrs[_ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
+        f.flush()
 
     def _abandon(self) -> None:
         """Drop the HDF5 file after a failed write, never closing it.
