@@ -182,6 +182,8 @@ def read_text(path: str | os.PathLike, what: str = "file", *, max_bytes: int = 6
         if raw.startswith(bom):
             raise InputError(f"{p}: {enc} text; save the {what} as UTF-8")
     nul = raw.find(b"\0")
+    if nul >= 0 and len(raw) >= 4 and max(raw[0::2].count(0), raw[1::2].count(0)) > 0.4 * (len(raw) // 2):
+        raise InputError(f"{p}: UTF-16 text (without a byte-order mark); save the {what} as UTF-8")
     if nul >= 0:
         raise InputError(f"{p}: binary data (a NUL byte at offset {nul}), not a text {what}")
     try:
