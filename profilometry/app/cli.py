@@ -297,13 +297,13 @@ def guard_paths(parser: argparse.ArgumentParser, module, args: argparse.Namespac
         if os.path.isdir(out):
             raise InputError(f"{name}: {out} is a folder; give a file name")
         check_output(out, name)  # a device, FIFO or socket is never replaced (-o /dev/null as root)
-    for dest in paths.get("figures", ()):
-        for v in _values(args, dest):
-            check_figure(v, label(dest))  # an unknown format fails now, not after the work
     for name, folder in folders:
         if os.path.exists(folder) and not os.path.isdir(folder):
             raise InputError(f"{name}: {folder} exists and is not a folder")
     refuse_collisions(inputs, outputs, output_folders=folders)
+    for dest in paths.get("figures", ()):
+        for v in _values(args, dest):
+            check_figure(v, label(dest))  # an unknown format fails now, not after the work
     for _, out in outputs:
         stack.enter_context(output_lock(out))
 

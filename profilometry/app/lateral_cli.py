@@ -18,7 +18,7 @@ from profilometry.plots.figures import plot_edge_tracks, plot_lateral
 __all__ = ["add_arguments", "run"]
 
 
-PATHS = {"inputs": ["profiles", "master"], "outputs": ["output", "plot", "tracks"], "figures": ["plot"]}
+PATHS = {"inputs": ["profiles", "master"], "outputs": ["output", "plot", "tracks"], "figures": ["plot", "tracks"]}
 #: The result and its figures appear together, or none of them (app.cli, core.files.all_or_nothing).
 ALL_OR_NOTHING = True
 #: ``ps`` (the profile set) is read from the file given as ``profiles``: its errors name that file.

@@ -206,3 +206,14 @@ def test_parsers_errors_name_the_option_the_user_gave(valid, argv, flag):
     status, err = check_contract(argv, klass=KLASS, inputs=[valid / "dune.avi"], outputs=[], names=[flag], folder=d)
     assert status == 2, err
     assert not (d / "figs").exists() or not any((d / "figs").iterdir())
+
+
+def test_parsers_a_scheduler_without_dask_is_one_line(valid, monkeypatch):
+    d = case_dir()
+    _copy_inputs(valid, d)
+    exp = d / "experiment.toml"
+    exp.write_text(_toml({k: k[2] for k in KEYS}))
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if dask.distributed were not installed
+    status, err = check_contract(["run", str(exp), "--no-dem", "--quiet", "--scheduler", "local", "--out", str(d / "out")], klass=KLASS,
+                                 inputs=[exp], outputs=[], names=["--scheduler"], folder=d)
+    assert status == 2, err

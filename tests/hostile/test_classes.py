@@ -520,7 +520,7 @@ def test_messages_point_at_what_the_user_wrote_never_a_temporary_file(monkeypatc
     out = tmp_path / "perp.csv"
     status, err = check_contract(["model", "perpendicular", "--H", "50", "--speed", "12.5", "-q", "-o", str(out)],
                                  klass="8 messages", inputs=[], outputs=[out], names=["perp.csv"], folder=tmp_path)
-    assert status == 2 and err.splitlines()[-1] == f"profilometry model: error: {out}: No space left on device"
+    assert status == 2 and err.splitlines()[-1] == f"profilometry model: error: {out}: No space left on device (nothing written)"
     assert ".part" not in err and os.listdir(tmp_path) == []
 
 
