@@ -4,7 +4,9 @@ Any output of the package (``profiles.h5``, ``master.h5``, ``lateral.h5``,
 ``piv.h5``, DEM files, ``rig.json``) is described in a few lines:
 
 * **what**: its format and kind, whether its seal still matches (HDF5
-  outputs carry the SHA-256 of their own bytes, :func:`profilometry.io.h5.seal`);
+  outputs carry the SHA-256 of their own bytes and an HMAC of them under
+  their maker's key, :func:`profilometry.io.h5.seal`: ``intact``, ``intact,
+  sealed elsewhere``, ``damaged``...);
 * **where from**: the software and time that made it, the command line and
   experiment file, its source and rig, each with its recorded SHA-256 and
   whether that file still exists and still has those bytes (``matches``,
@@ -15,6 +17,10 @@ Any output of the package (``profiles.h5``, ``master.h5``, ``lateral.h5``,
 
 An HDF5 file not written by the package is said to be one (its variables are
 listed) and exits 0; a file that is neither HDF5 nor a rig file exits 2.
+What the file says is data: every line is printed escaped
+(:func:`profilometry.core.errors.printable`), ``--json`` is valid JSON (NaN as
+null), and a recorded path under ``/proc``, ``/sys`` or ``/dev`` or a glob that
+matches no image is never read.
 """
 
 from __future__ import annotations
