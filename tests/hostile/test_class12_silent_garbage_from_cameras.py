@@ -199,11 +199,9 @@ def _jpeg_header(path: Path, width: int, height: int) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kind", ["png", "jpeg"])
-@pytest.mark.parametrize("size", [(30000, 30000), (65535, 65535), (100000, 3000)])
+@pytest.mark.parametrize("kind, size", [("png", (30000, 30000)), ("png", (65535, 65535)), ("png", (100000, 3000)),
+                                        ("jpeg", (30000, 30000)), ("jpeg", (65535, 65535))])  # a JPEG side is at most 65535
 def test_camera_tags_a_decompression_bomb_is_refused_by_its_header(valid, kind, size):
-    if kind == "jpeg" and max(size) > 65535:
-        pytest.skip("a JPEG header holds at most 65535 pixels a side")
     d = case_dir()
     folder = d / "frames"
     folder.mkdir()
