@@ -23,6 +23,9 @@ from profilometry.plots.piv import piv_figure
 
 __all__ = ["add_arguments", "run", "save_piv_figure"]
 
+#: checked and locked by app.cli (an output that is an input, a device, a figure of an unknown format)
+PATHS = {"inputs": ["source", "rig", "profiles", "surface"], "outputs": ["output", "plot"], "figures": ["plot"]}
+
 
 def save_piv_figure(res: PivRun, path) -> None:
     """``--plot``: the figure of a run (speed map with arrows over its first frame, U_x and U_y along x) saved to ``path``."""

@@ -16,13 +16,21 @@ a file is never parsed in-process before it is known to read:
 * a file is read in a forked child process whose memory is limited, and its
   arrays are sent back pickled: if the library crashes there, the file is
   refused as damaged and the command goes on to its one error line;
-* a file whose bytes are known to be those written is read in-process (no
-  fork, no copy): every file :func:`write_dataset` makes is *sealed*, a
-  512-byte HDF5 user block (ignored by every HDF5 reader, xarray included)
-  holding the length and SHA-256 of the rest (:func:`seal`,
-  :func:`seal_state`).  A file edited since (with h5py, say) is simply read
-  the safe way.  Another writer adopts it by creating its file with
-  ``userblock_size=USERBLOCK`` and calling :func:`seal` once it is complete.
+* a file whose bytes are known to be those this user's profilometry wrote
+  is read in-process (no fork, no copy): every file :func:`write_dataset`
+  makes is *sealed*, a 512-byte HDF5 user block (ignored by every HDF5
+  reader, xarray included) holding the length and SHA-256 of the rest and
+  an HMAC of it keyed with a secret of this user (:func:`seal`,
+  :func:`seal_state`, :func:`seal_key_file`).  The SHA-256 proves integrity;
+  the HMAC origin: a seal recomputed by someone else over crashing bytes
+  lacks it, so that file, like one edited since (with h5py, say) or made by
+  another user, is simply read the safe way.  Another writer adopts it by
+  creating its file with ``userblock_size=USERBLOCK`` and calling
+  :func:`seal` once it is complete.
+
+Inputs are data, never directions: a variable that is an external link,
+keeps its bytes in external raw files or is a virtual dataset is refused
+before any data is read (:func:`outside_storage`).
 """
 
 from __future__ import annotations
@@ -30,6 +38,8 @@ from __future__ import annotations
 import contextlib
 import faulthandler
 import hashlib
+import hmac
+import io
 import json
 import os
 import pickle
@@ -47,11 +57,23 @@ import h5py
 import numpy as np
 
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import atomic_path, available_memory, format_bytes, output_lock, require_file, software_string, utc_now
+from profilometry.core.files import (
+    atomic_path,
+    available_memory,
+    check_free_space,
+    end_without_exit_handlers,
+    format_bytes,
+    os_errno,
+    output_lock,
+    require_file,
+    software_string,
+    utc_now,
+)
 from profilometry.core.log import get_logger
 
 __all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_value", "USERBLOCK", "seal", "seal_state", "readable_hdf5",
-           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "PartialWriter", "ROWS_ATTR"]
+           "described", "recording_provenance", "provenance", "file_sha256", "VARIABLE_ATTRS", "outside_storage", "seal_key_file",
+           "library_noise_dropped_on_failure", "PartialWriter", "ROWS_ATTR"]
 
 logger = get_logger(__name__)
 
@@ -243,11 +265,51 @@ def write_h5_layout(f: h5py.File, ds: Dataset, *, chunked: set[str] | None = Non
         f.attrs[k] = _clean_attr(v)
 
 
+@contextlib.contextmanager
+def library_noise_dropped_on_failure():
+    """Hold what is printed on ``sys.stderr`` in the block; show it if the block succeeds, drop it if it fails.
+
+    A write failing inside the HDF5 library (a full disk) makes h5py print a traceback for
+    every object it then cannot free; the command's one error line says what happened.
+    """
+    saved, buf = sys.stderr, io.StringIO()
+    sys.stderr = buf
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        sys.stderr = saved
+        if ok and buf.getvalue():
+            saved.write(buf.getvalue())
+
+
+#: Failed writes whose HDF5 objects must never be freed (:func:`write_dataset`).
+_BROKEN: list[BaseException] = []
+
+
 def write_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
-    """Write ``ds`` to ``path`` atomically (a temporary file renamed when complete), sealed (:func:`seal`)."""
+    """Write ``ds`` to ``path`` atomically (a temporary file renamed when complete), sealed (:func:`seal`).
+
+    The disk must hold the arrays (and :data:`~profilometry.core.files.FREE_RESERVE` more): a write
+    failing inside the HDF5 library can leave it broken (closing the file then crashes the process).
+    A failed write is an ``OSError`` naming ``path`` (an older file there is kept).
+    """
+    need = sum(np.asarray(v).nbytes for v in ds.coords.values()) + sum(np.asarray(v).nbytes for _, v in ds.data_vars.values())
+    check_free_space(path, 1.1 * need + 65536, what="its arrays")
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
-            write_h5_layout(f, ds)
+        try:
+            with library_noise_dropped_on_failure(), h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
+                write_h5_layout(f, ds)
+        except (OSError, RuntimeError) as exc:
+            code = os_errno(exc)
+            if code is None:
+                raise
+            # the library reports a failed write (its errno in its text, sometimes as a RuntimeError); its objects are
+            # kept alive (freeing them makes the library write again, and crash): the process ends without exit handlers
+            _BROKEN.append(exc)
+            end_without_exit_handlers(f"{tmp}: a write failed inside the HDF5 library")
+            raise OSError(code, os.strerror(code), str(tmp)) from None
         seal(tmp)
     return Path(path)
 
@@ -256,53 +318,126 @@ def write_dataset(path: str | os.PathLike, ds: Dataset) -> Path:
 # seals and probes: a damaged file never reaches the HDF5 library in-process
 #: Size of the user block holding the seal (bytes; HDF5 looks for its superblock at 0, 512, 1024, ...).
 USERBLOCK = 512
-_SEAL_MAGIC = b"profilometry-seal/1 sha256 "
+_SEAL_MAGIC = b"profilometry-seal/2 "
+_OLD_SEAL_MAGIC = b"profilometry-seal/1 sha256 "
+
+#: The file holding this user's seal key (32 random bytes, mode 0600), made on first use; ``PROFILOMETRY_SEAL_KEY``
+#: names another.  Without one (a read-only home), a key for this process only: its files are then read in a child later.
+SEAL_KEY_ENV = "PROFILOMETRY_SEAL_KEY"
+_KEY: list[bytes] = []
 
 
-def _digest(path: Path, start: int) -> tuple[int, str]:
+def seal_key_file() -> Path:
+    """Where this user's seal key is kept: ``$PROFILOMETRY_SEAL_KEY``, else ``$XDG_CONFIG_HOME/profilometry/seal.key``
+    (``~/.config/profilometry/seal.key``)."""
+    if os.environ.get(SEAL_KEY_ENV):
+        return Path(os.environ[SEAL_KEY_ENV])
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    return Path(base) / "profilometry" / "seal.key"
+
+
+def _read_key(p: Path) -> bytes | None:
+    """The key in ``p`` if it is this user's own, private, 32-byte file (else None: another user could forge seals)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not (hasattr(os, "getuid") and st.st_uid == os.getuid()) or st.st_mode & 0o077 or st.st_size != 32:
+            return None
+        key = os.read(fd, 32)
+        return key if len(key) == 32 else None
+    finally:
+        os.close(fd)
+
+
+def _seal_key() -> bytes:
+    """This user's seal key (:func:`seal_key_file`), made on first use; a key for this process if none can be kept."""
+    if _KEY:
+        return _KEY[0]
+    p = seal_key_file()
+    key = _read_key(p)
+    if key is None and not p.exists():
+        with contextlib.suppress(OSError):
+            p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(os.urandom(32))
+        key = _read_key(p)  # another process may have made it first: read what is there
+    _KEY.append(key if key is not None else os.urandom(32))
+    return _KEY[0]
+
+
+def _digest(path: Path, start: int) -> tuple[int, str, str]:
+    """Length, SHA-256 and keyed HMAC-SHA256 (:func:`_seal_key`) of the bytes of ``path`` from ``start``."""
     h = hashlib.sha256()
+    m = hmac.new(_seal_key(), digestmod=hashlib.sha256)
     n = 0
     with open(path, "rb") as fh:
         fh.seek(start)
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
+            m.update(chunk)
             n += len(chunk)
-    return n, h.hexdigest()
+    return n, h.hexdigest(), m.hexdigest()
 
 
 def seal(path: str | os.PathLike) -> None:
-    """Write the length and SHA-256 of a complete HDF5 file's bytes after :data:`USERBLOCK` into its user block.
+    """Write the length, SHA-256 and keyed HMAC of a complete HDF5 file's bytes after :data:`USERBLOCK` into its user block.
 
+    The SHA-256 says whether the bytes are those written (``info`` shows it to
+    anyone); the HMAC, keyed with this user's secret key (:func:`seal_key_file`),
+    says that this user's profilometry wrote them: only then is the file parsed
+    in-process.  A seal recomputed by someone else over bytes that crash the
+    HDF5 library cannot carry the HMAC, so such a file is read in a child.
     The file must have been created with ``h5py.File(path, "w", userblock_size=USERBLOCK)`` and be closed.
     """
     p = Path(path)
-    n, digest = _digest(p, USERBLOCK)
-    text = _SEAL_MAGIC + f"{n} {digest}\n".encode()
+    n, digest, mac = _digest(p, USERBLOCK)
+    text = _SEAL_MAGIC + f"{n} sha256={digest} hmac-sha256={mac}\n".encode()
     with open(p, "r+b") as fh:
         fh.write(text.ljust(USERBLOCK, b"\0"))
 
 
 def seal_state(path: str | os.PathLike) -> str:
-    """``"intact"``, ``"truncated"`` or ``"damaged"`` (a sealed file that changed), or ``"unsealed"``."""
+    """What a file's seal says.
+
+    Returns
+    -------
+    str
+        ``"intact"`` (bytes as this user's profilometry wrote them: read in-process),
+        ``"intact, sealed elsewhere"`` (bytes as written, by another user, machine or an
+        older version: read in a child process, like any other file), ``"truncated"`` or
+        ``"damaged"`` (a sealed file that changed), or ``"unsealed"``.
+    """
     p = Path(path)
     try:
         with open(p, "rb") as fh:
             head = fh.read(USERBLOCK)
     except OSError:
         return "unsealed"
-    if not head.startswith(_SEAL_MAGIC):
-        return "unsealed"
     try:
-        n_text, digest = head[len(_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+        if head.startswith(_SEAL_MAGIC):
+            n_text, d_text, m_text = head[len(_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+            digest, mac = d_text.removeprefix("sha256="), m_text.removeprefix("hmac-sha256=")
+        elif head.startswith(_OLD_SEAL_MAGIC):
+            n_text, digest = head[len(_OLD_SEAL_MAGIC):].split(b"\n", 1)[0].decode().split()
+            mac = None
+        else:
+            return "unsealed"
         n = int(n_text)
     except ValueError:
         return "damaged"
     size = p.stat().st_size - USERBLOCK
     if size < n:
         return "truncated"
-    if size != n or _digest(p, USERBLOCK) != (n, digest):
+    if size != n:
         return "damaged"
-    return "intact"
+    n_now, digest_now, mac_now = _digest(p, USERBLOCK)
+    if digest_now != digest:
+        return "damaged"
+    return "intact" if mac is not None and hmac.compare_digest(mac_now, mac) else "intact, sealed elsewhere"
 
 
 #: Seconds a child reading a file may take (plus one per 20 MB of file).  Reading an intact file of a
@@ -411,10 +546,43 @@ def _budget(p: Path) -> int:
     return int(min(available_memory(), max(16 * p.stat().st_size, 2**30)))
 
 
+def outside_storage(f: h5py.File) -> str | None:
+    """What of an open file's top-level variables lies outside it (None: nothing).
+
+    An HDF5 variable can be an *external link* to a dataset of another file,
+    keep its bytes in *external raw files* (``dataset.external``), or be a
+    *virtual dataset* mapping other files: a crafted input would then read
+    ``/etc/passwd`` (or a private file) as heights and copy it into an output.
+    An input's data is in the input; such a file is refused (issue 32).
+    Soft links to another variable of the same file are left (they point at it).
+    """
+    for name in f.keys():
+        link = f.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            return f"variable {name} is an external link to {link.filename!r}:{link.path}"
+        obj = f.get(name)
+        if isinstance(obj, h5py.Dataset):
+            if obj.external:
+                files = ", ".join(repr(os.fsdecode(e[0])) for e in obj.external[:3])
+                return f"variable {name} keeps its data in external file(s) {files}"
+            if obj.is_virtual:
+                srcs = ", ".join(sorted({repr(m.file_name) for m in obj.virtual_sources()})[:3])
+                return f"variable {name} is a virtual dataset of {srcs}"
+    return None
+
+
+def _outside_problem(p: Path, f: h5py.File) -> None:
+    """:class:`InputError` naming the file and the variable whose data lies outside it (:func:`outside_storage`)."""
+    what = outside_storage(f)
+    if what is not None:
+        raise InputError(f"{p}: {what}; refused: an input's data must be in the file itself (it could read any file)")
+
+
 def _holds_datasets(p: Path) -> bool:
     try:
         with h5py.File(p, "r") as f:
-            return len(f.keys()) > 0 and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f)
+            return (len(f.keys()) > 0 and outside_storage(f) is None
+                    and all(isinstance(f[k], h5py.Dataset) and f[k].shape is not None for k in f))
     except (OSError, ValueError, KeyError, RuntimeError):
         return False
 
@@ -498,6 +666,7 @@ def _load(p: Path) -> Dataset:
     name = None
     try:
         with f:
+            _outside_problem(p, f)  # before any of its data is read
             ds = Dataset(attrs={k: attr_value(v) for k, v in f.attrs.items()})
             budget = _budget(p)
             items = [(n, obj) for n, obj in f.items() if isinstance(obj, h5py.Dataset)]
@@ -596,8 +765,8 @@ def check_layout(ds: Dataset, path: str | os.PathLike, *, coords: dict[str, str]
         if v.shape != want:
             shape = lambda t: "x".join(map(str, t)) or "scalar"  # noqa: E731
             raise InputError(f"{p}: {name} has shape {shape(v.shape)}, expected {shape(want)} ({', '.join(dims)})")
-        if v.dtype.kind not in "iufb":
-            raise InputError(f"{p}: {name} must hold numbers, got {v.dtype}")
+        if v.dtype.kind not in "iuf":  # a boolean h (true/false) is not heights
+            raise InputError(f"{p}: {name} must hold numbers, got {'booleans' if v.dtype.kind == 'b' else v.dtype}")
         if name in finite and v.dtype.kind == "f" and np.isinf(v).any():
             raise InputError(f"{p}: {name} holds infinite values")
 
@@ -606,6 +775,10 @@ def check_layout(ds: Dataset, path: str | os.PathLike, *, coords: dict[str, str]
 # the resumable sink: rows along an extendable first dimension, renamed into place when complete
 #: the partial file's attribute counting the rows completely written (a crash in the middle of a write leaves fewer)
 ROWS_ATTR = "rows_written"
+
+
+#: HDF5 files left open after a failed write (closing them would crash the process: :meth:`PartialWriter._abandon`).
+_ABANDONED: list = []
 
 
 class PartialWriter:
@@ -710,6 +883,7 @@ class PartialWriter:
         attrs[self.fingerprint_attr] = self.fingerprint
         ds = Dataset(coords=ds.coords, data_vars=ds.data_vars, attrs=attrs, var_attrs=ds.var_attrs)
         self.partial.unlink(missing_ok=True)
+        check_free_space(self.path, 0, what="a new file")  # never open an HDF5 file on a full disk (see :meth:`_extend`)
         f = h5py.File(self.partial, "w", userblock_size=USERBLOCK)
         write_h5_layout(f, ds, chunked={self.rows_dim})
         f.attrs[ROWS_ATTR] = 0
@@ -722,20 +896,66 @@ class PartialWriter:
         return int(self._f[self.rows_dim].shape[0]) if self._f is not None else 0
 
     def _extend(self, columns) -> None:
-        """Append rows: ``columns`` is ``[(name, array of k rows), ...]``, one for every variable along :attr:`rows_dim`; flushed to disk."""
+        """Append rows: ``columns`` is ``[(name, array of k rows), ...]``, one for every variable along :attr:`rows_dim`; flushed to disk.
+
+        Raises
+        ------
+        InputError
+            The disk has no room for the rows (checked before writing: a write failing inside the HDF5
+            library can crash the process when the file is closed), or a write failed all the same (a disk
+            filled by another process meanwhile); the rows written before are kept for a resume.
+        """
         f = self._f
         n = f[self.rows_dim].shape[0]
-        k = None
+        k = max((len(arr) for _, arr in columns), default=0)
+        need = 2 * sum(np.asarray(arr).nbytes for _, arr in columns)
+        try:
+            check_free_space(self.partial, need, what=f"{k} more rows")
+        except InputError as exc:
+            raise InputError(f"{self.path}: {str(exc).split(': ', 1)[1]}: the {n} rows written are kept in {self.partial.name} "
+                             "(free some space, then run again with --resume)") from None
+        opened = []  # kept open after a failed write: releasing them makes the library write (and fail) again
+        try:
+            with library_noise_dropped_on_failure():
+                self._write_columns(f, columns, opened, n, k)
+        except (OSError, RuntimeError) as exc:
+            self._rows = []
+            _ABANDONED.extend([*opened, exc])
+            self._abandon()
+            code = os_errno(exc)
+            why = os.strerror(code) if code else "cannot write the file"
+            raise InputError(f"{self.path}: {why} while writing rows {n} to {n + k - 1}; the rows before are kept in "
+                             f"{self.partial.name} for --resume") from None
+
+    @staticmethod
+    def _write_columns(f, columns, opened: list, n: int, k: int) -> None:
+        """Write ``k`` rows after the ``n`` there (each opened dataset appended to ``opened``), then flush."""
         for name, arr in columns:
             if name not in f:  # a partial file of an older version, resumed
                 continue
-            k = len(arr)
             d = f[name]
+            opened.append(d)
             d.resize(n + k, axis=0)
             d[n:] = arr
         if k:
             f.attrs[ROWS_ATTR] = n + k  # the rows are complete: a resume keeps them
         f.flush()
+
+    def _abandon(self) -> None:
+        """Drop the HDF5 file after a failed write, never closing it.
+
+        A write failing inside the HDF5 library (a disk filled by another process
+        after :func:`~profilometry.core.files.check_free_space`) leaves it in a state
+        where closing the file, now or at exit, crashes the process (SIGSEGV).  The
+        file stays open, and the command line ends the process without the
+        library's exit handlers (:func:`~profilometry.core.files.end_without_exit_handlers`);
+        the partial file holds the rows of every complete write, checked in a child
+        process when resumed.
+        """
+        f, self._f = self._f, None
+        if f is not None:
+            _ABANDONED.append(f)
+        end_without_exit_handlers(f"{self.partial}: a write failed inside the HDF5 library")
 
     def put(self, row) -> None:
         """Take one row; written with the next ``chunk - 1`` (or by :meth:`flush`, :meth:`close`, :meth:`finish`)."""
@@ -765,8 +985,15 @@ class PartialWriter:
             try:
                 self.flush()
             finally:
-                self._f.close()
-                self._f = None
+                if self._f is not None:
+                    try:
+                        self._f.close()
+                        self._f = None
+                    except (OSError, RuntimeError) as exc:
+                        self._abandon()
+                        code = os_errno(exc)
+                        raise InputError(f"{self.path}: {os.strerror(code) if code else 'cannot write the file'} while "
+                                         f"closing {self.partial.name}") from None
 
     def close(self) -> None:
         """Write the rows held, close the partial file (kept for ``resume``); the output's lock is released."""

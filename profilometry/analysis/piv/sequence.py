@@ -17,7 +17,7 @@ import numpy as np
 from profilometry.analysis.piv.heights import HeightGrid
 from profilometry.analysis.piv.images import blade_mask, grey_for_piv, laser_line_mask
 from profilometry.analysis.piv.pair import piv_pair
-from profilometry.analysis.piv.world import SurfaceVelocity, default_world_grid, window_footprint_mm, world_velocity
+from profilometry.analysis.piv.world import SurfaceVelocity, check_grid, default_world_grid, window_footprint_mm, world_velocity
 from profilometry.core.errors import InputError
 from profilometry.core.files import progress
 
@@ -155,6 +155,9 @@ class PairVelocity:
         if self.grid is None:
             dx, dy = default_world_grid(field, self.camera, hg, step_mm=self.step_mm)
             step = float(dx[1] - dx[0]) if len(dx) > 1 else float(self.step_mm or 5.0)
+            xr = self.x_range if self.x_range is not None else (dx[0], dx[-1])
+            yr = self.y_range if self.y_range is not None else (dy[0], dy[-1])
+            check_grid(xr, yr, step, "x_range" if self.x_range is not None else "y_range")
             if self.x_range is not None:
                 dx = np.arange(self.x_range[0], self.x_range[1] + 1e-9, step)
             if self.y_range is not None:
