@@ -214,17 +214,11 @@ class _Processes(_Threads):
 
     def shutdown(self, cancel: bool = False) -> None:
         super().shutdown(cancel)
-        if not self._ready.is_set():
-            # a clip shorter than the pool's start: do not wait for it
-            threading.Thread(target=self._shutdown_when_started, daemon=True).start()
-            return
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=cancel)
-
-    def _shutdown_when_started(self) -> None:
+        # a clip shorter than the pool's start (or a failure before it) still waits for the workers to have started: a
+        # process that ends while they boot leaves them unpickling semaphores that are gone (a traceback on stderr)
         self._starter.join()
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool.shutdown(wait=True, cancel_futures=cancel or not self.ready)
 
 
 def start_workers_early(workers: int, n_frames: int | None, parallel: str = "auto") -> bool:

@@ -13,6 +13,7 @@ import numpy as np
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import software_string, utc_now
 from profilometry.core.types import ProfileSet
+from profilometry.io.experiment import LENGTH_MM
 from profilometry.io.h5 import (
     Dataset,
     PartialWriter,
@@ -88,7 +89,9 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
     increasing; ``h`` of shape (time, x) and ``y`` of shape (time,) present,
     without infinite values (NaN is "not seen"); ``amplitude`` of shape
     (time, x) if present (NaN when absent); ``h_std_stat``, ``h_std_sys`` of
-    shape (time, x) if present (None when absent).
+    shape (time, x) if present (None when absent); heights and positions within
+    :data:`~profilometry.io.experiment.LENGTH_MM` and standard deviations not
+    negative (a flipped byte makes a finite 1e38).
     """
     ds = read_dataset(path, expect_format=PROFILES_FORMAT, what="profiles file")
     check_layout(ds, path, coords={"x": "increasing", "time": "increasing"},
@@ -97,6 +100,14 @@ def read_profiles(path: str | os.PathLike) -> ProfileSet:
     if len(ds["x"]) < 2:
         raise InputError(f"{path}: x has {len(ds['x'])} point(s); a profile needs at least 2")
     h = np.asarray(ds["h"], dtype=np.float64)
+    for name in ("h", "y", "x"):
+        v = np.asarray(ds[name], dtype=np.float64)
+        if np.nanmax(np.abs(v), initial=0.0) > LENGTH_MM:
+            raise InputError(f"{path}: {name} holds {np.nanmax(np.abs(v)):.3g} mm, beyond any lab's table ({LENGTH_MM:g} mm): "
+                             "the file is damaged")
+    for name in STD_VARIABLES:
+        if name in ds and np.nanmin(np.asarray(ds[name], dtype=np.float64), initial=0.0) < 0:
+            raise InputError(f"{path}: {name} holds a negative standard deviation: the file is damaged")
     amplitude = ds["amplitude"] if "amplitude" in ds else np.full(h.shape, np.nan, dtype=np.float32)
     return ProfileSet(np.asarray(ds["x"], dtype=np.float64), np.asarray(ds["time"], dtype=np.float64), h,
                       np.asarray(ds["y"], dtype=np.float64), amplitude, dict(ds.attrs),
