@@ -1,6 +1,6 @@
-"""Benchmark: a figure-12-sized planar bulldozer run, timed against two baselines.
+"""Benchmark: a figure-15-sized planar bulldozer run, timed against two baselines.
 
-The run of the paper's figure 12: H(y, 0) = exp(-y^2/10) + 1e-4 on
+The run of the paper's figure 15: H(y, 0) = exp(-y^2/10) + 1e-4 on
 -60 < y < 60, up to t = 1e3 mu/|U_b|, ten snapshots equally spaced in t^2.
 
 * ``implicit (sparse Jacobian)``: :func:`models.lateral.solve` (SciPy BDF with
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fine", action="store_true", help="also run the 4x finer grid (slow baselines)")
     args = ap.parse_args(argv)
     sizes = [480, 1920] if args.fine else [480]
-    print(f"figure-12 run: Gaussian exp(-y^2/10) + 1e-4, t <= {T_END:g} mu/|U_b|, best of {args.repeat}")
+    print(f"figure-15 run: Gaussian exp(-y^2/10) + 1e-4, t <= {T_END:g} mu/|U_b|, best of {args.repeat}")
     for n in sizes:
         grid = Grid.uniform(-60.0, 60.0, n)
         rows = []

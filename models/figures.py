@@ -97,10 +97,24 @@ def planar_figure_run(*, t_end: float = 1e3, n_snapshots: int = 10, half_width: 
     return solve(planar_equation(), grid, np.exp(-grid.centers**2 / 10), t)
 
 
-def rotating_figure_run(*, t_end: float = 50.0, n_snapshots: int = 20, y0: float = 1.0, width: float = 0.5,
-                        length: float = 40.0, cells: int = 1200) -> LateralSolution:
-    """The run of figure 16: a parabolic mound (int H^2 = 1, centred at y0), delta = 0, snapshots equally spaced in t^2."""
-    grid = Grid.uniform(0.0, length, cells)
+def rotating_figure_run(*, t_end: float = 500.0, n_snapshots: int = 20, y0: float = 1.0, width: float = 0.5,
+                        length: float | None = None, fine: float = 0.02, stretch: float = 1.01) -> LateralSolution:
+    """The run of figure 16: a parabolic mound (int H^2 = 1, centred at y0), delta = 0, twenty snapshots equally spaced
+    in t^2 up to t = 500 mu/Omega (the paper's caption).
+
+    The grid follows the dune: cells of ``fine`` (y0 units) over the mound, then each ``stretch`` times the last out to
+    ``length`` (default 1.3 times the similarity solution's y+ at ``t_end``: 193 y0 at t = 500), some 560 cells where a
+    uniform grid of the initial resolution would need 10^4.
+    """
+    if length is None:
+        length = 1.3 * float(_sim.rotating_extent(t_end, volume=0.5, mu=1.0, omega=1.0))
+    y_fine = y0 + 2.0 * width
+    edges = list(np.arange(0.0, y_fine, fine))
+    dy = fine
+    while edges[-1] < length:
+        edges.append(edges[-1] + dy)
+        dy *= stretch
+    grid = Grid(np.asarray(edges))
     t = np.sqrt(np.linspace(0.0, t_end**2, n_snapshots + 1))
     return solve(rotating_equation(0.0), grid, _initial.parabola(grid.centers, volume=0.5, mu=1.0, y0=y0, width=width), t)
 
@@ -231,7 +245,7 @@ def figure_mu_i_fit(path: str | os.PathLike, curves, fit, *, labels=None, compar
         s, mean, std = np.asarray(mc.s), np.asarray(mc.mean), np.asarray(mc.std)
         ax.fill_between(s, mean - std, mean + std, color="0.85", label="measured ± std")
         ax.plot(s, mean, "k-", lw=1.2, label="measured")
-        ax.plot(s, fit.model[k], "r-", lw=1.2, label="fitted μ(I) model")
+        ax.plot(fit.model_s[k], fit.model[k], "r-", lw=1.2, label="fitted μ(I) model")
         if compare is not None:
             ax.plot(s, master_model(s, H_mm=float(fit.H_mm[k]), speed_mm_s=float(fit.speed_mm_s[k]), d_mm=fit.d_mm, b_mm=fit.b_mm,
                                     **compare), "b--", lw=1, label="μ1 = {mu1_deg:g}°, μ2 = {mu2_deg:g}°, I0 = {I0:g}".format(**compare))
@@ -244,9 +258,9 @@ def figure_mu_i_fit(path: str | os.PathLike, curves, fit, *, labels=None, compar
         ax.set_visible(False)
     axes[0, 0].set_ylabel("h / H")
     axes[0, 0].legend(fontsize=7)
-    i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} (held)"
-    fig.suptitle(f"μ(I) fitted to {n} master curves (b = {fit.b_mm:g} mm, d = {fit.d_mm:g} mm): μ1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g}°, "
-                 f"μ2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g}°, {i0}; χ²/dof = {fit.chi2_reduced:.2f}", fontsize=9)
+    text = fit.text().replace("mu1", "μ1").replace("mu2", "μ2").replace(" deg", "°")
+    fig.suptitle(f"μ(I) fitted to {n} master curves (b = {fit.b_mm:g} mm, d = {fit.d_mm:g} mm): {text}; χ²/dof = {fit.chi2_reduced:.2f}",
+                 fontsize=9, wrap=True)
     fig.tight_layout()
     return _save(fig, path)
 

@@ -24,12 +24,13 @@ unless the cells are much finer than the measurement uncertainty.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from models import initial as _initial
+from models.estimate import fit_parameter
 from models.lateral import rotating_model
 from models.perpendicular import inertia_number, perpendicular_profile
 from profilometry.core.errors import InputError
@@ -57,6 +58,11 @@ class FitResult:
         Number of residuals used.
     model : LateralSet
         The best model, at the times of the data used.
+    parameters : dict of str to models.estimate.FitParameter
+        ``"mu"`` and (when fitted) ``"delta_mm"`` with whether the data
+        determine them (a value on its bound, or with an error larger than
+        its range, is undetermined): what the reports show.  The fields above
+        are the solver's raw values.
     """
 
     mu: float
@@ -67,6 +73,17 @@ class FitResult:
     chi2_reduced: float
     n_points: int
     model: LateralSet = field(repr=False)
+    parameters: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """The ``fit.json`` mapping: ``mu``, ``mu_err``, ``delta_mm``, ``delta_err_mm`` (None where undetermined), each with
+        its ``*_undetermined`` reason (None: determined), ``delta_held``, ``chi2_reduced``, ``n_points``."""
+        out = self.parameters["mu"].as_dict("mu", "mu_err")
+        if "delta_mm" in self.parameters:
+            out.update(self.parameters["delta_mm"].as_dict("delta_mm", "delta_err_mm"), delta_held=False)
+        else:
+            out.update(delta_mm=self.delta_mm, delta_err_mm=None, delta_mm_undetermined=None, delta_held=True)
+        return {**out, "chi2_reduced": self.chi2_reduced, "n_points": self.n_points}
 
 
 def _tracks(lat: LateralSet, t_min: float):
@@ -204,20 +221,46 @@ def fit_rotating(
     lo = [mu_lo, 0.0] if fit_delta else [mu_lo]
     hi = [10.0, 0.5 * y0_mm] if fit_delta else [10.0]
     res = least_squares(residuals, p0, bounds=(lo, hi), diff_step=1e-2, x_scale="jac", xtol=1e-4, ftol=1e-6)
-    J = res.jac
     dof = max(n_pts - k_par, 1)
     chi2 = float(np.sum(res.fun**2) / dof)
-    try:
-        cov = np.linalg.inv(J.T @ J) * chi2
-    except np.linalg.LinAlgError:
-        cov = np.full((k_par, k_par), np.nan)
+    active = _at_bounds(res, lo, hi)
+    cov = _covariance(res.jac, chi2, free=active == 0)
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    pars = {"mu": fit_parameter("mu", res.x[0], err[0], lo[0], hi[0], active=active[0])}
+    if fit_delta:
+        pars["delta_mm"] = fit_parameter("delta_mm", res.x[1], err[1], lo[1], hi[1], unit="mm", active=active[1])
     return FitResult(
         mu=float(res.x[0]), mu_err=float(err[0]),
         delta_mm=float(res.x[1]) if fit_delta else float(delta_mm),
         delta_err_mm=float(err[1]) if fit_delta else math.nan,
-        covariance=cov, chi2_reduced=chi2, n_points=n_pts, model=model_for(res.x),
+        covariance=cov, chi2_reduced=chi2, n_points=n_pts, model=model_for(res.x), parameters=pars,
     )
+
+
+def _at_bounds(res, lo, hi) -> np.ndarray:
+    """-1 / +1 where the solution sits on its lower / upper bound (the solver's flag, or within 1e-9 of the range), else 0."""
+    x, lo, hi = np.asarray(res.x, float), np.asarray(lo, float), np.asarray(hi, float)
+    tol = 1e-9 * (hi - lo)
+    flag = np.asarray(getattr(res, "active_mask", np.zeros(x.size)), dtype=int).copy()
+    flag[(flag == 0) & (x - lo <= tol)] = -1
+    flag[(flag == 0) & (hi - x <= tol)] = 1
+    return flag
+
+
+def _covariance(J, scale: float, *, free) -> np.ndarray:
+    """(J^T J)^-1 * scale over the free parameters; NaN rows and columns for those held on a bound (or all when singular)."""
+    free = np.asarray(free, dtype=bool)
+    k = J.shape[1]
+    cov = np.full((k, k), np.nan)
+    if not free.any():
+        return cov
+    Jf = np.asarray(J)[:, free]
+    try:
+        sub = np.linalg.inv(Jf.T @ Jf) * scale
+    except np.linalg.LinAlgError:
+        return cov
+    cov[np.ix_(free, free)] = sub
+    return cov
 
 
 # --------------------------------------------------------------------------------------------
@@ -262,6 +305,21 @@ class MuIFit:
     correlation_points : float
         Integrated autocorrelation length of the normalised residuals along s,
         in points: the covariance is multiplied by it (1 for independent points).
+    model_s : list of ndarray of shape (ns,)
+        The s grid of each curve's ``model`` (its finite points: a measured
+        curve has none in the blind zone beside the blade).
+    parameters : dict of str to models.estimate.FitParameter
+        ``"mu1_deg"``, ``"mu2_deg"`` and (when fitted) ``"I0"`` with whether the
+        curves determine them: what the reports show (the fields above are
+        the solver's raw values; mu2 on its bound mu1 is mu2 = mu1).
+    froude_scan : list of dict
+        With ``scan_froude``: the fit repeated on the curves up to each
+        Froude number in turn (``froude_max``, ``n_curves`` and the
+        :meth:`reported` values).
+    determined_from_froude : dict of str to float or None
+        With ``scan_froude``: for each parameter, the smallest largest Froude
+        number of the pooled curves from which it is determined and stays so
+        as curves of higher Fr join (None: not determined by all the curves).
     """
 
     mu1_deg: float
@@ -286,17 +344,38 @@ class MuIFit:
     depth_scale: np.ndarray | None = None
     depth_scale_err: np.ndarray | None = None
     correlation_points: float = 1.0
+    model_s: list = field(repr=False, default_factory=list)
+    parameters: dict = field(default_factory=dict)
+    froude_scan: list = field(default_factory=list)
+    determined_from_froude: dict = field(default_factory=dict)
+
+    def reported(self) -> dict:
+        """``mu1_deg``, ``mu1_err_deg``, ``mu2_deg``, ``mu2_err_deg``, ``I0``, ``I0_err``, each with its ``*_undetermined``
+        reason: None where the curves do not determine it (I0 held: its value, no error, no reason)."""
+        out = {**self.parameters["mu1_deg"].as_dict("mu1_deg", "mu1_err_deg"),
+               **self.parameters["mu2_deg"].as_dict("mu2_deg", "mu2_err_deg")}
+        if "I0" in self.parameters:
+            out.update(self.parameters["I0"].as_dict("I0", "I0_err"))
+        else:
+            out.update(I0=self.I0, I0_err=None, I0_undetermined=None)
+        return out
+
+    def text(self) -> str:
+        """``"mu1 = 21.00 ± 0.024 deg, mu2 = undetermined (on its lower bound mu1), I0 = 0.3 held"``."""
+        p = self.parameters
+        i0 = f"I0 = {p['I0'].text('.3g')}" if "I0" in p else f"I0 = {self.I0:g} held"
+        return f"mu1 = {p['mu1_deg'].text('.2f')}, mu2 = {p['mu2_deg'].text('.2f')}, {i0}"
 
     def as_dict(self) -> dict:
-        """JSON-ready numbers (no model curves)."""
-        return {"mu1_deg": self.mu1_deg, "mu1_err_deg": self.mu1_err_deg, "mu2_deg": self.mu2_deg, "mu2_err_deg": self.mu2_err_deg,
-                "I0": self.I0, "I0_err": self.I0_err, "fit_I0": self.fit_I0, "covariance": self.covariance.tolist(),
+        """JSON-ready numbers (no model curves); values the curves do not determine are None with the reason."""
+        return {**self.reported(), "fit_I0": self.fit_I0, "covariance": self.covariance.tolist(),
                 "chi2_reduced": self.chi2_reduced, "n_points": self.n_points, "b_mm": self.b_mm, "d_mm": self.d_mm,
                 "H_mm": self.H_mm.tolist(), "speed_mm_s": self.speed_mm_s.tolist(), "froude": self.froude.tolist(),
                 "dmu_dI": self.dmu_dI, "dmu_dI_err": self.dmu_dI_err, "I_max": self.I_max,
                 "depth_scale": None if self.depth_scale is None else self.depth_scale.tolist(),
                 "depth_scale_err": None if self.depth_scale_err is None else self.depth_scale_err.tolist(),
-                "correlation_points": self.correlation_points}
+                "correlation_points": self.correlation_points, "froude_scan": self.froude_scan,
+                "determined_from_froude": self.determined_from_froude}
 
 
 #: Depth (over H) down to which :func:`master_model` follows a layer-less skirt.
@@ -364,6 +443,7 @@ def fit_mu_i(
     speeds_mm_s=None,
     sigma_floor: float = 0.005,
     g_mm_s2: float = G_MM_S2,
+    scan_froude: bool = False,
 ) -> MuIFit:
     """Fit mu1, mu2 (and I0) of the perpendicular model (B.10) to master curves at several Froude numbers.
 
@@ -420,10 +500,22 @@ def fit_mu_i(
         |U_b| of each curve (overrides what the curves say).
     sigma_floor : float
         Smallest uncertainty of a point of h/H.
+    scan_froude : bool
+        Repeat the fit on the curves pooled from the lowest Froude number up
+        to each in turn, and say from which Fr each parameter is determined
+        (``froude_scan``, ``determined_from_froude``; one more fit per curve).
 
     Returns
     -------
     MuIFit
+        Its ``parameters`` say which of mu1, mu2 (I0) the curves determine
+        (:mod:`models.estimate`): a value on its bound, with an error larger
+        than its range, or whose bound the data do not exclude (the scaled
+        chi-square rises by less than 1 with the parameter held at the bound
+        and the others refitted: mu2 at mu1 or at mu1 + 60 deg, I0 at 1e-4 or
+        1e2) is undetermined, and I0 whenever mu2 is (I0 is where the law
+        turns from mu1 to mu2).  The covariance of the others is that of the
+        fit with those on a bound held there.
     """
     curves = list(curves)
     if not curves:
@@ -468,41 +560,126 @@ def fit_mu_i(
     p0 = [mu1_start_deg, mu2_start_deg - mu1_start_deg] + ([math.log(I0)] if fit_I0 else []) + [0.0] * n_depth
     lo = [0.5, 0.0] + ([math.log(1e-4)] if fit_I0 else []) + [math.log(0.8)] * n_depth
     hi = [85.0, 60.0] + ([math.log(1e2)] if fit_I0 else []) + [math.log(1.25)] * n_depth
-    p0 = np.clip(p0, np.array(lo) + 1e-6, np.array(hi) - 1e-6)
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    p0 = np.clip(p0, lo + 1e-6, hi - 1e-6)
     res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", diff_step=1e-4, xtol=1e-10, ftol=1e-10)
     dof = max(n_pts - k_par - n_depth, 1)
     chi2 = float(np.sum(res.fun**2) / dof)
     # the residuals' correlation length along s (points), averaged over the curves by their points
     bounds = np.cumsum([0] + [len(d[0]) for d in data])
     tau = float(sum(_correlation_length(res.fun[a:b]) * (b - a) for a, b in zip(bounds[:-1], bounds[1:])) / max(n_pts, 1))
-    try:
-        cov_full = np.linalg.inv(res.jac.T @ res.jac) * chi2 * tau
-    except np.linalg.LinAlgError:
-        cov_full = np.full((k_par + n_depth, k_par + n_depth), np.nan)
+    active = _at_bounds(res, lo, hi)
+    cov_full = _covariance(res.jac, chi2 * tau, free=active == 0)
     cov_p = cov_full[:k_par, :k_par]
+    # does the chi-square exclude the bounds of mu2 - mu1 (and ln I0)? (scaled as the covariance is)
+    s_opt = float(np.sum(res.fun**2))
+    prof = {i: tuple(None if active[i] == side else _profile(residuals, res.x, i, b, lo, hi, s_opt, chi2 * tau)
+                     for side, b in ((-1, lo[i]), (1, hi[i]))) for i in range(1, k_par)}
     mu1, mu2, i0, scale = unpack(res.x)
     # (mu1, mu2 - mu1, ln I0) -> (mu1, mu2, I0)
     T = np.eye(k_par)
     T[1, 0] = 1.0
     if fit_I0:
         T[2, 2] = i0
-    cov = T @ cov_p @ T.T
+    held = ~np.isfinite(np.diag(cov_p))  # on a bound: held there, no variance of its own
+    cov = T @ np.where(np.isfinite(cov_p), cov_p, 0.0) @ T.T
+    cov[held, :] = cov[:, held] = np.nan
     err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if held.any() and np.isfinite(err[0]) and err[0] > 0:
+        # mu2 held at mu1: mu1 then also takes up the rate dependence that mu2 could carry; its error is the profile's
+        # (the others, mu2 included, refitted within their bounds), not the one given mu2 = mu1
+        err[0] = max(err[0], _profile_error(residuals, res.x, 0, err[0], lo, hi, s_opt, chi2 * tau))
     scale_err = scale * np.sqrt(np.clip(np.diag(cov_full)[k_par:], 0.0, None)) if fit_depth else None
     t1, t2, rad = math.tan(math.radians(mu1)), math.tan(math.radians(mu2)), math.pi / 180.0
     slope = (t2 - t1) / i0
     grad = np.array([-(1 + t1**2) * rad / i0, (1 + t2**2) * rad / i0] + ([-slope / i0] if fit_I0 else []))
-    slope_err = float(math.sqrt(max(float(grad @ cov @ grad), 0.0))) if np.all(np.isfinite(cov)) else math.nan
+    # a parameter held on its bound adds no variance: the slope's error is the one given it (the slope is what the curves tell)
+    cov0 = np.where(np.isfinite(cov), cov, 0.0)
+    slope_err = float(math.sqrt(max(float(grad @ cov0 @ grad), 0.0))) if np.isfinite(cov0).all() and not held.all() else math.nan
     i_max = 0.0
     for h, u in zip(H * scale, U, strict=True):
-        lo = SKIRT_FLOOR * h if b_mm == 0 else 0.0
-        hh = np.linspace(lo, h, 2001)
+        h_lo = SKIRT_FLOOR * h if b_mm == 0 else 0.0
+        hh = np.linspace(h_lo, h, 2001)
         i_max = max(i_max, float(np.max(inertia_number(hh, speed=u, b=b_mm, d=d_mm, g=g_mm_s2))))
-    return MuIFit(mu1_deg=mu1, mu1_err_deg=float(err[0]), mu2_deg=mu2, mu2_err_deg=float(err[1]), I0=i0,
-                  I0_err=float(err[2]) if fit_I0 else math.nan, covariance=cov, chi2_reduced=chi2, n_points=n_pts,
-                  b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=U / np.sqrt(g_mm_s2 * H),
-                  model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max,
-                  depth_scale=scale if fit_depth else None, depth_scale_err=scale_err, correlation_points=tau)
+    pars = {"mu1_deg": fit_parameter("mu1_deg", mu1, err[0], lo[0], hi[0], unit="deg", active=active[0]),
+            "mu2_deg": fit_parameter("mu2_deg", mu2, err[1], mu1 + lo[1], mu1 + hi[1], unit="deg", active=active[1], profile=prof[1],
+                                     lo_text="mu1", hi_text=f"mu1 + {hi[1]:g} deg")}
+    if fit_I0:
+        pars["I0"] = fit_parameter("I0", i0, err[2], math.exp(lo[2]), math.exp(hi[2]), active=active[2], profile=prof[2])
+        if not pars["mu2_deg"].determined and pars["I0"].determined:
+            # I0 is where the law turns from mu1 to mu2: without mu2 it is only the other half of the slope (tan mu2 - tan mu1) / I0
+            pars["I0"] = replace(pars["I0"], reason="not separable from mu2, which is undetermined: the curves give the slope of "
+                                                    "the law at I = 0 only")
+    fit = MuIFit(mu1_deg=mu1, mu1_err_deg=float(err[0]), mu2_deg=mu2, mu2_err_deg=float(err[1]), I0=i0,
+                 I0_err=float(err[2]) if fit_I0 else math.nan, covariance=cov, chi2_reduced=chi2, n_points=n_pts,
+                 b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=U / np.sqrt(g_mm_s2 * H),
+                 model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max,
+                 depth_scale=scale if fit_depth else None, depth_scale_err=scale_err, correlation_points=tau,
+                 model_s=[d[0] for d in data], parameters=pars)
+    if scan_froude:
+        kw = dict(d_mm=d_mm, b_mm=b_mm, mu1_start_deg=mu1_start_deg, mu2_start_deg=mu2_start_deg, I0=I0, fit_I0=fit_I0,
+                  fit_depth=fit_depth, sigma_floor=sigma_floor, g_mm_s2=g_mm_s2)
+        _scan_froude(fit, curves, None if speeds_mm_s is None else list(speeds_mm_s), kw)
+    return fit
+
+
+def _profile(residuals, x, i: int, value: float, lo, hi, s_opt: float, scale: float) -> float:
+    """Increase of the scaled chi-square with parameter ``i`` held at ``value`` and the others refitted (>= 0)."""
+    keep = np.arange(x.size) != i
+
+    def held(q):
+        p = np.array(x, dtype=float)
+        p[keep], p[i] = q, value
+        return residuals(p)
+
+    q0 = np.clip(x[keep], lo[keep] + 1e-6, hi[keep] - 1e-6)
+    res = least_squares(held, q0, bounds=(lo[keep], hi[keep]), x_scale="jac", diff_step=1e-4, xtol=1e-8, ftol=1e-8)
+    return max(float(np.sum(res.fun**2)) - s_opt, 0.0) / scale
+
+
+def _profile_error(residuals, x, i: int, err0: float, lo, hi, s_opt: float, scale: float) -> float:
+    """The standard error of parameter ``i`` from its profile: the larger distance, either side, at which the scaled
+    chi-square (the others refitted) has risen by 1, searched in steps doubling from ``err0``; a side whose bound comes
+    first gives the distance to that bound."""
+    out = 0.0
+    for side, bound in ((-1.0, lo[i]), (1.0, hi[i])):
+        d0 = r0 = 0.0
+        sigma = abs(bound - x[i])
+        for k in (1.0, 2.0, 4.0, 8.0, 16.0):
+            v = x[i] + side * k * err0
+            at_bound = side * (v - bound) >= 0
+            v = bound if at_bound else v
+            d, r = abs(v - x[i]), math.sqrt(_profile(residuals, x, i, v, lo, hi, s_opt, scale))
+            if r >= 1.0:
+                sigma = d0 + (1.0 - r0) * (d - d0) / (r - r0)
+                break
+            if at_bound:
+                break
+            d0, r0 = d, r
+        else:
+            sigma = d0
+        out = max(out, sigma)
+    return out
+
+
+def _scan_froude(fit: MuIFit, curves, speeds, kw) -> None:
+    """Fill ``fit.froude_scan`` and ``fit.determined_from_froude``: the fit on the curves up to each Froude number in turn."""
+    order = np.argsort(fit.froude, kind="stable")
+    scan = []
+    for k in range(1, len(order) + 1):
+        sub = fit if k == len(order) else fit_mu_i(
+            [curves[j] for j in order[:k]], speeds_mm_s=None if speeds is None else [speeds[j] for j in order[:k]], **kw)
+        row = {"froude_max": float(fit.froude[order[k - 1]]), "n_curves": k, **sub.reported()}
+        scan.append((row, {n: p.determined for n, p in sub.parameters.items()}))
+    fit.froude_scan = [row for row, _ in scan]
+    fit.determined_from_froude = {}
+    for name in fit.parameters:
+        since = None
+        for row, det in reversed(scan):
+            if not det[name]:
+                break
+            since = row["froude_max"]
+        fit.determined_from_froude[name] = since
 
 
 def _correlation_length(r) -> float:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models.dem.analysis import PAPER_SPREAD, power_law_fit
 from models.dem.params import PAPER_NX, PAPER_SPREAD_PARTICLES
 from profilometry.core.files import save_figure
 
@@ -152,6 +153,34 @@ def flow_figure(datasets: list, path: str | os.PathLike) -> Path:
     return _save(plt, fig, path)
 
 
+def _mass_inset(ins, t: np.ndarray, mw: np.ndarray, a) -> None:
+    """The wedge mass M_w(t) of a spreading run, normalised where it is defined, against the paper's exponent for its kind.
+
+    M_w counts the grains moving with the blade; in the collapse of the first tens of time units it exceeds the
+    number of grains, so it is normalised by its power-law fit (:func:`models.dem.analysis.power_law_fit`) over the
+    window of the paper's fits (t > ``joint_t_min``, 50) at the start of that window.  The paper's exponent is -0.14
+    with a layer (its figure 23a); without one the mass is constant (the powers of H, Y and X sum to -0.04).
+    """
+    t_fit = float(a.get("joint_t_min", 50.0))
+    ok = np.isfinite(mw) & (t > 0) & (mw > 0)
+    late = ok & (t > t_fit)
+    A, p = power_law_fit(t[late], mw[late]) if late.sum() >= 2 else (np.nan, np.nan)
+    ref = A * t_fit**p if np.isfinite(A) and np.isfinite(p) else (float(np.median(mw[late])) if late.any() else np.nan)
+    if not np.isfinite(ref) or ref <= 0:
+        return
+    ins.loglog(t[ok & ~late], mw[ok & ~late] / ref, ".", color="0.6", ms=2)
+    ins.loglog(t[late], mw[late] / ref, "k.", ms=2)
+    if np.isfinite(p):
+        ins.loglog(t[late], A * t[late] ** p / ref, "r-", lw=0.8)
+    if a.get("layer"):
+        paper = f"paper, with a layer: {PAPER_SPREAD['p_M_layer']:g}"
+    else:
+        s = PAPER_SPREAD["p_Y_nolayer"] + 2 * PAPER_SPREAD["p_X_nolayer"]
+        paper = f"paper, no layer: constant (powers of H, Y, X sum to {s:.2f})"
+    ins.set_title(f"M_w / M_w(t = {t_fit:g}), fit over t > {t_fit:g}: p = {p:.2f}\n{paper}", fontsize=5.5)
+    ins.tick_params(labelsize=5)
+
+
 def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
     """Lateral spreading (paper, figures 22-23) -> PNG.
 
@@ -213,13 +242,7 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
             ax[1, 0].loglog(tj - tv, vj, "--", color="grey", lw=1,
                             label=f"joint fit (1 + t/t0)$^{{{pj:.2f}}}$ (paper {0.34 if key == 'Y' else -0.19:g} no layer)")
     if "M_w" in ds and np.isfinite(np.asarray(ds["M_w"], float)).sum() > 1:
-        mw = np.asarray(ds["M_w"], float)
-        ins = ax[1, 1].inset_axes([0.64, 0.6, 0.33, 0.33])  # the empty top right of h(x, 0)/H (x/H > 3)
-        ok = np.isfinite(mw) & (t > 0)
-        ins.loglog(t[ok], mw[ok] / mw[ok][0], "k.", ms=2)
-        pm = float(a.get("p_M", np.nan))
-        ins.set_title(f"M_w / M_w(0); p = {pm:.2f} (paper -0.14)", fontsize=6)
-        ins.tick_params(labelsize=5)
+        _mass_inset(ax[1, 1].inset_axes([0.64, 0.6, 0.33, 0.33]), t, np.asarray(ds["M_w"], float), a)  # top right: x/H > 3
     ax[1, 0].set_xlabel("t - t$_v$ (virtual origin of each fit)")
     ax[1, 0].set_ylabel("radii")
     ax[1, 0].legend(fontsize=7)

@@ -87,8 +87,11 @@ def interpolate_by_froude(froude: float, runs: list[dict]) -> dict | None:
     dict or None
         ``s``, ``h_over_H`` (on the first run's ``s`` grid, NaN beyond the
         longer tip), ``froude``, ``H`` (radii), ``H_grains`` (``H / 2``: grain
-        diameters), ``weights`` (run name to weight), ``inside`` (bool); None
-        without runs of finite Froude number.
+        diameters), ``weights`` (run name to weight), ``inside`` (bool),
+        ``theta_deg`` (the runs' theta_M, weighted alike; NaN without it) and
+        ``friction`` (the grains' contact friction mu_p from ``attrs["params"]``,
+        NaN when unknown or not one value): the DEM's material; None without
+        runs of finite Froude number.
     """
     rs = sorted((r for r in runs if np.isfinite(r["froude"])), key=lambda r: r["froude"])
     if not rs or not np.isfinite(froude):
@@ -108,8 +111,12 @@ def interpolate_by_froude(froude: float, runs: list[dict]) -> dict | None:
         f[s > max(tip_lo, tip_hi)] = np.nan
         pairs, inside = [(lo, 1.0 - w), (hi, w)], True
     H = float(sum(wt * float(r["H"]) for r, wt in pairs))
+    theta = float(sum(wt * float(r.get("theta_deg", math.nan)) for r, wt in pairs))
+    friction = sorted({float(r["attrs"]["params"]["contact"]["mu"]) for r, _ in pairs
+                       if "contact" in r.get("attrs", {}).get("params", {})})
     return {"s": s, "h_over_H": f, "froude": float(froude) if inside else float(pairs[0][0]["froude"]), "H": H,
-            "H_grains": H / 2.0, "weights": {r["name"]: float(wt) for r, wt in pairs}, "inside": bool(inside)}
+            "H_grains": H / 2.0, "weights": {r["name"]: float(wt) for r, wt in pairs}, "inside": bool(inside),
+            "theta_deg": theta, "friction": friction[0] if len(friction) == 1 else math.nan}
 
 
 def master_gaps(s, mean, curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, float]:

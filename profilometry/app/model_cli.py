@@ -113,7 +113,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--hold-depth", action="store_true",
                    help="take each curve's depth at the blade as exact (default: fit it as a multiple of the measured one, "
                         "which is extrapolated beside the blade)")
-    r.add_argument("-o", "--output", required=True, help="output JSON: the fitted values, their errors and covariance")
+    r.add_argument("-o", "--output", required=True, help="output JSON: the fitted values, their errors and covariance (null where the "
+                                                          "curves do not determine a value, with the reason); with several curves, "
+                                                          "from which Fr each value is determined as curves of higher Fr join")
     r.add_argument("--figure", default=None, help="PNG of the fitted model against every master curve")
 
     f = _sub(parser, "figures", "the model figures of the paper: 14 (perpendicular), 15 (planar), 16 (rotating, delta = 0), "
@@ -295,7 +297,7 @@ def _run_fit_mu_i(args) -> int:
     curves = [read_master(p) for p in args.masters]
     try:
         fit = fit_mu_i(curves, d_mm=mp.d_mm, b_mm=mp.b_mm, mu1_start_deg=mp.mu1_deg, mu2_start_deg=mp.mu2_deg, I0=mp.I0,
-                       fit_I0=args.fit_I0, fit_depth=not args.hold_depth)
+                       fit_I0=args.fit_I0, fit_depth=not args.hold_depth, scan_froude=len(curves) > 1)
     except InputError as exc:
         k = str(exc).split("]", 1)[0].removeprefix("curves[")
         raise InputError(f"{args.masters[int(k)]}: {str(exc).split(': ', 1)[-1]}" if k.isdigit() else str(exc)) from None
@@ -305,11 +307,14 @@ def _run_fit_mu_i(args) -> int:
         figures.figure_mu_i_fit(args.figure, curves, fit, compare={"mu1_deg": mp.mu1_deg, "mu2_deg": mp.mu2_deg, "I0": mp.I0},
                                 labels=[f"{Path(p).name}: Fr = {fr:.2f}" for p, fr in zip(args.masters, fit.froude)])
     if not args.quiet:
-        i0 = f"I0 = {fit.I0:.3g} ± {fit.I0_err:.2g}" if fit.fit_I0 else f"I0 = {fit.I0:g} held"
-        print(f"mu1 = {fit.mu1_deg:.2f} ± {fit.mu1_err_deg:.2g} deg, mu2 = {fit.mu2_deg:.2f} ± {fit.mu2_err_deg:.2g} deg, {i0} "
+        print(f"{fit.text()} "
               f"(b = {fit.b_mm:g} mm, {len(curves)} curves, depths {'held' if fit.depth_scale is None else 'fitted'}, "
               f"chi2/dof = {fit.chi2_reduced:.2f}, residuals correlated over {fit.correlation_points:.2g} points) -> {args.output}",
               file=sys.stderr)
+        since = {k: v for k, v in fit.determined_from_froude.items() if fit.parameters[k].determined}
+        if since:
+            print("pooling the curves from the lowest Fr: " + ", ".join(f"{k} determined from Fr = {v:.3g}" for k, v in since.items()),
+                  file=sys.stderr)
     return 0
 
 

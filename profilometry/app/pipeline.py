@@ -523,8 +523,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                 f = fit_rotating(lat, omega_rad_s=p["omega_rad_s"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"],
                                  mu_start=float(mu), delta_start_mm=max(p.get("delta_mm") or 5.0, 1.0),
                                  sigma_y_mm=max(2.0, 0.5 * dy), table_radius_mm=rim.table_radius_mm)
-                fit = {"mu": f.mu, "mu_err": f.mu_err, "delta_mm": f.delta_mm, "delta_err_mm": f.delta_err_mm,
-                       "chi2_reduced": f.chi2_reduced, "n_points": f.n_points}
+                fit = f.as_dict()  # a value the tracks do not determine is null, with the reason
             except (InputError, ValueError, RuntimeError) as exc:
                 fit = {"error": str(exc)}
             write_json(fit_json, fit)
@@ -703,7 +702,9 @@ def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
         how = ("interpolated: " + " + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
                else f"nearest run {next(iter(it['weights']))}")
         what = "DEM" if layer else "DEM no layer"
-        out.append(DemCurve(label=f"{what} at Fr={it['froude']:.2f} ({how}), H = {it['H_grains']:.0f} grains",
+        grains = f"spheres μ_p = {it['friction']:g}" if np.isfinite(it["friction"]) else "spheres"  # the DEM's material
+        out.append(DemCurve(label=f"{what} ({grains}, θ_M {it['theta_deg']:.1f}°) at Fr={it['froude']:.2f} ({how}), "
+                                  f"H = {it['H_grains']:.0f} grains",
                             s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=layer,
                             nearest=layer, H_grains=it["H_grains"]))
     return out
@@ -742,8 +743,9 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         result.curve_gaps = gaps
         result.gap_model = gaps[MODEL_LABEL] if model is not None else None
         result.gap_dem = next((gaps[c.label] for c in dem if c.nearest), None)
+        material = mc.attrs.get("material") or "material not given"  # the DEM's is in its curves' labels
         plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,
-                               title=f"{name}: master curve against the μ(I) model and DEM")
+                               title=f"{name} ({material}, θ_M {mc.theta_M_deg:.1f}°): master curve against the μ(I) model and DEM")
     if lateral is not None and lateral_model is not None and Path(lateral_model).exists():
 
         exp_l, mod_l = read_lateral(lateral), read_lateral(lateral_model)
@@ -793,7 +795,8 @@ def compared_curves_lines(comparison: ComparisonResult | None) -> list[str]:
     gaps = comparison.curve_gaps if comparison is not None else {}
     if not gaps:
         return []
-    return ["", "The master curve against (RMS of h/H on the common s range):"] + [
+    theta = f" (θ_M {comparison.theta_M_deg:.2f}°)" if comparison.theta_M_deg is not None else ""
+    return ["", f"The master curve{theta} against (RMS of h/H on the common s range; each DEM curve with its grains' material):"] + [
         f"- {label}: {_fmt(v, '.3g')}" for label, v in gaps.items() if isinstance(v, int | float)]
 
 
@@ -809,7 +812,9 @@ def write_summary(run: _Run, numbers: ExperimentNumbers, figures: list[str], *, 
         if key not in flat:
             continue
         value = _fmt(flat[key], spec)
-        if err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
+        if flat.get(key + "_undetermined"):
+            value = f"undetermined ({flat[key + '_undetermined']})"
+        elif err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
             value += f" ± {_fmt(flat[err], '.2g')}"
             parts = [f"{what} {_fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
             if parts:

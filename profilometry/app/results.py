@@ -173,19 +173,35 @@ class LateralNumbers:
 
 @dataclass
 class FitNumbers:
-    """The rotating-bulldozer model fitted to the edge tracks (``fit.json``)."""
+    """The rotating-bulldozer model fitted to the edge tracks (``fit.json``).
 
-    mu: float
-    mu_err: float
-    delta_mm: float
-    delta_err_mm: float
+    A value the tracks do not determine (:mod:`models.estimate`) is None with
+    its reason in ``mu_undetermined`` / ``delta_undetermined``.
+    """
+
+    mu: float | None
+    mu_err: float | None
+    delta_mm: float | None
+    delta_err_mm: float | None
+    mu_undetermined: str | None = None
+    delta_undetermined: str | None = None
 
     @classmethod
     def from_json(cls, d: dict) -> FitNumbers | None:
         """From ``fit.json``; None when the fit failed (``{"error": ...}``)."""
         if "mu" not in d:
             return None
-        return cls(d["mu"], d["mu_err"], d["delta_mm"], d["delta_err_mm"])
+        return cls(d["mu"], d["mu_err"], d["delta_mm"], d["delta_err_mm"], d.get("mu_undetermined"), d.get("delta_mm_undetermined"))
+
+    def as_dict(self) -> dict:
+        """The ``fit_*`` keys of ``numbers.json``: ``fit_mu``, ``fit_mu_err``, ``fit_delta_mm``, ``fit_delta_err_mm`` and,
+        for a value the tracks do not determine (None), ``fit_mu_undetermined`` / ``fit_delta_mm_undetermined``: the reason."""
+        out = {"fit_mu": self.mu, "fit_mu_err": self.mu_err, "fit_delta_mm": self.delta_mm, "fit_delta_err_mm": self.delta_err_mm}
+        if self.mu_undetermined:
+            out["fit_mu_undetermined"] = self.mu_undetermined
+        if self.delta_undetermined:
+            out["fit_delta_mm_undetermined"] = self.delta_undetermined
+        return out
 
 
 @dataclass
@@ -264,8 +280,7 @@ class ExperimentNumbers:
         if self.lateral is not None:
             out.update(_present(self.lateral))
         if self.fit is not None:
-            out.update({"fit_mu": self.fit.mu, "fit_mu_err": self.fit.mu_err, "fit_delta_mm": self.fit.delta_mm,
-                        "fit_delta_err_mm": self.fit.delta_err_mm})
+            out.update(self.fit.as_dict())
         c = self.comparison
         if c is not None:
             for name in ("gap_model", "gap_dem", "gap_y_plus_mm", "gap_H_max_mm"):

@@ -31,6 +31,12 @@ def test_demo_recovers_the_sample_truth(demo):
     assert abs(numbers["s_tip"] / truth["s_tip"] - 1) < 0.03
     # the lateral fit of the rotating-bulldozer model finds the dune's slope within its error bars (3 sigma)
     assert abs(numbers["fit_mu"] - truth["mu"]) < 3 * numbers["fit_mu_err"] + 0.02
+    # delta (truth 5 mm) is not told by these tracks: reported as undetermined with the reason, never as its bound 0
+    if numbers.get("fit_delta_mm") is None:
+        assert numbers["fit_delta_mm_undetermined"] and numbers.get("fit_delta_err_mm") is None
+        assert "| fitted δ (mm) | undetermined (" in (demo / "summary.md").read_text()
+    else:
+        assert abs(numbers["fit_delta_mm"] - truth["delta_mm"]) < 2 * numbers["fit_delta_err_mm"]
     # the rescaling's scales carry table 1's errors (theta_M +- 0.5 deg, the density range): about 1 % for the sample
     for key in ("H0_mm", "t0_scale_s", "C"):
         assert 0.003 < numbers[f"{key}_std"] / numbers[key] < 0.05, key
@@ -47,8 +53,8 @@ def test_demo_writes_every_file_and_figure(demo):
         assert f"]({fig})" in summary
     assert "θ_M (deg)" in summary and "fitted μ" in summary
     # the DEM curves compared are named with how each was taken (the demo's Fr 0.028 lies below every bundled run)
-    listed = summary.split("The master curve against (RMS of h/H on the common s range):")[1].split("\n\n")[0]
-    assert "μ(I) model" in listed and "DEM at Fr=" in listed and "DEM no layer at Fr=" in listed
+    listed = summary.split("against (RMS of h/H on the common s range; each DEM curve with its grains' material):")[1].split("\n\n")[0]
+    assert "μ(I) model" in listed and "DEM (spheres μ_p = 0.3, θ_M " in listed and "DEM no layer (spheres μ_p = 0.3" in listed
     assert all(("nearest run" in ln or "interpolated" in ln) for ln in listed.splitlines() if "DEM" in ln)
     # figure 17 of the paper for this experiment: its parameters and where each came from (the sample gives delta_mm = 5)
     caption = next(ln for ln in summary.splitlines() if ln.startswith("Figure 17 (`figure17_three_shapes.png`)"))

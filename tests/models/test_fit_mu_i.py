@@ -68,6 +68,66 @@ def test_what_the_curves_cannot_tell_is_a_large_error_not_a_precise_value():
         assert abs(free.dmu_dI - true_slope) < 3.5 * free.dmu_dI_err and free.dmu_dI_err < 0.2 * true_slope
 
 
+CAMPAIGN = (0.05, 0.2, 0.5, 1.0, 1.5)  # rad/s at y = 250 mm, H = 50 mm: Fr 0.018, 0.071, 0.18, 0.36, 0.54
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_pooled_over_froude_the_fit_says_from_which_fr_mu2_is_determined(seed):
+    """Issue 27: master curves of the perpendicular model (mu1 21, mu2 30 deg, I0 0.3, b = 15 mm) at five Froude numbers.
+
+    Pooled from the lowest Fr up, mu1 is determined from the first curve on, mu2 only once curves of Fr ~ 0.07-0.18 join
+    (seeds 0-5: from 0.071 or 0.18); every value reported as determined lies within 2 standard errors of the truth
+    for the whole campaign and within 3 on every partial pool (seeds 0-5: |z| <= 2.36 over 51 values, 94 % within 2).
+    """
+    curves = synthetic_curves(np.random.default_rng(seed), b_mm=15.0, omegas=CAMPAIGN)
+    f = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, mu1_start_deg=25.0, mu2_start_deg=35.0, scan_froude=True)
+    truth = {"mu1_deg": 21.0, "mu2_deg": 30.0}
+    for name, value in truth.items():
+        p = f.parameters[name]
+        assert p.determined and abs(p.value - value) < 2 * p.err, (name, p)
+    fr = sorted(f.froude)
+    assert f.determined_from_froude["mu1_deg"] == pytest.approx(fr[0])
+    assert fr[0] < f.determined_from_froude["mu2_deg"] <= fr[2]
+    assert [r["n_curves"] for r in f.froude_scan] == [1, 2, 3, 4, 5] and f.froude_scan[0]["mu2_deg"] is None
+    assert f.froude_scan[0]["mu2_deg_undetermined"]
+    for row in f.froude_scan:
+        for name, value in truth.items():
+            if row[name] is not None:
+                assert abs(row[name] - value) < 3 * row[name.replace("_deg", "_err_deg")], (name, row)
+
+
+def test_a_single_low_froude_curve_reports_mu2_undetermined():
+    """One curve at Fr 0.018 (the demo's 0.028): I stays near 1e-3, the curve says nothing about mu2.
+
+    Before, mu2 came out on its bound (mu2 = mu1, no errors) or as 74 +- 9.5 deg (truth 30) on seed 0; now mu2 is
+    undetermined with the reason on seeds 0-7, and mu1 lies within 2 of its (profile) standard errors of the truth.
+    """
+    for seed in range(8):
+        f = fit_mu_i(synthetic_curves(np.random.default_rng(seed), b_mm=15.0, omegas=(0.05,)), d_mm=1.0, b_mm=15.0,
+                     mu1_start_deg=25.0, mu2_start_deg=35.0)
+        got = f.reported()
+        assert got["mu2_deg"] is None and got["mu2_err_deg"] is None and got["mu2_deg_undetermined"], (seed, f.text())
+        assert abs(got["mu1_deg"] - 21.0) < 2 * got["mu1_err_deg"], (seed, f.text())
+        assert "mu2 = undetermined (" in f.text()
+
+
+def test_cli_figure_of_a_measured_curve_with_a_blind_zone_at_the_blade(tmp_path, capsys):
+    """Issue 27: ``fit-mu-i --figure`` crashed on any measured master curve (the model on its finite points drawn
+    against the full s grid: 'x and y must have same first dimension'); the JSON says mu2 is undetermined at Fr 0.018."""
+    mc = synthetic_curves(np.random.default_rng(5), b_mm=15.0, omegas=(0.05,))[0]
+    mc.mean[:15] = np.nan  # the laser's blind zone beside the blade
+    mc.std[:15] = np.nan
+    mc.attrs.update(theta_M_deg=23.0, s_tip=2.5, slope_blade=0.4, slope_front=0.5)
+    write_master(tmp_path / "master.h5", mc)
+    out, fig = tmp_path / "fit.json", tmp_path / "fit.png"
+    assert main(["model", "fit-mu-i", str(tmp_path / "master.h5"), "--b", "15", "-o", str(out), "--figure", str(fig)]) == 0
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    got = json.loads(out.read_text())
+    assert got["mu2_deg"] is None and got["mu2_err_deg"] is None and got["mu2_deg_undetermined"]
+    assert got["mu1_deg"] is not None and got["n_points"] == mc.s.size - 15
+    assert "mu2 = undetermined (" in capsys.readouterr().err
+
+
 def test_fit_figure_and_bad_input(tmp_path):
     curves = synthetic_curves(np.random.default_rng(3), b_mm=15.0)
     f = fit_mu_i(curves, d_mm=1.0, b_mm=15.0)
@@ -163,5 +223,5 @@ def test_virtual_rig_experiment_recovers_mu1_and_mu2_within_the_stated_uncertain
     assert f.froude == pytest.approx([0.10, 0.34, 0.51], abs=0.01) and f.I_max < 0.05
     free = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, mu1_start_deg=25.0, mu2_start_deg=35.0, fit_I0=True)
     true_slope = (np.tan(np.radians(30.0)) - np.tan(np.radians(21.0))) / 0.3
-    assert free.I0_err > 0.5 * free.I0  # not determined
+    assert not free.parameters["I0"].determined and free.reported()["I0"] is None  # not determined, and said so
     assert abs(free.mu1_deg - 21.0) < 3 * free.mu1_err_deg and abs(free.dmu_dI - true_slope) < 3 * free.dmu_dI_err

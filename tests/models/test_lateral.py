@@ -9,6 +9,7 @@ from scipy.optimize import curve_fit
 
 from models import initial
 from models import similarity as sim
+from models.figures import rotating_figure_run
 from models.lateral import (
     EDGE,
     FILM,
@@ -35,7 +36,7 @@ def _power_law_exponent(t, v, guess):
 
 @pytest.fixture(scope="module")
 def planar():
-    """Figure 12 of the paper: H(y, 0) = exp(-y^2/10) + 1e-4, up to t = 1e3 mu/|U_b| (half domain, symmetric)."""
+    """Figure 15 of the paper: H(y, 0) = exp(-y^2/10) + 1e-4, up to t = 1e3 mu/|U_b| (half domain, symmetric)."""
     grid = Grid.uniform(0.0, 60.0, 240)
     t = np.sqrt(np.linspace(0.0, 1e6, 21))
     return solve(planar_equation(), grid, np.exp(-grid.centers**2 / 10), t)
@@ -207,3 +208,18 @@ def test_model_edges_and_maximum_are_the_experiments():
     # the last dune reaches the wall at y = 0: the model's inner edge is the wall, a measured one is unknown
     assert lo[2] == y[0] and math.isnan(L.profile_edges(y, H[2], threshold=EDGE, flank=None)[0])
     assert hi[0] == pytest.approx(2.1, abs=1e-3) and ym[1] == pytest.approx(2.2, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_figure16_runs_to_t_500_on_a_grid_that_follows_the_dune():
+    """Issue 27: figure 16 ran to t = 50 mu/Omega; the paper's caption says 500.  The stretched grid (about 560 cells)
+    reaches 1.3 y+ of the similarity solution at t = 500, conserves the mass, and the run approaches eqs. (ssrot1)-(ssrot2):
+    at t = 500 y+ within 2 % (measured 1.3 %) and H_max within 0.5 % (0.1 %)."""
+    sol = rotating_figure_run()
+    assert sol.t[-1] == pytest.approx(500.0) and len(sol.t) == 21 and sol.grid.size < 1000
+    assert sol.grid.edges[-1] > 1.25 * sim.rotating_extent(500.0, volume=0.5, mu=1.0, omega=1.0)
+    _, yp = sol.edges()
+    _, hm = sol.maximum()
+    assert yp[-1] == pytest.approx(sim.rotating_extent(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.02)
+    assert hm[-1] == pytest.approx(sim.rotating_hmax(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.005)
+    assert_allclose(sol.dune_mass(), sol.dune_mass()[0], rtol=1e-9)

@@ -3,9 +3,11 @@ import json
 import numpy as np
 import pytest
 
-from profilometry.analysis.compare import curve_gap, lateral_gaps, master_gaps
+from profilometry.analysis.compare import curve_gap, interpolate_by_froude, lateral_gaps, master_gaps
 from profilometry.app.cli import main
+from profilometry.app.pipeline import dem_curves
 from profilometry.core.types import LateralSet, MasterCurve
+from profilometry.io.dem import load_bundled
 from profilometry.io.master import write_master
 
 
@@ -96,3 +98,15 @@ def test_the_model_csv_is_checked_line_by_line(tmp_path, content, words):
     assert str(exc.value).startswith(f"{p}: ") and words in str(exc.value)
     p.write_text("x_mm,h_mm\n0,10\n5,0\n")
     assert read_table(p, ("x_mm", "h_mm")).tolist() == [[0.0, 10.0], [5.0, 0.0]]
+
+
+def test_the_dem_curves_say_their_grains_material_beside_the_experiments():
+    """Issue 27: the demo's DEM gap compared 1 mm ballotini (theta_M 23.3 deg) with mu_p = 0.3 spheres (theta 15.7 deg)
+    without saying so.  The interpolation carries the runs' theta_M and contact friction; the curves' labels show them."""
+    runs = [r for r in load_bundled() if r["layer"] and r["slot_nx"] == max(q["slot_nx"] for q in load_bundled())]
+    lo, hi = sorted(runs, key=lambda r: r["froude"])[:2]
+    it = interpolate_by_froude(0.5 * (lo["froude"] + hi["froude"]), runs)
+    assert it["theta_deg"] == pytest.approx(0.5 * (lo["theta_deg"] + hi["theta_deg"]), rel=1e-9)
+    assert it["friction"] == pytest.approx(0.3)
+    labels = [c.label for c in dem_curves(froude=0.028)]
+    assert labels and all("spheres μ_p = 0.3, θ_M " in lab for lab in labels)
