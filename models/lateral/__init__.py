@@ -47,6 +47,6 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "equation": ["SpreadingEquation", "planar_equation", "rotating_equation"],
         "solver": ["FILM", "EDGE", "LateralSolution", "solve", "edge_positions", "maximum_position"],
         "drivers": ["Rescaling", "rescaling", "rotating_model", "rotating_model_for_experiment", "planar_model",
-                    "DomainTooSmallError"],
+                    "check_grid", "DomainTooSmallError"],
     },
 )

@@ -13,11 +13,12 @@ from models.lateral.equation import planar_equation, rotating_equation
 from models.lateral.grid import Grid
 from models.lateral.solver import EDGE, LateralSolution, solve
 from profilometry.core.errors import InputError, ParameterError
-from profilometry.core.files import check_allocation
+from profilometry.core.files import available_memory, check_allocation, progress_bar
 from profilometry.core.scales import advection_number, depth_scale, time_scale
 from profilometry.core.types import LateralSet
 
-__all__ = ["Rescaling", "rescaling", "rotating_model", "rotating_model_for_experiment", "planar_model", "DomainTooSmallError"]
+__all__ = ["Rescaling", "rescaling", "rotating_model", "rotating_model_for_experiment", "planar_model", "check_grid",
+           "DomainTooSmallError"]
 
 
 class DomainTooSmallError(RuntimeError):
@@ -43,8 +44,14 @@ def rescaling(*, mu: float, omega_rad_s: float, delta_mm: float, volume_mm3: flo
 
 #: Largest magnitude of the drivers' inputs (mm, mm^3, s, rad/s, mm/s): a lab's table with a wide margin.
 MAX_INPUT = 1e12
-#: Most cells of a computational grid: the implicit solver's cost grows with it (and time with the spreading).
-MAX_CELLS = 200_000
+#: Memory the implicit solver holds per cell, bytes: q, the BDF's difference arrays, the Newton work vectors, the
+#: sparse tridiagonal Jacobian and its LU (about 40 doubles).
+BYTES_PER_CELL = 40 * 8
+#: Most cells of the grid a run starts on (the domain doubling may take it to 8 times that, as memory allows): a guard
+#: on time, not memory (2e6 cells are 640 MB): the implicit solver's work grows with the cells times its steps.  It
+#: replaces a cap of 2e5 on the largest grid, which refused the rotating similarity run to t = 5000 t0 (6.9e4 cells
+#: to start on).  What a run of this size takes is not measured here; the progress bar shows it as it goes.
+MAX_CELLS = 2_000_000
 
 
 def _check(**kw):
@@ -68,41 +75,84 @@ def _check_slopes(mu, mu_s) -> None:
             raise ParameterError(name, f"must be a slope in [{SLOPES[0]:g}, {SLOPES[1]:g}], got {v!r}")
 
 
-def _check_grid(n_cells: float, n_snapshots: int, *, param: str, what: str) -> None:
-    """Refuse a grid too large to solve (:data:`MAX_CELLS`) or, with its snapshots, to hold in memory."""
-    if not n_cells <= MAX_CELLS:
-        raise ParameterError(param, f"{what} needs {n_cells:.3g} cells (at most {MAX_CELLS}): the dune would spread too far "
-                                    "for the resolution; shorten the time or coarsen the grid")
-    check_allocation(n_cells * 8.0 * 40, param, what=what)
-    check_allocation(float(n_snapshots) * n_cells * 8.0 * 4, "n_snapshots", what=f"{n_snapshots} snapshots of {n_cells:.3g} cells")
+def check_grid(first_cells: float, largest_cells: float, n_snapshots: int, *, param: str, what: str) -> None:
+    """Refuse a run that would not finish in reasonable time or not fit in memory.
+
+    Parameters
+    ----------
+    first_cells : float
+        Cells of the grid the run starts on: at most :data:`MAX_CELLS` (the solver's time grows with it).
+    largest_cells : float
+        Cells of the largest grid the domain doubling may reach: it and its ``n_snapshots`` snapshots must fit in
+        the memory available (:data:`BYTES_PER_CELL` per cell, 4 doubles per cell and snapshot).
+    param, what : str
+        The input that makes the grid so large, and what is being made (for the message).
+
+    Raises
+    ------
+    profilometry.core.errors.ParameterError
+    """
+    if not first_cells <= MAX_CELLS:
+        raise ParameterError(param, f"{what} needs {first_cells:.3g} cells (at most {MAX_CELLS:.3g}, some hours of the "
+                                    "implicit solver): the dune would spread too far for the resolution; shorten the time "
+                                    "or coarsen the grid")
+    check_allocation(largest_cells * BYTES_PER_CELL, param, what=what)
+    check_allocation(float(n_snapshots) * largest_cells * 8.0 * 4, "n_snapshots",
+                     what=f"{n_snapshots} snapshots of {largest_cells:.3g} cells")
 
 
-def _grid_param(cells: float, cells_default: float, times_given: bool, cell_given: bool) -> str:
+def _too_large(first_cells: float, largest_cells: float) -> bool:
+    return not (first_cells <= MAX_CELLS and largest_cells * BYTES_PER_CELL <= available_memory())
+
+
+def _grid_param(too_large: bool, default_too_large: bool, times_given: bool, cell_given: bool) -> str:
     """Which input makes a grid too fine: the resolution asked for, else the time span."""
     if cell_given:
         return "cell_mm"
-    if cells > MAX_CELLS and cells_default <= MAX_CELLS:
+    if too_large and not default_too_large:
         return "cells_per_width"
     return "times_s" if times_given else "t_end_s"
 
 
-def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4, rim=math.inf):
+#: A run's progress bar appears after this many seconds (none on short runs).
+PROGRESS_DELAY_S = 1.0
+
+
+def _run_growing(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction=0.97, max_tries=4, rim=math.inf,
+                 progress=False):
     """Solve on a domain that is doubled until the dune stays clear of its far end, or that far end is the rim.
 
     ``rim``: the table's rim in the grid's unit; a grid that reaches it is cut
     there and its far end lets the grains out (:attr:`SpreadingEquation.outflow`).
+    ``progress``: a bar on stderr of the time reached (shown on runs longer than a second).
     """
+    bar = progress_bar(float(t_hat[-1]), desc="lateral model", quiet=not progress, unit="t0", delay=PROGRESS_DELAY_S)
+    try:
+        return _grow(make_grid, equation, initial_on, t_hat, rtol=rtol, method=method, far_fraction=far_fraction,
+                     max_tries=max_tries, rim=rim, bar=bar)
+    finally:
+        bar.close()
+
+
+def _grow(make_grid, equation, initial_on, t_hat, *, rtol, method, far_fraction, max_tries, rim, bar):
     scale = 1.0
+
+    def advance(t):
+        bar.update(max(0.0, min(float(t), bar.total) - bar.n))
+
     for _ in range(max_tries):
         grid = make_grid(scale)
+        bar.reset(total=float(t_hat[-1]))
         if grid.edges[-1] >= rim:
             keep = grid.edges < rim
             grid = Grid(np.r_[grid.edges[keep], rim]) if keep.sum() >= 4 else Grid.uniform(grid.edges[0], rim, 8)
             if grid.widths[-1] < 0.5 * grid.widths[0] and grid.size > 4:  # no sliver of a cell at the rim
                 grid = Grid(np.r_[grid.edges[:-2], rim])
-            sol = solve(replace(equation, outflow=True), grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method)
-            return sol
-        sol = solve(equation, grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method)
+            bar.set_description(f"lateral model on {grid.size} cells")
+            return solve(replace(equation, outflow=True), grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method,
+                         progress=advance)
+        bar.set_description(f"lateral model on {grid.size} cells")
+        sol = solve(equation, grid, initial_on(grid.centers), t_hat, rtol=rtol, method=method, progress=advance)
         far = grid.centers > grid.edges[0] + far_fraction * (grid.edges[-1] - grid.edges[0])
         near = grid.centers < grid.edges[0] + (1 - far_fraction) * (grid.edges[-1] - grid.edges[0])
         touches = np.any(sol.H[:, far] > EDGE)
@@ -165,6 +215,7 @@ def rotating_model(
     method: str = "BDF",
     edge_mm: float | None = None,
     table_radius_mm: float | None = None,
+    progress: bool = False,
 ) -> LateralSet:
     """The rotating bulldozer, eq. (advectiondiffusion), in physical units.
 
@@ -213,6 +264,8 @@ def rotating_model(
         ``t_end_s``); t = 0 is always computed and kept only if listed.
     table_radius_mm : float, optional
         Radius R of the table, mm (None: a table without end).
+    progress : bool
+        A progress bar on stderr on runs longer than a second.
 
     Returns
     -------
@@ -251,19 +304,22 @@ def rotating_model(
     L0 = 1.25 * reach if domain_mm is None else domain_mm / y0_mm
     dy = min(hw / y0_mm / cells_per_width, L0 / 200) if cell_mm is None else cell_mm / y0_mm
 
-    # the largest grid the domain doubling may reach (3 doublings), no further than the rim
-    cells = min(8 * L0, rim_hat) / dy
-    if cells > MAX_CELLS and cell_mm is None and domain_mm is None:
+    # the grid the run starts on, and the largest the domain doubling may reach (3 doublings), no further than the rim
+    first, largest = min(L0, rim_hat) / dy, min(8 * L0, rim_hat) / dy
+    too_large = _too_large(first, largest)
+    if too_large and cell_mm is None and domain_mm is None:
         # what makes it so fine: the pile's size next to y0 even before it spreads, or the spreading over time
         at_rest = 1.25 * (1.0 + hw / y0_mm)
-        if 8 * at_rest / min(hw / y0_mm / 40, at_rest / 200) > MAX_CELLS:
+        dy_rest = min(hw / y0_mm / 40, at_rest / 200)
+        if _too_large(at_rest / dy_rest, 8 * at_rest / dy_rest):
             raise ParameterError("y0_mm", f"the initial {initial} (half-width {hw:.3g} mm) is too small next to y0 = {y0_mm:g} mm "
-                                          f"to resolve on at most {MAX_CELLS} cells: move y0 in or increase the volume")
-    cells_default = min(8 * L0, rim_hat) / min(hw / y0_mm / 40, L0 / 200)
-    param = _grid_param(cells, cells_default, times_s is not None, cell_mm is not None)
+                                          f"to resolve on at most {MAX_CELLS:.3g} cells: move y0 in or increase the volume")
+    dy_default = min(hw / y0_mm / 40, L0 / 200)
+    param = _grid_param(too_large, _too_large(min(L0, rim_hat) / dy_default, min(8 * L0, rim_hat) / dy_default),
+                        times_s is not None, cell_mm is not None)
     if param in ("t_end_s", "times_s") and sc.C * t_hat[-1] > 0.5 * reach:
         param = "delta_mm"  # the drift C t = mu delta t / H0 carries the dune away
-    _check_grid(cells, len(t_hat), param=param, what=f"the domain to t = {t_hat[-1] * sc.t0:g} s")
+    check_grid(first, largest, len(t_hat), param=param, what=f"the domain to t = {t_hat[-1] * sc.t0:g} s")
 
     def make_grid(scale):
         L = L0 * scale
@@ -273,7 +329,8 @@ def rotating_model(
         H = _initial.initial_profile(initial, yhat * y0_mm, volume=volume_mm3, mu=mu, y0=y0_mm, width=width_mm, mu_s=mu_s)
         return H / sc.H0
 
-    sol = _run_growing(make_grid, rotating_equation(sc.C), initial_on, t_hat, rtol=rtol, method=method, rim=rim_hat)
+    sol = _run_growing(make_grid, rotating_equation(sc.C), initial_on, t_hat, rtol=rtol, method=method, rim=rim_hat,
+                       progress=progress)
     attrs = {
         "kind": "model", "geometry": "rotating", "initial": initial, "mu": mu, "omega_rad_s": abs(omega_rad_s),
         "delta_mm": delta_mm, "volume_mm3": volume_mm3, "y0_mm": y0_mm, "H0_mm": sc.H0, "t0_s": sc.t0, "C": sc.C,
@@ -317,13 +374,14 @@ def planar_model(
     cells_per_width: int = 40,
     rtol: float = 1e-4,
     method: str = "BDF",
+    progress: bool = False,
 ) -> LateralSet:
     """The planar bulldozer, eq. (pb), in physical units.
 
     Solved in the units L0 = (2 mu V)^(1/3) (so that int H^2 dy = 1) and
     t0 = mu L0 / |U_b|; film and edge thresholds 1e-4 L0 and 2e-4 L0.
     Parameters as in :func:`rotating_model`, with ``ub_mm_s`` the blade speed
-    |U_b| in mm/s; ``width_mm`` defaults to L0.
+    |U_b| in mm/s; ``width_mm`` defaults to L0; ``progress``: a bar on stderr.
 
     Returns
     -------
@@ -347,9 +405,10 @@ def planar_model(
     dy = min(hw / cells_per_width, reach / 200)
     c = y0_mm / L0
 
-    cells = 16 * reach / dy
-    _check_grid(cells, len(t_hat), param=_grid_param(cells, 16 * reach / min(hw / 40, reach / 200), False, False),
-                what=f"the domain to t = {t_end_s:g} s")
+    first, largest = 2 * reach / dy, 16 * reach / dy
+    dy_default = min(hw / 40, reach / 200)
+    check_grid(first, largest, len(t_hat), what=f"the domain to t = {t_end_s:g} s",
+               param=_grid_param(_too_large(first, largest), _too_large(2 * reach / dy_default, 16 * reach / dy_default), False, False))
 
     def make_grid(scale):
         L = reach * scale
@@ -358,7 +417,7 @@ def planar_model(
     def initial_on(yhat):
         return _initial.initial_profile(initial, yhat * L0, volume=volume_mm3, mu=mu, y0=y0_mm, width=width_mm, mu_s=mu_s) / L0
 
-    sol = _run_growing(make_grid, planar_equation(), initial_on, t_hat, rtol=rtol, method=method)
+    sol = _run_growing(make_grid, planar_equation(), initial_on, t_hat, rtol=rtol, method=method, progress=progress)
     attrs = {
         "kind": "model", "geometry": "planar", "initial": initial, "mu": mu, "ub_mm_s": abs(ub_mm_s),
         "omega_rad_s": math.nan, "delta_mm": math.nan, "volume_mm3": volume_mm3, "y0_mm": y0_mm,

@@ -140,6 +140,7 @@ def solve(
     rtol: float = 1e-4,
     atol: float | None = None,
     tracker: Callable[[float, np.ndarray], None] | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> LateralSolution:
     """Integrate eq. (*) from H_initial (+ film) and return snapshots.
 
@@ -160,6 +161,8 @@ def solve(
         Tolerances on q = H^2; ``atol`` defaults to 0.1 film^2 (1e-14 without film).
     tracker : callable, optional
         Called as ``tracker(t, H)`` at each snapshot.
+    progress : callable, optional
+        Called as ``progress(t)`` with the time the integrator has reached, as it goes (for a progress bar).
 
     Returns
     -------
@@ -182,7 +185,8 @@ def solve(
     if atol is None:
         atol = 0.1 * film**2 if film > 0 else 1e-14
     if t_snap.size > 1 and equation.outflow:
-        return _solve_with_outflow(equation, grid, q0, t_snap, film=film, method=method, rtol=rtol, atol=atol, tracker=tracker)
+        return _solve_with_outflow(equation, grid, q0, t_snap, film=film, method=method, rtol=rtol, atol=atol, tracker=tracker,
+                                   progress=progress)
     if t_snap.size == 1:
         H = np.sqrt(q0)[None, :]
         if tracker is not None:
@@ -191,7 +195,7 @@ def solve(
     # Newton iterations that fail (and are retried with a smaller step) may overflow:
     # that is SciPy's normal step control, not an error of the result checked below
     with np.errstate(invalid="ignore", over="ignore"):
-        sol = _integrate(equation, grid, q0, t_snap, method=method, rtol=rtol, atol=atol)
+        sol = _integrate(equation, grid, q0, t_snap, method=method, rtol=rtol, atol=atol, progress=progress)
     if not sol.success:
         raise RuntimeError(f"lateral solver failed: {sol.message}")
     if not np.all(np.isfinite(sol.y)):
@@ -204,11 +208,13 @@ def solve(
     return LateralSolution(sol.t, grid, H, film, equation, stats)
 
 
-def _solve_with_outflow(equation, grid, q0, t_snap, *, film, method, rtol, atol, tracker) -> LateralSolution:
+def _solve_with_outflow(equation, grid, q0, t_snap, *, film, method, rtol, atol, tracker, progress=None) -> LateralSolution:
     """:func:`solve` with a rim: the volume that has left, int F_out dt, integrated as one more unknown."""
     n = q0.size
 
     def rate(t, z):
+        if progress is not None:
+            progress(t)
         q = z[:n]
         return np.r_[equation.rate(q, grid), equation.outflow_flux(q, grid)]
 
@@ -233,9 +239,14 @@ def _solve_with_outflow(equation, grid, q0, t_snap, *, film, method, rtol, atol,
     return LateralSolution(sol.t, grid, H, film, equation, stats, lost=sol.y[n].copy())
 
 
-def _integrate(equation, grid, q0, t_snap, *, method, rtol, atol):
+def _integrate(equation, grid, q0, t_snap, *, method, rtol, atol, progress=None):
+    def rate(t, q):
+        if progress is not None:
+            progress(t)
+        return equation.rate(q, grid)
+
     return solve_ivp(
-        lambda t, q: equation.rate(q, grid),
+        rate,
         (t_snap[0], t_snap[-1]),
         q0,
         method=method,

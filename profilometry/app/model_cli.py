@@ -218,7 +218,7 @@ def _run_lateral(args) -> int:
     if args.initial in ("gaussian", "parabola") and args.width is None and args.geometry == "planar":
         raise InputError(f"--initial {args.initial} needs --width (mm)")
     common = dict(volume_mm3=volume, t_end_s=args.t_end, n_snapshots=args.snapshots, initial=args.initial,
-                  width_mm=args.width, mu_s=args.mu_s, cells_per_width=args.cells_per_width)
+                  width_mm=args.width, mu_s=args.mu_s, cells_per_width=args.cells_per_width, progress=not args.quiet)
     if args.geometry == "planar":
         if args.ub is None:
             raise InputError("--geometry planar needs --ub (blade speed, mm/s)")

@@ -56,6 +56,7 @@ __all__ = [
     "json_text",
     "write_json",
     "progress",
+    "progress_bar",
     "require_file",
     "save_figure",
     "software_string",
@@ -446,6 +447,12 @@ def progress(iterable: Iterable, *, total: int | None = None, desc: str = "", qu
         return iterable
 
     return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def progress_bar(total: float, *, desc: str = "", quiet: bool = False, unit: str = "it", delay: float = 0.0):
+    """A progress bar on stderr advanced by hand (``bar.update(n)``, ``bar.close()``); it draws nothing when ``quiet``,
+    nor before ``delay`` seconds have passed (a short run shows none)."""
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True, disable=quiet, delay=delay)
 
 
 def require_file(path: str | os.PathLike, what: str = "file") -> Path:

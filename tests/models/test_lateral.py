@@ -24,8 +24,9 @@ from models.lateral import (
     rotating_model,
     solve,
 )
+from models.lateral import drivers as D
 from profilometry.analysis import lateral as L
-from profilometry.core.errors import InputError
+from profilometry.core.errors import InputError, ParameterError
 
 
 def _power_law_exponent(t, v, guess):
@@ -223,3 +224,40 @@ def test_figure16_runs_to_t_500_on_a_grid_that_follows_the_dune():
     assert yp[-1] == pytest.approx(sim.rotating_extent(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.02)
     assert hm[-1] == pytest.approx(sim.rotating_hmax(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.005)
     assert_allclose(sol.dune_mass(), sol.dune_mass()[0], rtol=1e-9)
+
+
+class _Planned(Exception):
+    """Raised in place of the solver: the run passed its guards."""
+
+
+def test_the_rotating_similarity_run_to_t_5000_passes_the_guard(monkeypatch):
+    """Issue 27: ``model lateral`` refused the rotating similarity run to t = 5000 t0 (3.49e5 cells against a cap of
+    200 000 on the largest grid the domain doubling may reach).  The guard is now on the grid the run starts on (time,
+    :data:`MAX_CELLS`) and on memory for the largest: the run is accepted, on 6.9e4 cells (the solver replaced here)."""
+    seen = {}
+
+    def planned(make_grid, equation, initial_on, t_hat, **kw):
+        seen["cells"], seen["t_end"] = make_grid(1.0).size, t_hat[-1]
+        raise _Planned
+
+    monkeypatch.setattr(D, "_run_growing", planned)
+    with pytest.raises(_Planned):
+        rotating_model(mu=1.0, omega_rad_s=1.0, delta_mm=0.0, volume_mm3=0.5, y0_mm=1.0, t_end_s=5000.0, initial="parabola",
+                       width_mm=0.5)
+    assert seen["t_end"] == pytest.approx(5000.0) and 5e4 < seen["cells"] < 1e5 and 8 * seen["cells"] > 200_000
+    # what stays refused: a grid whose start is beyond hours of solver time, or beyond memory
+    with pytest.raises(ParameterError, match="at most 2e"):
+        D.check_grid(D.MAX_CELLS * 1.01, D.MAX_CELLS * 1.01, 2, param="t_end_s", what="x")
+    with pytest.raises(ParameterError, match="memory"):
+        D.check_grid(1e6, 1e15, 2, param="t_end_s", what="x")
+    D.check_grid(3.49e5, 8 * 3.49e5, 30, param="t_end_s", what="x")  # the refused run's count, 0.9 GB at most: accepted
+
+
+def test_a_long_run_shows_its_progress_on_stderr_and_quiet_silences_it(monkeypatch, capsys):
+    monkeypatch.setattr(D, "PROGRESS_DELAY_S", 0.0)
+    kw = dict(mu=0.7, omega_rad_s=0.1, delta_mm=0.0, volume_mm3=1e5, y0_mm=200.0, t_end_s=5.0, n_snapshots=3)
+    rotating_model(progress=True, **kw)
+    err = capsys.readouterr().err
+    assert "lateral model on" in err and "cells" in err
+    rotating_model(progress=False, **kw)
+    assert capsys.readouterr().err == ""
