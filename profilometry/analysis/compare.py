@@ -91,8 +91,11 @@ def interpolate_by_froude(froude: float, runs: list[dict]) -> dict | None:
     dict or None
         ``s``, ``h_over_H`` (on the first run's ``s`` grid, NaN beyond the
         longer tip), ``froude``, ``H`` (radii), ``H_grains`` (``H / 2``: grain
-        diameters), ``weights`` (run name to weight), ``inside`` (bool); None
-        without runs of finite Froude number.
+        diameters), ``weights`` (run name to weight), ``inside`` (bool),
+        ``theta_deg`` (the runs' theta_M, weighted alike; NaN without it) and
+        ``friction`` (the grains' contact friction mu_p from ``attrs["params"]``,
+        NaN when unknown or not one value): the DEM's material; None without
+        runs of finite Froude number.
     """
     rs = sorted((r for r in runs if np.isfinite(r["froude"])), key=lambda r: r["froude"])
     if not rs or not np.isfinite(froude):
@@ -112,8 +115,12 @@ def interpolate_by_froude(froude: float, runs: list[dict]) -> dict | None:
         f[s > max(tip_lo, tip_hi)] = np.nan
         pairs, inside = [(lo, 1.0 - w), (hi, w)], True
     H = float(sum(wt * float(r["H"]) for r, wt in pairs))
+    theta = float(sum(wt * float(r.get("theta_deg", math.nan)) for r, wt in pairs))
+    friction = sorted({float(r["attrs"]["params"]["contact"]["mu"]) for r, _ in pairs
+                       if "contact" in r.get("attrs", {}).get("params", {})})
     return {"s": s, "h_over_H": f, "froude": float(froude) if inside else float(pairs[0][0]["froude"]), "H": H,
-            "H_grains": H / 2.0, "weights": {r["name"]: float(wt) for r, wt in pairs}, "inside": bool(inside)}
+            "H_grains": H / 2.0, "weights": {r["name"]: float(wt) for r, wt in pairs}, "inside": bool(inside),
+            "theta_deg": theta, "friction": friction[0] if len(friction) == 1 else math.nan}
 
 
 def master_gaps(s, mean, curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, float]:
@@ -218,7 +225,9 @@ def dem_curves(runs: list[dict], *, froude: float | None = None) -> list[DemCurv
         how = ("interpolated: " + " + ".join(f"{w:.2f}×{n}" for n, w in it["weights"].items()) if it["inside"]
                else f"nearest run {next(iter(it['weights']))}")
         what = "DEM" if layer else "DEM no layer"
-        out.append(DemCurve(label=f"{what} at Fr={it['froude']:.2f} ({how}), H = {it['H_grains']:.0f} grains",
+        grains = f"spheres μ_p = {it['friction']:g}" if np.isfinite(it["friction"]) else "spheres"  # the DEM's material
+        out.append(DemCurve(label=f"{what} ({grains}, θ_M {it['theta_deg']:.1f}°) at Fr={it['froude']:.2f} ({how}), "
+                                  f"H = {it['H_grains']:.0f} grains",
                             s=it["s"], h_over_H=it["h_over_H"], speed=float("nan"), froude=it["froude"], layer=layer,
                             nearest=layer, H_grains=it["H_grains"]))
     return out

@@ -476,8 +476,7 @@ def _step_models(run: _Run, master: Path | None, lateral: Path | None) -> dict:
                 f = fit_rotating(lat, omega_rad_s=p["omega_rad_s"], volume_mm3=p["volume_mm3"], y0_mm=p["y0_mm"],
                                  mu_start=float(mu), delta_start_mm=max(p.get("delta_mm") or 5.0, 1.0),
                                  sigma_y_mm=max(2.0, 0.5 * dy), table_radius_mm=rim.table_radius_mm)
-                fit = {"mu": f.mu, "mu_err": f.mu_err, "delta_mm": f.delta_mm, "delta_err_mm": f.delta_err_mm,
-                       "chi2_reduced": f.chi2_reduced, "n_points": f.n_points}
+                fit = f.as_dict()  # a value the tracks do not determine is null, with the reason
             except (InputError, ValueError, RuntimeError) as exc:
                 fit = {"error": str(exc)}
             write_json(fit_json, fit)
@@ -603,8 +602,9 @@ def compare_files(*, master: Path | None, perpendicular_csv: Path | None = None,
         result.curve_gaps = gaps
         result.gap_model = gaps[MODEL_LABEL] if model is not None else None
         result.gap_dem = next((gaps[c.label] for c in dem if c.nearest), None)
+        material = mc.attrs.get("material") or "material not given"  # the DEM's is in its curves' labels
         plot_master_comparison(out_dir / "compare_master.png", mc.s, mc.mean, mc.std, curves, theta_M_deg=mc.theta_M_deg,
-                               title=f"{name}: master curve against the μ(I) model and DEM")
+                               title=f"{name} ({material}, θ_M {mc.theta_M_deg:.1f}°): master curve against the μ(I) model and DEM")
     if lateral is not None and lateral_model is not None and Path(lateral_model).exists():
 
         exp_l, mod_l = read_lateral(lateral), read_lateral(lateral_model)

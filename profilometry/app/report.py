@@ -68,7 +68,8 @@ def compared_curves_lines(comparison: ComparisonResult | None) -> list[str]:
     gaps = comparison.curve_gaps if comparison is not None else {}
     if not gaps:
         return []
-    return ["", "The master curve against (RMS of h/H on the common s range):"] + [
+    theta = f" (θ_M {comparison.theta_M_deg:.2f}°)" if comparison.theta_M_deg is not None else ""
+    return ["", f"The master curve{theta} against (RMS of h/H on the common s range; each DEM curve with its grains' material):"] + [
         f"- {label}: {fmt(v, '.3g')}" for label, v in gaps.items() if isinstance(v, int | float)]
 
 
@@ -153,7 +154,9 @@ def write_summary(out: Path, exp: Experiment, numbers: ExperimentNumbers, figure
         if key not in flat:
             continue
         value = fmt(flat[key], spec)
-        if err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
+        if flat.get(key + "_undetermined"):
+            value = f"undetermined ({flat[key + '_undetermined']})"
+        elif err is not None and err in flat and isinstance(flat[err], float) and np.isfinite(flat[err]):
             value += f" ± {fmt(flat[err], '.2g')}"
             parts = [f"{what} {fmt(flat[err + '_' + what], '.2g')}" for what in ("stat", "sys") if err + "_" + what in flat]
             if parts:

@@ -9,6 +9,7 @@ from scipy.optimize import curve_fit
 
 from models import initial
 from models import similarity as sim
+from models.figures import rotating_figure_run
 from models.lateral import (
     EDGE,
     FILM,
@@ -23,7 +24,8 @@ from models.lateral import (
     rotating_model,
     solve,
 )
-from profilometry.core.errors import InputError
+from models.lateral import drivers as D
+from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.measures import profile_edges, profile_maximum
 
 
@@ -35,7 +37,7 @@ def _power_law_exponent(t, v, guess):
 
 @pytest.fixture(scope="module")
 def planar():
-    """Figure 12 of the paper: H(y, 0) = exp(-y^2/10) + 1e-4, up to t = 1e3 mu/|U_b| (half domain, symmetric)."""
+    """Figure 15 of the paper: H(y, 0) = exp(-y^2/10) + 1e-4, up to t = 1e3 mu/|U_b| (half domain, symmetric)."""
     grid = Grid.uniform(0.0, 60.0, 240)
     t = np.sqrt(np.linspace(0.0, 1e6, 21))
     return solve(planar_equation(), grid, np.exp(-grid.centers**2 / 10), t)
@@ -207,3 +209,55 @@ def test_model_edges_and_maximum_are_the_experiments():
     # the last dune reaches the wall at y = 0: the model's inner edge is the wall, a measured one is unknown
     assert lo[2] == y[0] and math.isnan(profile_edges(y, H[2], threshold=EDGE, flank=None)[0])
     assert hi[0] == pytest.approx(2.1, abs=1e-3) and ym[1] == pytest.approx(2.2, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_figure16_runs_to_t_500_on_a_grid_that_follows_the_dune():
+    """Issue 27: figure 16 ran to t = 50 mu/Omega; the paper's caption says 500.  The stretched grid (about 560 cells)
+    reaches 1.3 y+ of the similarity solution at t = 500, conserves the mass, and the run approaches eqs. (ssrot1)-(ssrot2):
+    at t = 500 y+ within 2 % (measured 1.3 %) and H_max within 0.5 % (0.1 %)."""
+    sol = rotating_figure_run()
+    assert sol.t[-1] == pytest.approx(500.0) and len(sol.t) == 21 and sol.grid.size < 1000
+    assert sol.grid.edges[-1] > 1.25 * sim.rotating_extent(500.0, volume=0.5, mu=1.0, omega=1.0)
+    _, yp = sol.edges()
+    _, hm = sol.maximum()
+    assert yp[-1] == pytest.approx(sim.rotating_extent(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.02)
+    assert hm[-1] == pytest.approx(sim.rotating_hmax(500.0, volume=0.5, mu=1.0, omega=1.0), rel=0.005)
+    assert_allclose(sol.dune_mass(), sol.dune_mass()[0], rtol=1e-9)
+
+
+class _Planned(Exception):
+    """Raised in place of the solver: the run passed its guards."""
+
+
+def test_the_rotating_similarity_run_to_t_5000_passes_the_guard(monkeypatch):
+    """Issue 27: ``model lateral`` refused the rotating similarity run to t = 5000 t0 (3.49e5 cells against a cap of
+    200 000 on the largest grid the domain doubling may reach).  The guard is now on the grid the run starts on (time,
+    :data:`MAX_CELLS`) and on memory for the largest: the run is accepted, on 6.9e4 cells (the solver replaced here)."""
+    seen = {}
+
+    def planned(make_grid, equation, initial_on, t_hat, **kw):
+        seen["cells"], seen["t_end"] = make_grid(1.0).size, t_hat[-1]
+        raise _Planned
+
+    monkeypatch.setattr(D, "_run_growing", planned)
+    with pytest.raises(_Planned):
+        rotating_model(mu=1.0, omega_rad_s=1.0, delta_mm=0.0, volume_mm3=0.5, y0_mm=1.0, t_end_s=5000.0, initial="parabola",
+                       width_mm=0.5)
+    assert seen["t_end"] == pytest.approx(5000.0) and 5e4 < seen["cells"] < 1e5 and 8 * seen["cells"] > 200_000
+    # what stays refused: a grid whose start is beyond hours of solver time, or beyond memory
+    with pytest.raises(ParameterError, match="at most 2e"):
+        D.check_grid(D.MAX_CELLS * 1.01, D.MAX_CELLS * 1.01, 2, param="t_end_s", what="x")
+    with pytest.raises(ParameterError, match="memory"):
+        D.check_grid(1e6, 1e15, 2, param="t_end_s", what="x")
+    D.check_grid(3.49e5, 8 * 3.49e5, 30, param="t_end_s", what="x")  # the refused run's count, 0.9 GB at most: accepted
+
+
+def test_a_long_run_shows_its_progress_on_stderr_and_quiet_silences_it(monkeypatch, capsys):
+    monkeypatch.setattr(D, "PROGRESS_DELAY_S", 0.0)
+    kw = dict(mu=0.7, omega_rad_s=0.1, delta_mm=0.0, volume_mm3=1e5, y0_mm=200.0, t_end_s=5.0, n_snapshots=3)
+    rotating_model(progress=True, **kw)
+    err = capsys.readouterr().err
+    assert "lateral model on" in err and "cells" in err
+    rotating_model(progress=False, **kw)
+    assert capsys.readouterr().err == ""
