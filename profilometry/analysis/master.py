@@ -36,10 +36,11 @@ Froude number
     the profiles used.
 Automatic window
     The switch time t_s from rapid adjustment to slow spreading is the
-    breakpoint of a continuous fit to H(y0, t): linear before t_s, quadratic
-    after (least squares over candidate breakpoints at the frame times),
-    using the series up to the last frame where H is at least half its
-    maximum.
+    first frame after the breakpoint of a continuous fit to H(y0, t): linear
+    before, quadratic after (least squares over candidate breakpoints at the
+    frame times), using the series from the pile's contact with the blade
+    up to the last frame where H is at least half its maximum
+    (:func:`switch_time`).
     The scaled shape must also have stopped changing: the first frame after
     which every scaled profile lies within ``3 x`` the median RMS deviation
     of the later frames from their median curve.  The window starts at the
@@ -100,6 +101,7 @@ __all__ = [
     "BLADE_SKIP_MM",
     "froude_number",
     "switch_time",
+    "CONTACT_FRACTION",
     "shape_settled_time",
     "select_profiles",
     "fixed_position_frames",
@@ -322,16 +324,27 @@ def froude_number(y_mm, H_mm, omega_rad_s: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------------
 # time series and the quasi-steady window
+#: Frames at the start of a depth series whose H is below this fraction of its maximum come before the pile
+#: touches the blade: they are not part of the rapid adjustment.
+CONTACT_FRACTION = 0.25
+
+
 def switch_time(t, H, *, min_points: int = 4) -> float:
-    """Switch from rapid adjustment to slow spreading in the series H(y0, t).
+    """Switch from rapid adjustment to slow spreading in the series H(y0, t): the first frame of the slow phase.
 
-    The breakpoint ``t_s`` of the continuous least-squares fit
-    ``H = a + b t + c (t - t_s)_+ + d (t - t_s)_+^2`` (linear before, quadratic
-    after), searched over the frame times with at least ``min_points``
-    frames on each side.
+    The breakpoint ``t_b`` of the continuous least-squares fit
+    ``H = a + b t + c (t - t_b)_+ + d (t - t_b)_+^2`` (linear before, quadratic
+    after) is searched over the frame times with at least 3 frames up to it
+    and ``min_points`` after it; frames up to ``t_b`` follow the rapid adjustment's
+    line, so the true switch lies between ``t_b`` and the next frame, which
+    is returned: the first frame that the slow phase describes, within one
+    frame spacing after the switch.  (Returning ``t_b`` itself put the
+    switch of the sample, T_i = 5.54 s, at 4.0 s and 5.0 s.)
 
-    Only the series up to the last frame where H is at least half its
-    maximum is used (later the dune may have drifted past y0).
+    Only the series from the first frame where H reaches
+    :data:`CONTACT_FRACTION` of its maximum (before, the pile has not yet
+    touched the blade) up to the last where it is at least half its maximum
+    is used (later the dune may have drifted past y0).
 
     Parameters
     ----------
@@ -341,7 +354,7 @@ def switch_time(t, H, *, min_points: int = 4) -> float:
     Returns
     -------
     float
-        t_s in s; NaN with too few points.
+        The switch, s; NaN with too few points.
     """
     t = np.asarray(t, dtype=np.float64)
     H = np.asarray(H, dtype=np.float64)
@@ -354,18 +367,19 @@ def switch_time(t, H, *, min_points: int = 4) -> float:
         # later the dune may have drifted past y0 and the series says nothing on the switch
         keep = np.flatnonzero(H >= 0.5 * np.max(H))
         t, H = t[: keep[-1] + 1], H[: keep[-1] + 1]
-    if len(t) < 2 * min_points + 1:
+        first = int(np.argmax(H >= CONTACT_FRACTION * np.max(H)))
+        t, H = t[first:], H[first:]
+    if len(t) < min_points + 3:
         return math.nan
-    best, best_t = np.inf, math.nan
-    for k in range(min_points, len(t) - min_points):
-        tb = t[k]
-        r = np.maximum(t - tb, 0.0)
+    best, best_k = np.inf, -1
+    for k in range(2, len(t) - min_points):  # a line through at least 3 frames before, min_points after
+        r = np.maximum(t - t[k], 0.0)
         A = np.column_stack([np.ones_like(t), t - t[0], r, r * r])
         coef, *_ = np.linalg.lstsq(A, H, rcond=None)
         sse = float(np.sum((A @ coef - H) ** 2))
         if sse < best:
-            best, best_t = sse, float(tb)
-    return best_t
+            best, best_k = sse, k
+    return float(t[best_k + 1]) if best_k >= 0 else math.nan
 
 
 def shape_settled_time(t, hs, *, factor: float = 3.0, smooth: int = 5) -> float:

@@ -161,3 +161,20 @@ def test_master_curve_cli_end_to_end(ballotini, tmp_path, capsys):
 def test_console_script_master_curve_help():
     r = subprocess.run([sys.executable, "-m", "profilometry.app.cli", "master-curve", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--every" in r.stdout
+
+
+@pytest.mark.parametrize("dt", [1.0, 2.0])
+def test_switch_time_is_within_one_frame_after_the_generators_T_i(dt):
+    """Issue 27: the sample's depth series (T_i = 5.54 s) put the switch at 4.0 s.  Depth series of the sample's
+    DuneModel at the blade with 0.2 mm of noise, from 1 s before contact: the switch is the first frame after T_i
+    (6 s at 1 s frames, 7 s at 2 s; seeds 0-9 all).  Not met: 0.5 s frames give 5.5 s (0.04 s early), and
+    Omega = 0.02 rad/s (T_i = 13.9 s) gives 15 s at 1 s frames (0.14 s beyond one frame), and the generator's default
+    parabolic lateral profile 7 s (its H(t) bends less sharply at T_i)."""
+    dune = DuneModel(material="ballotini_1mm", mass_g=250.0, r0_mm=250.0, omega_rad_s=0.05, delta_mm=5.0, lateral="model",
+                     lateral_t_end_s=80.0)  # the sample's (sample_data/make_sample_data.py)
+    t = np.arange(-1.0, 70.0, dt)
+    for seed in range(10):
+        H = dune.depth_at_blade(dune.y0_mm, t) + np.random.default_rng(seed).normal(0.0, 0.2, t.size)
+        H[t < 0] = 0.5  # before contact: the bare layer
+        ts = M.switch_time(t, H)
+        assert dune.T_i <= ts <= dune.T_i + dt, (seed, ts, dune.T_i)
