@@ -33,7 +33,7 @@ from models import initial as _initial
 from models.lateral import rotating_model
 from models.perpendicular import inertia_number, perpendicular_profile
 from profilometry.core.errors import InputError
-from profilometry.core.scales import G_MM_S2
+from profilometry.core.scales import G_MM_S2, PAPER_LAYER_MM, froude_number, froude_speed
 from profilometry.core.types import LateralSet
 
 __all__ = ["FitResult", "fit_rotating", "MuIFit", "fit_mu_i", "master_model"]
@@ -341,7 +341,8 @@ def _curve_conditions(curves, speeds_mm_s, g_mm_s2):
         elif mc.attrs.get("omega_rad_s") is not None and np.isfinite(mc.y).any():
             u = abs(float(mc.attrs["omega_rad_s"])) * float(np.nanmedian(np.abs(mc.y)))
         elif np.isfinite(mc.attrs.get("froude", math.nan)):
-            u = float(mc.attrs["froude"]) * math.sqrt(g_mm_s2 * h)
+            b = float(mc.attrs.get("froude_layer_mm", PAPER_LAYER_MM))  # the b its Froude number was taken with
+            u = froude_speed(float(mc.attrs["froude"]), h, layer=b, g=g_mm_s2)
         else:
             raise InputError(f"curves[{k}]: no speed (give speeds_mm_s, or a master curve with omega_rad_s or froude)")
         if not (math.isfinite(h) and h > 0 and math.isfinite(u) and u >= 0):
@@ -500,7 +501,7 @@ def fit_mu_i(
         i_max = max(i_max, float(np.max(inertia_number(hh, speed=u, b=b_mm, d=d_mm, g=g_mm_s2))))
     return MuIFit(mu1_deg=mu1, mu1_err_deg=float(err[0]), mu2_deg=mu2, mu2_err_deg=float(err[1]), I0=i0,
                   I0_err=float(err[2]) if fit_I0 else math.nan, covariance=cov, chi2_reduced=chi2, n_points=n_pts,
-                  b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=U / np.sqrt(g_mm_s2 * H),
+                  b_mm=float(b_mm), d_mm=float(d_mm), H_mm=H, speed_mm_s=U, froude=froude_number(U, H, layer=b_mm, g=g_mm_s2),
                   model=models(res.x), fit_I0=fit_I0, dmu_dI=slope, dmu_dI_err=slope_err, I_max=i_max,
                   depth_scale=scale if fit_depth else None, depth_scale_err=scale_err, correlation_points=tau)
 

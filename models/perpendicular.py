@@ -40,7 +40,7 @@ from scipy.optimize import brentq
 
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import check_allocation
-from profilometry.core.scales import G_MM_S2, froude_number
+from profilometry.core.scales import G_MM_S2, froude_number, froude_speed
 
 __all__ = [
     "G_MM_S2",
@@ -134,7 +134,7 @@ class PerpendicularProfile:
     h_vertical : float
         Depth where the bracket of (B.10) vanishes (NaN when it does not).
     froude : float
-        |U_b| / sqrt(g H) (:func:`profilometry.core.scales.froude_number`).
+        |U_b| / sqrt(g (H + b)) (:func:`profilometry.core.scales.froude_number`).
     floor : float
         The depth where the profile stops (``h_floor`` for b = 0, 0 for b > 0,
         ``h_vertical`` when overturned).
@@ -219,7 +219,7 @@ def perpendicular_profile(
     if int(n) < 2:
         raise InputError(f"n must be >= 2, got {n!r}")
     speed = abs(float(speed))
-    froude = froude_number(speed, H, g=g)
+    froude = froude_number(speed, H, layer=b, g=g)
     h_vert = _vertical_depth(speed=speed, b=b, g=g, H=H)
     overturned = bool(np.isfinite(h_vert))
     if overturned and not allow_overturn:
@@ -265,7 +265,7 @@ def perpendicular_profile_for(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Perpendicular profile in physical units, angles in degrees.
 
-    Give either ``speed_mm_s`` (|U_b| = Omega y) or ``froude`` = |U_b|/sqrt(g H).
+    Give either ``speed_mm_s`` (|U_b| = Omega y) or ``froude`` = |U_b|/sqrt(g (H + b)) (:func:`profilometry.core.scales.froude_number`).
 
     Returns
     -------
@@ -282,7 +282,7 @@ def perpendicular_profile_for(
     _check_inputs(H_mm=H_mm, speed_mm_s=speed_mm_s, mu1_deg=mu1_deg, mu2_deg=mu2_deg, I0=I0, d_mm=d_mm, b_mm=b_mm,
                   froude=froude, g_mm_s2=g_mm_s2, h_floor_mm=h_floor_mm, n=n)
     if froude is not None:
-        speed_mm_s = froude * math.sqrt(g_mm_s2 * H_mm)
+        speed_mm_s = froude_speed(froude, H_mm, layer=b_mm, g=g_mm_s2)
     prof = perpendicular_profile(
         H=H_mm, speed=speed_mm_s, mu1=math.tan(math.radians(mu1_deg)), mu2=math.tan(math.radians(mu2_deg)),
         I0=I0, d=d_mm, b=b_mm, g=g_mm_s2, h_floor=h_floor_mm, n=n, allow_overturn=allow_overturn,

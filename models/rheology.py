@@ -35,11 +35,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from profilometry.core.materials import get_material
+from profilometry.core.scales import PAPER_LAYER_MM
 
 __all__ = ["LAYER_MM", "TABLE_RADIUS_MM", "PAPER_MU_I", "THETA_M_OFFSETS_DEG", "ModelParameters", "model_parameters"]
 
 #: Depth of the pre-existing layer, mm (paper section 2.1: the blade 15 +- 2 mm above the table).
-LAYER_MM = 15.0
+LAYER_MM = PAPER_LAYER_MM
 #: Radius of the paper's rotating table, mm (section 2.1: 2.2 m in diameter).
 TABLE_RADIUS_MM = 1100.0
 #: The paper's mu(I) law (section 4.1, figure 14): material key -> (mu1_deg, mu2_deg, I0).

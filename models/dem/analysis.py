@@ -26,9 +26,10 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
   data), and the tip, ``theta`` (theta_M: the straight line from the blade
   value 1 to the tip), ``slope_blade`` and ``slope_front``
   (``-d(h/H)/d(x/H)``, positive for a dune that falls away from the blade)
-  by :func:`~profilometry.core.measures.master_measures`; the Froude number
-  ``|U_b| / sqrt(H)`` by :func:`profilometry.core.scales.froude_number` with
-  g = 1.
+  by :func:`~profilometry.core.measures.master_measures`; the Froude number,
+  the paper's local one ``|U_b| / sqrt(H + b)`` with ``b = h_layer`` (the depth
+  above the plane at the blade, ``h(x_0)``), by
+  :func:`profilometry.core.scales.froude_number` with g = 1.
 - **Wedge mass** ``M_w = sum_j (u_j - U_b) / |U_b|`` (paper, figure 19) with
   ``U_b = -|U_b|`` the base velocity: 0 for grains moving with the base, 1 for
   grains at rest with the blade; ``mu_x, mu_z = |F_x|, |F_z| / (g M_w)`` with F
@@ -73,7 +74,7 @@ __all__ = [
 S_GRID = np.round(np.arange(0.0, 6.0 + 1e-9, 0.05), 10)
 #: What measured the master curves, tips, slopes and edges (recorded in the files).
 MEASURES = ("profilometry.core.measures: master curve by resample_scaled, s_tip/theta/slopes by master_measures, "
-            "edges by profile_edges (flank=None, empty columns the bare plane); Froude by profilometry.core.scales.froude_number (g = 1)")
+            "edges by profile_edges (flank=None, empty columns the bare plane); Froude |U_b|/sqrt(H + h_layer) by profilometry.core.scales.froude_number (g = 1)")
 
 
 def ball_quadrature(n: int = 6) -> tuple[np.ndarray, np.ndarray]:
@@ -392,13 +393,13 @@ def steady_measures(x: np.ndarray, h: np.ndarray, *, h_layer: float, speed: floa
     s, hs : ndarray of shape (ns,)
         The master curve (:func:`master_curve`).
     measures : dict
-        ``H``, ``froude`` (``|U_b| / sqrt(H)``), ``s_tip``, ``theta_deg``
+        ``H``, ``froude`` (``|U_b| / sqrt(H + h_layer)``, the paper's local Froude number), ``s_tip``, ``theta_deg``
         (theta_M), ``slope_blade``, ``slope_front``
         (:func:`profilometry.core.measures.master_measures`).
     """
     H, s, hs = master_curve(x, h, h_layer=h_layer, s_grid=s_grid)
     mm = master_measures(s, hs)
-    out = {"H": H, "froude": froude_number(speed, H, g=1.0), "s_tip": mm["s_tip"], "theta_deg": mm["theta_M_deg"],
+    out = {"H": H, "froude": froude_number(speed, H, layer=h_layer, g=1.0), "s_tip": mm["s_tip"], "theta_deg": mm["theta_M_deg"],
            "slope_blade": mm["slope_blade"], "slope_front": mm["slope_front"]}
     return s, hs, out
 

@@ -31,9 +31,10 @@ Scaling and statistics, layer level, tip, theta_M (table 1), local slopes
     line from (0, 1) to the tip, and ``-d(h/H)/d(x/H)`` from quadratic fits
     over the first and the last quarter of the curve.
 Froude number
-    ``Fr = y Omega / sqrt(g H)`` (:func:`profilometry.core.scales.froude_number`
-    of the table's speed), per profile; the file's ``froude`` is the mean over
-    the profiles used.
+    ``Fr = y Omega / sqrt(g (H + b))`` (:func:`profilometry.core.scales.froude_number`
+    of the table's speed: the paper's local Froude number, on the depth above the
+    table with ``b`` the incoming layer's depth), per profile; the file's ``froude``
+    is the mean over the profiles used, ``froude_layer_mm`` the ``b`` it used.
 Automatic window
     The switch time t_s from rapid adjustment to slow spreading is the
     breakpoint of a continuous fit to H(y0, t): linear before t_s, quadratic
@@ -73,7 +74,7 @@ from profilometry.core.measures import (
     tip_position,
 )
 from profilometry.core.rig import rig_from_dict
-from profilometry.core.scales import G_MM_S2
+from profilometry.core.scales import G_MM_S2, PAPER_LAYER_MM
 from profilometry.core.scales import froude_number as froude_number_of_speed
 from profilometry.core.types import MasterCurve
 
@@ -300,7 +301,7 @@ def blade_depths(x, h, **kw) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------------
 # the Froude number on the rotating table
-def froude_number(y_mm, H_mm, omega_rad_s: float) -> np.ndarray:
+def froude_number(y_mm, H_mm, omega_rad_s: float, *, layer_mm: float) -> np.ndarray:
     """Local Froude number on the rotating table: :func:`profilometry.core.scales.froude_number` of ``|U_b| = |y| Omega``.
 
     Parameters
@@ -308,16 +309,18 @@ def froude_number(y_mm, H_mm, omega_rad_s: float) -> np.ndarray:
     y_mm : float or ndarray of shape (n,)
         Radial position of each profile, mm.
     H_mm : float or ndarray of shape (n,)
-        Depth at the blade, mm.
+        Depth at the blade above the incoming layer, mm.
     omega_rad_s : float
         Rotation rate, rad/s.
+    layer_mm : float
+        Depth b of the incoming layer, mm (the Froude number's depth is ``H + b``).
 
     Returns
     -------
     ndarray of shape (n,)
-        Dimensionless; NaN where H <= 0.
+        Dimensionless; NaN where H + b <= 0.
     """
-    return np.asarray(froude_number_of_speed(np.abs(np.asarray(y_mm, dtype=np.float64)) * omega_rad_s, H_mm))
+    return np.asarray(froude_number_of_speed(np.abs(np.asarray(y_mm, dtype=np.float64)) * omega_rad_s, H_mm, layer=layer_mm))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -790,6 +793,7 @@ def master_curve(
     window_mm: float = 20.0,
     degree: int = 2,
     skip_mm: float | None = None,
+    layer_mm: float | None = None,
 ):
     """Master curve of the perpendicular profiles at the fixed laser position.
 
@@ -814,6 +818,10 @@ def master_curve(
     skip_mm : float, optional
         Blade skip of :func:`blade_depth`; default from the rig in
         ``ps.attrs`` (:func:`blade_skip_mm`).
+    layer_mm : float, optional
+        Depth b of the incoming layer for the Froude number (:func:`froude_number`);
+        default ``ps.attrs['layer_mm']``, else the paper's
+        :data:`profilometry.core.scales.PAPER_LAYER_MM`.
 
     Returns
     -------
@@ -899,7 +907,9 @@ def master_curve(
     fr = np.full(len(H), np.nan)
     omega = _omega(ps.attrs)
     if omega is not None:
-        fr = froude_number(ps.y[idx], H, omega)
+        b = float(layer_mm if layer_mm is not None else ps.attrs.get("layer_mm", PAPER_LAYER_MM))
+        fr = froude_number(ps.y[idx], H, omega, layer_mm=b)
         attrs["froude"] = float(np.nanmean(fr))
+        attrs["froude_layer_mm"] = b
     return MasterCurve(s=s_grid, mean=mean, std=std, count=cnt, H=H, time=t, y=ps.y[idx], froude=fr, attrs=attrs, scaled=hs[:, keep],
                        mean_std_stat=mean_std_stat, mean_std_sys=mean_std_sys if sys_h is not None else None)

@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--H", type=float, required=True, help="depth at the blade, mm")
     speed = p.add_mutually_exclusive_group(required=True)
     speed.add_argument("--speed", type=float, help="|U_b| = Omega y, mm/s")
-    speed.add_argument("--froude", type=float, help="Froude number |U_b| / sqrt(g H)")
+    speed.add_argument("--froude", type=float, help="Froude number |U_b| / sqrt(g (H + b)), the paper's local one")
     p.add_argument("--material", default=None, help="a material of table 1: the defaults of --mu1, --mu2, --I0 and --d "
                    "(models.rheology; default: the paper's 1 mm ballotini)")
     p.add_argument("--b", "--layer", dest="b", type=float, default=None,

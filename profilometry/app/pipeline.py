@@ -308,7 +308,8 @@ def _step_master(run: _Run, profiles: Path) -> Path:
     def do():
         ps = read_profiles(profiles)
         with run.exp.reworded("master-curve"), data_from(profiles, "ps"):
-            mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+            mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"],
+                              layer_mm=model_parameters_of(run.exp).b_mm)
         mc.attrs["source"] = str(profiles)
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"
@@ -387,7 +388,7 @@ def perpendicular_summary(x_mm, h_mm, *, H_mm: float, speed_mm_s: float, y_mm: f
     run_mm = float(x[-1]) - x_a
     angle = math.degrees(math.atan2(FRONT_BAND * H_mm, run_mm))
     b = parameters.b_mm
-    return {"H_mm": H_mm, "speed_mm_s": speed_mm_s, "y_mm": y_mm, "froude": float(froude_number(speed_mm_s, H_mm)),
+    return {"H_mm": H_mm, "speed_mm_s": speed_mm_s, "y_mm": y_mm, "froude": float(froude_number(speed_mm_s, H_mm, layer=parameters.b_mm)),
             "sqrt_g_b_mm_s": math.sqrt(G_MM_S2 * b), "front_x_mm": float(x[-1]), "front_h_mm": float(h[-1]),
             "front_angle_deg": angle, "overturned": bool(b > 0 and h[-1] > 0), **parameters.as_dict()}
 

@@ -13,9 +13,14 @@ Gravity
     ``G_MM_S2 = 9810`` mm/s^2 (9.81 m/s^2, the value every part of the package
     has always used).
 Froude number
-    ``Fr = |U_b| / sqrt(g H)``: the speed of the base relative to the blade
-    against the speed of gravity waves on the depth at the blade (NaN where
-    ``H <= 0``).  On the rotating table ``|U_b| = |y| Omega``.
+    ``Fr = |U_b| / sqrt(g (H + b))``: the paper's local Froude number (its
+    section 4.1, ``U_b / sqrt(g (h + b))`` at the blade): the speed of the base
+    relative to the blade against the speed of gravity waves on the depth above
+    the plane at the blade, ``H`` (above the incoming layer, or above the blade's
+    base) plus the layer's depth ``b`` (0 without a layer; NaN where
+    ``H + b <= 0``).  On the rotating table ``|U_b| = |y| Omega``.  The same
+    function for the experiment (``b`` its ``layer_mm``), the continuum model
+    and the DEM (``b`` the measured level of the incoming layer, ``g = 1``).
 Scales of lateral spreading (section 4.2.2)
     ``H0 = sqrt(2 mu V / y0)`` (:func:`depth_scale`),
     ``t0 = mu y0 / (|Omega| H0)`` (:func:`time_scale`),
@@ -26,8 +31,8 @@ Scales of lateral spreading (section 4.2.2)
 Examples
 --------
 >>> from profilometry.core.scales import froude_number, paper_scales
->>> round(float(froude_number(12.5, 50.0)), 6)
-0.017848
+>>> round(float(froude_number(12.5, 50.0, layer=15.0)), 6)
+0.015654
 >>> sorted(paper_scales(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0, omega_rad_s=0.05, delta_mm=20.0))
 ['C', 'H0_mm', 't0_s']
 """
@@ -40,10 +45,12 @@ import numpy as np
 
 from profilometry.core.errors import ParameterError
 
-__all__ = ["G_MM_S2", "froude_number", "depth_scale", "time_scale", "advection_number", "paper_scales", "paper_scales_std"]
+__all__ = ["G_MM_S2", "PAPER_LAYER_MM", "froude_number", "froude_speed", "depth_scale", "time_scale", "advection_number", "paper_scales", "paper_scales_std"]
 
 #: Gravity, mm/s^2.
 G_MM_S2 = 9810.0
+#: The paper's depth b of the incoming layer (section 2.1: its blade 15 +- 2 mm above the table), mm.
+PAPER_LAYER_MM = 15.0
 
 
 def _positive(name: str, value) -> float:
@@ -56,8 +63,8 @@ def _positive(name: str, value) -> float:
     return v
 
 
-def froude_number(speed, depth, *, g: float = G_MM_S2):
-    """Froude number ``Fr = |U_b| / sqrt(g H)``.
+def froude_number(speed, depth, *, layer, g: float = G_MM_S2):
+    """The paper's local Froude number ``Fr = |U_b| / sqrt(g (H + b))`` (section 4.1).
 
     Parameters
     ----------
@@ -65,7 +72,10 @@ def froude_number(speed, depth, *, g: float = G_MM_S2):
         ``|U_b|``, the speed of the base relative to the blade, mm/s (on the
         rotating table ``|y| Omega``); its sign is ignored.
     depth : float or ndarray
-        Depth at the blade H, mm; broadcast against ``speed``.
+        Depth at the blade H above the incoming layer, mm; broadcast against ``speed``.
+    layer : float or ndarray
+        Depth b of the incoming layer (the blade's base above the plane), mm; 0
+        without a layer.  ``H + b`` is the depth above the plane, the paper's ``h + b``.
     g : float
         Gravity in the units of ``speed`` and ``depth`` (default mm/s^2; 1 in
         the DEM's dimensionless units).
@@ -73,21 +83,46 @@ def froude_number(speed, depth, *, g: float = G_MM_S2):
     Returns
     -------
     float or ndarray
-        Dimensionless, the broadcast shape of ``speed`` and ``depth`` (a float
-        for scalars); NaN where ``depth <= 0`` or is NaN.
+        Dimensionless, the broadcast shape of ``speed``, ``depth`` and ``layer``
+        (a float for scalars); NaN where ``H + b <= 0`` or is NaN.
 
     Raises
     ------
     ParameterError
-        If ``g`` is not a positive number.
+        If ``g`` is not a positive number, or ``layer`` is negative.
     """
     g = _positive("g", g)
     U = np.abs(np.asarray(speed, dtype=np.float64))
-    H = np.asarray(depth, dtype=np.float64)
+    b = np.asarray(layer, dtype=np.float64)
+    if np.any(b < 0):
+        raise ParameterError("layer", f"must be >= 0 (the depth of the incoming layer), got {layer!r}")
+    D = np.asarray(depth, dtype=np.float64) + b
     with np.errstate(invalid="ignore", divide="ignore"):
-        fr = np.where(H > 0, U / np.sqrt(g * np.where(H > 0, H, 1.0)), np.nan)
+        fr = np.where(D > 0, U / np.sqrt(g * np.where(D > 0, D, 1.0)), np.nan)
     return float(fr) if fr.ndim == 0 else fr
 
+
+
+def froude_speed(froude, depth, *, layer, g: float = G_MM_S2):
+    """The speed ``|U_b| = Fr sqrt(g (H + b))`` of a Froude number: the inverse of :func:`froude_number`.
+
+    Parameters
+    ----------
+    froude : float or ndarray
+        Fr (dimensionless).
+    depth, layer, g
+        As in :func:`froude_number` (mm, mm, mm/s^2).
+
+    Returns
+    -------
+    float or ndarray
+        mm/s (the units of ``sqrt(g depth)``); NaN where ``H + b <= 0``.
+    """
+    g = _positive("g", g)
+    D = np.asarray(depth, dtype=np.float64) + np.asarray(layer, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        u = np.where(D > 0, np.asarray(froude, dtype=np.float64) * np.sqrt(g * np.where(D > 0, D, 1.0)), np.nan)
+    return float(u) if u.ndim == 0 else u
 
 def depth_scale(*, mu: float, volume_mm3: float, y0_mm: float) -> float:
     """The paper's depth scale ``H0 = sqrt(2 mu V / y0)``, mm.

@@ -160,7 +160,7 @@ def test_virtual_rig_experiment_recovers_mu1_and_mu2_within_the_stated_uncertain
     # parameter: it also takes up the extraction's other errors near the blade, 1-5 of its sigmas over seeds 0-4)
     ratio = H_true / np.array([np.nanmedian(c.H) for c in curves])
     assert np.all(np.abs(f.depth_scale - ratio) < 0.01) and np.all(np.abs(ratio - 1.0) < 0.01)
-    assert f.froude == pytest.approx([0.10, 0.34, 0.51], abs=0.01) and f.I_max < 0.05
+    assert f.froude == pytest.approx([0.085, 0.285, 0.426], abs=0.01) and f.I_max < 0.05  # on H + b, b = 15 mm
     free = fit_mu_i(curves, d_mm=1.0, b_mm=15.0, mu1_start_deg=25.0, mu2_start_deg=35.0, fit_I0=True)
     true_slope = (np.tan(np.radians(30.0)) - np.tan(np.radians(21.0))) / 0.3
     assert free.I0_err > 0.5 * free.I0  # not determined

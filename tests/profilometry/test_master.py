@@ -85,8 +85,8 @@ def test_tip_theta_and_froude():
     mean = np.clip(1 - s / 2.0, 0, None)
     assert M.tip_position(s, mean) == pytest.approx(2.0, abs=1e-9)
     assert M.theta_from_tip(2.0) == pytest.approx(np.degrees(np.arctan(0.5)))
-    # Fr = y Omega / sqrt(g H): y = 250 mm, Omega = 0.05, H = 50 mm
-    assert M.froude_number(250.0, 50.0, 0.05) == pytest.approx(0.25 * 0.05 / np.sqrt(9.81 * 0.05))
+    # Fr = y Omega / sqrt(g (H + b)): y = 250 mm, Omega = 0.05, H = 35 mm, b = 15 mm
+    assert M.froude_number(250.0, 35.0, 0.05, layer_mm=15.0) == pytest.approx(0.25 * 0.05 / np.sqrt(9.81 * 0.05))
 
 
 def test_switch_time_of_a_broken_series():
@@ -111,7 +111,8 @@ def test_manual_selection_and_froude(ballotini):
     assert mc.attrs["selection"] == "manual" and len(mc.H) == 10
     assert mc.time[0] == pytest.approx(20.0, abs=0.5) and np.diff(mc.time) == pytest.approx(4.0, abs=0.5)
     assert abs(mc.attrs["theta_M_deg"] - m.theta_M_deg) < 0.3
-    fr = M.froude_number(m.y0_mm, mc.H, m.omega_rad_s)
+    fr = M.froude_number(m.y0_mm, mc.H, m.omega_rad_s, layer_mm=mc.attrs["froude_layer_mm"])
+    assert mc.attrs["froude_layer_mm"] == 15.0  # the paper's b when the profiles do not say
     assert mc.attrs["froude"] == pytest.approx(float(np.mean(fr)), rel=0.02)
     assert mc.attrs["froude"] < 0.1  # the paper's low-Froude regime
 

@@ -11,7 +11,7 @@ from profilometry.analysis import lateral as L
 from profilometry.analysis import master as M
 from profilometry.core import measures as R
 from profilometry.core.errors import ParameterError
-from profilometry.core.scales import G_MM_S2, advection_number, depth_scale, froude_number, paper_scales, time_scale
+from profilometry.core.scales import G_MM_S2, advection_number, depth_scale, froude_number, froude_speed, paper_scales, time_scale
 from profilometry.synthetic.dune import DuneModel
 
 
@@ -92,7 +92,8 @@ def test_profile_edges_end_of_data_and_gaps():
         (lambda: R.resample_scaled(np.arange(5.0), np.ones((2, 5)), [1.0], [0.0]), "H"),
         (lambda: depth_scale(mu=0.5, volume_mm3=-1.0, y0_mm=250.0), "volume_mm3"),
         (lambda: time_scale(mu=0.5, y0_mm=250.0, omega_rad_s=0.0, H0_mm=20.0), "omega_rad_s"),
-        (lambda: froude_number(1.0, 1.0, g=0.0), "g"),
+        (lambda: froude_number(1.0, 1.0, layer=0.0, g=0.0), "g"),
+        (lambda: froude_number(1.0, 1.0, layer=-1.0), "layer"),
     ],
 )
 def test_bad_parameters_are_named(call, param):
@@ -103,10 +104,15 @@ def test_bad_parameters_are_named(call, param):
 
 def test_scales():
     assert G_MM_S2 == 9810.0
-    assert froude_number(250.0 * 0.05, 50.0) == pytest.approx(0.25 * 0.05 / math.sqrt(9.81 * 0.05))
-    assert froude_number(-2.0, 4.0, g=1.0) == 1.0
-    fr = froude_number(np.array([1.0, 1.0, 1.0]), np.array([1.0, 0.0, np.nan]), g=1.0)
+    # the paper's local Froude number: the depth above the plane, H + b
+    assert froude_number(250.0 * 0.05, 50.0, layer=0.0) == pytest.approx(0.25 * 0.05 / math.sqrt(9.81 * 0.05))
+    assert froude_number(250.0 * 0.05, 35.0, layer=15.0) == pytest.approx(0.25 * 0.05 / math.sqrt(9.81 * 0.05))
+    assert froude_number(-2.0, 3.0, layer=1.0, g=1.0) == 1.0
+    fr = froude_number(np.array([1.0, 1.0, 1.0]), np.array([1.0, 0.0, np.nan]), layer=0.0, g=1.0)
     assert fr[0] == 1.0 and np.isnan(fr[1:]).all()
+    assert froude_number(1.0, 0.0, layer=4.0, g=1.0) == 0.5  # at the layer's level the depth is b
+    u = froude_speed(np.array([0.1, 0.3]), 40.0, layer=20.0, g=1.0)
+    np.testing.assert_allclose(froude_number(u, 40.0, layer=20.0, g=1.0), [0.1, 0.3], rtol=1e-12)
     H0 = depth_scale(mu=0.5, volume_mm3=6.0e5, y0_mm=250.0)
     assert H0 == math.sqrt(2 * 0.5 * 6.0e5 / 250.0)
     assert time_scale(mu=0.5, y0_mm=250.0, omega_rad_s=-0.05, H0_mm=H0) == 0.5 * 250.0 / (0.05 * H0)

@@ -129,7 +129,7 @@ def test_dem_is_measured_by_the_experiments_functions():
     s_tip = M.tip_position(s, hs)
     assert got["s_tip"] == s_tip and got["theta_deg"] == M.theta_from_tip(s_tip, 1.0)
     assert (got["slope_blade"], got["slope_front"]) == M.local_slopes(s, hs, s_tip)
-    assert got["froude"] == froude_number(1.0, H, g=1.0) == 1.0 / math.sqrt(H)
+    assert got["froude"] == froude_number(1.0, H, layer=hl, g=1.0) == pytest.approx(1.0 / math.sqrt(H + hl), rel=1e-12)
     assert 2.0 < s_tip < 3.2 and got["slope_blade"] > 0 and got["slope_front"] > 0
 
 

@@ -84,16 +84,17 @@ def test_bundled_files_are_measured_by_the_experiments_rules():
     for r in load_bundled():
         a = r["attrs"]
         s, hs, m = steady_measures(r["x"], r["h"], h_layer=float(a["h_layer"]), speed=r["speed"], s_grid=r["s"])
-        np.testing.assert_array_equal(r["h_over_H"], hs)
+        # floats recomputed on another machine: a tolerance, not bit equality (NaN == NaN: not measured in both)
+        np.testing.assert_allclose(r["h_over_H"], hs, rtol=1e-9, atol=1e-12, equal_nan=True)
         for key in ("H", "froude", "s_tip", "theta_deg", "slope_blade", "slope_front"):
-            np.testing.assert_equal(float(a[key]), m[key], err_msg=f"{r['name']} {key}")  # NaN == NaN: not measured in both
+            np.testing.assert_allclose(float(a[key]), m[key], rtol=1e-9, equal_nan=True, err_msg=f"{r['name']} {key}")
         assert "profilometry.core.measures" in a["measures"]
     for path in bundled_spread_paths():
         ds = read_slot(path)
         e = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=float(ds.attrs["edge_level"]),
                          h_layer=float(ds.attrs["h_layer"]))
         for key, v in e.items():
-            np.testing.assert_array_equal(ds[key], v, err_msg=f"{path.stem} {key}")
+            np.testing.assert_allclose(ds[key], v, rtol=1e-9, atol=1e-12, equal_nan=True, err_msg=f"{path.stem} {key}")
 
 
 @pytest.mark.parametrize("argv, flag", [

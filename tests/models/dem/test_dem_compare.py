@@ -51,7 +51,7 @@ def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_nu
     assert np.isfinite(used[0].H_grains) and 3 < used[0].H_grains < 60
     # the bundled Froude numbers are froude_number's of the file's speed and depth
     for r in runs:
-        assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], g=1.0))
+        assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], layer=float(r["attrs"]["h_layer"]), g=1.0))
 
 
 def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
@@ -84,3 +84,19 @@ def test_runs_without_the_layer_are_interpolated_at_the_froude_number_too():
     assert "interpolated" in bare[0].label and "paper_nolayer_U" in bare[0].label
     assert 20 < bare[0].H_grains < 40
     assert sum(c.nearest for c in curves) == 1 and [c for c in curves if c.nearest][0].layer
+
+
+def test_the_paper_size_runs_with_the_layer_put_fr_near_0_3_at_speed_3():
+    """The paper (section 4.3.1): the wedge collapses "for Fr < 0.3 (|U_b| < 3)".  With its local Froude number
+    (section 4.1: the depth above the plane, H + b) the bundled paper-size runs with the layer, interpolated
+    linearly in |U_b|, put Fr = 0.34 at |U_b| = 3 (0.40 on the depth above the layer alone)."""
+    runs = sorted((r for r in load_bundled() if r["layer"] and r["slot_nx"] == 150), key=lambda r: r["speed"])
+    u = np.array([r["speed"] for r in runs])
+    fr = np.array([r["froude"] for r in runs])
+    assert u.min() < 3.0 < u.max() and np.all(np.diff(fr) > 0)
+    fr3 = float(np.interp(3.0, u, fr))
+    assert fr3 == pytest.approx(0.3, abs=0.05)
+    assert 2.5 < float(np.interp(0.3, fr, u)) <= 3.0
+    # the depth above the layer alone (the old axis) puts it at 0.40, outside that band
+    old = np.array([froude_number(r["speed"], r["H"], layer=0.0, g=1.0) for r in runs])
+    assert float(np.interp(3.0, u, old)) > 0.37
