@@ -9,6 +9,7 @@ import numpy as np
 
 from models.dem.params import PAPER_NX, PAPER_SPREAD_PARTICLES
 from profilometry.core.files import save_figure
+from profilometry.core.measures import reached_steady
 
 __all__ = ["summary_figure", "profiles_figure", "flow_figure", "spread_figure"]
 
@@ -35,7 +36,7 @@ def _nx(r: dict) -> int:
 
 
 def _steady(r: dict) -> bool:
-    return bool(r.get("attrs", {}).get("steady_from_data", True))
+    return reached_steady(r.get("attrs", {}))
 
 
 def _scale_note(runs: list[dict]) -> str:

@@ -74,6 +74,7 @@ from profilometry.app.steps import StepCache, fingerprint
 from profilometry.core.errors import ConfigError, InputError, ParameterError, reword
 from profilometry.core.files import atomic_path, output_lock, refuse_collisions, software_string, write_json
 from profilometry.core.materials import get_material
+from profilometry.core.measures import reached_steady
 from profilometry.core.scales import G_MM_S2, froude_number, paper_scales, paper_scales_std
 from profilometry.core.types import LateralSet
 from profilometry.extract.driver import extract
@@ -690,7 +691,7 @@ def dem_curves(*, froude: float | None = None) -> list[DemCurve]:
     one the gap is measured against (``nearest``).  Both Froude numbers are
     :func:`profilometry.core.scales.froude_number`'s.
     """
-    runs = load_bundled()
+    runs = [r for r in load_bundled() if reached_steady(r["attrs"])]  # runs never steady are not compared with
     out = []
     for layer in (True, False):
         size = dem_slot_size(runs, froude, layer=layer)

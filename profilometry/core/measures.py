@@ -20,6 +20,9 @@ Layer level
     ten such values exist and it is itself within 0.03 of 0 (else 0):
     :func:`layer_level`.  It absorbs a small offset of the layer (a laser
     sheet's calibration error; the DEM's granular layer surface).
+Steady runs
+    A simulated run is compared with only when its data found a steady window
+    (:func:`reached_steady`).
 Tip and theta_M (table 1)
     The tip is where the curve reaches the layer: the zero of a quadratic
     fitted to the front where 0.03 <= curve - level <= 0.3 (it interpolates
@@ -71,6 +74,7 @@ import numpy as np
 from profilometry.core.errors import ParameterError
 
 __all__ = [
+    "reached_steady",
     "resample_scaled",
     "scaled_statistics",
     "layer_level",
@@ -698,3 +702,28 @@ def _noise(v: np.ndarray) -> float:
         return 0.0
     d2 = v[2:] - 2.0 * v[1:-1] + v[:-2]
     return 1.4826 * float(np.median(np.abs(d2))) / math.sqrt(6.0)
+
+
+def reached_steady(attrs) -> bool:
+    """Whether a simulated run reached a steady window: the rule of which runs a comparison may use.
+
+    A run is used for comparisons only when its own data found a steady window
+    (``attrs['steady_from_data']``, written by :func:`models.dem.analysis.steady_attrs`
+    from :func:`models.dem.analysis.steady_window` on M_w(t)) of positive length
+    (``attrs['steady_window_passes']``).  A run that never stopped trending (its
+    averages over a fixed last fraction of the run are no steady values), or a
+    file that does not say, is not.
+
+    Parameters
+    ----------
+    attrs : mapping
+        The run's file attributes.
+
+    Returns
+    -------
+    bool
+    """
+    try:
+        return bool(attrs.get("steady_from_data", False)) and float(attrs.get("steady_window_passes", 0.0)) > 0.0
+    except (TypeError, ValueError):
+        return False

@@ -1,10 +1,13 @@
 """The experiment against the DEM at its Froude number: DEM master curves interpolated between runs."""
 
+import re
+
 import numpy as np
 import pytest
 
 from profilometry.analysis.compare import interpolate_by_froude
 from profilometry.app.pipeline import dem_curves, dem_slot_size
+from profilometry.core.measures import reached_steady
 from profilometry.core.scales import froude_number
 from profilometry.io.dem import load_bundled
 
@@ -100,3 +103,25 @@ def test_the_paper_size_runs_with_the_layer_put_fr_near_0_3_at_speed_3():
     # the depth above the layer alone (the old axis) puts it at 0.40, outside that band
     old = np.array([froude_number(r["speed"], r["H"], layer=0.0, g=1.0) for r in runs])
     assert float(np.interp(3.0, u, old)) > 0.37
+
+
+def test_runs_that_never_reached_a_steady_window_are_not_compared_with():
+    """Issue 28: the reduced slot's |U_b| = 0.5 and 2 with the layer never found a steady window in M_w(t)
+    (0.41 and 1.40 passes); no comparison, at any Froude number, interpolates with them or falls back on them."""
+    runs = load_bundled()
+    unsteady = {r["name"] for r in runs if not reached_steady(r["attrs"])}
+    assert {"layer_U0.5", "layer_U2"} <= unsteady and "paper_layer_U0.5" not in unsteady
+    for fr in np.linspace(0.02, 0.8, 40):
+        for c in dem_curves(froude=float(fr)):
+            used = set(re.findall(r"(?:×|nearest run )([\w.]+)", c.label))
+            assert used and not used & unsteady, (fr, c.label)
+    # at the experiment's highest Froude numbers the reduced slot's steady runs (U = 1 and 3.5) are interpolated
+    high = next(c for c in dem_curves(froude=0.45) if c.layer)
+    assert "layer_U3.5" in high.label and "×layer_U2" not in high.label
+
+
+def test_reached_steady_reads_the_files_steady_window():
+    assert reached_steady({"steady_from_data": True, "steady_window_passes": 1.1})
+    assert not reached_steady({"steady_from_data": False, "steady_window_passes": 0.0})
+    assert not reached_steady({})  # a file that does not say is not steady
+    assert not reached_steady({"steady_from_data": True, "steady_window_passes": "n/a"})
