@@ -64,7 +64,7 @@ from profilometry.core.scales import froude_number
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
     "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
-    "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "parabola_fit",
+    "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "quadratic_edges", "domain_check", "DOMAIN_FRACTION", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
     "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
     "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs", "superseded_from",
@@ -670,9 +670,64 @@ def lateral_edges(y: np.ndarray, H: np.ndarray, *, level: float, bare: float = 0
     return profile_edges(y, np.where(np.isfinite(H), H, bare), threshold=level, flank=None)
 
 
+def quadratic_edges(y: np.ndarray, H: np.ndarray, x: np.ndarray, h: np.ndarray, *, level: float) -> tuple[float, float, float]:
+    """The paper's edges (figure dem-similarity): the zeros of a second-order polynomial fitted to the surface.
+
+    ``p(x, y) = c0 + a1 x + a2 x^2 + b1 y + b2 y^2`` is fitted by least squares
+    to the lateral profile ``H(y) = h(0, y)`` (at x = 0) and the centre row
+    ``h(x, 0)`` together, each over its cells above ``level`` (the mound, not
+    the bare layer); ``Y`` and ``X`` are where ``p(0, Y) = p(X, 0) = 0``.  On
+    these two lines the surface's ``x y`` term vanishes, so the fit on them is
+    the paper's polynomial restricted to what the spreading files store (the
+    lateral profile and the centre row, not the whole height map).
+
+    Parameters
+    ----------
+    y, H : ndarray of shape (ny,)
+        Lateral cell centres from the mound's centre and the lateral profile above the layer (radii; NaN: no grains).
+    x, h : ndarray of shape (nx,)
+        Cell centres along x and the centre row above the layer (radii; NaN: no grains).
+    level : float
+        Only cells above it are fitted (radii).
+
+    Returns
+    -------
+    (y_minus, y_plus, X) : tuple of float
+        The zeros of ``p(0, y)`` (NaN when the lateral fit is no cap: fewer than
+        4 cells, ``b2 >= 0`` or no real zero) and the first zero of ``p(x, 0)``
+        at x > 0 (NaN when fewer than 4 cells or none), radii.
+    """
+    y, H, x, h = (np.asarray(a, float) for a in (y, H, x, h))
+    ml = np.isfinite(H) & (H > level)
+    mc = np.isfinite(h) & (h > level) & (x >= 0)
+    if ml.sum() < 4 or mc.sum() < 4:
+        return math.nan, math.nan, math.nan
+    # columns c0, a1, a2, b1, b2: the lateral rows at x = 0, the centre rows at y = 0
+    A = np.zeros((int(ml.sum() + mc.sum()), 5))
+    nl = int(ml.sum())
+    A[:, 0] = 1.0
+    A[:nl, 3], A[:nl, 4] = y[ml], y[ml] ** 2
+    A[nl:, 1], A[nl:, 2] = x[mc], x[mc] ** 2
+    c0, a1, a2, b1, b2 = np.linalg.lstsq(A, np.r_[H[ml], h[mc]], rcond=None)[0]
+    ym = yp = X = math.nan
+    disc = b1 * b1 - 4.0 * b2 * c0
+    if b2 < 0 and disc > 0:
+        r = np.sort(np.roots([b2, b1, c0]).real)
+        ym, yp = float(r[0]), float(r[1])
+    roots = np.roots([a2, a1, c0]) if a2 != 0 else (np.array([-c0 / a1]) if a1 != 0 else np.array([]))
+    pos = [float(r.real) for r in roots if abs(r.imag) < 1e-12 and r.real > 0]
+    if pos:
+        X = min(pos)
+    return ym, yp, X
+
+
 def spread_edges(y: np.ndarray, H_lateral: np.ndarray, x: np.ndarray, h_centre: np.ndarray, *, edge_level: float,
                  h_layer: float = 0.0) -> dict:
-    """Edges of the lateral profiles and run-out along the centre line, frame by frame (:func:`lateral_edges`).
+    """Edges of the lateral profiles and run-out along the centre line, frame by frame, by two rules.
+
+    The threshold rule (the experiment's, :func:`lateral_edges`): where the
+    profiles fall below ``edge_level``.  The paper's rule (:func:`quadratic_edges`):
+    the zeros of a quadratic fitted to the cells above ``edge_level``.
 
     Parameters
     ----------
@@ -693,13 +748,73 @@ def spread_edges(y: np.ndarray, H_lateral: np.ndarray, x: np.ndarray, h_centre: 
     -------
     dict
         ``y_minus``, ``y_plus``, ``Y = (y_plus - y_minus) / 2`` and ``X`` (the
-        outer edge of the centre row), ndarrays of shape (nt,).
+        outer edge of the centre row) by the threshold, and ``y_minus_quad``,
+        ``y_plus_quad``, ``Y_quad``, ``X_quad`` by the paper's rule, ndarrays of shape (nt,).
     """
     lat = np.atleast_2d(np.asarray(H_lateral, float))
     row = np.atleast_2d(np.asarray(h_centre, float))
     ym, yp = np.array([lateral_edges(y, r, level=edge_level, bare=-h_layer) for r in lat]).reshape(-1, 2).T
     X = np.array([lateral_edges(x, r, level=edge_level, bare=-h_layer)[1] for r in row])
-    return {"y_minus": ym, "y_plus": yp, "Y": 0.5 * (yp - ym), "X": X}
+    qm, qp, qX = np.array([quadratic_edges(y, a, x, b, level=edge_level) for a, b in zip(lat, row)]).reshape(-1, 3).T
+    return {"y_minus": ym, "y_plus": yp, "Y": 0.5 * (yp - ym), "X": X,
+            "y_minus_quad": qm, "y_plus_quad": qp, "Y_quad": 0.5 * (qp - qm), "X_quad": qX}
+
+
+#: The domain rule of a spreading run: every frame's edges within this fraction of the periodic half-width.
+DOMAIN_FRACTION = 0.9
+
+
+def domain_check(time: np.ndarray, edges: dict, *, half_width: float, fraction: float = DOMAIN_FRACTION,
+                 joint: dict | None = None) -> dict:
+    """Whether a spreading run's mound stayed clear of its periodic lateral boundaries, to its last frame.
+
+    The outermost edge of each frame (the larger of ``|y_minus|``, ``y_plus``
+    by the threshold rule and by the paper's quadratic rule, :func:`spread_edges`)
+    over the half-width of the periodic domain (where the mound meets its
+    image).  A frame passes when its threshold edges are found (a profile that
+    does not fall below the level before the boundary has none) and the ratio
+    is at most ``fraction``; a quadratic edge that is NaN (no cap) is left out.
+
+    Parameters
+    ----------
+    time : ndarray of shape (nt,)
+    edges : dict
+        :func:`spread_edges`' output (``y_minus``, ``y_plus``, and ``*_quad`` when present).
+    half_width : float
+        Half the width of the periodic domain, from the mound's centre (radii).
+    fraction : float
+    joint : dict, optional
+        ``{"": joint fit, "_quad": joint fit}`` (:func:`joint_spread_fit`): the time at which each
+        fit's ``Y`` reaches the half-width is stated too.
+
+    Returns
+    -------
+    dict
+        ``domain_ok``, ``domain_ratio_last``, ``domain_ratio_max``, ``domain_first_failed_time``
+        (NaN when none failed), ``domain_half_width``, ``domain_fraction``, ``domain_rule`` and,
+        with ``joint``, ``domain_reach_time_joint{,_quad}`` (NaN when the fit does not grow).
+    """
+    t = np.asarray(time, float)
+    thr = np.fmax(np.abs(np.asarray(edges["y_minus"], float)), np.abs(np.asarray(edges["y_plus"], float)))
+    thr = np.where(np.isfinite(edges["y_minus"]) & np.isfinite(edges["y_plus"]), thr, np.nan)
+    outer = thr
+    if "y_minus_quad" in edges:
+        q = np.fmax(np.abs(np.asarray(edges["y_minus_quad"], float)), np.abs(np.asarray(edges["y_plus_quad"], float)))
+        outer = np.where(np.isfinite(thr), np.fmax(thr, q), np.nan)
+    ratio = outer / float(half_width)
+    ok = np.isfinite(ratio) & (ratio <= fraction)
+    bad = np.flatnonzero(~ok)
+    out = {"domain_ok": bool(ok.size and ok.all()), "domain_ratio_last": float(ratio[-1]) if ratio.size else math.nan,
+           "domain_ratio_max": float(np.nanmax(ratio)) if np.isfinite(ratio).any() else math.nan,
+           "domain_first_failed_time": float(t[bad[0]]) if bad.size else math.nan,
+           "domain_half_width": float(half_width), "domain_fraction": float(fraction),
+           "domain_rule": (f"models.dem.analysis.domain_check: every frame's outermost lateral edge (threshold and "
+                           f"quadratic rules) found and within {fraction:g} of the periodic half-width")}
+    for suffix, f in (joint or {}).items():
+        y0, p1, t0 = f.get("Y0", math.nan), f.get("p1", math.nan), f.get("t0", math.nan)
+        reach = t0 * ((half_width / y0) ** (1.0 / p1) - 1.0) if y0 > 0 and p1 > 0 and t0 > 0 else math.nan
+        out[f"domain_reach_time_joint{suffix}"] = float(reach)
+    return out
 
 
 def parabola_fit(y: np.ndarray, H: np.ndarray, *, level: float) -> dict:
@@ -984,10 +1099,12 @@ def analyse_spread(workdir: str | os.PathLike, params, *, y_centre: float, h_lay
                         dt=params.contact.dt, edge_level=edge_level)
     tm, mw = wedge_mass_series(wd, params.particles, params.speed, params.contact.dt)
     ser["M_w"] = np.interp(ser["time"], tm, mw, left=np.nan, right=np.nan) if tm.size else np.full(len(ser["time"]), np.nan)
-    return ser, spread_fits(ser, speed=params.speed, t_min=t_min, edge_level=edge_level, h_layer=h_layer)
+    return ser, spread_fits(ser, speed=params.speed, t_min=t_min, edge_level=edge_level, h_layer=h_layer,
+                            half_width=y_centre)
 
 
-def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: float = 2.0, h_layer: float = 0.0) -> dict:
+def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: float = 2.0, h_layer: float = 0.0,
+                half_width: float | None = None) -> dict:
     """Power laws of H, X, Y and the similarity comparison of a spreading series (see :func:`analyse_spread`).
 
     Parameters
@@ -1001,17 +1118,22 @@ def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: f
         Fits over t > ``t_min``.
     edge_level, h_layer : float
         Recorded with the fits (how the edges were measured).
+    half_width : float, optional
+        Half-width of the periodic domain (radii): with it, :func:`domain_check`.
 
     Returns
     -------
     dict
-        ``A_K, p_K, t_v_K`` for K in H, X, Y, ``V``, ``mu_eff``, the ratios of
-        :func:`similarity_ratios`, ``edge_level``, ``h_layer``, ``t_min`` and
-        ``measures`` (what measured the edges).
+        ``A_K, p_K, t_v_K`` for K in H, X, Y (and X_quad, Y_quad, the paper's
+        edges, when the series has them), ``V``, ``mu_eff``, the ratios of
+        :func:`similarity_ratios`, ``edge_level``, ``h_layer``, ``t_min``,
+        ``measures`` (what measured the edges) and the ``domain_*`` of :func:`domain_check`.
     """
     ser = series
     fits = {}
-    for key in ("H", "X", "Y"):
+    for key in ("H", "X", "Y", "X_quad", "Y_quad"):
+        if key not in ser:
+            continue
         f = power_law_origin_fit(ser["time"], ser[key], t_min=t_min)
         fits[f"A_{key}"], fits[f"p_{key}"], fits[f"t_v_{key}"] = f["A"], f["p"], f["t_v"]
     late = ser["time"] > t_min
@@ -1020,7 +1142,18 @@ def spread_fits(series: dict, *, speed: float, t_min: float = 0.0, edge_level: f
     fits.update({"V": V, "mu_eff": mu, "edge_level": edge_level, "h_layer": h_layer, "t_min": t_min, "measures": MEASURES})
     fits.update(similarity_ratios(ser["time"], ser["Y"], ser["H"], V=V, mu=mu, speed=speed, t_min=t_min))
     fits.update(spread_extra_fits(ser, speed=speed, t_min=t_min))
+    if half_width is not None:
+        fits.update(domain_check(ser["time"], ser, half_width=half_width, joint=_joint_fits(fits)))
     return fits
+
+
+def _joint_fits(fits: dict) -> dict:
+    """The joint fits of :func:`spread_extra_fits`' output, by edge rule (``""`` threshold, ``"_quad"`` the paper's)."""
+    out = {}
+    for suffix, prefix in (("", "joint_"), ("_quad", "joint_quad_")):
+        if f"{prefix}p1" in fits:
+            out[suffix] = {k: fits[f"{prefix}{k}"] for k in ("Y0", "p1", "t0")}
+    return out
 
 
 #: the paper's exponents of spreading (figure dem-similarity) and the planar similarity solution's
@@ -1033,11 +1166,15 @@ def spread_extra_fits(ser: dict, *, speed: float, t_min: float = 0.0, joint_t_mi
 
     ``M_w`` (when the series has it): ``M_w = A (t - t_v)^p`` (:func:`power_law_origin_fit`) as
     ``A_M, p_M, t_v_M``, and ``M_w_ratio``, its last value over its first.  The keys of the joint
-    fit are prefixed ``joint_``; the paper's and the similarity solution's exponents ride along
+    fit are prefixed ``joint_`` (``joint_quad_`` for the same fit on the paper's edges ``Y_quad``,
+    ``X_quad`` when the series has them); the paper's and the similarity solution's exponents ride along
     (``paper_*``, ``similarity_*``).
     """
     out = {f"joint_{k}": v for k, v in joint_spread_fit(ser["time"], ser["Y"], ser["X"], ser["H"], speed=speed,
                                                         t_min=max(joint_t_min, t_min)).items()}
+    if "Y_quad" in ser and "X_quad" in ser:  # the same fit on the paper's edges (zeros of the fitted quadratic)
+        out.update({f"joint_quad_{k}": v for k, v in joint_spread_fit(ser["time"], ser["Y_quad"], ser["X_quad"], ser["H"],
+                                                                      speed=speed, t_min=max(joint_t_min, t_min)).items()})
     out["joint_t_min"] = max(joint_t_min, t_min)
     if "M_w" in ser and np.isfinite(ser["M_w"]).sum() >= 4:
         mw = np.asarray(ser["M_w"], float)

@@ -213,6 +213,16 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
             pj = j["p1"] if key == "Y" else j["p2"]
             ax[1, 0].loglog(tj - tv, vj, "--", color="grey", lw=1,
                             label=f"joint fit (1 + t/t0)$^{{{pj:.2f}}}$ (paper {0.34 if key == 'Y' else -0.19:g} no layer)")
+    if "Y_quad" in ds:  # the paper's edges: zeros of the fitted quadratic (models.dem.analysis.quadratic_edges)
+        yq, pq = np.asarray(ds["Y_quad"], float), float(a.get("p_Y_quad", np.nan))
+        tv = float(a.get("t_v_Y_quad", np.nan))
+        tv = tv if np.isfinite(tv) else 0.0
+        ok = np.isfinite(yq) & (t - tv > 0)
+        ax[1, 0].loglog(t[ok] - tv, yq[ok], "^", ms=3, mfc="none", color="tab:red",
+                        label="Y, zeros of the fitted quadratic (paper's rule)" + (f": p = {pq:.3f}" if np.isfinite(pq) else ""))
+        if "domain_half_width" in a:
+            ax[1, 0].axhline(float(a["domain_half_width"]), color="tab:red", ls=":", lw=1,
+                             label=f"periodic half-width (edges at most {float(a['domain_ratio_max']):.2f} of it)")
     if "M_w" in ds and np.isfinite(np.asarray(ds["M_w"], float)).sum() > 1:
         mw = np.asarray(ds["M_w"], float)
         ins = ax[1, 1].inset_axes([0.64, 0.6, 0.33, 0.33])  # the empty top right of h(x, 0)/H (x/H > 3)

@@ -212,7 +212,10 @@ def write_all(workdir: str | Path, *, dest: str | Path | None = None, names: lis
 
 
 #: The attributes of a spread file that derive from its edges (y_minus, y_plus, Y, X).
-_EDGE_FITS = ("A_X", "p_X", "t_v_X", "A_Y", "p_Y", "t_v_Y", "Y_ratio", "t_v_Y_sim", "r2_Y", "h_layer", "measures")
+_EDGE_FITS = ("A_X", "p_X", "t_v_X", "A_Y", "p_Y", "t_v_Y", "A_X_quad", "p_X_quad", "t_v_X_quad", "A_Y_quad", "p_Y_quad",
+              "t_v_Y_quad", "Y_ratio", "t_v_Y_sim", "r2_Y", "h_layer", "measures", "domain_ok", "domain_ratio_last",
+              "domain_ratio_max", "domain_first_failed_time", "domain_half_width", "domain_fraction", "domain_rule",
+              "domain_reach_time_joint", "domain_reach_time_joint_quad")
 
 
 def _provenance() -> dict:
@@ -262,8 +265,9 @@ def remeasure_spread(path: str | Path, dest: str | Path | None = None) -> Path:
     edges = spread_edges(ds["y"], ds["H_lateral"], ds["x"], ds["h_centre"], edge_level=edge_level, h_layer=h_layer)
     for k, v in edges.items():
         ds.data_vars[k] = (("time",), v)
-    series = {k: ds[k] for k in ("time", "H", "X", "Y", "V", "mu_eff")}
-    fits = spread_fits(series, speed=float(a["speed"]), t_min=t_min, edge_level=edge_level, h_layer=h_layer)
+    series = {k: ds[k] for k in ("time", "H", "V", "mu_eff")} | edges
+    fits = spread_fits(series, speed=float(a["speed"]), t_min=t_min, edge_level=edge_level, h_layer=h_layer,
+                       half_width=float(a["y_centre"]))
     # only what the edges feed: the fits of H, V and mu_eff do not depend on them and keep their stored values
     a.update({k: fits[k] for k in _EDGE_FITS})
     a.update(spread_extra_fits(series | ({"M_w": ds["M_w"]} if "M_w" in ds else {}), speed=float(a["speed"]), t_min=t_min))

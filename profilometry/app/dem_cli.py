@@ -219,7 +219,10 @@ def _run_spread(args) -> int:
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
         print(f"p_H = {_exponent(fits['p_H'])}, p_X = {_exponent(fits['p_X'])}, p_Y = {_exponent(fits['p_Y'])} "
+              f"(zeros of the fitted quadratic: p_X = {_exponent(fits['p_X_quad'])}, p_Y = {_exponent(fits['p_Y_quad'])}) "
               "(similarity: -0.2, -0.2, 0.4); "
+              f"domain {'clear' if fits['domain_ok'] else 'REACHED'} (edges at most {fits['domain_ratio_max']:.2f} of the "
+              f"periodic half-width, last frame {fits['domain_ratio_last']:.2f}); "
               f"joint fit p1 = {fits['joint_p1']:.3f}, p2 = {fits['joint_p2']:.3f} (paper without a layer 0.34, -0.19); "
               f"M_w: p = {fits.get('p_M', float('nan')):.3f} (paper with a layer -0.14); "
               f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",

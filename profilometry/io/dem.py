@@ -68,6 +68,10 @@ DEM_VARIABLES: dict[str, tuple[str, str]] = {
     "Y": ("1", f"half-width between the lateral edges, {_R}"),
     "y_minus": ("1", f"inner lateral edge, {_R}"),
     "y_plus": ("1", f"outer lateral edge, {_R}"),
+    "X_quad": ("1", f"run-out along the centre line, zero of the fitted quadratic p(X, 0) (the paper's rule), {_R}"),
+    "Y_quad": ("1", f"half-width between the zeros of the fitted quadratic p(0, y) (the paper's rule), {_R}"),
+    "y_minus_quad": ("1", f"inner lateral edge, zero of the fitted quadratic p(0, y), {_R}"),
+    "y_plus_quad": ("1", f"outer lateral edge, zero of the fitted quadratic p(0, y), {_R}"),
     "M_w": ("1", "mass moving with the blade (wedge mass, from the mean velocity), grain masses"),
 }
 

@@ -259,3 +259,42 @@ def test_spread_series_of_a_packed_mound():
     assert 24 < ser["X"][0] < 36
     assert ser["V"][0] == pytest.approx(len(p) * a**3, rel=0.1)  # each sphere fills a cube of side a
     assert ser["H_lateral"].shape == (1, 40) and ser["h_centre"].shape == (1, 16)
+
+
+def test_quadratic_edges_are_the_zeros_of_the_fitted_surface():
+    """The paper's rule (figure dem-similarity): p(0, Y) = p(X, 0) = 0 for a quadratic fitted to the mound; on an
+    exact quadratic cap the zeros come back to 1e-9, with noise to a fraction of a cell, and beyond the threshold's."""
+    y = np.arange(-200.0, 200.0, 4.0) + 2.0
+    x = np.arange(0.0, 120.0, 4.0) + 2.0
+    cap = lambda u, c, w: 30.0 * (1 - ((u - c) / w) ** 2)  # noqa: E731
+    c0 = cap(0.0, 7.0, 120.0)  # one surface: the lateral profile at x = 0 and the centre row at y = 0 meet there
+    H, h = np.clip(cap(y, 7.0, 120.0), 0, None), np.clip(c0 - 0.5 * x - 0.002 * x**2, 0, None)
+    ym, yp, X = A.quadratic_edges(y, H, x, h, level=2.0)
+    X_true = (-0.5 + math.sqrt(0.25 + 4 * 0.002 * c0)) / (2 * 0.002)
+    assert (ym, yp, X) == pytest.approx((7.0 - 120.0, 7.0 + 120.0, X_true), abs=1e-9)
+    rng = np.random.default_rng(3)
+    noisy = A.quadratic_edges(y, H + rng.normal(0, 0.3, y.size), x, h + rng.normal(0, 0.3, x.size), level=2.0)
+    assert noisy == pytest.approx((ym, yp, X), abs=2.0)
+    thr = A.lateral_edges(y, H, level=2.0)
+    assert ym < thr[0] and yp > thr[1]  # the zeros lie beyond where the cap crosses the threshold
+    # no cap: NaN
+    assert np.isnan(A.quadratic_edges(y, np.full(y.size, 5.0) + 0.01 * y**2, x, h, level=2.0)[:2]).all()
+    assert np.isnan(A.quadratic_edges(y[:3], H[:3], x, h, level=2.0)).all()
+    e = A.spread_edges(y, np.stack([H, H]), x, np.stack([h, h]), edge_level=2.0)
+    assert e["Y_quad"][0] == pytest.approx(120.0, abs=1e-9) and e["X_quad"][1] == pytest.approx(X_true, abs=1e-9)
+
+
+def test_domain_check_fails_from_the_first_frame_whose_edges_reach_the_boundary():
+    t = np.arange(5.0)
+    e = {"y_minus": np.array([-50.0, -60, -70, -80, -95]), "y_plus": np.array([50.0, 60, 70, 80, 85]),
+         "y_minus_quad": np.array([-55.0, -65, -75, -91, np.nan]), "y_plus_quad": np.full(5, 60.0)}
+    d = A.domain_check(t, e, half_width=100.0)
+    assert not d["domain_ok"] and d["domain_first_failed_time"] == 3.0  # the quadratic edge at 91 % of the half-width
+    assert d["domain_ratio_last"] == pytest.approx(0.95) and d["domain_ratio_max"] == pytest.approx(0.95)
+    ok = A.domain_check(t[:3], {k: v[:3] for k, v in e.items()}, half_width=100.0)
+    assert ok["domain_ok"] and np.isnan(ok["domain_first_failed_time"]) and ok["domain_ratio_last"] == pytest.approx(0.75)
+    lost = {**e, "y_plus": np.array([50.0, 60, 70, 80, np.nan])}  # an edge not found before the boundary
+    assert A.domain_check(t, lost, half_width=1000.0)["domain_first_failed_time"] == 4.0
+    # the joint fit's Y0 (1 + t/t0)^p1 reaches the half-width at t0 ((hw/Y0)^(1/p1) - 1)
+    r = A.domain_check(t, e, half_width=100.0, joint={"": {"Y0": 50.0, "p1": 0.5, "t0": 10.0}})
+    assert r["domain_reach_time_joint"] == pytest.approx(30.0)

@@ -140,3 +140,18 @@ def test_run_all_continues_a_finished_paper_run_that_is_planned_longer(tmp_path,
     dem_bundle.run_all(tmp_path, names=["paper_layer_U0.5", "paper_layer_U1"], quiet=True)
     assert calls == [("paper_layer_U0.5", p.steps, True)]  # continued from its end; U1 left alone
     assert p.steps == round(6 * p.length / (p.speed * p.contact.dt))
+
+
+def test_the_bundled_spreading_runs_stay_clear_of_their_lateral_boundaries_to_the_last_frame():
+    """Issue 28: the domain check, recomputed from the stored edges, holds in every frame of each bundled spreading
+    run; both edge rules are bundled, and at the end the paper's (zeros of the fitted quadratic) lies outside the threshold's."""
+    for path in bundled_spread_paths():
+        ds = read_slot(path)
+        a = ds.attrs
+        e = {k: np.asarray(ds[k]) for k in ("y_minus", "y_plus", "y_minus_quad", "y_plus_quad")}
+        d = dem_analysis.domain_check(ds["time"], e, half_width=float(a["y_centre"]))
+        assert d["domain_ok"] and bool(a["domain_ok"]), path.stem
+        assert d["domain_ratio_last"] == pytest.approx(float(a["domain_ratio_last"]), rel=1e-9)
+        assert d["domain_ratio_last"] <= dem_analysis.DOMAIN_FRACTION
+        assert float(ds["Y_quad"][-1]) > float(ds["Y"][-1])  # the initial half-cone is no parabola; the late cap is
+        assert math.isfinite(float(a["p_Y_quad"])) and math.isfinite(float(a["joint_quad_p1"]))
