@@ -16,7 +16,7 @@ settled for ``--settle`` steps first, so that the timings are on a dense packing
 
 With ``--paper`` the paper-size slot instead (150 x 5 DELTA, 20 000 grains, blade 20 radii up:
 ``models.dem.params.PAPER_NX``, ``PAPER_PARTICLES``): a short throughput measurement (``--steps``, e.g. 200)
-on one rank (and two unless ``--no-mpi``), from ``--restart`` (a restart file of a paper-size run, e.g.
+on one rank (and two unless ``--no-mpi``), with the other kernel on one rank as the baseline, from ``--restart`` (a restart file of a paper-size run, e.g.
 ``/work/dem_runs/paper_layer_U1/restart.slot.a``) or from a packing settled for ``--settle`` steps::
 
     python benchmarks/dem.py --paper --steps 200 [--restart RESTART] [--no-mpi]
@@ -71,6 +71,12 @@ def _paper(a, wd: Path) -> int:
            "slot": f"{p.nx} x {p.ny} DELTA, {p.particles} grains, blade {p.gap:g} radii up", "from": str(restart),
            "steps_per_pass_U1": p.length / p.contact.dt}
     out["one_rank"] = _timed(p, wd / "paper_r1", restart, np_=1, dump=False, sample_every=max(1, a.steps // 2))
+    # the plain baseline in the same run: the same contact law in LAMMPS' general pair_style granular
+    other = "granular" if a.pair_style == "gran/hooke" else "gran/hooke"
+    q = p.replace(contact=ContactParams(style=other))
+    out[f"one_rank_{other}"] = _timed(q, wd / "paper_r1_other", restart, np_=1, dump=False, sample_every=max(1, a.steps // 2))
+    out[f"speed_ratio_{a.pair_style}_over_{other}"] = (out["one_rank"]["atom_steps_per_s"]
+                                                       / out[f"one_rank_{other}"]["atom_steps_per_s"])
     if not a.no_mpi:
         out["two_ranks"] = _timed(p, wd / "paper_r2", restart, np_=2, dump=False, sample_every=max(1, a.steps // 2))
         out["speedup_2_ranks"] = out["one_rank"]["loop_s"] / out["two_ranks"]["loop_s"]
