@@ -64,7 +64,7 @@ from profilometry.core.scales import froude_number
 __all__ = [
     "ball_quadrature", "FieldAccumulator", "solid_fraction_xz", "free_surface", "wedge_mass", "blade_friction",
     "layer_level", "master_curve", "S_GRID", "MEASURES", "steady_measures", "bagnold_profile", "u_profiles", "SlotResult",
-    "analyse_slot", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "quadratic_edges", "domain_check", "DOMAIN_FRACTION", "parabola_fit",
+    "analyse_slot", "slot_edges", "surface_measures", "height_map_xy", "power_law_fit", "spread_series", "lateral_edges", "spread_edges", "quadratic_edges", "domain_check", "DOMAIN_FRACTION", "parabola_fit",
     "power_law_origin_fit", "planar_similarity", "similarity_ratios", "spread_fits", "analyse_spread",
     "steady_window", "STEADY_RULE", "copies_rms_offset", "joint_spread_fit", "wedge_mass_series", "spread_extra_fits", "PAPER_SPREAD",
     "SIMILARITY_SPREAD", "steady_attrs", "size_attrs", "throughput_attrs", "superseded_from",
@@ -471,6 +471,47 @@ def superseded_from(firsts: list) -> list[float]:
     return [min((f for f in firsts[k + 1:] if f is not None), default=math.inf) for k in range(len(firsts))]
 
 
+def slot_edges(p, *, dx: float = 2.0, dz: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The (x, z) bin edges of a slot's averaged fields: x over the periodic box, z from the plane to the blade's top (radii)."""
+    box = I.slot_box(p)
+    x_edges = np.arange(box[0], box[1] + 1e-9, dx)
+    if abs(x_edges[-1] - box[1]) > 1e-6:
+        x_edges = np.linspace(box[0], box[1], int(round((box[1] - box[0]) / dx)) + 1)
+    return x_edges, np.arange(0.0, p.blade_height + dz / 2, dz)
+
+
+def surface_measures(phi: np.ndarray, x: np.ndarray, z: np.ndarray, p) -> tuple:
+    """The free surface of an averaged solid fraction and what the experiment measures on it.
+
+    :func:`free_surface`, then (without a layer) an empty column as the bare
+    plane, :func:`layer_level` over the last 15 radii of the box, and
+    :func:`steady_measures`.
+
+    Parameters
+    ----------
+    phi : ndarray of shape (nx, nz)
+    x, z : ndarray of shape (nx,), (nz,)
+        Bin centres (radii).
+    p : SlotParams
+
+    Returns
+    -------
+    h : ndarray of shape (nx,)
+    h_layer : float
+    s, hs : ndarray
+        The master curve.
+    measures : dict
+        :func:`steady_measures`' ``H``, ``froude``, ``s_tip``, ``theta_deg``, ``slope_blade``, ``slope_front``.
+    """
+    h = free_surface(phi, z)
+    if not p.layer:
+        # no layer: a column that never reaches half the bulk fraction is the bare plane, h = 0 (a measurement)
+        h[np.isnan(h)] = 0.0
+    hl = layer_level(x, h, x_end=I.slot_box(p)[1], layer=p.layer)
+    s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
+    return h, hl, s, hs, measured
+
+
 def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float = 0.5, dx: float = 2.0, dz: float = 1.0,
                  frame_every: int = 1) -> SlotResult:
     """Analyse a finished slot run folder (series and dumps from :func:`models.dem.run.run_slot`).
@@ -496,12 +537,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
     found = bool(np.isfinite(t0))
     step0 = t0 / dt if found else step_end * (1.0 - steady_fraction)
     steady = series[:, 0] >= step0
-    box = I.slot_box(p)
-    x_edges = np.arange(box[0], box[1] + 1e-9, dx)
-    if abs(x_edges[-1] - box[1]) > 1e-6:
-        x_edges = np.linspace(box[0], box[1], int(round((box[1] - box[0]) / dx)) + 1)
-    z_edges = np.arange(0.0, p.blade_height + dz / 2, dz)
-    acc = FieldAccumulator(x_edges, z_edges, p.width)
+    acc = FieldAccumulator(*slot_edges(p, dx=dx, dz=dz), p.width)
     dumps = [wd / f"dump.{k}.slot" for k in range(nparts) if (wd / f"dump.{k}.slot").exists()]
     stops = superseded_from([next((fr.step for fr in iter_dump(f)), None) for f in dumps])
     for f, stop in zip(dumps, stops):
@@ -511,12 +547,7 @@ def analyse_slot(workdir: str | os.PathLike, params, *, steady_fraction: float =
             acc.add(fr["x"], fr["z"], fr["vx"], fr["vz"])
     phi, u, w = acc.result()
     x, z = acc.x, acc.z
-    h = free_surface(phi, z)
-    if not p.layer:
-        # no layer: a column that never reaches half the bulk fraction is the bare plane, h = 0 (a measurement)
-        h[np.isnan(h)] = 0.0
-    hl = layer_level(x, h, x_end=box[1], layer=p.layer)
-    s, hs, measured = steady_measures(x, h, h_layer=hl, speed=p.speed)
+    h, hl, s, hs, measured = surface_measures(phi, x, z, p)
     H = measured["H"]
     fx, fz = series[:, 1], series[:, 3]
     mw_mean = float(np.mean(m_w[steady]))

@@ -251,3 +251,52 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
                  f"(V = {float(a['V']):.0f} r$^3$, mu_eff = {float(a['mu_eff']):.3f})")
     fig.suptitle(note, fontsize=9)
     return _save(plt, fig, path)
+
+
+def evolution_figure(ds, path: str | os.PathLike, *, references: list[tuple[str, dict]] | None = None) -> Path:
+    """A slot run window by window (:func:`models.dem.evolution.window_series`) -> PNG.
+
+    Panels against the passes of the base: theta_M and s_tip; H, the depth above
+    the plane at the blade and the layer level; the wedge mass M_w; the
+    crystalline and frozen fractions by the blade (and the crystalline fraction
+    of the incoming layer).  ``references``: (label, attributes of a bundled slot
+    file) drawn as horizontal lines (its steady theta, s_tip, H).
+
+    Parameters
+    ----------
+    ds : Dataset
+        An evolution file (:func:`profilometry.io.dem.write_evolution`).
+    """
+    plt = _plt()
+    a = ds.attrs
+    P = np.asarray(ds["passes"], float)
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7))
+    ax[0, 0].plot(P, ds["theta_deg"], "o-", ms=3, color="tab:blue", label="θ_M (this run)")
+    ax[0, 0].set_ylabel("θ_M (deg)", color="tab:blue")
+    tw = ax[0, 0].twinx()
+    tw.plot(P, ds["s_tip"], "s-", ms=3, color="tab:orange", label="s_tip")
+    tw.set_ylabel("s_tip = x_tip / H", color="tab:orange")
+    ax[0, 1].plot(P, ds["H"], "o-", ms=3, label="H (above the layer)")
+    ax[0, 1].plot(P, ds["h_blade"], "^-", ms=3, label="H + h_layer (above the plane)")
+    ax[0, 1].plot(P, ds["h_layer"], "v-", ms=3, label="h_layer")
+    ax[0, 1].set_ylabel("radii")
+    ax[1, 0].plot(P, ds["M_w"], "o-", ms=3, color="k")
+    ax[1, 0].set_ylabel("M_w (grain masses)")
+    ax[1, 1].plot(P, ds["crystal_blade"], "o-", ms=3, label="crystalline, by the blade (0 < x < H/2)")
+    ax[1, 1].plot(P, ds["crystal_layer"], "s-", ms=3, label="crystalline, incoming layer")
+    ax[1, 1].plot(P, ds["frozen_blade"], "^-", ms=3, label="frozen, by the blade (< 0.5 r per frame)")
+    ax[1, 1].set_ylim(-0.02, 1.02)
+    ax[1, 1].set_ylabel("fraction of grains")
+    for label, ra in references or []:
+        ax[0, 0].axhline(float(ra["theta_deg"]), ls="--", lw=1, color="tab:blue")
+        ax[0, 0].text(P.min(), float(ra["theta_deg"]), f" {label}: θ = {float(ra['theta_deg']):.1f}°", fontsize=7,
+                      va="bottom", color="tab:blue")
+        ax[0, 1].axhline(float(ra["H"]), ls="--", lw=1, color="grey")
+    for k in ax.ravel():
+        k.set_xlabel("passes of the base")
+        k.grid(alpha=0.3)
+    ax[0, 1].legend(fontsize=7)
+    ax[1, 1].legend(fontsize=7)
+    fig.suptitle(f"DEM slot window by window ({float(a['window_passes']):g} passes each): {a.get('slot', '')}, "
+                 f"|U_b| = {float(a['speed']):g}, {'layer' if a.get('layer') else 'no layer'}", fontsize=9)
+    return _save(plt, fig, path)

@@ -7,6 +7,7 @@
                           [--restart-every S] [--analyse-only] -o dem.h5
     profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N] [--decorrelate-steps S]
                           [--workdir DIR] -o spread.h5
+    profilometry dem passes --workdir DIR_OF_SLOT_RUN [--window-passes 0.5] [--no-order] -o evolution.h5 [--figure F.png]
     profilometry dem bundled [--plot DIR]
 
 Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
@@ -20,13 +21,14 @@ import math
 import sys
 from pathlib import Path
 
-from models.dem.analysis import analyse_slot, analyse_spread, throughput_attrs
-from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
+from models.dem.analysis import MEASURES, analyse_slot, analyse_spread, size_attrs, throughput_attrs
+from models.dem.evolution import FROZEN_MOVE, NEIGHBOUR_CUTOFF, SOLID_BOND, SOLID_BONDS_MIN, window_series
+from models.dem.figures import evolution_figure, flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import json_text
-from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_slot, write_spread
+from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_evolution, write_slot, write_spread
 
 __all__ = ["add_arguments", "run", "FLAGS"]
 
@@ -63,7 +65,7 @@ PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,bundled}")
+    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,passes,bundled}")
     sub.required = True
     s = sub.add_parser("slot", help="narrow slot: steady wedge, master curve, blade force -> HDF5")
     _slot_options(s)
@@ -81,6 +83,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
     s.add_argument("-o", "--output", required=True, help="output HDF5 file")
     s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    e = sub.add_parser("passes", help="theta, s_tip, H, M_w and order by the blade window by window over a slot run -> HDF5")
+    e.add_argument("--workdir", required=True, help="folder of a slot run (finished or still going)")
+    e.add_argument("--window-passes", type=float, default=0.5, help="window length in passes of the base (0.5)")
+    e.add_argument("--no-order", action="store_true", help="skip the crystalline and frozen grains by the blade")
+    e.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    e.add_argument("--figure", help="also a PNG of the series")
+    e.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     r = sub.add_parser("spread", help="lateral spreading of a half-cone mound cut from an evolved slot run")
     r.add_argument("--from", dest="from_dir", required=True, help="folder of an evolved slot run (its --workdir)")
     r.add_argument("--speed", type=float, help="|U_b| (default: that of the slot run)")
@@ -230,6 +239,35 @@ def _run_spread(args) -> int:
     return 0
 
 
+def _run_passes(args) -> int:
+
+    wd = Path(args.workdir)
+    if not (wd / "params.json").is_file() or not list(wd.glob("dump.*.slot")) or not list(wd.glob("series.*.txt")):
+        raise InputError(f"--workdir: {wd} holds no slot run (params.json, dumps and series)")
+    if not (args.window_passes > 0):
+        raise InputError(f"--window-passes must be > 0, got {args.window_passes}")
+    p = load_run_params(wd)
+    ser = window_series(wd, p, window_passes=args.window_passes, order=not args.no_order)
+    if len(ser["passes"]) == 0:
+        raise InputError(f"--workdir: {wd} has no complete window of {args.window_passes:g} passes yet")
+    rules = {"NEIGHBOUR_CUTOFF": NEIGHBOUR_CUTOFF, "SOLID_BOND": SOLID_BOND, "SOLID_BONDS_MIN": SOLID_BONDS_MIN,
+             "FROZEN_MOVE": FROZEN_MOVE}
+    attrs = {"speed": p.speed, "layer": p.layer, "particles": p.particles, "params": p.as_dict(), **size_attrs(p),
+             "window_passes": args.window_passes, "source_run": str(wd.resolve()), "measures": MEASURES,
+             "order_rules": json_text(rules), "lammps_version": lammps_version()}
+    write_evolution(args.output, ser, attrs)
+    if args.figure:
+
+        evolution_figure(read_slot(args.output), args.figure)
+    if not args.quiet:
+        last = {k: float(v[-1]) for k, v in ser.items()}
+        print(f"{len(ser['passes'])} windows to {last['passes'] + args.window_passes / 2:.2f} passes; last: theta = "
+              f"{last['theta_deg']:.1f} deg, s_tip = {last['s_tip']:.2f}, H = {last['H']:.1f}, h_layer = {last['h_layer']:.2f}, "
+              f"crystalline by the blade {last['crystal_blade']:.2f}, frozen {last['frozen_blade']:.2f} -> {args.output}",
+              file=sys.stderr)
+    return 0
+
+
 def _run_bundled(args) -> int:
 
     runs = load_bundled()
@@ -281,4 +319,4 @@ def run(args: argparse.Namespace) -> int:
     """Dispatch ``profilometry dem SUBCOMMAND``."""
     if not hasattr(args, "quiet"):
         args.quiet = False
-    return {"slot": _run_slot, "spread": _run_spread, "bundled": _run_bundled}[args.dem_command](args)
+    return {"slot": _run_slot, "spread": _run_spread, "passes": _run_passes, "bundled": _run_bundled}[args.dem_command](args)

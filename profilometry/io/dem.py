@@ -33,7 +33,7 @@ import numpy as np
 from profilometry.core.files import software_string, utc_now
 from profilometry.io.h5 import Dataset, described, read_dataset, write_dataset
 
-__all__ = ["FORMAT", "DEM_VARIABLES", "describe_dem", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread",
+__all__ = ["FORMAT", "DEM_VARIABLES", "describe_dem", "slot_dataset", "write_slot", "read_slot", "spread_dataset", "write_spread", "write_evolution",
            "bundled_paths", "bundled_spread_paths", "load_bundled"]
 
 _R = "grain radii"
@@ -73,6 +73,18 @@ DEM_VARIABLES: dict[str, tuple[str, str]] = {
     "y_minus_quad": ("1", f"inner lateral edge, zero of the fitted quadratic p(0, y), {_R}"),
     "y_plus_quad": ("1", f"outer lateral edge, zero of the fitted quadratic p(0, y), {_R}"),
     "M_w": ("1", "mass moving with the blade (wedge mass, from the mean velocity), grain masses"),
+    # a slot run's evolution window by window (models.dem.evolution.window_series)
+    "passes": ("1", "passes of the base through the domain at the window's middle"),
+    "frames": ("1", "dump frames averaged in the window"),
+    "h_layer": ("1", f"level of the incoming layer, {_R}"),
+    "h_blade": ("1", f"depth above the plane at the blade, H + h_layer, {_R}"),
+    "theta_deg": ("degree", "theta_M: the line from the blade to the tip of the master curve"),
+    "s_tip": ("1", "tip of the master curve, x/H"),
+    "froude": ("1", "local Froude number |U_b| / sqrt(g (H + h_layer))"),
+    "crystal_blade": ("1", "fraction of the grains by the blade (0 < x < H/2, above the layer) that are crystalline"),
+    "crystal_layer": ("1", "fraction of the grains of the incoming layer that are crystalline"),
+    "frozen_blade": ("1", "fraction of the grains by the blade that moved less than 0.5 radii between two frames"),
+    "grains_blade": ("1", "grains by the blade counted"),
 }
 
 
@@ -160,6 +172,16 @@ def spread_dataset(series: dict, attrs: dict) -> Dataset:
         coords["x"] = series["x"]
         data["h_centre"] = (("time", "x"), np.asarray(series["h_centre"]).reshape(nt, -1))
     return describe_dem(Dataset(coords=coords, data_vars=data, attrs=a))
+
+
+def write_evolution(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
+    """Write a slot run's window-by-window evolution (:func:`models.dem.evolution.window_series`) atomically."""
+    a = {"format": FORMAT, "kind": "evolution", "software": software_string(), "created": utc_now(), **attrs}
+    data = {k: (("passes",), np.asarray(v, float)) for k, v in series.items() if k != "passes"}
+    ds = Dataset(coords={"passes": np.asarray(series["passes"], float)}, data_vars=data, attrs=a)
+    ds.var_attrs.update(described({"H": ("1", f"depth at the blade above the incoming layer, h(x_0) - h_layer, {_R}"),
+                                   "time": ("1", "dimensionless time at the window's middle, sqrt(radius / g)")}))
+    return write_dataset(path, describe_dem(ds))
 
 
 def write_spread(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
