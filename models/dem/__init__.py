@@ -3,7 +3,8 @@
 Modules: :mod:`.params` (dimensionless parameters), :mod:`.inputs` (pure
 LAMMPS input builders), :mod:`.run` (thin subprocess / in-process runner),
 :mod:`.parse` (dump and log parsing), :mod:`.analysis` (free surface, master
-curve, wedge mass, blade friction, fields, spreading fits), :mod:`.figures`; ``DATA_DIR`` the bundled predictions
+curve, wedge mass, blade friction, fields, spreading fits), :mod:`.evolution` (a run window by window, order
+by the blade), :mod:`.figures`; ``DATA_DIR`` the bundled predictions
 (``data/*.h5``, read and written by :mod:`profilometry.io.dem`, made by
 :mod:`profilometry.app.dem_bundle`; ``profilometry dem`` is :mod:`profilometry.app.dem_cli`).
 
@@ -27,6 +28,16 @@ Cluster job script (SLURM; the same input as here, only more ranks)::
     #     --steps 1300000 --np $SLURM_NTASKS -o spread_paper_layer_U1.h5
     # (its miniature, this line with 3 copies of 300 grains: tests/models/dem/test_dem_lammps.py::
     # test_the_cluster_jobs_layered_spreading_line_runs_as_a_miniature)
+    # the speeds around the collapse boundary (issue 28: H(U) near its minimum, Fr = 0.3 at |U_b| ~ 3), each
+    # started from the evolved state of the previous speed as the paper does (no settling), 8 passes, then
+    # measured window by window to see that they are steady:
+    prev=$SCRATCH/paper_layer_U2                  # a finished paper-size |U_b| = 2 run (the line above, --speed 2)
+    for U in 2.5 3 3.2; do
+        profilometry dem slot --paper --speed $U --passes 8 --start-from $prev/restart.slot.final \
+            --restart-every 10000 --np $SLURM_NTASKS --workdir $SCRATCH/paper_layer_U$U -o slot_paper_layer_U$U.h5
+        profilometry dem passes --workdir $SCRATCH/paper_layer_U$U -o evolution_paper_layer_U$U.h5
+        prev=$SCRATCH/paper_layer_U$U
+    done
 
 or by hand: ``mpirun -np 64 lmp -in in.0.slot -log log.0.lammps`` in the run folder.
 """

@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from scipy.special import sph_harm_y
 
 from models.dem import inputs as I
-from models.dem.analysis import FieldAccumulator, slot_edges, superseded_from, surface_measures, wedge_mass_series
+from models.dem.analysis import S_GRID, FieldAccumulator, slot_edges, superseded_from, surface_measures, wedge_mass_series
 from models.dem.parse import iter_dump
 
 __all__ = ["NEIGHBOUR_CUTOFF", "SOLID_BOND", "SOLID_BONDS_MIN", "FROZEN_MOVE", "solid_bonds", "order_by_blade",
@@ -166,7 +166,8 @@ def window_series(workdir: str | os.PathLike, p, *, window_passes: float = 0.5, 
     dict of ndarray of shape (n_windows,)
         :data:`WINDOW_KEYS`: ``passes`` and ``time`` at the window's middle, ``frames`` averaged,
         the measures of :func:`models.dem.analysis.surface_measures`, ``h_blade = H + h_layer``,
-        ``M_w`` (the mean of the run's series over the window) and the order counts (NaN without ``order``).
+        ``M_w`` (the mean of the run's series over the window) and the order counts (NaN without ``order``);
+        and ``master`` of shape (n_windows, ns), each window's master curve on ``s`` (:data:`models.dem.analysis.S_GRID`).
     """
     if not window_passes > 0:
         raise ValueError(f"window_passes must be > 0, got {window_passes}")
@@ -174,12 +175,13 @@ def window_series(workdir: str | os.PathLike, p, *, window_passes: float = 0.5, 
     dt = p.contact.dt
     per_pass = p.length / (p.speed * dt)  # steps per pass
     tm, mw = wedge_mass_series(wd, p.particles, p.speed, dt)
-    rows = []
+    rows, masters = [], []
     x_edges, z_edges = slot_edges(p, dx=dx, dz=dz)
 
     def close(k, acc, first):
         phi, _, _ = acc.result()
-        h, hl, _s, _hs, m = surface_measures(phi, acc.x, acc.z, p)
+        h, hl, _s, hs, m = surface_measures(phi, acc.x, acc.z, p)
+        masters.append(hs)
         t_lo, t_hi = k * window_passes * per_pass * dt, (k + 1) * window_passes * per_pass * dt
         sel = (tm >= t_lo) & (tm < t_hi)
         row = {"passes": (k + 0.5) * window_passes, "time": 0.5 * (t_lo + t_hi), "frames": acc.frames, "H": m["H"],
@@ -202,4 +204,7 @@ def window_series(workdir: str | os.PathLike, p, *, window_passes: float = 0.5, 
         acc.add(fr["x"], fr["z"])
     if acc is not None and acc.frames >= 2:
         close(k_cur, acc, first)  # the last window, perhaps partial (its frames say how many)
-    return {key: np.array([r[key] for r in rows], dtype=float) for key in WINDOW_KEYS}
+    out = {key: np.array([r[key] for r in rows], dtype=float) for key in WINDOW_KEYS}
+    out["master"] = np.array(masters, dtype=float).reshape(len(rows), len(S_GRID))
+    out["s"] = S_GRID.copy()
+    return out

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from models.dem.analysis import MEASURES, analyse_slot, analyse_spread, size_attrs, throughput_attrs
-from models.dem.evolution import FROZEN_MOVE, NEIGHBOUR_CUTOFF, SOLID_BOND, SOLID_BONDS_MIN, window_series
+from models.dem.evolution import FROZEN_MOVE, NEIGHBOUR_CUTOFF, SOLID_BOND, SOLID_BONDS_MIN, WINDOW_KEYS, window_series
 from models.dem.figures import evolution_figure, flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
@@ -260,7 +260,7 @@ def _run_passes(args) -> int:
 
         evolution_figure(read_slot(args.output), args.figure)
     if not args.quiet:
-        last = {k: float(v[-1]) for k, v in ser.items()}
+        last = {k: float(ser[k][-1]) for k in WINDOW_KEYS}
         print(f"{len(ser['passes'])} windows to {last['passes'] + args.window_passes / 2:.2f} passes; last: theta = "
               f"{last['theta_deg']:.1f} deg, s_tip = {last['s_tip']:.2f}, H = {last['H']:.1f}, h_layer = {last['h_layer']:.2f}, "
               f"crystalline by the blade {last['crystal_blade']:.2f}, frozen {last['frozen_blade']:.2f} -> {args.output}",

@@ -177,8 +177,12 @@ def spread_dataset(series: dict, attrs: dict) -> Dataset:
 def write_evolution(path: str | os.PathLike, series: dict, attrs: dict) -> Path:
     """Write a slot run's window-by-window evolution (:func:`models.dem.evolution.window_series`) atomically."""
     a = {"format": FORMAT, "kind": "evolution", "software": software_string(), "created": utc_now(), **attrs}
-    data = {k: (("passes",), np.asarray(v, float)) for k, v in series.items() if k != "passes"}
-    ds = Dataset(coords={"passes": np.asarray(series["passes"], float)}, data_vars=data, attrs=a)
+    data = {k: (("passes",), np.asarray(v, float)) for k, v in series.items() if k not in ("passes", "s", "master")}
+    coords = {"passes": np.asarray(series["passes"], float)}
+    if "master" in series:
+        coords["s"] = np.asarray(series["s"], float)
+        data["master"] = (("passes", "s"), np.asarray(series["master"], float))
+    ds = Dataset(coords=coords, data_vars=data, attrs=a)
     ds.var_attrs.update(described({"H": ("1", f"depth at the blade above the incoming layer, h(x_0) - h_layer, {_R}"),
                                    "time": ("1", "dimensionless time at the window's middle, sqrt(radius / g)")}))
     return write_dataset(path, describe_dem(ds))

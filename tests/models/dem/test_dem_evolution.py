@@ -54,8 +54,9 @@ def test_windows_of_a_tiny_run_are_the_slot_rules_on_each_window(tmp_path, capsy
         if k * per_window <= fr.step < (k + 1) * per_window:
             acc.add(fr["x"], fr["z"])
     phi, _, _ = acc.result()
-    _h, hl, _s, _hs, m = surface_measures(phi, acc.x, acc.z, p)
-    assert ds["frames"][k] == acc.frames
+    _h, hl, _s, hs, m = surface_measures(phi, acc.x, acc.z, p)
+    assert ds["frames"][k] == acc.frames and ds["master"].shape == (len(ds["passes"]), len(ds["s"]))
+    np.testing.assert_allclose(ds["master"][k], hs, rtol=1e-9, equal_nan=True)
     assert ds["h_layer"][k] == pytest.approx(hl, rel=1e-9) and ds["H"][k] == pytest.approx(m["H"], rel=1e-9, nan_ok=True)
     for key in ("frozen_blade", "crystal_blade", "crystal_layer"):  # fractions (NaN where the region is empty)
         f = np.asarray(ds[key])[np.isfinite(ds[key])]
