@@ -168,6 +168,13 @@ def data_file_text(box: Box, positions: dict[int, np.ndarray], *, velocities: di
 
 
 def _contact_lines(c: ContactParams) -> list[str]:
+    if c.style == "gran/hooke/history":  # k_t NULL: LAMMPS' 2/7 k_n
+        g = c.gamma_n()
+        return [
+            f"pair_style gran/hooke/history {c.k_n:.10g} NULL {g:.10g} {c.x_gamma_t * g:.10g} {c.mu:.10g} 1",
+            "pair_coeff * *",
+            f"timestep {c.dt:.10g}",
+        ]
     if c.style == "gran/hooke":
         g = c.gamma_n()
         return [

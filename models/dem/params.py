@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 __all__ = ["PAIR_STYLES", "DELTA", "PAPER_NX", "PAPER_PARTICLES", "PAPER_SPREAD_PARTICLES", "PAPER_SETTLE_STEPS", "ContactParams", "SlotParams", "collision_time"]
 
 #: LAMMPS pair styles of the contact law (see ContactParams.style)
-PAIR_STYLES = ("gran/hooke", "granular")
+PAIR_STYLES = ("gran/hooke", "granular", "gran/hooke/history")
 
 #: spacing of the immobile (blade and base) particles, in radii: 3 (2 + sqrt 3) / 5
 DELTA = 3.0 * (2.0 + math.sqrt(3.0)) / 5.0
@@ -76,6 +76,10 @@ class ContactParams:
         (:meth:`gamma_n`; trajectories of a sliding collision agree to 3e-4,
         ``tests/models/dem``); against an immobile grain (``m_eff = 1``) its
         dashpot is sqrt 2 stronger (already overdamped: restitution 0 either way).
+        ``gran/hooke/history``: the same normal law with *static* friction (a tangential
+        spring ``k_t = 2/7 k_n`` tracked over each contact, capped at ``mu |F_n|``), the
+        paper's alternative "static friction model"; below the Coulomb cap the viscous
+        law lets contacts creep at slip speeds ``< mu |F_n| / gamma_t``, the spring does not.
     """
 
     k_n: float = 2.0e4

@@ -56,9 +56,10 @@ def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
     p.add_argument("--sample-every", type=int, default=2000, help="steps between samples and dumps")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--pair-style", choices=("gran/hooke", "granular"), default="gran/hooke",
+    p.add_argument("--pair-style", choices=("gran/hooke", "granular", "gran/hooke/history"), default="gran/hooke",
                    help="LAMMPS kernel of the contact law: gran/hooke (default, 1.7x faster) or granular "
-                        "(the same law, as in the bundled runs)")
+                        "(the same law, as in the bundled runs); gran/hooke/history: static friction (a tangential "
+                        "spring capped at mu |F_n|, the paper's alternative)")
 
 
 PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"]}

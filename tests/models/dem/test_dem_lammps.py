@@ -300,3 +300,19 @@ def test_the_cluster_jobs_layered_spreading_line_runs_as_a_miniature(tmp_path):
     assert a["layer"] and float(a["h_layer"]) > 0 and int(a["copies"]) == 3 and a["source_run"] == "paper_layer_U1"
     assert int(a["decorrelate_steps"]) == 200 and float(a["copies_rms_offset_after"]) > float(a["copies_rms_offset_before"])
     assert a["run_finished"] and int(a["steps_run"]) == 300
+
+
+def test_static_friction_kernel_caps_the_tangential_force_at_coulomb(tmp_path):
+    """gran/hooke/history (the paper's static-friction alternative, issue 28): a tangential spring over the contact,
+    capped at mu |F_n|: sliding at first (|F_t| = mu |F_n|), never above it."""
+    c = dataclasses.replace(C, style="gran/hooke/history")
+    assert "pair_style gran/hooke/history" in I.collision_input_text(c, v_normal=1.0)
+    run_lammps(I.collision_input_text(c, out_file="c.txt", v_normal=1.0, v_tangential=3.0, start_x=-2.05,
+                                      frozen_target=True, steps=300), tmp_path, quiet=True)
+    a = np.loadtxt(tmp_path / "c.txt")
+    F, r = -a[:, 6:8], a[:, 8:10]
+    n = r / np.linalg.norm(r, axis=1)[:, None]
+    fn, ft = (F * n).sum(1), F[:, 1] * n[:, 0] - F[:, 0] * n[:, 1]
+    m = np.abs(fn) > 0.5
+    ratio = np.abs(ft[m] / fn[m])
+    assert m.sum() > 10 and ratio.max() == pytest.approx(0.3, rel=1e-3) and np.all(ratio <= 0.3 * (1 + 1e-6))
