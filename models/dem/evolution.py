@@ -34,7 +34,7 @@ from models.dem.analysis import S_GRID, FieldAccumulator, slot_edges, superseded
 from models.dem.parse import iter_dump
 
 __all__ = ["NEIGHBOUR_CUTOFF", "SOLID_BOND", "SOLID_BONDS_MIN", "FROZEN_MOVE", "solid_bonds", "order_by_blade",
-           "window_series", "WINDOW_KEYS"]
+           "window_series", "WINDOW_KEYS", "creep_fraction", "CONTACT_FORCE_PER_DEPTH"]
 
 #: neighbour distance of the bond order (radii): the first minimum of g(r) of a dense packing, about 1.4 diameters
 NEIGHBOUR_CUTOFF = 2.8
@@ -208,3 +208,50 @@ def window_series(workdir: str | os.PathLike, p, *, window_passes: float = 0.5, 
     out["master"] = np.array(masters, dtype=float).reshape(len(rows), len(S_GRID))
     out["s"] = S_GRID.copy()
     return out
+
+
+#: the mean normal force of a contact at depth D below the surface, in m g per radius of depth: ``p 4 pi r^2 / (phi Z)``
+#: with ``p = phi rho g D``, ``rho = 3 / (4 pi)`` and Z = 6 contacts (``= 3 / Z``)
+CONTACT_FORCE_PER_DEPTH = 0.5
+
+
+def creep_fraction(x: np.ndarray, z: np.ndarray, u: np.ndarray, w: np.ndarray, h: np.ndarray, *, h_layer: float,
+                   x_tip: float, contact) -> dict:
+    """Where in the wedge the viscous-regularised Coulomb law is below its cap: the creeping fraction.
+
+    ``linear_nohistory`` friction is ``min(mu |F_n|, gamma_t |v_t|)``: a contact slipping slower than
+    ``v* = mu |F_n| / gamma_t`` feels less than Coulomb friction.  With the mean contact force at depth
+    D, ``|F_n| = 0.5 D`` (:data:`CONTACT_FORCE_PER_DEPTH`), and the slip across a grain taken as a
+    diameter times the averaged strain rate ``|du/dz + dw/dx|``, a wedge cell creeps when ``2 |gamma_dot| < v*``.
+    The wedge: ``2 < x < 0.8 x_tip``, more than 2 radii above the layer and 4 below the surface.
+
+    Parameters
+    ----------
+    x, z : ndarray of shape (nx,), (nz,)
+        Bin centres (radii).
+    u, w : ndarray of shape (nx, nz)
+        Averaged velocities in the blade frame (sqrt(g r)).
+    h : ndarray of shape (nx,)
+        Free surface (radii).
+    h_layer, x_tip : float
+        Layer level and tip position (radii).
+    contact : ContactParams
+
+    Returns
+    -------
+    dict
+        ``creep_fraction`` (of the wedge's cells), ``v_star_median``, ``slip_median`` (sqrt(g r)) and ``cells``.
+    """
+    x, z, h = np.asarray(x, float), np.asarray(z, float), np.asarray(h, float)
+    u, w = np.asarray(u, float), np.asarray(w, float)
+    gam = np.abs(np.gradient(u, z, axis=1) + np.gradient(w, x, axis=0))
+    X, Z = np.meshgrid(x, z, indexing="ij")
+    depth = h[:, None] - Z
+    wedge = (X > 2.0) & (X < 0.8 * x_tip) & (Z > h_layer + 2.0) & (depth > 4.0) & np.isfinite(gam)
+    eta_t = contact.x_gamma_t * contact.gamma_n(0.5) * 0.5  # the tangential dashpot between two mobile grains
+    v_star = contact.mu * CONTACT_FORCE_PER_DEPTH * depth / eta_t
+    slip = 2.0 * gam
+    if not wedge.any():
+        return {"creep_fraction": math.nan, "v_star_median": math.nan, "slip_median": math.nan, "cells": 0}
+    return {"creep_fraction": float(np.mean(slip[wedge] < v_star[wedge])), "v_star_median": float(np.median(v_star[wedge])),
+            "slip_median": float(np.median(slip[wedge])), "cells": int(wedge.sum())}

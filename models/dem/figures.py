@@ -300,3 +300,36 @@ def evolution_figure(ds, path: str | os.PathLike, *, references: list[tuple[str,
     fig.suptitle(f"DEM slot window by window ({float(a['window_passes']):g} passes each): {a.get('slot', '')}, "
                  f"|U_b| = {float(a['speed']):g}, {'layer' if a.get('layer') else 'no layer'}", fontsize=9)
     return _save(plt, fig, path)
+
+
+def creep_figure(runs: list[dict], path: str | os.PathLike) -> Path:
+    """theta_M of the runs with the layer against their wedge's creeping fraction -> PNG.
+
+    ``runs``: :func:`profilometry.io.dem.load_bundled`'s dicts with ``creep`` added
+    (:func:`models.dem.evolution.creep_fraction` of each file's fields).
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for nx, mk in ((PAPER_NX, "o"), (60, "s")):
+        sel = sorted((r for r in runs if r["layer"] and _nx(r) == nx), key=lambda r: r["speed"])
+        if not sel:
+            continue
+        lab = "paper size (150Δ, 20 000 grains)" if nx == PAPER_NX else "reduced (60Δ, 6 500 grains)"
+        cf = [r["creep"]["creep_fraction"] for r in sel]
+        th = [r["theta_deg"] for r in sel]
+        ax[0].plot(cf, th, mk + "-", label=lab)
+        for r, c, t in zip(sel, cf, th):
+            ax[0].annotate(f"{r['speed']:g}" + ("" if _steady(r) else " (not steady)"), (c, t), fontsize=7,
+                           textcoords="offset points", xytext=(4, 2))
+        ax[1].plot([r["speed"] for r in sel], th, mk + "-", label=lab)
+    ax[0].set_xlabel("creeping fraction of the wedge (slip < mu |F_n| / gamma_t)")
+    ax[0].set_ylabel("θ_M (deg)")
+    ax[0].set_title("labels: |U_b|", fontsize=8)
+    ax[1].set_xlabel("|U_b| (sqrt(g r))")
+    ax[1].set_ylabel("θ_M (deg)")
+    for k in ax:
+        k.grid(alpha=0.3)
+        k.legend(fontsize=7)
+    fig.suptitle("DEM with the layer: θ_M against the fraction of the wedge whose slip is below the viscous friction "
+                 "law's Coulomb cap (models.dem.evolution.creep_fraction)", fontsize=9)
+    return _save(plt, fig, path)

@@ -22,8 +22,16 @@ import sys
 from pathlib import Path
 
 from models.dem.analysis import MEASURES, analyse_slot, analyse_spread, size_attrs, throughput_attrs
-from models.dem.evolution import FROZEN_MOVE, NEIGHBOUR_CUTOFF, SOLID_BOND, SOLID_BONDS_MIN, WINDOW_KEYS, window_series
-from models.dem.figures import evolution_figure, flow_figure, profiles_figure, spread_figure, summary_figure
+from models.dem.evolution import (
+    FROZEN_MOVE,
+    NEIGHBOUR_CUTOFF,
+    SOLID_BOND,
+    SOLID_BONDS_MIN,
+    WINDOW_KEYS,
+    creep_fraction,
+    window_series,
+)
+from models.dem.figures import creep_figure, evolution_figure, flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
@@ -306,6 +314,11 @@ def _run_bundled(args) -> int:
 
         d = Path(args.plot)
         written = [summary_figure(runs, d / "summary.png"), profiles_figure(runs, d / "profiles.png")]
+        for r in runs:
+            a, ds = r["attrs"], read_slot(r["path"])
+            r["creep"] = creep_fraction(ds["x"], ds["z"], ds["u"], ds["w"], ds["h"], h_layer=float(a["h_layer"]),
+                                        x_tip=float(a["s_tip"]) * float(a["H"]), contact=SlotParams.from_dict(a["params"]).contact)
+        written.append(creep_figure(runs, d / "creep.png"))
         at_one = [read_slot(r["path"]) for r in runs if r["speed"] == 1.0]
         if at_one:
             written.append(flow_figure(at_one, d / "flow.png"))

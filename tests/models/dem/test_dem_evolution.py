@@ -8,6 +8,7 @@ import pytest
 
 from models.dem import evolution as E
 from models.dem.analysis import FieldAccumulator, slot_edges, surface_measures
+from models.dem.params import ContactParams
 from models.dem.parse import iter_dump
 from models.dem.run import load_run_params
 from profilometry.app.cli import main
@@ -66,3 +67,18 @@ def test_windows_of_a_tiny_run_are_the_slot_rules_on_each_window(tmp_path, capsy
     assert main(["dem", "passes", "--workdir", str(tmp_path / "none"), "-o", str(tmp_path / "x.h5")]) == 2
     err = capsys.readouterr().err
     assert "--workdir" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "x.h5").exists()
+
+
+def test_creep_fraction_of_a_uniform_shear_is_the_depth_where_the_slip_is_below_the_cap():
+    """u = g z in a flat wedge of surface 60 over a layer at 20: slip 2 g against v* = mu 0.5 D / eta_t, creeping
+    below the depth D* = 2 g eta_t / (0.5 mu); the fraction is the share of the wedge's cells deeper than D*."""
+    c = ContactParams()
+    x, z = np.arange(1.0, 100.0, 2.0), np.arange(0.5, 80.0, 1.0)
+    h = np.full(x.size, 60.0)
+    eta_t = c.x_gamma_t * c.gamma_n(0.5) * 0.5
+    g = 0.5 * c.mu * 15.0 / (2 * eta_t)  # D* = 15 radii
+    u = np.broadcast_to(g * z, (x.size, z.size)).copy()
+    got = E.creep_fraction(x, z, u, np.zeros_like(u), h, h_layer=20.0, x_tip=100.0, contact=c)
+    zc = z[(z > 22.0) & (60.0 - z > 4.0)]
+    assert got["creep_fraction"] == pytest.approx(np.mean(60.0 - zc > 15.0), abs=1e-12)
+    assert got["slip_median"] == pytest.approx(2 * g) and 0 < got["creep_fraction"] < 1
