@@ -28,6 +28,12 @@ Cluster job script (SLURM; the same input as here, only more ranks)::
     #     --steps 1300000 --np $SLURM_NTASKS -o spread_paper_layer_U1.h5
     # (its miniature, this line with 3 copies of 300 grains: tests/models/dem/test_dem_lammps.py::
     # test_the_cluster_jobs_layered_spreading_line_runs_as_a_miniature)
+    # lateral spreading without the layer to the paper's t_max = 11 650 (7 420 000 steps): 200 copies (2 240 radii),
+    # so that its edges stay within 0.9 of the periodic half-width to the end (models.dem.analysis.domain_check;
+    # the bundled run's joint fits, extrapolated, need 173-196 copies there; its 72 hold only to t ~ 600):
+    # profilometry dem spread --from $SCRATCH/paper_nolayer_U1 --copies 200 --decorrelate-steps 15000 \
+    #     --decorrelate-copies 31 --steps 7420000 --sample-every 10000 --restart-every 20000 --blade-height 130 \
+    #     --np $SLURM_NTASKS -o spread_paper_nolayer_U1_tmax.h5
     # the speeds around the collapse boundary (issue 28: H(U) near its minimum, Fr = 0.3 at |U_b| ~ 3), each
     # started from the evolved state of the previous speed as the paper does (no settling), 8 passes, then
     # measured window by window to see that they are steady:

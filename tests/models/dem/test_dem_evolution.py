@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from models.dem import DATA_DIR
 from models.dem import evolution as E
 from models.dem.analysis import FieldAccumulator, slot_edges, surface_measures
 from models.dem.params import ContactParams
@@ -82,3 +83,22 @@ def test_creep_fraction_of_a_uniform_shear_is_the_depth_where_the_slip_is_below_
     zc = z[(z > 22.0) & (60.0 - z > 4.0)]
     assert got["creep_fraction"] == pytest.approx(np.mean(60.0 - zc > 15.0), abs=1e-12)
     assert got["slip_median"] == pytest.approx(2 * g) and 0 < got["creep_fraction"] < 1
+
+
+def test_the_bundled_long_run_does_not_settle_to_one_shape():
+    """docs/dem.md §5(b, c): the reduced |U_b| = 1 slot run for 17 passes (models/dem/data/evolution_layer_U1.h5):
+    a crystal forms by the blade and breaks up again, theta_M wanders by more than 2 degrees, the dead zone by the
+    blade stays frozen, and its master curves stay within a band far narrower than the paper-size runs' gap."""
+    ds = read_slot(DATA_DIR / "evolution_layer_U1.h5")
+    P = np.asarray(ds["passes"])
+    m = (P > 1.0) & (np.asarray(ds["frames"]) >= 15)
+    assert P.max() > 16.0 and m.sum() >= 30
+    th, cb = np.asarray(ds["theta_deg"])[m], np.asarray(ds["crystal_blade"])[m]
+    assert th.max() - th.min() > 2.0
+    k = int(np.argmax(cb))
+    assert cb[k] > 0.45 and cb[k:].min() < 0.15  # crystallised by the blade, then broken up
+    assert np.all(np.asarray(ds["frozen_blade"])[m] > 0.8)
+    ms = np.asarray(ds["master"])[m]
+    ms = ms[:, np.isfinite(ms).all(axis=0)]  # the s range every window covers
+    rms = np.sqrt(np.mean((ms - ms.mean(axis=0)) ** 2, axis=1))
+    assert rms.max() < 0.05  # the paper-size runs at |U_b| = 0.5 and 2 differ by 0.14
