@@ -10,6 +10,7 @@ import numpy as np
 from models.dem.analysis import PAPER_SPREAD, power_law_fit
 from models.dem.params import PAPER_NX, PAPER_SPREAD_PARTICLES
 from profilometry.core.files import save_figure
+from profilometry.core.measures import reached_steady
 
 __all__ = ["summary_figure", "profiles_figure", "flow_figure", "spread_figure"]
 
@@ -36,7 +37,7 @@ def _nx(r: dict) -> int:
 
 
 def _steady(r: dict) -> bool:
-    return bool(r.get("attrs", {}).get("steady_from_data", True))
+    return reached_steady(r.get("attrs", {}))
 
 
 def _scale_note(runs: list[dict]) -> str:
@@ -241,6 +242,16 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
             pj = j["p1"] if key == "Y" else j["p2"]
             ax[1, 0].loglog(tj - tv, vj, "--", color="grey", lw=1,
                             label=f"joint fit (1 + t/t0)$^{{{pj:.2f}}}$ (paper {0.34 if key == 'Y' else -0.19:g} no layer)")
+    if "Y_quad" in ds:  # the paper's edges: zeros of the fitted quadratic (models.dem.analysis.quadratic_edges)
+        yq, pq = np.asarray(ds["Y_quad"], float), float(a.get("p_Y_quad", np.nan))
+        tv = float(a.get("t_v_Y_quad", np.nan))
+        tv = tv if np.isfinite(tv) else 0.0
+        ok = np.isfinite(yq) & (t - tv > 0)
+        ax[1, 0].loglog(t[ok] - tv, yq[ok], "^", ms=3, mfc="none", color="tab:red",
+                        label="Y, zeros of the fitted quadratic (paper's rule)" + (f": p = {pq:.3f}" if np.isfinite(pq) else ""))
+        if "domain_half_width" in a:
+            ax[1, 0].axhline(float(a["domain_half_width"]), color="tab:red", ls=":", lw=1,
+                             label=f"periodic half-width (edges at most {float(a['domain_ratio_max']):.2f} of it)")
     if "M_w" in ds and np.isfinite(np.asarray(ds["M_w"], float)).sum() > 1:
         _mass_inset(ax[1, 1].inset_axes([0.64, 0.6, 0.33, 0.33]), t, np.asarray(ds["M_w"], float), a)  # top right: x/H > 3
     ax[1, 0].set_xlabel("t - t$_v$ (virtual origin of each fit)")
@@ -262,4 +273,86 @@ def spread_figure(ds, path: str | os.PathLike, *, n_profiles: int = 8) -> Path:
         note += (f"; Y / similarity {float(a['Y_ratio']):.2f}, H / similarity {float(a['H_ratio']):.2f} "
                  f"(V = {float(a['V']):.0f} r$^3$, mu_eff = {float(a['mu_eff']):.3f})")
     fig.suptitle(note, fontsize=9)
+    return _save(plt, fig, path)
+
+
+def evolution_figure(ds, path: str | os.PathLike, *, references: list[tuple[str, dict]] | None = None) -> Path:
+    """A slot run window by window (:func:`models.dem.evolution.window_series`) -> PNG.
+
+    Panels against the passes of the base: theta_M and s_tip; H, the depth above
+    the plane at the blade and the layer level; the wedge mass M_w; the
+    crystalline and frozen fractions by the blade (and the crystalline fraction
+    of the incoming layer).  ``references``: (label, attributes of a bundled slot
+    file) drawn as horizontal lines (its steady theta, s_tip, H).
+
+    Parameters
+    ----------
+    ds : Dataset
+        An evolution file (:func:`profilometry.io.dem.write_evolution`).
+    """
+    plt = _plt()
+    a = ds.attrs
+    P = np.asarray(ds["passes"], float)
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7))
+    ax[0, 0].plot(P, ds["theta_deg"], "o-", ms=3, color="tab:blue", label="θ_M (this run)")
+    ax[0, 0].set_ylabel("θ_M (deg)", color="tab:blue")
+    tw = ax[0, 0].twinx()
+    tw.plot(P, ds["s_tip"], "s-", ms=3, color="tab:orange", label="s_tip")
+    tw.set_ylabel("s_tip = x_tip / H", color="tab:orange")
+    ax[0, 1].plot(P, ds["H"], "o-", ms=3, label="H (above the layer)")
+    ax[0, 1].plot(P, ds["h_blade"], "^-", ms=3, label="H + h_layer (above the plane)")
+    ax[0, 1].plot(P, ds["h_layer"], "v-", ms=3, label="h_layer")
+    ax[0, 1].set_ylabel("radii")
+    ax[1, 0].plot(P, ds["M_w"], "o-", ms=3, color="k")
+    ax[1, 0].set_ylabel("M_w (grain masses)")
+    ax[1, 1].plot(P, ds["crystal_blade"], "o-", ms=3, label="crystalline, by the blade (0 < x < H/2)")
+    ax[1, 1].plot(P, ds["crystal_layer"], "s-", ms=3, label="crystalline, incoming layer")
+    ax[1, 1].plot(P, ds["frozen_blade"], "^-", ms=3, label="frozen, by the blade (< 0.5 r per frame)")
+    ax[1, 1].set_ylim(-0.02, 1.02)
+    ax[1, 1].set_ylabel("fraction of grains")
+    for label, ra in references or []:
+        ax[0, 0].axhline(float(ra["theta_deg"]), ls="--", lw=1, color="tab:blue")
+        ax[0, 0].text(P.min(), float(ra["theta_deg"]), f" {label}: θ = {float(ra['theta_deg']):.1f}°", fontsize=7,
+                      va="bottom", color="tab:blue")
+        ax[0, 1].axhline(float(ra["H"]), ls="--", lw=1, color="grey")
+    for k in ax.ravel():
+        k.set_xlabel("passes of the base")
+        k.grid(alpha=0.3)
+    ax[0, 1].legend(fontsize=7)
+    ax[1, 1].legend(fontsize=7)
+    fig.suptitle(f"DEM slot window by window ({float(a['window_passes']):g} passes each): {a.get('slot', '')}, "
+                 f"|U_b| = {float(a['speed']):g}, {'layer' if a.get('layer') else 'no layer'}", fontsize=9)
+    return _save(plt, fig, path)
+
+
+def creep_figure(runs: list[dict], path: str | os.PathLike) -> Path:
+    """theta_M of the runs with the layer against their wedge's creeping fraction -> PNG.
+
+    ``runs``: :func:`profilometry.io.dem.load_bundled`'s dicts with ``creep`` added
+    (:func:`models.dem.evolution.creep_fraction` of each file's fields).
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for nx, mk in ((PAPER_NX, "o"), (60, "s")):
+        sel = sorted((r for r in runs if r["layer"] and _nx(r) == nx), key=lambda r: r["speed"])
+        if not sel:
+            continue
+        lab = "paper size (150Δ, 20 000 grains)" if nx == PAPER_NX else "reduced (60Δ, 6 500 grains)"
+        cf = [r["creep"]["creep_fraction"] for r in sel]
+        th = [r["theta_deg"] for r in sel]
+        ax[0].plot(cf, th, mk + "-", label=lab)
+        for r, c, t in zip(sel, cf, th):
+            ax[0].annotate(f"{r['speed']:g}" + ("" if _steady(r) else " (not steady)"), (c, t), fontsize=7,
+                           textcoords="offset points", xytext=(4, 2))
+        ax[1].plot([r["speed"] for r in sel], th, mk + "-", label=lab)
+    ax[0].set_xlabel("creeping fraction of the wedge (slip < mu |F_n| / gamma_t)")
+    ax[0].set_ylabel("θ_M (deg)")
+    ax[0].set_title("labels: |U_b|", fontsize=8)
+    ax[1].set_xlabel("|U_b| (sqrt(g r))")
+    ax[1].set_ylabel("θ_M (deg)")
+    for k in ax:
+        k.grid(alpha=0.3)
+        k.legend(fontsize=7)
+    fig.suptitle("DEM with the layer: θ_M against the fraction of the wedge whose slip is below the viscous friction "
+                 "law's Coulomb cap (models.dem.evolution.creep_fraction)", fontsize=9)
     return _save(plt, fig, path)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from profilometry.core.measures import reached_steady
+
 __all__ = [
     "curve_gap",
     "master_gaps",
@@ -210,8 +212,10 @@ def dem_curves(runs: list[dict], *, froude: float | None = None) -> list[DemCurv
     the slowest run when it is unknown, the nearest end run outside their range;
     the runs of one slot size, :func:`dem_slot_size`).  The layer's curve is the
     one the gap is measured against (``nearest``).  Both Froude numbers are
-    :func:`profilometry.core.scales.froude_number`'s.
+    :func:`profilometry.core.scales.froude_number`'s.  Runs that never reached a steady
+    window (:func:`profilometry.core.measures.reached_steady`) are not compared with.
     """
+    runs = [r for r in runs if reached_steady(r["attrs"])]
     out = []
     for layer in (True, False):
         size = dem_slot_size(runs, froude, layer=layer)

@@ -7,6 +7,7 @@
                           [--restart-every S] [--analyse-only] -o dem.h5
     profilometry dem spread --from DIR_OF_SLOT_RUN [--speed U] [--copies K] [--steps S] [--np N] [--decorrelate-steps S]
                           [--workdir DIR] -o spread.h5
+    profilometry dem passes --workdir DIR_OF_SLOT_RUN [--window-passes 0.5] [--no-order] -o evolution.h5 [--figure F.png]
     profilometry dem bundled [--plot DIR]
 
 Lengths in particle radii, speeds in sqrt(g r), times in sqrt(r / g).
@@ -20,13 +21,22 @@ import math
 import sys
 from pathlib import Path
 
-from models.dem.analysis import analyse_slot, analyse_spread, throughput_attrs
-from models.dem.figures import flow_figure, profiles_figure, spread_figure, summary_figure
+from models.dem.analysis import MEASURES, analyse_slot, analyse_spread, size_attrs, throughput_attrs
+from models.dem.evolution import (
+    FROZEN_MOVE,
+    NEIGHBOUR_CUTOFF,
+    SOLID_BOND,
+    SOLID_BONDS_MIN,
+    WINDOW_KEYS,
+    creep_fraction,
+    window_series,
+)
+from models.dem.figures import creep_figure, evolution_figure, flow_figure, profiles_figure, spread_figure, summary_figure
 from models.dem.params import PAPER_NX, PAPER_PARTICLES, PAPER_SETTLE_STEPS, ContactParams, SlotParams
 from models.dem.run import lammps_version, load_run_params, run_slot, run_spread
 from profilometry.core.errors import InputError, ParameterError
 from profilometry.core.files import json_text
-from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_slot, write_spread
+from profilometry.io.dem import bundled_spread_paths, load_bundled, read_slot, write_evolution, write_slot, write_spread
 
 __all__ = ["add_arguments", "run", "FLAGS"]
 
@@ -54,16 +64,17 @@ def _slot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workdir", help="folder of the LAMMPS run (default: OUTPUT.run/)")
     p.add_argument("--sample-every", type=int, default=2000, help="steps between samples and dumps")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--pair-style", choices=("gran/hooke", "granular"), default="gran/hooke",
+    p.add_argument("--pair-style", choices=("gran/hooke", "granular", "gran/hooke/history"), default="gran/hooke",
                    help="LAMMPS kernel of the contact law: gran/hooke (default, 1.7x faster) or granular "
-                        "(the same law, as in the bundled runs)")
+                        "(the same law, as in the bundled runs); gran/hooke/history: static friction (a tangential "
+                        "spring capped at mu |F_n|, the paper's alternative)")
 
 
 PATHS = {"inputs": ["start_from", "from_dir"], "outputs": ["output", "figure"], "figures": ["figure"]}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,bundled}")
+    sub = parser.add_subparsers(dest="dem_command", metavar="{slot,spread,passes,bundled}")
     sub.required = True
     s = sub.add_parser("slot", help="narrow slot: steady wedge, master curve, blade force -> HDF5")
     _slot_options(s)
@@ -81,6 +92,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--steady-fraction", type=float, default=0.5, help="last fraction of the run averaged (0.5)")
     s.add_argument("-o", "--output", required=True, help="output HDF5 file")
     s.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    e = sub.add_parser("passes", help="theta, s_tip, H, M_w and order by the blade window by window over a slot run -> HDF5")
+    e.add_argument("--workdir", required=True, help="folder of a slot run (finished or still going)")
+    e.add_argument("--window-passes", type=float, default=0.5, help="window length in passes of the base (0.5)")
+    e.add_argument("--no-order", action="store_true", help="skip the crystalline and frozen grains by the blade")
+    e.add_argument("-o", "--output", required=True, help="output HDF5 file")
+    e.add_argument("--figure", help="also a PNG of the series")
+    e.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     r = sub.add_parser("spread", help="lateral spreading of a half-cone mound cut from an evolved slot run")
     r.add_argument("--from", dest="from_dir", required=True, help="folder of an evolved slot run (its --workdir)")
     r.add_argument("--speed", type=float, help="|U_b| (default: that of the slot run)")
@@ -222,10 +240,42 @@ def _run_spread(args) -> int:
         spread_figure(read_slot(args.output), args.figure)
     if not args.quiet:
         print(f"p_H = {_exponent(fits['p_H'])}, p_X = {_exponent(fits['p_X'])}, p_Y = {_exponent(fits['p_Y'])} "
+              f"(zeros of the fitted quadratic: p_X = {_exponent(fits['p_X_quad'])}, p_Y = {_exponent(fits['p_Y_quad'])}) "
               "(similarity: -0.2, -0.2, 0.4); "
+              f"domain {'clear' if fits['domain_ok'] else 'REACHED'} (edges at most {fits['domain_ratio_max']:.2f} of the "
+              f"periodic half-width, last frame {fits['domain_ratio_last']:.2f}); "
               f"joint fit p1 = {fits['joint_p1']:.3f}, p2 = {fits['joint_p2']:.3f} (paper without a layer 0.34, -0.19); "
               f"M_w: p = {fits.get('p_M', float('nan')):.3f} (paper with a layer -0.14); "
               f"Y / similarity {fits['Y_ratio']:.2f}, H / similarity {fits['H_ratio']:.2f} -> {args.output}",
+              file=sys.stderr)
+    return 0
+
+
+def _run_passes(args) -> int:
+
+    wd = Path(args.workdir)
+    if not (wd / "params.json").is_file() or not list(wd.glob("dump.*.slot")) or not list(wd.glob("series.*.txt")):
+        raise InputError(f"--workdir: {wd} holds no slot run (params.json, dumps and series)")
+    if not (args.window_passes > 0):
+        raise InputError(f"--window-passes must be > 0, got {args.window_passes}")
+    p = load_run_params(wd)
+    ser = window_series(wd, p, window_passes=args.window_passes, order=not args.no_order)
+    if len(ser["passes"]) == 0:
+        raise InputError(f"--workdir: {wd} has no complete window of {args.window_passes:g} passes yet")
+    rules = {"NEIGHBOUR_CUTOFF": NEIGHBOUR_CUTOFF, "SOLID_BOND": SOLID_BOND, "SOLID_BONDS_MIN": SOLID_BONDS_MIN,
+             "FROZEN_MOVE": FROZEN_MOVE}
+    attrs = {"speed": p.speed, "layer": p.layer, "particles": p.particles, "params": p.as_dict(), **size_attrs(p),
+             "window_passes": args.window_passes, "source_run": str(wd.resolve()), "measures": MEASURES,
+             "order_rules": json_text(rules), "lammps_version": lammps_version()}
+    write_evolution(args.output, ser, attrs)
+    if args.figure:
+
+        evolution_figure(read_slot(args.output), args.figure)
+    if not args.quiet:
+        last = {k: float(ser[k][-1]) for k in WINDOW_KEYS}
+        print(f"{len(ser['passes'])} windows to {last['passes'] + args.window_passes / 2:.2f} passes; last: theta = "
+              f"{last['theta_deg']:.1f} deg, s_tip = {last['s_tip']:.2f}, H = {last['H']:.1f}, h_layer = {last['h_layer']:.2f}, "
+              f"crystalline by the blade {last['crystal_blade']:.2f}, frozen {last['frozen_blade']:.2f} -> {args.output}",
               file=sys.stderr)
     return 0
 
@@ -267,6 +317,11 @@ def _run_bundled(args) -> int:
 
         d = Path(args.plot)
         written = [summary_figure(runs, d / "summary.png"), profiles_figure(runs, d / "profiles.png")]
+        for r in runs:
+            a, ds = r["attrs"], read_slot(r["path"])
+            r["creep"] = creep_fraction(ds["x"], ds["z"], ds["u"], ds["w"], ds["h"], h_layer=float(a["h_layer"]),
+                                        x_tip=float(a["s_tip"]) * float(a["H"]), contact=SlotParams.from_dict(a["params"]).contact)
+        written.append(creep_figure(runs, d / "creep.png"))
         at_one = [read_slot(r["path"]) for r in runs if r["speed"] == 1.0]
         if at_one:
             written.append(flow_figure(at_one, d / "flow.png"))
@@ -281,4 +336,4 @@ def run(args: argparse.Namespace) -> int:
     """Dispatch ``profilometry dem SUBCOMMAND``."""
     if not hasattr(args, "quiet"):
         args.quiet = False
-    return {"slot": _run_slot, "spread": _run_spread, "bundled": _run_bundled}[args.dem_command](args)
+    return {"slot": _run_slot, "spread": _run_spread, "passes": _run_passes, "bundled": _run_bundled}[args.dem_command](args)

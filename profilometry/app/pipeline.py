@@ -304,7 +304,8 @@ def _step_master(run: _Run, profiles: Path) -> Path:
     def do():
         ps = read_profiles(profiles)
         with run.exp.reworded("master-curve"), data_from(profiles, "ps"):
-            mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"])
+            mc = master_curve(ps, start=params["master_start_s"], count=params["master_count"], every=params["master_every_s"],
+                              layer_mm=model_parameters_of(run.exp).b_mm)
         mc.attrs["source"] = str(profiles)
         write_master(out, mc)
         title = f"{run.exp.name}: θ_M = {mc.theta_M_deg:.2f}°"

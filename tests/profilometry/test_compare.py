@@ -3,9 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from profilometry.analysis.compare import curve_gap, interpolate_by_froude, lateral_gaps, master_gaps
+from profilometry.analysis.compare import curve_gap, dem_curves, interpolate_by_froude, lateral_gaps, master_gaps
 from profilometry.app.cli import main
-from profilometry.app.pipeline import dem_curves
 from profilometry.core.types import LateralSet, MasterCurve
 from profilometry.io.dem import load_bundled
 from profilometry.io.master import write_master
@@ -108,5 +107,5 @@ def test_the_dem_curves_say_their_grains_material_beside_the_experiments():
     it = interpolate_by_froude(0.5 * (lo["froude"] + hi["froude"]), runs)
     assert it["theta_deg"] == pytest.approx(0.5 * (lo["theta_deg"] + hi["theta_deg"]), rel=1e-9)
     assert it["friction"] == pytest.approx(0.3)
-    labels = [c.label for c in dem_curves(froude=0.028)]
+    labels = [c.label for c in dem_curves(load_bundled(), froude=0.028)]
     assert labels and all("spheres μ_p = 0.3, θ_M " in lab for lab in labels)

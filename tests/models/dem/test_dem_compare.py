@@ -1,9 +1,12 @@
 """The experiment against the DEM at its Froude number: DEM master curves interpolated between runs."""
 
+import re
+
 import numpy as np
 import pytest
 
 from profilometry.analysis.compare import dem_curves, dem_slot_size, interpolate_by_froude
+from profilometry.core.measures import reached_steady
 from profilometry.core.scales import froude_number
 from profilometry.io.dem import load_bundled
 
@@ -50,7 +53,7 @@ def test_compare_uses_the_bundled_runs_interpolated_at_the_experiments_froude_nu
     assert np.isfinite(used[0].H_grains) and 3 < used[0].H_grains < 60
     # the bundled Froude numbers are froude_number's of the file's speed and depth
     for r in runs:
-        assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], g=1.0))
+        assert r["froude"] == pytest.approx(froude_number(r["speed"], r["H"], layer=float(r["attrs"]["h_layer"]), g=1.0))
 
 
 def test_a_froude_number_between_the_paper_size_runs_is_compared_with_them():
@@ -83,3 +86,41 @@ def test_runs_without_the_layer_are_interpolated_at_the_froude_number_too():
     assert "interpolated" in bare[0].label and "paper_nolayer_U" in bare[0].label
     assert 20 < bare[0].H_grains < 40
     assert sum(c.nearest for c in curves) == 1 and [c for c in curves if c.nearest][0].layer
+
+
+def test_the_paper_size_runs_with_the_layer_put_fr_near_0_3_at_speed_3():
+    """The paper (section 4.3.1): the wedge collapses "for Fr < 0.3 (|U_b| < 3)".  With its local Froude number
+    (section 4.1: the depth above the plane, H + b) the bundled paper-size runs with the layer, interpolated
+    linearly in |U_b|, put Fr = 0.34 at |U_b| = 3 (0.40 on the depth above the layer alone)."""
+    runs = sorted((r for r in load_bundled() if r["layer"] and r["slot_nx"] == 150), key=lambda r: r["speed"])
+    u = np.array([r["speed"] for r in runs])
+    fr = np.array([r["froude"] for r in runs])
+    assert u.min() < 3.0 < u.max() and np.all(np.diff(fr) > 0)
+    fr3 = float(np.interp(3.0, u, fr))
+    assert fr3 == pytest.approx(0.3, abs=0.05)
+    assert 2.5 < float(np.interp(0.3, fr, u)) <= 3.0
+    # the depth above the layer alone (the old axis) puts it at 0.40, outside that band
+    old = np.array([froude_number(r["speed"], r["H"], layer=0.0, g=1.0) for r in runs])
+    assert float(np.interp(3.0, u, old)) > 0.37
+
+
+def test_runs_that_never_reached_a_steady_window_are_not_compared_with():
+    """Issue 28: the reduced slot's |U_b| = 0.5 and 2 with the layer never found a steady window in M_w(t)
+    (0.41 and 1.40 passes); no comparison, at any Froude number, interpolates with them or falls back on them."""
+    runs = load_bundled()
+    unsteady = {r["name"] for r in runs if not reached_steady(r["attrs"])}
+    assert {"layer_U0.5", "layer_U2"} <= unsteady and "paper_layer_U0.5" not in unsteady
+    for fr in np.linspace(0.02, 0.8, 40):
+        for c in dem_curves(load_bundled(), froude=float(fr)):
+            used = set(re.findall(r"(?:×|nearest run )([\w.]+)", c.label))
+            assert used and not used & unsteady, (fr, c.label)
+    # at the experiment's highest Froude numbers the reduced slot's steady runs (U = 1 and 3.5) are interpolated
+    high = next(c for c in dem_curves(load_bundled(), froude=0.45) if c.layer)
+    assert "layer_U3.5" in high.label and "×layer_U2" not in high.label
+
+
+def test_reached_steady_reads_the_files_steady_window():
+    assert reached_steady({"steady_from_data": True, "steady_window_passes": 1.1})
+    assert not reached_steady({"steady_from_data": False, "steady_window_passes": 0.0})
+    assert not reached_steady({})  # a file that does not say is not steady
+    assert not reached_steady({"steady_from_data": True, "steady_window_passes": "n/a"})
