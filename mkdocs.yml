@@ -51,6 +51,7 @@ nav:
   - How-to: howto.md
   - Specification: spec.md
   - Validation: validation.md
+  - DEM against the paper: dem.md
   - Reliability: reliability.md
   - Command line: cli.md
   - API reference:
