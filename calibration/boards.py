@@ -1,4 +1,4 @@
-"""Board kinds: the plain chessboard of SPEC.md section 2 and the ChArUco board.
+"""Board kinds: the plain chessboard of docs/spec.md §2 and the ChArUco board.
 
 A :class:`CharucoBoard` is a chessboard whose white squares carry ArUco
 markers (OpenCV's ``cv2.aruco.CharucoBoard``).  The markers name every inner
@@ -11,7 +11,7 @@ is OpenCV's ``CharucoBoard((10, 7), square, marker, dictionary)``, printed
 with ``board.generateImage`` (OpenCV >= 4.6, whose top-left square is black;
 with an odd number of square rows the older "legacy" pattern is the same).
 
-**Canonical order (SPEC.md section 2, extended).**  OpenCV numbers the
+**Canonical order (docs/spec.md §2, extended).**  OpenCV numbers the
 ChArUco corners row by row from the top-left of the printed image (x to the
 right, y *down* the print, so its z axis points into the paper).  Here corner
 (i, j) at board coordinates (i*s, j*s, 0) is OpenCV's corner

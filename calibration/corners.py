@@ -1,4 +1,4 @@
-"""Board corners: detection, symmetric sub-pixel refinement, canonical order (SPEC.md section 2).
+"""Board corners: detection, symmetric sub-pixel refinement, canonical order (docs/spec.md §2).
 
 All functions take arrays; nothing here reads files.  Image points are in
 pixels (OpenCV convention: origin at the centre of the top-left pixel).
@@ -393,7 +393,7 @@ def _square_means(grey: np.ndarray, G: np.ndarray) -> np.ndarray:
 
 
 def canonical_order(corners: np.ndarray, grey: np.ndarray, board: Board) -> np.ndarray | None:
-    """Put a chessboard's detected corners (rows*cols, 2) into the canonical order of SPEC section 2.
+    """Put a chessboard's detected corners (rows*cols, 2) into the canonical order of docs/spec.md §2.
 
     The detector's grid (``cols`` per row) may start at any of the four
     corners and run either way.  Of the four flips of the grid, keep the two

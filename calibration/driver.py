@@ -150,7 +150,7 @@ class _Skips:
 
 
 def _finite_or_none(v):
-    """JSON has no NaN: a float that is not finite is None (SPEC section 8), in lists too."""
+    """JSON has no NaN: a float that is not finite is None (docs/spec.md §8), in lists too."""
     if isinstance(v, (float, np.floating)):
         return float(v) if np.isfinite(v) else None
     if isinstance(v, list):

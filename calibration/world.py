@@ -1,4 +1,4 @@
-"""The world frame from the table board (SPEC.md sections 1-2) and board poses."""
+"""The world frame from the table board (docs/spec.md §§1-2) and board poses."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ Definitions (lengths in radii, speeds in sqrt(g r), forces in m g):
   (``h = 0``).
 - ``h_layer``: the level of the incoming layer (median of ``h`` over the last
   ``far`` radii before the periodic end of the domain; 0 without a layer): the
-  DEM's h is measured from the plane under the layer, SPEC's from the top of
+  DEM's h is measured from the plane under the layer, docs/spec.md's from the top of
   the layer, and this is where that top lies (the experiment gets it from
   the calibration of the table plane).
 - **The master curve and its measures are the experiment's**

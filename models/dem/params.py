@@ -125,7 +125,7 @@ class ContactParams:
 class SlotParams:
     """The narrow slot: a fixed vertical blade, a base translating under it.
 
-    The blade face is the plane x = 0 (SPEC section 1); the dune lies in x > 0
+    The blade face is the plane x = 0 (docs/spec.md §1); the dune lies in x > 0
     and the base moves at ``-speed`` along x (towards the blade).  The domain
     is periodic in x (length ``nx * DELTA``) and y (width ``ny * DELTA``); the
     base plane's top is z = 0.

@@ -10,7 +10,7 @@ The recording folder (``RUN_DIR``) holds everything that the later steps need::
       camera.json             the source's reported settings, the requested ones and every
                               feature of a machine-vision camera
       rig.json                a copy of ``--rig`` (or the virtual camera's true rig)
-      traverse.csv            frame, y_offset_mm (SPEC section 7), when a traverse log is given
+      traverse.csv            frame, y_offset_mm (docs/spec.md §7), when a traverse log is given
       experiment.toml         what ``profilometry run`` reads (``profilometry.io.experiment``)
 
 A recording is a pipeline, frames -> sink::

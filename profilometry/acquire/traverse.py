@@ -3,7 +3,7 @@
 :func:`read_traverse_log` reads a position log (CSV of time and position),
 :func:`join_traverse` interpolates it at the frames' times, and
 :func:`write_traverse_csv` writes ``traverse.csv`` (``frame,y_offset_mm``,
-SPEC section 7).  :func:`traverse_for_recording` is the step of a recording:
+docs/spec.md §7).  :func:`traverse_for_recording` is the step of a recording:
 the positions read from a serial port during it or from a log file after it,
 on the recording's clock.
 """
@@ -90,7 +90,7 @@ def join_traverse(frame_t_s, log_t_s, log_y_mm, *, zero_mm: float = 0.0, toleran
         The traverse log: increasing times, s, and positions, mm.
     zero_mm : float
         Traverse position at which the rig's laser sheet was calibrated; the
-        offset is ``y - zero_mm`` (SPEC section 7: the sheet translated along
+        offset is ``y - zero_mm`` (docs/spec.md §7: the sheet translated along
         world y by that offset).
     tolerance_s : float
         Frames up to this long before the first or after the last log entry

@@ -46,7 +46,7 @@ PATHS = {"inputs": ["intrinsics", "table", "laser_on", "laser_off", "sheet_board
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``profilometry calibrate`` (SPEC.md section 7)."""
+    """Options of ``profilometry calibrate`` (docs/spec.md §7)."""
     parser.add_argument(
         "--board", default="9x6",
         help="inner corners COLSxROWS of a chessboard (default 9x6), or charuco:COLSxROWS[:DICT] for a ChArUco board "

@@ -13,7 +13,7 @@ Any output of the package (``profiles.h5``, ``master.h5``, ``lateral.h5``,
   ``CHANGED``, ``missing``);
 * **key numbers**: the scalar results of the file with their uncertainties
   where the file gives them (``NAME_std``, ``NAME_std_stat``,
-  ``NAME_std_sys`` attributes; ``v_std`` variables, SPEC.md section 8).
+  ``NAME_std_sys`` attributes; ``v_std`` variables, docs/spec.md §8).
 
 An HDF5 file not written by the package is said to be one (its variables are
 listed) and exits 0; a file that is neither HDF5 nor a rig file exits 2.
@@ -45,13 +45,13 @@ PATHS = {"inputs": ["file"]}
 
 #: format -> what the file holds
 KINDS = {
-    "profilometry-profiles/1": "height profiles h(time, x) of the laser line (SPEC.md section 4)",
-    "profilometry-master/1": "master curve h/H against x/H with theta_M (SPEC.md section 5)",
-    "profilometry-lateral/1": "lateral profiles H(sweep, y) with edge tracks (SPEC.md section 6)",
-    "profilometry-piv/1": "surface velocity fields by PIV (SPEC.md section 8)",
-    "profilometry-surface/1": "swept surface h(sweep, y, x) with each sweep's volume and mass check (SPEC.md section 8)",
+    "profilometry-profiles/1": "height profiles h(time, x) of the laser line (docs/spec.md §4)",
+    "profilometry-master/1": "master curve h/H against x/H with theta_M (docs/spec.md §5)",
+    "profilometry-lateral/1": "lateral profiles H(sweep, y) with edge tracks (docs/spec.md §6)",
+    "profilometry-piv/1": "surface velocity fields by PIV (docs/spec.md §8)",
+    "profilometry-surface/1": "swept surface h(sweep, y, x) with each sweep's volume and mass check (docs/spec.md §8)",
     "profilometry-dem/1": "DEM result of the planar bulldozer (dimensionless)",
-    "profilometry-rig/1": "rig: camera, world pose and laser sheet (SPEC.md section 3)",
+    "profilometry-rig/1": "rig: camera, world pose and laser sheet (docs/spec.md §3)",
 }
 
 #: format -> the scalar attributes shown as key numbers (with NAME_std... where present)

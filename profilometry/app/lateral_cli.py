@@ -26,7 +26,7 @@ FILES = {"ps": "profiles"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``lateral`` (SPEC.md section 7)."""
+    """Options of ``lateral`` (docs/spec.md §7)."""
     parser.add_argument("profiles", help="profiles.h5 whose frames sweep along y (a traverse)")
     parser.add_argument("--edge", type=float, default=1.0, metavar="MM", help="edge threshold on H, mm (default 1.0)")
     parser.add_argument("--dy", type=float, default=None, metavar="MM", help="step of the y grid, mm (default: the traverse's median step)")

@@ -22,7 +22,7 @@ FILES = {"ps": "profiles"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``master-curve`` (SPEC.md section 7)."""
+    """Options of ``master-curve`` (docs/spec.md §7)."""
     parser.add_argument("profiles", help="profiles.h5 written by 'profilometry extract'")
     parser.add_argument("--start", type=float, default=None, metavar="T",
                         help="time of the first profile, s (default: the automatic quasi-steady window)")

@@ -1,7 +1,7 @@
 """The whole chain for one experiment, and campaigns of many.
 
 :func:`run_experiment` takes an :class:`~profilometry.io.experiment.Experiment`
-and writes, in its output folder, every file of SPEC.md sections 3-6 plus
+and writes, in its output folder, every file of docs/spec.md §§3-6 plus
 figures and ``summary.md``::
 
     rig.json                 calibration (or a copy of the given rig)

@@ -1,4 +1,4 @@
-"""``profilometry piv``: surface velocity of the grains by PIV -> piv.h5 (SPEC.md section 8).
+"""``profilometry piv``: surface velocity of the grains by PIV -> piv.h5 (docs/spec.md §8).
 
 The command line only parses and calls: the work is
 :func:`profilometry.analysis.piv.driver.compute_piv` (frames -> pairs ->
@@ -46,7 +46,7 @@ def _pair(text: str, option: str) -> tuple[float, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``piv`` (SPEC.md section 8)."""
+    """Options of ``piv`` (docs/spec.md §8)."""
     parser.add_argument("source", help="video file, folder of images, or a quoted glob such as 'frames/*.png'")
     parser.add_argument("--rig", required=True, help="rig.json from 'profilometry calibrate'")
     parser.add_argument("-o", "--output", required=True, metavar="piv.h5", help="output file")

@@ -18,7 +18,7 @@ __all__ = ["CalibrationNumbers", "Scales", "MasterNumbers", "LateralNumbers", "F
 
 
 def json_ready(obj):
-    """``obj`` with every non-finite number replaced by None (SPEC section 8: JSON outputs are valid JSON).
+    """``obj`` with every non-finite number replaced by None (docs/spec.md §8: JSON outputs are valid JSON).
 
     :func:`profilometry.core.files.json_safe`, the one rule of every JSON writer (numpy scalars included).
     """
@@ -94,7 +94,7 @@ class Scales:
 
 @dataclass
 class MasterNumbers:
-    """The master curve's key numbers (``master.h5`` attributes, SPEC section 5)."""
+    """The master curve's key numbers (``master.h5`` attributes, docs/spec.md §5)."""
 
     theta_M_deg: float | None = None
     s_tip: float | None = None
@@ -102,7 +102,7 @@ class MasterNumbers:
     slope_front: float | None = None
     froude: float | None = None
     n_profiles: int | None = None
-    #: 1-sigma of the results (total, statistical, systematic; master.h5's NAME_std attributes, SPEC section 8)
+    #: 1-sigma of the results (total, statistical, systematic; master.h5's NAME_std attributes, docs/spec.md §8)
     theta_M_deg_std: float | None = None
     theta_M_deg_std_stat: float | None = None
     theta_M_deg_std_sys: float | None = None

@@ -24,7 +24,7 @@ FILES = {"ps": "profiles"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``surface`` (SPEC.md section 8)."""
+    """Options of ``surface`` (docs/spec.md §8)."""
     parser.add_argument("profiles", help="profiles.h5 whose frames sweep along y (a traverse)")
     parser.add_argument("--edge", type=float, default=1.0, metavar="MM", help="edge threshold deciding whether a sweep crossed the dune, mm (default 1.0)")
     parser.add_argument("--dy", type=float, default=None, metavar="MM", help="step of the y grid, mm (default: the traverse's median step)")

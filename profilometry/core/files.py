@@ -1,6 +1,6 @@
 """Small I/O helpers: atomic outputs, output locks, memory checks, JSON text, progress bars, path checks.
 
-Safety of outputs (SPEC.md section 7, docs/reliability.md):
+Safety of outputs (docs/spec.md §7, docs/reliability.md):
 
 * :func:`atomic_path` writes under a unique hidden temporary name beside the output
   (``.NAME.<random>.part.EXT``) and renames it onto the output when complete, holding
@@ -666,7 +666,7 @@ def json_safe(obj):
 
 
 def json_text(obj, *, indent: int | None = 1) -> str:
-    """Valid JSON text of ``obj`` (SPEC section 8): :func:`json_safe`, then ``allow_nan=False``."""
+    """Valid JSON text of ``obj`` (docs/spec.md §8): :func:`json_safe`, then ``allow_nan=False``."""
     return json.dumps(json_safe(obj), indent=indent, allow_nan=False, default=str)
 
 

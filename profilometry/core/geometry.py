@@ -1,6 +1,6 @@
 """Pinhole camera with OpenCV lens distortion, planes, rays: the one geometry.
 
-Conventions (SPEC.md section 1): world points in mm, x perpendicular to the
+Conventions (docs/spec.md §1): world points in mm, x perpendicular to the
 blade, y along it, z up; image points (u, v) in pixels, u along columns, v
 down rows, origin at the centre of the top-left pixel (OpenCV).  The camera
 pose is ``world_to_camera``: ``X_cam = R @ X_world + t`` with ``R`` the
@@ -126,7 +126,7 @@ class Plane:
         return np.asarray(points, dtype=np.float64) @ self.normal - self.d
 
     def oriented(self, axis: int = 1) -> Plane:
-        """The same plane with ``normal[axis] >= 0`` (SPEC: laser sheets have n_y > 0)."""
+        """The same plane with ``normal[axis] >= 0`` (docs/spec.md §3: laser sheets have n_y > 0)."""
         if self.normal[axis] < 0:
             return Plane(-self.normal, -self.d)
         return self

@@ -1,4 +1,4 @@
-"""The rig: everything needed to turn pixels into world points (``rig.json``, SPEC.md section 3)."""
+"""The rig: everything needed to turn pixels into world points (``rig.json``, docs/spec.md §3)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ RIG_FORMAT = "profilometry-rig/1"
 
 @dataclass(frozen=True)
 class Board:
-    """A chessboard with ``cols x rows`` inner corners of ``square_mm`` squares (SPEC section 2)."""
+    """A chessboard with ``cols x rows`` inner corners of ``square_mm`` squares (docs/spec.md §2)."""
 
     cols: int = 9
     rows: int = 6
@@ -68,7 +68,7 @@ class Rig:
         One of ``red, green, blue, white``.
     board : Board
     quality : dict
-        Calibration quality figures (see SPEC).
+        Calibration quality figures (docs/spec.md §3).
     extra : dict
         Any other keys of the rig file, kept on rewrite.
     """
@@ -87,7 +87,7 @@ class Rig:
 
 
 def rig_to_dict(rig: Rig) -> dict:
-    """The JSON-ready dictionary of a rig (SPEC section 3)."""
+    """The JSON-ready dictionary of a rig (docs/spec.md §3)."""
     cam = rig.camera
     out = {
         "format": RIG_FORMAT,

@@ -1,4 +1,4 @@
-"""The data types every layer shares: profiles, master curves, lateral sets (SPEC sections 4-6).
+"""The data types every layer shares: profiles, master curves, lateral sets (docs/spec.md §§4-6).
 
 Plain dataclasses of arrays in mm and s; their files are read and written by
 :mod:`profilometry.io` and they are computed by :mod:`profilometry.analysis`,

@@ -197,7 +197,7 @@ def _fingerprint(src: FrameSource, rig: Rig, x_grid, dx: float, clock: FrameCloc
 
 def _attributes(src: FrameSource, rig: Rig, ex: LineExtractor, clock: FrameClock, meta: dict | None, rig_sha256: str,
                 rig_file: str) -> dict:
-    """The root attributes of the profiles file (SPEC section 4) with the extraction's options and provenance (section 8)."""
+    """The root attributes of the profiles file (docs/spec.md §4) with the extraction's options and provenance (section 8)."""
     opts = ex.options()
     attrs = {"source": str(src.name), "source_sha256": source_sha256(src), "rig": rig_json(rig), "rig_sha256": rig_sha256,
              "rig_file": rig_file, "extract_method": opts["method"], "extract_smooth_mm": opts["smooth_mm"],
@@ -256,7 +256,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     rig : Rig or path
         The rig (or its ``rig.json``).
     output : path
-        The profiles file (SPEC section 4).
+        The profiles file (docs/spec.md §4).
     reference : path or ndarray, optional
         Reference frame: the flat layer before the dune arrives.
     fps : float, optional
@@ -271,7 +271,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
     dx : float
         x grid step (mm).
     traverse : path or (frames, offsets), optional
-        Traverse CSV ``frame,y_offset_mm`` (SPEC section 7).
+        Traverse CSV ``frame,y_offset_mm`` (docs/spec.md §7).
     meta : dict, optional
         Experiment metadata stored as root attributes.
     resume : bool
@@ -311,7 +311,7 @@ def extract(source, rig, output, *, reference=None, fps: float | None = None, t0
         raise ParameterError("threads", f"must be >= 1, got {threads}")
     rig_name = "the rig" if isinstance(rig, Rig) else str(rig)
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    # of the rig file's bytes (SPEC section 8); a Rig object given in code: of its JSON text
+    # of the rig file's bytes (docs/spec.md §8); a Rig object given in code: of its JSON text
     rig_sha256 = hashlib.sha256(rig_json(rig).encode()).hexdigest() if rig_name == "the rig" else file_sha256(rig_name)
     src = _open_frames(source, int(threads))
     # the worker processes' server imports while the rig's map and the first frame are prepared here

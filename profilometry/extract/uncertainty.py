@@ -1,6 +1,6 @@
 """How wrong each height may be: the 1-sigma of h(x) from one frame's line and from the calibration.
 
-Two parts, kept apart because they behave differently (SPEC.md section 8:
+Two parts, kept apart because they behave differently (docs/spec.md §8:
 ``h_std_stat``, ``h_std_sys``, ``h_std`` their root sum of squares):
 
 **Statistical** (:func:`height_std_stat`): the stripe centre's scatter, from

@@ -171,7 +171,7 @@ def read_frames_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 def read_traverse(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a traverse CSV with columns ``frame,y_offset_mm`` (SPEC section 7) -> (frames (n,), offsets (n,) mm), sorted."""
+    """Read a traverse CSV with columns ``frame,y_offset_mm`` (docs/spec.md §7) -> (frames (n,), offsets (n,) mm), sorted."""
     p = Path(path)
     t = read_frame_csv(p, ["y_offset_mm"], what="a traverse file")
     f, o = t["frame"], t["y_offset_mm"]

@@ -77,7 +77,7 @@ __all__ = ["Dataset", "write_dataset", "read_dataset", "check_layout", "attr_val
 
 logger = get_logger(__name__)
 
-#: Attributes every variable of an output file carries (CF conventions; SPEC.md section 8).
+#: Attributes every variable of an output file carries (CF conventions; docs/spec.md §8).
 VARIABLE_ATTRS = ("units", "long_name")
 #: Attributes the HDF5 library and netCDF readers keep on a variable for themselves (not descriptions).
 _INTERNAL_ATTRS = ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME", "_Netcdf4Dimid", "_Netcdf4Coordinates", "_FillValue")
@@ -157,7 +157,7 @@ def _variable_attrs(ds: Dataset) -> dict[str, dict]:
     """The attributes of every variable of ``ds``; ``ValueError`` naming a variable without ``units`` or ``long_name``.
 
     This is the one place that keeps the package's files self-describing
-    (SPEC.md section 8): a writer that forgets to describe a variable fails
+    (docs/spec.md §8): a writer that forgets to describe a variable fails
     in its tests, not on a user's disk a year later.
     """
     out = {}
@@ -206,7 +206,7 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 def provenance(attrs: dict) -> dict:
-    """``attrs`` completed with the provenance of SPEC.md section 8 (what ``attrs`` gives wins).
+    """``attrs`` completed with the provenance of docs/spec.md §8 (what ``attrs`` gives wins).
 
     ``software``, ``created``, ``command`` (the command line of the running
     ``profilometry`` command, else the Python process's), the attributes of

@@ -1,4 +1,4 @@
-"""The lateral file (``lateral.h5``, SPEC.md section 6), shared by experiment and model.
+"""The lateral file (``lateral.h5``, docs/spec.md §6), shared by experiment and model.
 
 Experiments (``profilometry lateral``) and the continuum model
 (``profilometry model lateral``) both write this layout, so the same code

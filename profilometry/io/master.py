@@ -1,4 +1,4 @@
-"""The master-curve file (``master.h5``, SPEC.md section 5)."""
+"""The master-curve file (``master.h5``, docs/spec.md §5)."""
 
 from __future__ import annotations
 

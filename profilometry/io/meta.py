@@ -20,7 +20,7 @@ from profilometry.io.experiment import SCHEMA, experiment_from_dict
 __all__ = ["parse_meta", "check_experiment_meta", "RESERVED_KEYS"]
 
 #: root attributes of the output files that metadata may not replace: the format and the provenance
-#: (SPEC.md section 8; :func:`profilometry.io.h5.provenance`), and any ``*_sha256``
+#: (docs/spec.md §8; :func:`profilometry.io.h5.provenance`), and any ``*_sha256``
 RESERVED_KEYS = ("format", "source", "rig", "software", "created", "command", "source_sha256", "rig_file", "rig_sha256",
                  "experiment", "experiment_sha256", "reference", "traverse", "frames_log")
 

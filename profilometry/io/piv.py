@@ -1,4 +1,4 @@
-"""The surface-velocity file (``piv.h5``, SPEC.md section 8), and the heights of ``surface.h5``.
+"""The surface-velocity file (``piv.h5``, docs/spec.md §8), and the heights of ``surface.h5``.
 
 ``piv.h5`` holds one velocity field per frame pair on a world grid of the
 table plane: dimensions ``time`` (the pair's mid time, s), ``y`` and ``x``
@@ -250,7 +250,7 @@ def read_piv(path: str | os.PathLike) -> PivSet:
 
 
 def read_surface_heights(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Heights of a ``surface.h5`` (SPEC.md section 8: ``h(sweep, y, x)`` in mm, ``time(sweep)`` in s).
+    """Heights of a ``surface.h5`` (docs/spec.md §8: ``h(sweep, y, x)`` in mm, ``time(sweep)`` in s).
 
     Returns
     -------

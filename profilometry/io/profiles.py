@@ -1,4 +1,4 @@
-"""The profiles file (``profiles.h5``, SPEC.md section 4): h(time, x) with its coordinates."""
+"""The profiles file (``profiles.h5``, docs/spec.md §4): h(time, x) with its coordinates."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ PROFILES_VARIABLES: dict[str, tuple[str, ...]] = {
     "h_std_stat": ("mm", "statistical 1-sigma of h: the stripe centre's scatter in this frame (independent between frames)"),
     "h_std_sys": ("mm", "systematic 1-sigma of h: the calibration's uncertainty (correlated along the line and between frames)"),
 }
-#: the uncertainty variables of h (SPEC.md section 8)
+#: the uncertainty variables of h (docs/spec.md §8)
 STD_VARIABLES = ("h_std", "h_std_stat", "h_std_sys")
 
 

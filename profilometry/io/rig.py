@@ -1,4 +1,4 @@
-"""The rig file (``rig.json``, SPEC.md section 3): read, write, JSON text."""
+"""The rig file (``rig.json``, docs/spec.md §3): read, write, JSON text."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@
 whose iteration yields :class:`Frame` objects ``(index, image, name)``; a frame
 that cannot be decoded comes as ``image=None`` (and is listed in
 :attr:`FrameSource.failed`) so that the caller can store a NaN row and go on.
-Times: ``t = index / fps - t0`` (SPEC section 1), with the video's own frame
+Times: ``t = index / fps - t0`` (docs/spec.md §1), with the video's own frame
 rate unless ``fps`` is given.  A video frame's index comes from the container,
 never from counting the frames that decoded (issue 14): an MJPG AVI is read
 through its index (:func:`avi_index`), any other video is numbered by its
@@ -838,7 +838,7 @@ def frame_times(indices, *, fps: float, t0: float = 0.0) -> np.ndarray:
 def source_sha256(src: FrameSource) -> str:
     """SHA-256 (hex) of a source: a video's bytes, or an image sequence's file names and bytes in order ("" for others).
 
-    It is what outputs record as ``source_sha256`` (SPEC.md section 8) and what
+    It is what outputs record as ``source_sha256`` (docs/spec.md §8) and what
     ``profilometry info`` checks the source against.
     """
     paths = [src.path] if isinstance(src, VideoSource) else list(src.paths) if isinstance(src, ImageSequence) else []

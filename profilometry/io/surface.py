@@ -1,4 +1,4 @@
-"""The surface file (``surface.h5``, SPEC.md section 8): the dune's surface h(x, y) per traverse sweep.
+"""The surface file (``surface.h5``, docs/spec.md §8): the dune's surface h(x, y) per traverse sweep.
 
 Dimensions ``sweep``, ``y``, ``x`` (world mm); ``h(sweep, y, x)`` in mm, NaN
 where the laser did not see the surface; ``time(sweep)`` in s;

@@ -10,7 +10,7 @@ sub-pixel samples are interpolated bilinearly from the exact per-pixel map
 (the map is smooth on the scale of a pixel: the interpolation error, measured
 on the two example cameras, is at most 2e-5 px and 1e-4 px).
 
-Board frame (SPEC.md section 2): corner (i, j) at ``(i*s, j*s, 0)``; square
+Board frame (docs/spec.md §2): corner (i, j) at ``(i*s, j*s, 0)``; square
 ``(a, b)`` (covering ``[a*s, (a+1)*s] x [b*s, (b+1)*s]``, ``a = -1 .. cols-1``,
 ``b = -1 .. rows-1``) is black when ``a + b`` is even, so the outer square
 diagonal to corner 0 is black; z is out of the printed face.  The paper

@@ -1,6 +1,6 @@
 """The dune model of synthetic experiments on the rotating bulldozer, with its truth.
 
-The surface (world mm, seconds, SPEC.md section 1) is
+The surface (world mm, seconds, docs/spec.md §1) is
 
     h(x, y, t) = H(y, t) * g(x / H(y, t); t)          for 0 <= x <= X(y, t),   0 elsewhere,
 
@@ -352,7 +352,7 @@ class DuneModel:
         return master_shape(s, mu=self.mu, bend=self.bend, s_bend=self.s_bend)
 
     def metadata(self) -> dict:
-        """Experiment metadata as written in profiles.h5 attributes (SPEC section 4)."""
+        """Experiment metadata as written in profiles.h5 attributes (docs/spec.md §4)."""
         return {
             "material": self.material,
             "mass_g": self.mass_g,

@@ -32,7 +32,7 @@ flow and a texture together: :func:`rotating_table_scene` and
 :func:`avalanche_scene` are the scenes of the tests and of
 ``benchmarks/piv.py``.
 
-Units: world mm, seconds, rad/s (SPEC.md section 1); images in pixels.
+Units: world mm, seconds, rad/s (docs/spec.md §1); images in pixels.
 """
 
 from __future__ import annotations

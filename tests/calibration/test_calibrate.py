@@ -172,7 +172,7 @@ def test_board_in_the_sheet(results, tmp_path):
 
 
 def test_laser_on_images_alone(calsets):
-    """Without laser-off pairs the board is found in the laser-on images themselves (SPEC section 7)."""
+    """Without laser-off pairs the board is found in the laser-on images themselves (docs/spec.md §7)."""
     folder, truth, cam, sheet = calsets("lab")
     rep = calibrate(
         board=BOARD, intrinsics=expand_paths([str(folder / "intrinsics" / "*.png")], "intrinsics"),

@@ -90,7 +90,7 @@ def test_no_board_rejected_in_under_a_second_at_1600(kind):
 
 
 def test_charuco_whole_and_partial_views_640():
-    """Partial ChArUco boards near the image corners give correctly numbered corners (SPEC order via ids)."""
+    """Partial ChArUco boards near the image corners give correctly numbered corners (docs/spec.md §2 order via ids)."""
     cam, _ = webcam_rig()
     views = hard_views(cam, CHARUCO, 6, np.random.default_rng(4), partial=8, fill=(0.45, 0.85), max_blur=1.2)
     found_partial = 0

@@ -1,4 +1,4 @@
-"""``profilometry model``: perpendicular CSV, lateral file in the SPEC section 6 layout, bad values -> exit 2."""
+"""``profilometry model``: perpendicular CSV, lateral file in the docs/spec.md §6 layout, bad values -> exit 2."""
 
 import math
 

@@ -18,7 +18,7 @@ def _rig():
 
 def test_round_trip(tmp_path):
     rig = _rig()
-    assert rig.laser_plane.normal[1] > 0  # SPEC: n_y > 0
+    assert rig.laser_plane.normal[1] > 0  # docs/spec.md §3: n_y > 0
     p = save_rig(rig, tmp_path / "rig.json")
     back = load_rig(p)
     assert_allclose(back.camera.camera_matrix, rig.camera.camera_matrix)

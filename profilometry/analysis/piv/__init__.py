@@ -15,7 +15,7 @@ Shaped like ``extract``: frames -> :class:`~profilometry.analysis.piv.sequence.P
 Import the names from their modules (this package exports none).
 
 Pure functions on arrays.  Input units are pixels and frames; output units
-are mm and mm/s in the world frame (SPEC.md section 1).
+are mm and mm/s in the world frame (docs/spec.md §1).
 
 Image side (:func:`piv_pair`), built on OpenPIV's array functions
 (``openpiv.pyprocess.find_all_first_peaks``, the correlation of

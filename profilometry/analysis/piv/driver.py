@@ -1,4 +1,4 @@
-"""The ``piv`` driver: a video, image folder or glob -> surface velocities in ``piv.h5`` (SPEC.md section 8).
+"""The ``piv`` driver: a video, image folder or glob -> surface velocities in ``piv.h5`` (docs/spec.md §8).
 
 Scripts and the pipeline call :func:`piv_from_files` (one line); the command
 line (:mod:`profilometry.app.piv_cli`) is a thin layer over it that also draws the figure::
@@ -256,7 +256,7 @@ def piv_from_files(source, rig, *, profiles=None, surface=None, window_px: int =
     Parameters
     ----------
     source : str or path
-        Video file, folder of images or quoted glob (SPEC.md section 7).
+        Video file, folder of images or quoted glob (docs/spec.md §7).
     rig : str or path
         ``rig.json`` (camera and laser colour).
     profiles, surface : str or path, optional

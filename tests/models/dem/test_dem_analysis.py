@@ -93,7 +93,7 @@ def test_master_curve_tip_and_angle_on_a_straight_wedge():
     # 0.02, put it at (60 - 0.02 * 2 * 29.75) / 29.75, 2 % short
     assert tip["s_tip"] == pytest.approx(60.0 / 29.75, rel=1e-6)
     assert tip["theta_M_deg"] == pytest.approx(math.degrees(math.atan(0.5)), abs=0.7)
-    # SPEC's sign, -d(h/H)/d(x/H) (the former rule gave d(h/H)/d(x/H) = -0.5); at the blade 3 % low because
+    # docs/spec.md's sign, -d(h/H)/d(x/H) (the former rule gave d(h/H)/d(x/H) = -0.5); at the blade 3 % low because
     # H is the first column's height, 0.25 below the wedge's h(0), and the fit passes through (0, 1)
     assert tip["slope_blade"] == pytest.approx(0.5, rel=0.04) and tip["slope_front"] == pytest.approx(0.5, rel=0.05)
     assert A.incoming_layer_height(x, h, x_end=100.0, layer=False) == 0.0

@@ -116,7 +116,7 @@ def test_charuco_render_matches_opencv_print_and_detector():
     assert len(ids) == 54 and len(mids) == 35
     truth = B.project_board_corners(cam, board, rv, tv)
     assert np.abs(cc.reshape(-1, 2) - truth[charuco_spec_index(board, ids)]).max() < 0.15
-    # SPEC order: corner 0 is OpenCV's first corner of its last row
+    # docs/spec.md §2 order: corner 0 is OpenCV's first corner of its last row
     assert charuco_spec_index(board, [45])[0] == 0 and charuco_spec_index(board, [8])[0] == 53
 
 
