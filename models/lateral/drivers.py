@@ -50,8 +50,10 @@ BYTES_PER_CELL = 40 * 8
 #: Most cells of the grid a run starts on (the domain doubling may take it to 8 times that, as memory allows): a guard
 #: on time, not memory (2e6 cells are 640 MB): the implicit solver's work grows with the cells times its steps.  It
 #: replaces a cap of 2e5 on the largest grid, which refused the rotating similarity run to t = 5000 t0 (6.9e4 cells
-#: to start on).  What a run of this size takes is not measured here; the progress bar shows it as it goes.
-MAX_CELLS = 2_000_000
+#: to start on).  4e5 accepts that run (and the 3.49e5 cells it was refused at) and refuses a table turning at 50 rad/s
+#: to t = 1e4 s (6.4e5 cells to start on, which had not finished after 120 s); what a run at the bound takes is not
+#: measured here, and the progress bar shows it as it goes.
+MAX_CELLS = 400_000
 
 
 def _check(**kw):
@@ -93,8 +95,8 @@ def check_grid(first_cells: float, largest_cells: float, n_snapshots: int, *, pa
     profilometry.core.errors.ParameterError
     """
     if not first_cells <= MAX_CELLS:
-        raise ParameterError(param, f"{what} needs {first_cells:.3g} cells (at most {MAX_CELLS:.3g}, some hours of the "
-                                    "implicit solver): the dune would spread too far for the resolution; shorten the time "
+        raise ParameterError(param, f"{what} needs {first_cells:.3g} cells (at most {MAX_CELLS:.3g}: the implicit "
+                                    "solver's time grows with the cells and its steps): the dune would spread too far for the resolution; shorten the time "
                                     "or coarsen the grid")
     check_allocation(largest_cells * BYTES_PER_CELL, param, what=what)
     check_allocation(float(n_snapshots) * largest_cells * 8.0 * 4, "n_snapshots",

@@ -251,7 +251,8 @@ class LineExtractor:
 
     def __init__(self, rig: Rig, x_grid, *, z_range=DEFAULT_Z_RANGE, method: str = DEFAULT_METHOD,
                  smooth_mm: float | str = DEFAULT_SMOOTH_MM, line_sigma_px: float | None = None, background: str = "local",
-                 reference: np.ndarray | None = None, margin_px: int = 10, smooth_degree: int | None = DEFAULT_SMOOTH_DEGREE):
+                 reference: np.ndarray | None = None, margin_px: int = 10, smooth_degree: int | None = DEFAULT_SMOOTH_DEGREE,
+                 along_line: bool = False):
         if method not in METHODS:
             raise ParameterError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
         if background not in ("local", "none"):
@@ -278,6 +279,10 @@ class LineExtractor:
         self.x_range = (float(self.x_grid[0]), float(self.x_grid[-1]))
         self.z_range = (float(z_range[0]), float(z_range[1]))
         self.method = method
+        #: centres taken along the line under speckle (:mod:`~profilometry.extract.speckle`): off by default, because the
+        #: statistical sigma, estimated from the residuals along the line, then understates the errors (the 1-sigma
+        #: coverage of tests/profilometry/test_uncertainty.py falls from 60-76 % to 40 %)
+        self.along_line = bool(along_line)
         #: the window as given: "auto" or mm
         self.smooth_option = smooth_mm if isinstance(smooth_mm, str) else float(smooth_mm)
         self.smooth_auto = isinstance(smooth_mm, str)
@@ -362,7 +367,7 @@ class LineExtractor:
         c0, c1 = _span(b)
         fit = detect_line(S, lo=(b.lo - b.start)[c0:c1], hi=(b.hi - b.start)[c0:c1], method=self.method,
                           smooth_px=self.smooth_px, mask=self._mask(b, S.shape))
-        if self.method == "com":  # under speckle: the stripe's energy across the blobs of the neighbouring columns (issue 26)
+        if self.along_line and self.method == "com":  # under speckle: the stripe's energy across the neighbouring columns
             fit.pos = self._along_line(S, fit, b)
         # the blurred ends of a line that fades out (a dropout, a shadow) are neither its position nor data
         fit.pos = trim_line_ends(fit.pos, fit.amplitude, self.line_sigma_px if self.line_sigma_px is not None else _DEFAULT_SIGMA_PX)

@@ -245,8 +245,8 @@ def test_the_rotating_similarity_run_to_t_5000_passes_the_guard(monkeypatch):
         rotating_model(mu=1.0, omega_rad_s=1.0, delta_mm=0.0, volume_mm3=0.5, y0_mm=1.0, t_end_s=5000.0, initial="parabola",
                        width_mm=0.5)
     assert seen["t_end"] == pytest.approx(5000.0) and 5e4 < seen["cells"] < 1e5 and 8 * seen["cells"] > 200_000
-    # what stays refused: a grid whose start is beyond hours of solver time, or beyond memory
-    with pytest.raises(ParameterError, match="at most 2e"):
+    # what stays refused: a grid whose start is beyond the time bound, or beyond memory
+    with pytest.raises(ParameterError, match="at most 4e"):
         D.check_grid(D.MAX_CELLS * 1.01, D.MAX_CELLS * 1.01, 2, param="t_end_s", what="x")
     with pytest.raises(ParameterError, match="memory"):
         D.check_grid(1e6, 1e15, 2, param="t_end_s", what="x")

@@ -49,8 +49,8 @@ def test_board_parse():
     assert info.value.param == "board"
     with pytest.raises(ParameterError, match="^square_mm: must be positive"):
         Board.parse("9x6", 0)
-    with pytest.raises(InputError, match="corner 0"):
-        Board.parse("9x7")
+    # an odd number of squares both ways serves for intrinsics and laser poses (issue 25): it has no unique corner 0
+    assert Board.parse("9x7").symmetric and not Board.parse("9x6").symmetric
 
 
 def _poisoned(tmp_path, change):
