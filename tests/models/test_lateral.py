@@ -249,7 +249,7 @@ def test_the_rotating_similarity_run_to_t_5000_passes_the_guard(monkeypatch):
     with pytest.raises(ParameterError, match="at most 4e"):
         D.check_grid(D.MAX_CELLS * 1.01, D.MAX_CELLS * 1.01, 2, param="t_end_s", what="x")
     with pytest.raises(ParameterError, match="memory"):
-        D.check_grid(1e6, 1e15, 2, param="t_end_s", what="x")
+        D.check_grid(1e5, 1e15, 2, param="t_end_s", what="x")
     D.check_grid(3.49e5, 8 * 3.49e5, 30, param="t_end_s", what="x")  # the refused run's count, 0.9 GB at most: accepted
 
 
