@@ -27,7 +27,7 @@ def demo(tmp_path_factory):
 def test_demo_recovers_the_sample_truth(demo):
     truth = json.loads((SAMPLE / "truth.json").read_text())["dune"]
     numbers = json.loads((demo / "numbers.json").read_text())
-    # within the stated 95 % interval (the window starts after the rapid adjustment: 23.05 +- 0.33 deg measured), and 0.5 deg
+    # within the stated 95 % interval (the window starts after the rapid adjustment: 23.12 +- 0.31 deg measured), and 0.5 deg
     assert abs(numbers["theta_M_deg"] - truth["theta_M_deg"]) < min(1.96 * numbers["theta_M_deg_std"], 0.5)
     assert abs(numbers["s_tip"] / truth["s_tip"] - 1) < 0.03
     # the lateral fit of the rotating-bulldozer model finds the dune's slope within its error bars (3 sigma)
